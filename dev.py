@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Bootstrap and task runner: needs nothing but Python 3.11+.
+
+    python3 dev.py demo     # create .venv if missing, install, run Example 1 with figures
+    python3 dev.py test     # create .venv if missing, install with test extras, run lint+types+tests
+
+The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
+PY = BIN / ("python.exe" if os.name == "nt" else "python")
+
+
+def ensure_venv(extras: str) -> None:
+    if sys.version_info < (3, 11):
+        sys.exit(f"goalswap needs Python >= 3.11, this is {sys.version.split()[0]}")
+    if not PY.exists():
+        print(f"[dev] creating {VENV}", flush=True)
+        venv.EnvBuilder(with_pip=True, clear=True).create(VENV)
+    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + extras.encode()).hexdigest()
+    stamp = VENV / ".goalswap-installed"
+    have = stamp.read_text().split() if stamp.exists() else []
+    if want in have:
+        return
+    print(f"[dev] installing goalswap[{extras}] into {VENV}", flush=True)
+    pip = [str(PY), "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run(pip + ["install", "-U", "pip"], check=True)
+    spec = f".[{extras}]" if extras else "."
+    subprocess.run(pip + ["install", "-e", spec], check=True, cwd=ROOT)
+    stamp.write_text(" ".join(have + [want]))
+
+
+def run(cmd: list[str]) -> int:
+    print("[dev] $ " + " ".join(cmd), flush=True)
+    return subprocess.call(cmd, cwd=ROOT)
+
+
+def main(argv: list[str]) -> int:
+    task = argv[0] if argv else "help"
+    rest = argv[1:]
+    if task == "demo":
+        ensure_venv("")
+        out = rest[0] if rest else "runs/example1"
+        return run([str(BIN / "goalswap"), "sim", "scenarios/pentagon.toml", "--compare",
+                    "--out", out])
+    if task == "test":
+        ensure_venv("test")
+        for cmd in ([str(BIN / "ruff"), "check", "."], [str(BIN / "mypy")]):
+            if run(cmd) != 0:
+                return 1
+        rc = run([str(PY), "-m", "pytest", "-q", *rest])
+        return 0 if rc == 5 else rc  # 5 = no tests collected
+    print(__doc__)
+    return 0 if task == "help" else 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
