@@ -1,0 +1,226 @@
+"""Algorithm 1 (distributed goal assignment) in the slot view of the control graph.
+
+Slots are the scenario's goals G_k with a fixed slot graph (edges + leader-linked slots).
+Agent i starts in slot i. An agent's control neighbours N_bar_i are the agents occupying the
+slots adjacent to its own, and its leader link b_i is its slot's. Exchanging the slots of
+alpha and beta is exactly the rule of eq. (12) for N_bar_alpha, N_bar_beta and every
+N_bar_m, m in N_bar_alpha u N_bar_beta - {alpha, beta}, and the goals p*_alpha <-> p*_beta.
+Because the slot graph never changes, the spanning-tree property (Assumption 4) is kept by
+every swap; Assumption 6 ensures the new control edges are communication edges.
+
+Indices in this module are 0-based array indices (agent id = index + 1).
+
+Criteria (Step 3 / Step 4 of Algorithm 1):
+* ``paper``: e_cur = sum_j |e_alpha,j|^2 + |e_beta,j|^2 under the current goals, e_new the
+  same under the exchanged goals (with zeta recomputed, eq. (6)); swap when e_cur > e_new.
+* ``cost_to_go``: the same comparison on the remaining cost J = 1/2 e'Pe (see lyapunov.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from agent.core.control import error_surfaces
+from agent.core.lyapunov import cost_to_go
+
+__all__ = ["CRITERIA", "SlotTable", "SwapRecord", "assumption6", "comm_adjacency",
+           "candidate_pairs", "evaluate_pair", "pair_scores", "select_swaps",
+           "swap_participants"]
+
+CRITERIA = ("paper", "cost_to_go")
+
+
+@dataclass(frozen=True)
+class SlotTable:
+    """Slot occupancy and the fixed slot graph. ``slot_of`` (n,) int: agent index -> slot index."""
+
+    slot_of: np.ndarray
+    slot_adjacency: np.ndarray  # (n, n) 0/1 symmetric
+    leader_slots: np.ndarray  # (n,) bool
+
+    @classmethod
+    def initial(cls, slot_adjacency: np.ndarray, leader_slots: np.ndarray) -> SlotTable:
+        n = slot_adjacency.shape[0]
+        return cls(np.arange(n), np.asarray(slot_adjacency, dtype=np.int8),
+                   np.asarray(leader_slots, dtype=bool))
+
+    @property
+    def n(self) -> int:
+        return int(self.slot_of.shape[0])
+
+    def agent_of(self) -> np.ndarray:
+        """(n,) slot index -> agent index."""
+        inv = np.empty_like(self.slot_of)
+        inv[self.slot_of] = np.arange(self.n)
+        return inv
+
+    def is_permutation(self) -> bool:
+        return bool(np.array_equal(np.sort(self.slot_of), np.arange(self.n)))
+
+    def control_adjacency(self) -> np.ndarray:
+        """(n, n) agent adjacency a_ij of the control graph G_bar_F."""
+        s = self.slot_of
+        return self.slot_adjacency[np.ix_(s, s)]
+
+    def leader_links(self) -> np.ndarray:
+        """(n,) b_i of the agents."""
+        return self.leader_slots[self.slot_of]
+
+    def neighbours(self, i: int) -> frozenset[int]:
+        """N_bar_i: agent indices adjacent in the control graph."""
+        adj_slots = np.flatnonzero(self.slot_adjacency[self.slot_of[i]])
+        agent_of = self.agent_of()
+        return frozenset(int(agent_of[k]) for k in adj_slots)
+
+    def swapped(self, a: int, b: int) -> SlotTable:
+        """The table after alpha = a and beta = b exchange slots (eq. (12))."""
+        if a == b:
+            raise ValueError(f"cannot swap agent {a + 1} with itself")
+        s = self.slot_of.copy()
+        s[a], s[b] = s[b], s[a]
+        return SlotTable(s, self.slot_adjacency, self.leader_slots)
+
+
+@dataclass(frozen=True)
+class SwapRecord:
+    """One executed exchange: tau_g and what was compared. Agents/slots are 0-based indices."""
+
+    t_s: float
+    agents: tuple[int, int]
+    slots_before: tuple[int, int]
+    e_cur: float
+    e_new: float
+    criterion: str
+
+    def as_dict(self) -> dict[str, object]:
+        """User-facing form: agent and slot ids are 1-based like the paper."""
+        a, b = self.agents
+        sa, sb = self.slots_before
+        return {"t": round(self.t_s, 9), "agents": [a + 1, b + 1],
+                "slots_before": [sa + 1, sb + 1], "slots_after": [sb + 1, sa + 1],
+                "e_cur": self.e_cur, "e_new": self.e_new, "criterion": self.criterion}
+
+
+def comm_adjacency(p: np.ndarray, comm_range_m: float) -> np.ndarray:
+    """(n, n) bool communication graph G: |p_i - p_j| <= R, i != j (Assumption 2)."""
+    diff = p[:, None, :] - p[None, :, :]
+    d2 = np.einsum("ijk,ijk->ij", diff, diff)
+    adj = d2 <= comm_range_m * comm_range_m
+    np.fill_diagonal(adj, False)
+    return adj
+
+
+def assumption6(table: SlotTable, comm: np.ndarray, a: int, b: int) -> bool:
+    """Assumption 6: N_bar_a - {b} subset N_b and N_bar_b - {a} subset N_a; and a, b talk."""
+    if not comm[a, b]:
+        return False
+    na = table.neighbours(a) - {b}
+    nb = table.neighbours(b) - {a}
+    return all(comm[b, m] for m in na) and all(comm[a, m] for m in nb)
+
+
+def evaluate_pair(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal_a: np.ndarray,
+                  goal_b: np.ndarray, k1: float, k2: float,
+                  criterion: str = "paper") -> tuple[float, float]:
+    """(e_cur, e_new) of Algorithm 1 Step 3 for the pair (rows 0 and 1 of p, v, est).
+
+    p, v (2, d); est (2, 3, d) the two agents' own leader estimates; goal_a/goal_b (d,) the
+    current goals of the first and second agent. ``criterion`` selects the measure.
+    """
+    cur = np.stack([goal_a, goal_b])
+    new = np.stack([goal_b, goal_a])
+    e1c, e2c = error_surfaces(p, v, est, cur, k1)
+    e1n, e2n = error_surfaces(p, v, est, new, k1)
+    if criterion == "paper":
+        return float(np.sum(e1c**2) + np.sum(e2c**2)), float(np.sum(e1n**2) + np.sum(e2n**2))
+    if criterion == "cost_to_go":
+        return (float(np.sum(cost_to_go(e1c, e2c, k1, k2))),
+                float(np.sum(cost_to_go(e1n, e2n, k1, k2))))
+    raise ValueError(f"unknown criterion {criterion!r}; expected one of {', '.join(CRITERIA)}")
+
+
+def swap_participants(table: SlotTable, a: int, b: int) -> frozenset[int]:
+    """alpha, beta and every m whose control neighbours change (N_bar_alpha u N_bar_beta)."""
+    return frozenset({a, b}) | table.neighbours(a) | table.neighbours(b)
+
+
+def candidate_pairs(p: np.ndarray, comm_range_m: float) -> np.ndarray:
+    """(m, 2) int pairs (a < b) of agents within communication range, via a k-d tree."""
+    tree = cKDTree(p)
+    pairs = tree.query_pairs(comm_range_m, output_type="ndarray")
+    return np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+
+
+def pair_scores(p: np.ndarray, v: np.ndarray, est: np.ndarray, agent_goals: np.ndarray,
+                pairs: np.ndarray, k1: float, k2: float,
+                criterion: str = "paper") -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised :func:`evaluate_pair` over ``pairs`` (m, 2): returns e_cur (m,), e_new (m,).
+
+    p, v, agent_goals (n, d); est (n, 3, d).
+    """
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown criterion {criterion!r}; expected one of {', '.join(CRITERIA)}")
+    a, b = pairs[:, 0], pairs[:, 1]
+    out = []
+    for ga, gb in ((agent_goals[a], agent_goals[b]), (agent_goals[b], agent_goals[a])):
+        e1a, e2a = error_surfaces(p[a], v[a], est[a], ga, k1)
+        e1b, e2b = error_surfaces(p[b], v[b], est[b], gb, k1)
+        if criterion == "paper":
+            val = (np.sum(e1a**2, -1) + np.sum(e2a**2, -1) + np.sum(e1b**2, -1)
+                   + np.sum(e2b**2, -1))
+        else:
+            val = cost_to_go(e1a, e2a, k1, k2) + cost_to_go(e1b, e2b, k1, k2)
+        out.append(val)
+    return out[0], out[1]
+
+
+def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
+                 table: SlotTable, goals: np.ndarray, k1: float, k2: float,
+                 comm_range_m: float, criterion: str = "paper", max_swaps: int = 1,
+                 ) -> tuple[SlotTable, list[SwapRecord]]:
+    """The idealised assignment instant t_k: atomic swaps on the states at t_k^-.
+
+    Every pair (alpha, beta) in communication range with e_cur > e_new that satisfies
+    Assumption 6 is a candidate; the one with the largest improvement is executed, then
+    further ones whose participant sets (alpha, beta and their control neighbours) are
+    disjoint from all executed ones — what the distributed protocol's locks allow — up to
+    ``max_swaps``. Disjoint participant sets leave a later pair's goals and neighbour sets
+    untouched by earlier swaps, so its scores stay valid.
+    p, v (n, d); est (n, 3, d); goals (n, d) indexed by slot. Returns the new table and the
+    records (empty when nothing improves).
+    """
+    pairs = candidate_pairs(p, comm_range_m)
+    if pairs.shape[0] == 0:
+        return table, []
+    e_cur, e_new = pair_scores(p, v, est, goals[table.slot_of], pairs, k1, k2, criterion)
+    gain = e_cur - e_new
+    better = np.flatnonzero(gain > 0)
+    order = better[np.lexsort((pairs[better, 1], pairs[better, 0], -gain[better]))]
+    r2 = comm_range_m * comm_range_m
+    records: list[SwapRecord] = []
+    locked: set[int] = set()
+    slot_of0 = table.slot_of
+    for idx in order:
+        if len(records) >= max_swaps:
+            break
+        a, b = int(pairs[idx, 0]), int(pairs[idx, 1])
+        if a in locked or b in locked:
+            continue
+        na, nb = table.neighbours(a), table.neighbours(b)
+        parts = frozenset({a, b}) | na | nb
+        if parts & locked:
+            continue
+        # Assumption 6: N_bar_a - {b} within range of b, N_bar_b - {a} within range of a.
+        ok = all(float(np.sum((p[b] - p[m]) ** 2)) <= r2 for m in na - {b}) and \
+            all(float(np.sum((p[a] - p[m]) ** 2)) <= r2 for m in nb - {a})
+        if not ok:
+            continue
+        records.append(SwapRecord(t_s, (a, b), (int(slot_of0[a]), int(slot_of0[b])),
+                                  float(e_cur[idx]), float(e_new[idx]), criterion))
+        locked |= parts
+        table = table.swapped(a, b)
+    return table, records

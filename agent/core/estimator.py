@@ -1,0 +1,103 @@
+"""Distributed leader estimator, eq. (2), with an exact zero-order-hold discretisation.
+
+State of agent i: x_i = [p_hat_i0; v_hat_i0; u_hat_i0], an array (3, d). Eq. (2) reads, per axis,
+
+    d/dt x_i = M(deg_i) x_i + e3 * (g1 s_p + g2 s_v + g3 s_u)
+
+    M(deg) = [[0, 1, 0], [0, 0, 1], [-g1 deg, -g2 deg, -g3 deg]],
+    deg_i = sum_j a_ij + b_i,   s_* = sum_j a_ij x_j,* + b_i x_0,*
+
+where x_0 = [p0; v0; u0] is the leader. The "drive" D_i = sum_j a_ij x_j + b_i x_0 is what an
+agent receives from its control neighbours (and the leader when its slot is leader-linked).
+
+Why an exact discretisation: with the paper's gains (g = 100, 100, 20) the local block is
+stiff — for deg = 6 its fastest eigenvalue is about -115 s^-1, so forward Euler at 100 Hz
+(h lambda = -1.15, |1 + h lambda| > 1 for the complex pair) diverges. Holding D constant over
+the step and integrating the linear local block exactly, x+ = Phi x + Gamma * c with
+Phi = expm(M h) and Gamma = (int_0^h expm(M s) ds) e3, is unconditionally stable for the local
+part; the coupled network (neighbour values one tick old) is checked for stability by
+``tests/core/test_estimator.py``, which builds the lifted linear map with the delay and
+checks its spectral radius for the example graphs at 100 Hz with 1-2 ticks of delay.
+
+Neighbour samples that are ``age_s`` old are first propagated with their own model
+(p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["EstimatorGains", "LeaderEstimator", "estimator_rhs", "propagate"]
+
+EstimatorGains = tuple[float, float, float]
+
+
+def estimator_rhs(x: np.ndarray, deg: np.ndarray, drive: np.ndarray,
+                  gamma: EstimatorGains) -> np.ndarray:
+    """Continuous-time eq. (2): x (n, 3, d), deg (n,), drive (n, 3, d) -> dx/dt (n, 3, d)."""
+    g = np.asarray(gamma, dtype=float)[None, :, None]
+    err = deg[:, None, None] * x - drive  # sum_j a_ij (x_i - x_j) + b_i (x_i - x_0)
+    out = np.empty_like(x)
+    out[:, 0] = x[:, 1]
+    out[:, 1] = x[:, 2]
+    out[:, 2] = -(g * err).sum(axis=1)
+    return out
+
+
+@lru_cache(maxsize=256)
+def _zoh_matrices(gamma: EstimatorGains, deg: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    g1, g2, g3 = gamma
+    aug = np.zeros((4, 4))
+    aug[0, 1] = aug[1, 2] = 1.0
+    aug[2, :3] = [-g1 * deg, -g2 * deg, -g3 * deg]
+    aug[2, 3] = 1.0
+    e = expm(aug * h)
+    phi = e[:3, :3].copy()
+    gam = e[:3, 3].copy()
+    phi.setflags(write=False)
+    gam.setflags(write=False)
+    return phi, gam
+
+
+def propagate(x: np.ndarray, age_s: np.ndarray | float) -> np.ndarray:
+    """Propagate estimate(s) (..., 3, d) by ``age_s`` with their own triple-integrator model."""
+    a = np.asarray(age_s, dtype=float)[..., None]
+    p, v, u = x[..., 0, :], x[..., 1, :], x[..., 2, :]
+    return np.stack([p + v * a + 0.5 * u * a * a, v + u * a, u], axis=-2)
+
+
+class LeaderEstimator:
+    """Exact-ZOH stepper of eq. (2) for n agents (one in the field, all in the simulator)."""
+
+    def __init__(self, gamma: EstimatorGains, dt_s: float) -> None:
+        if dt_s <= 0:
+            raise ValueError(f"dt_s must be positive, found {dt_s}")
+        if any(g <= 0 for g in gamma):
+            raise ValueError(f"estimator gains must be positive, found {gamma}")
+        self.gamma: EstimatorGains = (float(gamma[0]), float(gamma[1]), float(gamma[2]))
+        self.dt_s = float(dt_s)
+        self._gvec = np.asarray(self.gamma)
+
+    def matrices(self, deg: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi (3, 3), Gamma (3,)) for a node of degree ``deg`` (neighbours + leader link)."""
+        return _zoh_matrices(self.gamma, int(deg), self.dt_s)
+
+    def step(self, x: np.ndarray, deg: np.ndarray, drive: np.ndarray) -> np.ndarray:
+        """One step of eq. (2) with ``drive`` held: x (n, 3, d), deg (n,) int, drive (n, 3, d).
+
+        Returns the new state (n, 3, d); ``x`` is not modified.
+        """
+        n = x.shape[0]
+        if drive.shape != x.shape or deg.shape != (n,):
+            raise ValueError(f"expected x and drive of one shape and deg (n,), found "
+                             f"x {x.shape}, drive {drive.shape}, deg {deg.shape}")
+        c = np.einsum("k,nkd->nd", self._gvec, drive)  # g1 s_p + g2 s_v + g3 s_u, (n, d)
+        out = np.empty_like(x)
+        for k in np.unique(deg):
+            phi, gam = self.matrices(int(k))
+            idx = deg == k
+            out[idx] = np.einsum("ij,njd->nid", phi, x[idx]) + gam[None, :, None] * c[idx][:, None, :]
+        return out

@@ -1,0 +1,307 @@
+"""Lockstep simulator: every follower's estimator (eq. 2), controller (eqs. 5-7) and the
+assignment of Algorithm 1 on one virtual clock, vectorised over agents, deterministic.
+
+Step order at t = s * dt (s = 0, 1, ...):
+
+1. at an assignment instant t_k (every ``period_s`` from ``start_s``, t_k > 0) the assigner
+   sees the states at t_k^- and may exchange slots (the idealised assigner swaps atomically);
+2. each agent computes u from its own p, v, estimate and goal (eq. 7);
+3. the plant advances by dt with u held (double integrator exactly, quadrotor in physics
+   sub-steps);
+4. each estimator advances by dt (exact ZOH, see agent/core/estimator.py) with its drive
+   evaluated at mid-step: neighbour estimates propagated by dt/2 with their own model and
+   the leader at t + dt/2.
+
+The same core functions run in the field agent; only the transport differs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from agent.core.assignment import SlotTable, SwapRecord, select_swaps
+from agent.core.control import backstepping
+from agent.core.estimator import LeaderEstimator, propagate
+from agent.core.leader import LeaderTrajectory
+from gscommon.errors import GoalswapError
+from gscommon.scenario import Scenario
+from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
+
+__all__ = ["Assigner", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig", "SimError",
+           "Snapshot"]
+
+
+class SimError(GoalswapError):
+    """A simulation that cannot be set up as asked."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    assignment: bool = True
+    criterion: str = "paper"
+    seed: int | None = None
+    duration_s: float | None = None
+    control_dt_s: float = 0.001  # idealised "continuous" controller; the field runs 100 Hz
+    sample_dt_s: float = 0.01
+    initial_slots: tuple[int, ...] | None = None  # agent index -> slot index (Hungarian)
+    snapshot_times_s: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything a formation figure needs at one instant (arrays (n, d) unless noted)."""
+
+    t_s: float
+    label: str
+    positions: np.ndarray
+    leader: np.ndarray  # (d,)
+    slot_of: np.ndarray  # (n,) agent index -> slot index
+    edges: tuple[tuple[int, int], ...]  # agent-index pairs of the control graph
+    highlight: tuple[int, ...] = ()
+
+
+@dataclass
+class RunResult:
+    name: str
+    seed: int
+    t: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+    sum_delta_sq: list[float] = field(default_factory=list)
+    est_err: list[float] = field(default_factory=list)
+    swaps: list[dict[str, Any]] = field(default_factory=list)
+    snapshots: list[Snapshot] = field(default_factory=list)
+    final_delta: list[float] = field(default_factory=list)
+    final_slot_of: list[int] = field(default_factory=list)
+    integral_sum_delta_sq: float = 0.0
+    integral_v: float = 0.0
+    wall_s: float = 0.0
+
+    def value_at(self, series: list[float], t_s: float) -> float:
+        """The recorded value of ``series`` at the sample nearest to ``t_s``."""
+        idx = int(np.argmin(np.abs(np.asarray(self.t) - t_s)))
+        return float(series[idx])
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "seed": self.seed,
+            "swaps": self.swaps,
+            "n_swaps": len(self.swaps),
+            "series": {"t": self.t, "V": self.v, "sum_delta_sq": self.sum_delta_sq,
+                       "max_estimation_error": self.est_err},
+            "integral_sum_delta_sq": self.integral_sum_delta_sq,
+            "integral_V": self.integral_v,
+            "final": {"t": self.t[-1] if self.t else 0.0,
+                      "delta_norm_per_agent": self.final_delta,
+                      "max_delta_norm": max(self.final_delta) if self.final_delta else 0.0,
+                      "V": self.v[-1] if self.v else 0.0,
+                      "slot_of_agent": [s + 1 for s in self.final_slot_of]},
+        }
+
+
+class Assigner(Protocol):
+    """Decides slot exchanges at the assignment instants; the idealised one is atomic, the
+    distributed protocol plugs in here with an in-memory transport."""
+
+    def __call__(self, t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
+                 table: SlotTable) -> tuple[SlotTable, list[SwapRecord]]: ...
+
+
+@dataclass(frozen=True)
+class IdealAssigner:
+    """Algorithm 1 executed atomically at t_k (the paper's idealised setting)."""
+
+    goals: np.ndarray
+    k1: float
+    k2: float
+    comm_range_m: float
+    criterion: str = "paper"
+    max_swaps: int = 1
+
+    def __call__(self, t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
+                 table: SlotTable) -> tuple[SlotTable, list[SwapRecord]]:
+        return select_swaps(t_s, p, v, est, table, self.goals, self.k1, self.k2,
+                            self.comm_range_m, self.criterion, self.max_swaps)
+
+
+def _drive_matrix(table: SlotTable) -> sp.csr_matrix:
+    """Sparse agent adjacency a_ij of the current control graph."""
+    adj = table.control_adjacency()
+    return sp.csr_matrix(adj.astype(float))
+
+
+class LockstepSim:
+    """One run of a scenario. Build, then :meth:`run`."""
+
+    def __init__(self, scenario: Scenario, config: SimConfig, name: str = "run",
+                 assigner: Assigner | None = None) -> None:
+        self.sc = scenario
+        self.cfg = config
+        self.name = name
+        dt = config.control_dt_s
+        phys = scenario.plant.physics_dt_s
+        self.substeps = max(1, int(round(dt / phys)))
+        if abs(self.substeps * phys - dt) > 1e-9 * max(dt, 1.0) and dt > phys:
+            raise SimError(f"control_dt_s {dt} must be a multiple of the scenario's "
+                           f"physics_dt_s {phys}")
+        self.phys_dt = dt / self.substeps
+        self.leader = LeaderTrajectory.from_config(scenario.leader)
+        self.estimator = LeaderEstimator(scenario.control.gamma, dt)
+        self.goals = scenario.goals
+        a = scenario.assignment
+        self.assigner: Assigner = assigner or IdealAssigner(
+            scenario.goals, scenario.control.k1, scenario.control.k2, a.comm_range_m,
+            config.criterion, a.max_swaps_per_instant)
+        if config.criterion not in ("paper", "cost_to_go"):
+            raise SimError(f"unknown criterion {config.criterion!r}; expected paper or cost_to_go")
+
+    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
+        sc, cfg = self.sc, self.cfg
+        n, d = sc.n_agents, sc.dim
+        seed = sc.seed if cfg.seed is None else cfg.seed
+        duration = sc.duration_s if cfg.duration_s is None else cfg.duration_s
+        dt = cfg.control_dt_s
+        n_steps = int(round(duration / dt))
+        p, v = sc.initial_state(seed)
+        k1, k2 = sc.control.k1, sc.control.k2
+        max_acc = sc.plant.max_accel_m_s2
+
+        table = SlotTable.initial(sc.slot_adjacency(), sc.leader_mask())
+        if cfg.initial_slots is not None:
+            table = SlotTable(np.asarray(cfg.initial_slots, dtype=np.intp),
+                              table.slot_adjacency, table.leader_slots)
+            if not table.is_permutation():
+                raise SimError("initial_slots is not a permutation of the slots")
+        slot_deg = sc.slot_adjacency().sum(axis=1)
+
+        est = np.zeros((n, 3, d))
+        if sc.control.estimator_init == "leader":
+            est[:] = self.leader.stacked(0.0)[None]
+
+        quad: Quadrotor | None = None
+        qstate: QuadrotorState | None = None
+        if sc.plant.model == "quadrotor":
+            quad = Quadrotor(QuadrotorParams.from_mapping(sc.plant.quadrotor))
+            qstate = QuadrotorState.at_rest(p, v)
+
+        a_cfg = sc.assignment
+        use_ga = cfg.assignment and a_cfg.enabled
+        period_steps = max(1, int(round(a_cfg.period_s / dt)))
+        start_step = int(round(a_cfg.start_s / dt))
+        sample_every = max(1, int(round(cfg.sample_dt_s / dt)))
+        snap_steps = {int(round(ts / dt)): ts for ts in cfg.snapshot_times_s}
+
+        res = RunResult(name=self.name, seed=seed)
+        drive_m = _drive_matrix(table)
+        deg = slot_deg[table.slot_of] + table.leader_links()
+        b = table.leader_links().astype(float)
+        last_progress = -1
+
+        def record(t: float, x0: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
+            delta = p - x0[0] - self.goals[table.slot_of]
+            vv = 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
+            res.t.append(round(t, 9))
+            res.v.append(vv)
+            res.sum_delta_sq.append(float(np.sum(delta * delta)))
+            res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))
+            return vv
+
+        def snapshot(t: float, label: str, x0: np.ndarray, hl: tuple[int, ...] = ()) -> None:
+            adj = table.control_adjacency()
+            ii, jj = np.nonzero(np.triu(adj))
+            res.snapshots.append(Snapshot(t, label, p.copy(), x0[0].copy(),
+                                          table.slot_of.copy(),
+                                          tuple(zip(ii.tolist(), jj.tolist(), strict=True)),
+                                          hl))
+
+        int_delta = 0.0
+        int_v = 0.0
+        for s in range(n_steps + 1):
+            t = s * dt
+            x0 = self.leader.stacked(t)
+            if use_ga and s > 0 and s >= start_step and (s - start_step) % period_steps == 0:
+                out = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
+                v_before = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+                before = table
+                table, recs = self.assigner(t, p, v, est, table)
+                if recs:
+                    hl = tuple(sorted({i for r in recs for i in r.agents}))
+                    if len(res.snapshots) < 40:
+                        table_after = table
+                        table = before
+                        snapshot(t, "before", x0, hl)
+                        table = table_after
+                        snapshot(t, "after", x0, hl)
+                    drive_m = _drive_matrix(table)
+                    deg = slot_deg[table.slot_of] + table.leader_links()
+                    b = table.leader_links().astype(float)
+                    out2 = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
+                    v_after = 0.5 * float(np.sum(out2.e1**2) + np.sum(out2.e2**2))
+                    for r in recs:
+                        rec = r.as_dict()
+                        rec["V_before"] = v_before
+                        rec["V_after"] = v_after
+                        res.swaps.append(rec)
+            out = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
+            if s in snap_steps:
+                snapshot(snap_steps[s], "snapshot", x0)
+            vv = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+            delta = p - x0[0] - self.goals[table.slot_of]
+            dsq = float(np.sum(delta * delta))
+            if s > 0:
+                int_delta += dsq * dt
+                int_v += vv * dt
+            if s % sample_every == 0 or s == n_steps:
+                record(t, x0, out.e1, out.e2)
+            if s == n_steps:
+                break
+            u = out.u
+            norm = np.linalg.norm(u, axis=1, keepdims=True)
+            u = np.where(norm > max_acc, u * (max_acc / np.maximum(norm, 1e-12)), u)
+            if quad is not None and qstate is not None:
+                for _ in range(self.substeps):
+                    quad.step(qstate, u, self.phys_dt)
+                p, v = qstate.pos.copy(), qstate.vel.copy()
+            else:
+                p, v = double_integrator_step(p, v, u, dt)
+            # eq. (2): drive at mid-step
+            mid = propagate(est, 0.5 * dt)
+            drive = (drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
+            drive += b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
+            est = self.estimator.step(est, deg, drive)
+            if not np.all(np.isfinite(est)) or not np.all(np.isfinite(p)):
+                raise SimError(f"{self.name}: state became non-finite at t = {t:.3f} s")
+            if progress is not None:
+                pct = (100 * s) // n_steps
+                if pct != last_progress:
+                    last_progress = pct
+                    progress(s / n_steps)
+        x0 = self.leader.stacked(n_steps * dt)
+        res.final_delta = np.linalg.norm(p - x0[0] - self.goals[table.slot_of],
+                                         axis=1).tolist()
+        res.final_slot_of = table.slot_of.tolist()
+        res.integral_sum_delta_sq = int_delta
+        res.integral_v = int_v
+        if not math.isfinite(int_v):
+            raise SimError(f"{self.name}: V diverged")
+        return res
+
+
+def hungarian_slots(scenario: Scenario, seed: int | None) -> tuple[int, ...]:
+    """Centralised baseline: the assignment minimising sum |p_i(0) - p0(0) - G_k|^2 over
+    permutations (Hungarian method, true positions at t = 0)."""
+    from scipy.optimize import linear_sum_assignment
+
+    p, _ = scenario.initial_state(scenario.seed if seed is None else seed)
+    p0 = LeaderTrajectory.from_config(scenario.leader).state(0.0)[0]
+    rel = p - p0
+    cost = np.sum((rel[:, None, :] - scenario.goals[None, :, :]) ** 2, axis=-1)
+    rows, cols = linear_sum_assignment(cost)
+    slot_of = np.empty(scenario.n_agents, dtype=int)
+    slot_of[rows] = cols
+    return tuple(int(x) for x in slot_of)

@@ -1,0 +1,433 @@
+"""Scenario files: the one description of a formation experiment, validated once at load.
+
+A scenario is TOML. Slots and agents are numbered 1..N in files and in everything a user
+sees (the paper's numbering); arrays inside the code use index = id - 1. Agent i starts in
+slot i. See ``docs/scenario-format.md`` for every key; ``load_scenario`` rejects unknown
+keys, wrong shapes, negative gains and control graphs without a spanning tree rooted at the
+leader (Assumption 4) with a :class:`ScenarioError` naming file, key and what was expected.
+
+This module lives in ``gscommon`` because both the agent (control, slots, graph) and the
+plant (initial states, vehicle model) read scenarios, and they must not import each other.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gscommon.errors import GoalswapError
+
+__all__ = [
+    "AssignmentConfig",
+    "ControlConfig",
+    "InitialConfig",
+    "LeaderConfig",
+    "PlantConfig",
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "parse_scenario",
+]
+
+
+class ScenarioError(GoalswapError):
+    """A scenario file that does not validate. ``str()`` names file, key and expectation."""
+
+    def __init__(self, source: str, key: str, message: str) -> None:
+        self.source = source
+        self.key = key
+        self.message = message
+        super().__init__(f"{source}: [{key}] {message}")
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """Per-axis leader trajectory p0_k(t) = offset_k + rate_k t + amplitude_k sin(omega_k t + phase_k).
+
+    Covers Example 1 (x = 0.2 t, y = 0.2 sin(t/2)) and Example 2 (10 sin(t/2), 10 cos(t/2),
+    t + 30) with exact derivatives (Assumption 1). Arrays have shape (d,).
+    """
+
+    offset: np.ndarray
+    rate: np.ndarray
+    amplitude: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Gains of eqs. (2), (6), (7). Scalars apply to every agent."""
+
+    k1: float
+    k2: float
+    gamma: tuple[float, float, float]
+    rate_hz: float  # the field runtime's control rate
+    estimator_init: str  # "zero": p_hat = v_hat = u_hat = 0; "leader": the leader's t = 0 state
+
+
+@dataclass(frozen=True)
+class AssignmentConfig:
+    """Algorithm 1 parameters. ``period_s`` is the spacing of the instants t_k."""
+
+    enabled: bool
+    period_s: float
+    start_s: float
+    criterion: str  # "paper" | "cost_to_go"
+    comm_range_m: float
+    max_swaps_per_instant: int
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial follower states: explicit arrays, or a seeded uniform box."""
+
+    positions: np.ndarray | None  # (n, d) [m]
+    velocities: np.ndarray | None  # (n, d) [m/s]
+    position_low: np.ndarray | None  # (d,)
+    position_high: np.ndarray | None
+    velocity_low: np.ndarray | None
+    velocity_high: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Vehicle model: 'double_integrator' (eq. 1) or 'quadrotor' (eq. 18 + attitude SMC)."""
+
+    model: str
+    physics_dt_s: float
+    max_accel_m_s2: float
+    quadrotor: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``goals``: (n, d) [m] relative to the leader, slot k at row k-1."""
+
+    name: str
+    source: str
+    description: str
+    dim: int
+    seed: int
+    duration_s: float
+    goals: np.ndarray
+    edges: tuple[tuple[int, int], ...]  # slot ids (1-based), undirected
+    leader_linked: tuple[int, ...]  # slot ids (1-based)
+    leader: LeaderConfig
+    control: ControlConfig
+    assignment: AssignmentConfig
+    initial: InitialConfig
+    plant: PlantConfig
+    snapshot_t_s: float
+    raw: Mapping[str, Any] = field(repr=False, default_factory=dict)
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.goals.shape[0])
+
+    def slot_adjacency(self) -> np.ndarray:
+        """(n, n) 0/1 adjacency between slot indices (0-based), symmetric."""
+        a = np.zeros((self.n_agents, self.n_agents), dtype=np.int8)
+        for i, j in self.edges:
+            a[i - 1, j - 1] = a[j - 1, i - 1] = 1
+        return a
+
+    def leader_mask(self) -> np.ndarray:
+        """(n,) bool: slot index k is leader-linked (b = 1)."""
+        b = np.zeros(self.n_agents, dtype=bool)
+        for k in self.leader_linked:
+            b[k - 1] = True
+        return b
+
+    def initial_state(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Initial (positions (n, d) [m], velocities (n, d) [m/s]) for ``seed``.
+
+        Explicit arrays win; otherwise a uniform draw in the configured box from
+        ``numpy.random.default_rng(seed)`` (the scenario's seed when ``seed`` is None).
+        """
+        ini = self.initial
+        rng = np.random.default_rng(self.seed if seed is None else seed)
+        n, d = self.n_agents, self.dim
+        if ini.positions is not None:
+            p = ini.positions.copy()
+        else:
+            assert ini.position_low is not None and ini.position_high is not None
+            p = rng.uniform(ini.position_low, ini.position_high, size=(n, d))
+        if ini.velocities is not None:
+            v = ini.velocities.copy()
+        elif ini.velocity_low is not None and ini.velocity_high is not None:
+            v = rng.uniform(ini.velocity_low, ini.velocity_high, size=(n, d))
+        else:
+            v = np.zeros((n, d))
+        return p, v
+
+
+# --------------------------------------------------------------------------- validation
+
+
+class _Reader:
+    """Typed access to one TOML table that records which keys were consumed."""
+
+    def __init__(self, source: str, table: Mapping[str, Any], prefix: str) -> None:
+        self.source = source
+        self.table = table
+        self.prefix = prefix
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def err(self, name: str, message: str) -> ScenarioError:
+        return ScenarioError(self.source, self.key(name), message)
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def get(self, name: str, default: Any = ..., *, required: bool = False) -> Any:
+        self.used.add(name)
+        if name not in self.table:
+            if required or default is ...:
+                raise self.err(name, "is required but missing")
+            return default
+        return self.table[name]
+
+    def number(self, name: str, default: Any = ..., *, positive: bool = False,
+               nonneg: bool = False) -> float:
+        val = self.get(name, default)
+        if isinstance(val, bool) or not isinstance(val, int | float):
+            raise self.err(name, f"expected a number, found {type(val).__name__} {val!r}")
+        fval = float(val)
+        if not math.isfinite(fval):
+            raise self.err(name, f"expected a finite number, found {val!r}")
+        if positive and fval <= 0:
+            raise self.err(name, f"expected a positive number, found {val!r}")
+        if nonneg and fval < 0:
+            raise self.err(name, f"expected a number >= 0, found {val!r}")
+        return fval
+
+    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None) -> int:
+        val = self.get(name, default)
+        if isinstance(val, bool) or not isinstance(val, int):
+            raise self.err(name, f"expected an integer, found {val!r}")
+        if minimum is not None and val < minimum:
+            raise self.err(name, f"expected an integer >= {minimum}, found {val}")
+        return int(val)
+
+    def string(self, name: str, default: Any = ..., *, choices: Sequence[str] = ()) -> str:
+        val = self.get(name, default)
+        if not isinstance(val, str):
+            raise self.err(name, f"expected a string, found {val!r}")
+        if choices and val not in choices:
+            raise self.err(name, f"expected one of {', '.join(choices)}; found {val!r}")
+        return val
+
+    def boolean(self, name: str, default: Any = ...) -> bool:
+        val = self.get(name, default)
+        if not isinstance(val, bool):
+            raise self.err(name, f"expected true or false, found {val!r}")
+        return val
+
+    def array(self, name: str, shape: tuple[int | None, ...], default: Any = ...) -> np.ndarray:
+        val = self.get(name, default)
+        if val is None:
+            return None  # type: ignore[return-value]
+        try:
+            arr = np.asarray(val, dtype=float)
+        except (TypeError, ValueError):
+            raise self.err(name, f"expected numbers with shape {_fmt_shape(shape)}, "
+                                 f"found {val!r}") from None
+        if arr.ndim != len(shape) or any(s is not None and s != a
+                                          for s, a in zip(shape, arr.shape, strict=True)):
+            raise self.err(name, f"expected shape {_fmt_shape(shape)}, found {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise self.err(name, "expected finite numbers, found NaN or inf")
+        return arr
+
+    def table_reader(self, name: str, *, required: bool = False) -> _Reader:
+        val = self.get(name, None if not required else ...)
+        if val is None:
+            val = {}
+        if not isinstance(val, Mapping):
+            raise self.err(name, f"expected a table, found {type(val).__name__}")
+        return _Reader(self.source, val, self.key(name))
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise self.err(unknown[0], f"unknown key (known here: {', '.join(sorted(self.used))})")
+
+
+def _fmt_shape(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file; raise :class:`ScenarioError` on any problem."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(p), "-", f"cannot read file: {exc.strerror or exc}") from None
+    return parse_scenario(text, source=str(p))
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "-", f"not valid TOML: {exc}") from None
+    r = _Reader(source, data, "")
+    name = r.string("name")
+    description = r.string("description", "")
+    dim = r.integer("dim")
+    if dim not in (2, 3):
+        raise r.err("dim", f"expected 2 or 3, found {dim}")
+    seed = r.integer("seed", 0, minimum=0)
+    duration_s = r.number("duration_s", positive=True)
+
+    slots = r.table_reader("slots", required=True)
+    goals = slots.array("goals", (None, dim))
+    n = goals.shape[0]
+    if n < 1:
+        raise slots.err("goals", "expected at least one slot")
+    slots.finish()
+
+    graph = r.table_reader("graph", required=True)
+    edges_raw = graph.get("edges")
+    edges = _parse_edges(graph, edges_raw, n)
+    linked_raw = graph.get("leader_linked")
+    if not isinstance(linked_raw, list) or not linked_raw:
+        raise graph.err("leader_linked", "expected a non-empty list of slot ids 1..N")
+    linked: list[int] = []
+    for k in linked_raw:
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= n:
+            raise graph.err("leader_linked", f"expected slot ids in 1..{n}, found {k!r}")
+        if k not in linked:
+            linked.append(k)
+    graph.finish()
+    unreached = _unreached_from_leader(n, edges, linked)
+    if unreached:
+        raise ScenarioError(source, "graph", "control graph has no spanning tree rooted at the "
+                            "leader (Assumption 4): slots " +
+                            ", ".join(map(str, unreached)) + " are not reachable")
+
+    lt = r.table_reader("leader", required=True)
+    zeros = [0.0] * dim
+    leader = LeaderConfig(
+        offset=lt.array("offset", (dim,), zeros), rate=lt.array("rate", (dim,), zeros),
+        amplitude=lt.array("amplitude", (dim,), zeros), omega=lt.array("omega", (dim,), zeros),
+        phase=lt.array("phase", (dim,), zeros))
+    lt.finish()
+
+    ct = r.table_reader("control", required=True)
+    k1 = ct.number("k1", positive=True)
+    k2 = ct.number("k2", positive=True)
+    gamma_arr = ct.array("gamma", (3,))
+    if np.any(gamma_arr <= 0):
+        raise ct.err("gamma", f"expected three positive estimator gains, found {gamma_arr.tolist()}")
+    rate_hz = ct.number("rate_hz", 100.0, positive=True)
+    estimator_init = ct.string("estimator_init", "zero", choices=("zero", "leader"))
+    ct.finish()
+    control = ControlConfig(k1, k2, (float(gamma_arr[0]), float(gamma_arr[1]),
+                                     float(gamma_arr[2])), rate_hz, estimator_init)
+
+    at = r.table_reader("assignment", required=True)
+    assignment = AssignmentConfig(
+        enabled=at.boolean("enabled", True),
+        period_s=at.number("period_s", positive=True),
+        start_s=at.number("start_s", 0.0, nonneg=True),
+        criterion=at.string("criterion", "paper", choices=("paper", "cost_to_go")),
+        comm_range_m=at.number("comm_range_m", positive=True),
+        max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1),
+    )
+    at.finish()
+
+    it = r.table_reader("initial", required=True)
+    initial = InitialConfig(
+        positions=it.array("positions", (n, dim), None),
+        velocities=it.array("velocities", (n, dim), None),
+        position_low=it.array("position_low", (dim,), None),
+        position_high=it.array("position_high", (dim,), None),
+        velocity_low=it.array("velocity_low", (dim,), None),
+        velocity_high=it.array("velocity_high", (dim,), None),
+    )
+    if initial.positions is None and (initial.position_low is None or
+                                      initial.position_high is None):
+        raise it.err("positions", "expected either positions or position_low/position_high")
+    for lo, hi, nm in ((initial.position_low, initial.position_high, "position"),
+                       (initial.velocity_low, initial.velocity_high, "velocity")):
+        if (lo is None) != (hi is None):
+            raise it.err(f"{nm}_low", f"{nm}_low and {nm}_high must be given together")
+        if lo is not None and hi is not None and np.any(lo > hi):
+            raise it.err(f"{nm}_low", f"expected {nm}_low <= {nm}_high on every axis")
+    it.finish()
+
+    pt = r.table_reader("plant")
+    model = pt.string("model", "double_integrator", choices=("double_integrator", "quadrotor"))
+    if model == "quadrotor" and dim != 3:
+        raise pt.err("model", "the quadrotor model needs dim = 3")
+    physics_dt_s = pt.number("physics_dt_s", 0.001, positive=True)
+    max_accel = pt.number("max_accel_m_s2", 50.0, positive=True)
+    quad: dict[str, float] = {}
+    if pt.has("quadrotor"):
+        qt = pt.table_reader("quadrotor")
+        for key in list(qt.table):
+            quad[key] = qt.number(key)
+        qt.finish()
+    pt.finish()
+    plant = PlantConfig(model, physics_dt_s, max_accel, quad)
+
+    ft = r.table_reader("figures")
+    snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True)
+    ft.finish()
+    r.finish()
+
+    return Scenario(name=name, source=source, description=description, dim=dim, seed=seed,
+                    duration_s=duration_s, goals=goals, edges=tuple(edges),
+                    leader_linked=tuple(linked), leader=leader, control=control,
+                    assignment=assignment, initial=initial, plant=plant,
+                    snapshot_t_s=snapshot_t_s, raw=data)
+
+
+def _parse_edges(r: _Reader, raw: Any, n: int) -> list[tuple[int, int]]:
+    if not isinstance(raw, list):
+        raise r.err("edges", "expected a list of [slot, slot] pairs")
+    out: list[tuple[int, int]] = []
+    seen: set[tuple[int, int]] = set()
+    for e in raw:
+        if (not isinstance(e, list) or len(e) != 2 or
+                any(isinstance(x, bool) or not isinstance(x, int) for x in e)):
+            raise r.err("edges", f"expected [slot, slot] integer pairs, found {e!r}")
+        i, j = int(e[0]), int(e[1])
+        if not (1 <= i <= n and 1 <= j <= n):
+            raise r.err("edges", f"expected slot ids in 1..{n}, found {e!r}")
+        if i == j:
+            raise r.err("edges", f"self-loop {e!r} is not allowed")
+        key = (min(i, j), max(i, j))
+        if key not in seen:
+            seen.add(key)
+            out.append(key)
+    return out
+
+
+def _unreached_from_leader(n: int, edges: Sequence[tuple[int, int]],
+                           linked: Sequence[int]) -> list[int]:
+    adj: dict[int, list[int]] = {k: [] for k in range(1, n + 1)}
+    for i, j in edges:
+        adj[i].append(j)
+        adj[j].append(i)
+    seen = set(linked)
+    stack = list(linked)
+    while stack:
+        k = stack.pop()
+        for m in adj[k]:
+            if m not in seen:
+                seen.add(m)
+                stack.append(m)
+    return [k for k in range(1, n + 1) if k not in seen]
