@@ -1,0 +1,127 @@
+"""``goalswap plant`` / ``python -m sim_plant``: run the world process (thin entry point).
+
+    python -m sim_plant SCENARIO [--vehicles 1,2,5-7] [--rate-hz 1000] [--host 127.0.0.1]
+        [--port-offset N] [--offboard-port 14580] [--offboard-remote-port 14540]
+        [--gcs-port 18570] [--gcs-remote-port 14550] [--no-gcs]
+        [--signing-key FILE | --signing-key ID=FILE ...] [--hover-altitude-m 0]
+        [--seed N] [--log-level info]
+
+Errors the user can fix (bad scenario, port in use, bad option, unreadable key file) are
+one line on stderr and exit code 2, without a traceback. SIGINT/SIGTERM stop cleanly (0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from types import FrameType
+
+from gscommon.errors import GoalswapError
+from gscommon.scenario import load_scenario
+from sim_plant.errors import PlantConfigError
+from sim_plant.server import PlantOptions, PlantServer, PortConfig, parse_vehicle_ids
+from sim_plant.signing import load_signing_key
+
+__all__ = ["build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = PortConfig()
+    ap = argparse.ArgumentParser(
+        prog="goalswap plant",
+        description="Simulated vehicles speaking MAVLink 2 like PX4 SITL (one UDP port pair "
+                    "per vehicle: offboard 14580+i -> 14540+i, GCS 18570+i -> 14550).")
+    ap.add_argument("scenario", help="scenario TOML file")
+    ap.add_argument("--vehicles", metavar="I,J,...",
+                    help="host only these vehicle ids (1-based; default: all)")
+    ap.add_argument("--rate-hz", type=float, default=None,
+                    help="physics rate [Hz] (default: 1 / scenario plant.physics_dt_s)")
+    ap.add_argument("--host", default=d.host, help=f"address to bind and send to ({d.host})")
+    ap.add_argument("--port-offset", type=int, default=0,
+                    help="added to all four base ports (e.g. 10000 for a second world)")
+    ap.add_argument("--offboard-port", type=int, default=d.offboard_local,
+                    help=f"offboard link local base port ({d.offboard_local})")
+    ap.add_argument("--offboard-remote-port", type=int, default=d.offboard_remote,
+                    help=f"offboard link remote base port ({d.offboard_remote})")
+    ap.add_argument("--gcs-port", type=int, default=d.gcs_local,
+                    help=f"GCS link local base port ({d.gcs_local})")
+    ap.add_argument("--gcs-remote-port", type=int, default=d.gcs_remote,
+                    help=f"GCS remote port, shared by all vehicles ({d.gcs_remote})")
+    ap.add_argument("--no-gcs", action="store_true", help="do not open the GCS links")
+    ap.add_argument("--signing-key", action="append", default=[], metavar="[ID=]FILE",
+                    help="enable MAVLink 2 signing with the key in FILE (for every vehicle, "
+                         "or only vehicle ID); repeatable")
+    ap.add_argument("--hover-altitude-m", type=float, default=0.0,
+                    help="fixed altitude of 2-D (planar) vehicles [m, z up] (0)")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="seed for random initial positions (default: the scenario's)")
+    ap.add_argument("--log-level", default="info",
+                    choices=["debug", "info", "warning", "error"])
+    return ap
+
+
+def _options(args: argparse.Namespace, vehicle_count_hint: int) -> PlantOptions:
+    ports = PortConfig(args.host, args.offboard_port, args.offboard_remote_port,
+                       args.gcs_port, args.gcs_remote_port).shifted(args.port_offset)
+    for name, port in (("offboard-port", ports.offboard_local),
+                       ("offboard-remote-port", ports.offboard_remote),
+                       ("gcs-port", ports.gcs_local), ("gcs-remote-port", ports.gcs_remote)):
+        if not 1 <= port <= 65535 - vehicle_count_hint:
+            raise PlantConfigError(f"--{name}: port {port} out of range")
+    keys: dict[int, bytes] = {}
+    all_key: bytes | None = None
+    for spec in args.signing_key:
+        vid_text, sep, path = spec.partition("=")
+        if sep and vid_text.strip().isdigit():
+            keys[int(vid_text)] = load_signing_key(path)
+        else:
+            all_key = load_signing_key(spec)
+    if all_key is not None:
+        keys = {i: keys.get(i, all_key) for i in range(1, vehicle_count_hint + 1)}
+    vids = parse_vehicle_ids(args.vehicles) if args.vehicles else None
+    if args.rate_hz is not None and not args.rate_hz > 0:
+        raise PlantConfigError(f"--rate-hz: expected a positive rate, found {args.rate_hz}")
+    return PlantOptions(ports=ports, vehicle_ids=vids, physics_rate_hz=args.rate_hz,
+                        hover_altitude_m=args.hover_altitude_m, signing_keys=keys,
+                        gcs_link=not args.no_gcs, seed=args.seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        server = PlantServer(scenario, _options(args, scenario.n_agents))
+    except GoalswapError as exc:
+        print(f"goalswap plant: error: {exc}", file=sys.stderr)
+        return 2
+
+    def _on_signal(signum: int, _frame: FrameType | None) -> None:
+        server.request_stop()
+
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        print(f"goalswap plant: {len(server.vehicle_ids)} vehicle(s) of {scenario.name!r} "
+              f"up; offboard udp {server.options.ports.host}:"
+              f"{server.options.ports.offboard_local}+i; Ctrl-C stops", file=sys.stderr,
+              flush=True)
+        server.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+    for vid in server.vehicle_ids:
+        c = server.counters[vid]
+        dropped = {k: v for k, v in sorted(c.items())
+                   if k.startswith(("rx_bad", "rx_trunc", "rx_unknown", "rx_wrong",
+                                    "setpoint_rej", "setpoint_non", "rx_handler"))}
+        if dropped:
+            logging.getLogger("sim_plant").info("vehicle %d dropped input: %s", vid, dropped)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,282 @@
+"""The plant process: all hosted vehicles, their links, and the wall-clock loop (adapter).
+
+Loop (single thread, ``selectors``):
+
+1. run every physics step that is due on the wall clock at the fixed step ``dt`` (default
+   1 kHz), vectorised over all vehicles: position controller -> :class:`World.step`;
+   every ``physics_rate / commander_rate`` steps tick every commander (failsafes, landing);
+2. send every telemetry message the :class:`StreamScheduler` says is due;
+3. wait on all sockets until the next physics step or telemetry deadline, and hand each
+   arriving datagram to its vehicle's endpoint.
+
+If the loop falls behind by more than ``max_catchup_steps`` it skips physics time (counted
+in ``stats['overruns']``) rather than spiralling. The plant clock ``now_s`` is
+``time.monotonic()`` minus the start, read only here; everything below gets it passed in.
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import threading
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gscommon.scenario import Scenario
+from sim_plant.commander import Commander, CommanderConfig
+from sim_plant.control import PositionGains, position_control
+from sim_plant.dynamics import QuadrotorParams
+from sim_plant.endpoint import VehicleEndpoint
+from sim_plant.errors import PlantConfigError
+from sim_plant.link import Link
+from sim_plant.setpoints import Limits
+from sim_plant.telemetry import DEFAULT_RATES_HZ, StreamScheduler
+from sim_plant.world import World
+
+__all__ = ["PlantOptions", "PlantServer", "PortConfig"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PortConfig:
+    """PX4 SITL conventions; instance i uses base + i (the GCS remote port is shared)."""
+
+    host: str = "127.0.0.1"
+    offboard_local: int = 14580
+    offboard_remote: int = 14540
+    gcs_local: int = 18570
+    gcs_remote: int = 14550
+
+    def shifted(self, offset: int) -> PortConfig:
+        """All four bases moved by ``offset`` (tests use 24000+ style ranges)."""
+        return replace(self, offboard_local=self.offboard_local + offset,
+                       offboard_remote=self.offboard_remote + offset,
+                       gcs_local=self.gcs_local + offset, gcs_remote=self.gcs_remote + offset)
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """Everything the command line can set. ``vehicle_ids`` are 1-based (None = all)."""
+
+    ports: PortConfig = field(default_factory=PortConfig)
+    vehicle_ids: tuple[int, ...] | None = None
+    physics_rate_hz: float | None = None  # None: 1 / scenario.plant.physics_dt_s
+    commander_rate_hz: float = 50.0
+    hover_altitude_m: float = 0.0  # altitude of 2-D (planar) vehicles
+    signing_keys: Mapping[int, bytes] = field(default_factory=dict)  # vehicle id -> key
+    gains: PositionGains = field(default_factory=PositionGains)
+    commander: CommanderConfig = field(default_factory=CommanderConfig)
+    rates_hz: Mapping[str, Mapping[int, float]] = field(
+        default_factory=lambda: DEFAULT_RATES_HZ)
+    gcs_link: bool = True
+    seed: int | None = None
+    max_catchup_steps: int = 200
+
+
+class PlantServer:
+    """Hosts the scenario's vehicles; :meth:`run` blocks, :meth:`start` runs a thread."""
+
+    def __init__(self, scenario: Scenario, options: PlantOptions | None = None) -> None:
+        opts = options or PlantOptions()
+        self.scenario = scenario
+        self.options = opts
+        n_all = scenario.n_agents
+        ids = opts.vehicle_ids or tuple(range(1, n_all + 1))
+        bad = [i for i in ids if not 1 <= i <= n_all]
+        if bad:
+            raise PlantConfigError(f"--vehicles: id {bad[0]} is not in 1..{n_all} "
+                                   f"(scenario {scenario.name!r} has {n_all} vehicles)")
+        if len(set(ids)) != len(ids):
+            raise PlantConfigError("--vehicles: an id is listed twice")
+        self.vehicle_ids = tuple(ids)
+        rate = opts.physics_rate_hz or 1.0 / scenario.plant.physics_dt_s
+        if not rate > 0:
+            raise PlantConfigError(f"--rate-hz: expected a positive rate, found {rate}")
+        self.dt_s = 1.0 / rate
+        try:
+            params = QuadrotorParams.from_mapping(scenario.plant.quadrotor)
+        except ValueError as exc:
+            raise PlantConfigError(f"{scenario.source}: [plant.quadrotor] {exc}") from None
+        planar = scenario.dim == 2
+        p0, _v0 = scenario.initial_state(opts.seed)  # vehicles start at rest (see docs)
+        rows = [i - 1 for i in self.vehicle_ids]
+        pos0 = np.zeros((len(rows), 3))
+        pos0[:, : scenario.dim] = p0[rows]
+        self.world = World(scenario.plant.model, pos0, params, planar=planar,
+                           hover_altitude_m=opts.hover_altitude_m)
+        self.limits = Limits(max_accel_m_s2=scenario.plant.max_accel_m_s2)
+        ccfg = replace(opts.commander, planar=planar)
+        self.scheduler = StreamScheduler()
+        self.counters: dict[int, Counter[str]] = {}
+        self.endpoints: list[VehicleEndpoint] = []
+        self.stats: Counter[str] = Counter()
+        self._links: list[tuple[Link, VehicleEndpoint]] = []
+        self._bound: list[Link] = []
+        n = len(rows)
+        self._pos_sp = np.full((n, 3), np.nan)
+        self._vel_sp = np.full((n, 3), np.nan)
+        self._acc_sp = np.full((n, 3), np.nan)
+        self._synced: list[object] = [None] * n
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._start_mono = time.monotonic()
+        ports = opts.ports
+        try:
+            for row, vid in enumerate(self.vehicle_ids):
+                inst = vid - 1
+                counters: Counter[str] = Counter()
+                self.counters[vid] = counters
+                key = opts.signing_keys.get(vid)
+                links = {"offboard": self._bind(Link("offboard", vid, ports.host,
+                                                     ports.offboard_local + inst,
+                                                     ports.offboard_remote + inst, counters,
+                                                     key))}
+                if opts.gcs_link:
+                    links["gcs"] = self._bind(Link("gcs", vid, ports.host,
+                                                   ports.gcs_local + inst, ports.gcs_remote,
+                                                   counters, key))
+                home = (float(pos0[row, 0]), float(pos0[row, 1]),
+                        float(self.world.state.pos[row, 2]))
+                cmdr = Commander.create(ccfg, home, 0.0)
+                ep = VehicleEndpoint(row, vid, self.world, cmdr, self.scheduler, self.limits,
+                                     links, counters, boot_s=0.0)
+                self.endpoints.append(ep)
+                for kind, link in links.items():
+                    self.scheduler.add_link(row, kind, opts.rates_hz.get(kind, {}), 0.0)
+                    self._links.append((link, ep))
+                self._sync(row)
+        except BaseException:
+            self.close()
+            raise
+        log.info("plant: %d %s vehicle(s) %s, physics %.0f Hz, offboard ports %s:%d+i",
+                 n, scenario.plant.model, list(self.vehicle_ids), rate, ports.host,
+                 ports.offboard_local)
+
+    # ------------------------------------------------------------------ public API
+
+    def now_s(self) -> float:
+        return time.monotonic() - self._start_mono
+
+    def endpoint(self, vehicle_id: int) -> VehicleEndpoint:
+        return self.endpoints[self.vehicle_ids.index(vehicle_id)]
+
+    def start(self) -> PlantServer:
+        """Run :meth:`run` in a daemon thread (tests, embedding)."""
+        self._thread = threading.Thread(target=self.run, name="sim_plant", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+        self.close()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return (safe from a signal handler)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Close every socket (idempotent)."""
+        for link in self._bound:
+            link.close()
+
+    def _bind(self, link: Link) -> Link:
+        self._bound.append(link)
+        return link
+
+    def __enter__(self) -> PlantServer:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ loop
+
+    def run(self) -> None:
+        """Serve until :meth:`request_stop` (sockets stay open; :meth:`close` them)."""
+        sel = selectors.DefaultSelector()
+        for link, ep in self._links:
+            sel.register(link.sock, selectors.EVENT_READ, (link, ep))
+        dt = self.dt_s
+        rate_hz = 1.0 / dt
+        tick_every = max(1, round(rate_hz / self.options.commander_rate_hz))
+        steps = 0
+        lag_s = 0.0
+        world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
+        try:
+            while not self._stop.is_set():
+                now = self.now_s()
+                due = int((now - lag_s) / dt) - steps
+                if due > self.options.max_catchup_steps:
+                    skip = due - self.options.max_catchup_steps
+                    lag_s += skip * dt
+                    self.stats["overruns"] += 1
+                    self.stats["skipped_steps"] += skip
+                    due = self.options.max_catchup_steps
+                for _ in range(due):
+                    st = world.state
+                    u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
+                                         self._acc_sp, gains, amax)
+                    world.step(u, dt)
+                    steps += 1
+                    if steps % tick_every == 0:
+                        self._tick_all(now)
+                self.stats["steps"] = steps
+                for row, kind, msg_id in self.scheduler.pop_due(now):
+                    ep = self.endpoints[row]
+                    ep.now_s = now
+                    ep.send(ep.links[kind], msg_id)
+                next_t = min(lag_s + (steps + 1) * dt, self.scheduler.next_due_s())
+                timeout = max(0.0, next_t - self.now_s())
+                for key, _mask in sel.select(timeout):
+                    link, ep = key.data
+                    t = self.now_s()
+                    ep.now_s = t
+                    link.receive(t, ep.handle)
+                    self._sync(ep.index)
+        finally:
+            sel.close()
+
+    def _tick_all(self, now: float) -> None:
+        on_ground = self.world.on_ground()
+        for ep in self.endpoints:
+            ep.now_s = now
+            ep.tick(on_ground)
+            self._sync(ep.index)
+
+    def _sync(self, row: int) -> None:
+        """Copy a commander's target and arming into the vectorised arrays."""
+        cmdr = self.endpoints[row].commander
+        self.world.armed[row] = cmdr.armed
+        tgt = cmdr.target
+        if self._synced[row] is tgt:
+            return
+        self._synced[row] = tgt
+        self._pos_sp[row] = tgt.pos
+        self._vel_sp[row] = tgt.vel
+        self._acc_sp[row] = tgt.acc
+
+
+def parse_vehicle_ids(text: str) -> tuple[int, ...]:
+    """'1,2,5-7' -> (1, 2, 5, 6, 7); raise :class:`PlantConfigError` on anything else."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise PlantConfigError(f"--vehicles: expected ids like 1,2,5-7, found {text!r}") \
+                from None
+    return tuple(out)
+

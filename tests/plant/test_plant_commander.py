@@ -1,0 +1,226 @@
+"""Pure commander state-machine tests: no sockets, the clock is a number we advance."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sim_plant.commander import (
+    ARM_TRANSITIONS,
+    MODE_TRANSITIONS,
+    ArmTrigger,
+    Command,
+    Commander,
+    CommanderConfig,
+    ModeTrigger,
+    Observation,
+)
+from sim_plant.errors import IllegalTransition
+from sim_plant.px4 import LandedState, Mode, Result, decode_custom_mode, encode_custom_mode
+from sim_plant.setpoints import Setpoint
+
+NAN = math.nan
+GROUND = Observation((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True)
+AIR = Observation((1.0, 2.0, 5.0), (0.0, 0.0, 0.0), False)
+ACC = Setpoint(acc=(1.0, 0.0, 0.0))
+
+
+def cmd(command: int, *params: float) -> Command:
+    p = list(params) + [0.0] * (7 - len(params))
+    return Command(command, tuple(p))  # type: ignore[arg-type]
+
+
+def arm(c: Commander, t: float, obs: Observation = GROUND, force: bool = False) -> Result:
+    return c.command(cmd(400, 1.0, 21196.0 if force else 0.0), t, obs)
+
+
+def disarm(c: Commander, t: float, obs: Observation = GROUND, force: bool = False) -> Result:
+    return c.command(cmd(400, 0.0, 21196.0 if force else 0.0), t, obs)
+
+
+def offboard(c: Commander, t: float, obs: Observation = GROUND) -> Result:
+    return c.command(cmd(176, 1.0, 6.0, 0.0), t, obs)
+
+
+def stream(c: Commander, t0: float, t1: float, rate_hz: float = 10.0) -> float:
+    t = t0
+    while t <= t1 + 1e-9:
+        c.setpoint(ACC, t)
+        t += 1.0 / rate_hz
+    return t - 1.0 / rate_hz
+
+
+@pytest.fixture
+def c() -> Commander:
+    return Commander.create(CommanderConfig(), (0.0, 0.0, 0.0), 0.0)
+
+
+def test_px4_custom_mode_encoding() -> None:
+    assert Mode.OFFBOARD.custom_mode == 393216
+    assert Mode.POSCTL.custom_mode == 196608
+    assert Mode.AUTO_LOITER.custom_mode == 50593792
+    assert decode_custom_mode(encode_custom_mode(4, 6)) == (4, 6)
+
+
+def test_boots_disarmed_in_hold_on_ground(c: Commander) -> None:
+    assert not c.armed and c.mode is Mode.AUTO_LOITER
+    assert c.landed_state is LandedState.ON_GROUND
+
+
+def test_arm_disarm_on_ground(c: Commander) -> None:
+    assert arm(c, 0.0) is Result.ACCEPTED and c.armed
+    assert arm(c, 0.1) is Result.ACCEPTED  # already armed: no-op, still ACCEPTED
+    assert disarm(c, 0.2) is Result.ACCEPTED and not c.armed
+    assert disarm(c, 0.3) is Result.ACCEPTED
+
+
+def test_arm_param_nan_or_garbage_is_denied(c: Commander) -> None:
+    assert c.command(cmd(400, NAN, NAN, NAN, NAN, NAN, NAN, NAN), 0.0, GROUND) is Result.DENIED
+    assert c.command(cmd(400, 0.5), 0.0, GROUND) is Result.DENIED
+    assert not c.armed
+
+
+def test_disarm_in_air_rejected_unless_forced(c: Commander) -> None:
+    arm(c, 0.0)
+    c.tick(0.1, AIR)
+    assert disarm(c, 0.2, AIR) is Result.TEMPORARILY_REJECTED and c.armed
+    assert disarm(c, 0.3, AIR, force=True) is Result.ACCEPTED and not c.armed
+
+
+def test_offboard_needs_more_than_one_second_of_setpoints(c: Commander) -> None:
+    assert offboard(c, 0.0) is Result.TEMPORARILY_REJECTED
+    last = stream(c, 0.0, 0.9)
+    assert offboard(c, last) is Result.TEMPORARILY_REJECTED  # streamed 0.9 s only
+    last = stream(c, 1.0, 1.2)
+    assert offboard(c, last) is Result.ACCEPTED
+    assert c.mode is Mode.OFFBOARD
+    assert c.target.acc == (1.0, 0.0, 0.0)
+
+
+def test_offboard_stream_too_slow_is_rejected(c: Commander) -> None:
+    last = stream(c, 0.0, 3.0, rate_hz=1.5)  # gaps of 0.67 s > 0.5 s restart the stream
+    assert offboard(c, last) is Result.TEMPORARILY_REJECTED
+    last = stream(c, 10.0, 13.0, rate_hz=2.5)
+    assert offboard(c, last) is Result.ACCEPTED
+
+
+def test_offboard_loss_falls_back_to_hold_after_timeout(c: Commander) -> None:
+    arm(c, 0.0)
+    last = stream(c, 0.0, 1.5)
+    assert offboard(c, last) is Result.ACCEPTED
+    c.tick(last + 0.99, AIR)
+    assert c.mode is Mode.OFFBOARD
+    c.tick(last + 1.01, AIR)
+    assert c.mode is Mode.AUTO_LOITER
+    assert c.target.pos == AIR.pos  # holds where the loss was detected
+    assert any("lost" in e.detail for e in c.drain_events())
+
+
+def test_setpoint_keeps_offboard_alive(c: Commander) -> None:
+    arm(c, 0.0)
+    last = stream(c, 0.0, 1.5)
+    offboard(c, last)
+    last = stream(c, last + 0.1, last + 5.0)
+    c.tick(last + 0.5, AIR)
+    assert c.mode is Mode.OFFBOARD
+
+
+def test_arming_in_offboard_requires_the_stream(c: Commander) -> None:
+    last = stream(c, 0.0, 1.5)
+    offboard(c, last)
+    c.tick(last + 1.2, GROUND)  # stream lost while disarmed -> hold
+    assert c.mode is Mode.AUTO_LOITER
+    last = stream(c, 10.0, 11.5)
+    offboard(c, last)
+    assert arm(c, last + 0.05) is Result.ACCEPTED
+
+
+def test_preflight_auto_disarm_after_ten_seconds(c: Commander) -> None:
+    arm(c, 0.0)
+    c.tick(9.9, GROUND)
+    assert c.armed
+    c.tick(10.0, GROUND)
+    assert not c.armed
+
+
+def test_auto_disarm_two_seconds_after_landing(c: Commander) -> None:
+    arm(c, 0.0)
+    c.tick(1.0, AIR)
+    assert c.command(cmd(21), 2.0, AIR) is Result.ACCEPTED
+    assert c.mode is Mode.AUTO_LAND and c.landed_state is LandedState.LANDING
+    assert c.target.vel[2] == pytest.approx(-0.7)
+    c.tick(5.0, GROUND)
+    c.tick(6.9, GROUND)
+    assert c.armed
+    c.tick(7.0, GROUND)
+    assert not c.armed and c.mode is Mode.AUTO_LOITER
+
+
+def test_takeoff_goes_to_default_altitude_then_hold(c: Commander) -> None:
+    arm(c, 0.0)
+    assert c.command(cmd(22, NAN, NAN, NAN, NAN, NAN, NAN, NAN), 0.1, GROUND) is Result.ACCEPTED
+    assert c.mode is Mode.AUTO_TAKEOFF and c.target.pos[2] == pytest.approx(2.5)
+    c.tick(1.0, Observation((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), False))
+    assert c.mode is Mode.AUTO_TAKEOFF and c.landed_state is LandedState.TAKEOFF
+    c.tick(2.0, Observation((0.0, 0.0, 2.45), (0.0, 0.0, 0.1), False))
+    assert c.mode is Mode.AUTO_LOITER
+
+
+def test_takeoff_altitude_is_amsl(c: Commander) -> None:
+    c.command(cmd(22, 0, 0, 0, 0, 0, 0, 488.0 + 7.0), 0.0, GROUND)
+    assert c.target.pos[2] == pytest.approx(7.0)
+
+
+def test_set_mode_nan_and_unknown_modes(c: Commander) -> None:
+    assert c.command(cmd(176, NAN, NAN, NAN), 0.0, GROUND) is Result.DENIED
+    assert c.command(cmd(176, 1.0, 1.0, 0.0), 0.0, GROUND) is Result.TEMPORARILY_REJECTED
+    assert c.command(cmd(176, 1.0, 42.0, 0.0), 0.0, GROUND) is Result.UNSUPPORTED
+    assert c.command(cmd(176, 1.0, 3.0, NAN), 0.0, GROUND) is Result.ACCEPTED
+    assert c.mode is Mode.POSCTL
+    assert c.set_mode(1, Mode.AUTO_LOITER.custom_mode, 0.1, GROUND) is Result.ACCEPTED
+    assert c.mode is Mode.AUTO_LOITER
+
+
+def test_arming_denied_in_land(c: Commander) -> None:
+    c.command(cmd(21), 0.0, GROUND)
+    assert arm(c, 0.1) is Result.TEMPORARILY_REJECTED
+    assert arm(c, 0.2, force=True) is Result.ACCEPTED
+
+
+def test_unknown_command_unsupported(c: Commander) -> None:
+    assert c.command(cmd(31337), 0.0, GROUND) is Result.UNSUPPORTED
+
+
+def test_rtl_flies_home_then_lands(c: Commander) -> None:
+    arm(c, 0.0)
+    c.tick(0.5, AIR)
+    assert c.command(cmd(20), 1.0, AIR) is Result.ACCEPTED
+    assert c.target.pos[:2] == (0.0, 0.0)
+    c.tick(5.0, Observation((0.2, 0.1, 5.0), (0.0, 0.0, 0.0), False))
+    assert c.mode is Mode.AUTO_LAND
+
+
+def test_illegal_transitions_raise(c: Commander) -> None:
+    with pytest.raises(IllegalTransition):
+        c._fire_arm(ArmTrigger.AUTO_DISARM, 0.0, "test")  # disarmed already
+    with pytest.raises(IllegalTransition):
+        c._fire_mode(ModeTrigger.OFFBOARD_LOST, 0.0, GROUND, "test")  # not in offboard
+    assert (Mode.AUTO_LOITER, ModeTrigger.TAKEOFF_DONE) not in MODE_TRANSITIONS
+    assert (False, ArmTrigger.DISARM) not in ARM_TRANSITIONS
+
+
+def test_planar_vehicle_is_airborne_when_armed() -> None:
+    c = Commander.create(CommanderConfig(planar=True), (0.0, 0.0, 0.0), 0.0)
+    arm(c, 0.0)
+    c.tick(0.1, GROUND)  # the world's land detector is ignored for planar vehicles
+    assert c.landed_state is LandedState.IN_AIR
+    c.tick(20.0, GROUND)
+    assert c.armed  # no pre-flight disarm: it is flying in its plane
+    c.command(cmd(22), 21.0, GROUND)
+    c.tick(21.1, GROUND)
+    assert c.mode is Mode.AUTO_LOITER
+    c.command(cmd(21), 22.0, GROUND)
+    c.tick(22.1, GROUND)
+    c.tick(24.2, GROUND)
+    assert not c.armed
