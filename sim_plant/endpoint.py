@@ -168,7 +168,7 @@ class VehicleEndpoint:
                 return Result.DENIED
             period = self.scheduler.interval_s(self.index, link.kind, int(p[0]))
             link.mav.message_interval_send(int(p[0]),
-                                           -1 if math.isinf(period) else int(period * 1e6))
+                                           -1 if math.isinf(period) else round(period * 1e6))
             return Result.ACCEPTED
         if cmd.command == MAV_CMD_REQUEST_MESSAGE:
             if not math.isfinite(p[0]) or p[0] != int(p[0]) or int(p[0]) not in STREAMABLE:
