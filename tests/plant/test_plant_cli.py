@@ -1,0 +1,110 @@
+"""The CLI as a user meets it: a real ``python -m sim_plant`` process on loopback."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from plant_client import Client
+from plant_scenarios import scenario_text_di2
+
+from sim_plant.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+OFFSET = 11000  # offboard 25580+i -> 25540+i, GCS 29570+i -> 25550
+
+
+def _spawn(*args: str) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MAVLINK20="1")
+    return subprocess.Popen([sys.executable, "-m", "sim_plant", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_bad_scenario_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                         ) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\ndim = 4\n')
+    assert main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "bad.toml" in err and "dim" in err and "Traceback" not in err
+    assert len(err.splitlines()) == 1
+    assert main([str(tmp_path / "missing.toml")]) == 2
+
+
+def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scen = tmp_path / "s.toml"
+    scen.write_text(scenario_text_di2(2))
+    assert main([str(scen), "--vehicles", "3"]) == 2
+    assert "not in 1..2" in capsys.readouterr().err
+    assert main([str(scen), "--signing-key", str(tmp_path / "nokey")]) == 2
+    assert "signing key" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_real_process_serves_mavlink_and_stops_on_sigterm(tmp_path: Path) -> None:
+    scen = tmp_path / "di2.toml"
+    scen.write_text(scenario_text_di2(2))
+    key = tmp_path / "key.txt"
+    key.write_text("correct horse battery staple\n")
+    proc = _spawn(str(scen), "--port-offset", str(OFFSET), "--hover-altitude-m", "3",
+                  "--signing-key", f"2={key}", "--log-level", "warning")
+    clients: list[Client] = []
+    try:
+        c1 = Client(14540 + OFFSET)
+        clients.append(c1)
+        hb = c1.wait("HEARTBEAT", timeout_s=10.0)  # includes interpreter start-up
+        assert (hb.get_srcSystem(), hb.type, hb.autopilot) == (1, 2, 12)
+        lpn = c1.wait("LOCAL_POSITION_NED", timeout_s=2.0)
+        assert lpn.z == pytest.approx(-3.0)  # 2-D vehicles fly at --hover-altitude-m
+        assert c1.command(400, 1) == 0
+        c1.wait("HEARTBEAT", lambda m: m.base_mode & 128, timeout_s=2.5)
+        # vehicle 2 signs (passphrase key file, hashed like MAVProxy's `signing setup`)
+        import hashlib
+        c2 = Client(14541 + OFFSET, signing_key=hashlib.sha256(
+            b"correct horse battery staple").digest())
+        clients.append(c2)
+        assert c2.wait("HEARTBEAT", timeout_s=2.5).get_signed()
+        assert c2.command(400, 1, target=2) == 0
+        # a second plant on the same ports: clear one-line error, exit code 2
+        dup = _spawn(str(scen), "--port-offset", str(OFFSET))
+        _, dup_err = dup.communicate(timeout=20)
+        assert dup.returncode == 2
+        assert "already in use" in dup_err and "Traceback" not in dup_err
+        proc.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        proc.wait(timeout=5)
+        assert proc.returncode == 0 and time.monotonic() - t0 < 5
+    finally:
+        for c in clients:
+            c.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+        out, err = proc.communicate(timeout=5)
+    assert "Traceback" not in err
+
+
+@pytest.mark.integration
+def test_sigint_stops_cleanly(tmp_path: Path) -> None:
+    scen = tmp_path / "di2.toml"
+    scen.write_text(scenario_text_di2(1))
+    proc = _spawn(str(scen), "--port-offset", str(OFFSET + 100), "--no-gcs")
+    try:
+        c = Client(14540 + OFFSET + 100)
+        try:
+            c.wait("HEARTBEAT", timeout_s=10.0)
+        finally:
+            c.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=5)
+        assert proc.returncode == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        _, err = proc.communicate(timeout=5)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
