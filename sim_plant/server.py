@@ -41,6 +41,8 @@ __all__ = ["PlantOptions", "PlantServer", "PortConfig"]
 
 log = logging.getLogger(__name__)
 
+_STEPS_PER_PASS = 5
+
 
 @dataclass(frozen=True)
 class PortConfig:
@@ -126,6 +128,7 @@ class PlantServer:
         self._thread: threading.Thread | None = None
         self._start_mono = time.monotonic()
         ports = opts.ports
+        _check_port_layout(ports, self.vehicle_ids, opts.gcs_link)
         try:
             for row, vid in enumerate(self.vehicle_ids):
                 inst = vid - 1
@@ -147,7 +150,8 @@ class PlantServer:
                                      links, counters, boot_s=0.0)
                 self.endpoints.append(ep)
                 for kind, link in links.items():
-                    self.scheduler.add_link(row, kind, opts.rates_hz.get(kind, {}), 0.0)
+                    self.scheduler.add_link(row, kind, opts.rates_hz.get(kind, {}), 0.0,
+                                            phase=row / len(rows))
                     self._links.append((link, ep))
                 self._sync(row)
         except BaseException:
@@ -220,7 +224,9 @@ class PlantServer:
                     self.stats["overruns"] += 1
                     self.stats["skipped_steps"] += skip
                     due = self.options.max_catchup_steps
-                for _ in range(due):
+                # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
+                # so a slow pass does not starve them (the remaining steps run next pass)
+                for _ in range(min(due, _STEPS_PER_PASS)):
                     st = world.state
                     u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
                                          self._acc_sp, gains, amax)
@@ -262,6 +268,33 @@ class PlantServer:
         self._pos_sp[row] = tgt.pos
         self._vel_sp[row] = tgt.vel
         self._acc_sp[row] = tgt.acc
+
+
+def _check_port_layout(ports: PortConfig, vehicle_ids: tuple[int, ...], gcs: bool) -> None:
+    """Refuse a layout where a vehicle would send to another hosted link's local port.
+
+    PX4's convention (local 14580+i, remote 14540+i) collides from instance 40 on: vehicle
+    i + 40 would send its telemetry to vehicle i's own socket."""
+    local: dict[int, str] = {}
+    for vid in vehicle_ids:
+        inst = vid - 1
+        pairs = [("offboard", ports.offboard_local + inst)]
+        if gcs:
+            pairs.append(("gcs", ports.gcs_local + inst))
+        for kind, port in pairs:
+            if port in local:
+                raise PlantConfigError(f"port {port} would be used twice ({local[port]} and "
+                                       f"{kind} link of vehicle {vid}); move a base port")
+            local[port] = f"{kind} link of vehicle {vid}"
+    for vid in vehicle_ids:
+        inst = vid - 1
+        remotes = [ports.offboard_remote + inst] + ([ports.gcs_remote] if gcs else [])
+        for port in remotes:
+            if port in local:
+                raise PlantConfigError(
+                    f"vehicle {vid} would send to UDP {port}, which is the plant's own "
+                    f"{local[port]} (PX4's 14540+i / 14580+i convention collides beyond 40 "
+                    f"instances); pass e.g. --offboard-remote-port 20540")
 
 
 def parse_vehicle_ids(text: str) -> tuple[int, ...]:

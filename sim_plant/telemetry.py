@@ -61,13 +61,15 @@ class StreamScheduler:
         self._heap: list[tuple[float, int, StreamKey]] = []
 
     def add_link(self, vehicle: int, link: str, rates_hz: Mapping[int, float],
-                 t_s: float) -> None:
-        """Register a link's default streams; first messages are due at ``t_s``."""
+                 t_s: float, phase: float = 0.0) -> None:
+        """Register a link's default streams. The first message of each is due at
+        ``t_s + phase * period``; ``phase`` in [0, 1) staggers vehicles so that 100 of them do
+        not all send in the same millisecond."""
         for msg_id, rate in rates_hz.items():
             key = (vehicle, link, msg_id)
             period = 1.0 / rate if rate > 0 else math.inf
             self._default_s[key] = period
-            self._set(key, period, t_s)
+            self._set(key, period, t_s + (phase % 1.0) * period if rate > 0 else t_s)
         for msg_id in STREAMABLE - set(rates_hz):
             self._default_s[(vehicle, link, msg_id)] = math.inf
 

@@ -108,3 +108,12 @@ def test_sigint_stops_cleanly(tmp_path: Path) -> None:
             proc.kill()
         _, err = proc.communicate(timeout=5)
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
+
+
+def test_px4_port_convention_collision_beyond_40_vehicles_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scen = tmp_path / "many.toml"
+    scen.write_text(scenario_text_di2(41))
+    assert main([str(scen), "--port-offset", "12000"]) == 2
+    err = capsys.readouterr().err
+    assert "vehicle 41 would send to UDP" in err and "--offboard-remote-port" in err
