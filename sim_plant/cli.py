@@ -4,6 +4,7 @@
         [--port-offset N] [--offboard-port 14580] [--offboard-remote-port 14540]
         [--gcs-port 18570] [--gcs-remote-port 14550] [--no-gcs]
         [--signing-key FILE | --signing-key ID=FILE ...] [--hover-altitude-m 0]
+        [--truth SWARM [--zenoh-connect tcp/127.0.0.1:7447] [--truth-rate-hz 20]]
         [--seed N] [--log-level info]
 
 Errors the user can fix (bad scenario, port in use, bad option, unreadable key file) are
@@ -55,6 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "or only vehicle ID); repeatable")
     ap.add_argument("--hover-altitude-m", type=float, default=0.0,
                     help="fixed altitude of 2-D (planar) vehicles [m, z up] (0)")
+    ap.add_argument("--truth", metavar="SWARM", default=None,
+                    help="also publish ground truth on zenoh under gs/SWARM/truth/<id> "
+                         "(for the monitor; agents must not use it)")
+    ap.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
+                    help="zenoh router endpoint for --truth (tcp/127.0.0.1:7447)")
+    ap.add_argument("--truth-rate-hz", type=float, default=20.0)
     ap.add_argument("--seed", type=int, default=None,
                     help="seed for random initial positions (default: the scenario's)")
     ap.add_argument("--log-level", default="info",
@@ -83,9 +90,17 @@ def _options(args: argparse.Namespace, vehicle_count_hint: int) -> PlantOptions:
     vids = parse_vehicle_ids(args.vehicles) if args.vehicles else None
     if args.rate_hz is not None and not args.rate_hz > 0:
         raise PlantConfigError(f"--rate-hz: expected a positive rate, found {args.rate_hz}")
+    if not args.truth_rate_hz > 0:
+        raise PlantConfigError(f"--truth-rate-hz: expected a positive rate, found "
+                               f"{args.truth_rate_hz}")
+    if args.truth is not None and (not args.truth or "/" in args.truth or "*" in args.truth):
+        raise PlantConfigError(f"--truth: expected a swarm name without '/' or '*', "
+                               f"found {args.truth!r}")
     return PlantOptions(ports=ports, vehicle_ids=vids, physics_rate_hz=args.rate_hz,
                         hover_altitude_m=args.hover_altitude_m, signing_keys=keys,
-                        gcs_link=not args.no_gcs, seed=args.seed)
+                        gcs_link=not args.no_gcs, seed=args.seed, truth_swarm=args.truth,
+                        truth_connect=tuple(args.zenoh_connect or ("tcp/127.0.0.1:7447",)),
+                        truth_rate_hz=args.truth_rate_hz)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,6 +35,7 @@ from sim_plant.errors import PlantConfigError
 from sim_plant.link import Link
 from sim_plant.setpoints import Limits
 from sim_plant.telemetry import DEFAULT_RATES_HZ, StreamScheduler
+from sim_plant.truth import TruthPublisher, TruthSample
 from sim_plant.world import World
 
 __all__ = ["PlantOptions", "PlantServer", "PortConfig"]
@@ -78,6 +79,9 @@ class PlantOptions:
     gcs_link: bool = True
     seed: int | None = None
     max_catchup_steps: int = 200
+    truth_swarm: str | None = None  # publish ground truth on zenoh under gs/<swarm>/truth/
+    truth_connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    truth_rate_hz: float = 20.0
 
 
 class PlantServer:
@@ -157,6 +161,13 @@ class PlantServer:
         except BaseException:
             self.close()
             raise
+        self.truth: TruthPublisher | None = None
+        if opts.truth_swarm:
+            try:
+                self.truth = TruthPublisher(opts.truth_swarm, self.vehicle_ids,
+                                            opts.truth_connect)
+            except Exception as exc:  # noqa: BLE001 - truth is optional, never fatal
+                log.warning("ground truth on zenoh disabled: %s", exc)
         log.info("plant: %d %s vehicle(s) %s, physics %.0f Hz, offboard ports %s:%d+i",
                  n, scenario.plant.model, list(self.vehicle_ids), rate, ports.host,
                  ports.offboard_local)
@@ -187,9 +198,28 @@ class PlantServer:
         self._stop.set()
 
     def close(self) -> None:
-        """Close every socket (idempotent)."""
+        """Close every socket and the zenoh session (idempotent)."""
         for link in self._bound:
             link.close()
+        if self.truth is not None:
+            truth, self.truth = self.truth, None
+            try:
+                truth.close()
+            except Exception as exc:  # noqa: BLE001 - shutting down anyway
+                log.warning("closing zenoh: %s", exc)
+
+    def truth_samples(self, now_s: float) -> list[TruthSample]:
+        """Ground truth of every hosted vehicle (paper frame)."""
+        st = self.world.state
+        att, _ = self.world.attitude()
+        out = []
+        for ep in self.endpoints:
+            i = ep.index
+            p, v, a = st.pos[i].tolist(), st.vel[i].tolist(), att[i].tolist()
+            out.append(TruthSample(ep.sysid, now_s, (p[0], p[1], p[2]), (v[0], v[1], v[2]),
+                                   (a[0], a[1], a[2]), ep.commander.armed,
+                                   ep.commander.mode.label))
+        return out
 
     def _bind(self, link: Link) -> Link:
         self._bound.append(link)
@@ -214,6 +244,8 @@ class PlantServer:
         steps = 0
         lag_s = 0.0
         world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
+        truth_period = 1.0 / self.options.truth_rate_hz
+        next_truth = 0.0
         try:
             while not self._stop.is_set():
                 now = self.now_s()
@@ -235,6 +267,13 @@ class PlantServer:
                     if steps % tick_every == 0:
                         self._tick_all(now)
                 self.stats["steps"] = steps
+                if self.truth is not None and now >= next_truth:
+                    next_truth = max(next_truth + truth_period, now)
+                    try:
+                        self.truth.publish(self.truth_samples(now))
+                    except Exception as exc:  # noqa: BLE001 - truth must not stop the plant
+                        log.warning("ground truth on zenoh stopped: %s", exc)
+                        self.truth = None
                 for row, kind, msg_id in self.scheduler.pop_due(now):
                     ep = self.endpoints[row]
                     ep.now_s = now
