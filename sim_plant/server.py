@@ -123,6 +123,7 @@ class PlantServer:
         self.stats: Counter[str] = Counter()
         self._links: list[tuple[Link, VehicleEndpoint]] = []
         self._bound: list[Link] = []
+        self.truth: TruthPublisher | None = None
         n = len(rows)
         self._pos_sp = np.full((n, 3), np.nan)
         self._vel_sp = np.full((n, 3), np.nan)
@@ -161,7 +162,6 @@ class PlantServer:
         except BaseException:
             self.close()
             raise
-        self.truth: TruthPublisher | None = None
         if opts.truth_swarm:
             try:
                 self.truth = TruthPublisher(opts.truth_swarm, self.vehicle_ids,
