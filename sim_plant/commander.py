@@ -204,9 +204,9 @@ class Commander:
     _events: list[Event] = field(default_factory=list)
 
     @classmethod
-    def create(cls, config: CommanderConfig, home: Vec3, t_s: float) -> Commander:
+    def create(cls, config: CommanderConfig, home: Vec3) -> Commander:
+        """A disarmed vehicle on the ground at ``home`` (paper frame) in the boot mode."""
         c = cls(config=config, home=home, mode=config.initial_mode)
-        c.on_ground = True
         c._enter(c.mode, Observation(home, (0.0, 0.0, 0.0), True))
         return c
 

@@ -150,7 +150,7 @@ class PlantServer:
                                                    counters, key))
                 home = (float(pos0[row, 0]), float(pos0[row, 1]),
                         float(self.world.state.pos[row, 2]))
-                cmdr = Commander.create(ccfg, home, 0.0)
+                cmdr = Commander.create(ccfg, home)
                 ep = VehicleEndpoint(row, vid, self.world, cmdr, self.scheduler, self.limits,
                                      links, counters, boot_s=0.0)
                 self.endpoints.append(ep)

@@ -53,7 +53,7 @@ def stream(c: Commander, t0: float, t1: float, rate_hz: float = 10.0) -> float:
 
 @pytest.fixture
 def c() -> Commander:
-    return Commander.create(CommanderConfig(), (0.0, 0.0, 0.0), 0.0)
+    return Commander.create(CommanderConfig(), (0.0, 0.0, 0.0))
 
 
 def test_px4_custom_mode_encoding() -> None:
@@ -211,7 +211,7 @@ def test_illegal_transitions_raise(c: Commander) -> None:
 
 
 def test_planar_vehicle_is_airborne_when_armed() -> None:
-    c = Commander.create(CommanderConfig(planar=True), (0.0, 0.0, 0.0), 0.0)
+    c = Commander.create(CommanderConfig(planar=True), (0.0, 0.0, 0.0))
     arm(c, 0.0)
     c.tick(0.1, GROUND)  # the world's land detector is ignored for planar vehicles
     assert c.landed_state is LandedState.IN_AIR

@@ -147,7 +147,7 @@ def _offline_endpoint() -> tuple[VehicleEndpoint, Link]:
         link = Link("offboard", 1, "127.0.0.1", 0, 9, counters)  # port 0: any free port
         sched = StreamScheduler()
         sched.add_link(0, "offboard", DEFAULT_RATES_HZ["offboard"], 0.0)
-        cmdr = Commander.create(CommanderConfig(), (0.0, 0.0, 0.0), 0.0)
+        cmdr = Commander.create(CommanderConfig(), (0.0, 0.0, 0.0))
         ep = VehicleEndpoint(0, 1, world, cmdr, sched, Limits(), {"offboard": link},
                              counters, 0.0)
         _cache["ep"] = (ep, link)
