@@ -3,8 +3,10 @@
 Loop (single thread, ``selectors``):
 
 1. run every physics step that is due on the wall clock at the fixed step ``dt`` (default
-   1 kHz), vectorised over all vehicles: position controller -> :class:`World.step`;
-   every ``physics_rate / commander_rate`` steps tick every commander (failsafes, landing);
+   1 kHz), vectorised over all vehicles: :class:`World.step` under the virtual input u,
+   which the position controller recomputes at ``control_rate_hz`` (250 Hz; PX4's position
+   loop runs at 50-250 Hz too) and holds in between; every ``physics_rate /
+   commander_rate`` steps tick every commander (failsafes, landing);
 2. send every telemetry message the :class:`StreamScheduler` says is due;
 3. wait on all sockets until the next physics step or telemetry deadline, and hand each
    arriving datagram to its vehicle's endpoint.
@@ -70,6 +72,7 @@ class PlantOptions:
     vehicle_ids: tuple[int, ...] | None = None
     physics_rate_hz: float | None = None  # None: 1 / scenario.plant.physics_dt_s
     commander_rate_hz: float = 50.0
+    control_rate_hz: float = 250.0  # position controller; u is held between updates
     hover_altitude_m: float = 0.0  # altitude of 2-D (planar) vehicles
     signing_keys: Mapping[int, bytes] = field(default_factory=dict)  # vehicle id -> key
     gains: PositionGains = field(default_factory=PositionGains)
@@ -241,6 +244,8 @@ class PlantServer:
         dt = self.dt_s
         rate_hz = 1.0 / dt
         tick_every = max(1, round(rate_hz / self.options.commander_rate_hz))
+        ctrl_every = max(1, round(rate_hz / self.options.control_rate_hz))
+        u = np.zeros((self.world.n, 3))
         steps = 0
         lag_s = 0.0
         world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
@@ -259,9 +264,10 @@ class PlantServer:
                 # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
                 # so a slow pass does not starve them (the remaining steps run next pass)
                 for _ in range(min(due, _STEPS_PER_PASS)):
-                    st = world.state
-                    u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
-                                         self._acc_sp, gains, amax)
+                    if steps % ctrl_every == 0:
+                        st = world.state
+                        u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
+                                             self._acc_sp, gains, amax)
                     world.step(u, dt)
                     steps += 1
                     if steps % tick_every == 0:
