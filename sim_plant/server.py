@@ -273,6 +273,7 @@ class PlantServer:
                     if steps % tick_every == 0:
                         self._tick_all(now)
                 self.stats["steps"] = steps
+                self.stats["passes"] += 1
                 if self.truth is not None and now >= next_truth:
                     next_truth = max(next_truth + truth_period, now)
                     try:

@@ -138,6 +138,8 @@ def test_forced_disarm_in_air_kills(make_plant: PlantFactory,
     assert c.command(ARM, 1) == 0
     assert c.command(TAKEOFF) == 0
     c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.5, timeout_s=5.0)
+    assert c.command(20) == 0  # NAV_RTL: already above home, so it goes straight to land
+    poll(lambda: srv.endpoint(1).commander.mode is Mode.AUTO_LAND, 2.0, "RTL -> AUTO.LAND")
     assert c.command(ARM, 0, 21196) == 0
     assert not srv.endpoint(1).commander.armed
     c.wait("LOCAL_POSITION_NED", lambda m: m.z > -0.01, timeout_s=3.0)  # fell
