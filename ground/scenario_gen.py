@@ -4,7 +4,8 @@ Goals: ``grid`` is a cubic (3-D) or square (2-D) lattice with spacing ``--spacin
 a Fibonacci sphere (3-D) or circle (2-D) whose radius gives neighbouring goals about
 ``--spacing`` apart. The control graph over the slots is the minimum spanning tree of the
 goals plus each goal's nearest neighbours (``--k``), so it is connected and local; the slot
-nearest the formation centre is leader-linked (plus ``--leader-links - 1`` more, spread out).
+nearest the formation centre is leader-linked, and more spread-out slots (at least
+``--leader-links``) until the estimator has a 3x margin on its stability bound.
 Initial positions are a seeded uniform box around the formation, on the ground (z = 0) for
 quadrotors. The communication range defaults to 2.5 spacings, enough for Assumption 6 to
 hold for neighbouring pairs of the lattice.
@@ -20,6 +21,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
+
+from gscommon.scenario import smallest_graph_eigenvalue
 
 __all__ = ["generate", "main"]
 
@@ -63,9 +66,37 @@ def slot_graph(goals: np.ndarray, k: int) -> list[tuple[int, int]]:
     return sorted((a + 1, b + 1) for a, b in edges)
 
 
+def _farthest_points(goals: np.ndarray, count: int) -> list[int]:
+    """``count`` slot indices spread over the formation, starting at the centre-most goal."""
+    first = int(np.argmin(np.linalg.norm(goals - goals.mean(axis=0), axis=1)))
+    chosen = [first]
+    dist = np.linalg.norm(goals - goals[first], axis=1)
+    while len(chosen) < min(count, goals.shape[0]):
+        k = int(np.argmax(dist))
+        chosen.append(k)
+        dist = np.minimum(dist, np.linalg.norm(goals - goals[k], axis=1))
+    return chosen
+
+
+def leader_links_for(goals: np.ndarray, edges: list[tuple[int, int]], minimum: int,
+                     gamma: tuple[float, float, float], margin: float = 3.0) -> list[int]:
+    """Leader-linked slots (1-based): at least ``minimum``, doubled until the estimator of
+    eq. (2) has ``margin`` times the Routh-Hurwitz bound mu_min > g1 / (g2 g3) — large
+    formations need many leader links with the paper's gains (docs/paper-notes.md)."""
+    n = goals.shape[0]
+    need = margin * gamma[0] / (gamma[1] * gamma[2])
+    count = minimum
+    while True:
+        linked = [k + 1 for k in _farthest_points(goals, count)]
+        if count >= n or smallest_graph_eigenvalue(n, edges, linked) >= need:
+            return sorted(linked)
+        count = min(n, 2 * count)
+
+
 def generate(kind: str, n: int, dim: int = 3, spacing: float = 2.0, k: int = 3,
              seed: int = 0, model: str = "double_integrator", leader_links: int = 1,
-             duration_s: float = 10.0, comm_range_m: float | None = None) -> str:
+             duration_s: float = 10.0, comm_range_m: float | None = None,
+             gamma: tuple[float, float, float] = (100.0, 100.0, 20.0)) -> str:
     """TOML text of a generated scenario (validated by the caller with parse_scenario)."""
     if n < 1:
         raise ValueError(f"--n must be >= 1, found {n}")
@@ -73,16 +104,7 @@ def generate(kind: str, n: int, dim: int = 3, spacing: float = 2.0, k: int = 3,
         raise ValueError(f"kind must be grid or sphere, found {kind!r}")
     goals = _grid(n, dim, spacing) if kind == "grid" else _sphere(n, dim, spacing)
     edges = slot_graph(goals, k)
-    centre_first = np.argsort(np.linalg.norm(goals, axis=1))
-    linked = [int(centre_first[0]) + 1]
-    if leader_links > 1:
-        far = np.argsort(-np.linalg.norm(goals - goals[centre_first[0]], axis=1))
-        step = max(1, n // leader_links)
-        for j in far[::step]:
-            if len(linked) >= leader_links:
-                break
-            if int(j) + 1 not in linked:
-                linked.append(int(j) + 1)
+    linked = leader_links_for(goals, edges, max(1, leader_links), gamma)
     extent = np.ptp(goals, axis=0) + spacing
     rng_r = comm_range_m if comm_range_m is not None else 2.5 * spacing
     lo = -0.5 * extent
@@ -101,7 +123,7 @@ def generate(kind: str, n: int, dim: int = 3, spacing: float = 2.0, k: int = 3,
         "[graph]", "edges = [" + ", ".join(f"[{a}, {b}]" for a, b in edges) + "]",
         f"leader_linked = {linked}", "",
         "[leader]", f"rate = {fmt([0.2] + [0.0] * (dim - 1))}", "",
-        "[control]", "k1 = 0.5", "k2 = 1.0", "gamma = [100.0, 100.0, 20.0]", "",
+        "[control]", "k1 = 0.5", "k2 = 1.0", f"gamma = {list(gamma)}", "",
         "[assignment]", "period_s = 0.1", f"comm_range_m = {rng_r}",
         f"max_swaps_per_instant = {max(1, n // 10)}", "",
         "[initial]", f"position_low = {fmt(lo)}", f"position_high = {fmt(hi)}", "",

@@ -33,6 +33,7 @@ __all__ = [
     "ScenarioError",
     "load_scenario",
     "parse_scenario",
+    "smallest_graph_eigenvalue",
 ]
 
 
@@ -336,6 +337,13 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     ct.finish()
     control = ControlConfig(k1, k2, (float(gamma_arr[0]), float(gamma_arr[1]),
                                      float(gamma_arr[2])), rate_hz, estimator_init)
+    mu_min = smallest_graph_eigenvalue(n, edges, linked)
+    mu_needed = control.gamma[0] / (control.gamma[1] * control.gamma[2])
+    if mu_min <= mu_needed:
+        raise ScenarioError(source, "graph", f"the leader estimator (eq. 2) would be unstable: "
+                            f"the smallest eigenvalue of L + B is {mu_min:.4g}, and the gains "
+                            f"need more than gamma1/(gamma2 gamma3) = {mu_needed:.4g} "
+                            "(Routh-Hurwitz); add leader-linked slots or edges")
 
     at = r.table_reader("assignment", required=True)
     assignment = AssignmentConfig(
@@ -414,6 +422,29 @@ def _parse_edges(r: _Reader, raw: Any, n: int) -> list[tuple[int, int]]:
             seen.add(key)
             out.append(key)
     return out
+
+
+def smallest_graph_eigenvalue(n: int, edges: Sequence[tuple[int, int]],
+                              linked: Sequence[int]) -> float:
+    """Smallest eigenvalue mu_min of H = L_F + B over slots (1-based edges and links).
+
+    Eq. (2)'s error dynamics decouple along H's eigenvectors into
+    s^3 + g3 mu s^2 + g2 mu s + g1 mu, Hurwitz iff g2 g3 mu > g1 (Routh-Hurwitz): positive
+    gains alone (the paper's claim after eq. (4)) are not enough when mu_min is small.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import eigsh
+
+    rows = [i - 1 for i, _ in edges] + [j - 1 for _, j in edges]
+    cols = [j - 1 for _, j in edges] + [i - 1 for i, _ in edges]
+    adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    b = np.zeros(n)
+    b[[k - 1 for k in linked]] = 1.0
+    h = sp.diags(np.asarray(adj.sum(axis=1)).ravel() + b) - adj
+    if n <= 1500:
+        return float(np.linalg.eigvalsh(h.toarray())[0])
+    val = eigsh(h.tocsc(), k=1, sigma=0.0, which="LM", return_eigenvectors=False)
+    return float(val[0])
 
 
 def _unreached_from_leader(n: int, edges: Sequence[tuple[int, int]],

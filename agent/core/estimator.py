@@ -11,13 +11,18 @@ where x_0 = [p0; v0; u0] is the leader. The "drive" D_i = sum_j a_ij x_j + b_i x
 agent receives from its control neighbours (and the leader when its slot is leader-linked).
 
 Why an exact discretisation: with the paper's gains (g = 100, 100, 20) the local block is
-stiff — for deg = 6 its fastest eigenvalue is about -115 s^-1, so forward Euler at 100 Hz
-(h lambda = -1.15, |1 + h lambda| > 1 for the complex pair) diverges. Holding D constant over
+stiff — its fastest eigenvalue is about -20 deg s^-1, so forward Euler at 100 Hz diverges
+once deg > 10 (h lambda < -2; at 50 Hz once deg > 5), which a hub of a large formation
+reaches. Holding D constant over
 the step and integrating the linear local block exactly, x+ = Phi x + Gamma * c with
 Phi = expm(M h) and Gamma = (int_0^h expm(M s) ds) e3, is unconditionally stable for the local
 part; the coupled network (neighbour values one tick old) is checked for stability by
 ``tests/core/test_estimator.py``, which builds the lifted linear map with the delay and
-checks its spectral radius for the example graphs at 100 Hz with 1-2 ticks of delay.
+checks its spectral radius for the example graphs at 100 Hz with 0-2 ticks of delay.
+
+Stability needs more than positive gains (the paper's remark after eq. (4)): along each
+eigenvalue mu of H = L + B the error obeys s^3 + g3 mu s^2 + g2 mu s + g1 mu, Hurwitz iff
+mu > g1 / (g2 g3) = 0.05 for the paper's gains; gscommon.scenario rejects graphs that fail.
 
 Neighbour samples that are ``age_s`` old are first propagated with their own model
 (p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias.
@@ -25,12 +30,14 @@ Neighbour samples that are ``age_s`` old are first propagated with their own mod
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["EstimatorGains", "LeaderEstimator", "estimator_rhs", "propagate"]
+__all__ = ["EstimatorGains", "LeaderEstimator", "drive_from_samples", "estimator_rhs",
+           "propagate"]
 
 EstimatorGains = tuple[float, float, float]
 
@@ -101,3 +108,24 @@ class LeaderEstimator:
             idx = deg == k
             out[idx] = np.einsum("ij,njd->nid", phi, x[idx]) + gam[None, :, None] * c[idx][:, None, :]
         return out
+
+
+def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],
+                       leader: tuple[np.ndarray, float] | None,
+                       dim: int) -> tuple[int, np.ndarray]:
+    """(deg, drive (3, d)) of one agent for one step of ``dt_s`` (the field agent's form).
+
+    ``neighbours``: (estimate (3, d), age_s) of each control neighbour whose sample is fresh;
+    ``leader``: (x0 (3, d), age_s) when the agent's slot is leader-linked and the leader's
+    sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2). A
+    neighbour whose sample is missing simply does not count (a_ij = 0 for this step).
+    """
+    drive = np.zeros((3, dim))
+    deg = 0
+    for x, age in neighbours:
+        drive += propagate(x, age + 0.5 * dt_s)
+        deg += 1
+    if leader is not None:
+        drive += propagate(leader[0], leader[1] + 0.5 * dt_s)
+        deg += 1
+    return deg, drive

@@ -55,5 +55,11 @@ def error_trajectory(e1: np.ndarray, e2: np.ndarray, k1: float, k2: float,
     """Closed-form solution of eq. (9): e1, e2 (d,) at times t_s (m,) -> two (m, d) arrays."""
     a = closed_loop_matrix(k1, k2)
     e0 = np.stack([e1, e2])  # (2, d)
-    out = np.stack([expm(a * float(t)) @ e0 for t in np.asarray(t_s, dtype=float)])
+    t = np.asarray(t_s, dtype=float)
+    lam, vec = np.linalg.eig(a)
+    if abs(lam[0] - lam[1]) < 1e-9:  # defective (k1 - k2)^2 = 4: no eigenbasis
+        out = np.stack([expm(a * float(tt)) @ e0 for tt in t])
+    else:  # A = V diag(lam) V^-1, so expm(A t) = V diag(exp(lam t)) V^-1
+        coef = np.linalg.solve(vec, e0.astype(complex))  # (2, d)
+        out = np.real(np.einsum("ij,mj,jd->mid", vec, np.exp(np.outer(t, lam)), coef))
     return out[:, 0], out[:, 1]

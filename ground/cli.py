@@ -1,0 +1,52 @@
+"""The ``goalswap`` console script: one entry point, one subcommand per tool.
+
+Every subcommand is a module with ``main(argv) -> int`` that tests call directly. Errors
+goalswap raises on purpose (a bad scenario, a port in use, ...) are printed as one line and
+exit with status 2; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from gscommon.errors import GoalswapError
+
+__all__ = ["main"]
+
+# subcommand -> (module with main(argv), one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("ground.sim.cli", "lockstep simulation of a scenario with summary and figures"),
+    "scenario": ("ground.scenario_gen", "generate a grid/sphere scenario for N agents"),
+    "plant": ("sim_plant.cli", "run simulated vehicles that speak MAVLink like PX4"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: goalswap COMMAND [ARGS...]", "", "commands:"]
+    lines += [f"  {name:<10} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += ["", "goalswap COMMAND --help shows a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"goalswap: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    try:
+        return int(module.main(rest) or 0)
+    except GoalswapError as exc:
+        print(f"goalswap {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

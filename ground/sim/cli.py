@@ -1,0 +1,121 @@
+"""``goalswap sim``: run a scenario in one process on a virtual clock, write summary + figures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ground.progress import ProgressBar
+from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
+from gscommon.scenario import Scenario, load_scenario
+
+__all__ = ["main", "run_scenario"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="goalswap sim",
+        description="Simulate a scenario (lockstep, deterministic) and write summary.json and "
+                    "the paper's figures.")
+    ap.add_argument("scenario", help="scenario TOML file (e.g. scenarios/pentagon.toml)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--no-ga", action="store_true", help="run without goal assignment only")
+    mode.add_argument("--compare", action="store_true",
+                      help="run without assignment, with it, and the Hungarian baseline")
+    ap.add_argument("--criterion", choices=("paper", "cost_to_go"), default=None,
+                    help="swap criterion (default: the scenario's, normally 'paper')")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="seed of the random initial conditions (default: the scenario's)")
+    ap.add_argument("--duration", type=float, default=None, help="seconds of virtual time")
+    ap.add_argument("--control-rate", type=float, default=1000.0,
+                    help="controller/estimator rate in the lockstep sim [Hz] (default 1000: the "
+                         "paper's continuous-time setting; the field runs the scenario's rate)")
+    ap.add_argument("--out", default="runs/sim", help="output folder (default runs/sim)")
+    ap.add_argument("--no-figures", action="store_true", help="write summary.json only")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar, no result table")
+    return ap
+
+
+def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
+                 duration_s: float | None, control_dt_s: float,
+                 progress: bool = False) -> dict[str, RunResult]:
+    """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``) of ``sc``."""
+    runs: dict[str, RunResult] = {}
+    snaps = (sc.snapshot_t_s,)
+    for name in names:
+        cfg = SimConfig(assignment=(name == "with_ga"), criterion=criterion, seed=seed,
+                        duration_s=duration_s, control_dt_s=control_dt_s,
+                        snapshot_times_s=snaps,
+                        initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None)
+        sim = LockstepSim(sc, cfg, name)
+        bar = ProgressBar(f"{sc.name}:{name}") if progress else None
+        t0 = time.perf_counter()
+        res = sim.run(progress=bar.update if bar else None)
+        res.wall_s = time.perf_counter() - t0
+        if bar:
+            bar.close()
+        runs[name] = res
+    return runs
+
+
+def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
+                 seed: int | None, control_dt_s: float) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "schema": "goalswap.summary/1",
+        "scenario": {"name": sc.name, "source": sc.source, "n_agents": sc.n_agents,
+                     "dim": sc.dim},
+        "seed": sc.seed if seed is None else seed,
+        "criterion": criterion,
+        "control_dt_s": control_dt_s,
+        "mode": "lockstep",
+    }
+    for name, run in runs.items():
+        d = run.summary()
+        d["V_at_snapshot"] = run.value_at(run.v, sc.snapshot_t_s)
+        d["snapshot_t_s"] = sc.snapshot_t_s
+        d["wall_s"] = run.wall_s
+        out[name] = d
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    sc = load_scenario(args.scenario)
+    criterion = args.criterion or sc.assignment.criterion
+    if args.duration is not None and args.duration <= 0:
+        print(f"goalswap sim: --duration must be positive, found {args.duration}",
+              file=sys.stderr)
+        return 2
+    if args.control_rate <= 0:
+        print("goalswap sim: --control-rate must be positive", file=sys.stderr)
+        return 2
+    names = (["without_ga", "with_ga", "hungarian"] if args.compare
+             else ["without_ga"] if args.no_ga else ["with_ga"])
+    control_dt = 1.0 / args.control_rate
+    show = not args.quiet and sys.stderr.isatty()
+    runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summary_dict(sc, runs, criterion, args.seed, control_dt)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    written = [out / "summary.json"]
+    if not args.no_figures:
+        from ground.sim.figures import write_figures
+
+        written += write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out)
+    if not args.quiet:
+        print(f"{sc.name}: seed {summary['seed']}, criterion {criterion}, "
+              f"{sc.n_agents} agents")
+        print(f"{'run':<12}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
+              f"{'int sum|d|^2':>14}{'max|d| end':>12}{'wall s':>8}")
+        for name, run in runs.items():
+            d = summary[name]
+            print(f"{name:<12}{d['n_swaps']:>6}{d['V_at_snapshot']:>12.4g}"
+                  f"{d['integral_sum_delta_sq']:>14.4g}{d['final']['max_delta_norm']:>12.3g}"
+                  f"{run.wall_s:>8.1f}")
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
