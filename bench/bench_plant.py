@@ -38,12 +38,12 @@ duration_s = 10.0
 goals = {goals}
 [graph]
 edges = {edges}
-leader_linked = [1]
+leader_linked = {list(range(1, n + 1))}
 [leader]
 [control]
 k1 = 1.0
 k2 = 2.0
-gamma = [1.0, 1.0, 1.0]
+gamma = [1.0, 10.0, 10.0]
 [assignment]
 period_s = 0.1
 comm_range_m = 20.0

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from plant_client import Client
@@ -23,6 +24,20 @@ def _spawn(*args: str) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MAVLINK20="1")
     return subprocess.Popen([sys.executable, "-m", "sim_plant", *args], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _first_heartbeat(proc: subprocess.Popen[str], c: Client, timeout_s: float = 10.0) -> Any:
+    """The plant's first HEARTBEAT (interpreter start-up included); if the process dies
+    first, fail with its stderr instead of a bare timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            _, err = proc.communicate(timeout=5)
+            raise AssertionError(f"plant exited with {proc.returncode}: {err.strip()}")
+        m = c.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+        if m is not None:
+            return m
+    raise AssertionError(f"no HEARTBEAT from the plant within {timeout_s} s")
 
 
 def test_bad_scenario_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -57,7 +72,7 @@ def test_real_process_serves_mavlink_and_stops_on_sigterm(tmp_path: Path) -> Non
     try:
         c1 = Client(14540 + OFFSET)
         clients.append(c1)
-        hb = c1.wait("HEARTBEAT", timeout_s=10.0)  # includes interpreter start-up
+        hb = _first_heartbeat(proc, c1)
         assert (hb.get_srcSystem(), hb.type, hb.autopilot) == (1, 2, 12)
         lpn = c1.wait("LOCAL_POSITION_NED", timeout_s=2.0)
         assert lpn.z == pytest.approx(-3.0)  # 2-D vehicles fly at --hover-altitude-m
@@ -97,7 +112,7 @@ def test_sigint_stops_cleanly(tmp_path: Path) -> None:
     try:
         c = Client(14540 + OFFSET + 100)
         try:
-            c.wait("HEARTBEAT", timeout_s=10.0)
+            _first_heartbeat(proc, c)
         finally:
             c.close()
         proc.send_signal(signal.SIGINT)
