@@ -2,7 +2,7 @@
 """Bootstrap and task runner: needs nothing but Python 3.11+.
 
     python3 dev.py demo     # create .venv if missing, install, run Example 1 with figures
-    python3 dev.py test     # create .venv if missing, install with test extras, run lint+types+tests
+    python3 dev.py test     # create .venv if missing, install test extras, lint, types, tests
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
 """
@@ -22,7 +22,7 @@ PY = BIN / ("python.exe" if os.name == "nt" else "python")
 
 
 def ensure_venv(extras: str) -> None:
-    if sys.version_info < (3, 11):
+    if sys.version_info < (3, 11):  # noqa: UP036 - dev.py runs under any system python
         sys.exit(f"goalswap needs Python >= 3.11, this is {sys.version.split()[0]}")
     if not PY.exists():
         print(f"[dev] creating {VENV}", flush=True)

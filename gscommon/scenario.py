@@ -49,7 +49,7 @@ class ScenarioError(GoalswapError):
 
 @dataclass(frozen=True)
 class LeaderConfig:
-    """Per-axis leader trajectory p0_k(t) = offset_k + rate_k t + amplitude_k sin(omega_k t + phase_k).
+    """Per-axis leader trajectory p0_k(t) = offset_k + rate_k t + amp_k sin(omega_k t + phase_k).
 
     Covers Example 1 (x = 0.2 t, y = 0.2 sin(t/2)) and Example 2 (10 sin(t/2), 10 cos(t/2),
     t + 30) with exact derivatives (Assumption 1). Arrays have shape (d,).
@@ -331,7 +331,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     k2 = ct.number("k2", positive=True)
     gamma_arr = ct.array("gamma", (3,))
     if np.any(gamma_arr <= 0):
-        raise ct.err("gamma", f"expected three positive estimator gains, found {gamma_arr.tolist()}")
+        raise ct.err("gamma", "expected three positive estimator gains, found "
+                              f"{gamma_arr.tolist()}")
     rate_hz = ct.number("rate_hz", 100.0, positive=True)
     estimator_init = ct.string("estimator_init", "zero", choices=("zero", "leader"))
     ct.finish()

@@ -18,7 +18,6 @@ Criteria (Step 3 / Step 4 of Algorithm 1):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np

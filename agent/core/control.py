@@ -26,7 +26,9 @@ class ControlOutput(NamedTuple):
 
 def error_surfaces(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal: np.ndarray,
                    k1: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """e1, e2 of eq. (5) with zeta of eq. (6). p, v, goal (n, d); est (n, 3, d); k1 scalar or (n,)."""
+    """e1, e2 of eq. (5) with zeta of eq. (6).
+
+    p, v, goal (n, d); est (n, 3, d); k1 scalar or (n,)."""
     k1a = np.asarray(k1, dtype=float)
     k1a = k1a[..., None] if k1a.ndim else k1a
     e1 = p - est[:, 0] - goal

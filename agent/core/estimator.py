@@ -87,6 +87,9 @@ class LeaderEstimator:
         self.gamma: EstimatorGains = (float(gamma[0]), float(gamma[1]), float(gamma[2]))
         self.dt_s = float(dt_s)
         self._gvec = np.asarray(self.gamma)
+        self._deg_key: np.ndarray | None = None
+        self._phi = np.zeros((0, 3, 3))
+        self._gam = np.zeros((0, 3))
 
     def matrices(self, deg: int) -> tuple[np.ndarray, np.ndarray]:
         """(Phi (3, 3), Gamma (3,)) for a node of degree ``deg`` (neighbours + leader link)."""
@@ -102,12 +105,17 @@ class LeaderEstimator:
             raise ValueError(f"expected x and drive of one shape and deg (n,), found "
                              f"x {x.shape}, drive {drive.shape}, deg {deg.shape}")
         c = np.einsum("k,nkd->nd", self._gvec, drive)  # g1 s_p + g2 s_v + g3 s_u, (n, d)
-        out = np.empty_like(x)
-        for k in np.unique(deg):
-            phi, gam = self.matrices(int(k))
-            idx = deg == k
-            out[idx] = np.einsum("ij,njd->nid", phi, x[idx]) + gam[None, :, None] * c[idx][:, None, :]
-        return out
+        phi, gam = self._stacked(deg)
+        return np.einsum("nij,njd->nid", phi, x) + gam[:, :, None] * c[:, None, :]
+
+    def _stacked(self, deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-agent (Phi (n, 3, 3), Gamma (n, 3)), rebuilt only when the degrees change."""
+        if self._deg_key is None or not np.array_equal(self._deg_key, deg):
+            mats = {int(k): self.matrices(int(k)) for k in np.unique(deg)}
+            self._phi = np.stack([mats[int(k)][0] for k in deg])
+            self._gam = np.stack([mats[int(k)][1] for k in deg])
+            self._deg_key = deg.copy()
+        return self._phi, self._gam
 
 
 def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],

@@ -1,0 +1,63 @@
+"""``goalswap sim``: outputs, determinism, compare mode."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ground.cli import main as goalswap
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(tmp_path, name, *extra):
+    out = tmp_path / name
+    rc = goalswap(["sim", "scenarios/pentagon.toml", "--duration", "1.0", "--quiet",
+                   "--out", str(out), *extra])
+    assert rc == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_compare_writes_summary_and_figures(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    out, s = _run(tmp_path, "cmp", "--compare", "--seed", "4")
+    assert {"without_ga", "with_ga", "hungarian"} <= set(s)
+    assert s["seed"] == 4 and s["scenario"]["name"] == "pentagon"
+    for name in ("without_ga", "with_ga", "hungarian"):
+        run = s[name]
+        assert len(run["series"]["t"]) == len(run["series"]["V"]) == \
+            len(run["series"]["sum_delta_sq"]) > 50
+        assert run["integral_sum_delta_sq"] > 0
+        assert len(run["final"]["delta_norm_per_agent"]) == 5
+        assert sorted(run["final"]["slot_of_agent"]) == [1, 2, 3, 4, 5]
+    assert s["without_ga"]["n_swaps"] == 0 and s["hungarian"]["n_swaps"] == 0
+    assert s["with_ga"]["n_swaps"] > 0
+    sw = s["with_ga"]["swaps"][0]
+    assert {"t", "agents", "slots_before", "slots_after", "e_cur", "e_new"} <= set(sw)
+    assert sw["e_cur"] > sw["e_new"]
+    # the optimal one-shot assignment beats the online one on the integral
+    assert s["hungarian"]["integral_sum_delta_sq"] <= s["with_ga"]["integral_sum_delta_sq"]
+    for png in ("swaps.png", "formation.png", "lyapunov.png", "formation_error.png"):
+        data = (out / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def test_same_seed_same_result_other_seed_other_result(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    _, a = _run(tmp_path, "a", "--seed", "3", "--no-figures")
+    _, b = _run(tmp_path, "b", "--seed", "3", "--no-figures")
+    _, c = _run(tmp_path, "c", "--seed", "5", "--no-figures")
+    for s in (a, b, c):
+        s["with_ga"].pop("wall_s")
+    assert a == b
+    assert a["with_ga"]["series"]["V"] != c["with_ga"]["series"]["V"]
+
+
+def test_cost_to_go_criterion_and_no_ga(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    _, s = _run(tmp_path, "ctg", "--criterion", "cost_to_go", "--seed", "4", "--no-figures")
+    assert s["criterion"] == "cost_to_go"
+    assert all(sw["criterion"] == "cost_to_go" for sw in s["with_ga"]["swaps"])
+    _, s2 = _run(tmp_path, "noga", "--no-ga", "--no-figures")
+    assert set(s2) & {"with_ga", "hungarian"} == set()
+    assert s2["without_ga"]["n_swaps"] == 0
