@@ -33,8 +33,8 @@ from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
 
-__all__ = ["Assigner", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig", "SimError",
-           "Snapshot"]
+__all__ = ["Assigner", "AssignmentView", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig",
+           "SimError", "Snapshot", "hungarian_slots"]
 
 
 class SimError(GoalswapError):
@@ -104,35 +104,58 @@ class RunResult:
         }
 
 
-class Assigner(Protocol):
-    """Decides slot exchanges at the assignment instants; the idealised one is atomic, the
-    distributed protocol plugs in here with an in-memory transport."""
-
-    def __call__(self, t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
-                 table: SlotTable) -> tuple[SlotTable, list[SwapRecord]]: ...
-
-
 @dataclass(frozen=True)
+class AssignmentView:
+    """What the followers currently believe: each agent's own slot, its control neighbours
+    (row i of ``adjacency``; rows may disagree transiently under a distributed protocol) and
+    its leader link."""
+
+    slot_of: np.ndarray  # (n,) int
+    adjacency: np.ndarray  # (n, n) 0/1
+    leader_links: np.ndarray  # (n,) bool
+
+    @classmethod
+    def from_table(cls, table: SlotTable) -> AssignmentView:
+        return cls(table.slot_of.copy(), table.control_adjacency(), table.leader_links())
+
+
+class Assigner(Protocol):
+    """Decides slot exchanges. The engine calls :meth:`start` once, then :meth:`step` at every
+    control step (``instant`` is True at the assignment instants t_k) with the states at
+    t^-. ``step`` returns the new view when anything changed (else None) and the swaps that
+    committed during the step. The idealised assigner swaps atomically at t_k; a distributed
+    protocol exchanges messages over an in-memory transport on every step."""
+
+    def start(self, table: SlotTable) -> AssignmentView: ...
+
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+             est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]: ...
+
+
 class IdealAssigner:
     """Algorithm 1 executed atomically at t_k (the paper's idealised setting)."""
 
-    goals: np.ndarray
-    k1: float
-    k2: float
-    comm_range_m: float
-    criterion: str = "paper"
-    max_swaps: int = 1
+    def __init__(self, goals: np.ndarray, k1: float, k2: float, comm_range_m: float,
+                 criterion: str = "paper", max_swaps: int = 1) -> None:
+        self.goals = goals
+        self.k1, self.k2 = k1, k2
+        self.comm_range_m = comm_range_m
+        self.criterion = criterion
+        self.max_swaps = max_swaps
+        self.table: SlotTable | None = None
 
-    def __call__(self, t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
-                 table: SlotTable) -> tuple[SlotTable, list[SwapRecord]]:
-        return select_swaps(t_s, p, v, est, table, self.goals, self.k1, self.k2,
-                            self.comm_range_m, self.criterion, self.max_swaps)
+    def start(self, table: SlotTable) -> AssignmentView:
+        self.table = table
+        return AssignmentView.from_table(table)
 
-
-def _drive_matrix(table: SlotTable) -> sp.csr_matrix:
-    """Sparse agent adjacency a_ij of the current control graph."""
-    adj = table.control_adjacency()
-    return sp.csr_matrix(adj.astype(float))
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+             est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
+        if not instant or self.table is None:
+            return None, []
+        self.table, recs = select_swaps(t_s, p, v, est, self.table, self.goals, self.k1,
+                                        self.k2, self.comm_range_m, self.criterion,
+                                        self.max_swaps)
+        return (AssignmentView.from_table(self.table) if recs else None), recs
 
 
 class LockstepSim:
@@ -177,7 +200,6 @@ class LockstepSim:
                               table.slot_adjacency, table.leader_slots)
             if not table.is_permutation():
                 raise SimError("initial_slots is not a permutation of the slots")
-        slot_deg = sc.slot_adjacency().sum(axis=1)
 
         est = np.zeros((n, 3, d))
         if sc.control.estimator_init == "leader":
@@ -197,13 +219,14 @@ class LockstepSim:
         snap_steps = {int(round(ts / dt)): ts for ts in cfg.snapshot_times_s}
 
         res = RunResult(name=self.name, seed=seed)
-        drive_m = _drive_matrix(table)
-        deg = slot_deg[table.slot_of] + table.leader_links()
-        b = table.leader_links().astype(float)
+        view = self.assigner.start(table)
+        drive_m = sp.csr_matrix(view.adjacency.astype(float))
+        deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
+        b = view.leader_links.astype(float)
         last_progress = -1
 
         def record(t: float, x0: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
-            delta = p - x0[0] - self.goals[table.slot_of]
+            delta = p - x0[0] - self.goals[view.slot_of]
             vv = 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
             res.t.append(round(t, 9))
             res.v.append(vv)
@@ -211,11 +234,10 @@ class LockstepSim:
             res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))
             return vv
 
-        def snapshot(t: float, label: str, x0: np.ndarray, hl: tuple[int, ...] = ()) -> None:
-            adj = table.control_adjacency()
-            ii, jj = np.nonzero(np.triu(adj))
-            res.snapshots.append(Snapshot(t, label, p.copy(), x0[0].copy(),
-                                          table.slot_of.copy(),
+        def snapshot(t: float, label: str, x0: np.ndarray, vw: AssignmentView,
+                     hl: tuple[int, ...] = ()) -> None:
+            ii, jj = np.nonzero(np.triu(vw.adjacency | vw.adjacency.T))
+            res.snapshots.append(Snapshot(t, label, p.copy(), x0[0].copy(), vw.slot_of.copy(),
                                           tuple(zip(ii.tolist(), jj.tolist(), strict=True)),
                                           hl))
 
@@ -224,34 +246,32 @@ class LockstepSim:
         for s in range(n_steps + 1):
             t = s * dt
             x0 = self.leader.stacked(t)
-            if use_ga and s > 0 and s >= start_step and (s - start_step) % period_steps == 0:
-                out = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
-                v_before = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
-                before = table
-                table, recs = self.assigner(t, p, v, est, table)
-                if recs:
-                    hl = tuple(sorted({i for r in recs for i in r.agents}))
-                    if len(res.snapshots) < 40:
-                        table_after = table
-                        table = before
-                        snapshot(t, "before", x0, hl)
-                        table = table_after
-                        snapshot(t, "after", x0, hl)
-                    drive_m = _drive_matrix(table)
-                    deg = slot_deg[table.slot_of] + table.leader_links()
-                    b = table.leader_links().astype(float)
-                    out2 = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
+            if use_ga:
+                instant = s > 0 and s >= start_step and (s - start_step) % period_steps == 0
+                new_view, recs = self.assigner.step(t, instant, p, v, est)
+                if new_view is not None:
+                    out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
+                    v_before = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+                    if recs and len(res.snapshots) < 40:
+                        hl = tuple(sorted({i for r in recs for i in r.agents}))
+                        snapshot(t, "before", x0, view, hl)
+                        snapshot(t, "after", x0, new_view, hl)
+                    view = new_view
+                    drive_m = sp.csr_matrix(view.adjacency.astype(float))
+                    deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
+                    b = view.leader_links.astype(float)
+                    out2 = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
                     v_after = 0.5 * float(np.sum(out2.e1**2) + np.sum(out2.e2**2))
                     for r in recs:
                         rec = r.as_dict()
                         rec["V_before"] = v_before
                         rec["V_after"] = v_after
                         res.swaps.append(rec)
-            out = backstepping(p, v, est, self.goals[table.slot_of], k1, k2)
+            out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
             if s in snap_steps:
-                snapshot(snap_steps[s], "snapshot", x0)
+                snapshot(snap_steps[s], "snapshot", x0, view)
             vv = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
-            delta = p - x0[0] - self.goals[table.slot_of]
+            delta = p - x0[0] - self.goals[view.slot_of]
             dsq = float(np.sum(delta * delta))
             if s > 0:
                 int_delta += dsq * dt
@@ -282,9 +302,9 @@ class LockstepSim:
                     last_progress = pct
                     progress(s / n_steps)
         x0 = self.leader.stacked(n_steps * dt)
-        res.final_delta = np.linalg.norm(p - x0[0] - self.goals[table.slot_of],
+        res.final_delta = np.linalg.norm(p - x0[0] - self.goals[view.slot_of],
                                          axis=1).tolist()
-        res.final_slot_of = table.slot_of.tolist()
+        res.final_slot_of = view.slot_of.tolist()
         res.integral_sum_delta_sq = int_delta
         res.integral_v = int_v
         if not math.isfinite(int_v):
