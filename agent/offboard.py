@@ -1,0 +1,185 @@
+"""Companion-side offboard start-up and shutdown, as a pure state machine (PX4 rules).
+
+Theory of operation. PX4 refuses OFFBOARD until setpoints have streamed for a while
+(> 1 s at > 2 Hz), and leaves OFFBOARD on its own (offboard-loss failsafe, pilot). A
+companion therefore: waits for the vehicle's HEARTBEAT, streams setpoints, arms, requests
+OFFBOARD, and flies; on shutdown it requests a hold (AUTO.LOITER) or a landing. Commands are
+re-sent every ``retry_s`` until the HEARTBEAT shows the wanted state (ACKs alone are not
+trusted: an ACK can be lost, a heartbeat repeats every second), at most ``max_tries`` times.
+
+If the vehicle leaves OFFBOARD while flying (a failsafe or an operator), the companion does
+*not* take it back — as MAVSDK's offboard plugin, it reports it (state ``LOST_OFFBOARD``)
+and keeps streaming so an operator can re-engage with a ``resume`` command. A vehicle whose
+heartbeat stops for ``link_timeout_s`` (3 s, what ground stations use) is ``LINK_LOST``:
+setpoints keep streaming (harmless if nobody listens, and the vehicle is not dropped into
+a failsafe if the link comes back), the agent refuses swaps while its own position is stale.
+
+Events in: :meth:`heartbeat`, :meth:`tick` (time), :meth:`request_stop`, :meth:`resume`.
+Actions out: the commands to send now (``"arm"``, ``"offboard"``, ``"hold"``, ``"land"``).
+All transitions are in ``_TRANSITIONS``; anything else raises :class:`IllegalTransition`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from gscommon.errors import GoalswapError
+
+__all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleStatus"]
+
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_AUTO = 4
+PX4_SUB_LOITER = 3
+PX4_SUB_LAND = 6
+
+
+class IllegalTransition(GoalswapError):
+    pass
+
+
+class OffboardState(Enum):
+    WAIT_HEARTBEAT = "wait_heartbeat"
+    STREAMING = "streaming"
+    ARMING = "arming"
+    REQUEST_OFFBOARD = "request_offboard"
+    OFFBOARD = "offboard"
+    LOST_OFFBOARD = "lost_offboard"
+    LINK_LOST = "link_lost"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
+    FAILED = "failed"
+
+
+S = OffboardState
+_TRANSITIONS: dict[OffboardState, frozenset[OffboardState]] = {
+    S.WAIT_HEARTBEAT: frozenset({S.STREAMING, S.STOPPED}),
+    S.STREAMING: frozenset({S.ARMING, S.REQUEST_OFFBOARD, S.LINK_LOST, S.STOPPING}),
+    S.ARMING: frozenset({S.REQUEST_OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING}),
+    S.REQUEST_OFFBOARD: frozenset({S.OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING, S.ARMING}),
+    S.OFFBOARD: frozenset({S.LOST_OFFBOARD, S.LINK_LOST, S.STOPPING}),
+    S.LOST_OFFBOARD: frozenset({S.REQUEST_OFFBOARD, S.LINK_LOST, S.STOPPING, S.OFFBOARD}),
+    S.LINK_LOST: frozenset({S.STREAMING, S.OFFBOARD, S.LOST_OFFBOARD, S.STOPPING}),
+    S.STOPPING: frozenset({S.STOPPED}),
+    S.STOPPED: frozenset(),
+    S.FAILED: frozenset({S.STOPPING, S.REQUEST_OFFBOARD}),
+}
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What a HEARTBEAT says: armed flag and PX4 main/sub mode."""
+
+    armed: bool
+    main_mode: int
+    sub_mode: int
+
+    @property
+    def offboard(self) -> bool:
+        return self.main_mode == PX4_MAIN_OFFBOARD
+
+    @property
+    def holding(self) -> bool:
+        return self.main_mode == PX4_MAIN_AUTO and self.sub_mode in (PX4_SUB_LOITER,
+                                                                     PX4_SUB_LAND)
+
+    @classmethod
+    def from_custom_mode(cls, base_mode: int, custom_mode: int) -> VehicleStatus:
+        return cls(bool(base_mode & 128), (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+@dataclass
+class OffboardSupervisor:
+    stream_before_s: float = 1.2
+    retry_s: float = 0.5
+    max_tries: int = 8
+    link_timeout_s: float = 3.0
+    on_exit: str = "hold"  # or "land"
+    state: OffboardState = OffboardState.WAIT_HEARTBEAT
+    status: VehicleStatus | None = None
+    events: list[str] = field(default_factory=list)
+    _last_hb_s: float = -1.0
+    _since_s: float = 0.0
+    _last_cmd_s: float = -1e9
+    _tries: int = 0
+
+    def _go(self, new: OffboardState, t_s: float, why: str = "") -> None:
+        if new not in _TRANSITIONS[self.state]:
+            raise IllegalTransition(f"offboard: {self.state.value} -> {new.value}")
+        self.events.append(f"{self.state.value} -> {new.value}" + (f" ({why})" if why else ""))
+        self.state = new
+        self._since_s = t_s
+        self._tries = 0
+        self._last_cmd_s = -1e9
+
+    @property
+    def flying(self) -> bool:
+        return self.state is OffboardState.OFFBOARD
+
+    def heartbeat(self, t_s: float, status: VehicleStatus) -> None:
+        self._last_hb_s = t_s
+        self.status = status
+        st = self.state
+        if st is S.WAIT_HEARTBEAT:
+            self._go(S.STREAMING, t_s, "heartbeat")
+        elif st is S.LINK_LOST:
+            self._go(S.OFFBOARD if status.offboard and status.armed else
+                     S.LOST_OFFBOARD if status.armed else S.STREAMING, t_s, "heartbeat back")
+        elif st is S.REQUEST_OFFBOARD and status.offboard and status.armed:
+            self._go(S.OFFBOARD, t_s)
+        elif st is S.OFFBOARD and not (status.offboard and status.armed):
+            self._go(S.LOST_OFFBOARD, t_s, f"vehicle mode {status.main_mode}.{status.sub_mode}, "
+                                           f"armed={status.armed}")
+        elif st is S.LOST_OFFBOARD and status.offboard and status.armed:
+            self._go(S.OFFBOARD, t_s, "re-engaged")
+
+    def resume(self, t_s: float) -> None:
+        """Operator asks to re-engage OFFBOARD after a failsafe."""
+        if self.state in (S.LOST_OFFBOARD, S.FAILED):
+            self._go(S.REQUEST_OFFBOARD, t_s, "resume")
+
+    def request_stop(self, t_s: float) -> None:
+        if self.state in (S.STOPPING, S.STOPPED):
+            return
+        if self.state is S.WAIT_HEARTBEAT:
+            self._go(S.STOPPED, t_s, "never connected")
+        else:
+            self._go(S.STOPPING, t_s, self.on_exit)
+
+    def tick(self, t_s: float) -> list[str]:
+        """Commands to send now."""
+        st = self.state
+        if st in (S.WAIT_HEARTBEAT, S.STOPPED, S.FAILED):
+            return []
+        if (st is not S.STOPPING and self._last_hb_s >= 0
+                and t_s - self._last_hb_s > self.link_timeout_s and st is not S.LINK_LOST):
+            self._go(S.LINK_LOST, t_s, "no heartbeat")
+            return []
+        stat = self.status
+        if st is S.STREAMING and t_s - self._since_s >= self.stream_before_s:
+            if stat is not None and stat.armed:
+                self._go(S.REQUEST_OFFBOARD, t_s)
+            else:
+                self._go(S.ARMING, t_s)
+            st = self.state
+        if st is S.ARMING and stat is not None and stat.armed:
+            self._go(S.REQUEST_OFFBOARD, t_s)
+            st = self.state
+        want = {S.ARMING: "arm", S.REQUEST_OFFBOARD: "offboard",
+                S.STOPPING: self.on_exit}.get(st)
+        if want is None:
+            return []
+        if st is S.STOPPING and stat is not None and (stat.holding or not stat.armed):
+            self._go(S.STOPPED, t_s, "vehicle holding" if stat.armed else "vehicle disarmed")
+            return []
+        if t_s - self._last_cmd_s < self.retry_s:
+            return []
+        if self._tries >= self.max_tries:
+            if st is S.STOPPING:
+                self._go(S.STOPPED, t_s, f"{want} not confirmed")
+            else:
+                self._go(S.FAILED, t_s, f"{want} not confirmed after {self._tries} tries")
+            return []
+        self._tries += 1
+        self._last_cmd_s = t_s
+        return [want]

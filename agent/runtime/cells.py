@@ -1,0 +1,74 @@
+"""Range-filtered estimate traffic: publish under the current cell, subscribe to the 3^d
+cells around a home cell re-centred with hysteresis (gscommon.keys.CellGrid). A re-centre
+declares the new subscribers before undeclaring the old ones, so no neighbour is missed
+during the switch. Publishers are cached per cell (a vehicle dithering on a boundary does
+not re-declare every tick)."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterator
+
+import numpy as np
+import zenoh
+
+from gscommon.keys import CellGrid, Keys
+
+__all__ = ["CellSubscriptions"]
+
+
+class CellSubscriptions:
+    def __init__(self, session: zenoh.Session, keys: Keys, grid: CellGrid, agent_id: int,
+                 ring: int = 32, publisher_cache: int = 4) -> None:
+        self.session = session
+        self.keys = keys
+        self.grid = grid
+        self.agent_id = agent_id
+        self.ring = ring
+        self.home: tuple[int, ...] | None = None
+        self.subs: dict[tuple[int, ...], zenoh.Subscriber] = {}
+        self.pubs: OrderedDict[tuple[int, ...], zenoh.Publisher] = OrderedDict()
+        self.cache = publisher_cache
+        self.recentres = 0
+
+    def update(self, p: np.ndarray) -> bool:
+        """Re-centre if needed; True when the subscription block changed."""
+        if self.home is not None and not self.grid.needs_recentre(self.home, p):
+            return False
+        home = self.grid.cell_of(p)
+        want = set(self.grid.block(home))
+        for cell in want - set(self.subs):  # declare new first
+            self.subs[cell] = self.session.declare_subscriber(
+                self.keys.est_cell(self.grid.name(cell)), zenoh.handlers.RingChannel(self.ring))
+        for cell in set(self.subs) - want:
+            self.subs.pop(cell).undeclare()
+        self.home = home
+        self.recentres += 1
+        return True
+
+    def poll(self) -> Iterator[zenoh.Sample]:
+        for sub in self.subs.values():
+            while (smp := sub.try_recv()) is not None:
+                yield smp
+
+    def publish(self, p: np.ndarray, payload: bytes) -> None:
+        cell = self.grid.cell_of(p)
+        pub = self.pubs.get(cell)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                self.keys.est(self.grid.name(cell), self.agent_id),
+                congestion_control=zenoh.CongestionControl.DROP, express=True)
+            self.pubs[cell] = pub
+            while len(self.pubs) > self.cache:
+                self.pubs.popitem(last=False)[1].undeclare()
+        else:
+            self.pubs.move_to_end(cell)
+        pub.put(payload)
+
+    def close(self) -> None:
+        for sub in self.subs.values():
+            sub.undeclare()
+        for pub in self.pubs.values():
+            pub.undeclare()
+        self.subs.clear()
+        self.pubs.clear()

@@ -1,0 +1,336 @@
+"""``goalswap agent SCENARIO --id I``: one follower as a standalone asyncio process.
+
+Tasks (one TaskGroup): ``control`` (the fixed-rate tick: poll zenoh rings, supervise the
+vehicle, run the follower core, send the setpoint, publish the estimate), ``telemetry``
+(~10 Hz), ``heartbeat`` (1 Hz MAVLink heartbeat to the vehicle) and ``signals``. All
+decisions live in agent/follower.py, agent/offboard.py and the swap protocol; this module
+moves bytes. zenoh callbacks (liveliness only) append to a deque and return; samples are
+read from RingChannels polled by the tick (the cheapest measured hand-off, no extra
+thread wake-ups).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+import time
+from collections import Counter, deque
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agent.follower import FollowerCore
+from agent.offboard import OffboardState, OffboardSupervisor
+from agent.runtime.cells import CellSubscriptions
+from agent.runtime.vehicle import VehicleLink
+from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+from gscommon.keys import CellGrid, Keys
+from gscommon.scenario import Scenario, load_scenario
+from gscommon.wire import (
+    Command,
+    CommandAck,
+    Estimate,
+    Event,
+    LeaderState,
+    Swap,
+    Telemetry,
+    WireError,
+    decode,
+    encode,
+)
+
+__all__ = ["Agent", "main"]
+
+log = logging.getLogger("goalswap.agent")
+
+
+def _now_us() -> int:
+    return time.time_ns() // 1000
+
+
+class Agent:
+    """The follower process' I/O around :class:`FollowerCore`."""
+
+    def __init__(self, sc: Scenario, agent_id: int, args: argparse.Namespace) -> None:
+        self.sc = sc
+        self.id = agent_id
+        self.args = args
+        self.rate_hz = args.rate_hz or sc.control.rate_hz
+        self.period_s = 1.0 / self.rate_hz
+        self.core = FollowerCore(sc, agent_id, self.period_s, stale_s=args.stale_ms / 1000.0)
+        self.sup = OffboardSupervisor(on_exit=args.on_exit)
+        self.keys = Keys(args.swarm)
+        self.grid = CellGrid(sc.assignment.comm_range_m, sc.dim)
+        self.stop = asyncio.Event()
+        self.counters: Counter[str] = Counter()
+        self.assignment_on = sc.assignment.enabled and not args.no_ga
+        self.holding = False
+        self._late_ms: deque[float] = deque(maxlen=200)
+        self._tick_times: deque[float] = deque(maxlen=400)
+        self._rx_times: deque[float] = deque(maxlen=4000)
+        self._membership: deque[tuple[int, bool]] = deque()
+        self._ready_token: Any = None
+        self._p = np.zeros(sc.dim)
+        self._v = np.zeros(sc.dim)
+        self._have_state = False
+        self._last_u = np.zeros(sc.dim)
+        self._last_e = (0.0, 0.0)
+
+    # ------------------------------------------------------------------ zenoh plumbing
+    def _on_alive(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
+        tail = str(sample.key_expr).rsplit("/", 1)[-1]
+        if tail.isdigit():
+            self._membership.append((int(tail), sample.kind == zenoh.SampleKind.PUT))
+
+    def _event(self, kind: str, **data: Any) -> None:
+        log.info("event %s %s", kind, data)
+        self.ev_pub.put(encode(Event(self.id, _now_us(), kind, data)))
+
+    def _decode(self, payload: bytes) -> Any:
+        try:
+            return decode(payload)
+        except WireError as exc:
+            self.counters["decode_error"] += 1
+            if self.counters["decode_error"] <= 5 or self.counters["decode_error"] % 1000 == 0:
+                log.warning("dropped a bad payload (%s); %d so far", exc,
+                            self.counters["decode_error"])
+            return None
+
+    # ------------------------------------------------------------------ the tick
+    def _poll(self, now_us: int) -> None:
+        while self._membership:
+            agent, up = self._membership.popleft()
+            if agent == self.id:
+                continue
+            if not up:
+                if self.core.latest.pop(agent, None) is not None:
+                    self._event("neighbour_left", agent=agent)
+        while (smp := self.leader_sub.try_recv()) is not None:
+            msg = self._decode(smp.payload.to_bytes())
+            if isinstance(msg, LeaderState):
+                self.core.on_leader(msg, now_us)
+            elif msg is not None:
+                self.counters["wrong_kind"] += 1
+        for smp in self.cells.poll():
+            msg = self._decode(smp.payload.to_bytes())
+            if isinstance(msg, Estimate):
+                self._rx_times.append(time.monotonic())
+                self.core.on_estimate(msg, now_us)
+            elif msg is not None:
+                self.counters["wrong_kind"] += 1
+        while (smp := self.swap_sub.try_recv()) is not None:
+            msg = self._decode(smp.payload.to_bytes())
+            if isinstance(msg, Swap):
+                self.counters["swap_rx"] += 1
+            elif msg is not None:
+                self.counters["wrong_kind"] += 1
+        while (smp := self.cmd_sub.try_recv()) is not None:
+            msg = self._decode(smp.payload.to_bytes())
+            if isinstance(msg, Command) and msg.target in (0, self.id):
+                self._on_command(msg)
+
+    def _on_command(self, cmd: Command) -> None:
+        ok, detail = True, ""
+        t = time.monotonic()
+        if cmd.cmd == "pause":
+            self.assignment_on = False
+        elif cmd.cmd == "resume":
+            self.assignment_on = self.sc.assignment.enabled
+            self.holding = False
+            self.sup.resume(t)
+        elif cmd.cmd in ("hold", "land"):
+            self.holding = True
+            self.link.send_command(cmd.cmd)
+        elif cmd.cmd == "start":
+            detail = "start is the leader's"
+        self._event("command", cmd=cmd.cmd, seq=cmd.seq)
+        self.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, ok, detail)))
+
+    def _vehicle(self, t: float) -> None:
+        st = self.link.state
+        if st.new_heartbeat and st.status is not None:
+            st.new_heartbeat = False
+            before = self.sup.state
+            self.sup.heartbeat(t, st.status)
+            self._state_changed(before)
+        before = self.sup.state
+        for cmd in self.sup.tick(t):
+            self.link.send_command(cmd)
+            self.counters[f"cmd_{cmd}"] += 1
+        self._state_changed(before)
+        ws = self.link.world_state()
+        if ws is not None and t - ws[2] < 0.5:
+            self._p, self._v = ws[0][: self.sc.dim], ws[1][: self.sc.dim]
+            self._have_state = True
+        else:
+            self._have_state = False
+
+    def _state_changed(self, before: OffboardState) -> None:
+        now = self.sup.state
+        if now is before:
+            return
+        self._event("vehicle", state=now.value, was=before.value)
+        if now is OffboardState.OFFBOARD and self._ready_token is None:
+            self._ready_token = self.session.liveliness().declare_token(self.keys.ready(self.id))
+        if now in (OffboardState.LOST_OFFBOARD, OffboardState.LINK_LOST,
+                   OffboardState.FAILED) and self._ready_token is not None:
+            self._ready_token.undeclare()
+            self._ready_token = None
+
+    def _tick(self) -> None:
+        t = time.monotonic()
+        now_us = _now_us()
+        self._poll(now_us)
+        self._vehicle(t)
+        if self._have_state:
+            res = self.core.tick(now_us, self._p, self._v)
+            self._last_e = (float(np.linalg.norm(res.e1)), float(np.linalg.norm(res.e2)))
+            u = res.u if (self.sup.flying and not self.holding) else np.zeros(self.sc.dim)
+        else:
+            u = np.zeros(self.sc.dim)
+        self._last_u = u
+        if self.sup.state not in (OffboardState.WAIT_HEARTBEAT, OffboardState.STOPPED):
+            accel = np.zeros(3)
+            accel[: self.sc.dim] = u
+            self.link.send_accel(accel, int(t * 1000))
+        if self._have_state:
+            self.cells.update(self._p)
+            msg = self.core.estimate_message(now_us, self._p, self._v, self.core.hears(now_us))
+            self.cells.publish(self._p, encode(msg))
+
+    async def control_loop(self) -> None:
+        period = self.period_s
+        t_next = time.monotonic()
+        while not self.stop.is_set():
+            now = time.monotonic()
+            self._late_ms.append(max(0.0, (now - t_next) * 1e3))
+            self._tick_times.append(now)
+            try:
+                self._tick()
+            except WireError as exc:  # our own message failed to encode (NaN state)
+                self.counters["encode_error"] += 1
+                log.error("tick: %s", exc)
+            t_next += period
+            if t_next < time.monotonic() - 10 * period:  # fell far behind: re-phase
+                self.counters["rephase"] += 1
+                t_next = time.monotonic()
+            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+
+    async def shutdown_vehicle(self) -> None:
+        """Command hold/land and wait (bounded) until the vehicle confirms."""
+        t = time.monotonic()
+        self.sup.request_stop(t)
+        deadline = t + 3.0
+        while self.sup.state is not OffboardState.STOPPED and time.monotonic() < deadline:
+            self._vehicle(time.monotonic())
+            accel = np.zeros(3)
+            self.link.send_accel(accel, int(time.monotonic() * 1000))
+            await asyncio.sleep(0.05)
+
+    async def telemetry_loop(self) -> None:
+        while not self.stop.is_set():
+            await asyncio.sleep(0.1)
+            now = time.monotonic()
+            ticks = sum(1 for x in self._tick_times if now - x <= 1.0)
+            rx = sum(1 for x in self._rx_times if now - x <= 1.0)
+            late = np.asarray(self._late_ms) if self._late_ms else np.zeros(1)
+            e1, e2 = self._last_e
+            status = self.link.state.status
+            vehicle = self.sup.state.value + (
+                f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
+                if status else "")
+            msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
+                            0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
+                            self.core.neighbours(), float(ticks),
+                            float(np.percentile(late, 50)), float(np.percentile(late, 99)),
+                            float(rx), vehicle[:200], self.assignment_on)
+            self.tel_pub.put(encode(msg))
+
+    async def heartbeat_loop(self) -> None:
+        while not self.stop.is_set():
+            self.link.send_heartbeat()
+            await asyncio.sleep(1.0)
+
+    async def run(self) -> int:
+        args = self.args
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self.stop.set)
+        self.session = open_session(args.mode, connect=args.zenoh, listen=args.listen)
+        s = self.session
+        k = self.keys
+        drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+        self.token = s.liveliness().declare_token(k.alive(self.id))
+        self.liv_sub = s.liveliness().declare_subscriber(k.alive("*"), self._on_alive,
+                                                         history=True)
+        self.leader_sub = s.declare_subscriber(k.leader(), zenoh.handlers.RingChannel(4))
+        self.swap_sub = s.declare_subscriber(k.swap(self.id), zenoh.handlers.RingChannel(256))
+        self.cmd_sub = s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16))
+        self.tel_pub = s.declare_publisher(k.telemetry(self.id), congestion_control=drop)
+        self.ev_pub = s.declare_publisher(k.events(self.id), congestion_control=block)
+        self.ack_pub = s.declare_publisher(k.ack(self.id), congestion_control=block)
+        self.cells = CellSubscriptions(s, k, self.grid, self.id)
+        try:
+            async with VehicleLink(args.mavlink, self.id) as link:
+                self.link = link
+                link.request_position_rate(max(self.rate_hz, 50.0))
+                self._event("agent_start", slot=self.core.slot + 1, mavlink=args.mavlink)
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self.control_loop(), name="control")
+                    tg.create_task(self.telemetry_loop(), name="telemetry")
+                    tg.create_task(self.heartbeat_loop(), name="heartbeat")
+                    tg.create_task(self.stop.wait(), name="signals")
+                await self.shutdown_vehicle()
+                self._event("agent_stop", vehicle=self.sup.state.value,
+                            faults=dict(self.core.faults), counters=dict(self.counters))
+        finally:
+            self.cells.close()
+            for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,
+                        self.tel_pub, self.ev_pub, self.ack_pub, self.token):
+                with contextlib.suppress(Exception):
+                    ent.undeclare()
+            if self._ready_token is not None:
+                with contextlib.suppress(Exception):
+                    self._ready_token.undeclare()
+            s.close()
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="goalswap agent", description=__doc__.split("\n")[0])
+    ap.add_argument("scenario")
+    ap.add_argument("--id", type=int, required=True, help="follower id 1..N (starts in slot id)")
+    ap.add_argument("--zenoh", action="append", default=None,
+                    help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    ap.add_argument("--mode", choices=("client", "peer"), default="client",
+                    help="zenoh mode (client of a router, default; or peer)")
+    ap.add_argument("--listen", action="append", default=[], help="listen endpoint (peer mode)")
+    ap.add_argument("--mavlink", default=None,
+                    help="vehicle URL (default udpin:127.0.0.1:<14540+id-1>, PX4 SITL's "
+                         "offboard link of instance id-1)")
+    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--rate-hz", type=float, default=None, help="control rate (default: "
+                                                                "scenario's)")
+    ap.add_argument("--stale-ms", type=float, default=50.0,
+                    help="neighbour samples older than this are not used (default 50)")
+    ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
+    ap.add_argument("--no-ga", action="store_true", help="never exchange goals")
+    ap.add_argument("--log-level", default="INFO")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(),
+                        format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
+    sc = load_scenario(args.scenario)
+    if not 1 <= args.id <= sc.n_agents:
+        ap.error(f"--id {args.id}: expected 1..{sc.n_agents} for scenario {sc.name}")
+    args.zenoh = args.zenoh or [DEFAULT_ROUTER]
+    args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
+    return asyncio.run(Agent(sc, args.id, args).run())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

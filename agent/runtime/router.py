@@ -1,0 +1,38 @@
+"""``goalswap router``: a zenoh session in router mode (there is no zenohd here; the
+zenoh-python router also enforces TLS, user/password and ACL when configured)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from agent.runtime.zsession import open_session
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="goalswap router", description=__doc__)
+    ap.add_argument("--listen", action="append", default=None,
+                    help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447; "
+                         "tcp/0.0.0.0:7447 to accept other hosts)")
+    ap.add_argument("--connect", action="append", default=[],
+                    help="another router to connect to (multi-host: one router per host)")
+    args = ap.parse_args(argv)
+    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    session = open_session("router", connect=args.connect, listen=listen)
+    print(f"goalswap router: listening on {', '.join(listen)}", flush=True)
+    try:
+        stop.wait()
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

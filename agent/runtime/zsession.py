@@ -1,0 +1,47 @@
+"""Opening zenoh sessions the same way in every goalswap process (agent, leader, router,
+monitor, recorder). Multicast scouting is off (it does not cross docker networks or
+routed subnets): endpoints are always explicit."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+import zenoh
+
+from gscommon.errors import GoalswapError
+
+__all__ = ["DEFAULT_ROUTER", "ZenohError", "open_session"]
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+class ZenohError(GoalswapError):
+    pass
+
+
+def _endpoints(items: Sequence[str], what: str) -> str:
+    for it in items:
+        if not isinstance(it, str) or "/" not in it or any(c in it for c in "\"'\\ "):
+            raise ZenohError(f"{what} endpoint {it!r}: expected e.g. tcp/127.0.0.1:7447")
+    return json.dumps(list(items))
+
+
+def open_session(mode: str = "client", connect: Sequence[str] = (DEFAULT_ROUTER,),
+                 listen: Sequence[str] = (), timeout_ms: int = 5000) -> zenoh.Session:
+    """A zenoh session in ``mode`` (client | peer | router). A client with no reachable router
+    fails after ``timeout_ms`` with a :class:`ZenohError` naming the endpoints."""
+    if mode not in ("client", "peer", "router"):
+        raise ZenohError(f"zenoh mode {mode!r}: expected client, peer or router")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", _endpoints(connect, "connect"))
+    conf.insert_json5("listen/endpoints", _endpoints(listen, "listen"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if mode == "client":
+        conf.insert_json5("connect/timeout_ms", str(timeout_ms))
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:  # noqa: BLE001 - zenoh raises ZError, a plain Exception subclass
+        where = ", ".join(connect) if mode == "client" else ", ".join(listen) or "(none)"
+        raise ZenohError(f"cannot open a zenoh {mode} session ({where}): {exc}") from None

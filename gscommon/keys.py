@@ -1,0 +1,111 @@
+"""The zenoh key space ``gs/<swarm>/...`` and the spatial cells used for range filtering.
+
+| key                          | publisher | content (gscommon.wire)            |
+|------------------------------|-----------|------------------------------------|
+| ``leader/state``             | leader    | LeaderState at the control rate    |
+| ``est/<cell>/<agent>``       | agent     | Estimate at the control rate       |
+| ``swap/<dest>``              | agent     | Swap (two-phase protocol)          |
+| ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
+| ``events/<agent>``           | any       | Event on change                    |
+| ``cmd``                      | ground    | Command                            |
+| ``ack/<agent>``              | agent     | CommandAck                         |
+| ``truth/<vehicle>``          | plant     | ground truth (never read by agents)|
+| liveliness ``alive/<agent>`` | agent     | membership token                   |
+| liveliness ``ready/<agent>`` | agent     | its vehicle is in OFFBOARD         |
+
+Cells: an agent publishes its estimate under the cell of its current position and
+subscribes to the 3^d cells around a *home* cell that it re-centres with hysteresis. With
+cell edge L = (1 + eta) R and re-centring once the agent is more than eta R outside its
+home cell, every agent within R of it publishes inside the subscribed block (the agent is
+within eta R of home, the neighbour within R of the agent, and eta R + R <= L).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = ["CellGrid", "Keys"]
+
+
+class Keys:
+    """Key expressions of one swarm."""
+
+    def __init__(self, swarm: str) -> None:
+        if not swarm or any(c in swarm for c in "/*$?#@ "):
+            raise ValueError(f"swarm name {swarm!r}: expected a non-empty name without "
+                             "'/', '*', '$', '?', '#', '@' or spaces")
+        self.root = f"gs/{swarm}"
+
+    def leader(self) -> str:
+        return f"{self.root}/leader/state"
+
+    def est(self, cell: str, agent: int) -> str:
+        return f"{self.root}/est/{cell}/{agent}"
+
+    def est_cell(self, cell: str) -> str:
+        return f"{self.root}/est/{cell}/*"
+
+    def est_all(self) -> str:
+        return f"{self.root}/est/**"
+
+    def swap(self, dest: int) -> str:
+        return f"{self.root}/swap/{dest}"
+
+    def telemetry(self, agent: int | str) -> str:
+        return f"{self.root}/telemetry/{agent}"
+
+    def events(self, agent: int | str) -> str:
+        return f"{self.root}/events/{agent}"
+
+    def cmd(self) -> str:
+        return f"{self.root}/cmd"
+
+    def ack(self, agent: int | str) -> str:
+        return f"{self.root}/ack/{agent}"
+
+    def truth(self, vehicle: int | str) -> str:
+        return f"{self.root}/truth/{vehicle}"
+
+    def alive(self, agent: int | str) -> str:
+        return f"{self.root}/alive/{agent}"
+
+    def ready(self, agent: int | str) -> str:
+        return f"{self.root}/ready/{agent}"
+
+    def all(self) -> str:
+        return f"{self.root}/**"
+
+
+class CellGrid:
+    """Cells of edge (1 + eta) R over the paper frame; cell names like ``3_-1_0``."""
+
+    def __init__(self, comm_range_m: float, dim: int, eta: float = 0.25) -> None:
+        if comm_range_m <= 0 or dim not in (2, 3) or not 0 < eta < 1:
+            raise ValueError("CellGrid needs comm_range_m > 0, dim 2 or 3, 0 < eta < 1")
+        self.edge_m = (1.0 + eta) * comm_range_m
+        self.margin_m = eta * comm_range_m
+        self.dim = dim
+
+    def cell_of(self, p: Sequence[float] | Any) -> tuple[int, ...]:
+        return tuple(math.floor(float(x) / self.edge_m) for x in p[: self.dim])
+
+    @staticmethod
+    def name(cell: tuple[int, ...]) -> str:
+        return "_".join(str(c) for c in cell)
+
+    def block(self, home: tuple[int, ...]) -> list[tuple[int, ...]]:
+        """The 3^d cells around ``home``."""
+        return [tuple(h + o for h, o in zip(home, off, strict=True))
+                for off in itertools.product((-1, 0, 1), repeat=self.dim)]
+
+    def needs_recentre(self, home: tuple[int, ...], p: Sequence[float] | Any) -> bool:
+        """True once ``p`` is more than the margin outside the home cell."""
+        for h, x in zip(home, p[: self.dim], strict=True):
+            lo = h * self.edge_m - self.margin_m
+            hi = (h + 1) * self.edge_m + self.margin_m
+            if not lo <= float(x) <= hi:
+                return True
+        return False

@@ -1,0 +1,285 @@
+"""The zenoh wire format of goalswap: pure ``encode(msg) -> bytes`` / ``decode(buf) -> msg``.
+
+Every payload is a msgpack array ``[SCHEMA, KIND, ...fields]`` (arrays, not maps: an
+estimate at 100 Hz is the dominant traffic, 3-D estimate ~ 110 bytes). Times are integer
+microseconds of the mission clock (exact, no float drift); vectors are float32 (5 bytes per
+number; 1e-4 m resolution at 1 km is far below anything the controller sees). ``decode``
+raises :class:`WireError` — and only that — for anything that does not validate: not msgpack,
+wrong schema version, unknown kind, wrong arity or types, NaN/inf, negative ids. Callers
+count and drop; nothing from the network raises into a control loop.
+
+Kinds:
+  ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
+                    eq. (2) and Algorithm 1 (own p, v, leader estimate, slot, slot epoch) plus
+                    the comm neighbours it hears (Assumption 6 on the partner's view) and the
+                    last committed swap transaction (reconciliation of a missed commit).
+  ``L`` Leader    — the virtual leader's state (``leader/state``).
+  ``S`` Swap      — a swap-protocol message (``swap/<dest>``), body a plain dict.
+  ``T`` Telemetry — per-agent loop and error statistics (``telemetry/<agent>``).
+  ``V`` Event     — swaps, joins/leaves, faults, failsafes (``events/<agent>``).
+  ``C`` Command   — ground commands (``cmd``): start, pause, resume, hold, land.
+  ``A`` CommandAck
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+from gscommon.errors import GoalswapError
+
+__all__ = ["COMMANDS", "SCHEMA", "Command", "CommandAck", "Estimate", "Event", "LeaderState",
+           "Message", "Swap", "Telemetry", "WireError", "decode", "encode"]
+
+SCHEMA = 1
+COMMANDS = ("start", "pause", "resume", "hold", "land")
+_MAX_ID = 1_000_000
+_MAX_PAYLOAD = 64 * 1024
+
+
+class WireError(GoalswapError):
+    """A payload that does not validate; ``str()`` says what was wrong."""
+
+
+Vec = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    agent: int
+    slot: int  # 0-based slot index
+    epoch: int
+    t_us: int
+    p: Vec  # (d,) [m] paper frame
+    v: Vec  # (d,) [m/s]
+    est: Vec  # (3 d,) p_hat0, v_hat0, u_hat0 flattened
+    hears: tuple[int, ...] = ()  # agent ids this agent hears (its comm neighbours)
+    last_txn: tuple[int, int, int, int, int] | None = None  # (txn, a, b, slot_a, slot_b)
+
+
+@dataclass(frozen=True)
+class LeaderState:
+    t_us: int  # mission clock
+    stamp_us: int  # wall clock (unix us) when the state was sampled: receivers' age
+    running: bool
+    p: Vec
+    v: Vec
+    u: Vec
+
+
+@dataclass(frozen=True)
+class Swap:
+    src: int
+    dst: int
+    body: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    agent: int
+    t_us: int
+    slot: int
+    epoch: int
+    e1: float  # |e1| [m]
+    e2: float  # |e2| [m/s]
+    v_i: float  # 1/2 (|e1|^2 + |e2|^2)
+    est_err: float  # |p_hat0 - p0| when the agent hears the leader, else NaN -> -1
+    neighbours: tuple[int, ...]
+    loop_hz: float
+    late_p50_ms: float
+    late_p99_ms: float
+    rx_per_s: float
+    vehicle: str  # e.g. "OFFBOARD armed", "no heartbeat"
+    assignment: bool  # assignment enabled (not paused)
+
+
+@dataclass(frozen=True)
+class Event:
+    agent: int
+    t_us: int
+    kind: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Command:
+    cmd: str
+    seq: int
+    target: int = 0  # 0 = every agent
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    agent: int
+    cmd: str
+    seq: int
+    ok: bool
+    detail: str = ""
+
+
+Message = Estimate | LeaderState | Swap | Telemetry | Event | Command | CommandAck
+
+
+def _vec(x: Vec) -> list[float]:
+    return [float(a) for a in x]
+
+
+def encode(msg: Message) -> bytes:
+    """Pure encoder. Raises :class:`WireError` for a message that could not be decoded back
+    (non-finite numbers), so bad data never leaves the process."""
+    if isinstance(msg, Estimate):
+        body: list[Any] = [SCHEMA, "E", msg.agent, msg.slot, msg.epoch, msg.t_us, _vec(msg.p),
+                           _vec(msg.v), _vec(msg.est), list(msg.hears),
+                           list(msg.last_txn) if msg.last_txn is not None else None]
+        _check_finite(msg.p + msg.v + msg.est, "Estimate")
+    elif isinstance(msg, LeaderState):
+        _check_finite(msg.p + msg.v + msg.u, "LeaderState")
+        body = [SCHEMA, "L", msg.t_us, msg.stamp_us, msg.running, _vec(msg.p), _vec(msg.v),
+                _vec(msg.u)]
+    elif isinstance(msg, Swap):
+        body = [SCHEMA, "S", msg.src, msg.dst, msg.body]
+    elif isinstance(msg, Telemetry):
+        body = [SCHEMA, "T", msg.agent, msg.t_us, msg.slot, msg.epoch, msg.e1, msg.e2, msg.v_i,
+                msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
+                msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment]
+    elif isinstance(msg, Event):
+        body = [SCHEMA, "V", msg.agent, msg.t_us, msg.kind, msg.data]
+    elif isinstance(msg, Command):
+        body = [SCHEMA, "C", msg.cmd, msg.seq, msg.target]
+    elif isinstance(msg, CommandAck):
+        body = [SCHEMA, "A", msg.agent, msg.cmd, msg.seq, msg.ok, msg.detail]
+    else:
+        raise WireError(f"cannot encode {type(msg).__name__}")
+    try:
+        out = msgpack.packb(body, use_single_float=isinstance(msg, Estimate | LeaderState))
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise WireError(f"cannot encode {type(msg).__name__}: {exc}") from None
+    assert isinstance(out, bytes)
+    return out
+
+
+def _check_finite(vals: tuple[float, ...], what: str) -> None:
+    if not all(math.isfinite(x) for x in vals):
+        raise WireError(f"{what}: refusing to encode NaN/inf")
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+def _int(x: Any, what: str, lo: int = 0, hi: int = 2**63) -> int:
+    if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+        raise WireError(f"{what}: expected an integer in [{lo}, {hi}], found {x!r}")
+    return x
+
+
+def _num(x: Any, what: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        raise WireError(f"{what}: expected a finite number, found {x!r}")
+    return float(x)
+
+
+def _fvec(x: Any, what: str, lengths: tuple[int, ...]) -> Vec:
+    if not isinstance(x, list) or len(x) not in lengths:
+        raise WireError(f"{what}: expected a list of {' or '.join(map(str, lengths))} numbers")
+    return tuple(_num(a, what) for a in x)
+
+
+def _ids(x: Any, what: str) -> tuple[int, ...]:
+    if not isinstance(x, list) or len(x) > 10_000:
+        raise WireError(f"{what}: expected a list of agent ids")
+    return tuple(_int(a, what, 1, _MAX_ID) for a in x)
+
+
+def _str(x: Any, what: str, limit: int = 200) -> str:
+    if not isinstance(x, str) or len(x) > limit:
+        raise WireError(f"{what}: expected a string of at most {limit} characters")
+    return x
+
+
+def _map(x: Any, what: str) -> dict[str, Any]:
+    if not isinstance(x, dict) or not all(isinstance(k, str) for k in x):
+        raise WireError(f"{what}: expected a map with string keys")
+    return x
+
+
+def _arity(body: list[Any], n: int, kind: str) -> None:
+    if len(body) != n:
+        raise WireError(f"{kind}: expected {n} fields, found {len(body)}")
+
+
+def decode(buf: bytes | bytearray | memoryview) -> Message:
+    """Pure decoder: a validated message, or :class:`WireError`."""
+    if len(buf) > _MAX_PAYLOAD:
+        raise WireError(f"payload of {len(buf)} bytes exceeds {_MAX_PAYLOAD}")
+    try:
+        body = msgpack.unpackb(bytes(buf), raw=False, strict_map_key=True)
+    except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
+        raise WireError(f"not msgpack: {type(exc).__name__}") from None
+    if not isinstance(body, list) or len(body) < 2:
+        raise WireError("expected [schema, kind, ...]")
+    if body[0] != SCHEMA:
+        raise WireError(f"schema version {body[0]!r}, expected {SCHEMA}")
+    kind = body[1]
+    if kind == "E":
+        _arity(body, 11, "Estimate")
+        p = _fvec(body[6], "Estimate.p", (2, 3))
+        v = _fvec(body[7], "Estimate.v", (len(p),))
+        est = _fvec(body[8], "Estimate.est", (3 * len(p),))
+        txn = body[10]
+        last: tuple[int, int, int, int, int] | None = None
+        if txn is not None:
+            if not isinstance(txn, list) or len(txn) != 5:
+                raise WireError("Estimate.last_txn: expected 5 integers or nil")
+            t0, t1, t2, t3, t4 = (_int(x, "Estimate.last_txn", 0) for x in txn)
+            last = (t0, t1, t2, t3, t4)
+        return Estimate(_int(body[2], "Estimate.agent", 1, _MAX_ID),
+                        _int(body[3], "Estimate.slot", 0, _MAX_ID),
+                        _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
+                        p, v, est, _ids(body[9], "Estimate.hears"), last)
+    if kind == "L":
+        _arity(body, 8, "LeaderState")
+        if not isinstance(body[4], bool):
+            raise WireError("LeaderState.running: expected a boolean")
+        p = _fvec(body[5], "LeaderState.p", (2, 3))
+        return LeaderState(_int(body[2], "LeaderState.t_us", 0),
+                           _int(body[3], "LeaderState.stamp_us", 0), body[4], p,
+                           _fvec(body[6], "LeaderState.v", (len(p),)),
+                           _fvec(body[7], "LeaderState.u", (len(p),)))
+    if kind == "S":
+        _arity(body, 5, "Swap")
+        return Swap(_int(body[2], "Swap.src", 1, _MAX_ID), _int(body[3], "Swap.dst", 1, _MAX_ID),
+                    _map(body[4], "Swap.body"))
+    if kind == "T":
+        _arity(body, 17, "Telemetry")
+        if not isinstance(body[16], bool):
+            raise WireError("Telemetry.assignment: expected a boolean")
+        return Telemetry(_int(body[2], "Telemetry.agent", 1, _MAX_ID),
+                         _int(body[3], "Telemetry.t_us", 0), _int(body[4], "Telemetry.slot", 0),
+                         _int(body[5], "Telemetry.epoch", 0), _num(body[6], "Telemetry.e1"),
+                         _num(body[7], "Telemetry.e2"), _num(body[8], "Telemetry.v_i"),
+                         _num(body[9], "Telemetry.est_err"), _ids(body[10], "Telemetry.neighbours"),
+                         _num(body[11], "Telemetry.loop_hz"), _num(body[12], "Telemetry.late_p50"),
+                         _num(body[13], "Telemetry.late_p99"), _num(body[14], "Telemetry.rx"),
+                         _str(body[15], "Telemetry.vehicle"), body[16])
+    if kind == "V":
+        _arity(body, 6, "Event")
+        return Event(_int(body[2], "Event.agent", 0, _MAX_ID), _int(body[3], "Event.t_us", 0),
+                     _str(body[4], "Event.kind", 40), _map(body[5], "Event.data"))
+    if kind == "C":
+        _arity(body, 5, "Command")
+        cmd = _str(body[2], "Command.cmd", 20)
+        if cmd not in COMMANDS:
+            raise WireError(f"Command.cmd: expected one of {', '.join(COMMANDS)}, found {cmd!r}")
+        return Command(cmd, _int(body[3], "Command.seq", 0), _int(body[4], "Command.target", 0,
+                                                                   _MAX_ID))
+    if kind == "A":
+        _arity(body, 7, "CommandAck")
+        if not isinstance(body[5], bool):
+            raise WireError("CommandAck.ok: expected a boolean")
+        return CommandAck(_int(body[2], "CommandAck.agent", 1, _MAX_ID),
+                          _str(body[3], "CommandAck.cmd", 20), _int(body[4], "CommandAck.seq", 0),
+                          body[5], _str(body[6], "CommandAck.detail"))
+    raise WireError(f"unknown kind {kind!r}")
