@@ -70,7 +70,6 @@ class FollowerCore:
     leader: LeaderState | None = None
     leader_rx_us: int = 0
     mission_t_s: float = 0.0
-    _sent_t_us: set[int] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -123,9 +122,8 @@ class FollowerCore:
         if len(msg.p) != self._dim:
             self.faults["wrong_dimension"] += 1
             return False
-        if msg.agent == self.agent_id:
-            if msg.t_us not in self._sent_t_us:
-                self.faults["duplicate_id"] += 1
+        if msg.agent == self.agent_id:  # transports do not echo our own: another process
+            self.faults["duplicate_id"] += 1
             return False
         p = np.asarray(msg.p)
         if float(np.sum((p - self._own_p) ** 2)) > self._r2:
@@ -174,8 +172,8 @@ class FollowerCore:
             smp = self.latest.get(agent)
             if smp is None:
                 continue
-            age = max(0.0, (now_us - smp.msg.t_us) * 1e-6)
-            if age > self.stale_s:
+            age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
+            if age > self.stale_s or age < -2.0 * h:  # stale, or from a clock far ahead
                 continue
             samples.append((smp.est, age))
             used.append(agent)
@@ -200,12 +198,11 @@ class FollowerCore:
     def estimate_message(self, now_us: int, p: np.ndarray, v: np.ndarray,
                          hears: tuple[int, ...] = (),
                          last_txn: tuple[int, int, int, int, int] | None = None) -> Estimate:
-        """The broadcast of this tick; remembers its stamp to tell our echo from an impostor."""
+        """The broadcast of this tick, after :meth:`tick`: the estimate then holds x(t + h), so
+        it is stamped ``now_us + h`` (receivers propagate it by their own clock from there)."""
         est = self.est if self.est is not None else np.zeros((3, self._dim))
-        self._sent_t_us.add(now_us)
-        if len(self._sent_t_us) > 64:
-            self._sent_t_us = set(sorted(self._sent_t_us)[-32:])
-        return Estimate(self.agent_id, self.slot, self.epoch, now_us,
+        stamp = now_us + (int(round(self.control_dt_s * 1e6)) if self.est is not None else 0)
+        return Estimate(self.agent_id, self.slot, self.epoch, stamp,
                         tuple(float(x) for x in p), tuple(float(x) for x in v),
                         tuple(float(x) for x in est.ravel()), hears, last_txn)
 

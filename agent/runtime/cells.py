@@ -39,7 +39,8 @@ class CellSubscriptions:
         want = set(self.grid.block(home))
         for cell in want - set(self.subs):  # declare new first
             self.subs[cell] = self.session.declare_subscriber(
-                self.keys.est_cell(self.grid.name(cell)), zenoh.handlers.RingChannel(self.ring))
+                self.keys.est_cell(self.grid.name(cell)), zenoh.handlers.RingChannel(self.ring),
+                allowed_origin=zenoh.Locality.REMOTE)  # not our own echo
         for cell in set(self.subs) - want:
             self.subs.pop(cell).undeclare()
         self.home = home

@@ -1,0 +1,113 @@
+"""agent.follower.FollowerCore: the field agent's per-tick logic, with fake messages/clock."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.testing as npt
+
+from agent.core import LeaderTrajectory
+from agent.follower import FollowerCore
+from gscommon.wire import Estimate, LeaderState
+
+US = 1_000_000
+
+
+def _leader(sc, t_s: float, stamp_us: int, running: bool = True) -> LeaderState:
+    p, v, u = LeaderTrajectory.from_config(sc.leader).state(t_s)
+    return LeaderState(int(t_s * US), stamp_us, running, tuple(p), tuple(v), tuple(u))
+
+
+def _est(agent, slot, t_us, p=(0.0, 0.0), epoch=0, est=(0.0,) * 6):
+    return Estimate(agent, slot, epoch, t_us, p, (0.0, 0.0), est)
+
+
+def test_neighbours_follow_the_slot_graph_and_epochs(pentagon):
+    core = FollowerCore(pentagon, 1, 0.01)  # slot 1 in the ring 1-2-3-4-5-1
+    assert core.neighbours() == (2, 5)
+    assert core.leader_linked
+    # agent 3 announces it now holds slot 2 (index 1) with a higher epoch
+    assert core.on_estimate(_est(3, 1, 10, epoch=4), 10)
+    assert core.neighbours() == (3, 5)
+    # an older epoch does not overwrite
+    assert core.on_estimate(_est(2, 1, 11, epoch=2), 11)
+    assert core.neighbours() == (3, 5)
+
+
+def test_bad_samples_are_counted_and_dropped(pentagon):
+    core = FollowerCore(pentagon, 1, 0.01)
+    assert not core.on_estimate(_est(9, 0, 1), 1)  # unknown agent
+    assert not core.on_estimate(_est(1, 0, 1), 1)  # our own id from elsewhere
+    assert not core.on_estimate(_est(2, 1, 1, p=(5.0, 0.0)), 1)  # beyond R = 2
+    assert core.on_estimate(_est(2, 1, 5), 5)
+    assert not core.on_estimate(_est(2, 1, 4), 6)  # reordered (older than the kept one)
+    assert dict(core.faults) == {"unknown_agent": 1, "duplicate_id": 1, "out_of_range": 1,
+                                 "reordered": 1}
+
+
+def test_no_control_before_the_mission_runs(pentagon):
+    core = FollowerCore(pentagon, 1, 0.01)
+    r = core.tick(0, np.array([0.3, 0.1]), np.zeros(2))
+    assert not r.running and np.all(r.u == 0)
+    core.on_leader(_leader(pentagon, 0.0, 0, running=False), 0)
+    assert not core.tick(0, np.zeros(2), np.zeros(2)).running
+    assert core.est is None
+
+
+def test_tick_uses_fresh_neighbours_and_the_leader_only(pentagon):
+    core = FollowerCore(pentagon, 1, 0.01, stale_s=0.05)
+    now = 10 * US
+    core.on_leader(_leader(pentagon, 1.0, now - 2000), now - 1000)
+    core.on_estimate(_est(2, 1, now - 5000), now)  # fresh
+    core.on_estimate(_est(5, 4, now - 80_000), now)  # stale (80 ms)
+    r = core.tick(now, np.array([0.2, 0.0]), np.zeros(2))
+    assert r.running and r.leader_used
+    assert r.neighbours_used == (2,)
+    # agent 3 is not a control neighbour of slot 1: never used even if fresh
+    core.on_estimate(_est(3, 2, now), now)
+    r = core.tick(now + 10_000, np.array([0.2, 0.0]), np.zeros(2))
+    assert 3 not in r.neighbours_used
+
+
+def test_a_lone_leader_linked_agent_tracks_the_leader_and_its_goal(pentagon):
+    """With every neighbour silent, eq. (2) reduces to the leader term: the estimate
+    converges to p0 and the controller drives p to p0 + G_1 (double integrator by hand)."""
+    core = FollowerCore(pentagon, 1, 0.01)
+    traj = LeaderTrajectory.from_config(pentagon.leader)
+    p, v = np.array([-0.5, 0.5]), np.zeros(2)
+    for k in range(1500):
+        t = k * 0.01
+        now = int(t * US)
+        core.on_leader(_leader(pentagon, t, now), now)
+        r = core.tick(now, p, v)
+        p, v = p + v * 0.01 + 0.5 * r.u * 1e-4, v + r.u * 0.01
+    p0 = traj.state(15.0)[0]
+    npt.assert_allclose(core.est[0], p0, atol=0.02)
+    npt.assert_allclose(p, p0 + pentagon.goals[0], atol=0.05)
+
+
+def test_five_cores_over_the_wire_keep_the_estimate_locked(pentagon):
+    """Five FollowerCores exchanging encoded estimates with one tick of delay (the field's
+    situation): the estimation error must settle at the lockstep level (< 1 cm), not drift.
+    A one-tick mis-stamp of the broadcast (estimate of t + h stamped t) made it grow here."""
+    from gscommon.wire import decode, encode
+
+    traj = LeaderTrajectory.from_config(pentagon.leader)
+    cores = [FollowerCore(pentagon, i + 1, 0.01) for i in range(5)]
+    p, v = pentagon.initial_state()
+    inbox = []
+    errs = []
+    for k in range(800):
+        now = k * 10_000
+        t = k * 0.01
+        for c in cores:
+            c.on_leader(decode(encode(_leader(pentagon, t, now))), now)
+            for m in inbox:
+                c.on_estimate(m, now)
+        inbox = []
+        for i, c in enumerate(cores):
+            r = c.tick(now + 500, p[i], v[i])
+            inbox.append(decode(encode(c.estimate_message(now + 500, p[i], v[i]))))
+            p[i], v[i] = p[i] + v[i] * 0.01 + 0.5 * r.u * 1e-4, v[i] + r.u * 0.01
+        p0 = traj.state(t + 0.01)[0]
+        errs.append(max(float(np.linalg.norm(c.est[0] - p0)) for c in cores))
+    assert max(errs[400:]) < 0.01, max(errs[400:])

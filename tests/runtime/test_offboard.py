@@ -1,0 +1,81 @@
+"""agent.offboard.OffboardSupervisor: PX4 companion start-up/shutdown with a fake clock."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.offboard import IllegalTransition, OffboardState, OffboardSupervisor, VehicleStatus
+
+DISARMED_HOLD = VehicleStatus(False, 4, 3)
+ARMED_HOLD = VehicleStatus(True, 4, 3)
+ARMED_OFFBOARD = VehicleStatus(True, 6, 0)
+
+
+def test_startup_sequence_streams_arms_then_requests_offboard():
+    s = OffboardSupervisor()
+    assert s.tick(0.0) == []  # nothing before a heartbeat
+    s.heartbeat(0.1, DISARMED_HOLD)
+    assert s.state is OffboardState.STREAMING
+    assert s.tick(1.0) == []  # PX4 wants > 1 s of setpoints first
+    assert s.tick(1.4) == ["arm"]
+    assert s.tick(1.5) == []  # retry period
+    assert s.tick(1.95) == ["arm"]
+    s.heartbeat(2.0, ARMED_HOLD)
+    assert s.tick(2.0) == ["offboard"]
+    s.heartbeat(2.3, ARMED_OFFBOARD)
+    assert s.flying
+
+
+def test_a_failsafe_is_reported_and_not_overridden():
+    s = OffboardSupervisor()
+    s.heartbeat(0.0, DISARMED_HOLD)
+    s.tick(1.3)
+    s.heartbeat(1.4, ARMED_HOLD)
+    s.tick(1.4)
+    s.heartbeat(1.5, ARMED_OFFBOARD)
+    s.heartbeat(5.0, ARMED_HOLD)  # vehicle fell back to hold (offboard loss)
+    assert s.state is OffboardState.LOST_OFFBOARD
+    assert s.tick(5.5) == []  # no automatic re-entry
+    s.resume(6.0)
+    assert s.tick(6.0) == ["offboard"]
+
+
+def test_link_loss_after_three_seconds_and_recovery():
+    s = OffboardSupervisor()
+    s.heartbeat(0.0, DISARMED_HOLD)
+    s.tick(1.3)
+    s.heartbeat(1.4, ARMED_OFFBOARD)
+    s.tick(1.4)
+    s.heartbeat(2.0, ARMED_OFFBOARD)
+    assert s.state is OffboardState.OFFBOARD
+    s.tick(5.1)
+    assert s.state is OffboardState.LINK_LOST
+    s.heartbeat(6.0, ARMED_OFFBOARD)
+    assert s.state is OffboardState.OFFBOARD
+
+
+def test_arming_gives_up_after_max_tries_and_stop_commands_hold():
+    s = OffboardSupervisor(max_tries=3)
+    s.heartbeat(0.0, DISARMED_HOLD)
+    sent = [c for k in range(40) for c in s.tick(1.3 + 0.1 * k)]
+    assert sent == ["arm"] * 3
+    assert s.state is OffboardState.FAILED
+    s2 = OffboardSupervisor(on_exit="land")
+    s2.heartbeat(0.0, ARMED_OFFBOARD)
+    s2.tick(1.3)
+    s2.request_stop(2.0)
+    assert s2.tick(2.0) == ["land"]
+    s2.heartbeat(2.2, VehicleStatus(True, 4, 6))
+    s2.tick(2.3)
+    assert s2.state is OffboardState.STOPPED
+
+
+def test_illegal_transition_raises():
+    s = OffboardSupervisor()
+    with pytest.raises(IllegalTransition):
+        s._go(OffboardState.OFFBOARD, 0.0)
+
+
+def test_custom_mode_decoding_matches_px4():
+    assert VehicleStatus.from_custom_mode(129, 393216) == ARMED_OFFBOARD
+    assert VehicleStatus.from_custom_mode(1, 50593792) == DISARMED_HOLD

@@ -1,0 +1,123 @@
+"""gscommon.wire: literal bytes, round trips, and a fuzz loop whose only outcomes are
+'decoded' or WireError."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gscommon.wire import (
+    Command,
+    CommandAck,
+    Estimate,
+    Event,
+    LeaderState,
+    Swap,
+    Telemetry,
+    WireError,
+    decode,
+    encode,
+)
+
+SAMPLES = [
+    Estimate(3, 2, 7, 1_700_000_000_000_000, (1.5, -2.0), (0.25, 0.0),
+             (1.0, 2.0, 0.5, 0.25, 0.0, -0.125), (1, 2, 4), (9, 3, 4, 2, 3)),
+    Estimate(14, 13, 0, 5, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), tuple(float(i) for i in range(9))),
+    LeaderState(2_500_000, 123, True, (0.5, 0.25), (0.25, 0.125), (0.0, -0.0625)),
+    Swap(1, 2, {"kind": "prepare", "txn": 5, "slots": [0, 1]}),
+    Telemetry(4, 10, 3, 1, 0.5, 0.25, 0.15625, -1.0, (3, 5), 100.0, 0.5, 2.5, 400.0,
+              "offboard armed=True mode=6.0", True),
+    Event(2, 99, "swap", {"agents": [2, 5], "e_cur": 1.5, "e_new": 0.5}),
+    Command("hold", 3, 0),
+    CommandAck(5, "hold", 3, True, ""),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg):
+    assert decode(encode(msg)) == msg
+
+
+def test_literal_bytes_of_a_2d_estimate():
+    msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6)
+    buf = encode(msg)
+    assert buf == (b"\x9b\x01\xa1E\x01\x00\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
+                   b"\x92\xca\x00\x00\x00\x00\xca?\x00\x00\x00\x96" + b"\xca\x00\x00\x00\x00" * 6
+                   + b"\x90\xc0")
+    assert len(buf) < 64
+    assert decode(buf) == msg
+
+
+def test_3d_estimate_is_compact():
+    assert len(encode(SAMPLES[1])) < 120
+
+
+@pytest.mark.parametrize(("buf", "words"), [
+    (b"", "not msgpack"),
+    (b"\xc1", "not msgpack"),
+    (msgpack.packb({"a": 1}), "expected \\[schema"),
+    (msgpack.packb([2, "E"]), "schema version"),
+    (msgpack.packb([1, "Z", 1]), "unknown kind"),
+    (msgpack.packb([1, "L", 0, 0, True, [0.0, 0.0], [0.0, 0.0]]), "expected 8 fields"),
+    (msgpack.packb([1, "L", 0, 0, True, [0.0, float("nan")], [0.0, 0.0], [0.0, 0.0]]),
+     "finite"),
+    (msgpack.packb([1, "L", 0, 0, True, [0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0]]),
+     "LeaderState.v"),
+    (msgpack.packb([1, "E", 0, 0, 0, 0, [0.0, 0.0], [0.0, 0.0], [0.0] * 6, [], None]), "Estimate.agent"),
+    (msgpack.packb([1, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 5, [], None]),
+     "Estimate.est"),
+    (msgpack.packb([1, "E", 1, -1, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
+     "Estimate.slot"),
+    (msgpack.packb([1, "C", "selfdestruct", 1, 0]), "Command.cmd"),
+    (msgpack.packb([1, "S", 1, 2, ["not", "a", "map"]]), "Swap.body"),
+    (b"\x00" * 70000, "exceeds"),
+])
+def test_bad_payloads_raise_wire_error(buf, words):
+    with pytest.raises(WireError, match=words):
+        decode(buf)
+
+
+def test_encode_refuses_non_finite():
+    with pytest.raises(WireError, match="NaN"):
+        encode(LeaderState(0, 0, True, (math.nan, 0.0), (0.0, 0.0), (0.0, 0.0)))
+
+
+def test_fuzz_mutations_only_decode_or_raise_wire_error():
+    rng = random.Random(1)
+    seeds = [encode(m) for m in SAMPLES]
+    outcomes = {"ok": 0, "err": 0}
+    for _ in range(20000):
+        buf = bytearray(rng.choice(seeds))
+        for _ in range(rng.randint(1, 4)):
+            op = rng.random()
+            if op < 0.4 and buf:
+                buf[rng.randrange(len(buf))] = rng.randrange(256)
+            elif op < 0.7 and buf:
+                del buf[rng.randrange(len(buf)):]
+            else:
+                buf.insert(rng.randrange(len(buf) + 1), rng.randrange(256))
+        try:
+            decode(bytes(buf))
+            outcomes["ok"] += 1
+        except WireError:
+            outcomes["err"] += 1
+    assert outcomes["ok"] > 100 and outcomes["err"] > 1000
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from("ELSTVCAZ"), st.recursive(
+    st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats() | st.text(max_size=5)
+                    | st.binary(max_size=5),
+                    lambda ch: st.lists(ch, max_size=12)
+                    | st.dictionaries(st.text(max_size=3), ch, max_size=4), max_leaves=30))
+def test_arbitrary_msgpack_structures(kind, obj):
+    buf = msgpack.packb([1, kind, obj] if not isinstance(obj, list) else [1, kind, *obj])
+    try:
+        decode(buf)
+    except WireError:
+        pass
