@@ -19,6 +19,7 @@ Criteria (Step 3 / Step 4 of Algorithm 1):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -69,11 +70,16 @@ class SlotTable:
         """(n,) b_i of the agents."""
         return self.leader_slots[self.slot_of]
 
-    def neighbours(self, i: int) -> frozenset[int]:
-        """N_bar_i: agent indices adjacent in the control graph."""
-        adj_slots = np.flatnonzero(self.slot_adjacency[self.slot_of[i]])
-        agent_of = self.agent_of()
-        return frozenset(int(agent_of[k]) for k in adj_slots)
+    @cached_property
+    def slot_neighbours(self) -> tuple[tuple[int, ...], ...]:
+        """Adjacent slot indices of every slot (the fixed slot graph)."""
+        return tuple(tuple(int(k) for k in np.flatnonzero(row)) for row in self.slot_adjacency)
+
+    def neighbours(self, i: int, agent_of: np.ndarray | None = None) -> frozenset[int]:
+        """N_bar_i: agent indices adjacent in the control graph (``agent_of`` may be passed
+        when the caller already has it)."""
+        inv = self.agent_of() if agent_of is None else agent_of
+        return frozenset(int(inv[k]) for k in self.slot_neighbours[int(self.slot_of[i])])
 
     def swapped(self, a: int, b: int) -> SlotTable:
         """The table after alpha = a and beta = b exchange slots (eq. (12))."""
@@ -81,7 +87,10 @@ class SlotTable:
             raise ValueError(f"cannot swap agent {a + 1} with itself")
         s = self.slot_of.copy()
         s[a], s[b] = s[b], s[a]
-        return SlotTable(s, self.slot_adjacency, self.leader_slots)
+        out = SlotTable(s, self.slot_adjacency, self.leader_slots)
+        if "slot_neighbours" in self.__dict__:  # the slot graph is shared: keep the cache
+            out.__dict__["slot_neighbours"] = self.slot_neighbours
+        return out
 
 
 @dataclass(frozen=True)
@@ -203,23 +212,27 @@ def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
     records: list[SwapRecord] = []
     locked: set[int] = set()
     slot_of0 = table.slot_of
+    agent_of = table.agent_of()
+    n = table.n
     for idx in order:
-        if len(records) >= max_swaps:
+        if len(records) >= max_swaps or len(locked) >= n:
             break
         a, b = int(pairs[idx, 0]), int(pairs[idx, 1])
         if a in locked or b in locked:
             continue
-        na, nb = table.neighbours(a), table.neighbours(b)
+        na, nb = table.neighbours(a, agent_of), table.neighbours(b, agent_of)
         parts = frozenset({a, b}) | na | nb
         if parts & locked:
             continue
         # Assumption 6: N_bar_a - {b} within range of b, N_bar_b - {a} within range of a.
-        ok = all(float(np.sum((p[b] - p[m]) ** 2)) <= r2 for m in na - {b}) and \
-            all(float(np.sum((p[a] - p[m]) ** 2)) <= r2 for m in nb - {a})
-        if not ok:
+        ia = np.fromiter(na - {b}, dtype=np.intp)
+        ib = np.fromiter(nb - {a}, dtype=np.intp)
+        if (np.any(np.sum((p[ia] - p[b]) ** 2, axis=1) > r2) or
+                np.any(np.sum((p[ib] - p[a]) ** 2, axis=1) > r2)):
             continue
         records.append(SwapRecord(t_s, (a, b), (int(slot_of0[a]), int(slot_of0[b])),
                                   float(e_cur[idx]), float(e_new[idx]), criterion))
         locked |= parts
         table = table.swapped(a, b)
+        agent_of[table.slot_of[a]], agent_of[table.slot_of[b]] = a, b
     return table, records
