@@ -36,13 +36,18 @@ from gscommon.wire import Estimate, LeaderState
 __all__ = ["FollowerCore", "NeighbourSample", "TickResult"]
 
 
-@dataclass(frozen=True)
+@dataclass
 class NeighbourSample:
+    """A neighbour's newest broadcast; the (3, d) array is built only when a tick uses it."""
+
     msg: Estimate
     rx_us: int
-    p: np.ndarray  # (d,)
-    v: np.ndarray
-    est: np.ndarray  # (3, d)
+    _est: np.ndarray | None = None
+
+    def est(self, dim: int) -> np.ndarray:
+        if self._est is None:
+            self._est = np.asarray(self.msg.est).reshape(3, dim)
+        return self._est
 
 
 @dataclass(frozen=True)
@@ -80,12 +85,13 @@ class FollowerCore:
         if not self.occupancy:
             self.occupancy = {k: (k + 1, 0) for k in range(sc.n_agents)}
         self._adj = sc.slot_adjacency()
+        self._slot_nbrs = [tuple(int(k) for k in np.flatnonzero(row)) for row in self._adj]
         self._leader_slots = sc.leader_mask()
         self._dim = sc.dim
         self._estimator = LeaderEstimator(sc.control.gamma, self.control_dt_s)
         self._trajectory = LeaderTrajectory.from_config(sc.leader)
         self._r2 = sc.assignment.comm_range_m ** 2
-        self._own_p = np.zeros(sc.dim)
+        self._own_p: tuple[float, ...] = (0.0,) * sc.dim
 
     # ------------------------------------------------------------------ slot view
     @property
@@ -94,12 +100,9 @@ class FollowerCore:
 
     def neighbours(self) -> tuple[int, ...]:
         """Agent ids occupying the slots adjacent to ours (our control neighbours N_bar_i)."""
-        out = []
-        for k in np.flatnonzero(self._adj[self.slot]):
-            agent, _ = self.occupancy[int(k)]
-            if agent != self.agent_id:
-                out.append(agent)
-        return tuple(sorted(out))
+        occ = self.occupancy
+        return tuple(sorted(a for k in self._slot_nbrs[self.slot]
+                            if (a := occ[k][0]) != self.agent_id))
 
     def set_slot(self, slot: int, epoch: int) -> None:
         """Adopt ``slot`` (a committed swap or a reconciled one)."""
@@ -125,17 +128,18 @@ class FollowerCore:
         if msg.agent == self.agent_id:  # transports do not echo our own: another process
             self.faults["duplicate_id"] += 1
             return False
-        p = np.asarray(msg.p)
-        if float(np.sum((p - self._own_p) ** 2)) > self._r2:
+        own = self._own_p
+        if sum((a - b) * (a - b) for a, b in zip(msg.p, own, strict=True)) > self._r2:
             self.faults["out_of_range"] += 1
             return False
         prev = self.latest.get(msg.agent)
         if prev is not None and msg.t_us <= prev.msg.t_us:
             self.faults["reordered"] += 1
             return False
-        self.learn_occupancy(msg.slot, msg.agent, msg.epoch)
-        self.latest[msg.agent] = NeighbourSample(msg, rx_us, p, np.asarray(msg.v),
-                                                 np.asarray(msg.est).reshape(3, self._dim))
+        cur = self.occupancy.get(msg.slot)
+        if cur is None or msg.epoch > cur[1]:
+            self.occupancy[msg.slot] = (msg.agent, msg.epoch)
+        self.latest[msg.agent] = NeighbourSample(msg, rx_us)
         return True
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
@@ -153,7 +157,7 @@ class FollowerCore:
     def tick(self, now_us: int, p: np.ndarray, v: np.ndarray) -> TickResult:
         """One control period. ``p``, ``v`` (d,) the vehicle's state in the paper frame."""
         d = self._dim
-        self._own_p = p
+        self._own_p = tuple(p.tolist())
         ld = self.leader
         running = ld is not None and ld.running
         if not running or ld is None:
@@ -175,19 +179,18 @@ class FollowerCore:
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
             if age > self.stale_s or age < -2.0 * h:  # stale, or from a clock far ahead
                 continue
-            samples.append((smp.est, age))
+            samples.append((smp.est(d), age))
             used.append(agent)
         leader_sample = None
         if self.leader_linked:
             age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
             if age <= self.stale_s:
-                x0 = np.stack([np.asarray(ld.p), np.asarray(ld.v), np.asarray(ld.u)])
-                leader_sample = (x0, age)
+                leader_sample = (np.array((ld.p, ld.v, ld.u)), age)
         deg, drive = drive_from_samples(h, samples, leader_sample, d)
         out = backstepping(p[None], v[None], self.est[None], self.scenario.goals[self.slot][None],
                            self.scenario.control.k1, self.scenario.control.k2)
-        new_est = self._estimator.step(self.est[None], np.array([deg]), drive[None])[0]
-        if not np.all(np.isfinite(new_est)) or not np.all(np.isfinite(out.u)):
+        new_est = self._estimator.step_one(self.est, deg, drive)
+        if not (np.isfinite(new_est).all() and np.isfinite(out.u).all()):
             self.faults["non_finite_state"] += 1
             zero = np.zeros(d)
             return TickResult(zero, True, zero, zero, tuple(used), leader_sample is not None)

@@ -94,6 +94,9 @@ class Telemetry:
     rx_per_s: float
     vehicle: str  # e.g. "OFFBOARD armed", "no heartbeat"
     assignment: bool  # assignment enabled (not paused)
+    lat_p50_ms: float = -1.0  # estimate latency, neighbour's publish -> our receive
+    lat_p99_ms: float = -1.0
+    cpu_pct: float = -1.0  # this process' CPU over the last second, % of one core
 
 
 @dataclass(frozen=True)
@@ -144,7 +147,8 @@ def encode(msg: Message) -> bytes:
     elif isinstance(msg, Telemetry):
         body = [SCHEMA, "T", msg.agent, msg.t_us, msg.slot, msg.epoch, msg.e1, msg.e2, msg.v_i,
                 msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
-                msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment]
+                msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment, msg.lat_p50_ms,
+                msg.lat_p99_ms, msg.cpu_pct]
     elif isinstance(msg, Event):
         body = [SCHEMA, "V", msg.agent, msg.t_us, msg.kind, msg.data]
     elif isinstance(msg, Command):
@@ -170,7 +174,7 @@ def _check_finite(vals: tuple[float, ...], what: str) -> None:
 
 
 def _int(x: Any, what: str, lo: int = 0, hi: int = 2**63) -> int:
-    if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+    if type(x) is not int or not lo <= x <= hi:
         raise WireError(f"{what}: expected an integer in [{lo}, {hi}], found {x!r}")
     return x
 
@@ -182,14 +186,20 @@ def _num(x: Any, what: str) -> float:
 
 
 def _fvec(x: Any, what: str, lengths: tuple[int, ...]) -> Vec:
-    if not isinstance(x, list) or len(x) not in lengths:
+    if type(x) is not list or len(x) not in lengths:
         raise WireError(f"{what}: expected a list of {' or '.join(map(str, lengths))} numbers")
+    # fast path (this runs for every received estimate): floats only, and their sum is
+    # finite iff every element is (NaN and inf propagate; float32 values cannot overflow it)
+    if all(type(a) is float for a in x) and math.isfinite(sum(x)):
+        return tuple(x)
     return tuple(_num(a, what) for a in x)
 
 
 def _ids(x: Any, what: str) -> tuple[int, ...]:
-    if not isinstance(x, list) or len(x) > 10_000:
+    if type(x) is not list or len(x) > 10_000:
         raise WireError(f"{what}: expected a list of agent ids")
+    if all(type(a) is int and 1 <= a <= _MAX_ID for a in x):
+        return tuple(x)
     return tuple(_int(a, what, 1, _MAX_ID) for a in x)
 
 
@@ -253,7 +263,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         return Swap(_int(body[2], "Swap.src", 1, _MAX_ID), _int(body[3], "Swap.dst", 1, _MAX_ID),
                     _map(body[4], "Swap.body"))
     if kind == "T":
-        _arity(body, 17, "Telemetry")
+        _arity(body, 20, "Telemetry")
         if not isinstance(body[16], bool):
             raise WireError("Telemetry.assignment: expected a boolean")
         return Telemetry(_int(body[2], "Telemetry.agent", 1, _MAX_ID),
@@ -263,7 +273,9 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
                          _num(body[9], "Telemetry.est_err"), _ids(body[10], "Telemetry.neighbours"),
                          _num(body[11], "Telemetry.loop_hz"), _num(body[12], "Telemetry.late_p50"),
                          _num(body[13], "Telemetry.late_p99"), _num(body[14], "Telemetry.rx"),
-                         _str(body[15], "Telemetry.vehicle"), body[16])
+                         _str(body[15], "Telemetry.vehicle"), body[16],
+                         _num(body[17], "Telemetry.lat_p50"), _num(body[18], "Telemetry.lat_p99"),
+                         _num(body[19], "Telemetry.cpu"))
     if kind == "V":
         _arity(body, 6, "Event")
         return Event(_int(body[2], "Event.agent", 0, _MAX_ID), _int(body[3], "Event.t_us", 0),

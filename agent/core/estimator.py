@@ -108,6 +108,11 @@ class LeaderEstimator:
         phi, gam = self._stacked(deg)
         return np.einsum("nij,njd->nid", phi, x) + gam[:, :, None] * c[:, None, :]
 
+    def step_one(self, x: np.ndarray, deg: int, drive: np.ndarray) -> np.ndarray:
+        """:meth:`step` for a single agent: x, drive (3, d) -> (3, d) (the field's shape)."""
+        phi, gam = _zoh_matrices(self.gamma, deg, self.dt_s)
+        return phi @ x + np.outer(gam, self._gvec @ drive)
+
     def _stacked(self, deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-agent (Phi (n, 3, 3), Gamma (n, 3)), rebuilt only when the degrees change."""
         if self._deg_key is None or not np.array_equal(self._deg_key, deg):
@@ -128,12 +133,9 @@ def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float
     sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2). A
     neighbour whose sample is missing simply does not count (a_ij = 0 for this step).
     """
-    drive = np.zeros((3, dim))
-    deg = 0
-    for x, age in neighbours:
-        drive += propagate(x, age + 0.5 * dt_s)
-        deg += 1
-    if leader is not None:
-        drive += propagate(leader[0], leader[1] + 0.5 * dt_s)
-        deg += 1
-    return deg, drive
+    items = list(neighbours) if leader is None else [*neighbours, leader]
+    if not items:
+        return 0, np.zeros((3, dim))
+    xs = np.array([x for x, _ in items])  # (m, 3, d)
+    ages = np.array([age for _, age in items]) + 0.5 * dt_s
+    return len(items), propagate(xs, ages).sum(axis=0)

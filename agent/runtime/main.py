@@ -72,7 +72,10 @@ class Agent:
         self.holding = False
         self._late_ms: deque[float] = deque(maxlen=200)
         self._tick_times: deque[float] = deque(maxlen=400)
-        self._rx_times: deque[float] = deque(maxlen=4000)
+        self._rx_count = 0
+        self._lat_ms: deque[float] = deque(maxlen=2000)
+        self._cpu_prev = (time.monotonic(), time.process_time())
+        self._t_start = time.monotonic()
         self._membership: deque[tuple[int, bool]] = deque()
         self._ready_token: Any = None
         self._p = np.zeros(sc.dim)
@@ -119,7 +122,9 @@ class Agent:
         for smp in self.cells.poll():
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, Estimate):
-                self._rx_times.append(time.monotonic())
+                self._rx_count += 1
+                # published at stamp - h (the broadcast carries x(t + h), see follower.py)
+                self._lat_ms.append((now_us - msg.t_us) * 1e-3 + self.period_s * 1e3)
                 self.core.on_estimate(msg, now_us)
             elif msg is not None:
                 self.counters["wrong_kind"] += 1
@@ -175,6 +180,8 @@ class Agent:
         if now is before:
             return
         self._event("vehicle", state=now.value, was=before.value)
+        if now is OffboardState.STREAMING:  # the vehicle is there: ask for what we need
+            self.link.request_position_rate(max(self.rate_hz, 50.0))
         if now is OffboardState.OFFBOARD and self._ready_token is None:
             self._ready_token = self.session.liveliness().declare_token(self.keys.ready(self.id))
         if now in (OffboardState.LOST_OFFBOARD, OffboardState.LINK_LOST,
@@ -233,22 +240,34 @@ class Agent:
             await asyncio.sleep(0.05)
 
     async def telemetry_loop(self) -> None:
+        rx_hist: deque[tuple[float, int]] = deque()
         while not self.stop.is_set():
             await asyncio.sleep(0.1)
             now = time.monotonic()
             ticks = sum(1 for x in self._tick_times if now - x <= 1.0)
-            rx = sum(1 for x in self._rx_times if now - x <= 1.0)
+            rx_hist.append((now, self._rx_count))
+            while rx_hist[0][0] < now - 1.0:
+                rx_hist.popleft()
+            rx = (rx_hist[-1][1] - rx_hist[0][1]) / max(rx_hist[-1][0] - rx_hist[0][0], 0.1)
             late = np.asarray(self._late_ms) if self._late_ms else np.zeros(1)
             e1, e2 = self._last_e
             status = self.link.state.status
             vehicle = self.sup.state.value + (
                 f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
                 if status else "")
+            lat = np.asarray(self._lat_ms) if self._lat_ms else np.full(1, -1.0)
+            wall0, cpu0 = self._cpu_prev
+            wall1, cpu1 = time.monotonic(), time.process_time()
+            cpu_pct = 100.0 * (cpu1 - cpu0) / max(wall1 - wall0, 1e-6)
+            if wall1 - wall0 >= 1.0:
+                self._cpu_prev = (wall1, cpu1)
             msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
                             0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
                             self.core.neighbours(), float(ticks),
                             float(np.percentile(late, 50)), float(np.percentile(late, 99)),
-                            float(rx), vehicle[:200], self.assignment_on)
+                            float(rx), vehicle[:200], self.assignment_on,
+                            float(np.percentile(lat, 50)), float(np.percentile(lat, 99)),
+                            cpu_pct)
             self.tel_pub.put(encode(msg))
 
     async def heartbeat_loop(self) -> None:
@@ -278,7 +297,6 @@ class Agent:
         try:
             async with VehicleLink(args.mavlink, self.id) as link:
                 self.link = link
-                link.request_position_rate(max(self.rate_hz, 50.0))
                 self._event("agent_start", slot=self.core.slot + 1, mavlink=args.mavlink)
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(self.control_loop(), name="control")
@@ -286,8 +304,12 @@ class Agent:
                     tg.create_task(self.heartbeat_loop(), name="heartbeat")
                     tg.create_task(self.stop.wait(), name="signals")
                 await self.shutdown_vehicle()
+                wall = time.monotonic() - self._t_start
                 self._event("agent_stop", vehicle=self.sup.state.value,
-                            faults=dict(self.core.faults), counters=dict(self.counters))
+                            faults=dict(self.core.faults), counters=dict(self.counters),
+                            cpu_process_pct=round(100 * time.process_time() / wall, 2),
+                            cpu_main_thread_pct=round(100 * time.thread_time() / wall, 2),
+                            wall_s=round(wall, 1))
         finally:
             self.cells.close()
             for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,

@@ -204,8 +204,12 @@ class VehicleLink:
             raise ValueError(f"unknown vehicle command {name!r}")
 
     def request_position_rate(self, rate_hz: float) -> None:
+        """LOCAL_POSITION_NED at ``rate_hz``; ATTITUDE off (the agent does not use it, and
+        parsing it costs as much as the position stream)."""
         self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                       float(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED), 1e6 / rate_hz)
+        self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                      float(mavlink.MAVLINK_MSG_ID_ATTITUDE), -1.0)
 
     def send_heartbeat(self) -> None:
         self._send(self._mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,

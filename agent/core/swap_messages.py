@@ -1,0 +1,380 @@
+"""Messages of the two-phase swap protocol and the estimate-broadcast fields it relies on.
+
+Everything here is a frozen dataclass plus a pure codec-friendly form:
+``to_dict()`` gives plain ints/floats/bools/strings/lists (what msgpack carries), and
+:func:`message_from_dict` / :meth:`Broadcast.from_dict` rebuild the dataclass or raise one
+error type, :class:`ProtocolError`, on anything malformed (missing or unknown keys, wrong
+types, bools where ints are expected, NaN/inf, bad shapes, unknown ``kind``).
+
+Numbering: inside the dataclasses agents and slots are 0-based *indices* (like
+``agent/core/assignment.py``); the dict (wire) form uses 1-based *ids* like every
+user-facing output (``SwapRecord.as_dict``, zenoh keys ``est/<cell>/<agent>``). The codec
+converts; nothing else does.
+
+See docs/swap-protocol.md for the protocol these messages implement.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gscommon.errors import GoalswapError
+
+__all__ = ["Ack", "Broadcast", "Decision", "Member", "Message", "Prepare", "ProtocolError",
+           "Query", "TxnId", "Vote", "VOTE_REASONS", "message_from_dict", "message_to_dict"]
+
+
+class ProtocolError(GoalswapError):
+    """A swap-protocol payload that does not validate. ``key`` names the offending field."""
+
+    def __init__(self, message: str, key: str = "") -> None:
+        self.key = key
+        super().__init__(f"swap message: [{key}] {message}" if key else f"swap message: {message}")
+
+
+@dataclass(frozen=True, order=True)
+class TxnId:
+    """A transaction: its initiator (agent index) and the initiator's sequence number (>= 1,
+    strictly increasing per initiator, so "older than the last one seen" is decidable)."""
+
+    initiator: int
+    seq: int
+
+    def to_list(self) -> list[int]:
+        return [self.initiator + 1, self.seq]
+
+    def __str__(self) -> str:
+        return f"{self.initiator + 1}.{self.seq}"
+
+
+class _WireForm:
+    """``to_dict``/``from_dict`` on every message class (the codec lives in the functions)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return message_to_dict(self)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_dict(cls, d: object) -> Any:
+        msg = message_from_dict(d)
+        if not isinstance(msg, cls):
+            raise ProtocolError(f"expected a {cls.__name__.lower()}, found "
+                                f"{type(msg).__name__.lower()}", "kind")
+        return msg
+
+
+@dataclass(frozen=True)
+class Member:
+    """A participant m of N_bar_alpha u N_bar_beta - {alpha, beta} with the claim (slot, epoch)
+    the initiator believes it holds; m refuses when its own claim differs."""
+
+    agent: int
+    slot: int
+    epoch: int
+
+
+@dataclass(frozen=True)
+class Prepare(_WireForm):
+    """Phase 1, initiator alpha -> partner beta and every member.
+
+    ``t_s`` is alpha's clock at the first send; ``p``/``v`` (d,) and ``est`` (3, d) flattened
+    row-major to 3d floats are alpha's state for beta's re-evaluation; ``heard`` alpha's comm
+    neighbours (Assumption 6); ``e_cur``/``e_new`` alpha's own evaluation (for the log)."""
+
+    txn: TxnId
+    t_s: float
+    partner: int
+    slot_a: int
+    epoch_a: int
+    slot_b: int
+    epoch_b: int
+    members: tuple[Member, ...]
+    p: tuple[float, ...]
+    v: tuple[float, ...]
+    est: tuple[float, ...]
+    heard: tuple[int, ...]
+    e_cur: float
+    e_new: float
+
+    @property
+    def src(self) -> int:
+        return self.txn.initiator
+
+    @property
+    def new_epoch(self) -> int:
+        """E_T: the epoch both new claims get if T commits (a Lamport step)."""
+        return max(self.epoch_a, self.epoch_b) + 1
+
+    def participants(self) -> frozenset[int]:
+        return frozenset({self.partner, *(m.agent for m in self.members)})
+
+
+VOTE_REASONS = ("ok", "busy", "stale", "late", "old", "criterion", "assumption6", "no_view")
+
+
+@dataclass(frozen=True)
+class Vote(_WireForm):
+    """Phase 1 answer, participant -> initiator. The partner's ``e_cur``/``e_new`` are its
+    re-evaluation with its fresh state (0.0 from members and refusals before evaluation)."""
+
+    txn: TxnId
+    src: int
+    yes: bool
+    reason: str
+    e_cur: float = 0.0
+    e_new: float = 0.0
+
+
+@dataclass(frozen=True)
+class Decision(_WireForm):
+    """Phase 2, initiator -> every participant: COMMIT (``commit``) or ABORT. On commit alpha
+    holds ``slot_b`` and the partner ``slot_a``, both with ``epoch`` = E_T (0 on abort)."""
+
+    txn: TxnId
+    commit: bool
+    partner: int
+    slot_a: int
+    slot_b: int
+    epoch: int
+
+    @property
+    def src(self) -> int:
+        return self.txn.initiator
+
+
+@dataclass(frozen=True)
+class Ack(_WireForm):
+    """Participant -> initiator: the decision of ``txn`` has been applied (stops retransmits)."""
+
+    txn: TxnId
+    src: int
+
+
+@dataclass(frozen=True)
+class Query(_WireForm):
+    """In-doubt partner -> initiator: what was decided for ``txn``? (2PC termination)."""
+
+    txn: TxnId
+    src: int
+
+
+Message = Prepare | Vote | Decision | Ack | Query
+
+
+@dataclass(frozen=True, eq=False)
+class Broadcast:
+    """The fields the estimate broadcast (``est/<cell>/<agent>``) must carry for the protocol.
+
+    agent, t_s (sender's clock), slot, epoch (its claim), lock (the txn it is engaged in, or
+    None), p/v (d,) [m, m/s], est (3, d) = (p_hat0, v_hat0, u_hat0), heard: the ids whose
+    estimates it currently receives (its comm neighbours N_i, for Assumption 6)."""
+
+    agent: int
+    t_s: float
+    slot: int
+    epoch: int
+    lock: TxnId | None
+    p: np.ndarray
+    v: np.ndarray
+    est: np.ndarray
+    heard: frozenset[int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"agent": self.agent + 1, "t": float(self.t_s), "slot": self.slot + 1,
+                "epoch": self.epoch, "lock": None if self.lock is None else self.lock.to_list(),
+                "p": [float(x) for x in self.p], "v": [float(x) for x in self.v],
+                "est": [[float(x) for x in row] for row in self.est],
+                "heard": sorted(i + 1 for i in self.heard)}
+
+    @classmethod
+    def from_dict(cls, d: object) -> Broadcast:
+        r = _Dict(d, "broadcast", {"agent", "t", "slot", "epoch", "lock", "p", "v", "est",
+                                   "heard"})
+        p = r.vec("p")
+        dim = len(p)
+        est = r.matrix("est", dim)
+        lock_raw = r.raw("lock")
+        lock = None if lock_raw is None else _txn(lock_raw, "lock")
+        return cls(agent=r.ident("agent"), t_s=r.num("t"), slot=r.ident("slot"),
+                   epoch=r.count("epoch"), lock=lock, p=np.asarray(p),
+                   v=np.asarray(r.vec("v", dim)), est=np.asarray(est).reshape(3, dim),
+                   heard=frozenset(r.ident_list("heard")))
+
+
+# --------------------------------------------------------------------------- dict form
+
+
+def _members_to_list(ms: tuple[Member, ...]) -> list[list[int]]:
+    return [[m.agent + 1, m.slot + 1, m.epoch] for m in ms]
+
+
+def message_to_dict(msg: Message) -> dict[str, Any]:
+    """The plain-data form of ``msg`` (1-based ids); inverse of :func:`message_from_dict`."""
+    if isinstance(msg, Prepare):
+        return {"kind": "prepare", "txn": msg.txn.to_list(), "t": float(msg.t_s),
+                "partner": msg.partner + 1, "slot_a": msg.slot_a + 1, "epoch_a": msg.epoch_a,
+                "slot_b": msg.slot_b + 1, "epoch_b": msg.epoch_b,
+                "members": _members_to_list(msg.members), "p": list(msg.p), "v": list(msg.v),
+                "est": list(msg.est), "heard": [i + 1 for i in msg.heard],
+                "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
+    if isinstance(msg, Vote):
+        return {"kind": "vote", "txn": msg.txn.to_list(), "src": msg.src + 1, "yes": msg.yes,
+                "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
+    if isinstance(msg, Decision):
+        return {"kind": "decision", "txn": msg.txn.to_list(), "commit": msg.commit,
+                "partner": msg.partner + 1, "slot_a": msg.slot_a + 1,
+                "slot_b": msg.slot_b + 1, "epoch": msg.epoch}
+    if isinstance(msg, Ack):
+        return {"kind": "ack", "txn": msg.txn.to_list(), "src": msg.src + 1}
+    if isinstance(msg, Query):
+        return {"kind": "query", "txn": msg.txn.to_list(), "src": msg.src + 1}
+    raise TypeError(f"not a swap message: {type(msg).__name__}")
+
+
+_KEYS: dict[str, set[str]] = {
+    "prepare": {"kind", "txn", "t", "partner", "slot_a", "epoch_a", "slot_b", "epoch_b",
+                "members", "p", "v", "est", "heard", "e_cur", "e_new"},
+    "vote": {"kind", "txn", "src", "yes", "reason", "e_cur", "e_new"},
+    "decision": {"kind", "txn", "commit", "partner", "slot_a", "slot_b", "epoch"},
+    "ack": {"kind", "txn", "src"},
+    "query": {"kind", "txn", "src"},
+}
+
+
+def message_from_dict(d: object) -> Message:
+    """Rebuild a message from its plain-data form; :class:`ProtocolError` on anything else."""
+    if not isinstance(d, Mapping):
+        raise ProtocolError(f"expected a map, found {type(d).__name__}")
+    kind = d.get("kind")
+    if not isinstance(kind, str) or kind not in _KEYS:
+        raise ProtocolError(f"unknown kind {kind!r}; expected one of {', '.join(_KEYS)}", "kind")
+    r = _Dict(d, kind, _KEYS[kind])
+    txn = _txn(r.raw("txn"), "txn")
+    if kind == "prepare":
+        p = r.vec("p")
+        dim = len(p)
+        members = tuple(Member(*row) for row in r.member_list("members"))
+        prep = Prepare(
+            txn=txn, t_s=r.num("t"), partner=r.ident("partner"), slot_a=r.ident("slot_a"),
+            epoch_a=r.count("epoch_a"), slot_b=r.ident("slot_b"), epoch_b=r.count("epoch_b"),
+            members=members, p=tuple(p), v=tuple(r.vec("v", dim)),
+            est=tuple(r.vec("est", 3 * dim)), heard=tuple(r.ident_list("heard")),
+            e_cur=r.num("e_cur"), e_new=r.num("e_new"))
+        agents = [prep.txn.initiator, prep.partner, *(m.agent for m in members)]
+        if len(set(agents)) != len(agents):
+            raise ProtocolError("initiator, partner and members must be distinct agents",
+                                "members")
+        return prep
+    if kind == "vote":
+        reason = r.raw("reason")
+        if reason not in VOTE_REASONS:
+            raise ProtocolError(f"expected one of {', '.join(VOTE_REASONS)}, found {reason!r}",
+                                "reason")
+        return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"))
+    if kind == "decision":
+        return Decision(txn, r.flag("commit"), r.ident("partner"), r.ident("slot_a"),
+                        r.ident("slot_b"), r.count("epoch"))
+    if kind == "ack":
+        return Ack(txn, r.ident("src"))
+    return Query(txn, r.ident("src"))
+
+
+def _txn(val: object, key: str) -> TxnId:
+    if (not isinstance(val, list | tuple) or len(val) != 2
+            or not all(_is_int(x) for x in val)):
+        raise ProtocolError(f"expected [initiator id, seq], found {val!r}", key)
+    ini, seq = int(val[0]), int(val[1])
+    if ini < 1 or seq < 1:
+        raise ProtocolError(f"expected initiator id >= 1 and seq >= 1, found {val!r}", key)
+    return TxnId(ini - 1, seq)
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+class _Dict:
+    """Typed, strict access to one decoded map (exactly the expected keys)."""
+
+    def __init__(self, d: object, what: str, keys: set[str]) -> None:
+        if not isinstance(d, Mapping):
+            raise ProtocolError(f"{what}: expected a map, found {type(d).__name__}")
+        found = set(d)
+        if found != keys:
+            missing, extra = sorted(keys - found), sorted(map(str, found - keys))
+            raise ProtocolError(f"{what}: missing keys {missing}, unknown keys {extra}",
+                                (missing or extra)[0])
+        self.d = d
+
+    def raw(self, key: str) -> Any:
+        return self.d[key]
+
+    def num(self, key: str) -> float:
+        x = self.d[key]
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise ProtocolError(f"expected a finite number, found {x!r}", key)
+        return float(x)
+
+    def count(self, key: str) -> int:
+        x = self.d[key]
+        if not _is_int(x) or x < 0:
+            raise ProtocolError(f"expected an integer >= 0, found {x!r}", key)
+        return int(x)
+
+    def ident(self, key: str) -> int:
+        x = self.d[key]
+        if not _is_int(x) or x < 1:
+            raise ProtocolError(f"expected an id >= 1, found {x!r}", key)
+        return int(x) - 1
+
+    def flag(self, key: str) -> bool:
+        x = self.d[key]
+        if not isinstance(x, bool):
+            raise ProtocolError(f"expected true/false, found {x!r}", key)
+        return x
+
+    def vec(self, key: str, n: int | None = None) -> list[float]:
+        x = self.d[key]
+        if not isinstance(x, list | tuple):
+            raise ProtocolError(f"expected a list of numbers, found {x!r}", key)
+        if n is None and len(x) not in (2, 3):
+            raise ProtocolError(f"expected 2 or 3 numbers, found {len(x)}", key)
+        if n is not None and len(x) != n:
+            raise ProtocolError(f"expected {n} numbers, found {len(x)}", key)
+        out = []
+        for e in x:
+            if isinstance(e, bool) or not isinstance(e, int | float) or not math.isfinite(e):
+                raise ProtocolError(f"expected finite numbers, found {e!r}", key)
+            out.append(float(e))
+        return out
+
+    def matrix(self, key: str, dim: int) -> list[list[float]]:
+        x = self.d[key]
+        if not isinstance(x, list | tuple) or len(x) != 3:
+            raise ProtocolError(f"expected 3 rows of {dim} numbers, found {x!r}", key)
+        return [_Dict({key: row}, key, {key}).vec(key, dim) for row in x]
+
+    def ident_list(self, key: str) -> list[int]:
+        x = self.d[key]
+        if not isinstance(x, list | tuple) or not all(_is_int(e) and e >= 1 for e in x):
+            raise ProtocolError(f"expected a list of ids >= 1, found {x!r}", key)
+        if len(set(x)) != len(x):
+            raise ProtocolError(f"expected distinct ids, found {x!r}", key)
+        return [int(e) - 1 for e in x]
+
+    def member_list(self, key: str) -> list[tuple[int, int, int]]:
+        x = self.d[key]
+        if not isinstance(x, list | tuple):
+            raise ProtocolError(f"expected a list of [agent, slot, epoch], found {x!r}", key)
+        out = []
+        for row in x:
+            if (not isinstance(row, list | tuple) or len(row) != 3
+                    or not all(_is_int(e) for e in row) or row[0] < 1 or row[1] < 1
+                    or row[2] < 0):
+                raise ProtocolError(f"expected [agent id, slot id, epoch], found {row!r}", key)
+            out.append((int(row[0]) - 1, int(row[1]) - 1, int(row[2])))
+        return out

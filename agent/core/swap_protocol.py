@@ -1,0 +1,642 @@
+"""Two-phase swap protocol (Algorithm 1 made distributed): one agent's pure state machine.
+
+Theory of operation
+-------------------
+Each agent owns its slot claim (slot, epoch). Epochs are Lamport steps: a committed swap T
+of alpha (slot a, epoch ea) and beta (slot b, epoch eb) gives alpha (b, E_T) and beta
+(a, E_T) with E_T = max(ea, eb) + 1, so an agent's successive claims and a slot's
+successive holders both carry strictly increasing epochs. Anyone reconciles occupancy from
+estimate broadcasts: per agent keep the claim with the highest epoch; per slot the fresh
+claimant with the highest epoch holds it.
+
+1. At an assignment instant an idle agent runs Algorithm 1 on its latest broadcasts: the
+   greedy of ``select_swaps`` restricted to itself and the agents it hears (so agents that
+   hear the same neighbourhood pick the same pairs), Assumption 6 from the heard sets the
+   broadcasts carry. For a selected pair the lower index initiates: it locks itself
+   (INITIATING) and sends PREPARE to the partner beta and every m in N_bar_alpha u
+   N_bar_beta - {alpha, beta}, naming the claim it believes each one holds.
+2. beta re-evaluates e_cur > e_new with its own fresh state and alpha's state in the
+   PREPARE, re-checks Assumption 6 with its own heard set, checks its claim; every m checks
+   its claim and that it hears its new neighbour. Each votes; YES locks it (PREPARED).
+3. Commit point: alpha, holding YES from beta and every m, commits -- takes (b, E_T), logs
+   the decision, sends COMMIT to all and waits (AWAIT_ACK) for beta to apply. Any NO or the
+   vote timeout makes alpha ABORT (sent to all; presumed abort: no record needed).
+4. beta is the one party in doubt (voted YES, outcome unknown). It resolves only on evidence
+   from alpha: the COMMIT/ABORT message, alpha's answer to QUERY (commit log, else presumed
+   abort), or alpha's broadcast -- claim (b, E_T) means committed; a broadcast sent after
+   the PREPARE showing alpha unlocked from T still at (a, ea) means aborted. Only if it has
+   heard nothing at all from alpha for ``in_doubt_timeout_s`` does it presume alpha crashed
+   and abort (2PC's blocking problem, settled by a failure-detection assumption, see
+   docs/swap-protocol.md). Members' locks simply expire: their slots never change.
+
+Messages may be lost, duplicated, reordered: retransmission is driven by timers, every
+handler is idempotent (per initiator the last sequence number seen and its outcome are
+kept, so a late PREPARE never re-locks), and a decision never undoes an applied one.
+
+Inputs: :meth:`on_instant`, :meth:`on_tick`, :meth:`on_message`, :meth:`on_broadcast`, all
+taking the time ``t`` [s] of the agent's clock; outputs: lists of :class:`Send`,
+:class:`SlotChange`, :class:`Committed` and :class:`Event`. The (phase, input) dispatch and
+the allowed phase changes are the tables ``DISPATCH`` and ``TRANSITIONS`` below; leaving them
+raises :class:`IllegalTransition`. Indices are 0-based (agent id = index + 1).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.core.assignment import SwapRecord, evaluate_pair
+from agent.core.swap_messages import (
+    Ack,
+    Broadcast,
+    Decision,
+    Message,
+    Prepare,
+    ProtocolError,
+    Query,
+    TxnId,
+    Vote,
+)
+from agent.core.swap_select import occupancy_of, select_partner
+from agent.core.swap_types import (
+    Action,
+    Committed,
+    Event,
+    LocalView,
+    Send,
+    SlotChange,
+    SwapConfig,
+    SwapTimers,
+)
+
+# The types are re-exported: ``from agent.core.swap_protocol import ...`` is the public API.
+__all__ = ["Action", "Broadcast", "Committed", "DISPATCH", "Event", "IllegalTransition",
+           "LocalView", "Phase", "Send", "SlotChange", "SwapAgent", "SwapConfig", "SwapTimers",
+           "TRANSITIONS"]
+
+
+class IllegalTransition(ProtocolError):
+    """The state machine was driven outside its transition table (a bug, not bad input)."""
+
+
+class Phase(enum.Enum):
+    IDLE = "idle"
+    INITIATING = "initiating"  # coordinator: PREPARE sent, collecting votes
+    AWAIT_ACK = "await_ack"  # coordinator: committed, waiting for the partner to apply
+    PREPARED = "prepared"  # participant: voted YES, locked (the partner is in doubt)
+
+
+TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset({
+    (Phase.IDLE, Phase.INITIATING),  # instant: initiate
+    (Phase.INITIATING, Phase.IDLE),  # a NO vote or the vote timeout: abort
+    (Phase.INITIATING, Phase.AWAIT_ACK),  # all YES: commit point
+    (Phase.AWAIT_ACK, Phase.IDLE),  # partner applied (ack or broadcast) or ack timeout
+    (Phase.IDLE, Phase.PREPARED),  # PREPARE accepted: voted YES
+    (Phase.PREPARED, Phase.IDLE),  # decision/evidence applied, lock expiry, in-doubt timeout
+})
+
+_EVENTS = ("instant", "tick", "broadcast", "prepare", "vote", "decision", "ack", "query")
+_P = Phase
+DISPATCH: dict[tuple[Phase, str], str] = {
+    (_P.IDLE, "instant"): "_initiate",
+    (_P.INITIATING, "instant"): "_nothing", (_P.AWAIT_ACK, "instant"): "_nothing",
+    (_P.PREPARED, "instant"): "_nothing",
+    (_P.IDLE, "tick"): "_nothing", (_P.INITIATING, "tick"): "_tick_initiating",
+    (_P.AWAIT_ACK, "tick"): "_tick_await", (_P.PREPARED, "tick"): "_tick_prepared",
+    (_P.IDLE, "broadcast"): "_nothing", (_P.INITIATING, "broadcast"): "_nothing",
+    (_P.AWAIT_ACK, "broadcast"): "_bcast_await", (_P.PREPARED, "broadcast"): "_bcast_prepared",
+    (_P.IDLE, "prepare"): "_prepare_idle", (_P.INITIATING, "prepare"): "_prepare_busy",
+    (_P.AWAIT_ACK, "prepare"): "_prepare_busy", (_P.PREPARED, "prepare"): "_prepare_busy",
+    (_P.IDLE, "vote"): "_nothing", (_P.INITIATING, "vote"): "_vote",
+    (_P.AWAIT_ACK, "vote"): "_nothing", (_P.PREPARED, "vote"): "_nothing",
+    (_P.IDLE, "decision"): "_decision_other", (_P.INITIATING, "decision"): "_decision_other",
+    (_P.AWAIT_ACK, "decision"): "_decision_other",
+    (_P.PREPARED, "decision"): "_decision_prepared",
+    (_P.IDLE, "ack"): "_ack_outbox", (_P.INITIATING, "ack"): "_ack_outbox",
+    (_P.AWAIT_ACK, "ack"): "_ack_await", (_P.PREPARED, "ack"): "_ack_outbox",
+    (_P.IDLE, "query"): "_query", (_P.INITIATING, "query"): "_query",
+    (_P.AWAIT_ACK, "query"): "_query", (_P.PREPARED, "query"): "_query",
+}
+assert set(DISPATCH) == {(p, e) for p in Phase for e in _EVENTS}
+
+_KIND = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack", Query: "query"}
+
+
+
+
+@dataclass
+class _Coord:
+    prep: Prepare
+    deadline: float
+    next_retx: float
+    votes: dict[int, Vote] = field(default_factory=dict)
+
+
+@dataclass
+class _Prep:
+    prep: Prepare
+    partner: bool  # role: partner (in doubt) or member
+    vote: Vote
+    expires: float  # member lock expiry
+    last_heard: float  # partner: last time anything arrived from the initiator
+    next_query: float
+
+
+@dataclass
+class _Outbox:
+    decision: Decision
+    deadline: dict[int, float]  # recipient -> stop retransmitting
+    next_retx: float
+
+
+class SwapAgent:
+    """The protocol state machine of agent ``me`` (index), starting in ``slot`` at ``epoch``."""
+
+    def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0) -> None:
+        if not (0 <= me < config.n and 0 <= slot < config.n):
+            raise ValueError(f"agent {me} / slot {slot} outside 0..{config.n - 1}")
+        self.me, self.cfg, self.tm = me, config, config.timers
+        self.slot, self.epoch = slot, epoch
+        self.phase = Phase.IDLE
+        self._adj = config.slot_adjacency.astype(bool)
+        self._seq = 0
+        self._coord: _Coord | None = None
+        self._prep: _Prep | None = None
+        self._outbox: dict[TxnId, _Outbox] = {}
+        self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
+        self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
+        self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
+        self._claims: dict[int, tuple[int, int]] = {}  # agent -> (slot, epoch), max epoch
+        self._view: LocalView | None = None
+        self.counters: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ public inputs
+
+    @property
+    def lock(self) -> TxnId | None:
+        """The transaction this agent is engaged in (broadcast as ``lock``), or None."""
+        if self._coord is not None:
+            return self._coord.prep.txn
+        if self._prep is not None:
+            return self._prep.prep.txn
+        return None
+
+    def on_instant(self, t: float, view: LocalView) -> list[Action]:
+        """An assignment instant t_k: maybe initiate a swap (Algorithm 1 Step 1)."""
+        self._set_view(view)
+        return self._dispatch("instant", t, None)
+
+    def on_tick(self, t: float, view: LocalView | None = None) -> list[Action]:
+        """Timers: retransmission, vote timeout, lock expiry, in-doubt resolution."""
+        if view is not None:
+            self._set_view(view)
+        out = self._dispatch("tick", t, None)
+        return out + self._tick_outbox(t) if self._outbox else out
+
+    def on_message(self, t: float, msg: Message, view: LocalView | None = None) -> list[Action]:
+        """A protocol message addressed to this agent (any order, any number of copies)."""
+        if view is not None:
+            self._set_view(view)
+        src = msg.src
+        if not 0 <= src < self.cfg.n or src == self.me:
+            self._count("ignored_src")
+            return []
+        p = self._prep
+        if p is not None and p.partner and src == p.prep.txn.initiator:
+            p.last_heard = t
+        return self._dispatch(_KIND[type(msg)], t, msg)
+
+    def on_broadcast(self, t: float, b: Broadcast) -> list[Action]:
+        """An estimate broadcast from another agent: reconcile claims, resolve doubt."""
+        if not 0 <= b.agent < self.cfg.n or b.agent == self.me or not 0 <= b.slot < self.cfg.n:
+            self._count("ignored_broadcast")
+            return []
+        self._merge(b.agent, b.slot, b.epoch)
+        return self._dispatch("broadcast", t, b)
+
+    # ------------------------------------------------------------------ public queries
+
+    def broadcast(self, t: float, view: LocalView) -> Broadcast:
+        """This agent's estimate broadcast (the fields the protocol needs)."""
+        heard = frozenset(b.agent for b in self._fresh(t, view))
+        return Broadcast(self.me, t, self.slot, self.epoch, self.lock, view.p, view.v,
+                         view.est, heard)
+
+    def claim_of(self, agent: int) -> tuple[int, int] | None:
+        """The newest (slot, epoch) known for ``agent`` (its own for this agent)."""
+        if agent == self.me:
+            return self.slot, self.epoch
+        return self._claims.get(agent)
+
+    def occupancy(self, t: float, view: LocalView) -> dict[int, int]:
+        """slot -> agent among this agent and the fresh agents of ``view`` (highest epoch)."""
+        return occupancy_of(self._view_claims(t, view))
+
+    def control_neighbours(self, t: float, view: LocalView) -> frozenset[int]:
+        """N_bar of this agent: the fresh occupants of the slots adjacent to its own."""
+        occ = self.occupancy(t, view)
+        adj = (int(k) for k in np.flatnonzero(self._adj[self.slot]))
+        return frozenset(occ[k] for k in adj if k in occ and occ[k] != self.me)
+
+    def check_invariants(self) -> None:
+        """Raise AssertionError when the internal state is inconsistent (used by tests)."""
+        ph = self.phase
+        assert (ph is Phase.IDLE) == (self._coord is None and self._prep is None), ph
+        assert (ph in (Phase.INITIATING, Phase.AWAIT_ACK)) == (self._coord is not None), ph
+        assert (ph is Phase.PREPARED) == (self._prep is not None), ph
+        if self._coord is not None:
+            pr = self._coord.prep
+            assert pr.txn.initiator == self.me
+            assert (pr.txn in self._commit_log) == (ph is Phase.AWAIT_ACK), ph
+            if ph is Phase.AWAIT_ACK:
+                assert (self.slot, self.epoch) == (pr.slot_b, pr.new_epoch)
+            else:
+                assert (self.slot, self.epoch) == (pr.slot_a, pr.epoch_a)
+        if self._prep is not None:
+            assert self._prep.vote.yes and self.me in self._prep.prep.participants()
+        assert all(txn.initiator == self.me for txn in self._commit_log)
+        assert 0 <= self.slot < self.cfg.n and self.epoch >= 0
+
+    # ------------------------------------------------------------------ machinery
+
+    def _dispatch(self, event: str, t: float, arg: object) -> list[Action]:
+        handler = getattr(self, DISPATCH[(self.phase, event)])
+        out: list[Action] = handler(t, arg)
+        return out
+
+    def _goto(self, new: Phase) -> None:
+        if (self.phase, new) not in TRANSITIONS:
+            raise IllegalTransition(f"agent {self.me + 1}: {self.phase.value} -> {new.value} "
+                                    "is not in the transition table")
+        self.phase = new
+
+    def _set_view(self, view: LocalView) -> None:
+        if view.agent != self.me:
+            raise ValueError(f"view of agent {view.agent + 1} given to agent {self.me + 1}")
+        self._view = view
+
+    def _count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    def _merge(self, agent: int, slot: int, epoch: int) -> None:
+        cur = self._claims.get(agent)
+        if cur is None or epoch > cur[1]:
+            self._claims[agent] = (slot, epoch)
+
+    def _claim(self, b: Broadcast) -> tuple[int, int]:
+        """The newer of ``b``'s claim and what this agent already knows of its sender."""
+        c = self._claims.get(b.agent)
+        return (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
+
+    def _view_claims(self, t: float, view: LocalView) -> dict[int, tuple[int, int]]:
+        claims = {self.me: (self.slot, self.epoch)}
+        for b in self._fresh(t, view):
+            claims[b.agent] = self._claim(b)
+        return claims
+
+    def _fresh(self, t: float, view: LocalView) -> list[Broadcast]:
+        lim = self.tm.stale_after_s
+        return [b for b in view.neighbours
+                if 0 <= b.agent < self.cfg.n and b.agent != self.me and t - b.t_s <= lim]
+
+    def _nothing(self, t: float, arg: object) -> list[Action]:
+        return []
+
+    # ------------------------------------------------------------------ initiator
+
+    def _initiate(self, t: float, _: object) -> list[Action]:
+        view = self._view
+        assert view is not None
+        fresh = self._fresh(t, view)
+        claims = self._view_claims(t, view)
+        pick = select_partner(self.me, view, fresh, claims, self.cfg)
+        if pick is None:
+            return []
+        partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
+        ps, pe = claims[partner]
+        self._seq += 1
+        txn = TxnId(self.me, self._seq)
+        heard = tuple(sorted(b.agent for b in fresh))
+        prep = Prepare(txn, t, partner, self.slot, self.epoch, ps, pe, members,
+                       tuple(map(float, view.p)), tuple(map(float, view.v)),
+                       tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new)
+        self._coord = _Coord(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
+        self._goto(Phase.INITIATING)
+        out: list[Action] = [Event(t, "initiate", txn, f"with {partner + 1}")]
+        return out + [Send(d, prep) for d in sorted(prep.participants())]
+
+    def _vote(self, t: float, msg: Vote) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        if msg.txn != c.prep.txn or msg.src not in c.prep.participants() or msg.src in c.votes:
+            return []
+        c.votes[msg.src] = msg
+        if not msg.yes:
+            return self._abort(t, f"agent {msg.src + 1} refused: {msg.reason}")
+        if len(c.votes) == len(c.prep.participants()):
+            return self._commit(t)
+        return []
+
+    def _commit(self, t: float) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        pr = c.prep
+        e_t, old = pr.new_epoch, self.slot
+        self.slot, self.epoch = pr.slot_b, e_t
+        self._merge(pr.partner, pr.slot_a, e_t)
+        dec = Decision(pr.txn, True, pr.partner, pr.slot_a, pr.slot_b, e_t)
+        self._commit_log[pr.txn] = dec
+        dl = {m.agent: t + self.tm.lock_ttl_s for m in pr.members}
+        dl[pr.partner] = t + self.tm.ack_timeout_s
+        self._outbox[pr.txn] = _Outbox(dec, dl, t + self.tm.retransmit_s)
+        c.deadline = t + self.tm.ack_timeout_s
+        self._goto(Phase.AWAIT_ACK)
+        pv = c.votes[pr.partner]
+        rec = SwapRecord(t, (self.me, pr.partner), (pr.slot_a, pr.slot_b), pv.e_cur, pv.e_new,
+                         self.cfg.criterion)
+        out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e_t), Committed(pr.txn, rec)]
+        return out + [Send(d, dec) for d in sorted(dl)]
+
+    def _abort(self, t: float, reason: str) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        pr = c.prep
+        dec = Decision(pr.txn, False, pr.partner, pr.slot_a, pr.slot_b, 0)
+        locked = [a for a in sorted(pr.participants())
+                  if a not in c.votes or c.votes[a].yes]
+        if locked:
+            self._outbox[pr.txn] = _Outbox(dec, {a: t + self.tm.lock_ttl_s for a in locked},
+                                           t + self.tm.retransmit_s)
+        self._coord = None
+        self._goto(Phase.IDLE)
+        out: list[Action] = [Event(t, "abort", pr.txn, reason)]
+        return out + [Send(a, dec) for a in locked]
+
+    def _tick_initiating(self, t: float, _: object) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        if t >= c.deadline:
+            return self._abort(t, "vote timeout")
+        if t >= c.next_retx:
+            c.next_retx = t + self.tm.retransmit_s
+            return [Send(a, c.prep) for a in sorted(c.prep.participants() - set(c.votes))]
+        return []
+
+    def _tick_await(self, t: float, _: object) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        if t >= c.deadline:
+            self._coord = None
+            self._goto(Phase.IDLE)
+            return [Event(t, "ack_timeout", c.prep.txn, f"partner {c.prep.partner + 1} silent")]
+        return []
+
+    def _bcast_await(self, t: float, b: Broadcast) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        pr = c.prep
+        if b.agent == pr.partner and (b.slot, b.epoch) == (pr.slot_a, pr.new_epoch):
+            return self._partner_applied(t)
+        return []
+
+    def _ack_await(self, t: float, msg: Ack) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        if msg.txn == c.prep.txn and msg.src == c.prep.partner:
+            return self._partner_applied(t)
+        return self._ack_outbox(t, msg)
+
+    def _partner_applied(self, t: float) -> list[Action]:
+        c = self._coord
+        assert c is not None
+        txn = c.prep.txn
+        self._commit_log.pop(txn, None)
+        ob = self._outbox.get(txn)
+        if ob is not None:
+            ob.deadline.pop(c.prep.partner, None)
+        self._coord = None
+        self._goto(Phase.IDLE)
+        return []
+
+    def _ack_outbox(self, t: float, msg: Ack) -> list[Action]:
+        ob = self._outbox.get(msg.txn)
+        if ob is not None:
+            ob.deadline.pop(msg.src, None)
+            if msg.src == ob.decision.partner:
+                self._commit_log.pop(msg.txn, None)
+        return []
+
+    def _query(self, t: float, msg: Query) -> list[Action]:
+        if msg.txn.initiator != self.me:
+            return []
+        if self._coord is not None and self._coord.prep.txn == msg.txn \
+                and self.phase is Phase.INITIATING:
+            return []  # still collecting votes: answer when decided
+        dec = self._commit_log.get(msg.txn)
+        if dec is None:  # presumed abort: every commit stays logged until its partner applied
+            dec = Decision(msg.txn, False, msg.src, 0, 0, 0)
+        return [Send(msg.src, dec)]
+
+    def _tick_outbox(self, t: float) -> list[Action]:
+        out: list[Action] = []
+        for txn in list(self._outbox):
+            ob = self._outbox[txn]
+            for a in [a for a, dl in ob.deadline.items() if t >= dl]:
+                del ob.deadline[a]
+            if not ob.deadline:
+                del self._outbox[txn]
+            elif t >= ob.next_retx:
+                ob.next_retx = t + self.tm.retransmit_s
+                out += [Send(a, ob.decision) for a in sorted(ob.deadline)]
+        return out
+
+    # ------------------------------------------------------------------ participant
+
+    def _prepare_idle(self, t: float, pr: Prepare) -> list[Action]:
+        if self.me not in pr.participants():
+            return []
+        known = self._known(pr)
+        if known is not None:
+            return known
+        vote = self._evaluate(t, pr)
+        self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
+        if vote.yes:
+            partner = self.me == pr.partner
+            self._prep = _Prep(pr, partner, vote, t + self.tm.lock_ttl_s, t,
+                               t + self.tm.vote_timeout_s)
+            self._goto(Phase.PREPARED)
+        return [Send(pr.src, vote)]
+
+    def _prepare_busy(self, t: float, pr: Prepare) -> list[Action]:
+        if self.me not in pr.participants():
+            return []
+        p = self._prep
+        if p is not None and p.prep.txn == pr.txn:
+            return [Send(pr.src, p.vote)]  # duplicate: same answer
+        known = self._known(pr)
+        if known is not None:
+            return known
+        self._seen[pr.txn.initiator] = (pr.txn.seq, "refused")
+        return [Send(pr.src, Vote(pr.txn, self.me, False, "busy"))]
+
+    def _known(self, pr: Prepare) -> list[Action] | None:
+        """Answer for a PREPARE of a transaction already seen (None for a new one)."""
+        seen = self._seen.get(pr.txn.initiator)
+        if seen is None or pr.txn.seq > seen[0]:
+            return None
+        if pr.txn.seq < seen[0]:
+            return []  # the initiator has long moved on
+        return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
+
+    def _evaluate(self, t: float, pr: Prepare) -> Vote:
+        def no(reason: str) -> Vote:
+            return Vote(pr.txn, self.me, False, reason)
+
+        view = self._view
+        if view is None:
+            return no("no_view")
+        if t - pr.t_s > self.tm.vote_timeout_s:
+            return no("late")
+        fresh = {b.agent for b in self._fresh(t, view)}
+        adj = self._adj
+        if self.me != pr.partner:
+            mine = next(m for m in pr.members if m.agent == self.me)
+            if (self.slot, self.epoch) != (mine.slot, mine.epoch):
+                return no("stale")
+            near_a, near_b = adj[self.slot, pr.slot_a], adj[self.slot, pr.slot_b]
+            if not (near_a or near_b):
+                return no("stale")
+            if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
+                return no("assumption6")
+            return Vote(pr.txn, self.me, True, "ok")
+        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
+            return no("stale")
+        na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
+        nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
+        if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
+            return no("assumption6")
+        named = {m.slot: m for m in pr.members}
+        claims = self._view_claims(t, view)
+        occ = occupancy_of(claims)
+        for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
+            if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (self.me, pr.src):
+                continue
+            m = named.get(k)
+            holder = occ[k]
+            if m is None or (m.agent != holder and claims[holder][1] > m.epoch):
+                return no("stale")  # the initiator's view misses a participant
+        d = view.p.shape[0]
+        try:
+            p = np.stack([np.asarray(pr.p), view.p])
+            v = np.stack([np.asarray(pr.v), view.v])
+            est = np.stack([np.asarray(pr.est).reshape(3, d), view.est])
+            e_cur, e_new = evaluate_pair(p, v, est, self.cfg.goals[pr.slot_a],
+                                         self.cfg.goals[pr.slot_b], self.cfg.k1, self.cfg.k2,
+                                         self.cfg.criterion)
+        except ValueError:
+            return no("stale")  # dimension mismatch: not a PREPARE for this swarm
+        if not e_cur > e_new:
+            return Vote(pr.txn, self.me, False, "criterion", e_cur, e_new)
+        return Vote(pr.txn, self.me, True, "ok", e_cur, e_new)
+
+    def _decision_prepared(self, t: float, msg: Decision) -> list[Action]:
+        p = self._prep
+        assert p is not None
+        if msg.txn != p.prep.txn:
+            return self._decision_other(t, msg)
+        return self._finish(t, msg.commit, "message")
+
+    def _finish(self, t: float, commit: bool, how: str) -> list[Action]:
+        """Apply the outcome of the PREPARED transaction and unlock."""
+        p = self._prep
+        if p is None:
+            raise IllegalTransition(f"agent {self.me + 1}: finish outside PREPARED")
+        pr = p.prep
+        out: list[Action] = []
+        e_t = pr.new_epoch
+        if commit:
+            self._merge(pr.src, pr.slot_b, e_t)
+            if p.partner:
+                old, self.slot, self.epoch = self.slot, pr.slot_a, e_t
+                out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
+            else:
+                self._merge(pr.partner, pr.slot_a, e_t)
+        outcome = "commit" if commit else ("timeout" if how == "timeout" else "abort")
+        self._seen[pr.txn.initiator] = (pr.txn.seq, outcome)
+        if how == "timeout":
+            self._timed_out[pr.txn] = pr
+        self._prep = None
+        self._goto(Phase.IDLE)
+        role = "partner" if p.partner else "member"
+        out.append(Event(t, "applied", pr.txn, f"{role} {outcome} via {how}"))
+        if how in ("message", "broadcast"):
+            out.append(Send(pr.src, Ack(pr.txn, self.me), reliable=False))
+        return out
+
+    def _decision_other(self, t: float, msg: Decision) -> list[Action]:
+        """A decision for a transaction this agent is not locked in: record it (it may beat
+        its PREPARE), learn the new claims, acknowledge, and repair an in-doubt timeout."""
+        ini, seq = msg.txn.initiator, msg.txn.seq
+        if msg.commit:
+            self._merge(ini, msg.slot_b, msg.epoch)
+            self._merge(msg.partner, msg.slot_a, msg.epoch)
+        seen = self._seen.get(ini)
+        if seen is None or seq > seen[0]:
+            self._seen[ini] = (seq, "commit" if msg.commit else "abort")
+        ack: list[Action] = [Send(ini, Ack(msg.txn, self.me), reliable=False)]
+        pr = self._timed_out.get(msg.txn)
+        if pr is None:
+            return ack
+        if not msg.commit:
+            del self._timed_out[msg.txn]
+            return ack
+        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
+            del self._timed_out[msg.txn]
+            return [Event(t, "conflict", pr.txn, "initiator committed after this agent's "
+                          "in-doubt timeout, and this agent has moved on"), *ack]
+        if self.phase is not Phase.IDLE:
+            return []  # no ack: the initiator retransmits and this agent applies when idle
+        return self._late_commit(t, pr) + ack
+
+    def _late_commit(self, t: float, pr: Prepare) -> list[Action]:
+        """The initiator committed a transaction this agent had given up on (the initiator
+        was alive but silent for in_doubt_timeout_s). This agent still holds exactly its
+        pre-transaction claim, so slot a is vacant (alpha left it, nobody else can enter it
+        without a swap with its holder): apply the commit late."""
+        del self._timed_out[pr.txn]
+        old, self.slot, self.epoch = self.slot, pr.slot_a, pr.new_epoch
+        self._seen[pr.txn.initiator] = (pr.txn.seq, "commit")
+        return [SlotChange(t, pr.txn, old, self.slot, self.epoch),
+                Event(t, "late_commit", pr.txn, "initiator was alive after the timeout")]
+
+    def _bcast_prepared(self, t: float, b: Broadcast) -> list[Action]:
+        p = self._prep
+        assert p is not None
+        pr = p.prep
+        if b.agent != pr.src:
+            return []
+        if (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
+            return self._finish(t, True, "broadcast")  # alpha holds b at E_T: committed
+        if b.lock != pr.txn and (b.slot, b.epoch) == (pr.slot_a, pr.epoch_a) and b.t_s > pr.t_s:
+            return self._finish(t, False, "broadcast")  # alpha left T unchanged: aborted
+        return []
+
+    def _tick_prepared(self, t: float, _: object) -> list[Action]:
+        p = self._prep
+        assert p is not None
+        if not p.partner:
+            if t >= p.expires:
+                out = self._finish(t, False, "expiry")
+                return [Event(t, "lock_expired", p.prep.txn), *out]
+            return []
+        if t - p.last_heard >= self.tm.in_doubt_timeout_s:
+            out = self._finish(t, False, "timeout")
+            return [Event(t, "in_doubt_timeout", p.prep.txn,
+                          f"nothing from {p.prep.src + 1} for {self.tm.in_doubt_timeout_s} s"),
+                    *out]
+        if t >= p.next_query:
+            p.next_query = t + self.tm.query_period_s
+            return [Send(p.prep.src, Query(p.prep.txn, self.me))]
+        return []

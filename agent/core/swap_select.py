@@ -1,0 +1,111 @@
+"""Algorithm 1 Steps 1-3 on one agent's local view: which swap, if any, it should initiate.
+
+The idealised assignment (``select_swaps`` in assignment.py) sees every agent. An agent in the
+field sees itself and the agents it hears. :func:`select_partner` runs the same greedy --
+pairs in communication range ordered by gain e_cur - e_new (ties by index), Assumption 6,
+participant sets disjoint, at most ``max_swaps`` -- over that local set only, using the
+heard sets and locks the broadcasts carry. Agents that hear the same neighbourhood compute
+the same selection, so only one of them (the pair's lower index) initiates and concurrent
+prepares over overlapping neighbourhoods are rare; they stay safe anyway (locks refuse).
+With everybody in range and no locks, the selection equals ``select_swaps`` on the same data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.core.assignment import pair_scores
+from agent.core.swap_messages import Broadcast, Member
+from agent.core.swap_types import LocalView, SwapConfig
+
+__all__ = ["Pick", "occupancy_of", "select_partner"]
+
+
+@dataclass(frozen=True)
+class Pick:
+    """The swap to initiate: partner index, the members with their claims, and the scores."""
+
+    partner: int
+    members: tuple[Member, ...]
+    e_cur: float
+    e_new: float
+
+
+def occupancy_of(claims: dict[int, tuple[int, int]]) -> dict[int, int]:
+    """slot -> agent from agent -> (slot, epoch): the highest epoch holds the slot (ties, which
+    only an unresolved conflict can produce, go to the lower index)."""
+    best: dict[int, tuple[int, int]] = {}
+    for a, (s, e) in claims.items():
+        cur = best.get(s)
+        if cur is None or (e, -a) > (cur[0], -cur[1]):
+            best[s] = (e, a)
+    return {s: a for s, (_, a) in best.items()}
+
+
+def select_partner(me: int, view: LocalView, fresh: list[Broadcast],
+                   claims: dict[int, tuple[int, int]], cfg: SwapConfig) -> Pick | None:
+    """The pair this agent should initiate at an assignment instant, or None.
+
+    ``fresh``: the broadcasts it currently hears (not stale); ``claims``: agent -> (slot,
+    epoch) for ``me`` and every agent of ``fresh`` (the newest known). Pairs need both
+    agents to hear each other; the agent's own pair also needs a known occupant for every
+    slot adjacent to the two slots (the participants it must lock).
+    """
+    if not fresh:
+        return None
+    ids = [me] + [b.agent for b in fresh]
+    row = {a: k for k, a in enumerate(ids)}
+    heard = {me: frozenset(b.agent for b in fresh)}
+    locked = set()
+    for b in fresh:
+        heard[b.agent] = b.heard
+        if b.lock is not None:
+            locked.add(b.agent)
+    occ = occupancy_of(claims)
+    adj = cfg.slot_adjacency.astype(bool)
+    order_ids = sorted(ids)
+    pairs = [(a, c) for i, a in enumerate(order_ids) for c in order_ids[i + 1:]
+             if c in heard[a] and a in heard[c]]
+    if not pairs:
+        return None
+    pa = np.asarray(pairs, dtype=np.intp)
+    rows = np.asarray([[row[a], row[c]] for a, c in pairs], dtype=np.intp)
+    p = np.vstack([view.p] + [b.p for b in fresh])
+    v = np.vstack([view.v] + [b.v for b in fresh])
+    est = np.stack([view.est] + [b.est for b in fresh])
+    goals = cfg.goals[[claims[a][0] for a in ids]]
+    e_cur, e_new = pair_scores(p, v, est, goals, rows, cfg.k1, cfg.k2, cfg.criterion)
+    gain = e_cur - e_new
+    better = np.flatnonzero(gain > 0)
+    order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
+
+    def nbrs(a: int) -> set[int]:
+        return {occ[k] for k in map(int, np.flatnonzero(adj[claims[a][0]])) if k in occ} - {a}
+
+    used: set[int] = set()
+    chosen = 0
+    for k in order:
+        if chosen >= cfg.max_swaps:
+            break
+        a, c = int(pa[k, 0]), int(pa[k, 1])
+        na, nc = nbrs(a), nbrs(c)
+        parts = {a, c} | na | nc
+        if parts & (used | locked):
+            continue
+        if not (na - {c} <= heard[c] and nc - {a} <= heard[a]):  # Assumption 6
+            continue
+        if me in (a, c):
+            sa, sc = claims[a][0], claims[c][0]
+            affected = set(np.flatnonzero(adj[sa] | adj[sc]).tolist()) - {sa, sc}
+            if not affected <= set(occ):
+                continue
+        chosen += 1
+        used |= parts
+        if me in (a, c):
+            if me != a:
+                return None  # the lower index of the pair initiates
+            members = tuple(Member(m, *claims[m]) for m in sorted(parts - {a, c}))
+            return Pick(c, members, float(e_cur[k]), float(e_new[k]))
+    return None

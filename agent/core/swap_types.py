@@ -1,0 +1,121 @@
+"""Inputs, outputs and configuration of the swap-protocol state machine (swap_protocol.py).
+
+All frozen dataclasses; indices are 0-based (agent id = index + 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.core.assignment import CRITERIA, SwapRecord
+from agent.core.swap_messages import Broadcast, Message, TxnId
+
+__all__ = ["Action", "Committed", "Event", "LocalView", "Send", "SlotChange", "SwapConfig",
+           "SwapTimers"]
+
+
+@dataclass(frozen=True)
+class SwapTimers:
+    """Timer defaults for a 100 Hz field runtime with ms-scale zenoh latency [s]."""
+
+    retransmit_s: float = 0.02  # PREPARE / decision retransmission period
+    vote_timeout_s: float = 0.1  # initiator aborts without all votes; max PREPARE age
+    lock_ttl_s: float = 0.3  # a member's lock (must exceed vote_timeout_s)
+    query_period_s: float = 0.05  # in-doubt partner's QUERY period
+    in_doubt_timeout_s: float = 1.0  # partner presumes the initiator crashed after this silence
+    ack_timeout_s: float = 1.5  # initiator's AWAIT_ACK (must exceed in_doubt_timeout_s)
+    stale_after_s: float = 0.05  # broadcasts older than this are not used
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            val = getattr(self, name)
+            if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
+                raise ValueError(f"SwapTimers.{name}: expected a positive number, found {val!r}")
+        if self.lock_ttl_s <= self.vote_timeout_s:
+            raise ValueError("SwapTimers: lock_ttl_s must exceed vote_timeout_s (members must "
+                             "still be locked at the commit point)")
+        if self.ack_timeout_s <= self.in_doubt_timeout_s:
+            raise ValueError("SwapTimers: ack_timeout_s must exceed in_doubt_timeout_s")
+
+
+@dataclass(frozen=True, eq=False)
+class SwapConfig:
+    """What every agent knows from the scenario. goals (n, d) [m] by slot; slot_adjacency
+    (n, n) 0/1 symmetric; gains k1, k2 of eq. (6)-(7); Algorithm 1's criterion."""
+
+    goals: np.ndarray
+    slot_adjacency: np.ndarray
+    k1: float
+    k2: float
+    criterion: str = "paper"
+    max_swaps: int = 1
+    timers: SwapTimers = field(default_factory=SwapTimers)
+
+    def __post_init__(self) -> None:
+        n = self.goals.shape[0]
+        if self.goals.ndim != 2 or self.slot_adjacency.shape != (n, n):
+            raise ValueError(f"SwapConfig: expected goals (n, d) and slot_adjacency (n, n), "
+                             f"found {self.goals.shape} and {self.slot_adjacency.shape}")
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"SwapConfig: unknown criterion {self.criterion!r}")
+
+    @property
+    def n(self) -> int:
+        return int(self.goals.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class LocalView:
+    """An agent's own state (p, v (d,), est (3, d)) and the newest broadcast of every agent
+    it hears. The runtime builds it; the state machine owns the agent's slot and epoch."""
+
+    agent: int
+    p: np.ndarray
+    v: np.ndarray
+    est: np.ndarray
+    neighbours: tuple[Broadcast, ...]
+
+
+@dataclass(frozen=True)
+class Send:
+    """Send ``msg`` to agent ``dest``. ``reliable``: use the reliable (BLOCK) channel."""
+
+    dest: int
+    msg: Message
+    reliable: bool = True
+
+
+@dataclass(frozen=True)
+class SlotChange:
+    """This agent's own slot changed (goal and control neighbours follow)."""
+
+    t_s: float
+    txn: TxnId
+    old_slot: int
+    new_slot: int
+    epoch: int
+
+
+@dataclass(frozen=True)
+class Committed:
+    """The commit point of ``txn`` passed at this agent (its initiator): publish the swap."""
+
+    txn: TxnId
+    record: SwapRecord
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth logging: initiate, abort, applied, lock_expired, in_doubt_timeout,
+    ack_timeout, late_commit, conflict."""
+
+    t_s: float
+    kind: str
+    txn: TxnId | None
+    detail: str = ""
+
+
+Action = Send | SlotChange | Committed | Event

@@ -1,0 +1,99 @@
+"""Field runtime cost: real router + plant + leader + N agent processes on this machine.
+
+    .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10]
+
+For each N (5 = scenarios/pentagon.toml; other N = a generated 2-D grid, double
+integrators) it waits for the mission clock, lets it run, then reports over a --window
+of mission time the medians across agents of: CPU per agent (% of one core, the agent's
+own process_time), control-loop rate, tick lateness p50/p99, estimate latency
+publish -> receive p50/p99, estimates received per second, and application payload bytes
+per second each agent publishes (estimates + telemetry; zenoh framing not included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from agent.runtime.zsession import open_session
+from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
+from ground.scenario_gen import generate
+from ground.watch import SwarmWatch
+from gscommon.keys import Keys
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bench(n: int, window_s: float, tmp: Path) -> None:
+    if n == 5:
+        scen = str(ROOT / "scenarios/pentagon.toml")
+    else:
+        scen = str(tmp / f"grid{n}.toml")
+        Path(scen).write_text(generate("grid", n, 2, duration_s=600.0))
+    port = free_tcp_port()
+    ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
+    procs = Procs(tmp / f"logs{n}")
+    t_start = time.monotonic()
+    session = watch = None
+    try:
+        start_swarm(procs, scen, n, ports, plant_args=["--hover-altitude-m", "10"])
+        wait_for(lambda: "listening" in procs.log("router"), 20, "router")
+        session = open_session("client", [ports.endpoint])
+        watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
+        wait_for(lambda: watch.mission_time_s() > 0, 60 + 3 * n, "mission start")
+        ready_s = time.monotonic() - t_start
+        wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
+        watch.drain()
+        watch.bytes_by_key.clear()
+        samples: dict[str, list[float]] = defaultdict(list)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < window_s:
+            time.sleep(1.0)
+            watch.drain()
+            for t in watch.telemetry.values():
+                samples["cpu"].append(t.cpu_pct)
+                samples["hz"].append(t.loop_hz)
+                samples["late50"].append(t.late_p50_ms)
+                samples["late99"].append(t.late_p99_ms)
+                if t.lat_p50_ms >= 0:
+                    samples["lat50"].append(t.lat_p50_ms)
+                    samples["lat99"].append(t.lat_p99_ms)
+                samples["rx"].append(t.rx_per_s)
+        wall = time.monotonic() - t0
+        per_agent: dict[str, int] = defaultdict(int)
+        for key, b in watch.bytes_by_key.items():
+            parts = key.split("/")
+            if len(parts) >= 4 and parts[2] in ("est", "telemetry"):
+                per_agent[parts[-1]] += b
+        bps = statistics.median(per_agent.values()) / wall if per_agent else 0.0
+        dead = procs.dead()
+        med = {k: statistics.median(v) for k, v in samples.items() if v}
+        print(f"N={n:>3}  cpu/agent {med.get('cpu', -1):5.1f} %  loop {med.get('hz', 0):5.1f} Hz  "
+              f"late p50/p99 {med.get('late50', -1):4.2f}/{med.get('late99', -1):5.2f} ms  "
+              f"latency p50/p99 {med.get('lat50', -1):4.2f}/{med.get('lat99', -1):5.2f} ms  "
+              f"rx {med.get('rx', 0):5.0f}/s  tx {bps / 1000:5.1f} kB/s  "
+              f"ready after {ready_s:4.1f} s  dead {sorted(dead) or '-'}", flush=True)
+    finally:
+        procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
+        if watch is not None:
+            watch.close()
+        if session is not None:
+            session.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[5, 14])
+    ap.add_argument("--window", type=float, default=10.0)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.n:
+            bench(n, args.window, Path(tmp))
+
+
+if __name__ == "__main__":
+    main()

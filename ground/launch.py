@@ -1,0 +1,134 @@
+"""Start a local multi-process swarm: router, plant, leader and one process per follower,
+each a real OS process with its own log; stop them all (SIGTERM, then SIGKILL after a
+deadline) so that no child and no port is left behind.
+
+Used by the integration tests and the benchmarks; ports are chosen free so that several
+swarms (and a PX4 SITL) can share a machine.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Procs", "SwarmPorts", "free_tcp_port", "free_udp_offset", "start_swarm",
+           "wait_for"]
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_offset(n: int, gcs: bool = False) -> int:
+    """An offset o such that the PX4 SITL ports 14540+o+i, 14580+o+i (and 18570+o+i with
+    ``gcs``) are free for i < n."""
+    bases = (14540, 14580, 18570) if gcs else (14540, 14580)
+    for attempt in range(400):
+        off = 20000 + (os.getpid() * 37 + attempt * 211) % 20000
+        if 18570 + off + n >= 65000:
+            continue
+        socks: list[socket.socket] = []
+        try:
+            for base in bases:
+                for i in range(n):
+                    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", base + off + i))
+            return off
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port range for the vehicles")
+
+
+class Procs:
+    """Child processes with one log file each."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
+        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - child owns it
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p = subprocess.Popen([sys.executable, "-m", "ground.cli", *args], stdout=log,
+                             stderr=subprocess.STDOUT, env=env,
+                             cwd=Path(__file__).resolve().parents[1])
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.log_dir / f"{name}.log").read_text(errors="replace")
+
+    def dead(self) -> dict[str, int]:
+        return {n: rc for n, p in self.procs.items() if (rc := p.poll()) is not None}
+
+    def stop(self, timeout_s: float = 10.0, order: Sequence[str] = ()) -> dict[str, int | None]:
+        """SIGTERM everything (``order`` first), wait, SIGKILL stragglers; exit codes."""
+        names = [n for n in order if n in self.procs] + \
+            [n for n in self.procs if n not in order]
+        for n in names:
+            if self.procs[n].poll() is None:
+                self.procs[n].send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        codes: dict[str, int | None] = {}
+        for n in names:
+            p = self.procs[n]
+            try:
+                codes[n] = p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+                codes[n] = None
+        return codes
+
+
+@dataclass
+class SwarmPorts:
+    router_port: int
+    udp_offset: int
+    swarm: str
+    endpoint: str = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{self.router_port}"
+
+
+def start_swarm(procs: Procs, scenario: str, n_agents: int, ports: SwarmPorts,
+                agent_args: Sequence[str] = (), plant_args: Sequence[str] = (),
+                leader_args: Sequence[str] = ()) -> None:
+    """Router, plant (with ground truth), leader and ``n_agents`` followers."""
+    ep = ports.endpoint
+    procs.start("router", "router", "--listen", ep)
+    time.sleep(0.3)
+    procs.start("plant", "plant", scenario, "--port-offset", str(ports.udp_offset),
+                "--no-gcs", "--truth", ports.swarm, "--zenoh-connect", ep, *plant_args)
+    procs.start("leader", "leader", scenario, "--swarm", ports.swarm, "--zenoh", ep,
+                *leader_args)
+    for i in range(1, n_agents + 1):
+        procs.start(f"agent{i}", "agent", scenario, "--id", str(i), "--swarm", ports.swarm,
+                    "--zenoh", ep, "--mavlink",
+                    f"udpin:127.0.0.1:{14540 + ports.udp_offset + i - 1}", *agent_args)
+
+
+def wait_for(cond: Callable[[], bool], timeout_s: float, what: str,
+             poll_s: float = 0.2) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(poll_s)
+    raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")

@@ -1,0 +1,126 @@
+"""Property-based tests of the swap protocol through the in-memory link.
+
+Two drivers, both checking the always-invariants after every delivery and every timer pass
+(tests/protocol/protocol_harness.py: slot changes only through a commit every participant
+voted YES for, the partner never before the commit point, every participant still locked at
+the commit point, no abort of a committed transaction, epochs increasing, two live agents
+share a slot only as a committed-but-not-yet-learnt pair) and the settle invariants after
+draining (nobody locked, live slots distinct, vacant slots = crashed agents, every live
+agent's occupancy picture right):
+
+* a seeded random swarm (hypothesis draws size, graph, positions, loss, duplication, delay,
+  jitter, crashes at times and crashes right after an agent's k-th protocol send);
+* a hypothesis ``RuleBasedStateMachine`` in which the network is the adversary: it picks
+  which message is delivered, dropped or duplicated next, and when time advances.
+"""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+from protocol_harness import FAST_TIMERS, Params, Swarm
+
+from agent.core.swap_protocol import Phase
+
+
+@st.composite
+def params(draw: st.DrawFn) -> Params:
+    n = draw(st.integers(3, 7))
+    crashes = draw(st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, n - 1)),
+                            max_size=2))
+    mid = draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(1, 30)), max_size=2))
+    return Params(
+        n=n, seed=draw(st.integers(0, 2**31 - 1)),
+        loss=draw(st.sampled_from([0.0, 0.1, 0.3, 0.6])),
+        duplicate=draw(st.sampled_from([0.0, 0.2, 0.5])),
+        delay_s=draw(st.sampled_from([0.0, 0.002, 0.01, 0.03])),
+        jitter_s=draw(st.sampled_from([0.0, 0.01, 0.05])),
+        bcast_loss=draw(st.sampled_from([0.0, 0.2, 0.5])),
+        crash_at=tuple(crashes), crash_after_sends=tuple(mid), active_s=0.8)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(params())
+def test_random_swarms_keep_every_invariant(prm: Params) -> None:
+    sw = Swarm(prm, FAST_TIMERS)
+    sw.run()  # raises InvariantError on the first violation
+
+
+def test_swaps_do_happen_and_settle_without_crashes() -> None:
+    total = 0
+    for seed in range(6):
+        sw = Swarm(Params(n=6, seed=seed, loss=0.2, duplicate=0.2, jitter_s=0.01,
+                          bcast_loss=0.2), FAST_TIMERS)
+        sw.run()
+        total += len(sw.records)
+        assert sorted(a.slot for a in sw.agents) == list(range(6))
+    assert total >= 10
+
+
+class AdversarialNetwork(RuleBasedStateMachine):
+    """The adversary owns the protocol link; broadcasts are delivered every tick (that is
+    the failure-detection assumption: live agents keep hearing each other)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.sw: Swarm | None = None
+
+    @precondition(lambda self: self.sw is None)
+    @rule(seed=st.integers(0, 10_000), n=st.integers(3, 6))
+    def build(self, seed: int, n: int) -> None:
+        self.sw = Swarm(Params(n=n, seed=seed, delay_s=10.0, walk=0.1), FAST_TIMERS)
+
+    @precondition(lambda self: self.sw is not None)
+    @rule(instant=st.booleans())
+    def tick(self, instant: bool) -> None:
+        assert self.sw is not None
+        self.sw.step(instant)  # nothing is due: delay_s is huge, the adversary delivers
+
+    @precondition(lambda self: self.sw is not None and self.sw.links.in_flight() > 0)
+    @rule(k=st.integers(0, 10**6), dup=st.booleans())
+    def deliver(self, k: int, dup: bool) -> None:
+        sw = self.sw
+        assert sw is not None
+        pend = sw.links.pending()
+        d = sw.links.take(k % len(pend))
+        if dup:
+            sw.links.send(sw.t, d.src, d.dst, d.payload)
+        if d.dst not in sw.dead:
+            sw.handle(d.dst, sw.agents[d.dst].on_message(sw.t, d.payload, sw.view(d.dst)))
+
+    @precondition(lambda self: self.sw is not None and self.sw.links.in_flight() > 0)
+    @rule(k=st.integers(0, 10**6))
+    def drop(self, k: int) -> None:
+        assert self.sw is not None
+        self.sw.links.take(k % self.sw.links.in_flight())
+
+    @precondition(lambda self: self.sw is not None and len(self.sw.dead) < 2)
+    @rule(agent=st.integers(0, 6))
+    def crash(self, agent: int) -> None:
+        assert self.sw is not None
+        self.sw.crash(agent % self.sw.n)
+
+    @invariant()
+    def always(self) -> None:
+        if self.sw is not None:
+            self.sw.check()
+
+    def teardown(self) -> None:
+        sw = self.sw
+        if sw is None:
+            return
+        # settle: the adversary stops; what is on the wire arrives, timers run out
+        for d in sw.links.pending():
+            sw.links.take(0)
+            if d.dst not in sw.dead:
+                sw.handle(d.dst, sw.agents[d.dst].on_message(sw.t, d.payload, sw.view(d.dst)))
+        sw.links.model = type(sw.links.model)(delay_s=0.002)
+        sw.settle()
+        assert all(sw.agents[i].phase is Phase.IDLE for i in sw.live())
+
+
+AdversarialNetwork.TestCase.settings = settings(
+    max_examples=40, stateful_step_count=60, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow])
+TestAdversarialNetwork = AdversarialNetwork.TestCase
