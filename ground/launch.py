@@ -76,10 +76,12 @@ class Procs:
     def dead(self) -> dict[str, int]:
         return {n: rc for n, p in self.procs.items() if (rc := p.poll()) is not None}
 
-    def stop(self, timeout_s: float = 10.0, order: Sequence[str] = ()) -> dict[str, int | None]:
-        """SIGTERM everything (``order`` first), wait, SIGKILL stragglers; exit codes."""
-        names = [n for n in order if n in self.procs] + \
-            [n for n in self.procs if n not in order]
+    def stop(self, timeout_s: float = 10.0, order: Sequence[str] = (),
+             only: Sequence[str] | None = None) -> dict[str, int | None]:
+        """SIGTERM the children (``order`` first; ``only`` those if given), wait, SIGKILL
+        stragglers; returns exit codes (None = had to be killed)."""
+        pool = [n for n in self.procs if only is None or n in only]
+        names = [n for n in order if n in pool] + [n for n in pool if n not in order]
         for n in names:
             if self.procs[n].poll() is None:
                 self.procs[n].send_signal(signal.SIGTERM)

@@ -29,6 +29,15 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         watch = SwarmWatch(session, Keys(ports.swarm))
         wait_for(lambda: watch.mission_time_s() > 0, 40,
                  "the mission clock (all vehicles OFFBOARD)")
+        # hostile input while flying: garbage on every key an agent reads
+        keys = Keys(ports.swarm)
+        rng = np.random.default_rng(0)
+        targets = [keys.est("0_0", 3), keys.est("0_0", 99), keys.leader(), keys.swap(1),
+                   keys.cmd()]
+        for k in range(300):
+            junk = rng.integers(0, 256, size=int(rng.integers(0, 64)), dtype=np.uint8)
+            session.put(targets[k % len(targets)], junk.tobytes())
+        session.put(keys.leader(), b"\x98\x01\xa1L" + b"\x00" * 7)  # valid-looking, wrong
         wait_for(lambda: watch.mission_time_s() > 8.0, 30, "8 s of mission time")
         assert not procs.dead(), procs.dead()
         ld = watch.leader
@@ -47,6 +56,14 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         assert max(deltas) < 0.05, deltas
         assert any(e.kind == "vehicle" and e.data.get("state") == "offboard"
                    for e in watch.events)
+        agent_codes = procs.stop(only=[f"agent{i}" for i in range(1, 6)])
+        assert all(c == 0 for c in agent_codes.values()), agent_codes
+        wait_for(lambda: (watch.drain() or True) and
+                 sum(e.kind == "agent_stop" for e in watch.events) == 5, 10, "agent_stop events")
+        stops = [e for e in watch.events if e.kind == "agent_stop"]
+        assert len(stops) == 5
+        # every agent counted (and survived) the garbage it was sent
+        assert all(e.data["counters"].get("decode_error", 0) > 0 for e in stops), stops
     finally:
         codes = procs.stop(order=[f"agent{i}" for i in range(1, 6)])
         if watch is not None:
