@@ -200,14 +200,14 @@ class FollowerCore:
 
     def estimate_message(self, now_us: int, p: np.ndarray, v: np.ndarray,
                          hears: tuple[int, ...] = (),
-                         last_txn: tuple[int, int, int, int, int] | None = None) -> Estimate:
+                         lock: tuple[int, int] | None = None) -> Estimate:
         """The broadcast of this tick, after :meth:`tick`: the estimate then holds x(t + h), so
         it is stamped ``now_us + h`` (receivers propagate it by their own clock from there)."""
         est = self.est if self.est is not None else np.zeros((3, self._dim))
         stamp = now_us + (int(round(self.control_dt_s * 1e6)) if self.est is not None else 0)
         return Estimate(self.agent_id, self.slot, self.epoch, stamp,
                         tuple(float(x) for x in p), tuple(float(x) for x in v),
-                        tuple(float(x) for x in est.ravel()), hears, last_txn)
+                        tuple(float(x) for x in est.ravel()), hears, lock)
 
     def hears(self, now_us: int) -> tuple[int, ...]:
         """Agents heard within R and fresh: this agent's communication neighbours N_i."""

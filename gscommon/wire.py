@@ -12,7 +12,8 @@ Kinds:
   ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
                     eq. (2) and Algorithm 1 (own p, v, leader estimate, slot, slot epoch) plus
                     the comm neighbours it hears (Assumption 6 on the partner's view) and the
-                    last committed swap transaction (reconciliation of a missed commit).
+                    swap transaction it is locked in, if any (the protocol's ``Broadcast``:
+                    epochs + lock let anyone reconcile a missed commit).
   ``L`` Leader    — the virtual leader's state (``leader/state``).
   ``S`` Swap      — a swap-protocol message (``swap/<dest>``), body a plain dict.
   ``T`` Telemetry — per-agent loop and error statistics (``telemetry/<agent>``).
@@ -57,7 +58,7 @@ class Estimate:
     v: Vec  # (d,) [m/s]
     est: Vec  # (3 d,) p_hat0, v_hat0, u_hat0 flattened
     hears: tuple[int, ...] = ()  # agent ids this agent hears (its comm neighbours)
-    last_txn: tuple[int, int, int, int, int] | None = None  # (txn, a, b, slot_a, slot_b)
+    lock: tuple[int, int] | None = None  # swap txn it is engaged in: (initiator id, seq)
 
 
 @dataclass(frozen=True)
@@ -136,7 +137,7 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Estimate):
         body: list[Any] = [SCHEMA, "E", msg.agent, msg.slot, msg.epoch, msg.t_us, _vec(msg.p),
                            _vec(msg.v), _vec(msg.est), list(msg.hears),
-                           list(msg.last_txn) if msg.last_txn is not None else None]
+                           list(msg.lock) if msg.lock is not None else None]
         _check_finite(msg.p + msg.v + msg.est, "Estimate")
     elif isinstance(msg, LeaderState):
         _check_finite(msg.p + msg.v + msg.u, "LeaderState")
@@ -239,16 +240,15 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         v = _fvec(body[7], "Estimate.v", (len(p),))
         est = _fvec(body[8], "Estimate.est", (3 * len(p),))
         txn = body[10]
-        last: tuple[int, int, int, int, int] | None = None
+        lock: tuple[int, int] | None = None
         if txn is not None:
-            if not isinstance(txn, list) or len(txn) != 5:
-                raise WireError("Estimate.last_txn: expected 5 integers or nil")
-            t0, t1, t2, t3, t4 = (_int(x, "Estimate.last_txn", 0) for x in txn)
-            last = (t0, t1, t2, t3, t4)
+            if type(txn) is not list or len(txn) != 2:
+                raise WireError("Estimate.lock: expected [initiator id, seq] or nil")
+            lock = (_int(txn[0], "Estimate.lock", 1, _MAX_ID), _int(txn[1], "Estimate.lock", 0))
         return Estimate(_int(body[2], "Estimate.agent", 1, _MAX_ID),
                         _int(body[3], "Estimate.slot", 0, _MAX_ID),
                         _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
-                        p, v, est, _ids(body[9], "Estimate.hears"), last)
+                        p, v, est, _ids(body[9], "Estimate.hears"), lock)
     if kind == "L":
         _arity(body, 8, "LeaderState")
         if not isinstance(body[4], bool):

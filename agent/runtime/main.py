@@ -27,6 +27,7 @@ import zenoh
 from agent.follower import FollowerCore
 from agent.offboard import OffboardState, OffboardSupervisor
 from agent.runtime.cells import CellSubscriptions
+from agent.runtime.swapper import SwapAdapter
 from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.keys import CellGrid, Keys
@@ -78,6 +79,9 @@ class Agent:
         self._t_start = time.monotonic()
         self._membership: deque[tuple[int, bool]] = deque()
         self._ready_token: Any = None
+        self.swapper = SwapAdapter(self.core, self._send_swap, self._event)
+        self._swap_pubs: dict[int, Any] = {}
+        self._last_instant = -1
         self._p = np.zeros(sc.dim)
         self._v = np.zeros(sc.dim)
         self._have_state = False
@@ -111,6 +115,7 @@ class Agent:
             if agent == self.id:
                 continue
             if not up:
+                self.swapper.forget(agent)
                 if self.core.latest.pop(agent, None) is not None:
                     self._event("neighbour_left", agent=agent)
         while (smp := self.leader_sub.try_recv()) is not None:
@@ -125,13 +130,16 @@ class Agent:
                 self._rx_count += 1
                 # published at stamp - h (the broadcast carries x(t + h), see follower.py)
                 self._lat_ms.append((now_us - msg.t_us) * 1e-3 + self.period_s * 1e3)
-                self.core.on_estimate(msg, now_us)
+                if self.core.on_estimate(msg, now_us):
+                    self.swapper.on_estimate(now_us * 1e-6, msg)
             elif msg is not None:
                 self.counters["wrong_kind"] += 1
         while (smp := self.swap_sub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
-            if isinstance(msg, Swap):
+            if isinstance(msg, Swap) and msg.dst == self.id:
                 self.counters["swap_rx"] += 1
+                self.swapper.on_swap(now_us * 1e-6, msg,
+                                     self.swapper.view(now_us * 1e-6, self._p, self._v))
             elif msg is not None:
                 self.counters["wrong_kind"] += 1
         while (smp := self.cmd_sub.try_recv()) is not None:
@@ -189,6 +197,29 @@ class Agent:
             self._ready_token.undeclare()
             self._ready_token = None
 
+    def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
+        pub = self._swap_pubs.get(dest)
+        if pub is None:
+            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            pub = self.session.declare_publisher(self.keys.swap(dest), congestion_control=cc,
+                                                 priority=zenoh.Priority.INTERACTIVE_HIGH)
+            self._swap_pubs[dest] = pub
+        pub.put(encode(msg))
+        self.counters["swap_tx"] += 1
+
+    def _assignment(self, now_us: int) -> None:
+        """Protocol timers every tick; an instant t_k when the mission clock crosses one."""
+        a = self.sc.assignment
+        mt = self.core.mission_t_s
+        k = int((mt - a.start_s) // a.period_s) if mt > a.start_s else -1
+        instant = k > self._last_instant and k >= 1
+        if k > self._last_instant:
+            self._last_instant = k
+        ok = (self.assignment_on and self._have_state and self.sup.flying
+              and not self.holding and self.core.est is not None)
+        t = now_us * 1e-6
+        self.swapper.on_tick(t, self.swapper.view(t, self._p, self._v), instant and ok)
+
     def _tick(self) -> None:
         t = time.monotonic()
         now_us = _now_us()
@@ -197,6 +228,8 @@ class Agent:
         if self._have_state:
             res = self.core.tick(now_us, self._p, self._v)
             self._last_e = (float(np.linalg.norm(res.e1)), float(np.linalg.norm(res.e2)))
+            if res.running:
+                self._assignment(now_us)
             u = res.u if (self.sup.flying and not self.holding) else np.zeros(self.sc.dim)
         else:
             u = np.zeros(self.sc.dim)
@@ -207,7 +240,8 @@ class Agent:
             self.link.send_accel(accel, int(t * 1000))
         if self._have_state:
             self.cells.update(self._p)
-            msg = self.core.estimate_message(now_us, self._p, self._v, self.core.hears(now_us))
+            msg = self.core.estimate_message(now_us, self._p, self._v, self.core.hears(now_us),
+                                             self.swapper.lock)
             self.cells.publish(self._p, encode(msg))
 
     async def control_loop(self) -> None:
@@ -313,7 +347,8 @@ class Agent:
         finally:
             self.cells.close()
             for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,
-                        self.tel_pub, self.ev_pub, self.ack_pub, self.token):
+                        self.tel_pub, self.ev_pub, self.ack_pub, self.token,
+                        *self._swap_pubs.values()):
                 with contextlib.suppress(Exception):
                     ent.undeclare()
             if self._ready_token is not None:

@@ -56,6 +56,10 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         assert max(deltas) < 0.05, deltas
         assert any(e.kind == "vehicle" and e.data.get("state") == "offboard"
                    for e in watch.events)
+        swaps = [e for e in watch.events if e.kind == "swap"]
+        assert swaps, "no goal exchange happened"
+        for e in swaps:
+            assert e.data["e_cur"] > e.data["e_new"] and 0 < e.data["t"] < 8.5
         agent_codes = procs.stop(only=[f"agent{i}" for i in range(1, 6)])
         assert all(c == 0 for c in agent_codes.values()), agent_codes
         wait_for(lambda: (watch.drain() or True) and

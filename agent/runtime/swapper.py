@@ -1,0 +1,118 @@
+"""The field adapter of the two-phase swap protocol (agent/core/swap_protocol.py).
+
+It converts between the wire (gscommon.wire ``Estimate`` / ``Swap``) and the protocol's
+``Broadcast`` / messages, feeds the state machine, and turns its actions into effects on
+the follower core (slot changes) and into outgoing messages and events. No decisions here.
+Protocol time is the wall clock in seconds, the clock estimate stamps use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agent.core.swap_messages import Broadcast, ProtocolError, TxnId, message_from_dict
+from agent.core.swap_protocol import (
+    Action,
+    Committed,
+    Event,
+    LocalView,
+    Send,
+    SlotChange,
+    SwapAgent,
+    SwapConfig,
+    SwapTimers,
+)
+from agent.follower import FollowerCore
+from gscommon.wire import Estimate, Swap
+
+__all__ = ["SwapAdapter", "broadcast_of"]
+
+
+def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
+    """The protocol's view of an estimate broadcast (1-based ids on the wire)."""
+    lock = None if msg.lock is None else TxnId(msg.lock[0] - 1, msg.lock[1])
+    return Broadcast(msg.agent - 1, msg.t_us * 1e-6, msg.slot, msg.epoch, lock,
+                     np.asarray(msg.p), np.asarray(msg.v), np.asarray(msg.est).reshape(3, dim),
+                     frozenset(a - 1 for a in msg.hears))
+
+
+@dataclass
+class SwapAdapter:
+    core: FollowerCore
+    send: Callable[[int, bytes | Swap, bool], None]  # (dest id 1-based, message, reliable)
+    emit: Callable[..., None]  # event(kind, **data)
+    timers: SwapTimers = field(default_factory=SwapTimers)
+    errors: int = 0
+    swaps: int = 0
+    _broadcasts: dict[int, Broadcast] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        sc = self.core.scenario
+        cfg = SwapConfig(sc.goals, sc.slot_adjacency(), sc.control.k1, sc.control.k2,
+                         sc.assignment.criterion, sc.assignment.max_swaps_per_instant,
+                         self.timers)
+        self.sm = SwapAgent(self.core.agent_id - 1, self.core.slot, cfg, self.core.epoch)
+
+    @property
+    def lock(self) -> tuple[int, int] | None:
+        txn = self.sm.lock
+        return None if txn is None else (txn.initiator + 1, txn.seq)
+
+    def view(self, t_s: float, p: np.ndarray, v: np.ndarray) -> LocalView:
+        est = self.core.est if self.core.est is not None else np.zeros((3, self.core.scenario.dim))
+        fresh = tuple(b for b in self._broadcasts.values()
+                      if t_s - b.t_s <= self.timers.stale_after_s + self.core.control_dt_s)
+        return LocalView(self.core.agent_id - 1, p, v, est, fresh)
+
+    # ------------------------------------------------------------------ inputs
+    def on_estimate(self, t_s: float, msg: Estimate) -> None:
+        """An estimate the follower core accepted (in range, known agent)."""
+        b = broadcast_of(msg, self.core.scenario.dim)
+        self._broadcasts[b.agent] = b
+        self._apply(self.sm.on_broadcast(t_s, b), t_s)
+
+    def forget(self, agent_id: int) -> None:
+        self._broadcasts.pop(agent_id - 1, None)
+
+    def on_swap(self, t_s: float, msg: Swap, view: LocalView) -> None:
+        try:
+            pm = message_from_dict(msg.body)
+        except ProtocolError as exc:
+            self.errors += 1
+            if self.errors <= 5:
+                self.emit("fault", what="bad swap message", detail=str(exc)[:120])
+            return
+        if pm.src != msg.src - 1:
+            self.errors += 1
+            return
+        self._apply(self.sm.on_message(t_s, pm, view), t_s)
+
+    def on_tick(self, t_s: float, view: LocalView, instant: bool) -> None:
+        if instant:
+            self._apply(self.sm.on_instant(t_s, view), t_s)
+        self._apply(self.sm.on_tick(t_s, view), t_s)
+
+    # ------------------------------------------------------------------ outputs
+    def _apply(self, actions: list[Action], t_s: float) -> None:
+        for a in actions:
+            if isinstance(a, Send):
+                body: dict[str, Any] = a.msg.to_dict()
+                self.send(a.dest + 1, Swap(self.core.agent_id, a.dest + 1, body), a.reliable)
+            elif isinstance(a, SlotChange):
+                self.core.set_slot(a.new_slot, a.epoch)
+                self.emit("slot_change", txn=str(a.txn), old_slot=a.old_slot + 1,
+                          new_slot=a.new_slot + 1, epoch=a.epoch)
+            elif isinstance(a, Committed):
+                self.swaps += 1
+                rec = a.record.as_dict()
+                rec["t_wall"] = rec["t"]
+                rec["t"] = round(self.core.mission_t_s, 4)  # mission clock, as in the sim
+                rec["txn"] = str(a.txn)
+                self.emit("swap", **rec)
+            elif isinstance(a, Event):
+                self.emit(f"swap_{a.kind}", txn=str(a.txn) if a.txn else None,
+                          detail=a.detail[:200])
