@@ -48,7 +48,7 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
         ready_s = time.monotonic() - t_start
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
         watch.drain()
-        watch.bytes_by_key.clear()
+        watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
         samples: dict[str, list[float]] = defaultdict(list)
         t0 = time.monotonic()
         while time.monotonic() - t0 < window_s:
@@ -70,13 +70,29 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
             if len(parts) >= 4 and parts[2] in ("est", "telemetry"):
                 per_agent[parts[-1]] += b
         bps = statistics.median(per_agent.values()) / wall if per_agent else 0.0
+        # swap latency: initiator's swap_initiate -> last slot_change of that transaction
+        t_init: dict[str, int] = {}
+        t_done: dict[str, int] = {}
+        for e in watch.events:
+            txn = e.data.get("txn")
+            if not txn:
+                continue
+            if e.kind == "swap_initiate":
+                t_init.setdefault(txn, e.t_us)
+            elif e.kind == "slot_change":
+                t_done[txn] = max(t_done.get(txn, 0), e.t_us)
+        lat = sorted((t_done[x] - t_init[x]) / 1000 for x in t_done if x in t_init)
+        swap_txt = (f"swaps {len(lat)} latency p50/p99 {lat[len(lat) // 2]:.1f}/"
+                    f"{lat[min(len(lat) - 1, int(0.99 * len(lat)))]:.1f} ms" if lat
+                    else "swaps 0")
         dead = procs.dead()
         med = {k: statistics.median(v) for k, v in samples.items() if v}
         print(f"N={n:>3}  cpu/agent {med.get('cpu', -1):5.1f} %  loop {med.get('hz', 0):5.1f} Hz  "
               f"late p50/p99 {med.get('late50', -1):4.2f}/{med.get('late99', -1):5.2f} ms  "
               f"latency p50/p99 {med.get('lat50', -1):4.2f}/{med.get('lat99', -1):5.2f} ms  "
               f"rx {med.get('rx', 0):5.0f}/s  tx {bps / 1000:5.1f} kB/s  "
-              f"ready after {ready_s:4.1f} s  dead {sorted(dead) or '-'}", flush=True)
+              f"ready after {ready_s:4.1f} s  {swap_txt}  dead {sorted(dead) or '-'}",
+              flush=True)
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
         if watch is not None:

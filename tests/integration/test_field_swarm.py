@@ -60,12 +60,29 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         assert swaps, "no goal exchange happened"
         for e in swaps:
             assert e.data["e_cur"] > e.data["e_new"] and 0 < e.data["t"] < 8.5
-        agent_codes = procs.stop(only=[f"agent{i}" for i in range(1, 6)])
+        # a follower dies: its control neighbours (slots adjacent to its slot) drop it promptly
+        procs.procs["agent5"].kill()
+        procs.procs["agent5"].wait(5)
+
+        def left(agent: int) -> set[int]:
+            watch.drain()
+            return {e.agent for e in watch.events
+                    if e.kind == "neighbour_left" and e.data.get("agent") == agent}
+        wait_for(lambda: len(left(5)) >= 2, 5, "neighbours to notice agent 5 left")
+        # the vehicles stop answering: every agent reports it and keeps running
+        procs.stop(only=["plant"])
+
+        def lost() -> set[int]:
+            watch.drain()
+            return {e.agent for e in watch.events
+                    if e.kind == "vehicle" and e.data.get("state") == "link_lost"}
+        wait_for(lambda: lost() >= {1, 2, 3, 4}, 8, "link_lost from agents 1-4")
+        assert not set(procs.dead()) & {"agent1", "agent2", "agent3", "agent4"}
+        agent_codes = procs.stop(only=[f"agent{i}" for i in range(1, 5)])
         assert all(c == 0 for c in agent_codes.values()), agent_codes
         wait_for(lambda: (watch.drain() or True) and
-                 sum(e.kind == "agent_stop" for e in watch.events) == 5, 10, "agent_stop events")
+                 sum(e.kind == "agent_stop" for e in watch.events) == 4, 10, "agent_stop events")
         stops = [e for e in watch.events if e.kind == "agent_stop"]
-        assert len(stops) == 5
         # every agent counted (and survived) the garbage it was sent
         assert all(e.data["counters"].get("decode_error", 0) > 0 for e in stops), stops
     finally:
@@ -74,4 +91,5 @@ def test_example1_flies_to_the_pentagon(tmp_path):
             watch.close()
         if session is not None:
             session.close()
+    codes.pop("agent5", None)  # killed on purpose
     assert all(c == 0 for c in codes.values()), (codes, {n: procs.log(n)[-800:] for n in codes})
