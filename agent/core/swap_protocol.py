@@ -566,6 +566,9 @@ class SwapAgent:
         outcome = "commit" if commit else ("timeout" if how == "timeout" else "abort")
         self._seen[pr.txn.initiator] = (pr.txn.seq, outcome)
         if how == "timeout":
+            # Fence: a member may have learnt the commit (claim (a, E_T) for this agent);
+            # staying in b with an epoch above E_T makes this agent's own claim win again.
+            self.epoch = e_t + 1
             self._timed_out[pr.txn] = pr
         self._prep = None
         self._goto(Phase.IDLE)
@@ -592,7 +595,7 @@ class SwapAgent:
         if not msg.commit:
             del self._timed_out[msg.txn]
             return ack
-        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
+        if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1):
             del self._timed_out[msg.txn]
             return [Event(t, "conflict", pr.txn, "initiator committed after this agent's "
                           "in-doubt timeout, and this agent has moved on"), *ack]
@@ -603,10 +606,10 @@ class SwapAgent:
     def _late_commit(self, t: float, pr: Prepare) -> list[Action]:
         """The initiator committed a transaction this agent had given up on (the initiator
         was alive but silent for in_doubt_timeout_s). This agent still holds exactly its
-        pre-transaction claim, so slot a is vacant (alpha left it, nobody else can enter it
-        without a swap with its holder): apply the commit late."""
+        fenced claim (b, E_T + 1), so slot a is vacant (alpha left it, nobody else can enter
+        it without a swap with its holder): apply the commit late, at epoch E_T + 2."""
         del self._timed_out[pr.txn]
-        old, self.slot, self.epoch = self.slot, pr.slot_a, pr.new_epoch
+        old, self.slot, self.epoch = self.slot, pr.slot_a, pr.new_epoch + 2
         self._seen[pr.txn.initiator] = (pr.txn.seq, "commit")
         return [SlotChange(t, pr.txn, old, self.slot, self.epoch),
                 Event(t, "late_commit", pr.txn, "initiator was alive after the timeout")]

@@ -40,7 +40,7 @@ def params(draw: st.DrawFn) -> Params:
         crash_at=tuple(crashes), crash_after_sends=tuple(mid), active_s=0.8)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params())
 def test_random_swarms_keep_every_invariant(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
@@ -111,16 +111,15 @@ class AdversarialNetwork(RuleBasedStateMachine):
         if sw is None:
             return
         # settle: the adversary stops; what is on the wire arrives, timers run out
-        for d in sw.links.pending():
-            sw.links.take(0)
+        sw.links.model = type(sw.links.model)(delay_s=0.002)
+        for d in [sw.links.take(0) for _ in range(sw.links.in_flight())]:
             if d.dst not in sw.dead:
                 sw.handle(d.dst, sw.agents[d.dst].on_message(sw.t, d.payload, sw.view(d.dst)))
-        sw.links.model = type(sw.links.model)(delay_s=0.002)
         sw.settle()
         assert all(sw.agents[i].phase is Phase.IDLE for i in sw.live())
 
 
 AdversarialNetwork.TestCase.settings = settings(
-    max_examples=40, stateful_step_count=60, deadline=None,
+    max_examples=100, stateful_step_count=60, deadline=None,
     suppress_health_check=[HealthCheck.too_slow])
 TestAdversarialNetwork = AdversarialNetwork.TestCase

@@ -277,11 +277,12 @@ def test_in_doubt_timeout_then_late_commit_repairs():
         w.ag[0].on_message(1.0, v.msg)
     out = w.ag[1].on_tick(1.0 + TM.in_doubt_timeout_s)
     assert w.ag[1].phase is Phase.IDLE and w.ag[1].slot == 1
+    assert w.ag[1].epoch == 2  # fenced above E_T = 1: its claim beats what members learnt
     assert any(isinstance(e, Event) and e.kind == "in_doubt_timeout" for e in out)
     # alpha was alive after all: its retransmitted COMMIT arrives; beta still holds (b, eb)
     dec = Decision(pr.txn, True, 1, 0, 1, 1)
     res = w.ag[1].on_message(1.2 + TM.in_doubt_timeout_s, dec)
-    assert w.ag[1].slot == 0 and w.ag[1].epoch == 1
+    assert w.ag[1].slot == 0 and w.ag[1].epoch == 3
     assert any(isinstance(e, Event) and e.kind == "late_commit" for e in res)
 
 
