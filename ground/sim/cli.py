@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -11,6 +12,7 @@ from typing import Any
 
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
+from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.scenario import Scenario, load_scenario
 
 __all__ = ["main", "run_scenario"]
@@ -34,6 +36,15 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--control-rate", type=float, default=1000.0,
                     help="controller/estimator rate in the lockstep sim [Hz] (default 1000: the "
                          "paper's continuous-time setting; the field runs the scenario's rate)")
+    ap.add_argument("--assignment", choices=("ideal", "protocol"), default="ideal",
+                    help="how the with-GA run assigns: 'ideal' = Algorithm 1 atomically at "
+                         "t_k; 'protocol' = the two-phase swap protocol, one state machine per "
+                         "agent over an in-memory link (default ideal)")
+    ap.add_argument("--delay-ms", type=float, default=5.0,
+                    help="protocol message delay with --assignment protocol [ms] (default 5)")
+    ap.add_argument("--loss", type=float, default=0.0,
+                    help="protocol message loss probability with --assignment protocol "
+                         "(default 0)")
     ap.add_argument("--out", default="runs/sim", help="output folder (default runs/sim)")
     ap.add_argument("--no-figures", action="store_true", help="write summary.json only")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no result table")
@@ -42,8 +53,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
-                 progress: bool = False) -> dict[str, RunResult]:
-    """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``) of ``sc``."""
+                 progress: bool = False, assignment: str = "ideal", delay_s: float = 0.005,
+                 loss: float = 0.0) -> dict[str, RunResult]:
+    """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``) of ``sc``.
+
+    ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol with
+    messages delayed by ``delay_s`` and lost with probability ``loss``."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     for name in names:
@@ -51,11 +66,17 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
                         duration_s=duration_s, control_dt_s=control_dt_s,
                         snapshot_times_s=snaps,
                         initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None)
-        sim = LockstepSim(sc, cfg, name)
+        assigner = None
+        if name == "with_ga" and assignment == "protocol":
+            assigner = ProtocolAssigner(sc, criterion, control_dt_s, delay_s, loss,
+                                        seed=sc.seed if seed is None else seed)
+        sim = LockstepSim(sc, cfg, name, assigner)
         bar = ProgressBar(f"{sc.name}:{name}") if progress else None
         t0 = time.perf_counter()
         res = sim.run(progress=bar.update if bar else None)
         res.wall_s = time.perf_counter() - t0
+        if assigner is not None:
+            res.assigner_stats = assigner.stats()
         if bar:
             bar.close()
         runs[name] = res
@@ -63,7 +84,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
 
 
 def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
-                 seed: int | None, control_dt_s: float) -> dict[str, Any]:
+                 seed: int | None, control_dt_s: float, assignment: str = "ideal",
+                 delay_s: float = 0.005, loss: float = 0.0) -> dict[str, Any]:
     out: dict[str, Any] = {
         "schema": "goalswap.summary/1",
         "scenario": {"name": sc.name, "source": sc.source, "n_agents": sc.n_agents,
@@ -72,7 +94,10 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
         "criterion": criterion,
         "control_dt_s": control_dt_s,
         "mode": "lockstep",
+        "assignment": assignment,
     }
+    if assignment == "protocol":
+        out["link"] = {"delay_ms": delay_s * 1e3, "loss": loss}
     for name, run in runs.items():
         d = run.summary()
         d["V_at_snapshot"] = run.value_at(run.v, sc.snapshot_t_s)
@@ -93,14 +118,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.control_rate <= 0:
         print("goalswap sim: --control-rate must be positive", file=sys.stderr)
         return 2
+    if not (math.isfinite(args.delay_ms) and args.delay_ms >= 0):
+        print(f"goalswap sim: --delay-ms must be >= 0, found {args.delay_ms}", file=sys.stderr)
+        return 2
+    if not (0.0 <= args.loss < 1.0):
+        print(f"goalswap sim: --loss must be in [0, 1), found {args.loss}", file=sys.stderr)
+        return 2
+    delay_s = args.delay_ms / 1e3
     names = (["without_ga", "with_ga", "hungarian"] if args.compare
              else ["without_ga"] if args.no_ga else ["with_ga"])
     control_dt = 1.0 / args.control_rate
     show = not args.quiet and sys.stderr.isatty()
-    runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show)
+    runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
+                        args.assignment, delay_s, args.loss)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summary_dict(sc, runs, criterion, args.seed, control_dt)
+    summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
+                           delay_s, args.loss)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     written = [out / "summary.json"]
     if not args.no_figures:
@@ -108,8 +142,10 @@ def main(argv: list[str] | None = None) -> int:
 
         written += write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out)
     if not args.quiet:
+        how = (f", protocol assignment (delay {args.delay_ms:g} ms, loss {args.loss:g})"
+               if args.assignment == "protocol" else "")
         print(f"{sc.name}: seed {summary['seed']}, criterion {criterion}, "
-              f"{sc.n_agents} agents")
+              f"{sc.n_agents} agents{how}")
         print(f"{'run':<12}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
               f"{'int sum|d|^2':>14}{'max|d| end':>12}{'wall s':>8}")
         for name, run in runs.items():

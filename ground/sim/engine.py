@@ -81,6 +81,7 @@ class RunResult:
     integral_sum_delta_sq: float = 0.0
     integral_v: float = 0.0
     wall_s: float = 0.0
+    assigner_stats: dict[str, Any] | None = None  # e.g. the swap protocol's counts/latencies
 
     def value_at(self, series: list[float], t_s: float) -> float:
         """The recorded value of ``series`` at the sample nearest to ``t_s``."""
@@ -88,6 +89,12 @@ class RunResult:
         return float(series[idx])
 
     def summary(self) -> dict[str, Any]:
+        out = self._summary()
+        if self.assigner_stats is not None:
+            out["protocol"] = self.assigner_stats
+        return out
+
+    def _summary(self) -> dict[str, Any]:
         return {
             "seed": self.seed,
             "swaps": self.swaps,

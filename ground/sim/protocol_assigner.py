@@ -1,0 +1,178 @@
+"""The distributed assignment in the lockstep simulator: one swap-protocol state machine per
+agent (agent/core/swap_protocol.py), protocol messages over a seeded in-memory link with
+delay and loss, estimate broadcasts modelled at the scenario's control rate.
+
+Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every control step:
+
+1. on a broadcast step (every 1/rate_hz, and at every assignment instant) each agent
+   publishes the fields of its estimate broadcast (slot, epoch, lock, p, v, estimate, heard
+   set); every agent within comm range hears it at once (broadcasts are not lossy here: the
+   engine's estimator uses the true neighbour estimates anyway);
+2. at an assignment instant every agent gets ``on_instant`` with its view;
+3. protocol messages due by now are delivered (through the dict codec) -- a zero-delay
+   link completes a whole transaction within the step, like the idealised assigner;
+4. every agent's timers run (``on_tick``).
+
+The returned view is each agent's own belief: its slot, row i of the adjacency = the control
+neighbours agent i sees (the fresh occupants of the slots adjacent to its slot), so rows
+may disagree while a commit propagates. Determinism: the same scenario, seed and link
+model give the same run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agent.core.assignment import SlotTable, SwapRecord, comm_adjacency
+from agent.core.memlink import LinkModel, MemLink
+from agent.core.swap_messages import Broadcast, Message, TxnId, message_from_dict
+from agent.core.swap_protocol import (
+    Action,
+    Committed,
+    Event,
+    LocalView,
+    Send,
+    SlotChange,
+    SwapAgent,
+    SwapConfig,
+    SwapTimers,
+)
+from ground.sim.engine import AssignmentView
+from gscommon.scenario import Scenario
+
+__all__ = ["ProtocolAssigner"]
+
+
+class ProtocolAssigner:
+    """Algorithm 1 run by N swap-protocol agents over an in-memory link."""
+
+    def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
+                 delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
+                 timers: SwapTimers | None = None, jitter_s: float = 0.0) -> None:
+        a = scenario.assignment
+        self.cfg = SwapConfig(scenario.goals, scenario.slot_adjacency(), scenario.control.k1,
+                              scenario.control.k2, criterion, a.max_swaps_per_instant,
+                              timers or SwapTimers())
+        self.comm_range_m = a.comm_range_m
+        self.dt = control_dt_s
+        self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
+        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed)
+        self.leader_slots = scenario.leader_mask()
+        self.agents: list[SwapAgent] = []
+        self._heard: list[tuple[Broadcast, ...]] = []
+        self._step = 0
+        self._adj: np.ndarray | None = None
+        self._slots: np.ndarray | None = None
+        self.events: list[Event] = []
+        self.initiated: dict[TxnId, float] = {}
+        self.applied: dict[TxnId, dict[int, float]] = {}
+        self.committed: dict[TxnId, float] = {}
+
+    # ------------------------------------------------------------------ Assigner
+
+    def start(self, table: SlotTable) -> AssignmentView:
+        n = table.n
+        self.agents = [SwapAgent(i, int(table.slot_of[i]), self.cfg) for i in range(n)]
+        self._heard = [() for _ in range(n)]
+        self._slots = table.slot_of.copy()
+        self._adj = table.control_adjacency().astype(np.int8)
+        return AssignmentView(self._slots.copy(), self._adj.copy(),
+                              self.leader_slots[self._slots])
+
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+             est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
+        n = len(self.agents)
+        records: list[SwapRecord] = []
+        bcast = instant or self._step % self.bcast_every == 0
+        self._step += 1
+        touched = bcast
+
+        def view(i: int) -> LocalView:
+            return LocalView(i, p[i], v[i], est[i], self._heard[i])
+
+        if bcast:
+            comm = comm_adjacency(p, self.comm_range_m)
+            out = [ag.broadcast(t_s, view(i)) for i, ag in enumerate(self.agents)]
+            heard_by = [np.flatnonzero(comm[i]) for i in range(n)]
+            self._heard = [tuple(out[j] for j in heard_by[i]) for i in range(n)]
+            for i in range(n):
+                for b in self._heard[i]:
+                    touched |= self._handle(i, t_s, self.agents[i].on_broadcast(t_s, b),
+                                            records)
+        if instant:
+            for i, ag in enumerate(self.agents):
+                self._handle(i, t_s, ag.on_instant(t_s, view(i)), records)
+        for _ in range(64):  # zero-delay chains complete within the step
+            due = self.link.pop_due(t_s + 1e-12)
+            if not due:
+                break
+            touched = True
+            for d in due:
+                ag = self.agents[d.dst]
+                self._handle(d.dst, t_s, ag.on_message(t_s, d.payload, view(d.dst)), records)
+        for i, ag in enumerate(self.agents):
+            touched |= self._handle(i, t_s, ag.on_tick(t_s), records)
+        if not touched:
+            return None, records
+        slots = np.array([ag.slot for ag in self.agents])
+        adj = np.zeros((n, n), dtype=np.int8)
+        for i, ag in enumerate(self.agents):
+            for j in ag.control_neighbours(t_s, view(i)):
+                adj[i, j] = 1
+        assert self._slots is not None and self._adj is not None
+        if np.array_equal(slots, self._slots) and np.array_equal(adj, self._adj) \
+                and not records:
+            return None, records
+        self._slots, self._adj = slots, adj
+        return AssignmentView(slots.copy(), adj.copy(), self.leader_slots[slots]), records
+
+    # ------------------------------------------------------------------ plumbing
+
+    def _handle(self, i: int, t: float, actions: Sequence[Action],
+                records: list[SwapRecord]) -> bool:
+        """Carry out one agent's actions; True when its beliefs may have changed."""
+        changed = False
+        for act in actions:
+            if isinstance(act, Send):
+                # through the wire form, as in the field (the codec is part of the path)
+                self.link.send(t, i, act.dest, message_from_dict(act.msg.to_dict()))
+            elif isinstance(act, SlotChange):
+                changed = True
+                self.applied.setdefault(act.txn, {})[i] = t
+            elif isinstance(act, Committed):
+                changed = True
+                records.append(act.record)
+                self.committed[act.txn] = t
+            else:
+                self.events.append(act)
+                if act.kind == "initiate" and act.txn is not None:
+                    self.initiated[act.txn] = t
+                elif act.kind == "applied" and act.txn is not None:
+                    changed = True
+                    self.applied.setdefault(act.txn, {})[i] = t
+        return changed
+
+    def stats(self) -> dict[str, Any]:
+        """Counts and latencies [s] of the run (for summary.json)."""
+        lat_commit, lat_all = [], []
+        for txn, tc in self.committed.items():
+            t0 = self.initiated[txn]
+            lat_commit.append(tc - t0)
+            done = self.applied.get(txn, {})
+            lat_all.append(max([tc, *done.values()]) - t0)
+        kinds: dict[str, int] = {}
+        for e in self.events:
+            kinds[e.kind] = kinds.get(e.kind, 0) + 1
+
+        def pct(xs: list[float], q: float) -> float | None:
+            return float(np.percentile(xs, q)) if xs else None
+
+        return {"initiated": len(self.initiated), "committed": len(self.committed),
+                "events": kinds, "link": dict(self.link.stats),
+                "latency_commit_s": {"p50": pct(lat_commit, 50), "p99": pct(lat_commit, 99),
+                                     "max": max(lat_commit, default=None)},
+                "latency_all_applied_s": {"p50": pct(lat_all, 50), "p99": pct(lat_all, 99),
+                                          "max": max(lat_all, default=None)}}
