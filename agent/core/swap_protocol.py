@@ -169,6 +169,7 @@ class SwapAgent:
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
         self._claims: dict[int, tuple[int, int]] = {}  # agent -> (slot, epoch), max epoch
+        self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
         self._view: LocalView | None = None
         self.counters: dict[str, int] = {}
 
@@ -214,7 +215,19 @@ class SwapAgent:
             self._count("ignored_broadcast")
             return []
         self._merge(b.agent, b.slot, b.epoch)
-        return self._dispatch("broadcast", t, b)
+        out = self._dispatch("broadcast", t, b)
+        if self._timed_out:  # an initiator given up on shows it committed after all
+            for txn, pr in list(self._timed_out.items()):
+                if pr.src == b.agent and (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
+                    out += self._timed_out_commit(t, txn) or []
+        if (self.phase is Phase.IDLE and b.slot == self.slot and b.lock is None
+                and b.epoch >= self.epoch and (b.agent, b.epoch) not in self._conflicts):
+            # Two settled agents claim one slot: only possible after the failure-detection
+            # assumption was violated (docs/swap-protocol.md). Report it once per claim.
+            self._conflicts.add((b.agent, b.epoch))
+            out.append(Event(t, "conflict", None, f"agent {b.agent + 1} also claims slot "
+                             f"{b.slot + 1} (epoch {b.epoch}, mine {self.epoch})"))
+        return out
 
     # ------------------------------------------------------------------ public queries
 
@@ -589,19 +602,25 @@ class SwapAgent:
         if seen is None or seq > seen[0]:
             self._seen[ini] = (seq, "commit" if msg.commit else "abort")
         ack: list[Action] = [Send(ini, Ack(msg.txn, self.me), reliable=False)]
-        pr = self._timed_out.get(msg.txn)
-        if pr is None:
+        if msg.txn not in self._timed_out:
             return ack
         if not msg.commit:
             del self._timed_out[msg.txn]
             return ack
+        res = self._timed_out_commit(t, msg.txn)
+        return [] if res is None else res + ack  # None: no ack, the initiator retransmits
+
+    def _timed_out_commit(self, t: float, txn: TxnId) -> list[Action] | None:
+        """The initiator of ``txn`` committed although this agent's in-doubt timer gave up
+        on it. None while this agent is busy (try again on the next evidence)."""
+        pr = self._timed_out[txn]
         if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1):
-            del self._timed_out[msg.txn]
-            return [Event(t, "conflict", pr.txn, "initiator committed after this agent's "
-                          "in-doubt timeout, and this agent has moved on"), *ack]
+            del self._timed_out[txn]
+            return [Event(t, "conflict", txn, "initiator committed after this agent's "
+                          "in-doubt timeout, and this agent has moved on")]
         if self.phase is not Phase.IDLE:
-            return []  # no ack: the initiator retransmits and this agent applies when idle
-        return self._late_commit(t, pr) + ack
+            return None
+        return self._late_commit(t, pr)
 
     def _late_commit(self, t: float, pr: Prepare) -> list[Action]:
         """The initiator committed a transaction this agent had given up on (the initiator

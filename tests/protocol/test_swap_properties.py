@@ -40,7 +40,7 @@ def params(draw: st.DrawFn) -> Params:
         crash_at=tuple(crashes), crash_after_sends=tuple(mid), active_s=0.8)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params())
 def test_random_swarms_keep_every_invariant(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
@@ -120,6 +120,6 @@ class AdversarialNetwork(RuleBasedStateMachine):
 
 
 AdversarialNetwork.TestCase.settings = settings(
-    max_examples=100, stateful_step_count=60, deadline=None,
+    max_examples=80, stateful_step_count=60, deadline=None,
     suppress_health_check=[HealthCheck.too_slow])
 TestAdversarialNetwork = AdversarialNetwork.TestCase

@@ -293,3 +293,30 @@ def test_agents_ignore_out_of_range_and_self_messages():
     assert w.ag[0].counters["ignored_src"] == 2
     with pytest.raises(ValueError):
         w.ag[0].on_instant(0.0, w.view(1, 0.0))
+
+
+def test_late_commit_from_broadcast_after_a_long_outage():
+    w = World()
+    pr, votes = _prepared_partner(w)
+    for _, v in votes:
+        w.ag[0].on_message(1.0, v.msg)
+    w.ag[1].on_tick(1.0 + TM.in_doubt_timeout_s)  # presumes alpha crashed; fenced in b
+    w.ag[0].on_tick(1.0 + TM.ack_timeout_s)  # alpha stops waiting, still holds (b, E_T)
+    assert w.ag[0].phase is Phase.IDLE and (w.ag[0].slot, w.ag[0].epoch) == (1, 1)
+    t = 2.0 + TM.ack_timeout_s  # the outage ends: beta hears alpha again
+    res = w.ag[1].on_broadcast(t, w.bcast(0, t))
+    assert (w.ag[1].slot, w.ag[1].epoch) == (0, 3)
+    assert [e.kind for e in res if isinstance(e, Event)] == ["late_commit"]
+    assert w.ag[1].on_broadcast(t, w.bcast(0, t)) == []  # once
+
+
+def test_conflict_is_reported_once_when_two_idle_agents_claim_a_slot():
+    w = World()
+    w.ag[2].slot, w.ag[2].epoch = 1, 4  # corrupted on purpose: 1 and 2 both claim slot 1
+    res = w.ag[1].on_broadcast(1.0, w.bcast(2, 1.0))
+    assert [e.kind for e in res if isinstance(e, Event)] == ["conflict"]
+    assert w.ag[1].on_broadcast(1.01, w.bcast(2, 1.01)) == []
+    # an older claim on my slot (a delayed broadcast from before a swap) is no conflict
+    w.ag[3].slot, w.ag[3].epoch = 1, 0
+    w.ag[1].epoch = 2
+    assert w.ag[1].on_broadcast(1.02, w.bcast(3, 1.02)) == []
