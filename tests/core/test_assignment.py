@@ -124,11 +124,12 @@ def test_paper_criterion_can_accept_a_swap_that_later_raises_v():
             assert np.all(v_new <= v_cur * (1 + 1e-9))
 
 
-@pytest.mark.parametrize(("k1", "k2", "horizon_s"), [(0.5, 1.0, 40.0), (0.01, 5.0, 120.0),
-                                                   (2.0, 0.3, 40.0)])
-def test_cost_to_go_never_increases_the_remaining_integral_of_v(k1, k2, horizon_s):
+@pytest.mark.parametrize(("k1", "k2", "horizon_s", "points"),
+                         [(0.5, 1.0, 40.0, 4001), (0.01, 5.0, 120.0, 12001),
+                          (2.0, 0.3, 40.0, 4001)])
+def test_cost_to_go_never_increases_the_remaining_integral_of_v(k1, k2, horizon_s, points):
     rng = np.random.default_rng(1)
-    t = np.linspace(0.0, horizon_s, 12001)
+    t = np.linspace(0.0, horizon_s, points)
     accepted = paper_worse = 0
     for _ in range(300):
         p, v, est, ga, gb = (x[0] for x in _random_pairs(rng, 1, k1))
