@@ -26,8 +26,16 @@ claimant with the highest epoch holds it.
    abort), or alpha's broadcast -- claim (b, E_T) means committed; a broadcast sent after
    the PREPARE showing alpha unlocked from T still at (a, ea) means aborted. Only if it has
    heard nothing at all from alpha for ``in_doubt_timeout_s`` does it presume alpha crashed
-   and abort (2PC's blocking problem, settled by a failure-detection assumption, see
-   docs/swap-protocol.md). Members' locks simply expire: their slots never change.
+   and abort, fencing its claim to (b, E_T + 1) so it beats an (a, E_T) a member may have
+   learnt (2PC's blocking problem, settled by a failure-detection assumption: the exact
+   safety claim is in docs/swap-protocol.md). Members' locks simply expire: their slots
+   never change.
+
+What every estimate broadcast must carry (``Broadcast``): agent, t (sender's clock), slot,
+epoch, lock (the txn it is engaged in, or none), p, v, est = (p_hat0, v_hat0, u_hat0), and
+heard = the ids whose estimates it currently receives (its comm neighbours, Assumption 6).
+The runtime fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
+:meth:`SwapAgent.broadcast`) and passes every broadcast it receives to :meth:`on_broadcast`.
 
 Messages may be lost, duplicated, reordered: retransmission is driven by timers, every
 handler is idempotent (per initiator the last sequence number seen and its outcome are
