@@ -116,3 +116,7 @@ class SwapAdapter:
             elif isinstance(a, Event):
                 self.emit(f"swap_{a.kind}", txn=str(a.txn) if a.txn else None,
                           detail=a.detail[:200])
+        # the state machine owns slot and epoch (an in-doubt abort fences the epoch without
+        # a slot change): the core, and so every broadcast, follows it
+        if (self.core.slot, self.core.epoch) != (self.sm.slot, self.sm.epoch):
+            self.core.set_slot(self.sm.slot, self.sm.epoch)
