@@ -134,7 +134,8 @@ class FollowerCore:
             return False
         prev = self.latest.get(msg.agent)
         if prev is not None and msg.t_us <= prev.msg.t_us:
-            self.faults["reordered"] += 1
+            if msg.t_us < prev.msg.t_us:  # equal: the same broadcast on its second key
+                self.faults["reordered"] += 1
             return False
         cur = self.occupancy.get(msg.slot)
         if cur is None or msg.epoch > cur[1]:

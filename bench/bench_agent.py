@@ -44,7 +44,7 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
         wait_for(lambda: "listening" in procs.log("router"), 20, "router")
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
-        wait_for(lambda: watch.mission_time_s() > 0, 60 + 3 * n, "mission start")
+        wait_for(lambda: watch.mission_time_s() > 0, 60 + 8 * n, "mission start")
         ready_s = time.monotonic() - t_start
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
         watch.drain()

@@ -3,7 +3,8 @@
 | key                          | publisher | content (gscommon.wire)            |
 |------------------------------|-----------|------------------------------------|
 | ``leader/state``             | leader    | LeaderState at the control rate    |
-| ``est/<cell>/<agent>``       | agent     | Estimate at the control rate       |
+| ``est/<cell>/<agent>``       | agent     | Estimate at the beacon rate (20 Hz)|
+| ``ctl/<agent>``              | agent     | Estimate at the control rate       |
 | ``swap/<dest>``              | agent     | Swap (two-phase protocol)          |
 | ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
 | ``events/<agent>``           | any       | Event on change                    |
@@ -47,6 +48,9 @@ class Keys:
 
     def est_cell(self, cell: str) -> str:
         return f"{self.root}/est/{cell}/*"
+
+    def ctl(self, agent: int | str) -> str:
+        return f"{self.root}/ctl/{agent}"
 
     def est_all(self) -> str:
         return f"{self.root}/est/**"

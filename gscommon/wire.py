@@ -82,7 +82,7 @@ class Swap:
 class Telemetry:
     agent: int
     t_us: int
-    slot: int
+    slot: int  # 0-based slot index, as in Estimate (events and summaries show 1-based ids)
     epoch: int
     e1: float  # |e1| [m]
     e2: float  # |e2| [m/s]

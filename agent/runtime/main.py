@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from agent.core.swap_types import SwapTimers
 from agent.follower import FollowerCore
 from agent.offboard import OffboardState, OffboardSupervisor
 from agent.runtime.cells import CellSubscriptions
@@ -79,7 +80,12 @@ class Agent:
         self._t_start = time.monotonic()
         self._membership: deque[tuple[int, bool]] = deque()
         self._ready_token: Any = None
-        self.swapper = SwapAdapter(self.core, self._send_swap, self._event)
+        self._beacon_every = max(1, round(self.rate_hz / args.beacon_hz))
+        self._n_ticks = 0
+        self._ctl_subs: dict[int, Any] = {}
+        # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods
+        timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
+        self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers)
         self._swap_pubs: dict[int, Any] = {}
         self._last_instant = -1
         self._p = np.zeros(sc.dim)
@@ -124,7 +130,7 @@ class Agent:
                 self.core.on_leader(msg, now_us)
             elif msg is not None:
                 self.counters["wrong_kind"] += 1
-        for smp in self.cells.poll():
+        for smp in self._received():
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, Estimate):
                 self._rx_count += 1
@@ -146,6 +152,25 @@ class Agent:
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, Command) and msg.target in (0, self.id):
                 self._on_command(msg)
+
+    def _received(self) -> Any:
+        yield from self.cells.poll()
+        for sub in self._ctl_subs.values():
+            while (smp := sub.try_recv()) is not None:
+                yield smp
+
+    def _follow_neighbours(self) -> None:
+        """Subscribe to the control-rate estimates of exactly the current control
+        neighbours (they change with swaps); declare new before undeclaring old."""
+        want = set(self.core.neighbours())
+        have = set(self._ctl_subs)
+        if want == have:
+            return
+        for j in want - have:
+            self._ctl_subs[j] = self.session.declare_subscriber(
+                self.keys.ctl(j), zenoh.handlers.RingChannel(8))
+        for j in have - want:
+            self._ctl_subs.pop(j).undeclare()
 
     def _on_command(self, cmd: Command) -> None:
         ok, detail = True, ""
@@ -238,11 +263,16 @@ class Agent:
             accel = np.zeros(3)
             accel[: self.sc.dim] = u
             self.link.send_accel(accel, int(t * 1000))
+        self._follow_neighbours()
         if self._have_state:
             self.cells.update(self._p)
             msg = self.core.estimate_message(now_us, self._p, self._v, self.core.hears(now_us),
                                              self.swapper.lock)
-            self.cells.publish(self._p, encode(msg))
+            payload = encode(msg)
+            self.ctl_pub.put(payload)
+            self._n_ticks += 1
+            if self._n_ticks % self._beacon_every == 0:
+                self.cells.publish(self._p, payload)
 
     async def control_loop(self) -> None:
         period = self.period_s
@@ -328,6 +358,7 @@ class Agent:
         self.ev_pub = s.declare_publisher(k.events(self.id), congestion_control=block)
         self.ack_pub = s.declare_publisher(k.ack(self.id), congestion_control=block)
         self.cells = CellSubscriptions(s, k, self.grid, self.id)
+        self.ctl_pub = s.declare_publisher(k.ctl(self.id), congestion_control=drop, express=True)
         try:
             async with VehicleLink(args.mavlink, self.id) as link:
                 self.link = link
@@ -347,8 +378,8 @@ class Agent:
         finally:
             self.cells.close()
             for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,
-                        self.tel_pub, self.ev_pub, self.ack_pub, self.token,
-                        *self._swap_pubs.values()):
+                        self.tel_pub, self.ev_pub, self.ack_pub, self.token, self.ctl_pub,
+                        *self._swap_pubs.values(), *self._ctl_subs.values()):
                 with contextlib.suppress(Exception):
                     ent.undeclare()
             if self._ready_token is not None:
@@ -375,6 +406,10 @@ def main(argv: list[str] | None = None) -> int:
                                                                 "scenario's)")
     ap.add_argument("--stale-ms", type=float, default=50.0,
                     help="neighbour samples older than this are not used (default 50)")
+    ap.add_argument("--beacon-hz", type=float, default=20.0,
+                    help="rate of the range-filtered estimate beacon (est/<cell>/<id>) that "
+                         "every agent within R receives; control neighbours get every tick on "
+                         "ctl/<id> (default 20)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
     ap.add_argument("--no-ga", action="store_true", help="never exchange goals")
     ap.add_argument("--log-level", default="INFO")
