@@ -110,11 +110,6 @@ class FollowerCore:
         self.epoch = epoch
         self.occupancy[slot] = (self.agent_id, epoch)
 
-    def learn_occupancy(self, slot: int, agent: int, epoch: int) -> None:
-        cur = self.occupancy.get(slot)
-        if cur is None or epoch > cur[1] or (epoch == cur[1] and agent == cur[0]):
-            self.occupancy[slot] = (agent, epoch)
-
     # ------------------------------------------------------------------ inputs
     def on_estimate(self, msg: Estimate, rx_us: int) -> bool:
         """Validate and keep a neighbour's broadcast; False (and a fault count) if dropped."""
