@@ -73,7 +73,6 @@ class FollowerCore:
     faults: Counter[str] = field(default_factory=Counter)
     est: np.ndarray | None = None  # (3, d)
     leader: LeaderState | None = None
-    leader_rx_us: int = 0
     mission_t_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -146,7 +145,6 @@ class FollowerCore:
             self.faults["reordered"] += 1
             return False
         self.leader = msg
-        self.leader_rx_us = rx_us
         return True
 
     # ------------------------------------------------------------------ tick

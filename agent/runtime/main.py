@@ -91,7 +91,6 @@ class Agent:
         self._p = np.zeros(sc.dim)
         self._v = np.zeros(sc.dim)
         self._have_state = False
-        self._last_u = np.zeros(sc.dim)
         self._last_e = (0.0, 0.0)
 
     # ------------------------------------------------------------------ zenoh plumbing
@@ -191,6 +190,12 @@ class Agent:
 
     def _vehicle(self, t: float) -> None:
         st = self.link.state
+        while st.acks:
+            command, result = st.acks.pop(0)
+            if result != 0:  # MAV_RESULT_ACCEPTED = 0; PX4 says why not (1 rejected, 2 denied…)
+                self.counters["command_rejected"] += 1
+                self._event("command_rejected", command=command, result=result,
+                            state=self.sup.state.value)
         if st.new_heartbeat and st.status is not None:
             st.new_heartbeat = False
             before = self.sup.state
@@ -258,7 +263,6 @@ class Agent:
             u = res.u if (self.sup.flying and not self.holding) else np.zeros(self.sc.dim)
         else:
             u = np.zeros(self.sc.dim)
-        self._last_u = u
         if self.sup.state not in (OffboardState.WAIT_HEARTBEAT, OffboardState.STOPPED):
             accel = np.zeros(3)
             accel[: self.sc.dim] = u

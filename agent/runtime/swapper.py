@@ -43,7 +43,7 @@ def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
 @dataclass
 class SwapAdapter:
     core: FollowerCore
-    send: Callable[[int, bytes | Swap, bool], None]  # (dest id 1-based, message, reliable)
+    send: Callable[[int, Swap, bool], None]  # (dest id 1-based, message, reliable)
     emit: Callable[..., None]  # event(kind, **data)
     timers: SwapTimers = field(default_factory=SwapTimers)
     errors: int = 0

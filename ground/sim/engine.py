@@ -232,14 +232,11 @@ class LockstepSim:
         b = view.leader_links.astype(float)
         last_progress = -1
 
-        def record(t: float, x0: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
-            delta = p - x0[0] - self.goals[view.slot_of]
-            vv = 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
+        def record(t: float, x0: np.ndarray, vv: float, dsq: float) -> None:
             res.t.append(round(t, 9))
             res.v.append(vv)
-            res.sum_delta_sq.append(float(np.sum(delta * delta)))
+            res.sum_delta_sq.append(dsq)
             res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))
-            return vv
 
         def snapshot(t: float, label: str, x0: np.ndarray, vw: AssignmentView,
                      hl: tuple[int, ...] = ()) -> None:
@@ -253,12 +250,14 @@ class LockstepSim:
         for s in range(n_steps + 1):
             t = s * dt
             x0 = self.leader.stacked(t)
+            v_before: float | None = None
+            recs: list[SwapRecord] = []
             if use_ga:
                 instant = s > 0 and s >= start_step and (s - start_step) % period_steps == 0
                 new_view, recs = self.assigner.step(t, instant, p, v, est)
                 if new_view is not None:
-                    out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
-                    v_before = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+                    old = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
+                    v_before = 0.5 * float(np.sum(old.e1**2) + np.sum(old.e2**2))
                     if recs and len(res.snapshots) < 40:
                         hl = tuple(sorted({i for r in recs for i in r.agents}))
                         snapshot(t, "before", x0, view, hl)
@@ -267,24 +266,22 @@ class LockstepSim:
                     drive_m = sp.csr_matrix(view.adjacency.astype(float))
                     deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
                     b = view.leader_links.astype(float)
-                    out2 = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
-                    v_after = 0.5 * float(np.sum(out2.e1**2) + np.sum(out2.e2**2))
-                    for r in recs:
-                        rec = r.as_dict()
-                        rec["V_before"] = v_before
-                        rec["V_after"] = v_after
-                        res.swaps.append(rec)
             out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
             if s in snap_steps:
                 snapshot(snap_steps[s], "snapshot", x0, view)
             vv = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+            for r in recs:  # V(tau^-) with the old goals, V(tau) with the new ones
+                rec = r.as_dict()
+                rec["V_before"] = v_before
+                rec["V_after"] = vv
+                res.swaps.append(rec)
             delta = p - x0[0] - self.goals[view.slot_of]
             dsq = float(np.sum(delta * delta))
             if s > 0:
                 int_delta += dsq * dt
                 int_v += vv * dt
             if s % sample_every == 0 or s == n_steps:
-                record(t, x0, out.e1, out.e2)
+                record(t, x0, vv, dsq)
             if s == n_steps:
                 break
             u = out.u
