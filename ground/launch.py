@@ -8,6 +8,7 @@ swarms (and a PX4 SITL) can share a machine.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
@@ -18,8 +19,37 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Procs", "SwarmPorts", "free_tcp_port", "free_udp_offset", "start_swarm",
-           "wait_for"]
+__all__ = ["Procs", "SwarmPorts", "free_tcp_port", "free_udp_offset", "port_bound",
+           "start_swarm", "wait_for"]
+
+
+try:  # resolved in the parent: between fork and exec the child only makes the call
+    _PRCTL = ctypes.CDLL(None).prctl if sys.platform.startswith("linux") else None
+except (OSError, AttributeError):
+    _PRCTL = None
+
+
+def _child_setup() -> None:
+    """Runs in the child between fork and exec (Linux): SIGTERM when the parent dies, so a
+    killed launcher leaves no orphan flying. (The child also gets its own session, so a
+    Ctrl-C in the terminal reaches only the parent, which stops the children in order.)"""
+    if _PRCTL is not None:
+        _PRCTL(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+
+
+def port_bound(port: int, udp: bool = False) -> bool:
+    """True if a process on this machine still holds 127.0.0.1:port (for TCP: a listener
+    or a live connection; connections in TIME_WAIT do not count, a server binding with
+    SO_REUSEADDR as zenoh does takes the port despite them)."""
+    kind = socket.SOCK_DGRAM if udp else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as s:
+        if not udp:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
 
 
 def free_tcp_port() -> int:
@@ -65,13 +95,22 @@ class Procs:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         p = subprocess.Popen([sys.executable, "-m", "ground.cli", *args], stdout=log,
                              stderr=subprocess.STDOUT, env=env,
-                             cwd=Path(__file__).resolve().parents[1])
+                             cwd=Path(__file__).resolve().parents[1],
+                             start_new_session=True,
+                             preexec_fn=_child_setup if _PRCTL is not None else None)
         log.close()
         self.procs[name] = p
         return p
 
     def log(self, name: str) -> str:
         return (self.log_dir / f"{name}.log").read_text(errors="replace")
+
+    def tail(self, name: str, n: int = 8) -> list[str]:
+        """The last ``n`` lines of a child's log."""
+        try:
+            return self.log(name).splitlines()[-n:]
+        except OSError:
+            return []
 
     def dead(self) -> dict[str, int]:
         return {n: rc for n, p in self.procs.items() if (rc := p.poll()) is not None}

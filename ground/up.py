@@ -1,0 +1,430 @@
+"""``goalswap up``: a whole local swarm in one command.
+
+Starts, each as its own OS process with its own log in ``RUN_DIR/logs/``: the zenoh router,
+the plant (every vehicle of the scenario on PX4 SITL ports, with ground truth), the recorder
+(``RUN_DIR/recording.mcap``), the virtual leader and one ``goalswap agent`` per follower.
+The leader starts the mission clock when every follower's vehicle is in OFFBOARD. The live
+monitor runs in this process (``--headless``: a status line every few seconds instead).
+At the end of ``--duration`` seconds of mission time, or on Ctrl-C / SIGTERM, the swarm is
+stopped in order — followers first (each commands hold or land and exits), then leader and
+recorder, plant, router — every child is reaped (SIGKILL after a deadline) and the ports are
+checked free. Then ``RUN_DIR`` gets ``summary.json`` and the figures from the recording
+(the same as ``goalswap sim`` writes) and ``up.json`` (processes, exit codes, ports, the
+last monitor snapshot).
+
+A child that dies while flying is reported at once with its last log lines; the swarm flies
+on without it (``--stop-on-death`` ends the run instead).
+
+Port choices (written down because PX4 SITL may share the machine): the router listens on
+127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) if
+free, else the first free offset — both printed, so ``goalswap monitor`` / QGroundControl
+can attach from another terminal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import socket
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from gscommon.errors import GoalswapError
+from gscommon.keys import Keys
+from gscommon.scenario import Scenario, load_scenario
+
+from .launch import Procs, free_tcp_port, free_udp_offset, port_bound
+
+__all__ = ["main"]
+
+DEFAULT_ROUTER_PORT = 7447
+
+
+class UpError(GoalswapError):
+    """The swarm could not be started (a port, a process, a timeout)."""
+
+
+@dataclass
+class Plan:
+    """Everything ``up`` decides before starting a process (kept pure for tests)."""
+
+    scenario_path: str
+    sc: Scenario
+    run_dir: Path
+    swarm: str
+    router_port: int
+    udp_offset: int
+    gcs: bool
+    no_ga: bool
+    record: bool
+    on_exit: str
+    hover_altitude_m: float
+    extra_agent_args: list[str] = field(default_factory=list)
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.router_port}"
+
+    def commands(self) -> dict[str, list[str]]:
+        """Process name -> ``goalswap`` arguments, in start order."""
+        ep, s, sw = self.endpoint, self.scenario_path, self.swarm
+        cmds: dict[str, list[str]] = {"router": ["router", "--listen", ep]}
+        plant = ["plant", s, "--port-offset", str(self.udp_offset), "--truth", sw,
+                 "--zenoh-connect", ep]
+        if not self.gcs:
+            plant.append("--no-gcs")
+        if self.sc.dim == 2:
+            plant += ["--hover-altitude-m", f"{self.hover_altitude_m:g}"]
+        cmds["plant"] = plant
+        if self.record:
+            cmds["recorder"] = ["record", "--out", str(self.run_dir / "recording.mcap"),
+                                "--swarm", sw, "--zenoh", ep, "--scenario", s]
+        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep]
+        for i in range(1, self.sc.n_agents + 1):
+            cmds[f"agent{i}"] = ["agent", s, "--id", str(i), "--swarm", sw, "--zenoh", ep,
+                                 "--mavlink", f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
+                                 "--on-exit", self.on_exit,
+                                 *(["--no-ga"] if self.no_ga else []), *self.extra_agent_args]
+        return cmds
+
+    def ports(self) -> list[tuple[int, bool]]:
+        """(port, udp) pairs this swarm binds on 127.0.0.1."""
+        out = [(self.router_port, False)]
+        n, o = self.sc.n_agents, self.udp_offset
+        out += [(14540 + o + i, True) for i in range(n)]
+        out += [(14580 + o + i, True) for i in range(n)]
+        if self.gcs:
+            out += [(18570 + o + i, True) for i in range(n)]
+        return out
+
+
+def _udp_range_free(offset: int, n: int, gcs: bool) -> bool:
+    bases = (14540, 14580, 18570) if gcs else (14540, 14580)
+    return not any(port_bound(b + offset + i, udp=True) for b in bases for i in range(n))
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    sc = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise UpError(f"--duration: expected a positive number of seconds (or inf), found "
+                      f"{args.duration}")
+    if args.router_port is not None:
+        if port_bound(args.router_port):
+            raise UpError(f"--router-port {args.router_port}: 127.0.0.1:{args.router_port} is "
+                          f"in use (another router or swarm?); pick another or omit the flag")
+        router_port = args.router_port
+    else:
+        router_port = (DEFAULT_ROUTER_PORT if not port_bound(DEFAULT_ROUTER_PORT)
+                       else free_tcp_port())
+    n = sc.n_agents
+    if args.port_offset is not None:
+        if not _udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
+            raise UpError(f"--port-offset {args.port_offset}: some of the UDP ports "
+                          f"14540/14580/18570+{args.port_offset}+i (i < {n}) are in use "
+                          f"(a PX4 SITL or another swarm?); pick another offset or omit it")
+        offset, gcs = args.port_offset, not args.no_gcs
+    elif not args.no_gcs and _udp_range_free(0, n, gcs=True):
+        offset, gcs = 0, True
+    else:
+        offset, gcs = free_udp_offset(n, gcs=False), False
+    swarm = args.swarm or f"{sc.name}-{router_port}"
+    run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
+        f"{sc.name}-%Y%m%d-%H%M%S")
+    return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
+                not args.no_record, args.on_exit, args.hover_altitude_m)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="goalswap up",
+        description="Start a whole local swarm (router, plant, recorder, leader, one process "
+                    "per follower), show the live monitor, stop it cleanly and write "
+                    "summary.json and figures into RUN_DIR.")
+    ap.add_argument("scenario", help="scenario TOML file")
+    ap.add_argument("--no-ga", action="store_true", help="fly without goal assignment")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="seconds of mission time, then stop (default: the scenario's "
+                         "duration_s; 'inf' = until Ctrl-C)")
+    ap.add_argument("--headless", action="store_true",
+                    help="no live monitor: a status line every --interval seconds")
+    ap.add_argument("--plain", action="store_true",
+                    help="monitor without cursor control (for logs and dumb terminals)")
+    ap.add_argument("--interval", type=float, default=1.0, help="monitor refresh [s] (1)")
+    ap.add_argument("--out", metavar="RUN_DIR", default=None,
+                    help="run directory (default runs/<scenario>-<date>-<time>)")
+    ap.add_argument("--swarm", default=None, help="swarm name (default <scenario>-<port>)")
+    ap.add_argument("--router-port", type=int, default=None,
+                    help=f"router TCP port on 127.0.0.1 (default {DEFAULT_ROUTER_PORT} if free)")
+    ap.add_argument("--port-offset", type=int, default=None,
+                    help="vehicle UDP port offset (default 0 = PX4 SITL's ports, if free)")
+    ap.add_argument("--no-gcs", action="store_true",
+                    help="do not open the vehicles' GCS links (14550 for QGroundControl)")
+    ap.add_argument("--no-record", action="store_true",
+                    help="no recording (and so no figures at the end)")
+    ap.add_argument("--no-figures", action="store_true", help="summary.json only")
+    ap.add_argument("--on-exit", choices=("hold", "land"), default="hold",
+                    help="what the followers command their vehicles at the end (hold)")
+    ap.add_argument("--hover-altitude-m", type=float, default=10.0,
+                    help="altitude of planar (2-D) scenarios' vehicles (10)")
+    ap.add_argument("--stop-on-death", action="store_true",
+                    help="end the run when any child process dies (default: fly on)")
+    ap.add_argument("--start-timeout", type=float, default=None,
+                    help="seconds to wait for every vehicle in OFFBOARD (default 30 + 3 per "
+                         "follower)")
+    return ap
+
+
+class _Stop:
+    """SIGINT/SIGTERM -> a flag the loops poll (a second Ctrl-C still stops in order)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.reason = ""
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Stop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.requested = True
+        self.reason = self.reason or signal.Signals(signum).name
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _say(msg: str) -> None:
+    print(f"goalswap up: {msg}", file=sys.stderr, flush=True)
+
+
+class Supervisor:
+    """Starts the children of a plan, watches them and stops them in order."""
+
+    STOP_ORDER = ("agents", "leader", "recorder", "plant", "router")
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        self.procs = Procs(plan.run_dir / "logs")
+        self.deaths: dict[str, int] = {}
+        self.started_s: dict[str, float] = {}
+
+    def start_all(self, stop: _Stop) -> None:
+        for name, argv in self.plan.commands().items():
+            if stop.requested:
+                return
+            self.procs.start(name, *argv)
+            self.started_s[name] = time.monotonic()
+            if name == "router":
+                self._wait_router(stop)
+
+    def _wait_router(self, stop: _Stop) -> None:
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and not stop.requested:
+            if (rc := self.procs.procs["router"].poll()) is not None:
+                raise UpError(f"the router exited with code {rc} at start:\n  "
+                              + "\n  ".join(self.procs.tail("router")))
+            with socket.socket() as s:
+                s.settimeout(0.2)
+                if s.connect_ex(("127.0.0.1", self.plan.router_port)) == 0:
+                    return
+            time.sleep(0.1)
+        if not stop.requested:
+            raise UpError(f"the router did not listen on {self.plan.endpoint} within 15 s")
+
+    def check_children(self) -> list[str]:
+        """Names of children that died since the last call (each reported once)."""
+        new = []
+        for name, rc in self.procs.dead().items():
+            if name not in self.deaths:
+                self.deaths[name] = rc
+                new.append(name)
+                tail = "\n    ".join(self.procs.tail(name))
+                _say(f"{name} exited with code {rc}; its last log lines "
+                     f"({self.procs.log_dir / (name + '.log')}):\n    {tail}")
+        return new
+
+    def stop_all(self) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        agents = [n for n in self.procs.procs if n.startswith("agent")]
+        # followers need the plant alive to confirm hold/land (bounded 3 s in the agent)
+        codes.update(self.procs.stop(timeout_s=8.0, only=agents))
+        for group in (["leader", "recorder"], ["plant"], ["router"]):
+            codes.update(self.procs.stop(timeout_s=8.0, only=group))
+        return codes
+
+
+def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
+    watch.drain()
+    t = watch.mission_time_s()
+    tels = watch.telemetry
+    swaps = len({e.data.get("txn") for e in watch.events if e.kind == "swap"})
+    v = sum(x.v_i for x in tels.values()) if tels else float("nan")
+    hz = [x.loop_hz for x in tels.values()]
+    rate = f"{min(hz):.0f}-{max(hz):.0f} Hz" if hz else "-"
+    clock = f"t={t:6.2f} s" if t >= 0 else "waiting for OFFBOARD"
+    dead = f", dead: {','.join(sorted(sup.deaths))}" if sup.deaths else ""
+    return (f"{clock}  agents {len(tels)}/{sc.n_agents}  loop {rate}  V={v:.4g}  "
+            f"swaps {swaps}{dead}")
+
+
+def _run_headless(stop_cb: Callable[[], bool], line: Callable[[], str],
+                  interval_s: float) -> None:
+    next_print = 0.0
+    while not stop_cb():
+        now = time.monotonic()
+        if now >= next_print:
+            print(line(), flush=True)
+            next_print = now + max(interval_s, 0.5)
+        time.sleep(0.1)
+
+
+def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
+    rec = plan.run_dir / "recording.mcap"
+    if not plan.record:
+        return None
+    if not rec.exists():
+        _say(f"no recording at {rec}: see {plan.run_dir / 'logs' / 'recorder.log'}")
+        return None
+    from .plot import plot_recording  # matplotlib only when needed
+
+    try:
+        return plot_recording(rec, plan.run_dir, scenario_path=plan.scenario_path,
+                              figures=not no_figures)
+    except GoalswapError as exc:
+        _say(f"could not turn {rec} into figures: {exc}")
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    plan = make_plan(args)
+    sc = plan.sc
+    duration = sc.duration_s if args.duration is None else args.duration
+    start_timeout = (args.start_timeout if args.start_timeout is not None
+                     else 30.0 + 3.0 * sc.n_agents)
+    plan.run_dir.mkdir(parents=True, exist_ok=True)
+    _say(f"{sc.name}: {sc.n_agents} followers, swarm {plan.swarm!r}, router {plan.endpoint}, "
+         f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
+    _say(f"from another terminal: goalswap monitor --zenoh {plan.endpoint} --swarm "
+         f"{plan.swarm} --scenario {plan.scenario_path}")
+    sup = Supervisor(plan)
+    session = watch = None
+    result = "ok"
+    last_snapshot: dict[str, Any] | None = None
+    mission_started = False
+    with _Stop() as stop:
+        try:
+            sup.start_all(stop)
+            from agent.runtime.zsession import open_session
+
+            from .watch import SwarmWatch
+
+            session = open_session("client", [plan.endpoint])
+            keys = Keys(plan.swarm)
+            watch = SwarmWatch(session, keys)
+            deadline = time.monotonic() + start_timeout
+            while not stop.requested:
+                sup.check_children()
+                if watch.mission_time_s() >= 0:
+                    mission_started = True
+                    break
+                if "plant" in sup.deaths or "router" in sup.deaths or "leader" in sup.deaths:
+                    raise UpError("a core process died before the mission started (see above)")
+                if time.monotonic() > deadline:
+                    missing = [i for i in range(1, sc.n_agents + 1)
+                               if i not in watch.telemetry
+                               or not watch.telemetry[i].vehicle.startswith("offboard")]
+                    tails = "\n".join(f"  agent{i}: " + " | ".join(sup.procs.tail(f"agent{i}", 2))
+                                      for i in missing[:5])
+                    raise UpError(f"the mission did not start within {start_timeout:.0f} s: "
+                                  f"followers {missing} not ready\n{tails}")
+                time.sleep(0.2)
+            if mission_started:
+                _say(f"mission clock running; flying for {duration:g} s of mission time "
+                     f"(Ctrl-C stops)")
+
+            def should_stop() -> bool:
+                if stop.requested:
+                    return True
+                died = sup.check_children()
+                if died and args.stop_on_death:
+                    stop.requested, stop.reason = True, f"{died[0]} died"
+                    return True
+                if math.isfinite(duration) and watch is not None and \
+                        watch.mission_time_s() >= duration:
+                    stop.reason = stop.reason or "duration reached"
+                    return True
+                return False
+
+            if mission_started:
+                if args.headless:
+                    _run_headless(should_stop, lambda: _status_line(watch, sc, sup),
+                                  args.interval)
+                else:
+                    from .monitor import run_monitor
+
+                    last_snapshot = run_monitor(session, keys, sc, stop=should_stop,
+                                                plain=args.plain or not sys.stdout.isatty(),
+                                                interval_s=args.interval)
+            if stop.reason and stop.reason != "duration reached":
+                result = f"stopped: {stop.reason}"
+        except UpError as exc:
+            result = f"failed: {exc}"
+            _say(str(exc))
+        finally:
+            if watch is not None:
+                watch.drain()
+            _say("stopping: followers (" + plan.on_exit + "), leader, recorder, plant, router")
+            codes = sup.stop_all()
+            swaps = ({e.data.get("txn") for e in watch.events if e.kind == "swap"}
+                     if watch is not None else set())
+            if watch is not None:
+                watch.close()
+            if session is not None:
+                session.close()
+    time.sleep(0.2)
+    still_bound = [p for p, udp in plan.ports() if port_bound(p, udp)]
+    unclean = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM)
+               and n not in sup.deaths}
+    _say("every child reaped; " + ("ports released" if not still_bound else
+                                   f"ports still bound: {still_bound}"))
+    if unclean:
+        _say(f"children that did not exit cleanly (None = killed): {unclean}")
+    summary = _post_process(plan, args.no_figures) if mission_started else None
+    meta = {
+        "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
+        "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
+        "duration_s": duration if math.isfinite(duration) else None,
+        "mission_started": mission_started, "exit_codes": codes, "died": sup.deaths,
+        "ports_still_bound": still_bound, "swap_events": len(swaps),
+        "processes": {n: argv for n, argv in plan.commands().items()},
+        "pids": {n: p.pid for n, p in sup.procs.procs.items()},
+        "last_snapshot": last_snapshot,
+    }
+    (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
+    if summary is not None:
+        _print_summary(summary)
+    _say(f"run directory: {plan.run_dir} ({result})")
+    if not mission_started or result.startswith("failed"):
+        return 1
+    return 0 if not unclean and not still_bound else 1
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    run = summary.get("field")
+    if not isinstance(run, dict):
+        return
+    final = run.get("final", {})
+    print(f"field run: {run.get('n_swaps', 0)} swaps, int V dt = {run.get('integral_V', 0):.4g}"
+          f", int sum|d|^2 dt = {run.get('integral_sum_delta_sq', 0):.4g}, max|d| at "
+          f"t = {final.get('t', 0):.2f} s: {final.get('max_delta_norm', 0):.3g} m", flush=True)
