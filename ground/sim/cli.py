@@ -45,6 +45,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--loss", type=float, default=0.0,
                     help="protocol message loss probability with --assignment protocol "
                          "(default 0)")
+    ap.add_argument("--at-rest", action="store_true",
+                    help="start the followers at rest (zero velocity), as the plant and real "
+                         "vehicles do, instead of the scenario's initial velocities; use it to "
+                         "compare with a field run (goalswap up)")
     ap.add_argument("--out", default="runs/sim", help="output folder (default runs/sim)")
     ap.add_argument("--no-figures", action="store_true", help="write summary.json only")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no result table")
@@ -54,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
 def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.005,
-                 loss: float = 0.0) -> dict[str, RunResult]:
+                 loss: float = 0.0, at_rest: bool = False) -> dict[str, RunResult]:
     """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``) of ``sc``.
 
     ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol with
@@ -64,7 +68,7 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
     for name in names:
         cfg = SimConfig(assignment=(name == "with_ga"), criterion=criterion, seed=seed,
                         duration_s=duration_s, control_dt_s=control_dt_s,
-                        snapshot_times_s=snaps,
+                        snapshot_times_s=snaps, at_rest=at_rest,
                         initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None)
         assigner = None
         if name == "with_ga" and assignment == "protocol":
@@ -85,7 +89,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
 
 def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
                  seed: int | None, control_dt_s: float, assignment: str = "ideal",
-                 delay_s: float = 0.005, loss: float = 0.0) -> dict[str, Any]:
+                 delay_s: float = 0.005, loss: float = 0.0,
+                 at_rest: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {
         "schema": "goalswap.summary/1",
         "scenario": {"name": sc.name, "source": sc.source, "n_agents": sc.n_agents,
@@ -95,6 +100,7 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
         "control_dt_s": control_dt_s,
         "mode": "lockstep",
         "assignment": assignment,
+        "initial_velocity": "zero" if at_rest else "scenario",
     }
     if assignment == "protocol":
         out["link"] = {"delay_ms": delay_s * 1e3, "loss": loss}
@@ -130,11 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     control_dt = 1.0 / args.control_rate
     show = not args.quiet and sys.stderr.isatty()
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
-                        args.assignment, delay_s, args.loss)
+                        args.assignment, delay_s, args.loss, args.at_rest)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
-                           delay_s, args.loss)
+                           delay_s, args.loss, args.at_rest)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     written = [out / "summary.json"]
     if not args.no_figures:

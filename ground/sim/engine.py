@@ -51,6 +51,7 @@ class SimConfig:
     sample_dt_s: float = 0.01
     initial_slots: tuple[int, ...] | None = None  # agent index -> slot index (Hungarian)
     snapshot_times_s: tuple[float, ...] = ()
+    at_rest: bool = False  # initial velocities zero, as the plant starts its vehicles
 
 
 @dataclass(frozen=True)
@@ -198,6 +199,8 @@ class LockstepSim:
         dt = cfg.control_dt_s
         n_steps = int(round(duration / dt))
         p, v = sc.initial_state(seed)
+        if cfg.at_rest:
+            v = np.zeros_like(v)
         k1, k2 = sc.control.k1, sc.control.k2
         max_acc = sc.plant.max_accel_m_s2
 
