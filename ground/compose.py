@@ -1,0 +1,332 @@
+"""``goalswap compose SCENARIO > docker-compose.yml``: a docker-compose file for a field swarm.
+
+Services (one image for all, ``docker/Dockerfile``; the entrypoint is ``goalswap``):
+
+* ``router`` — ``goalswap router`` listening on tcp/0.0.0.0:7447 (published on the host, so
+  ground tools and the routers of other hosts can connect);
+* ``plant`` — the world process hosting every vehicle, or ``plant-<i>`` (one per vehicle,
+  ``--plant per-vehicle``), or none (``--plant none``: real PX4 / SITL elsewhere);
+* ``leader``, ``agent-<i>`` for each follower, ``recorder`` and ``monitor``.
+
+Topology (why it looks like this):
+
+* zenoh: every session connects to ``tcp/router:7447`` explicitly; multicast scouting is off
+  in every goalswap process and would not cross docker networks anyway.
+* MAVLink: each agent reaches its vehicle over the compose network with
+  ``--mavlink udpout:<plant>:<14580+i-1>`` — the port PX4 SITL instance i-1 (and the plant)
+  listens on for its offboard link. The plant binds 0.0.0.0 and, like PX4, learns its peer
+  from the first valid packet (the agent's 1 Hz heartbeat), so no container needs to know
+  another's address in advance, every container keeps its own network namespace (a
+  restarted plant does not take the agents' network with it, as ``network_mode:
+  service:plant`` would), and the same flags work across hosts or against a flight
+  controller's companion port.
+
+Healthchecks run ``goalswap health ROLE`` (zenoh-level liveness, bounded in time);
+``depends_on`` waits for the router (everyone) and the plant (agents) to be healthy. The
+leader itself waits until every follower's vehicle is in OFFBOARD before it starts the
+mission clock, so no further ordering is needed.
+
+The YAML is written by a small deterministic emitter (block mappings, every scalar and
+flow list in JSON syntax, which YAML reads as is), so the same arguments give the same bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shlex
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import PurePosixPath
+from typing import Any
+
+from gscommon.errors import GoalswapError
+from gscommon.keys import Keys
+from gscommon.scenario import load_scenario
+from sim_plant.errors import PlantConfigError
+from sim_plant.server import PortConfig, parse_vehicle_ids
+
+__all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "dump_yaml",
+           "main", "render"]
+
+ROUTER_SERVICE = "router"
+ZENOH_PORT = 7447
+SCENARIO_MOUNT = "/scenarios"
+RUNS_MOUNT = "/runs"
+
+
+class ComposeError(GoalswapError):
+    """A compose option that cannot produce a working file."""
+
+
+def _swarm_name(text: str) -> str:
+    try:
+        Keys(text)
+    except ValueError as exc:
+        raise ComposeError(f"--swarm: {exc}") from None
+    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", text):
+        raise ComposeError(f"--swarm {text!r}: a compose project and service names need "
+                           "lowercase letters, digits, '-' and '_'")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="goalswap compose",
+        description="Print a docker-compose file (YAML) for a field swarm of SCENARIO: zenoh "
+                    "router, plant, leader, one service per follower, recorder, monitor.")
+    ap.add_argument("scenario", help="scenario TOML file (must lie in --scenarios-dir)")
+    ap.add_argument("--swarm", default=None,
+                    help="swarm name, key prefix gs/<swarm> (default: the scenario's name)")
+    ap.add_argument("--image", default="goalswap:latest",
+                    help="image of every service (default goalswap:latest, built from "
+                         "docker/Dockerfile)")
+    ap.add_argument("--runs-dir", default="../runs",
+                    help="host directory mounted at /runs, relative to the compose file "
+                         "(default ../runs); the recording goes to /runs/<swarm>/")
+    ap.add_argument("--scenarios-dir", default=None,
+                    help="host directory holding the scenario, relative to the compose file, "
+                         "mounted read-only at /scenarios (default: ../<the scenario's "
+                         "directory as given>, right for a file written into docker/)")
+    ap.add_argument("--plant", choices=("shared", "per-vehicle", "none"), default="shared",
+                    help="one world process for all vehicles (shared, default), one plant "
+                         "service per vehicle, or none (PX4 SITL / hardware: see --mavlink-host)")
+    ap.add_argument("--mavlink-host", default=None, metavar="HOST",
+                    help="with --plant none: host (or host:BASE_PORT) where vehicle i listens "
+                         "on BASE_PORT+i-1 (default base 14580, PX4 SITL's offboard port)")
+    ap.add_argument("--followers", default=None, metavar="I,J-K",
+                    help="only these follower ids get a service (default: all; for a swarm "
+                         "split across hosts)")
+    ap.add_argument("--no-leader", action="store_true",
+                    help="no leader service (it runs on another host)")
+    ap.add_argument("--no-record", action="store_true", help="no recorder service")
+    ap.add_argument("--no-monitor", action="store_true", help="no monitor service")
+    ap.add_argument("--no-ga", action="store_true", help="agents never exchange goals")
+    ap.add_argument("--router-connect", action="append", default=[], metavar="ENDPOINT",
+                    help="the router also connects to this router (another host's, e.g. "
+                         "tcp/10.0.0.2:7447); repeatable")
+    ap.add_argument("--publish-port", type=int, default=ZENOH_PORT, metavar="PORT",
+                    help=f"host port published for the router's {ZENOH_PORT} (default "
+                         f"{ZENOH_PORT}; 0: not published)")
+    return ap
+
+
+class ComposeOptions:
+    """Validated options (everything the file depends on)."""
+
+    def __init__(self, args: argparse.Namespace, argv: Sequence[str]) -> None:
+        self.scenario_arg = args.scenario
+        self.sc = load_scenario(args.scenario)
+        self.swarm = _swarm_name(args.swarm if args.swarm is not None else self.sc.name)
+        if not args.image or any(c.isspace() for c in args.image):
+            raise ComposeError(f"--image {args.image!r}: expected an image reference")
+        self.image = args.image
+        self.runs_dir = _host_dir(args.runs_dir, "--runs-dir")
+        scen = PurePosixPath(args.scenario.replace("\\", "/"))
+        default_dir = str(PurePosixPath("..") / scen.parent) if not scen.is_absolute() \
+            else str(scen.parent)
+        self.scenarios_dir = _host_dir(args.scenarios_dir or default_dir, "--scenarios-dir")
+        self.scenario_in_container = f"{SCENARIO_MOUNT}/{scen.name}"
+        self.plant = args.plant
+        n = self.sc.n_agents
+        if args.followers:
+            try:
+                ids = parse_vehicle_ids(args.followers)
+            except PlantConfigError:
+                raise ComposeError(f"--followers: expected ids like 1,2,5-7, found "
+                                   f"{args.followers!r}") from None
+            bad = [i for i in ids if not 1 <= i <= n]
+            if bad:
+                raise ComposeError(f"--followers: id {bad[0]} is not in 1..{n} (scenario "
+                                   f"{self.sc.name!r} has {n} followers)")
+            self.followers = tuple(sorted(set(ids)))
+        else:
+            self.followers = tuple(range(1, n + 1))
+        self.mavlink_host, self.mavlink_base = "", PortConfig().offboard_local
+        if args.plant == "none":
+            if not args.mavlink_host:
+                raise ComposeError("--plant none needs --mavlink-host HOST[:BASE_PORT] (where "
+                                   "the vehicles' offboard links listen)")
+            host, sep, port = args.mavlink_host.rpartition(":")
+            if sep and port.isdigit():
+                self.mavlink_host, self.mavlink_base = host, int(port)
+            else:
+                self.mavlink_host = args.mavlink_host
+            if not self.mavlink_host or not 0 < self.mavlink_base < 65536 - n:
+                raise ComposeError(f"--mavlink-host {args.mavlink_host!r}: expected HOST or "
+                                   "HOST:BASE_PORT")
+        elif args.mavlink_host:
+            raise ComposeError("--mavlink-host is only for --plant none")
+        for ep in args.router_connect:
+            if not re.fullmatch(r"(tcp|udp|tls|quic)/[^\s/\"']+:\d+", ep):
+                raise ComposeError(f"--router-connect {ep!r}: expected e.g. tcp/10.0.0.2:7447")
+        self.router_connect = tuple(args.router_connect)
+        if not 0 <= args.publish_port < 65536:
+            raise ComposeError(f"--publish-port {args.publish_port}: expected 0..65535")
+        self.publish_port = args.publish_port
+        self.leader = not args.no_leader
+        self.record = not args.no_record
+        self.monitor = not args.no_monitor
+        self.no_ga = args.no_ga
+        self.argv = tuple(argv)
+
+    @property
+    def zenoh(self) -> str:
+        return f"tcp/{ROUTER_SERVICE}:{ZENOH_PORT}"
+
+
+def _host_dir(text: str, flag: str) -> str:
+    if not text or any(c in text for c in ":\n\"'") or text != text.strip():
+        raise ComposeError(f"{flag} {text!r}: expected a directory path without ':' or quotes")
+    return text
+
+
+def plant_service(opts: ComposeOptions, vehicle: int) -> str:
+    """The service hosting ``vehicle`` (or the MAVLink host with ``--plant none``)."""
+    if opts.plant == "shared":
+        return "plant"
+    if opts.plant == "per-vehicle":
+        return f"plant-{vehicle}"
+    return opts.mavlink_host
+
+
+def _health(role: str, opts: ComposeOptions, *extra: str, zenoh: str | None = None,
+            interval_s: int = 10) -> dict[str, Any]:
+    # --timeout stays below the check's own timeout so a wedged check reports its reason
+    return {
+        "test": ["CMD", "goalswap", "health", role, *extra, "--swarm", opts.swarm,
+                 "--zenoh", zenoh or opts.zenoh, "--timeout", "5"],
+        "interval": f"{interval_s}s", "timeout": "8s", "retries": 3, "start_period": "30s",
+    }
+
+
+def _base(opts: ComposeOptions, restart: str) -> dict[str, Any]:
+    return {"image": opts.image, "init": True, "restart": restart}
+
+
+def _needs(*services: str) -> dict[str, Any]:
+    return {s: {"condition": "service_healthy"} for s in services}
+
+
+def build_compose(opts: ComposeOptions) -> dict[str, Any]:
+    """The compose document as plain dicts/lists/str/int/bool (see :func:`dump_yaml`)."""
+    sc_path = opts.scenario_in_container
+    scen_vol = f"{opts.scenarios_dir}:{SCENARIO_MOUNT}:ro"
+    runs_vol = f"{opts.runs_dir}:{RUNS_MOUNT}"
+    zen = opts.zenoh
+    services: dict[str, Any] = {}
+
+    router_cmd = ["router", "--listen", f"tcp/0.0.0.0:{ZENOH_PORT}"]
+    for ep in opts.router_connect:
+        router_cmd += ["--connect", ep]
+    router = _base(opts, "unless-stopped") | {"command": router_cmd}
+    if opts.publish_port:
+        router["ports"] = [f"{opts.publish_port}:{ZENOH_PORT}"]
+    router["healthcheck"] = _health("router", opts, zenoh=f"tcp/127.0.0.1:{ZENOH_PORT}")
+    services[ROUTER_SERVICE] = router
+
+    plant_cmd = ["plant", sc_path, "--host", "0.0.0.0", "--truth", opts.swarm,
+                 "--zenoh-connect", zen]
+    if opts.plant == "shared":
+        services["plant"] = _base(opts, "on-failure:5") | {
+            "command": plant_cmd, "volumes": [scen_vol],
+            "depends_on": _needs(ROUTER_SERVICE), "healthcheck": _health("plant", opts)}
+    elif opts.plant == "per-vehicle":
+        for i in opts.followers:
+            services[f"plant-{i}"] = _base(opts, "on-failure:5") | {
+                "command": plant_cmd + ["--vehicles", str(i)], "volumes": [scen_vol],
+                "depends_on": _needs(ROUTER_SERVICE),
+                "healthcheck": _health("plant", opts, "--id", str(i))}
+
+    if opts.leader:
+        # on-failure: a leader that exits 0 ended its mission on purpose
+        services["leader"] = _base(opts, "on-failure:5") | {
+            "command": ["leader", sc_path, "--swarm", opts.swarm, "--zenoh", zen],
+            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE),
+            "healthcheck": _health("leader", opts)}
+
+    for i in opts.followers:
+        host = plant_service(opts, i)
+        cmd = ["agent", sc_path, "--id", str(i), "--swarm", opts.swarm, "--zenoh", zen,
+               "--mavlink", f"udpout:{host}:{opts.mavlink_base + i - 1}"]
+        if opts.no_ga:
+            cmd.append("--no-ga")
+        needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
+        services[f"agent-{i}"] = _base(opts, "on-failure:5") | {
+            "command": cmd, "volumes": [scen_vol], "depends_on": _needs(*needs),
+            # 30 s: on a small machine 14 checks every 10 s cost more CPU than they tell
+            "healthcheck": _health("follower", opts, "--id", str(i), interval_s=30)}
+
+    if opts.record:
+        # restart "no": a restarted recorder would overwrite the recording it crashed in
+        services["recorder"] = _base(opts, "no") | {
+            "command": ["record", "--out", f"{RUNS_MOUNT}/{opts.swarm}/recording.mcap",
+                        "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path],
+            "volumes": [scen_vol, runs_vol], "depends_on": _needs(ROUTER_SERVICE)}
+    if opts.monitor:
+        services["monitor"] = _base(opts, "unless-stopped") | {
+            "command": ["monitor", "--swarm", opts.swarm, "--zenoh", zen, "--plain"],
+            "depends_on": _needs(ROUTER_SERVICE)}
+
+    return {"name": f"goalswap-{opts.swarm}", "services": services}
+
+
+# ---------------------------------------------------------------------- YAML emitter
+_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")
+
+
+def _scalar(value: Any) -> str:
+    if isinstance(value, bool | int | str):
+        return json.dumps(value, ensure_ascii=True)
+    if isinstance(value, list) and all(isinstance(v, bool | int | str) for v in value):
+        return json.dumps(value, ensure_ascii=True)
+    raise TypeError(f"dump_yaml: cannot write {type(value).__name__} {value!r} as a scalar")
+
+
+def dump_yaml(doc: Mapping[str, Any], indent: int = 0) -> str:
+    """Block mappings, two spaces per level; scalars and lists of scalars in JSON syntax
+    (valid YAML 1.2 flow scalars); empty mappings as ``{}``. Deterministic: key order is
+    insertion order."""
+    out: list[str] = []
+    pad = " " * indent
+    for key, value in doc.items():
+        k = key if _PLAIN_KEY.fullmatch(key) else json.dumps(key)
+        if isinstance(value, Mapping):
+            if value:
+                out.append(f"{pad}{k}:\n{dump_yaml(value, indent + 2)}")
+            else:
+                out.append(f"{pad}{k}: {{}}\n")
+        else:
+            out.append(f"{pad}{k}: {_scalar(value)}\n")
+    return "".join(out)
+
+
+def render(opts: ComposeOptions) -> str:
+    """The whole file: a header naming the command that made it, then the document."""
+    cmd = " ".join(shlex.quote(a) for a in ("goalswap", "compose", *opts.argv))
+    n_f = len(opts.followers)
+    head = [
+        f"# Generated by `{cmd}` - do not edit; regenerate.",
+        f"# Swarm {opts.swarm!r}: scenario {opts.sc.name!r}, {n_f} follower service(s), "
+        f"plant {opts.plant}.",
+        "# Build the image first (from the repository root):",
+        "#   docker build -f docker/Dockerfile -t goalswap:latest .",
+        "# then: docker compose -f <this file> up -d; docker compose -f <this file> logs -f "
+        "monitor",
+        "# zenoh: every process connects to tcp/router:7447 (no multicast scouting).",
+        "# MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds 0.0.0.0 and",
+        "# learns each agent's address from its heartbeat, as PX4 does (docs/deployment.md).",
+    ]
+    return "\n".join(head) + "\n" + dump_yaml(build_compose(opts))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(args_list)
+    sys.stdout.write(render(ComposeOptions(args, args_list)))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
