@@ -338,8 +338,13 @@ def main(argv: list[str] | None = None) -> int:
                 if watch.mission_time_s() >= 0:
                     mission_started = True
                     break
-                if "plant" in sup.deaths or "router" in sup.deaths or "leader" in sup.deaths:
-                    raise UpError("a core process died before the mission started (see above)")
+                core = [n for n in ("router", "plant", "leader", "recorder") if n in sup.deaths]
+                if core:
+                    raise UpError(f"{', '.join(core)} died before the mission started "
+                                  f"(see above)")
+                agents = [n for n in sup.procs.procs if n.startswith("agent")]
+                if agents and all(n in sup.deaths for n in agents):
+                    raise UpError("every follower died before the mission started (see above)")
                 if time.monotonic() > deadline:
                     missing = [i for i in range(1, sc.n_agents + 1)
                                if i not in watch.telemetry
@@ -379,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             if stop.reason and stop.reason != "duration reached":
                 result = f"stopped: {stop.reason}"
         except UpError as exc:
-            result = f"failed: {exc}"
+            result = "failed: " + str(exc).splitlines()[0]
             _say(str(exc))
         finally:
             if watch is not None:
