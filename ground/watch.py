@@ -1,19 +1,42 @@
 """A passive observer of a swarm on zenoh: the newest telemetry, ground truth, leader
 state and every event, plus payload bytes per publisher (for the monitor, tests and
-benchmarks). Samples are read from RingChannels by :meth:`drain`; nothing here blocks."""
+benchmarks). Samples are read from RingChannels by :meth:`drain`; nothing here blocks.
+
+With a ``state`` (:class:`ground.monitor_state.MonitorState`) every decoded message, every
+liveliness change (``alive/<id>``, ``ready/<id>``), the ground commands on ``cmd``, the
+estimate beacons and every malformed payload are also handed to it; ``history=False``
+stops the unbounded ``events``/``acks`` lists from growing (a long-running monitor).
+Liveliness callbacks run on zenoh threads and only append to a deque.
+"""
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import zenoh
 
+from ground.monitor_state import MonitorState
 from gscommon.keys import Keys
-from gscommon.wire import CommandAck, Event, LeaderState, Telemetry, WireError, decode
+from gscommon.wire import (
+    Command,
+    CommandAck,
+    Estimate,
+    Event,
+    LeaderState,
+    Telemetry,
+    WireError,
+    decode,
+)
 from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth
 
 __all__ = ["SwarmWatch"]
+
+# which message type belongs on which subscription (anything else there is malformed)
+_EXPECTED: dict[str, type] = {"telemetry": Telemetry, "leader": LeaderState, "events": Event,
+                              "acks": CommandAck, "cmd": Command, "estimates": Estimate}
 
 
 @dataclass
@@ -21,6 +44,8 @@ class SwarmWatch:
     session: zenoh.Session
     keys: Keys
     count_bytes: bool = False
+    state: MonitorState | None = None
+    history: bool = True
     telemetry: dict[int, Telemetry] = field(default_factory=dict)
     truth: dict[int, TruthSample] = field(default_factory=dict)
     leader: LeaderState | None = None
@@ -32,17 +57,43 @@ class SwarmWatch:
     def __post_init__(self) -> None:
         ring = zenoh.handlers.RingChannel
         k = self.keys
+        s = self.session
         self._subs = [
-            ("tel", self.session.declare_subscriber(k.telemetry("*"), ring(1024))),
-            ("truth", self.session.declare_subscriber(k.truth("*"), ring(1024))),
-            ("leader", self.session.declare_subscriber(k.leader(), ring(16))),
-            ("events", self.session.declare_subscriber(k.events("*"), ring(4096))),
-            ("acks", self.session.declare_subscriber(k.ack("*"), ring(1024))),
+            ("telemetry", s.declare_subscriber(k.telemetry("*"), ring(1024))),
+            ("truth", s.declare_subscriber(k.truth("*"), ring(1024))),
+            ("leader", s.declare_subscriber(k.leader(), ring(16))),
+            ("events", s.declare_subscriber(k.events("*"), ring(4096))),
+            ("acks", s.declare_subscriber(k.ack("*"), ring(1024))),
         ]
+        self._liveliness: deque[tuple[str, str, bool]] = deque()
+        self._liv_subs: list[Any] = []
+        if self.state is not None:
+            self._subs += [("cmd", s.declare_subscriber(k.cmd(), ring(256))),
+                           ("estimates", s.declare_subscriber(k.est_all(), ring(2048)))]
+            for token in ("alive", "ready"):
+                pattern = k.alive("*") if token == "alive" else k.ready("*")
+                self._liv_subs.append(s.liveliness().declare_subscriber(
+                    pattern, self._liveliness_handler(token), history=True))
         if self.count_bytes:
-            self._subs.append(("bytes", self.session.declare_subscriber(k.all(), ring(65536))))
+            self._subs.append(("bytes", s.declare_subscriber(k.all(), ring(65536))))
+
+    def _liveliness_handler(self, token: str) -> Callable[[zenoh.Sample], None]:
+        q = self._liveliness
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
+            q.append((token, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+        return on_sample
 
     def drain(self) -> None:
+        st = self.state
+        while self._liveliness:
+            token, key, up = self._liveliness.popleft()
+            tail = key.rsplit("/", 1)[-1]
+            if st is not None:
+                if tail.isdigit() and 0 < int(tail) <= 1_000_000:
+                    st.on_liveliness(token, int(tail), up)
+                else:
+                    st.on_malformed(f"liveliness {token}", f"key {key[-60:]!r}")
         for kind, sub in self._subs:
             while (smp := sub.try_recv()) is not None:
                 buf = smp.payload.to_bytes()
@@ -53,19 +104,31 @@ class SwarmWatch:
                     if kind == "truth":
                         tr = decode_truth(buf)
                         self.truth[tr.vehicle_id] = tr
+                        if st is not None:
+                            st.on_truth(tr)
                         continue
                     msg = decode(buf)
-                except (WireError, TruthDecodeError):
+                except (WireError, TruthDecodeError) as exc:
                     self.bad += 1
+                    if st is not None:
+                        st.on_malformed(kind, str(exc))
+                    continue
+                if not isinstance(msg, _EXPECTED[kind]):
+                    self.bad += 1
+                    if st is not None:
+                        st.on_malformed(kind, f"a {type(msg).__name__} on {kind}")
                     continue
                 if isinstance(msg, Telemetry):
                     self.telemetry[msg.agent] = msg
                 elif isinstance(msg, LeaderState):
                     self.leader = msg
                 elif isinstance(msg, Event):
-                    self.events.append(msg)
-                elif isinstance(msg, CommandAck):
+                    if self.history:
+                        self.events.append(msg)
+                elif isinstance(msg, CommandAck) and self.history:
                     self.acks.append(msg)
+                if st is not None:
+                    st.ingest(msg)
 
     def mission_time_s(self) -> float:
         """Mission clock of the newest leader sample, -1 before the mission runs."""
@@ -74,5 +137,9 @@ class SwarmWatch:
         return ld.t_us * 1e-6 if ld is not None and ld.running else -1.0
 
     def close(self) -> None:
+        for sub in self._liv_subs:
+            sub.undeclare()
+        self._liv_subs.clear()
         for _, sub in self._subs:
             sub.undeclare()
+        self._subs.clear()

@@ -1,0 +1,191 @@
+"""``goalswap monitor``: a live terminal view of a swarm (or one snapshot with ``--once``).
+
+Per agent: slot (1-based), vehicle/link state, assignment on/off, control neighbours, ‖e₁‖,
+‖δ‖ (ground truth, with ``--scenario``), estimator error, loop rate, tick lateness and
+estimate latency p50/p99, CPU. Swarm-wide: V = Σ V_i and Σ‖δ‖² with a trend, swaps, alive
+count, mission time and the leader, malformed payloads, and a scrolling event log (swaps
+with e_cur -> e_new, joins/leaves, faults, failsafes, commands and their acks).
+
+Output: a rich live view on a terminal; ``--plain`` (or a stdout that is not a terminal) a
+text block every ``--interval`` without cursor control; ``--json`` the snapshot as JSON
+(schema ``goalswap.monitor/1``, see ``ground/monitor_state.py``) — one object with
+``--once``, one line per interval otherwise. ``--once`` collects for ``--collect`` seconds
+(or until every scenario follower is seen) and exits 0 if anything of the swarm arrived,
+1 (with a one-line reason on stderr) if nothing did.
+
+The I/O here only moves samples (``ground/watch.py``) into :class:`MonitorState` and prints
+its snapshots; ``goalswap up`` embeds :func:`run_monitor` in its own process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
+
+import zenoh
+from rich.console import Console
+from rich.live import Live
+
+from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+from ground.monitor_render import render_plain, render_rich
+from ground.monitor_state import SCHEMA, MonitorState
+from ground.watch import SwarmWatch
+from gscommon.errors import GoalswapError
+from gscommon.keys import Keys
+from gscommon.scenario import Scenario, load_scenario
+
+__all__ = ["SCHEMA", "MonitorState", "main", "run_monitor", "snapshot_once"]
+
+_POLL_S = 0.05
+
+
+class MonitorArgsError(GoalswapError):
+    pass
+
+
+def _ascii_only(stream: TextIO) -> bool:
+    enc = (getattr(stream, "encoding", None) or "").lower().replace("-", "")
+    return enc not in ("utf8", "utf16", "utf32")
+
+
+def run_monitor(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
+                stop: Callable[[], bool], plain: bool = False, interval_s: float = 1.0,
+                status_line: Callable[[], str] | None = None, json_lines: bool = False,
+                out: TextIO | None = None) -> dict[str, Any]:
+    """Watch the swarm on ``session`` until ``stop()`` is true; return the last snapshot.
+
+    ``plain``: a text block every ``interval_s`` (no cursor control); otherwise a rich live
+    view redrawn every ``interval_s`` (at most 4 Hz). ``json_lines``: one JSON snapshot per
+    interval instead. ``status_line()`` (e.g. ``goalswap up``'s process summary) is shown
+    under the header. ``stop`` is polled every 50 ms; the subscribers are undeclared on
+    return (the session stays open: it is the caller's)."""
+    out = out if out is not None else sys.stdout
+    swarm = keys.root.split("/", 1)[1]
+    state = MonitorState(swarm, scenario)
+    watch = SwarmWatch(session, keys, state=state, history=False)
+    ascii_only = _ascii_only(out)
+    period = max(0.05, interval_s)
+
+    def status() -> str | None:
+        return status_line() if status_line is not None else None
+
+    try:
+        if plain or json_lines:
+            t_next = time.monotonic() + period
+            while not stop():
+                watch.drain()
+                if time.monotonic() >= t_next:
+                    t_next += period
+                    snap = state.snapshot()
+                    if json_lines:
+                        out.write(json.dumps(snap, allow_nan=False) + "\n")
+                    else:
+                        out.write(render_plain(snap, status_line=status(),
+                                               ascii_only=ascii_only) + "\n\n")
+                    out.flush()
+                time.sleep(_POLL_S)
+        else:
+            console = Console(file=out)
+            with Live(render_rich(state.snapshot(), status_line=status()), console=console,
+                      auto_refresh=False, transient=False) as live:
+                t_next = time.monotonic()
+                while not stop():
+                    watch.drain()
+                    if time.monotonic() >= t_next:
+                        t_next = time.monotonic() + min(period, 1.0)
+                        live.update(render_rich(state.snapshot(), status_line=status()),
+                                    refresh=True)
+                    time.sleep(_POLL_S)
+        watch.drain()
+        return state.snapshot()
+    finally:
+        watch.close()
+
+
+def snapshot_once(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
+                  collect_s: float = 1.5) -> MonitorState:
+    """Collect for ``collect_s`` (or until every scenario follower is seen, at least 0.3 s
+    so liveliness history and a few telemetry samples arrive) and return the state."""
+    swarm = keys.root.split("/", 1)[1]
+    state = MonitorState(swarm, scenario)
+    watch = SwarmWatch(session, keys, state=state, history=False)
+    t0 = time.monotonic()
+    try:
+        while True:
+            watch.drain()
+            el = time.monotonic() - t0
+            if el >= collect_s or (el >= 0.3 and state.complete()):
+                break
+            time.sleep(_POLL_S)
+        return state
+    finally:
+        watch.close()
+
+
+def _nothing_reason(swarm: str, endpoints: list[str], collect_s: float) -> str:
+    return (f"nothing from swarm {swarm!r} via {', '.join(endpoints)} in {collect_s:g} s "
+            "(no telemetry, leader state, ground truth, events or liveliness; is the swarm "
+            "name right and is it running?)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="goalswap monitor", description=__doc__.split("\n")[0])
+    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--zenoh", action="append", default=None,
+                    help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    ap.add_argument("--mode", choices=("client", "peer"), default="client")
+    ap.add_argument("--scenario", default=None,
+                    help="scenario file: expected followers and the goal offsets for |δ|")
+    ap.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    ap.add_argument("--json", action="store_true",
+                    help=f"JSON snapshots (schema {SCHEMA}); JSON lines without --once")
+    ap.add_argument("--plain", action="store_true",
+                    help="plain text blocks, no cursor control (default if not a terminal)")
+    ap.add_argument("--interval", type=float, default=1.0, help="refresh period [s]")
+    ap.add_argument("--collect", type=float, default=1.5,
+                    help="--once: collect at most this long [s] (default 1.5)")
+    args = ap.parse_args(argv)
+    if not args.interval > 0 or not args.collect > 0:
+        raise MonitorArgsError("--interval and --collect must be positive seconds")
+    keys = _keys(args.swarm)
+    sc = load_scenario(args.scenario) if args.scenario else None
+    endpoints = args.zenoh or [DEFAULT_ROUTER]
+    session = open_session(args.mode, connect=endpoints)
+    try:
+        if args.once:
+            state = snapshot_once(session, keys, sc, args.collect)
+            snap = state.snapshot()
+            if args.json:
+                print(json.dumps(snap, allow_nan=False, indent=1))
+            else:
+                print(render_plain(snap, max_events=20, ascii_only=_ascii_only(sys.stdout)))
+            if not state.seen_anything:
+                print(f"goalswap monitor: {_nothing_reason(args.swarm, endpoints, args.collect)}",
+                      file=sys.stderr)
+                return 1
+            return 0
+        stopping = False
+
+        def on_signal(signum: int, frame: Any) -> None:
+            nonlocal stopping
+            stopping = True
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+        plain = args.plain or not sys.stdout.isatty()
+        run_monitor(session, keys, sc, lambda: stopping, plain=plain, interval_s=args.interval,
+                    json_lines=args.json)
+        return 0
+    finally:
+        session.close()
+
+
+def _keys(swarm: str) -> Keys:
+    try:
+        return Keys(swarm)
+    except ValueError as exc:
+        raise MonitorArgsError(str(exc)) from None

@@ -1,0 +1,159 @@
+"""Renderers of a monitor snapshot (``MonitorState.snapshot()``): a rich renderable for the
+live view and a compact plain-text block (no cursor control) for pipes, logs and SSH
+terminals without ANSI. Pure functions of the snapshot dict; network strings are always
+inserted as rich ``Text`` (never parsed as markup)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from rich.console import Group, RenderableType
+from rich.panel import Panel
+from rich.table import Table
+from rich.text import Text
+
+__all__ = ["agent_cells", "render_plain", "render_rich", "sparkline"]
+
+BLOCKS = "▁▂▃▄▅▆▇█"
+ASCII_BLOCKS = "_.-=+*#@"
+COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|δ| m", "est err m", "loop Hz",
+           "late p50/p99 ms", "lat p50/p99 ms", "cpu %")
+ASCII_COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|d| m", "est err m", "loop Hz",
+                 "late p50/p99 ms", "lat p50/p99 ms", "cpu %")
+
+
+def _n(x: Any, spec: str = ".3g") -> str:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        return "n/a"
+    return format(x, spec)
+
+
+def sparkline(values: Sequence[float | None], width: int = 24, ascii_only: bool = False) -> str:
+    """The last ``width`` values as block characters on a log scale (V and Σ‖δ‖² span
+    decades); unknown or non-positive values are blanks."""
+    chars = ASCII_BLOCKS if ascii_only else BLOCKS
+    vals = list(values)[-width:]
+    logs = [math.log10(v) if isinstance(v, int | float) and math.isfinite(v) and v > 0 else None
+            for v in vals]
+    known = [x for x in logs if x is not None]
+    if not known:
+        return " " * len(vals)
+    lo, hi = min(known), max(known)
+    span = hi - lo
+    out = []
+    for x in logs:
+        if x is None:
+            out.append(" ")
+        else:
+            k = 0 if span < 1e-12 else round((x - lo) / span * (len(chars) - 1))
+            out.append(chars[k])
+    return "".join(out)
+
+
+def _link(vehicle: Any) -> str:
+    if not isinstance(vehicle, str) or not vehicle:
+        return "n/a"
+    parts = vehicle.split()
+    return parts[0] + (" armed" if "armed=True" in parts else "")
+
+
+def agent_cells(a: dict[str, Any]) -> list[str]:
+    """One agent row as display strings, in ``COLUMNS`` order."""
+    ga = a.get("assignment")
+    nb = a.get("neighbours") or []
+    return [
+        str(a.get("id")),
+        str(a["slot"]) if a.get("slot") is not None else "n/a",
+        _link(a.get("vehicle")) if a.get("status") != "left" else "left",
+        "n/a" if ga is None else ("on" if ga else "off"),
+        ",".join(str(x) for x in nb) or "-",
+        _n(a.get("e1_m")),
+        _n(a.get("delta_m")),
+        _n(a.get("est_err_m")),
+        _n(a.get("loop_hz"), ".0f"),
+        f"{_n(a.get('late_p50_ms'), '.1f')}/{_n(a.get('late_p99_ms'), '.1f')}",
+        f"{_n(a.get('lat_p50_ms'), '.1f')}/{_n(a.get('lat_p99_ms'), '.1f')}",
+        _n(a.get("cpu_pct"), ".0f"),
+    ]
+
+
+def _header(s: dict[str, Any]) -> str:
+    m = s.get("mission") or {}
+    mt = m.get("t_s")
+    sc = f" ({s['scenario']})" if s.get("scenario") else ""
+    exp = s.get("expected")
+    alive = f"{s.get('alive', 0)}/{exp}" if exp is not None else str(s.get("alive", 0))
+    when = f"{_n(mt, '.2f')} s" if mt is not None else "not started"
+    return (f"swarm {s.get('swarm')}{sc}  mission {when}  leader {m.get('leader')}  "
+            f"alive {alive}  swaps {s.get('swaps', 0)}")
+
+
+def _sums(s: dict[str, Any], ascii_only: bool) -> str:
+    tr = s.get("trend") or {}
+    d2 = s.get("sum_delta_sq")
+    d2s = _n(d2, ".3g") if s.get("scenario") else "n/a (needs --scenario)"
+    mal = s.get("malformed") or {}
+    by = ", ".join(f"{k} {v}" for k, v in sorted((mal.get("by_source") or {}).items()))
+    sig = "sum|d|^2" if ascii_only else "Σ‖δ‖²"
+    return (f"V {_n(s.get('V'), '.3g')} [{sparkline(tr.get('V') or [], ascii_only=ascii_only)}]"
+            f"  {sig} {d2s} [{sparkline(tr.get('sum_delta_sq') or [], ascii_only=ascii_only)}]"
+            f"  malformed {mal.get('total', 0)}" + (f" ({by})" if by else ""))
+
+
+def _event_line(e: dict[str, Any]) -> str:
+    mt = e.get("mission_t_s")
+    when = f"t={mt:7.2f}" if isinstance(mt, int | float) else f"-{_n(e.get('age_s'), '.1f')}s"
+    who = "ground/leader" if e.get("agent") is None else f"agent {e.get('agent')}"
+    return f"{when} {who}: {e.get('text')}"
+
+
+def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None = None,
+                 ascii_only: bool = False) -> str:
+    """A compact text block (fixed-width columns, no escape codes)."""
+    cols = ASCII_COLUMNS if ascii_only else COLUMNS
+    rows = [list(cols)] + [agent_cells(a) for a in s.get("agents") or []]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
+    lines = ["== goalswap monitor: " + _header(s)]
+    if status_line:
+        lines.append(status_line)
+    lines.append(_sums(s, ascii_only))
+    for r in rows:
+        lines.append("  ".join(c.rjust(w) if i != 2 else c.ljust(w)
+                               for i, (c, w) in enumerate(zip(r, widths, strict=True))))
+    evs = (s.get("events") or [])[-max_events:]
+    if evs:
+        lines.append("events:")
+        lines += ["  " + _event_line(e) for e in evs]
+    text = "\n".join(lines)
+    return text.encode("ascii", "replace").decode() if ascii_only else text
+
+
+_STATUS_STYLE = {"ok": "", "stale": "yellow", "left": "dim", "silent": "dim",
+                 "unknown": "magenta", "vehicle": "red"}
+
+
+def render_rich(s: dict[str, Any], max_events: int = 10,
+                status_line: str | None = None) -> RenderableType:
+    """Header, agent table and event log for ``rich.live.Live``."""
+    head = Text(_header(s), style="bold")
+    parts: list[RenderableType] = [head]
+    if status_line:
+        parts.append(Text(status_line, style="cyan"))
+    parts.append(Text(_sums(s, False)))
+    table = Table(expand=False, pad_edge=False, show_edge=False, header_style="bold")
+    for i, c in enumerate(COLUMNS):
+        table.add_column(c, justify="left" if i == 2 else "right", no_wrap=True)
+    for a in s.get("agents") or []:
+        table.add_row(*(Text(c) for c in agent_cells(a)),
+                      style=_STATUS_STYLE.get(str(a.get("status")), ""))
+    parts.append(table)
+    log = Text()
+    for e in (s.get("events") or [])[-max_events:]:
+        log.append(_event_line(e) + "\n", style="yellow" if e.get("level") == "warn" else "")
+    if not log.plain:
+        log.append("(no events yet)", style="dim")
+    log.rstrip()
+    parts.append(Panel(log, title="events", title_align="left", border_style="dim"))
+    return Group(*parts)

@@ -1,0 +1,478 @@
+"""The monitor's pure core: decoded swarm messages in, a JSON-ready snapshot dict out.
+
+No zenoh, no terminal: :class:`MonitorState` is fed by ``ground/watch.py`` (or by tests with
+synthetic messages) and read by the renderers in ``ground/monitor_render.py``. Time comes
+from the injected ``clock`` (receive times, monotonic seconds) and ``wall`` (unix seconds,
+for the estimator-error check against wall-stamped estimates).
+
+Quantities (paper notation, slots 1-based in everything shown):
+  ‖δ_i‖ = ‖p_i − p₀ − d_slot(i)‖ with p_i the vehicle's ground truth (``truth/<id>``), p₀ the
+  leader state propagated to the truth sample's arrival (p + v dt + u dt²/2) and d the
+  scenario's goal offsets — needs the scenario; ``None`` (shown "n/a") otherwise.
+  V = Σ V_i over agents with fresh telemetry (eq. 9's per-agent V_i = ½(‖e₁‖² + ‖e₂‖²)).
+  estimator error ‖p̂₀ − p₀‖: the agent's own figure when it hears the leader, otherwise from
+  its 20 Hz estimate beacon against the leader state at the beacon's stamp.
+
+The snapshot schema (``SCHEMA``) is documented in :func:`MonitorState.snapshot`. Numbers that
+are unknown, negative sentinels (-1) or non-finite become ``None``; event payloads from the
+network are made JSON-safe (depth and size bounded) before they are stored.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gscommon.scenario import Scenario
+from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
+from sim_plant.truth import TruthSample
+
+__all__ = ["SCHEMA", "MonitorState", "json_safe"]
+
+SCHEMA = "goalswap.monitor/1"
+
+# event kinds that are counted but not written to the log: they duplicate a line that is
+# (slot_change -> swap, command -> the ack) or fire at every assignment instant
+QUIET_KINDS = frozenset({"slot_change", "command", "swap_initiate", "swap_abort",
+                         "swap_applied"})
+WARN_KINDS = frozenset({"fault", "command_rejected", "swap_conflict", "swap_late_commit",
+                        "swap_in_doubt_timeout", "swap_lock_expired", "swap_ack_timeout",
+                        "left", "nack", "malformed"})
+_BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed")
+
+
+def _num(x: Any) -> float | None:
+    """A finite number, else None (also for the wire's -1 'not available' sentinels)."""
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+def _opt(x: float) -> float | None:
+    v = _num(x)
+    return None if v is None or v < 0 else v
+
+
+def json_safe(x: Any, depth: int = 0) -> Any:
+    """A JSON-serialisable copy of a network-supplied value: non-finite floats -> None, bytes
+    -> hex, unknown types -> repr; nesting, lengths and strings bounded."""
+    if depth > 6:
+        return "…"
+    if x is None or isinstance(x, bool | int):
+        return x
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, str):
+        return x[:300]
+    if isinstance(x, bytes | bytearray | memoryview):
+        return bytes(x[:64]).hex()
+    if isinstance(x, dict):
+        return {str(k)[:60]: json_safe(v, depth + 1) for k, v in list(x.items())[:40]}
+    if isinstance(x, list | tuple):
+        return [json_safe(v, depth + 1) for v in list(x)[:40]]
+    return repr(x)[:100]
+
+
+@dataclass
+class _Agent:
+    id: int
+    alive: bool | None = None  # None: no liveliness information yet
+    ready: bool = False
+    tel: Telemetry | None = None
+    tel_rx_s: float = -math.inf
+    truth: TruthSample | None = None
+    truth_rx_s: float = -math.inf
+    delta_m: float | None = None
+    beacon_err_m: float | None = None
+
+
+@dataclass
+class _LogLine:
+    rx_s: float
+    mission_t_s: float | None
+    agent: int | None  # None: the ground or the leader
+    kind: str
+    level: str  # "info" | "warn"
+    text: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+class MonitorState:
+    """Everything the monitor knows about one swarm, updated by the ``on_*`` methods."""
+
+    def __init__(self, swarm: str, scenario: Scenario | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 wall: Callable[[], float] = time.time, log_len: int = 200,
+                 trend_len: int = 60, trend_period_s: float = 0.5,
+                 stale_after_s: float = 2.0) -> None:
+        self.swarm = swarm
+        self.scenario = scenario
+        self.clock = clock
+        self.wall = wall
+        self.stale_after_s = stale_after_s
+        self.trend_period_s = trend_period_s
+        self.agents: dict[int, _Agent] = {}
+        if scenario is not None:
+            for i in range(1, scenario.n_agents + 1):
+                self.agents[i] = _Agent(i)
+        self.leader: LeaderState | None = None
+        self.leader_rx_s = -math.inf
+        self.log: deque[_LogLine] = deque(maxlen=log_len)
+        self.kinds: Counter[str] = Counter()
+        self.malformed: Counter[str] = Counter()
+        self.swaps = 0
+        self._swap_txns: set[tuple[int, str]] = set()
+        self.received = 0
+        self._trend: deque[tuple[float, float | None, float | None]] = deque(maxlen=trend_len)
+        self._t0_s = clock()
+        self._mission_started = False
+
+    # ------------------------------------------------------------------ helpers
+    def _agent(self, agent_id: int) -> _Agent:
+        a = self.agents.get(agent_id)
+        if a is None:
+            a = self.agents[agent_id] = _Agent(agent_id)
+        return a
+
+    def mission_time_s(self, now_s: float | None = None) -> float | None:
+        """The leader's mission clock now (propagated from the newest sample), None before
+        the mission runs."""
+        ld = self.leader
+        if ld is None or not ld.running:
+            return None
+        now = self.clock() if now_s is None else now_s
+        return ld.t_us * 1e-6 + max(0.0, now - self.leader_rx_s)
+
+    def _log(self, agent: int | None, kind: str, text: str, data: dict[str, Any] | None = None,
+             level: str | None = None) -> None:
+        now = self.clock()
+        lvl = level or ("warn" if kind in WARN_KINDS else "info")
+        self.log.append(_LogLine(now, self.mission_time_s(now), agent, kind, lvl, text,
+                                 json_safe(data or {})))
+
+    def _leader_at(self, dt_s: float) -> np.ndarray | None:
+        """p₀ propagated by dt_s from the newest leader sample: (d,) [m]."""
+        ld = self.leader
+        if ld is None or abs(dt_s) > 1.0:
+            return None
+        p, v, u = np.asarray(ld.p), np.asarray(ld.v), np.asarray(ld.u)
+        if not ld.running:
+            return p
+        return p + v * dt_s + 0.5 * u * dt_s * dt_s
+
+    def _update_delta(self, a: _Agent) -> None:
+        sc = self.scenario
+        a.delta_m = None
+        if sc is None or a.truth is None or a.tel is None or not 0 <= a.tel.slot < sc.n_agents:
+            return
+        p0 = self._leader_at(a.truth_rx_s - self.leader_rx_s)
+        if p0 is None or p0.shape[0] != sc.dim:
+            return
+        p = np.asarray(a.truth.pos_m[: sc.dim])
+        d = float(np.linalg.norm(p - p0 - sc.goals[a.tel.slot]))
+        a.delta_m = d if math.isfinite(d) else None
+
+    # ------------------------------------------------------------------ inputs
+    def ingest(self, msg: object) -> None:
+        """Dispatch a decoded message (gscommon.wire or a TruthSample)."""
+        if isinstance(msg, Telemetry):
+            self.on_telemetry(msg)
+        elif isinstance(msg, TruthSample):
+            self.on_truth(msg)
+        elif isinstance(msg, LeaderState):
+            self.on_leader(msg)
+        elif isinstance(msg, Estimate):
+            self.on_estimate(msg)
+        elif isinstance(msg, Event):
+            self.on_event(msg)
+        elif isinstance(msg, CommandAck):
+            self.on_ack(msg)
+        elif isinstance(msg, Command):
+            self.on_command(msg)
+        else:
+            self.on_malformed("unexpected", type(msg).__name__)
+
+    def on_telemetry(self, msg: Telemetry) -> None:
+        self.received += 1
+        a = self._agent(msg.agent)
+        a.tel = msg
+        a.tel_rx_s = self.clock()
+        self._update_delta(a)
+        self._maybe_trend()
+
+    def on_truth(self, s: TruthSample) -> None:
+        self.received += 1
+        a = self._agent(s.vehicle_id)
+        a.truth = s
+        a.truth_rx_s = self.clock()
+        self._update_delta(a)
+
+    def on_leader(self, msg: LeaderState) -> None:
+        self.received += 1
+        self.leader = msg
+        self.leader_rx_s = self.clock()
+
+    def on_estimate(self, msg: Estimate) -> None:
+        """A beacon: estimator error of agents that do not hear the leader themselves."""
+        self.received += 1
+        a = self._agent(msg.agent)
+        ld = self.leader
+        dim = len(msg.p)
+        if ld is None or len(ld.p) != dim:
+            return
+        p0 = self._leader_at((msg.t_us - ld.stamp_us) * 1e-6)
+        if p0 is None:
+            a.beacon_err_m = None
+            return
+        err = float(np.linalg.norm(np.asarray(msg.est[:dim]) - p0))
+        a.beacon_err_m = err if math.isfinite(err) else None
+
+    def on_event(self, ev: Event) -> None:
+        self.received += 1
+        kind, d = ev.kind, ev.data
+        self.kinds[kind] += 1
+        who = ev.agent if ev.agent > 0 else None
+        if kind == "swap":
+            key = (ev.agent, str(d.get("txn", "")))
+            if not d.get("txn") or key not in self._swap_txns:
+                self._swap_txns.add(key)
+                self.swaps += 1
+            self._log(who, kind, _swap_text(d), d)
+            return
+        if kind == "mission_start":
+            self._mission_started = True
+        if kind in QUIET_KINDS:
+            return
+        self._log(who, kind, _event_text(ev), d)
+
+    def on_ack(self, ack: CommandAck) -> None:
+        self.received += 1
+        kind = "ack" if ack.ok else "nack"
+        self.kinds[kind] += 1
+        text = f"{'accepted' if ack.ok else 'REFUSED'} {ack.cmd} #{ack.seq}"
+        if ack.detail:
+            text += f" ({ack.detail})"
+        self._log(ack.agent, kind, text, {"cmd": ack.cmd, "seq": ack.seq, "ok": ack.ok,
+                                          "detail": ack.detail})
+
+    def on_command(self, cmd: Command) -> None:
+        self.received += 1
+        self.kinds["cmd"] += 1
+        to = "every agent" if cmd.target == 0 else f"agent {cmd.target}"
+        self._log(None, "cmd", f"ground: {cmd.cmd} #{cmd.seq} to {to}",
+                  {"cmd": cmd.cmd, "seq": cmd.seq, "target": cmd.target})
+
+    def on_liveliness(self, token: str, agent_id: int, up: bool) -> None:
+        """A liveliness sample: ``token`` is "alive" or "ready"; PUT (up) or DELETE."""
+        self.received += 1
+        a = self._agent(agent_id)
+        if token == "ready":
+            a.ready = up
+            return
+        was = a.alive
+        a.alive = up
+        if up and was is not True:
+            self._log(agent_id, "joined", "joined (alive token)")
+        elif not up and was is not False:
+            a.ready = False
+            self._log(agent_id, "left", "left (alive token gone)")
+
+    def on_malformed(self, source: str, reason: str = "") -> None:
+        """A payload that did not decode on ``source`` (telemetry, truth, events, ...)."""
+        first = sum(self.malformed.values()) == 0 or self.malformed[source] == 0
+        self.malformed[source] += 1
+        if first:  # one log line per source, the counters carry the rest
+            self._log(None, "malformed", f"malformed payload on {source}: {reason[:100]}",
+                      level="warn")
+
+    # ------------------------------------------------------------------ outputs
+    def _fresh(self, a: _Agent, now: float) -> bool:
+        return a.tel is not None and now - a.tel_rx_s <= self.stale_after_s and a.alive is not False
+
+    def swarm_sums(self, now_s: float | None = None) -> tuple[float | None, float | None]:
+        """(V = Σ V_i, Σ‖δ_i‖²) over agents with fresh telemetry; None where nothing counts."""
+        now = self.clock() if now_s is None else now_s
+        fresh = [a for a in self.agents.values() if self._fresh(a, now)]
+        vs = [v for a in fresh if a.tel is not None and (v := _num(a.tel.v_i)) is not None]
+        ds = [a.delta_m for a in fresh if a.delta_m is not None]
+        return (sum(vs) if vs else None, sum(d * d for d in ds) if ds else None)
+
+    def _maybe_trend(self) -> None:
+        now = self.clock()
+        if self._trend and now - self._trend[-1][0] < self.trend_period_s:
+            return
+        v, d2 = self.swarm_sums(now)
+        self._trend.append((now, v, d2))
+
+    @property
+    def seen_anything(self) -> bool:
+        return self.received > 0
+
+    def complete(self) -> bool:
+        """Every scenario follower has telemetry (and truth, once any truth is published),
+        and the leader has been heard."""
+        if self.scenario is None or self.leader is None:
+            return False
+        want = range(1, self.scenario.n_agents + 1)
+        any_truth = any(a.truth is not None for a in self.agents.values())
+        return all(self.agents[i].tel is not None and
+                   (not any_truth or self.agents[i].truth is not None) for i in want)
+
+    def snapshot(self, events: int = 50) -> dict[str, Any]:
+        """The monitor's view now, JSON-serialisable (``json.dumps(..., allow_nan=False)``).
+
+        Schema ``goalswap.monitor/1``::
+
+          schema: "goalswap.monitor/1"   swarm: str   scenario: str | null
+          wall_unix_s: float             uptime_s: float (since the monitor started)
+          mission: {t_s: float|null, leader: "running"|"waiting"|"silent"|"unseen",
+                    leader_age_s: float|null}
+          expected: int|null (scenario followers)   alive: int (alive tokens)
+          seen: int (agents with telemetry)         swaps: int (committed, deduplicated)
+          V: float|null (Σ V_i)   sum_delta_sq: float|null (Σ‖δ‖² [m²], needs the scenario)
+          trend: {period_s, V: [float|null], sum_delta_sq: [float|null]} (oldest first)
+          malformed: {total: int, by_source: {source: int}}
+          event_counts: {kind: int}
+          agents: [{id, slot (1-based)|null, epoch|null, alive: bool|null, ready: bool,
+                    status: "ok"|"stale"|"left"|"silent"|"unknown"|"vehicle",
+                    vehicle: str|null, assignment: bool|null, neighbours: [int],
+                    e1_m, e2_m_s, v_i, delta_m, est_err_m, est_err_src: "agent"|"beacon"|null,
+                    loop_hz, late_p50_ms, late_p99_ms, lat_p50_ms, lat_p99_ms, cpu_pct,
+                    rx_per_s, telemetry_age_s: float|null}]  (numbers: float | null)
+          events: [{age_s, mission_t_s|null, agent|null, kind, level: "info"|"warn", text,
+                    data: {...}}]  (oldest first, at most ``events``)
+        """
+        now = self.clock()
+        sc = self.scenario
+        rows = []
+        for aid in sorted(self.agents):
+            a = self.agents[aid]
+            t = a.tel
+            age = now - a.tel_rx_s if t is not None else None
+            if a.alive is False:
+                status = "left"
+            elif t is None:
+                status = "silent"
+            elif age is not None and age > self.stale_after_s:
+                status = "stale"
+            elif sc is not None and aid > sc.n_agents:
+                status = "unknown"
+            elif any(t.vehicle.startswith(b) for b in _BAD_VEHICLE_STATES):
+                status = "vehicle"
+            else:
+                status = "ok"
+            own_err = _opt(t.est_err) if t is not None else None
+            est_err, src = ((own_err, "agent") if own_err is not None else
+                            (a.beacon_err_m, "beacon") if a.beacon_err_m is not None else
+                            (None, None))
+            rows.append({
+                "id": aid,
+                "slot": t.slot + 1 if t is not None else None,
+                "epoch": t.epoch if t is not None else None,
+                "alive": a.alive, "ready": a.ready, "status": status,
+                "vehicle": t.vehicle if t is not None else None,
+                "assignment": t.assignment if t is not None else None,
+                "neighbours": list(t.neighbours) if t is not None else [],
+                "e1_m": _num(t.e1) if t else None,
+                "e2_m_s": _num(t.e2) if t else None,
+                "v_i": _num(t.v_i) if t else None,
+                "delta_m": a.delta_m,
+                "est_err_m": est_err, "est_err_src": src,
+                "loop_hz": _num(t.loop_hz) if t else None,
+                "late_p50_ms": _opt(t.late_p50_ms) if t else None,
+                "late_p99_ms": _opt(t.late_p99_ms) if t else None,
+                "lat_p50_ms": _opt(t.lat_p50_ms) if t else None,
+                "lat_p99_ms": _opt(t.lat_p99_ms) if t else None,
+                "cpu_pct": _opt(t.cpu_pct) if t else None,
+                "rx_per_s": _num(t.rx_per_s) if t else None,
+                "telemetry_age_s": round(age, 3) if age is not None else None,
+            })
+        ld = self.leader
+        if ld is None:
+            leader = "unseen"
+        elif now - self.leader_rx_s > self.stale_after_s:
+            leader = "silent"
+        else:
+            leader = "running" if ld.running else "waiting"
+        v, d2 = self.swarm_sums(now)
+        mt = self.mission_time_s(now)
+        evs = list(self.log)[-events:] if events > 0 else []
+        return {
+            "schema": SCHEMA,
+            "swarm": self.swarm,
+            "scenario": sc.name if sc is not None else None,
+            "wall_unix_s": round(self.wall(), 3),
+            "uptime_s": round(now - self._t0_s, 3),
+            "mission": {"t_s": round(mt, 3) if mt is not None else None, "leader": leader,
+                        "leader_age_s": (round(now - self.leader_rx_s, 3) if ld is not None
+                                         else None)},
+            "expected": sc.n_agents if sc is not None else None,
+            "alive": sum(1 for a in self.agents.values() if a.alive),
+            "seen": sum(1 for a in self.agents.values() if a.tel is not None),
+            "swaps": self.swaps,
+            "V": v, "sum_delta_sq": d2,
+            "trend": {"period_s": self.trend_period_s,
+                      "V": [p[1] for p in self._trend],
+                      "sum_delta_sq": [p[2] for p in self._trend]},
+            "malformed": {"total": sum(self.malformed.values()),
+                          "by_source": dict(self.malformed)},
+            "event_counts": dict(self.kinds),
+            "agents": rows,
+            "events": [{"age_s": round(now - e.rx_s, 3),
+                        "mission_t_s": round(e.mission_t_s, 3) if e.mission_t_s is not None
+                        else None,
+                        "agent": e.agent, "kind": e.kind, "level": e.level, "text": e.text,
+                        "data": e.data} for e in evs],
+        }
+
+
+# ---------------------------------------------------------------------- event text
+def _fmt(x: Any, spec: str = ".3g") -> str:
+    v = _num(x)
+    return "n/a" if v is None else format(v, spec)
+
+
+def _pair(x: Any) -> tuple[str, str]:
+    if isinstance(x, list | tuple) and len(x) == 2:
+        return str(x[0])[:8], str(x[1])[:8]
+    return "?", "?"
+
+
+def _swap_text(d: dict[str, Any]) -> str:
+    a, b = _pair(d.get("agents"))
+    sa, sb = _pair(d.get("slots_before"))
+    return (f"swap agents {a}<->{b}: slots {sa},{sb} -> {sb},{sa}  "
+            f"e {_fmt(d.get('e_cur'), '.4g')} -> {_fmt(d.get('e_new'), '.4g')}"
+            f"  (t={_fmt(d.get('t'), '.2f')} s)")
+
+
+def _event_text(ev: Event) -> str:
+    d, k = ev.data, ev.kind
+
+    def g(key: str) -> str:
+        return str(d.get(key, "?"))[:60]
+
+    if k == "vehicle":
+        return f"vehicle {g('state')} (was {g('was')})"
+    if k == "neighbour_left":
+        return f"dropped neighbour {g('agent')} (its token went away)"
+    if k == "command_rejected":
+        return f"vehicle rejected {g('command')} (MAV_RESULT {g('result')}) in {g('state')}"
+    if k == "fault":
+        return f"fault: {g('what')} {g('detail')}".rstrip()
+    if k == "agent_start":
+        return f"agent started in slot {g('slot')}"
+    if k == "agent_stop":
+        return f"agent stopped (vehicle {g('vehicle')})"
+    if k == "mission_start":
+        return f"leader: mission clock started ({g('followers_ready')} followers)"
+    if k.startswith("swap_"):
+        return f"{k}: {g('detail')}"
+    body = ", ".join(f"{key}={str(v)[:30]}" for key, v in list(d.items())[:6])
+    return f"{k}: {body}" if body else k
