@@ -1,0 +1,297 @@
+"""``goalswap record --out FILE.mcap``: every key of a swarm into an MCAP file.
+
+Theory of operation: one zenoh subscriber on ``gs/<swarm>/**`` and one liveliness
+subscriber (history on) hand samples over through RingChannels — nothing runs in zenoh's
+callbacks. The main thread polls both every ``poll_s`` (10 ms: a sample's ``log_time``, the
+wall clock when it is taken off the ring, is at most that late), converts each payload with
+:func:`ground.mcap_schemas.convert` and appends it to :class:`McapSink`, which finalises an
+MCAP chunk every ``flush_s`` (0.1 s) so a killed recorder loses at most that much. SIGINT,
+SIGTERM or the end of ``--duration`` finish the file (summary and indexes written) and exit 0,
+printing one line with the message count per kind.
+
+Layout of the file (docs/recording.md): one channel per key (topic = key, ``json``
+messages, one ``jsonschema`` schema per kind), ``publish_time`` the payload's wall-clock
+stamp where it has one; undecodable payloads verbatim on ``_raw/<key>`` channels
+(``application/octet-stream``, no schema); metadata ``goalswap`` (swarm, version, start
+time, zenoh endpoints, scenario name) and, with ``--scenario``, the TOML as the attachment
+``scenario.toml``; at the end the metadata ``goalswap.counts``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.metadata
+import signal
+import socket
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from ground.mcap_schemas import (
+    LIVELINESS,
+    RAW_ENCODING,
+    RAW_PREFIX,
+    Converted,
+    convert,
+    liveliness_json,
+    schema_bytes,
+)
+from gscommon.errors import GoalswapError
+from gscommon.keys import Keys
+
+__all__ = ["McapSink", "RecordError", "goalswap_version", "main", "record"]
+
+PROFILE = "goalswap"
+SCENARIO_ATTACHMENT = "scenario.toml"
+META_NAME = "goalswap"
+COUNTS_NAME = "goalswap.counts"
+
+
+class RecordError(GoalswapError):
+    """A recording that cannot be made as asked (bad output path, bad option)."""
+
+
+def goalswap_version() -> str:
+    try:
+        return importlib.metadata.version("goalswap")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+class McapSink:
+    """Writes zenoh samples into an MCAP stream. Times are passed in (ns since the epoch).
+
+    ``counts`` holds messages per kind (``raw`` for undecodable payloads)."""
+
+    def __init__(self, stream: IO[bytes], swarm: str, metadata: dict[str, str],
+                 scenario_toml: str | None = None, start_ns: int = 0,
+                 chunk_size: int = 1 << 20) -> None:
+        self.root = Keys(swarm).root
+        self.writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.writer.start(profile=PROFILE, library=f"goalswap {goalswap_version()}")
+        self.counts: Counter[str] = Counter()
+        self.raw_reasons: Counter[str] = Counter()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
+        self._raw: dict[str, int] = {}
+        self._kinds: dict[str, str] = {}  # topic -> kind of its channel
+        self.writer.add_metadata(META_NAME, metadata)
+        if scenario_toml is not None:
+            self.writer.add_attachment(start_ns, start_ns, SCENARIO_ATTACHMENT,
+                                       "application/toml", scenario_toml.encode())
+        self._closed = False
+
+    def _schema(self, kind: str) -> int:
+        sid = self._schemas.get(kind)
+        if sid is None:
+            sid = self.writer.register_schema(f"goalswap.{kind}", SchemaEncoding.JSONSchema,
+                                              schema_bytes(kind))
+            self._schemas[kind] = sid
+        return sid
+
+    def _channel(self, topic: str, kind: str) -> int:
+        cid = self._channels.get((topic, kind))
+        if cid is None:
+            cid = self.writer.register_channel(topic, MessageEncoding.JSON, self._schema(kind),
+                                               {"kind": kind})
+            self._channels[(topic, kind)] = cid
+        return cid
+
+    def write_sample(self, key: str, payload: bytes, rx_ns: int) -> str:
+        """Record one sample; returns its kind (``raw`` if it did not decode)."""
+        out = convert(key, payload, self.root)
+        if isinstance(out, Converted):
+            # a key keeps the kind of its first message: a valid message of another kind
+            # later (possible only on keys outside the table) goes to the raw channel
+            if self._kinds.setdefault(key, out.kind) == out.kind:
+                cid = self._channel(key, out.kind)
+                pub = out.publish_time_ns if out.publish_time_ns is not None else rx_ns
+                self.writer.add_message(cid, rx_ns, out.data, pub)
+                self.counts[out.kind] += 1
+                return out.kind
+            reason = f"a {out.kind} on a channel of {self._kinds[key]}"
+        else:
+            reason = out.reason
+        rid = self._raw.get(key)
+        if rid is None:
+            rid = self.writer.register_channel(RAW_PREFIX + key, RAW_ENCODING, 0,
+                                               {"key": key, "first_error": reason})
+            self._raw[key] = rid
+        self.writer.add_message(rid, rx_ns, bytes(payload), rx_ns)
+        self.counts["raw"] += 1
+        self.raw_reasons[reason.split(":")[0][:60]] += 1
+        return "raw"
+
+    def write_liveliness(self, key: str, alive: bool, rx_ns: int) -> None:
+        cid = self._channel(key, LIVELINESS)
+        self.writer.add_message(cid, rx_ns, liveliness_json(key, alive), rx_ns)
+        self.counts[LIVELINESS] += 1
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self, end_ns: int) -> None:
+        """Finish the file: counts as metadata, then the summary and indexes."""
+        if self._closed:
+            return
+        self._closed = True
+        meta = {k: str(v) for k, v in sorted(self.counts.items())}
+        meta["end_ns"] = str(end_ns)
+        for reason, n in self.raw_reasons.most_common(10):
+            meta[f"raw: {reason}"] = str(n)
+        self.writer.add_metadata(COUNTS_NAME, meta)
+        self.writer.finish()
+
+    def summary_line(self) -> str:
+        total = sum(self.counts.values())
+        parts = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
+        return f"{total} messages ({parts or 'none'})"
+
+
+# --------------------------------------------------------------------------- the process
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="goalswap record",
+                                 description="Record every key of a swarm into an MCAP file "
+                                             "(JSON messages with JSON schemas: Foxglove, mcap "
+                                             "CLI). Stops on SIGINT/SIGTERM or --duration.")
+    ap.add_argument("--out", required=True, help="output file, e.g. run/recording.mcap")
+    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--zenoh", action="append", default=None,
+                    help="zenoh endpoint to connect to (repeatable; default "
+                         "tcp/127.0.0.1:7447)")
+    ap.add_argument("--mode", choices=("client", "peer"), default="client",
+                    help="zenoh mode (default client of a router)")
+    ap.add_argument("--scenario", default=None,
+                    help="scenario TOML to store in the recording (goalswap plot uses it)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    ap.add_argument("--quiet", action="store_true", help="no line at start")
+    return ap
+
+
+def _open_out(path: Path) -> IO[bytes]:
+    if path.is_dir():
+        raise RecordError(f"--out {path}: is a directory, expected a file name like "
+                          f"{path / 'recording.mcap'}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return open(path, "wb")  # noqa: SIM115 - closed by record()
+    except OSError as exc:
+        raise RecordError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
+
+
+def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | None = None,
+           mode: str = "client", scenario_path: str | None = None,
+           duration_s: float | None = None, poll_s: float = 0.01, flush_s: float = 0.1,
+           should_stop: Callable[[], bool] = lambda: False,
+           on_start: Callable[[str], None] | None = None) -> McapSink:
+    """Record until ``should_stop()`` or ``duration_s``; returns the (closed) sink."""
+    from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+
+    if duration_s is not None and not duration_s > 0:
+        raise RecordError(f"--duration must be positive, found {duration_s}")
+    try:
+        keys = Keys(swarm)
+    except ValueError as exc:
+        raise RecordError(f"--swarm: {exc}") from None
+    toml_text = None
+    sc_name = ""
+    if scenario_path is not None:
+        from gscommon.scenario import load_scenario
+
+        sc_name = load_scenario(scenario_path).name  # validates; ScenarioError names the key
+        toml_text = Path(scenario_path).read_text()
+    endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
+    path = Path(out)
+    stream = _open_out(path)
+    try:
+        import zenoh
+
+        session = open_session(mode, connect=endpoints)
+    except BaseException:
+        stream.close()
+        path.unlink(missing_ok=True)
+        raise
+    start_ns = time.time_ns()
+    meta = {"swarm": swarm, "goalswap_version": goalswap_version(),
+            "start_ns": str(start_ns),
+            "start_utc": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
+            "zenoh_mode": mode, "zenoh_connect": ",".join(endpoints),
+            "host": socket.gethostname(), "scenario_name": sc_name,
+            "scenario_path": str(Path(scenario_path).resolve()) if scenario_path else ""}
+    sink = McapSink(stream, swarm, meta, toml_text, start_ns)
+    subs: list[Any] = []
+    try:
+        ring = zenoh.handlers.RingChannel
+        data_sub = session.declare_subscriber(keys.all(), ring(1 << 15))
+        subs.append(data_sub)
+        liv_sub = session.liveliness().declare_subscriber(keys.all(), ring(4096), history=True)
+        subs.append(liv_sub)
+        if on_start is not None:
+            on_start(f"goalswap record: {keys.all()} -> {path}")
+        t0 = time.monotonic()
+        next_flush = t0 + flush_s
+        put = zenoh.SampleKind.PUT
+        while True:
+            stopping = should_stop() or (duration_s is not None and
+                                         time.monotonic() - t0 >= duration_s)
+            while (smp := data_sub.try_recv()) is not None:
+                sink.write_sample(str(smp.key_expr), smp.payload.to_bytes(), time.time_ns())
+            while (smp := liv_sub.try_recv()) is not None:
+                sink.write_liveliness(str(smp.key_expr), smp.kind == put, time.time_ns())
+            if stopping:
+                break
+            now = time.monotonic()
+            if now >= next_flush:
+                sink.flush()
+                next_flush = now + flush_s
+            time.sleep(poll_s)
+    finally:
+        for s in subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        try:
+            sink.close(time.time_ns())
+        finally:
+            stream.close()
+            session.close()
+    return sink
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    stop = False
+
+    def on_signal(_sig: int, _frame: FrameType | None) -> None:
+        nonlocal stop
+        stop = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        t0 = time.monotonic()
+        sink = record(args.out, args.swarm, tuple(args.zenoh) if args.zenoh else None,
+                      args.mode, args.scenario, args.duration, should_stop=lambda: stop,
+                      on_start=None if args.quiet else
+                      (lambda line: print(line, file=sys.stderr, flush=True)))
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    size = Path(args.out).stat().st_size
+    print(f"goalswap record: {args.out}: {sink.summary_line()} in "
+          f"{time.monotonic() - t0:.1f} s, {size / 1e6:.2f} MB", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

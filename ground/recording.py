@@ -1,0 +1,222 @@
+"""Reading a ``goalswap record`` MCAP file back into plain arrays.
+
+:func:`load_recording` streams the file once (so a file whose recorder was killed before it
+wrote the summary still reads, flagged ``truncated``), decodes the JSON messages by their
+schema (``goalswap.<Kind>``, ground/mcap_schemas.py) and groups them:
+
+* ``leader``: the ``leader/state`` samples, sorted by receive time;
+* ``estimates[agent]``: each follower's broadcasts from ``ctl/<id>`` and ``est/<cell>/<id>``
+  (the beacon repeats a ctl payload: duplicates by stamp are dropped), sorted by stamp;
+* ``truth[vehicle]``: plant ground truth; ``telemetry``, ``events``: lists with receive times.
+
+Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
+the payloads keep their own clocks (see docs/recording.md). What turns these into the
+simulator's ``RunResult`` is ground/mcap_run.py.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from ground.mcap_schemas import LIVELINESS, RAW_ENCODING, SCHEMAS, message_from_json
+from ground.record import META_NAME, SCENARIO_ATTACHMENT
+from gscommon.errors import GoalswapError
+from gscommon.wire import CommandAck, Estimate, Event, LeaderState, Telemetry
+from sim_plant.truth import TruthSample
+
+__all__ = ["EstimateSeries", "LeaderSeries", "Recording", "RecordingError", "TruthSeries",
+           "load_recording"]
+
+
+class RecordingError(GoalswapError):
+    """A recording that cannot be read or used (names the file and what is missing)."""
+
+
+@dataclass(frozen=True)
+class LeaderSeries:
+    """Leader samples, m of them, sorted by receive time."""
+
+    rx_ns: np.ndarray  # (m,) int64 receive wall clock [ns since epoch]
+    t_s: np.ndarray  # (m,) mission clock [s]
+    stamp_s: np.ndarray  # (m,) wall clock of the sample [s since epoch]
+    running: np.ndarray  # (m,) bool
+    p: np.ndarray  # (m, d) [m]
+    v: np.ndarray  # (m, d) [m/s]
+    u: np.ndarray  # (m, d) [m/s^2]
+
+
+@dataclass(frozen=True)
+class EstimateSeries:
+    """One follower's broadcasts, m of them, sorted by stamp (duplicates removed)."""
+
+    agent: int
+    rx_ns: np.ndarray  # (m,) int64
+    stamp_s: np.ndarray  # (m,) validity time of est, wall clock [s since epoch]
+    slot: np.ndarray  # (m,) int, 0-based
+    epoch: np.ndarray  # (m,) int
+    p: np.ndarray  # (m, d) [m], sampled one control period before stamp_s
+    v: np.ndarray  # (m, d) [m/s]
+    est: np.ndarray  # (m, 3, d) p_hat0, v_hat0, u_hat0 at stamp_s
+
+
+@dataclass(frozen=True)
+class TruthSeries:
+    vehicle_id: int
+    rx_ns: np.ndarray  # (m,) int64
+    t_plant_s: np.ndarray  # (m,) plant clock [s since the plant started]
+    pos_m: np.ndarray  # (m, 3) paper frame
+    vel_m_s: np.ndarray  # (m, 3)
+
+
+@dataclass
+class Recording:
+    path: Path
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    scenario_toml: str | None = None
+    leader: LeaderSeries | None = None
+    estimates: dict[int, EstimateSeries] = field(default_factory=dict)
+    truth: dict[int, TruthSeries] = field(default_factory=dict)
+    telemetry: list[tuple[int, Telemetry]] = field(default_factory=list)
+    events: list[tuple[int, Event]] = field(default_factory=list)
+    acks: list[tuple[int, CommandAck]] = field(default_factory=list)
+    counts: Counter[str] = field(default_factory=Counter)  # messages per kind, "raw", "bad"
+    topics: dict[str, str] = field(default_factory=dict)  # topic -> kind (or "raw")
+    truncated: bool = False
+
+    @property
+    def swarm(self) -> str:
+        return self.metadata.get(META_NAME, {}).get("swarm", "")
+
+
+def _records(path: Path, rec: Recording) -> list[object]:
+    out: list[object] = []
+    try:
+        with open(path, "rb") as f:
+            try:
+                for r in StreamReader(f, record_size_limit=1 << 30).records:
+                    out.append(r)
+            except InvalidMagic:
+                if not out:
+                    raise RecordingError(f"{path}: not an MCAP file") from None
+                rec.truncated = True
+            except (McapError, EOFError, ValueError, OSError, KeyError):
+                if not out:
+                    raise RecordingError(f"{path}: not a readable MCAP file") from None
+                rec.truncated = True  # recorder killed before the summary: keep what is there
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise RecordingError(f"{path}: is a directory, expected an .mcap file") from None
+    except PermissionError:
+        raise RecordingError(f"{path}: permission denied") from None
+    return out
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
+    """Read an MCAP file written by ``goalswap record``. Raises :class:`RecordingError` for a
+    missing file or one that is not MCAP; payloads that do not fit their schema are counted
+    (``counts["bad"]``) and skipped."""
+    p = Path(path)
+    rec = Recording(p)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}  # id -> (topic, kind)
+    leader: list[tuple[int, LeaderState]] = []
+    ests: dict[int, list[tuple[int, Estimate]]] = {}
+    truth: dict[int, list[tuple[int, TruthSample]]] = {}
+    for r in _records(p, rec):
+        if isinstance(r, Schema):
+            name = r.name.removeprefix("goalswap.")
+            schemas[r.id] = name if name in SCHEMAS else ""
+        elif isinstance(r, Channel):
+            if r.message_encoding == RAW_ENCODING:
+                kind = "raw"
+            else:
+                kind = schemas.get(r.schema_id, "") if r.message_encoding == "json" else ""
+            channels[r.id] = (r.topic, kind)
+            rec.topics[r.topic] = kind or "unknown"
+        elif isinstance(r, Metadata):
+            rec.metadata[r.name] = dict(r.metadata)
+        elif isinstance(r, Attachment):
+            if r.name == SCENARIO_ATTACHMENT:
+                rec.scenario_toml = r.data.decode(errors="replace")
+        elif isinstance(r, Message):
+            topic, kind = channels.get(r.channel_id, ("", ""))
+            if kind in ("raw", "") or kind == LIVELINESS:
+                rec.counts[kind or "unknown"] += 1
+                continue
+            try:
+                msg = message_from_json(kind, r.data)
+            except (ValueError, TypeError, KeyError):
+                rec.counts["bad"] += 1
+                continue
+            rec.counts[kind] += 1
+            rx = int(r.log_time)
+            if isinstance(msg, LeaderState):
+                leader.append((rx, msg))
+            elif isinstance(msg, Estimate):
+                ests.setdefault(msg.agent, []).append((rx, msg))
+            elif isinstance(msg, TruthSample):
+                truth.setdefault(msg.vehicle_id, []).append((rx, msg))
+            elif isinstance(msg, Telemetry):
+                rec.telemetry.append((rx, msg))
+            elif isinstance(msg, Event):
+                rec.events.append((rx, msg))
+            elif isinstance(msg, CommandAck):
+                rec.acks.append((rx, msg))
+    rec.leader = _leader_series(leader)
+    rec.estimates = {a: s for a, lst in sorted(ests.items())
+                     if (s := _estimate_series(a, lst)) is not None}
+    rec.truth = {v: _truth_series(v, lst) for v, lst in sorted(truth.items())}
+    rec.telemetry.sort(key=lambda x: x[0])
+    rec.events.sort(key=lambda x: x[0])
+    return rec
+
+
+def _leader_series(items: list[tuple[int, LeaderState]]) -> LeaderSeries | None:
+    dims = Counter(len(m.p) for _, m in items)
+    if not dims:
+        return None
+    d = dims.most_common(1)[0][0]
+    items = sorted((x for x in items if len(x[1].p) == d), key=lambda x: x[0])
+    return LeaderSeries(np.array([rx for rx, _ in items], dtype=np.int64),
+                        np.array([m.t_us * 1e-6 for _, m in items]),
+                        np.array([m.stamp_us * 1e-6 for _, m in items]),
+                        np.array([m.running for _, m in items], dtype=bool),
+                        np.array([m.p for _, m in items], dtype=float).reshape(-1, d),
+                        np.array([m.v for _, m in items], dtype=float).reshape(-1, d),
+                        np.array([m.u for _, m in items], dtype=float).reshape(-1, d))
+
+
+def _estimate_series(agent: int, items: list[tuple[int, Estimate]]) -> EstimateSeries | None:
+    dims = Counter(len(m.p) for _, m in items)
+    if not dims:
+        return None
+    d = dims.most_common(1)[0][0]
+    by_stamp: dict[int, tuple[int, Estimate]] = {}
+    for rx, m in items:
+        if len(m.p) == d and (m.t_us not in by_stamp or rx < by_stamp[m.t_us][0]):
+            by_stamp[m.t_us] = (rx, m)
+    rows = [by_stamp[k] for k in sorted(by_stamp)]
+    return EstimateSeries(agent, np.array([rx for rx, _ in rows], dtype=np.int64),
+                          np.array([m.t_us * 1e-6 for _, m in rows]),
+                          np.array([m.slot for _, m in rows], dtype=int),
+                          np.array([m.epoch for _, m in rows], dtype=int),
+                          np.array([m.p for _, m in rows], dtype=float).reshape(-1, d),
+                          np.array([m.v for _, m in rows], dtype=float).reshape(-1, d),
+                          np.array([m.est for _, m in rows], dtype=float).reshape(-1, 3, d))
+
+
+def _truth_series(vid: int, items: list[tuple[int, TruthSample]]) -> TruthSeries:
+    items = sorted(items, key=lambda x: (x[1].t_s, x[0]))
+    return TruthSeries(vid, np.array([rx for rx, _ in items], dtype=np.int64),
+                       np.array([m.t_s for _, m in items]),
+                       np.array([m.pos_m for _, m in items], dtype=float).reshape(-1, 3),
+                       np.array([m.vel_m_s for _, m in items], dtype=float).reshape(-1, 3))

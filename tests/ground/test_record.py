@@ -1,0 +1,264 @@
+"""goalswap record: the pure JSON conversion and its schemas, the MCAP sink, the reader."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from ground.mcap_schemas import (
+    KINDS,
+    RAW_ENCODING,
+    RAW_PREFIX,
+    SCHEMAS,
+    Converted,
+    Undecodable,
+    convert,
+    expected_kind,
+    message_from_json,
+)
+from ground.record import COUNTS_NAME, META_NAME, SCENARIO_ATTACHMENT, McapSink, RecordError
+from ground.record import main as record_main
+from ground.recording import RecordingError, load_recording
+from gscommon.wire import (
+    Command,
+    CommandAck,
+    Estimate,
+    Event,
+    LeaderState,
+    Swap,
+    Telemetry,
+    decode,
+    encode,
+)
+from sim_plant.truth import TruthSample, decode_truth, encode_truth
+
+ROOT = "gs/t1"
+T_US = 1_700_000_000_000_000
+
+SAMPLES = {  # key -> message of the kind the key carries
+    f"{ROOT}/ctl/3": Estimate(3, 2, 1, T_US, (0.5, -0.25), (0.125, 0.0), (0.0,) * 6, (1, 2),
+                              (1, 7)),
+    f"{ROOT}/est/0_-1/3": Estimate(3, 2, 1, T_US, (0.5, -0.25), (0.125, 0.0), (1.0,) * 6),
+    f"{ROOT}/leader/state": LeaderState(1_500_000, T_US + 5, True, (0.25, 0.5), (0.2, 0.0),
+                                        (0.0, -0.05)),
+    f"{ROOT}/swap/2": Swap(1, 2, {"type": "prepare", "seq": 4, "slots": [1, 2]}),
+    f"{ROOT}/telemetry/4": Telemetry(4, T_US, 3, 0, 0.1, 0.2, 0.025, -1.0, (3, 5), 100.0,
+                                     0.2, 1.5, 40.0, "offboard", True, 1.0, 3.0, 12.5),
+    f"{ROOT}/events/1": Event(1, T_US, "swap", {"t": 0.15, "agents": [1, 2], "e_cur": 1.5}),
+    f"{ROOT}/cmd": Command("hold", 3, 0),
+    f"{ROOT}/ack/5": CommandAck(5, "hold", 3, True, ""),
+    f"{ROOT}/truth/2": TruthSample(2, 12.5, (1.0, 2.0, 10.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.1),
+                                   True, "OFFBOARD"),
+}
+
+
+def _payload(msg):
+    return encode_truth(msg) if isinstance(msg, TruthSample) else encode(msg)
+
+
+def _check(schema, value, where="$"):
+    """A small JSON Schema checker for the subset our schemas use."""
+    types = schema.get("type")
+    if types is not None:
+        types = types if isinstance(types, list) else [types]
+        py = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
+        ok = False
+        for t in types:
+            if t == "integer":
+                ok |= type(value) is int
+            elif t == "number":
+                ok |= type(value) in (int, float)
+            else:
+                ok |= isinstance(value, py[t]) and not (t != "boolean" and type(value) is bool)
+        assert ok, f"{where}: {value!r} is not {types}"
+    if "enum" in schema:
+        assert value in schema["enum"], where
+    if "minimum" in schema:
+        assert value >= schema["minimum"], where
+    if isinstance(value, dict):
+        for k in schema.get("required", ()):
+            assert k in value, f"{where}: missing {k}"
+        for k, sub in schema.get("properties", {}).items():
+            if k in value:
+                _check(sub, value[k], f"{where}.{k}")
+    if isinstance(value, list) and "items" in schema:
+        for i, x in enumerate(value):
+            _check(schema["items"], x, f"{where}[{i}]")
+
+
+@pytest.mark.parametrize("key", sorted(SAMPLES))
+def test_every_kind_converts_to_json_that_fits_its_schema_and_round_trips(key):
+    msg = SAMPLES[key]
+    out = convert(key, _payload(msg), ROOT)
+    assert isinstance(out, Converted), out
+    assert out.kind == expected_kind(key, ROOT)
+    data = json.loads(out.data)
+    _check(SCHEMAS[out.kind], data)
+    assert set(data) == set(SCHEMAS[out.kind]["properties"])
+    back = message_from_json(out.kind, out.data)
+    # JSON carries exactly what the wire decodes to (float32 vectors widened to float64)
+    wire = decode_truth(_payload(msg)) if isinstance(msg, TruthSample) else decode(_payload(msg))
+    assert back == wire
+
+
+def test_literal_estimate_json_and_publish_time():
+    out = convert(f"{ROOT}/ctl/3", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
+    assert isinstance(out, Converted)
+    assert out.data == (b'{"agent":3,"slot":2,"epoch":1,"t_us":1700000000000000,'
+                        b'"p":[0.5,-0.25],"v":[0.125,0.0],"est":[0.0,0.0,0.0,0.0,0.0,0.0],'
+                        b'"hears":[1,2],"lock":[1,7]}')
+    assert out.publish_time_ns == T_US * 1000
+    leader = convert(f"{ROOT}/leader/state", encode(SAMPLES[f"{ROOT}/leader/state"]), ROOT)
+    assert isinstance(leader, Converted) and leader.publish_time_ns == (T_US + 5) * 1000
+    cmd = convert(f"{ROOT}/cmd", encode(Command("land", 1)), ROOT)
+    assert isinstance(cmd, Converted) and cmd.publish_time_ns is None  # no stamp: log_time
+
+
+def test_key_table():
+    assert expected_kind(f"{ROOT}/est/3_4_-1/12", ROOT) == "Estimate"
+    assert expected_kind(f"{ROOT}/est/12", ROOT) is None
+    assert expected_kind(f"{ROOT}/leader/state", ROOT) == "LeaderState"
+    assert expected_kind(f"{ROOT}/truth/1", ROOT) == "Truth"
+    assert expected_kind(f"{ROOT}/something/else", ROOT) is None
+    assert expected_kind("gs/other/ctl/1", ROOT) is None
+    assert set(KINDS) == {"Estimate", "LeaderState", "Swap", "Telemetry", "Event", "Command",
+                          "CommandAck", "Truth"}
+
+
+def test_wrong_kind_on_a_key_and_garbage_are_undecodable():
+    est = encode(SAMPLES[f"{ROOT}/ctl/3"])
+    out = convert(f"{ROOT}/leader/state", est, ROOT)
+    assert isinstance(out, Undecodable) and "Estimate" in out.reason
+    assert isinstance(convert(f"{ROOT}/truth/1", est, ROOT), Undecodable)
+    assert isinstance(convert(f"{ROOT}/ctl/1", b"", ROOT), Undecodable)
+    # valid msgpack, an Event whose data holds bytes: not JSON
+    bad = encode(Event(1, 5, "fault", {"blob": b"\x00\x01"}))
+    assert isinstance(convert(f"{ROOT}/events/1", bad, ROOT), Undecodable)
+    # a key outside the table keeps whatever valid kind it carries
+    ok = convert(f"{ROOT}/misc", est, ROOT)
+    assert isinstance(ok, Converted) and ok.kind == "Estimate"
+
+
+def test_fuzz_convert_never_raises():
+    rng = np.random.default_rng(3)
+    payloads = [_payload(m) for m in SAMPLES.values()]
+    keys = sorted(SAMPLES) + [f"{ROOT}/x/y"]
+    for k in range(3000):
+        buf = bytearray(payloads[k % len(payloads)])
+        for _ in range(int(rng.integers(1, 4))):
+            if buf and rng.random() < 0.7:
+                buf[int(rng.integers(0, len(buf)))] = int(rng.integers(0, 256))
+            else:
+                buf = buf[: int(rng.integers(0, len(buf) + 1))]
+        out = convert(keys[k % len(keys)], bytes(buf), ROOT)
+        assert isinstance(out, Converted | Undecodable)
+        if isinstance(out, Converted):
+            json.loads(out.data)
+
+
+def _write(tmp_path, items, scenario_toml=None, close=True):
+    path = tmp_path / "rec.mcap"
+    stream = open(path, "wb")  # noqa: SIM115
+    sink = McapSink(stream, "t1", {"swarm": "t1", "goalswap_version": "x"}, scenario_toml,
+                    start_ns=T_US * 1000)
+    for i, (key, payload) in enumerate(items):
+        sink.write_sample(key, payload, T_US * 1000 + i * 1_000_000)
+    sink.write_liveliness(f"{ROOT}/alive/3", True, T_US * 1000)
+    if close:
+        sink.close(T_US * 1000 + 10**9)
+    else:
+        sink.flush()
+    stream.close()
+    return path, sink
+
+
+def test_sink_writes_channels_schemas_raw_and_metadata_that_the_mcap_reader_reads(tmp_path):
+    items = [(k, _payload(m)) for k, m in SAMPLES.items()]
+    items += [(f"{ROOT}/ctl/3", b"\x01garbage"), (f"{ROOT}/leader/state", b"")]
+    path, sink = _write(tmp_path, items, scenario_toml='name = "x"\n')
+    assert sink.counts["raw"] == 2 and sink.counts["Estimate"] == 2
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        summary = r.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == len(items) + 1
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert set(schemas) == {f"goalswap.{k}" for k in KINDS} | {"goalswap.Liveliness"}
+        assert all(s.encoding == "jsonschema" for s in schemas.values())
+        for s in schemas.values():
+            json.loads(s.data)
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(SAMPLES) <= set(topics)
+        assert topics[f"{ROOT}/ctl/3"].message_encoding == "json"
+        raw = topics[RAW_PREFIX + f"{ROOT}/ctl/3"]
+        assert raw.message_encoding == RAW_ENCODING and raw.schema_id == 0
+        payloads = {c.topic: m.data for _, c, m in r.iter_messages()
+                    if c.topic.startswith(RAW_PREFIX)}
+        assert payloads[RAW_PREFIX + f"{ROOT}/ctl/3"] == b"\x01garbage"  # kept verbatim
+        meta = {m.name: m.metadata for m in r.iter_metadata()}
+        assert meta[META_NAME]["swarm"] == "t1"
+        assert meta[COUNTS_NAME]["raw"] == "2"
+        att = list(r.iter_attachments())
+        assert [a.name for a in att] == [SCENARIO_ATTACHMENT]
+        assert att[0].data == b'name = "x"\n'
+        pub = [m.publish_time for _, c, m in r.iter_messages(topics=[f"{ROOT}/ctl/3"])]
+        assert pub == [T_US * 1000]
+    rec = load_recording(path)
+    assert not rec.truncated
+    assert rec.counts["raw"] == 2 and rec.counts["Liveliness"] == 1
+    assert rec.scenario_toml == 'name = "x"\n' and rec.swarm == "t1"
+    assert list(rec.estimates) == [3]
+    assert len(rec.estimates[3].stamp_s) == 1  # the beacon repeats the ctl stamp: one sample
+    assert rec.leader is not None and rec.leader.running.tolist() == [True]
+    np.testing.assert_allclose(rec.leader.p, [[0.25, 0.5]])
+    assert rec.truth[2].pos_m.shape == (1, 3)
+    assert [e.kind for _, e in rec.events] == ["swap"]
+
+
+def test_reader_keeps_what_a_killed_recorder_wrote(tmp_path):
+    items = [(f"{ROOT}/leader/state", encode(SAMPLES[f"{ROOT}/leader/state"]))] * 5
+    path, _ = _write(tmp_path, items, close=False)  # flushed chunks, no summary
+    rec = load_recording(path)
+    assert rec.truncated and rec.leader is not None and len(rec.leader.t_s) == 5
+
+
+def test_reader_errors_name_the_file(tmp_path):
+    with pytest.raises(RecordingError, match="no such file"):
+        load_recording(tmp_path / "nope.mcap")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap at all" * 10)
+    with pytest.raises(RecordingError, match="bad.mcap: not an MCAP file"):
+        load_recording(bad)
+    with pytest.raises(RecordingError, match="directory"):
+        load_recording(tmp_path)
+
+
+def test_record_cli_rejects_bad_options_before_touching_the_network(tmp_path):
+    with pytest.raises(RecordError, match="is a directory"):
+        record_main(["--out", str(tmp_path), "--zenoh", "tcp/127.0.0.1:1"])
+    with pytest.raises(RecordError, match="--duration"):
+        record_main(["--out", str(tmp_path / "a.mcap"), "--duration", "0"])
+    with pytest.raises(RecordError, match="--swarm"):
+        record_main(["--out", str(tmp_path / "a.mcap"), "--swarm", "a/b"])
+    from gscommon.scenario import ScenarioError
+
+    sc = tmp_path / "bad.toml"
+    sc.write_text("name = 3\n")
+    with pytest.raises(ScenarioError):
+        record_main(["--out", str(tmp_path / "a.mcap"), "--scenario", str(sc)])
+    assert not (tmp_path / "a.mcap").exists()
+
+
+def test_json_has_no_nan():
+    # the wire refuses NaN, so JSON never needs it; float32 values print in full precision
+    out = convert(f"{ROOT}/ctl/1", encode(Estimate(1, 0, 0, 1, (0.1, 0.2), (0.0, 0.0),
+                                                   (0.0,) * 6)), ROOT)
+    assert isinstance(out, Converted)
+    d = json.loads(out.data)
+    assert all(math.isfinite(x) for x in d["p"]) and abs(d["p"][0] - 0.1) < 1e-7
+    assert io.BytesIO(out.data).read().isascii()
