@@ -15,6 +15,10 @@ last monitor snapshot).
 A child that dies while flying is reported at once with its last log lines; the swarm flies
 on without it (``--stop-on-death`` ends the run instead).
 
+Exit status: 0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C),
+1 when it could not start, a child died, a child had to be killed or a port stayed bound,
+2 for a bad scenario or option.
+
 Port choices (written down because PX4 SITL may share the machine): the router listens on
 127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) if
 free, else the first free offset — both printed, so ``goalswap monitor`` / QGroundControl
@@ -422,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     _say(f"run directory: {plan.run_dir} ({result})")
     if not mission_started or result.startswith("failed"):
         return 1
-    return 0 if not unclean and not still_bound else 1
+    return 0 if not unclean and not still_bound and not sup.deaths else 1
 
 
 def _print_summary(summary: dict[str, Any]) -> None:

@@ -1,0 +1,171 @@
+"""``goalswap up`` as a user runs it: the README's main-job command (headless, shortened),
+a field-vs-simulation comparison on the same initial conditions, and the stop paths
+(Ctrl-C, a follower killed in flight)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ground.launch import free_tcp_port, free_udp_offset, port_bound
+from tests.conftest import SCENARIOS
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[2]
+PENTAGON = str(SCENARIOS / "pentagon.toml")
+FLIGHT_S = 8.0
+
+
+def _up_cmd(out: Path, *extra: str, n: int = 5) -> tuple[list[str], str]:
+    port = free_tcp_port()
+    swarm = f"up{port}"
+    return [sys.executable, "-m", "ground.cli", "up", PENTAGON, "--headless", "--out", str(out),
+            "--router-port", str(port), "--port-offset", str(free_udp_offset(n, gcs=True)),
+            "--swarm", swarm, *extra], swarm
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill(0): count it as gone only once reaped by its parent
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.fixture(scope="module")
+def field_run(tmp_path_factory: pytest.TempPathFactory,
+              ) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    out = tmp_path_factory.mktemp("up") / "run"
+    proc = subprocess.run(_up_cmd(out, "--duration", str(FLIGHT_S))[0], cwd=ROOT,
+                          capture_output=True, text=True, timeout=150)
+    return out, proc
+
+
+def test_main_job_flies_records_and_leaves_nothing_behind(field_run):
+    out, proc = field_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    meta = json.loads((out / "up.json").read_text())
+    assert meta["mission_started"] and meta["result"] == "ok", meta["result"]
+    names = {"router", "plant", "recorder", "leader", *(f"agent{i}" for i in range(1, 6))}
+    assert set(meta["exit_codes"]) == names
+    assert all(code == 0 for code in meta["exit_codes"].values()), meta["exit_codes"]
+    assert not meta["died"] and not meta["ports_still_bound"]
+    # no process of the swarm is left, and no port of it is still bound
+    assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
+    assert not port_bound(int(meta["router"].rsplit(":", 1)[1]))
+    for name in names:
+        assert (out / "logs" / f"{name}.log").stat().st_size > 0, name
+    # swaps happened and the formation converged: after 8 s of Example 1 the lockstep sim
+    # has |delta| < 0.02 m; the truth is sampled at 20 Hz while the leader moves at up to
+    # 0.2 m/s, so 0.05 m bounds both (the same bound as tests/integration/test_field_swarm)
+    summary = json.loads((out / "summary.json").read_text())
+    field = summary["field"]
+    assert field["n_swaps"] >= 1
+    assert field["final"]["t"] > FLIGHT_S - 1.0
+    assert field["final"]["max_delta_norm"] < 0.05, field["final"]
+    assert sorted(field["final"]["slot_of_agent"]) == [1, 2, 3, 4, 5]
+    for fig in ("swaps.png", "lyapunov.png", "formation_error.png"):
+        assert (out / fig).stat().st_size > 10_000, fig
+    # the recording is a readable MCAP with a schema on every channel
+    from mcap.reader import make_reader
+
+    with open(out / "recording.mcap", "rb") as f:
+        summ = make_reader(f).get_summary()
+    assert summ is not None
+    topics = {ch.topic for ch in summ.channels.values()}
+    assert any("/ctl/" in t for t in topics) and any("/truth/" in t for t in topics)
+    assert all(ch.schema_id != 0 for ch in summ.channels.values() if "raw" not in
+               ch.message_encoding)
+
+
+def test_field_and_simulation_agree(field_run, tmp_path):
+    """The same scenario and initial conditions (at rest, as the plant starts) through the
+    field and through ``goalswap sim --assignment protocol`` at the field's 100 Hz."""
+    out, proc = field_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    field = json.loads((out / "summary.json").read_text())["field"]
+    sim_out = tmp_path / "sim"
+    subprocess.run([sys.executable, "-m", "ground.cli", "sim", PENTAGON, "--assignment",
+                    "protocol", "--control-rate", "100", "--at-rest", "--duration",
+                    str(FLIGHT_S), "--no-figures", "--quiet", "--out", str(sim_out)],
+                   cwd=ROOT, check=True, timeout=120)
+    sim = json.loads((sim_out / "summary.json").read_text())["with_ga"]
+    tf, vf = (np.asarray(field["series"][k]) for k in ("t", "V"))
+    ts, vs = (np.asarray(sim["series"][k]) for k in ("t", "V"))
+    t_end = min(tf[-1], ts[-1])
+    grid = np.linspace(0.0, t_end, 400)
+    int_f = np.trapezoid(np.interp(grid, tf, vf), grid)
+    int_s = np.trapezoid(np.interp(grid, ts, vs), grid)
+    ratio = int_f / int_s
+    print(f"int V field {int_f:.4f}, sim {int_s:.4f}, ratio {ratio:.3f}")
+    # measured (see the issue note): ratio 1.0-1.6 — the field's swaps come ~0.1 s later
+    # (20 Hz beacons, network latency) and its vehicles wait one tick for the first leader
+    # sample; 0.7-2.0 is the accepted band
+    assert 0.7 < ratio < 2.0, ratio
+    # both converge: V at the end is below 1 % of its start in both worlds
+    assert vf[-1] < 0.01 * vf.max() and vs[-1] < 0.01 * vs.max()
+
+
+def test_ctrl_c_and_a_killed_follower(tmp_path):
+    out = tmp_path / "run"
+    cmd, swarm = _up_cmd(out, "--duration", "inf", "--no-record")
+    proc = subprocess.Popen(cmd, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        started = False
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if line.startswith("t=") and "waiting" not in line:
+                started = True
+                break
+        assert started, "the mission clock did not start"
+        pids = _pids_of(swarm)
+        os.kill(pids["agent3"], signal.SIGKILL)
+        time.sleep(3.0)
+        assert proc.poll() is None, "up stopped although the swarm should fly on"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "agent3 exited with code -9" in err, err[-2000:]
+    assert "last log lines" in err
+    meta = json.loads((out / "up.json").read_text())
+    assert meta["result"] == "stopped: SIGINT"
+    assert meta["died"] == {"agent3": -9}
+    assert proc.returncode == 1  # a child died: not a clean run
+    others = {n: c for n, c in meta["exit_codes"].items() if n != "agent3"}
+    assert all(c == 0 for c in others.values()), others
+    assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
+    assert not meta["ports_still_bound"]
+
+
+def _pids_of(swarm: str) -> dict[str, int]:
+    """Followers of a running ``up`` (up.json is written only at the end), from /proc."""
+    pids: dict[str, int] = {}
+    for d in Path("/proc").iterdir():
+        try:
+            cmd = [a.decode() for a in (d / "cmdline").read_bytes().split(b"\0")]
+        except (OSError, NotADirectoryError):
+            continue
+        if "ground.cli" in cmd and "agent" in cmd and "--swarm" in cmd \
+                and cmd[cmd.index("--swarm") + 1] == swarm:
+            pids[f"agent{cmd[cmd.index('--id') + 1]}"] = int(d.name)
+    return pids
