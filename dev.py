@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Bootstrap and task runner: needs nothing but Python 3.11+.
 
-    python3 dev.py demo     # create .venv if missing, install, run Example 1 with figures
+    python3 dev.py demo     # create .venv if missing, install, fly Example 1 as real processes
+                            # (goalswap up: router, plant, leader, 5 followers, live monitor)
+    python3 dev.py paper    # the paper's Examples 1 and 2 in the lockstep simulator, figures
     python3 dev.py test     # create .venv if missing, install test extras, lint, types, tests
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
@@ -50,9 +52,14 @@ def main(argv: list[str]) -> int:
     rest = argv[1:]
     if task == "demo":
         ensure_venv("")
-        out = rest[0] if rest else "runs/example1"
-        return run([str(BIN / "goalswap"), "sim", "scenarios/pentagon.toml", "--compare",
-                    "--out", out])
+        return run([str(BIN / "goalswap"), "up", "scenarios/pentagon.toml", "--out",
+                    "runs/example1-field", *rest])
+    if task == "paper":
+        ensure_venv("")
+        rc = run([str(BIN / "goalswap"), "sim", "scenarios/pentagon.toml", "--compare",
+                  "--out", "runs/example1"])
+        return rc or run([str(BIN / "goalswap"), "sim", "scenarios/sphere14.toml", "--compare",
+                          "--out", "runs/example2"])
     if task == "test":
         ensure_venv("test")
         for cmd in ([str(BIN / "ruff"), "check", "."], [str(BIN / "mypy")]):
