@@ -204,7 +204,6 @@ class MonitorState:
         a.tel = msg
         a.tel_rx_s = self.clock()
         self._update_delta(a)
-        self._maybe_trend()
 
     def on_truth(self, s: TruthSample) -> None:
         self.received += 1
@@ -303,7 +302,8 @@ class MonitorState:
         ds = [a.delta_m for a in fresh if a.delta_m is not None]
         return (sum(vs) if vs else None, sum(d * d for d in ds) if ds else None)
 
-    def _maybe_trend(self) -> None:
+    def tick(self) -> None:
+        """Record a trend point (V, Σ‖δ‖²) if one is due; call after each batch of input."""
         now = self.clock()
         if self._trend and now - self._trend[-1][0] < self.trend_period_s:
             return

@@ -129,6 +129,8 @@ class SwarmWatch:
                     self.acks.append(msg)
                 if st is not None:
                     st.ingest(msg)
+        if st is not None:
+            st.tick()
 
     def mission_time_s(self) -> float:
         """Mission clock of the newest leader sample, -1 before the mission runs."""

@@ -1,0 +1,260 @@
+"""The monitor's pure core and renderers, fed synthetic messages on a fake clock."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from rich.console import Console
+
+from ground.monitor_render import agent_cells, render_plain, render_rich, sparkline
+from ground.monitor_state import SCHEMA, MonitorState, json_safe
+from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
+from sim_plant.truth import TruthSample
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def tel(agent: int, slot: int, *, e1: float = 0.1, e2: float = 0.2, est_err: float = -1.0,
+        vehicle: str = "offboard armed=True mode=6.0", assignment: bool = True,
+        loop_hz: float = 100.0, lat: float = 1.5, cpu: float = 12.0) -> Telemetry:
+    return Telemetry(agent, 0, slot, 0, e1, e2, 0.5 * (e1 * e1 + e2 * e2), est_err,
+                     (1 + slot % 5, 1 + (slot + 3) % 5), loop_hz, 0.5, 2.5, 60.0, vehicle,
+                     assignment, lat, 2 * lat, cpu)
+
+
+def truth(vid: int, p: tuple[float, float, float]) -> TruthSample:
+    return TruthSample(vid, 1.0, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, "OFFBOARD")
+
+
+@pytest.fixture()
+def clock() -> Clock:
+    return Clock()
+
+
+@pytest.fixture()
+def st(pentagon, clock) -> MonitorState:
+    return MonitorState("t", pentagon, clock=clock, wall=lambda: 1.7e9)
+
+
+def fly(st: MonitorState, clock: Clock, sc, offsets: dict[int, tuple[float, float]]) -> None:
+    """Leader at rest at (1, 2) running; agent i in slot i, at goal + offset."""
+    st.on_leader(LeaderState(5_000_000, 0, True, (1.0, 2.0), (0.0, 0.0), (0.0, 0.0)))
+    for i in range(1, 6):
+        st.on_liveliness("alive", i, True)
+        st.on_telemetry(tel(i, i - 1))
+        g = sc.goals[i - 1]
+        dx, dy = offsets.get(i, (0.0, 0.0))
+        st.on_truth(truth(i, (1.0 + g[0] + dx, 2.0 + g[1] + dy, 10.0)))
+
+
+def test_snapshot_shows_slots_one_based_delta_and_sums(st, clock, pentagon):
+    fly(st, clock, pentagon, {2: (0.03, 0.04), 4: (0.0, -0.1)})
+    s = st.snapshot()
+    assert s["schema"] == SCHEMA and s["scenario"] == "pentagon"
+    assert [a["slot"] for a in s["agents"]] == [1, 2, 3, 4, 5]
+    deltas = [a["delta_m"] for a in s["agents"]]
+    assert_allclose(deltas, [0.0, 0.05, 0.0, 0.1, 0.0], atol=1e-6)  # float32-free: exact
+    assert s["sum_delta_sq"] == pytest.approx(0.05**2 + 0.1**2)
+    assert s["V"] == pytest.approx(5 * 0.5 * (0.1**2 + 0.2**2))
+    assert s["alive"] == 5 and s["expected"] == 5 and s["seen"] == 5
+    assert s["mission"] == {"t_s": 5.0, "leader": "running", "leader_age_s": 0.0}
+    json.dumps(s, allow_nan=False)  # strict JSON
+
+
+def test_delta_uses_leader_propagated_to_the_truth_arrival(st, clock, pentagon):
+    """p0(t + dt) = p + v dt + u dt^2 / 2 with dt between the two arrivals."""
+    st.on_leader(LeaderState(1_000_000, 0, True, (0.0, 0.0), (0.2, 0.0), (0.0, 0.4)))
+    st.on_telemetry(tel(1, 0))
+    clock.t += 0.05
+    g = pentagon.goals[0]
+    st.on_truth(truth(1, (0.2 * 0.05 + g[0], 0.5 * 0.4 * 0.05**2 + g[1], 0.0)))
+    assert st.snapshot()["agents"][0]["delta_m"] == pytest.approx(0.0, abs=1e-12)
+    assert st.mission_time_s() == pytest.approx(1.05)
+
+
+def test_without_a_scenario_delta_is_na(clock):
+    st = MonitorState("t", None, clock=clock)
+    st.on_leader(LeaderState(0, 0, False, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+    st.on_telemetry(tel(3, 2))
+    st.on_truth(truth(3, (0.0, 0.0, 0.0)))
+    s = st.snapshot()
+    assert s["expected"] is None and s["sum_delta_sq"] is None
+    assert [a["id"] for a in s["agents"]] == [3] and s["agents"][0]["delta_m"] is None
+    assert s["mission"]["leader"] == "waiting" and s["mission"]["t_s"] is None
+    assert "n/a (needs --scenario)" in render_plain(s)
+
+
+def test_nan_and_sentinels_are_na(st, clock):
+    # a Telemetry built in-process can hold NaN (the wire decoder would reject it)
+    st.on_telemetry(Telemetry(1, 0, 0, 0, math.nan, math.inf, math.nan, -1.0, (), math.nan,
+                              -1.0, -1.0, 0.0, "wait_heartbeat", False, -1.0, -1.0, -1.0))
+    s = st.snapshot()
+    a = s["agents"][0]
+    for k in ("e1_m", "e2_m_s", "v_i", "est_err_m", "loop_hz", "late_p50_ms", "lat_p99_ms",
+              "cpu_pct"):
+        assert a[k] is None, k
+    assert s["V"] is None
+    json.dumps(s, allow_nan=False)
+    cells = agent_cells(a)
+    assert cells[5] == "n/a" and cells[7] == "n/a" and cells[-1] == "n/a"
+    assert "nan" not in render_plain(s).lower()
+
+
+def test_agents_disappearing(st, clock, pentagon):
+    fly(st, clock, pentagon, {})
+    st.on_liveliness("alive", 3, False)
+    s = st.snapshot()
+    a3 = s["agents"][2]
+    assert s["alive"] == 4 and a3["status"] == "left" and a3["alive"] is False
+    assert s["V"] == pytest.approx(4 * 0.5 * (0.1**2 + 0.2**2))  # 3 no longer counts
+    assert s["events"][-1]["kind"] == "left" and s["events"][-1]["agent"] == 3
+    assert "left" in render_plain(s).splitlines()[5]  # its row says so
+    # telemetry that stops: stale after 2 s, dropped from the sums
+    clock.t += 2.5
+    st.on_telemetry(tel(1, 0))
+    s = st.snapshot()
+    assert [a["status"] for a in s["agents"]] == ["ok", "stale", "left", "stale", "stale"]
+    assert s["V"] == pytest.approx(0.5 * (0.1**2 + 0.2**2))
+    assert s["mission"]["leader"] == "silent"
+    # a duplicate DELETE logs nothing new; a rejoin does
+    n = len(s["events"])
+    st.on_liveliness("alive", 3, False)
+    st.on_liveliness("alive", 3, True)
+    evs = st.snapshot()["events"]
+    assert len(evs) == n + 1 and evs[-1]["kind"] == "joined"
+
+
+def test_malformed_counted_and_logged_once_per_source(st):
+    for _ in range(3):
+        st.on_malformed("telemetry", "not msgpack: ExtraData")
+    st.on_malformed("truth", "expected a map")
+    s = st.snapshot()
+    assert s["malformed"] == {"total": 4, "by_source": {"telemetry": 3, "truth": 1}}
+    assert [e["kind"] for e in s["events"]] == ["malformed", "malformed"]
+    assert "malformed 4 (telemetry 3, truth 1)" in render_plain(s)
+    st.ingest(object())  # not a message at all
+    assert st.snapshot()["malformed"]["by_source"]["unexpected"] == 1
+
+
+def test_swaps_counted_once_per_transaction_with_e_cur_to_e_new(st, clock):
+    st.on_leader(LeaderState(150_000, 0, True, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+    data = {"t": 0.15, "agents": [2, 4], "slots_before": [2, 4], "slots_after": [4, 2],
+            "e_cur": 1.2469, "e_new": 1.2460, "criterion": "paper", "txn": "2.1"}
+    st.on_event(Event(2, 1, "swap", data))
+    st.on_event(Event(2, 1, "swap", data))  # a duplicate delivery
+    st.on_event(Event(4, 1, "slot_change", {"old_slot": 4, "new_slot": 2}))  # quiet
+    st.on_event(Event(1, 1, "swap", dict(data, txn="1.7", agents=[1, 3])))
+    s = st.snapshot()
+    assert s["swaps"] == 2
+    assert s["event_counts"] == {"swap": 3, "slot_change": 1}
+    texts = [e["text"] for e in s["events"]]
+    assert texts[0] == "swap agents 2<->4: slots 2,4 -> 4,2  e 1.247 -> 1.246  (t=0.15 s)"
+    assert s["events"][0]["mission_t_s"] == 0.15
+
+
+def test_hostile_event_payloads_render(st):
+    st.on_event(Event(7, 1, "swap", {"agents": "x", "e_cur": "[bold red]boom", "e_new": None,
+                                     "blob": b"\x00\xff", "deep": [[[[[[[[1]]]]]]]],
+                                     "f": math.nan}))
+    st.on_event(Event(7, 1, "[link]markup[/link]", {"what": "[red]x" * 50}))
+    st.on_event(Event(0, 1, "mission_start", {}))
+    s = st.snapshot()
+    json.dumps(s, allow_nan=False)
+    assert s["events"][0]["data"]["blob"] == "00ff" and s["events"][0]["data"]["f"] is None
+    con = Console(file=io.StringIO(), width=200, record=True)
+    con.print(render_rich(s))
+    text = con.export_text()
+    assert "[link]markup[/link]" in text  # shown literally, not parsed as markup
+    assert "e n/a -> n/a" in text
+    assert "ground/leader: leader: mission clock started (? followers)" in text
+
+
+def test_commands_and_acks_in_the_log(st):
+    st.on_command(Command("pause", 42, 0))
+    st.on_ack(CommandAck(1, "pause", 42, True))
+    st.on_ack(CommandAck(2, "pause", 42, False, "busy"))
+    st.on_event(Event(1, 1, "command", {"cmd": "pause", "seq": 42}))  # duplicates the ack
+    st.on_event(Event(3, 1, "command_rejected", {"command": "hold", "result": 4,
+                                                 "state": "offboard"}))
+    evs = st.snapshot()["events"]
+    assert [(e["agent"], e["kind"], e["level"]) for e in evs] == [
+        (None, "cmd", "info"), (1, "ack", "info"), (2, "nack", "warn"),
+        (3, "command_rejected", "warn")]
+    assert evs[0]["text"] == "ground: pause #42 to every agent"
+    assert evs[2]["text"] == "REFUSED pause #42 (busy)"
+    assert "rejected hold (MAV_RESULT 4)" in evs[3]["text"]
+
+
+def test_estimator_error_from_beacons_when_the_agent_does_not_hear_the_leader(st, clock):
+    st.on_leader(LeaderState(2_000_000, 1_000_000, True, (1.0, 0.0), (0.5, 0.0), (0.0, 0.0)))
+    st.on_telemetry(tel(2, 1, est_err=-1.0))
+    st.on_telemetry(tel(1, 0, est_err=0.004))
+    # a beacon stamped 0.2 s after the leader sample: p0 = (1.1, 0); estimate 0.03 off
+    st.on_estimate(Estimate(2, 1, 0, 1_200_000, (0.0, 0.0), (0.0, 0.0),
+                            (1.1, 0.03, 0.5, 0.0, 0.0, 0.0)))
+    st.on_estimate(Estimate(1, 0, 0, 1_200_000, (0.0, 0.0), (0.0, 0.0),
+                            (9.0, 9.0, 0.0, 0.0, 0.0, 0.0)))
+    a1, a2 = st.snapshot()["agents"][:2]
+    assert a1["est_err_m"] == 0.004 and a1["est_err_src"] == "agent"  # its own figure wins
+    assert a2["est_err_m"] == pytest.approx(0.03) and a2["est_err_src"] == "beacon"
+    st.on_estimate(Estimate(2, 1, 0, 9_000_000, (0.0, 0.0), (0.0, 0.0), (0.0,) * 6))  # 8 s off
+    assert st.snapshot()["agents"][1]["est_err_m"] is None
+
+
+def test_trend_and_completion(st, clock, pentagon):
+    assert not st.complete() and not st.seen_anything
+    for k in range(6):
+        fly(st, clock, pentagon, {1: (0.1 / (k + 1), 0.0)})
+        st.tick()
+        st.tick()  # at most one point per period
+        clock.t += 0.5
+    assert st.complete() and st.seen_anything
+    tr = st.snapshot()["trend"]
+    assert len(tr["V"]) == 6 and tr["period_s"] == 0.5
+    assert tr["sum_delta_sq"][-1] == pytest.approx((0.1 / 6) ** 2)
+    assert np.all(np.diff(tr["sum_delta_sq"][1:]) < 0)
+
+
+def test_unknown_agent_is_flagged(st):
+    st.on_telemetry(tel(9, 0))
+    assert st.snapshot()["agents"][-1]["status"] == "unknown"
+
+
+def test_sparkline_log_scale_and_gaps():
+    assert sparkline([1.0, 10.0, 100.0, None, 0.0]) == "▁▅█  "
+    assert sparkline([]) == ""
+    assert sparkline([None, math.nan]) == "  "
+    assert sparkline([3.0, 3.0]) == "▁▁"
+    assert sparkline([1.0, 1e7], ascii_only=True) == "_@"
+    assert len(sparkline([1.0] * 100, width=24)) == 24
+
+
+def test_plain_render_is_ascii_when_asked_and_shows_status(st, clock, pentagon):
+    fly(st, clock, pentagon, {})
+    st.on_event(Event(2, 1, "vehicle", {"state": "lost_offboard", "was": "offboard"}))
+    out = render_plain(st.snapshot(), status_line="up: 8 processes", ascii_only=True)
+    out.encode("ascii")
+    lines = out.splitlines()
+    assert lines[0].startswith("== goalswap monitor: swarm t (pentagon)  mission 5.00 s")
+    assert "alive 5/5" in lines[0] and lines[1] == "up: 8 processes"
+    assert "|d| m" in lines[3] and "offboard armed" in lines[4]
+    assert "vehicle lost_offboard (was offboard)" in out
+    assert "\x1b" not in out
+
+
+def test_json_safe_bounds_network_values():
+    v = json_safe({"a": [1, 2.5, math.inf, b"ab", {"b": object()}], 3: "x" * 1000})
+    assert v["a"][:4] == [1, 2.5, None, "6162"] and v["a"][4]["b"].startswith("<object")
+    assert len(v["3"]) == 300
+    json.dumps(v, allow_nan=False)
