@@ -34,6 +34,7 @@ import signal
 import socket
 import sys
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -281,6 +282,15 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
             f"swaps {swaps}{dead}")
 
 
+def _procs_line(sup: Supervisor, duration: float) -> str:
+    total = len(sup.procs.procs)
+    dead = sorted(sup.deaths)
+    end = f"stops at t = {duration:g} s" if math.isfinite(duration) else "Ctrl-C stops"
+    return (f"processes {total - len(dead)}/{total} running"
+            + (f" (dead: {', '.join(dead)})" if dead else "") + f"; {end}; logs in "
+            f"{sup.procs.log_dir}")
+
+
 def _run_headless(stop_cb: Callable[[], bool], line: Callable[[], str],
                   interval_s: float) -> None:
     next_print = 0.0
@@ -306,6 +316,10 @@ def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
                               figures=not no_figures)
     except GoalswapError as exc:
         _say(f"could not turn {rec} into figures: {exc}")
+        return None
+    except Exception:  # a bug in post-processing must not hide that the flight happened
+        _say(f"post-processing {rec} failed (the recording is kept; retry with goalswap "
+             f"plot {plan.run_dir}):\n{traceback.format_exc()}")
         return None
 
 
@@ -384,7 +398,8 @@ def main(argv: list[str] | None = None) -> int:
 
                     last_snapshot = run_monitor(session, keys, sc, stop=should_stop,
                                                 plain=args.plain or not sys.stdout.isatty(),
-                                                interval_s=args.interval)
+                                                interval_s=args.interval,
+                                                status_line=lambda: _procs_line(sup, duration))
             if stop.reason and stop.reason != "duration reached":
                 result = f"stopped: {stop.reason}"
         except UpError as exc:
