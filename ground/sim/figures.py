@@ -26,7 +26,7 @@ from ground.sim.engine import RunResult, Snapshot  # noqa: E402
 __all__ = ["write_figures"]
 
 _COLORS = {"without_ga": "tab:blue", "with_ga": "tab:orange", "hungarian": "tab:green",
-           "protocol": "tab:red"}
+           "protocol": "tab:red", "field": "black", "sim_protocol": "tab:red"}
 _HL = ["tab:red", "tab:purple", "tab:green", "tab:brown", "tab:pink", "tab:olive"]
 
 
@@ -87,7 +87,8 @@ def _swap_figure(run: RunResult, goals: np.ndarray, path: Path, max_swaps: int =
 
 def _formation_figure(runs: dict[str, RunResult], goals: np.ndarray, dim: int, t_s: float,
                       path: Path) -> None:
-    names = [n for n in ("without_ga", "with_ga", "hungarian") if n in runs]
+    known = ("without_ga", "with_ga", "hungarian")
+    names = [n for n in known if n in runs] + [n for n in runs if n not in known]
     views = [(0, 1)] if dim == 2 else [(0, 1), (0, 2)]
     fig, axs = plt.subplots(len(views), len(names), figsize=(4.6 * len(names), 4.2 * len(views)),
                             squeeze=False)

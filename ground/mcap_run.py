@@ -1,0 +1,336 @@
+"""A field recording as the simulator's :class:`~ground.sim.engine.RunResult` (name "field"),
+so ``write_figures`` and ``summary_dict`` of ``goalswap sim`` work on it unchanged.
+
+How the series are reconstructed (docs/recording.md says the same for users):
+
+* **Mission clock.** The leader stamps each sample with the mission clock ``t_us`` and the
+  wall clock ``stamp_us``; their difference is constant while the mission runs (both come
+  from one host's clocks). ``offset = median(stamp - t)`` maps any wall time w to mission time
+  ``w - offset``. Only the mission (t > 0) is reconstructed.
+* **V(t), eq. (8), from the per-tick estimates** (``ctl/<id>``, every control tick). A
+  broadcast stamped s carries the state p, v sampled at the tick s - h (h = the agent's
+  control period, the median spacing of its stamps) and the estimate *after* the tick,
+  valid at s (agent/follower.py). The tick at s - h controlled with the estimate of the
+  previous broadcast; so V_i at tick k is eq. (5)/(8) (agent/core/control.py
+  ``error_surfaces``, the function the simulator uses) of p_k, v_k, the goal of slot_k and
+  the previous broadcast's estimate propagated by its own model from its stamp to the tick
+  (a no-op up to tick jitter, the gap when broadcasts were lost); the first tick uses the
+  scenario's initial estimate. Each agent's V_i lives on its own ticks; V on the uniform
+  grid (``dt_s``, default 0.01 s, from t = 0) is the sum over agents of V_i linearly
+  interpolated at the grid times (held constant outside an agent's first/last tick).
+* **delta_i = p_i - p0 - G[slot_i]**, with p_i from ground truth (``truth/<id>``, plant
+  clock mapped to wall time by the lowest observed receive latency, i.e. ``min(rx - t)``)
+  linearly interpolated, or from the estimates' p where an agent has no truth; p0 is the
+  recorded leader interpolated; slot_i is the slot of the agent's latest tick (step).
+* **est_err**: max over agents of |p_hat0_i - p0| at the grid times (as the simulator).
+* **Swaps** are the initiators' ``swap`` events (one per committed transaction, mission time
+  ``t``); V(tau^-) and V(tau) are evaluated at tau with the pair's old and new goals, the
+  other agents' V_j interpolated, as the simulator records ``V_before``/``V_after``.
+  Snapshots at each swap (tau^- and tau) and at the scenario's ``snapshot_t_s``: positions
+  as for delta, control-graph edges = the scenario's slot graph mapped through slot_of.
+* Integrals use the simulator's rule: sum over grid samples k >= 1 of x_k * dt.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agent.core.control import error_surfaces
+from agent.core.estimator import propagate
+from agent.core.leader import LeaderTrajectory
+from ground.recording import EstimateSeries, Recording, RecordingError
+from ground.sim.engine import RunResult, Snapshot
+from gscommon.scenario import Scenario
+
+__all__ = ["AgentTrack", "FieldData", "field_data", "field_run"]
+
+SWAP_EVENT = "swap"  # agent/runtime/swapper.py: the initiator's Committed
+_MAX_SNAPSHOTS = 40  # as the simulator
+
+
+@dataclass(frozen=True)
+class AgentTrack:
+    """One agent on its own control ticks during the mission (m ticks)."""
+
+    agent: int
+    tau_s: np.ndarray  # (m,) mission time of the tick [s]
+    p: np.ndarray  # (m, d) [m]
+    v: np.ndarray  # (m, d) [m/s]
+    est_used: np.ndarray  # (m, 3, d) the estimate the tick controlled with
+    slot: np.ndarray  # (m,) 0-based
+    v_i: np.ndarray  # (m,) V_i, eq. (8)
+    est_tau_s: np.ndarray  # (m,) mission time the broadcast estimate is valid at
+    p_hat0: np.ndarray  # (m, d) p_hat0 valid at est_tau_s
+    control_dt_s: float
+
+
+@dataclass(frozen=True)
+class FieldData:
+    """Everything reconstructed from a recording, before resampling (n agents, dim d)."""
+
+    sc: Scenario
+    offset_s: float  # wall clock - mission clock [s]
+    t_end_s: float  # last mission time covered by the leader and the agents
+    leader_t_s: np.ndarray  # (L,) mission time, increasing
+    leader_p: np.ndarray  # (L, d)
+    tracks: tuple[AgentTrack, ...]  # agent index order (agent i at index i - 1)
+    truth: tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, ...]  # (tau, pos, vel)
+
+    @property
+    def control_dt_s(self) -> float:
+        """The agents' control period: the scenario's when the measured one is within 5 %
+        of it (stamps carry tick jitter), else the measured median."""
+        measured = float(np.median([tr.control_dt_s for tr in self.tracks]))
+        nominal = 1.0 / self.sc.control.rate_hz
+        return nominal if abs(measured - nominal) <= 0.05 * nominal else measured
+
+    @property
+    def delta_source(self) -> str:
+        have = sum(t is not None for t in self.truth)
+        return "truth" if have == len(self.truth) else "estimates" if have == 0 else "mixed"
+
+    def p0(self, t: np.ndarray) -> np.ndarray:
+        """Leader position (m, d) at mission times ``t`` (m,)."""
+        return _interp_rows(t, self.leader_t_s, self.leader_p)
+
+    def positions(self, t: np.ndarray) -> np.ndarray:
+        """(n, m, d) positions at times ``t`` (m,): truth, else the estimates' p."""
+        out = []
+        for tr, tru in zip(self.tracks, self.truth, strict=True):
+            if tru is not None:
+                out.append(_interp_rows(t, tru[0], tru[1]))
+            else:
+                out.append(_interp_rows(t, tr.tau_s, tr.p))
+        return np.stack(out)
+
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        out = []
+        for tr, tru in zip(self.tracks, self.truth, strict=True):
+            if tru is not None:
+                out.append(_interp_rows(t, tru[0], tru[2]))
+            else:
+                out.append(_interp_rows(t, tr.tau_s, tr.v))
+        return np.stack(out)
+
+    def slots(self, t: np.ndarray) -> np.ndarray:
+        """(n, m) 0-based slot of each agent's latest tick at or before ``t``."""
+        rows = []
+        for tr in self.tracks:
+            idx = np.clip(np.searchsorted(tr.tau_s, t, side="right") - 1, 0, None)
+            rows.append(tr.slot[idx])
+        return np.stack(rows)
+
+
+def _interp_rows(t: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Linear interpolation of the rows of ``fp`` (k, ...) sampled at ``xp`` (k,) to ``t``
+    (m,) -> (m, ...); held constant outside [xp[0], xp[-1]]."""
+    flat = fp.reshape(len(xp), -1)
+    cols = [np.interp(t, xp, flat[:, j]) for j in range(flat.shape[1])]
+    return np.stack(cols, axis=-1).reshape((len(t), *fp.shape[1:]))
+
+
+def _mission_offset(rec: Recording) -> tuple[float, np.ndarray, np.ndarray]:
+    ld = rec.leader
+    if ld is None or len(ld.t_s) == 0:
+        raise RecordingError(f"{rec.path}: no leader state recorded (key leader/state): "
+                             "was the leader on this swarm?")
+    run = ld.running
+    if run.sum() < 2:
+        raise RecordingError(f"{rec.path}: the leader's mission clock never ran in this "
+                             "recording (all leader samples have running = false)")
+    offset = float(np.median(ld.stamp_s[run] - ld.t_s[run]))
+    t, idx = np.unique(ld.t_s[run], return_index=True)
+    return offset, t, ld.p[run][idx]
+
+
+def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | None:
+    d = sc.dim
+    if es.p.shape[1] != d:
+        raise RecordingError(f"agent {es.agent}: estimates are {es.p.shape[1]}-D, the "
+                             f"scenario {sc.name} is {d}-D: wrong scenario for this recording?")
+    if len(es.stamp_s) < 3:
+        return None
+    h = float(np.median(np.diff(es.stamp_s)))
+    if not 0 < h < 1.0:
+        h = 1.0 / sc.control.rate_hz
+    est_tau = es.stamp_s - offset_s  # mission time the estimate is valid at
+    tau = est_tau - h  # mission time of the tick that produced the broadcast
+    keep = np.flatnonzero(tau > 0.0)
+    if len(keep) < 2:
+        return None
+    if np.any(es.slot[keep] >= sc.n_agents):
+        raise RecordingError(f"agent {es.agent}: slot index {int(es.slot[keep].max())} beyond "
+                             f"the scenario's {sc.n_agents} slots: wrong scenario?")
+    if sc.control.estimator_init == "leader":
+        init = LeaderTrajectory.from_config(sc.leader).stacked(0.0)
+    else:
+        init = np.zeros((3, d))
+    prev = keep - 1
+    prev_ok = (prev >= 0) & (tau[np.maximum(prev, 0)] > 0.0)
+    prev_c = np.maximum(prev, 0)
+    gap = tau[keep] - est_tau[prev_c]
+    used = np.where(prev_ok[:, None, None],
+                    propagate(es.est[prev_c], np.where(prev_ok, gap, 0.0)),
+                    init[None])
+    p, v, slot = es.p[keep], es.v[keep], es.slot[keep]
+    e1, e2 = error_surfaces(p, v, used, sc.goals[slot], sc.control.k1)
+    v_i = 0.5 * (np.sum(e1 * e1, axis=1) + np.sum(e2 * e2, axis=1))  # eq. (8) per tick
+    return AgentTrack(es.agent, tau[keep], p, v, used, slot, v_i, est_tau[keep],
+                      es.est[keep, 0, :], h)
+
+
+def field_data(rec: Recording, sc: Scenario) -> FieldData:
+    """Reconstruct the agents' tracks, the leader and the truth on the mission clock."""
+    offset, lt, lp = _mission_offset(rec)
+    if lp.shape[1] != sc.dim:
+        raise RecordingError(f"{rec.path}: the leader is {lp.shape[1]}-D, the scenario "
+                             f"{sc.name} is {sc.dim}-D: wrong scenario for this recording?")
+    if not rec.estimates:
+        raise RecordingError(f"{rec.path}: no follower estimates recorded (keys ctl/<id>, "
+                             "est/<cell>/<id>)")
+    tracks: list[AgentTrack] = []
+    missing: list[int] = []
+    for agent in range(1, sc.n_agents + 1):
+        es = rec.estimates.get(agent)
+        tr = _track(es, sc, offset) if es is not None else None
+        if tr is None:
+            missing.append(agent)
+        else:
+            tracks.append(tr)
+    if missing:
+        raise RecordingError(f"{rec.path}: no mission-time estimates from agent(s) "
+                             f"{', '.join(map(str, missing))} of scenario {sc.name} "
+                             f"({sc.n_agents} agents)")
+    truth: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+    for agent in range(1, sc.n_agents + 1):
+        ts = rec.truth.get(agent)
+        if ts is None or len(ts.t_plant_s) < 2:
+            truth.append(None)
+            continue
+        lat = ts.rx_ns * 1e-9 - ts.t_plant_s
+        tau = ts.t_plant_s + float(np.min(lat)) - offset
+        tau_u, idx = np.unique(tau, return_index=True)
+        truth.append((tau_u, ts.pos_m[idx, : sc.dim], ts.vel_m_s[idx, : sc.dim]))
+    t_end = min(float(lt[-1]), max(float(tr.tau_s[-1]) for tr in tracks))
+    if t_end <= 0:
+        raise RecordingError(f"{rec.path}: no mission time covered")
+    return FieldData(sc, offset, t_end, lt, lp, tuple(tracks), tuple(truth))
+
+
+def _edges(slot_adj: np.ndarray, slot_of: np.ndarray) -> tuple[tuple[int, int], ...]:
+    adj = slot_adj[np.ix_(slot_of, slot_of)]
+    ii, jj = np.nonzero(np.triu(adj | adj.T, k=1))
+    return tuple(zip(ii.tolist(), jj.tolist(), strict=True))
+
+
+def _pair_v(fd: FieldData, t: float, agents: tuple[int, int],
+            slots: tuple[int, int]) -> float:
+    """V_a + V_b at ``t`` with the pair in ``slots`` (0-based) instead of its own."""
+    total = 0.0
+    tt = np.array([t])
+    for a, s in zip(agents, slots, strict=True):
+        tr = fd.tracks[a]
+        p = _interp_rows(tt, tr.tau_s, tr.p)
+        v = _interp_rows(tt, tr.tau_s, tr.v)
+        est = _interp_rows(tt, tr.tau_s, tr.est_used)
+        e1, e2 = error_surfaces(p, v, est, fd.sc.goals[[s]], fd.sc.control.k1)
+        total += 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
+    return total
+
+
+def _swaps(rec: Recording, fd: FieldData) -> list[dict[str, Any]]:
+    n = fd.sc.n_agents
+    seen: set[Any] = set()
+    out: list[dict[str, Any]] = []
+    for _, ev in rec.events:
+        if ev.kind != SWAP_EVENT:
+            continue
+        d = ev.data
+        try:
+            t = float(d["t"])
+            a, b = (int(x) for x in d["agents"])
+            sa, sb = (int(x) for x in d["slots_before"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not (math.isfinite(t) and 1 <= a <= n and 1 <= b <= n and a != b and
+                1 <= sa <= n and 1 <= sb <= n):
+            continue
+        ident = d.get("txn") or (round(t, 4), a, b)
+        if ident in seen:
+            continue
+        seen.add(ident)
+        rec_d = dict(d)
+        rec_d["t"] = t
+        rec_d["agents"], rec_d["slots_before"] = [a, b], [sa, sb]
+        rec_d["slots_after"] = [sb, sa]
+        tv = np.array([t])
+        others = sum(float(np.interp(tv, tr.tau_s, tr.v_i)[0])
+                     for k, tr in enumerate(fd.tracks) if k not in (a - 1, b - 1))
+        rec_d["V_before"] = others + _pair_v(fd, t, (a - 1, b - 1), (sa - 1, sb - 1))
+        rec_d["V_after"] = others + _pair_v(fd, t, (a - 1, b - 1), (sb - 1, sa - 1))
+        out.append(rec_d)
+    out.sort(key=lambda r: r["t"])
+    return out
+
+
+def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
+              fd: FieldData | None = None) -> RunResult:
+    """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
+    if not dt_s > 0:
+        raise ValueError(f"dt_s must be positive, found {dt_s}")
+    fd = fd or field_data(rec, sc)
+    n = sc.n_agents
+    grid = np.arange(0.0, fd.t_end_s + 1e-9, dt_s)
+    v_tot = np.zeros(len(grid))
+    for tr in fd.tracks:
+        v_tot += np.interp(grid, tr.tau_s, tr.v_i)
+    p0 = fd.p0(grid)  # (m, d)
+    pos = fd.positions(grid)  # (n, m, d)
+    slots = fd.slots(grid)  # (n, m)
+    delta = pos - p0[None] - sc.goals[slots]
+    dsq = np.sum(delta * delta, axis=(0, 2))
+    err = np.stack([np.linalg.norm(_interp_rows(grid, tr.est_tau_s, tr.p_hat0) - p0, axis=1)
+                    for tr in fd.tracks]).max(axis=0)
+    res = RunResult(name=name, seed=sc.seed)
+    res.t = [round(float(x), 9) for x in grid]
+    res.v = v_tot.tolist()
+    res.sum_delta_sq = dsq.tolist()
+    res.est_err = err.tolist()
+    res.integral_v = float(np.sum(v_tot[1:]) * dt_s)
+    res.integral_sum_delta_sq = float(np.sum(dsq[1:]) * dt_s)
+    res.final_delta = np.linalg.norm(delta[:, -1], axis=1).tolist()
+    res.final_slot_of = [int(s) for s in slots[:, -1]]
+    res.swaps = _swaps(rec, fd)
+    res.wall_s = fd.t_end_s
+    slot_adj = sc.slot_adjacency().astype(bool)
+
+    def snap(t: float, label: str, slot_of: np.ndarray, hl: tuple[int, ...] = ()) -> None:
+        tt = np.array([t])
+        res.snapshots.append(Snapshot(t, label, fd.positions(tt)[:, 0], fd.p0(tt)[0],
+                                      slot_of.copy(), _edges(slot_adj, slot_of), hl))
+
+    for sw in res.swaps:
+        if len(res.snapshots) >= _MAX_SNAPSHOTS:
+            break
+        t = sw["t"]
+        a, b = sw["agents"][0] - 1, sw["agents"][1] - 1
+        before = fd.slots(np.array([t]))[:, 0]
+        before[a], before[b] = sw["slots_before"][0] - 1, sw["slots_before"][1] - 1
+        after = before.copy()
+        after[a], after[b] = before[b], before[a]
+        hl = tuple(sorted((a, b)))
+        snap(t, "before", before, hl)
+        snap(t, "after", after, hl)
+    if sc.snapshot_t_s <= fd.t_end_s:
+        snap(sc.snapshot_t_s, "snapshot", fd.slots(np.array([sc.snapshot_t_s]))[:, 0])
+    kinds = Counter(ev.kind for _, ev in rec.events
+                    if ev.kind.startswith("swap_") or ev.kind == "slot_change")
+    res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
+                          "events": dict(sorted(kinds.items())),
+                          "delta_from": fd.delta_source, "agents": n}
+    return res
