@@ -1,0 +1,369 @@
+"""``goalswap compose`` and docker/: structural checks (no docker engine runs here).
+
+The compose file is read back with a small loader for exactly the YAML subset our emitter
+writes (and with PyYAML too, when it is importable); every service's command is parsed by
+the argparse parser of the goalswap subcommand it runs; endpoints, MAVLink ports, follower
+services, healthchecks and depends_on are checked against each other and the scenario; the
+committed docker/docker-compose.yml must equal a fresh ``goalswap compose
+scenarios/sphere14.toml``. The MAVLink topology itself (agent ``udpout:`` to a plant bound
+on 0.0.0.0 that learns its peer) is exercised on loopback with the plant flags of the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ground import compose
+from ground.cli import COMMANDS
+from ground.cli import main as cli_main
+from ground.launch import free_udp_offset
+from tests.conftest import ROOT, SCENARIOS
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+COMMITTED = ROOT / "docker" / "docker-compose.yml"
+DOCKER_DIR = ROOT / "docker"
+ROUTER_EP = "tcp/router:7447"
+
+# flags of commands whose modules may not be importable yet (built by another engineer)
+DOCUMENTED_FLAGS = {
+    "record": {"--out", "--swarm", "--zenoh", "--scenario"},
+    "monitor": {"--swarm", "--zenoh", "--mode", "--scenario", "--once", "--json", "--plain",
+                "--interval"},
+}
+
+
+# ---------------------------------------------------------------------- YAML subset loader
+def load_subset(text: str) -> dict[str, Any]:
+    """Block mappings (2-space indent) whose leaves are JSON values: what dump_yaml writes.
+    Raises ValueError on anything else, so a change of the emitter shows up here."""
+    root: dict[str, Any] = {}
+    stack: list[tuple[int, dict[str, Any]]] = [(-1, root)]
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = re.fullmatch(r"( *)([A-Za-z_][A-Za-z0-9_.-]*|\"[^\"]*\"):( (.*))?", line)
+        if not m:
+            raise ValueError(f"line {n}: not in the subset: {line!r}")
+        indent, key, value = len(m.group(1)), m.group(2), m.group(4)
+        key = json.loads(key) if key.startswith('"') else key
+        while stack[-1][0] >= indent:
+            stack.pop()
+        parent = stack[-1][1]
+        if indent % 2 or key in parent:
+            raise ValueError(f"line {n}: bad indent or duplicate key {key!r}")
+        if value is None:
+            child: dict[str, Any] = {}
+            parent[key] = child
+            stack.append((indent, child))
+        else:
+            parent[key] = json.loads(value)
+    return root
+
+
+@pytest.fixture(scope="module")
+def committed() -> dict[str, Any]:
+    return load_subset(COMMITTED.read_text())
+
+
+def generate(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    assert cli_main(["compose", *args]) == 0
+    return capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------- parsing commands
+class _Parsed(BaseException):  # BaseException: no `except Exception` in a main() eats it
+    def __init__(self, ns: argparse.Namespace) -> None:
+        self.ns = ns
+
+
+def parse_command(cmd: list[str], monkeypatch: pytest.MonkeyPatch) -> argparse.Namespace:
+    """Run the goalswap subcommand's real ``main`` until its argparse parser returns."""
+    assert cmd and cmd[0] in COMMANDS, f"unknown goalswap command in {cmd}"
+    name, rest = cmd[0], cmd[1:]
+    try:
+        module = importlib.import_module(COMMANDS[name][0])
+    except ImportError:
+        flags = {a.split("=", 1)[0] for a in rest if a.startswith("--")}
+        assert flags <= DOCUMENTED_FLAGS[name], f"{name}: unknown flags {flags}"
+        return argparse.Namespace(**{f.lstrip("-").replace("-", "_"): v for f, v in
+                                     zip(rest[::2], rest[1::2], strict=False)})
+    original = argparse.ArgumentParser.parse_args
+
+    def capture(self: argparse.ArgumentParser, args: Any = None, namespace: Any = None) -> Any:
+        raise _Parsed(original(self, args, namespace))
+
+    with monkeypatch.context() as m:
+        m.setattr(argparse.ArgumentParser, "parse_args", capture)
+        try:
+            module.main(rest)
+        except _Parsed as p:
+            return p.ns
+        except SystemExit as exc:  # argparse rejected it
+            raise AssertionError(f"goalswap {' '.join(cmd)}: argparse exit {exc.code}") \
+                from None
+    raise AssertionError(f"goalswap {name}: main() returned without parsing arguments")
+
+
+def test_every_service_command_and_healthcheck_parses(committed, monkeypatch):
+    for name, svc in committed["services"].items():
+        ns = parse_command(svc["command"], monkeypatch)
+        assert ns is not None, name
+        hc = svc.get("healthcheck")
+        if hc is not None:
+            assert hc["test"][:3] == ["CMD", "goalswap", "health"], name
+            parse_command(hc["test"][2:], monkeypatch)
+
+
+# ---------------------------------------------------------------------- structure
+def test_committed_file_equals_a_fresh_generation(capsys):
+    fresh = generate(capsys, "scenarios/sphere14.toml")
+    assert fresh == COMMITTED.read_text(), \
+        "regenerate: goalswap compose scenarios/sphere14.toml > docker/docker-compose.yml"
+    assert generate(capsys, "scenarios/sphere14.toml") == fresh  # deterministic
+
+
+def test_emitter_round_trips_and_pyyaml_agrees_when_available(committed, capsys):
+    args = compose.build_parser().parse_args(["scenarios/sphere14.toml"])
+    doc = compose.build_compose(compose.ComposeOptions(args, ["scenarios/sphere14.toml"]))
+    assert committed == doc
+    try:
+        import yaml  # type: ignore[import-untyped]
+    except ImportError:
+        return
+    assert yaml.safe_load(COMMITTED.read_text()) == doc
+
+
+def test_services_cover_the_scenario(committed, sphere14):
+    services = committed["services"]
+    agents = {int(n.split("-")[1]) for n in services if n.startswith("agent-")}
+    assert agents == set(range(1, sphere14.n_agents + 1)) and len(agents) == 14
+    assert {"router", "plant", "leader", "recorder", "monitor"} <= set(services)
+    assert committed["name"] == "goalswap-sphere14"
+    for name, svc in services.items():
+        assert svc["image"] == "goalswap:latest", name
+        assert svc["restart"] in ("no", "unless-stopped", "always") or \
+            re.fullmatch(r"on-failure(:\d+)?", svc["restart"]), name
+
+
+def test_zenoh_endpoints_all_point_at_the_router(committed, monkeypatch):
+    services = committed["services"]
+    router = parse_command(services["router"]["command"], monkeypatch)
+    assert router.listen == ["tcp/0.0.0.0:7447"]
+    assert services["router"]["ports"] == ["7447:7447"]
+    host, port = ROUTER_EP.split("/")[1].split(":")
+    assert host in services and router.listen[0].endswith(f":{port}")
+    for name, svc in services.items():
+        cmd = svc["command"]
+        for flag in ("--zenoh", "--zenoh-connect"):
+            for i, a in enumerate(cmd):
+                if a == flag:
+                    assert cmd[i + 1] == ROUTER_EP, (name, cmd)
+        if name != "router":
+            assert "--zenoh" in cmd or "--zenoh-connect" in cmd, name
+            assert svc["depends_on"]["router"] == {"condition": "service_healthy"}, name
+        hc = svc.get("healthcheck")
+        if hc:
+            ep = hc["test"][hc["test"].index("--zenoh") + 1]
+            assert ep == ("tcp/127.0.0.1:7447" if name == "router" else ROUTER_EP), name
+            assert hc["test"][hc["test"].index("--swarm") + 1] == "sphere14"
+
+
+def test_mavlink_ports_of_plant_and_agents_pair_up(committed, monkeypatch, sphere14):
+    services = committed["services"]
+    plant = parse_command(services["plant"]["command"], monkeypatch)
+    assert plant.host == "0.0.0.0" and plant.vehicles is None and plant.port_offset == 0
+    assert plant.truth == "sphere14"
+    hosted = range(1, sphere14.n_agents + 1)
+    listening = {i: plant.offboard_port + plant.port_offset + i - 1 for i in hosted}
+    for i in hosted:
+        svc = services[f"agent-{i}"]
+        ns = parse_command(svc["command"], monkeypatch)
+        assert ns.id == i and ns.swarm == "sphere14"
+        assert ns.mavlink == f"udpout:plant:{listening[i]}"
+        assert svc["depends_on"]["plant"] == {"condition": "service_healthy"}
+        assert svc["healthcheck"]["test"][3:6] == ["follower", "--id", str(i)]
+    assert len(set(listening.values())) == len(listening)
+
+
+def test_depends_on_refers_to_services_with_healthchecks(committed):
+    services = committed["services"]
+    for name, svc in services.items():
+        for dep, cond in svc.get("depends_on", {}).items():
+            assert dep in services and dep != name, (name, dep)
+            assert cond == {"condition": "service_healthy"}
+            assert "healthcheck" in services[dep], dep
+    for role in ("router", "plant", "leader"):
+        assert services[role]["healthcheck"]["test"][3] == role
+
+
+def test_volumes_map_the_scenario_and_the_run_directory(committed, monkeypatch):
+    services = committed["services"]
+    for name, svc in services.items():
+        cmd = svc["command"]
+        paths = [a for a in cmd if a.startswith("/scenarios/")]
+        for p in paths:
+            src, dst, mode = next(v for v in svc["volumes"]
+                                  if v.split(":")[1] == "/scenarios").split(":")
+            assert mode == "ro"
+            # relative to the compose file's directory, as docker compose resolves it
+            assert (DOCKER_DIR / src / Path(p).name).resolve() == \
+                (SCENARIOS / "sphere14.toml").resolve(), name
+    rec = parse_command(services["recorder"]["command"], monkeypatch)
+    assert rec.out == "/runs/sphere14/recording.mcap"
+    assert "../runs:/runs" in services["recorder"]["volumes"]
+    assert (DOCKER_DIR / "../runs").resolve() == (ROOT / "runs").resolve()
+    mon = parse_command(services["monitor"]["command"], monkeypatch)
+    assert mon.plain is True and mon.swarm == "sphere14"
+
+
+def test_per_vehicle_plants_and_options(capsys, monkeypatch):
+    doc = load_subset(generate(capsys, "scenarios/pentagon.toml", "--plant", "per-vehicle",
+                               "--swarm", "pv", "--image", "reg.example/goalswap:1",
+                               "--runs-dir", "/srv/runs", "--no-ga",
+                               "--router-connect", "tcp/10.0.0.2:7447", "--publish-port", "0"))
+    services = doc["services"]
+    assert "plant" not in services and "ports" not in services["router"]
+    assert services["router"]["command"][-2:] == ["--connect", "tcp/10.0.0.2:7447"]
+    for i in range(1, 6):
+        plant = parse_command(services[f"plant-{i}"]["command"], monkeypatch)
+        agent = parse_command(services[f"agent-{i}"]["command"], monkeypatch)
+        assert plant.vehicles == str(i) and plant.truth == "pv"
+        assert agent.mavlink == f"udpout:plant-{i}:{14580 + i - 1}" and agent.no_ga
+        assert set(services[f"agent-{i}"]["depends_on"]) == {"router", f"plant-{i}"}
+        assert services[f"plant-{i}"]["healthcheck"]["test"][3:6] == ["plant", "--id", str(i)]
+        assert services[f"agent-{i}"]["image"] == "reg.example/goalswap:1"
+    assert "/srv/runs:/runs" in services["recorder"]["volumes"]
+
+
+def test_split_swarm_and_real_px4(capsys, monkeypatch):
+    doc = load_subset(generate(capsys, "scenarios/sphere14.toml", "--plant", "none",
+                               "--mavlink-host", "px4host:24580", "--followers", "8-14",
+                               "--no-leader", "--no-record", "--no-monitor"))
+    services = doc["services"]
+    assert set(services) == {"router"} | {f"agent-{i}" for i in range(8, 15)}
+    ns = parse_command(services["agent-9"]["command"], monkeypatch)
+    assert ns.mavlink == "udpout:px4host:24588"
+    assert set(services["agent-9"]["depends_on"]) == {"router"}
+
+
+@pytest.mark.parametrize("args, message", [
+    (["scenarios/missing.toml"], "missing.toml"),
+    (["scenarios/sphere14.toml", "--followers", "0,3"], "--followers: id 0"),
+    (["scenarios/sphere14.toml", "--followers", "x"], "--followers"),
+    (["scenarios/sphere14.toml", "--swarm", "a/b"], "--swarm"),
+    (["scenarios/sphere14.toml", "--swarm", "Big"], "lowercase"),
+    (["scenarios/sphere14.toml", "--plant", "none"], "--mavlink-host"),
+    (["scenarios/sphere14.toml", "--mavlink-host", "h"], "only for --plant none"),
+    (["scenarios/sphere14.toml", "--router-connect", "10.0.0.2"], "--router-connect"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
+    assert cli_main(["compose", *args]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert cap.err.count("\n") == 1 and cap.err.startswith("goalswap compose: error:")
+    assert message in cap.err
+
+
+def test_bad_scenario_content_names_the_file(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\ndim = 7\n')
+    assert cli_main(["compose", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and err.count("\n") == 1
+
+
+@pytest.mark.skipif(shutil.which("docker") is None or subprocess.run(
+    ["docker", "compose", "version"], capture_output=True).returncode != 0,
+    reason="no `docker compose` here (the docker client has no compose plugin)")
+def test_docker_compose_config_accepts_the_file():
+    r = subprocess.run(["docker", "compose", "-f", str(COMMITTED), "config", "--quiet"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+
+
+# ---------------------------------------------------------------------- Dockerfile
+def test_dockerfile_structure():
+    text = (DOCKER_DIR / "Dockerfile").read_text()
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    froms = [ln for ln in lines if ln.startswith("FROM ")]
+    assert froms == ["FROM python:3.11-slim"]
+    assert any(re.search(r"\bpip install /src\b", ln) for ln in lines)
+    assert 'ENTRYPOINT ["goalswap"]' in lines
+    assert 'VOLUME ["/runs"]' in lines
+    users = [ln.split()[1] for ln in lines if ln.startswith("USER ")]
+    assert users and users[-1] not in ("root", "0")
+    # every COPY source exists in the build context and is not excluded by .dockerignore
+    ignored = {ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines()
+               if ln.strip() and not ln.startswith("#")}
+    assert {".venv", "runs", ".git"} <= ignored
+    copied = set()
+    for ln in lines:
+        if ln.startswith("COPY "):
+            *srcs, _dst = ln.split()[1:]
+            for s in srcs:
+                assert (ROOT / s).exists(), s
+                assert s not in ignored, s
+                copied.add(s)
+    # the packages pyproject installs, and what setuptools needs to build it
+    assert {"pyproject.toml", "README.md", "agent", "gscommon", "sim_plant", "ground"} <= copied
+
+
+# ---------------------------------------------------------------------- MAVLink topology
+@pytest.mark.integration
+def test_agent_style_udpout_reaches_a_plant_bound_on_all_interfaces(committed, monkeypatch):
+    """The compose topology on loopback: the plant with the file's flags (plus a free port
+    offset) binds 0.0.0.0; a client sends a heartbeat from an ephemeral port to the vehicle's
+    offboard port, as ``--mavlink udpout:plant:PORT`` does, and the plant answers there."""
+    from sim_plant.cli import _options
+    from sim_plant.server import PlantServer
+
+    off = free_udp_offset(14)
+    cmd = committed["services"]["plant"]["command"]
+    # the file's flags, with the scenario from the repo, no zenoh truth, free ports
+    cmd = [str(SCENARIOS / "sphere14.toml") if a.startswith("/scenarios/") else a
+           for a in cmd]
+    truth_at = cmd.index("--truth")
+    del cmd[truth_at:truth_at + 4]
+    ns = parse_command([*cmd, "--port-offset", str(off), "--no-gcs"], monkeypatch)
+    from gscommon.scenario import load_scenario
+    server = PlantServer(load_scenario(ns.scenario), _options(ns, 14)).start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        vehicle = 5
+        sock.connect(("127.0.0.1", ns.offboard_port + off + vehicle - 1))
+        sock.settimeout(0.2)
+        mav = mavlink.MAVLink(None, srcSystem=vehicle, srcComponent=191)
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        hb = mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
+        deadline = time.monotonic() + 5.0
+        got = None
+        while got is None and time.monotonic() < deadline:
+            sock.send(hb)
+            try:
+                data = sock.recv(65535)
+            except (TimeoutError, ConnectionRefusedError):
+                continue
+            for m in parser.parse_buffer(data) or []:
+                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == vehicle:
+                    got = m
+        assert got is not None, "the plant never answered the udpout client"
+        assert got.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    finally:
+        sock.close()
+        server.stop()
