@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--router-connect", action="append", default=[], metavar="ENDPOINT",
                     help="the router also connects to this router (another host's, e.g. "
                          "tcp/10.0.0.2:7447); repeatable")
+    ap.add_argument("--publish-mavlink", action="store_true",
+                    help="publish the plant's offboard UDP ports on the host (agents on other "
+                         "hosts then use --plant none --mavlink-host THIS_HOST)")
     ap.add_argument("--publish-port", type=int, default=ZENOH_PORT, metavar="PORT",
                     help=f"host port published for the router's {ZENOH_PORT} (default "
                          f"{ZENOH_PORT}; 0: not published)")
@@ -165,6 +168,9 @@ class ComposeOptions:
         if not 0 <= args.publish_port < 65536:
             raise ComposeError(f"--publish-port {args.publish_port}: expected 0..65535")
         self.publish_port = args.publish_port
+        if args.publish_mavlink and args.plant == "none":
+            raise ComposeError("--publish-mavlink needs a plant service (not --plant none)")
+        self.publish_mavlink = args.publish_mavlink
         self.leader = not args.no_leader
         self.record = not args.no_record
         self.monitor = not args.no_monitor
@@ -228,14 +234,21 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
 
     plant_cmd = ["plant", sc_path, "--host", "0.0.0.0", "--truth", opts.swarm,
                  "--zenoh-connect", zen]
+    base_port = PortConfig().offboard_local
     if opts.plant == "shared":
-        services["plant"] = _base(opts, "on-failure:5") | {
-            "command": plant_cmd, "volumes": [scen_vol],
-            "depends_on": _needs(ROUTER_SERVICE), "healthcheck": _health("plant", opts)}
+        plant = _base(opts, "on-failure:5") | {"command": plant_cmd, "volumes": [scen_vol]}
+        if opts.publish_mavlink:
+            lo, hi = base_port, base_port + opts.sc.n_agents - 1
+            plant["ports"] = [f"{lo}-{hi}:{lo}-{hi}/udp"]
+        services["plant"] = plant | {"depends_on": _needs(ROUTER_SERVICE),
+                                     "healthcheck": _health("plant", opts)}
     elif opts.plant == "per-vehicle":
         for i in opts.followers:
-            services[f"plant-{i}"] = _base(opts, "on-failure:5") | {
-                "command": plant_cmd + ["--vehicles", str(i)], "volumes": [scen_vol],
+            plant = _base(opts, "on-failure:5") | {
+                "command": plant_cmd + ["--vehicles", str(i)], "volumes": [scen_vol]}
+            if opts.publish_mavlink:
+                plant["ports"] = [f"{base_port + i - 1}:{base_port + i - 1}/udp"]
+            services[f"plant-{i}"] = plant | {
                 "depends_on": _needs(ROUTER_SERVICE),
                 "healthcheck": _health("plant", opts, "--id", str(i))}
 
@@ -253,8 +266,10 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
         if opts.no_ga:
             cmd.append("--no-ga")
         needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
-        services[f"agent-{i}"] = _base(opts, "on-failure:5") | {
-            "command": cmd, "volumes": [scen_vol], "depends_on": _needs(*needs),
+        agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [scen_vol]}
+        if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)
+            agent["extra_hosts"] = ["host.docker.internal:host-gateway"]
+        services[f"agent-{i}"] = agent | {"depends_on": _needs(*needs),
             # 30 s: on a small machine 14 checks every 10 s cost more CPU than they tell
             "healthcheck": _health("follower", opts, "--id", str(i), interval_s=30)}
 

@@ -258,6 +258,20 @@ def test_split_swarm_and_real_px4(capsys, monkeypatch):
     ns = parse_command(services["agent-9"]["command"], monkeypatch)
     assert ns.mavlink == "udpout:px4host:24588"
     assert set(services["agent-9"]["depends_on"]) == {"router"}
+    assert services["agent-9"]["extra_hosts"] == ["host.docker.internal:host-gateway"]
+
+
+def test_published_mavlink_ports_are_the_agents_ports(capsys, monkeypatch, sphere14):
+    shared = load_subset(generate(capsys, "scenarios/sphere14.toml", "--publish-mavlink"))
+    plant = parse_command(shared["services"]["plant"]["command"], monkeypatch)
+    lo, hi = plant.offboard_port, plant.offboard_port + sphere14.n_agents - 1
+    assert shared["services"]["plant"]["ports"] == [f"{lo}-{hi}:{lo}-{hi}/udp"]
+    per = load_subset(generate(capsys, "scenarios/pentagon.toml", "--plant", "per-vehicle",
+                               "--publish-mavlink"))
+    for i in range(1, 6):
+        agent = parse_command(per["services"][f"agent-{i}"]["command"], monkeypatch)
+        port = agent.mavlink.rsplit(":", 1)[1]
+        assert per["services"][f"plant-{i}"]["ports"] == [f"{port}:{port}/udp"]
 
 
 @pytest.mark.parametrize("args, message", [
@@ -269,6 +283,8 @@ def test_split_swarm_and_real_px4(capsys, monkeypatch):
     (["scenarios/sphere14.toml", "--plant", "none"], "--mavlink-host"),
     (["scenarios/sphere14.toml", "--mavlink-host", "h"], "only for --plant none"),
     (["scenarios/sphere14.toml", "--router-connect", "10.0.0.2"], "--router-connect"),
+    (["scenarios/sphere14.toml", "--plant", "none", "--mavlink-host", "h",
+      "--publish-mavlink"], "--publish-mavlink"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
     assert cli_main(["compose", *args]) == 2
