@@ -88,6 +88,30 @@ def test_router_and_leader_healthy_followers_and_plant_not(tmp_path):
 
 
 @pytest.mark.integration
+def test_leader_seen_through_a_second_router(tmp_path):
+    """The multi-host layout on loopback: router B connects to router A (``--connect``), the
+    leader is a client of A, the probe a client of B."""
+    t_start = time.monotonic()
+    ep_a = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ep_b = f"tcp/127.0.0.1:{free_tcp_port()}"
+    procs = Procs(tmp_path)
+    try:
+        procs.start("router_a", "router", "--listen", ep_a)
+        wait_for(lambda: "listening" in procs.log("router_a"), 10, "router A")
+        procs.start("router_b", "router", "--listen", ep_b, "--connect", ep_a)
+        wait_for(lambda: "listening" in procs.log("router_b"), 10, "router B")
+        procs.start("leader", "leader", str(SCENARIOS / "pentagon.toml"), "--swarm", "mh",
+                    "--zenoh", ep_a)
+        r = health("leader", "--swarm", "mh", "--zenoh", ep_b, "--timeout", "8")
+        assert r.returncode == 0, r.stderr + procs.log("router_b")
+        assert procs.dead() == {}
+    finally:
+        codes = procs.stop(order=["leader", "router_b", "router_a"])
+    assert set(codes.values()) == {0}
+    assert time.monotonic() - t_start < 30.0
+
+
+@pytest.mark.integration
 def test_follower_and_plant_healthy_over_the_compose_topology(tmp_path):
     """A plant bound on 0.0.0.0 (as in the compose file) with ground truth, and agent 1
     reaching it with ``--mavlink udpout:`` from its own port: alive at once, ready once its
