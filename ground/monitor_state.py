@@ -216,6 +216,9 @@ class MonitorState:
         self.received += 1
         self.leader = msg
         self.leader_rx_s = self.clock()
+        for a in self.agents.values():  # truth that arrived before any leader sample
+            if a.delta_m is None and a.truth is not None:
+                self._update_delta(a)
 
     def on_estimate(self, msg: Estimate) -> None:
         """A beacon: estimator error of agents that do not hear the leader themselves."""

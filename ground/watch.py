@@ -58,10 +58,11 @@ class SwarmWatch:
         ring = zenoh.handlers.RingChannel
         k = self.keys
         s = self.session
+        # the leader first: truth drained in the same batch is then compared with it
         self._subs = [
+            ("leader", s.declare_subscriber(k.leader(), ring(16))),
             ("telemetry", s.declare_subscriber(k.telemetry("*"), ring(1024))),
             ("truth", s.declare_subscriber(k.truth("*"), ring(1024))),
-            ("leader", s.declare_subscriber(k.leader(), ring(16))),
             ("events", s.declare_subscriber(k.events("*"), ring(4096))),
             ("acks", s.declare_subscriber(k.ack("*"), ring(1024))),
         ]

@@ -258,3 +258,12 @@ def test_json_safe_bounds_network_values():
     assert v["a"][:4] == [1, 2.5, None, "6162"] and v["a"][4]["b"].startswith("<object")
     assert len(v["3"]) == 300
     json.dumps(v, allow_nan=False)
+
+
+def test_truth_before_the_first_leader_sample_gets_its_delta_then(st, pentagon):
+    st.on_telemetry(tel(1, 0))
+    g = pentagon.goals[0]
+    st.on_truth(truth(1, (g[0] + 0.3, g[1] + 0.4, 0.0)))
+    assert st.snapshot()["agents"][0]["delta_m"] is None
+    st.on_leader(LeaderState(0, 0, False, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+    assert st.snapshot()["agents"][0]["delta_m"] == pytest.approx(0.5)

@@ -1,0 +1,115 @@
+"""The monitor's zenoh side on an in-process loopback router: hostile payloads are counted
+(never raised), liveliness joins/leaves reach the state, ``run_monitor`` prints plain blocks
+and JSON lines and stops on request, ``--once`` exits 1 with a reason when nothing arrives."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+
+import pytest
+
+from agent.runtime.zsession import open_session
+from ground.launch import free_tcp_port, wait_for
+from ground.monitor import main, run_monitor
+from ground.monitor_state import MonitorState
+from ground.watch import SwarmWatch
+from gscommon.keys import Keys
+from gscommon.wire import Event, LeaderState, Telemetry, encode
+from sim_plant.truth import TruthSample, encode_truth
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture()
+def net():
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = open_session("router", connect=[], listen=[ep])
+    pub = open_session("client", [ep])
+    mon = open_session("client", [ep])
+    yield ep, Keys(f"mz{port}"), pub, mon
+    mon.close()
+    pub.close()
+    router.close()
+
+
+def tel(agent: int) -> Telemetry:
+    return Telemetry(agent, 0, agent - 1, 0, 0.1, 0.1, 0.01, -1.0, (), 100.0, 0.5, 1.0, 50.0,
+                     "offboard armed=True mode=6.0", True, 1.0, 2.0, 10.0)
+
+
+def test_hostile_payloads_are_counted_and_liveliness_tracked(net, pentagon):
+    ep, keys, pub, mon = net
+    state = MonitorState("x", pentagon)
+    watch = SwarmWatch(mon, keys, state=state, history=False)
+    try:
+        token = pub.liveliness().declare_token(keys.alive(2))
+        wait_for(lambda: (watch.drain() or True) and state.snapshot()["alive"] == 1, 5,
+                 "the alive token")
+        junk = [(keys.telemetry(1), b"\xc1garbage"), (keys.truth(1), b"\x93\x01\x02\x03"),
+                (keys.events(1), encode(tel(1))), (keys.leader(), b""),
+                (keys.cmd(), b"\x95\x01\xa1Cz"), (keys.est("0_0", 1), b"\xff" * 40),
+                (keys.ack(1), encode(Event(1, 0, "x", {})))]
+        for k, b in junk:
+            pub.put(k, b)
+        pub.put(keys.telemetry(2), encode(tel(2)))
+        pub.put(keys.truth(2), encode_truth(TruthSample(2, 0.0, (0.0, 0.0, 0.0),
+                                                        (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                                        True, "OFFBOARD")))
+        pub.put(keys.leader(), encode(LeaderState(1_000_000, 0, True, (0.0, 0.0), (0.0, 0.0),
+                                                  (0.0, 0.0))))
+        wait_for(lambda: (watch.drain() or True) and
+                 state.snapshot()["malformed"]["total"] >= len(junk) and
+                 state.snapshot()["seen"] == 1, 5, "the junk and one good telemetry")
+        s = state.snapshot()
+        assert s["malformed"]["by_source"] == {"telemetry": 1, "truth": 1, "events": 1,
+                                               "leader": 1, "cmd": 1, "estimates": 1,
+                                               "acks": 1}
+        assert watch.bad == len(junk)
+        a2 = s["agents"][1]
+        assert a2["slot"] == 2 and a2["alive"] and isinstance(a2["delta_m"], float)
+        token.undeclare()
+        wait_for(lambda: (watch.drain() or True) and
+                 state.snapshot()["agents"][1]["status"] == "left", 5, "the token to go")
+        assert [e["kind"] for e in state.snapshot()["events"]
+                if e["agent"] == 2] == ["joined", "left"]
+    finally:
+        watch.close()
+
+
+def test_run_monitor_plain_and_json_lines_stop_on_request(net, pentagon):
+    ep, keys, pub, mon = net
+    p = pub.declare_publisher(keys.telemetry(1))
+    for mode in ("plain", "json"):
+        out = io.StringIO()
+        t_end = time.monotonic() + 1.2
+
+        def stop(t_end: float = t_end) -> bool:
+            p.put(encode(tel(1)))
+            return time.monotonic() > t_end
+        snap = run_monitor(mon, keys, pentagon, stop, plain=True, interval_s=0.3,
+                           status_line=lambda: "up: all children running",
+                           json_lines=mode == "json", out=out)
+        assert snap["seen"] == 1 and snap["agents"][0]["slot"] == 1
+        text = out.getvalue()
+        assert "\x1b" not in text
+        if mode == "plain":
+            blocks = [b for b in text.split("\n\n") if b.strip()]
+            assert len(blocks) >= 2
+            assert "up: all children running" in blocks[-1]
+            assert "offboard armed" in blocks[-1]
+        else:
+            lines = [json.loads(ln) for ln in text.splitlines()]
+            assert len(lines) >= 2 and lines[-1]["schema"] == "goalswap.monitor/1"
+    p.undeclare()
+
+
+def test_once_with_nothing_arriving_exits_1_with_a_reason(net, capsys):
+    ep, keys, pub, mon = net
+    rc = main(["--once", "--json", "--swarm", "nobody", "--zenoh", ep, "--collect", "0.5"])
+    cap = capsys.readouterr()
+    assert rc == 1
+    assert json.loads(cap.out)["seen"] == 0
+    assert "nothing from swarm 'nobody'" in cap.err and len(cap.err.splitlines()) == 1
