@@ -87,7 +87,7 @@ def _header(s: dict[str, Any]) -> str:
     alive = f"{s.get('alive', 0)}/{exp}" if exp is not None else str(s.get("alive", 0))
     when = f"{_n(mt, '.2f')} s" if mt is not None else "not started"
     return (f"swarm {s.get('swarm')}{sc}  mission {when}  leader {m.get('leader')}  "
-            f"alive {alive}  swaps {s.get('swaps', 0)}")
+            f"alive {alive}  swaps seen {s.get('swaps', 0)}")
 
 
 def _sums(s: dict[str, Any], ascii_only: bool) -> str:

@@ -45,6 +45,10 @@ WARN_KINDS = frozenset({"fault", "command_rejected", "swap_conflict", "swap_late
                         "swap_in_doubt_timeout", "swap_lock_expired", "swap_ack_timeout",
                         "left", "nack", "malformed"})
 _BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed")
+# bounds on what a hostile or confused publisher can make the monitor remember
+MAX_AGENTS = 1024
+MAX_KINDS = 128
+MAX_TXNS = 4096
 
 
 def _num(x: Any) -> float | None:
@@ -127,18 +131,25 @@ class MonitorState:
         self.kinds: Counter[str] = Counter()
         self.malformed: Counter[str] = Counter()
         self.swaps = 0
-        self._swap_txns: set[tuple[int, str]] = set()
+        self._swap_txns: dict[tuple[int, str], None] = {}  # insertion-ordered set
         self.received = 0
         self._trend: deque[tuple[float, float | None, float | None]] = deque(maxlen=trend_len)
         self._t0_s = clock()
         self._mission_started = False
 
     # ------------------------------------------------------------------ helpers
-    def _agent(self, agent_id: int) -> _Agent:
+    def _agent(self, agent_id: int) -> _Agent | None:
+        """The agent's record; None (counted as malformed) once ``MAX_AGENTS`` are known."""
         a = self.agents.get(agent_id)
         if a is None:
+            if len(self.agents) >= MAX_AGENTS:
+                self.on_malformed("agent table", f"more than {MAX_AGENTS} agent ids")
+                return None
             a = self.agents[agent_id] = _Agent(agent_id)
         return a
+
+    def _count(self, kind: str) -> None:
+        self.kinds[kind if kind in self.kinds or len(self.kinds) < MAX_KINDS else "other"] += 1
 
     def mission_time_s(self, now_s: float | None = None) -> float | None:
         """The leader's mission clock now (propagated from the newest sample), None before
@@ -201,6 +212,8 @@ class MonitorState:
     def on_telemetry(self, msg: Telemetry) -> None:
         self.received += 1
         a = self._agent(msg.agent)
+        if a is None:
+            return
         a.tel = msg
         a.tel_rx_s = self.clock()
         self._update_delta(a)
@@ -208,6 +221,8 @@ class MonitorState:
     def on_truth(self, s: TruthSample) -> None:
         self.received += 1
         a = self._agent(s.vehicle_id)
+        if a is None:
+            return
         a.truth = s
         a.truth_rx_s = self.clock()
         self._update_delta(a)
@@ -225,6 +240,8 @@ class MonitorState:
         self.received += 1
         a = self._agent(msg.agent)
         ld = self.leader
+        if a is None:
+            return
         dim = len(msg.p)
         if ld is None or len(ld.p) != dim:
             return
@@ -238,12 +255,14 @@ class MonitorState:
     def on_event(self, ev: Event) -> None:
         self.received += 1
         kind, d = ev.kind, ev.data
-        self.kinds[kind] += 1
+        self._count(kind)
         who = ev.agent if ev.agent > 0 else None
         if kind == "swap":
             key = (ev.agent, str(d.get("txn", "")))
             if not d.get("txn") or key not in self._swap_txns:
-                self._swap_txns.add(key)
+                self._swap_txns[key] = None
+                if len(self._swap_txns) > MAX_TXNS:  # forget the oldest
+                    del self._swap_txns[next(iter(self._swap_txns))]
                 self.swaps += 1
             self._log(who, kind, _swap_text(d), d)
             return
@@ -256,7 +275,7 @@ class MonitorState:
     def on_ack(self, ack: CommandAck) -> None:
         self.received += 1
         kind = "ack" if ack.ok else "nack"
-        self.kinds[kind] += 1
+        self._count(kind)
         text = f"{'accepted' if ack.ok else 'REFUSED'} {ack.cmd} #{ack.seq}"
         if ack.detail:
             text += f" ({ack.detail})"
@@ -265,7 +284,7 @@ class MonitorState:
 
     def on_command(self, cmd: Command) -> None:
         self.received += 1
-        self.kinds["cmd"] += 1
+        self._count("cmd")
         to = "every agent" if cmd.target == 0 else f"agent {cmd.target}"
         self._log(None, "cmd", f"ground: {cmd.cmd} #{cmd.seq} to {to}",
                   {"cmd": cmd.cmd, "seq": cmd.seq, "target": cmd.target})
@@ -274,6 +293,8 @@ class MonitorState:
         """A liveliness sample: ``token`` is "alive" or "ready"; PUT (up) or DELETE."""
         self.received += 1
         a = self._agent(agent_id)
+        if a is None:
+            return
         if token == "ready":
             a.ready = up
             return
@@ -337,7 +358,8 @@ class MonitorState:
           mission: {t_s: float|null, leader: "running"|"waiting"|"silent"|"unseen",
                     leader_age_s: float|null}
           expected: int|null (scenario followers)   alive: int (alive tokens)
-          seen: int (agents with telemetry)         swaps: int (committed, deduplicated)
+          seen: int (agents with telemetry)
+          swaps: int (committed swaps seen since this monitor started, one per transaction)
           V: float|null (Σ V_i)   sum_delta_sq: float|null (Σ‖δ‖² [m²], needs the scenario)
           trend: {period_s, V: [float|null], sum_delta_sq: [float|null]} (oldest first)
           malformed: {total: int, by_source: {source: int}}

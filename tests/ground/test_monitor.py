@@ -267,3 +267,17 @@ def test_truth_before_the_first_leader_sample_gets_its_delta_then(st, pentagon):
     assert st.snapshot()["agents"][0]["delta_m"] is None
     st.on_leader(LeaderState(0, 0, False, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
     assert st.snapshot()["agents"][0]["delta_m"] == pytest.approx(0.5)
+
+
+def test_a_flood_of_ids_and_kinds_is_bounded(clock):
+    from ground.monitor_state import MAX_AGENTS, MAX_KINDS
+
+    st = MonitorState("t", None, clock=clock)
+    for i in range(1, MAX_AGENTS + 50):
+        st.on_telemetry(tel(i, 0))
+    for k in range(MAX_KINDS + 50):
+        st.on_event(Event(1, 0, f"kind{k}", {}))
+    s = st.snapshot(events=0)
+    assert len(s["agents"]) == MAX_AGENTS and s["events"] == []
+    assert s["malformed"]["by_source"]["agent table"] == 49
+    assert len(s["event_counts"]) == MAX_KINDS + 1 and s["event_counts"]["other"] == 50
