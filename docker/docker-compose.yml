@@ -301,7 +301,8 @@ services:
     image: "goalswap:latest"
     init: true
     restart: "unless-stopped"
-    command: ["monitor", "--swarm", "sphere14", "--zenoh", "tcp/router:7447", "--plain"]
+    command: ["monitor", "--swarm", "sphere14", "--zenoh", "tcp/router:7447", "--scenario", "/scenarios/sphere14.toml", "--plain", "--interval", "5"]
+    volumes: ["../scenarios:/scenarios:ro"]
     depends_on:
       router:
         condition: "service_healthy"

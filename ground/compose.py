@@ -280,9 +280,11 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
                         "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path],
             "volumes": [scen_vol, runs_vol], "depends_on": _needs(ROUTER_SERVICE)}
     if opts.monitor:
+        # plain text for `docker compose logs`; every 5 s so the log stays readable
         services["monitor"] = _base(opts, "unless-stopped") | {
-            "command": ["monitor", "--swarm", opts.swarm, "--zenoh", zen, "--plain"],
-            "depends_on": _needs(ROUTER_SERVICE)}
+            "command": ["monitor", "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path,
+                        "--plain", "--interval", "5"],
+            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE)}
 
     return {"name": f"goalswap-{opts.swarm}", "services": services}
 

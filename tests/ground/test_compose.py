@@ -228,6 +228,7 @@ def test_volumes_map_the_scenario_and_the_run_directory(committed, monkeypatch):
     assert (DOCKER_DIR / "../runs").resolve() == (ROOT / "runs").resolve()
     mon = parse_command(services["monitor"]["command"], monkeypatch)
     assert mon.plain is True and mon.swarm == "sphere14"
+    assert mon.scenario == "/scenarios/sphere14.toml"
 
 
 def test_per_vehicle_plants_and_options(capsys, monkeypatch):
