@@ -77,6 +77,7 @@ def run_monitor(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
     try:
         if plain or json_lines:
             t_next = time.monotonic() + period
+            shown = 0  # plain: each event line once
             while not stop():
                 watch.drain()
                 if time.monotonic() >= t_next:
@@ -86,7 +87,10 @@ def run_monitor(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
                         out.write(json.dumps(snap, allow_nan=False) + "\n")
                     else:
                         out.write(render_plain(snap, status_line=status(),
-                                               ascii_only=ascii_only) + "\n\n")
+                                               ascii_only=ascii_only, max_events=20,
+                                               after_seq=shown) + "\n\n")
+                        if snap["events"]:
+                            shown = snap["events"][-1]["seq"]
                     out.flush()
                 time.sleep(_POLL_S)
         else:

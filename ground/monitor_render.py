@@ -6,6 +6,7 @@ inserted as rich ``Text`` (never parsed as markup)."""
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -104,14 +105,21 @@ def _sums(s: dict[str, Any], ascii_only: bool) -> str:
 
 def _event_line(e: dict[str, Any]) -> str:
     mt = e.get("mission_t_s")
-    when = f"t={mt:7.2f}" if isinstance(mt, int | float) else f"-{_n(e.get('age_s'), '.1f')}s"
+    wall = e.get("wall_unix_s")
+    if isinstance(mt, int | float):
+        when = f"t={mt:8.2f}"
+    elif isinstance(wall, int | float) and math.isfinite(wall):
+        when = time.strftime("%H:%M:%S", time.localtime(wall)) + f".{int(wall * 10) % 10}"
+    else:
+        when = f"-{_n(e.get('age_s'), '.1f')}s"
     who = "ground/leader" if e.get("agent") is None else f"agent {e.get('agent')}"
     return f"{when} {who}: {e.get('text')}"
 
 
 def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None = None,
-                 ascii_only: bool = False) -> str:
-    """A compact text block (fixed-width columns, no escape codes)."""
+                 ascii_only: bool = False, after_seq: int = 0) -> str:
+    """A compact text block (fixed-width columns, no escape codes). Only events with a
+    ``seq`` above ``after_seq`` are listed (a scrolling log shows each line once)."""
     cols = ASCII_COLUMNS if ascii_only else COLUMNS
     rows = [list(cols)] + [agent_cells(a) for a in s.get("agents") or []]
     widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
@@ -122,10 +130,11 @@ def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None
     for r in rows:
         lines.append("  ".join(c.rjust(w) if i != 2 else c.ljust(w)
                                for i, (c, w) in enumerate(zip(r, widths, strict=True))))
-    evs = (s.get("events") or [])[-max_events:]
-    if evs:
-        lines.append("events:")
-        lines += ["  " + _event_line(e) for e in evs]
+    new = [e for e in s.get("events") or [] if int(e.get("seq", 0)) > after_seq]
+    if new:
+        more = len(new) - max_events
+        lines.append("events:" + (f" ({more} earlier not shown)" if more > 0 else ""))
+        lines += ["  " + _event_line(e) for e in new[-max_events:]]
     text = "\n".join(lines)
     return text.encode("ascii", "replace").decode() if ascii_only else text
 

@@ -98,7 +98,9 @@ class _Agent:
 
 @dataclass
 class _LogLine:
+    seq: int  # 1, 2, ... in arrival order (a renderer prints only lines it has not shown)
     rx_s: float
+    wall_s: float
     mission_t_s: float | None
     agent: int | None  # None: the ground or the leader
     kind: str
@@ -133,6 +135,7 @@ class MonitorState:
         self.swaps = 0
         self._swap_txns: dict[tuple[int, str], None] = {}  # insertion-ordered set
         self.received = 0
+        self._log_seq = 0
         self._trend: deque[tuple[float, float | None, float | None]] = deque(maxlen=trend_len)
         self._t0_s = clock()
         self._mission_started = False
@@ -164,8 +167,9 @@ class MonitorState:
              level: str | None = None) -> None:
         now = self.clock()
         lvl = level or ("warn" if kind in WARN_KINDS else "info")
-        self.log.append(_LogLine(now, self.mission_time_s(now), agent, kind, lvl, text,
-                                 json_safe(data or {})))
+        self._log_seq += 1
+        self.log.append(_LogLine(self._log_seq, now, self.wall(), self.mission_time_s(now),
+                                 agent, kind, lvl, text, json_safe(data or {})))
 
     def _leader_at(self, dt_s: float) -> np.ndarray | None:
         """p₀ propagated by dt_s from the newest leader sample: (d,) [m]."""
@@ -370,8 +374,9 @@ class MonitorState:
                     e1_m, e2_m_s, v_i, delta_m, est_err_m, est_err_src: "agent"|"beacon"|null,
                     loop_hz, late_p50_ms, late_p99_ms, lat_p50_ms, lat_p99_ms, cpu_pct,
                     rx_per_s, telemetry_age_s: float|null}]  (numbers: float | null)
-          events: [{age_s, mission_t_s|null, agent|null, kind, level: "info"|"warn", text,
-                    data: {...}}]  (oldest first, at most ``events``)
+          events: [{seq, age_s, wall_unix_s, mission_t_s|null, agent|null, kind,
+                    level: "info"|"warn", text, data: {...}}]  (oldest first, at most
+                    ``events``; seq increases by one per logged line)
         """
         now = self.clock()
         sc = self.scenario
@@ -449,7 +454,8 @@ class MonitorState:
                           "by_source": dict(self.malformed)},
             "event_counts": dict(self.kinds),
             "agents": rows,
-            "events": [{"age_s": round(now - e.rx_s, 3),
+            "events": [{"seq": e.seq, "age_s": round(now - e.rx_s, 3),
+                        "wall_unix_s": round(e.wall_s, 3),
                         "mission_t_s": round(e.mission_t_s, 3) if e.mission_t_s is not None
                         else None,
                         "agent": e.agent, "kind": e.kind, "level": e.level, "text": e.text,

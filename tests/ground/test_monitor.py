@@ -281,3 +281,16 @@ def test_a_flood_of_ids_and_kinds_is_bounded(clock):
     assert len(s["agents"]) == MAX_AGENTS and s["events"] == []
     assert s["malformed"]["by_source"]["agent table"] == 49
     assert len(s["event_counts"]) == MAX_KINDS + 1 and s["event_counts"]["other"] == 50
+
+
+def test_plain_lists_only_events_not_shown_before(st):
+    for k in range(12):
+        st.on_event(Event(1, 0, "fault", {"what": f"f{k}"}))
+    s = st.snapshot()
+    assert [e["seq"] for e in s["events"]] == list(range(1, 13))
+    first = render_plain(s, max_events=8)
+    assert "events: (4 earlier not shown)" in first and "fault: f11" in first
+    assert "fault: f3 " not in first
+    again = render_plain(s, after_seq=10)
+    assert "fault: f9" not in again and "fault: f10" in again and "fault: f11" in again
+    assert "events:" not in render_plain(s, after_seq=12)
