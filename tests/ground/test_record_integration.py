@@ -1,0 +1,111 @@
+"""goalswap record as a child process beside a real 5-agent swarm (loopback): SIGTERM it,
+read the file with the mcap reader, turn it into summary.json + figures with goalswap plot."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from agent.runtime.zsession import open_session
+from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
+from ground.mcap_schemas import KINDS
+from ground.plot import main as plot_main
+from ground.watch import SwarmWatch
+from gscommon.keys import Keys
+from gscommon.scenario import load_scenario
+from tests.conftest import SCENARIOS
+
+pytestmark = pytest.mark.integration
+
+FLIGHT_S = 6.0  # mission seconds recorded
+
+
+def test_record_a_flying_swarm_then_plot_it(tmp_path):
+    sc_path = str(SCENARIOS / "pentagon.toml")
+    sc = load_scenario(sc_path)
+    port = free_tcp_port()
+    ports = SwarmPorts(port, free_udp_offset(sc.n_agents), f"rec{port}")
+    procs = Procs(tmp_path / "logs")
+    run_dir = tmp_path / "run"
+    out = run_dir / "recording.mcap"
+    session = watch = None
+    try:
+        start_swarm(procs, sc_path, sc.n_agents, ports, plant_args=["--hover-altitude-m", "10"])
+        wait_for(lambda: "listening" in procs.log("router"), 10, "the router")
+        rec = procs.start("recorder", "record", "--out", str(out), "--swarm", ports.swarm,
+                          "--zenoh", ports.endpoint, "--scenario", sc_path)
+        wait_for(lambda: "goalswap record:" in procs.log("recorder"), 10, "the recorder")
+        session = open_session("client", [ports.endpoint])
+        watch = SwarmWatch(session, Keys(ports.swarm))
+        wait_for(lambda: watch.mission_time_s() > 0, 40, "the mission clock")
+        session.put(Keys(ports.swarm).ctl(4), b"\xc1 not msgpack")  # kept on a raw channel
+        wait_for(lambda: watch.mission_time_s() > FLIGHT_S, 30, f"{FLIGHT_S} s of mission")
+        assert not procs.dead(), procs.dead()
+        rec.send_signal(signal.SIGTERM)
+        assert rec.wait(10) == 0, procs.log("recorder")
+    finally:
+        if watch is not None:
+            watch.close()
+        if session is not None:
+            session.close()
+        codes = procs.stop(order=[f"agent{i}" for i in range(1, 6)])
+    assert all(c == 0 for c in codes.values()), codes
+    line = procs.log("recorder").strip().splitlines()[-1]
+    assert "messages (" in line and "Estimate" in line and "raw" in line, line
+
+    with open(out, "rb") as f:  # a complete file: summary, statistics, indexes
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.chunk_indexes
+        kinds = {s.name.removeprefix("goalswap.") for s in summary.schemas.values()}
+        # every kind the swarm published (nobody sent a command, so no Command/CommandAck)
+        assert kinds >= set(KINDS) - {"Command", "CommandAck"} | {"Liveliness"}, kinds
+        root = Keys(ports.swarm).root
+        topics = {c.topic for c in summary.channels.values()}
+        for key in ["leader/state", *(f"ctl/{i}" for i in range(1, 6)),
+                    *(f"telemetry/{i}" for i in range(1, 6)),
+                    *(f"truth/{i}" for i in range(1, 6)), "events/leader"]:
+            assert f"{root}/{key}" in topics, key
+        assert f"_raw/{root}/ctl/4" in topics
+        assert any(t.startswith(f"{root}/est/") for t in topics)
+        assert any(t.startswith(f"{root}/swap/") for t in topics)
+        counts = summary.statistics.channel_message_counts
+        by_topic = {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()}
+        mission = by_topic[f"{root}/ctl/1"] / sc.control.rate_hz
+        assert mission > FLIGHT_S  # ~100 Hz of ctl per agent for the whole recording
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert meta["goalswap"]["swarm"] == ports.swarm
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.toml"]
+
+    assert plot_main([str(run_dir), "--quiet"]) == 0
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["schema"] == "goalswap.summary/1" and s["mode"] == "field"
+    f = s["field"]
+    t, v = np.asarray(f["series"]["t"]), np.asarray(f["series"]["V"])
+    assert t[-1] > FLIGHT_S - 0.5
+    # what a user sees on lyapunov.png: V falls by orders of magnitude (sim: 0.5 -> 1e-4)
+    assert v[t > FLIGHT_S - 1.0].max() < 0.05 * v[t < 0.5].max(), (v[:5], v[-5:])
+    assert f["n_swaps"] >= 1
+    assert all(sw["V_after"] < sw["V_before"] for sw in f["swaps"]), f["swaps"]
+    assert f["final"]["max_delta_norm"] < 0.05
+    for name in ("swaps.png", "formation.png", "lyapunov.png", "formation_error.png"):
+        assert (run_dir / name).stat().st_size > 5000, name
+
+
+def test_record_exits_with_a_one_line_error_without_a_router(tmp_path):
+    port = free_tcp_port()
+    out = tmp_path / "r.mcap"
+    p = subprocess.run([sys.executable, "-m", "ground.cli", "record", "--out", str(out),
+                        "--zenoh", f"tcp/127.0.0.1:{port}", "--duration", "1"],
+                       capture_output=True, text=True, timeout=30,
+                       cwd=SCENARIOS.parent)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.count("\n") == 1 and "cannot open a zenoh client session" in p.stderr
+    assert not out.exists()
