@@ -74,6 +74,13 @@ def load_subset(text: str) -> dict[str, Any]:
     return root
 
 
+@pytest.fixture(autouse=True)
+def _in_repo_root(monkeypatch: pytest.MonkeyPatch) -> None:
+    # scenario paths are given as a user in the repository root would (the committed file's
+    # header names `scenarios/sphere14.toml`)
+    monkeypatch.chdir(ROOT)
+
+
 @pytest.fixture(scope="module")
 def committed() -> dict[str, Any]:
     return load_subset(COMMITTED.read_text())
