@@ -43,23 +43,24 @@ def test_monitor_and_commands_on_a_real_swarm(tmp_path):
         session = open_session("client", [ports.endpoint])
         state = MonitorState(ports.swarm, sc)
         watch = SwarmWatch(session, keys, state=state, history=False)
-        wait_for(lambda: watch.mission_time_s() > 2.0, 40,
-                 "2 s of mission time (all vehicles OFFBOARD)")
+        wait_for(lambda: watch.mission_time_s() > 4.0, 40,
+                 "4 s of mission time (all vehicles OFFBOARD)")
 
         r = goalswap("monitor", "--once", "--json", "--scenario", sc_path, *net)
         assert r.returncode == 0, r.stderr
         snap = json.loads(r.stdout)
         assert snap["schema"] == SCHEMA and snap["scenario"] == "pentagon"
         assert snap["alive"] == 5 and snap["expected"] == 5
-        assert snap["mission"]["leader"] == "running" and snap["mission"]["t_s"] > 2.0
+        assert snap["mission"]["leader"] == "running" and snap["mission"]["t_s"] > 4.0
         agents = snap["agents"]
         assert [a["id"] for a in agents] == [1, 2, 3, 4, 5]
         assert all(a["alive"] and a["status"] == "ok" for a in agents), agents
         assert sorted(a["slot"] for a in agents) == [1, 2, 3, 4, 5]  # a permutation
-        # flying: |delta| is known for everyone; 2 s in, the lockstep sim is below 0.1 m
-        # (0.2 m bounds that plus up to 50 ms of leader motion between truth and leader)
+        # flying: |delta| is known for everyone. 4 s in, the lockstep sim has max |delta|
+        # 0.057 m (`goalswap sim --duration 4`); 0.15 m allows for the field's start at rest,
+        # a loaded machine and up to 50 ms of leader motion between truth and leader sample
         deltas = [a["delta_m"] for a in agents]
-        assert all(isinstance(d, float) and d < 0.2 for d in deltas), deltas
+        assert all(isinstance(d, float) and d < 0.15 for d in deltas), deltas
         assert isinstance(snap["sum_delta_sq"], float) and isinstance(snap["V"], float)
         assert all(a["assignment"] is True for a in agents)
 
