@@ -24,11 +24,11 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from agent.core.control import backstepping
-from agent.core.estimator import LeaderEstimator, drive_from_samples
+from agent.core import scalar
 from agent.core.leader import LeaderTrajectory
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
@@ -38,16 +38,14 @@ __all__ = ["FollowerCore", "NeighbourSample", "TickResult"]
 
 @dataclass
 class NeighbourSample:
-    """A neighbour's newest broadcast; the (3, d) array is built only when a tick uses it."""
+    """A neighbour's newest broadcast and when it arrived (our wall clock, us)."""
 
     msg: Estimate
     rx_us: int
-    _est: np.ndarray | None = None
 
     def est(self, dim: int) -> np.ndarray:
-        if self._est is None:
-            self._est = np.asarray(self.msg.est).reshape(3, dim)
-        return self._est
+        """Its estimate as a (3, d) array."""
+        return np.asarray(self.msg.est).reshape(3, dim)
 
 
 @dataclass(frozen=True)
@@ -58,10 +56,16 @@ class TickResult:
     e2: np.ndarray
     neighbours_used: tuple[int, ...]
     leader_used: bool
+    e1_norm: float = 0.0  # |e1| [m]
+    e2_norm: float = 0.0  # |e2| [m/s]
 
 
 @dataclass
 class FollowerCore:
+    """One follower's estimator state and slot view. The per-tick arithmetic runs on plain
+    floats (agent/core/scalar.py, tested against the numpy core): one agent's 3-vectors are
+    too small for numpy to pay off. ``est`` is the (3, d) array view of that state."""
+
     scenario: Scenario
     agent_id: int  # 1-based
     control_dt_s: float
@@ -71,7 +75,6 @@ class FollowerCore:
     occupancy: dict[int, tuple[int, int]] = field(default_factory=dict)  # slot -> (agent, epoch)
     latest: dict[int, NeighbourSample] = field(default_factory=dict)
     faults: Counter[str] = field(default_factory=Counter)
-    est: np.ndarray | None = None  # (3, d)
     leader: LeaderState | None = None
     mission_t_s: float = 0.0
 
@@ -85,56 +88,104 @@ class FollowerCore:
             self.occupancy = {k: (k + 1, 0) for k in range(sc.n_agents)}
         self._adj = sc.slot_adjacency()
         self._slot_nbrs = [tuple(int(k) for k in np.flatnonzero(row)) for row in self._adj]
-        self._leader_slots = sc.leader_mask()
+        self._leader_slots = tuple(bool(b) for b in sc.leader_mask())
+        self._goals = tuple(tuple(float(a) for a in g) for g in sc.goals)
+        self._k1, self._k2 = float(sc.control.k1), float(sc.control.k2)
         self._dim = sc.dim
-        self._estimator = LeaderEstimator(sc.control.gamma, self.control_dt_s)
+        self._n = sc.n_agents
+        self._zoh = scalar.ZohStep(sc.control.gamma, self.control_dt_s)
         self._trajectory = LeaderTrajectory.from_config(sc.leader)
         self._r2 = sc.assignment.comm_range_m ** 2
         self._own_p: tuple[float, ...] = (0.0,) * sc.dim
+        self._x: list[float] | None = None  # estimator state x_i (3 d), eq. (2)
+        self._est_arr: np.ndarray | None = None
+        self._nbrs: tuple[int, ...] | None = None  # neighbours() cache
+        self._h_us = int(round(self.control_dt_s * 1e6))
+        self._zero = np.zeros(sc.dim)
+        self._zero.setflags(write=False)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def est(self) -> np.ndarray | None:
+        """The leader estimate (p_hat0, v_hat0, u_hat0) as a read-only (3, d) array."""
+        if self._x is None:
+            return None
+        if self._est_arr is None:
+            arr = np.array(self._x).reshape(3, self._dim)
+            arr.setflags(write=False)
+            self._est_arr = arr
+        return self._est_arr
+
+    @est.setter
+    def est(self, value: np.ndarray | None) -> None:
+        if value is None:
+            self._x = None
+        else:
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != (3, self._dim):
+                raise ValueError(f"est: expected shape (3, {self._dim}), found {arr.shape}")
+            self._x = [float(a) for a in arr.ravel()]
+        self._est_arr = None
+
+    @property
+    def est_flat(self) -> list[float] | None:
+        """The estimate flattened row-major (3 d), the wire's layout. Do not modify."""
+        return self._x
 
     # ------------------------------------------------------------------ slot view
     @property
     def leader_linked(self) -> bool:
-        return bool(self._leader_slots[self.slot])
+        return self._leader_slots[self.slot]
 
     def neighbours(self) -> tuple[int, ...]:
         """Agent ids occupying the slots adjacent to ours (our control neighbours N_bar_i)."""
-        occ = self.occupancy
-        return tuple(sorted(a for k in self._slot_nbrs[self.slot]
-                            if (a := occ[k][0]) != self.agent_id))
+        nb = self._nbrs
+        if nb is None:
+            occ = self.occupancy
+            nb = self._nbrs = tuple(sorted(a for k in self._slot_nbrs[self.slot]
+                                           if (a := occ[k][0]) != self.agent_id))
+        return nb
 
     def set_slot(self, slot: int, epoch: int) -> None:
         """Adopt ``slot`` (a committed swap or a reconciled one)."""
         self.slot = slot
         self.epoch = epoch
         self.occupancy[slot] = (self.agent_id, epoch)
+        self._nbrs = None
 
     # ------------------------------------------------------------------ inputs
     def on_estimate(self, msg: Estimate, rx_us: int) -> bool:
         """Validate and keep a neighbour's broadcast; False (and a fault count) if dropped."""
-        sc = self.scenario
-        if not 1 <= msg.agent <= sc.n_agents or not 0 <= msg.slot < sc.n_agents:
+        agent = msg.agent
+        if not 1 <= agent <= self._n or not 0 <= msg.slot < self._n:
             self.faults["unknown_agent"] += 1
             return False
-        if len(msg.p) != self._dim:
+        p = msg.p
+        own = self._own_p
+        if len(p) != self._dim:
             self.faults["wrong_dimension"] += 1
             return False
-        if msg.agent == self.agent_id:  # transports do not echo our own: another process
+        if agent == self.agent_id:  # transports do not echo our own: another process
             self.faults["duplicate_id"] += 1
             return False
-        own = self._own_p
-        if sum((a - b) * (a - b) for a, b in zip(msg.p, own, strict=True)) > self._r2:
+        d0, d1 = p[0] - own[0], p[1] - own[1]
+        r2 = d0 * d0 + d1 * d1
+        if self._dim == 3:
+            d2 = p[2] - own[2]
+            r2 += d2 * d2
+        if r2 > self._r2:
             self.faults["out_of_range"] += 1
             return False
-        prev = self.latest.get(msg.agent)
+        prev = self.latest.get(agent)
         if prev is not None and msg.t_us <= prev.msg.t_us:
             if msg.t_us < prev.msg.t_us:  # equal: the same broadcast on its second key
                 self.faults["reordered"] += 1
             return False
         cur = self.occupancy.get(msg.slot)
         if cur is None or msg.epoch > cur[1]:
-            self.occupancy[msg.slot] = (msg.agent, msg.epoch)
-        self.latest[msg.agent] = NeighbourSample(msg, rx_us)
+            self.occupancy[msg.slot] = (agent, msg.epoch)
+            self._nbrs = None
+        self.latest[agent] = NeighbourSample(msg, rx_us)
         return True
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
@@ -148,69 +199,96 @@ class FollowerCore:
         return True
 
     # ------------------------------------------------------------------ tick
-    def tick(self, now_us: int, p: np.ndarray, v: np.ndarray) -> TickResult:
-        """One control period. ``p``, ``v`` (d,) the vehicle's state in the paper frame."""
+    def tick(self, now_us: int, p: np.ndarray | tuple[float, ...],
+             v: np.ndarray | tuple[float, ...]) -> TickResult:
+        """One control period. ``p``, ``v`` (d,) the vehicle's state in the paper frame
+        (arrays or float tuples)."""
         d = self._dim
-        self._own_p = tuple(p.tolist())
+        pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(p)
+        vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(v)
+        self._own_p = pt
         ld = self.leader
-        running = ld is not None and ld.running
-        if not running or ld is None:
-            zero = np.zeros(d)
+        if ld is None or not ld.running:
+            zero = self._zero
             return TickResult(zero, False, zero, zero, (), False)
         self.mission_t_s = ld.t_us * 1e-6 + max(0.0, (now_us - ld.stamp_us) * 1e-6)
-        if self.est is None:
+        x = self._x
+        if x is None:
             if self.scenario.control.estimator_init == "leader":
                 self.est = self._trajectory.stacked(0.0)
             else:
                 self.est = np.zeros((3, d))
+            x = self._x
+            assert x is not None
         h = self.control_dt_s
-        samples: list[tuple[np.ndarray, float]] = []
+        # eq. (2): the drive D_i = sum_j a_ij x_j + b_i x_0, each sample propagated to
+        # mid-step (its age + h / 2), a_ij = 0 for a missing or stale sample
+        drive = [0.0] * (3 * d)
+        deg = 0
         used: list[int] = []
+        latest = self.latest
+        stale, ahead = self.stale_s, -2.0 * h
         for agent in self.neighbours():
-            smp = self.latest.get(agent)
+            smp = latest.get(agent)
             if smp is None:
                 continue
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
-            if age > self.stale_s or age < -2.0 * h:  # stale, or from a clock far ahead
+            if age > stale or age < ahead:  # stale, or from a clock far ahead
                 continue
-            samples.append((smp.est(d), age))
+            scalar.propagate_add(drive, smp.msg.est, age + 0.5 * h, d)
+            deg += 1
             used.append(agent)
-        leader_sample = None
-        if self.leader_linked:
+        leader_used = False
+        if self._leader_slots[self.slot]:
             age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
-            if age <= self.stale_s:
-                leader_sample = (np.array((ld.p, ld.v, ld.u)), age)
-        deg, drive = drive_from_samples(h, samples, leader_sample, d)
-        out = backstepping(p[None], v[None], self.est[None], self.scenario.goals[self.slot][None],
-                           self.scenario.control.k1, self.scenario.control.k2)
-        new_est = self._estimator.step_one(self.est, deg, drive)
-        if not (np.isfinite(new_est).all() and np.isfinite(out.u).all()):
+            if age <= stale:
+                scalar.propagate_add(drive, ld.p + ld.v + ld.u, age + 0.5 * h, d)
+                deg += 1
+                leader_used = True
+        # eqs. (5)-(7) from the estimate of this instant, then the estimator step
+        u, e1, e2 = scalar.backstepping(pt, vt, x, self._goals[self.slot], self._k1, self._k2,
+                                        d)
+        new_x = self._zoh.step(x, deg, drive, d)
+        # finite iff the sum is (NaN and inf propagate; no overflow at these magnitudes)
+        if not math.isfinite(sum(new_x) + sum(u)):
             self.faults["non_finite_state"] += 1
-            zero = np.zeros(d)
-            return TickResult(zero, True, zero, zero, tuple(used), leader_sample is not None)
-        self.est = new_est
-        return TickResult(out.u[0], True, out.e1[0], out.e2[0], tuple(used),
-                          leader_sample is not None)
+            zero = self._zero
+            return TickResult(zero, True, zero, zero, tuple(used), leader_used)
+        self._x = new_x
+        self._est_arr = None
+        return TickResult(np.array(u), True, np.array(e1), np.array(e2), tuple(used),
+                          leader_used, math.sqrt(sum(a * a for a in e1)),
+                          math.sqrt(sum(a * a for a in e2)))
 
-    def estimate_message(self, now_us: int, p: np.ndarray, v: np.ndarray,
-                         hears: tuple[int, ...] = (),
+    def estimate_fields(self, now_us: int, p: np.ndarray | tuple[float, ...],
+                        v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),
+                        lock: tuple[int, int] | None = None) -> tuple[Any, ...]:
+        """The fields of :meth:`estimate_message`, in ``Estimate``'s order (for
+        ``gscommon.wire.encode_estimate``, which skips building the message)."""
+        x = self._x
+        stamp = now_us + (self._h_us if x is not None else 0)
+        pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(map(float, p))
+        vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
+        return (self.agent_id, self.slot, self.epoch, stamp, pt, vt,
+                tuple(x) if x is not None else (0.0,) * (3 * self._dim), hears, lock)
+
+    def estimate_message(self, now_us: int, p: np.ndarray | tuple[float, ...],
+                         v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),
                          lock: tuple[int, int] | None = None) -> Estimate:
         """The broadcast of this tick, after :meth:`tick`: the estimate then holds x(t + h), so
         it is stamped ``now_us + h`` (receivers propagate it by their own clock from there)."""
-        est = self.est if self.est is not None else np.zeros((3, self._dim))
-        stamp = now_us + (int(round(self.control_dt_s * 1e6)) if self.est is not None else 0)
-        return Estimate(self.agent_id, self.slot, self.epoch, stamp,
-                        tuple(float(x) for x in p), tuple(float(x) for x in v),
-                        tuple(float(x) for x in est.ravel()), hears, lock)
+        return Estimate(*self.estimate_fields(now_us, p, v, hears, lock))
 
     def hears(self, now_us: int) -> tuple[int, ...]:
         """Agents heard within R and fresh: this agent's communication neighbours N_i."""
-        return tuple(sorted(a for a, s in self.latest.items()
-                            if (now_us - s.msg.t_us) * 1e-6 <= max(self.stale_s, 0.2)))
+        lim = now_us - max(self.stale_s, 0.2) * 1e6
+        return tuple(sorted(a for a, s in self.latest.items() if s.msg.t_us >= lim))
 
     def estimation_error(self) -> float:
         """|p_hat0 - p0| when the leader's state is known here (leader-linked), else -1."""
-        if self.est is None or self.leader is None or not self.leader_linked:
+        x = self._x
+        if x is None or self.leader is None or not self.leader_linked:
             return -1.0
-        err = float(np.linalg.norm(self.est[0] - np.asarray(self.leader.p)))
+        p0 = self.leader.p
+        err = math.sqrt(sum((a - b) ** 2 for a, b in zip(x[: len(p0)], p0, strict=True)))
         return err if math.isfinite(err) else -1.0

@@ -33,7 +33,7 @@ import msgpack
 from gscommon.errors import GoalswapError
 
 __all__ = ["COMMANDS", "SCHEMA", "Command", "CommandAck", "Estimate", "Event", "LeaderState",
-           "Message", "Swap", "Telemetry", "WireError", "decode", "encode"]
+           "Message", "Swap", "Telemetry", "WireError", "decode", "encode", "encode_estimate"]
 
 SCHEMA = 1
 COMMANDS = ("start", "pause", "resume", "hold", "land")
@@ -131,6 +131,29 @@ def _vec(x: Vec) -> list[float]:
     return [float(a) for a in x]
 
 
+_PACK32 = msgpack.Packer(use_single_float=True)  # what packb(..., use_single_float=True) uses
+_FLOAT = frozenset({float})
+_INT = frozenset({int})
+
+
+def encode_estimate(agent: int, slot: int, epoch: int, t_us: int, p: Vec, v: Vec, est: Vec,
+                    hears: tuple[int, ...] = (), lock: tuple[int, int] | None = None) -> bytes:
+    """``encode(Estimate(agent, ...))`` without building the message: the same bytes (the
+    agent's per-tick broadcast; tests/runtime/test_wire.py checks the equality)."""
+    vals = (*p, *v, *est)
+    if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
+        return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock))
+    body = [SCHEMA, "E", agent, slot, epoch, t_us, list(p), list(v), list(est), list(hears),
+            list(lock) if lock is not None else None]
+    try:
+        out = _PACK32.pack(body)
+    except (TypeError, ValueError, OverflowError) as exc:
+        _PACK32.reset()
+        raise WireError(f"cannot encode Estimate: {exc}") from None
+    assert isinstance(out, bytes)
+    return out
+
+
 def encode(msg: Message) -> bytes:
     """Pure encoder. Raises :class:`WireError` for a message that could not be decoded back
     (non-finite numbers), so bad data never leaves the process."""
@@ -221,10 +244,62 @@ def _arity(body: list[Any], n: int, kind: str) -> None:
         raise WireError(f"{kind}: expected {n} fields, found {len(body)}")
 
 
+_ESTIMATE_HEAD = b"\x9b\x01\xa1E"  # fixarray(11), SCHEMA 1, "E"
+_LEADER_HEAD = b"\x98\x01\xa1L"  # fixarray(8), SCHEMA 1, "L"
+_new = object.__new__
+
+
+def _fast_estimate(buf: bytes) -> Estimate | None:
+    """The common well-formed estimate, validated as :func:`decode` does, or None for
+    anything unusual (then the general path decides, and words the error)."""
+    try:
+        body = msgpack.unpackb(buf, use_list=False)
+    except Exception:  # noqa: BLE001 - the general path reports it
+        return None
+    if type(body) is not tuple or len(body) != 11:
+        return None
+    _, _, agent, slot, epoch, t_us, p, v, est, hears, lock = body
+    if (frozenset(map(type, (agent, slot, epoch, t_us))) != _INT
+            or not (1 <= agent <= _MAX_ID and 0 <= slot <= _MAX_ID and 0 <= epoch <= 2**63
+                    and 0 <= t_us <= 2**63)):
+        return None
+    if type(p) is not tuple or type(v) is not tuple or type(est) is not tuple:
+        return None
+    d = len(p)
+    if d not in (2, 3) or len(v) != d or len(est) != 3 * d:
+        return None
+    vals = p + v + est
+    if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
+        return None
+    if type(hears) is not tuple or len(hears) > 10_000:
+        return None
+    if hears and (frozenset(map(type, hears)) != _INT or min(hears) < 1
+                  or max(hears) > _MAX_ID):
+        return None
+    if lock is not None and (type(lock) is not tuple or len(lock) != 2
+                             or frozenset(map(type, lock)) != _INT
+                             or not 1 <= lock[0] <= _MAX_ID or not 0 <= lock[1] <= 2**63):
+        return None
+    # a frozen dataclass' __init__ sets each field through object.__setattr__ (~3x the cost
+    # of the whole validation above); filling __dict__ gives the identical object
+    msg: Estimate = _new(Estimate)
+    msg.__dict__.update(agent=agent, slot=slot, epoch=epoch, t_us=t_us, p=p, v=v, est=est,
+                        hears=hears, lock=lock)
+    return msg
+
+
 def decode(buf: bytes | bytearray | memoryview) -> Message:
     """Pure decoder: a validated message, or :class:`WireError`."""
     if len(buf) > _MAX_PAYLOAD:
         raise WireError(f"payload of {len(buf)} bytes exceeds {_MAX_PAYLOAD}")
+    if buf[:4] == _ESTIMATE_HEAD:  # the dominant traffic: a fast path, same result
+        fast = _fast_estimate(bytes(buf))
+        if fast is not None:
+            return fast
+    return _decode_general(buf)
+
+
+def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
     try:
         body = msgpack.unpackb(bytes(buf), raw=False, strict_map_key=True)
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage

@@ -192,6 +192,12 @@ class SwapAgent:
             return self._prep.prep.txn
         return None
 
+    @property
+    def has_timed_out(self) -> bool:
+        """Whether an in-doubt timeout awaits a late commit (every broadcast of its
+        initiator matters then)."""
+        return bool(self._timed_out)
+
     def on_instant(self, t: float, view: LocalView) -> list[Action]:
         """An assignment instant t_k: maybe initiate a swap (Algorithm 1 Step 1)."""
         self._set_view(view)

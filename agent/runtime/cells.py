@@ -7,7 +7,7 @@ not re-declare every tick)."""
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import zenoh
@@ -31,7 +31,7 @@ class CellSubscriptions:
         self.cache = publisher_cache
         self.recentres = 0
 
-    def update(self, p: np.ndarray) -> bool:
+    def update(self, p: Sequence[float] | np.ndarray) -> bool:
         """Re-centre if needed; True when the subscription block changed."""
         if self.home is not None and not self.grid.needs_recentre(self.home, p):
             return False
@@ -52,7 +52,7 @@ class CellSubscriptions:
             while (smp := sub.try_recv()) is not None:
                 yield smp
 
-    def publish(self, p: np.ndarray, payload: bytes) -> None:
+    def publish(self, p: Sequence[float] | np.ndarray, payload: bytes) -> None:
         cell = self.grid.cell_of(p)
         pub = self.pubs.get(cell)
         if pub is None:

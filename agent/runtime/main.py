@@ -14,14 +14,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import logging
+import math
 import signal
 import sys
 import time
 from collections import Counter, deque
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from agent.core.swap_types import SwapTimers
@@ -44,6 +45,7 @@ from gscommon.wire import (
     WireError,
     decode,
     encode,
+    encode_estimate,
 )
 
 __all__ = ["Agent", "main"]
@@ -53,6 +55,15 @@ log = logging.getLogger("goalswap.agent")
 
 def _now_us() -> int:
     return time.time_ns() // 1000
+
+
+def _percentile(ordered: list[float], q: float) -> float:
+    """numpy.percentile's default (linear) of an ascending non-empty list, without the
+    array round trip (telemetry runs at 10 Hz over up to 2000 samples)."""
+    pos = (len(ordered) - 1) * q / 100.0
+    lo = math.floor(pos)
+    hi = min(lo + 1, len(ordered) - 1)
+    return float(ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo))
 
 
 class Agent:
@@ -73,7 +84,6 @@ class Agent:
         self.assignment_on = sc.assignment.enabled and not args.no_ga
         self.holding = False
         self._late_ms: deque[float] = deque(maxlen=200)
-        self._tick_times: deque[float] = deque(maxlen=400)
         self._rx_count = 0
         self._lat_ms: deque[float] = deque(maxlen=2000)
         self._cpu_prev = (time.monotonic(), time.process_time())
@@ -82,16 +92,21 @@ class Agent:
         self._ready_token: Any = None
         self._beacon_every = max(1, round(self.rate_hz / args.beacon_hz))
         self._n_ticks = 0
+        self._n_loops = 0
         self._ctl_subs: dict[int, Any] = {}
         # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods
         timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
-        self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers)
+        self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
+                                   feed_period_s=self._beacon_every / self.rate_hz)
         self._swap_pubs: dict[int, Any] = {}
         self._last_instant = -1
-        self._p = np.zeros(sc.dim)
-        self._v = np.zeros(sc.dim)
+        self._p: tuple[float, ...] = (0.0,) * sc.dim
+        self._v: tuple[float, ...] = (0.0,) * sc.dim
         self._have_state = False
         self._last_e = (0.0, 0.0)
+        self._followed: tuple[int, ...] | None = None
+        self._zero3 = (0.0, 0.0, 0.0)
+        self._stamp_us = int(round(self.period_s * 1e6))  # publish time = stamp - h
 
     # ------------------------------------------------------------------ zenoh plumbing
     def _on_alive(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
@@ -129,16 +144,19 @@ class Agent:
                 self.core.on_leader(msg, now_us)
             elif msg is not None:
                 self.counters["wrong_kind"] += 1
-        for smp in self._received():
-            msg = self._decode(smp.payload.to_bytes())
-            if isinstance(msg, Estimate):
-                self._rx_count += 1
-                # published at stamp - h (the broadcast carries x(t + h), see follower.py)
-                self._lat_ms.append((now_us - msg.t_us) * 1e-3 + self.period_s * 1e3)
-                if self.core.on_estimate(msg, now_us):
-                    self.swapper.on_estimate(now_us * 1e-6, msg)
-            elif msg is not None:
-                self.counters["wrong_kind"] += 1
+        ctl = self._ctl_subs
+        for sub in self.cells.subs.values():
+            while (smp := sub.try_recv()) is not None:
+                # a control neighbour's beacon repeats what ctl/<id> brought this tick
+                # (same stamp, dropped after decoding): skip it by the key's sender id
+                tail = str(smp.key_expr).rpartition("/")[2]
+                if tail.isdigit() and int(tail) in ctl:
+                    self.counters["beacon_of_ctl_neighbour"] += 1
+                    continue
+                self._on_estimate_payload(smp.payload.to_bytes(), now_us)
+        for sub in ctl.values():
+            while (smp := sub.try_recv()) is not None:
+                self._on_estimate_payload(smp.payload.to_bytes(), now_us)
         while (smp := self.swap_sub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, Swap) and msg.dst == self.id:
@@ -152,16 +170,25 @@ class Agent:
             if isinstance(msg, Command) and msg.target in (0, self.id):
                 self._on_command(msg)
 
-    def _received(self) -> Any:
-        yield from self.cells.poll()
-        for sub in self._ctl_subs.values():
-            while (smp := sub.try_recv()) is not None:
-                yield smp
+    def _on_estimate_payload(self, payload: bytes, now_us: int) -> None:
+        msg = self._decode(payload)
+        if isinstance(msg, Estimate):
+            self._rx_count += 1
+            # published at stamp - h (the broadcast carries x(t + h), see follower.py)
+            self._lat_ms.append((now_us - msg.t_us + self._stamp_us) * 1e-3)
+            if self.core.on_estimate(msg, now_us):
+                self.swapper.on_estimate(now_us * 1e-6, msg)
+        elif msg is not None:
+            self.counters["wrong_kind"] += 1
 
     def _follow_neighbours(self) -> None:
         """Subscribe to the control-rate estimates of exactly the current control
         neighbours (they change with swaps); declare new before undeclaring old."""
-        want = set(self.core.neighbours())
+        nbrs = self.core.neighbours()
+        if nbrs == self._followed:
+            return
+        self._followed = nbrs
+        want = set(nbrs)
         have = set(self._ctl_subs)
         if want == have:
             return
@@ -189,6 +216,7 @@ class Agent:
         self.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, ok, detail)))
 
     def _vehicle(self, t: float) -> None:
+        self.link.poll()
         st = self.link.state
         while st.acks:
             command, result = st.acks.pop(0)
@@ -246,33 +274,32 @@ class Agent:
         if k > self._last_instant:
             self._last_instant = k
         ok = (self.assignment_on and self._have_state and self.sup.flying
-              and not self.holding and self.core.est is not None)
+              and not self.holding and self.core.est_flat is not None)
         t = now_us * 1e-6
-        self.swapper.on_tick(t, self.swapper.view(t, self._p, self._v), instant and ok)
+        # the view is what Algorithm 1 reads: built only at an instant (timers need none)
+        self.swapper.on_tick(t, self.swapper.view(t, self._p, self._v) if instant and ok
+                             else None, instant and ok)
 
     def _tick(self) -> None:
         t = time.monotonic()
         now_us = _now_us()
         self._poll(now_us)
         self._vehicle(t)
+        accel = self._zero3
         if self._have_state:
             res = self.core.tick(now_us, self._p, self._v)
-            self._last_e = (float(np.linalg.norm(res.e1)), float(np.linalg.norm(res.e2)))
+            self._last_e = (res.e1_norm, res.e2_norm)
             if res.running:
                 self._assignment(now_us)
-            u = res.u if (self.sup.flying and not self.holding) else np.zeros(self.sc.dim)
-        else:
-            u = np.zeros(self.sc.dim)
+                if self.sup.flying and not self.holding:
+                    accel = (*res.u.tolist(), 0.0)[:3]
         if self.sup.state not in (OffboardState.WAIT_HEARTBEAT, OffboardState.STOPPED):
-            accel = np.zeros(3)
-            accel[: self.sc.dim] = u
             self.link.send_accel(accel, int(t * 1000))
         self._follow_neighbours()
         if self._have_state:
             self.cells.update(self._p)
-            msg = self.core.estimate_message(now_us, self._p, self._v, self.core.hears(now_us),
-                                             self.swapper.lock)
-            payload = encode(msg)
+            payload = encode_estimate(*self.core.estimate_fields(
+                now_us, self._p, self._v, self.core.hears(now_us), self.swapper.lock))
             self.ctl_pub.put(payload)
             self._n_ticks += 1
             if self._n_ticks % self._beacon_every == 0:
@@ -284,7 +311,7 @@ class Agent:
         while not self.stop.is_set():
             now = time.monotonic()
             self._late_ms.append(max(0.0, (now - t_next) * 1e3))
-            self._tick_times.append(now)
+            self._n_loops += 1
             try:
                 self._tick()
             except WireError as exc:  # our own message failed to encode (NaN state)
@@ -303,27 +330,27 @@ class Agent:
         deadline = t + 3.0
         while self.sup.state is not OffboardState.STOPPED and time.monotonic() < deadline:
             self._vehicle(time.monotonic())
-            accel = np.zeros(3)
-            self.link.send_accel(accel, int(time.monotonic() * 1000))
+            self.link.send_accel(self._zero3, int(time.monotonic() * 1000))
             await asyncio.sleep(0.05)
 
     async def telemetry_loop(self) -> None:
-        rx_hist: deque[tuple[float, int]] = deque()
+        hist: deque[tuple[float, int, int]] = deque()  # (time, ticks, estimates received)
         while not self.stop.is_set():
             await asyncio.sleep(0.1)
             now = time.monotonic()
-            ticks = sum(1 for x in self._tick_times if now - x <= 1.0)
-            rx_hist.append((now, self._rx_count))
-            while rx_hist[0][0] < now - 1.0:
-                rx_hist.popleft()
-            rx = (rx_hist[-1][1] - rx_hist[0][1]) / max(rx_hist[-1][0] - rx_hist[0][0], 0.1)
-            late = np.asarray(self._late_ms) if self._late_ms else np.zeros(1)
+            hist.append((now, self._n_loops, self._rx_count))
+            while hist[0][0] < now - 1.05:
+                hist.popleft()
+            span = hist[-1][0] - hist[0][0]
+            ticks = (hist[-1][1] - hist[0][1]) / span if span >= 0.5 else 0.0
+            rx = (hist[-1][2] - hist[0][2]) / max(span, 0.1)
+            late = sorted(self._late_ms) or [0.0]
             e1, e2 = self._last_e
             status = self.link.state.status
             vehicle = self.sup.state.value + (
                 f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
                 if status else "")
-            lat = np.asarray(self._lat_ms) if self._lat_ms else np.full(1, -1.0)
+            lat = sorted(self._lat_ms) or [-1.0]
             wall0, cpu0 = self._cpu_prev
             wall1, cpu1 = time.monotonic(), time.process_time()
             cpu_pct = 100.0 * (cpu1 - cpu0) / max(wall1 - wall0, 1e-6)
@@ -332,10 +359,9 @@ class Agent:
             msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
                             0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
                             self.core.neighbours(), float(ticks),
-                            float(np.percentile(late, 50)), float(np.percentile(late, 99)),
+                            _percentile(late, 50), _percentile(late, 99),
                             float(rx), vehicle[:200], self.assignment_on,
-                            float(np.percentile(lat, 50)), float(np.percentile(lat, 99)),
-                            cpu_pct)
+                            _percentile(lat, 50), _percentile(lat, 99), cpu_pct)
             self.tel_pub.put(encode(msg))
 
     async def heartbeat_loop(self) -> None:
@@ -367,6 +393,10 @@ class Agent:
             async with VehicleLink(args.mavlink, self.id) as link:
                 self.link = link
                 self._event("agent_start", slot=self.core.slot + 1, mavlink=args.mavlink)
+                # everything allocated so far (modules, scenario, zenoh objects) lives as
+                # long as the process: keep it out of the collector's full passes
+                gc.collect()
+                gc.freeze()
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(self.control_loop(), name="control")
                     tg.create_task(self.telemetry_loop(), name="telemetry")

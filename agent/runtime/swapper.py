@@ -8,7 +8,7 @@ Protocol time is the wall clock in seconds, the clock estimate stamps use.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +20,7 @@ from agent.core.swap_protocol import (
     Committed,
     Event,
     LocalView,
+    Phase,
     Send,
     SlotChange,
     SwapAgent,
@@ -42,13 +43,25 @@ def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
 
 @dataclass
 class SwapAdapter:
+    """Feeds the state machine from estimates. An estimate reaches the machine
+    (``on_broadcast``) when its protocol fields (slot, epoch, lock) differ from the last one
+    fed for that sender, when the machine is inside a transaction, or once per
+    ``feed_period_s`` per sender (the beacon period) — not at the control rate of the
+    ``ctl/<id>`` copies, which repeat the same claim. The newest estimate of every sender is
+    kept, and converted to a ``Broadcast`` only when a view is built (an assignment instant,
+    a swap message): Algorithm 1 still reads the freshest state."""
+
     core: FollowerCore
     send: Callable[[int, Swap, bool], None]  # (dest id 1-based, message, reliable)
     emit: Callable[..., None]  # event(kind, **data)
     timers: SwapTimers = field(default_factory=SwapTimers)
+    feed_period_s: float = 0.0  # 0: every estimate reaches the machine
     errors: int = 0
     swaps: int = 0
-    _broadcasts: dict[int, Broadcast] = field(default_factory=dict)
+    _broadcasts: dict[int, Broadcast] = field(default_factory=dict)  # index -> converted
+    _latest: dict[int, Estimate] = field(default_factory=dict)  # index -> newest accepted
+    _fed: dict[int, tuple[int, int, tuple[int, int] | None, float]] = field(
+        default_factory=dict)  # index -> (slot, epoch, lock, t) last given to the machine
 
     def __post_init__(self) -> None:
         sc = self.core.scenario
@@ -62,21 +75,37 @@ class SwapAdapter:
         txn = self.sm.lock
         return None if txn is None else (txn.initiator + 1, txn.seq)
 
-    def view(self, t_s: float, p: np.ndarray, v: np.ndarray) -> LocalView:
+    def _broadcast(self, index: int, msg: Estimate) -> Broadcast:
+        b = self._broadcasts.get(index)
+        if b is None or b.t_s != msg.t_us * 1e-6:
+            b = self._broadcasts[index] = broadcast_of(msg, self.core.scenario.dim)
+        return b
+
+    def view(self, t_s: float, p: Sequence[float], v: Sequence[float]) -> LocalView:
         est = self.core.est if self.core.est is not None else np.zeros((3, self.core.scenario.dim))
-        fresh = tuple(b for b in self._broadcasts.values()
-                      if t_s - b.t_s <= self.timers.stale_after_s + self.core.control_dt_s)
-        return LocalView(self.core.agent_id - 1, p, v, est, fresh)
+        lim = self.timers.stale_after_s + self.core.control_dt_s
+        fresh = tuple(self._broadcast(i, m) for i, m in self._latest.items()
+                      if t_s - m.t_us * 1e-6 <= lim)
+        return LocalView(self.core.agent_id - 1, np.asarray(p, dtype=float),
+                         np.asarray(v, dtype=float), est, fresh)
 
     # ------------------------------------------------------------------ inputs
     def on_estimate(self, t_s: float, msg: Estimate) -> None:
         """An estimate the follower core accepted (in range, known agent)."""
-        b = broadcast_of(msg, self.core.scenario.dim)
-        self._broadcasts[b.agent] = b
-        self._apply(self.sm.on_broadcast(t_s, b), t_s)
+        i = msg.agent - 1
+        self._latest[i] = msg
+        fed = self._fed.get(i)
+        if (fed is not None and self.feed_period_s > 0 and self.sm.phase is Phase.IDLE
+                and not self.sm.has_timed_out
+                and (fed[0], fed[1], fed[2]) == (msg.slot, msg.epoch, msg.lock)
+                and t_s - fed[3] < self.feed_period_s):
+            return
+        self._fed[i] = (msg.slot, msg.epoch, msg.lock, t_s)
+        self._apply(self.sm.on_broadcast(t_s, self._broadcast(i, msg)), t_s)
 
     def forget(self, agent_id: int) -> None:
-        self._broadcasts.pop(agent_id - 1, None)
+        for d in (self._broadcasts, self._latest, self._fed):
+            d.pop(agent_id - 1, None)
 
     def on_swap(self, t_s: float, msg: Swap, view: LocalView) -> None:
         try:
@@ -91,8 +120,10 @@ class SwapAdapter:
             return
         self._apply(self.sm.on_message(t_s, pm, view), t_s)
 
-    def on_tick(self, t_s: float, view: LocalView, instant: bool) -> None:
+    def on_tick(self, t_s: float, view: LocalView | None, instant: bool) -> None:
+        """Timers every tick; Algorithm 1 at an instant (``view`` required then)."""
         if instant:
+            assert view is not None
             self._apply(self.sm.on_instant(t_s, view), t_s)
         self._apply(self.sm.on_tick(t_s, view), t_s)
 

@@ -4,15 +4,22 @@ URLs: ``udpin:HOST:PORT`` (bind, learn the vehicle's address from its first pack
 SITL's offboard link sends to 14540+i), ``udpout:HOST:PORT`` (send to the vehicle, e.g. a
 flight controller's companion port), and MAVSDK's ``udp://HOST:PORT`` (= udpin).
 
-The adapter only moves bytes: it parses with pymavlink (errors counted, never raised), keeps
-the newest LOCAL_POSITION_NED / HEARTBEAT, and encodes what it is asked to send. Frames are
-converted in gscommon.frames only.
+The adapter only moves bytes. Its socket is non-blocking and *polled* by the control tick
+(:meth:`VehicleLink.poll`), not registered with the event loop: a datagram then costs no
+loop wake-up of its own. Frames on the hot path (LOCAL_POSITION_NED, HEARTBEAT) are decoded
+by agent/runtime/mavcodec.py, frames the agent does not use are dropped by their header,
+and everything else (COMMAND_ACK, MAVLink v1, several frames per datagram, garbage) goes
+through pymavlink (errors counted, never raised). The setpoint is encoded by mavcodec (byte
+for byte pymavlink's frame, sharing its sequence counter); commands and heartbeats by
+pymavlink. It keeps the newest LOCAL_POSITION_NED / HEARTBEAT. Frames are converted in
+gscommon.frames only.
 """
 
 from __future__ import annotations
 
-import asyncio
+import math
 import os
+import socket
 import time
 from dataclasses import dataclass, field
 
@@ -28,6 +35,7 @@ from agent.offboard import (  # noqa: E402
     PX4_SUB_LOITER,
     VehicleStatus,
 )
+from agent.runtime import mavcodec  # noqa: E402
 from gscommon.errors import GoalswapError  # noqa: E402
 from gscommon.frames import ned_to_world, world_to_ned  # noqa: E402
 
@@ -65,10 +73,15 @@ def parse_url(url: str) -> MavlinkUrl:
                            "or udp://HOST:PORT")
 
 
+# messages the agent reads; any other frame from the vehicle is dropped by its header
+_USED = frozenset({mavcodec.LOCAL_POSITION_NED_ID, mavcodec.HEARTBEAT_ID,
+                   mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
+
+
 @dataclass
 class _State:
-    pos_ned: np.ndarray | None = None
-    vel_ned: np.ndarray | None = None
+    pos_ned: tuple[float, float, float] | None = None
+    vel_ned: tuple[float, float, float] | None = None
     pos_rx_s: float = 0.0
     status: VehicleStatus | None = None
     hb_rx_s: float = 0.0
@@ -76,21 +89,13 @@ class _State:
     acks: list[tuple[int, int]] = field(default_factory=list)
     rx_frames: int = 0
     bad_frames: int = 0
-
-
-class _Proto(asyncio.DatagramProtocol):
-    def __init__(self, link: VehicleLink) -> None:
-        self.link = link
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.link._on_datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        self.link.state.bad_frames += 1
+    fast_frames: int = 0  # decoded by mavcodec
+    _world: tuple[tuple[float, ...], tuple[float, ...], float] | None = None
 
 
 class VehicleLink:
-    """``async with VehicleLink(url, target_system) as link:`` then read :attr:`state`."""
+    """``async with VehicleLink(url, target_system) as link:``; call :meth:`poll` each tick,
+    then read :attr:`state`."""
 
     def __init__(self, url: str, target_system: int, clock: object = time.monotonic) -> None:
         self.url = parse_url(url)
@@ -101,88 +106,176 @@ class VehicleLink:
         self._mav.robust_parsing = True
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
-        self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
         self._clock = clock
 
     async def __aenter__(self) -> VehicleLink:
-        loop = asyncio.get_running_loop()
+        self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> None:
         try:
-            if self.url.mode == "in":
-                tr, _ = await loop.create_datagram_endpoint(
-                    lambda: _Proto(self), local_addr=(self.url.host, self.url.port))
-            else:
-                tr, _ = await loop.create_datagram_endpoint(
-                    lambda: _Proto(self), remote_addr=(self.url.host, self.url.port))
-                self._peer = (self.url.host, self.url.port)
+            info = socket.getaddrinfo(self.url.host, self.url.port, socket.AF_INET,
+                                      socket.SOCK_DGRAM)
+            addr = (str(info[0][4][0]), int(info[0][4][1]))
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.setblocking(False)
+                if self.url.mode == "in":
+                    sock.bind(addr)
+                else:
+                    sock.bind(("0.0.0.0", 0))
+                    self._peer = (addr[0], addr[1])
+            except OSError:
+                sock.close()
+                raise
         except OSError as exc:
             raise VehicleLinkError(f"cannot open MAVLink {self.url.mode} "
                                    f"{self.url.host}:{self.url.port}: {exc.strerror or exc} "
                                    "(another agent or tool on that port?)") from None
-        self._transport = tr  # type: ignore[assignment]
-        return self
+        self._sock = sock
 
-    async def __aexit__(self, *exc: object) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
 
     # ------------------------------------------------------------------ receive
+    def poll(self, max_datagrams: int = 64) -> int:
+        """Read every datagram waiting (at most ``max_datagrams``); returns how many."""
+        sock = self._sock
+        if sock is None:
+            return 0
+        n = 0
+        while n < max_datagrams:
+            try:
+                data, addr = sock.recvfrom(4096)
+            except BlockingIOError:
+                break
+            except OSError:  # e.g. ICMP port unreachable reported on a later call
+                self.state.bad_frames += 1
+                break
+            n += 1
+            self._on_datagram(data, addr)
+        return n
+
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         st = self.state
+        fr = mavcodec.split_frame(data)
+        if fr is not None and fr.msgid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            if fr.sysid != self.target_system or fr.compid != 1:
+                return
+            if fr.crc_ok is False:
+                st.bad_frames += 1
+                return
+            self._seen(addr)
+            st.rx_frames += 1
+            if fr.msgid not in _USED:
+                return
+            st.fast_frames += 1
+            if fr.msgid == mavcodec.LOCAL_POSITION_NED_ID:
+                m = mavcodec.decode_local_position_ned(fr.payload)
+                self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
+            else:
+                custom, _, _, base, _, _ = mavcodec.decode_heartbeat(fr.payload)
+                self._heartbeat(base, custom)
+            return
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises many types on garbage
             st.bad_frames += 1
             return
-        now = self._clock()  # type: ignore[operator]
         for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                st.bad_frames += 1
+                continue
             if m.get_srcSystem() != self.target_system or m.get_srcComponent() != 1:
                 continue
-            if self._peer is None and self.url.mode == "in":
-                self._peer = addr
+            self._seen(addr)
             st.rx_frames += 1
             kind = m.get_type()
             if kind == "LOCAL_POSITION_NED":
-                vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz], dtype=float)
-                if not np.all(np.isfinite(vals)):
-                    st.bad_frames += 1
-                    continue
-                st.pos_ned, st.vel_ned, st.pos_rx_s = vals[:3], vals[3:], now
+                self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
             elif kind == "HEARTBEAT":
-                st.status = VehicleStatus.from_custom_mode(m.base_mode, m.custom_mode)
-                st.hb_rx_s = now
-                st.new_heartbeat = True
+                self._heartbeat(m.base_mode, m.custom_mode)
             elif kind == "COMMAND_ACK":
                 st.acks.append((m.command, m.result))
                 del st.acks[:-16]
-            elif kind == "BAD_DATA":
-                st.bad_frames += 1
+
+    def _seen(self, addr: tuple[str, int]) -> None:
+        if self._peer is None and self.url.mode == "in":
+            self._peer = addr
+
+    def _position(self, x: float, y: float, z: float, vx: float, vy: float,
+                  vz: float) -> None:
+        st = self.state
+        if not math.isfinite(x + y + z + vx + vy + vz):
+            st.bad_frames += 1
+            return
+        st.pos_ned, st.vel_ned, st.pos_rx_s = (x, y, z), (vx, vy, vz), self._clock()  # type: ignore[operator]
+        st._world = None
+
+    def _heartbeat(self, base_mode: int, custom_mode: int) -> None:
+        st = self.state
+        st.status = VehicleStatus.from_custom_mode(base_mode, custom_mode)
+        st.hb_rx_s = self._clock()  # type: ignore[operator]
+        st.new_heartbeat = True
 
     @property
     def connected(self) -> bool:
         return self._peer is not None
 
-    def world_state(self) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """(p, v) in the paper frame (3,) and the receive time, or None before any."""
+    def world_state(self) -> tuple[tuple[float, ...], tuple[float, ...], float] | None:
+        """(p, v) in the paper frame (3 floats each) and the receive time, or None before
+        any position."""
         st = self.state
         if st.pos_ned is None or st.vel_ned is None:
             return None
-        return ned_to_world(st.pos_ned), ned_to_world(st.vel_ned), st.pos_rx_s
+        if st._world is None:
+            pv = ned_to_world(np.array((st.pos_ned, st.vel_ned))).tolist()
+            st._world = (tuple(pv[0]), tuple(pv[1]), st.pos_rx_s)
+        return st._world
 
     # ------------------------------------------------------------------ send
-    def _send(self, msg: mavlink.MAVLink_message) -> None:
-        if self._transport is None or self._peer is None:
+    def _sendto(self, buf: bytes) -> None:
+        if self._sock is None or self._peer is None:
             return
-        self._transport.sendto(msg.pack(self._mav), self._peer)
+        try:
+            self._sock.sendto(buf, self._peer)
+        except OSError:  # full buffer (BlockingIOError), unreachable: a lost datagram
+            self.state.bad_frames += 1
 
-    def send_accel(self, accel_world: np.ndarray, time_boot_ms: int) -> None:
-        """Acceleration setpoint (paper frame, (3,)) as PX4 offboard acceleration control."""
-        a = world_to_ned(accel_world)
-        self._send(self._mav.set_position_target_local_ned_encode(
-            time_boot_ms & 0xFFFFFFFF, self.target_system, 1, mavlink.MAV_FRAME_LOCAL_NED,
-            ACCEL_ONLY_MASK, 0, 0, 0, 0, 0, 0, float(a[0]), float(a[1]), float(a[2]), 0, 0))
+    def _send(self, msg: mavlink.MAVLink_message) -> None:
+        if self._sock is None or self._peer is None:
+            return
+        buf = msg.pack(self._mav)
+        self._count_sent(len(buf))
+        self._sendto(buf)
 
+    def _count_sent(self, nbytes: int) -> None:
+        mav = self._mav  # what MAVLink.send does after packing: one sequence for all frames
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += nbytes
+
+    def send_accel(self, accel_world: np.ndarray | tuple[float, ...],
+                   time_boot_ms: int) -> None:
+        """Acceleration setpoint (paper frame, 3 values) as PX4 offboard acceleration
+        control."""
+        if self._sock is None or self._peer is None:
+            return
+        a = world_to_ned(np.asarray(accel_world)).tolist()
+        mav = self._mav
+        buf = mavcodec.encode_set_position_target_local_ned(
+            mav.seq, mav.srcSystem, mav.srcComponent, time_boot_ms & 0xFFFFFFFF,
+            self.target_system, 1, mavlink.MAV_FRAME_LOCAL_NED, ACCEL_ONLY_MASK,
+            afx=a[0], afy=a[1], afz=a[2])
+        self._count_sent(len(buf))
+        self._sendto(buf)
     def _command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self._send(self._mav.command_long_encode(self.target_system, 1, command, 0, *p))

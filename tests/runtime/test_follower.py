@@ -111,3 +111,56 @@ def test_five_cores_over_the_wire_keep_the_estimate_locked(pentagon):
         p0 = traj.state(t + 0.01)[0]
         errs.append(max(float(np.linalg.norm(c.est[0] - p0)) for c in cores))
     assert max(errs[400:]) < 0.01, max(errs[400:])
+
+
+def _reference_tick(core, est, now_us, p, v):
+    """The tick written with the vectorised numpy core (drive_from_samples, step_one,
+    backstepping): what FollowerCore's float path must reproduce."""
+    from agent.core.control import backstepping
+    from agent.core.estimator import LeaderEstimator, drive_from_samples
+
+    sc, d, h, ld = core.scenario, core.scenario.dim, core.control_dt_s, core.leader
+    samples = []
+    for agent in core.neighbours():
+        smp = core.latest.get(agent)
+        if smp is None:
+            continue
+        age = (now_us - smp.msg.t_us) * 1e-6
+        if age > core.stale_s or age < -2.0 * h:
+            continue
+        samples.append((smp.est(d), age))
+    leader = None
+    if core.leader_linked:
+        age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
+        if age <= core.stale_s:
+            leader = (np.array((ld.p, ld.v, ld.u)), age)
+    deg, drive = drive_from_samples(h, samples, leader, d)
+    out = backstepping(p[None], v[None], est[None], sc.goals[core.slot][None],
+                       sc.control.k1, sc.control.k2)
+    return out.u[0], LeaderEstimator(sc.control.gamma, h).step_one(est, deg, drive)
+
+
+def test_float_tick_equals_the_numpy_core(pentagon):
+    """Random neighbour samples (fresh, stale, ahead), leader on and off: u and the new
+    estimate agree with the numpy formulation to 1e-12."""
+    rng = np.random.default_rng(11)
+    for agent in (1, 2, 3):  # slot 1 is leader-linked in the pentagon, others not
+        core = FollowerCore(pentagon, agent, 0.01, stale_s=0.05)
+        for k in range(200):
+            now = 10 * US + k * 10_000
+            core.on_leader(_leader(pentagon, 1.0 + k * 0.01, now - int(rng.integers(0, 70_000))),
+                           now)
+            for j in core.neighbours():
+                if rng.random() < 0.7:
+                    core.on_estimate(_est(j, j - 1, now - int(rng.integers(-15_000, 70_000)),
+                                          p=tuple(rng.normal(size=2) * 0.3),
+                                          est=tuple(rng.normal(size=6))), now)
+            p, v = rng.normal(size=2), rng.normal(size=2)
+            before = None if core.est is None else core.est.copy()
+            r = core.tick(now, p, v)
+            assert r.running
+            if before is None:
+                continue
+            u, est = _reference_tick(core, before, now, p, v)
+            npt.assert_allclose(r.u, u, rtol=1e-12, atol=1e-12)
+            npt.assert_allclose(core.est, est, rtol=1e-12, atol=1e-12)

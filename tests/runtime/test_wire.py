@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import random
 
@@ -122,3 +123,64 @@ def test_arbitrary_msgpack_structures(kind, obj):
         decode(buf)
     except WireError:
         pass
+
+
+def _general_or_error(buf):
+    from gscommon.wire import _decode_general
+
+    try:
+        return _decode_general(buf)
+    except WireError:
+        return WireError
+
+
+def _decoded_or_error(buf):
+    try:
+        return decode(buf)
+    except WireError:
+        return WireError
+
+
+def _same(a, b):
+    """Equal messages with equal field types (the fast path must not let an int or a list
+    through where the general path gives a float or a tuple)."""
+    if a is WireError or b is WireError:
+        return a is b
+    return a == b and [type(x) for x in vars(a).values()] == [type(x) for x in vars(b).values()]
+
+
+def test_the_estimate_fast_path_decides_as_the_general_decoder():
+    """Mutated estimates (floats, ints, bools, lengths, ids at their limits): the fast path
+    accepts exactly what the general decoder accepts, with the same message."""
+    rng = random.Random(5)
+    seeds = [encode(m) for m in SAMPLES[:2]]
+    vals = [0, 1, -1, 2**63, 2**63 + 1, 1_000_000, 1_000_001, True, 0.5, math.inf, math.nan,
+            None, "x", [], [1], [1, 2], [0.5, 0.25], [0.5, 0.25, 0.125]]
+    n_ok = 0
+    for _ in range(4000):
+        body = msgpack.unpackb(rng.choice(seeds))
+        for _ in range(rng.randint(1, 2)):
+            i = rng.randrange(2, 11)
+            if isinstance(body[i], list) and body[i] and rng.random() < 0.6:
+                body[i][rng.randrange(len(body[i]))] = copy.deepcopy(rng.choice(vals))
+            else:
+                body[i] = copy.deepcopy(rng.choice(vals))
+        buf = msgpack.packb(body, use_single_float=rng.random() < 0.5)
+        got, want = _decoded_or_error(buf), _general_or_error(buf)
+        assert _same(got, want), (body, got, want)
+        n_ok += got is not WireError
+    assert n_ok > 100
+    for m in SAMPLES[:2]:
+        assert _same(decode(encode(m)), _general_or_error(encode(m)))
+
+
+@pytest.mark.parametrize("msg", SAMPLES[:2], ids=("2d", "3d"))
+def test_encode_estimate_is_encode_of_the_message(msg):
+    from gscommon.wire import encode_estimate
+
+    assert encode_estimate(*vars(msg).values()) == encode(msg)
+    with pytest.raises(WireError, match="NaN"):
+        encode_estimate(1, 0, 0, 0, (math.nan, 0.0), (0.0, 0.0), (0.0,) * 6)
+    # ints where floats go: converted as encode() converts them
+    assert (encode_estimate(1, 0, 0, 0, (1, 0.0), (0.0, 0.0), (0.0,) * 6)
+            == encode(Estimate(1, 0, 0, 0, (1, 0.0), (0.0, 0.0), (0.0,) * 6)))
