@@ -10,6 +10,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from rich import box
 from rich.console import Group, RenderableType
 from rich.panel import Panel
 from rich.table import Table
@@ -19,10 +20,13 @@ __all__ = ["agent_cells", "render_plain", "render_rich", "sparkline"]
 
 BLOCKS = "▁▂▃▄▅▆▇█"
 ASCII_BLOCKS = "_.-=+*#@"
-COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|δ| m", "est err m", "loop Hz",
-           "late p50/p99 ms", "lat p50/p99 ms", "cpu %")
-ASCII_COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|d| m", "est err m", "loop Hz",
-                 "late p50/p99 ms", "lat p50/p99 ms", "cpu %")
+# late: control-tick lateness, lat: estimate latency (neighbour publish -> receive), both
+# p50/p99 [ms]; link: the agent's vehicle state, "*" = armed
+COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|δ| m", "est err", "Hz", "late ms",
+           "lat ms", "cpu%")
+ASCII_COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|d| m", "est err", "Hz",
+                 "late ms", "lat ms", "cpu%")
+_MIN_WIDTH = (2, 4, 9, 3, 4)  # the identifying columns never collapse on a narrow terminal
 
 
 def _n(x: Any, spec: str = ".3g") -> str:
@@ -57,7 +61,7 @@ def _link(vehicle: Any) -> str:
     if not isinstance(vehicle, str) or not vehicle:
         return "n/a"
     parts = vehicle.split()
-    return parts[0] + (" armed" if "armed=True" in parts else "")
+    return parts[0][:20] + ("*" if "armed=True" in parts else "")
 
 
 def agent_cells(a: dict[str, Any]) -> list[str]:
@@ -70,9 +74,9 @@ def agent_cells(a: dict[str, Any]) -> list[str]:
         _link(a.get("vehicle")) if a.get("status") != "left" else "left",
         "n/a" if ga is None else ("on" if ga else "off"),
         ",".join(str(x) for x in nb) or "-",
-        _n(a.get("e1_m")),
-        _n(a.get("delta_m")),
-        _n(a.get("est_err_m")),
+        _n(a.get("e1_m"), ".4f"),  # metres to 0.1 mm; the JSON keeps full precision
+        _n(a.get("delta_m"), ".4f"),
+        _n(a.get("est_err_m"), ".4f"),
         _n(a.get("loop_hz"), ".0f"),
         f"{_n(a.get('late_p50_ms'), '.1f')}/{_n(a.get('late_p99_ms'), '.1f')}",
         f"{_n(a.get('lat_p50_ms'), '.1f')}/{_n(a.get('lat_p99_ms'), '.1f')}",
@@ -151,9 +155,11 @@ def render_rich(s: dict[str, Any], max_events: int = 10,
     if status_line:
         parts.append(Text(status_line, style="cyan"))
     parts.append(Text(_sums(s, False)))
-    table = Table(expand=False, pad_edge=False, show_edge=False, header_style="bold")
+    table = Table(expand=False, pad_edge=False, show_edge=False, header_style="bold",
+                  box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True)
     for i, c in enumerate(COLUMNS):
-        table.add_column(c, justify="left" if i == 2 else "right", no_wrap=True)
+        table.add_column(c, justify="left" if i == 2 else "right", no_wrap=True,
+                         min_width=_MIN_WIDTH[i] if i < len(_MIN_WIDTH) else None)
     for a in s.get("agents") or []:
         table.add_row(*(Text(c) for c in agent_cells(a)),
                       style=_STATUS_STYLE.get(str(a.get("status")), ""))

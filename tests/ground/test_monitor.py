@@ -248,7 +248,7 @@ def test_plain_render_is_ascii_when_asked_and_shows_status(st, clock, pentagon):
     lines = out.splitlines()
     assert lines[0].startswith("== goalswap monitor: swarm t (pentagon)  mission 5.00 s")
     assert "alive 5/5" in lines[0] and lines[1] == "up: 8 processes"
-    assert "|d| m" in lines[3] and "offboard armed" in lines[4]
+    assert "|d| m" in lines[3] and "offboard*" in lines[4]
     assert "vehicle lost_offboard (was offboard)" in out
     assert "\x1b" not in out
 

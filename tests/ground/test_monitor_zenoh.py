@@ -99,7 +99,7 @@ def test_run_monitor_plain_and_json_lines_stop_on_request(net, pentagon):
             blocks = [b for b in text.split("\n\n") if b.strip()]
             assert len(blocks) >= 2
             assert "up: all children running" in blocks[-1]
-            assert "offboard armed" in blocks[-1]
+            assert "offboard*" in blocks[-1]
         else:
             lines = [json.loads(ln) for ln in text.splitlines()]
             assert len(lines) >= 2 and lines[-1]["schema"] == "goalswap.monitor/1"
@@ -113,3 +113,21 @@ def test_once_with_nothing_arriving_exits_1_with_a_reason(net, capsys):
     assert rc == 1
     assert json.loads(cap.out)["seen"] == 0
     assert "nothing from swarm 'nobody'" in cap.err and len(cap.err.splitlines()) == 1
+
+
+def test_run_monitor_rich_view_renders_and_stops(net, pentagon):
+    ep, keys, pub, mon = net
+    p = pub.declare_publisher(keys.telemetry(3))
+    out = io.StringIO()
+    t_end = time.monotonic() + 0.8
+
+    def stop() -> bool:
+        p.put(encode(tel(3)))
+        return time.monotonic() > t_end
+    snap = run_monitor(mon, keys, pentagon, stop, plain=False, interval_s=0.2,
+                       status_line=lambda: "up: ok", out=out)
+    p.undeclare()
+    assert snap["agents"][2]["slot"] == 3
+    text = out.getvalue()
+    assert f"swarm {keys.root.split('/')[1]} (pentagon)" in text and "up: ok" in text
+    assert "offboard*" in text
