@@ -116,7 +116,9 @@ def _event_line(e: dict[str, Any]) -> str:
         when = time.strftime("%H:%M:%S", time.localtime(wall)) + f".{int(wall * 10) % 10}"
     else:
         when = f"-{_n(e.get('age_s'), '.1f')}s"
-    who = "ground/leader" if e.get("agent") is None else f"agent {e.get('agent')}"
+    agent = e.get("agent")
+    who = (f"agent {agent}" if agent is not None else
+           "ground" if e.get("kind") in ("cmd", "malformed") else "leader")
     return f"{when} {who}: {e.get('text')}"
 
 

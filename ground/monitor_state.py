@@ -290,7 +290,7 @@ class MonitorState:
         self.received += 1
         self._count("cmd")
         to = "every agent" if cmd.target == 0 else f"agent {cmd.target}"
-        self._log(None, "cmd", f"ground: {cmd.cmd} #{cmd.seq} to {to}",
+        self._log(None, "cmd", f"{cmd.cmd} #{cmd.seq} to {to}",
                   {"cmd": cmd.cmd, "seq": cmd.seq, "target": cmd.target})
 
     def on_liveliness(self, token: str, agent_id: int, up: bool) -> None:
@@ -502,7 +502,7 @@ def _event_text(ev: Event) -> str:
     if k == "agent_stop":
         return f"agent stopped (vehicle {g('vehicle')})"
     if k == "mission_start":
-        return f"leader: mission clock started ({g('followers_ready')} followers)"
+        return f"mission clock started ({g('followers_ready')} followers)"
     if k.startswith("swap_"):
         return f"{k}: {g('detail')}"
     body = ", ".join(f"{key}={str(v)[:30]}" for key, v in list(d.items())[:6])

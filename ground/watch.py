@@ -69,8 +69,9 @@ class SwarmWatch:
         self._liveliness: deque[tuple[str, str, bool]] = deque()
         self._liv_subs: list[Any] = []
         if self.state is not None:
-            self._subs += [("cmd", s.declare_subscriber(k.cmd(), ring(256))),
-                           ("estimates", s.declare_subscriber(k.est_all(), ring(2048)))]
+            # a command is drained before the acks it caused (the log reads in order)
+            self._subs.insert(3, ("cmd", s.declare_subscriber(k.cmd(), ring(256))))
+            self._subs.append(("estimates", s.declare_subscriber(k.est_all(), ring(2048))))
             for token in ("alive", "ready"):
                 pattern = k.alive("*") if token == "alive" else k.ready("*")
                 self._liv_subs.append(s.liveliness().declare_subscriber(

@@ -177,7 +177,7 @@ def test_hostile_event_payloads_render(st):
     text = con.export_text()
     assert "[link]markup[/link]" in text  # shown literally, not parsed as markup
     assert "e n/a -> n/a" in text
-    assert "ground/leader: leader: mission clock started (? followers)" in text
+    assert "leader: mission clock started (? followers)" in text
 
 
 def test_commands_and_acks_in_the_log(st):
@@ -191,7 +191,7 @@ def test_commands_and_acks_in_the_log(st):
     assert [(e["agent"], e["kind"], e["level"]) for e in evs] == [
         (None, "cmd", "info"), (1, "ack", "info"), (2, "nack", "warn"),
         (3, "command_rejected", "warn")]
-    assert evs[0]["text"] == "ground: pause #42 to every agent"
+    assert evs[0]["text"] == "pause #42 to every agent"
     assert evs[2]["text"] == "REFUSED pause #42 (busy)"
     assert "rejected hold (MAV_RESULT 4)" in evs[3]["text"]
 
