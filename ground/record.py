@@ -54,6 +54,7 @@ PROFILE = "goalswap"
 SCENARIO_ATTACHMENT = "scenario.toml"
 META_NAME = "goalswap"
 COUNTS_NAME = "goalswap.counts"
+_MAX_PER_PASS = 20_000  # samples taken off the ring per poll before flushing/stop checks
 
 
 class RecordError(GoalswapError):
@@ -232,6 +233,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
             "scenario_path": str(Path(scenario_path).resolve()) if scenario_path else ""}
     sink = McapSink(stream, swarm, meta, toml_text, start_ns)
     subs: list[Any] = []
+    failure: RecordError | None = None
     try:
         ring = zenoh.handlers.RingChannel
         data_sub = session.declare_subscriber(keys.all(), ring(1 << 15))
@@ -246,7 +248,10 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
         while True:
             stopping = should_stop() or (duration_s is not None and
                                          time.monotonic() - t0 >= duration_s)
-            while (smp := data_sub.try_recv()) is not None:
+            # bounded per pass, so a flood cannot keep us from flushing or stopping
+            for _ in range(_MAX_PER_PASS):
+                if (smp := data_sub.try_recv()) is None:
+                    break
                 sink.write_sample(str(smp.key_expr), smp.payload.to_bytes(), time.time_ns())
             while (smp := liv_sub.try_recv()) is not None:
                 sink.write_liveliness(str(smp.key_expr), smp.kind == put, time.time_ns())
@@ -257,15 +262,22 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
                 sink.flush()
                 next_flush = now + flush_s
             time.sleep(poll_s)
+    except OSError as exc:  # disk full, file system gone: say so in one line
+        failure = RecordError(f"{path}: writing failed: {exc.strerror or exc}")
     finally:
         for s in subs:
             with contextlib.suppress(Exception):
                 s.undeclare()
         try:
             sink.close(time.time_ns())
+        except OSError as exc:
+            failure = failure or RecordError(f"{path}: finishing failed: {exc.strerror or exc}")
         finally:
-            stream.close()
+            with contextlib.suppress(OSError):
+                stream.close()
             session.close()
+    if failure is not None:
+        raise failure
     return sink
 
 

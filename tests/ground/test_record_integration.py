@@ -55,7 +55,8 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
         if session is not None:
             session.close()
         codes = procs.stop(order=[f"agent{i}" for i in range(1, 6)])
-    assert all(c == 0 for c in codes.values()), codes
+    bad = {n: c for n, c in codes.items() if c != 0}
+    assert not bad, (bad, {n: procs.log(n)[-600:] for n in bad})
     line = procs.log("recorder").strip().splitlines()[-1]
     assert "messages (" in line and "Estimate" in line and "raw" in line, line
 
