@@ -268,6 +268,60 @@ class Supervisor:
         return codes
 
 
+class _Flight:
+    """The two phases of a run as one predicate the monitor loop polls: before the mission
+    (children alive? every vehicle ready in time?) and during it (duration, deaths, Ctrl-C).
+    A failure ends the loop and is kept in ``failure``."""
+
+    def __init__(self, sup: Supervisor, watch: Any, sc: Scenario, stop: _Stop,
+                 duration: float, start_timeout: float, stop_on_death: bool) -> None:
+        self.sup, self.watch, self.sc, self.stop = sup, watch, sc, stop
+        self.duration, self.stop_on_death = duration, stop_on_death
+        self.deadline = time.monotonic() + start_timeout
+        self.start_timeout = start_timeout
+        self.mission_started = False
+        self.failure = ""
+
+    def should_stop(self) -> bool:
+        if self.stop.requested:
+            return True
+        died = self.sup.check_children()
+        t = self.watch.mission_time_s()
+        if not self.mission_started:
+            if t >= 0:
+                self.mission_started = True
+                _say(f"mission clock running; flying for {self.duration:g} s of mission "
+                     f"time (Ctrl-C stops)")
+            else:
+                self.failure = self._start_failure()
+                return bool(self.failure)
+        if died and self.stop_on_death:
+            self.stop.requested, self.stop.reason = True, f"{died[0]} died"
+            return True
+        if math.isfinite(self.duration) and t >= self.duration:
+            self.stop.reason = self.stop.reason or "duration reached"
+            return True
+        return False
+
+    def _start_failure(self) -> str:
+        deaths = self.sup.deaths
+        core = [n for n in ("router", "plant", "leader", "recorder") if n in deaths]
+        if core:
+            return f"{', '.join(core)} died before the mission started (see above)"
+        agents = [n for n in self.sup.procs.procs if n.startswith("agent")]
+        if agents and all(n in deaths for n in agents):
+            return "every follower died before the mission started (see above)"
+        if time.monotonic() <= self.deadline:
+            return ""
+        tels = self.watch.telemetry
+        missing = [i for i in range(1, self.sc.n_agents + 1)
+                   if i not in tels or not tels[i].vehicle.startswith("offboard")]
+        tails = "\n".join(f"  agent{i}: " + " | ".join(self.sup.procs.tail(f"agent{i}", 2))
+                          for i in missing[:5])
+        return (f"the mission did not start within {self.start_timeout:.0f} s: followers "
+                f"{missing} not ready\n{tails}")
+
+
 def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
     watch.drain()
     t = watch.mission_time_s()
@@ -350,56 +404,23 @@ def main(argv: list[str] | None = None) -> int:
             session = open_session("client", [plan.endpoint])
             keys = Keys(plan.swarm)
             watch = SwarmWatch(session, keys)
-            deadline = time.monotonic() + start_timeout
-            while not stop.requested:
-                sup.check_children()
-                if watch.mission_time_s() >= 0:
-                    mission_started = True
-                    break
-                core = [n for n in ("router", "plant", "leader", "recorder") if n in sup.deaths]
-                if core:
-                    raise UpError(f"{', '.join(core)} died before the mission started "
-                                  f"(see above)")
-                agents = [n for n in sup.procs.procs if n.startswith("agent")]
-                if agents and all(n in sup.deaths for n in agents):
-                    raise UpError("every follower died before the mission started (see above)")
-                if time.monotonic() > deadline:
-                    missing = [i for i in range(1, sc.n_agents + 1)
-                               if i not in watch.telemetry
-                               or not watch.telemetry[i].vehicle.startswith("offboard")]
-                    tails = "\n".join(f"  agent{i}: " + " | ".join(sup.procs.tail(f"agent{i}", 2))
-                                      for i in missing[:5])
-                    raise UpError(f"the mission did not start within {start_timeout:.0f} s: "
-                                  f"followers {missing} not ready\n{tails}")
-                time.sleep(0.2)
-            if mission_started:
-                _say(f"mission clock running; flying for {duration:g} s of mission time "
-                     f"(Ctrl-C stops)")
+            flight = _Flight(sup, watch, sc, stop, duration, start_timeout,
+                             args.stop_on_death)
+            if args.headless:
+                _run_headless(flight.should_stop, lambda: _status_line(watch, sc, sup),
+                              args.interval)
+            else:
+                from .monitor import run_monitor
 
-            def should_stop() -> bool:
-                if stop.requested:
-                    return True
-                died = sup.check_children()
-                if died and args.stop_on_death:
-                    stop.requested, stop.reason = True, f"{died[0]} died"
-                    return True
-                if math.isfinite(duration) and watch is not None and \
-                        watch.mission_time_s() >= duration:
-                    stop.reason = stop.reason or "duration reached"
-                    return True
-                return False
-
-            if mission_started:
-                if args.headless:
-                    _run_headless(should_stop, lambda: _status_line(watch, sc, sup),
-                                  args.interval)
-                else:
-                    from .monitor import run_monitor
-
-                    last_snapshot = run_monitor(session, keys, sc, stop=should_stop,
-                                                plain=args.plain or not sys.stdout.isatty(),
-                                                interval_s=args.interval,
-                                                status_line=lambda: _procs_line(sup, duration))
+                # from the start: the user sees the followers join and arm, and the monitor
+                # sees the first exchanges (they come within the first second)
+                last_snapshot = run_monitor(session, keys, sc, stop=flight.should_stop,
+                                            plain=args.plain or not sys.stdout.isatty(),
+                                            interval_s=args.interval,
+                                            status_line=lambda: _procs_line(sup, duration))
+            mission_started = flight.mission_started
+            if flight.failure:
+                raise UpError(flight.failure)
             if stop.reason and stop.reason != "duration reached":
                 result = f"stopped: {stop.reason}"
         except UpError as exc:
