@@ -134,7 +134,10 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="goalswap plot", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="goalswap plot",
+        description="Turn a field recording (RUN_DIR holding recording.mcap, or a .mcap file) "
+                    "into summary.json and the same figures as goalswap sim.")
     ap.add_argument("run", help="RUN_DIR (holding recording.mcap) or a .mcap file")
     ap.add_argument("--out", default=None,
                     help="output folder (default: the run directory / the file's folder)")

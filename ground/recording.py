@@ -29,8 +29,17 @@ from mcap.stream_reader import StreamReader
 from ground.mcap_schemas import LIVELINESS, RAW_ENCODING, SCHEMAS, message_from_json
 from ground.record import META_NAME, SCENARIO_ATTACHMENT
 from gscommon.errors import GoalswapError
-from gscommon.wire import CommandAck, Estimate, Event, LeaderState, Telemetry
-from sim_plant.truth import TruthSample
+from gscommon.wire import (
+    CommandAck,
+    Estimate,
+    Event,
+    LeaderState,
+    Telemetry,
+    WireError,
+    decode,
+    encode,
+)
+from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 
 __all__ = ["EstimateSeries", "LeaderSeries", "Recording", "RecordingError", "TruthSeries",
            "load_recording"]
@@ -153,8 +162,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
                 rec.counts[kind or "unknown"] += 1
                 continue
             try:
-                msg = message_from_json(kind, r.data)
-            except (ValueError, TypeError, KeyError):
+                msg = _validated(message_from_json(kind, r.data))
+            except (ValueError, TypeError, KeyError, WireError, TruthDecodeError):
                 rec.counts["bad"] += 1
                 continue
             rec.counts[kind] += 1
@@ -178,6 +187,14 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     rec.telemetry.sort(key=lambda x: x[0])
     rec.events.sort(key=lambda x: x[0])
     return rec
+
+
+def _validated(msg: object) -> object:
+    """The message as the wire codec validates it (types, lengths, finite numbers): a file
+    not written by ``goalswap record`` must not put strings or NaN into the arrays."""
+    if isinstance(msg, TruthSample):
+        return decode_truth(encode_truth(msg))
+    return decode(encode(msg))  # type: ignore[arg-type]
 
 
 def _leader_series(items: list[tuple[int, LeaderState]]) -> LeaderSeries | None:

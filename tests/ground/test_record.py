@@ -262,3 +262,31 @@ def test_json_has_no_nan():
     d = json.loads(out.data)
     assert all(math.isfinite(x) for x in d["p"]) and abs(d["p"][0] - 0.1) < 1e-7
     assert io.BytesIO(out.data).read().isascii()
+
+
+def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
+    """A file from another writer with our schema names but bad values: counted, skipped."""
+    from mcap.writer import Writer
+
+    from ground.mcap_schemas import schema_bytes
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("goalswap.Estimate", "jsonschema", schema_bytes("Estimate"))
+        cid = w.register_channel(f"{ROOT}/ctl/1", "json", sid)
+        good = convert(f"{ROOT}/ctl/1", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
+        assert isinstance(good, Converted)
+        d = json.loads(good.data)
+        bad = [b"not json", b"[1, 2]", json.dumps({**d, "p": ["a", "b"]}).encode(),
+               json.dumps({**d, "p": [1.0, 2.0, 3.0, 4.0]}).encode(),
+               json.dumps({**d, "v": [1e400, 0.0]}).encode(),  # inf
+               json.dumps({**d, "extra": 1}).encode(), json.dumps({"agent": 1}).encode(),
+               json.dumps({**d, "agent": "3"}).encode()]
+        for i, data in enumerate([good.data, *bad]):
+            w.add_message(cid, i, data, i)
+        w.finish()
+    rec = load_recording(path)
+    assert rec.counts["Estimate"] == 1 and rec.counts["bad"] == len(bad)
+    assert rec.estimates[3].p.shape == (1, 2)
