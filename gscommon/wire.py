@@ -288,12 +288,41 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
     return msg
 
 
+def _fast_leader(buf: bytes) -> LeaderState | None:
+    """The common well-formed leader state (100 Hz to every agent), or None."""
+    try:
+        body = msgpack.unpackb(buf, use_list=False)
+    except Exception:  # noqa: BLE001 - the general path reports it
+        return None
+    if type(body) is not tuple or len(body) != 8:
+        return None
+    _, _, t_us, stamp_us, running, p, v, u = body
+    if (type(t_us) is not int or type(stamp_us) is not int or type(running) is not bool
+            or not (0 <= t_us <= 2**63 and 0 <= stamp_us <= 2**63)):
+        return None
+    if type(p) is not tuple or type(v) is not tuple or type(u) is not tuple:
+        return None
+    d = len(p)
+    if d not in (2, 3) or len(v) != d or len(u) != d:
+        return None
+    vals = p + v + u
+    if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
+        return None
+    msg: LeaderState = _new(LeaderState)
+    msg.__dict__.update(t_us=t_us, stamp_us=stamp_us, running=running, p=p, v=v, u=u)
+    return msg
+
+
 def decode(buf: bytes | bytearray | memoryview) -> Message:
     """Pure decoder: a validated message, or :class:`WireError`."""
     if len(buf) > _MAX_PAYLOAD:
         raise WireError(f"payload of {len(buf)} bytes exceeds {_MAX_PAYLOAD}")
     if buf[:4] == _ESTIMATE_HEAD:  # the dominant traffic: a fast path, same result
-        fast = _fast_estimate(bytes(buf))
+        fast: Message | None = _fast_estimate(bytes(buf))
+        if fast is not None:
+            return fast
+    elif buf[:4] == _LEADER_HEAD:
+        fast = _fast_leader(bytes(buf))
         if fast is not None:
             return fast
     return _decode_general(buf)

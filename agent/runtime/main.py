@@ -17,6 +17,7 @@ import contextlib
 import gc
 import logging
 import math
+import os
 import signal
 import sys
 import time
@@ -30,6 +31,7 @@ from agent.follower import FollowerCore
 from agent.offboard import OffboardState, OffboardSupervisor
 from agent.runtime.cells import CellSubscriptions
 from agent.runtime.swapper import SwapAdapter
+from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.keys import CellGrid, Keys
@@ -93,11 +95,13 @@ class Agent:
         self._beacon_every = max(1, round(self.rate_hz / args.beacon_hz))
         self._n_ticks = 0
         self._n_loops = 0
+        prof_s = os.environ.get("GOALSWAP_TICK_PROFILE")
+        self._prof = TickProfile(float(prof_s)) if prof_s else None
         self._ctl_subs: dict[int, Any] = {}
         # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods
         timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
-                                   feed_period_s=self._beacon_every / self.rate_hz)
+                                   feed_period_s=1.0)
         self._swap_pubs: dict[int, Any] = {}
         self._last_instant = -1
         self._p: tuple[float, ...] = (0.0,) * sc.dim
@@ -281,29 +285,48 @@ class Agent:
                              else None, instant and ok)
 
     def _tick(self) -> None:
+        prof = self._prof
+        if prof:
+            prof.start()
         t = time.monotonic()
         now_us = _now_us()
         self._poll(now_us)
+        if prof:
+            prof.mark("poll")
         self._vehicle(t)
+        if prof:
+            prof.mark("vehicle_rx")
         accel = self._zero3
         if self._have_state:
             res = self.core.tick(now_us, self._p, self._v)
             self._last_e = (res.e1_norm, res.e2_norm)
+            if prof:
+                prof.mark("core")
             if res.running:
                 self._assignment(now_us)
                 if self.sup.flying and not self.holding:
                     accel = (*res.u.tolist(), 0.0)[:3]
+            if prof:
+                prof.mark("swap")
         if self.sup.state not in (OffboardState.WAIT_HEARTBEAT, OffboardState.STOPPED):
             self.link.send_accel(accel, int(t * 1000))
+        if prof:
+            prof.mark("setpoint_tx")
         self._follow_neighbours()
         if self._have_state:
             self.cells.update(self._p)
             payload = encode_estimate(*self.core.estimate_fields(
                 now_us, self._p, self._v, self.core.hears(now_us), self.swapper.lock))
+            if prof:
+                prof.mark("encode")
             self.ctl_pub.put(payload)
             self._n_ticks += 1
             if self._n_ticks % self._beacon_every == 0:
                 self.cells.publish(self._p, payload)
+        if prof:
+            prof.mark("publish")
+            if self._n_loops % 100 == 0 and (txt := prof.report()) is not None:
+                log.info("%s", txt)
 
     async def control_loop(self) -> None:
         period = self.period_s

@@ -44,12 +44,14 @@ def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
 @dataclass
 class SwapAdapter:
     """Feeds the state machine from estimates. An estimate reaches the machine
-    (``on_broadcast``) when its protocol fields (slot, epoch, lock) differ from the last one
-    fed for that sender, when the machine is inside a transaction, or once per
-    ``feed_period_s`` per sender (the beacon period) — not at the control rate of the
-    ``ctl/<id>`` copies, which repeat the same claim. The newest estimate of every sender is
-    kept, and converted to a ``Broadcast`` only when a view is built (an assignment instant,
-    a swap message): Algorithm 1 still reads the freshest state."""
+    (``on_broadcast``) when its claim or lock (slot, epoch, lock) or this agent's own claim
+    differ from what they were when that sender was last fed, whenever the machine is inside
+    a transaction or waits for a late commit, and otherwise once per ``feed_period_s`` per
+    sender. While idle the machine uses a broadcast only for those fields (claims and the
+    two-claims-one-slot report), so the ``ctl/<id>`` copies at the control rate, which
+    repeat the same claim, need not reach it. The newest estimate of every sender is kept
+    and converted to a ``Broadcast`` only when a view is built (an assignment instant, a
+    swap message): Algorithm 1 still reads the freshest state."""
 
     core: FollowerCore
     send: Callable[[int, Swap, bool], None]  # (dest id 1-based, message, reliable)
@@ -60,8 +62,9 @@ class SwapAdapter:
     swaps: int = 0
     _broadcasts: dict[int, Broadcast] = field(default_factory=dict)  # index -> converted
     _latest: dict[int, Estimate] = field(default_factory=dict)  # index -> newest accepted
-    _fed: dict[int, tuple[int, int, tuple[int, int] | None, float]] = field(
-        default_factory=dict)  # index -> (slot, epoch, lock, t) last given to the machine
+    _fed: dict[int, tuple[Any, ...]] = field(
+        default_factory=dict)  # index -> (slot, epoch, lock, own slot, own epoch) when fed
+    _fed_t: dict[int, float] = field(default_factory=dict)  # index -> when fed
 
     def __post_init__(self) -> None:
         sc = self.core.scenario
@@ -94,17 +97,17 @@ class SwapAdapter:
         """An estimate the follower core accepted (in range, known agent)."""
         i = msg.agent - 1
         self._latest[i] = msg
-        fed = self._fed.get(i)
-        if (fed is not None and self.feed_period_s > 0 and self.sm.phase is Phase.IDLE
-                and not self.sm.has_timed_out
-                and (fed[0], fed[1], fed[2]) == (msg.slot, msg.epoch, msg.lock)
-                and t_s - fed[3] < self.feed_period_s):
+        sm = self.sm
+        key = (msg.slot, msg.epoch, msg.lock, sm.slot, sm.epoch)
+        if (self.feed_period_s > 0 and sm.phase is Phase.IDLE and not sm.has_timed_out
+                and self._fed.get(i) == key and t_s - self._fed_t[i] < self.feed_period_s):
             return
-        self._fed[i] = (msg.slot, msg.epoch, msg.lock, t_s)
-        self._apply(self.sm.on_broadcast(t_s, self._broadcast(i, msg)), t_s)
+        self._fed[i] = key
+        self._fed_t[i] = t_s
+        self._apply(sm.on_broadcast(t_s, self._broadcast(i, msg)), t_s)
 
     def forget(self, agent_id: int) -> None:
-        for d in (self._broadcasts, self._latest, self._fed):
+        for d in (self._broadcasts, self._latest, self._fed, self._fed_t):
             d.pop(agent_id - 1, None)
 
     def on_swap(self, t_s: float, msg: Swap, view: LocalView) -> None:

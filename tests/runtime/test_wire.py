@@ -149,18 +149,19 @@ def _same(a, b):
     return a == b and [type(x) for x in vars(a).values()] == [type(x) for x in vars(b).values()]
 
 
-def test_the_estimate_fast_path_decides_as_the_general_decoder():
-    """Mutated estimates (floats, ints, bools, lengths, ids at their limits): the fast path
-    accepts exactly what the general decoder accepts, with the same message."""
+def test_the_fast_paths_decide_as_the_general_decoder():
+    """Mutated estimates and leader states (floats, ints, bools, lengths, ids at their
+    limits): the fast paths accept exactly what the general decoder accepts, with the same
+    message."""
     rng = random.Random(5)
-    seeds = [encode(m) for m in SAMPLES[:2]]
+    seeds = [encode(m) for m in SAMPLES[:3]]
     vals = [0, 1, -1, 2**63, 2**63 + 1, 1_000_000, 1_000_001, True, 0.5, math.inf, math.nan,
             None, "x", [], [1], [1, 2], [0.5, 0.25], [0.5, 0.25, 0.125]]
     n_ok = 0
     for _ in range(4000):
         body = msgpack.unpackb(rng.choice(seeds))
         for _ in range(rng.randint(1, 2)):
-            i = rng.randrange(2, 11)
+            i = rng.randrange(2, len(body))
             if isinstance(body[i], list) and body[i] and rng.random() < 0.6:
                 body[i][rng.randrange(len(body[i]))] = copy.deepcopy(rng.choice(vals))
             else:
@@ -170,7 +171,7 @@ def test_the_estimate_fast_path_decides_as_the_general_decoder():
         assert _same(got, want), (body, got, want)
         n_ok += got is not WireError
     assert n_ok > 100
-    for m in SAMPLES[:2]:
+    for m in SAMPLES[:3]:
         assert _same(decode(encode(m)), _general_or_error(encode(m)))
 
 
