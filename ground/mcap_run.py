@@ -28,6 +28,9 @@ How the series are reconstructed (docs/recording.md says the same for users):
   other agents' V_j interpolated, as the simulator records ``V_before``/``V_after``.
   Snapshots at each swap (tau^- and tau) and at the scenario's ``snapshot_t_s``: positions
   as for delta, control-graph edges = the scenario's slot graph mapped through slot_of.
+* The grid ends at the last leader sample or, if earlier, the end of flight: the earliest
+  last tick among the agents that stopped together at the end (within 1 s of the last);
+  an agent that died earlier is held at its last V_i and its vehicle's true position.
 * Integrals use the simulator's rule: sum over grid samples k >= 1 of x_k * dt.
 """
 
@@ -184,6 +187,16 @@ def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | No
                       es.est[keep, 0, :], h)
 
 
+def _end_of_flight(last_tick_s: list[float], stagger_s: float = 1.0) -> float:
+    """The mission time until which the swarm flew: the earliest last tick among the agents
+    that stopped together at the end (within ``stagger_s`` of the last one). Agents stop one
+    after the other at shutdown, and a stopped agent's vehicle holds while the leader moves
+    on, so later times would show that tail as formation error; an agent that died earlier
+    (more than ``stagger_s`` before the end) does not cut the run short."""
+    last = max(last_tick_s)
+    return min(t for t in last_tick_s if t >= last - stagger_s)
+
+
 def field_data(rec: Recording, sc: Scenario) -> FieldData:
     """Reconstruct the agents' tracks, the leader and the truth on the mission clock."""
     offset, lt, lp = _mission_offset(rec)
@@ -216,7 +229,7 @@ def field_data(rec: Recording, sc: Scenario) -> FieldData:
         tau = ts.t_plant_s + float(np.min(lat)) - offset
         tau_u, idx = np.unique(tau, return_index=True)
         truth.append((tau_u, ts.pos_m[idx, : sc.dim], ts.vel_m_s[idx, : sc.dim]))
-    t_end = min(float(lt[-1]), max(float(tr.tau_s[-1]) for tr in tracks))
+    t_end = min(float(lt[-1]), _end_of_flight([float(tr.tau_s[-1]) for tr in tracks]))
     if t_end <= 0:
         raise RecordingError(f"{rec.path}: no mission time covered")
     return FieldData(sc, offset, t_end, lt, lp, tuple(tracks), tuple(truth))

@@ -221,3 +221,10 @@ def test_bad_input_gets_one_line_errors(tmp_path, pent):
         McapSink(f, SWARM, {}).close(0)
     with pytest.raises(RecordingError, match="no leader state"):
         plot_recording(empty.parent, scenario_path=SCENARIOS / "pentagon.toml")
+
+
+def test_end_of_flight_ignores_the_shutdown_stagger_but_not_an_early_death():
+    from ground.mcap_run import _end_of_flight
+
+    assert _end_of_flight([30.0, 30.2, 30.4, 30.1]) == 30.0
+    assert _end_of_flight([12.0, 30.2, 30.4, 30.1]) == 30.1  # agent 1 died at 12 s
