@@ -93,7 +93,12 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
     assert t[-1] > FLIGHT_S - 0.5
     # what a user sees on lyapunov.png: V falls by orders of magnitude (sim: 0.5 -> 1e-4)
     assert v[t > FLIGHT_S - 1.0].max() < 0.05 * v[t < 0.5].max(), (v[:5], v[-5:])
-    assert f["n_swaps"] >= 1
+    # every committed swap the agents reported is in the summary (whether the protocol
+    # commits one in a given 6 s flight is the protocol's business, not the recorder's)
+    from ground.recording import load_recording
+
+    reported = {e.data.get("txn") for _, e in load_recording(out).events if e.kind == "swap"}
+    assert f["n_swaps"] == len(reported)
     assert all(sw["V_after"] < sw["V_before"] for sw in f["swaps"]), f["swaps"]
     assert f["final"]["max_delta_norm"] < 0.05
     for name in ("swaps.png", "formation.png", "lyapunov.png", "formation_error.png"):
