@@ -2,6 +2,10 @@
 client session (and a liveliness token), measured by its own process_time.
 
     .venv/bin/python bench/baseline_loop.py [--zenoh tcp/127.0.0.1:7447] [--seconds 10]
+                                            [--style sleep|call_at]
+
+``sleep`` (default, the reference): a coroutine around ``asyncio.sleep``; ``call_at``: a
+timer callback re-armed with ``loop.call_at``, which is how the agent ticks.
 """
 
 from __future__ import annotations
@@ -9,6 +13,25 @@ from __future__ import annotations
 import argparse
 import asyncio
 import time
+
+
+async def loop_call_at(seconds: float, rate: float) -> float:
+    ev = asyncio.get_running_loop()
+    period = 1.0 / rate
+    done: asyncio.Future[float] = ev.create_future()
+    c0, w0 = time.process_time(), time.monotonic()
+    t_next = w0
+
+    def tick() -> None:
+        nonlocal t_next
+        if time.monotonic() - w0 >= seconds:
+            done.set_result(100.0 * (time.process_time() - c0) / (time.monotonic() - w0))
+            return
+        t_next += period
+        ev.call_at(t_next, tick)
+
+    ev.call_at(t_next, tick)
+    return await done
 
 
 async def loop(seconds: float, rate: float) -> float:
@@ -26,6 +49,7 @@ def main() -> None:
     ap.add_argument("--zenoh", default=None)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--style", choices=("sleep", "call_at"), default="sleep")
     args = ap.parse_args()
     session = None
     if args.zenoh:
@@ -33,9 +57,10 @@ def main() -> None:
 
         session = open_session("client", [args.zenoh])
         session.liveliness().declare_token("gs/baseline/alive/0")
-    pct = asyncio.run(loop(args.seconds, args.rate))
-    print(f"baseline asyncio {args.rate:.0f} Hz loop{' + zenoh session' if session else ''}: "
-          f"{pct:.1f} % of one core")
+    run = loop if args.style == "sleep" else loop_call_at
+    pct = asyncio.run(run(args.seconds, args.rate))
+    print(f"baseline asyncio {args.rate:.0f} Hz loop ({args.style})"
+          f"{' + zenoh session' if session else ''}: {pct:.2f} % of one core")
     if session is not None:
         session.close()
 

@@ -1,6 +1,7 @@
 """Field runtime cost: real router + plant + leader + N agent processes on this machine.
 
-    .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10]
+    .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10] [--repeat 3]
+                                          [--profile]
 
 For each N (5 = scenarios/pentagon.toml; other N = a generated 2-D grid, double
 integrators) it waits for the mission clock, lets it run, then reports over a --window
@@ -8,12 +9,23 @@ of mission time the medians across agents of: CPU per agent (% of one core, the 
 own process_time), control-loop rate, tick lateness p50/p99, estimate latency
 publish -> receive p50/p99, estimates received per second, and application payload bytes
 per second each agent publishes (estimates + telemetry; zenoh framing not included).
+
+During the same window bench/baseline_loop.py (a bare asyncio 100 Hz loop with a zenoh
+session on the swarm's router) runs beside the swarm, so the machine's load affects both
+alike; each line shows its CPU and the ratio agent / baseline. With --repeat K every N
+runs K times and a last line gives the medians over the runs. --profile sets
+GOALSWAP_TICK_PROFILE in the agents and adds the medians of their per-phase tick CPU
+(us per tick; agent/runtime/tickprof.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -28,7 +40,24 @@ from gscommon.keys import Keys
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench(n: int, window_s: float, tmp: Path) -> None:
+def _baseline(endpoint: str, seconds: float) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, str(ROOT / "bench/baseline_loop.py"), "--zenoh",
+                             endpoint, "--seconds", f"{seconds:.1f}"], stdout=subprocess.PIPE,
+                            text=True, cwd=ROOT)
+
+
+def _profile(procs: Procs, n: int) -> dict[str, float]:
+    """Medians over agents of the last tick profile each logged."""
+    vals: dict[str, list[float]] = defaultdict(list)
+    for i in range(1, n + 1):
+        lines = [ln for ln in procs.log(f"agent{i}").splitlines() if "tick profile" in ln]
+        if lines:
+            for k, v in re.findall(r"([\w+]+)=([\d.]+)", lines[-1]):
+                vals[k].append(float(v))
+    return {k: statistics.median(v) for k, v in vals.items()}
+
+
+def bench(n: int, window_s: float, tmp: Path, run: int = 0) -> dict[str, float]:
     if n == 5:
         scen = str(ROOT / "scenarios/pentagon.toml")
     else:
@@ -36,7 +65,7 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
         Path(scen).write_text(generate("grid", n, 2, duration_s=600.0))
     port = free_tcp_port()
     ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
-    procs = Procs(tmp / f"logs{n}")
+    procs = Procs(tmp / f"logs{n}_{run}")
     t_start = time.monotonic()
     session = watch = None
     try:
@@ -50,6 +79,7 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
         samples: dict[str, list[float]] = defaultdict(list)
+        base = _baseline(ports.endpoint, window_s)
         t0 = time.monotonic()
         while time.monotonic() - t0 < window_s:
             time.sleep(1.0)
@@ -64,6 +94,9 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
                     samples["lat99"].append(t.lat_p99_ms)
                 samples["rx"].append(t.rx_per_s)
         wall = time.monotonic() - t0
+        out, _ = base.communicate(timeout=30)
+        m = re.search(r"([\d.]+) % of one core", out)
+        base_pct = float(m.group(1)) if m else -1.0
         per_agent: dict[str, int] = defaultdict(int)
         for key, b in watch.bytes_by_key.items():
             parts = key.split("/")
@@ -82,33 +115,71 @@ def bench(n: int, window_s: float, tmp: Path) -> None:
             elif e.kind == "slot_change":
                 t_done[txn] = max(t_done.get(txn, 0), e.t_us)
         lat = sorted((t_done[x] - t_init[x]) / 1000 for x in t_done if x in t_init)
-        swap_txt = (f"swaps {len(lat)} latency p50/p99 {lat[len(lat) // 2]:.1f}/"
-                    f"{lat[min(len(lat) - 1, int(0.99 * len(lat)))]:.1f} ms" if lat
-                    else "swaps 0")
+        swap_txt = f"swaps {len(lat)}"
         dead = procs.dead()
         med = {k: statistics.median(v) for k, v in samples.items() if v}
-        print(f"N={n:>3}  cpu/agent {med.get('cpu', -1):5.1f} %  loop {med.get('hz', 0):5.1f} Hz  "
-              f"late p50/p99 {med.get('late50', -1):4.2f}/{med.get('late99', -1):5.2f} ms  "
-              f"latency p50/p99 {med.get('lat50', -1):4.2f}/{med.get('lat99', -1):5.2f} ms  "
-              f"rx {med.get('rx', 0):5.0f}/s  tx {bps / 1000:5.1f} kB/s  "
-              f"ready after {ready_s:4.1f} s  {swap_txt}  dead {sorted(dead) or '-'}",
-              flush=True)
+        med.update(base=base_pct, ratio=med.get("cpu", -1) / base_pct if base_pct > 0 else -1,
+                   tx=bps / 1000, swaps=len(lat), ready=ready_s)
+        if lat:
+            med.update(swap50=lat[len(lat) // 2], swap99=lat[min(len(lat) - 1,
+                                                                 int(0.99 * len(lat)))])
+        print(_line(n, med) + f"  ready after {ready_s:4.1f} s  {swap_txt}  "
+              f"dead {sorted(dead) or '-'}", flush=True)
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
         if watch is not None:
             watch.close()
         if session is not None:
             session.close()
+    prof = _profile(procs, n)
+    if prof:
+        print("      tick profile (us/tick): " + " ".join(f"{k}={v:.0f}" for k, v in prof.items()
+                                                        if k not in ("thread", "process")),
+              flush=True)
+        med.update({f"prof_{k}": v for k, v in prof.items()})
+    return med
+
+
+def _line(n: int, med: dict[str, float]) -> str:
+    return (f"N={n:>3}  cpu/agent {med.get('cpu', -1):5.2f} %  "
+            f"baseline {med.get('base', -1):4.2f} %  ratio {med.get('ratio', -1):4.2f}  "
+            f"loop {med.get('hz', 0):5.1f} Hz  "
+            f"late p50/p99 {med.get('late50', -1):4.2f}/{med.get('late99', -1):5.2f} ms  "
+            f"latency p50/p99 {med.get('lat50', -1):4.2f}/{med.get('lat99', -1):5.2f} ms  "
+            f"rx {med.get('rx', 0):5.0f}/s  tx {med.get('tx', 0):5.1f} kB/s  "
+            f"swap p50/p99 {med.get('swap50', -1):5.1f}/{med.get('swap99', -1):5.1f} ms")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[5, 14])
     ap.add_argument("--window", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
+    ap.add_argument("--profile", action="store_true",
+                    help="per-phase tick CPU of the agents (GOALSWAP_TICK_PROFILE)")
     args = ap.parse_args()
+    if args.profile:
+        os.environ["GOALSWAP_TICK_PROFILE"] = f"{max(2.0, args.window / 2):.1f}"
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n:
-            bench(n, args.window, Path(tmp))
+            runs = []
+            for r in range(args.repeat):
+                try:
+                    runs.append(bench(n, args.window, Path(tmp), r))
+                except TimeoutError as exc:  # a swarm that did not start on a busy machine
+                    print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
+            if not runs:
+                continue
+            if len(runs) > 1:
+                keys = set().union(*runs)
+                med = {k: statistics.median(r[k] for r in runs if k in r) for k in keys}
+                print(_line(n, med) + f"  (medians of {len(runs)} runs)", flush=True)
+                prof = {k[5:]: v for k, v in sorted(med.items()) if k.startswith("prof_")}
+                if prof:
+                    print("      tick profile medians (us/tick): " + " ".join(
+                        f"{k}={v:.0f}" for k, v in prof.items() if k not in ("thread",
+                                                                             "process")),
+                          flush=True)
 
 
 if __name__ == "__main__":

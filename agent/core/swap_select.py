@@ -12,7 +12,9 @@ With everybody in range and no locks, the selection equals ``select_swaps`` on t
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,7 +22,7 @@ from agent.core.assignment import pair_scores
 from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
 
-__all__ = ["Pick", "occupancy_of", "select_partner"]
+__all__ = ["Candidate", "Pick", "may_initiate", "occupancy_of", "select_partner"]
 
 
 @dataclass(frozen=True)
@@ -109,3 +111,49 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],
             members = tuple(Member(m, *claims[m]) for m in sorted(parts - {a, c}))
             return Pick(c, members, float(e_cur[k]), float(e_new[k]))
     return None
+
+
+class Candidate(NamedTuple):
+    """What :func:`may_initiate` needs of one heard agent: its index, the slot of its newest
+    claim, p, v (d,) and its estimate flattened (3 d), as plain floats."""
+
+    agent: int
+    slot: int
+    p: Sequence[float]
+    v: Sequence[float]
+    est: Sequence[float]
+
+
+def _v_sum(p: Sequence[float], v: Sequence[float], est: Sequence[float],
+           goal: Sequence[float], k1: float) -> float:
+    """|e1|^2 + |e2|^2 of eqs. (5)-(6), the terms of the "paper" criterion."""
+    d = len(p)
+    s1 = s2 = 0.0
+    for k in range(d):
+        e1 = p[k] - est[k] - goal[k]
+        e2 = v[k] - (-k1 * e1 + est[d + k])
+        s1 += e1 * e1
+        s2 += e2 * e2
+    return s1 + s2
+
+
+def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) -> bool:
+    """False only when :func:`select_partner` must return None: no candidate pair with
+    this agent improves (e_cur - e_new > 0, Algorithm 1 Step 2), and the greedy returns a
+    pick only for a pair of its own with a positive gain. ``partners``: the agents it hears
+    that hear it (the pairs :func:`select_partner` forms with it). Plain floats, so the
+    field agent can ask at every assignment instant without building a view; a pair whose
+    gain is within 1e-9 (relative) of zero counts as possibly improving (rounding here and
+    in ``pair_scores`` may differ). Only the "paper" criterion is short-cut."""
+    if cfg.criterion != "paper":
+        return True
+    goals, k1 = cfg.goal_rows, float(cfg.k1)
+    ga = goals[me.slot]
+    own = _v_sum(me.p, me.v, me.est, ga, k1)
+    for c in partners:
+        gc = goals[c.slot]
+        e_cur = own + _v_sum(c.p, c.v, c.est, gc, k1)
+        e_new = _v_sum(me.p, me.v, me.est, gc, k1) + _v_sum(c.p, c.v, c.est, ga, k1)
+        if e_cur - e_new > -1e-9 * (e_cur + e_new):
+            return True
+    return False

@@ -61,10 +61,18 @@ class SwapConfig:
                              f"found {self.goals.shape} and {self.slot_adjacency.shape}")
         if self.criterion not in CRITERIA:
             raise ValueError(f"SwapConfig: unknown criterion {self.criterion!r}")
+        object.__setattr__(self, "_goal_rows",
+                           tuple(tuple(float(x) for x in g) for g in self.goals))
 
     @property
     def n(self) -> int:
         return int(self.goals.shape[0])
+
+    @property
+    def goal_rows(self) -> tuple[tuple[float, ...], ...]:
+        """``goals`` as tuples of floats (scalar code reads them without numpy)."""
+        rows: tuple[tuple[float, ...], ...] = self.__dict__["_goal_rows"]
+        return rows
 
 
 @dataclass(frozen=True, eq=False)

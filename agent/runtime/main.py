@@ -175,6 +175,8 @@ class Agent:
                 self._on_command(msg)
 
     def _on_estimate_payload(self, payload: bytes, now_us: int) -> None:
+        if self._prof:
+            self._prof.count("estimates")
         msg = self._decode(payload)
         if isinstance(msg, Estimate):
             self._rx_count += 1
@@ -220,7 +222,9 @@ class Agent:
         self.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, ok, detail)))
 
     def _vehicle(self, t: float) -> None:
-        self.link.poll()
+        n = self.link.poll()
+        if self._prof:
+            self._prof.count("datagrams", n)
         st = self.link.state
         while st.acks:
             command, result = st.acks.pop(0)
@@ -280,9 +284,10 @@ class Agent:
         ok = (self.assignment_on and self._have_state and self.sup.flying
               and not self.holding and self.core.est_flat is not None)
         t = now_us * 1e-6
-        # the view is what Algorithm 1 reads: built only at an instant (timers need none)
-        self.swapper.on_tick(t, self.swapper.view(t, self._p, self._v) if instant and ok
-                             else None, instant and ok)
+        # the view is what Algorithm 1 reads: built only at an instant that may lead to a
+        # swap (most do not: see SwapAdapter.may_initiate); the timers need none
+        go = instant and ok and self.swapper.may_initiate(t, self._p, self._v)
+        self.swapper.on_tick(t, self.swapper.view(t, self._p, self._v) if go else None, go)
 
     def _tick(self) -> None:
         prof = self._prof
@@ -329,9 +334,19 @@ class Agent:
                 log.info("%s", txt)
 
     async def control_loop(self) -> None:
+        """The fixed-rate tick until ``stop``. Each tick is a timer callback re-armed with
+        ``loop.call_at`` at t0 + k h, not a coroutine around ``asyncio.sleep``: one
+        event-loop iteration per tick instead of two and no Future per tick (bare 100 Hz
+        loop measured here: 0.8 % of a core against 1.2 %). An exception other than our own
+        encode error ends this task with it, as it would have from a coroutine."""
+        loop = asyncio.get_running_loop()
+        failed: asyncio.Future[None] = loop.create_future()
         period = self.period_s
-        t_next = time.monotonic()
-        while not self.stop.is_set():
+        t_next = time.monotonic()  # the default loop's clock is time.monotonic
+        handle: asyncio.TimerHandle | None = None
+
+        def tick() -> None:
+            nonlocal t_next, handle
             now = time.monotonic()
             self._late_ms.append(max(0.0, (now - t_next) * 1e3))
             self._n_loops += 1
@@ -340,11 +355,25 @@ class Agent:
             except WireError as exc:  # our own message failed to encode (NaN state)
                 self.counters["encode_error"] += 1
                 log.error("tick: %s", exc)
+            except Exception as exc:  # noqa: BLE001 - handed to the task, which raises it
+                failed.set_exception(exc)
+                return
             t_next += period
             if t_next < time.monotonic() - 10 * period:  # fell far behind: re-phase
                 self.counters["rephase"] += 1
                 t_next = time.monotonic()
-            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+            handle = loop.call_at(t_next, tick)
+
+        handle = loop.call_at(t_next, tick)
+        stopped = asyncio.ensure_future(self.stop.wait())
+        try:
+            await asyncio.wait((failed, stopped), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            if handle is not None:
+                handle.cancel()
+            stopped.cancel()
+        if failed.done():
+            failed.result()
 
     async def shutdown_vehicle(self) -> None:
         """Command hold/land and wait (bounded) until the vehicle confirms."""

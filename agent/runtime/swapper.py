@@ -27,6 +27,7 @@ from agent.core.swap_protocol import (
     SwapConfig,
     SwapTimers,
 )
+from agent.core.swap_select import Candidate, may_initiate
 from agent.follower import FollowerCore
 from gscommon.wire import Estimate, Swap
 
@@ -91,6 +92,28 @@ class SwapAdapter:
                       if t_s - m.t_us * 1e-6 <= lim)
         return LocalView(self.core.agent_id - 1, np.asarray(p, dtype=float),
                          np.asarray(v, dtype=float), est, fresh)
+
+    def may_initiate(self, t_s: float, p: Sequence[float], v: Sequence[float]) -> bool:
+        """Whether an assignment instant can lead anywhere (see swap_select.may_initiate):
+        an idle machine and some pair with an agent that hears this one and is heard by it
+        (fresh, as the machine's own view filters them) that may improve. Asked from the
+        newest estimates directly, so that the common answer, no, needs no view."""
+        sm = self.sm
+        est = self.core.est_flat
+        if sm.phase is not Phase.IDLE:
+            return False  # on_instant does nothing outside IDLE
+        if est is None:
+            return True
+        me = self.core.agent_id
+        lim = self.timers.stale_after_s
+        partners = []
+        for i, m in self._latest.items():
+            if t_s - m.t_us * 1e-6 > lim or me not in m.hears:
+                continue
+            c = sm.claim_of(i)
+            slot = m.slot if c is None or m.epoch > c[1] else c[0]
+            partners.append(Candidate(i, slot, m.p, m.v, m.est))
+        return may_initiate(Candidate(me - 1, sm.slot, p, v, est), partners, sm.cfg)
 
     # ------------------------------------------------------------------ inputs
     def on_estimate(self, t_s: float, msg: Estimate) -> None:

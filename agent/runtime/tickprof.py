@@ -16,6 +16,7 @@ class TickProfile:
     def __init__(self, every_s: float) -> None:
         self.every_s = every_s
         self.ns: Counter[str] = Counter()
+        self.counts: Counter[str] = Counter()
         self.ticks = 0
         self._t = 0
         self._window = (time.monotonic(), time.thread_time_ns(), time.process_time_ns())
@@ -28,6 +29,9 @@ class TickProfile:
         t = time.thread_time_ns()
         self.ns[phase] += t - self._t
         self._t = t
+
+    def count(self, what: str, n: int = 1) -> None:
+        self.counts[what] += n
 
     def report(self) -> str | None:
         """A summary once per ``every_s`` (then the counters restart), else None."""
@@ -46,8 +50,10 @@ class TickProfile:
         txt = (f"tick profile over {n} ticks: " +
                " ".join(f"{k}={v:.1f}" for k, v in per_tick.items()) +
                f" tick={tick_us:.1f} loop+tasks={loop_us:.1f} other_threads={other_us:.1f} "
-               f"us/tick; main thread {main_pct:.2f} % process {proc_pct:.2f} %")
+               f"us/tick; main thread {main_pct:.2f} % process {proc_pct:.2f} %; per tick: " +
+               " ".join(f"{k}={v / n:.2f}" for k, v in sorted(self.counts.items())))
         self.ns.clear()
+        self.counts.clear()
         self.ticks = 0
         self._window = (time.monotonic(), th, pr)
         return txt
