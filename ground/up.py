@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import socket
 import sys
@@ -50,6 +51,7 @@ from .launch import Procs, free_tcp_port, free_udp_offset, port_bound
 __all__ = ["main"]
 
 DEFAULT_ROUTER_PORT = 7447
+PLANT_PRIORITY_BOOST = 10  # nice -10 for the plant when permitted
 
 
 class UpError(GoalswapError):
@@ -227,10 +229,23 @@ class Supervisor:
         for name, argv in self.plan.commands().items():
             if stop.requested:
                 return
-            self.procs.start(name, *argv)
+            proc = self.procs.start(name, *argv)
             self.started_s[name] = time.monotonic()
             if name == "router":
                 self._wait_router(stop)
+            elif name == "plant":
+                self._boost(proc.pid)
+
+    def _boost(self, pid: int) -> None:
+        """The plant stands in for physics: when the machine is short of CPU (Example 2 on
+        2 cores) it must not be the one that falls behind the wall clock, or every vehicle
+        lags the mission. Raise its priority where the OS allows (root / CAP_SYS_NICE);
+        otherwise say so once (its log reports any physics it had to skip)."""
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, -PLANT_PRIORITY_BOOST)
+        except OSError:
+            _say("could not raise the plant's priority (needs CAP_SYS_NICE); on a loaded "
+                 "machine its physics may fall behind (see logs/plant.log)")
 
     def _wait_router(self, stop: _Stop) -> None:
         deadline = time.monotonic() + 15.0

@@ -260,6 +260,11 @@ class PlantServer:
                     lag_s += skip * dt
                     self.stats["overruns"] += 1
                     self.stats["skipped_steps"] += skip
+                    if self.stats["overruns"] in (1, 10, 100) or self.stats["overruns"] % 1000 == 0:
+                        log.warning("plant: physics fell behind the wall clock (%d times, "
+                                    "%.3f s of simulated time skipped so far): the machine is "
+                                    "overloaded, vehicles lag the mission clock",
+                                    self.stats["overruns"], self.stats["skipped_steps"] * dt)
                     due = self.options.max_catchup_steps
                 # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
                 # so a slow pass does not starve them (the remaining steps run next pass)
@@ -295,6 +300,10 @@ class PlantServer:
                     self._sync(ep.index)
         finally:
             sel.close()
+            wall = self.now_s()
+            log.info("plant: %d physics steps in %.1f s of wall time (real-time factor %.3f), "
+                     "%d overruns, %.3f s skipped", steps, wall, steps * dt / max(wall, 1e-9),
+                     self.stats["overruns"], self.stats["skipped_steps"] * dt)
 
     def _tick_all(self, now: float) -> None:
         on_ground = self.world.on_ground()
