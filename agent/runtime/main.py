@@ -98,6 +98,7 @@ class Agent:
         prof_s = os.environ.get("GOALSWAP_TICK_PROFILE")
         self._prof = TickProfile(float(prof_s)) if prof_s else None
         self._ctl_subs: dict[int, Any] = {}
+        self.leader_sub: Any = None  # declared in run(); None while not listening
         # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods
         timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
@@ -142,7 +143,8 @@ class Agent:
                 self.swapper.forget(agent)
                 if self.core.latest.pop(agent, None) is not None:
                     self._event("neighbour_left", agent=agent)
-        while (smp := self.leader_sub.try_recv()) is not None:
+        lsub = self.leader_sub
+        while lsub is not None and (smp := lsub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, LeaderState):
                 self.core.on_leader(msg, now_us)
@@ -203,6 +205,25 @@ class Agent:
                 self.keys.ctl(j), zenoh.handlers.RingChannel(8))
         for j in have - want:
             self._ctl_subs.pop(j).undeclare()
+
+    def _follow_leader(self) -> None:
+        """Only a leader-linked slot (b_i = 1) listens to the leader once the mission runs
+        (ARCHITECTURE.md): the others need its clock, which runs at wall rate from the
+        first running sample on (FollowerCore extrapolates mission_t_s from it), and a
+        100 Hz stream costs a zenoh wake-up per sample. Re-subscribed when a swap brings
+        the agent into a leader-linked slot (the first samples arrive after the
+        declaration has propagated; until then eq. (2) runs without the leader term, as
+        for a lost sample)."""
+        ld = self.core.leader
+        want = ld is None or not ld.running or self.core.leader_linked
+        if want and self.leader_sub is None:
+            self.leader_sub = self.session.declare_subscriber(
+                self.keys.leader(), zenoh.handlers.RingChannel(4))
+            self.counters["leader_subscribe"] += 1
+        elif not want and self.leader_sub is not None:
+            self.leader_sub.undeclare()
+            self.leader_sub = None
+            self.counters["leader_unsubscribe"] += 1
 
     def _on_command(self, cmd: Command) -> None:
         ok, detail = True, ""
@@ -318,6 +339,7 @@ class Agent:
         if prof:
             prof.mark("setpoint_tx")
         self._follow_neighbours()
+        self._follow_leader()
         if self._have_state:
             self.cells.update(self._p)
             payload = encode_estimate(*self.core.estimate_fields(
@@ -386,9 +408,19 @@ class Agent:
             await asyncio.sleep(0.05)
 
     async def telemetry_loop(self) -> None:
+        """Telemetry at 10 Hz; the lateness and latency percentiles (sorting up to 2000
+        samples) are recomputed at 2 Hz."""
         hist: deque[tuple[float, int, int]] = deque()  # (time, ticks, estimates received)
+        pcts = (0.0, 0.0, -1.0, -1.0)
+        n = 0
         while not self.stop.is_set():
             await asyncio.sleep(0.1)
+            if n % 5 == 0:
+                late = sorted(self._late_ms) or [0.0]
+                lat = sorted(self._lat_ms) or [-1.0]
+                pcts = (_percentile(late, 50), _percentile(late, 99), _percentile(lat, 50),
+                        _percentile(lat, 99))
+            n += 1
             now = time.monotonic()
             hist.append((now, self._n_loops, self._rx_count))
             while hist[0][0] < now - 1.05:
@@ -396,13 +428,11 @@ class Agent:
             span = hist[-1][0] - hist[0][0]
             ticks = (hist[-1][1] - hist[0][1]) / span if span >= 0.5 else 0.0
             rx = (hist[-1][2] - hist[0][2]) / max(span, 0.1)
-            late = sorted(self._late_ms) or [0.0]
             e1, e2 = self._last_e
             status = self.link.state.status
             vehicle = self.sup.state.value + (
                 f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
                 if status else "")
-            lat = sorted(self._lat_ms) or [-1.0]
             wall0, cpu0 = self._cpu_prev
             wall1, cpu1 = time.monotonic(), time.process_time()
             cpu_pct = 100.0 * (cpu1 - cpu0) / max(wall1 - wall0, 1e-6)
@@ -410,10 +440,9 @@ class Agent:
                 self._cpu_prev = (wall1, cpu1)
             msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
                             0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
-                            self.core.neighbours(), float(ticks),
-                            _percentile(late, 50), _percentile(late, 99),
-                            float(rx), vehicle[:200], self.assignment_on,
-                            _percentile(lat, 50), _percentile(lat, 99), cpu_pct)
+                            self.core.neighbours(), float(ticks), pcts[0], pcts[1],
+                            float(rx), vehicle[:200], self.assignment_on, pcts[2], pcts[3],
+                            cpu_pct)
             self.tel_pub.put(encode(msg))
 
     async def heartbeat_loop(self) -> None:
@@ -466,6 +495,8 @@ class Agent:
             for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,
                         self.tel_pub, self.ev_pub, self.ack_pub, self.token, self.ctl_pub,
                         *self._swap_pubs.values(), *self._ctl_subs.values()):
+                if ent is None:
+                    continue
                 with contextlib.suppress(Exception):
                     ent.undeclare()
             if self._ready_token is not None:

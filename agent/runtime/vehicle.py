@@ -21,6 +21,7 @@ import math
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -72,6 +73,20 @@ def parse_url(url: str) -> MavlinkUrl:
     raise VehicleLinkError(f"MAVLink URL {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT "
                            "or udp://HOST:PORT")
 
+
+def _axis_signs(convert: Callable[[np.ndarray], np.ndarray]) -> tuple[float, float, float]:
+    """The per-axis signs of a gscommon.frames conversion, which is a diagonal flip (the
+    one place the frames are defined); checked on the basis so that a change there cannot
+    go unnoticed here. Applied to 3 floats per message without a numpy round trip."""
+    out = convert(np.eye(3))
+    signs = np.diag(out)
+    if not (np.array_equal(out, np.diag(signs)) and np.all(np.abs(signs) == 1.0)):
+        raise AssertionError("gscommon.frames is no longer a diagonal sign flip")
+    return (float(signs[0]), float(signs[1]), float(signs[2]))
+
+
+_NED_TO_WORLD = _axis_signs(ned_to_world)
+_WORLD_TO_NED = _axis_signs(world_to_ned)
 
 # messages the agent reads; any other frame from the vehicle is dropped by its header
 _USED = frozenset({mavcodec.LOCAL_POSITION_NED_ID, mavcodec.HEARTBEAT_ID,
@@ -236,8 +251,9 @@ class VehicleLink:
         if st.pos_ned is None or st.vel_ned is None:
             return None
         if st._world is None:
-            pv = ned_to_world(np.array((st.pos_ned, st.vel_ned))).tolist()
-            st._world = (tuple(pv[0]), tuple(pv[1]), st.pos_rx_s)
+            sx, sy, sz = _NED_TO_WORLD
+            (x, y, z), (vx, vy, vz) = st.pos_ned, st.vel_ned
+            st._world = ((sx * x, sy * y, sz * z), (sx * vx, sy * vy, sz * vz), st.pos_rx_s)
         return st._world
 
     # ------------------------------------------------------------------ send
@@ -268,7 +284,9 @@ class VehicleLink:
         control."""
         if self._sock is None or self._peer is None:
             return
-        a = world_to_ned(np.asarray(accel_world)).tolist()
+        sx, sy, sz = _WORLD_TO_NED
+        ax, ay, az = accel_world
+        a = (sx * float(ax), sy * float(ay), sz * float(az))
         mav = self._mav
         buf = mavcodec.encode_set_position_target_local_ned(
             mav.seq, mav.srcSystem, mav.srcComponent, time_boot_ms & 0xFFFFFFFF,
