@@ -138,10 +138,11 @@ def _v_sum(p: Sequence[float], v: Sequence[float], est: Sequence[float],
 
 
 def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) -> bool:
-    """False only when :func:`select_partner` must return None: no candidate pair with
-    this agent improves (e_cur - e_new > 0, Algorithm 1 Step 2), and the greedy returns a
-    pick only for a pair of its own with a positive gain. ``partners``: the agents it hears
-    that hear it (the pairs :func:`select_partner` forms with it). Plain floats, so the
+    """False only when :func:`select_partner` must return None: the greedy returns a pick
+    only for a pair of its own in which it is the lower index and whose gain e_cur - e_new
+    is positive (Algorithm 1 Step 2), so if no such pair exists there is nothing to
+    initiate. ``partners``: the agents it hears that hear it (the pairs
+    :func:`select_partner` forms with it); those of lower index are skipped. Plain floats, so the
     field agent can ask at every assignment instant without building a view; a pair whose
     gain is within 1e-9 (relative) of zero counts as possibly improving (rounding here and
     in ``pair_scores`` may differ). Only the "paper" criterion is short-cut."""
@@ -151,6 +152,8 @@ def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) 
     ga = goals[me.slot]
     own = _v_sum(me.p, me.v, me.est, ga, k1)
     for c in partners:
+        if c.agent < me.agent:  # the pair's lower index initiates: not this agent
+            continue
         gc = goals[c.slot]
         e_cur = own + _v_sum(c.p, c.v, c.est, gc, k1)
         e_new = _v_sum(me.p, me.v, me.est, gc, k1) + _v_sum(c.p, c.v, c.est, ga, k1)
