@@ -27,6 +27,9 @@ from gscommon.scenario import smallest_graph_eigenvalue
 __all__ = ["generate", "main"]
 
 
+MIN_GOAL_ALTITUDE_M = 2.0
+
+
 def _grid(n: int, dim: int, spacing: float) -> np.ndarray:
     side = math.ceil(n ** (1.0 / dim) - 1e-9)
     axes = [np.arange(side) for _ in range(dim)]
@@ -109,6 +112,14 @@ def generate(kind: str, n: int, dim: int = 3, spacing: float = 2.0, k: int = 3,
     rng_r = comm_range_m if comm_range_m is not None else 2.5 * spacing
     lo = -0.5 * extent
     hi = 0.5 * extent
+    leader_offset = np.zeros(dim)
+    if dim == 3:
+        # vehicles live above the ground (the plant, like PX4, cannot go below z = 0): the
+        # leader flies high enough that the lowest goal is MIN_GOAL_ALTITUDE_M up, and
+        # double integrators start around the formation's altitude
+        leader_offset[2] = MIN_GOAL_ALTITUDE_M - float(goals[:, 2].min())
+        lo[2] = max(0.0, lo[2] + leader_offset[2])
+        hi[2] = hi[2] + leader_offset[2]
     if model == "quadrotor":
         lo = np.append(lo[:2], 0.0)
         hi = np.append(hi[:2], 0.0)
@@ -122,7 +133,8 @@ def generate(kind: str, n: int, dim: int = 3, spacing: float = 2.0, k: int = 3,
         "[slots]", "goals = [", *(f"  {fmt(g)}," for g in goals), "]", "",
         "[graph]", "edges = [" + ", ".join(f"[{a}, {b}]" for a, b in edges) + "]",
         f"leader_linked = {linked}", "",
-        "[leader]", f"rate = {fmt([0.2] + [0.0] * (dim - 1))}", "",
+        "[leader]", f"offset = {fmt(leader_offset)}", f"rate = {fmt([0.2] + [0.0] * (dim - 1))}",
+        "",
         "[control]", "k1 = 0.5", "k2 = 1.0", f"gamma = {list(gamma)}", "",
         "[assignment]", "period_s = 0.1", f"comm_range_m = {rng_r}",
         f"max_swaps_per_instant = {max(1, n // 10)}", "",
