@@ -48,8 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"goalswap: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
     try:
+        # inside the try: a Ctrl-C while numpy/zenoh are still importing exits quietly too
+        module = importlib.import_module(COMMANDS[name][0])
         return int(module.main(rest) or 0)
     except GoalswapError as exc:
         print(f"goalswap {name}: error: {exc}", file=sys.stderr)

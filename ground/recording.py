@@ -17,6 +17,7 @@ simulator's ``RunResult`` is ground/mcap_run.py.
 from __future__ import annotations
 
 import os
+import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,7 +117,7 @@ def _records(path: Path, rec: Recording) -> list[object]:
                 if not out:
                     raise RecordingError(f"{path}: not an MCAP file") from None
                 rec.truncated = True
-            except (McapError, EOFError, ValueError, OSError, KeyError):
+            except (McapError, EOFError, ValueError, OSError, KeyError, struct.error):
                 if not out:
                     raise RecordingError(f"{path}: not a readable MCAP file") from None
                 rec.truncated = True  # recorder killed before the summary: keep what is there

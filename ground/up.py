@@ -16,8 +16,11 @@ A child that dies while flying is reported at once with its last log lines; the 
 on without it (``--stop-on-death`` ends the run instead).
 
 Exit status: 0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C),
-1 when it could not start, a child died, a child had to be killed or a port stayed bound,
-2 for a bad scenario or option.
+1 when it could not start, a child died, a child had to be killed, a port stayed bound, or
+the run was *degraded* — the plant's physics fell behind the wall clock (an overloaded
+machine: vehicles lag the mission clock, so the run says nothing about the controller; the
+plant's warnings are relayed live and its real-time factor is in ``up.json``), 2 for a bad
+scenario or option.
 
 Port choices (written down because PX4 SITL may share the machine): the router listens on
 127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) if
@@ -31,6 +34,7 @@ import argparse
 import json
 import math
 import os
+import re
 import signal
 import socket
 import sys
@@ -51,6 +55,9 @@ from .launch import Procs, free_tcp_port, free_udp_offset, port_bound
 __all__ = ["main"]
 
 DEFAULT_ROUTER_PORT = 7447
+_RTF = re.compile(r"real-time factor ([0-9.]+)\), \d+ overruns, ([0-9.]+) s skipped")
+# a run whose plant skipped more than this share of the mission is reported as degraded
+DEGRADED_SKIP_SHARE = 0.02
 PLANT_PRIORITY_BOOST = 10  # nice -10 for the plant when permitted
 
 
@@ -123,6 +130,9 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise UpError(f"--duration: expected a positive number of seconds (or inf), found "
                       f"{args.duration}")
     if args.router_port is not None:
+        if not 1 <= args.router_port <= 65535:
+            raise UpError(f"--router-port: expected a TCP port 1..65535, found "
+                          f"{args.router_port}")
         if port_bound(args.router_port):
             raise UpError(f"--router-port {args.router_port}: 127.0.0.1:{args.router_port} is "
                           f"in use (another router or swarm?); pick another or omit the flag")
@@ -132,6 +142,9 @@ def make_plan(args: argparse.Namespace) -> Plan:
                        else free_tcp_port())
     n = sc.n_agents
     if args.port_offset is not None:
+        if not 0 <= args.port_offset <= 65535 - 18570 - n:
+            raise UpError(f"--port-offset: expected 0..{65535 - 18570 - n} for {n} vehicles, "
+                          f"found {args.port_offset}")
         if not _udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
             raise UpError(f"--port-offset {args.port_offset}: some of the UDP ports "
                           f"14540/14580/18570+{args.port_offset}+i (i < {n}) are in use "
@@ -141,7 +154,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
         offset, gcs = 0, True
     else:
         offset, gcs = free_udp_offset(n, gcs=False), False
-    swarm = args.swarm or f"{sc.name}-{router_port}"
+    swarm = args.swarm or "default"  # what monitor/command/record default to
     run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
         f"{sc.name}-%Y%m%d-%H%M%S")
     return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
@@ -166,7 +179,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--interval", type=float, default=1.0, help="monitor refresh [s] (1)")
     ap.add_argument("--out", metavar="RUN_DIR", default=None,
                     help="run directory (default runs/<scenario>-<date>-<time>)")
-    ap.add_argument("--swarm", default=None, help="swarm name (default <scenario>-<port>)")
+    ap.add_argument("--swarm", default=None,
+                    help="swarm name, the key prefix gs/<swarm> (default 'default', as the "
+                         "other tools assume; swarms on different routers never meet)")
     ap.add_argument("--router-port", type=int, default=None,
                     help=f"router TCP port on 127.0.0.1 (default {DEFAULT_ROUTER_PORT} if free)")
     ap.add_argument("--port-offset", type=int, default=None,
@@ -224,6 +239,8 @@ class Supervisor:
         self.procs = Procs(plan.run_dir / "logs")
         self.deaths: dict[str, int] = {}
         self.started_s: dict[str, float] = {}
+        self._plant_log_pos = 0
+        self.plant_warnings = 0
 
     def start_all(self, stop: _Stop) -> None:
         for name, argv in self.plan.commands().items():
@@ -260,6 +277,30 @@ class Supervisor:
             time.sleep(0.1)
         if not stop.requested:
             raise UpError(f"the router did not listen on {self.plan.endpoint} within 15 s")
+
+    def check_plant(self) -> None:
+        """Relay the plant's warnings (physics behind the wall clock) as they happen."""
+        path = self.procs.log_dir / "plant.log"
+        try:
+            with open(path, "rb") as f:
+                f.seek(self._plant_log_pos)
+                chunk = f.read()
+        except OSError:
+            return
+        self._plant_log_pos += len(chunk)
+        for line in chunk.decode(errors="replace").splitlines():
+            if "fell behind" in line:
+                self.plant_warnings += 1
+                _say("WARNING " + line.split("plant: ", 1)[-1])
+
+    def plant_timing(self) -> dict[str, float] | None:
+        """The plant's exit report: real-time factor and physics time skipped."""
+        m = None
+        for line in self.procs.tail("plant", 40):
+            m = _RTF.search(line) or m
+        if m is None:
+            return None
+        return {"real_time_factor": float(m.group(1)), "skipped_s": float(m.group(2))}
 
     def check_children(self) -> list[str]:
         """Names of children that died since the last call (each reported once)."""
@@ -301,6 +342,7 @@ class _Flight:
         if self.stop.requested:
             return True
         died = self.sup.check_children()
+        self.sup.check_plant()
         t = self.watch.mission_time_s()
         if not self.mission_started:
             if t >= 0:
@@ -347,16 +389,19 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
     rate = f"{min(hz):.0f}-{max(hz):.0f} Hz" if hz else "-"
     clock = f"t={t:6.2f} s" if t >= 0 else "waiting for OFFBOARD"
     dead = f", dead: {','.join(sorted(sup.deaths))}" if sup.deaths else ""
+    behind = "  PLANT BEHIND" if sup.plant_warnings else ""
     return (f"{clock}  agents {len(tels)}/{sc.n_agents}  loop {rate}  V={v:.4g}  "
-            f"swaps {swaps}{dead}")
+            f"swaps {swaps}{dead}{behind}")
 
 
 def _procs_line(sup: Supervisor, duration: float) -> str:
     total = len(sup.procs.procs)
     dead = sorted(sup.deaths)
     end = f"stops at t = {duration:g} s" if math.isfinite(duration) else "Ctrl-C stops"
+    behind = (f"; PLANT BEHIND THE WALL CLOCK ({sup.plant_warnings} warnings)"
+              if sup.plant_warnings else "")
     return (f"processes {total - len(dead)}/{total} running"
-            + (f" (dead: {', '.join(dead)})" if dead else "") + f"; {end}; logs in "
+            + (f" (dead: {', '.join(dead)})" if dead else "") + f"; {end}{behind}; logs in "
             f"{sup.procs.log_dir}")
 
 
@@ -461,6 +506,14 @@ def main(argv: list[str] | None = None) -> int:
     if unclean:
         _say(f"children that did not exit cleanly (None = killed): {unclean}")
     summary = _post_process(plan, args.no_figures) if mission_started else None
+    plant = sup.plant_timing()
+    degraded = plant is not None and plant["real_time_factor"] < 1.0 - DEGRADED_SKIP_SHARE
+    if degraded and result == "ok":
+        assert plant is not None
+        result = (f"degraded: the plant's physics ran at {plant['real_time_factor']:.2f}x "
+                  f"real time ({plant['skipped_s']:.1f} s skipped): the machine was "
+                  f"overloaded, vehicles lagged the mission clock and the figures do not show "
+                  f"the controller's performance")
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
@@ -469,13 +522,14 @@ def main(argv: list[str] | None = None) -> int:
         "ports_still_bound": still_bound, "swap_events": len(swaps),
         "processes": {n: argv for n, argv in plan.commands().items()},
         "pids": {n: p.pid for n, p in sup.procs.procs.items()},
+        "plant": plant, "plant_warnings": sup.plant_warnings,
         "last_snapshot": last_snapshot,
     }
     (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
     if summary is not None:
         _print_summary(summary)
     _say(f"run directory: {plan.run_dir} ({result})")
-    if not mission_started or result.startswith("failed"):
+    if not mission_started or result.startswith(("failed", "degraded")):
         return 1
     return 0 if not unclean and not still_bound and not sup.deaths else 1
 

@@ -12,6 +12,7 @@ plant (initial states, vehicle model) read scenarios, and they must not import e
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -194,7 +195,9 @@ class _Reader:
         self.used.add(name)
         if name not in self.table:
             if required or default is ...:
-                raise self.err(name, "is required but missing")
+                near = difflib.get_close_matches(name, [str(k) for k in self.table], 1, 0.5)
+                hint = f" (this table has {self.key(near[0])!r}: a typo?)" if near else ""
+                raise self.err(name, "is required but missing" + hint)
             return default
         return self.table[name]
 

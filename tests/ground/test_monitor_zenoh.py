@@ -62,7 +62,9 @@ def test_hostile_payloads_are_counted_and_liveliness_tracked(net, pentagon):
                                                   (0.0, 0.0))))
         wait_for(lambda: (watch.drain() or True) and
                  state.snapshot()["malformed"]["total"] >= len(junk) and
-                 state.snapshot()["seen"] == 1, 5, "the junk and one good telemetry")
+                 state.snapshot()["seen"] == 1 and
+                 state.snapshot()["agents"][1]["delta_m"] is not None, 5,
+                 "the junk, one good telemetry, its truth and the leader")
         s = state.snapshot()
         assert s["malformed"]["by_source"] == {"telemetry": 1, "truth": 1, "events": 1,
                                                "leader": 1, "cmd": 1, "estimates": 1,
