@@ -98,6 +98,12 @@ class FollowerCore:
         self._r2 = sc.assignment.comm_range_m ** 2
         self._own_p: tuple[float, ...] = (0.0,) * sc.dim
         self._x: list[float] | None = None  # estimator state x_i (3 d), eq. (2)
+        # the initial estimate (estimator_init): what the estimator starts from when the
+        # mission clock starts, and what this agent broadcasts before that, so that no
+        # neighbour's eq. (2) is driven by a placeholder in the first ticks of the mission
+        x0 = (self._trajectory.stacked(0.0) if sc.control.estimator_init == "leader"
+              else np.zeros((3, sc.dim)))
+        self._x0 = tuple(float(a) for a in np.asarray(x0, dtype=float).ravel())
         self._est_arr: np.ndarray | None = None
         self._nbrs: tuple[int, ...] | None = None  # neighbours() cache
         self._h_us = int(round(self.control_dt_s * 1e6))
@@ -214,12 +220,8 @@ class FollowerCore:
         self.mission_t_s = ld.t_us * 1e-6 + max(0.0, (now_us - ld.stamp_us) * 1e-6)
         x = self._x
         if x is None:
-            if self.scenario.control.estimator_init == "leader":
-                self.est = self._trajectory.stacked(0.0)
-            else:
-                self.est = np.zeros((3, d))
-            x = self._x
-            assert x is not None
+            x = self._x = list(self._x0)
+            self._est_arr = None
         h = self.control_dt_s
         # eq. (2): the drive D_i = sum_j a_ij x_j + b_i x_0, each sample propagated to
         # mid-step (its age + h / 2), a_ij = 0 for a missing or stale sample
@@ -270,7 +272,7 @@ class FollowerCore:
         pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(map(float, p))
         vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
         return (self.agent_id, self.slot, self.epoch, stamp, pt, vt,
-                tuple(x) if x is not None else (0.0,) * (3 * self._dim), hears, lock)
+                tuple(x) if x is not None else self._x0, hears, lock)
 
     def estimate_message(self, now_us: int, p: np.ndarray | tuple[float, ...],
                          v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),

@@ -164,3 +164,20 @@ def test_float_tick_equals_the_numpy_core(pentagon):
             u, est = _reference_tick(core, before, now, p, v)
             npt.assert_allclose(r.u, u, rtol=1e-12, atol=1e-12)
             npt.assert_allclose(core.est, est, rtol=1e-12, atol=1e-12)
+
+
+def test_broadcast_before_the_mission_carries_the_initial_estimate(sphere14):
+    """Example 2 starts every estimate at the leader's t = 0 state (estimator_init = leader).
+    Before the mission clock runs an agent has not stepped its estimator, but neighbours
+    already read its broadcasts: they must carry that initial estimate, not zeros, or the
+    first ticks of every neighbour's eq. (2) are dragged 32 m towards the origin."""
+    core = FollowerCore(sphere14, 3, 0.01)
+    x0 = np.asarray(LeaderTrajectory.from_config(sphere14.leader).stacked(0.0)).ravel()
+    before = core.estimate_message(5 * US, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    npt.assert_allclose(before.est, x0)
+    assert np.linalg.norm(x0[:3]) > 30.0  # the leader starts 31.6 m from the origin
+    # and the estimator starts from the same state when the clock runs
+    core.on_leader(_leader(sphere14, 0.0, 6 * US), 6 * US)
+    core.tick(6 * US, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert core.est is not None
+    npt.assert_allclose(core.est[0], x0[:3], atol=0.2)  # one 10 ms step of motion
