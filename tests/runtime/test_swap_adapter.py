@@ -1,0 +1,85 @@
+"""agent.runtime.swapper.SwapAdapter: the instant short cut and the rate-limited feed agree
+with the state machine run on full views."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from agent.core.swap_protocol import Send
+from agent.core.swap_types import SwapTimers
+from agent.follower import FollowerCore
+from agent.runtime.swapper import SwapAdapter
+from gscommon.wire import Estimate
+
+US = 1_000_000
+
+
+def _adapter(sc, agent_id: int, feed_period_s: float = 1.0) -> SwapAdapter:
+    core = FollowerCore(sc, agent_id, 0.01)
+    core.est = np.zeros((3, sc.dim))
+    return SwapAdapter(core, lambda *a: None, lambda *a, **k: None,
+                       SwapTimers(stale_after_s=0.125), feed_period_s=feed_period_s)
+
+
+def test_no_from_may_initiate_means_the_instant_would_not_initiate(pentagon):
+    rng = np.random.default_rng(8)
+    n, d = pentagon.n_agents, pentagon.dim
+    seen = {"no": 0, "initiated": 0}
+    for trial in range(300):
+        me = int(rng.integers(1, n + 1))
+        ad = _adapter(pentagon, me)
+        now = 10 * US
+        spread = [0.05, 0.5, 2.0][trial % 3]
+        for j in range(1, n + 1):
+            if j == me or rng.random() < 0.2:
+                continue
+            hears = tuple(a for a in range(1, n + 1) if a != j and rng.random() < 0.8)
+            pos = tuple(float(x) for x in pentagon.goals[int(rng.integers(n))] * 0.3
+                        + rng.normal(size=d) * spread * 0.1)
+            msg = Estimate(j, j - 1, 0, now - int(rng.integers(0, 200_000)), pos,
+                           tuple(float(x) for x in rng.normal(size=d) * spread * 0.1),
+                           tuple(float(x) for x in rng.normal(size=3 * d) * spread * 0.05),
+                           hears)
+            if ad.core.on_estimate(msg, now):
+                ad.on_estimate(now * 1e-6, msg)
+        p = tuple(float(x) for x in rng.normal(size=d) * spread)
+        v = tuple(float(x) for x in rng.normal(size=d) * spread * 0.1)
+        t = now * 1e-6
+        quick = ad.may_initiate(t, p, v)
+        sm = copy.deepcopy(ad.sm)
+        acts = sm.on_instant(t, ad.view(t, p, v))
+        initiated = any(isinstance(a, Send) for a in acts)
+        assert quick or not initiated, trial
+        seen["no"] += not quick
+        seen["initiated"] += initiated
+    assert seen["no"] > 30 and seen["initiated"] > 5, seen
+
+
+def test_the_feed_reaches_the_machine_on_claim_changes_and_once_per_period(pentagon):
+    ad = _adapter(pentagon, 1, feed_period_s=1.0)
+    calls = []
+    real = ad.sm.on_broadcast
+
+    def spy(t, b):
+        calls.append((t, b.agent, b.slot, b.epoch))
+        return real(t, b)
+
+    ad.sm.on_broadcast = spy  # type: ignore[method-assign]
+
+    def est(t_s: float, epoch: int = 0, slot: int = 1) -> None:
+        msg = Estimate(2, slot, epoch, int(t_s * US), (0.1, 0.0), (0.0, 0.0), (0.0,) * 6, (1,))
+        ad.on_estimate(t_s, msg)
+
+    for k in range(100):  # 1 s of control-rate copies of one claim
+        est(10.0 + k * 0.01)
+    assert len(calls) == 1
+    est(11.005)  # a second later: the safety period
+    assert len(calls) == 2
+    est(11.015, epoch=3, slot=2)  # a new claim: at once
+    assert calls[-1][2:] == (2, 3) and len(calls) == 3
+    ad.core.set_slot(3, 1)  # our own claim changed (a swap): the next copy goes through
+    ad.sm.slot, ad.sm.epoch = 3, 1
+    est(11.025, epoch=3, slot=2)
+    assert len(calls) == 4
