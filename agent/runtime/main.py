@@ -103,7 +103,7 @@ class Agent:
         timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
                                    feed_period_s=1.0)
-        self._swap_pubs: dict[int, Any] = {}
+        self._swap_pubs: dict[tuple[int, bool], Any] = {}
         self._last_instant = -1
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
@@ -186,6 +186,11 @@ class Agent:
             self._lat_ms.append((now_us - msg.t_us + self._stamp_us) * 1e-3)
             if self.core.on_estimate(msg, now_us):
                 self.swapper.on_estimate(now_us * 1e-6, msg)
+                if (msg.agent, True) not in self._swap_pubs:
+                    # declared when first heard, long before a swap needs it: under load
+                    # a put on a publisher declared that instant was seen to go missing
+                    # (the first PREPARE of a run, then a vote timeout)
+                    self._swap_pub(msg.agent, True)
         elif msg is not None:
             self.counters["wrong_kind"] += 1
 
@@ -284,14 +289,19 @@ class Agent:
             self._ready_token.undeclare()
             self._ready_token = None
 
-    def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
-        pub = self._swap_pubs.get(dest)
+    def _swap_pub(self, dest: int, reliable: bool) -> Any:
+        """The publisher of ``swap/<dest>``: BLOCK for protocol messages that must not
+        vanish, DROP for the idempotent acks (one of each, keyed by both)."""
+        pub = self._swap_pubs.get((dest, reliable))
         if pub is None:
             cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
             pub = self.session.declare_publisher(self.keys.swap(dest), congestion_control=cc,
                                                  priority=zenoh.Priority.INTERACTIVE_HIGH)
-            self._swap_pubs[dest] = pub
-        pub.put(encode(msg))
+            self._swap_pubs[(dest, reliable)] = pub
+        return pub
+
+    def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
+        self._swap_pub(dest, reliable).put(encode(msg))
         self.counters["swap_tx"] += 1
 
     def _assignment(self, now_us: int) -> None:

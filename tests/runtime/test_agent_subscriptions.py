@@ -26,6 +26,16 @@ class _Session:
         self.log.append(f"+{key}")
         return _Sub(self.log, key)
 
+    def declare_publisher(self, key: str, congestion_control: object = None,
+                          priority: object = None) -> _Pub:
+        self.log.append(f"pub {key} {congestion_control}")
+        return _Pub(self.log, key)
+
+
+class _Pub(_Sub):
+    def put(self, payload: bytes) -> None:
+        self.log.append(f"put {self.key}")
+
 
 def _agent(sc, agent_id: int) -> tuple[Agent, _Session]:
     args = argparse.Namespace(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t",
@@ -76,3 +86,23 @@ def test_ctl_subscriptions_follow_the_control_neighbours(pentagon):
     ag.core.set_slot(2, 1)  # now in slot 3: neighbours are the occupants of slots 2 and 4
     ag._follow_neighbours()
     assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/5"]  # new before old
+
+
+def test_swap_publishers_exist_before_the_first_swap(pentagon):
+    """A neighbour's swap/<id> publisher (BLOCK) is declared when the neighbour is first
+    heard, not at the first PREPARE; acks get their own DROP publisher."""
+    import zenoh
+
+    from gscommon.wire import Estimate, encode
+
+    ag, ses = _agent(pentagon, 1)
+    est = Estimate(3, 2, 0, 1_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6)
+    ag._on_estimate_payload(encode(est), 1_000)
+    assert ses.log == [f"pub gs/t/swap/3 {zenoh.CongestionControl.BLOCK}"]
+    ag._on_estimate_payload(encode(est), 2_000)
+    assert len(ses.log) == 1  # once
+    ag._send_swap(3, est, reliable=True)  # (any message: the publisher is what is checked)
+    assert ses.log[-1] == "put gs/t/swap/3" and len(ses.log) == 2
+    ag._send_swap(3, est, reliable=False)
+    assert ses.log[-2:] == [f"pub gs/t/swap/3 {zenoh.CongestionControl.DROP}",
+                            "put gs/t/swap/3"]
