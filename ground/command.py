@@ -18,9 +18,9 @@ What acts on what (agent/runtime/main.py, agent/runtime/leader.py):
 Delivery: the ack subscriber and the membership view are declared first, then the command
 publisher waits until it matches a subscriber; zenoh declarations still propagate
 asynchronously, so agents that have not answered after ``--retry`` seconds get the same
-command (same seq) addressed to them alone, until ``--timeout``. Every command is
-idempotent at the agents, so a repeat whose first ack was lost is harmless (it shows as a
-second ``command`` event in the agent's log).
+command (same seq) addressed to them alone, until ``--timeout``. An agent answers a
+repeat (same seq) with the same acceptance (detail "repeat") without acting or logging it
+again, so a repeat whose first ack was lost is harmless.
 
 The decisions (who is expected, what counts as done, the verdict) are in the pure
 :class:`AckTally`; :func:`send_command` only moves bytes.

@@ -85,6 +85,8 @@ class Agent:
         self.counters: Counter[str] = Counter()
         self.assignment_on = sc.assignment.enabled and not args.no_ga
         self.holding = False
+        self.hold_cmd = ""  # "hold" / "land" while a ground command holds the vehicle
+        self._last_cmd: tuple[int, str] = (-1, "")
         self._late_ms: deque[float] = deque(maxlen=200)
         self._rx_count = 0
         self._lat_ms: deque[float] = deque(maxlen=2000)
@@ -233,14 +235,22 @@ class Agent:
     def _on_command(self, cmd: Command) -> None:
         ok, detail = True, ""
         t = time.monotonic()
+        if cmd.seq == self._last_cmd[0] and cmd.cmd == self._last_cmd[1]:
+            # a ground station repeating a command whose ack it missed: answer it again,
+            # do not act (or log) twice
+            self.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, True, "repeat")))
+            return
+        self._last_cmd = (cmd.seq, cmd.cmd)
         if cmd.cmd == "pause":
             self.assignment_on = False
         elif cmd.cmd == "resume":
             self.assignment_on = self.sc.assignment.enabled
             self.holding = False
+            self.hold_cmd = ""
             self.sup.resume(t)
         elif cmd.cmd in ("hold", "land"):
             self.holding = True
+            self.hold_cmd = cmd.cmd
             self.link.send_command(cmd.cmd)
         elif cmd.cmd == "start":
             detail = "start is the leader's"
@@ -440,7 +450,11 @@ class Agent:
             rx = (hist[-1][2] - hist[0][2]) / max(span, 0.1)
             e1, e2 = self._last_e
             status = self.link.state.status
-            vehicle = self.sup.state.value + (
+            state = self.sup.state.value
+            if self.holding and self.sup.state in (OffboardState.OFFBOARD,
+                                                   OffboardState.LOST_OFFBOARD):
+                state = f"{self.hold_cmd}_commanded"  # left OFFBOARD on purpose, not a failsafe
+            vehicle = state + (
                 f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
                 if status else "")
             wall0, cpu0 = self._cpu_prev

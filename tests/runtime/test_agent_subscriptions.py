@@ -106,3 +106,23 @@ def test_swap_publishers_exist_before_the_first_swap(pentagon):
     ag._send_swap(3, est, reliable=False)
     assert ses.log[-2:] == [f"pub gs/t/swap/3 {zenoh.CongestionControl.DROP}",
                             "put gs/t/swap/3"]
+
+
+def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):
+    from gscommon.wire import Command, CommandAck, decode
+
+    ag, ses = _agent(pentagon, 1)
+    sent: list[bytes] = []
+    ag.ack_pub = type("P", (), {"put": lambda self, b: sent.append(b)})()  # type: ignore
+    events: list[str] = []
+    ag._event = lambda kind, **data: events.append(kind)  # type: ignore[method-assign]
+    ag._on_command(Command("pause", 7))
+    assert not ag.assignment_on and events == ["command"]
+    ag.assignment_on = True  # (as if resumed by other means) a repeat must not pause again
+    ag._on_command(Command("pause", 7))
+    assert ag.assignment_on and events == ["command"]
+    acks = [decode(b) for b in sent]
+    assert [(a.cmd, a.seq, a.ok) for a in acks] == [("pause", 7, True)] * 2
+    assert all(isinstance(a, CommandAck) for a in acks) and acks[1].detail == "repeat"
+    ag._on_command(Command("pause", 8))  # a new command acts again
+    assert not ag.assignment_on and events == ["command", "command"]
