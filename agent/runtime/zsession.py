@@ -5,6 +5,8 @@ routed subnets): endpoints are always explicit."""
 from __future__ import annotations
 
 import json
+import re
+import socket
 from collections.abc import Sequence
 
 import zenoh
@@ -44,4 +46,30 @@ def open_session(mode: str = "client", connect: Sequence[str] = (DEFAULT_ROUTER,
         return zenoh.open(conf)
     except Exception as exc:  # noqa: BLE001 - zenoh raises ZError, a plain Exception subclass
         where = ", ".join(connect) if mode == "client" else ", ".join(listen) or "(none)"
-        raise ZenohError(f"cannot open a zenoh {mode} session ({where}): {exc}") from None
+        raise ZenohError(f"cannot open a zenoh {mode} session ({where}): {_reason(exc)}"
+                         + (_probe(connect) if mode == "client" else "")) from None
+
+
+def _reason(exc: Exception) -> str:
+    """zenoh's message without the Rust source locations it appends (" at /root/...")."""
+    text = " ".join(str(exc).split())
+    return re.sub(r"\s+at\s+\S+\.rs:\d+\.?", "", text).strip() or type(exc).__name__
+
+
+def _probe(endpoints: Sequence[str]) -> str:
+    """Why a client could not connect, for tcp endpoints: nothing listening there."""
+    refused = []
+    for ep in endpoints:
+        proto, _, addr = ep.partition("/")
+        host, _, port = addr.rpartition(":")
+        if proto != "tcp" or not port.isdigit():
+            continue
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                pass
+        except OSError as exc:
+            refused.append(f"{ep}: {exc.strerror or exc}")
+    if not refused:
+        return ""
+    return ("; nothing answers at " + ", ".join(refused)
+            + " - is `goalswap router` running there? (or pass --zenoh tcp/HOST:PORT)")
