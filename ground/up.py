@@ -256,11 +256,23 @@ class Supervisor:
     def _boost(self, pid: int) -> None:
         """The plant stands in for physics: when the machine is short of CPU (Example 2 on
         2 cores) it must not be the one that falls behind the wall clock, or every vehicle
-        lags the mission. Raise its priority where the OS allows (root / CAP_SYS_NICE);
-        otherwise say so once (its log reports any physics it had to skip)."""
+        lags the mission. Raise its priority where the OS allows (root / CAP_SYS_NICE):
+        its nice value, and — because every child has its own session and Linux schedules
+        sessions as autogroups, across which nice values do not count — its autogroup's.
+        Otherwise say so once (its log reports any physics it had to skip)."""
+        done = False
         try:
             os.setpriority(os.PRIO_PROCESS, pid, -PLANT_PRIORITY_BOOST)
+            done = True
         except OSError:
+            pass
+        autogroup = Path(f"/proc/{pid}/autogroup")
+        if autogroup.exists():
+            try:
+                autogroup.write_text(f"{-PLANT_PRIORITY_BOOST}\n")
+            except OSError:
+                done = False
+        if not done:
             _say("could not raise the plant's priority (needs CAP_SYS_NICE); on a loaded "
                  "machine its physics may fall behind (see logs/plant.log)")
 
