@@ -52,6 +52,9 @@ from gscommon.wire import (
 
 __all__ = ["Agent", "main"]
 
+FIELD_VOTE_TIMEOUT_S = 0.25
+FIELD_LOCK_TTL_S = 0.6
+
 log = logging.getLogger("goalswap.agent")
 
 
@@ -101,8 +104,13 @@ class Agent:
         self._prof = TickProfile(float(prof_s)) if prof_s else None
         self._ctl_subs: dict[int, Any] = {}
         self.leader_sub: Any = None  # declared in run(); None while not listening
-        # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods
-        timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz))
+        # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods.
+        # Votes: a participant's loop can stall for tens of ms on a loaded machine (seen at
+        # mission start: every vote in after 71 ms, a 100 ms timeout measured from the
+        # instant's stamp expiring first), so the field allows 0.25 s (locks 0.6 s) — only
+        # a failing transaction waits that long
+        timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz),
+                            vote_timeout_s=FIELD_VOTE_TIMEOUT_S, lock_ttl_s=FIELD_LOCK_TTL_S)
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
                                    feed_period_s=1.0)
         self._swap_pubs: dict[tuple[int, bool], Any] = {}
