@@ -233,4 +233,6 @@ def convert(key: str, payload: bytes, root: str) -> Converted | Undecodable:
         data = to_json(msg)
     except (TypeError, ValueError) as exc:  # e.g. a non-JSON value inside Event.data
         return Undecodable(f"not representable as JSON: {exc}"[:200])
+    except Exception as exc:  # noqa: BLE001 - e.g. RecursionError: never stop a recording
+        return Undecodable(f"not representable as JSON: {type(exc).__name__}"[:200])
     return Converted(kind, data, _stamp_ns(msg))

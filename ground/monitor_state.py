@@ -9,7 +9,7 @@ Quantities (paper notation, slots 1-based in everything shown):
   ‖δ_i‖ = ‖p_i − p₀ − d_slot(i)‖ with p_i the vehicle's ground truth (``truth/<id>``), p₀ the
   leader state propagated to the truth sample's arrival (p + v dt + u dt²/2) and d the
   scenario's goal offsets — needs the scenario; ``None`` (shown "n/a") otherwise.
-  V = Σ V_i over agents with fresh telemetry (eq. 9's per-agent V_i = ½(‖e₁‖² + ‖e₂‖²)).
+  V = Σ V_i over agents with fresh telemetry (eq. 8's per-agent V_i = ½(‖e₁‖² + ‖e₂‖²)).
   estimator error ‖p̂₀ − p₀‖: the agent's own figure when it hears the leader, otherwise from
   its 20 Hz estimate beacon against the leader state at the beacon's stamp.
 
@@ -274,7 +274,11 @@ class MonitorState:
             self._mission_started = True
         if kind in QUIET_KINDS:
             return
-        self._log(who, kind, _event_text(ev), d)
+        try:
+            text = _event_text(ev)
+        except Exception as exc:  # noqa: BLE001 - a display bug must not stop the monitor
+            text = f"{kind} (unprintable data: {type(exc).__name__})"
+        self._log(who, kind, text, d)
 
     def on_ack(self, ack: CommandAck) -> None:
         self.received += 1

@@ -233,9 +233,33 @@ def _str(x: Any, what: str, limit: int = 200) -> str:
     return x
 
 
+MAX_MAP_DEPTH = 6  # Swap bodies and event data are flat records with short lists
+MAX_MAP_NODES = 4096
+
+
 def _map(x: Any, what: str) -> dict[str, Any]:
+    """A free-form map (Swap.body, Event.data): string keys at every level, at most
+    MAX_MAP_DEPTH levels and MAX_MAP_NODES values. msgpack happily decodes ~1000 levels of
+    nesting in 3 kB, and code that later formats or walks such a value (repr, json) hits
+    the recursion limit — so it never gets past the codec."""
     if not isinstance(x, dict) or not all(isinstance(k, str) for k in x):
         raise WireError(f"{what}: expected a map with string keys")
+    stack: list[tuple[Any, int]] = [(x, 1)]
+    nodes = 0
+    while stack:
+        val, depth = stack.pop()
+        nodes += 1
+        if nodes > MAX_MAP_NODES:
+            raise WireError(f"{what}: more than {MAX_MAP_NODES} values")
+        if isinstance(val, dict | list):
+            if depth > MAX_MAP_DEPTH:
+                raise WireError(f"{what}: nested deeper than {MAX_MAP_DEPTH} levels")
+            if isinstance(val, dict):
+                if not all(isinstance(k, str) for k in val):
+                    raise WireError(f"{what}: expected string keys at every level")
+                stack.extend((v, depth + 1) for v in val.values())
+            else:
+                stack.extend((v, depth + 1) for v in val)
     return x
 
 

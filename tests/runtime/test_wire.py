@@ -185,3 +185,24 @@ def test_encode_estimate_is_encode_of_the_message(msg):
     # ints where floats go: converted as encode() converts them
     assert (encode_estimate(1, 0, 0, 0, (1, 0.0), (0.0, 0.0), (0.0,) * 6)
             == encode(Estimate(1, 0, 0, 0, (1, 0.0), (0.0, 0.0), (0.0,) * 6)))
+
+
+def test_deeply_nested_free_form_maps_are_refused():
+    """~1000 levels of nesting fit in 3 kB of msgpack; formatting such a value later (repr,
+    json) hits Python's recursion limit inside an agent's loop or the recorder. The codec
+    refuses it; a real Swap body or event payload still decodes."""
+    import msgpack
+
+    deep: dict = {}
+    cur = deep
+    for _ in range(1010):
+        cur["k"] = {}
+        cur = cur["k"]
+    for body in ([1, "S", 1, 2, {"kind": deep}], [1, "V", 1, 0, "x", deep],
+                 [1, "V", 1, 0, "x", {"a": [[[[[[[1]]]]]]]}],
+                 [1, "V", 1, 0, "x", {"a": list(range(5000))}]):
+        with pytest.raises(WireError):
+            decode(msgpack.packb(body))
+    ev = Event(1, 5, "agent_stop", {"faults": {"reordered": 3}, "counters": {"swap_tx": 2},
+                                    "agents": [1, 4]})
+    assert decode(encode(ev)) == ev
