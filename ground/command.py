@@ -19,7 +19,7 @@ Delivery: the ack subscriber and the membership view are declared first, then th
 publisher waits until it matches a subscriber; zenoh declarations still propagate
 asynchronously, so agents that have not answered after ``--retry`` seconds get the same
 command (same seq) addressed to them alone, until ``--timeout``. An agent answers a
-repeat (same seq) with the same acceptance (detail "repeat") without acting or logging it
+repeat (same seq) with an acceptance (detail "repeat") without acting or logging it
 again, so a repeat whose first ack was lost is harmless.
 
 The decisions (who is expected, what counts as done, the verdict) are in the pure

@@ -23,9 +23,9 @@ plant's warnings are relayed live and its real-time factor is in ``up.json``), 2
 scenario or option.
 
 Port choices (written down because PX4 SITL may share the machine): the router listens on
-127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) if
-free, else the first free offset — both printed, so ``goalswap monitor`` / QGroundControl
-can attach from another terminal.
+127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) with
+their GCS links if free, else a free offset (≥ 20000) without GCS links — both printed, so
+``goalswap monitor`` / QGroundControl can attach from another terminal.
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ __all__ = ["main"]
 
 DEFAULT_ROUTER_PORT = 7447
 _RTF = re.compile(r"real-time factor ([0-9.]+)\), \d+ overruns, ([0-9.]+) s skipped")
-# a run whose plant skipped more than this share of the mission is reported as degraded
+# a run whose plant's physics ran slower than (1 - this) x real time over its life (start-up
+# included: a plant behind at the start lags the whole mission) is reported as degraded
 DEGRADED_SKIP_SHARE = 0.02
 PLANT_PRIORITY_BOOST = 10  # nice -10 for the plant when permitted
 
@@ -461,6 +462,9 @@ def main(argv: list[str] | None = None) -> int:
          f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
     _say(f"from another terminal: goalswap monitor --zenoh {plan.endpoint} --swarm "
          f"{plan.swarm} --scenario {plan.scenario_path}")
+    if not plan.gcs and not args.no_gcs:
+        _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
+             f"{plan.udp_offset}, without GCS links")
     sup = Supervisor(plan)
     session = watch = None
     result = "ok"
@@ -495,9 +499,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise UpError(flight.failure)
             if stop.reason and stop.reason != "duration reached":
                 result = f"stopped: {stop.reason}"
-        except UpError as exc:
+        except GoalswapError as exc:  # UpError, or e.g. no zenoh session to our own router
             result = "failed: " + str(exc).splitlines()[0]
             _say(str(exc))
+        except Exception:  # a bug (monitor, watch): still stop, reap and write up.json
+            result = "failed: internal error (traceback above)"
+            _say("internal error:\n" + traceback.format_exc())
         finally:
             if watch is not None:
                 watch.drain()
@@ -520,12 +527,13 @@ def main(argv: list[str] | None = None) -> int:
     summary = _post_process(plan, args.no_figures) if mission_started else None
     plant = sup.plant_timing()
     degraded = plant is not None and plant["real_time_factor"] < 1.0 - DEGRADED_SKIP_SHARE
-    if degraded and result == "ok":
+    if degraded and not result.startswith("failed"):
         assert plant is not None
         result = (f"degraded: the plant's physics ran at {plant['real_time_factor']:.2f}x "
                   f"real time ({plant['skipped_s']:.1f} s skipped): the machine was "
                   f"overloaded, vehicles lagged the mission clock and the figures do not show "
-                  f"the controller's performance")
+                  f"the controller's performance"
+                  + (f" ({result})" if result != "ok" else ""))
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,

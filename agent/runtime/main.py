@@ -90,6 +90,7 @@ class Agent:
         self.holding = False
         self.hold_cmd = ""  # "hold" / "land" while a ground command holds the vehicle
         self._last_cmd: tuple[int, str] = (-1, "")
+        self._hold_sent, self._hold_retries = 0.0, 0
         self._late_ms: deque[float] = deque(maxlen=200)
         self._rx_count = 0
         self._lat_ms: deque[float] = deque(maxlen=2000)
@@ -167,8 +168,12 @@ class Agent:
                 # (same stamp, dropped after decoding): skip it by the key's sender id
                 tail = str(smp.key_expr).rpartition("/")[2]
                 if tail.isdigit() and int(tail) in ctl:
-                    self.counters["beacon_of_ctl_neighbour"] += 1
-                    continue
+                    got = self.core.latest.get(int(tail))
+                    # ... but only while ctl/<id> is delivering (a new subscription still
+                    # propagating, or samples lost under DROP: the beacon bridges the gap)
+                    if got is not None and now_us - got.rx_us <= 2 * self._stamp_us:
+                        self.counters["beacon_of_ctl_neighbour"] += 1
+                        continue
                 self._on_estimate_payload(smp.payload.to_bytes(), now_us)
         for sub in ctl.values():
             while (smp := sub.try_recv()) is not None:
@@ -259,6 +264,7 @@ class Agent:
         elif cmd.cmd in ("hold", "land"):
             self.holding = True
             self.hold_cmd = cmd.cmd
+            self._hold_sent, self._hold_retries = t, 0
             self.link.send_command(cmd.cmd)
         elif cmd.cmd == "start":
             detail = "start is the leader's"
@@ -459,9 +465,16 @@ class Agent:
             e1, e2 = self._last_e
             status = self.link.state.status
             state = self.sup.state.value
-            if self.holding and self.sup.state in (OffboardState.OFFBOARD,
-                                                   OffboardState.LOST_OFFBOARD):
+            if self.holding and self.sup.state is OffboardState.LOST_OFFBOARD:
                 state = f"{self.hold_cmd}_commanded"  # left OFFBOARD on purpose, not a failsafe
+            elif self.holding and self.sup.state is OffboardState.OFFBOARD:
+                # the vehicle has not switched yet: keep asking (bounded), and show it
+                state = f"offboard_{self.hold_cmd}_pending"
+                if now - self._hold_sent >= 1.0 and self._hold_retries < 5:
+                    self._hold_retries += 1
+                    self._hold_sent = now
+                    self.link.send_command(self.hold_cmd)
+                    self._event("command_retry", cmd=self.hold_cmd, attempt=self._hold_retries)
             vehicle = state + (
                 f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
                 if status else "")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -147,8 +148,11 @@ def test_ctrl_c_and_a_killed_follower(tmp_path):
         deadline = time.monotonic() + 60
         started = False
         assert proc.stdout is not None
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
+        while time.monotonic() < deadline and proc.poll() is None:
+            ready, _, _ = select.select([proc.stdout], [], [], deadline - time.monotonic())
+            if not ready:
+                break
+            line = proc.stdout.readline()  # the status lines are whole, flushed lines
             if line.startswith("t=") and "waiting" not in line:
                 started = True
                 break
