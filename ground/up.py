@@ -363,7 +363,10 @@ class _Flight:
                 _say(f"mission clock running; flying for {self.duration:g} s of mission "
                      f"time (Ctrl-C stops)")
             else:
-                self.failure = self._start_failure()
+                if died and self.stop_on_death:
+                    self.failure = f"{died[0]} died before the mission started (--stop-on-death)"
+                else:
+                    self.failure = self._start_failure()
                 return bool(self.failure)
         if died and self.stop_on_death:
             self.stop.requested, self.stop.reason = True, f"{died[0]} died"
