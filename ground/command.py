@@ -40,7 +40,7 @@ import zenoh
 
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.errors import GoalswapError
-from gscommon.keys import Keys
+from gscommon.keys import Keys, agent_of_key
 from gscommon.wire import (
     COMMANDS,
     Command,
@@ -164,11 +164,6 @@ def _matching(pub: Any) -> bool:
     return bool(getattr(st, "matching", st))
 
 
-def _agent_of(key: str) -> int | None:
-    tail = key.rsplit("/", 1)[-1]
-    return int(tail) if tail.isdigit() and 0 < int(tail) <= 1_000_000 else None
-
-
 def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
                  timeout_s: float = 5.0, retry_s: float = 1.0, seq: int | None = None,
                  clock: Callable[[], float] = time.monotonic) -> AckTally:
@@ -179,7 +174,7 @@ def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
     joins: deque[tuple[int, bool]] = deque()
 
     def on_alive(sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
-        a = _agent_of(str(sample.key_expr))
+        a = agent_of_key(str(sample.key_expr))
         if a is not None:
             joins.append((a, sample.kind == zenoh.SampleKind.PUT))
 

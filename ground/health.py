@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import queue
 import re
-import socket
 import sys
 import threading
 import time
@@ -112,41 +111,23 @@ def _accept(role: str, vehicle: int | None, payload: bytes) -> str | None:
     return None
 
 
-def _tcp_refused(endpoints: list[str], timeout_s: float) -> str:
-    """Why none of the tcp endpoints accepts a connection ('' if one does, or if an endpoint
-    is not plain tcp): answers 'nothing runs' at once instead of after zenoh's timeout."""
-    reasons = []
-    for ep in endpoints:
-        proto, _, addr = ep.partition("/")
-        host, _, port = addr.rpartition(":")
-        if proto != "tcp" or not port.isdigit():
-            return ""
-        try:
-            with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-                return ""
-        except OSError as exc:
-            reasons.append(f"{addr}: {exc.strerror or exc}")
-    return "; ".join(reasons)
-
-
 def check(role: str, keys: Keys, endpoints: list[str], timeout_s: float,
           ident: int | None = None, ready: bool = False) -> HealthResult:
     """One bounded check (see the module docstring); never raises for an unhealthy role."""
     import zenoh
 
-    from agent.runtime.zsession import ZenohError, open_session
+    from agent.runtime.zsession import ZenohError, open_session, tcp_unreachable
 
     where = ", ".join(endpoints)
     t0 = time.monotonic()
-    refused = _tcp_refused(endpoints, min(1.0, timeout_s))
+    refused = tcp_unreachable(endpoints, min(1.0, timeout_s))
     if refused:
         return HealthResult(False, f"{role}: no zenoh router at {where} ({refused})")
     try:
         session = open_session("client", connect=endpoints,
                                timeout_ms=max(100, int(timeout_s * 1000)))
     except ZenohError as exc:
-        why = str(exc).split(" at /", 1)[0]  # zenoh appends a source location
-        return HealthResult(False, f"{role}: no zenoh router at {where} ({why})")
+        return HealthResult(False, f"{role}: no zenoh router at {where} ({exc})")
     if role == "router":
         with session:
             return HealthResult(True, f"router: session open at {where}")

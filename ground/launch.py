@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["Procs", "SwarmPorts", "free_tcp_port", "free_udp_offset", "port_bound",
-           "start_swarm", "wait_for"]
+           "start_swarm", "udp_range_free", "wait_for"]
 
 
 try:  # resolved in the parent: between fork and exec the child only makes the call
@@ -58,27 +58,19 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def free_udp_offset(n: int, gcs: bool = False) -> int:
-    """An offset o such that the PX4 SITL ports 14540+o+i, 14580+o+i (and 18570+o+i with
-    ``gcs``) are free for i < n."""
+def udp_range_free(offset: int, n: int, gcs: bool = False) -> bool:
+    """The PX4 SITL ports 14540+o+i, 14580+o+i (and 18570+o+i with ``gcs``) are free for
+    i < n."""
     bases = (14540, 14580, 18570) if gcs else (14540, 14580)
+    return not any(port_bound(b + offset + i, udp=True) for b in bases for i in range(n))
+
+
+def free_udp_offset(n: int, gcs: bool = False) -> int:
+    """An offset o >= 20000 with :func:`udp_range_free` (o, n, gcs)."""
     for attempt in range(400):
         off = 20000 + (os.getpid() * 37 + attempt * 211) % 20000
-        if 18570 + off + n >= 65000:
-            continue
-        socks: list[socket.socket] = []
-        try:
-            for base in bases:
-                for i in range(n):
-                    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                    socks.append(s)
-                    s.bind(("127.0.0.1", base + off + i))
+        if 18570 + off + n < 65000 and udp_range_free(off, n, gcs):
             return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError("no free UDP port range for the vehicles")
 
 

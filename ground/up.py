@@ -50,7 +50,7 @@ from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
 
-from .launch import Procs, free_tcp_port, free_udp_offset, port_bound
+from .launch import Procs, free_tcp_port, free_udp_offset, port_bound, udp_range_free
 
 __all__ = ["main"]
 
@@ -120,11 +120,6 @@ class Plan:
         return out
 
 
-def _udp_range_free(offset: int, n: int, gcs: bool) -> bool:
-    bases = (14540, 14580, 18570) if gcs else (14540, 14580)
-    return not any(port_bound(b + offset + i, udp=True) for b in bases for i in range(n))
-
-
 def make_plan(args: argparse.Namespace) -> Plan:
     sc = load_scenario(args.scenario)
     if args.duration is not None and not args.duration > 0:
@@ -146,12 +141,12 @@ def make_plan(args: argparse.Namespace) -> Plan:
         if not 0 <= args.port_offset <= 65535 - 18570 - n:
             raise UpError(f"--port-offset: expected 0..{65535 - 18570 - n} for {n} vehicles, "
                           f"found {args.port_offset}")
-        if not _udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
+        if not udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
             raise UpError(f"--port-offset {args.port_offset}: some of the UDP ports "
                           f"14540/14580/18570+{args.port_offset}+i (i < {n}) are in use "
                           f"(a PX4 SITL or another swarm?); pick another offset or omit it")
         offset, gcs = args.port_offset, not args.no_gcs
-    elif not args.no_gcs and _udp_range_free(0, n, gcs=True):
+    elif not args.no_gcs and udp_range_free(0, n, gcs=True):
         offset, gcs = 0, True
     else:
         offset, gcs = free_udp_offset(n, gcs=False), False

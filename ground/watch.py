@@ -19,7 +19,7 @@ from typing import Any
 import zenoh
 
 from ground.monitor_state import MonitorState
-from gscommon.keys import Keys
+from gscommon.keys import Keys, agent_of_key
 from gscommon.wire import (
     Command,
     CommandAck,
@@ -90,10 +90,10 @@ class SwarmWatch:
         st = self.state
         while self._liveliness:
             token, key, up = self._liveliness.popleft()
-            tail = key.rsplit("/", 1)[-1]
+            agent = agent_of_key(key)
             if st is not None:
-                if tail.isdigit() and 0 < int(tail) <= 1_000_000:
-                    st.on_liveliness(token, int(tail), up)
+                if agent is not None:
+                    st.on_liveliness(token, agent, up)
                 else:
                     st.on_malformed(f"liveliness {token}", f"key {key[-60:]!r}")
         for kind, sub in self._subs:

@@ -28,7 +28,19 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["CellGrid", "Keys"]
+__all__ = ["CellGrid", "Keys", "agent_of_key"]
+
+MAX_AGENT_ID = 1_000_000
+
+
+def agent_of_key(key: str) -> int | None:
+    """The agent id a per-agent key ends with (``.../alive/3``, ``.../ctl/3``), or None when
+    the last segment is not an id in 1..MAX_AGENT_ID (a hostile or foreign key)."""
+    tail = key.rpartition("/")[2]
+    if not tail.isdigit():
+        return None
+    n = int(tail)
+    return n if 0 < n <= MAX_AGENT_ID else None
 
 
 class Keys:

@@ -23,7 +23,7 @@ import zenoh
 
 from agent.core.leader import LeaderTrajectory
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
-from gscommon.keys import Keys
+from gscommon.keys import Keys, agent_of_key
 from gscommon.scenario import load_scenario
 from gscommon.wire import Command, Event, LeaderState, WireError, decode, encode
 
@@ -68,9 +68,9 @@ async def run_leader(args: argparse.Namespace) -> int:
         while not stop.is_set():
             while joins:
                 key, up = joins.popleft()
-                tail = key.rsplit("/", 1)[-1]
-                if tail.isdigit():
-                    (alive.add if up else alive.discard)(int(tail))
+                agent = agent_of_key(key)
+                if agent is not None:
+                    (alive.add if up else alive.discard)(agent)
             while (smp := cmds.try_recv()) is not None:
                 try:
                     msg = decode(smp.payload.to_bytes())

@@ -34,7 +34,7 @@ from agent.runtime.swapper import SwapAdapter
 from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
-from gscommon.keys import CellGrid, Keys
+from gscommon.keys import CellGrid, Keys, agent_of_key
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.wire import (
     Command,
@@ -126,9 +126,9 @@ class Agent:
 
     # ------------------------------------------------------------------ zenoh plumbing
     def _on_alive(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
-        tail = str(sample.key_expr).rsplit("/", 1)[-1]
-        if tail.isdigit():
-            self._membership.append((int(tail), sample.kind == zenoh.SampleKind.PUT))
+        agent = agent_of_key(str(sample.key_expr))
+        if agent is not None:
+            self._membership.append((agent, sample.kind == zenoh.SampleKind.PUT))
 
     def _event(self, kind: str, **data: Any) -> None:
         log.info("event %s %s", kind, data)
@@ -166,9 +166,9 @@ class Agent:
             while (smp := sub.try_recv()) is not None:
                 # a control neighbour's beacon repeats what ctl/<id> brought this tick
                 # (same stamp, dropped after decoding): skip it by the key's sender id
-                tail = str(smp.key_expr).rpartition("/")[2]
-                if tail.isdigit() and int(tail) in ctl:
-                    got = self.core.latest.get(int(tail))
+                sender = agent_of_key(str(smp.key_expr))
+                if sender in ctl:
+                    got = self.core.latest.get(sender)
                     # ... but only while ctl/<id> is delivering (a new subscription still
                     # propagating, or samples lost under DROP: the beacon bridges the gap)
                     if got is not None and now_us - got.rx_us <= 2 * self._stamp_us:

@@ -13,7 +13,7 @@ import zenoh
 
 from gscommon.errors import GoalswapError
 
-__all__ = ["DEFAULT_ROUTER", "ZenohError", "open_session"]
+__all__ = ["DEFAULT_ROUTER", "ZenohError", "open_session", "tcp_unreachable"]
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
@@ -56,20 +56,26 @@ def _reason(exc: Exception) -> str:
     return re.sub(r"\s+at\s+\S+\.rs:\d+\.?", "", text).strip() or type(exc).__name__
 
 
-def _probe(endpoints: Sequence[str]) -> str:
-    """Why a client could not connect, for tcp endpoints: nothing listening there."""
-    refused = []
+def tcp_unreachable(endpoints: Sequence[str], timeout_s: float = 0.5) -> str:
+    """Why none of the tcp endpoints accepts a connection ('' if one does, or if an endpoint
+    is not plain tcp): says 'nothing runs there' at once instead of after zenoh's timeout."""
+    reasons = []
     for ep in endpoints:
         proto, _, addr = ep.partition("/")
         host, _, port = addr.rpartition(":")
         if proto != "tcp" or not port.isdigit():
-            continue
+            return ""
         try:
-            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
-                pass
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+                return ""
         except OSError as exc:
-            refused.append(f"{ep}: {exc.strerror or exc}")
+            reasons.append(f"{addr}: {exc.strerror or exc}")
+    return "; ".join(reasons)
+
+
+def _probe(endpoints: Sequence[str]) -> str:
+    refused = tcp_unreachable(endpoints)
     if not refused:
         return ""
-    return ("; nothing answers at " + ", ".join(refused)
-            + " - is `goalswap router` running there? (or pass --zenoh tcp/HOST:PORT)")
+    return (f"; nothing answers at {refused} - is `goalswap router` running there? "
+            "(or pass --zenoh tcp/HOST:PORT)")
