@@ -43,8 +43,9 @@ QUIET_KINDS = frozenset({"slot_change", "command", "swap_initiate", "swap_abort"
                          "swap_applied"})
 WARN_KINDS = frozenset({"fault", "command_rejected", "swap_conflict", "swap_late_commit",
                         "swap_in_doubt_timeout", "swap_lock_expired", "swap_ack_timeout",
-                        "left", "nack", "malformed"})
-_BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed")
+                        "left", "nack", "malformed", "failsafe", "leader_gone"})
+_BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed", "hold_leader_lost",
+                       "land_leader_lost")
 # bounds on what a hostile or confused publisher can make the monitor remember
 MAX_AGENTS = 1024
 MAX_KINDS = 128

@@ -55,6 +55,10 @@ class Keys:
     def leader(self) -> str:
         return f"{self.root}/leader/state"
 
+    def leader_alive(self) -> str:
+        """The leader's liveliness token: agents fail safe when it disappears mid-mission."""
+        return f"{self.root}/leader/alive"
+
     def est(self, cell: str, agent: int) -> str:
         return f"{self.root}/est/{cell}/{agent}"
 

@@ -54,6 +54,9 @@ async def run_leader(args: argparse.Namespace) -> int:
     token_key = keys.ready("*") if args.wait == "ready" else keys.alive("*")
     liv = session.liveliness().declare_subscriber(token_key, on_alive, history=True)
     cmds = session.declare_subscriber(keys.cmd(), zenoh.handlers.RingChannel(16))
+    # agents watch this token: gone mid-mission (process killed, network cut and the zenoh
+    # lease expired) they fail safe after --leader-loss-s (agent/runtime/main.py)
+    token = session.liveliness().declare_token(keys.leader_alive())
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -109,6 +112,7 @@ async def run_leader(args: argparse.Namespace) -> int:
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay))
     finally:
+        token.undeclare()
         liv.undeclare()
         cmds.undeclare()
         pub.undeclare()

@@ -89,6 +89,9 @@ class Agent:
         self.assignment_on = sc.assignment.enabled and not args.no_ga
         self.holding = False
         self.hold_cmd = ""  # "hold" / "land" while a ground command holds the vehicle
+        self.hold_reason = ""  # "commanded" (ground) or "leader_lost" (failsafe)
+        self._leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
+        self._leader_gone_at: float | None = None
         self._last_cmd: tuple[int, str] = (-1, "")
         self._hold_sent, self._hold_retries = 0.0, 0
         self._late_ms: deque[float] = deque(maxlen=200)
@@ -105,6 +108,7 @@ class Agent:
         self._prof = TickProfile(float(prof_s)) if prof_s else None
         self._ctl_subs: dict[int, Any] = {}
         self.leader_sub: Any = None  # declared in run(); None while not listening
+        self.leader_liv_sub: Any = None
         # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods.
         # Votes: a participant's loop can stall for tens of ms on a loaded machine (seen at
         # mission start: every vote in after 71 ms, a 100 ms timeout measured from the
@@ -129,6 +133,40 @@ class Agent:
         agent = agent_of_key(str(sample.key_expr))
         if agent is not None:
             self._membership.append((agent, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_leader_alive(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over
+        self._leader_liv.append(sample.kind == zenoh.SampleKind.PUT)
+
+    def _watch_leader(self, t: float) -> None:
+        """Leader-loss failsafe, as PX4's offboard-loss one (COM_OF_LOSS_T, then an
+        action): the leader's liveliness token disappears while the mission runs (its
+        process died, or the network cut it off and zenoh's lease expired) and does not
+        come back within ``--leader-loss-s``: command ``--leader-loss-action`` (hold by
+        default). The reference is gone, so the formation must not fly on along its own
+        dead-reckoned estimate of it. Not before the mission (a leader that is not up
+        yet is normal), not twice; ``resume`` from the ground re-engages. Called at the
+        telemetry rate: nothing per control tick."""
+        while self._leader_liv:
+            up = self._leader_liv.popleft()
+            if up:
+                if self._leader_gone_at is not None:
+                    self._event("leader_back", after_s=round(t - self._leader_gone_at, 2))
+                self._leader_gone_at = None
+            elif self._leader_gone_at is None:
+                self._leader_gone_at = t
+                self._event("leader_gone")
+        gone = self._leader_gone_at
+        action = self.args.leader_loss_action
+        ld = self.core.leader
+        if (gone is None or action == "none" or self.holding or ld is None or not ld.running
+                or t - gone < self.args.leader_loss_s):
+            return
+        self.holding, self.hold_cmd, self.hold_reason = True, action, "leader_lost"
+        self._hold_sent, self._hold_retries = t, 0
+        self.link.send_command(action)
+        self.counters["failsafe_leader_lost"] += 1
+        self._event("failsafe", what="leader_lost", action=action,
+                    after_s=round(t - gone, 2))
 
     def _event(self, kind: str, **data: Any) -> None:
         log.info("event %s %s", kind, data)
@@ -259,11 +297,11 @@ class Agent:
         elif cmd.cmd == "resume":
             self.assignment_on = self.sc.assignment.enabled
             self.holding = False
-            self.hold_cmd = ""
+            self.hold_cmd = self.hold_reason = ""
             self.sup.resume(t)
         elif cmd.cmd in ("hold", "land"):
             self.holding = True
-            self.hold_cmd = cmd.cmd
+            self.hold_cmd, self.hold_reason = cmd.cmd, "commanded"
             self._hold_sent, self._hold_retries = t, 0
             self.link.send_command(cmd.cmd)
         elif cmd.cmd == "start":
@@ -465,8 +503,12 @@ class Agent:
             e1, e2 = self._last_e
             status = self.link.state.status
             state = self.sup.state.value
+            if n % 2 == 0:
+                self._watch_leader(time.monotonic())
             if self.holding and self.sup.state is OffboardState.LOST_OFFBOARD:
-                state = f"{self.hold_cmd}_commanded"  # left OFFBOARD on purpose, not a failsafe
+                # left OFFBOARD on purpose (a ground command or our leader-loss failsafe),
+                # not the vehicle's failsafe
+                state = f"{self.hold_cmd}_{self.hold_reason}"
             elif self.holding and self.sup.state is OffboardState.OFFBOARD:
                 # the vehicle has not switched yet: keep asking (bounded), and show it
                 state = f"offboard_{self.hold_cmd}_pending"
@@ -508,6 +550,8 @@ class Agent:
         self.liv_sub = s.liveliness().declare_subscriber(k.alive("*"), self._on_alive,
                                                          history=True)
         self.leader_sub = s.declare_subscriber(k.leader(), zenoh.handlers.RingChannel(4))
+        self.leader_liv_sub = s.liveliness().declare_subscriber(
+            k.leader_alive(), self._on_leader_alive, history=True)
         self.swap_sub = s.declare_subscriber(k.swap(self.id), zenoh.handlers.RingChannel(256))
         self.cmd_sub = s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16))
         self.tel_pub = s.declare_publisher(k.telemetry(self.id), congestion_control=drop)
@@ -537,7 +581,8 @@ class Agent:
                             wall_s=round(wall, 1))
         finally:
             self.cells.close()
-            for ent in (self.liv_sub, self.leader_sub, self.swap_sub, self.cmd_sub,
+            for ent in (self.liv_sub, self.leader_liv_sub, self.leader_sub, self.swap_sub,
+                        self.cmd_sub,
                         self.tel_pub, self.ev_pub, self.ack_pub, self.token, self.ctl_pub,
                         *self._swap_pubs.values(), *self._ctl_subs.values()):
                 if ent is None:
@@ -549,6 +594,17 @@ class Agent:
                     self._ready_token.undeclare()
             s.close()
         return 0
+
+
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") \
+            from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text}")
+    return x
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -573,6 +629,11 @@ def main(argv: list[str] | None = None) -> int:
                          "every agent within R receives; control neighbours get every tick on "
                          "ctl/<id> (default 20)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
+    ap.add_argument("--leader-loss-s", type=_positive, default=1.0,
+                    help="fail safe when the leader's liveliness token has been gone this "
+                         "long during the mission (default 1.0, as PX4's COM_OF_LOSS_T)")
+    ap.add_argument("--leader-loss-action", choices=("hold", "land", "none"), default="hold",
+                    help="what the leader-loss failsafe commands (default hold)")
     ap.add_argument("--no-ga", action="store_true", help="never exchange goals")
     ap.add_argument("--log-level", default="INFO")
     args = ap.parse_args(argv)

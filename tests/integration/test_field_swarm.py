@@ -69,6 +69,19 @@ def test_example1_flies_to_the_pentagon(tmp_path):
             return {e.agent for e in watch.events
                     if e.kind == "neighbour_left" and e.data.get("agent") == agent}
         wait_for(lambda: len(left(5)) >= 2, 5, "neighbours to notice agent 5 left")
+        # the leader dies mid-mission: after --leader-loss-s (1 s) every agent commands its
+        # vehicle to hold instead of flying on along its dead-reckoned leader estimate
+        procs.procs["leader"].kill()
+        procs.procs["leader"].wait(5)
+
+        def failsafe() -> set[int]:
+            watch.drain()
+            return {e.agent for e in watch.events
+                    if e.kind == "failsafe" and e.data.get("what") == "leader_lost"}
+        wait_for(lambda: failsafe() >= {1, 2, 3, 4}, 8, "the leader-loss failsafe on agents 1-4")
+        wait_for(lambda: (watch.drain() or True) and all(
+            watch.telemetry[i].vehicle.startswith("hold_leader_lost") for i in range(1, 5)),
+            8, "every vehicle out of OFFBOARD in hold (telemetry hold_leader_lost)")
         # the vehicles stop answering: every agent reports it and keeps running
         procs.stop(only=["plant"])
 
@@ -92,4 +105,5 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         if session is not None:
             session.close()
     codes.pop("agent5", None)  # killed on purpose
+    codes.pop("leader", None)
     assert all(c == 0 for c in codes.values()), (codes, {n: procs.log(n)[-800:] for n in codes})

@@ -126,3 +126,67 @@ def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):
     assert all(isinstance(a, CommandAck) for a in acks) and acks[1].detail == "repeat"
     ag._on_command(Command("pause", 8))  # a new command acts again
     assert not ag.assignment_on and events == ["command", "command"]
+
+
+class _Link:
+    def __init__(self) -> None:
+        self.sent: list[str] = []
+
+    def send_command(self, cmd: str) -> None:
+        self.sent.append(cmd)
+
+
+def _failsafe_agent(sc, action: str = "hold") -> tuple[Agent, _Link, list[tuple[str, dict]]]:
+    ag, _ = _agent(sc, 2)
+    ag.args.leader_loss_s, ag.args.leader_loss_action = 1.0, action
+    link = _Link()
+    ag.link = link  # type: ignore[assignment]
+    ag.ack_pub = _Pub([], "ack")
+    events: list[tuple[str, dict]] = []
+    ag._event = lambda kind, **data: events.append((kind, data))  # type: ignore[method-assign]
+    return ag, link, events
+
+
+def test_leader_loss_mid_mission_holds_after_the_timeout(pentagon):
+    ag, link, events = _failsafe_agent(pentagon)
+    ag.core.on_leader(_leader(True), 0)
+    ag._leader_liv.extend([True, False])  # history PUT, then the token disappears
+    ag._watch_leader(10.0)
+    assert [k for k, _ in events] == ["leader_gone"] and link.sent == []
+    ag._watch_leader(10.9)
+    assert link.sent == [] and not ag.holding  # within --leader-loss-s: keep flying
+    ag._watch_leader(11.05)
+    assert link.sent == ["hold"] and ag.holding
+    assert (ag.hold_cmd, ag.hold_reason) == ("hold", "leader_lost")
+    assert events[-1] == ("failsafe", {"what": "leader_lost", "action": "hold", "after_s": 1.05})
+    ag._watch_leader(12.0)
+    assert link.sent == ["hold"]  # once: the telemetry loop re-sends while OFFBOARD
+    ag._on_command(_cmd("resume"))
+    assert not ag.holding and ag.hold_reason == ""
+
+
+def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(pentagon):
+    ag, link, events = _failsafe_agent(pentagon, "land")
+    ag._leader_liv.append(False)  # not running yet: a leader that is not up is normal
+    ag._watch_leader(0.0)
+    ag._watch_leader(5.0)
+    assert link.sent == []
+    ag._leader_liv.append(True)
+    ag.core.on_leader(_leader(True), 0)
+    ag._leader_liv.append(False)
+    ag._watch_leader(6.0)
+    ag._leader_liv.append(True)  # a router hiccup: back after 0.5 s
+    ag._watch_leader(6.5)
+    ag._watch_leader(9.0)
+    assert link.sent == [] and [k for k, _ in events][-1] == "leader_back"
+    ag.args.leader_loss_action = "none"
+    ag._leader_liv.append(False)
+    ag._watch_leader(10.0)
+    ag._watch_leader(20.0)
+    assert link.sent == [] and not ag.holding
+
+
+def _cmd(name: str):
+    from gscommon.wire import Command
+
+    return Command(name, 7, 0)
