@@ -22,7 +22,7 @@ from collections import deque
 import zenoh
 
 from agent.core.leader import LeaderTrajectory
-from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from gscommon.keys import Keys, agent_of_key
 from gscommon.scenario import load_scenario
 from gscommon.wire import Command, Event, LeaderState, WireError, decode, encode
@@ -117,7 +117,7 @@ async def run_leader(args: argparse.Namespace) -> int:
         cmds.undeclare()
         pub.undeclare()
         ev_pub.undeclare()
-        session.close()
+        close_or_exit(session, "goalswap leader")
     return 0
 
 

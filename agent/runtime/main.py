@@ -33,7 +33,7 @@ from agent.runtime.cells import CellSubscriptions
 from agent.runtime.swapper import SwapAdapter
 from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
-from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from gscommon.keys import CellGrid, Keys, agent_of_key
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.wire import (
@@ -592,7 +592,7 @@ class Agent:
             if self._ready_token is not None:
                 with contextlib.suppress(Exception):
                     self._ready_token.undeclare()
-            s.close()
+            close_or_exit(s, f"agent{self.id}")
         return 0
 
 

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from agent.runtime.zsession import open_session
+from agent.runtime.zsession import close_or_exit, open_session
 
 __all__ = ["main"]
 
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         stop.wait()
     finally:
-        session.close()
+        close_or_exit(session, "goalswap router")
     return 0
 
 

@@ -5,21 +5,50 @@ routed subnets): endpoints are always explicit."""
 from __future__ import annotations
 
 import json
+import logging
+import os
 import re
 import socket
+import sys
+import threading
 from collections.abc import Sequence
 
 import zenoh
 
 from gscommon.errors import GoalswapError
 
-__all__ = ["DEFAULT_ROUTER", "ZenohError", "open_session", "tcp_unreachable"]
+__all__ = ["DEFAULT_ROUTER", "ZenohError", "close_or_exit", "open_session", "tcp_unreachable"]
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
 class ZenohError(GoalswapError):
     pass
+
+
+def close_or_exit(session: zenoh.Session, who: str, timeout_s: float = 5.0,
+                  code: int = 0) -> None:
+    """``session.close()``, bounded: zenoh's close has been seen to hang (a router under
+    SIGTERM in CI never returned from it; shared/reference/zenoh-python.md). Closed in a
+    daemon thread; if it has not returned after ``timeout_s`` the process says so on stderr
+    and ends with ``code`` through ``os._exit``, so a supervisor waiting on it gets its exit
+    status instead of having to SIGKILL it (everything of ours is flushed by then)."""
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            session.close()
+        except Exception as exc:  # noqa: BLE001 - reported, the process is ending anyway
+            print(f"{who}: zenoh session close failed: {exc}", file=sys.stderr, flush=True)
+        done.set()
+
+    threading.Thread(target=run, name="zenoh-close", daemon=True).start()
+    if not done.wait(timeout_s):
+        print(f"{who}: zenoh session close did not return within {timeout_s:g} s; exiting",
+              file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        logging.shutdown()
+        os._exit(code)
 
 
 def _endpoints(items: Sequence[str], what: str) -> str:
