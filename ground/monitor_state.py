@@ -45,7 +45,7 @@ WARN_KINDS = frozenset({"fault", "command_rejected", "swap_conflict", "swap_late
                         "swap_in_doubt_timeout", "swap_lock_expired", "swap_ack_timeout",
                         "left", "nack", "malformed", "failsafe", "leader_gone"})
 _BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed", "hold_leader_lost",
-                       "land_leader_lost")
+                       "land_leader_lost", "hold_leader_restarted", "land_leader_restarted")
 # bounds on what a hostile or confused publisher can make the monitor remember
 MAX_AGENTS = 1024
 MAX_KINDS = 128

@@ -7,12 +7,14 @@
 | ``ctl/<agent>``              | agent     | Estimate at the control rate       |
 | ``swap/<dest>``              | agent     | Swap (two-phase protocol)          |
 | ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
-| ``events/<agent>``           | any       | Event on change                    |
+| ``events/<agent>``           | any       | Event on change (``events/leader``:|
+|                              |           | mission_start, mission_end)        |
 | ``cmd``                      | ground    | Command                            |
 | ``ack/<agent>``              | agent     | CommandAck                         |
 | ``truth/<vehicle>``          | plant     | ground truth (never read by agents)|
 | liveliness ``alive/<agent>`` | agent     | membership token                   |
 | liveliness ``ready/<agent>`` | agent     | its vehicle is in OFFBOARD         |
+| liveliness ``leader/alive``  | leader    | the leader is up (failsafe input)  |
 
 Cells: an agent publishes its estimate under the cell of its current position and
 subscribes to the 3^d cells around a *home* cell that it re-centres with hysteresis. With

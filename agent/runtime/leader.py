@@ -7,6 +7,13 @@ with its vehicle in OFFBOARD (liveliness ``ready/<id>``; ``--wait alive`` uses `
 or on a ``start`` command with ``--wait start``, or at once with ``--wait none``. A ``hold``
 or ``pause`` command does not stop the leader: pausing is the assignment's business,
 holding the vehicles'.
+
+Events on ``events/leader``: ``mission_start`` (stamped with the leader's wall clock) and,
+when it stops in order after a start (``--duration`` reached, SIGINT/SIGTERM),
+``mission_end``. It holds the liveliness token ``leader/alive`` and announces a 2 s zenoh
+lease, so a hung or cut-off leader loses it in ~2 s. The followers act on all three
+(agent/leader_watch.py): hold at a mission end, fail safe when the token stays gone or a
+second mission start shows a restarted leader.
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ from gscommon.wire import Command, Event, LeaderState, WireError, decode, encode
 
 __all__ = ["main"]
 
+LEASE_MS = 2000
+
 
 def _now_us() -> int:
     return time.time_ns() // 1000
@@ -40,7 +49,11 @@ async def run_leader(args: argparse.Namespace) -> int:
     traj = LeaderTrajectory.from_config(sc.leader)
     rate = args.rate_hz or sc.control.rate_hz
     period = 1.0 / rate
-    session = open_session(args.mode, connect=args.zenoh, listen=args.listen)
+    # a 2 s lease: a hung leader or a cut link loses its leader/alive token in ~2 s rather
+    # than zenoh's default 10 s, and the agents' leader-loss failsafe (agent/leader_watch.py)
+    # acts 1 s after that
+    session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
+                           lease_ms=LEASE_MS)
     alive: set[int] = set()
     joins: deque[tuple[str, bool]] = deque()
 
@@ -86,7 +99,7 @@ async def run_leader(args: argparse.Namespace) -> int:
                     alive >= set(range(1, sc.n_agents + 1)):
                 start_mono = time.monotonic()
             if start_mono is not None and not announced:
-                ev_pub.put(encode(Event(0, 0, "mission_start",
+                ev_pub.put(encode(Event(0, _now_us(), "mission_start",
                                         {"followers_ready": len(alive)})))
                 print(f"goalswap leader: mission clock started ({len(alive)} followers "
                       f"{args.wait})", flush=True)
@@ -111,6 +124,9 @@ async def run_leader(args: argparse.Namespace) -> int:
                 delay = 0.0
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay))
+        if start_mono is not None:  # in order (--duration or SIGINT/SIGTERM): the followers hold
+            ev_pub.put(encode(Event(0, _now_us(), "mission_end",
+                                    {"mission_s": round(time.monotonic() - start_mono, 2)})))
     finally:
         token.undeclare()
         liv.undeclare()

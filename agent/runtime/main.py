@@ -28,6 +28,7 @@ import zenoh
 
 from agent.core.swap_types import SwapTimers
 from agent.follower import FollowerCore
+from agent.leader_watch import LeaderWatch
 from agent.offboard import OffboardState, OffboardSupervisor
 from agent.runtime.cells import CellSubscriptions
 from agent.runtime.swapper import SwapAdapter
@@ -91,7 +92,7 @@ class Agent:
         self.hold_cmd = ""  # "hold" / "land" while a ground command holds the vehicle
         self.hold_reason = ""  # "commanded" (ground) or "leader_lost" (failsafe)
         self._leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
-        self._leader_gone_at: float | None = None
+        self.leader_watch = LeaderWatch(args.leader_loss_s)
         self._last_cmd: tuple[int, str] = (-1, "")
         self._hold_sent, self._hold_retries = 0.0, 0
         self._late_ms: deque[float] = deque(maxlen=200)
@@ -109,6 +110,7 @@ class Agent:
         self._ctl_subs: dict[int, Any] = {}
         self.leader_sub: Any = None  # declared in run(); None while not listening
         self.leader_liv_sub: Any = None
+        self.leader_ev_sub: Any = None
         # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods.
         # Votes: a participant's loop can stall for tens of ms on a loaded machine (seen at
         # mission start: every vote in after 71 ms, a 100 ms timeout measured from the
@@ -138,35 +140,33 @@ class Agent:
         self._leader_liv.append(sample.kind == zenoh.SampleKind.PUT)
 
     def _watch_leader(self, t: float) -> None:
-        """Leader-loss failsafe, as PX4's offboard-loss one (COM_OF_LOSS_T, then an
-        action): the leader's liveliness token disappears while the mission runs (its
-        process died, or the network cut it off and zenoh's lease expired) and does not
-        come back within ``--leader-loss-s``: command ``--leader-loss-action`` (hold by
-        default). The reference is gone, so the formation must not fly on along its own
-        dead-reckoned estimate of it. Not before the mission (a leader that is not up
-        yet is normal), not twice; ``resume`` from the ground re-engages. Called at the
-        telemetry rate: nothing per control tick."""
-        while self._leader_liv:
-            up = self._leader_liv.popleft()
-            if up:
-                if self._leader_gone_at is not None:
-                    self._event("leader_back", after_s=round(t - self._leader_gone_at, 2))
-                self._leader_gone_at = None
-            elif self._leader_gone_at is None:
-                self._leader_gone_at = t
-                self._event("leader_gone")
-        gone = self._leader_gone_at
-        action = self.args.leader_loss_action
+        """Feed agent/leader_watch.py (the leader's token and events) and carry out what
+        it decides: command the vehicle to ``--leader-loss-action`` (``mission_end``:
+        hold). Called from the telemetry loop at ~5 Hz: nothing per control tick."""
+        w = self.leader_watch
         ld = self.core.leader
-        if (gone is None or action == "none" or self.holding or ld is None or not ld.running
-                or t - gone < self.args.leader_loss_s):
+        running = ld is not None and ld.running
+        while self._leader_liv:
+            w.token(self._leader_liv.popleft(), t, running)
+        sub = self.leader_ev_sub
+        while sub is not None and (smp := sub.try_recv()) is not None:
+            msg = self._decode(smp.payload.to_bytes())
+            if isinstance(msg, Event) and msg.kind == "mission_start":
+                w.mission_start(msg.t_us, ld.stamp_us - ld.t_us if running and ld else None)
+            elif isinstance(msg, Event) and msg.kind == "mission_end":
+                w.mission_end(running)
+        what = w.poll(t, running)
+        for kind, data in w.take_events():
+            self._event(kind, **data)
+        if what is None:
             return
-        self.holding, self.hold_cmd, self.hold_reason = True, action, "leader_lost"
+        action = "hold" if what == "mission_end" else self.args.leader_loss_action
+        if action == "none" or self.holding:  # a ground hold/land already holds it
+            return
+        self.holding, self.hold_cmd, self.hold_reason = True, action, what
         self._hold_sent, self._hold_retries = t, 0
         self.link.send_command(action)
-        self.counters["failsafe_leader_lost"] += 1
-        self._event("failsafe", what="leader_lost", action=action,
-                    after_s=round(t - gone, 2))
+        self.counters[f"hold_{what}"] += 1
 
     def _event(self, kind: str, **data: Any) -> None:
         log.info("event %s %s", kind, data)
@@ -294,8 +294,10 @@ class Agent:
         self._last_cmd = (cmd.seq, cmd.cmd)
         if cmd.cmd == "pause":
             self.assignment_on = False
+        elif cmd.cmd == "resume" and (why := self.leader_watch.refuse_resume()):
+            ok, detail = False, why  # re-engaging would fly without (or against) a reference
         elif cmd.cmd == "resume":
-            self.assignment_on = self.sc.assignment.enabled
+            self.assignment_on = self.sc.assignment.enabled and not self.args.no_ga
             self.holding = False
             self.hold_cmd = self.hold_reason = ""
             self.sup.resume(t)
@@ -552,6 +554,8 @@ class Agent:
         self.leader_sub = s.declare_subscriber(k.leader(), zenoh.handlers.RingChannel(4))
         self.leader_liv_sub = s.liveliness().declare_subscriber(
             k.leader_alive(), self._on_leader_alive, history=True)
+        self.leader_ev_sub = s.declare_subscriber(k.events("leader"),
+                                                  zenoh.handlers.RingChannel(8))
         self.swap_sub = s.declare_subscriber(k.swap(self.id), zenoh.handlers.RingChannel(256))
         self.cmd_sub = s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16))
         self.tel_pub = s.declare_publisher(k.telemetry(self.id), congestion_control=drop)
@@ -581,8 +585,8 @@ class Agent:
                             wall_s=round(wall, 1))
         finally:
             self.cells.close()
-            for ent in (self.liv_sub, self.leader_liv_sub, self.leader_sub, self.swap_sub,
-                        self.cmd_sub,
+            for ent in (self.liv_sub, self.leader_liv_sub, self.leader_ev_sub, self.leader_sub,
+                        self.swap_sub, self.cmd_sub,
                         self.tel_pub, self.ev_pub, self.ack_pub, self.token, self.ctl_pub,
                         *self._swap_pubs.values(), *self._ctl_subs.values()):
                 if ent is None:
@@ -603,7 +607,7 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") \
             from None
     if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text}")
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
     return x
 
 

@@ -59,9 +59,13 @@ def _endpoints(items: Sequence[str], what: str) -> str:
 
 
 def open_session(mode: str = "client", connect: Sequence[str] = (DEFAULT_ROUTER,),
-                 listen: Sequence[str] = (), timeout_ms: int = 5000) -> zenoh.Session:
+                 listen: Sequence[str] = (), timeout_ms: int = 5000,
+                 lease_ms: int | None = None) -> zenoh.Session:
     """A zenoh session in ``mode`` (client | peer | router). A client with no reachable router
-    fails after ``timeout_ms`` with a :class:`ZenohError` naming the endpoints."""
+    fails after ``timeout_ms`` with a :class:`ZenohError` naming the endpoints. ``lease_ms``:
+    the lease this session announces (zenoh's default 10 s): the other end of a link drops
+    it, with its subscriptions and liveliness tokens, after that long without a message
+    (keep-alives go every lease / 4 from zenoh's own threads)."""
     if mode not in ("client", "peer", "router"):
         raise ZenohError(f"zenoh mode {mode!r}: expected client, peer or router")
     conf = zenoh.Config()
@@ -71,6 +75,8 @@ def open_session(mode: str = "client", connect: Sequence[str] = (DEFAULT_ROUTER,
     conf.insert_json5("scouting/multicast/enabled", "false")
     if mode == "client":
         conf.insert_json5("connect/timeout_ms", str(timeout_ms))
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     try:
         return zenoh.open(conf)
     except Exception as exc:  # noqa: BLE001 - zenoh raises ZError, a plain Exception subclass

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import time
+
 import numpy as np
 import pytest
 
@@ -69,19 +72,28 @@ def test_example1_flies_to_the_pentagon(tmp_path):
             return {e.agent for e in watch.events
                     if e.kind == "neighbour_left" and e.data.get("agent") == agent}
         wait_for(lambda: len(left(5)) >= 2, 5, "neighbours to notice agent 5 left")
-        # the leader dies mid-mission: after --leader-loss-s (1 s) every agent commands its
-        # vehicle to hold instead of flying on along its dead-reckoned leader estimate
-        procs.procs["leader"].kill()
-        procs.procs["leader"].wait(5)
+        # the leader hangs mid-mission (SIGSTOP: its zenoh threads stop too, as for a cut
+        # link): the router drops it when its 2 s lease runs out, and 1 s (--leader-loss-s)
+        # later every agent commands its vehicle to hold instead of flying on along its
+        # dead-reckoned leader estimate
+        watch.drain()
+        assert not [e for e in watch.events if e.kind == "failsafe"]
+        procs.procs["leader"].send_signal(signal.SIGSTOP)
+        t_stop = time.monotonic()
 
-        def failsafe() -> set[int]:
+        def failsafe() -> dict[int, dict]:
             watch.drain()
-            return {e.agent for e in watch.events
+            return {e.agent: e.data for e in watch.events
                     if e.kind == "failsafe" and e.data.get("what") == "leader_lost"}
-        wait_for(lambda: failsafe() >= {1, 2, 3, 4}, 8, "the leader-loss failsafe on agents 1-4")
+        wait_for(lambda: set(failsafe()) >= {1, 2, 3, 4}, 10,
+                 "the leader-loss failsafe on agents 1-4")
+        assert time.monotonic() - t_stop > 2.0  # the lease, then the loss timeout
+        assert all(d["after_s"] >= 1.0 for d in failsafe().values()), failsafe()
         wait_for(lambda: (watch.drain() or True) and all(
             watch.telemetry[i].vehicle.startswith("hold_leader_lost") for i in range(1, 5)),
             8, "every vehicle out of OFFBOARD in hold (telemetry hold_leader_lost)")
+        procs.procs["leader"].kill()
+        procs.procs["leader"].wait(5)
         # the vehicles stop answering: every agent reports it and keeps running
         procs.stop(only=["plant"])
 

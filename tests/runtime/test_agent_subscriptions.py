@@ -39,7 +39,8 @@ class _Pub(_Sub):
 
 def _agent(sc, agent_id: int) -> tuple[Agent, _Session]:
     args = argparse.Namespace(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t",
-                              beacon_hz=20.0, no_ga=False)
+                              beacon_hz=20.0, no_ga=False, leader_loss_s=1.0,
+                              leader_loss_action="hold")
     ag = Agent(sc, agent_id, args)
     ses = _Session()
     ag.session = ses  # type: ignore[assignment]
@@ -136,12 +137,24 @@ class _Link:
         self.sent.append(cmd)
 
 
+class _AckPub(_Pub):
+    def __init__(self, log: list[str], key: str) -> None:
+        super().__init__(log, key)
+        self.acks: list[tuple[str, bool, str]] = []
+
+    def put(self, payload: bytes) -> None:
+        from gscommon.wire import decode
+
+        ack = decode(payload)
+        self.acks.append((ack.cmd, ack.ok, ack.detail))  # type: ignore[union-attr]
+
+
 def _failsafe_agent(sc, action: str = "hold") -> tuple[Agent, _Link, list[tuple[str, dict]]]:
     ag, _ = _agent(sc, 2)
     ag.args.leader_loss_s, ag.args.leader_loss_action = 1.0, action
     link = _Link()
     ag.link = link  # type: ignore[assignment]
-    ag.ack_pub = _Pub([], "ack")
+    ag.ack_pub = _AckPub([], "ack")
     events: list[tuple[str, dict]] = []
     ag._event = lambda kind, **data: events.append((kind, data))  # type: ignore[method-assign]
     return ag, link, events
@@ -158,11 +171,22 @@ def test_leader_loss_mid_mission_holds_after_the_timeout(pentagon):
     ag._watch_leader(11.05)
     assert link.sent == ["hold"] and ag.holding
     assert (ag.hold_cmd, ag.hold_reason) == ("hold", "leader_lost")
-    assert events[-1] == ("failsafe", {"what": "leader_lost", "action": "hold", "after_s": 1.05})
+    assert events[-1] == ("failsafe", {"what": "leader_lost", "after_s": 1.05})
     ag._watch_leader(12.0)
     assert link.sent == ["hold"]  # once: the telemetry loop re-sends while OFFBOARD
-    ag._on_command(_cmd("resume"))
-    assert not ag.holding and ag.hold_reason == ""
+    # a resume while the leader is still gone is refused (it would re-engage OFFBOARD and
+    # the failsafe would take it out again: the vehicle flapping between modes)
+    ag._on_command(_cmd("resume", 7))
+    assert ag.holding and ag.ack_pub.acks[-1][1:] == (False, "the leader is gone "
+                                                       "(no leader/alive token)")
+    ag._watch_leader(12.2)
+    assert link.sent == ["hold"]
+    ag._leader_liv.append(True)  # the leader is back (same clock): resume re-engages
+    ag._watch_leader(13.0)
+    ag._on_command(_cmd("resume", 8))
+    assert not ag.holding and ag.hold_reason == "" and ag.ack_pub.acks[-1][1] is True
+    ag._watch_leader(13.2)
+    assert link.sent == ["hold"] and not ag.holding
 
 
 def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(pentagon):
@@ -170,23 +194,38 @@ def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(
     ag._leader_liv.append(False)  # not running yet: a leader that is not up is normal
     ag._watch_leader(0.0)
     ag._watch_leader(5.0)
+    assert link.sent == [] and events == []
+    ag._leader_liv.append(True)
+    ag.core.on_leader(LeaderState(1000, 5, False, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), 0)
+    ag._leader_liv.append(False)  # a leader sample, but not running: still before
+    ag._watch_leader(6.0)
+    ag._watch_leader(8.0)
     assert link.sent == []
     ag._leader_liv.append(True)
     ag.core.on_leader(_leader(True), 0)
     ag._leader_liv.append(False)
-    ag._watch_leader(6.0)
-    ag._leader_liv.append(True)  # a router hiccup: back after 0.5 s
-    ag._watch_leader(6.5)
     ag._watch_leader(9.0)
-    assert link.sent == [] and [k for k, _ in events][-1] == "leader_back"
+    ag._leader_liv.append(True)  # a router hiccup: back after 0.5 s
+    ag._watch_leader(9.5)
+    ag._watch_leader(12.0)
+    assert link.sent == [] and [k for k, _ in events] == ["leader_gone", "leader_back"]
     ag.args.leader_loss_action = "none"
     ag._leader_liv.append(False)
-    ag._watch_leader(10.0)
+    ag._watch_leader(13.0)
     ag._watch_leader(20.0)
     assert link.sent == [] and not ag.holding
 
 
-def _cmd(name: str):
+def test_the_failsafe_hold_shows_in_telemetry_state_names(pentagon):
+    ag, link, _ = _failsafe_agent(pentagon, "land")
+    ag.core.on_leader(_leader(True), 0)
+    ag._leader_liv.append(False)
+    ag._watch_leader(1.0)
+    ag._watch_leader(2.5)
+    assert link.sent == ["land"] and f"{ag.hold_cmd}_{ag.hold_reason}" == "land_leader_lost"
+
+
+def _cmd(name: str, seq: int):
     from gscommon.wire import Command
 
-    return Command(name, 7, 0)
+    return Command(name, seq, 0)
