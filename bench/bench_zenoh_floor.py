@@ -10,7 +10,8 @@ does:
 * ``bare``   nothing (bench/baseline_loop.py's call_at style);
 * ``rx<k>``  polls k RingChannel subscribers (k of the source's streams, k x 100 samples/s),
   ``payload.to_bytes()`` of each sample and nothing else;
-* ``tx1``    one ``Publisher.put`` of a 120-byte payload per tick.
+* ``tx1``    one ``Publisher.put`` of a 120-byte payload per tick (the source subscribes to
+  it: a put that matches no subscriber is never sent).
 
 Each probe's CPU is its own ``process_time`` (every thread, zenoh's included). The
 per-stream receive and send costs are the slopes against ``bare``; the floor for an agent
@@ -79,11 +80,16 @@ def run_source(endpoint: str, streams: int, seconds: float, spread: bool) -> Non
     s = _session(endpoint)
     pubs = [s.declare_publisher(f"floor/s{i}", congestion_control=zenoh.CongestionControl.DROP,
                                 express=True) for i in range(streams)]
+    # the tx1 probe's stream needs a subscriber, or zenoh drops its puts at the writer and
+    # the send cost reads low (a put with no match is not sent)
+    sink = s.declare_subscriber("floor/probe", zenoh.handlers.RingChannel(256))
 
     async def together() -> None:
         def work() -> None:
             for p in pubs:
                 p.put(PAYLOAD)
+            while sink.try_recv() is not None:
+                pass
 
         await _ticks(seconds, work)
 
@@ -94,6 +100,8 @@ def run_source(endpoint: str, streams: int, seconds: float, spread: bool) -> Non
 
         def timer(pub, t: float) -> None:  # noqa: ANN001
             pub.put(PAYLOAD)
+            while sink.try_recv() is not None:
+                pass
             if t - t0 < seconds:
                 ev.call_at(t + period, timer, pub, t + period)
 
