@@ -1,0 +1,67 @@
+"""The command line of ``goalswap agent`` (agent/runtime/main.py runs what it returns)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+
+from agent.runtime.zsession import DEFAULT_ROUTER
+from gscommon.scenario import Scenario, load_scenario
+
+__all__ = ["parse_agent_args"]
+
+DESCRIPTION = "goalswap agent SCENARIO --id I: one follower as a standalone asyncio process."
+
+
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") \
+            from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
+    return x
+
+
+def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.Namespace]:
+    """The command line of ``goalswap agent`` (logging configured, scenario loaded and the
+    id checked against it; argparse errors exit 2 naming the bad option)."""
+    ap = argparse.ArgumentParser(prog="goalswap agent", description=DESCRIPTION)
+    ap.add_argument("scenario")
+    ap.add_argument("--id", type=int, required=True, help="follower id 1..N (starts in slot id)")
+    ap.add_argument("--zenoh", action="append", default=None,
+                    help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    ap.add_argument("--mode", choices=("client", "peer"), default="client",
+                    help="zenoh mode (client of a router, default; or peer)")
+    ap.add_argument("--listen", action="append", default=[], help="listen endpoint (peer mode)")
+    ap.add_argument("--mavlink", default=None,
+                    help="vehicle URL (default udpin:127.0.0.1:<14540+id-1>, PX4 SITL's "
+                         "offboard link of instance id-1)")
+    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--rate-hz", type=float, default=None, help="control rate (default: "
+                                                                "scenario's)")
+    ap.add_argument("--stale-ms", type=float, default=50.0,
+                    help="neighbour samples older than this are not used (default 50)")
+    ap.add_argument("--beacon-hz", type=float, default=20.0,
+                    help="rate of the range-filtered estimate beacon (est/<cell>/<id>) that "
+                         "every agent within R receives; control neighbours get every tick on "
+                         "ctl/<id> (default 20)")
+    ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
+    ap.add_argument("--leader-loss-s", type=_positive, default=1.0,
+                    help="fail safe when the leader's liveliness token has been gone this "
+                         "long during the mission (default 1.0, as PX4's COM_OF_LOSS_T)")
+    ap.add_argument("--leader-loss-action", choices=("hold", "land", "none"), default="hold",
+                    help="what the leader-loss failsafe commands (default hold)")
+    ap.add_argument("--no-ga", action="store_true", help="never exchange goals")
+    ap.add_argument("--log-level", default="INFO")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(),
+                        format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
+    sc = load_scenario(args.scenario)
+    if not 1 <= args.id <= sc.n_agents:
+        ap.error(f"--id {args.id}: expected 1..{sc.n_agents} for scenario {sc.name}")
+    args.zenoh = args.zenoh or [DEFAULT_ROUTER]
+    args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
+    return sc, args
