@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import zenoh
 from mcap.reader import make_reader
 
 from agent.runtime.zsession import open_session
@@ -44,8 +45,11 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm))
         wait_for(lambda: watch.mission_time_s() > 0, 40, "the mission clock")
-        for k in range(3):  # kept on a raw channel (3 puts: one was once not recorded)
-            session.put(Keys(ports.swarm).ctl(4), b"\xc1 not msgpack")
+        # kept on a raw channel. BLOCK (session.put defaults to DROP) and 3 puts: a single
+        # DROP put right after the mission clock started was once not recorded
+        for k in range(3):
+            session.put(Keys(ports.swarm).ctl(4), b"\xc1 not msgpack",
+                        congestion_control=zenoh.CongestionControl.BLOCK)
             wait_for(lambda k=k: watch.mission_time_s() > k + 1.0, 10, f"mission {k + 1} s")
         wait_for(lambda: watch.mission_time_s() > FLIGHT_S, 30, f"{FLIGHT_S} s of mission")
         assert not procs.dead(), procs.dead()
