@@ -12,7 +12,10 @@ Inputs (agent/runtime/main.py feeds them at ~5 Hz, nothing per control tick):
   extrapolate the old clock, the linked ones would follow the new one: the swarm would split,
   so this is a failsafe too, and one ``resume`` cannot undo (restart the followers);
 * the leader's ``mission_end`` event (it reached ``--duration`` or was stopped in order);
-* whether our mission runs (a running leader sample was seen).
+* the newest leader sample: the first running one fixes our mission's epoch (the leader's
+  wall time at t = 0); a later one that is not running, or whose epoch jumped by over 1 s,
+  is a restarted leader too (what a leader-linked follower, which keeps the 100 Hz stream,
+  sees first).
 
 Decisions, each while the mission runs: the token gone for ``loss_s`` -> fail safe
 (``leader_lost``); a restart seen -> fail safe at once (``leader_restarted``); the mission
@@ -35,39 +38,60 @@ RESTART_MARGIN_US = 1_000_000
 class LeaderWatch:
     loss_s: float = 1.0
     gone_at: float | None = None  # when the token went (None: present or never seen gone)
+    epoch_us: int | None = None  # the leader's wall time at our mission's t = 0, once seen
     restarted: bool = False
     ended: bool = False
     fired: str = ""  # "", "leader_lost", "leader_restarted" or "mission_end": latched
     events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
     _told: bool = False  # a leader_gone event went out for the current absence
 
-    def token(self, up: bool, t: float, running: bool) -> None:
+    @property
+    def has_run(self) -> bool:
+        """Our mission has started (a running leader sample was seen, ever)."""
+        return self.epoch_us is not None
+
+    def observe(self, running: bool | None, epoch_us: int) -> None:
+        """The newest leader sample (``running`` None: none yet): the first running one
+        fixes our epoch. After that, a sample that is not running, or runs on a clock that
+        started over 1 s away from ours, comes from a restarted leader — what a
+        leader-linked follower (which keeps the 100 Hz stream) sees first."""
+        if running is None:
+            return
+        if self.epoch_us is None:
+            if running:
+                self.epoch_us = epoch_us
+            return
+        if not running or abs(epoch_us - self.epoch_us) > RESTART_MARGIN_US:
+            self.restarted = True
+        else:  # follow the slow drift of the leader's wall clock against its monotonic one
+            self.epoch_us = epoch_us
+
+    def token(self, up: bool, t: float) -> None:
         if up:
             if self.gone_at is not None and self._told:
                 self.events.append(("leader_back", {"after_s": round(t - self.gone_at, 2)}))
             self.gone_at, self._told = None, False
         elif self.gone_at is None:
             self.gone_at = t
-            self._told = running  # before the mission an absent leader is normal: no event
-            if running:
+            self._told = self.has_run  # before the mission an absent leader is normal
+            if self._told:
                 self.events.append(("leader_gone", {}))
 
-    def mission_start(self, stamp_us: int, epoch_us: int | None) -> None:
-        """The leader announced a mission start at ``stamp_us`` (its wall clock); ``epoch_us``:
-        the leader's wall time at our mission's t = 0 (None: ours has not started). The
+    def mission_start(self, stamp_us: int) -> None:
+        """The leader announced a mission start at ``stamp_us`` (its wall clock). The
         announcement of our own start is stamped just before its first running sample and
         read up to ~0.2 s later: only one stamped over 1 s after our epoch is a restart."""
-        if epoch_us is not None and stamp_us > epoch_us + RESTART_MARGIN_US:
+        if self.epoch_us is not None and stamp_us > self.epoch_us + RESTART_MARGIN_US:
             self.restarted = True
 
-    def mission_end(self, running: bool) -> None:
-        if running:
+    def mission_end(self) -> None:
+        if self.has_run:
             self.ended = True
 
-    def poll(self, t: float, running: bool) -> str | None:
+    def poll(self, t: float) -> str | None:
         """What to hold for now ("leader_lost", "leader_restarted", "mission_end"), or
         None."""
-        if self.fired or not running:
+        if self.fired or not self.has_run:
             return None
         if self.ended:
             self.fired = "mission_end"

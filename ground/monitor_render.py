@@ -90,7 +90,8 @@ def _header(s: dict[str, Any]) -> str:
     sc = f" ({s['scenario']})" if s.get("scenario") else ""
     exp = s.get("expected")
     alive = f"{s.get('alive', 0)}/{exp}" if exp is not None else str(s.get("alive", 0))
-    when = f"{_n(mt, '.2f')} s" if mt is not None else "not started"
+    when = (f"{_n(mt, '.2f')} s" if mt is not None else
+            "over" if m.get("leader") in ("lost", "restarted", "ended") else "not started")
     return (f"swarm {s.get('swarm')}{sc}  mission {when}  leader {m.get('leader')}  "
             f"alive {alive}  swaps seen {s.get('swaps', 0)}")
 

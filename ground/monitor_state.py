@@ -364,7 +364,8 @@ class MonitorState:
 
           schema: "goalswap.monitor/1"   swarm: str   scenario: str | null
           wall_unix_s: float             uptime_s: float (since the monitor started)
-          mission: {t_s: float|null, leader: "running"|"waiting"|"silent"|"unseen",
+          mission: {t_s: float|null, leader: "running"|"waiting"|"silent"|"unseen"|
+                    "lost"|"restarted"|"ended" (the last three as the followers report),
                     leader_age_s: float|null}
           expected: int|null (scenario followers)   alive: int (alive tokens)
           seen: int (agents with telemetry)
@@ -435,6 +436,16 @@ class MonitorState:
             leader = "silent"
         else:
             leader = "running" if ld.running else "waiting"
+        if leader in ("unseen", "silent"):
+            # what the followers' leader watch concluded (agent/leader_watch.py), so a
+            # monitor started after the leader died does not say "mission not started"
+            held = {a.tel.vehicle.split(" ")[0].split("_", 1)[-1] for a in self.agents.values()
+                    if a.tel is not None}
+            for reason, word in (("leader_restarted", "restarted"), ("leader_lost", "lost"),
+                                 ("mission_end", "ended")):
+                if reason in held:
+                    leader = word
+                    break
         v, d2 = self.swarm_sums(now)
         mt = self.mission_time_s(now)
         evs = list(self.log)[-events:] if events > 0 else []

@@ -332,6 +332,9 @@ class Supervisor:
         return codes
 
 
+LEADER_DEATH_GRACE_S = 3.0  # > the agents' --leader-loss-s (1 s) + telemetry to show it
+
+
 class _Flight:
     """The two phases of a run as one predicate the monitor loop polls: before the mission
     (children alive? every vehicle ready in time?) and during it (duration, deaths, Ctrl-C).
@@ -345,6 +348,7 @@ class _Flight:
         self.start_timeout = start_timeout
         self.mission_started = False
         self.failure = ""
+        self._leader_dead_at: float | None = None
 
     def should_stop(self) -> bool:
         if self.stop.requested:
@@ -369,6 +373,18 @@ class _Flight:
         if math.isfinite(self.duration) and t >= self.duration:
             self.stop.reason = self.stop.reason or "duration reached"
             return True
+        if "leader" in self.sup.deaths:
+            # the mission clock died with it, so --duration can never be reached: the
+            # followers' leader-loss failsafe holds their vehicles after --leader-loss-s;
+            # let the monitor and the recording show that, then stop the run
+            now = time.monotonic()
+            if self._leader_dead_at is None:
+                self._leader_dead_at = now
+                _say(f"the leader died at t = {t:.2f} s: the followers hold (leader-loss "
+                     f"failsafe); stopping in {LEADER_DEATH_GRACE_S:g} s")
+            elif now - self._leader_dead_at >= LEADER_DEATH_GRACE_S:
+                self.stop.requested, self.stop.reason = True, "the leader died"
+                return True
         return False
 
     def _start_failure(self) -> str:

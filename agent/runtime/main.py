@@ -146,17 +146,18 @@ class Agent:
         hold). Called from the telemetry loop at ~5 Hz: nothing per control tick."""
         w = self.leader_watch
         ld = self.core.leader
-        running = ld is not None and ld.running
+        if ld is not None:
+            w.observe(ld.running, ld.stamp_us - ld.t_us)
         while self._leader_liv:
-            w.token(self._leader_liv.popleft(), t, running)
+            w.token(self._leader_liv.popleft(), t)
         sub = self.leader_ev_sub
         while sub is not None and (smp := sub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
             if isinstance(msg, Event) and msg.kind == "mission_start":
-                w.mission_start(msg.t_us, ld.stamp_us - ld.t_us if running and ld else None)
+                w.mission_start(msg.t_us)
             elif isinstance(msg, Event) and msg.kind == "mission_end":
-                w.mission_end(running)
-        what = w.poll(t, running)
+                w.mission_end()
+        what = w.poll(t)
         for kind, data in w.take_events():
             self._event(kind, **data)
         if what is None:

@@ -391,3 +391,37 @@ def test_agent_style_udpout_reaches_a_plant_bound_on_all_interfaces(committed, m
     finally:
         sock.close()
         server.stop()
+
+
+_BIG_WRITER = """
+import sys, types
+from ground import cli
+m = types.ModuleType("bigout")
+def main(argv):
+    for _ in range(64):
+        sys.stdout.write("x" * 65536)
+    return 0
+m.main = main
+sys.modules["bigout"] = m
+cli.COMMANDS["big"] = ("bigout", "")
+sys.exit(cli.main(["big"]))
+"""
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """``goalswap monitor --once | head -1`` and the like: a subcommand writing more than the
+    pipe holds to a reader that left ends without a BrokenPipeError traceback, exit 141 as a
+    shell reports for a writer killed by SIGPIPE."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    p = subprocess.Popen([sys.executable, "-c", _BIG_WRITER], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.read(10)
+    p.stdout.close()  # as head does after its first line
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -294,3 +294,23 @@ def test_plain_lists_only_events_not_shown_before(st):
     again = render_plain(s, after_seq=10)
     assert "fault: f9" not in again and "fault: f10" in again and "fault: f11" in again
     assert "events:" not in render_plain(s, after_seq=12)
+
+
+def test_a_monitor_started_after_the_leader_died_says_what_the_followers_concluded(st, clock):
+    # no leader sample at all (it died before this monitor started); the followers hold
+    for i in range(1, 6):
+        st.on_liveliness("alive", i, True)
+        st.on_telemetry(tel(i, i - 1, vehicle="hold_leader_lost armed=True mode=4.3"))
+    snap = st.snapshot()
+    assert snap["mission"]["leader"] == "lost"
+    assert [r["status"] for r in snap["agents"]] == ["vehicle"] * 5  # flagged, not "ok"
+    assert "mission over  leader lost" in render_plain(snap)
+    st.on_telemetry(tel(2, 1, vehicle="hold_mission_end armed=True mode=4.3"))
+    st.on_telemetry(tel(1, 0, vehicle="hold_mission_end armed=True mode=4.3"))
+    snap = st.snapshot()
+    assert snap["mission"]["leader"] == "lost"  # agents 3-5 still report the loss
+    for i in range(3, 6):
+        st.on_telemetry(tel(i, i - 1, vehicle="hold_mission_end armed=True mode=4.3"))
+    snap = st.snapshot()
+    assert snap["mission"]["leader"] == "ended"
+    assert [r["status"] for r in snap["agents"]] == ["ok"] * 5  # a normal end is no fault

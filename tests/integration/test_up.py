@@ -181,14 +181,64 @@ def test_ctrl_c_and_a_killed_follower(tmp_path):
 
 
 def _pids_of(swarm: str) -> dict[str, int]:
-    """Followers of a running ``up`` (up.json is written only at the end), from /proc."""
+    """Followers and leader of a running ``up`` (up.json is written only at the end)."""
     pids: dict[str, int] = {}
     for d in Path("/proc").iterdir():
         try:
             cmd = [a.decode() for a in (d / "cmdline").read_bytes().split(b"\0")]
         except (OSError, NotADirectoryError):
             continue
-        if "ground.cli" in cmd and "agent" in cmd and "--swarm" in cmd \
-                and cmd[cmd.index("--swarm") + 1] == swarm:
+        if "ground.cli" not in cmd or "--swarm" not in cmd or \
+                cmd[cmd.index("--swarm") + 1] != swarm:
+            continue
+        if "agent" in cmd:
             pids[f"agent{cmd[cmd.index('--id') + 1]}"] = int(d.name)
+        elif "leader" in cmd:
+            pids["leader"] = int(d.name)
     return pids
+
+
+def test_a_dead_leader_holds_the_followers_and_ends_the_run(tmp_path):
+    """The mission clock dies with the leader, so --duration can never be reached: the
+    followers hold (leader-loss failsafe) and up stops on its own a few seconds later."""
+    out = tmp_path / "run"
+    cmd, swarm = _up_cmd(out, "--duration", "inf")
+    proc = subprocess.Popen(cmd, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for_mission(proc, 60), "the mission clock did not start"
+        time.sleep(1.0)
+        os.kill(_pids_of(swarm)["leader"], signal.SIGKILL)
+        _, err = proc.communicate(timeout=40)  # up ends by itself
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "the leader died at t =" in err, err[-2000:]
+    meta = json.loads((out / "up.json").read_text())
+    assert meta["result"] == "stopped: the leader died", meta["result"]
+    assert meta["died"] == {"leader": -9}
+    assert proc.returncode == 1
+    others = {n: c for n, c in meta["exit_codes"].items() if n != "leader"}
+    assert all(c == 0 for c in others.values()), others
+    assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
+    # every follower's vehicle was held by the failsafe before up stopped them
+    from ground.recording import load_recording
+
+    held = {e.agent for _, e in load_recording(out / "recording.mcap").events
+            if e.kind == "failsafe" and e.data.get("what") == "leader_lost"}
+    assert held == {1, 2, 3, 4, 5}, held
+
+
+def _wait_for_mission(proc: subprocess.Popen[str], timeout_s: float) -> bool:
+    """Read up's status lines until the mission clock runs."""
+    deadline = time.monotonic() + timeout_s
+    assert proc.stdout is not None
+    while time.monotonic() < deadline and proc.poll() is None:
+        ready, _, _ = select.select([proc.stdout], [], [], deadline - time.monotonic())
+        if not ready:
+            return False
+        line = proc.stdout.readline()  # the status lines are whole, flushed lines
+        if line.startswith("t=") and "waiting" not in line:
+            return True
+    return False
