@@ -61,7 +61,7 @@ def _link(vehicle: Any) -> str:
     if not isinstance(vehicle, str) or not vehicle:
         return "n/a"
     parts = vehicle.split()
-    return parts[0][:20] + ("*" if "armed=True" in parts else "")
+    return parts[0][:22] + ("*" if "armed=True" in parts else "")  # hold_leader_restarted
 
 
 def agent_cells(a: dict[str, Any]) -> list[str]:
