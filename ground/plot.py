@@ -25,6 +25,7 @@ from typing import Any
 from ground.mcap_run import FieldData, field_data, field_run
 from ground.recording import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
+from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario, parse_scenario
 
 __all__ = ["RECORDING_NAME", "SIM_RUN", "find_recording", "main", "plot_recording",
@@ -123,8 +124,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
         "metadata": rec.metadata, "counts": dict(sorted(rec.counts.items())),
         "mission_s": fd.t_end_s, "grid_dt_s": dt_s, "delta_from": fd.delta_source,
     }
-    out = Path(out_dir) if out_dir is not None else mcap_path.parent
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out_dir if out_dir is not None else mcap_path.parent, "--out")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if figures:
         from ground.sim.figures import write_figures

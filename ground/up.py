@@ -46,7 +46,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from gscommon.errors import GoalswapError
+from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
 
@@ -471,7 +471,7 @@ def main(argv: list[str] | None = None) -> int:
     duration = sc.duration_s if args.duration is None else args.duration
     start_timeout = (args.start_timeout if args.start_timeout is not None
                      else 30.0 + 3.0 * sc.n_agents)
-    plan.run_dir.mkdir(parents=True, exist_ok=True)
+    make_output_dir(plan.run_dir)
     _say(f"{sc.name}: {sc.n_agents} followers, swarm {plan.swarm!r}, router {plan.endpoint}, "
          f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
     _say(f"from another terminal: goalswap monitor --zenoh {plan.endpoint} --swarm "

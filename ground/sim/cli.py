@@ -7,12 +7,12 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.protocol_assigner import ProtocolAssigner
+from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario
 
 __all__ = ["main", "run_scenario"]
@@ -130,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     if not (0.0 <= args.loss < 1.0):
         print(f"goalswap sim: --loss must be in [0, 1), found {args.loss}", file=sys.stderr)
         return 2
+    out = make_output_dir(args.out)  # before the simulation, not after it
     delay_s = args.delay_ms / 1e3
     names = (["without_ga", "with_ga", "hungarian"] if args.compare
              else ["without_ga"] if args.no_ga else ["with_ga"])
@@ -137,8 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.quiet and sys.stderr.isatty()
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
                         args.assignment, delay_s, args.loss, args.at_rest)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
                            delay_s, args.loss, args.at_rest)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

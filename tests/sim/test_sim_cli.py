@@ -8,6 +8,7 @@ from pathlib import Path
 from ground.cli import main as goalswap
 
 ROOT = Path(__file__).resolve().parents[2]
+PENTAGON = ROOT / "scenarios" / "pentagon.toml"
 
 
 def _run(tmp_path, name, *extra):
@@ -61,3 +62,14 @@ def test_cost_to_go_criterion_and_no_ga(tmp_path, monkeypatch):
     _, s2 = _run(tmp_path, "noga", "--no-ga", "--no-figures")
     assert set(s2) & {"with_ga", "hungarian"} == set()
     assert s2["without_ga"]["n_swaps"] == 0
+
+
+def test_an_output_path_that_is_a_file_is_refused_before_simulating(tmp_path, capsys):
+    taken = tmp_path / "results"
+    taken.write_text("someone's notes\n")
+    for argv in (["sim", str(PENTAGON), "--out", str(taken)],
+                 ["up", str(PENTAGON), "--out", str(taken), "--headless"]):
+        assert goalswap(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert f"--out {taken}: exists and is not a directory" in err, (argv, err)
+    assert taken.read_text() == "someone's notes\n"  # nothing lost or overwritten
