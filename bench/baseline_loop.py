@@ -13,9 +13,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import time
+from collections.abc import Callable
 
 
-async def loop_call_at(seconds: float, rate: float) -> float:
+async def loop_call_at(seconds: float, rate: float,
+                       work: Callable[[], None] | None = None) -> float:
+    """A ``loop.call_at`` tick at ``rate`` for ``seconds`` (calling ``work`` each tick):
+    returns this process's CPU over the run in % of one core."""
     ev = asyncio.get_running_loop()
     period = 1.0 / rate
     done: asyncio.Future[float] = ev.create_future()
@@ -27,6 +31,8 @@ async def loop_call_at(seconds: float, rate: float) -> float:
         if time.monotonic() - w0 >= seconds:
             done.set_result(100.0 * (time.process_time() - c0) / (time.monotonic() - w0))
             return
+        if work is not None:
+            work()
         t_next += period
         ev.call_at(t_next, tick)
 

@@ -34,10 +34,14 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from baseline_loop import loop_call_at  # noqa: E402 - the same tick as the baseline
 
 RATE_HZ = 100.0
 PAYLOAD = bytes(120)
@@ -52,24 +56,8 @@ def _session(endpoint: str):  # noqa: ANN202 - zenoh.Session, imported lazily
     return open_session("client", [endpoint])
 
 
-async def _ticks(seconds: float, work) -> float:  # noqa: ANN001
-    ev = asyncio.get_running_loop()
-    period = 1.0 / RATE_HZ
-    done: asyncio.Future[float] = ev.create_future()
-    c0, w0 = time.process_time(), time.monotonic()
-    t_next = w0
-
-    def tick() -> None:
-        nonlocal t_next
-        if time.monotonic() - w0 >= seconds:
-            done.set_result(100.0 * (time.process_time() - c0) / (time.monotonic() - w0))
-            return
-        work()
-        t_next += period
-        ev.call_at(t_next, tick)
-
-    ev.call_at(t_next, tick)
-    return await done
+async def _ticks(seconds: float, work: Callable[[], None]) -> float:
+    return await loop_call_at(seconds, RATE_HZ, work)
 
 
 def run_source(endpoint: str, streams: int, seconds: float, spread: bool) -> None:
