@@ -56,6 +56,7 @@ __all__ = ["Agent", "main"]
 
 FIELD_VOTE_TIMEOUT_S = 0.25
 FIELD_LOCK_TTL_S = 0.6
+FIELD_STALE_BEACONS = 5.0  # a neighbour's beacon older than this many periods is not used
 
 log = logging.getLogger("goalswap.agent")
 
@@ -112,12 +113,16 @@ class Agent:
         self.leader_sub: Any = None  # declared in run(); None while not listening
         self.leader_liv_sub: Any = None
         self.leader_ev_sub: Any = None
-        # broadcasts to the protocol arrive at the beacon rate: allow 2.5 beacon periods.
-        # Votes: a participant's loop can stall for tens of ms on a loaded machine (seen at
-        # mission start: every vote in after 71 ms, a 100 ms timeout measured from the
+        # broadcasts to the protocol arrive at the beacon rate: allow FIELD_STALE_BEACONS
+        # beacon periods (0.25 s at 20 Hz). A loop on a loaded machine stalls for 100-200 ms
+        # at mission start (docs/architecture-notes.md): with 2.5 periods a partner found
+        # the stalled initiator's beacon stale and refused (assumption6) in the 0.2 s in
+        # which Example 1's first exchange pays, and the run committed none. Votes: the same
+        # stalls (seen: every vote in after 71 ms, a 100 ms timeout measured from the
         # instant's stamp expiring first), so the field allows 0.25 s (locks 0.6 s) — only
         # a failing transaction waits that long
-        timers = SwapTimers(stale_after_s=max(0.05, 2.5 * self._beacon_every / self.rate_hz),
+        timers = SwapTimers(stale_after_s=max(0.05, FIELD_STALE_BEACONS * self._beacon_every
+                                              / self.rate_hz),
                             vote_timeout_s=FIELD_VOTE_TIMEOUT_S, lock_ttl_s=FIELD_LOCK_TTL_S)
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
                                    feed_period_s=1.0)
