@@ -50,13 +50,11 @@ class LeaderWatch:
         """Our mission has started (a running leader sample was seen, ever)."""
         return self.epoch_us is not None
 
-    def observe(self, running: bool | None, epoch_us: int) -> None:
-        """The newest leader sample (``running`` None: none yet): the first running one
-        fixes our epoch. After that, a sample that is not running, or runs on a clock that
-        started over 1 s away from ours, comes from a restarted leader — what a
-        leader-linked follower (which keeps the 100 Hz stream) sees first."""
-        if running is None:
-            return
+    def observe(self, running: bool, epoch_us: int) -> None:
+        """The newest leader sample: the first running one fixes our epoch. After that, a
+        sample that is not running, or runs on a clock that started over 1 s away from
+        ours, comes from a restarted leader — what a leader-linked follower (which keeps
+        the 100 Hz stream) sees first."""
         if self.epoch_us is None:
             if running:
                 self.epoch_us = epoch_us

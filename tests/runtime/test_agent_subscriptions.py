@@ -216,13 +216,15 @@ def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(
     assert link.sent == [] and not ag.holding
 
 
-def test_the_failsafe_hold_shows_in_telemetry_state_names(pentagon):
+def test_the_failsafe_commands_the_configured_action(pentagon):
     ag, link, _ = _failsafe_agent(pentagon, "land")
     ag.core.on_leader(_leader(True), 0)
     ag._leader_liv.append(False)
     ag._watch_leader(1.0)
     ag._watch_leader(2.5)
-    assert link.sent == ["land"] and f"{ag.hold_cmd}_{ag.hold_reason}" == "land_leader_lost"
+    # (what telemetry shows, hold_leader_lost, is asserted on a live swarm in
+    # tests/integration/test_field_swarm.py)
+    assert link.sent == ["land"] and (ag.hold_cmd, ag.hold_reason) == ("land", "leader_lost")
 
 
 def _cmd(name: str, seq: int):
