@@ -31,6 +31,7 @@ __all__ = [
     "LeaderConfig",
     "PlantConfig",
     "Scenario",
+    "SafetyConfig",
     "ScenarioError",
     "load_scenario",
     "parse_scenario",
@@ -109,6 +110,20 @@ class PlantConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    """The collision-avoidance filter every follower runs its eq. (7) command through
+    (agent/core/safety.py, docs/safety.md). Distances [m], accelerations [m/s^2]."""
+
+    enabled: bool
+    min_separation_m: float  # no two vehicles closer than this (centre to centre)
+    vehicle_radius_m: float  # contact = two vehicles closer than 2 x this
+    max_brake_m_s2: float  # the braking acceleration the barrier may count on (alpha)
+    barrier_gain_per_s: float  # class-K gain of the barrier condition dh/dt >= -gain h
+    margin_m: float  # added to min_separation_m: sample age and the plant's tracking lag
+    response_lag_s: float  # the plant's acceleration tracking lag used in the margin
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``goals``: (n, d) [m] relative to the leader, slot k at row k-1."""
 
@@ -127,6 +142,7 @@ class Scenario:
     initial: InitialConfig
     plant: PlantConfig
     snapshot_t_s: float
+    safety: SafetyConfig
     raw: Mapping[str, Any] = field(repr=False, default_factory=dict)
 
     @property
@@ -395,6 +411,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     pt.finish()
     plant = PlantConfig(model, physics_dt_s, max_accel, quad)
 
+    safety = _parse_safety(r.table_reader("safety"), plant, goals)
+
     ft = r.table_reader("figures")
     snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True)
     ft.finish()
@@ -404,7 +422,61 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                     duration_s=duration_s, goals=goals, edges=tuple(edges),
                     leader_linked=tuple(linked), leader=leader, control=control,
                     assignment=assignment, initial=initial, plant=plant,
-                    snapshot_t_s=snapshot_t_s, raw=data)
+                    snapshot_t_s=snapshot_t_s, safety=safety, raw=data)
+
+
+# the field's sample age the margin covers: a 20 Hz beacon (50 ms) plus delivery (p99
+# ~20 ms on a loaded 2-core machine, README benchmarks); docs/safety.md derives the margin
+SAFETY_SAMPLE_AGE_S = 0.07
+
+
+def safety_margin_m(brake_m_s2: float, sample_age_s: float, lag_s: float) -> float:
+    """Margin added to the separation (docs/safety.md): a neighbour propagated at constant
+    velocity over ``sample_age_s`` is off by at most brake tau^2 / 2 while both brake at
+    <= brake, and a command realised ``lag_s`` late closes at most brake lag^2 more per
+    vehicle of the pair."""
+    return brake_m_s2 * (0.5 * sample_age_s ** 2 + lag_s ** 2)
+
+
+def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyConfig:
+    """``[safety]``; defaults derive from the vehicle model (docs/scenario-format.md)."""
+    quad = plant.model == "quadrotor"
+    arm = float(plant.quadrotor.get("arm", 0.1))
+    enabled = st.boolean("enabled", True)
+    radius = st.number("vehicle_radius_m", arm if quad else 0.1, positive=True)
+    n = goals.shape[0]
+    if n > 1:
+        gd = np.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
+        gd[np.diag_indices(n)] = np.inf
+        spacing = float(gd.min())
+    else:
+        spacing = math.inf
+    min_sep = st.number("min_separation_m", min(4.0 * radius, 0.5 * spacing), positive=True)
+    if min_sep >= spacing:
+        raise st.err("min_separation_m", f"expected less than the smallest goal spacing "
+                                         f"{spacing:.4g} m (two goals closer than the "
+                                         f"separation cannot both be held), found {min_sep}")
+    if min_sep < 2.0 * radius:
+        raise st.err("min_separation_m", f"expected at least 2 x vehicle_radius_m = "
+                                         f"{2 * radius:.4g} m (closer is contact), "
+                                         f"found {min_sep}")
+    if quad:
+        tilt = float(plant.quadrotor.get("max_tilt_rad", 0.7))
+        g = float(plant.quadrotor.get("g", 9.81))
+        lateral = min(plant.max_accel_m_s2, g * math.tan(min(tilt, 1.5)))
+        lag = 2.0 / float(plant.quadrotor.get("ref_omega", 30.0))
+    else:
+        lateral, lag = plant.max_accel_m_s2, 0.0
+    brake = st.number("max_brake_m_s2", 0.5 * lateral, positive=True)
+    if brake > plant.max_accel_m_s2:
+        raise st.err("max_brake_m_s2", f"expected at most [plant] max_accel_m_s2 = "
+                                       f"{plant.max_accel_m_s2:g}, found {brake}")
+    gain = st.number("barrier_gain_per_s", 3.0, positive=True)
+    lag = st.number("response_lag_s", lag, nonneg=True)
+    margin = st.number("margin_m", safety_margin_m(brake, SAFETY_SAMPLE_AGE_S, lag),
+                       nonneg=True)
+    st.finish()
+    return SafetyConfig(enabled, min_sep, radius, brake, gain, margin, lag)
 
 
 def _parse_edges(r: _Reader, raw: Any, n: int) -> list[tuple[int, int]]:

@@ -98,6 +98,8 @@ class Telemetry:
     lat_p50_ms: float = -1.0  # estimate latency, neighbour's publish -> our receive
     lat_p99_ms: float = -1.0
     cpu_pct: float = -1.0  # this process' CPU over the last second, % of one core
+    safety_active: bool = False  # the collision filter changed the command (last 0.25 s)
+    closest_m: float = -1.0  # distance to the nearest neighbour this agent hears [m]
 
 
 @dataclass(frozen=True)
@@ -172,7 +174,7 @@ def encode(msg: Message) -> bytes:
         body = [SCHEMA, "T", msg.agent, msg.t_us, msg.slot, msg.epoch, msg.e1, msg.e2, msg.v_i,
                 msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
                 msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment, msg.lat_p50_ms,
-                msg.lat_p99_ms, msg.cpu_pct]
+                msg.lat_p99_ms, msg.cpu_pct, msg.safety_active, msg.closest_m]
     elif isinstance(msg, Event):
         body = [SCHEMA, "V", msg.agent, msg.t_us, msg.kind, msg.data]
     elif isinstance(msg, Command):
@@ -391,9 +393,13 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
         return Swap(_int(body[2], "Swap.src", 1, _MAX_ID), _int(body[3], "Swap.dst", 1, _MAX_ID),
                     _map(body[4], "Swap.body"))
     if kind == "T":
-        _arity(body, 20, "Telemetry")
+        if len(body) == 20:  # before the safety fields (older recordings)
+            body = [*body, False, -1.0]
+        _arity(body, 22, "Telemetry")
         if not isinstance(body[16], bool):
             raise WireError("Telemetry.assignment: expected a boolean")
+        if not isinstance(body[20], bool):
+            raise WireError("Telemetry.safety_active: expected a boolean")
         return Telemetry(_int(body[2], "Telemetry.agent", 1, _MAX_ID),
                          _int(body[3], "Telemetry.t_us", 0), _int(body[4], "Telemetry.slot", 0),
                          _int(body[5], "Telemetry.epoch", 0), _num(body[6], "Telemetry.e1"),
@@ -403,7 +409,8 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
                          _num(body[13], "Telemetry.late_p99"), _num(body[14], "Telemetry.rx"),
                          _str(body[15], "Telemetry.vehicle"), body[16],
                          _num(body[17], "Telemetry.lat_p50"), _num(body[18], "Telemetry.lat_p99"),
-                         _num(body[19], "Telemetry.cpu"))
+                         _num(body[19], "Telemetry.cpu"), body[20],
+                         _num(body[21], "Telemetry.closest_m"))
     if kind == "V":
         _arity(body, 6, "Event")
         return Event(_int(body[2], "Event.agent", 0, _MAX_ID), _int(body[3], "Event.t_us", 0),

@@ -5,14 +5,17 @@ Step order at t = s * dt (s = 0, 1, ...):
 
 1. at an assignment instant t_k (every ``period_s`` from ``start_s``, t_k > 0) the assigner
    sees the states at t_k^- and may exchange slots (the idealised assigner swaps atomically);
-2. each agent computes u from its own p, v, estimate and goal (eq. 7);
+2. each agent computes u from its own p, v, estimate and goal (eq. 7), then runs it
+   through the collision-avoidance filter (agent/core/safety.py) against the true states
+   of the agents within R, when the scenario's ``[safety]`` is enabled;
 3. the plant advances by dt with u held (double integrator exactly, quadrotor in physics
    sub-steps);
 4. each estimator advances by dt (exact ZOH, see agent/core/estimator.py) with its drive
    evaluated at mid-step: neighbour estimates propagated by dt/2 with their own model and
    the leader at t + dt/2.
 
-The same core functions run in the field agent; only the transport differs.
+The arithmetic is the numpy core of agent/core (the field agent runs its float fast path,
+agent/core/scalar.py, tested equal); the safety filter's QP is the same function in both.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from agent.core.assignment import SlotTable, SwapRecord, select_swaps
 from agent.core.control import backstepping
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
+from agent.core.safety import InterventionTracker, SafetyParams, filter_accel, pair_constraints
 from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
@@ -52,6 +56,7 @@ class SimConfig:
     initial_slots: tuple[int, ...] | None = None  # agent index -> slot index (Hungarian)
     snapshot_times_s: tuple[float, ...] = ()
     at_rest: bool = False  # initial velocities zero, as the plant starts its vehicles
+    safety: bool | None = None  # the collision-avoidance filter; None: the scenario's
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,7 @@ class RunResult:
     v: list[float] = field(default_factory=list)
     sum_delta_sq: list[float] = field(default_factory=list)
     est_err: list[float] = field(default_factory=list)
+    min_distance: list[float] = field(default_factory=list)  # closest pair at each sample
     swaps: list[dict[str, Any]] = field(default_factory=list)
     snapshots: list[Snapshot] = field(default_factory=list)
     final_delta: list[float] = field(default_factory=list)
@@ -83,6 +89,10 @@ class RunResult:
     integral_v: float = 0.0
     wall_s: float = 0.0
     assigner_stats: dict[str, Any] | None = None  # e.g. the swap protocol's counts/latencies
+    min_separation_m: float = math.inf  # the smallest pairwise distance of the run
+    min_separation_t_s: float = 0.0
+    min_separation_pair: tuple[int, int] = (0, 0)  # agent ids (1-based)
+    safety: dict[str, Any] = field(default_factory=dict)  # the filter's statistics
 
     def value_at(self, series: list[float], t_s: float) -> float:
         """The recorded value of ``series`` at the sample nearest to ``t_s``."""
@@ -101,7 +111,13 @@ class RunResult:
             "swaps": self.swaps,
             "n_swaps": len(self.swaps),
             "series": {"t": self.t, "V": self.v, "sum_delta_sq": self.sum_delta_sq,
-                       "max_estimation_error": self.est_err},
+                       "max_estimation_error": self.est_err,
+                       "min_distance": self.min_distance},
+            "min_separation_m": (self.min_separation_m
+                                 if math.isfinite(self.min_separation_m) else None),
+            "min_separation_t_s": self.min_separation_t_s,
+            "min_separation_pair": list(self.min_separation_pair),
+            "safety": self.safety,
             "integral_sum_delta_sq": self.integral_sum_delta_sq,
             "integral_V": self.integral_v,
             "final": {"t": self.t[-1] if self.t else 0.0,
@@ -190,6 +206,62 @@ class LockstepSim:
             config.criterion, a.max_swaps_per_instant)
         if config.criterion not in ("paper", "cost_to_go"):
             raise SimError(f"unknown criterion {config.criterion!r}; expected paper or cost_to_go")
+        on = scenario.safety.enabled if config.safety is None else config.safety
+        self.safety = SafetyParams.from_scenario(scenario) if on else None
+        self._trackers: list[InterventionTracker] = []
+
+    def _filter(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray,
+                res: RunResult) -> tuple[np.ndarray, float]:
+        """(u filtered (n, d), closest pairwise distance); records the run's closest pair.
+        The vectorised pair check finds the agents whose command violates a barrier; only
+        those run the (scalar) QP, with every agent within R as a neighbour."""
+        prm = self.safety
+        n = p.shape[0]
+        if n < 2:
+            return u, math.inf
+        if prm is None:
+            diff = p[:, None, :] - p[None, :, :]
+            r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+            np.fill_diagonal(r, np.inf)
+        else:
+            nrm, c, r = pair_constraints(p, v, prm)
+        k = int(np.argmin(r))
+        i, j = divmod(k, n)
+        closest = float(r[i, j])
+        if closest < res.min_separation_m:
+            res.min_separation_m, res.min_separation_t_s = closest, t
+            res.min_separation_pair = (min(i, j) + 1, max(i, j) + 1)
+        if prm is None:
+            return u, closest
+        if not self._trackers:
+            self._trackers = [InterventionTracker() for _ in range(n)]
+        in_range = r <= prm.range_m
+        viol = in_range & (-np.einsum("ijk,ik->ij", nrm, u) > c)
+        need = np.flatnonzero(viol.any(axis=1))
+        out = u
+        done: set[int] = set()
+        if need.size:
+            out = u.copy()
+            for a in need.tolist():
+                nb = np.flatnonzero(in_range[a])
+                fr = filter_accel(u[a].tolist(), p[a].tolist(), v[a].tolist(),
+                                  p[nb].tolist(), v[nb].tolist(), prm)
+                out[a] = fr.u
+                self._trackers[a].update(t, fr.active, fr.closest_m, fr.correction_m_s2)
+                done.add(a)
+        for a, tr in enumerate(self._trackers):
+            if a not in done:
+                tr.update(t, False)
+        return out, closest
+
+    def _safety_stats(self) -> dict[str, Any]:
+        if self.safety is None:
+            return {"enabled": False}
+        return {"enabled": True, "separation_m": self.sc.safety.min_separation_m,
+                "barrier_separation_m": self.safety.separation_m,
+                "interventions": sum(tr.count for tr in self._trackers),
+                "active_agent_s": sum(tr.active_time_s for tr in self._trackers),
+                "agents_intervening": sum(1 for tr in self._trackers if tr.count)}
 
     def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
         sc, cfg = self.sc, self.cfg
@@ -229,6 +301,8 @@ class LockstepSim:
         snap_steps = {int(round(ts / dt)): ts for ts in cfg.snapshot_times_s}
 
         res = RunResult(name=self.name, seed=seed)
+        self._trackers = []
+        closest = math.inf
         view = self.assigner.start(table)
         drive_m = sp.csr_matrix(view.adjacency.astype(float))
         deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
@@ -237,6 +311,7 @@ class LockstepSim:
 
         def record(t: float, x0: np.ndarray, vv: float, dsq: float) -> None:
             res.t.append(round(t, 9))
+            res.min_distance.append(closest if math.isfinite(closest) else -1.0)
             res.v.append(vv)
             res.sum_delta_sq.append(dsq)
             res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))
@@ -270,6 +345,7 @@ class LockstepSim:
                     deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
                     b = view.leader_links.astype(float)
             out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
+            u, closest = self._filter(t, p, v, out.u, res)
             if s in snap_steps:
                 snapshot(snap_steps[s], "snapshot", x0, view)
             vv = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
@@ -287,7 +363,6 @@ class LockstepSim:
                 record(t, x0, vv, dsq)
             if s == n_steps:
                 break
-            u = out.u
             norm = np.linalg.norm(u, axis=1, keepdims=True)
             u = np.where(norm > max_acc, u * (max_acc / np.maximum(norm, 1e-12)), u)
             if quad is not None and qstate is not None:
@@ -314,6 +389,7 @@ class LockstepSim:
         res.final_slot_of = view.slot_of.tolist()
         res.integral_sum_delta_sq = int_delta
         res.integral_v = int_v
+        res.safety = self._safety_stats()
         if not math.isfinite(int_v):
             raise SimError(f"{self.name}: V diverged")
         return res

@@ -1,0 +1,257 @@
+"""Collision avoidance: a distributed safety filter on the paper's acceleration u (eq. 7).
+
+The paper's controller treats followers as points; goal exchanges make their paths cross.
+Every follower runs its command through this filter, which changes it as little as possible
+(a QP) so that no pair comes closer than the separation D (docs/safety.md):
+
+    min_u  1/2 |u - u_nom|^2   s.t.   -n_ij . u <= c_ij   for every neighbour j within R
+
+Barrier (Wang, Ames & Egerstedt, "Safety barrier certificates for collisions-free
+multirobot systems", IEEE T-RO 2017), for double integrators with braking acceleration
+alpha each, dp = p_i - p_j, dv = v_i - v_j, r = |dp|, A = 2 alpha:
+
+    h_ij = sqrt(2 A (r - D)) + dp . dv / r          (h >= 0: the pair can still stop
+                                                      before r = D by braking at alpha)
+
+and the condition dh/dt >= -gain h, with d(dp.dv/r)/dt = (|dv|^2 + dp.du)/r - (dp.dv)^2/r^3,
+is linear in du = u_i - u_j:
+
+    -dp . du <= b_ij = gain h r + |dv|^2 - (dp.dv)^2 / r^2 + A (dp.dv) / sqrt(2 A (r - D))
+
+Responsibility is split equally: agent i takes -dp.u_i <= b_ij / 2 (and j the mirror), so
+the pair's condition holds when both do their half; normalised by r that is
+``-n.u_i <= c`` with n = dp / r, c = b_ij / (2 r). Inside D (a violated start, or a
+neighbour that did not do its half) the constraint asks for ``alpha`` away from j.
+
+The QP has a handful of half-spaces and is solved exactly by Hildreth's dual coordinate
+ascent (a single constraint in one step). Symmetric crossings can stall behind each other:
+when the filter corrects u it also deflects the command to the right of the most
+constraining neighbour (x, y, z-up frame), in proportion to the correction, so that pairs
+pass each other on consistent sides (a right-hand rule; zero when the filter is inactive).
+
+Everything here is pure and in plain floats (one agent has a few neighbours; numpy's call
+overhead would dominate, as in agent/core/scalar.py). :func:`pair_constraints` is the same
+arithmetic vectorised over all pairs, for the lockstep simulator's check of which agents
+need the QP at all; tests hold the two equal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "constraint",
+           "filter_accel", "pair_constraints", "solve_halfspaces"]
+
+Vec = Sequence[float]
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The filter's parameters (scenario ``[safety]``, gscommon.scenario.SafetyConfig)."""
+
+    separation_m: float  # D: min_separation_m + margin_m
+    brake_m_s2: float  # alpha
+    gain_per_s: float
+    max_accel_m_s2: float
+    range_m: float  # neighbours farther than this are not constrained (comm range R)
+    deflect: float = 0.5  # right-hand deflection per unit of correction
+    tol_m_s2: float = 1e-6  # a correction below this is "inactive"
+
+    @classmethod
+    def from_scenario(cls, sc: object) -> SafetyParams:
+        """From a :class:`gscommon.scenario.Scenario` (typed loosely: agent.core stays free
+        of the scenario module's imports)."""
+        s = sc.safety  # type: ignore[attr-defined]
+        return cls(s.min_separation_m + s.margin_m, s.max_brake_m_s2, s.barrier_gain_per_s,
+                   sc.plant.max_accel_m_s2,  # type: ignore[attr-defined]
+                   sc.assignment.comm_range_m)  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class SafetyResult:
+    u: tuple[float, ...]  # (d,) the command to send [m/s^2]
+    active: bool  # the filter changed the command
+    correction_m_s2: float  # |u - u_nom|
+    closest_m: float  # distance to the nearest neighbour given (inf: none)
+    closest: int  # index of that neighbour in the input (-1: none)
+    n_active: int  # constraints that bind
+
+
+def constraint(dp: Vec, dv: Vec, prm: SafetyParams) -> tuple[tuple[float, ...], float, float]:
+    """(n, c, r) of one neighbour: agent i's half of the pair condition is ``-n.u_i <= c``.
+    ``dp = p_i - p_j``, ``dv = v_i - v_j`` (d,)."""
+    r2 = sum(a * a for a in dp)
+    r = math.sqrt(r2)
+    if r < _EPS:  # coincident: any direction, as hard as allowed
+        n = (1.0,) + (0.0,) * (len(dp) - 1)
+        return n, -prm.brake_m_s2, 0.0
+    n = tuple(a / r for a in dp)
+    gap = r - prm.separation_m
+    if gap <= _EPS:
+        return n, -prm.brake_m_s2, r
+    big_a = 2.0 * prm.brake_m_s2
+    pv = sum(a * b for a, b in zip(dp, dv, strict=True))
+    vv = sum(a * a for a in dv)
+    s = math.sqrt(2.0 * big_a * gap)
+    h = s + pv / r
+    b = prm.gain_per_s * h * r + vv - pv * pv / r2 + big_a * pv / s
+    # one agent cannot brake harder than its limit: a demand beyond it is capped (the pair
+    # then relies on the other's half and the margin)
+    return n, max(0.5 * b / r, -prm.max_accel_m_s2), r
+
+
+def pair_constraints(p: np.ndarray, v: np.ndarray, prm: SafetyParams
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`constraint` for every ordered pair: (n (N, N, d), c (N, N), r (N, N)).
+    ``p``, ``v`` (N, d). Row i holds agent i's constraints; the diagonal has r = inf."""
+    dp = p[:, None, :] - p[None, :, :]
+    dv = v[:, None, :] - v[None, :, :]
+    r2 = np.einsum("ijk,ijk->ij", dp, dp)
+    r = np.sqrt(r2)
+    np.fill_diagonal(r, np.inf)
+    safe_r = np.maximum(r, _EPS)
+    n = dp / safe_r[..., None]
+    gap = r - prm.separation_m
+    big_a = 2.0 * prm.brake_m_s2
+    pv = np.einsum("ijk,ijk->ij", dp, dv)
+    vv = np.einsum("ijk,ijk->ij", dv, dv)
+    s = np.sqrt(2.0 * big_a * np.maximum(gap, _EPS))
+    h = s + pv / safe_r
+    b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.maximum(0.5 * b / safe_r, -prm.max_accel_m_s2)
+    c = np.where(gap <= _EPS, -prm.brake_m_s2, c)
+    np.fill_diagonal(c, np.inf)
+    return n, c, r
+
+
+def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
+                     sweeps: int = 60, tol: float = 1e-9) -> tuple[list[float], list[float]]:
+    """Hildreth's method: argmin |u - u_nom|^2 subject to -n_k . u <= c_k (unit n_k).
+    Returns (u, multipliers). Exact for one constraint; for several it sweeps until no
+    constraint is violated by more than ``tol`` (or ``sweeps`` runs out: an infeasible
+    set then ends at a compromise that the caller's next tick improves on)."""
+    u = [float(a) for a in u_nom]
+    lam = [0.0] * len(bounds)
+    d = len(u)
+    for _ in range(sweeps):
+        worst = 0.0
+        for k, (nk, ck) in enumerate(zip(normals, bounds, strict=True)):
+            viol = -sum(nk[i] * u[i] for i in range(d)) - ck
+            new = max(0.0, lam[k] + viol)
+            step = new - lam[k]
+            if step != 0.0:
+                lam[k] = new
+                for i in range(d):
+                    u[i] += step * nk[i]
+            worst = max(worst, viol)
+        if worst <= tol:
+            break
+    return u, lam
+
+
+def _right_of(direction: Vec) -> tuple[float, ...]:
+    """Unit vector to the right of ``direction`` in the horizontal plane (x, y, z-up:
+    right of heading h is h x z = (h_y, -h_x, 0)); along y when ``direction`` is vertical."""
+    hx, hy = direction[0], direction[1]
+    norm = math.hypot(hx, hy)
+    if norm < 1e-6:
+        out = (0.0, -1.0)
+    else:
+        out = (hy / norm, -hx / norm)
+    return out + (0.0,) * (len(direction) - 2)
+
+
+def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
+                 others_v: Sequence[Vec], prm: SafetyParams) -> SafetyResult:
+    """The filtered command of one agent at (p, v) (d,) given its neighbours' positions and
+    velocities (lists of (d,)); neighbours beyond ``range_m`` are ignored. Returns ``u_nom``
+    itself (``active`` False) when no constraint binds."""
+    d = len(p)
+    normals: list[tuple[float, ...]] = []
+    bounds: list[float] = []
+    closest, closest_m = -1, math.inf
+    violated = False
+    r_max = prm.range_m
+    for j, (pj, vj) in enumerate(zip(others_p, others_v, strict=True)):
+        dp = [p[i] - pj[i] for i in range(d)]
+        if any(abs(a) > r_max for a in dp):
+            continue
+        dv = [v[i] - vj[i] for i in range(d)]
+        n, c, r = constraint(dp, dv, prm)
+        if r > r_max:
+            continue
+        if r < closest_m:
+            closest, closest_m = j, r
+        normals.append(n)
+        bounds.append(c)
+        if -sum(n[i] * u_nom[i] for i in range(d)) > c:
+            violated = True
+    u0 = tuple(float(a) for a in u_nom)
+    if not violated:
+        return SafetyResult(u0, False, 0.0, closest_m, closest, 0)
+    u, lam = solve_halfspaces(u0, normals, bounds)
+    corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
+    if prm.deflect > 0.0 and corr > prm.tol_m_s2:
+        k = max(range(len(lam)), key=lam.__getitem__)
+        toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
+        right = _right_of(toward)
+        nudged = [u0[i] + prm.deflect * corr * right[i] for i in range(d)]
+        u, lam = solve_halfspaces(nudged, normals, bounds)
+        corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
+    norm = math.sqrt(sum(a * a for a in u))
+    if norm > prm.max_accel_m_s2:  # the vehicle's clamp, applied here so we report it
+        u = [a * prm.max_accel_m_s2 / norm for a in u]
+    return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest,
+                        sum(1 for x in lam if x > 0.0))
+
+
+class InterventionTracker:
+    """Turns per-tick ``active`` flags into interventions with a start and an end: one starts
+    at the first active tick and ends after ``hold_s`` without one (so a filter that
+    toggles tick by tick is one intervention, not hundreds of events). Pure: time is
+    passed in."""
+
+    def __init__(self, hold_s: float = 0.25) -> None:
+        self.hold_s = hold_s
+        self.active = False
+        self.count = 0
+        self.active_time_s = 0.0
+        self._start_s = 0.0
+        self._last_s = 0.0
+        self._prev_s: float | None = None
+        self._min_m = math.inf
+        self._max_corr = 0.0
+
+    def update(self, t_s: float, active: bool, closest_m: float = math.inf,
+               correction_m_s2: float = 0.0) -> tuple[str, dict[str, float]] | None:
+        """Feed one tick; returns ("safety_start" | "safety_end", data) on a change."""
+        dt = 0.0 if self._prev_s is None else max(0.0, t_s - self._prev_s)
+        self._prev_s = t_s
+        if active:
+            self.active_time_s += dt
+            self._last_s = t_s
+            self._min_m = min(self._min_m, closest_m)
+            self._max_corr = max(self._max_corr, correction_m_s2)
+            if not self.active:
+                self.active = True
+                self.count += 1
+                self._start_s = t_s
+                self._min_m, self._max_corr = closest_m, correction_m_s2
+                return "safety_start", {"t_s": t_s, "closest_m": _finite(closest_m)}
+            return None
+        if self.active and t_s - self._last_s >= self.hold_s:
+            self.active = False
+            return "safety_end", {"t_s": t_s, "duration_s": self._last_s - self._start_s,
+                                  "closest_m": _finite(self._min_m),
+                                  "max_correction_m_s2": self._max_corr}
+        return None
+
+
+def _finite(x: float) -> float:
+    return x if math.isfinite(x) else -1.0
