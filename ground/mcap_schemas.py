@@ -104,6 +104,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "loop_hz": _NUM, "late_p50_ms": _NUM, "late_p99_ms": _NUM, "rx_per_s": _NUM,
         "vehicle": _STR, "assignment": _BOOL, "lat_p50_ms": _NUM, "lat_p99_ms": _NUM,
         "cpu_pct": _NUM,
+        "safety_active": {**_BOOL, "description": "the collision filter changed the command "
+                                                  "in the last 0.25 s"},
+        "closest_m": {**_NUM, "description": "distance to the nearest neighbour the agent "
+                                             "hears [m], -1 unknown"},
     }),
     "Event": _obj("Event", "Swaps, joins/leaves, faults, failsafes, events/<id>.", {
         "agent": {**_UINT, "description": "agent id (0 = the leader)"},

@@ -48,8 +48,11 @@ SAMPLES = {  # key -> message of the kind the key carries
                                         (0.0, -0.05)),
     f"{ROOT}/swap/2": Swap(1, 2, {"type": "prepare", "seq": 4, "slots": [1, 2]}),
     f"{ROOT}/telemetry/4": Telemetry(4, T_US, 3, 0, 0.1, 0.2, 0.025, -1.0, (3, 5), 100.0,
-                                     0.2, 1.5, 40.0, "offboard", True, 1.0, 3.0, 12.5),
+                                     0.2, 1.5, 40.0, "offboard", True, 1.0, 3.0, 12.5,
+                                     True, 0.75),
     f"{ROOT}/events/1": Event(1, T_US, "swap", {"t": 0.15, "agents": [1, 2], "e_cur": 1.5}),
+    f"{ROOT}/events/plant": Event(0, T_US, "contact", {"vehicles": [1, 2], "distance_m": 0.15,
+                                                       "phase": "start", "plant_t_s": 3.5}),
     f"{ROOT}/cmd": Command("hold", 3, 0),
     f"{ROOT}/ack/5": CommandAck(5, "hold", 3, True, ""),
     f"{ROOT}/truth/2": TruthSample(2, 12.5, (1.0, 2.0, 10.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.1),
@@ -217,7 +220,7 @@ def test_sink_writes_channels_schemas_raw_and_metadata_that_the_mcap_reader_read
     assert rec.leader is not None and rec.leader.running.tolist() == [True]
     np.testing.assert_allclose(rec.leader.p, [[0.25, 0.5]])
     assert rec.truth[2].pos_m.shape == (1, 3)
-    assert [e.kind for _, e in rec.events] == ["swap"]
+    assert [e.kind for _, e in rec.events] == ["swap", "contact"]
 
 
 def test_reader_keeps_what_a_killed_recorder_wrote(tmp_path):
