@@ -8,7 +8,8 @@
 | ``swap/<dest>``              | agent     | Swap (two-phase protocol)          |
 | ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
 | ``events/<agent>``           | any       | Event on change (``events/leader``:|
-|                              |           | mission_start, mission_end)        |
+|                              |           | mission_start, mission_end;        |
+|                              |           | ``events/plant``: contact)         |
 | ``cmd``                      | ground    | Command                            |
 | ``ack/<agent>``              | agent     | CommandAck                         |
 | ``truth/<vehicle>``          | plant     | ground truth (never read by agents)|

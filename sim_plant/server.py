@@ -7,8 +7,11 @@ Loop (single thread, ``selectors``):
    which the position controller recomputes at ``control_rate_hz`` (250 Hz; PX4's position
    loop runs at 50-250 Hz too) and holds in between; every ``physics_rate /
    commander_rate`` steps tick every commander (failsafes, landing);
-2. send every telemetry message the :class:`StreamScheduler` says is due;
-3. wait on all sockets until the next physics step or telemetry deadline, and hand each
+2. check every pair of vehicles for contact (closer than 2 x ``[safety]
+   vehicle_radius_m``, :mod:`sim_plant.contact`): a contact is a WARNING in the log, counted
+   in ``stats['contacts']`` and, with ``--truth``, an Event on ``events/plant``;
+3. send every telemetry message the :class:`StreamScheduler` says is due;
+4. wait on all sockets until the next physics step or telemetry deadline, and hand each
    arriving datagram to its vehicle's endpoint.
 
 If the loop falls behind by more than ``max_catchup_steps`` it skips physics time (counted
@@ -29,7 +32,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gscommon.scenario import Scenario
+from gscommon.wire import WireError, encode
 from sim_plant.commander import Commander, CommanderConfig
+from sim_plant.contact import Contact, ContactDetector, contact_event
 from sim_plant.control import PositionGains, position_control
 from sim_plant.dynamics import QuadrotorParams
 from sim_plant.endpoint import VehicleEndpoint
@@ -127,6 +132,7 @@ class PlantServer:
         self._links: list[tuple[Link, VehicleEndpoint]] = []
         self._bound: list[Link] = []
         self.truth: TruthPublisher | None = None
+        self.contacts = ContactDetector(self.vehicle_ids, scenario.safety.vehicle_radius_m)
         n = len(rows)
         self._pos_sp = np.full((n, 3), np.nan)
         self._vel_sp = np.full((n, 3), np.nan)
@@ -268,7 +274,8 @@ class PlantServer:
                     due = self.options.max_catchup_steps
                 # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
                 # so a slow pass does not starve them (the remaining steps run next pass)
-                for _ in range(min(due, _STEPS_PER_PASS)):
+                ran = min(due, _STEPS_PER_PASS)
+                for _ in range(ran):
                     if steps % ctrl_every == 0:
                         st = world.state
                         u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
@@ -279,6 +286,9 @@ class PlantServer:
                         self._tick_all(now)
                 self.stats["steps"] = steps
                 self.stats["passes"] += 1
+                if ran > 0:
+                    for c in self.contacts.update(world.state.pos, now):
+                        self._on_contact(c)
                 if self.truth is not None and now >= next_truth:
                     next_truth = max(next_truth + truth_period, now)
                     try:
@@ -302,8 +312,29 @@ class PlantServer:
             sel.close()
             wall = self.now_s()
             log.info("plant: %d physics steps in %.1f s of wall time (real-time factor %.3f), "
-                     "%d overruns, %.3f s skipped", steps, wall, steps * dt / max(wall, 1e-9),
-                     self.stats["overruns"], self.stats["skipped_steps"] * dt)
+                     "%d overruns, %.3f s skipped, %d contacts", steps, wall,
+                     steps * dt / max(wall, 1e-9), self.stats["overruns"],
+                     self.stats["skipped_steps"] * dt, self.stats["contacts"])
+
+    def _on_contact(self, c: Contact) -> None:
+        """Log, count and (with --truth) publish a contact starting or ending."""
+        a, b = c.vehicles
+        if c.phase == "start":
+            self.stats["contacts"] += 1
+            log.warning("plant: CONTACT: vehicles %d and %d are %.3f m apart (closer than "
+                        "2 x vehicle_radius_m = %.3f m) at plant t = %.2f s", a, b,
+                        c.distance_m, self.contacts.contact_m, c.t_s)
+        else:
+            log.info("plant: contact of vehicles %d and %d ended at plant t = %.2f s after "
+                     "%.2f s (closest %.3f m)", a, b, c.t_s, c.duration_s, c.min_distance_m)
+        if self.truth is None:
+            return
+        try:
+            self.truth.publish_event(encode(contact_event(c, time.time_ns() // 1000)))
+        except WireError as exc:
+            log.warning("plant: contact event not encodable: %s", exc)
+        except Exception as exc:  # noqa: BLE001 - an event must not stop the plant
+            log.warning("plant: contact event not published on zenoh: %s", exc)
 
     def _tick_all(self, now: float) -> None:
         on_ground = self.world.on_ground()

@@ -6,7 +6,9 @@ Key ``gs/<swarm>/truth/<vehicle_id>``; msgpack payload (schema version 1), paper
     {"v": 1, "id": 3, "t": 12.345, "p": [x, y, z], "vel": [vx, vy, vz],
      "att": [phi, theta, psi], "armed": true, "mode": "OFFBOARD"}
 
-``t`` is the plant clock [s] since the plant started. :func:`encode_truth` and
+``t`` is the plant clock [s] since the plant started. The same session publishes the
+plant's events (gscommon.wire ``Event``, agent 0) on ``gs/<swarm>/events/plant``: vehicle
+contacts (:mod:`sim_plant.contact`). :func:`encode_truth` and
 :func:`decode_truth` are pure; :func:`decode_truth` raises :class:`TruthDecodeError` for
 anything that does not validate. :class:`TruthPublisher` is the zenoh adapter: if zenoh
 cannot be opened (no router, bad endpoint) the plant logs one warning and runs without it.
@@ -24,8 +26,8 @@ import msgpack
 
 from sim_plant.errors import PlantError
 
-__all__ = ["SCHEMA_VERSION", "TruthDecodeError", "TruthPublisher", "TruthSample",
-           "decode_truth", "encode_truth", "truth_key"]
+__all__ = ["PLANT_EVENTS", "SCHEMA_VERSION", "TruthDecodeError", "TruthPublisher",
+           "TruthSample", "decode_truth", "encode_truth", "plant_events_key", "truth_key"]
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +50,15 @@ class TruthSample:
     mode: str
 
 
+PLANT_EVENTS = "plant"  # the events/<publisher> segment of the plant's events
+
+
 def truth_key(swarm: str, vehicle_id: int) -> str:
     return f"gs/{swarm}/truth/{vehicle_id}"
+
+
+def plant_events_key(swarm: str) -> str:
+    return f"gs/{swarm}/events/{PLANT_EVENTS}"
 
 
 def encode_truth(s: TruthSample) -> bytes:
@@ -90,7 +99,8 @@ def decode_truth(buf: bytes) -> TruthSample:
 
 
 class TruthPublisher:
-    """Publishes one sample per hosted vehicle on each :meth:`publish` call."""
+    """Publishes one sample per hosted vehicle on each :meth:`publish` call, and the plant's
+    events (encoded ``Event`` payloads) with :meth:`publish_event`."""
 
     def __init__(self, swarm: str, vehicle_ids: Sequence[int], connect: Sequence[str],
                  mode: str = "client") -> None:
@@ -105,17 +115,27 @@ class TruthPublisher:
         self._pubs = {vid: self._session.declare_publisher(
             truth_key(swarm, vid), congestion_control=zenoh.CongestionControl.DROP)
             for vid in vehicle_ids}
+        # events are rare and must arrive (a contact is the run's verdict): BLOCK, as the
+        # leader's and the agents' event publishers
+        self._events = self._session.declare_publisher(
+            plant_events_key(swarm), congestion_control=zenoh.CongestionControl.BLOCK)
         self.published = 0
+        self.events_published = 0
 
     def publish(self, samples: Sequence[TruthSample]) -> None:
         for s in samples:
             self._pubs[s.vehicle_id].put(encode_truth(s))
             self.published += 1
 
+    def publish_event(self, payload: bytes) -> None:
+        self._events.put(payload)
+        self.events_published += 1
+
     def close(self) -> None:
         for p in self._pubs.values():
             p.undeclare()
         self._pubs.clear()
+        self._events.undeclare()
         self._session.close()
 
 

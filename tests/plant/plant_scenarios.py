@@ -7,6 +7,12 @@ from gscommon.scenario import Scenario, parse_scenario
 
 def _scenario(name: str, dim: int, positions: list[list[float]], model: str,
               extra_plant: str = "") -> Scenario:
+    return parse_scenario(_text(name, dim, positions, model, extra_plant),
+                          source=f"<test {name}>")
+
+
+def _text(name: str, dim: int, positions: list[list[float]], model: str,
+          extra_plant: str = "") -> str:
     n = len(positions)
     goals = [[float(k)] + [0.0] * (dim - 1) for k in range(n)]
     edges = [[k, k + 1] for k in range(1, n)]
@@ -33,7 +39,20 @@ positions = {positions}
 model = "{model}"
 {extra_plant}
 """
-    return parse_scenario(text, source=f"<test {name}>")
+    return text
+
+
+# vehicles 1 and 2 start 0.15 m apart: in contact (2 x the default radius 0.1 m = 0.2 m)
+CONTACT_POSITIONS = [[0.0, 0.5], [0.15, 0.5], [3.0, 0.5]]
+
+
+def contact_scenario_text() -> str:
+    """A 2-D double-integrator scenario whose vehicles 1 and 2 start in contact."""
+    return _text("contact-test", 2, CONTACT_POSITIONS, "double_integrator")
+
+
+def contact_scenario() -> Scenario:
+    return parse_scenario(contact_scenario_text(), source="<test contact-test>")
 
 
 def quad_scenario(n: int = 2) -> Scenario:
