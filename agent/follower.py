@@ -7,7 +7,12 @@ Each tick (eqs. (2), (5)-(7)):
    the communication range R of this agent, and the leader's state when this agent's slot is
    leader-linked (b_i = 1) and fresh;
 2. the estimator steps with those samples propagated to mid-step (agent/core/estimator.py);
-3. the backstepping control of eq. (7) from the vehicle's own position and velocity.
+3. the backstepping control of eq. (7) from the vehicle's own position and velocity;
+4. the collision-avoidance filter (agent/core/safety.py) when the scenario's ``[safety]`` is
+   enabled: the command changes as little as possible so that no agent heard within R comes
+   closer than the separation. Neighbours' positions and velocities are those of their
+   newest broadcast (control-rate ``ctl`` or 20 Hz beacon), propagated by the sample's age
+   at constant velocity (the margin covers the rest, docs/safety.md).
 
 Before the mission clock runs (leader ``running`` false) the follower commands zero
 acceleration (hover / hold velocity) and does not estimate; at the first running leader
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +36,7 @@ import numpy as np
 
 from agent.core import scalar
 from agent.core.leader import LeaderTrajectory
+from agent.core.safety import SafetyParams, filter_accel
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
 
@@ -58,6 +65,10 @@ class TickResult:
     leader_used: bool
     e1_norm: float = 0.0  # |e1| [m]
     e2_norm: float = 0.0  # |e2| [m/s]
+    safety_active: bool = False  # the collision filter changed u this tick
+    correction_m_s2: float = 0.0  # |u - u_nominal|
+    closest_m: float = math.inf  # nearest neighbour heard (propagated) [m]
+    closest_agent: int = 0  # its id (0: none)
 
 
 @dataclass
@@ -77,6 +88,7 @@ class FollowerCore:
     faults: Counter[str] = field(default_factory=Counter)
     leader: LeaderState | None = None
     mission_t_s: float = 0.0
+    safety: bool | None = None  # the collision filter; None: the scenario's [safety] enabled
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -109,6 +121,9 @@ class FollowerCore:
         self._h_us = int(round(self.control_dt_s * 1e6))
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
+        on = sc.safety.enabled if self.safety is None else self.safety
+        self.safety = on
+        self._safety = SafetyParams.from_scenario(sc) if on else None
 
     # ------------------------------------------------------------------ state
     @property
@@ -258,9 +273,43 @@ class FollowerCore:
             return TickResult(zero, True, zero, zero, tuple(used), leader_used)
         self._x = new_x
         self._est_arr = None
-        return TickResult(np.array(u), True, np.array(e1), np.array(e2), tuple(used),
+        active, corr, closest_m, closest = False, 0.0, math.inf, 0
+        cmd: Sequence[float] = u
+        if self._safety is not None:
+            cmd, active, corr, closest_m, closest = self._filter(now_us, pt, vt, u)
+        return TickResult(np.array(cmd), True, np.array(e1), np.array(e2), tuple(used),
                           leader_used, math.sqrt(sum(a * a for a in e1)),
-                          math.sqrt(sum(a * a for a in e2)))
+                          math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
+
+    # a neighbour's sample older than this is not used by the filter (its agent is gone or
+    # cut off: where its vehicle is, is unknown); up to SAFETY_PROPAGATE_S it is propagated
+    # at its velocity, beyond that held (a vehicle whose agent stopped sending holds)
+    SAFETY_MAX_AGE_S = 1.0
+    SAFETY_PROPAGATE_S = 0.25
+
+    def _filter(self, now_us: int, p: tuple[float, ...], v: tuple[float, ...],
+                u: list[float]) -> tuple[Sequence[float], bool, float, float, int]:
+        prm = self._safety
+        assert prm is not None
+        ps: list[list[float]] = []
+        vs: list[tuple[float, ...]] = []
+        ids: list[int] = []
+        h_s = self.control_dt_s
+        for agent, smp in self.latest.items():
+            msg = smp.msg
+            # an estimate is stamped one period after its p, v were measured
+            age = (now_us - msg.t_us) * 1e-6 + h_s
+            if age > self.SAFETY_MAX_AGE_S or age < -1.0:
+                continue
+            a = min(max(age, 0.0), self.SAFETY_PROPAGATE_S)
+            ps.append([x + w * a for x, w in zip(msg.p, msg.v, strict=True)])
+            vs.append(msg.v)
+            ids.append(agent)
+        if not ps:
+            return u, False, 0.0, math.inf, 0
+        res = filter_accel(u, p, v, ps, vs, prm)
+        closest = ids[res.closest] if res.closest >= 0 else 0
+        return res.u, res.active, res.correction_m_s2, res.closest_m, closest
 
     def estimate_fields(self, now_us: int, p: np.ndarray | tuple[float, ...],
                         v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),

@@ -467,7 +467,9 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
         lag = 2.0 / float(plant.quadrotor.get("ref_omega", 30.0))
     else:
         lateral, lag = plant.max_accel_m_s2, 0.0
-    brake = st.number("max_brake_m_s2", 0.5 * lateral, positive=True)
+    # a quarter of what the vehicle can do: the rest is headroom for several neighbours'
+    # constraints at once (the QP's answer is clamped to the vehicle's limit)
+    brake = st.number("max_brake_m_s2", 0.25 * lateral, positive=True)
     if brake > plant.max_accel_m_s2:
         raise st.err("max_brake_m_s2", f"expected at most [plant] max_accel_m_s2 = "
                                        f"{plant.max_accel_m_s2:g}, found {brake}")

@@ -178,6 +178,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     closest, closest_m = -1, math.inf
     violated = False
     r_max = prm.range_m
+    prune = math.sqrt(sum(a * a for a in u_nom)) + 2.0 * prm.max_accel_m_s2
     for j, (pj, vj) in enumerate(zip(others_p, others_v, strict=True)):
         dp = [p[i] - pj[i] for i in range(d)]
         if any(abs(a) > r_max for a in dp):
@@ -188,6 +189,8 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             continue
         if r < closest_m:
             closest, closest_m = j, r
+        if c > prune:  # cannot bind for any |u| within reach: leave it out of the QP
+            continue
         normals.append(n)
         bounds.append(c)
         if -sum(n[i] * u_nom[i] for i in range(d)) > c:

@@ -55,6 +55,9 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--leader-loss-action", choices=("hold", "land", "none"), default="hold",
                     help="what the leader-loss failsafe commands (default hold)")
     ap.add_argument("--no-ga", action="store_true", help="never exchange goals")
+    ap.add_argument("--no-safety", action="store_true",
+                    help="fly the paper's command unfiltered: no collision avoidance (for "
+                         "comparisons; the scenario's [safety] enabled = false does the same)")
     ap.add_argument("--log-level", default="INFO")
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(),

@@ -26,8 +26,9 @@ from typing import Any
 
 import zenoh
 
+from agent.core.safety import InterventionTracker
 from agent.core.swap_types import SwapTimers
-from agent.follower import FollowerCore
+from agent.follower import FollowerCore, TickResult
 from agent.leader_watch import LeaderWatch
 from agent.offboard import OffboardState, OffboardSupervisor
 from agent.runtime.agent_args import parse_agent_args
@@ -83,7 +84,10 @@ class Agent:
         self.args = args
         self.rate_hz = args.rate_hz or sc.control.rate_hz
         self.period_s = 1.0 / self.rate_hz
-        self.core = FollowerCore(sc, agent_id, self.period_s, stale_s=args.stale_ms / 1000.0)
+        self.core = FollowerCore(sc, agent_id, self.period_s, stale_s=args.stale_ms / 1000.0,
+                                 safety=False if args.no_safety else None)
+        self.safety = InterventionTracker()
+        self._closest_m = -1.0
         self.sup = OffboardSupervisor(on_exit=args.on_exit)
         self.keys = Keys(args.swarm)
         self.grid = CellGrid(sc.assignment.comm_range_m, sc.dim)
@@ -407,6 +411,8 @@ class Agent:
         if self._have_state:
             res = self.core.tick(now_us, self._p, self._v)
             self._last_e = (res.e1_norm, res.e2_norm)
+            if res.running:
+                self._track_safety(res)
             if prof:
                 prof.mark("core")
             if res.running:
@@ -435,6 +441,15 @@ class Agent:
             prof.mark("publish")
             if self._n_loops % 100 == 0 and (txt := prof.report()) is not None:
                 log.info("%s", txt)
+
+    def _track_safety(self, res: TickResult) -> None:
+        """The filter's interventions as events (start, end) and its state for telemetry."""
+        self._closest_m = res.closest_m if math.isfinite(res.closest_m) else -1.0
+        change = self.safety.update(self.core.mission_t_s, res.safety_active, res.closest_m,
+                                    res.correction_m_s2)
+        if change is not None:
+            kind, data = change
+            self._event(kind, **data, neighbour=res.closest_agent)
 
     async def control_loop(self) -> None:
         """The fixed-rate tick until ``stop``. Each tick is a timer callback re-armed with
@@ -538,7 +553,7 @@ class Agent:
                             0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
                             self.core.neighbours(), float(ticks), pcts[0], pcts[1],
                             float(rx), vehicle[:200], self.assignment_on, pcts[2], pcts[3],
-                            cpu_pct)
+                            cpu_pct, self.safety.active, self._closest_m)
             self.tel_pub.put(encode(msg))
 
     async def heartbeat_loop(self) -> None:

@@ -39,7 +39,7 @@ class _Pub(_Sub):
 
 def _agent(sc, agent_id: int) -> tuple[Agent, _Session]:
     args = argparse.Namespace(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t",
-                              beacon_hz=20.0, no_ga=False, leader_loss_s=1.0,
+                              beacon_hz=20.0, no_ga=False, no_safety=False, leader_loss_s=1.0,
                               leader_loss_action="hold")
     ag = Agent(sc, agent_id, args)
     ses = _Session()
