@@ -32,6 +32,11 @@ How the series are reconstructed (docs/recording.md says the same for users):
   last tick among the agents that stopped together at the end (within 1 s of the last);
   an agent that died earlier is held at its last V_i and its vehicle's true position.
 * Integrals use the simulator's rule: sum over grid samples k >= 1 of x_k * dt.
+* **Separation** (``min_distance``, ``min_separation_*``): the closest pair of the positions
+  used for delta (truth, else the estimates' p) at each grid time. **Contacts** are the
+  plant's ``contact`` events (``events/plant``) with their mission time ``t_s`` from the
+  event's wall stamp; **safety** counts the agents' ``safety_start`` events and sums their
+  ``safety_end`` durations (an intervention still open at the end is counted, its time not).
 """
 
 from __future__ import annotations
@@ -50,9 +55,12 @@ from ground.recording import EstimateSeries, Recording, RecordingError
 from ground.sim.engine import RunResult, Snapshot
 from gscommon.scenario import Scenario
 
-__all__ = ["AgentTrack", "FieldData", "field_data", "field_run"]
+__all__ = ["AgentTrack", "FieldData", "closest_pairs", "field_contacts", "field_data",
+           "field_run", "field_safety"]
 
 SWAP_EVENT = "swap"  # agent/runtime/swapper.py: the initiator's Committed
+CONTACT_EVENT = "contact"  # sim_plant/contact.py, on events/plant
+SAFETY_START, SAFETY_END = "safety_start", "safety_end"  # the agents' collision filter
 _MAX_SNAPSHOTS = 40  # as the simulator
 
 
@@ -341,9 +349,92 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
         snap(t, "after", after, hl)
     if sc.snapshot_t_s <= fd.t_end_s:
         snap(sc.snapshot_t_s, "snapshot", fd.slots(np.array([sc.snapshot_t_s]))[:, 0])
+    dmin, ii, jj = closest_pairs(pos)
+    res.min_distance = dmin.tolist() if n > 1 else [-1.0] * len(grid)
+    if n > 1 and len(grid):
+        k = int(np.argmin(dmin))
+        res.min_separation_m, res.min_separation_t_s = float(dmin[k]), res.t[k]
+        res.min_separation_pair = (int(ii[k]) + 1, int(jj[k]) + 1)
+    res.safety = field_safety(rec, sc)
     kinds = Counter(ev.kind for _, ev in rec.events
                     if ev.kind.startswith("swap_") or ev.kind == "slot_change")
     res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
                           "events": dict(sorted(kinds.items())),
                           "delta_from": fd.delta_source, "agents": n}
     return res
+
+
+def closest_pairs(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The closest pair at each time of ``pos`` (n, m, d) [m]: (distance (m,) [m], agent
+    index i (m,), agent index j (m,)) with i < j (0-based). Loops over i, not over all pairs
+    at once: (n - 1, m, d) at most in memory. n < 2 gives inf and -1."""
+    n, m = pos.shape[0], pos.shape[1]
+    best = np.full(m, np.inf)
+    bi = np.full(m, -1, dtype=int)
+    bj = np.full(m, -1, dtype=int)
+    for i in range(n - 1):
+        diff = pos[i + 1:] - pos[i]
+        r = np.sqrt(np.einsum("jmd,jmd->jm", diff, diff))  # (n - 1 - i, m)
+        k = np.argmin(r, axis=0)
+        d = r[k, np.arange(m)]
+        better = d < best
+        best[better], bi[better], bj[better] = d[better], i, (i + 1 + k)[better]
+    return best, bi, bj
+
+
+def _finite(x: Any) -> float | None:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+def field_contacts(rec: Recording, offset_s: float) -> list[dict[str, Any]]:
+    """The plant's contact events, oldest first, duplicates dropped: each the event's data
+    (``vehicles``, ``phase``, ``distance_m``, ``plant_t_s``, ...) plus ``t_s``, the mission
+    time of its wall stamp (``offset_s`` = wall - mission clock)."""
+    out: list[dict[str, Any]] = []
+    seen: set[tuple[Any, ...]] = set()
+    for _, ev in rec.events:
+        if ev.kind != CONTACT_EVENT:
+            continue
+        d = ev.data
+        veh = d.get("vehicles")
+        dist = _finite(d.get("distance_m"))
+        if (not isinstance(veh, list) or len(veh) != 2 or
+                not all(type(v) is int for v in veh) or dist is None or
+                d.get("phase") not in ("start", "end")):
+            continue
+        ident = (tuple(veh), d["phase"], d.get("plant_t_s"))
+        if ident in seen:
+            continue
+        seen.add(ident)
+        c = dict(d)
+        c["t_s"] = ev.t_us * 1e-6 - offset_s if ev.t_us > 0 else None
+        out.append(c)
+    out.sort(key=lambda c: (c["t_s"] is None, c["t_s"] or 0.0))
+    return out
+
+
+def field_safety(rec: Recording, sc: Scenario) -> dict[str, Any]:
+    """The agents' collision-filter statistics, the simulator's ``safety`` keys:
+    ``interventions`` (safety_start events), ``active_agent_s`` (sum of the safety_end
+    durations), ``agents_intervening`` (distinct agents), plus ``by_agent`` (id ->
+    interventions). Duplicate deliveries (same agent, kind and t_s) count once."""
+    starts: Counter[int] = Counter()
+    active_s = 0.0
+    seen: set[tuple[int, str, Any]] = set()
+    for _, ev in rec.events:
+        if ev.kind not in (SAFETY_START, SAFETY_END) or ev.agent < 1:
+            continue
+        ident = (ev.agent, ev.kind, ev.data.get("t_s", ev.t_us))
+        if ident in seen:
+            continue
+        seen.add(ident)
+        if ev.kind == SAFETY_START:
+            starts[ev.agent] += 1
+        elif (dur := _finite(ev.data.get("duration_s"))) is not None and dur >= 0:
+            active_s += dur
+    return {"enabled": sc.safety.enabled, "separation_m": sc.safety.min_separation_m,
+            "interventions": sum(starts.values()), "active_agent_s": active_s,
+            "agents_intervening": len(starts),
+            "by_agent": {str(a): c for a, c in sorted(starts.items())}}

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ground.mcap_run import FieldData, field_data, field_run
+from ground.mcap_run import FieldData, field_contacts, field_data, field_run
 from ground.recording import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
 from gscommon.errors import make_output_dir
@@ -118,6 +118,9 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
                                       if runs[SIM_RUN].integral_v > 0 else None}
     else:
         summary.pop("link", None)
+    contacts = field_contacts(rec, fd.offset_s)
+    summary["field"]["contacts"] = contacts
+    summary["field"]["n_contacts"] = sum(1 for c in contacts if c.get("phase") == "start")
     summary["field"]["wall_s"] = time.perf_counter() - t_start
     summary["recording"] = {
         "path": str(mcap_path), "swarm": rec.swarm, "truncated": rec.truncated,
@@ -167,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
               f"V(0) {f['series']['V'][0]:.4g} -> V(end) {f['final']['V']:.4g}, "
               f"int V {f['integral_V']:.4g}, max|d| end {f['final']['max_delta_norm']:.3g} m"
               + (" (truncated recording)" if rec["truncated"] else ""))
+        if f.get("min_separation_m") is not None:
+            pair = "-".join(str(x) for x in f["min_separation_pair"])
+            print(f"closest pair {pair}: {f['min_separation_m']:.3g} m at "
+                  f"t = {f['min_separation_t_s']:.2f} s; {f['n_contacts']} contacts; "
+                  f"{f['safety']['interventions']} safety interventions")
         if args.compare_sim:
             sim = s[SIM_RUN]
             print(f"sim (protocol): {sim['n_swaps']} swaps, int V {sim['integral_V']:.4g}; "

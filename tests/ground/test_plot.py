@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agent.core.leader import LeaderTrajectory
-from ground.mcap_run import _edges, field_data, field_run
+from ground.mcap_run import _edges, closest_pairs, field_data, field_run
 from ground.plot import main as plot_main
 from ground.plot import plot_recording
 from ground.record import McapSink
@@ -32,7 +32,7 @@ def _us(t_s: float) -> int:
 
 
 def synthetic(tmp_path, sc, duration_s=2.0, truth=True, scenario=True, swap_at=None,
-              drop_every=0, name="recording.mcap"):
+              drop_every=0, name="recording.mcap", events=()):
     """A recording of a swarm whose agent i sits at p0 + G_i + A_i exp(-t) with perfect
     leader estimates: e1 = A_i e^-t, e2 = (k1 - 1) A_i e^-t, so
     V = 1/2 sum |A_i|^2 e^-2t (1 + (k1 - 1)^2) and sum |delta|^2 = sum |A_i|^2 e^-2t."""
@@ -87,6 +87,8 @@ def synthetic(tmp_path, sc, duration_s=2.0, truth=True, scenario=True, swap_at=N
                       encode(Event(1, _us(OFFSET_S + swap_at), "swap",  # a duplicate report
                                    {"t": swap_at, "agents": [1, 2], "slots_before": [1, 2],
                                     "txn": "1:1"}))))
+    for t, key, ev in events:  # (mission time of receipt, key, Event)
+        items.append((OFFSET_S + t, f"{ROOT}/{key}", encode(ev)))
     items.append((OFFSET_S + 0.5, f"{ROOT}/ctl/3", b"\xc1junk"))
     items.sort(key=lambda x: x[0])
     with open(path, "wb") as f:
@@ -228,3 +230,94 @@ def test_end_of_flight_ignores_the_shutdown_stagger_but_not_an_early_death():
 
     assert _end_of_flight([30.0, 30.2, 30.4, 30.1]) == 30.0
     assert _end_of_flight([12.0, 30.2, 30.4, 30.1]) == 30.1  # agent 1 died at 12 s
+
+
+def _closest_exact(sc, t):
+    """Closest pair distance of the synthetic swarm: p_i - p_j = G_i - G_j + (A_i - A_j) e^-t
+    (the leader cancels), with the pair (1-based)."""
+    best = np.full(len(t), np.inf)
+    pair = np.zeros((len(t), 2), dtype=int)
+    n = sc.n_agents
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = np.linalg.norm(sc.goals[i] - sc.goals[j] + np.outer(np.exp(-t), A[i] - A[j]),
+                               axis=1)
+            better = d < best
+            best[better] = d[better]
+            pair[better] = (i + 1, j + 1)
+    return best, pair
+
+
+@pytest.mark.parametrize("truth", [True, False])
+def test_min_distance_series_and_closest_pair_match_the_closed_form(tmp_path, pent, truth):
+    rec = load_recording(synthetic(tmp_path, pent, truth=truth))
+    res = field_run(rec, pent)
+    t = np.asarray(res.t)
+    exact, pair = _closest_exact(pent, t)
+    assert len(res.min_distance) == len(t)
+    sel = t >= 0.03
+    np.testing.assert_allclose(np.asarray(res.min_distance)[sel], exact[sel], atol=2e-3)
+    k = int(np.argmin(exact[sel])) + int(np.argmax(sel))
+    assert res.min_separation_m == pytest.approx(float(exact.min()), abs=2e-3)
+    assert res.min_separation_pair == tuple(pair[k])
+    assert res.min_separation_t_s == pytest.approx(t[int(np.argmin(res.min_distance))])
+
+
+def test_closest_pairs_against_brute_force():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-1, 1, size=(7, 50, 3))
+    d, i, j = closest_pairs(pos)
+    for m in range(50):
+        r = {(a, b): float(np.linalg.norm(pos[a, m] - pos[b, m]))
+             for a in range(7) for b in range(a + 1, 7)}
+        (a, b), best = min(r.items(), key=lambda kv: kv[1])
+        assert d[m] == pytest.approx(best) and (i[m], j[m]) == (a, b)
+    d1, i1, _ = closest_pairs(pos[:1])
+    assert np.isinf(d1).all() and (i1 == -1).all()
+
+
+def _contact(t_rel_s, phase, **extra):
+    data = {"vehicles": [2, 4], "distance_m": 0.15 if phase == "start" else 0.25,
+            "phase": phase, "plant_t_s": 5.0 + t_rel_s, "min_distance_m": 0.12, **extra}
+    return Event(0, _us(OFFSET_S + t_rel_s), "contact", data)
+
+
+def test_plot_summary_has_the_sims_separation_keys_contacts_and_safety(tmp_path, pent):
+    evs = [
+        (0.40, "events/plant", _contact(0.4, "start")),
+        (0.41, "events/plant", _contact(0.4, "start")),  # a duplicate delivery
+        (0.90, "events/plant", _contact(0.9, "end", duration_s=0.5)),
+        (0.30, "events/3", Event(3, _us(OFFSET_S + 0.3), "safety_start",
+                                 {"t_s": 0.3, "closest_m": 0.5})),
+        (0.31, "events/3", Event(3, _us(OFFSET_S + 0.3), "safety_start",
+                                 {"t_s": 0.3, "closest_m": 0.5})),  # duplicate
+        (0.50, "events/3", Event(3, _us(OFFSET_S + 0.5), "safety_end",
+                                 {"t_s": 0.5, "duration_s": 0.2, "closest_m": 0.45,
+                                  "max_correction_m_s2": 1.5})),
+        (0.60, "events/5", Event(5, _us(OFFSET_S + 0.6), "safety_start",
+                                 {"t_s": 0.6, "closest_m": 0.5})),
+        (0.70, "events/5", Event(5, _us(OFFSET_S + 0.7), "safety_end",
+                                 {"t_s": 0.7, "duration_s": 0.1, "closest_m": 0.48,
+                                  "max_correction_m_s2": 0.5})),
+        (0.80, "events/3", Event(3, _us(OFFSET_S + 0.8), "safety_start",
+                                 {"t_s": 0.8, "closest_m": 0.5})),  # open at the end
+    ]
+    synthetic(tmp_path, pent, events=evs)
+    assert plot_main([str(tmp_path), "--quiet", "--no-figures"]) == 0
+    f = json.loads((tmp_path / "summary.json").read_text())["field"]
+    assert len(f["series"]["min_distance"]) == len(f["series"]["t"])
+    assert f["min_separation_m"] == pytest.approx(min(f["series"]["min_distance"]))
+    assert f["series"]["min_distance"][0] > 0 and len(f["min_separation_pair"]) == 2
+    i = f["series"]["min_distance"].index(min(f["series"]["min_distance"]))
+    assert f["min_separation_t_s"] == f["series"]["t"][i]
+    assert [c["phase"] for c in f["contacts"]] == ["start", "end"]
+    assert f["n_contacts"] == 1
+    start = f["contacts"][0]
+    assert start["vehicles"] == [2, 4] and start["distance_m"] == 0.15
+    assert start["t_s"] == pytest.approx(0.4, abs=1e-6)  # mission time of the wall stamp
+    assert f["contacts"][1]["duration_s"] == 0.5
+    sf = f["safety"]
+    assert sf["interventions"] == 3 and sf["agents_intervening"] == 2
+    assert sf["active_agent_s"] == pytest.approx(0.3)
+    assert sf["by_agent"] == {"3": 2, "5": 1}
+    assert sf["enabled"] is True and sf["separation_m"] == pent.safety.min_separation_m
