@@ -16,11 +16,12 @@ A child that dies while flying is reported at once with its last log lines; the 
 on without it (``--stop-on-death`` ends the run instead).
 
 Exit status: 0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C),
-1 when it could not start, a child died, a child had to be killed, a port stayed bound, or
-the run was *degraded* — the plant's physics fell behind the wall clock (an overloaded
-machine: vehicles lag the mission clock, so the run says nothing about the controller; the
-plant's warnings are relayed live and its real-time factor is in ``up.json``), 2 for a bad
-scenario or option.
+1 when it could not start, a child died, a child had to be killed, a port stayed bound,
+two vehicles touched (*collision*: the plant's contact event, seen live or in the
+recording; ``collision: vehicles i and j at t = T s (D m)``), or the run was *degraded* —
+the plant's physics fell behind the wall clock (an overloaded machine: vehicles lag the
+mission clock, so the run says nothing about the controller; the plant's warnings are
+relayed live and its real-time factor is in ``up.json``), 2 for a bad scenario or option.
 
 Port choices (written down because PX4 SITL may share the machine): the router listens on
 127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) with
@@ -31,6 +32,7 @@ their GCS links if free, else a free offset (≥ 20000) without GCS links — bo
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -50,6 +52,7 @@ from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
 
+from .contacts import ContactReport, collision_result, contacts_from_events, contacts_from_summary
 from .launch import Procs, free_tcp_port, free_udp_offset, port_bound, udp_range_free
 
 __all__ = ["main"]
@@ -349,6 +352,8 @@ class _Flight:
         self.mission_started = False
         self.failure = ""
         self._leader_dead_at: float | None = None
+        self._events_seen = 0
+        self.offset_s: float | None = None  # wall - mission clock, once the leader runs
 
     def should_stop(self) -> bool:
         if self.stop.requested:
@@ -356,6 +361,7 @@ class _Flight:
         died = self.sup.check_children()
         self.sup.check_plant()
         t = self.watch.mission_time_s()
+        self._report_contacts()
         if not self.mission_started:
             if t >= 0:
                 self.mission_started = True
@@ -386,6 +392,18 @@ class _Flight:
                 self.stop.requested, self.stop.reason = True, "the leader died"
                 return True
         return False
+
+    def _report_contacts(self) -> None:
+        """Say a contact the moment the plant reports it (the run flies on)."""
+        ld = self.watch.leader
+        if ld is not None and ld.running:
+            self.offset_s = (ld.stamp_us - ld.t_us) * 1e-6
+        new = self.watch.events[self._events_seen:]
+        self._events_seen = len(self.watch.events)
+        for c in contacts_from_events(new, self.offset_s):
+            when = f" at t = {c.t_s:.2f} s" if c.t_s is not None else ""
+            _say(f"WARNING CONTACT: vehicles {c.vehicles[0]} and {c.vehicles[1]} "
+                 f"{c.distance_m:.3g} m apart{when} (closer than 2 x vehicle_radius_m)")
 
     def _start_failure(self) -> str:
         deaths = self.sup.deaths
@@ -481,6 +499,8 @@ def main(argv: list[str] | None = None) -> int:
              f"{plan.udp_offset}, without GCS links")
     sup = Supervisor(plan)
     session = watch = None
+    flight: _Flight | None = None
+    live_contacts: list[ContactReport] = []
     result = "ok"
     last_snapshot: dict[str, Any] | None = None
     mission_started = False
@@ -527,6 +547,9 @@ def main(argv: list[str] | None = None) -> int:
             swaps = ({e.data.get("txn") for e in watch.events if e.kind == "swap"}
                      if watch is not None else set())
             if watch is not None:
+                watch.drain()  # the plant's last events
+                live_contacts = contacts_from_events(
+                    watch.events, flight.offset_s if flight is not None else None)
                 watch.close()
             if session is not None:
                 session.close()
@@ -548,6 +571,12 @@ def main(argv: list[str] | None = None) -> int:
                   f"overloaded, vehicles lagged the mission clock and the figures do not show "
                   f"the controller's performance"
                   + (f" ({result})" if result != "ok" else ""))
+    # the recording's mission times are the better ones (median clock offset); the live
+    # events cover a run without a recording
+    contacts = contacts_from_summary(summary) or live_contacts
+    collision = collision_result(contacts)
+    if collision is not None:
+        result = collision + (f" ({result})" if result != "ok" else "")
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
@@ -557,13 +586,14 @@ def main(argv: list[str] | None = None) -> int:
         "processes": {n: argv for n, argv in plan.commands().items()},
         "pids": {n: p.pid for n, p in sup.procs.procs.items()},
         "plant": plant, "plant_warnings": sup.plant_warnings,
+        "contacts": [dataclasses.asdict(c) for c in contacts],
         "last_snapshot": last_snapshot,
     }
     (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
     if summary is not None:
         _print_summary(summary)
     _say(f"run directory: {plan.run_dir} ({result})")
-    if not mission_started or result.startswith(("failed", "degraded")):
+    if not mission_started or result.startswith(("failed", "degraded", "collision")):
         return 1
     return 0 if not unclean and not still_bound and not sup.deaths else 1
 
@@ -575,4 +605,12 @@ def _print_summary(summary: dict[str, Any]) -> None:
     final = run.get("final", {})
     print(f"field run: {run.get('n_swaps', 0)} swaps, int V dt = {run.get('integral_V', 0):.4g}"
           f", int sum|d|^2 dt = {run.get('integral_sum_delta_sq', 0):.4g}, max|d| at "
-          f"t = {final.get('t', 0):.2f} s: {final.get('max_delta_norm', 0):.3g} m", flush=True)
+          f"t = {final.get('t', 0):.2f} s: {final.get('max_delta_norm', 0):.3g} m"
+          + _closest_text(run), flush=True)
+
+
+def _closest_text(run: dict[str, Any]) -> str:
+    sep, pair = run.get("min_separation_m"), run.get("min_separation_pair") or []
+    if not isinstance(sep, int | float):
+        return ""
+    return f", closest pair {'-'.join(map(str, pair))} {sep:.3g} m"
