@@ -37,6 +37,7 @@ need the QP at all; tests hold the two equal.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -134,8 +135,9 @@ def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float]
                      sweeps: int = 60, tol: float = 1e-9) -> tuple[list[float], list[float]]:
     """Hildreth's method: argmin |u - u_nom|^2 subject to -n_k . u <= c_k (unit n_k).
     Returns (u, multipliers). Exact for one constraint; for several it sweeps until no
-    constraint is violated by more than ``tol`` (or ``sweeps`` runs out: an infeasible
-    set then ends at a compromise that the caller's next tick improves on)."""
+    constraint is violated by more than ``tol``, or ``sweeps`` runs out: then the active
+    set it found is solved exactly (:func:`_polish`), and an infeasible set ends at
+    Hildreth's compromise, which the caller's next tick improves on."""
     u = [float(a) for a in u_nom]
     lam = [0.0] * len(bounds)
     d = len(u)
@@ -149,10 +151,77 @@ def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float]
                 lam[k] = new
                 for i in range(d):
                     u[i] += step * nk[i]
-            worst = max(worst, viol)
+            # a multiplier that shrinks moves u too: converged only when nothing moved
+            worst = max(worst, viol, abs(step))
         if worst <= tol:
-            break
-    return u, lam
+            return u, lam
+    exact = _polish(u_nom, normals, bounds, lam, tol)
+    return exact if exact is not None else (u, lam)
+
+
+def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Sequence[float],
+            tol: float) -> tuple[list[float], list[float]] | None:
+    """Hildreth converges slowly where constraints are nearly parallel or opposed. Then
+    solve the projection exactly: onto the intersection of candidate planes (Gram systems
+    of at most d x d), keeping the closest answer that satisfies every constraint; None
+    when none does (an infeasible set)."""
+    d = len(u_nom)
+    u_h = [float(a) for a in u_nom]
+    for k, x in enumerate(lam):
+        for q in range(d):
+            u_h[q] += x * normals[k][q]
+
+    def violated(u: Sequence[float]) -> set[int]:
+        return {k for k, (nk, ck) in enumerate(zip(normals, bounds, strict=True))
+                if -sum(nk[q] * u[q] for q in range(d)) - ck > tol}
+
+    # the projection lies on the planes of its active set; that set is among the
+    # constraints Hildreth made active or left violated, or that u_nom violates: try
+    # their subsets of at most d planes and keep the closest point that keeps them all
+    cand = sorted({k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom))
+    if not cand or len(cand) > 8:
+        return None
+    best: tuple[float, list[float], list[float]] | None = None
+    for sub in (c for m in range(1, min(d, len(cand)) + 1)
+                for c in itertools.combinations(cand, m)):
+        g = [[sum(normals[i][q] * normals[j][q] for q in range(d)) for j in sub] for i in sub]
+        rhs = [-sum(normals[i][q] * u_nom[q] for q in range(d)) - bounds[i] for i in sub]
+        sol = _solve_small(g, rhs)
+        if sol is None:
+            continue
+        u = [float(a) for a in u_nom]
+        for k, x in zip(sub, sol, strict=True):
+            for q in range(d):
+                u[q] += x * normals[k][q]
+        if any(-sum(nk[q] * u[q] for q in range(d)) - ck > tol
+               for nk, ck in zip(normals, bounds, strict=True)):
+            continue
+        dist = sum((a - b) ** 2 for a, b in zip(u, u_nom, strict=True))
+        if best is None or dist < best[0]:
+            out = [0.0] * len(bounds)
+            for k, x in zip(sub, sol, strict=True):
+                out[k] = max(x, 0.0)
+            best = (dist, u, out)
+    return None if best is None else (best[1], best[2])
+
+
+def _solve_small(a: list[list[float]], b: list[float]) -> list[float] | None:
+    """Gaussian elimination with partial pivoting; None when (nearly) singular."""
+    m = len(b)
+    rows = [list(r) + [b[i]] for i, r in enumerate(a)]
+    for col in range(m):
+        piv = max(range(col, m), key=lambda r: abs(rows[r][col]))
+        if abs(rows[piv][col]) < 1e-12:
+            return None
+        rows[col], rows[piv] = rows[piv], rows[col]
+        for r in range(col + 1, m):
+            f = rows[r][col] / rows[col][col]
+            for q in range(col, m + 1):
+                rows[r][q] -= f * rows[col][q]
+    x = [0.0] * m
+    for r in range(m - 1, -1, -1):
+        x[r] = (rows[r][m] - sum(rows[r][q] * x[q] for q in range(r + 1, m))) / rows[r][r]
+    return x
 
 
 def _right_of(direction: Vec) -> tuple[float, ...]:

@@ -15,7 +15,9 @@ from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario
 
-__all__ = ["main", "run_scenario"]
+__all__ = ["NO_SAFETY_RUN", "main", "run_scenario"]
+
+NO_SAFETY_RUN = "with_ga_no_safety"  # --compare's run with assignment, filter off
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -27,7 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--no-ga", action="store_true", help="run without goal assignment only")
     mode.add_argument("--compare", action="store_true",
-                      help="run without assignment, with it, and the Hungarian baseline")
+                      help="run without assignment, with it, the Hungarian baseline, and with "
+                           "assignment but without the collision filter (when the scenario "
+                           "enables it)")
     ap.add_argument("--criterion", choices=("paper", "cost_to_go"), default=None,
                     help="swap criterion (default: the scenario's, normally 'paper')")
     ap.add_argument("--seed", type=int, default=None,
@@ -49,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="start the followers at rest (zero velocity), as the plant and real "
                          "vehicles do, instead of the scenario's initial velocities; use it to "
                          "compare with a field run (goalswap up)")
+    ap.add_argument("--no-safety", action="store_true",
+                    help="every run without the collision-avoidance filter (the scenario's "
+                         "[safety] enabled = false does the same)")
     ap.add_argument("--out", default="runs/sim", help="output folder (default runs/sim)")
     ap.add_argument("--no-figures", action="store_true", help="write summary.json only")
     ap.add_argument("--quiet", action="store_true", help="no progress bar, no result table")
@@ -58,20 +65,25 @@ def _parser() -> argparse.ArgumentParser:
 def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.005,
-                 loss: float = 0.0, at_rest: bool = False) -> dict[str, RunResult]:
-    """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``) of ``sc``.
+                 loss: float = 0.0, at_rest: bool = False,
+                 safety: bool | None = None) -> dict[str, RunResult]:
+    """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``,
+    ``with_ga_no_safety``: with assignment, collision filter off) of ``sc``. ``safety``
+    False turns the filter off in every run (None: the scenario's).
 
     ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol with
     messages delayed by ``delay_s`` and lost with probability ``loss``."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     for name in names:
-        cfg = SimConfig(assignment=(name == "with_ga"), criterion=criterion, seed=seed,
+        with_ga = name in ("with_ga", NO_SAFETY_RUN)
+        cfg = SimConfig(assignment=with_ga, criterion=criterion, seed=seed,
                         duration_s=duration_s, control_dt_s=control_dt_s,
                         snapshot_times_s=snaps, at_rest=at_rest,
-                        initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None)
+                        initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None,
+                        safety=False if name == NO_SAFETY_RUN else safety)
         assigner = None
-        if name == "with_ga" and assignment == "protocol":
+        if with_ga and assignment == "protocol":
             assigner = ProtocolAssigner(sc, criterion, control_dt_s, delay_s, loss,
                                         seed=sc.seed if seed is None else seed)
         sim = LockstepSim(sc, cfg, name, assigner)
@@ -134,10 +146,13 @@ def main(argv: list[str] | None = None) -> int:
     delay_s = args.delay_ms / 1e3
     names = (["without_ga", "with_ga", "hungarian"] if args.compare
              else ["without_ga"] if args.no_ga else ["with_ga"])
+    if args.compare and sc.safety.enabled and not args.no_safety:
+        names.append(NO_SAFETY_RUN)
     control_dt = 1.0 / args.control_rate
     show = not args.quiet and sys.stderr.isatty()
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
-                        args.assignment, delay_s, args.loss, args.at_rest)
+                        args.assignment, delay_s, args.loss, args.at_rest,
+                        False if args.no_safety else None)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
                            delay_s, args.loss, args.at_rest)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -151,12 +166,20 @@ def main(argv: list[str] | None = None) -> int:
                if args.assignment == "protocol" else "")
         print(f"{sc.name}: seed {summary['seed']}, criterion {criterion}, "
               f"{sc.n_agents} agents{how}")
-        print(f"{'run':<12}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
-              f"{'int sum|d|^2':>14}{'max|d| end':>12}{'wall s':>8}")
+        print(f"{'run':<18}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
+              f"{'int sum|d|^2':>14}{'max|d| end':>12}{'closest m':>11}{'filter':>8}"
+              f"{'wall s':>8}")
         for name, run in runs.items():
             d = summary[name]
-            print(f"{name:<12}{d['n_swaps']:>6}{d['V_at_snapshot']:>12.4g}"
+            closest = d["min_separation_m"]
+            flag = "" if closest is None or closest >= sc.safety.min_separation_m else " !"
+            filt = (f"{run.safety.get('interventions', 0)}x" if run.safety.get("enabled")
+                    else "off")
+            print(f"{name:<18}{d['n_swaps']:>6}{d['V_at_snapshot']:>12.4g}"
                   f"{d['integral_sum_delta_sq']:>14.4g}{d['final']['max_delta_norm']:>12.3g}"
-                  f"{run.wall_s:>8.1f}")
+                  f"{(closest if closest is not None else float('nan')):>9.3g}{flag:<2}"
+                  f"{filt:>8}{run.wall_s:>8.1f}")
+        print(f"closest: the smallest distance between two followers (min_separation_m "
+              f"{sc.safety.min_separation_m:g}; ! = below); filter: interventions")
         print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -1,0 +1,182 @@
+"""The collision-avoidance filter (agent/core/safety.py): the QP, the barrier, its closed loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.testing as npt
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agent.core.safety import (
+    InterventionTracker,
+    SafetyParams,
+    constraint,
+    filter_accel,
+    pair_constraints,
+    solve_halfspaces,
+)
+
+PRM = SafetyParams(separation_m=0.5, brake_m_s2=2.0, gain_per_s=3.0, max_accel_m_s2=8.0,
+                   range_m=10.0)
+
+finite = st.floats(-3.0, 3.0, allow_nan=False)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-3 else np.array([1.0] + [0.0] * (len(v) - 1))
+
+
+@settings(max_examples=300, deadline=None)
+@given(dim=st.sampled_from([2, 3]), data=st.data())
+def test_the_qp_satisfies_every_constraint_and_is_the_closest_such_command(dim, data):
+    """Half-spaces with a known feasible point u*: the answer satisfies each to 1e-6 and is
+    no farther from u_nom than u* (it is the projection)."""
+    k = data.draw(st.integers(1, 6))
+    u_star = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    u_nom = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    normals, bounds = [], []
+    for _ in range(k):
+        n = _unit(np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim))))
+        slack = data.draw(st.floats(0.0, 2.0))
+        normals.append(tuple(n))
+        bounds.append(float(-n @ u_star + slack))
+    u, lam = solve_halfspaces(tuple(u_nom), normals, bounds)
+    u = np.array(u)
+    for n, c in zip(normals, bounds, strict=True):
+        assert -np.dot(n, u) <= c + 1e-6
+    assert np.linalg.norm(u - u_nom) <= np.linalg.norm(u_star - u_nom) + 1e-6
+    assert all(x >= 0.0 for x in lam)
+
+
+@settings(max_examples=200, deadline=None)
+@given(dim=st.sampled_from([2, 3]), data=st.data())
+def test_a_command_that_keeps_every_barrier_is_returned_unchanged(dim, data):
+    """Neighbours whose constraints the nominal command already keeps: u is u_nom, bit for
+    bit, and the filter says it is inactive."""
+    u_nom = tuple(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    p = np.zeros(dim)
+    v = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    others_p, others_v = [], []
+    for _ in range(data.draw(st.integers(0, 5))):
+        q = np.array(data.draw(st.lists(st.floats(-9.0, 9.0), min_size=dim, max_size=dim)))
+        w = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+        if np.linalg.norm(q) <= PRM.separation_m:
+            continue
+        n, c, _ = constraint(tuple(p - q), tuple(v - w), PRM)
+        if -np.dot(n, u_nom) <= c:
+            others_p.append(tuple(q))
+            others_v.append(tuple(w))
+    res = filter_accel(u_nom, tuple(p), tuple(v), others_p, others_v, PRM)
+    assert res.u == tuple(float(a) for a in u_nom)
+    assert not res.active and res.correction_m_s2 == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(dim=st.sampled_from([2, 3]), data=st.data())
+def test_one_neighbour_the_filtered_command_keeps_its_barrier(dim, data):
+    """A single neighbour (the QP is exact in one step): the answer keeps the constraint
+    unless the vehicle's acceleration limit cut it, and changes u only when needed."""
+    p = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    q = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    v = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    w = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    u_nom = np.array(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    prm = SafetyParams(0.5, 2.0, 3.0, 100.0, 10.0, deflect=0.0)
+    res = filter_accel(tuple(u_nom), tuple(p), tuple(v), [tuple(q)], [tuple(w)], prm)
+    n, c, _ = constraint(tuple(p - q), tuple(v - w), prm)
+    assert -np.dot(n, res.u) <= c + 1e-9
+    if -np.dot(n, u_nom) <= c:
+        assert res.u == tuple(float(a) for a in u_nom)
+    else:  # the projection onto the half-space: the change is along n only
+        du = np.array(res.u) - u_nom
+        npt.assert_allclose(du, np.dot(du, n) * np.array(n), atol=1e-9)
+
+
+def test_vectorised_pair_constraints_equal_the_scalar_ones():
+    rng = np.random.default_rng(3)
+    for dim in (2, 3):
+        p = rng.uniform(-2, 2, size=(7, dim))
+        p[3] = p[2] + 0.1  # one pair inside the separation
+        v = rng.normal(size=(7, dim))
+        n, c, r = pair_constraints(p, v, PRM)
+        for i in range(7):
+            for j in range(7):
+                if i == j:
+                    continue
+                ns, cs, rs = constraint(tuple(p[i] - p[j]), tuple(v[i] - v[j]), PRM)
+                npt.assert_allclose(n[i, j], ns, atol=1e-12)
+                npt.assert_allclose(c[i, j], cs, rtol=1e-9, atol=1e-12)
+                npt.assert_allclose(r[i, j], rs, atol=1e-12)
+
+
+def test_inside_the_separation_the_constraint_pushes_apart():
+    n, c, r = constraint((0.1, 0.0), (0.0, 0.0), PRM)
+    assert n == (1.0, 0.0) and r == 0.1
+    assert c == -PRM.brake_m_s2  # -n.u <= -alpha: at least alpha away from the neighbour
+
+
+def _fly(p: np.ndarray, goals: np.ndarray, prm: SafetyParams | None, t_end: float,
+         dt: float = 0.005) -> tuple[float, np.ndarray]:
+    """Double integrators with a PD law to their goals, through the filter: (closest
+    distance ever, final positions)."""
+    v = np.zeros_like(p)
+    closest = math.inf
+    for _ in range(int(t_end / dt)):
+        u = np.clip(-2.0 * (p - goals) - 2.5 * v, -8.0, 8.0)
+        if prm is not None:
+            out = u.copy()
+            for i in range(len(p)):
+                others = [k for k in range(len(p)) if k != i]
+                res = filter_accel(tuple(u[i]), tuple(p[i]), tuple(v[i]),
+                                   [tuple(p[k]) for k in others],
+                                   [tuple(v[k]) for k in others], prm)
+                out[i] = res.u
+            u = out
+        p = p + v * dt + 0.5 * u * dt * dt
+        v = v + u * dt
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        closest = min(closest, float(d.min()))
+    return closest, p
+
+
+def test_a_head_on_pair_keeps_its_distance_and_still_passes():
+    """Two vehicles swapping places along one line: unfiltered they meet; filtered they
+    never come closer than the separation (to the discretisation) and the right-hand
+    deflection lets both reach their goals (no deadlock on the line)."""
+    start = np.array([[-2.0, 0.0], [2.0, 0.0]])
+    goals = start[::-1].copy()
+    closest, _ = _fly(start, goals, None, 6.0)
+    assert closest < 0.05
+    closest, end = _fly(start, goals, PRM, 12.0)
+    assert closest >= PRM.separation_m - 0.01
+    npt.assert_allclose(end, goals, atol=0.05)
+
+
+def test_four_way_crossing_in_3d_keeps_the_separation():
+    start = np.array([[-2.0, 0.0, 5.0], [2.0, 0.0, 5.0], [0.0, -2.0, 5.0], [0.0, 2.0, 5.0]])
+    goals = np.array([[2.0, 0.0, 5.0], [-2.0, 0.0, 5.0], [0.0, 2.0, 5.0], [0.0, -2.0, 5.0]])
+    closest, end = _fly(start, goals, PRM, 15.0)
+    assert closest >= PRM.separation_m - 0.01
+    npt.assert_allclose(end, goals, atol=0.05)
+
+
+def test_interventions_have_one_start_and_one_end():
+    tr = InterventionTracker(hold_s=0.25)
+    events = []
+    t = 0.0
+    pattern = [False] * 10 + [True, False, True, True, False, True] + [False] * 40
+    for active in pattern:
+        ev = tr.update(t, active, closest_m=0.6, correction_m_s2=1.5)
+        if ev is not None:
+            events.append(ev)
+        t += 0.01
+    assert [k for k, _ in events] == ["safety_start", "safety_end"]
+    start, end = events[0][1], events[1][1]
+    assert start["t_s"] == 0.1 * 1.0 or math.isclose(start["t_s"], 0.1)
+    assert math.isclose(end["duration_s"], 0.05)
+    assert end["max_correction_m_s2"] == 1.5 and end["closest_m"] == 0.6
+    assert tr.count == 1 and not tr.active
