@@ -191,6 +191,8 @@ def antipodal(n: int, dim: int = 2, spacing: float = 2.0, model: str = "double_i
         "[initial]", "positions = [", *(f"  {fmt(q)}," for q in start), "]",
         f"velocities = {[[0.0] * dim for _ in range(n)]}", "",
         "[plant]", f'model = "{model}"', f"max_accel_m_s2 = {max_accel_m_s2}", "",
+        "[safety]", "# a 0.2 m class vehicle: 0.4 m minimum separation (4 radii)",
+        "vehicle_radius_m = 0.1", "",
     ]
     return "\n".join(lines)
 

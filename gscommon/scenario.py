@@ -443,7 +443,9 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
     quad = plant.model == "quadrotor"
     arm = float(plant.quadrotor.get("arm", 0.1))
     enabled = st.boolean("enabled", True)
-    radius = st.number("vehicle_radius_m", arm if quad else 0.1, positive=True)
+    # double integrators are points in the paper; the default is a Crazyflie-class
+    # vehicle (~0.1 m across), which Example 1's 1.4 m start box suits
+    radius = st.number("vehicle_radius_m", arm if quad else 0.05, positive=True)
     n = goals.shape[0]
     if n > 1:
         gd = np.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)

@@ -20,8 +20,11 @@ is linear in du = u_i - u_j:
 
 Responsibility is split equally: agent i takes -dp.u_i <= b_ij / 2 (and j the mirror), so
 the pair's condition holds when both do their half; normalised by r that is
-``-n.u_i <= c`` with n = dp / r, c = b_ij / (2 r). Inside D (a violated start, or a
-neighbour that did not do its half) the constraint asks for ``alpha`` away from j.
+``-n.u_i <= c`` with n = dp / r, c = b_ij / (2 r), capped at the vehicle's limit. Inside D
+(a start closer than D, or a neighbour that did not do its half) the square root is
+mirrored, h = -sqrt(2 A (D - r)) + dp.dv / r: the same condition then asks the pair to
+separate at a speed growing with the violation, smoothly, instead of a jump to full
+braking at r = D.
 
 The QP has a handful of half-spaces and is solved exactly by Hildreth's dual coordinate
 ascent (a single constraint in one step). Symmetric crossings can stall behind each other:
@@ -93,13 +96,11 @@ def constraint(dp: Vec, dv: Vec, prm: SafetyParams) -> tuple[tuple[float, ...], 
         return n, -prm.brake_m_s2, 0.0
     n = tuple(a / r for a in dp)
     gap = r - prm.separation_m
-    if gap <= _EPS:
-        return n, -prm.brake_m_s2, r
     big_a = 2.0 * prm.brake_m_s2
     pv = sum(a * b for a, b in zip(dp, dv, strict=True))
     vv = sum(a * a for a in dv)
-    s = math.sqrt(2.0 * big_a * gap)
-    h = s + pv / r
+    s = math.sqrt(2.0 * big_a * max(abs(gap), _EPS))
+    h = (s if gap > 0.0 else -s) + pv / r
     b = prm.gain_per_s * h * r + vv - pv * pv / r2 + big_a * pv / s
     # one agent cannot brake harder than its limit: a demand beyond it is capped (the pair
     # then relies on the other's half and the margin)
@@ -121,12 +122,12 @@ def pair_constraints(p: np.ndarray, v: np.ndarray, prm: SafetyParams
     big_a = 2.0 * prm.brake_m_s2
     pv = np.einsum("ijk,ijk->ij", dp, dv)
     vv = np.einsum("ijk,ijk->ij", dv, dv)
-    s = np.sqrt(2.0 * big_a * np.maximum(gap, _EPS))
-    h = s + pv / safe_r
-    b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
+    s = np.sqrt(2.0 * big_a * np.maximum(np.abs(gap), _EPS))
+    h = np.where(gap > 0.0, s, -s) + pv / safe_r
     with np.errstate(invalid="ignore", divide="ignore"):
+        b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
         c = np.maximum(0.5 * b / safe_r, -prm.max_accel_m_s2)
-    c = np.where(gap <= _EPS, -prm.brake_m_s2, c)
+    c = np.where(r < _EPS, -prm.brake_m_s2, c)
     np.fill_diagonal(c, np.inf)
     return n, c, r
 

@@ -113,9 +113,14 @@ def test_vectorised_pair_constraints_equal_the_scalar_ones():
 
 
 def test_inside_the_separation_the_constraint_pushes_apart():
-    n, c, r = constraint((0.1, 0.0), (0.0, 0.0), PRM)
-    assert n == (1.0, 0.0) and r == 0.1
-    assert c == -PRM.brake_m_s2  # -n.u <= -alpha: at least alpha away from the neighbour
+    """At rest inside D the pair must accelerate apart, the more the deeper it is."""
+    n, c, r = constraint((0.3, 0.0), (0.0, 0.0), PRM)
+    assert n == (1.0, 0.0) and r == 0.3
+    assert c < 0.0  # -n.u <= c < 0: some acceleration away from the neighbour
+    _, c_deeper, _ = constraint((0.1, 0.0), (0.0, 0.0), PRM)
+    assert c_deeper < c
+    _, c_leaving, _ = constraint((0.3, 0.0), (1.0, 0.0), PRM)  # already separating fast
+    assert c_leaving > 0.0
 
 
 def _fly(p: np.ndarray, goals: np.ndarray, prm: SafetyParams | None, t_end: float,
