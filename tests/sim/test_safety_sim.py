@@ -63,7 +63,7 @@ def test_compare_adds_a_run_without_the_filter(tmp_path, capsys):
 
 def test_safety_defaults_follow_the_vehicle(pentagon, sphere14):
     s = pentagon.safety
-    assert s.enabled and s.vehicle_radius_m == 0.1 and s.min_separation_m == 0.4
+    assert s.enabled and s.vehicle_radius_m == 0.05 and s.min_separation_m == 0.2
     assert s.max_brake_m_s2 == pytest.approx(0.25 * pentagon.plant.max_accel_m_s2)
     q = sphere14.safety
     assert q.vehicle_radius_m == 0.1  # the quadrotor's arm length d
@@ -73,7 +73,7 @@ def test_safety_defaults_follow_the_vehicle(pentagon, sphere14):
 
 @pytest.mark.parametrize(("line", "key", "words"), [
     ("min_separation_m = 2.0", "safety.min_separation_m", "smallest goal spacing"),
-    ("min_separation_m = 0.1", "safety.min_separation_m", "2 x vehicle_radius_m"),
+    ("min_separation_m = 0.05", "safety.min_separation_m", "2 x vehicle_radius_m"),
     ("max_brake_m_s2 = 80.0", "safety.max_brake_m_s2", "max_accel_m_s2"),
     ("enabled = 1", "safety.enabled", "true or false"),
     ("min_sep = 0.3", "safety.min_sep", "unknown key"),
