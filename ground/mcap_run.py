@@ -54,12 +54,12 @@ from agent.core.leader import LeaderTrajectory
 from ground.recording import EstimateSeries, Recording, RecordingError
 from ground.sim.engine import RunResult, Snapshot
 from gscommon.scenario import Scenario
+from sim_plant.contact import CONTACT_EVENT  # the plant's, on events/plant
 
 __all__ = ["AgentTrack", "FieldData", "closest_pairs", "field_contacts", "field_data",
            "field_run", "field_safety"]
 
 SWAP_EVENT = "swap"  # agent/runtime/swapper.py: the initiator's Committed
-CONTACT_EVENT = "contact"  # sim_plant/contact.py, on events/plant
 SAFETY_START, SAFETY_END = "safety_start", "safety_end"  # the agents' collision filter
 _MAX_SNAPSHOTS = 40  # as the simulator
 
