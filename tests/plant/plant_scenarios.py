@@ -42,13 +42,14 @@ model = "{model}"
     return text
 
 
-# vehicles 1 and 2 start 0.15 m apart: in contact (2 x the default radius 0.1 m = 0.2 m)
+# vehicles 1 and 2 start 0.15 m apart: in contact (2 x the radius 0.1 m = 0.2 m)
 CONTACT_POSITIONS = [[0.0, 0.5], [0.15, 0.5], [3.0, 0.5]]
 
 
 def contact_scenario_text() -> str:
-    """A 2-D double-integrator scenario whose vehicles 1 and 2 start in contact."""
-    return _text("contact-test", 2, CONTACT_POSITIONS, "double_integrator")
+    """A 2-D double-integrator scenario of 0.1 m vehicles whose 1 and 2 start in contact."""
+    return (_text("contact-test", 2, CONTACT_POSITIONS, "double_integrator") +
+            "[safety]\nvehicle_radius_m = 0.1\nmin_separation_m = 0.4\n")
 
 
 def contact_scenario() -> Scenario:
