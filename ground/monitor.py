@@ -1,10 +1,14 @@
 """``goalswap monitor``: a live terminal view of a swarm (or one snapshot with ``--once``).
 
-Per agent: slot (1-based), vehicle/link state, assignment on/off, control neighbours, ‖e₁‖,
-‖δ‖ (ground truth, with ``--scenario``), estimator error, loop rate, tick lateness and
-estimate latency p50/p99, CPU. Swarm-wide: V = Σ V_i and Σ‖δ‖² with a trend, swaps, alive
-count, mission time and the leader, malformed payloads, and a scrolling event log (swaps
-with e_cur -> e_new, joins/leaves, faults, failsafes, commands and their acks).
+Per agent: slot (1-based), vehicle/link state, assignment on/off, collision filter active
+(``safe``: "on" while it changes the command), control neighbours, ‖e₁‖, ‖δ‖ (ground truth,
+with ``--scenario``), estimator error, loop rate, tick lateness and estimate latency p50/p99,
+CPU. Swarm-wide: the closest pair now (``closest 3-4 0.52 m``, from ground truth when the
+plant publishes it, else from the estimates; flagged ``BELOW min_separation`` against the
+scenario, and the plant's contacts), V = Σ V_i and Σ‖δ‖² with a trend, swaps, alive count,
+mission time and the leader, malformed payloads, and a scrolling event log (swaps with
+e_cur -> e_new, joins/leaves, faults, failsafes, safety filter engaged/released, contacts,
+commands and their acks).
 
 Output: a rich live view on a terminal; ``--plain`` (or a stdout that is not a terminal) a
 text block every ``--interval`` without cursor control; ``--json`` the snapshot as JSON

@@ -16,17 +16,18 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-__all__ = ["agent_cells", "render_plain", "render_rich", "sparkline"]
+__all__ = ["agent_cells", "closest_text", "render_plain", "render_rich", "sparkline"]
 
 BLOCKS = "▁▂▃▄▅▆▇█"
 ASCII_BLOCKS = "_.-=+*#@"
 # late: control-tick lateness, lat: estimate latency (neighbour publish -> receive), both
-# p50/p99 [ms]; link: the agent's vehicle state, "*" = armed
-COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|δ| m", "est err", "Hz", "late ms",
-           "lat ms", "cpu%")
-ASCII_COLUMNS = ("id", "slot", "link", "GA", "nbrs", "|e1| m", "|d| m", "est err", "Hz",
-                 "late ms", "lat ms", "cpu%")
-_MIN_WIDTH = (2, 4, 9, 3, 4)  # the identifying columns never collapse on a narrow terminal
+# p50/p99 [ms]; link: the agent's vehicle state, "*" = armed; safe: "on" while the
+# collision filter changes the agent's command
+COLUMNS = ("id", "slot", "link", "GA", "safe", "nbrs", "|e1| m", "|δ| m", "est err", "Hz",
+           "late ms", "lat ms", "cpu%")
+ASCII_COLUMNS = ("id", "slot", "link", "GA", "safe", "nbrs", "|e1| m", "|d| m", "est err",
+                 "Hz", "late ms", "lat ms", "cpu%")
+_MIN_WIDTH = (2, 4, 9, 3, 4, 4)  # the identifying columns never collapse on a narrow terminal
 
 
 def _n(x: Any, spec: str = ".3g") -> str:
@@ -73,6 +74,7 @@ def agent_cells(a: dict[str, Any]) -> list[str]:
         str(a["slot"]) if a.get("slot") is not None else "n/a",
         _link(a.get("vehicle")) if a.get("status") != "left" else "left",
         "n/a" if ga is None else ("on" if ga else "off"),
+        "on" if a.get("safety_active") is True else "-",
         ",".join(str(x) for x in nb) or "-",
         _n(a.get("e1_m"), ".4f"),  # metres to 0.1 mm; the JSON keeps full precision
         _n(a.get("delta_m"), ".4f"),
@@ -94,6 +96,35 @@ def _header(s: dict[str, Any]) -> str:
             "over" if m.get("leader") in ("lost", "restarted", "ended") else "not started")
     return (f"swarm {s.get('swarm')}{sc}  mission {when}  leader {m.get('leader')}  "
             f"alive {alive}  swaps seen {s.get('swaps', 0)}")
+
+
+def closest_text(s: dict[str, Any]) -> tuple[str, bool]:
+    """(the header's separation part, flagged): ``closest 3-4 0.52 m`` (``(est.)`` when
+    from the estimates), ``BELOW min_separation 0.6 m`` / ``CONTACT`` when so, and the
+    plant's contacts seen; flagged when below the separation or any contact was seen."""
+    c = s.get("closest")
+    ct = s.get("contacts")
+    ct = ct if isinstance(ct, dict) else {}
+    parts: list[str] = []
+    flagged = False
+    if isinstance(c, dict):
+        pair = c.get("pair") or ["?", "?"]
+        txt = f"closest {pair[0]}-{pair[1]} {_n(c.get('distance_m'), '.2f')} m"
+        if c.get("source") == "estimates":
+            txt += " (est.)"
+        if c.get("contact"):
+            txt += " CONTACT"
+        elif c.get("below_min_separation"):
+            txt += f" BELOW min_separation {_n(c.get('min_separation_m'), '.3g')} m"
+        flagged = bool(c.get("below_min_separation") or c.get("contact"))
+        parts.append(txt)
+    seen = ct.get("seen") if isinstance(ct.get("seen"), int) else 0
+    if seen:
+        active = ct.get("active") or []
+        parts.append(f"CONTACTS {seen}" + (" (now " + ", ".join(
+            f"{p[0]}-{p[1]}" for p in active[:4]) + ")" if active else ""))
+        flagged = True
+    return "  ".join(parts), flagged
 
 
 def _sums(s: dict[str, Any], ascii_only: bool) -> str:
@@ -118,8 +149,10 @@ def _event_line(e: dict[str, Any]) -> str:
     else:
         when = f"-{_n(e.get('age_s'), '.1f')}s"
     agent = e.get("agent")
+    kind = e.get("kind")
     who = (f"agent {agent}" if agent is not None else
-           "ground" if e.get("kind") in ("cmd", "malformed") else "leader")
+           "ground" if kind in ("cmd", "malformed") else
+           "plant" if kind == "contact" else "leader")
     return f"{when} {who}: {e.get('text')}"
 
 
@@ -130,7 +163,8 @@ def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None
     cols = ASCII_COLUMNS if ascii_only else COLUMNS
     rows = [list(cols)] + [agent_cells(a) for a in s.get("agents") or []]
     widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
-    lines = ["== goalswap monitor: " + _header(s)]
+    sep, _ = closest_text(s)
+    lines = ["== goalswap monitor: " + _header(s) + (f"  {sep}" if sep else "")]
     if status_line:
         lines.append(status_line)
     lines.append(_sums(s, ascii_only))
@@ -154,6 +188,9 @@ def render_rich(s: dict[str, Any], max_events: int = 10,
                 status_line: str | None = None) -> RenderableType:
     """Header, agent table and event log for ``rich.live.Live``."""
     head = Text(_header(s), style="bold")
+    sep, flagged = closest_text(s)
+    if sep:
+        head.append("  " + sep, style="bold red" if flagged else "bold")
     parts: list[RenderableType] = [head]
     if status_line:
         parts.append(Text(status_line, style="cyan"))
@@ -163,8 +200,10 @@ def render_rich(s: dict[str, Any], max_events: int = 10,
     for i, c in enumerate(COLUMNS):
         table.add_column(c, justify="left" if i == 2 else "right", no_wrap=True,
                          min_width=_MIN_WIDTH[i] if i < len(_MIN_WIDTH) else None)
+    safe_col = COLUMNS.index("safe")
     for a in s.get("agents") or []:
-        table.add_row(*(Text(c) for c in agent_cells(a)),
+        table.add_row(*(Text(c, style="bold magenta" if k == safe_col and c == "on" else "")
+                        for k, c in enumerate(agent_cells(a))),
                       style=_STATUS_STYLE.get(str(a.get("status")), ""))
     parts.append(table)
     log = Text()

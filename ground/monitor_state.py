@@ -12,6 +12,10 @@ Quantities (paper notation, slots 1-based in everything shown):
   V = Σ V_i over agents with fresh telemetry (eq. 8's per-agent V_i = ½(‖e₁‖² + ‖e₂‖²)).
   estimator error ‖p̂₀ − p₀‖: the agent's own figure when it hears the leader, otherwise from
   its 20 Hz estimate beacon against the leader state at the beacon's stamp.
+  closest pair: the smallest distance between two agents now, from fresh ground truth when
+  the plant publishes it for at least two agents, else from the agents' estimate beacons
+  (their own p); flagged against the scenario's ``[safety] min_separation_m`` and contact
+  distance 2 x ``vehicle_radius_m``. Contacts: the plant's ``contact`` events.
 
 The snapshot schema (``SCHEMA``) is documented in :func:`MonitorState.snapshot`. Numbers that
 are unknown, negative sentinels (-1) or non-finite become ``None``; event payloads from the
@@ -29,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ground.monitor_text import contact_text, event_text, finite, id_pair, swap_text
 from gscommon.scenario import Scenario
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
 from sim_plant.truth import TruthSample
@@ -52,15 +57,8 @@ MAX_KINDS = 128
 MAX_TXNS = 4096
 
 
-def _num(x: Any) -> float | None:
-    """A finite number, else None (also for the wire's -1 'not available' sentinels)."""
-    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-        return None
-    return float(x)
-
-
 def _opt(x: float) -> float | None:
-    v = _num(x)
+    v = finite(x)
     return None if v is None or v < 0 else v
 
 
@@ -93,6 +91,8 @@ class _Agent:
     tel_rx_s: float = -math.inf
     truth: TruthSample | None = None
     truth_rx_s: float = -math.inf
+    est_p: tuple[float, ...] | None = None  # own position in the newest beacon [m]
+    est_rx_s: float = -math.inf
     delta_m: float | None = None
     beacon_err_m: float | None = None
 
@@ -140,6 +140,8 @@ class MonitorState:
         self._trend: deque[tuple[float, float | None, float | None]] = deque(maxlen=trend_len)
         self._t0_s = clock()
         self._mission_started = False
+        self.contacts = 0  # contact starts seen (the plant's events)
+        self._contacts_active: dict[tuple[int, int], None] = {}
 
     # ------------------------------------------------------------------ helpers
     def _agent(self, agent_id: int) -> _Agent | None:
@@ -247,6 +249,7 @@ class MonitorState:
         ld = self.leader
         if a is None:
             return
+        a.est_p, a.est_rx_s = msg.p, self.clock()
         dim = len(msg.p)
         if ld is None or len(ld.p) != dim:
             return
@@ -269,17 +272,33 @@ class MonitorState:
                 if len(self._swap_txns) > MAX_TXNS:  # forget the oldest
                     del self._swap_txns[next(iter(self._swap_txns))]
                 self.swaps += 1
-            self._log(who, kind, _swap_text(d), d)
+            self._log(who, kind, swap_text(d), d)
             return
         if kind == "mission_start":
             self._mission_started = True
         if kind in QUIET_KINDS:
             return
+        if kind == "contact":
+            self._on_contact(d)
+            return
         try:
-            text = _event_text(ev)
+            text = event_text(ev)
         except Exception as exc:  # noqa: BLE001 - a display bug must not stop the monitor
             text = f"{kind} (unprintable data: {type(exc).__name__})"
         self._log(who, kind, text, d)
+
+    def _on_contact(self, d: dict[str, Any]) -> None:
+        pair = id_pair(d.get("vehicles"))
+        phase = d.get("phase")
+        if pair is not None and phase == "start":
+            self.contacts += 1
+            self._contacts_active[pair] = None
+            if len(self._contacts_active) > MAX_TXNS:
+                del self._contacts_active[next(iter(self._contacts_active))]
+        elif pair is not None and phase == "end":
+            self._contacts_active.pop(pair, None)
+        self._log(None, "contact", contact_text(d), d,
+                  level="warn" if phase == "start" else "info")
 
     def on_ack(self, ack: CommandAck) -> None:
         self.received += 1
@@ -331,9 +350,48 @@ class MonitorState:
         """(V = Σ V_i, Σ‖δ_i‖²) over agents with fresh telemetry; None where nothing counts."""
         now = self.clock() if now_s is None else now_s
         fresh = [a for a in self.agents.values() if self._fresh(a, now)]
-        vs = [v for a in fresh if a.tel is not None and (v := _num(a.tel.v_i)) is not None]
+        vs = [v for a in fresh if a.tel is not None and (v := finite(a.tel.v_i)) is not None]
         ds = [a.delta_m for a in fresh if a.delta_m is not None]
         return (sum(vs) if vs else None, sum(d * d for d in ds) if ds else None)
+
+    def closest_pair(self, now_s: float | None = None) -> dict[str, Any] | None:
+        """The closest pair of agents now (see the module doc), None with fewer than two
+        positions: {pair: [i, j], distance_m, source: "truth"|"estimates",
+        min_separation_m, contact_m, below_min_separation, contact} (the last four None
+        without a scenario)."""
+        now = self.clock() if now_s is None else now_s
+        live = [a for a in self.agents.values() if a.alive is not False]
+        pts: list[tuple[int, tuple[float, ...]]] = [
+            (a.id, a.truth.pos_m) for a in live
+            if a.truth is not None and now - a.truth_rx_s <= self.stale_after_s]
+        source = "truth"
+        if len(pts) < 2:
+            source = "estimates"
+            pts = [(a.id, a.est_p) for a in live
+                   if a.est_p is not None and now - a.est_rx_s <= self.stale_after_s]
+            dims = Counter(len(p) for _, p in pts)
+            if dims:
+                dim = dims.most_common(1)[0][0]
+                pts = [(i, p) for i, p in pts if len(p) == dim]
+        if len(pts) < 2:
+            return None
+        pos = np.array([p for _, p in pts], dtype=float)
+        diff = pos[:, None, :] - pos[None, :, :]
+        r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        np.fill_diagonal(r, np.inf)
+        k = int(np.argmin(r))
+        i, j = divmod(k, len(pts))
+        dist = float(r[i, j])
+        if not math.isfinite(dist):
+            return None
+        a, b = sorted((pts[i][0], pts[j][0]))
+        sc = self.scenario
+        sep = sc.safety.min_separation_m if sc is not None else None
+        contact = 2.0 * sc.safety.vehicle_radius_m if sc is not None else None
+        return {"pair": [a, b], "distance_m": dist, "source": source,
+                "min_separation_m": sep, "contact_m": contact,
+                "below_min_separation": dist < sep if sep is not None else None,
+                "contact": dist < contact if contact is not None else None}
 
     def tick(self) -> None:
         """Record a trend point (V, Σ‖δ‖²) if one is due; call after each batch of input."""
@@ -372,6 +430,10 @@ class MonitorState:
           swaps: int (committed swaps seen since this monitor started, one per transaction)
           V: float|null (Σ V_i)   sum_delta_sq: float|null (Σ‖δ‖² [m²], needs the scenario)
           trend: {period_s, V: [float|null], sum_delta_sq: [float|null]} (oldest first)
+          closest: {pair: [i, j], distance_m, source: "truth"|"estimates",
+                    min_separation_m|null, contact_m|null, below_min_separation: bool|null,
+                    contact: bool|null} | null   (see closest_pair)
+          contacts: {seen: int (contact starts), active: [[i, j]]} (the plant's events)
           malformed: {total: int, by_source: {source: int}}
           event_counts: {kind: int}
           agents: [{id, slot (1-based)|null, epoch|null, alive: bool|null, ready: bool,
@@ -379,7 +441,10 @@ class MonitorState:
                     vehicle: str|null, assignment: bool|null, neighbours: [int],
                     e1_m, e2_m_s, v_i, delta_m, est_err_m, est_err_src: "agent"|"beacon"|null,
                     loop_hz, late_p50_ms, late_p99_ms, lat_p50_ms, lat_p99_ms, cpu_pct,
-                    rx_per_s, telemetry_age_s: float|null}]  (numbers: float | null)
+                    rx_per_s, telemetry_age_s: float|null,
+                    safety_active: bool|null (the collision filter changed the command in
+                    the last 0.25 s), closest_m: float|null (nearest neighbour it hears)}]
+                   (numbers: float | null)
           events: [{seq, age_s, wall_unix_s, mission_t_s|null, agent|null, kind,
                     level: "info"|"warn", text, data: {...}}]  (oldest first, at most
                     ``events``; seq increases by one per logged line)
@@ -415,19 +480,21 @@ class MonitorState:
                 "vehicle": t.vehicle if t is not None else None,
                 "assignment": t.assignment if t is not None else None,
                 "neighbours": list(t.neighbours) if t is not None else [],
-                "e1_m": _num(t.e1) if t else None,
-                "e2_m_s": _num(t.e2) if t else None,
-                "v_i": _num(t.v_i) if t else None,
+                "e1_m": finite(t.e1) if t else None,
+                "e2_m_s": finite(t.e2) if t else None,
+                "v_i": finite(t.v_i) if t else None,
                 "delta_m": a.delta_m,
                 "est_err_m": est_err, "est_err_src": src,
-                "loop_hz": _num(t.loop_hz) if t else None,
+                "loop_hz": finite(t.loop_hz) if t else None,
                 "late_p50_ms": _opt(t.late_p50_ms) if t else None,
                 "late_p99_ms": _opt(t.late_p99_ms) if t else None,
                 "lat_p50_ms": _opt(t.lat_p50_ms) if t else None,
                 "lat_p99_ms": _opt(t.lat_p99_ms) if t else None,
                 "cpu_pct": _opt(t.cpu_pct) if t else None,
-                "rx_per_s": _num(t.rx_per_s) if t else None,
+                "rx_per_s": finite(t.rx_per_s) if t else None,
                 "telemetry_age_s": round(age, 3) if age is not None else None,
+                "safety_active": t.safety_active if t is not None else None,
+                "closest_m": _opt(t.closest_m) if t is not None else None,
             })
         ld = self.leader
         if ld is None:
@@ -466,6 +533,9 @@ class MonitorState:
             "trend": {"period_s": self.trend_period_s,
                       "V": [p[1] for p in self._trend],
                       "sum_delta_sq": [p[2] for p in self._trend]},
+            "closest": self.closest_pair(now),
+            "contacts": {"seen": self.contacts,
+                         "active": [list(p) for p in self._contacts_active]},
             "malformed": {"total": sum(self.malformed.values()),
                           "by_source": dict(self.malformed)},
             "event_counts": dict(self.kinds),
@@ -477,49 +547,3 @@ class MonitorState:
                         "agent": e.agent, "kind": e.kind, "level": e.level, "text": e.text,
                         "data": e.data} for e in evs],
         }
-
-
-# ---------------------------------------------------------------------- event text
-def _fmt(x: Any, spec: str = ".3g") -> str:
-    v = _num(x)
-    return "n/a" if v is None else format(v, spec)
-
-
-def _pair(x: Any) -> tuple[str, str]:
-    if isinstance(x, list | tuple) and len(x) == 2:
-        return str(x[0])[:8], str(x[1])[:8]
-    return "?", "?"
-
-
-def _swap_text(d: dict[str, Any]) -> str:
-    a, b = _pair(d.get("agents"))
-    sa, sb = _pair(d.get("slots_before"))
-    return (f"swap agents {a}<->{b}: slots {sa},{sb} -> {sb},{sa}  "
-            f"e {_fmt(d.get('e_cur'), '.4g')} -> {_fmt(d.get('e_new'), '.4g')}"
-            f"  (t={_fmt(d.get('t'), '.2f')} s)")
-
-
-def _event_text(ev: Event) -> str:
-    d, k = ev.data, ev.kind
-
-    def g(key: str) -> str:
-        return str(d.get(key, "?"))[:60]
-
-    if k == "vehicle":
-        return f"vehicle {g('state')} (was {g('was')})"
-    if k == "neighbour_left":
-        return f"dropped neighbour {g('agent')} (its token went away)"
-    if k == "command_rejected":
-        return f"vehicle rejected {g('command')} (MAV_RESULT {g('result')}) in {g('state')}"
-    if k == "fault":
-        return f"fault: {g('what')} {g('detail')}".rstrip()
-    if k == "agent_start":
-        return f"agent started in slot {g('slot')}"
-    if k == "agent_stop":
-        return f"agent stopped (vehicle {g('vehicle')})"
-    if k == "mission_start":
-        return f"mission clock started ({g('followers_ready')} followers)"
-    if k.startswith("swap_"):
-        return f"{k}: {g('detail')}"
-    body = ", ".join(f"{key}={str(v)[:30]}" for key, v in list(d.items())[:6])
-    return f"{k}: {body}" if body else k

@@ -107,7 +107,8 @@ def test_nan_and_sentinels_are_na(st, clock):
     assert s["V"] is None
     json.dumps(s, allow_nan=False)
     cells = agent_cells(a)
-    assert cells[5] == "n/a" and cells[7] == "n/a" and cells[-1] == "n/a"
+    assert cells[6] == "n/a" and cells[8] == "n/a" and cells[-1] == "n/a"
+    assert cells[4] == "-"  # safety filter: not active
     assert "nan" not in render_plain(s).lower()
 
 
@@ -314,3 +315,79 @@ def test_a_monitor_started_after_the_leader_died_says_what_the_followers_conclud
     snap = st.snapshot()
     assert snap["mission"]["leader"] == "ended"
     assert [r["status"] for r in snap["agents"]] == ["ok"] * 5  # a normal end is no fault
+
+
+def test_closest_pair_from_truth_flagged_below_min_separation(st, clock, pentagon):
+    sep, contact = pentagon.safety.min_separation_m, 2 * pentagon.safety.vehicle_radius_m
+    # goals 3 and 4 are 0.936 m apart in y: moved towards each other to halfway between
+    # the contact distance and the separation
+    gap = 0.5 * (sep + contact)
+    off = 0.5 * (2 * 0.468 - gap)
+    fly(st, clock, pentagon, {3: (0.0, -off), 4: (0.0, off)})
+    s = st.snapshot()
+    c = s["closest"]
+    assert c["pair"] == [3, 4] and c["source"] == "truth"
+    assert c["distance_m"] == pytest.approx(gap)
+    assert c["min_separation_m"] == sep and c["contact_m"] == pytest.approx(contact)
+    assert c["below_min_separation"] is True and c["contact"] is False
+    head = render_plain(s).splitlines()[0]
+    assert f"closest 3-4 {gap:.2f} m BELOW min_separation {sep:.3g} m" in head
+    rich_head = render_rich(s).renderables[0]
+    assert any("red" in str(sp.style) for sp in rich_head.spans)
+    json.dumps(s, allow_nan=False)
+
+
+def test_closest_pair_from_the_estimates_without_fresh_truth(st, clock, pentagon):
+    fly(st, clock, pentagon, {})
+    clock.t += 5.0  # the truth goes stale
+    for i, p in ((1, (0.0, 0.0)), (2, (3.0, 0.0)), (5, (0.0, 0.52))):
+        st.on_estimate(Estimate(i, i - 1, 0, 0, p, (0.0, 0.0), (0.0,) * 6))
+    c = st.snapshot()["closest"]
+    assert c["pair"] == [1, 5] and c["source"] == "estimates"
+    assert c["distance_m"] == pytest.approx(0.52)
+    assert c["below_min_separation"] is (0.52 < pentagon.safety.min_separation_m)
+    head = render_plain(st.snapshot()).splitlines()[0]
+    assert "closest 1-5 0.52 m (est.)" in head and "BELOW" not in head
+    clock.t += 5.0  # everything stale: no closest pair
+    assert st.snapshot()["closest"] is None
+    assert "closest" not in render_plain(st.snapshot()).splitlines()[0]
+
+
+def test_safety_column_and_safety_and_contact_events(st, clock, pentagon):
+    from dataclasses import replace
+
+    fly(st, clock, pentagon, {})
+    st.on_telemetry(replace(tel(2, 1), safety_active=True, closest_m=0.45))
+    s = st.snapshot()
+    rows = {a["id"]: a for a in s["agents"]}
+    assert rows[2]["safety_active"] is True and rows[2]["closest_m"] == 0.45
+    assert rows[1]["safety_active"] is False and rows[1]["closest_m"] is None  # -1: unknown
+    assert agent_cells(rows[2])[4] == "on" and agent_cells(rows[1])[4] == "-"
+    lines = render_plain(s).splitlines()
+    assert lines[2].split()[4] == "safe"  # the column header row: id slot link GA safe
+    st.on_event(Event(2, 1, "safety_start", {"t_s": 1.0, "closest_m": 0.45}))
+    st.on_event(Event(2, 1, "safety_end", {"t_s": 1.3, "duration_s": 0.3, "closest_m": 0.41,
+                                           "max_correction_m_s2": 2.5}))
+    st.on_event(Event(0, 1, "contact", {"vehicles": [4, 2], "distance_m": 0.19,
+                                        "phase": "start", "plant_t_s": 3.0}))
+    s = st.snapshot()
+    assert s["contacts"] == {"seen": 1, "active": [[2, 4]]}
+    head = render_plain(s).splitlines()[0]
+    assert "CONTACTS 1 (now 2-4)" in head
+    st.on_event(Event(0, 1, "contact", {"vehicles": [4, 2], "distance_m": 0.23,
+                                        "phase": "end", "plant_t_s": 3.5, "duration_s": 0.5,
+                                        "min_distance_m": 0.08}))
+    s = st.snapshot()
+    assert s["contacts"] == {"seen": 1, "active": []}
+    ev = s["events"][-4:]
+    assert [e["text"] for e in ev] == [
+        "safety filter engaged (closest neighbour 0.450 m)",
+        "safety filter released after 0.30 s (closest 0.410 m, max correction 2.5 m/s^2)",
+        "CONTACT: vehicles 4 and 2 0.190 m apart",
+        "contact of vehicles 4 and 2 ended after 0.50 s (closest 0.080 m)"]
+    assert [e["level"] for e in ev] == ["info", "info", "warn", "info"]
+    out = render_plain(s, max_events=4)
+    assert "plant: CONTACT: vehicles 4 and 2" in out and "agent 2: safety filter" in out
+    st.on_event(Event(0, 1, "contact", {"vehicles": "x", "phase": None}))  # hostile
+    assert "CONTACT: vehicles ? and ?" in st.snapshot()["events"][-1]["text"]
+    json.dumps(st.snapshot(), allow_nan=False)

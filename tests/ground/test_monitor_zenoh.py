@@ -133,3 +133,48 @@ def test_run_monitor_rich_view_renders_and_stops(net, pentagon):
     text = out.getvalue()
     assert f"swarm {keys.root.split('/')[1]} (pentagon)" in text and "up: ok" in text
     assert "offboard*" in text
+
+
+def test_once_json_has_the_closest_pair_safety_and_the_plants_contact(net, capsys):
+    """Truth of two vehicles 0.01 m apart (in contact), agent 1's filter active and the
+    plant's contact event on events/plant, through ``goalswap monitor --once --json``."""
+    import dataclasses
+    import threading
+
+    from tests.conftest import SCENARIOS
+
+    ep, keys, pub, mon = net
+    done = threading.Event()
+
+    def publish() -> None:
+        contact = encode(Event(0, 1, "contact", {"vehicles": [1, 2], "distance_m": 0.01,
+                                                 "phase": "start", "plant_t_s": 2.0}))
+        while not done.is_set():
+            for i, x in ((1, 0.0), (2, 0.01)):
+                pub.put(keys.telemetry(i), encode(dataclasses.replace(
+                    tel(i), safety_active=i == 1, closest_m=0.01)))
+                pub.put(keys.truth(i), encode_truth(TruthSample(
+                    i, 2.0, (x, 0.0, 10.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True,
+                    "OFFBOARD")))
+            pub.put(keys.events("plant"), contact)  # the monitor may join late: repeat
+            done.wait(0.05)
+
+    th = threading.Thread(target=publish, daemon=True)
+    th.start()
+    try:
+        rc = main(["--once", "--json", "--swarm", keys.root.split("/")[1], "--zenoh", ep,
+                   "--collect", "1.5", "--scenario", str(SCENARIOS / "pentagon.toml")])
+    finally:
+        done.set()
+        th.join(5)
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    c = s["closest"]
+    assert c["pair"] == [1, 2] and c["source"] == "truth" and c["contact"] is True
+    assert c["distance_m"] == pytest.approx(0.01) and c["below_min_separation"] is True
+    rows = {a["id"]: a for a in s["agents"]}
+    assert rows[1]["safety_active"] is True and rows[2]["safety_active"] is False
+    assert rows[1]["closest_m"] == pytest.approx(0.01)
+    assert s["contacts"]["seen"] >= 1 and s["contacts"]["active"] == [[1, 2]]
+    assert any(e["kind"] == "contact" and e["agent"] is None and e["level"] == "warn"
+               for e in s["events"])
