@@ -1,5 +1,6 @@
 """``goalswap plot RUN_DIR|FILE.mcap``: a field recording as ``summary.json`` and the same
-figures as ``goalswap sim`` (swaps.png, formation.png, lyapunov.png, formation_error.png).
+figures as ``goalswap sim`` (swaps.png, formation.png, lyapunov.png, formation_error.png,
+separation.png: the closest pair over time against ``[safety] min_separation_m``).
 
 RUN_DIR is a directory holding ``recording.mcap`` (what ``goalswap up --out RUN_DIR``
 writes). The scenario comes from ``--scenario`` or, by default, the copy ``goalswap record
@@ -132,7 +133,9 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     if figures:
         from ground.sim.figures import write_figures
 
-        write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out, swap_run="field")
+        write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out, swap_run="field",
+                      min_separation_m=sc.safety.min_separation_m,
+                      contact_m=2.0 * sc.safety.vehicle_radius_m)
     return summary
 
 

@@ -7,6 +7,10 @@
   (Figs. 6 / 10; xy and xz views in 3-D), the target shape dotted.
 * ``lyapunov.png`` — V(t) without vs with assignment (and the Hungarian baseline) (Figs. 7 / 11).
 * ``formation_error.png`` — sum |delta_i|^2 over time, same runs.
+* ``separation.png`` — the closest pairwise distance over time per run (the runs'
+  ``min_distance``), a dashed line at the scenario's ``min_separation_m`` with the time
+  below it shaded, a dotted line at the contact distance 2 x ``vehicle_radius_m``, and each
+  run's closest approach marked with its pair.
 """
 
 from __future__ import annotations
@@ -23,10 +27,12 @@ import numpy as np  # noqa: E402
 
 from ground.sim.engine import RunResult, Snapshot  # noqa: E402
 
-__all__ = ["write_figures"]
+__all__ = ["separation_figure", "write_figures"]
 
 _COLORS = {"without_ga": "tab:blue", "with_ga": "tab:orange", "hungarian": "tab:green",
-           "protocol": "tab:red", "field": "black", "sim_protocol": "tab:red"}
+           "protocol": "tab:red", "field": "black", "sim_protocol": "tab:red",
+           "with_ga_no_safety": "tab:purple"}
+_SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray"]
 _HL = ["tab:red", "tab:purple", "tab:green", "tab:brown", "tab:pink", "tab:olive"]
 
 
@@ -126,9 +132,69 @@ def _series_figure(runs: dict[str, RunResult], attr: str, ylabel: str, title: st
     plt.close(fig)
 
 
+def separation_figure(runs: dict[str, RunResult], sep_m: float | None,
+                      contact_m: float | None) -> plt.Figure:
+    """The separation figure (not saved): one line per run with a ``min_distance`` series,
+    shaded where below ``sep_m``, reference lines at ``sep_m`` and ``contact_m``."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    top = 0.0
+    for name, run in runs.items():
+        t = np.asarray(run.t, dtype=float)
+        d = np.asarray(run.min_distance, dtype=float)
+        if len(d) != len(t) or not len(d):
+            continue
+        d = np.where(d >= 0, d, np.nan)  # -1: fewer than two agents
+        if not np.isfinite(d).any():
+            continue
+        col = _COLORS.get(name) or _SPARE[len(ax.lines) % len(_SPARE)]
+        (line,) = ax.plot(t, d, label=name.replace("_", " "), color=col, lw=1.0)
+        top = max(top, float(np.nanmax(d)))
+        if sep_m is not None:
+            below = d < sep_m
+            if below.any():
+                ax.fill_between(t, d, sep_m, where=below, color=line.get_color(), alpha=0.25,
+                                lw=0, interpolate=True)
+        k = int(np.nanargmin(d))
+        ax.plot([t[k]], [d[k]], "v", color=line.get_color(), ms=6)
+        pair = run.min_separation_pair
+        lbl = f" {pair[0]}-{pair[1]} {d[k]:.3g} m" if pair != (0, 0) else f" {d[k]:.3g} m"
+        ax.annotate(lbl, (t[k], d[k]), fontsize=7, color=line.get_color(),
+                    textcoords="offset points", xytext=(6, 3))
+    if sep_m is not None:
+        ax.axhline(sep_m, color="tab:red", ls="--", lw=1.0,
+                   label=f"min_separation {sep_m:.3g} m")
+        top = max(top, sep_m)
+    if contact_m is not None:
+        ax.axhline(contact_m, color="black", ls=":", lw=1.0,
+                   label=f"contact (2 x radius) {contact_m:.3g} m")
+    ax.set_ylim(0.0, max(top * 1.05, 1e-3))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("closest pairwise distance [m]")
+    ax.set_title("Separation: the closest pair of followers")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _separation_of(runs: dict[str, RunResult]) -> float | None:
+    """The separation a run's safety statistics name (the filter was on), else None."""
+    for run in runs.values():
+        sep = run.safety.get("separation_m") if isinstance(run.safety, dict) else None
+        if isinstance(sep, int | float) and sep > 0:
+            return float(sep)
+    return None
+
+
 def write_figures(runs: dict[str, RunResult], goals: np.ndarray, dim: int, snapshot_t_s: float,
-                  out_dir: str | os.PathLike[str], swap_run: str | None = None) -> Sequence[Path]:
-    """Write the PNG figures for ``runs`` into ``out_dir``; returns the paths written."""
+                  out_dir: str | os.PathLike[str], swap_run: str | None = None,
+                  min_separation_m: float | None = None,
+                  contact_m: float | None = None) -> Sequence[Path]:
+    """Write the PNG figures for ``runs`` into ``out_dir``; returns the paths written.
+
+    ``separation.png`` is written when a run has a ``min_distance`` series; its line at
+    ``min_separation_m`` defaults to the ``separation_m`` of the runs' safety statistics
+    (present when the filter ran), ``contact_m`` (2 x vehicle_radius_m) to none."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -146,4 +212,11 @@ def write_figures(runs: dict[str, RunResult], goals: np.ndarray, dim: int, snaps
     p = out / "formation_error.png"
     _series_figure(runs, "sum_delta_sq", "sum |delta_i|^2 [m^2]", "Global formation error", p)
     written.append(p)
+    if any(len(r.min_distance) and len(r.min_distance) == len(r.t) for r in runs.values()):
+        p = out / "separation.png"
+        sep = min_separation_m if min_separation_m is not None else _separation_of(runs)
+        fig = separation_figure(runs, sep, contact_m)
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
     return written

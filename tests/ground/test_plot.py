@@ -191,7 +191,8 @@ def test_plot_writes_the_sim_summary_schema_and_figures(tmp_path, pent):
     assert f["n_swaps"] == 1 and len(f["series"]["t"]) == len(f["series"]["V"])
     assert f["final"]["slot_of_agent"] == [2, 1, 3, 4, 5]
     assert s["recording"]["delta_from"] == "truth" and s["recording"]["counts"]["raw"] == 1
-    for name in ("swaps.png", "formation.png", "lyapunov.png", "formation_error.png"):
+    for name in ("swaps.png", "formation.png", "lyapunov.png", "formation_error.png",
+                 "separation.png"):
         assert (tmp_path / name).stat().st_size > 5000, name
 
 
