@@ -4,7 +4,9 @@
 
 A contact is one ``start`` event of a pair; its distance is the closest the pair came
 (the matching ``end`` event's ``min_distance_m``) when the end was seen, else the distance
-at the start. Duplicate deliveries (same pair, phase and plant time) count once.
+at the start. An ``end`` whose start was not seen (published before the subscriber joined,
+e.g. vehicles placed in contact) is a contact too, dated by its ``duration_s``. Duplicate
+deliveries (same pair, phase and plant time) count once.
 """
 
 from __future__ import annotations
@@ -68,6 +70,12 @@ def _reports(items: Iterable[tuple[Mapping[str, Any], float | None]]) -> list[Co
             if closest is not None and closest < out[k].distance_m:
                 c = out[k]
                 out[k] = ContactReport(c.vehicles, c.t_s, closest, c.plant_t_s)
+        else:  # the start went unseen (it came before this subscriber): dated from the end
+            dur = _num(d.get("duration_s")) or 0.0
+            closest = _num(d.get("min_distance_m"))
+            out.append(ContactReport(pair, t_s - dur if t_s is not None else None,
+                                     min(dist, closest) if closest is not None else dist,
+                                     plant_t - dur if plant_t is not None else None))
     out.sort(key=lambda c: (c.t_s is None, c.t_s if c.t_s is not None else 0.0))
     return out
 

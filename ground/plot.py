@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ground.contacts import contacts_from_summary
 from ground.mcap_run import FieldData, field_contacts, field_data, field_run
 from ground.recording import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
@@ -121,7 +122,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
         summary.pop("link", None)
     contacts = field_contacts(rec, fd.offset_s)
     summary["field"]["contacts"] = contacts
-    summary["field"]["n_contacts"] = sum(1 for c in contacts if c.get("phase") == "start")
+    summary["field"]["n_contacts"] = len(contacts_from_summary(summary))
     summary["field"]["wall_s"] = time.perf_counter() - t_start
     summary["recording"] = {
         "path": str(mcap_path), "swarm": rec.swarm, "truncated": rec.truncated,

@@ -26,15 +26,15 @@ def test_live_events_give_one_report_per_contact_with_the_closest_distance() -> 
         Event(2, 1, "swap", {"agents": [1, 2]}),
         _ev(1.25, "start", [1, 3], 0.18),
         _ev(4.0, "end", [2, 4], 0.23, min_distance_m=0.07, duration_s=0.5),
-        _ev(9.0, "end", [5, 6], 0.23, min_distance_m=0.01),  # its start was missed
+        _ev(9.0, "end", [5, 6], 0.23, min_distance_m=0.01, duration_s=2.0),  # start missed
         Event(0, 1, "contact", {"vehicles": "x", "distance_m": 0.1, "phase": "start"}),
     ]
     got = contacts_from_events(evs, WALL0_S)
     assert [(c.vehicles, round(c.t_s or 0, 6), c.distance_m) for c in got] == [
-        ((1, 3), 1.25, 0.18), ((2, 4), 3.5, 0.07)]
-    assert got[0].plant_t_s == 101.25
+        ((1, 3), 1.25, 0.18), ((2, 4), 3.5, 0.07), ((5, 6), 7.0, 0.01)]
+    assert got[0].plant_t_s == 101.25 and got[2].plant_t_s == 107.0
     assert collision_result(got) == ("collision: vehicles 1 and 3 at t = 1.25 s (0.18 m); "
-                                     "2 contacts in all")
+                                     "3 contacts in all")
 
 
 def test_without_a_mission_clock_the_plant_time_is_shown() -> None:
