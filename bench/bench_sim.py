@@ -4,7 +4,11 @@
 
 Prints, per N: virtual seconds simulated per wall second (median of --repeats runs), wall
 ms per control step, and swaps. Double-integrator plant (the batch path); the quadrotor
-line uses 1 kHz physics. A benchmark, not a test: the numbers depend on the machine.
+line uses 1 kHz physics. The collision filter is off unless ``--safety``: its QP runs in
+Python per intervening agent, and a generated grid's random start box is dense enough that
+most agents intervene at once (N = 300: 277 of them, ~45x the filter-off wall time) — the
+batch path measures the paper's core. A benchmark, not a test: the numbers depend on the
+machine.
 """
 
 from __future__ import annotations
@@ -18,11 +22,13 @@ from ground.sim.engine import LockstepSim, SimConfig
 from gscommon.scenario import parse_scenario
 
 
-def run(n: int, model: str, duration: float, rate: float, repeats: int) -> None:
+def run(n: int, model: str, duration: float, rate: float, repeats: int,
+        safety: bool = False) -> None:
     sc = parse_scenario(generate("grid", n, 3, model=model, duration_s=duration))
     rtfs, swaps = [], 0
     for _ in range(repeats):
-        cfg = SimConfig(duration_s=duration, control_dt_s=1.0 / rate, sample_dt_s=0.1)
+        cfg = SimConfig(duration_s=duration, control_dt_s=1.0 / rate, sample_dt_s=0.1,
+                        safety=safety)
         t0 = time.perf_counter()
         res = LockstepSim(sc, cfg).run()
         wall = time.perf_counter() - t0
@@ -42,11 +48,13 @@ def main() -> None:
     ap.add_argument("--control-rate", type=float, default=100.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quadrotor", action="store_true", help="also the quadrotor plant")
+    ap.add_argument("--safety", action="store_true", help="with the collision filter")
     args = ap.parse_args()
     for n in args.n:
-        run(n, "double_integrator", args.duration, args.control_rate, args.repeats)
+        run(n, "double_integrator", args.duration, args.control_rate, args.repeats,
+            args.safety)
         if args.quadrotor:
-            run(n, "quadrotor", args.duration, 1000.0, 1)
+            run(n, "quadrotor", args.duration, 1000.0, 1, args.safety)
 
 
 if __name__ == "__main__":

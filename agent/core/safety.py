@@ -47,8 +47,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "constraint",
-           "filter_accel", "pair_constraints", "solve_halfspaces"]
+__all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "binding_reach_m",
+           "constraint", "constraints_of", "filter_accel", "pair_constraints",
+           "solve_halfspaces"]
 
 Vec = Sequence[float]
 _EPS = 1e-9
@@ -111,25 +112,44 @@ def pair_constraints(p: np.ndarray, v: np.ndarray, prm: SafetyParams
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`constraint` for every ordered pair: (n (N, N, d), c (N, N), r (N, N)).
     ``p``, ``v`` (N, d). Row i holds agent i's constraints; the diagonal has r = inf."""
-    dp = p[:, None, :] - p[None, :, :]
-    dv = v[:, None, :] - v[None, :, :]
-    r2 = np.einsum("ijk,ijk->ij", dp, dp)
-    r = np.sqrt(r2)
+    n, c, r = constraints_of(p[:, None, :] - p[None, :, :], v[:, None, :] - v[None, :, :],
+                             prm)
     np.fill_diagonal(r, np.inf)
+    np.fill_diagonal(c, np.inf)
+    return n, c, r
+
+
+def constraints_of(dp: np.ndarray, dv: np.ndarray, prm: SafetyParams
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`constraint` vectorised over leading axes: dp, dv (..., d) -> n (..., d),
+    c (...), r (...)."""
+    r2 = np.einsum("...k,...k->...", dp, dp)
+    r = np.sqrt(r2)
     safe_r = np.maximum(r, _EPS)
     n = dp / safe_r[..., None]
     gap = r - prm.separation_m
     big_a = 2.0 * prm.brake_m_s2
-    pv = np.einsum("ijk,ijk->ij", dp, dv)
-    vv = np.einsum("ijk,ijk->ij", dv, dv)
+    pv = np.einsum("...k,...k->...", dp, dv)
+    vv = np.einsum("...k,...k->...", dv, dv)
     s = np.sqrt(2.0 * big_a * np.maximum(np.abs(gap), _EPS))
     h = np.where(gap > 0.0, s, -s) + pv / safe_r
-    with np.errstate(invalid="ignore", divide="ignore"):
-        b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
-        c = np.maximum(0.5 * b / safe_r, -prm.max_accel_m_s2)
+    b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
+    c = np.maximum(0.5 * b / safe_r, -prm.max_accel_m_s2)
     c = np.where(r < _EPS, -prm.brake_m_s2, c)
-    np.fill_diagonal(c, np.inf)
     return n, c, r
+
+
+def binding_reach_m(max_speed_m_s: float, max_command_m_s2: float, prm: SafetyParams
+                    ) -> float:
+    """A distance beyond which no pair's constraint can bind while every agent is slower
+    than ``max_speed_m_s`` and no nominal command exceeds ``max_command_m_s2``: with closing
+    speed w <= 2 v, s = sqrt(2 A (r - D)) >= w and h >= s - w, c >= gain (s - w) / 2 - A / 2,
+    which exceeds the command once s >= w + 2 (command + A) / gain + 1 (docs/safety.md).
+    The simulator looks at the pairs within it only, in large swarms."""
+    big_a = 2.0 * prm.brake_m_s2
+    w = 2.0 * max_speed_m_s
+    s_min = w + 2.0 * (max_command_m_s2 + big_a) / prm.gain_per_s + 1.0
+    return prm.separation_m + s_min * s_min / (2.0 * big_a)
 
 
 def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],

@@ -160,7 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_figures:
         from ground.sim.figures import write_figures
 
-        written += write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out)
+        written += write_figures(runs, sc.goals, sc.dim, sc.snapshot_t_s, out,
+                                 min_separation_m=sc.safety.min_separation_m,
+                                 contact_m=2 * sc.safety.vehicle_radius_m)
     if not args.quiet:
         how = (f", protocol assignment (delay {args.delay_ms:g} ms, loss {args.loss:g})"
                if args.assignment == "protocol" else "")

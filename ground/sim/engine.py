@@ -32,7 +32,14 @@ from agent.core.assignment import SlotTable, SwapRecord, select_swaps
 from agent.core.control import backstepping
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
-from agent.core.safety import InterventionTracker, SafetyParams, filter_accel, pair_constraints
+from agent.core.safety import (
+    InterventionTracker,
+    SafetyParams,
+    binding_reach_m,
+    constraints_of,
+    filter_accel,
+    pair_constraints,
+)
 from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
@@ -210,49 +217,93 @@ class LockstepSim:
         self.safety = SafetyParams.from_scenario(scenario) if on else None
         self._trackers: list[InterventionTracker] = []
 
+    # above this many agents the simulator looks only at pairs within the binding reach
+    # (a k-d tree) instead of all N^2 pairs
+    DENSE_PAIRS_MAX_N = 150
+
     def _filter(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray,
                 res: RunResult) -> tuple[np.ndarray, float]:
         """(u filtered (n, d), closest pairwise distance); records the run's closest pair.
-        The vectorised pair check finds the agents whose command violates a barrier; only
+        A vectorised pair check finds the agents whose command violates a barrier; only
         those run the (scalar) QP, with every agent within R as a neighbour."""
         prm = self.safety
         n = p.shape[0]
         if n < 2:
             return u, math.inf
+        if n > self.DENSE_PAIRS_MAX_N:
+            return self._filter_sparse(t, p, v, u, res)
         if prm is None:
             diff = p[:, None, :] - p[None, :, :]
             r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
             np.fill_diagonal(r, np.inf)
         else:
-            nrm, c, r = pair_constraints(p, v, prm)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                nrm, c, r = pair_constraints(p, v, prm)
         k = int(np.argmin(r))
         i, j = divmod(k, n)
-        closest = float(r[i, j])
-        if closest < res.min_separation_m:
-            res.min_separation_m, res.min_separation_t_s = closest, t
-            res.min_separation_pair = (min(i, j) + 1, max(i, j) + 1)
+        closest = self._closest(float(r[i, j]), i, j, t, res)
         if prm is None:
             return u, closest
-        if not self._trackers:
-            self._trackers = [InterventionTracker() for _ in range(n)]
         in_range = r <= prm.range_m
         viol = in_range & (-np.einsum("ijk,ik->ij", nrm, u) > c)
-        need = np.flatnonzero(viol.any(axis=1))
+        need = np.flatnonzero(viol.any(axis=1)).tolist()
+        return self._solve(t, p, v, u, need, lambda a: np.flatnonzero(in_range[a])), closest
+
+    def _closest(self, d: float, i: int, j: int, t: float, res: RunResult) -> float:
+        if d < res.min_separation_m:
+            res.min_separation_m, res.min_separation_t_s = d, t
+            res.min_separation_pair = (min(i, j) + 1, max(i, j) + 1)
+        return d
+
+    def _filter_sparse(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray,
+                       res: RunResult) -> tuple[np.ndarray, float]:
+        """:meth:`_filter` for large swarms: pairs within the binding reach only."""
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(p)
+        dist, idx = tree.query(p, k=2)
+        a = int(np.argmin(dist[:, 1]))
+        closest = self._closest(float(dist[a, 1]), a, int(idx[a, 1]), t, res)
+        prm = self.safety
+        if prm is None:
+            return u, closest
+        reach = binding_reach_m(float(np.max(np.linalg.norm(v, axis=1))),
+                                float(np.max(np.linalg.norm(u, axis=1))), prm)
+        pairs = tree.query_pairs(min(reach, prm.range_m), output_type="ndarray")
+        if pairs.size == 0:
+            return self._solve(t, p, v, u, [], lambda a: np.empty(0, dtype=int)), closest
+        ii = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        jj = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            nrm, c, _ = constraints_of(p[ii] - p[jj], v[ii] - v[jj], prm)
+        viol = -np.einsum("mk,mk->m", nrm, u[ii]) > c
+        need = np.unique(ii[viol]).tolist()
+        return self._solve(t, p, v, u, need,
+                           lambda a: np.asarray(tree.query_ball_point(p[a], prm.range_m))
+                           ), closest
+
+    def _solve(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray, need: list[int],
+               neighbours: Callable[[int], np.ndarray]) -> np.ndarray:
+        """The QP for the agents in ``need``; the intervention trackers for all."""
+        prm = self.safety
+        assert prm is not None
+        n = p.shape[0]
+        if not self._trackers:
+            self._trackers = [InterventionTracker() for _ in range(n)]
         out = u
-        done: set[int] = set()
-        if need.size:
+        if need:
             out = u.copy()
-            for a in need.tolist():
-                nb = np.flatnonzero(in_range[a])
+            for a in need:
+                nb = [int(k) for k in neighbours(a) if k != a]
                 fr = filter_accel(u[a].tolist(), p[a].tolist(), v[a].tolist(),
                                   p[nb].tolist(), v[nb].tolist(), prm)
                 out[a] = fr.u
                 self._trackers[a].update(t, fr.active, fr.closest_m, fr.correction_m_s2)
-                done.add(a)
+        done = set(need)
         for a, tr in enumerate(self._trackers):
             if a not in done:
                 tr.update(t, False)
-        return out, closest
+        return out
 
     def _safety_stats(self) -> dict[str, Any]:
         if self.safety is None:

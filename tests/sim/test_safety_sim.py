@@ -93,3 +93,16 @@ def test_antipodal_generator_starts_everyone_opposite(n):
     assert not v.any() and not sc.assignment.enabled
     sc3 = parse_scenario(antipodal(n, 3, model="quadrotor"), source="<gen>")
     assert sc3.plant.model == "quadrotor" and sc3.initial_state()[0][:, 2].min() > 0
+
+
+def test_large_swarm_pair_search_equals_all_pairs(monkeypatch):
+    """Above DENSE_PAIRS_MAX_N the simulator checks only pairs within the binding reach
+    (k-d tree); on the crossing both searches give the same run."""
+    sc = load_scenario(ROOT / "scenarios/antipodal6.toml")
+    cfg = SimConfig(assignment=False, control_dt_s=0.005, sample_dt_s=0.05, duration_s=4.0)
+    dense = LockstepSim(sc, cfg).run()
+    monkeypatch.setattr(LockstepSim, "DENSE_PAIRS_MAX_N", 1)
+    sparse = LockstepSim(sc, cfg).run()
+    assert sparse.min_separation_m == pytest.approx(dense.min_separation_m, abs=1e-9)
+    np.testing.assert_allclose(sparse.final_delta, dense.final_delta, atol=1e-9)
+    assert sparse.safety == dense.safety
