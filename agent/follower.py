@@ -291,19 +291,25 @@ class FollowerCore:
                 u: list[float]) -> tuple[Sequence[float], bool, float, float, int]:
         prm = self._safety
         assert prm is not None
-        ps: list[list[float]] = []
+        ps: list[tuple[float, ...]] = []
         vs: list[tuple[float, ...]] = []
         ids: list[int] = []
-        h_s = self.control_dt_s
+        # an estimate is stamped one period after its p, v were measured
+        h_us = self._h_us
+        max_age_us = self.SAFETY_MAX_AGE_S * 1e6
+        cap_s = self.SAFETY_PROPAGATE_S
+        three = self._dim == 3
         for agent, smp in self.latest.items():
             msg = smp.msg
-            # an estimate is stamped one period after its p, v were measured
-            age = (now_us - msg.t_us) * 1e-6 + h_s
-            if age > self.SAFETY_MAX_AGE_S or age < -1.0:
+            age_us = now_us - msg.t_us + h_us
+            if age_us > max_age_us or age_us < -1e6:
                 continue
-            a = min(max(age, 0.0), self.SAFETY_PROPAGATE_S)
-            ps.append([x + w * a for x, w in zip(msg.p, msg.v, strict=True)])
-            vs.append(msg.v)
+            a = age_us * 1e-6
+            a = 0.0 if a < 0.0 else (cap_s if a > cap_s else a)
+            q, w = msg.p, msg.v
+            ps.append((q[0] + w[0] * a, q[1] + w[1] * a, q[2] + w[2] * a) if three
+                      else (q[0] + w[0] * a, q[1] + w[1] * a))
+            vs.append(w)
             ids.append(agent)
         if not ps:
             return u, False, 0.0, math.inf, 0

@@ -57,7 +57,8 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in vals.items()}
 
 
-def bench(n: int, window_s: float, tmp: Path, run: int = 0) -> dict[str, float]:
+def bench(n: int, window_s: float, tmp: Path, run: int = 0,
+          agent_args: tuple[str, ...] = ()) -> dict[str, float]:
     if n == 5:
         scen = str(ROOT / "scenarios/pentagon.toml")
     else:
@@ -69,7 +70,8 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0) -> dict[str, float]:
     t_start = time.monotonic()
     session = watch = None
     try:
-        start_swarm(procs, scen, n, ports, plant_args=["--hover-altitude-m", "10"])
+        start_swarm(procs, scen, n, ports, agent_args=agent_args,
+                    plant_args=["--hover-altitude-m", "10"])
         wait_for(lambda: "listening" in procs.log("router"), 20, "router")
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
@@ -157,29 +159,43 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
     ap.add_argument("--profile", action="store_true",
                     help="per-phase tick CPU of the agents (GOALSWAP_TICK_PROFILE)")
+    ap.add_argument("--safety-ab", action="store_true",
+                    help="each repeat twice, collision filter on then off (--no-safety), "
+                         "interleaved so both see the same machine; both lines printed")
     args = ap.parse_args()
+    variants: list[tuple[str, tuple[str, ...]]] = (
+        [("filter on", ()), ("filter off", ("--no-safety",))] if args.safety_ab
+        else [("", ())])
     if args.profile:
         os.environ["GOALSWAP_TICK_PROFILE"] = f"{max(2.0, args.window / 2):.1f}"
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n:
-            runs = []
+            by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _ in variants}
             for r in range(args.repeat):
-                try:
-                    runs.append(bench(n, args.window, Path(tmp), r))
-                except TimeoutError as exc:  # a swarm that did not start on a busy machine
-                    print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
-            if not runs:
-                continue
-            if len(runs) > 1:
-                keys = set().union(*runs)
-                med = {k: statistics.median(r[k] for r in runs if k in r) for k in keys}
-                print(_line(n, med) + f"  (medians of {len(runs)} runs)", flush=True)
-                prof = {k[5:]: v for k, v in sorted(med.items()) if k.startswith("prof_")}
-                if prof:
-                    print("      tick profile medians (us/tick): " + " ".join(
-                        f"{k}={v:.0f}" for k, v in prof.items() if k not in ("thread",
-                                                                             "process")),
-                          flush=True)
+                for label, extra in variants:
+                    try:
+                        by_variant[label].append(bench(n, args.window, Path(tmp), r, extra))
+                    except TimeoutError as exc:  # a swarm that did not start (busy machine)
+                        print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
+            for label, runs in by_variant.items():
+                _report(n, runs, label)
+
+
+def _report(n: int, runs: list[dict[str, float]], label: str) -> None:
+    if not runs:
+        return
+    if label:
+        print(f"[{label}]", flush=True)
+    if len(runs) > 1:
+        keys = set().union(*runs)
+        med = {k: statistics.median(r[k] for r in runs if k in r) for k in keys}
+        print(_line(n, med) + f"  (medians of {len(runs)} runs)", flush=True)
+        prof = {k[5:]: v for k, v in sorted(med.items()) if k.startswith("prof_")}
+        if prof:
+            print("      tick profile medians (us/tick): " + " ".join(
+                f"{k}={v:.0f}" for k, v in prof.items() if k not in ("thread",
+                                                                     "process")),
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -157,7 +157,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
     run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
         f"{sc.name}-%Y%m%d-%H%M%S")
     return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
-                not args.no_record, args.on_exit, args.hover_altitude_m)
+                not args.no_record, args.on_exit, args.hover_altitude_m,
+                ["--no-safety"] if getattr(args, "no_safety", False) else [])
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -168,6 +169,9 @@ def _parser() -> argparse.ArgumentParser:
                     "summary.json and figures into RUN_DIR.")
     ap.add_argument("scenario", help="scenario TOML file")
     ap.add_argument("--no-ga", action="store_true", help="fly without goal assignment")
+    ap.add_argument("--no-safety", action="store_true",
+                    help="followers fly the paper's command unfiltered: no collision "
+                         "avoidance (for comparisons)")
     ap.add_argument("--duration", type=float, default=None,
                     help="seconds of mission time, then stop (default: the scenario's "
                          "duration_s; 'inf' = until Ctrl-C)")

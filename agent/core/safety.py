@@ -268,22 +268,46 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     closest, closest_m = -1, math.inf
     violated = False
     r_max = prm.range_m
-    prune = math.sqrt(sum(a * a for a in u_nom)) + 2.0 * prm.max_accel_m_s2
+    r_max2 = r_max * r_max
+    sep, big_a, gain = prm.separation_m, 2.0 * prm.brake_m_s2, prm.gain_per_s
+    a_max = prm.max_accel_m_s2
+    u_0, u_1 = float(u_nom[0]), float(u_nom[1])
+    u_2 = float(u_nom[2]) if d == 3 else 0.0
+    p0, p1 = p[0], p[1]
+    p2 = p[2] if d == 3 else 0.0
+    v0, v1 = v[0], v[1]
+    v2 = v[2] if d == 3 else 0.0
+    prune = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2) + 2.0 * a_max
+    # :func:`constraint`'s arithmetic unrolled (this runs for every neighbour every tick;
+    # tests hold the two equal)
     for j, (pj, vj) in enumerate(zip(others_p, others_v, strict=True)):
-        dp = [p[i] - pj[i] for i in range(d)]
-        if any(abs(a) > r_max for a in dp):
+        dx, dy = p0 - pj[0], p1 - pj[1]
+        dz = p2 - pj[2] if d == 3 else 0.0
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 > r_max2:
             continue
-        dv = [v[i] - vj[i] for i in range(d)]
-        n, c, r = constraint(dp, dv, prm)
-        if r > r_max:
-            continue
+        r = math.sqrt(r2)
         if r < closest_m:
             closest, closest_m = j, r
-        if c > prune:  # cannot bind for any |u| within reach: leave it out of the QP
-            continue
+        if r < _EPS:
+            n: tuple[float, ...] = (1.0, 0.0) if d == 2 else (1.0, 0.0, 0.0)
+            c = -prm.brake_m_s2
+        else:
+            ex, ey = v0 - vj[0], v1 - vj[1]
+            ez = v2 - vj[2] if d == 3 else 0.0
+            pv = dx * ex + dy * ey + dz * ez
+            gap = r - sep
+            sq = math.sqrt(2.0 * big_a * (gap if gap > _EPS else
+                                          (-gap if gap < -_EPS else _EPS)))
+            h = (sq if gap > 0.0 else -sq) + pv / r
+            b = gain * h * r + (ex * ex + ey * ey + ez * ez) - pv * pv / r2 + big_a * pv / sq
+            c = max(0.5 * b / r, -a_max)
+            if c > prune:  # cannot bind for any |u| within reach: left out of the QP
+                continue
+            n = (dx / r, dy / r) if d == 2 else (dx / r, dy / r, dz / r)
         normals.append(n)
         bounds.append(c)
-        if -sum(n[i] * u_nom[i] for i in range(d)) > c:
+        if -(n[0] * u_0 + n[1] * u_1 + (n[2] * u_2 if d == 3 else 0.0)) > c:
             violated = True
     u0 = tuple(float(a) for a in u_nom)
     if not violated:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.testing as npt
+import pytest
 
 from agent.core import LeaderTrajectory
 from agent.follower import FollowerCore
@@ -181,3 +182,44 @@ def test_broadcast_before_the_mission_carries_the_initial_estimate(sphere14):
     core.tick(6 * US, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert core.est is not None
     npt.assert_allclose(core.est[0], x0[:3], atol=0.2)  # one 10 ms step of motion
+
+
+def test_a_neighbour_in_the_way_filters_the_command(pentagon):
+    """Agent 1 flies towards its goal straight through agent 3's position: the field core
+    runs its eq. (7) command through the safety filter with agent 3's broadcast (propagated
+    by its age), says so, and keeps the barrier; with the filter off u is the paper's."""
+    from agent.core.safety import SafetyParams, constraint
+
+    now = 10 * US
+    p, v = np.array([0.0, 0.0]), np.array([1.5, 0.0])
+    ahead = (0.45, 0.0)  # agent 3, hovering, right in front
+    out = {}
+    for safety in (False, True):
+        core = FollowerCore(pentagon, 1, 0.01, safety=safety)
+        core.on_leader(_leader(pentagon, 1.0, now), now)
+        core.on_estimate(Estimate(3, 2, 0, now - 20_000, ahead, (0.0, 0.0), (0.0,) * 6), now)
+        core.tick(now - 10_000, p, v)  # the estimator's first step
+        out[safety] = core.tick(now, p, v)
+    plain, filtered = out[False], out[True]
+    assert not plain.safety_active and plain.closest_m == np.inf
+    assert filtered.safety_active and filtered.closest_agent == 3
+    assert filtered.closest_m == pytest.approx(0.45)  # a hovering neighbour: no propagation
+    prm = SafetyParams.from_scenario(pentagon)
+    n, c, _ = constraint(tuple(p - np.array(ahead)), tuple(v), prm)
+    assert -np.dot(n, plain.u) > c  # the paper's command would break the barrier
+    assert -np.dot(n, filtered.u) <= c + 1e-9
+    assert filtered.correction_m_s2 == pytest.approx(np.linalg.norm(filtered.u - plain.u))
+
+
+def test_the_filter_propagates_a_moving_neighbour_and_ignores_a_dead_one(pentagon):
+    now = 10 * US
+    core = FollowerCore(pentagon, 1, 0.01)
+    core.on_leader(_leader(pentagon, 1.0, now), now)
+    # agent 2 was at x = 2 m moving -1 m/s, 90 ms before (stamped one period later)
+    core.on_estimate(Estimate(2, 1, 0, now - 80_000, (1.0, 0.0), (-1.0, 0.0), (0.0,) * 6), now)
+    # agent 4's last word is 1.5 s old: gone, not used
+    core.on_estimate(Estimate(4, 3, 0, now - 1_500_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6),
+                     now)
+    r = core.tick(now, np.zeros(2), np.zeros(2))
+    assert r.closest_agent == 2
+    assert r.closest_m == pytest.approx(1.0 - 0.09, abs=1e-9)
