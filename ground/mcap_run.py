@@ -356,6 +356,7 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
         res.min_separation_m, res.min_separation_t_s = float(dmin[k]), res.t[k]
         res.min_separation_pair = (int(ii[k]) + 1, int(jj[k]) + 1)
     res.safety = field_safety(rec, sc)
+    res.filter_active = field_filter_active(rec, grid)
     kinds = Counter(ev.kind for _, ev in rec.events
                     if ev.kind.startswith("swap_") or ev.kind == "slot_change")
     res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
@@ -413,6 +414,30 @@ def field_contacts(rec: Recording, offset_s: float) -> list[dict[str, Any]]:
         out.append(c)
     out.sort(key=lambda c: (c["t_s"] is None, c["t_s"] or 0.0))
     return out
+
+
+def field_filter_active(rec: Recording, grid: np.ndarray) -> list[int]:
+    """How many followers were giving way (an intervention between its safety_start and
+    the end its safety_end reports) at each time of ``grid`` [mission s]; an intervention
+    without an end lasts to the end of the grid."""
+    starts: dict[int, float] = {}
+    spans: list[tuple[float, float]] = []
+    for _, ev in sorted(rec.events, key=lambda x: x[0]):
+        t = _finite(ev.data.get("t_s"))
+        if t is None or ev.agent < 1:
+            continue
+        if ev.kind == SAFETY_START:
+            starts.setdefault(ev.agent, t)
+        elif ev.kind == SAFETY_END and ev.agent in starts:
+            t0 = starts.pop(ev.agent)
+            dur = _finite(ev.data.get("duration_s"))
+            spans.append((t0, t0 + dur if dur is not None and dur >= 0 else t))
+    end = float(grid[-1]) if len(grid) else 0.0
+    spans += [(t0, end) for t0 in starts.values()]
+    count = np.zeros(len(grid), dtype=int)
+    for t0, t1 in spans:
+        count += (grid >= t0 - 1e-9) & (grid <= t1 + 1e-9)
+    return count.tolist()
 
 
 def field_safety(rec: Recording, sc: Scenario) -> dict[str, Any]:

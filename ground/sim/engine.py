@@ -88,6 +88,7 @@ class RunResult:
     sum_delta_sq: list[float] = field(default_factory=list)
     est_err: list[float] = field(default_factory=list)
     min_distance: list[float] = field(default_factory=list)  # closest pair at each sample
+    filter_active: list[int] = field(default_factory=list)  # followers giving way, per sample
     swaps: list[dict[str, Any]] = field(default_factory=list)
     snapshots: list[Snapshot] = field(default_factory=list)
     final_delta: list[float] = field(default_factory=list)
@@ -119,7 +120,8 @@ class RunResult:
             "n_swaps": len(self.swaps),
             "series": {"t": self.t, "V": self.v, "sum_delta_sq": self.sum_delta_sq,
                        "max_estimation_error": self.est_err,
-                       "min_distance": self.min_distance},
+                       "min_distance": self.min_distance,
+                       "filter_active": self.filter_active},
             "min_separation_m": (self.min_separation_m
                                  if math.isfinite(self.min_separation_m) else None),
             "min_separation_t_s": self.min_separation_t_s,
@@ -363,6 +365,7 @@ class LockstepSim:
         def record(t: float, x0: np.ndarray, vv: float, dsq: float) -> None:
             res.t.append(round(t, 9))
             res.min_distance.append(closest if math.isfinite(closest) else -1.0)
+            res.filter_active.append(sum(1 for tr in self._trackers if tr.active))
             res.v.append(vv)
             res.sum_delta_sq.append(dsq)
             res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))

@@ -168,6 +168,7 @@ def separation_figure(runs: dict[str, RunResult], sep_m: float | None,
         ax.axhline(contact_m, color="black", ls=":", lw=1.0,
                    label=f"contact (2 x radius) {contact_m:.3g} m")
     ax.set_ylim(0.0, max(top * 1.05, 1e-3))
+    _filter_activity(ax, runs)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("closest pairwise distance [m]")
     ax.set_title("Separation: the closest pair of followers")
@@ -175,6 +176,25 @@ def separation_figure(runs: dict[str, RunResult], sep_m: float | None,
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def _filter_activity(ax: plt.Axes, runs: dict[str, RunResult]) -> None:
+    """Followers whose collision filter is intervening, per run, as steps on a right axis
+    (runs where it never intervened are left out)."""
+    active = {n: r for n, r in runs.items()
+              if len(r.filter_active) == len(r.t) and any(r.filter_active)}
+    if not active:
+        return
+    ax2 = ax.twinx()
+    peak = 1
+    for name, run in active.items():
+        col = _COLORS.get(name) or "tab:gray"
+        ax2.step(run.t, run.filter_active, where="post", color=col, lw=0.8, alpha=0.45,
+                 ls="-.", label=f"{name.replace('_', ' ')}: giving way")
+        peak = max(peak, max(run.filter_active))
+    ax2.set_ylim(0, 3 * peak)  # keep the steps in the lower third, under the distances
+    ax2.set_ylabel("followers giving way (filter active)", fontsize=8)
+    ax2.legend(fontsize=7, loc="lower right")
 
 
 def _separation_of(runs: dict[str, RunResult]) -> float | None:
