@@ -477,10 +477,11 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
                                        f"{plant.max_accel_m_s2:g}, found {brake}")
     gain = st.number("barrier_gain_per_s", 3.0, positive=True)
     lag = st.number("response_lag_s", lag, nonneg=True)
-    # at least 2.5 % of the separation: the own state's age (LOCAL_POSITION_NED at 50 Hz)
-    # and the 10 ms zero-order hold of the command are not in the formula
+    # at least 5 % of the separation: the ages of the vehicles' own states (100 Hz
+    # LOCAL_POSITION_NED, not propagated) and the 10 ms zero-order hold of the command are
+    # not in the formula (docs/safety.md)
     margin = st.number("margin_m", max(safety_margin_m(brake, SAFETY_SAMPLE_AGE_S, lag),
-                                       0.025 * min_sep), nonneg=True)
+                                       0.05 * min_sep), nonneg=True)
     st.finish()
     return SafetyConfig(enabled, min_sep, radius, brake, gain, margin, lag)
 

@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "binding_reach_m",
-           "constraint", "constraints_of", "filter_accel", "pair_constraints",
-           "solve_halfspaces"]
+           "constraint", "constraints_of", "filter_accel", "max_violation",
+           "pair_constraints", "solve_halfspaces", "solve_relaxed"]
 
 Vec = Sequence[float]
 _EPS = 1e-9
@@ -180,6 +180,26 @@ def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float]
     return exact if exact is not None else (u, lam)
 
 
+def max_violation(u: Vec, normals: Sequence[Vec], bounds: Sequence[float]) -> float:
+    """The largest -n_k . u - c_k (<= 0: every constraint kept)."""
+    d = len(u)
+    return max((-sum(nk[i] * u[i] for i in range(d)) - ck
+                for nk, ck in zip(normals, bounds, strict=True)), default=0.0)
+
+
+def solve_relaxed(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
+                  slack_weight: float = 100.0) -> tuple[list[float], float]:
+    """For a set with no solution (a crowd whose barriers conflict): argmin
+    |u - u_nom|^2 + w s^2 subject to -n_k . u <= c_k + s, s >= 0 — every constraint
+    relaxed by the same, smallest affordable amount s (in m/s^2). Always feasible: solved
+    by :func:`solve_halfspaces` over z = (u, sqrt(w) s). Returns (u, s)."""
+    k = 1.0 / math.sqrt(slack_weight)
+    norm = math.sqrt(1.0 + k * k)
+    aug = [tuple(a / norm for a in (*nk, k)) for nk in normals]
+    z, _ = solve_halfspaces((*u_nom, 0.0), aug, [c / norm for c in bounds])
+    return z[:-1], max(0.0, z[-1] * k)
+
+
 def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Sequence[float],
             tol: float) -> tuple[list[float], list[float]] | None:
     """Hildreth converges slowly where constraints are nearly parallel or opposed. Then
@@ -200,7 +220,7 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
     # constraints Hildreth made active or left violated, or that u_nom violates: try
     # their subsets of at most d planes and keep the closest point that keeps them all
     cand = sorted({k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom))
-    if not cand or len(cand) > 8:
+    if not cand or len(cand) > 12:
         return None
     best: tuple[float, list[float], list[float]] | None = None
     for sub in (c for m in range(1, min(d, len(cand)) + 1)
@@ -243,6 +263,20 @@ def _solve_small(a: list[list[float]], b: list[float]) -> list[float] | None:
     for r in range(m - 1, -1, -1):
         x[r] = (rows[r][m] - sum(rows[r][q] * x[q] for q in range(r + 1, m))) / rows[r][r]
     return x
+
+
+def _solve(u0: Vec, normals: Sequence[Vec], bounds: Sequence[float]
+           ) -> tuple[list[float], list[float]]:
+    """The QP, or where its constraints conflict, the relaxed QP (multipliers then mark
+    the constraints that the relaxed answer holds at their relaxed bound)."""
+    u, lam = solve_halfspaces(u0, normals, bounds)
+    if max_violation(u, normals, bounds) <= 1e-6:
+        return u, lam
+    ur, slack = solve_relaxed(u0, normals, bounds)
+    d = len(u0)
+    lam = [1.0 if -sum(nk[i] * ur[i] for i in range(d)) - ck >= slack - 1e-6 else 0.0
+           for nk, ck in zip(normals, bounds, strict=True)]
+    return ur, lam
 
 
 def _right_of(direction: Vec) -> tuple[float, ...]:
@@ -312,14 +346,14 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     u0 = tuple(float(a) for a in u_nom)
     if not violated:
         return SafetyResult(u0, False, 0.0, closest_m, closest, 0)
-    u, lam = solve_halfspaces(u0, normals, bounds)
+    u, lam = _solve(u0, normals, bounds)
     corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
     if prm.deflect > 0.0 and corr > prm.tol_m_s2:
         k = max(range(len(lam)), key=lam.__getitem__)
         toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
         right = _right_of(toward)
         nudged = [u0[i] + prm.deflect * corr * right[i] for i in range(d)]
-        u, lam = solve_halfspaces(nudged, normals, bounds)
+        u, lam = _solve(nudged, normals, bounds)
         corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
     norm = math.sqrt(sum(a * a for a in u))
     if norm > prm.max_accel_m_s2:  # the vehicle's clamp, applied here so we report it

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import numpy.testing as npt
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,8 +15,10 @@ from agent.core.safety import (
     SafetyParams,
     constraint,
     filter_accel,
+    max_violation,
     pair_constraints,
     solve_halfspaces,
+    solve_relaxed,
 )
 
 PRM = SafetyParams(separation_m=0.5, brake_m_s2=2.0, gain_per_s=3.0, max_accel_m_s2=8.0,
@@ -185,3 +188,18 @@ def test_interventions_have_one_start_and_one_end():
     assert math.isclose(end["duration_s"], 0.05)
     assert end["max_correction_m_s2"] == 1.5 and end["closest_m"] == 0.6
     assert tr.count == 1 and not tr.active
+
+
+def test_conflicting_constraints_are_relaxed_by_the_least_common_amount():
+    """Two neighbours on either side each demand 2 m/s^2 away: no command keeps both. The
+    relaxed QP keeps them equally broken, by the least amount (2 m/s^2: u = 0 breaks each by
+    2, any push breaks one more), and stays close to u_nom."""
+    normals = [(1.0, 0.0), (-1.0, 0.0)]
+    bounds = [-2.0, -2.0]
+    u, s = solve_relaxed((0.5, 1.0), normals, bounds)
+    assert s == pytest.approx(2.0, abs=0.05)
+    assert u[1] == pytest.approx(1.0, abs=1e-6)  # the free axis is untouched
+    assert max_violation(u, normals, bounds) == pytest.approx(s, abs=0.05)
+    res = filter_accel((0.5, 1.0), (0.0, 0.0), (0.0, 0.0), [(0.3, 0.0), (-0.3, 0.0)],
+                       [(0.0, 0.0), (0.0, 0.0)], SafetyParams(0.5, 2.0, 3.0, 8.0, 10.0))
+    assert res.active
