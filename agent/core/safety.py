@@ -188,15 +188,21 @@ def max_violation(u: Vec, normals: Sequence[Vec], bounds: Sequence[float]) -> fl
 
 
 def solve_relaxed(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
-                  slack_weight: float = 100.0) -> tuple[list[float], float]:
+                  shares: Sequence[float] | None = None, slack_weight: float = 100.0
+                  ) -> tuple[list[float], float]:
     """For a set with no solution (a crowd whose barriers conflict): argmin
-    |u - u_nom|^2 + w s^2 subject to -n_k . u <= c_k + s, s >= 0 — every constraint
-    relaxed by the same, smallest affordable amount s (in m/s^2). Always feasible: solved
-    by :func:`solve_halfspaces` over z = (u, sqrt(w) s). Returns (u, s)."""
+    |u - u_nom|^2 + w s^2 subject to -n_k . u <= c_k + q_k s, s >= 0 — every constraint
+    relaxed in proportion to its share q_k (default 1: all by the same amount) by the
+    smallest affordable s (in m/s^2). Always feasible while some q_k > 0: solved by
+    :func:`solve_halfspaces` over z = (u, sqrt(w) s). Returns (u, s)."""
     k = 1.0 / math.sqrt(slack_weight)
-    norm = math.sqrt(1.0 + k * k)
-    aug = [tuple(a / norm for a in (*nk, k)) for nk in normals]
-    z, _ = solve_halfspaces((*u_nom, 0.0), aug, [c / norm for c in bounds])
+    q = [1.0] * len(bounds) if shares is None else list(shares)
+    aug, cs = [], []
+    for nk, ck, qk in zip(normals, bounds, q, strict=True):
+        norm = math.sqrt(1.0 + (qk * k) ** 2)
+        aug.append(tuple(a / norm for a in (*nk, qk * k)))
+        cs.append(ck / norm)
+    z, _ = solve_halfspaces((*u_nom, 0.0), aug, cs)
     return z[:-1], max(0.0, z[-1] * k)
 
 
@@ -265,17 +271,17 @@ def _solve_small(a: list[list[float]], b: list[float]) -> list[float] | None:
     return x
 
 
-def _solve(u0: Vec, normals: Sequence[Vec], bounds: Sequence[float]
-           ) -> tuple[list[float], list[float]]:
+def _solve(u0: Vec, normals: Sequence[Vec], bounds: Sequence[float],
+           shares: Sequence[float]) -> tuple[list[float], list[float]]:
     """The QP, or where its constraints conflict, the relaxed QP (multipliers then mark
     the constraints that the relaxed answer holds at their relaxed bound)."""
     u, lam = solve_halfspaces(u0, normals, bounds)
     if max_violation(u, normals, bounds) <= 1e-6:
         return u, lam
-    ur, slack = solve_relaxed(u0, normals, bounds)
+    ur, slack = solve_relaxed(u0, normals, bounds, shares)
     d = len(u0)
-    lam = [1.0 if -sum(nk[i] * ur[i] for i in range(d)) - ck >= slack - 1e-6 else 0.0
-           for nk, ck in zip(normals, bounds, strict=True)]
+    lam = [1.0 if -sum(nk[i] * ur[i] for i in range(d)) - ck >= qk * slack - 1e-6 else 0.0
+           for nk, ck, qk in zip(normals, bounds, shares, strict=True)]
     return ur, lam
 
 
@@ -299,6 +305,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     d = len(p)
     normals: list[tuple[float, ...]] = []
     bounds: list[float] = []
+    shares: list[float] = []  # how much of a conflict's relaxation each constraint takes
     closest, closest_m = -1, math.inf
     violated = False
     r_max = prm.range_m
@@ -341,19 +348,22 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             n = (dx / r, dy / r) if d == 2 else (dx / r, dy / r, dz / r)
         normals.append(n)
         bounds.append(c)
+        # where constraints conflict, the nearest neighbours' give least: a pair at or
+        # inside the separation 5 %, one a separation or more beyond it all of it
+        shares.append(min(1.0, max(0.05, (r - sep) / sep)))
         if -(n[0] * u_0 + n[1] * u_1 + (n[2] * u_2 if d == 3 else 0.0)) > c:
             violated = True
     u0 = tuple(float(a) for a in u_nom)
     if not violated:
         return SafetyResult(u0, False, 0.0, closest_m, closest, 0)
-    u, lam = _solve(u0, normals, bounds)
+    u, lam = _solve(u0, normals, bounds, shares)
     corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
     if prm.deflect > 0.0 and corr > prm.tol_m_s2:
         k = max(range(len(lam)), key=lam.__getitem__)
         toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
         right = _right_of(toward)
         nudged = [u0[i] + prm.deflect * corr * right[i] for i in range(d)]
-        u, lam = _solve(nudged, normals, bounds)
+        u, lam = _solve(nudged, normals, bounds, shares)
         corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
     norm = math.sqrt(sum(a * a for a in u))
     if norm > prm.max_accel_m_s2:  # the vehicle's clamp, applied here so we report it
