@@ -121,6 +121,7 @@ class FollowerCore:
         self._h_us = int(round(self.control_dt_s * 1e6))
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
+        self._zero_v = (0.0,) * sc.dim
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -188,6 +189,9 @@ class FollowerCore:
             return False
         if agent == self.agent_id:  # transports do not echo our own: another process
             self.faults["duplicate_id"] += 1
+            return False
+        if not math.isfinite(sum(p) + sum(msg.v)):  # the decoder refuses them; in-process too
+            self.faults["non_finite"] += 1
             return False
         d0, d1 = p[0] - own[0], p[1] - own[1]
         r2 = d0 * d0 + d1 * d1
@@ -281,10 +285,11 @@ class FollowerCore:
                           leader_used, math.sqrt(sum(a * a for a in e1)),
                           math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
 
-    # a neighbour's sample older than this is not used by the filter (its agent is gone or
-    # cut off: where its vehicle is, is unknown); up to SAFETY_PROPAGATE_S it is propagated
-    # at its velocity, beyond that held (a vehicle whose agent stopped sending holds)
-    SAFETY_MAX_AGE_S = 1.0
+    # a neighbour's sample is propagated at its velocity for up to SAFETY_PROPAGATE_S; an
+    # older one is held there at rest (a vehicle whose agent stopped sending, died or was
+    # cut off, is most likely holding: PX4 holds on offboard loss), and dropped after
+    # SAFETY_MAX_AGE_S (by then a vehicle that kept flying is anywhere)
+    SAFETY_MAX_AGE_S = 5.0
     SAFETY_PROPAGATE_S = 0.25
 
     def _filter(self, now_us: int, p: tuple[float, ...], v: tuple[float, ...],
@@ -305,11 +310,12 @@ class FollowerCore:
             if age_us > max_age_us or age_us < -1e6:
                 continue
             a = age_us * 1e-6
-            a = 0.0 if a < 0.0 else (cap_s if a > cap_s else a)
             q, w = msg.p, msg.v
+            held = a > cap_s
+            a = 0.0 if a < 0.0 else (cap_s if held else a)
             ps.append((q[0] + w[0] * a, q[1] + w[1] * a, q[2] + w[2] * a) if three
                       else (q[0] + w[0] * a, q[1] + w[1] * a))
-            vs.append(w)
+            vs.append(self._zero_v if held else w)
             ids.append(agent)
         if not ps:
             return u, False, 0.0, math.inf, 0

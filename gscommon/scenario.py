@@ -121,6 +121,7 @@ class SafetyConfig:
     barrier_gain_per_s: float  # class-K gain of the barrier condition dh/dt >= -gain h
     margin_m: float  # added to min_separation_m: sample age and the plant's tracking lag
     response_lag_s: float  # the plant's acceleration tracking lag used in the margin
+    lateral_limit_m_s2: float = math.inf  # the most a constraint may demand (derived)
 
 
 @dataclass(frozen=True)
@@ -453,15 +454,15 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
         spacing = float(gd.min())
     else:
         spacing = math.inf
+    given = st.has("min_separation_m")
     min_sep = st.number("min_separation_m", min(4.0 * radius, 0.5 * spacing), positive=True)
-    if min_sep >= spacing:
-        raise st.err("min_separation_m", f"expected less than the smallest goal spacing "
-                                         f"{spacing:.4g} m (two goals closer than the "
-                                         f"separation cannot both be held), found {min_sep}")
     if min_sep < 2.0 * radius:
-        raise st.err("min_separation_m", f"expected at least 2 x vehicle_radius_m = "
-                                         f"{2 * radius:.4g} m (closer is contact), "
-                                         f"found {min_sep}")
+        raise (st.err("min_separation_m", f"expected at least 2 x vehicle_radius_m = "
+                                          f"{2 * radius:.4g} m (closer is contact), "
+                                          f"found {min_sep}") if given else
+               st.err("vehicle_radius_m", f"{radius} m: two vehicles this big cannot keep "
+                                          f"apart on goals {spacing:.4g} m apart (the "
+                                          f"default separation is at most half of that)"))
     if quad:
         tilt = float(plant.quadrotor.get("max_tilt_rad", 0.7))
         g = float(plant.quadrotor.get("g", 9.81))
@@ -482,8 +483,13 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
     # not in the formula (docs/safety.md)
     margin = st.number("margin_m", max(safety_margin_m(brake, SAFETY_SAMPLE_AGE_S, lag),
                                        0.05 * min_sep), nonneg=True)
+    if min_sep + margin >= spacing:
+        raise st.err("min_separation_m", f"min_separation_m + margin_m = "
+                                         f"{min_sep + margin:.4g} m: expected less than the "
+                                         f"smallest goal spacing {spacing:.4g} m (two goals "
+                                         f"closer than the separation cannot both be held)")
     st.finish()
-    return SafetyConfig(enabled, min_sep, radius, brake, gain, margin, lag)
+    return SafetyConfig(enabled, min_sep, radius, brake, gain, margin, lag, lateral)
 
 
 def _parse_edges(r: _Reader, raw: Any, n: int) -> list[tuple[int, int]]:

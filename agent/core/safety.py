@@ -62,10 +62,11 @@ class SafetyParams:
     separation_m: float  # D: min_separation_m + margin_m
     brake_m_s2: float  # alpha
     gain_per_s: float
-    max_accel_m_s2: float
+    max_accel_m_s2: float  # the vehicle's clamp on the command's norm
     range_m: float  # neighbours farther than this are not constrained (comm range R)
     deflect: float = 0.5  # right-hand deflection per unit of correction
     tol_m_s2: float = 1e-6  # a correction below this is "inactive"
+    demand_cap_m_s2: float = math.inf  # no constraint asks more than this (lateral limit)
 
     @classmethod
     def from_scenario(cls, sc: object) -> SafetyParams:
@@ -74,7 +75,14 @@ class SafetyParams:
         s = sc.safety  # type: ignore[attr-defined]
         return cls(s.min_separation_m + s.margin_m, s.max_brake_m_s2, s.barrier_gain_per_s,
                    sc.plant.max_accel_m_s2,  # type: ignore[attr-defined]
-                   sc.assignment.comm_range_m)  # type: ignore[attr-defined]
+                   sc.assignment.comm_range_m,  # type: ignore[attr-defined]
+                   demand_cap_m_s2=s.lateral_limit_m_s2)
+
+    @property
+    def cap_m_s2(self) -> float:
+        """The most a single constraint may demand: the vehicle's lateral limit (a
+        quadrotor tilts for it; g tan(max_tilt) is below its vertical limit)."""
+        return min(self.max_accel_m_s2, self.demand_cap_m_s2)
 
 
 @dataclass(frozen=True)
@@ -105,7 +113,7 @@ def constraint(dp: Vec, dv: Vec, prm: SafetyParams) -> tuple[tuple[float, ...], 
     b = prm.gain_per_s * h * r + vv - pv * pv / r2 + big_a * pv / s
     # one agent cannot brake harder than its limit: a demand beyond it is capped (the pair
     # then relies on the other's half and the margin)
-    return n, max(0.5 * b / r, -prm.max_accel_m_s2), r
+    return n, max(0.5 * b / r, -prm.cap_m_s2), r
 
 
 def pair_constraints(p: np.ndarray, v: np.ndarray, prm: SafetyParams
@@ -134,7 +142,7 @@ def constraints_of(dp: np.ndarray, dv: np.ndarray, prm: SafetyParams
     s = np.sqrt(2.0 * big_a * np.maximum(np.abs(gap), _EPS))
     h = np.where(gap > 0.0, s, -s) + pv / safe_r
     b = prm.gain_per_s * h * safe_r + vv - pv * pv / (safe_r * safe_r) + big_a * pv / s
-    c = np.maximum(0.5 * b / safe_r, -prm.max_accel_m_s2)
+    c = np.maximum(0.5 * b / safe_r, -prm.cap_m_s2)
     c = np.where(r < _EPS, -prm.brake_m_s2, c)
     return n, c, r
 
@@ -153,12 +161,12 @@ def binding_reach_m(max_speed_m_s: float, max_command_m_s2: float, prm: SafetyPa
 
 
 def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
-                     sweeps: int = 60, tol: float = 1e-9) -> tuple[list[float], list[float]]:
+                     sweeps: int = 60, tol: float = 1e-8) -> tuple[list[float], list[float]]:
     """Hildreth's method: argmin |u - u_nom|^2 subject to -n_k . u <= c_k (unit n_k).
     Returns (u, multipliers). Exact for one constraint; for several it sweeps until no
     constraint is violated by more than ``tol``, or ``sweeps`` runs out: then the active
-    set it found is solved exactly (:func:`_polish`), and an infeasible set ends at
-    Hildreth's compromise, which the caller's next tick improves on."""
+    set it found is solved exactly (:func:`_polish`); an infeasible set ends at Hildreth's
+    compromise (:func:`filter_accel` then solves the relaxed problem)."""
     u = [float(a) for a in u_nom]
     lam = [0.0] * len(bounds)
     d = len(u)
@@ -226,7 +234,7 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
     # constraints Hildreth made active or left violated, or that u_nom violates: try
     # their subsets of at most d planes and keep the closest point that keeps them all
     cand = sorted({k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom))
-    if not cand or len(cand) > 12:
+    if not cand or len(cand) > _POLISH_MAX:  # a bounded amount of work per tick
         return None
     best: tuple[float, list[float], list[float]] | None = None
     for sub in (c for m in range(1, min(d, len(cand)) + 1)
@@ -252,6 +260,9 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
     return None if best is None else (best[1], best[2])
 
 
+_POLISH_MAX = 6  # candidates: at most 41 subsets in 3-D, 56 in the relaxed 4-D problem
+
+
 def _solve_small(a: list[list[float]], b: list[float]) -> list[float] | None:
     """Gaussian elimination with partial pivoting; None when (nearly) singular."""
     m = len(b)
@@ -272,22 +283,58 @@ def _solve_small(a: list[list[float]], b: list[float]) -> list[float] | None:
 
 
 def _solve(u0: Vec, normals: Sequence[Vec], bounds: Sequence[float],
-           shares: Sequence[float]) -> tuple[list[float], list[float]]:
+           shares: Sequence[float]) -> tuple[list[float], list[float], bool]:
     """The QP, or where its constraints conflict, the relaxed QP (multipliers then mark
-    the constraints that the relaxed answer holds at their relaxed bound)."""
+    the constraints that the relaxed answer holds at their relaxed bound). The flag: every
+    constraint is kept."""
     u, lam = solve_halfspaces(u0, normals, bounds)
-    if max_violation(u, normals, bounds) <= 1e-6:
-        return u, lam
+    worst = max_violation(u, normals, bounds)
+    if worst <= _FEASIBLE_M_S2:
+        return u, lam, True
     ur, slack = solve_relaxed(u0, normals, bounds, shares)
+    if max_violation(ur, normals, bounds) >= worst:  # Hildreth's answer was the better one
+        return u, lam, False
     d = len(u0)
     lam = [1.0 if -sum(nk[i] * ur[i] for i in range(d)) - ck >= qk * slack - 1e-6 else 0.0
            for nk, ck, qk in zip(normals, bounds, shares, strict=True)]
-    return ur, lam
+    return ur, lam, False
+
+
+_FEASIBLE_M_S2 = 1e-4  # a constraint broken by less than this is kept (0.1 mm/s^2)
+
+
+def _limit(u: list[float], normals: Sequence[Vec], lam: Sequence[float], a_max: float
+           ) -> list[float]:
+    """The vehicle's norm limit, applied so that the binding constraints keep what they
+    got: the part of u in the span of the binding normals stays, the rest shrinks (a
+    plain rescale would shrink the braking too). Only if the binding part alone exceeds
+    the limit is it scaled down (the demands cannot all be met)."""
+    norm2 = sum(a * a for a in u)
+    if norm2 <= a_max * a_max:
+        return u
+    d = len(u)
+    act = [k for k, x in enumerate(lam) if x > 0.0][:d]
+    par = [0.0] * d
+    if act:
+        g = [[sum(normals[i][q] * normals[j][q] for q in range(d)) for j in act] for i in act]
+        coef = _solve_small(g, [sum(normals[i][q] * u[q] for q in range(d)) for i in act])
+        if coef is not None:
+            for k, x in zip(act, coef, strict=True):
+                for q in range(d):
+                    par[q] += x * normals[k][q]
+    p2 = sum(a * a for a in par)
+    if p2 >= a_max * a_max:
+        return [a * a_max / math.sqrt(p2) for a in par]
+    perp = [a - b for a, b in zip(u, par, strict=True)]
+    q2 = sum(a * a for a in perp)
+    t = math.sqrt((a_max * a_max - p2) / q2) if q2 > 0.0 else 0.0
+    return [a + t * b for a, b in zip(par, perp, strict=True)]
 
 
 def _right_of(direction: Vec) -> tuple[float, ...]:
     """Unit vector to the right of ``direction`` in the horizontal plane (x, y, z-up:
-    right of heading h is h x z = (h_y, -h_x, 0)); along y when ``direction`` is vertical."""
+    right of heading h is h x z = (h_y, -h_x, 0)); along -y when ``direction`` is
+    vertical."""
     hx, hy = direction[0], direction[1]
     norm = math.hypot(hx, hy)
     if norm < 1e-6:
@@ -311,7 +358,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     r_max = prm.range_m
     r_max2 = r_max * r_max
     sep, big_a, gain = prm.separation_m, 2.0 * prm.brake_m_s2, prm.gain_per_s
-    a_max = prm.max_accel_m_s2
+    a_max = prm.cap_m_s2
     u_0, u_1 = float(u_nom[0]), float(u_nom[1])
     u_2 = float(u_nom[2]) if d == 3 else 0.0
     p0, p1 = p[0], p[1]
@@ -325,7 +372,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
         dx, dy = p0 - pj[0], p1 - pj[1]
         dz = p2 - pj[2] if d == 3 else 0.0
         r2 = dx * dx + dy * dy + dz * dz
-        if r2 > r_max2:
+        if not r2 <= r_max2:  # beyond R, or not a number (a NaN neighbour is no neighbour)
             continue
         r = math.sqrt(r2)
         if r < closest_m:
@@ -343,7 +390,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             h = (sq if gap > 0.0 else -sq) + pv / r
             b = gain * h * r + (ex * ex + ey * ey + ez * ez) - pv * pv / r2 + big_a * pv / sq
             c = max(0.5 * b / r, -a_max)
-            if c > prune:  # cannot bind for any |u| within reach: left out of the QP
+            if not c <= prune:  # cannot bind (or NaN: a broken velocity is skipped)
                 continue
             n = (dx / r, dy / r) if d == 2 else (dx / r, dy / r, dz / r)
         normals.append(n)
@@ -356,18 +403,23 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     u0 = tuple(float(a) for a in u_nom)
     if not violated:
         return SafetyResult(u0, False, 0.0, closest_m, closest, 0)
-    u, lam = _solve(u0, normals, bounds, shares)
+    lim = prm.max_accel_m_s2
+    nrm0 = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2)
+    start = u0 if nrm0 <= lim else tuple(a * lim / nrm0 for a in u0)  # the vehicle clamps
+    u, lam, kept = _solve(start, normals, bounds, shares)
     corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
-    if prm.deflect > 0.0 and corr > prm.tol_m_s2:
+    # the deflection unblocks a crossing; in a crowd whose constraints conflict there is
+    # nothing to pass (and a second relaxed solve would double the tick's worst case)
+    if kept and prm.deflect > 0.0 and prm.deflect * corr > 1e-3:
         k = max(range(len(lam)), key=lam.__getitem__)
         toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
         right = _right_of(toward)
-        nudged = [u0[i] + prm.deflect * corr * right[i] for i in range(d)]
-        u, lam = _solve(nudged, normals, bounds, shares)
+        nudged = [start[i] + prm.deflect * corr * right[i] for i in range(d)]
+        u2, lam2, kept2 = _solve(nudged, normals, bounds, shares)
+        if kept2:
+            u, lam = u2, lam2
         corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
-    norm = math.sqrt(sum(a * a for a in u))
-    if norm > prm.max_accel_m_s2:  # the vehicle's clamp, applied here so we report it
-        u = [a * prm.max_accel_m_s2 / norm for a in u]
+    u = _limit(u, normals, lam, lim)  # the vehicle's clamp, here so that we report it
     return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest,
                         sum(1 for x in lam if x > 0.0))
 

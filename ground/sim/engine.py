@@ -265,7 +265,8 @@ class LockstepSim:
         tree = cKDTree(p)
         dist, idx = tree.query(p, k=2)
         a = int(np.argmin(dist[:, 1]))
-        closest = self._closest(float(dist[a, 1]), a, int(idx[a, 1]), t, res)
+        other = int(idx[a, 1]) if int(idx[a, 1]) != a else int(idx[a, 0])  # coincident points
+        closest = self._closest(float(dist[a, 1]), a, other, t, res)
         prm = self.safety
         if prm is None:
             return u, closest

@@ -203,3 +203,54 @@ def test_conflicting_constraints_are_relaxed_by_the_least_common_amount():
     res = filter_accel((0.5, 1.0), (0.0, 0.0), (0.0, 0.0), [(0.3, 0.0), (-0.3, 0.0)],
                        [(0.0, 0.0), (0.0, 0.0)], SafetyParams(0.5, 2.0, 3.0, 8.0, 10.0))
     assert res.active
+
+
+def test_the_vehicle_limit_does_not_undo_the_braking():
+    """A command far above the vehicle's limit towards a neighbour: the answer respects the
+    limit and still keeps the barrier (the limit shrinks the part of u the barrier does not
+    need, not the braking)."""
+    prm = SafetyParams(separation_m=0.42, brake_m_s2=1.25, gain_per_s=3.0, max_accel_m_s2=5.0,
+                       range_m=10.0)
+    p, v, q, w = (0.0, 0.0), (1.0, 0.0), (0.8, 0.15), (-1.0, 0.0)
+    n, c, _ = constraint((p[0] - q[0], p[1] - q[1]), (v[0] - w[0], v[1] - w[1]), prm)
+    for u_nom in ((8.0, 0.0), (5.0, 0.0), (30.0, 0.0), (0.0, 30.0)):
+        res = filter_accel(u_nom, p, v, [q], [w], prm)
+        assert np.linalg.norm(res.u) <= prm.max_accel_m_s2 + 1e-9
+        assert -np.dot(n, res.u) <= c + 1e-6, u_nom
+
+
+@settings(max_examples=300, deadline=None)
+@given(dim=st.sampled_from([2, 3]), data=st.data())
+def test_when_a_command_can_keep_every_barrier_the_filter_finds_one(dim, data):
+    """Random neighbours around the agent: whenever the constraints they give admit a
+    command (checked with scipy's linprog), the filtered command keeps them all."""
+    from scipy.optimize import linprog
+
+    prm = SafetyParams(0.4, 2.0, 3.0, 1e6, 10.0, deflect=0.0)
+    coord = st.floats(-1.5, 1.5, allow_nan=False)
+    p = tuple(data.draw(st.lists(coord, min_size=dim, max_size=dim)))
+    v = tuple(data.draw(st.lists(finite, min_size=dim, max_size=dim)))
+    u_nom = tuple(data.draw(st.lists(st.floats(-20, 20), min_size=dim, max_size=dim)))
+    k = data.draw(st.integers(1, 7))
+    qs = [tuple(data.draw(st.lists(coord, min_size=dim, max_size=dim))) for _ in range(k)]
+    ws = [tuple(data.draw(st.lists(finite, min_size=dim, max_size=dim))) for _ in range(k)]
+    cons = [constraint(tuple(a - b for a, b in zip(p, q, strict=True)),
+                       tuple(a - b for a, b in zip(v, w, strict=True)), prm)
+            for q, w in zip(qs, ws, strict=True)]
+    normals = np.array([c[0] for c in cons])
+    bounds = np.array([c[1] for c in cons])
+    lp = linprog(np.r_[np.zeros(dim), 1.0],
+                 A_ub=np.hstack([-normals, -np.ones((k, 1))]), b_ub=bounds,
+                 bounds=[(None, None)] * dim + [(0, None)])
+    res = filter_accel(u_nom, p, v, qs, ws, prm)
+    worst = max_violation(res.u, [tuple(n) for n in normals], bounds.tolist())
+    if lp.status == 0 and lp.x[-1] < 1e-7:  # feasible
+        assert worst <= 1e-3
+    assert all(math.isfinite(a) for a in res.u)
+
+
+def test_a_nan_neighbour_is_no_neighbour():
+    nan = float("nan")
+    res = filter_accel((1.0, 0.0), (0.0, 0.0), (0.0, 0.0), [(nan, 0.0), (0.3, 0.0)],
+                       [(0.0, 0.0), (0.0, nan)], PRM)
+    assert res.u == (1.0, 0.0) and not res.active

@@ -211,15 +211,31 @@ def test_a_neighbour_in_the_way_filters_the_command(pentagon):
     assert filtered.correction_m_s2 == pytest.approx(np.linalg.norm(filtered.u - plain.u))
 
 
-def test_the_filter_propagates_a_moving_neighbour_and_ignores_a_dead_one(pentagon):
+def test_the_filter_propagates_a_moving_neighbour_holds_a_silent_one_drops_a_lost_one(
+        pentagon):
     now = 10 * US
     core = FollowerCore(pentagon, 1, 0.01)
     core.on_leader(_leader(pentagon, 1.0, now), now)
-    # agent 2 was at x = 2 m moving -1 m/s, 90 ms before (stamped one period later)
+    # agent 2 was at x = 1 m moving -1 m/s, 90 ms before (stamped one period later)
     core.on_estimate(Estimate(2, 1, 0, now - 80_000, (1.0, 0.0), (-1.0, 0.0), (0.0,) * 6), now)
-    # agent 4's last word is 1.5 s old: gone, not used
-    core.on_estimate(Estimate(4, 3, 0, now - 1_500_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6),
+    # agent 4 went silent 2 s ago at 0.5 m, flying at 1 m/s: held 0.25 s along, at rest
+    core.on_estimate(Estimate(4, 3, 0, now - 2_000_000, (0.0, 0.5), (0.0, 1.0), (0.0,) * 6),
                      now)
+    # agent 5's last word is 6 s old: where its vehicle is, is unknown; not used
+    core.on_estimate(Estimate(5, 4, 0, now - 6_000_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6),
+                     now)
+    r = core.tick(now, np.zeros(2), np.zeros(2))
+    assert r.closest_agent == 4
+    assert r.closest_m == pytest.approx(0.75, abs=1e-9)
+    core.latest.pop(4)
     r = core.tick(now, np.zeros(2), np.zeros(2))
     assert r.closest_agent == 2
     assert r.closest_m == pytest.approx(1.0 - 0.09, abs=1e-9)
+
+
+def test_a_non_finite_neighbour_is_refused(pentagon):
+    core = FollowerCore(pentagon, 1, 0.01)
+    nan = float("nan")
+    assert not core.on_estimate(Estimate(2, 1, 0, 10 * US, (0.1, 0.0), (nan, 0.0),
+                                         (0.0,) * 6), 10 * US)
+    assert core.faults["non_finite"] == 1 and 2 not in core.latest
