@@ -12,7 +12,10 @@ Prints, per case:
   where someone is not within 5 cm of its goal at 20 s (deadlock), interventions and the
   agent-seconds the filter was active;
 - **examples**: Example 1 over ``--seeds`` seeds and Example 2 (seed 7, 20 s), filter on vs
-  off: same exchanges, ratio of int sum|d|^2, closest pair.
+  off: same exchanges, ratio of int sum|d|^2, closest pair;
+- **cost**: ``FollowerCore.tick`` with 13 neighbours heard, filter on and off (us per tick,
+  medians of interleaved repeats), and ``filter_accel`` on random 3-D squeezes of 4, 8 and
+  12 neighbours (median / p99 / max ms).
 A benchmark, not a test: the numbers depend on the seeds, not on the machine (except the
 wall times).
 """
@@ -120,10 +123,51 @@ def examples(seeds: int) -> None:
           f"{on.safety['interventions']}, wall on/off {w_on:.1f}/{w_off:.1f} s", flush=True)
 
 
+def cost() -> None:
+    from agent.core.safety import SafetyParams, filter_accel
+    from agent.follower import FollowerCore
+    from gscommon.wire import Estimate, LeaderState
+
+    sc = parse_scenario(generate("grid", 14, 2, duration_s=600.0), source="<grid14>")
+    us = {False: [], True: []}  # type: dict[bool, list[float]]
+    now = 10_000_000
+    for _ in range(5):
+        for on in (False, True):
+            core = FollowerCore(sc, 1, 0.01, safety=on)
+            core.on_leader(LeaderState(now, now, True, (0.0, 0.0), (0.2, 0.0), (0.0, 0.0)), now)
+            for j in range(2, 15):
+                g = tuple(float(x) for x in sc.goals[j - 1])
+                core.on_estimate(Estimate(j, j - 1, 0, now, g, (0.1, 0.0), (0.0,) * 6), now)
+            p, v = np.array(sc.goals[0]), np.array([0.1, 0.0])
+            t0 = time.perf_counter()
+            for _ in range(5000):
+                core.tick(now, p, v)
+            us[on].append((time.perf_counter() - t0) / 5000 * 1e6)
+    print(f"FollowerCore.tick, 13 neighbours heard, none binding: filter off "
+          f"{statistics.median(us[False]):.1f} us, on {statistics.median(us[True]):.1f} us",
+          flush=True)
+    prm = SafetyParams(0.21, 2.0, 3.0, 20.0, 10.0)
+    rng = np.random.default_rng(0)
+    for k, lo, hi in ((4, 0.3, 0.8), (8, 0.2, 0.6), (12, 0.15, 0.4)):
+        ts = []
+        for _ in range(200):
+            dirs = rng.normal(size=(k, 3))
+            dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+            qs = (dirs * rng.uniform(lo, hi, size=(k, 1))).tolist()
+            ws = rng.normal(size=(k, 3)).tolist()
+            u = tuple(rng.normal(size=3) * 5)
+            t0 = time.perf_counter()
+            filter_accel(u, (0.0, 0.0, 0.0), tuple(rng.normal(size=3)), qs, ws, prm)
+            ts.append((time.perf_counter() - t0) * 1e3)
+        ts.sort()
+        print(f"filter_accel, {k:>2} neighbours {lo}-{hi} m in 3-D (D 0.21 m): median "
+              f"{ts[100]:.2f} ms, p99 {ts[197]:.2f} ms, max {ts[-1]:.2f} ms", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--only", nargs="+", choices=("crossing", "dense", "examples"),
-                    default=["crossing", "dense", "examples"])
+    ap.add_argument("--only", nargs="+", choices=("crossing", "dense", "examples", "cost"),
+                    default=["crossing", "dense", "examples", "cost"])
     ap.add_argument("--seeds", type=int, default=20)
     args = ap.parse_args()
     if "crossing" in args.only:
@@ -132,6 +176,8 @@ def main() -> None:
         dense(args.seeds)
     if "examples" in args.only:
         examples(args.seeds)
+    if "cost" in args.only:
+        cost()
 
 
 if __name__ == "__main__":
