@@ -122,6 +122,7 @@ class FollowerCore:
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
+        self._beyond: dict[int, int] = {}  # agent -> stamp of its newest sample beyond R
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -200,6 +201,10 @@ class FollowerCore:
             r2 += d2 * d2
         if r2 > self._r2:
             self.faults["out_of_range"] += 1
+            # beyond R now: its last sample from within R must not stand in for it (the
+            # safety filter would hold a ghost there)
+            if (prev := self.latest.get(agent)) is not None and msg.t_us > prev.msg.t_us:
+                self._beyond[agent] = msg.t_us
             return False
         prev = self.latest.get(agent)
         if prev is not None and msg.t_us <= prev.msg.t_us:
@@ -304,8 +309,11 @@ class FollowerCore:
         max_age_us = self.SAFETY_MAX_AGE_S * 1e6
         cap_s = self.SAFETY_PROPAGATE_S
         three = self._dim == 3
+        beyond = self._beyond
         for agent, smp in self.latest.items():
             msg = smp.msg
+            if beyond and beyond.get(agent, -1) > msg.t_us:  # it has left our range
+                continue
             age_us = now_us - msg.t_us + h_us
             if age_us > max_age_us or age_us < -1e6:
                 continue

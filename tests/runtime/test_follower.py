@@ -239,3 +239,22 @@ def test_a_non_finite_neighbour_is_refused(pentagon):
     assert not core.on_estimate(Estimate(2, 1, 0, 10 * US, (0.1, 0.0), (nan, 0.0),
                                          (0.0,) * 6), 10 * US)
     assert core.faults["non_finite"] == 1 and 2 not in core.latest
+
+
+def test_a_neighbour_that_left_the_range_is_no_obstacle(pentagon):
+    """A neighbour's broadcasts now come from beyond R (dropped): its last sample from within
+    R must not stay behind as an obstacle the filter holds (a ghost that pushed a field
+    follower of the 12-crossing 13 m out)."""
+    now = 10 * US
+    core = FollowerCore(pentagon, 1, 0.01)
+    core.on_leader(_leader(pentagon, 1.0, now), now)
+    core.on_estimate(Estimate(2, 1, 0, now - 500_000, (0.5, 0.0), (0.0, 0.0), (0.0,) * 6), now)
+    assert core.tick(now, np.zeros(2), np.zeros(2)).closest_agent == 2  # held: still there
+    far = pentagon.assignment.comm_range_m + 1.0
+    assert not core.on_estimate(Estimate(2, 1, 0, now - 100_000, (far, 0.0), (0.0, 0.0),
+                                         (0.0,) * 6), now)
+    r = core.tick(now, np.zeros(2), np.zeros(2))
+    assert r.closest_agent == 0 and r.closest_m == np.inf
+    # back within R: an obstacle again
+    core.on_estimate(Estimate(2, 1, 0, now - 10_000, (0.6, 0.0), (0.0, 0.0), (0.0,) * 6), now)
+    assert core.tick(now, np.zeros(2), np.zeros(2)).closest_agent == 2
