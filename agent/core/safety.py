@@ -89,7 +89,7 @@ class SafetyParams:
 class SafetyResult:
     u: tuple[float, ...]  # (d,) the command to send [m/s^2]
     active: bool  # the filter changed the command
-    correction_m_s2: float  # |u - u_nom|
+    correction_m_s2: float  # |u - u_nom| (u_nom clamped to the vehicle limit first)
     closest_m: float  # distance to the nearest neighbour given (inf: none)
     closest: int  # index of that neighbour in the input (-1: none)
     n_active: int  # constraints that bind
@@ -407,18 +407,20 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     nrm0 = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2)
     start = u0 if nrm0 <= lim else tuple(a * lim / nrm0 for a in u0)  # the vehicle clamps
     u, lam, kept = _solve(start, normals, bounds, shares)
-    corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
-    # the deflection unblocks a crossing; in a crowd whose constraints conflict there is
-    # nothing to pass (and a second relaxed solve would double the tick's worst case)
-    if kept and prm.deflect > 0.0 and prm.deflect * corr > 1e-3:
+    # the barrier's own change (the vehicle's clamp of u_nom is not the filter's doing);
+    # the deflection is in proportion to it
+    corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
+    # the deflection unblocks a crossing (also where the crowd's constraints conflict: the
+    # 12-crossing deadlocks in the centre without it there)
+    if prm.deflect > 0.0 and prm.deflect * corr > 1e-3:
         k = max(range(len(lam)), key=lam.__getitem__)
         toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
         right = _right_of(toward)
         nudged = [start[i] + prm.deflect * corr * right[i] for i in range(d)]
         u2, lam2, kept2 = _solve(nudged, normals, bounds, shares)
-        if kept2:
+        if kept2 or not kept:
             u, lam = u2, lam2
-        corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, u0, strict=True)))
+        corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
     u = _limit(u, normals, lam, lim)  # the vehicle's clamp, here so that we report it
     return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest,
                         sum(1 for x in lam if x > 0.0))

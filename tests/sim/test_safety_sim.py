@@ -18,11 +18,14 @@ ROOT = Path(__file__).parents[2]
 PENTAGON = (ROOT / "scenarios/pentagon.toml").read_text()
 
 
-def test_antipodal_crossing_keeps_the_separation_and_arrives():
-    """Six followers each starting on the goal opposite its own, assignment off: without
-    the filter every path meets in the centre; with it no pair comes closer than
-    min_separation_m and everyone is within 5 cm of its goal by 15 s."""
-    sc = load_scenario(ROOT / "scenarios/antipodal6.toml")
+@pytest.mark.parametrize("name", ["antipodal6", "antipodal12"])
+def test_antipodal_crossing_keeps_the_separation_and_arrives(name):
+    """Followers each starting on the goal opposite its own, assignment off: without the
+    filter every path meets in the centre; with it no pair comes closer than
+    min_separation_m and everyone is within 5 cm of its goal by 15 s (no deadlock in the
+    centre: the 12-crossing stalled there before the deflection was sized by the barrier's
+    own correction)."""
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
     cfg = dict(assignment=False, control_dt_s=0.005, sample_dt_s=0.05)
     off = LockstepSim(sc, SimConfig(safety=False, **cfg)).run()
     assert off.min_separation_m < 0.05
