@@ -303,17 +303,22 @@ def _solve(u0: Vec, normals: Sequence[Vec], bounds: Sequence[float],
 _FEASIBLE_M_S2 = 1e-4  # a constraint broken by less than this is kept (0.1 mm/s^2)
 
 
-def _limit(u: list[float], normals: Sequence[Vec], lam: Sequence[float], a_max: float
-           ) -> list[float]:
+def _limit(u: list[float], normals: Sequence[Vec], lam: Sequence[float], a_max: float,
+           shares: Sequence[float] | None = None) -> list[float]:
     """The vehicle's norm limit, applied so that the binding constraints keep what they
     got: the part of u in the span of the binding normals stays, the rest shrinks (a
-    plain rescale would shrink the braking too). Only if the binding part alone exceeds
-    the limit is it scaled down (the demands cannot all be met)."""
+    plain rescale would shrink the braking too). With more binding constraints than
+    dimensions, those of the nearest neighbours (smallest ``shares``) are kept. Only if
+    the binding part alone exceeds the limit is it scaled down (the demands cannot all
+    be met)."""
     norm2 = sum(a * a for a in u)
     if norm2 <= a_max * a_max:
         return u
     d = len(u)
-    act = [k for k, x in enumerate(lam) if x > 0.0][:d]
+    act = [k for k, x in enumerate(lam) if x > 0.0]
+    if shares is not None:
+        act.sort(key=lambda k: shares[k])
+    act = act[:d]
     par = [0.0] * d
     if act:
         g = [[sum(normals[i][q] * normals[j][q] for q in range(d)) for j in act] for i in act]
@@ -413,7 +418,10 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     # the deflection unblocks a crossing (also where the crowd's constraints conflict: the
     # 12-crossing deadlocks in the centre without it there)
     if prm.deflect > 0.0 and prm.deflect * corr > 1e-3:
-        k = max(range(len(lam)), key=lam.__getitem__)
+        # the most constraining neighbour: the nearest of those whose constraint binds
+        # (in a conflict every multiplier is a flag; order must not depend on the input's)
+        k = min((j for j in range(len(lam)) if lam[j] > 0.0),
+                key=lambda j: (shares[j], -lam[j]), default=0)
         toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
         right = _right_of(toward)
         nudged = [start[i] + prm.deflect * corr * right[i] for i in range(d)]
@@ -421,7 +429,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
         if kept2 or not kept:
             u, lam = u2, lam2
         corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
-    u = _limit(u, normals, lam, lim)  # the vehicle's clamp, here so that we report it
+    u = _limit(u, normals, lam, lim, shares)  # the vehicle's clamp, so that we report it
     return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest,
                         sum(1 for x in lam if x > 0.0))
 
