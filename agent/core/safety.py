@@ -476,5 +476,17 @@ class InterventionTracker:
         return None
 
 
+    def close(self, t_s: float) -> tuple[str, dict[str, float]] | None:
+        """End an open intervention now (the mission stopped or the vehicle holds): the
+        ("safety_end", data) to report, or None when none is open."""
+        if not self.active:
+            return None
+        self.active = False
+        self._prev_s = None
+        return "safety_end", {"t_s": t_s, "duration_s": self._last_s - self._start_s,
+                              "closest_m": _finite(self._min_m),
+                              "max_correction_m_s2": self._max_corr}
+
+
 def _finite(x: float) -> float:
     return x if math.isfinite(x) else -1.0

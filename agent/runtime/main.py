@@ -411,8 +411,10 @@ class Agent:
         if self._have_state:
             res = self.core.tick(now_us, self._p, self._v)
             self._last_e = (res.e1_norm, res.e2_norm)
-            if res.running:
+            if res.running and self.sup.flying and not self.holding:
                 self._track_safety(res)
+            elif (end := self.safety.close(self.core.mission_t_s)) is not None:
+                self._event(end[0], **end[1], neighbour=0)  # stopped while giving way
             if prof:
                 prof.mark("core")
             if res.running:

@@ -254,3 +254,14 @@ def test_a_nan_neighbour_is_no_neighbour():
     res = filter_accel((1.0, 0.0), (0.0, 0.0), (0.0, 0.0), [(nan, 0.0), (0.3, 0.0)],
                        [(0.0, 0.0), (0.0, nan)], PRM)
     assert res.u == (1.0, 0.0) and not res.active
+
+
+def test_an_open_intervention_ends_when_closed():
+    tr = InterventionTracker(hold_s=0.25)
+    assert tr.close(0.0) is None
+    assert tr.update(1.0, True, 0.5, 2.0)[0] == "safety_start"
+    tr.update(1.1, True, 0.45, 3.0)
+    kind, data = tr.close(1.15)
+    assert kind == "safety_end" and math.isclose(data["duration_s"], 0.1)
+    assert data["closest_m"] == 0.45 and not tr.active
+    assert tr.update(1.2, True)[0] == "safety_start"  # a new one after
