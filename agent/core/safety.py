@@ -161,31 +161,94 @@ def binding_reach_m(max_speed_m_s: float, max_command_m_s2: float, prm: SafetyPa
 
 
 def solve_halfspaces(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
-                     sweeps: int = 60, tol: float = 1e-8) -> tuple[list[float], list[float]]:
+                     sweeps: int = 60, tol: float = 1e-7) -> tuple[list[float], list[float]]:
     """Hildreth's method: argmin |u - u_nom|^2 subject to -n_k . u <= c_k (unit n_k).
     Returns (u, multipliers). Exact for one constraint; for several it sweeps until no
     constraint is violated by more than ``tol``, or ``sweeps`` runs out: then the active
     set it found is solved exactly (:func:`_polish`); an infeasible set ends at Hildreth's
     compromise (:func:`filter_accel` then solves the relaxed problem)."""
-    u = [float(a) for a in u_nom]
     lam = [0.0] * len(bounds)
-    d = len(u)
+    d = len(u_nom)
+    sweep = _SWEEPS.get(d, _sweep_any)
+    u = [float(a) for a in u_nom]
     for _ in range(sweeps):
-        worst = 0.0
-        for k, (nk, ck) in enumerate(zip(normals, bounds, strict=True)):
-            viol = -sum(nk[i] * u[i] for i in range(d)) - ck
-            new = max(0.0, lam[k] + viol)
-            step = new - lam[k]
-            if step != 0.0:
-                lam[k] = new
-                for i in range(d):
-                    u[i] += step * nk[i]
-            # a multiplier that shrinks moves u too: converged only when nothing moved
-            worst = max(worst, viol, abs(step))
-        if worst <= tol:
+        # the largest multiplier change of the sweep: a shrinking multiplier moves u too,
+        # so converged means nothing moved (a violated constraint always moves)
+        if sweep(u, lam, normals, bounds) <= tol:
             return u, lam
     exact = _polish(u_nom, normals, bounds, lam, tol)
     return exact if exact is not None else (u, lam)
+
+
+def _sweep_any(u: list[float], lam: list[float], normals: Sequence[Vec],
+               bounds: Sequence[float]) -> float:
+    """One Hildreth sweep in place; returns the largest |multiplier change|."""
+    d = len(u)
+    worst = 0.0
+    for k, (nk, ck) in enumerate(zip(normals, bounds, strict=True)):
+        lk = lam[k]
+        new = lk - sum(nk[i] * u[i] for i in range(d)) - ck
+        if new < 0.0:
+            new = 0.0
+        step = new - lk
+        if step != 0.0:
+            lam[k] = new
+            for i in range(d):
+                u[i] += step * nk[i]
+            worst = max(worst, abs(step))
+    return worst
+
+
+def _sweep2(u: list[float], lam: list[float], normals: Sequence[Vec],
+            bounds: Sequence[float]) -> float:
+    """:func:`_sweep_any` unrolled for d = 2 (the hot loop of a crowd)."""
+    x, y = u
+    worst = 0.0
+    for k in range(len(bounds)):
+        n0, n1 = normals[k]
+        lk = lam[k]
+        new = lk - n0 * x - n1 * y - bounds[k]
+        if new < 0.0:
+            new = 0.0
+        step = new - lk
+        if step != 0.0:
+            lam[k] = new
+            x += step * n0
+            y += step * n1
+            if step < 0.0:
+                step = -step
+            if step > worst:
+                worst = step
+    u[0], u[1] = x, y
+    return worst
+
+
+def _sweep3(u: list[float], lam: list[float], normals: Sequence[Vec],
+            bounds: Sequence[float]) -> float:
+    """:func:`_sweep_any` unrolled for d = 3 (3-D, or the relaxed 2-D problem)."""
+    x, y, z = u
+    worst = 0.0
+    for k in range(len(bounds)):
+        n0, n1, n2 = normals[k]
+        lk = lam[k]
+        new = lk - n0 * x - n1 * y - n2 * z - bounds[k]
+        if new < 0.0:
+            new = 0.0
+        step = new - lk
+        if step != 0.0:
+            lam[k] = new
+            x += step * n0
+            y += step * n1
+            z += step * n2
+            if step < 0.0:
+                step = -step
+            if step > worst:
+                worst = step
+    u[0], u[1], u[2] = x, y, z
+    return worst
+
+
+_SWEEPS = {2: _sweep2, 3: _sweep3}
 
 
 def max_violation(u: Vec, normals: Sequence[Vec], bounds: Sequence[float]) -> float:
