@@ -28,7 +28,12 @@ def main(argv: list[str] | None = None) -> int:
     session = open_session("router", connect=args.connect, listen=listen)
     print(f"goalswap router: listening on {', '.join(listen)}", flush=True)
     try:
-        stop.wait()
+        # wake up now and then: a process-directed SIGTERM may be delivered to one of
+        # zenoh's native threads, and then Python runs its handler only when the main
+        # thread next wakes — a plain stop.wait() never did (1 in 16 runs of the two-router
+        # health test: the router ignored SIGTERM until it was killed 10 s later)
+        while not stop.wait(0.2):
+            pass
     finally:
         close_or_exit(session, "goalswap router")
     return 0
