@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 
 from agent.runtime.zsession import open_session
 from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
@@ -37,10 +38,15 @@ def test_example1_flies_to_the_pentagon(tmp_path):
         rng = np.random.default_rng(0)
         targets = [keys.est("0_0", 3), keys.est("0_0", 99), keys.leader(), keys.swap(1),
                    keys.cmd()]
+        # BLOCK: a put under the default DROP can be dropped in the mission-start burst, and
+        # then an agent may receive none of it (seen once in CI: one agent counted no
+        # decode_error at all)
+        block = zenoh.CongestionControl.BLOCK
         for k in range(300):
             junk = rng.integers(0, 256, size=int(rng.integers(0, 64)), dtype=np.uint8)
-            session.put(targets[k % len(targets)], junk.tobytes())
-        session.put(keys.leader(), b"\x98\x01\xa1L" + b"\x00" * 7)  # valid-looking, wrong
+            session.put(targets[k % len(targets)], junk.tobytes(), congestion_control=block)
+        session.put(keys.leader(), b"\x98\x01\xa1L" + b"\x00" * 7,  # valid-looking, wrong
+                    congestion_control=block)
         wait_for(lambda: watch.mission_time_s() > 8.0, 30, "8 s of mission time")
         assert not procs.dead(), procs.dead()
         ld = watch.leader
