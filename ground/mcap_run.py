@@ -51,6 +51,7 @@ import numpy as np
 from agent.core.control import error_surfaces
 from agent.core.estimator import propagate
 from agent.core.leader import LeaderTrajectory
+from agent.core.safety import closest_pairs
 from ground.recording import EstimateSeries, Recording, RecordingError
 from ground.sim.engine import RunResult, Snapshot
 from gscommon.scenario import Scenario
@@ -363,24 +364,6 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
                           "events": dict(sorted(kinds.items())),
                           "delta_from": fd.delta_source, "agents": n}
     return res
-
-
-def closest_pairs(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The closest pair at each time of ``pos`` (n, m, d) [m]: (distance (m,) [m], agent
-    index i (m,), agent index j (m,)) with i < j (0-based). Loops over i, not over all pairs
-    at once: (n - 1, m, d) at most in memory. n < 2 gives inf and -1."""
-    n, m = pos.shape[0], pos.shape[1]
-    best = np.full(m, np.inf)
-    bi = np.full(m, -1, dtype=int)
-    bj = np.full(m, -1, dtype=int)
-    for i in range(n - 1):
-        diff = pos[i + 1:] - pos[i]
-        r = np.sqrt(np.einsum("jmd,jmd->jm", diff, diff))  # (n - 1 - i, m)
-        k = np.argmin(r, axis=0)
-        d = r[k, np.arange(m)]
-        better = d < best
-        best[better], bi[better], bj[better] = d[better], i, (i + 1 + k)[better]
-    return best, bi, bj
 
 
 def _finite(x: Any) -> float | None:

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.core.safety import closest_pairs
 from ground.monitor_text import contact_text, event_text, finite, id_pair, swap_text
 from gscommon.scenario import Scenario
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
@@ -375,13 +376,8 @@ class MonitorState:
                 pts = [(i, p) for i, p in pts if len(p) == dim]
         if len(pts) < 2:
             return None
-        pos = np.array([p for _, p in pts], dtype=float)
-        diff = pos[:, None, :] - pos[None, :, :]
-        r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        np.fill_diagonal(r, np.inf)
-        k = int(np.argmin(r))
-        i, j = divmod(k, len(pts))
-        dist = float(r[i, j])
+        d, ii, jj = closest_pairs(np.array([p for _, p in pts], dtype=float)[:, None, :])
+        dist, i, j = float(d[0]), int(ii[0]), int(jj[0])
         if not math.isfinite(dist):
             return None
         a, b = sorted((pts[i][0], pts[j][0]))

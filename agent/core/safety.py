@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "binding_reach_m",
-           "constraint", "constraints_of", "filter_accel", "max_violation",
+           "closest_pairs", "constraint", "constraints_of", "filter_accel", "max_violation",
            "pair_constraints", "solve_halfspaces", "solve_relaxed"]
 
 Vec = Sequence[float]
@@ -92,7 +92,6 @@ class SafetyResult:
     correction_m_s2: float  # |u - u_nom| (u_nom clamped to the vehicle limit first)
     closest_m: float  # distance to the nearest neighbour given (inf: none)
     closest: int  # index of that neighbour in the input (-1: none)
-    n_active: int  # constraints that bind
 
 
 def constraint(dp: Vec, dv: Vec, prm: SafetyParams) -> tuple[tuple[float, ...], float, float]:
@@ -470,7 +469,7 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             violated = True
     u0 = tuple(float(a) for a in u_nom)
     if not violated:
-        return SafetyResult(u0, False, 0.0, closest_m, closest, 0)
+        return SafetyResult(u0, False, 0.0, closest_m, closest)
     lim = prm.max_accel_m_s2
     nrm0 = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2)
     start = u0 if nrm0 <= lim else tuple(a * lim / nrm0 for a in u0)  # the vehicle clamps
@@ -493,8 +492,25 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             u, lam = u2, lam2
         corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
     u = _limit(u, normals, lam, lim, shares)  # the vehicle's clamp, so that we report it
-    return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest,
-                        sum(1 for x in lam if x > 0.0))
+    return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest)
+
+
+def closest_pairs(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The closest pair at each time of ``pos`` (n, m, d) [m]: (distance (m,) [m], agent
+    index i (m,), agent index j (m,)) with i < j (0-based). Loops over i, not over all pairs
+    at once: (n - 1, m, d) at most in memory. n < 2 gives inf and -1."""
+    n, m = pos.shape[0], pos.shape[1]
+    best = np.full(m, np.inf)
+    bi = np.full(m, -1, dtype=int)
+    bj = np.full(m, -1, dtype=int)
+    for i in range(n - 1):
+        diff = pos[i + 1:] - pos[i]
+        r = np.sqrt(np.einsum("jmd,jmd->jm", diff, diff))  # (n - 1 - i, m)
+        k = np.argmin(r, axis=0)
+        d = r[k, np.arange(m)]
+        better = d < best
+        best[better], bi[better], bj[better] = d[better], i, (i + 1 + k)[better]
+    return best, bi, bj
 
 
 class InterventionTracker:

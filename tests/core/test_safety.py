@@ -186,7 +186,7 @@ def test_interventions_have_one_start_and_one_end():
         t += 0.01
     assert [k for k, _ in events] == ["safety_start", "safety_end"]
     start, end = events[0][1], events[1][1]
-    assert start["t_s"] == 0.1 * 1.0 or math.isclose(start["t_s"], 0.1)
+    assert math.isclose(start["t_s"], 0.1)
     assert math.isclose(end["duration_s"], 0.05)
     assert end["max_correction_m_s2"] == 1.5 and end["closest_m"] == 0.6
     assert tr.count == 1 and not tr.active
