@@ -4,7 +4,8 @@
     python3 dev.py demo     # create .venv if missing, install, fly Example 1 as real processes
                             # (goalswap up: router, plant, leader, 5 followers, live monitor)
     python3 dev.py paper    # the paper's Examples 1 and 2 in the lockstep simulator, figures
-    python3 dev.py test     # create .venv if missing, install test extras, lint, types, tests
+    python3 dev.py test     # create .venv if missing, install test extras, lint, types,
+                            # import-layering contracts (lint-imports), tests
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
 """
@@ -62,7 +63,8 @@ def main(argv: list[str]) -> int:
                           "--out", "runs/example2"])
     if task == "test":
         ensure_venv("test")
-        for cmd in ([str(BIN / "ruff"), "check", "."], [str(BIN / "mypy")]):
+        for cmd in ([str(BIN / "ruff"), "check", "."], [str(BIN / "mypy")],
+                    [str(BIN / "lint-imports")]):
             if run(cmd) != 0:
                 return 1
         rc = run([str(PY), "-m", "pytest", "-q", *rest])

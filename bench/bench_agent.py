@@ -32,9 +32,16 @@ from collections import defaultdict
 from pathlib import Path
 
 from agent.runtime.zsession import open_session
-from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
+from ground.launch.processes import (
+    Procs,
+    SwarmPorts,
+    free_tcp_port,
+    free_udp_offset,
+    start_swarm,
+    wait_for,
+)
+from ground.monitor.watch import SwarmWatch
 from ground.scenario_gen import generate
-from ground.watch import SwarmWatch
 from gscommon.keys import Keys
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -135,7 +135,7 @@ def run_probe(endpoint: str, kind: str, seconds: float, warmup: float) -> None:
 
 def one_round(kinds: list[str], n_streams: int, window: float,
               spread: bool) -> dict[str, dict[str, float]]:
-    from ground.launch import free_tcp_port
+    from ground.launch.processes import free_tcp_port
 
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"

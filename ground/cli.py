@@ -23,13 +23,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("agent.runtime.main", "one follower process (zenoh + MAVLink)"),
     "leader": ("agent.runtime.leader", "the virtual leader on the mission clock"),
     "router": ("agent.runtime.router", "a zenoh router (zenoh-python in router mode)"),
-    "up": ("ground.up", "a whole local swarm: router, plant, leader, followers, monitor"),
-    "monitor": ("ground.monitor", "live terminal view of a swarm (or --once / --json)"),
+    "up": ("ground.launch.up", "a whole local swarm: router, plant, leader, followers, monitor"),
+    "monitor": ("ground.monitor.cli", "live terminal view of a swarm (or --once / --json)"),
     "command": ("ground.command", "send start|pause|resume|hold|land and wait for the acks"),
-    "record": ("ground.record", "record every key of a swarm into an MCAP file"),
-    "plot": ("ground.plot", "figures and summary.json from a recording (RUN_DIR or .mcap)"),
-    "compose": ("ground.compose", "print a docker-compose file for a scenario"),
-    "health": ("ground.health", "exit 0 if a swarm role is alive on zenoh (healthchecks)"),
+    "record": ("ground.recording.record", "record every key of a swarm into an MCAP file"),
+    "plot": ("ground.recording.plot", "summary.json and figures from a recording (RUN_DIR, .mcap)"),
+    "compose": ("ground.launch.compose", "print a docker-compose file for a scenario"),
+    "health": ("ground.launch.health", "exit 0 if a swarm role is alive on zenoh (healthchecks)"),
 }
 
 

@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from gscommon.truth import CONTACT_EVENT
 from gscommon.wire import Event
 
 __all__ = ["CONTACT_EVENT", "CONTACT_HYSTERESIS", "Contact", "ContactDetector",
            "contact_event"]
 
-CONTACT_EVENT = "contact"
 CONTACT_HYSTERESIS = 0.1  # a contact ends beyond 2 r (1 + this)
 
 

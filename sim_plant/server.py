@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gscommon.scenario import Scenario
+from gscommon.truth import TruthSample
 from gscommon.wire import WireError, encode
 from sim_plant.commander import Commander, CommanderConfig
 from sim_plant.contact import Contact, ContactDetector, contact_event
@@ -40,33 +41,17 @@ from sim_plant.dynamics import QuadrotorParams
 from sim_plant.endpoint import VehicleEndpoint
 from sim_plant.errors import PlantConfigError
 from sim_plant.link import Link
+from sim_plant.ports import PortConfig, check_port_layout, parse_vehicle_ids
 from sim_plant.setpoints import Limits
 from sim_plant.telemetry import DEFAULT_RATES_HZ, StreamScheduler
-from sim_plant.truth import TruthPublisher, TruthSample
+from sim_plant.truth import TruthPublisher
 from sim_plant.world import World
 
-__all__ = ["PlantOptions", "PlantServer", "PortConfig"]
+__all__ = ["PlantOptions", "PlantServer", "PortConfig", "parse_vehicle_ids"]
 
 log = logging.getLogger(__name__)
 
 _STEPS_PER_PASS = 5
-
-
-@dataclass(frozen=True)
-class PortConfig:
-    """PX4 SITL conventions; instance i uses base + i (the GCS remote port is shared)."""
-
-    host: str = "127.0.0.1"
-    offboard_local: int = 14580
-    offboard_remote: int = 14540
-    gcs_local: int = 18570
-    gcs_remote: int = 14550
-
-    def shifted(self, offset: int) -> PortConfig:
-        """All four bases moved by ``offset`` (tests use 24000+ style ranges)."""
-        return replace(self, offboard_local=self.offboard_local + offset,
-                       offboard_remote=self.offboard_remote + offset,
-                       gcs_local=self.gcs_local + offset, gcs_remote=self.gcs_remote + offset)
 
 
 @dataclass(frozen=True)
@@ -142,7 +127,7 @@ class PlantServer:
         self._thread: threading.Thread | None = None
         self._start_mono = time.monotonic()
         ports = opts.ports
-        _check_port_layout(ports, self.vehicle_ids, opts.gcs_link)
+        check_port_layout(ports, self.vehicle_ids, opts.gcs_link)
         try:
             for row, vid in enumerate(self.vehicle_ids):
                 inst = vid - 1
@@ -354,48 +339,3 @@ class PlantServer:
         self._pos_sp[row] = tgt.pos
         self._vel_sp[row] = tgt.vel
         self._acc_sp[row] = tgt.acc
-
-
-def _check_port_layout(ports: PortConfig, vehicle_ids: tuple[int, ...], gcs: bool) -> None:
-    """Refuse a layout where a vehicle would send to another hosted link's local port.
-
-    PX4's convention (local 14580+i, remote 14540+i) collides from instance 40 on: vehicle
-    i + 40 would send its telemetry to vehicle i's own socket."""
-    local: dict[int, str] = {}
-    for vid in vehicle_ids:
-        inst = vid - 1
-        pairs = [("offboard", ports.offboard_local + inst)]
-        if gcs:
-            pairs.append(("gcs", ports.gcs_local + inst))
-        for kind, port in pairs:
-            if port in local:
-                raise PlantConfigError(f"port {port} would be used twice ({local[port]} and "
-                                       f"{kind} link of vehicle {vid}); move a base port")
-            local[port] = f"{kind} link of vehicle {vid}"
-    for vid in vehicle_ids:
-        inst = vid - 1
-        remotes = [ports.offboard_remote + inst] + ([ports.gcs_remote] if gcs else [])
-        for port in remotes:
-            if port in local:
-                raise PlantConfigError(
-                    f"vehicle {vid} would send to UDP {port}, which is the plant's own "
-                    f"{local[port]} (PX4's 14540+i / 14580+i convention collides beyond 40 "
-                    f"instances); pass e.g. --offboard-remote-port 20540")
-
-
-def parse_vehicle_ids(text: str) -> tuple[int, ...]:
-    """'1,2,5-7' -> (1, 2, 5, 6, 7); raise :class:`PlantConfigError` on anything else."""
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        try:
-            if "-" in part:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                out.extend(range(lo, hi + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise PlantConfigError(f"--vehicles: expected ids like 1,2,5-7, found {text!r}") \
-                from None
-    return tuple(out)
-

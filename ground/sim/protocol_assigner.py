@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 
 from agent.core.assignment import SlotTable, SwapRecord, comm_adjacency
-from agent.core.memlink import LinkModel, MemLink
 from agent.core.swap_messages import Broadcast, Message, TxnId, message_from_dict
 from agent.core.swap_protocol import (
     Action,
@@ -41,6 +40,7 @@ from agent.core.swap_protocol import (
     SwapTimers,
 )
 from ground.sim.engine import AssignmentView
+from ground.sim.memlink import LinkModel, MemLink
 from gscommon.scenario import Scenario
 
 __all__ = ["ProtocolAssigner"]

@@ -9,7 +9,7 @@ import pytest
 
 from agent.runtime.zsession import open_session
 from ground.command import AckTally, CommandError, main, new_seq, send_command
-from ground.launch import free_tcp_port
+from ground.launch.processes import free_tcp_port
 from gscommon.keys import Keys
 from gscommon.wire import Command, CommandAck, Event, LeaderState, decode, encode
 

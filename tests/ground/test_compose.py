@@ -25,10 +25,10 @@ from typing import Any
 
 import pytest
 
-from ground import compose
 from ground.cli import COMMANDS
 from ground.cli import main as cli_main
-from ground.launch import free_udp_offset
+from ground.launch import compose
+from ground.launch.processes import free_udp_offset
 from tests.conftest import ROOT, SCENARIOS
 
 os.environ.setdefault("MAVLINK20", "1")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ground.contacts import (
+from ground.recording.contacts import (
     ContactReport,
     collision_result,
     contacts_from_events,

@@ -10,7 +10,7 @@ import time
 import pytest
 
 from ground.cli import main as cli_main
-from ground.launch import Procs, free_tcp_port, wait_for
+from ground.launch.processes import Procs, free_tcp_port, wait_for
 from tests.conftest import ROOT, SCENARIOS
 
 
@@ -116,7 +116,7 @@ def test_follower_and_plant_healthy_over_the_compose_topology(tmp_path):
     """A plant bound on 0.0.0.0 (as in the compose file) with ground truth, and agent 1
     reaching it with ``--mavlink udpout:`` from its own port: alive at once, ready once its
     vehicle is in OFFBOARD (about 2 s of setpoints and arming)."""
-    from ground.launch import free_udp_offset
+    from ground.launch.processes import free_udp_offset
 
     t_start = time.monotonic()
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"

@@ -11,10 +11,10 @@ import pytest
 from numpy.testing import assert_allclose
 from rich.console import Console
 
-from ground.monitor_render import agent_cells, render_plain, render_rich, sparkline
-from ground.monitor_state import SCHEMA, MonitorState, json_safe
+from ground.monitor.render import agent_cells, render_plain, render_rich, sparkline
+from ground.monitor.state import SCHEMA, MonitorState, json_safe
+from gscommon.truth import TruthSample
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
-from sim_plant.truth import TruthSample
 
 
 class Clock:
@@ -271,7 +271,7 @@ def test_truth_before_the_first_leader_sample_gets_its_delta_then(st, pentagon):
 
 
 def test_a_flood_of_ids_and_kinds_is_bounded(clock):
-    from ground.monitor_state import MAX_AGENTS, MAX_KINDS
+    from ground.monitor.state import MAX_AGENTS, MAX_KINDS
 
     st = MonitorState("t", None, clock=clock)
     for i in range(1, MAX_AGENTS + 50):

@@ -12,9 +12,16 @@ from pathlib import Path
 import pytest
 
 from agent.runtime.zsession import open_session
-from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
-from ground.monitor_state import SCHEMA, MonitorState
-from ground.watch import SwarmWatch
+from ground.launch.processes import (
+    Procs,
+    SwarmPorts,
+    free_tcp_port,
+    free_udp_offset,
+    start_swarm,
+    wait_for,
+)
+from ground.monitor.state import SCHEMA, MonitorState
+from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS

@@ -11,13 +11,13 @@ import time
 import pytest
 
 from agent.runtime.zsession import open_session
-from ground.launch import free_tcp_port, wait_for
-from ground.monitor import main, run_monitor
-from ground.monitor_state import MonitorState
-from ground.watch import SwarmWatch
+from ground.launch.processes import free_tcp_port, wait_for
+from ground.monitor.cli import main, run_monitor
+from ground.monitor.state import MonitorState
+from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
+from gscommon.truth import TruthSample, encode_truth
 from gscommon.wire import Event, LeaderState, Telemetry, encode
-from sim_plant.truth import TruthSample, encode_truth
 
 pytestmark = pytest.mark.integration
 

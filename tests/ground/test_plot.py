@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from agent.core.leader import LeaderTrajectory
-from ground.mcap_run import _edges, closest_pairs, field_data, field_run
-from ground.plot import main as plot_main
-from ground.plot import plot_recording
-from ground.record import McapSink
-from ground.recording import RecordingError, load_recording
+from ground.recording.field_run import _edges, closest_pairs, field_data, field_run
+from ground.recording.plot import main as plot_main
+from ground.recording.plot import plot_recording
+from ground.recording.reader import RecordingError, load_recording
+from ground.recording.record import McapSink
 from gscommon.scenario import load_scenario
+from gscommon.truth import TruthSample, encode_truth
 from gscommon.wire import Estimate, Event, LeaderState, Telemetry, encode
-from sim_plant.truth import TruthSample, encode_truth
 from tests.conftest import SCENARIOS
 
 SWARM = "syn"
@@ -227,7 +227,7 @@ def test_bad_input_gets_one_line_errors(tmp_path, pent):
 
 
 def test_end_of_flight_ignores_the_shutdown_stagger_but_not_an_early_death():
-    from ground.mcap_run import _end_of_flight
+    from ground.recording.field_run import _end_of_flight
 
     assert _end_of_flight([30.0, 30.2, 30.4, 30.1]) == 30.0
     assert _end_of_flight([12.0, 30.2, 30.4, 30.1]) == 30.1  # agent 1 died at 12 s

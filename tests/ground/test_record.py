@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from ground.mcap_schemas import (
+from ground.recording.reader import RecordingError, load_recording
+from ground.recording.record import (
+    COUNTS_NAME,
+    META_NAME,
+    SCENARIO_ATTACHMENT,
+    McapSink,
+    RecordError,
+)
+from ground.recording.record import main as record_main
+from ground.recording.schemas import (
     KINDS,
     RAW_ENCODING,
     RAW_PREFIX,
@@ -21,9 +30,7 @@ from ground.mcap_schemas import (
     expected_kind,
     message_from_json,
 )
-from ground.record import COUNTS_NAME, META_NAME, SCENARIO_ATTACHMENT, McapSink, RecordError
-from ground.record import main as record_main
-from ground.recording import RecordingError, load_recording
+from gscommon.truth import TruthSample, decode_truth, encode_truth
 from gscommon.wire import (
     Command,
     CommandAck,
@@ -35,7 +42,6 @@ from gscommon.wire import (
     decode,
     encode,
 )
-from sim_plant.truth import TruthSample, decode_truth, encode_truth
 
 ROOT = "gs/t1"
 T_US = 1_700_000_000_000_000
@@ -271,7 +277,7 @@ def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
     """A file from another writer with our schema names but bad values: counted, skipped."""
     from mcap.writer import Writer
 
-    from ground.mcap_schemas import schema_bytes
+    from ground.recording.schemas import schema_bytes
 
     path = tmp_path / "foreign.mcap"
     with open(path, "wb") as f:

@@ -14,10 +14,17 @@ import zenoh
 from mcap.reader import make_reader
 
 from agent.runtime.zsession import open_session
-from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
-from ground.mcap_schemas import KINDS
-from ground.plot import main as plot_main
-from ground.watch import SwarmWatch
+from ground.launch.processes import (
+    Procs,
+    SwarmPorts,
+    free_tcp_port,
+    free_udp_offset,
+    start_swarm,
+    wait_for,
+)
+from ground.monitor.watch import SwarmWatch
+from ground.recording.plot import main as plot_main
+from ground.recording.schemas import KINDS
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
@@ -101,7 +108,7 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
     assert v[t > FLIGHT_S - 1.0].max() < 0.05 * v[t < 0.5].max(), (v[:5], v[-5:])
     # every committed swap the agents reported is in the summary (whether the protocol
     # commits one in a given 6 s flight is the protocol's business, not the recorder's)
-    from ground.recording import load_recording
+    from ground.recording.reader import load_recording
 
     reported = {e.data.get("txn") for _, e in load_recording(out).events if e.kind == "swap"}
     assert f["n_swaps"] == len(reported)

@@ -10,8 +10,15 @@ import pytest
 import zenoh
 
 from agent.runtime.zsession import open_session
-from ground.launch import Procs, SwarmPorts, free_tcp_port, free_udp_offset, start_swarm, wait_for
-from ground.watch import SwarmWatch
+from ground.launch.processes import (
+    Procs,
+    SwarmPorts,
+    free_tcp_port,
+    free_udp_offset,
+    start_swarm,
+    wait_for,
+)
+from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS

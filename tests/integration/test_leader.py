@@ -7,8 +7,8 @@ import pytest
 
 from agent.core import LeaderTrajectory
 from agent.runtime.zsession import open_session
-from ground.launch import Procs, free_tcp_port, wait_for
-from ground.watch import SwarmWatch
+from ground.launch.processes import Procs, free_tcp_port, wait_for
+from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from gscommon.wire import Command, encode

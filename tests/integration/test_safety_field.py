@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ground.launch import free_tcp_port, free_udp_offset
+from ground.launch.processes import free_tcp_port, free_udp_offset
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ground.launch import free_tcp_port, free_udp_offset, port_bound
+from ground.launch.processes import free_tcp_port, free_udp_offset, port_bound
 from tests.conftest import SCENARIOS
 
 pytestmark = pytest.mark.integration
@@ -223,7 +223,7 @@ def test_a_dead_leader_holds_the_followers_and_ends_the_run(tmp_path):
     assert all(c == 0 for c in others.values()), others
     assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
     # every follower's vehicle was held by the failsafe before up stopped them
-    from ground.recording import load_recording
+    from ground.recording.reader import load_recording
 
     held = {e.agent for _, e in load_recording(out / "recording.mcap").events
             if e.kind == "failsafe" and e.data.get("what") == "leader_lost"}

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ground.launch import free_tcp_port, free_udp_offset
+from ground.launch.processes import free_tcp_port, free_udp_offset
 
 pytestmark = pytest.mark.integration
 

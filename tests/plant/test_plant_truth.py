@@ -9,7 +9,7 @@ import pytest
 from conftest import PlantFactory
 from plant_scenarios import quad_scenario
 
-from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
+from gscommon.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 
 SAMPLE = TruthSample(3, 1.5, (1.0, 2.0, 3.0), (0.0, 0.1, 0.0), (0.0, 0.05, 0.0), True,
                      "OFFBOARD")

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.core.assignment import comm_adjacency
-from agent.core.memlink import LinkModel, MemLink
 from agent.core.swap_messages import Broadcast, Message, Prepare, TxnId, Vote, message_from_dict
 from agent.core.swap_protocol import (
     Action,
@@ -32,6 +31,7 @@ from agent.core.swap_protocol import (
     SwapConfig,
     SwapTimers,
 )
+from ground.sim.memlink import LinkModel, MemLink
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agent.core.memlink import LinkModel, MemLink
+from ground.sim.memlink import LinkModel, MemLink
 
 
 def _run(seed: int, model: LinkModel, n: int = 2000) -> list[tuple[float, int]]:

@@ -48,12 +48,22 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from ground.launch.processes import (
+    Procs,
+    free_tcp_port,
+    free_udp_offset,
+    port_bound,
+    udp_range_free,
+)
+from ground.recording.contacts import (
+    ContactReport,
+    collision_result,
+    contacts_from_events,
+    contacts_from_summary,
+)
 from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
-
-from .contacts import ContactReport, collision_result, contacts_from_events, contacts_from_summary
-from .launch import Procs, free_tcp_port, free_udp_offset, port_bound, udp_range_free
 
 __all__ = ["main"]
 
@@ -472,7 +482,7 @@ def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
     if not rec.exists():
         _say(f"no recording at {rec}: see {plan.run_dir / 'logs' / 'recorder.log'}")
         return None
-    from .plot import plot_recording  # matplotlib only when needed
+    from ground.recording.plot import plot_recording  # matplotlib only when needed
 
     try:
         return plot_recording(rec, plan.run_dir, scenario_path=plan.scenario_path,
@@ -512,8 +522,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             sup.start_all(stop)
             from agent.runtime.zsession import open_session
-
-            from .watch import SwarmWatch
+            from ground.monitor.watch import SwarmWatch
 
             session = open_session("client", [plan.endpoint])
             keys = Keys(plan.swarm)
@@ -524,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
                 _run_headless(flight.should_stop, lambda: _status_line(watch, sc, sup),
                               args.interval)
             else:
-                from .monitor import run_monitor
+                from ground.monitor.cli import run_monitor
 
                 # from the start: the user sees the followers join and arm, and the monitor
                 # sees the first exchanges (they come within the first second)

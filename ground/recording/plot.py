@@ -23,9 +23,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ground.contacts import contacts_from_summary
-from ground.mcap_run import FieldData, field_contacts, field_data, field_run
-from ground.recording import Recording, RecordingError, load_recording
+from ground.recording.contacts import contacts_from_summary
+from ground.recording.field_run import FieldData, field_contacts, field_data, field_run
+from ground.recording.reader import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario, parse_scenario

@@ -44,8 +44,7 @@ from typing import Any
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
-from sim_plant.errors import PlantConfigError
-from sim_plant.server import PortConfig, parse_vehicle_ids
+from sim_plant.ports import PortConfig, parse_vehicle_ids
 
 __all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "dump_yaml",
            "main", "render"]
@@ -136,7 +135,7 @@ class ComposeOptions:
         if args.followers:
             try:
                 ids = parse_vehicle_ids(args.followers)
-            except PlantConfigError:
+            except GoalswapError:  # the plant's PlantConfigError
                 raise ComposeError(f"--followers: expected ids like 1,2,5-7, found "
                                    f"{args.followers!r}") from None
             bad = [i for i in ids if not 1 <= i <= n]

@@ -2,7 +2,7 @@
 state and every event, plus payload bytes per publisher (for the monitor, tests and
 benchmarks). Samples are read from RingChannels by :meth:`drain`; nothing here blocks.
 
-With a ``state`` (:class:`ground.monitor_state.MonitorState`) every decoded message, every
+With a ``state`` (:class:`ground.monitor.state.MonitorState`) every decoded message, every
 liveliness change (``alive/<id>``, ``ready/<id>``), the ground commands on ``cmd``, the
 estimate beacons and every malformed payload are also handed to it; ``history=False``
 stops the unbounded ``events``/``acks`` lists from growing (a long-running monitor).
@@ -18,8 +18,9 @@ from typing import Any
 
 import zenoh
 
-from ground.monitor_state import MonitorState
+from ground.monitor.state import MonitorState
 from gscommon.keys import Keys, agent_of_key
+from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
     Command,
     CommandAck,
@@ -30,7 +31,6 @@ from gscommon.wire import (
     WireError,
     decode,
 )
-from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth
 
 __all__ = ["SwarmWatch"]
 

@@ -1,7 +1,7 @@
 """The monitor's pure core: decoded swarm messages in, a JSON-ready snapshot dict out.
 
-No zenoh, no terminal: :class:`MonitorState` is fed by ``ground/watch.py`` (or by tests with
-synthetic messages) and read by the renderers in ``ground/monitor_render.py``. Time comes
+No zenoh, no terminal: :class:`MonitorState` is fed by ``ground/monitor/watch.py`` (or by tests with
+synthetic messages) and read by the renderers in ``ground/monitor/render.py``. Time comes
 from the injected ``clock`` (receive times, monotonic seconds) and ``wall`` (unix seconds,
 for the estimator-error check against wall-stamped estimates).
 
@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from agent.core.safety import closest_pairs
-from ground.monitor_text import contact_text, event_text, finite, id_pair, swap_text
+from ground.monitor.text import contact_text, event_text, finite, id_pair, swap_text
 from gscommon.scenario import Scenario
+from gscommon.truth import TruthSample
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
-from sim_plant.truth import TruthSample
 
 __all__ = ["SCHEMA", "MonitorState", "json_safe"]
 

@@ -2,7 +2,7 @@
 
 :func:`load_recording` streams the file once (so a file whose recorder was killed before it
 wrote the summary still reads, flagged ``truncated``), decodes the JSON messages by their
-schema (``goalswap.<Kind>``, ground/mcap_schemas.py) and groups them:
+schema (``goalswap.<Kind>``, ground/recording/schemas.py) and groups them:
 
 * ``leader``: the ``leader/state`` samples, sorted by receive time;
 * ``estimates[agent]``: each follower's broadcasts from ``ctl/<id>`` and ``est/<cell>/<id>``
@@ -11,7 +11,7 @@ schema (``goalswap.<Kind>``, ground/mcap_schemas.py) and groups them:
 
 Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
 the payloads keep their own clocks (see docs/recording.md). What turns these into the
-simulator's ``RunResult`` is ground/mcap_run.py.
+simulator's ``RunResult`` is ground/recording/field_run.py.
 """
 
 from __future__ import annotations
@@ -27,9 +27,10 @@ from mcap.exceptions import InvalidMagic, McapError
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from ground.mcap_schemas import LIVELINESS, RAW_ENCODING, SCHEMAS, message_from_json
-from ground.record import META_NAME, SCENARIO_ATTACHMENT
+from ground.recording.record import META_NAME, SCENARIO_ATTACHMENT
+from ground.recording.schemas import LIVELINESS, RAW_ENCODING, SCHEMAS, message_from_json
 from gscommon.errors import GoalswapError
+from gscommon.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 from gscommon.wire import (
     CommandAck,
     Estimate,
@@ -40,7 +41,6 @@ from gscommon.wire import (
     decode,
     encode,
 )
-from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 
 __all__ = ["EstimateSeries", "LeaderSeries", "Recording", "RecordingError", "TruthSeries",
            "load_recording"]

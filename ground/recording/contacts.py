@@ -16,8 +16,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
 from gscommon.wire import Event
-from sim_plant.contact import CONTACT_EVENT
 
 __all__ = ["CONTACT_EVENT", "ContactReport", "collision_result", "contacts_from_events",
            "contacts_from_summary"]

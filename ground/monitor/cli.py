@@ -12,12 +12,12 @@ commands and their acks).
 
 Output: a rich live view on a terminal; ``--plain`` (or a stdout that is not a terminal) a
 text block every ``--interval`` without cursor control; ``--json`` the snapshot as JSON
-(schema ``goalswap.monitor/1``, see ``ground/monitor_state.py``) — one object with
+(schema ``goalswap.monitor/1``, see ``ground/monitor/state.py``) — one object with
 ``--once``, one line per interval otherwise. ``--once`` collects for ``--collect`` seconds
 (or until every scenario follower is seen) and exits 0 if anything of the swarm arrived,
 1 (with a one-line reason on stderr) if nothing did.
 
-The I/O here only moves samples (``ground/watch.py``) into :class:`MonitorState` and prints
+The I/O here only moves samples (``ground/monitor/watch.py``) into :class:`MonitorState` and prints
 its snapshots; ``goalswap up`` embeds :func:`run_monitor` in its own process.
 """
 
@@ -36,9 +36,9 @@ from rich.console import Console
 from rich.live import Live
 
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
-from ground.monitor_render import render_plain, render_rich
-from ground.monitor_state import SCHEMA, MonitorState
-from ground.watch import SwarmWatch
+from ground.monitor.render import render_plain, render_rich
+from ground.monitor.state import SCHEMA, MonitorState
+from ground.monitor.watch import SwarmWatch
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario

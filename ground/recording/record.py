@@ -4,7 +4,7 @@ Theory of operation: one zenoh subscriber on ``gs/<swarm>/**`` and one livelines
 subscriber (history on) hand samples over through RingChannels — nothing runs in zenoh's
 callbacks. The main thread polls both every ``poll_s`` (10 ms: a sample's ``log_time``, the
 wall clock when it is taken off the ring, is at most that late), converts each payload with
-:func:`ground.mcap_schemas.convert` and appends it to :class:`McapSink`, which finalises an
+:func:`ground.recording.schemas.convert` and appends it to :class:`McapSink`, which finalises an
 MCAP chunk every ``flush_s`` (0.1 s) so a killed recorder loses at most that much. SIGINT,
 SIGTERM or the end of ``--duration`` finish the file (summary and indexes written) and exit 0,
 printing one line with the message count per kind.
@@ -36,7 +36,7 @@ from typing import IO, Any
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from ground.mcap_schemas import (
+from ground.recording.schemas import (
     LIVELINESS,
     RAW_ENCODING,
     RAW_PREFIX,

@@ -52,10 +52,10 @@ from agent.core.control import error_surfaces
 from agent.core.estimator import propagate
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import closest_pairs
-from ground.recording import EstimateSeries, Recording, RecordingError
+from ground.recording.reader import EstimateSeries, Recording, RecordingError
 from ground.sim.engine import RunResult, Snapshot
 from gscommon.scenario import Scenario
-from sim_plant.contact import CONTACT_EVENT  # the plant's, on events/plant
+from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
 
 __all__ = ["AgentTrack", "FieldData", "closest_pairs", "field_contacts", "field_data",
            "field_run", "field_safety"]

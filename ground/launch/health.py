@@ -101,7 +101,7 @@ def _accept(role: str, vehicle: int | None, payload: bytes) -> str | None:
         except WireError as exc:
             return f"bad leader/state payload ({exc})"
         return None if isinstance(msg, LeaderState) else "leader/state is not a LeaderState"
-    from sim_plant.truth import TruthDecodeError, decode_truth
+    from gscommon.truth import TruthDecodeError, decode_truth
     try:
         s = decode_truth(payload)
     except TruthDecodeError as exc:

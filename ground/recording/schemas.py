@@ -7,7 +7,7 @@ from the key (``leader/state`` -> LeaderState, ``est/<cell>/<id>`` and ``ctl/<id
 Estimate, ``swap/<dest>`` -> Swap, ``telemetry/<id>`` -> Telemetry, ``events/<id>`` ->
 Event, ``cmd`` -> Command, ``ack/<id>`` -> CommandAck, ``truth/<id>`` -> Truth), or, for a
 key outside that table, from the payload. The JSON object mirrors the message dataclass
-field by field (gscommon/wire.py, sim_plant/truth.py), so :func:`message_from_json` gives
+field by field (gscommon/wire.py, gscommon/truth.py), so :func:`message_from_json` gives
 the dataclass back; tuples become arrays and units are those of the dataclass (integer
 microseconds ``t_us``, metres, paper frame).
 
@@ -23,6 +23,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
     Command,
     CommandAck,
@@ -35,7 +36,6 @@ from gscommon.wire import (
     WireError,
     decode,
 )
-from sim_plant.truth import TruthDecodeError, TruthSample, decode_truth
 
 __all__ = ["KINDS", "LIVELINESS", "RAW_ENCODING", "RAW_PREFIX", "SCHEMAS", "Converted",
            "Undecodable", "convert", "expected_kind", "kind_of", "liveliness_json",

@@ -1,0 +1,7 @@
+"""Starting and checking a field swarm: ``goalswap up``, ``compose`` and ``health``.
+
+Owns OS-process management for a local swarm (:mod:`~ground.launch.processes`: start, log,
+reap, free ports), the one-command local swarm (:mod:`~ground.launch.up`), the
+docker-compose generator (:mod:`~ground.launch.compose`) and the liveness probe its
+healthchecks run (:mod:`~ground.launch.health`).
+"""
