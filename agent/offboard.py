@@ -24,8 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
-from gscommon.errors import GoalswapError
-
 __all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleStatus"]
 
 PX4_MAIN_OFFBOARD = 6
@@ -34,8 +32,8 @@ PX4_SUB_LOITER = 3
 PX4_SUB_LAND = 6
 
 
-class IllegalTransition(GoalswapError):
-    pass
+class IllegalTransition(RuntimeError):
+    """The supervisor was driven outside its transition table: a bug, not bad input."""
 
 
 class OffboardState(Enum):

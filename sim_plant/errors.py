@@ -1,4 +1,5 @@
-"""Exceptions of the plant package; the CLI translates them into one-line errors (exit 2)."""
+"""Exceptions of the plant package. :class:`PlantError` and its subclasses are input errors the
+CLI prints as one line (exit 2); :class:`IllegalTransition` is a bug and keeps its traceback."""
 
 from __future__ import annotations
 
@@ -28,8 +29,10 @@ class PortInUseError(PlantError):
                          f"{reason} - is another plant or PX4 SITL still running?")
 
 
-class IllegalTransition(PlantError):
-    """A state-machine trigger that the transition table does not allow from this state."""
+class IllegalTransition(RuntimeError):
+    """A state-machine trigger that the transition table does not allow from this state: a
+    bug in the plant, not bad input (the commander checks triggers first), so not a
+    :class:`PlantError`: it keeps its traceback."""
 
     def __init__(self, machine: str, state: str, trigger: str) -> None:
         self.machine = machine

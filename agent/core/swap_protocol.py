@@ -62,7 +62,6 @@ from agent.core.swap_messages import (
     Decision,
     Message,
     Prepare,
-    ProtocolError,
     Query,
     TxnId,
     Vote,
@@ -85,8 +84,9 @@ __all__ = ["Action", "Broadcast", "Committed", "DISPATCH", "Event", "IllegalTran
            "TRANSITIONS"]
 
 
-class IllegalTransition(ProtocolError):
-    """The state machine was driven outside its transition table (a bug, not bad input)."""
+class IllegalTransition(RuntimeError):
+    """The state machine was driven outside its transition table: a bug, not bad input (so
+    not a :class:`~gscommon.errors.GoalswapError`: the CLI keeps its traceback)."""
 
 
 class Phase(enum.Enum):
