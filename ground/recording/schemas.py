@@ -193,7 +193,7 @@ def message_from_json(kind: str, data: bytes | str) -> Message | TruthSample:
     if set(d) - fields:
         raise ValueError(f"{kind}: unexpected fields {sorted(set(d) - fields)}")
     args = {k: (v if k in ("body", "data") else _tuples(v)) for k, v in d.items()}
-    return cls(**args)  # type: ignore[no-any-return]
+    return cls(**args)
 
 
 @dataclass(frozen=True)
