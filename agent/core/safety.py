@@ -43,7 +43,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -411,19 +411,27 @@ def _right_of(direction: Vec) -> tuple[float, ...]:
     return out + (0.0,) * (len(direction) - 2)
 
 
-def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
-                 others_v: Sequence[Vec], prm: SafetyParams) -> SafetyResult:
-    """The filtered command of one agent at (p, v) (d,) given its neighbours' positions and
-    velocities (lists of (d,)); neighbours beyond ``range_m`` are ignored. Returns ``u_nom``
-    itself (``active`` False) when no constraint binds."""
+@dataclass
+class _HalfSpaces:
+    """The constraints n . u >= -c that bind one agent this tick, in neighbour order."""
+
+    normals: list[tuple[float, ...]] = field(default_factory=list)
+    bounds: list[float] = field(default_factory=list)
+    # how much of a conflict's relaxation each constraint takes
+    shares: list[float] = field(default_factory=list)
+    closest: int = -1
+    closest_m: float = math.inf
+    violated: bool = False  # whether u_nom breaks one of them
+
+
+def _half_spaces(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec], others_v: Sequence[Vec],
+                 prm: SafetyParams) -> _HalfSpaces:
+    """One half-space per neighbour within R whose barrier can bind (the rest are pruned),
+    and the nearest neighbour. :func:`constraint`'s arithmetic unrolled: this runs for
+    every neighbour every tick (tests hold the two equal)."""
     d = len(p)
-    normals: list[tuple[float, ...]] = []
-    bounds: list[float] = []
-    shares: list[float] = []  # how much of a conflict's relaxation each constraint takes
-    closest, closest_m = -1, math.inf
-    violated = False
-    r_max = prm.range_m
-    r_max2 = r_max * r_max
+    out = _HalfSpaces()
+    r_max2 = prm.range_m * prm.range_m
     sep, big_a, gain = prm.separation_m, 2.0 * prm.brake_m_s2, prm.gain_per_s
     a_max = prm.cap_m_s2
     u_0, u_1 = float(u_nom[0]), float(u_nom[1])
@@ -433,8 +441,6 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
     v0, v1 = v[0], v[1]
     v2 = v[2] if d == 3 else 0.0
     prune = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2) + 2.0 * a_max
-    # :func:`constraint`'s arithmetic unrolled (this runs for every neighbour every tick;
-    # tests hold the two equal)
     for j, (pj, vj) in enumerate(zip(others_p, others_v, strict=True)):
         dx, dy = p0 - pj[0], p1 - pj[1]
         dz = p2 - pj[2] if d == 3 else 0.0
@@ -442,8 +448,8 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
         if not r2 <= r_max2:  # beyond R, or not a number (a NaN neighbour is no neighbour)
             continue
         r = math.sqrt(r2)
-        if r < closest_m:
-            closest, closest_m = j, r
+        if r < out.closest_m:
+            out.closest, out.closest_m = j, r
         if r < _EPS:
             n: tuple[float, ...] = (1.0, 0.0) if d == 2 else (1.0, 0.0, 0.0)
             c = -prm.brake_m_s2
@@ -460,39 +466,58 @@ def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
             if not c <= prune:  # cannot bind (or NaN: a broken velocity is skipped)
                 continue
             n = (dx / r, dy / r) if d == 2 else (dx / r, dy / r, dz / r)
-        normals.append(n)
-        bounds.append(c)
+        out.normals.append(n)
+        out.bounds.append(c)
         # where constraints conflict, the nearest neighbours' give least: a pair at or
         # inside the separation 5 %, one a separation or more beyond it all of it
-        shares.append(min(1.0, max(0.05, (r - sep) / sep)))
+        out.shares.append(min(1.0, max(0.05, (r - sep) / sep)))
         if -(n[0] * u_0 + n[1] * u_1 + (n[2] * u_2 if d == 3 else 0.0)) > c:
-            violated = True
+            out.violated = True
+    return out
+
+
+def _distance(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b, strict=True)))
+
+
+def _deflected(start: Vec, hs: _HalfSpaces, u: list[float], lam: list[float], kept: bool,
+               corr: float, deflect: float) -> tuple[list[float], list[float], float]:
+    """The QP solved again from ``start`` nudged to the right of the most constraining
+    neighbour (the nearest of those whose constraint binds) by ``deflect`` x the barrier's
+    correction ``corr``: consistent right-hand passing unblocks symmetric crossings (also
+    where the crowd's constraints conflict: the 12-crossing deadlocks in the centre without
+    it). Keeps the first solution where the nudged one drops a constraint it kept."""
+    # in a conflict every multiplier is a flag; the order must not depend on the input's
+    k = min((j for j in range(len(lam)) if lam[j] > 0.0),
+            key=lambda j: (hs.shares[j], -lam[j]), default=0)
+    right = _right_of([-a for a in hs.normals[k]])  # toward the constraining neighbour
+    nudged = [start[i] + deflect * corr * right[i] for i in range(len(start))]
+    u2, lam2, kept2 = _solve(nudged, hs.normals, hs.bounds, hs.shares)
+    if kept2 or not kept:
+        u, lam = u2, lam2
+    return u, lam, _distance(u, start)
+
+
+def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
+                 others_v: Sequence[Vec], prm: SafetyParams) -> SafetyResult:
+    """The filtered command of one agent at (p, v) (d,) given its neighbours' positions and
+    velocities (lists of (d,)); neighbours beyond ``range_m`` are ignored. Returns ``u_nom``
+    itself (``active`` False) when no constraint binds."""
+    hs = _half_spaces(u_nom, p, v, others_p, others_v, prm)
     u0 = tuple(float(a) for a in u_nom)
-    if not violated:
-        return SafetyResult(u0, False, 0.0, closest_m, closest)
+    if not hs.violated:
+        return SafetyResult(u0, False, 0.0, hs.closest_m, hs.closest)
     lim = prm.max_accel_m_s2
-    nrm0 = math.sqrt(u_0 * u_0 + u_1 * u_1 + u_2 * u_2)
+    nrm0 = math.sqrt(sum(a * a for a in u0))
     start = u0 if nrm0 <= lim else tuple(a * lim / nrm0 for a in u0)  # the vehicle clamps
-    u, lam, kept = _solve(start, normals, bounds, shares)
+    u, lam, kept = _solve(start, hs.normals, hs.bounds, hs.shares)
     # the barrier's own change (the vehicle's clamp of u_nom is not the filter's doing);
     # the deflection is in proportion to it
-    corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
-    # the deflection unblocks a crossing (also where the crowd's constraints conflict: the
-    # 12-crossing deadlocks in the centre without it there)
+    corr = _distance(u, start)
     if prm.deflect > 0.0 and prm.deflect * corr > 1e-3:
-        # the most constraining neighbour: the nearest of those whose constraint binds
-        # (in a conflict every multiplier is a flag; order must not depend on the input's)
-        k = min((j for j in range(len(lam)) if lam[j] > 0.0),
-                key=lambda j: (shares[j], -lam[j]), default=0)
-        toward = [-a for a in normals[k]]  # from this agent to the constraining neighbour
-        right = _right_of(toward)
-        nudged = [start[i] + prm.deflect * corr * right[i] for i in range(d)]
-        u2, lam2, kept2 = _solve(nudged, normals, bounds, shares)
-        if kept2 or not kept:
-            u, lam = u2, lam2
-        corr = math.sqrt(sum((a - b) ** 2 for a, b in zip(u, start, strict=True)))
-    u = _limit(u, normals, lam, lim, shares)  # the vehicle's clamp, so that we report it
-    return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, closest_m, closest)
+        u, lam, corr = _deflected(start, hs, u, lam, kept, corr, prm.deflect)
+    u = _limit(u, hs.normals, lam, lim, hs.shares)  # the vehicle's clamp, so that we report it
+    return SafetyResult(tuple(u), corr > prm.tol_m_s2, corr, hs.closest_m, hs.closest)
 
 
 def closest_pairs(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
