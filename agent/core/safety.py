@@ -293,12 +293,29 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
                 if -sum(nk[q] * u[q] for q in range(d)) - ck > tol}
 
     # the projection lies on the planes of its active set; that set is among the
-    # constraints Hildreth made active or left violated, or that u_nom violates: try
-    # their subsets of at most d planes and keep the closest point that keeps them all
-    cand = sorted({k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom))
-    if not cand or len(cand) > _POLISH_MAX:  # a bounded amount of work per tick
-        return None
+    # constraints Hildreth made active or left violated, or that u_nom violates; where
+    # Hildreth stopped early it may not have reached a constraint of the set yet, so the
+    # constraints that the tried projections break join the candidates for a second round
+    cand = {k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom)
+    for _ in range(2):
+        if not cand or len(cand) > _POLISH_MAX:  # a bounded amount of work per tick
+            return None
+        best, broken = _best_projection(u_nom, normals, bounds, sorted(cand), tol)
+        if best is not None or broken <= cand:
+            break
+        cand |= broken
+    return None if best is None else (best[1], best[2])
+
+
+def _best_projection(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],
+                     cand: Sequence[int], tol: float
+                     ) -> tuple[tuple[float, list[float], list[float]] | None, set[int]]:
+    """The closest of the projections of ``u_nom`` onto the intersections of at most d of
+    the ``cand`` planes that keeps every constraint (squared distance, u, multipliers), or
+    None; and the constraints that the rejected projections broke."""
+    d = len(u_nom)
     best: tuple[float, list[float], list[float]] | None = None
+    broken: set[int] = set()
     for sub in (c for m in range(1, min(d, len(cand)) + 1)
                 for c in itertools.combinations(cand, m)):
         g = [[sum(normals[i][q] * normals[j][q] for q in range(d)) for j in sub] for i in sub]
@@ -310,8 +327,10 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
         for k, x in zip(sub, sol, strict=True):
             for q in range(d):
                 u[q] += x * normals[k][q]
-        if any(-sum(nk[q] * u[q] for q in range(d)) - ck > tol
-               for nk, ck in zip(normals, bounds, strict=True)):
+        bad = {k for k, (nk, ck) in enumerate(zip(normals, bounds, strict=True))
+               if -sum(nk[q] * u[q] for q in range(d)) - ck > tol}
+        if bad:
+            broken |= bad
             continue
         dist = sum((a - b) ** 2 for a, b in zip(u, u_nom, strict=True))
         if best is None or dist < best[0]:
@@ -319,7 +338,7 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
             for k, x in zip(sub, sol, strict=True):
                 out[k] = max(x, 0.0)
             best = (dist, u, out)
-    return None if best is None else (best[1], best[2])
+    return best, broken
 
 
 _POLISH_MAX = 6  # candidates: at most 41 subsets in 3-D, 56 in the relaxed 4-D problem

@@ -253,6 +253,25 @@ def test_when_a_command_can_keep_every_barrier_the_filter_finds_one(dim, data):
     assert all(math.isfinite(a) for a in res.u)
 
 
+def test_a_constraint_hildreth_had_not_reached_is_found_by_the_polish():
+    """Found by the property test above: 3-D, a neighbour on top of the agent, one just
+    below and one closing fast. Hildreth's 60 sweeps stop before the fourth constraint
+    becomes active, so the active set is not among the first candidates; the exact polish
+    adds the constraints its projections break and finds the feasible answer."""
+    prm = SafetyParams(0.4, 2.0, 3.0, 1e6, 10.0, deflect=0.0)
+    p, v, u_nom = (0.0, 0.0, -0.25), (0.0, 0.0, 0.0), (0.0, 0.0, 9.0)
+    qs = [(1.0, 1.5, -1.0), (1.5, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, -0.25)]
+    ws = [(0.0, 0.0, 0.0), (-2.5, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+    cons = [constraint(tuple(a - b for a, b in zip(p, q, strict=True)),
+                       tuple(a - b for a, b in zip(v, w, strict=True)), prm)
+            for q, w in zip(qs, ws, strict=True)]
+    res = filter_accel(u_nom, p, v, qs, ws, prm)
+    assert max_violation(res.u, [c[0] for c in cons], [c[1] for c in cons]) <= 1e-6
+    # the closest such command: on the planes of the neighbour above (x), the fast one and
+    # the upper-left one
+    np.testing.assert_allclose(res.u, (2.0, -2.8827, -16.8614), atol=1e-3)
+
+
 def test_a_nan_neighbour_is_no_neighbour():
     nan = float("nan")
     res = filter_accel((1.0, 0.0), (0.0, 0.0), (0.0, 0.0), [(nan, 0.0), (0.3, 0.0)],
