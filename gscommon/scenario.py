@@ -299,6 +299,11 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """Parse and validate scenario TOML ``text``; ``source`` names it in every error.
+
+    Tables are read in file order of the format (top-level keys, slots, graph, leader,
+    control, assignment, initial, plant, safety, figures), so the first problem found is
+    the one reported."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -312,16 +317,41 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     seed = r.integer("seed", 0, minimum=0)
     duration_s = r.number("duration_s", positive=True)
 
-    slots = r.table_reader("slots", required=True)
-    goals = slots.array("goals", (None, dim))
+    goals = _parse_goals(r.table_reader("slots", required=True), dim)
     n = goals.shape[0]
-    if n < 1:
+    edges, linked = _parse_graph(r.table_reader("graph", required=True), n)
+    leader = _parse_leader(r.table_reader("leader", required=True), dim)
+    control = _parse_control(r.table_reader("control", required=True))
+    _check_estimator_stable(source, n, edges, linked, control)
+    assignment = _parse_assignment(r.table_reader("assignment", required=True))
+    initial = _parse_initial(r.table_reader("initial", required=True), n, dim)
+    plant = _parse_plant(r.table_reader("plant"), dim)
+    safety = _parse_safety(r.table_reader("safety"), plant, goals)
+    ft = r.table_reader("figures")
+    snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True)
+    ft.finish()
+    r.finish()
+
+    return Scenario(name=name, source=source, description=description, dim=dim, seed=seed,
+                    duration_s=duration_s, goals=goals, edges=tuple(edges),
+                    leader_linked=tuple(linked), leader=leader, control=control,
+                    assignment=assignment, initial=initial, plant=plant,
+                    snapshot_t_s=snapshot_t_s, safety=safety, raw=data)
+
+
+def _parse_goals(slots: _Reader, dim: int) -> np.ndarray:
+    """``[slots]``: the goals, (n, d) [m] relative to the leader, at least one."""
+    goals = slots.array("goals", (None, dim))
+    if goals.shape[0] < 1:
         raise slots.err("goals", "expected at least one slot")
     slots.finish()
+    return goals
 
-    graph = r.table_reader("graph", required=True)
-    edges_raw = graph.get("edges")
-    edges = _parse_edges(graph, edges_raw, n)
+
+def _parse_graph(graph: _Reader, n: int) -> tuple[list[tuple[int, int]], list[int]]:
+    """``[graph]``: (edges, leader-linked slots), 1-based; every slot must reach the leader
+    (Assumption 4)."""
+    edges = _parse_edges(graph, graph.get("edges"), n)
     linked_raw = graph.get("leader_linked")
     if not isinstance(linked_raw, list) or not linked_raw:
         raise graph.err("leader_linked", "expected a non-empty list of slot ids 1..N")
@@ -334,19 +364,25 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     graph.finish()
     unreached = _unreached_from_leader(n, edges, linked)
     if unreached:
-        raise ScenarioError(source, "graph", "control graph has no spanning tree rooted at the "
-                            "leader (Assumption 4): slots " +
+        raise ScenarioError(graph.source, "graph", "control graph has no spanning tree rooted "
+                            "at the leader (Assumption 4): slots " +
                             ", ".join(map(str, unreached)) + " are not reachable")
+    return edges, linked
 
-    lt = r.table_reader("leader", required=True)
+
+def _parse_leader(lt: _Reader, dim: int) -> LeaderConfig:
+    """``[leader]``: the per-axis trajectory terms, each (d,), absent = zeros."""
     zeros = [0.0] * dim
     leader = LeaderConfig(
         offset=lt.array("offset", (dim,), zeros), rate=lt.array("rate", (dim,), zeros),
         amplitude=lt.array("amplitude", (dim,), zeros), omega=lt.array("omega", (dim,), zeros),
         phase=lt.array("phase", (dim,), zeros))
     lt.finish()
+    return leader
 
-    ct = r.table_reader("control", required=True)
+
+def _parse_control(ct: _Reader) -> ControlConfig:
+    """``[control]``: the gains of eqs. (2), (6), (7), the field's rate, the estimator start."""
     k1 = ct.number("k1", positive=True)
     k2 = ct.number("k2", positive=True)
     gamma_arr = ct.array("gamma", (3,))
@@ -356,8 +392,14 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     rate_hz = ct.number("rate_hz", 100.0, positive=True)
     estimator_init = ct.string("estimator_init", "zero", choices=("zero", "leader"))
     ct.finish()
-    control = ControlConfig(k1, k2, (float(gamma_arr[0]), float(gamma_arr[1]),
-                                     float(gamma_arr[2])), rate_hz, estimator_init)
+    return ControlConfig(k1, k2, (float(gamma_arr[0]), float(gamma_arr[1]),
+                                  float(gamma_arr[2])), rate_hz, estimator_init)
+
+
+def _check_estimator_stable(source: str, n: int, edges: Sequence[tuple[int, int]],
+                            linked: Sequence[int], control: ControlConfig) -> None:
+    """Raise unless eq. (2) is stable on this graph with these gains (Routh-Hurwitz, see
+    :func:`smallest_graph_eigenvalue`)."""
     mu_min = smallest_graph_eigenvalue(n, edges, linked)
     mu_needed = control.gamma[0] / (control.gamma[1] * control.gamma[2])
     if mu_min <= mu_needed:
@@ -366,7 +408,9 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                             f"need more than gamma1/(gamma2 gamma3) = {mu_needed:.4g} "
                             "(Routh-Hurwitz); add leader-linked slots or edges")
 
-    at = r.table_reader("assignment", required=True)
+
+def _parse_assignment(at: _Reader) -> AssignmentConfig:
+    """``[assignment]``: Algorithm 1's instants, criterion and range."""
     assignment = AssignmentConfig(
         enabled=at.boolean("enabled", True),
         period_s=at.number("period_s", positive=True),
@@ -376,8 +420,11 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1),
     )
     at.finish()
+    return assignment
 
-    it = r.table_reader("initial", required=True)
+
+def _parse_initial(it: _Reader, n: int, dim: int) -> InitialConfig:
+    """``[initial]``: explicit (n, d) states, or low/high boxes given in pairs."""
     initial = InitialConfig(
         positions=it.array("positions", (n, dim), None),
         velocities=it.array("velocities", (n, dim), None),
@@ -396,8 +443,12 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         if lo is not None and hi is not None and np.any(lo > hi):
             raise it.err(f"{nm}_low", f"expected {nm}_low <= {nm}_high on every axis")
     it.finish()
+    return initial
 
-    pt = r.table_reader("plant")
+
+def _parse_plant(pt: _Reader, dim: int) -> PlantConfig:
+    """``[plant]``: the vehicle model and, for the quadrotor, its ``[plant.quadrotor]``
+    parameters (numbers, passed to the model as they are)."""
     model = pt.string("model", "double_integrator", choices=("double_integrator", "quadrotor"))
     if model == "quadrotor" and dim != 3:
         raise pt.err("model", "the quadrotor model needs dim = 3")
@@ -410,20 +461,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
             quad[key] = qt.number(key)
         qt.finish()
     pt.finish()
-    plant = PlantConfig(model, physics_dt_s, max_accel, quad)
-
-    safety = _parse_safety(r.table_reader("safety"), plant, goals)
-
-    ft = r.table_reader("figures")
-    snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True)
-    ft.finish()
-    r.finish()
-
-    return Scenario(name=name, source=source, description=description, dim=dim, seed=seed,
-                    duration_s=duration_s, goals=goals, edges=tuple(edges),
-                    leader_linked=tuple(linked), leader=leader, control=control,
-                    assignment=assignment, initial=initial, plant=plant,
-                    snapshot_t_s=snapshot_t_s, safety=safety, raw=data)
+    return PlantConfig(model, physics_dt_s, max_accel, quad)
 
 
 # the field's sample age the margin covers: a 20 Hz beacon (50 ms) plus delivery (p99
