@@ -22,8 +22,9 @@ command (same seq) addressed to them alone, until ``--timeout``. An agent answer
 repeat (same seq) with an acceptance (detail "repeat") without acting or logging it
 again, so a repeat whose first ack was lost is harmless.
 
-The decisions (who is expected, what counts as done, the verdict) are in the pure
-:class:`AckTally`; :func:`send_command` only moves bytes.
+The decisions are pure: when the membership view is settled enough to publish
+(:func:`membership_settled`), and who is expected, what counts as done and the verdict
+(:class:`AckTally`); :func:`send_command` only moves bytes.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ import argparse
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Collection
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +54,7 @@ from gscommon.wire import (
     encode,
 )
 
-__all__ = ["AckTally", "CommandError", "main", "new_seq", "send_command"]
+__all__ = ["AckTally", "CommandError", "main", "membership_settled", "new_seq", "send_command"]
 
 
 class CommandError(GoalswapError):
@@ -164,6 +166,97 @@ def _matching(pub: Any) -> bool:
     return bool(getattr(st, "matching", st))
 
 
+SETTLE_QUIET_S = 0.3  # membership is settled once no token came or went for this long
+SETTLE_MAX_S = 1.5  # ... or after this long in any case
+POLL_S = 0.02
+
+
+def membership_settled(now: float, t0: float, last_change: float, matching: bool,
+                       target: int, alive: Collection[int]) -> bool:
+    """Whether to stop waiting for the liveliness history and publish (pure).
+
+    The history of ``alive/<id>`` tokens arrives asynchronously, so an immediate view can be
+    empty: wait until it has been quiet for :data:`SETTLE_QUIET_S` (counted from ``t0`` too),
+    the command publisher matches a subscriber, and there is someone to ask (the target, or
+    at least one alive agent). :data:`SETTLE_MAX_S` bounds the wait in the caller."""
+    quiet = now - last_change >= SETTLE_QUIET_S and now - t0 >= SETTLE_QUIET_S
+    return quiet and matching and bool(target or alive)
+
+
+class _Exchange:
+    """The zenoh entities of one command exchange and the polls over them (bytes only).
+
+    Declared on ``stack``, so leaving it undeclares them in reverse order, also when a
+    declaration half-way fails."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, stack: ExitStack,
+                 clock: Callable[[], float]) -> None:
+        self.keys = keys
+        self.clock = clock
+        self.joins: deque[tuple[int, bool]] = deque()
+        self.alive: set[int] = set()
+        ring = zenoh.handlers.RingChannel
+
+        def declared(entity: Any) -> Any:
+            stack.callback(entity.undeclare)
+            return entity
+
+        declared(session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
+                                                          history=True))
+        self.acks = declared(session.declare_subscriber(keys.ack("*"), ring(1024)))
+        self.leader = declared(session.declare_subscriber(keys.leader(), ring(4)))
+        self.leader_ev = declared(session.declare_subscriber(keys.events("leader"), ring(64)))
+        self.pub = declared(session.declare_publisher(
+            keys.cmd(), congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.INTERACTIVE_HIGH))
+        self.last_change = clock()  # of the membership view: no change seen yet
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
+        a = agent_of_key(str(sample.key_expr))
+        if a is not None:
+            self.joins.append((a, sample.kind == zenoh.SampleKind.PUT))
+
+    def matching(self) -> bool:
+        return _matching(self.pub)
+
+    def put(self, command: Command) -> None:
+        self.pub.put(encode(command))
+
+    def poll_alive(self) -> list[tuple[int, bool]]:
+        """(agent, came) for each token change since the last poll; updates ``alive``."""
+        out = []
+        while self.joins:
+            a, up = self.joins.popleft()
+            (self.alive.add if up else self.alive.discard)(a)
+            out.append((a, up))
+            self.last_change = self.clock()
+        return out
+
+    def poll_acks(self) -> list[CommandAck]:
+        return [m for m in _drain(self.acks) if isinstance(m, CommandAck)]
+
+    def poll_leader(self) -> tuple[bool | None, bool]:
+        """(running: None if no leader state arrived, mission_start event seen)."""
+        running: bool | None = None
+        for m in _drain(self.leader):
+            if isinstance(m, LeaderState):
+                running = m.running or bool(running)
+        started = any(isinstance(m, Event) and m.kind == "mission_start"
+                      for m in _drain(self.leader_ev))
+        return running, started
+
+
+def _drain(sub: Any) -> list[Any]:
+    """Every message waiting on a RingChannel subscriber; undecodable payloads dropped."""
+    out = []
+    while (smp := sub.try_recv()) is not None:
+        try:
+            out.append(decode(smp.payload.to_bytes()))
+        except WireError:
+            continue
+    return out
+
+
 def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
                  timeout_s: float = 5.0, retry_s: float = 1.0, seq: int | None = None,
                  clock: Callable[[], float] = time.monotonic) -> AckTally:
@@ -171,108 +264,57 @@ def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
     ``timeout_s`` passed; returns the tally (``tally.ok()`` is the verdict)."""
     if cmd not in COMMANDS:
         raise CommandError(f"command {cmd!r}: expected one of {', '.join(COMMANDS)}")
-    joins: deque[tuple[int, bool]] = deque()
-
-    def on_alive(sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
-        a = agent_of_key(str(sample.key_expr))
-        if a is not None:
-            joins.append((a, sample.kind == zenoh.SampleKind.PUT))
-
-    ring = zenoh.handlers.RingChannel
-    entities: list[Any] = []
-    try:
-        liv = session.liveliness().declare_subscriber(keys.alive("*"), on_alive, history=True)
-        entities.append(liv)
-        acks = session.declare_subscriber(keys.ack("*"), ring(1024))
-        entities.append(acks)
-        leader = session.declare_subscriber(keys.leader(), ring(4))
-        entities.append(leader)
-        leader_ev = session.declare_subscriber(keys.events("leader"), ring(64))
-        entities.append(leader_ev)
-        pub = session.declare_publisher(keys.cmd(),
-                                        congestion_control=zenoh.CongestionControl.BLOCK,
-                                        priority=zenoh.Priority.INTERACTIVE_HIGH)
-        entities.append(pub)
+    with ExitStack() as stack:
+        ex = _Exchange(session, keys, stack, clock)
         t0 = clock()
         deadline = t0 + timeout_s
-        alive: set[int] = set()
-        last_change = t0
-        leader_running: bool | None = None
-
-        def poll_alive() -> list[tuple[int, bool]]:
-            nonlocal last_change
-            out = []
-            while joins:
-                a, up = joins.popleft()
-                (alive.add if up else alive.discard)(a)
-                out.append((a, up))
-                last_change = clock()
-            return out
-
-        def poll_leader() -> tuple[bool | None, bool]:
-            running: bool | None = None
-            started = False
-            while (smp := leader.try_recv()) is not None:
-                try:
-                    m = decode(smp.payload.to_bytes())
-                except WireError:
-                    continue
-                if isinstance(m, LeaderState):
-                    running = m.running or bool(running)
-            while (smp := leader_ev.try_recv()) is not None:
-                try:
-                    m = decode(smp.payload.to_bytes())
-                except WireError:
-                    continue
-                if isinstance(m, Event) and m.kind == "mission_start":
-                    started = True
-            return running, started
-
-        # membership: liveliness history arrives asynchronously (an immediate view can be
-        # empty): settle until it has been quiet for 0.3 s, at most 1.5 s; meanwhile the
-        # publisher must match a subscriber on cmd (agents, leader) before we publish
-        settle_until = min(deadline, t0 + 1.5)
-        while clock() < settle_until:
-            poll_alive()
-            r, _ = poll_leader()
-            if r is not None:
-                leader_running = r
-            quiet = clock() - last_change >= 0.3 and clock() - t0 >= 0.3
-            if quiet and _matching(pub) and (target or alive):
-                break
-            time.sleep(0.02)
-        if not _matching(pub):
+        leader_running = _settle(ex, t0, min(deadline, t0 + SETTLE_MAX_S), target)
+        if not ex.matching():
             raise CommandError(f"nobody subscribes to {keys.cmd()} (no agent or leader of "
                                "this swarm is reachable: swarm name? endpoint?)")
-        expected = frozenset({target} if target else alive)
+        expected = frozenset({target} if target else ex.alive)
         tally = AckTally(cmd, seq if seq is not None else new_seq(), expected, target,
                          leader_was_running=leader_running)
-        pub.put(encode(Command(cmd, tally.seq, target)))
-        next_retry = clock() + retry_s
-        while True:
-            for a, up in poll_alive():
-                if not up:
-                    tally.on_left(a)
-            while (smp := acks.try_recv()) is not None:
-                try:
-                    m = decode(smp.payload.to_bytes())
-                except WireError:
-                    continue
-                if isinstance(m, CommandAck):
-                    tally.on_ack(m)
-            r, started = poll_leader()
-            tally.on_leader(bool(r), started)
-            if tally.done() or clock() >= deadline:
-                break
-            if clock() >= next_retry:
-                for a in sorted(tally.pending):
-                    pub.put(encode(Command(cmd, tally.seq, a)))
-                next_retry = clock() + retry_s
-            time.sleep(0.02)
+        ex.put(Command(cmd, tally.seq, target))
+        _collect(ex, tally, deadline, retry_s)
         return tally
-    finally:
-        for ent in reversed(entities):
-            ent.undeclare()
+
+
+def _settle(ex: _Exchange, t0: float, until: float, target: int) -> bool | None:
+    """Poll membership and the leader until :func:`membership_settled` or ``until``;
+    returns whether the leader's mission clock ran (None: no leader state heard)."""
+    leader_running: bool | None = None
+    while ex.clock() < until:
+        ex.poll_alive()
+        r, _ = ex.poll_leader()
+        if r is not None:
+            leader_running = r
+        if membership_settled(ex.clock(), t0, ex.last_change, ex.matching(), target, ex.alive):
+            break
+        time.sleep(POLL_S)
+    return leader_running
+
+
+def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float) -> None:
+    """Feed acks, departures and the leader's state into ``tally`` until it is done or
+    ``deadline``; every ``retry_s`` the command (same seq) goes again to each agent that
+    has not answered, addressed to it alone."""
+    next_retry = ex.clock() + retry_s
+    while True:
+        for a, up in ex.poll_alive():
+            if not up:
+                tally.on_left(a)
+        for ack in ex.poll_acks():
+            tally.on_ack(ack)
+        r, started = ex.poll_leader()
+        tally.on_leader(bool(r), started)
+        if tally.done() or ex.clock() >= deadline:
+            return
+        if ex.clock() >= next_retry:
+            for a in sorted(tally.pending):
+                ex.put(Command(tally.cmd, tally.seq, a))
+            next_retry = ex.clock() + retry_s
+        time.sleep(POLL_S)
 
 
 def main(argv: list[str] | None = None) -> int:

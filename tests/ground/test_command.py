@@ -8,7 +8,14 @@ import threading
 import pytest
 
 from agent.runtime.zsession import open_session
-from ground.command import AckTally, CommandError, main, new_seq, send_command
+from ground.command import (
+    AckTally,
+    CommandError,
+    main,
+    membership_settled,
+    new_seq,
+    send_command,
+)
 from ground.launch.processes import free_tcp_port
 from gscommon.keys import Keys
 from gscommon.wire import Command, CommandAck, Event, LeaderState, decode, encode
@@ -77,6 +84,16 @@ def test_start_needs_the_leader_running():
 def test_new_seq_is_wall_clock_microseconds():
     assert new_seq(1_700_000_000_123_456_789) == 1_700_000_000_123_456
     assert new_seq() > 1_700_000_000_000_000
+
+
+def test_membership_settles_when_quiet_matched_and_someone_to_ask():
+    # t0 = 10: the exchange started; the last token change at 10.2
+    assert not membership_settled(10.4, 10.0, 10.2, True, 0, {1, 2})  # 0.2 s quiet
+    assert membership_settled(10.5, 10.0, 10.2, True, 0, {1, 2})  # 0.3 s quiet
+    assert not membership_settled(10.2, 10.0, 9.0, True, 0, {1})  # quiet, but only 0.2 s in
+    assert not membership_settled(11.0, 10.0, 10.2, False, 0, {1})  # no subscriber on cmd
+    assert not membership_settled(11.0, 10.0, 10.2, True, 0, set())  # nobody to ask
+    assert membership_settled(11.0, 10.0, 10.0, True, 3, set())  # --target needs no view
 
 
 # ---------------------------------------------------------------------- over zenoh
