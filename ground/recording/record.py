@@ -28,6 +28,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from contextlib import ExitStack
 from datetime import UTC, datetime
 from pathlib import Path
 from types import FrameType
@@ -48,7 +49,7 @@ from ground.recording.schemas import (
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 
-__all__ = ["McapSink", "RecordError", "goalswap_version", "main", "record"]
+__all__ = ["McapSink", "RecordError", "goalswap_version", "main", "record", "run_metadata"]
 
 PROFILE = "goalswap"
 SCENARIO_ATTACHMENT = "scenario.toml"
@@ -197,7 +198,10 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
            duration_s: float | None = None, poll_s: float = 0.01, flush_s: float = 0.1,
            should_stop: Callable[[], bool] = lambda: False,
            on_start: Callable[[str], None] | None = None) -> McapSink:
-    """Record until ``should_stop()`` or ``duration_s``; returns the (closed) sink."""
+    """Record until ``should_stop()`` or ``duration_s``; returns the (closed) sink.
+
+    Options and the scenario are checked before the output file is created, and the file
+    is removed again if no zenoh session can be opened."""
     from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 
     if duration_s is not None and not duration_s > 0:
@@ -206,68 +210,30 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
         keys = Keys(swarm)
     except ValueError as exc:
         raise RecordError(f"--swarm: {exc}") from None
-    toml_text = None
-    sc_name = ""
-    if scenario_path is not None:
-        from gscommon.scenario import load_scenario
-
-        sc_name = load_scenario(scenario_path).name  # validates; ScenarioError names the key
-        toml_text = Path(scenario_path).read_text()
+    sc_name, toml_text = _read_scenario(scenario_path)
     endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
     path = Path(out)
     stream = _open_out(path)
     try:
-        import zenoh
-
         session = open_session(mode, connect=endpoints)
     except BaseException:
         stream.close()
         path.unlink(missing_ok=True)
         raise
     start_ns = time.time_ns()
-    meta = {"swarm": swarm, "goalswap_version": goalswap_version(),
-            "start_ns": str(start_ns),
-            "start_utc": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
-            "zenoh_mode": mode, "zenoh_connect": ",".join(endpoints),
-            "host": socket.gethostname(), "scenario_name": sc_name,
-            "scenario_path": str(Path(scenario_path).resolve()) if scenario_path else ""}
+    meta = run_metadata(swarm, start_ns, mode, endpoints, sc_name, scenario_path,
+                        socket.gethostname())
     sink = McapSink(stream, swarm, meta, toml_text, start_ns)
-    subs: list[Any] = []
     failure: RecordError | None = None
     try:
-        ring = zenoh.handlers.RingChannel
-        data_sub = session.declare_subscriber(keys.all(), ring(1 << 15))
-        subs.append(data_sub)
-        liv_sub = session.liveliness().declare_subscriber(keys.all(), ring(4096), history=True)
-        subs.append(liv_sub)
-        if on_start is not None:
-            on_start(f"goalswap record: {keys.all()} -> {path}")
-        t0 = time.monotonic()
-        next_flush = t0 + flush_s
-        put = zenoh.SampleKind.PUT
-        while True:
-            stopping = should_stop() or (duration_s is not None and
-                                         time.monotonic() - t0 >= duration_s)
-            # bounded per pass, so a flood cannot keep us from flushing or stopping
-            for _ in range(_MAX_PER_PASS):
-                if (smp := data_sub.try_recv()) is None:
-                    break
-                sink.write_sample(str(smp.key_expr), smp.payload.to_bytes(), time.time_ns())
-            while (smp := liv_sub.try_recv()) is not None:
-                sink.write_liveliness(str(smp.key_expr), smp.kind == put, time.time_ns())
-            if stopping:
-                break
-            now = time.monotonic()
-            if now >= next_flush:
-                sink.flush()
-                next_flush = now + flush_s
-            time.sleep(poll_s)
+        with ExitStack() as subs:
+            data_sub, liv_sub = _subscribe(session, keys, subs)
+            if on_start is not None:
+                on_start(f"goalswap record: {keys.all()} -> {path}")
+            _pump(sink, data_sub, liv_sub, duration_s, poll_s, flush_s, should_stop)
     except OSError as exc:  # disk full, file system gone: say so in one line
         failure = RecordError(f"{path}: writing failed: {exc.strerror or exc}")
     finally:
-        for s in subs:
-            with contextlib.suppress(Exception):
-                s.undeclare()
         try:
             sink.close(time.time_ns())
         except OSError as exc:
@@ -279,6 +245,76 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     if failure is not None:
         raise failure
     return sink
+
+
+def _read_scenario(scenario_path: str | None) -> tuple[str, str | None]:
+    """(scenario name, TOML text) to store, ("", None) without one; the file is validated
+    first (a :class:`~gscommon.scenario.ScenarioError` names the key)."""
+    if scenario_path is None:
+        return "", None
+    from gscommon.scenario import load_scenario
+
+    name = load_scenario(scenario_path).name
+    return name, Path(scenario_path).read_text()
+
+
+def run_metadata(swarm: str, start_ns: int, mode: str, endpoints: tuple[str, ...],
+                 scenario_name: str, scenario_path: str | None, host: str) -> dict[str, str]:
+    """The ``goalswap`` metadata record of a recording (docs/recording.md)."""
+    return {"swarm": swarm, "goalswap_version": goalswap_version(),
+            "start_ns": str(start_ns),
+            "start_utc": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
+            "zenoh_mode": mode, "zenoh_connect": ",".join(endpoints),
+            "host": host, "scenario_name": scenario_name,
+            "scenario_path": str(Path(scenario_path).resolve()) if scenario_path else ""}
+
+
+def _subscribe(session: Any, keys: Keys, stack: ExitStack) -> tuple[Any, Any]:
+    """(data, liveliness) RingChannel subscribers on every key of the swarm, undeclared when
+    ``stack`` closes (an undeclare that fails is ignored: the session closes next)."""
+    import zenoh
+
+    def declared(entity: Any) -> Any:
+        def undeclare() -> None:
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        stack.callback(undeclare)
+        return entity
+
+    ring = zenoh.handlers.RingChannel
+    data_sub = declared(session.declare_subscriber(keys.all(), ring(1 << 15)))
+    liv_sub = declared(session.liveliness().declare_subscriber(keys.all(), ring(4096),
+                                                              history=True))
+    return data_sub, liv_sub
+
+
+def _pump(sink: McapSink, data_sub: Any, liv_sub: Any, duration_s: float | None,
+          poll_s: float, flush_s: float, should_stop: Callable[[], bool]) -> None:
+    """Move samples from the rings into ``sink`` every ``poll_s`` and flush it every
+    ``flush_s``, until ``should_stop()`` or ``duration_s``; what is on the rings when
+    stopping is still written."""
+    import zenoh
+
+    put = zenoh.SampleKind.PUT
+    t0 = time.monotonic()
+    next_flush = t0 + flush_s
+    while True:
+        stopping = should_stop() or (duration_s is not None and
+                                     time.monotonic() - t0 >= duration_s)
+        # bounded per pass, so a flood cannot keep us from flushing or stopping
+        for _ in range(_MAX_PER_PASS):
+            if (smp := data_sub.try_recv()) is None:
+                break
+            sink.write_sample(str(smp.key_expr), smp.payload.to_bytes(), time.time_ns())
+        while (smp := liv_sub.try_recv()) is not None:
+            sink.write_liveliness(str(smp.key_expr), smp.kind == put, time.time_ns())
+        if stopping:
+            return
+        now = time.monotonic()
+        if now >= next_flush:
+            sink.flush()
+            next_flush = now + flush_s
+        time.sleep(poll_s)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ from ground.recording.record import (
     SCENARIO_ATTACHMENT,
     McapSink,
     RecordError,
+    run_metadata,
 )
 from ground.recording.record import main as record_main
 from ground.recording.schemas import (
@@ -75,16 +76,7 @@ def _check(schema, value, where="$"):
     types = schema.get("type")
     if types is not None:
         types = types if isinstance(types, list) else [types]
-        py = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
-        ok = False
-        for t in types:
-            if t == "integer":
-                ok |= type(value) is int
-            elif t == "number":
-                ok |= type(value) in (int, float)
-            else:
-                ok |= isinstance(value, py[t]) and not (t != "boolean" and type(value) is bool)
-        assert ok, f"{where}: {value!r} is not {types}"
+        assert any(_is_type(t, value) for t in types), f"{where}: {value!r} is not {types}"
     if "enum" in schema:
         assert value in schema["enum"], where
     if "minimum" in schema:
@@ -98,6 +90,17 @@ def _check(schema, value, where="$"):
     if isinstance(value, list) and "items" in schema:
         for i, x in enumerate(value):
             _check(schema["items"], x, f"{where}[{i}]")
+
+
+def _is_type(json_type, value):
+    """``value`` is of JSON Schema type ``json_type`` (a bool is neither integer nor number)."""
+    if json_type == "integer":
+        return type(value) is int
+    if json_type == "number":
+        return type(value) in (int, float)
+    py = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
+    return isinstance(value, py[json_type]) and not (json_type != "boolean"
+                                                     and type(value) is bool)
 
 
 @pytest.mark.parametrize("key", sorted(SAMPLES))
@@ -261,6 +264,21 @@ def test_record_cli_rejects_bad_options_before_touching_the_network(tmp_path):
     with pytest.raises(ScenarioError):
         record_main(["--out", str(tmp_path / "a.mcap"), "--scenario", str(sc)])
     assert not (tmp_path / "a.mcap").exists()
+
+
+def test_run_metadata_names_the_run():
+    meta = run_metadata("t1", 1_700_000_000_500_000_000, "client",
+                        ("tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447"), "pentagon",
+                        "scenarios/pentagon.toml", "gs-host")
+    assert meta["start_ns"] == "1700000000500000000"
+    assert meta["start_utc"] == "2023-11-14T22:13:20.500000+00:00"
+    assert meta["zenoh_connect"] == "tcp/10.0.0.1:7447,tcp/10.0.0.2:7447"
+    assert meta["scenario_path"].endswith("/scenarios/pentagon.toml")
+    assert meta["scenario_path"].startswith("/")  # resolved
+    assert (meta["swarm"], meta["zenoh_mode"], meta["host"], meta["scenario_name"]) == (
+        "t1", "client", "gs-host", "pentagon")
+    assert all(isinstance(v, str) for v in meta.values())  # MCAP metadata is str -> str
+    assert run_metadata("t1", 0, "peer", ("tcp/a:1",), "", None, "h")["scenario_path"] == ""
 
 
 def test_json_has_no_nan():
