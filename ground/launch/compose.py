@@ -41,6 +41,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import PurePosixPath
 from typing import Any
 
+from ground.launch.agent_command import agent_command
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
@@ -260,10 +261,8 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
 
     for i in opts.followers:
         host = plant_service(opts, i)
-        cmd = ["agent", sc_path, "--id", str(i), "--swarm", opts.swarm, "--zenoh", zen,
-               "--mavlink", f"udpout:{host}:{opts.mavlink_base + i - 1}"]
-        if opts.no_ga:
-            cmd.append("--no-ga")
+        cmd = agent_command(sc_path, i, opts.swarm, zen,
+                            f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga)
         needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
         agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [scen_vol]}
         if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)

@@ -48,6 +48,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from ground.launch.agent_command import agent_command
 from ground.launch.processes import (
     Procs,
     free_tcp_port,
@@ -116,10 +117,9 @@ class Plan:
                                 "--swarm", sw, "--zenoh", ep, "--scenario", s]
         cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep]
         for i in range(1, self.sc.n_agents + 1):
-            cmds[f"agent{i}"] = ["agent", s, "--id", str(i), "--swarm", sw, "--zenoh", ep,
-                                 "--mavlink", f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
-                                 "--on-exit", self.on_exit,
-                                 *(["--no-ga"] if self.no_ga else []), *self.extra_agent_args]
+            cmds[f"agent{i}"] = agent_command(
+                s, i, sw, ep, f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
+                on_exit=self.on_exit, no_ga=self.no_ga, extra=self.extra_agent_args)
         return cmds
 
     def ports(self) -> list[tuple[int, bool]]:

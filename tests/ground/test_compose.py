@@ -282,6 +282,28 @@ def test_published_mavlink_ports_are_the_agents_ports(capsys, monkeypatch, spher
         assert per["services"][f"plant-{i}"]["ports"] == [f"{port}:{port}/udp"]
 
 
+def test_up_and_compose_build_the_agent_command_alike(capsys, monkeypatch, pentagon):
+    from ground.launch.agent_command import agent_command
+    from ground.launch.up import Plan
+
+    plan = Plan("scenarios/pentagon.toml", pentagon, Path("runs/x"), "sw", 7450, 20, False,
+                True, True, "land", 1.5, ["--no-safety"])
+    up_cmd = plan.commands()["agent3"]
+    assert up_cmd == agent_command("scenarios/pentagon.toml", 3, "sw", "tcp/127.0.0.1:7450",
+                                   "udpin:127.0.0.1:14562", on_exit="land", no_ga=True,
+                                   extra=["--no-safety"])
+    ns = parse_command(up_cmd, monkeypatch)
+    assert (ns.scenario, ns.id, ns.swarm, ns.zenoh, ns.mavlink) == (
+        "scenarios/pentagon.toml", 3, "sw", ["tcp/127.0.0.1:7450"], "udpin:127.0.0.1:14562")
+    assert ns.on_exit == "land" and ns.no_ga and ns.no_safety
+    doc = load_subset(generate(capsys, "scenarios/pentagon.toml", "--swarm", "sw"))
+    compose_cmd = doc["services"]["agent-3"]["command"]
+    assert compose_cmd == agent_command(f"{compose.SCENARIO_MOUNT}/pentagon.toml", 3, "sw",
+                                        ROUTER_EP, "udpout:plant:14582")
+    ns = parse_command(compose_cmd, monkeypatch)
+    assert ns.on_exit == "hold" and not ns.no_ga and not ns.no_safety  # the agent's defaults
+
+
 @pytest.mark.parametrize("args, message", [
     (["scenarios/missing.toml"], "missing.toml"),
     (["scenarios/sphere14.toml", "--followers", "0,3"], "--followers: id 0"),
