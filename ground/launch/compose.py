@@ -133,34 +133,9 @@ class ComposeOptions:
         self.scenario_in_container = f"{SCENARIO_MOUNT}/{scen.name}"
         self.plant = args.plant
         n = self.sc.n_agents
-        if args.followers:
-            try:
-                ids = parse_vehicle_ids(args.followers)
-            except GoalswapError:  # the plant's PlantConfigError
-                raise ComposeError(f"--followers: expected ids like 1,2,5-7, found "
-                                   f"{args.followers!r}") from None
-            bad = [i for i in ids if not 1 <= i <= n]
-            if bad:
-                raise ComposeError(f"--followers: id {bad[0]} is not in 1..{n} (scenario "
-                                   f"{self.sc.name!r} has {n} followers)")
-            self.followers = tuple(sorted(set(ids)))
-        else:
-            self.followers = tuple(range(1, n + 1))
-        self.mavlink_host, self.mavlink_base = "", PortConfig().offboard_local
-        if args.plant == "none":
-            if not args.mavlink_host:
-                raise ComposeError("--plant none needs --mavlink-host HOST[:BASE_PORT] (where "
-                                   "the vehicles' offboard links listen)")
-            host, sep, port = args.mavlink_host.rpartition(":")
-            if sep and port.isdigit():
-                self.mavlink_host, self.mavlink_base = host, int(port)
-            else:
-                self.mavlink_host = args.mavlink_host
-            if not self.mavlink_host or not 0 < self.mavlink_base < 65536 - n:
-                raise ComposeError(f"--mavlink-host {args.mavlink_host!r}: expected HOST or "
-                                   "HOST:BASE_PORT")
-        elif args.mavlink_host:
-            raise ComposeError("--mavlink-host is only for --plant none")
+        self.followers = (_followers(args.followers, n, self.sc.name) if args.followers
+                          else tuple(range(1, n + 1)))
+        self.mavlink_host, self.mavlink_base = _mavlink_host(args.plant, args.mavlink_host, n)
         for ep in args.router_connect:
             if not re.fullmatch(r"(tcp|udp|tls|quic)/[^\s/\"']+:\d+", ep):
                 raise ComposeError(f"--router-connect {ep!r}: expected e.g. tcp/10.0.0.2:7447")
@@ -180,6 +155,40 @@ class ComposeOptions:
     @property
     def zenoh(self) -> str:
         return f"tcp/{ROUTER_SERVICE}:{ZENOH_PORT}"
+
+
+def _followers(text: str, n: int, scenario_name: str) -> tuple[int, ...]:
+    """``--followers I,J-K``: the sorted follower ids, each in 1..n."""
+    try:
+        ids = parse_vehicle_ids(text)
+    except GoalswapError:  # the plant's PlantConfigError
+        raise ComposeError(f"--followers: expected ids like 1,2,5-7, found {text!r}") from None
+    bad = [i for i in ids if not 1 <= i <= n]
+    if bad:
+        raise ComposeError(f"--followers: id {bad[0]} is not in 1..{n} (scenario "
+                           f"{scenario_name!r} has {n} followers)")
+    return tuple(sorted(set(ids)))
+
+
+def _mavlink_host(plant: str, text: str | None, n: int) -> tuple[str, int]:
+    """(host, base port) of the vehicles' offboard links: ("", PX4 SITL's base) with a plant
+    service (the host is then the plant's service), ``--mavlink-host`` with ``--plant none``."""
+    base = PortConfig().offboard_local
+    if plant != "none":
+        if text:
+            raise ComposeError("--mavlink-host is only for --plant none")
+        return "", base
+    if not text:
+        raise ComposeError("--plant none needs --mavlink-host HOST[:BASE_PORT] (where "
+                           "the vehicles' offboard links listen)")
+    host, sep, port = text.rpartition(":")
+    if sep and port.isdigit():
+        base = int(port)
+    else:
+        host = text
+    if not host or not 0 < base < 65536 - n:
+        raise ComposeError(f"--mavlink-host {text!r}: expected HOST or HOST:BASE_PORT")
+    return host, base
 
 
 def _host_dir(text: str, flag: str) -> str:
@@ -217,12 +226,23 @@ def _needs(*services: str) -> dict[str, Any]:
 
 def build_compose(opts: ComposeOptions) -> dict[str, Any]:
     """The compose document as plain dicts/lists/str/int/bool (see :func:`dump_yaml`)."""
-    sc_path = opts.scenario_in_container
     scen_vol = f"{opts.scenarios_dir}:{SCENARIO_MOUNT}:ro"
-    runs_vol = f"{opts.runs_dir}:{RUNS_MOUNT}"
-    zen = opts.zenoh
-    services: dict[str, Any] = {}
+    services: dict[str, Any] = {ROUTER_SERVICE: _router_service(opts)}
+    services |= _plant_services(opts, scen_vol)
+    if opts.leader:
+        # on-failure: a leader that exits 0 ended its mission on purpose
+        services["leader"] = _base(opts, "on-failure:5") | {
+            "command": ["leader", opts.scenario_in_container, "--swarm", opts.swarm,
+                        "--zenoh", opts.zenoh],
+            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE),
+            "healthcheck": _health("leader", opts)}
+    for i in opts.followers:
+        services[f"agent-{i}"] = _agent_service(opts, i, scen_vol)
+    services |= _ground_services(opts, scen_vol)
+    return {"name": f"goalswap-{opts.swarm}", "services": services}
 
+
+def _router_service(opts: ComposeOptions) -> dict[str, Any]:
     router_cmd = ["router", "--listen", f"tcp/0.0.0.0:{ZENOH_PORT}"]
     for ep in opts.router_connect:
         router_cmd += ["--connect", ep]
@@ -230,11 +250,15 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
     if opts.publish_port:
         router["ports"] = [f"{opts.publish_port}:{ZENOH_PORT}"]
     router["healthcheck"] = _health("router", opts, zenoh=f"tcp/127.0.0.1:{ZENOH_PORT}")
-    services[ROUTER_SERVICE] = router
+    return router
 
-    plant_cmd = ["plant", sc_path, "--host", "0.0.0.0", "--truth", opts.swarm,
-                 "--zenoh-connect", zen]
+
+def _plant_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
+    """``plant`` (shared), ``plant-<i>`` (per-vehicle) or nothing (``--plant none``)."""
+    plant_cmd = ["plant", opts.scenario_in_container, "--host", "0.0.0.0", "--truth",
+                 opts.swarm, "--zenoh-connect", opts.zenoh]
     base_port = PortConfig().offboard_local
+    services: dict[str, Any] = {}
     if opts.plant == "shared":
         plant = _base(opts, "on-failure:5") | {"command": plant_cmd, "volumes": [scen_vol]}
         if opts.publish_mavlink:
@@ -251,40 +275,41 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
             services[f"plant-{i}"] = plant | {
                 "depends_on": _needs(ROUTER_SERVICE),
                 "healthcheck": _health("plant", opts, "--id", str(i))}
+    return services
 
-    if opts.leader:
-        # on-failure: a leader that exits 0 ended its mission on purpose
-        services["leader"] = _base(opts, "on-failure:5") | {
-            "command": ["leader", sc_path, "--swarm", opts.swarm, "--zenoh", zen],
-            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE),
-            "healthcheck": _health("leader", opts)}
 
-    for i in opts.followers:
-        host = plant_service(opts, i)
-        cmd = agent_command(sc_path, i, opts.swarm, zen,
-                            f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga)
-        needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
-        agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [scen_vol]}
-        if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)
-            agent["extra_hosts"] = ["host.docker.internal:host-gateway"]
-        services[f"agent-{i}"] = agent | {"depends_on": _needs(*needs),
-            # 30 s: on a small machine 14 checks every 10 s cost more CPU than they tell
-            "healthcheck": _health("follower", opts, "--id", str(i), interval_s=30)}
+def _agent_service(opts: ComposeOptions, i: int, scen_vol: str) -> dict[str, Any]:
+    """Follower ``i``, reaching its vehicle at ``udpout:<plant service or host>:<port>``."""
+    host = plant_service(opts, i)
+    cmd = agent_command(opts.scenario_in_container, i, opts.swarm, opts.zenoh,
+                        f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga)
+    needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
+    agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [scen_vol]}
+    if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)
+        agent["extra_hosts"] = ["host.docker.internal:host-gateway"]
+    return agent | {"depends_on": _needs(*needs),
+                    # 30 s: on a small machine 14 checks every 10 s cost more CPU than they tell
+                    "healthcheck": _health("follower", opts, "--id", str(i), interval_s=30)}
 
+
+def _ground_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
+    """``recorder`` and ``monitor``, unless switched off."""
+    sc_path, zen = opts.scenario_in_container, opts.zenoh
+    services: dict[str, Any] = {}
     if opts.record:
         # restart "no": a restarted recorder would overwrite the recording it crashed in
         services["recorder"] = _base(opts, "no") | {
             "command": ["record", "--out", f"{RUNS_MOUNT}/{opts.swarm}/recording.mcap",
                         "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path],
-            "volumes": [scen_vol, runs_vol], "depends_on": _needs(ROUTER_SERVICE)}
+            "volumes": [scen_vol, f"{opts.runs_dir}:{RUNS_MOUNT}"],
+            "depends_on": _needs(ROUTER_SERVICE)}
     if opts.monitor:
         # plain text for `docker compose logs`; every 5 s so the log stays readable
         services["monitor"] = _base(opts, "unless-stopped") | {
             "command": ["monitor", "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path,
                         "--plain", "--interval", "5"],
             "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE)}
-
-    return {"name": f"goalswap-{opts.swarm}", "services": services}
+    return services
 
 
 # ---------------------------------------------------------------------- YAML emitter
