@@ -29,6 +29,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 
 from agent.runtime.zsession import open_session
@@ -43,6 +44,7 @@ from ground.launch.processes import (
 from ground.monitor.watch import SwarmWatch
 from ground.scenario_gen import generate
 from gscommon.keys import Keys
+from gscommon.wire import Event
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,11 +68,9 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
 
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = ()) -> dict[str, float]:
-    if n == 5:
-        scen = str(ROOT / "scenarios/pentagon.toml")
-    else:
-        scen = str(tmp / f"grid{n}.toml")
-        Path(scen).write_text(generate("grid", n, 2, duration_s=600.0))
+    """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
+    the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile)."""
+    scen = _scenario_for(n, tmp)
     port = free_tcp_port()
     ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
     procs = Procs(tmp / f"logs{n}_{run}")
@@ -87,53 +87,9 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
-        samples: dict[str, list[float]] = defaultdict(list)
-        base = _baseline(ports.endpoint, window_s)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < window_s:
-            time.sleep(1.0)
-            watch.drain()
-            for t in watch.telemetry.values():
-                samples["cpu"].append(t.cpu_pct)
-                samples["hz"].append(t.loop_hz)
-                samples["late50"].append(t.late_p50_ms)
-                samples["late99"].append(t.late_p99_ms)
-                if t.lat_p50_ms >= 0:
-                    samples["lat50"].append(t.lat_p50_ms)
-                    samples["lat99"].append(t.lat_p99_ms)
-                samples["rx"].append(t.rx_per_s)
-        wall = time.monotonic() - t0
-        out, _ = base.communicate(timeout=30)
-        m = re.search(r"([\d.]+) % of one core", out)
-        base_pct = float(m.group(1)) if m else -1.0
-        per_agent: dict[str, int] = defaultdict(int)
-        for key, b in watch.bytes_by_key.items():
-            parts = key.split("/")
-            if len(parts) >= 4 and parts[2] in ("est", "telemetry"):
-                per_agent[parts[-1]] += b
-        bps = statistics.median(per_agent.values()) / wall if per_agent else 0.0
-        # swap latency: initiator's swap_initiate -> last slot_change of that transaction
-        t_init: dict[str, int] = {}
-        t_done: dict[str, int] = {}
-        for e in watch.events:
-            txn = e.data.get("txn")
-            if not txn:
-                continue
-            if e.kind == "swap_initiate":
-                t_init.setdefault(txn, e.t_us)
-            elif e.kind == "slot_change":
-                t_done[txn] = max(t_done.get(txn, 0), e.t_us)
-        lat = sorted((t_done[x] - t_init[x]) / 1000 for x in t_done if x in t_init)
-        swap_txt = f"swaps {len(lat)}"
-        dead = procs.dead()
-        med = {k: statistics.median(v) for k, v in samples.items() if v}
-        med.update(base=base_pct, ratio=med.get("cpu", -1) / base_pct if base_pct > 0 else -1,
-                   tx=bps / 1000, swaps=len(lat), ready=ready_s)
-        if lat:
-            med.update(swap50=lat[len(lat) // 2], swap99=lat[min(len(lat) - 1,
-                                                                 int(0.99 * len(lat)))])
-        print(_line(n, med) + f"  ready after {ready_s:4.1f} s  {swap_txt}  "
-              f"dead {sorted(dead) or '-'}", flush=True)
+        med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
+        print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
+              f"dead {sorted(procs.dead()) or '-'}", flush=True)
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
         if watch is not None:
@@ -147,6 +103,73 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
               flush=True)
         med.update({f"prof_{k}": v for k, v in prof.items()})
     return med
+
+
+def _scenario_for(n: int, tmp: Path) -> str:
+    """Example 1 for n = 5, else a generated 2-D grid of n (written into ``tmp``)."""
+    if n == 5:
+        return str(ROOT / "scenarios/pentagon.toml")
+    scen = tmp / f"grid{n}.toml"
+    scen.write_text(generate("grid", n, 2, duration_s=600.0))
+    return str(scen)
+
+
+def _measure(watch: SwarmWatch, endpoint: str, window_s: float) -> dict[str, float]:
+    """Medians over ``window_s`` of the agents' telemetry, with the baseline loop running
+    beside them, their payload bytes and the swap latencies."""
+    base = _baseline(endpoint, window_s)
+    samples: dict[str, list[float]] = defaultdict(list)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < window_s:
+        time.sleep(1.0)
+        watch.drain()
+        for t in watch.telemetry.values():
+            samples["cpu"].append(t.cpu_pct)
+            samples["hz"].append(t.loop_hz)
+            samples["late50"].append(t.late_p50_ms)
+            samples["late99"].append(t.late_p99_ms)
+            if t.lat_p50_ms >= 0:
+                samples["lat50"].append(t.lat_p50_ms)
+                samples["lat99"].append(t.lat_p99_ms)
+            samples["rx"].append(t.rx_per_s)
+    wall = time.monotonic() - t0
+    out, _ = base.communicate(timeout=30)
+    m = re.search(r"([\d.]+) % of one core", out)
+    base_pct = float(m.group(1)) if m else -1.0
+    lat = _swap_latencies_ms(watch.events)
+    med = {k: statistics.median(v) for k, v in samples.items() if v}
+    med.update(base=base_pct, ratio=med.get("cpu", -1) / base_pct if base_pct > 0 else -1,
+               tx=_tx_bytes_per_agent(watch.bytes_by_key) / wall / 1000, swaps=len(lat))
+    if lat:
+        med.update(swap50=lat[len(lat) // 2], swap99=lat[min(len(lat) - 1,
+                                                             int(0.99 * len(lat)))])
+    return med
+
+
+def _tx_bytes_per_agent(bytes_by_key: dict[str, int]) -> float:
+    """Median over agents of the payload bytes each published on est/ and telemetry/."""
+    per_agent: dict[str, int] = defaultdict(int)
+    for key, b in bytes_by_key.items():
+        parts = key.split("/")
+        if len(parts) >= 4 and parts[2] in ("est", "telemetry"):
+            per_agent[parts[-1]] += b
+    return statistics.median(per_agent.values()) if per_agent else 0.0
+
+
+def _swap_latencies_ms(events: Iterable[Event]) -> list[float]:
+    """Sorted swap latencies: the initiator's swap_initiate -> the last slot_change of that
+    transaction."""
+    t_init: dict[str, int] = {}
+    t_done: dict[str, int] = {}
+    for e in events:
+        txn = e.data.get("txn")
+        if not txn:
+            continue
+        if e.kind == "swap_initiate":
+            t_init.setdefault(txn, e.t_us)
+        elif e.kind == "slot_change":
+            t_done[txn] = max(t_done.get(txn, 0), e.t_us)
+    return sorted((t_done[x] - t_init[x]) / 1000 for x in t_done if x in t_init)
 
 
 def _line(n: int, med: dict[str, float]) -> str:
