@@ -37,14 +37,24 @@ FLIGHT_S = 6.0  # mission seconds recorded
 def test_record_a_flying_swarm_then_plot_it(tmp_path):
     sc_path = str(SCENARIOS / "pentagon.toml")
     sc = load_scenario(sc_path)
-    port = free_tcp_port()
-    ports = SwarmPorts(port, free_udp_offset(sc.n_agents), f"rec{port}")
-    procs = Procs(tmp_path / "logs")
     run_dir = tmp_path / "run"
     out = run_dir / "recording.mcap"
+    procs, swarm = _fly_and_record(tmp_path, sc_path, sc.n_agents, out)
+    line = procs.log("recorder").strip().splitlines()[-1]
+    assert "messages (" in line and "Estimate" in line and "raw" in line, line
+    _check_file(out, Keys(swarm).root, swarm, sc.control.rate_hz)
+    _check_plot(run_dir, out, procs)
+
+
+def _fly_and_record(tmp_path, sc_path, n, out):
+    """A swarm of n agents and a recorder child; garbage on ctl/4; the recorder SIGTERMed
+    after FLIGHT_S of mission, then everything stopped. Returns (procs, swarm name)."""
+    port = free_tcp_port()
+    ports = SwarmPorts(port, free_udp_offset(n), f"rec{port}")
+    procs = Procs(tmp_path / "logs")
     session = watch = None
     try:
-        start_swarm(procs, sc_path, sc.n_agents, ports, plant_args=["--hover-altitude-m", "10"])
+        start_swarm(procs, sc_path, n, ports, plant_args=["--hover-altitude-m", "10"])
         wait_for(lambda: "listening" in procs.log("router"), 10, "the router")
         rec = procs.start("recorder", "record", "--out", str(out), "--swarm", ports.swarm,
                           "--zenoh", ports.endpoint, "--scenario", sc_path)
@@ -67,13 +77,15 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
             watch.close()
         if session is not None:
             session.close()
-        codes = procs.stop(order=[f"agent{i}" for i in range(1, 6)])
-    bad = {n: c for n, c in codes.items() if c != 0}
-    assert not bad, (bad, {n: procs.log(n)[-600:] for n in bad})
-    line = procs.log("recorder").strip().splitlines()[-1]
-    assert "messages (" in line and "Estimate" in line and "raw" in line, line
+        codes = procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
+    bad = {name: c for name, c in codes.items() if c != 0}
+    assert not bad, (bad, {name: procs.log(name)[-600:] for name in bad})
+    return procs, ports.swarm
 
-    with open(out, "rb") as f:  # a complete file: summary, statistics, indexes
+
+def _check_file(out, root, swarm, rate_hz):
+    """A complete MCAP file: summary, statistics, indexes, every kind and key, metadata."""
+    with open(out, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
@@ -81,7 +93,6 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
         kinds = {s.name.removeprefix("goalswap.") for s in summary.schemas.values()}
         # every kind the swarm published (nobody sent a command, so no Command/CommandAck)
         assert kinds >= set(KINDS) - {"Command", "CommandAck"} | {"Liveliness"}, kinds
-        root = Keys(ports.swarm).root
         topics = {c.topic for c in summary.channels.values()}
         for key in ["leader/state", *(f"ctl/{i}" for i in range(1, 6)),
                     *(f"telemetry/{i}" for i in range(1, 6)),
@@ -92,12 +103,15 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
         assert any(t.startswith(f"{root}/swap/") for t in topics)
         counts = summary.statistics.channel_message_counts
         by_topic = {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()}
-        mission = by_topic[f"{root}/ctl/1"] / sc.control.rate_hz
+        mission = by_topic[f"{root}/ctl/1"] / rate_hz
         assert mission > FLIGHT_S  # ~100 Hz of ctl per agent for the whole recording
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert meta["goalswap"]["swarm"] == ports.swarm
+        assert meta["goalswap"]["swarm"] == swarm
         assert [a.name for a in reader.iter_attachments()] == ["scenario.toml"]
 
+
+def _check_plot(run_dir, out, procs):
+    """goalswap plot turns the recording into summary.json and figures a user can trust."""
     assert plot_main([str(run_dir), "--quiet"]) == 0
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["schema"] == "goalswap.summary/1" and s["mode"] == "field"
@@ -115,9 +129,7 @@ def test_record_a_flying_swarm_then_plot_it(tmp_path):
     # every exchange the agents committed held Algorithm 1's criterion on their own data
     # (e_new < e_cur, the partner's vote), and the exchanges together lower V as rebuilt
     # from the recording at the commits. Not each one: the commit lands 20-100 ms after the
-    # partner's evaluation, and a late first exchange (seen: 1<->4 committed at 0.198 s
-    # instead of ~0.1 s) can have lost its margin by then (V 1.741 -> 1.767 at the commit,
-    # while the next two exchanges gave 1.671 -> 1.109 and 1.066 -> 0.658)
+    # partner's evaluation, so a late exchange can have lost its margin by then
     for sw in f["swaps"]:
         assert sw["e_new"] < sw["e_cur"], sw
         assert 0 < sw["V_after"] < 1e3 and 0 < sw["V_before"] < 1e3, sw
