@@ -354,7 +354,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return _decode_general(buf)
 
 
-def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
+def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C901 - not yet split (issue 9)
     try:
         body = msgpack.unpackb(bytes(buf), raw=False, strict_map_key=True)
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage

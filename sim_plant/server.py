@@ -80,7 +80,7 @@ class PlantOptions:
 class PlantServer:
     """Hosts the scenario's vehicles; :meth:`run` blocks, :meth:`start` runs a thread."""
 
-    def __init__(self, scenario: Scenario, options: PlantOptions | None = None) -> None:
+    def __init__(self, scenario: Scenario, options: PlantOptions | None = None) -> None:  # noqa: PLR0915 - being split (issue 9)
         opts = options or PlantOptions()
         self.scenario = scenario
         self.options = opts
@@ -227,7 +227,7 @@ class PlantServer:
 
     # ------------------------------------------------------------------ loop
 
-    def run(self) -> None:
+    def run(self) -> None:  # noqa: C901, PLR0915 - not yet split (issue 9)
         """Serve until :meth:`request_stop` (sockets stay open; :meth:`close` them)."""
         sel = selectors.DefaultSelector()
         for link, ep in self._links:

@@ -517,7 +517,7 @@ class SwapAgent:
             return []  # the initiator has long moved on
         return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
 
-    def _evaluate(self, t: float, pr: Prepare) -> Vote:
+    def _evaluate(self, t: float, pr: Prepare) -> Vote:  # noqa: C901 - not yet split (issue 9)
         def no(reason: str) -> Vote:
             return Vote(pr.txn, self.me, False, reason)
 

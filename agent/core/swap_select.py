@@ -47,7 +47,7 @@ def occupancy_of(claims: dict[int, tuple[int, int]]) -> dict[int, int]:
     return {s: a for s, (_, a) in best.items()}
 
 
-def select_partner(me: int, view: LocalView, fresh: list[Broadcast],
+def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C901 - not yet split (issue 9)
                    claims: dict[int, tuple[int, int]], cfg: SwapConfig) -> Pick | None:
     """The pair this agent should initiate at an assignment instant, or None.
 

@@ -43,7 +43,7 @@ def _now_us() -> int:
     return time.time_ns() // 1000
 
 
-async def run_leader(args: argparse.Namespace) -> int:
+async def run_leader(args: argparse.Namespace) -> int:  # noqa: C901, PLR0915 - being split (issue 9)
     sc = load_scenario(args.scenario)
     keys = Keys(args.swarm)
     traj = LeaderTrajectory.from_config(sc.leader)

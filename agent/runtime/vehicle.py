@@ -178,7 +178,7 @@ class VehicleLink:
             self._on_datagram(data, addr)
         return n
 
-    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:  # noqa: C901 - not yet split (issue 9)
         st = self.state
         fr = mavcodec.split_frame(data)
         if fr is not None and fr.msgid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:

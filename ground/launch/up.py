@@ -496,7 +496,7 @@ def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
         return None
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: C901, PLR0915 - being split (issue 9)
     args = _parser().parse_args(argv)
     plan = make_plan(args)
     sc = plan.sc

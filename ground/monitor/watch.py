@@ -86,7 +86,7 @@ class SwarmWatch:
             q.append((token, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
         return on_sample
 
-    def drain(self) -> None:
+    def drain(self) -> None:  # noqa: C901 - not yet split (issue 9)
         st = self.state
         while self._liveliness:
             token, key, up = self._liveliness.popleft()

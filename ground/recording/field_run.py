@@ -300,7 +300,7 @@ def _swaps(rec: Recording, fd: FieldData) -> list[dict[str, Any]]:
     return out
 
 
-def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
+def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",  # noqa: PLR0915 - not yet split (issue 9)
               fd: FieldData | None = None) -> RunResult:
     """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
     if not dt_s > 0:

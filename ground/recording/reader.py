@@ -130,7 +130,7 @@ def _records(path: Path, rec: Recording) -> list[object]:
     return out
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
+def load_recording(path: str | os.PathLike[str]) -> Recording:  # noqa: C901, PLR0915 - not yet split (issue 9)
     """Read an MCAP file written by ``goalswap record``. Raises :class:`RecordingError` for a
     missing file or one that is not MCAP; payloads that do not fit their schema are counted
     (``counts["bad"]``) and skipped."""

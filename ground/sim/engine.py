@@ -317,7 +317,7 @@ class LockstepSim:
                 "active_agent_s": sum(tr.active_time_s for tr in self._trackers),
                 "agents_intervening": sum(1 for tr in self._trackers if tr.count)}
 
-    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
+    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:  # noqa: C901, PLR0915 - being split (issue 9)
         sc, cfg = self.sc, self.cfg
         n, d = sc.n_agents, sc.dim
         seed = sc.seed if cfg.seed is None else cfg.seed

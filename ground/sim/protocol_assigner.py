@@ -82,7 +82,7 @@ class ProtocolAssigner:
         return AssignmentView(self._slots.copy(), self._adj.copy(),
                               self.leader_slots[self._slots])
 
-    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,  # noqa: C901 - not yet split (issue 9)
              est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
         n = len(self.agents)
         records: list[SwapRecord] = []

@@ -153,7 +153,7 @@ class Swarm:
         if self.crash_sends.get(i) == self.sends[i]:
             self.crash(i)
 
-    def step(self, instant: bool) -> None:
+    def step(self, instant: bool) -> None:  # noqa: C901 - not yet split (issue 9)
         self.t = round(self.t + self.prm.dt_s, 9)
         t = self.t
         while self.crash_at and self.crash_at[0][0] <= t:
