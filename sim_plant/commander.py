@@ -17,7 +17,8 @@ clock): :meth:`command` (COMMAND_LONG/INT), :meth:`set_mode` (SET_MODE), :meth:`
 with the latest :class:`Observation`). Outputs are the ACK result of each command, the
 :attr:`target` the position controller must track, and :class:`Event` records for the log.
 
-PX4 rules implemented (``../shared/reference/px4-mavlink.md``):
+PX4 rules implemented (PX4's commander and navigator; parameter names as in PX4's
+parameter reference):
 
 * OFFBOARD can only be entered once setpoints have streamed for more than
   ``offboard_entry_s`` (1 s) at more than ``offboard_min_rate_hz`` (2 Hz, i.e. no gap

@@ -2,8 +2,8 @@
 
 PX4 reports its navigation state in HEARTBEAT.custom_mode as
 ``main_mode << 16 | sub_mode << 24`` (``px4_custom_mode.h``); DO_SET_MODE carries the same
-main/sub pair in param2/param3 and SET_MODE carries the packed word. Facts are from
-``../shared/reference/px4-mavlink.md``.
+main/sub pair in param2/param3 and SET_MODE carries the packed word (PX4's
+``px4_custom_mode.h``; the MAVLink common dialect for the rest).
 """
 
 from __future__ import annotations

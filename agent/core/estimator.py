@@ -126,7 +126,8 @@ class LeaderEstimator:
 def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],
                        leader: tuple[np.ndarray, float] | None,
                        dim: int) -> tuple[int, np.ndarray]:
-    """(deg, drive (3, d)) of one agent for one step of ``dt_s`` (the field agent's form).
+    """(deg, drive (3, d)) of one agent for one step of ``dt_s``, with the numpy core (the
+    field computes the same with :func:`agent.core.scalar.propagate_add`; tests compare them).
 
     ``neighbours``: (estimate (3, d), age_s) of each control neighbour whose sample is fresh;
     ``leader``: (x0 (3, d), age_s) when the agent's slot is leader-linked and the leader's

@@ -7,8 +7,8 @@ tick, the floats themselves ~10 us. This module does the same arithmetic on flat
 
     x = (p_hat0, v_hat0, u_hat0) flattened row-major, length 3 d   (the wire's ``est``)
 
-and is tested against the numpy core to ~1e-12 (tests/core/test_scalar.py). The lockstep and
-batch simulators keep using the numpy core; nothing here is shared state.
+and is tested against the numpy core to ~1e-12 (tests/core/test_scalar.py). The lockstep
+simulator keeps using the numpy core; nothing here is shared state.
 
 - :func:`propagate_add`: the neighbour-sample propagation of ``estimator.propagate``
   (p + v a + u a^2 / 2, v + u a, u), accumulated into the drive D_i of eq. (2);

@@ -29,9 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"goalswap router: listening on {', '.join(listen)}", flush=True)
     try:
         # wake up now and then: a process-directed SIGTERM may be delivered to one of
-        # zenoh's native threads, and then Python runs its handler only when the main
-        # thread next wakes — a plain stop.wait() never did (1 in 16 runs of the two-router
-        # health test: the router ignored SIGTERM until it was killed 10 s later)
+        # zenoh's native threads, and Python runs its handler only when the main thread
+        # next wakes (a plain stop.wait() may never wake)
         while not stop.wait(0.2):
             pass
     finally:

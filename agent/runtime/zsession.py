@@ -28,11 +28,11 @@ class ZenohError(GoalswapError):
 
 def close_or_exit(session: zenoh.Session, who: str, timeout_s: float = 5.0,
                   code: int = 0) -> None:
-    """``session.close()``, bounded: zenoh's close has been seen to hang (a router under
-    SIGTERM in CI never returned from it; shared/reference/zenoh-python.md). Closed in a
-    daemon thread; if it has not returned after ``timeout_s`` the process says so on stderr
-    and ends with ``code`` through ``os._exit``, so a supervisor waiting on it gets its exit
-    status instead of having to SIGKILL it (everything of ours is flushed by then)."""
+    """``session.close()``, bounded: zenoh's close can hang (a router's, under SIGTERM).
+    Closed in a daemon thread; if it has not returned after ``timeout_s`` the process says
+    so on stderr and ends with ``code`` through ``os._exit``, so a supervisor waiting on it
+    gets its exit status instead of having to SIGKILL it (everything of ours is flushed by
+    then)."""
     done = threading.Event()
 
     def run() -> None:
