@@ -62,8 +62,8 @@ def _fly_and_record(tmp_path, sc_path, n, out):
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm))
         wait_for(lambda: watch.mission_time_s() > 0, 40, "the mission clock")
-        # kept on a raw channel. BLOCK (session.put defaults to DROP) and 3 puts: a single
-        # DROP put right after the mission clock started was once not recorded
+        # kept on a raw channel. BLOCK (session.put defaults to DROP, which may lose it in
+        # the mission-start burst) and 3 puts
         for k in range(3):
             session.put(Keys(ports.swarm).ctl(4), b"\xc1 not msgpack",
                         congestion_control=zenoh.CongestionControl.BLOCK)

@@ -46,8 +46,7 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - not yet sp
         targets = [keys.est("0_0", 3), keys.est("0_0", 99), keys.leader(), keys.swap(1),
                    keys.cmd()]
         # BLOCK: a put under the default DROP can be dropped in the mission-start burst, and
-        # then an agent may receive none of it (seen once in CI: one agent counted no
-        # decode_error at all)
+        # then an agent may receive none of it
         block = zenoh.CongestionControl.BLOCK
         for k in range(300):
             junk = rng.integers(0, 256, size=int(rng.integers(0, 64)), dtype=np.uint8)

@@ -113,16 +113,10 @@ def test_field_and_simulation_agree(field_run, tmp_path):
     """The same scenario and initial conditions (at rest, as the plant starts them) through
     the field and through ``goalswap sim`` at the field's 100 Hz.
 
-    Which exchanges the distributed protocol commits depends on message timing: in the
-    lockstep sim with a 2-10 ms link it commits 1<->4, 1<->3, 1<->2 at 0.07-0.17 s
-    (int V over 8 s = 0.619); with 40 ms, the same swaps at 0.13-0.33 s (0.941); with 80 ms
-    none (1.77, the same as no assignment). A field run (20 Hz beacons, zenoh latency,
-    a loaded machine) lands in that family: measured field / sim(5 ms) 1.52-1.84 when the
-    field commits the same three exchanges 0.05-0.15 s later, up to 2.05 / 1.78 = 1.15 x
-    no-assignment when a race makes agent 4 win the first instant with a late 4<->5 (the
-    paper's criterion can raise later V, docs/paper-notes.md). So the test asserts that the
-    field's int V lies between 0.85 x the protocol over a fast link and 1.3 x no assignment
-    at all, and that both converge."""
+    Which exchanges the protocol commits depends on message timing, so the field's int V
+    must lie between 0.85 x the protocol's over a fast link and 1.3 x no assignment at all
+    (the measurements behind the band: docs/architecture-notes.md, "How far the field may
+    lie from the simulator"), and both must converge."""
     out, proc = field_run
     assert proc.returncode == 0, proc.stderr[-3000:]
     field = json.loads((out / "summary.json").read_text())["field"]

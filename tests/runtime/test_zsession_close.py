@@ -1,5 +1,5 @@
 """close_or_exit: a zenoh close that never returns ends the process with its exit code
-instead of leaving it for a supervisor to SIGKILL (seen in CI: a router under SIGTERM)."""
+instead of leaving it for a supervisor to SIGKILL (a router's close can hang under SIGTERM)."""
 
 from __future__ import annotations
 
