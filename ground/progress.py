@@ -10,6 +10,9 @@ __all__ = ["ProgressBar"]
 
 
 class ProgressBar:
+    """``update(frac)`` redraws the bar when ``frac`` (0..1) moved by 1 % or more, with the
+    elapsed time and an estimate of the rest; ``close()`` draws 100 % and ends the line."""
+
     def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
         self.label = label
         self.stream = stream or sys.stderr
