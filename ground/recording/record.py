@@ -202,7 +202,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
 
     Options and the scenario are checked before the output file is created, and the file
     is removed again if no zenoh session can be opened."""
-    from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+    from agent.runtime.zsession import DEFAULT_ROUTER
 
     if duration_s is not None and not duration_s > 0:
         raise RecordError(f"--duration must be positive, found {duration_s}")
@@ -214,12 +214,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
     path = Path(out)
     stream = _open_out(path)
-    try:
-        session = open_session(mode, connect=endpoints)
-    except BaseException:
-        stream.close()
-        path.unlink(missing_ok=True)
-        raise
+    session = _open_session(mode, endpoints, stream, path)
     start_ns = time.time_ns()
     meta = run_metadata(swarm, start_ns, mode, endpoints, sc_name, scenario_path,
                         socket.gethostname())
@@ -245,6 +240,19 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     if failure is not None:
         raise failure
     return sink
+
+
+def _open_session(mode: str, endpoints: tuple[str, ...], stream: IO[bytes], path: Path) -> Any:
+    """The zenoh session; if it cannot be opened the new output file is closed and removed
+    (no empty recording is left behind)."""
+    from agent.runtime.zsession import open_session
+
+    try:
+        return open_session(mode, connect=endpoints)
+    except BaseException:
+        stream.close()
+        path.unlink(missing_ok=True)
+        raise
 
 
 def _read_scenario(scenario_path: str | None) -> tuple[str, str | None]:
