@@ -1,12 +1,22 @@
 """The zenoh wire format of goalswap: pure ``encode(msg) -> bytes`` / ``decode(buf) -> msg``.
 
-Every payload is a msgpack array ``[SCHEMA, KIND, ...fields]`` (arrays, not maps: an
-estimate at 100 Hz is the dominant traffic, 3-D estimate ~ 110 bytes). Times are integer
-microseconds of the mission clock (exact, no float drift); vectors are float32 (5 bytes per
-number; 1e-4 m resolution at 1 km is far below anything the controller sees). ``decode``
+Every payload is a msgpack array ``[VERSION, KIND, ...fields]`` (arrays, not maps: an
+estimate at 100 Hz is the dominant traffic, 3-D estimate ~ 110 bytes). ``VERSION`` is the
+schema version of that kind (:data:`VERSIONS`), raised whenever the meaning of its fields
+changes, so that a process of another version refuses the message instead of misreading it.
+Times are integer microseconds of the mission clock (exact, no float drift); vectors are
+float32 (5 bytes per number; 1e-4 m resolution at 1 km is far below anything the controller
+sees). ``decode``
 raises :class:`WireError` — and only that — for anything that does not validate: not msgpack,
-wrong schema version, unknown kind, wrong arity or types, NaN/inf, negative ids. Callers
+unknown kind, wrong schema version, wrong arity or types, NaN/inf, ids out of range. Callers
 count and drop; nothing from the network raises into a control loop.
+
+Ids: every id on the wire is 1-based — agent ids (``agent``, ``hears``, ``neighbours``,
+``src``/``dst``, a lock's initiator) and slot ids (``slot``). The dataclasses hold
+:data:`~gscommon.ids.AgentId` (1-based) and :data:`~gscommon.ids.SlotIndex` (0-based, the
+row of the scenario's goals): this codec converts a slot, and nothing else does
+(gscommon/ids.py). Estimate and Telemetry are at version 2 since their slot became 1-based
+(version 1 carried the 0-based index).
 
 Kinds:
   ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
@@ -31,11 +41,17 @@ from typing import Any
 import msgpack
 
 from gscommon.errors import GoalswapError
+from gscommon.ids import AgentId, SlotIndex, slot_id, slot_index
 
-__all__ = ["COMMANDS", "SCHEMA", "Command", "CommandAck", "Estimate", "Event", "LeaderState",
-           "Message", "Swap", "Telemetry", "WireError", "decode", "encode", "encode_estimate"]
+__all__ = ["COMMANDS", "VERSIONS", "Command", "CommandAck", "Estimate", "Event",
+           "LeaderState", "Message", "Swap", "Telemetry", "WireError", "decode", "encode",
+           "encode_estimate"]
 
-SCHEMA = 1
+# schema version per kind (the first element of every payload)
+VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 2, "V": 1, "C": 1, "A": 1}
+_NAMES = {"E": "Estimate", "L": "LeaderState", "S": "Swap", "T": "Telemetry", "V": "Event",
+          "C": "Command", "A": "CommandAck"}
+_E, _L, _S, _T, _V, _C, _A = (VERSIONS[k] for k in "ELSTVCA")
 COMMANDS = ("start", "pause", "resume", "hold", "land")
 _MAX_ID = 1_000_000
 _MAX_PAYLOAD = 64 * 1024
@@ -50,15 +66,15 @@ Vec = tuple[float, ...]
 
 @dataclass(frozen=True)
 class Estimate:
-    agent: int
-    slot: int  # 0-based slot index
+    agent: AgentId
+    slot: SlotIndex  # 0-based here, 1-based on the wire
     epoch: int
     t_us: int
     p: Vec  # (d,) [m] paper frame
     v: Vec  # (d,) [m/s]
     est: Vec  # (3 d,) p_hat0, v_hat0, u_hat0 flattened
-    hears: tuple[int, ...] = ()  # agent ids this agent hears (its comm neighbours)
-    lock: tuple[int, int] | None = None  # swap txn it is engaged in: (initiator id, seq)
+    hears: tuple[AgentId, ...] = ()  # agent ids this agent hears (its comm neighbours)
+    lock: tuple[AgentId, int] | None = None  # swap txn it is engaged in: (initiator id, seq)
 
 
 @dataclass(frozen=True)
@@ -73,22 +89,22 @@ class LeaderState:
 
 @dataclass(frozen=True)
 class Swap:
-    src: int
-    dst: int
+    src: AgentId
+    dst: AgentId
     body: dict[str, Any]
 
 
 @dataclass(frozen=True)
 class Telemetry:
-    agent: int
+    agent: AgentId
     t_us: int
-    slot: int  # 0-based slot index, as in Estimate (events and summaries show 1-based ids)
+    slot: SlotIndex  # 0-based here, 1-based on the wire (as in Estimate)
     epoch: int
     e1: float  # |e1| [m]
     e2: float  # |e2| [m/s]
     v_i: float  # 1/2 (|e1|^2 + |e2|^2)
     est_err: float  # |p_hat0 - p0| when the agent hears the leader, else NaN -> -1
-    neighbours: tuple[int, ...]
+    neighbours: tuple[AgentId, ...]
     loop_hz: float
     late_p50_ms: float
     late_p99_ms: float
@@ -104,7 +120,7 @@ class Telemetry:
 
 @dataclass(frozen=True)
 class Event:
-    agent: int
+    agent: int  # an AgentId, or 0 for the leader and the plant
     t_us: int
     kind: str
     data: dict[str, Any] = field(default_factory=dict)
@@ -119,7 +135,7 @@ class Command:
 
 @dataclass(frozen=True)
 class CommandAck:
-    agent: int
+    agent: AgentId
     cmd: str
     seq: int
     ok: bool
@@ -138,15 +154,16 @@ _FLOAT = frozenset({float})
 _INT = frozenset({int})
 
 
-def encode_estimate(agent: int, slot: int, epoch: int, t_us: int, p: Vec, v: Vec, est: Vec,
-                    hears: tuple[int, ...] = (), lock: tuple[int, int] | None = None) -> bytes:
+def encode_estimate(agent: AgentId, slot: SlotIndex, epoch: int, t_us: int, p: Vec, v: Vec,
+                    est: Vec, hears: tuple[AgentId, ...] = (),
+                    lock: tuple[AgentId, int] | None = None) -> bytes:
     """``encode(Estimate(agent, ...))`` without building the message: the same bytes (the
     agent's per-tick broadcast; tests/runtime/test_wire.py checks the equality)."""
     vals = (*p, *v, *est)
     if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
         return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock))
-    body = [SCHEMA, "E", agent, slot, epoch, t_us, list(p), list(v), list(est), list(hears),
-            list(lock) if lock is not None else None]
+    body = [_E, "E", agent, slot_id(slot), epoch, t_us, list(p), list(v), list(est),
+            list(hears), list(lock) if lock is not None else None]
     try:
         out = _PACK32.pack(body)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -160,27 +177,27 @@ def encode(msg: Message) -> bytes:
     """Pure encoder. Raises :class:`WireError` for a message that could not be decoded back
     (non-finite numbers), so bad data never leaves the process."""
     if isinstance(msg, Estimate):
-        body: list[Any] = [SCHEMA, "E", msg.agent, msg.slot, msg.epoch, msg.t_us, _vec(msg.p),
-                           _vec(msg.v), _vec(msg.est), list(msg.hears),
+        body: list[Any] = [_E, "E", msg.agent, slot_id(msg.slot), msg.epoch, msg.t_us,
+                           _vec(msg.p), _vec(msg.v), _vec(msg.est), list(msg.hears),
                            list(msg.lock) if msg.lock is not None else None]
         _check_finite(msg.p + msg.v + msg.est, "Estimate")
     elif isinstance(msg, LeaderState):
         _check_finite(msg.p + msg.v + msg.u, "LeaderState")
-        body = [SCHEMA, "L", msg.t_us, msg.stamp_us, msg.running, _vec(msg.p), _vec(msg.v),
+        body = [_L, "L", msg.t_us, msg.stamp_us, msg.running, _vec(msg.p), _vec(msg.v),
                 _vec(msg.u)]
     elif isinstance(msg, Swap):
-        body = [SCHEMA, "S", msg.src, msg.dst, msg.body]
+        body = [_S, "S", msg.src, msg.dst, msg.body]
     elif isinstance(msg, Telemetry):
-        body = [SCHEMA, "T", msg.agent, msg.t_us, msg.slot, msg.epoch, msg.e1, msg.e2, msg.v_i,
-                msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
+        body = [_T, "T", msg.agent, msg.t_us, slot_id(msg.slot), msg.epoch, msg.e1, msg.e2,
+                msg.v_i, msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
                 msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment, msg.lat_p50_ms,
                 msg.lat_p99_ms, msg.cpu_pct, msg.safety_active, msg.closest_m]
     elif isinstance(msg, Event):
-        body = [SCHEMA, "V", msg.agent, msg.t_us, msg.kind, msg.data]
+        body = [_V, "V", msg.agent, msg.t_us, msg.kind, msg.data]
     elif isinstance(msg, Command):
-        body = [SCHEMA, "C", msg.cmd, msg.seq, msg.target]
+        body = [_C, "C", msg.cmd, msg.seq, msg.target]
     elif isinstance(msg, CommandAck):
-        body = [SCHEMA, "A", msg.agent, msg.cmd, msg.seq, msg.ok, msg.detail]
+        body = [_A, "A", msg.agent, msg.cmd, msg.seq, msg.ok, msg.detail]
     else:
         raise WireError(f"cannot encode {type(msg).__name__}")
     try:
@@ -221,12 +238,16 @@ def _fvec(x: Any, what: str, lengths: tuple[int, ...]) -> Vec:
     return tuple(_num(a, what) for a in x)
 
 
-def _ids(x: Any, what: str) -> tuple[int, ...]:
+def _agent(x: Any, what: str) -> AgentId:
+    return AgentId(_int(x, what, 1, _MAX_ID))
+
+
+def _ids(x: Any, what: str) -> tuple[AgentId, ...]:
     if type(x) is not list or len(x) > 10_000:
         raise WireError(f"{what}: expected a list of agent ids")
     if all(type(a) is int and 1 <= a <= _MAX_ID for a in x):
         return tuple(x)
-    return tuple(_int(a, what, 1, _MAX_ID) for a in x)
+    return tuple(_agent(a, what) for a in x)
 
 
 def _str(x: Any, what: str, limit: int = 200) -> str:
@@ -270,8 +291,8 @@ def _arity(body: list[Any], n: int, kind: str) -> None:
         raise WireError(f"{kind}: expected {n} fields, found {len(body)}")
 
 
-_ESTIMATE_HEAD = b"\x9b\x01\xa1E"  # fixarray(11), SCHEMA 1, "E"
-_LEADER_HEAD = b"\x98\x01\xa1L"  # fixarray(8), SCHEMA 1, "L"
+_ESTIMATE_HEAD = bytes((0x9b, _E)) + b"\xa1E"  # fixarray(11), version, "E"
+_LEADER_HEAD = bytes((0x98, _L)) + b"\xa1L"  # fixarray(8), version, "L"
 _new = object.__new__
 
 
@@ -286,7 +307,7 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
         return None
     _, _, agent, slot, epoch, t_us, p, v, est, hears, lock = body
     if (frozenset(map(type, (agent, slot, epoch, t_us))) != _INT
-            or not (1 <= agent <= _MAX_ID and 0 <= slot <= _MAX_ID and 0 <= epoch <= 2**63
+            or not (1 <= agent <= _MAX_ID and 1 <= slot <= _MAX_ID and 0 <= epoch <= 2**63
                     and 0 <= t_us <= 2**63)):
         return None
     if type(p) is not tuple or type(v) is not tuple or type(est) is not tuple:
@@ -309,8 +330,8 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
     # a frozen dataclass' __init__ sets each field through object.__setattr__ (~3x the cost
     # of the whole validation above); filling __dict__ gives the identical object
     msg: Estimate = _new(Estimate)
-    msg.__dict__.update(agent=agent, slot=slot, epoch=epoch, t_us=t_us, p=p, v=v, est=est,
-                        hears=hears, lock=lock)
+    msg.__dict__.update(agent=agent, slot=slot_index(slot), epoch=epoch, t_us=t_us, p=p, v=v,
+                        est=est, hears=hears, lock=lock)
     return msg
 
 
@@ -361,22 +382,26 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C9
         raise WireError(f"not msgpack: {type(exc).__name__}") from None
     if not isinstance(body, list) or len(body) < 2:
         raise WireError("expected [schema, kind, ...]")
-    if body[0] != SCHEMA:
-        raise WireError(f"schema version {body[0]!r}, expected {SCHEMA}")
     kind = body[1]
+    version = VERSIONS.get(kind) if isinstance(kind, str) else None
+    if version is None:
+        raise WireError(f"unknown kind {kind!r}")
+    if body[0] != version:
+        raise WireError(f"{_NAMES[kind]}: schema version {body[0]!r}, expected {version} "
+                        "(a process of another goalswap version?)")
     if kind == "E":
         _arity(body, 11, "Estimate")
         p = _fvec(body[6], "Estimate.p", (2, 3))
         v = _fvec(body[7], "Estimate.v", (len(p),))
         est = _fvec(body[8], "Estimate.est", (3 * len(p),))
         txn = body[10]
-        lock: tuple[int, int] | None = None
+        lock: tuple[AgentId, int] | None = None
         if txn is not None:
             if type(txn) is not list or len(txn) != 2:
                 raise WireError("Estimate.lock: expected [initiator id, seq] or nil")
-            lock = (_int(txn[0], "Estimate.lock", 1, _MAX_ID), _int(txn[1], "Estimate.lock", 0))
-        return Estimate(_int(body[2], "Estimate.agent", 1, _MAX_ID),
-                        _int(body[3], "Estimate.slot", 0, _MAX_ID),
+            lock = (_agent(txn[0], "Estimate.lock"), _int(txn[1], "Estimate.lock", 0))
+        return Estimate(_agent(body[2], "Estimate.agent"),
+                        slot_index(_int(body[3], "Estimate.slot", 1, _MAX_ID)),
                         _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
                         p, v, est, _ids(body[9], "Estimate.hears"), lock)
     if kind == "L":
@@ -390,18 +415,17 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C9
                            _fvec(body[7], "LeaderState.u", (len(p),)))
     if kind == "S":
         _arity(body, 5, "Swap")
-        return Swap(_int(body[2], "Swap.src", 1, _MAX_ID), _int(body[3], "Swap.dst", 1, _MAX_ID),
+        return Swap(_agent(body[2], "Swap.src"), _agent(body[3], "Swap.dst"),
                     _map(body[4], "Swap.body"))
     if kind == "T":
-        if len(body) == 20:  # before the safety fields (older recordings)
-            body = [*body, False, -1.0]
         _arity(body, 22, "Telemetry")
         if not isinstance(body[16], bool):
             raise WireError("Telemetry.assignment: expected a boolean")
         if not isinstance(body[20], bool):
             raise WireError("Telemetry.safety_active: expected a boolean")
-        return Telemetry(_int(body[2], "Telemetry.agent", 1, _MAX_ID),
-                         _int(body[3], "Telemetry.t_us", 0), _int(body[4], "Telemetry.slot", 0),
+        return Telemetry(_agent(body[2], "Telemetry.agent"),
+                         _int(body[3], "Telemetry.t_us", 0),
+                         slot_index(_int(body[4], "Telemetry.slot", 1, _MAX_ID)),
                          _int(body[5], "Telemetry.epoch", 0), _num(body[6], "Telemetry.e1"),
                          _num(body[7], "Telemetry.e2"), _num(body[8], "Telemetry.v_i"),
                          _num(body[9], "Telemetry.est_err"), _ids(body[10], "Telemetry.neighbours"),
@@ -426,7 +450,7 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C9
         _arity(body, 7, "CommandAck")
         if not isinstance(body[5], bool):
             raise WireError("CommandAck.ok: expected a boolean")
-        return CommandAck(_int(body[2], "CommandAck.agent", 1, _MAX_ID),
+        return CommandAck(_agent(body[2], "CommandAck.agent"),
                           _str(body[3], "CommandAck.cmd", 20), _int(body[4], "CommandAck.seq", 0),
                           body[5], _str(body[6], "CommandAck.detail"))
     raise WireError(f"unknown kind {kind!r}")

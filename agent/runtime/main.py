@@ -37,6 +37,7 @@ from agent.runtime.swapper import SwapAdapter
 from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import close_or_exit, open_session
+from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys, agent_of_key
 from gscommon.scenario import Scenario
 from gscommon.wire import (
@@ -80,7 +81,7 @@ class Agent:
 
     def __init__(self, sc: Scenario, agent_id: int, args: argparse.Namespace) -> None:
         self.sc = sc
-        self.id = agent_id
+        self.id = AgentId(agent_id)
         self.args = args
         self.rate_hz = args.rate_hz or sc.control.rate_hz
         self.period_s = 1.0 / self.rate_hz
@@ -551,9 +552,10 @@ class Agent:
             cpu_pct = 100.0 * (cpu1 - cpu0) / max(wall1 - wall0, 1e-6)
             if wall1 - wall0 >= 1.0:
                 self._cpu_prev = (wall1, cpu1)
-            msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
+            slot, nbrs = SlotIndex(self.core.slot), tuple(map(AgentId, self.core.neighbours()))
+            msg = Telemetry(self.id, _now_us(), slot, self.core.epoch, e1, e2,
                             0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
-                            self.core.neighbours(), float(ticks), pcts[0], pcts[1],
+                            nbrs, float(ticks), pcts[0], pcts[1],
                             float(rx), vehicle[:200], self.assignment_on, pcts[2], pcts[3],
                             cpu_pct, self.safety.active, self._closest_m)
             self.tel_pub.put(encode(msg))

@@ -29,6 +29,7 @@ from agent.core.swap_protocol import (
 )
 from agent.core.swap_select import Candidate, may_initiate
 from agent.follower import FollowerCore
+from gscommon.ids import AgentId
 from gscommon.wire import Estimate, Swap
 
 __all__ = ["SwapAdapter", "broadcast_of"]
@@ -158,7 +159,8 @@ class SwapAdapter:
         for a in actions:
             if isinstance(a, Send):
                 body: dict[str, Any] = a.msg.to_dict()
-                self.send(a.dest + 1, Swap(self.core.agent_id, a.dest + 1, body), a.reliable)
+                dest = AgentId(a.dest + 1)
+                self.send(dest, Swap(AgentId(self.core.agent_id), dest, body), a.reliable)
             elif isinstance(a, SlotChange):
                 self.core.set_slot(a.new_slot, a.epoch)
                 self.emit("slot_change", txn=str(a.txn), old_slot=a.old_slot + 1,

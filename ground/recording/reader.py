@@ -28,7 +28,14 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from ground.recording.record import META_NAME, SCENARIO_ATTACHMENT
-from ground.recording.schemas import LIVELINESS, RAW_ENCODING, SCHEMAS, message_from_json
+from ground.recording.schemas import (
+    LIVELINESS,
+    RAW_ENCODING,
+    SCHEMAS,
+    VERSION_CHANGES,
+    message_from_json,
+    schema_version,
+)
 from gscommon.errors import GoalswapError
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 from gscommon.wire import (
@@ -70,7 +77,7 @@ class EstimateSeries:
     agent: int
     rx_ns: np.ndarray  # (m,) int64
     stamp_s: np.ndarray  # (m,) validity time of est, wall clock [s since epoch]
-    slot: np.ndarray  # (m,) int, 0-based
+    slot: np.ndarray  # (m,) int, 0-based slot index
     epoch: np.ndarray  # (m,) int
     p: np.ndarray  # (m, d) [m], sampled one control period before stamp_s
     v: np.ndarray  # (m, d) [m/s]
@@ -145,6 +152,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:  # noqa: C901, PL
         if isinstance(r, Schema):
             name = r.name.removeprefix("goalswap.")
             schemas[r.id] = name if name in SCHEMAS else ""
+            if name in SCHEMAS:
+                _check_version(p, name, schema_version(r.data))
         elif isinstance(r, Channel):
             if r.message_encoding == RAW_ENCODING:
                 kind = "raw"
@@ -188,6 +197,19 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:  # noqa: C901, PL
     rec.telemetry.sort(key=lambda x: x[0])
     rec.events.sort(key=lambda x: x[0])
     return rec
+
+
+def _check_version(path: Path, kind: str, version: int | None) -> None:
+    """Refuse a recording whose ``kind`` was recorded at a version whose fields meant
+    something else (the reader would misread them, e.g. 0-based slots as 1-based)."""
+    want = SCHEMAS[kind]["version"]
+    if version == want or version is None:  # None: not our schema, its payloads are counted
+        return
+    changes = VERSION_CHANGES.get(kind, {})
+    why = "; ".join(changes[v] for v in sorted(changes) if version < v <= want)
+    raise RecordingError(f"{path}: goalswap.{kind} recorded at version {version}, this "
+                         f"goalswap reads version {want}" + (f" ({why})" if why else "")
+                         + ": read it with the goalswap version that recorded it")
 
 
 def _validated(msg: object) -> object:

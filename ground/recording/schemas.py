@@ -9,7 +9,12 @@ Event, ``cmd`` -> Command, ``ack/<id>`` -> CommandAck, ``truth/<id>`` -> Truth),
 key outside that table, from the payload. The JSON object mirrors the message dataclass
 field by field (gscommon/wire.py, gscommon/truth.py), so :func:`message_from_json` gives
 the dataclass back; tuples become arrays and units are those of the dataclass (integer
-microseconds ``t_us``, metres, paper frame).
+microseconds ``t_us``, metres, paper frame). Ids are 1-based as on the wire: ``slot`` is the
+slot id, which the dataclass holds as the 0-based index (gscommon/ids.py; converted here).
+
+Each schema carries a ``version`` (a keyword JSON Schema tools ignore): the version of the
+payload it was recorded from (``gscommon.wire.VERSIONS``), so a reader can refuse a
+recording whose fields mean something else (:data:`VERSION_CHANGES`).
 
 A payload that does not decode, or decodes to a kind the key does not carry, is returned
 as :class:`Undecodable` (the recorder keeps its bytes on a raw channel and counts it).
@@ -23,8 +28,11 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from gscommon.ids import slot_id, slot_index
+from gscommon.truth import SCHEMA_VERSION as TRUTH_VERSION
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
+    VERSIONS,
     Command,
     CommandAck,
     Estimate,
@@ -37,9 +45,9 @@ from gscommon.wire import (
     decode,
 )
 
-__all__ = ["KINDS", "LIVELINESS", "RAW_ENCODING", "RAW_PREFIX", "SCHEMAS", "Converted",
-           "Undecodable", "convert", "expected_kind", "kind_of", "liveliness_json",
-           "message_from_json", "schema_bytes", "to_json"]
+__all__ = ["KINDS", "LIVELINESS", "RAW_ENCODING", "RAW_PREFIX", "SCHEMAS", "VERSION_CHANGES",
+           "Converted", "Undecodable", "convert", "expected_kind", "kind_of", "liveliness_json",
+           "message_from_json", "schema_bytes", "schema_version", "to_json"]
 
 RAW_PREFIX = "_raw/"  # topic of the raw channel of key K: "_raw/K"
 RAW_ENCODING = "application/octet-stream"
@@ -61,17 +69,24 @@ def _ids(desc: str) -> dict[str, Any]:
     return {"type": "array", "items": _INT, "description": desc}
 
 
-def _obj(title: str, desc: str, props: dict[str, Any]) -> dict[str, Any]:
+def _obj(title: str, desc: str, props: dict[str, Any], version: int = 1) -> dict[str, Any]:
     return {"$schema": "http://json-schema.org/draft-07/schema#", "title": f"goalswap.{title}",
-            "description": desc, "type": "object", "properties": props,
+            "version": version, "description": desc, "type": "object", "properties": props,
             "required": list(props)}
+
+
+# what changed at each version of a kind (for the reader's refusal of an older recording)
+VERSION_CHANGES: dict[str, dict[int, str]] = {
+    "Estimate": {2: "slot is the 1-based slot id; version 1 carried the 0-based index"},
+    "Telemetry": {2: "slot is the 1-based slot id; version 1 carried the 0-based index"},
+}
 
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     "Estimate": _obj("Estimate", "A follower's broadcast (ctl/<id> every tick, est/<cell>/<id> "
                      "at the beacon rate): own state and leader estimate, eq. (2).", {
         "agent": {**_INT, "description": "agent id (1-based)"},
-        "slot": {**_UINT, "description": "slot index (0-based; the slot id is slot + 1)"},
+        "slot": {**_INT, "minimum": 1, "description": "slot id (1-based)"},
         "epoch": {**_UINT, "description": "slot epoch of the swap protocol"},
         "t_us": {**_UINT, "description": "validity time of est, wall clock [us since epoch]; "
                                          "p and v were sampled one control period earlier"},
@@ -81,21 +96,21 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "hears": _ids("agent ids this agent hears (its comm neighbours)"),
         "lock": {"type": ["array", "null"], "items": _INT,
                  "description": "swap transaction it is locked in: [initiator id, seq]"},
-    }),
+    }, VERSIONS["E"]),
     "LeaderState": _obj("LeaderState", "The virtual leader (node 0), leader/state.", {
         "t_us": {**_UINT, "description": "mission clock [us]"},
         "stamp_us": {**_UINT, "description": "wall clock when sampled [us since epoch]"},
         "running": {**_BOOL, "description": "mission clock running"},
         "p": _vec("p0 (d,) [m]"), "v": _vec("v0 (d,) [m/s]"), "u": _vec("u0 (d,) [m/s^2]"),
-    }),
+    }, VERSIONS["L"]),
     "Swap": _obj("Swap", "A two-phase swap protocol message, swap/<dest>.", {
         "src": {**_INT, "description": "sender id"},
         "dst": {**_INT, "description": "destination id"},
         "body": {"type": "object", "description": "protocol message (agent/core/swap_messages)"},
-    }),
+    }, VERSIONS["S"]),
     "Telemetry": _obj("Telemetry", "Per-agent loop and error statistics, telemetry/<id>.", {
         "agent": _INT, "t_us": {**_UINT, "description": "wall clock [us since epoch]"},
-        "slot": {**_UINT, "description": "slot index (0-based)"}, "epoch": _UINT,
+        "slot": {**_INT, "minimum": 1, "description": "slot id (1-based)"}, "epoch": _UINT,
         "e1": {**_NUM, "description": "|e1| [m], eq. (5)"},
         "e2": {**_NUM, "description": "|e2| [m/s], eq. (5)"},
         "v_i": {**_NUM, "description": "V_i = 1/2 (|e1|^2 + |e2|^2), eq. (8)"},
@@ -108,19 +123,19 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                                                   "in the last 0.25 s"},
         "closest_m": {**_NUM, "description": "distance to the nearest neighbour the agent "
                                              "hears [m], -1 unknown"},
-    }),
+    }, VERSIONS["T"]),
     "Event": _obj("Event", "Swaps, joins/leaves, faults, failsafes, events/<id>.", {
         "agent": {**_UINT, "description": "agent id (0 = the leader)"},
         "t_us": {**_UINT, "description": "wall clock [us since epoch] (0: not stamped)"},
         "kind": _STR, "data": {"type": "object"},
-    }),
+    }, VERSIONS["V"]),
     "Command": _obj("Command", "A ground command, cmd.", {
         "cmd": {**_STR, "enum": ["start", "pause", "resume", "hold", "land"]},
         "seq": _UINT, "target": {**_UINT, "description": "agent id, 0 = every agent"},
-    }),
+    }, VERSIONS["C"]),
     "CommandAck": _obj("CommandAck", "An agent's acknowledgement, ack/<id>.", {
         "agent": _INT, "cmd": _STR, "seq": _UINT, "ok": _BOOL, "detail": _STR,
-    }),
+    }, VERSIONS["A"]),
     "Truth": _obj("Truth", "Ground truth from the plant, truth/<id> (never read by agents).", {
         "vehicle_id": _INT,
         "t_s": {**_NUM, "description": "plant clock [s] since the plant started"},
@@ -128,7 +143,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "vel_m_s": _vec("velocity (3,) [m/s]"),
         "att_rad": _vec("roll, pitch, yaw (3,) [rad]"),
         "armed": _BOOL, "mode": _STR,
-    }),
+    }, TRUTH_VERSION),
     LIVELINESS: _obj(LIVELINESS, "A liveliness token appearing/disappearing (alive/<id>, "
                      "ready/<id>).", {"key": _STR, "alive": _BOOL}),
 }
@@ -144,6 +159,19 @@ _SEGMENT = {"est": "Estimate", "ctl": "Estimate", "swap": "Swap", "telemetry": "
 
 def schema_bytes(kind: str) -> bytes:
     return json.dumps(SCHEMAS[kind], separators=(",", ":")).encode()
+
+
+def schema_version(data: bytes) -> int | None:
+    """The ``version`` of a recorded schema (1 when it has none: recordings made before
+    schemas had one), None for data that is not a JSON object."""
+    try:
+        d = json.loads(data)
+    except ValueError:
+        return None
+    if not isinstance(d, dict):
+        return None
+    v = d.get("version", 1)
+    return v if type(v) is int else None
 
 
 def expected_kind(key: str, root: str) -> str | None:
@@ -171,6 +199,8 @@ def to_json(msg: Message | TruthSample) -> bytes:
     fields = getattr(msg, "__dict__", None)
     if fields is None:
         fields = {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
+    if isinstance(msg, Estimate | Telemetry):
+        fields = {**fields, "slot": slot_id(msg.slot)}
     return json.dumps(fields, separators=(",", ":"), allow_nan=False).encode()
 
 
@@ -193,6 +223,11 @@ def message_from_json(kind: str, data: bytes | str) -> Message | TruthSample:
     if set(d) - fields:
         raise ValueError(f"{kind}: unexpected fields {sorted(set(d) - fields)}")
     args = {k: (v if k in ("body", "data") else _tuples(v)) for k, v in d.items()}
+    if cls is Estimate or cls is Telemetry:
+        sid = args.get("slot")
+        if type(sid) is not int:
+            raise TypeError(f"{kind}.slot: expected an integer slot id, found {sid!r}")
+        args["slot"] = slot_index(sid)
     return cls(**args)
 
 

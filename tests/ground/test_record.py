@@ -119,9 +119,10 @@ def test_every_kind_converts_to_json_that_fits_its_schema_and_round_trips(key):
 
 
 def test_literal_estimate_json_and_publish_time():
+    """The slot index 2 of the message is the slot id 3 in the JSON, as on the wire."""
     out = convert(f"{ROOT}/ctl/3", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
     assert isinstance(out, Converted)
-    assert out.data == (b'{"agent":3,"slot":2,"epoch":1,"t_us":1700000000000000,'
+    assert out.data == (b'{"agent":3,"slot":3,"epoch":1,"t_us":1700000000000000,'
                         b'"p":[0.5,-0.25],"v":[0.125,0.0],"est":[0.0,0.0,0.0,0.0,0.0,0.0],'
                         b'"hears":[1,2],"lock":[1,7]}')
     assert out.publish_time_ns == T_US * 1000
@@ -317,3 +318,46 @@ def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
     rec = load_recording(path)
     assert rec.counts["Estimate"] == 1 and rec.counts["bad"] == len(bad)
     assert rec.estimates[3].p.shape == (1, 2)
+
+
+@pytest.mark.parametrize("version", [None, 1, 3])
+def test_reader_refuses_an_estimate_schema_of_another_version(tmp_path, version):
+    """Version 1 (schemas without a version: recordings made before slot ids became
+    1-based) would be read one slot off: refused with an error naming both versions."""
+    from mcap.writer import Writer
+
+    schema = {k: v for k, v in SCHEMAS["Estimate"].items() if k != "version"}
+    if version is not None:
+        schema["version"] = version
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("goalswap.Estimate", "jsonschema", json.dumps(schema).encode())
+        cid = w.register_channel(f"{ROOT}/ctl/1", "json", sid)
+        good = convert(f"{ROOT}/ctl/3", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
+        assert isinstance(good, Converted)
+        w.add_message(cid, 0, good.data, 0)
+        w.finish()
+    want = "version 1" if version is None else f"version {version}"
+    with pytest.raises(RecordingError, match=f"old.mcap: goalswap.Estimate recorded at {want}, "
+                                             "this goalswap reads version 2"):
+        load_recording(path)
+    if version != 3:
+        with pytest.raises(RecordingError, match="1-based slot id"):
+            load_recording(path)
+
+
+def test_a_json_slot_id_that_is_not_an_id_is_refused():
+    """0 and negative slot ids do not survive the reader's re-validation (the wire codec),
+    a slot id that is not an integer does not make a message."""
+    from ground.recording.reader import _validated
+    from gscommon.wire import WireError
+
+    d = json.loads(convert(f"{ROOT}/ctl/3", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT).data)
+    for slot in (0, -1):
+        with pytest.raises(WireError, match="Estimate.slot"):
+            _validated(message_from_json("Estimate", json.dumps({**d, "slot": slot})))
+    for slot in ("3", None, 1.0):
+        with pytest.raises(TypeError, match="slot id"):
+            message_from_json("Estimate", json.dumps({**d, "slot": slot}))

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gscommon.wire import (
+    VERSIONS,
     Command,
     CommandAck,
     Estimate,
@@ -45,13 +46,48 @@ def test_round_trip(msg):
 
 
 def test_literal_bytes_of_a_2d_estimate():
+    """Version 2, agent id 1, slot id 1 (the message's 0-based slot index 0), epoch 0."""
     msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6)
     buf = encode(msg)
-    assert buf == (b"\x9b\x01\xa1E\x01\x00\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
+    assert buf == (b"\x9b\x02\xa1E\x01\x01\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
                    b"\x92\xca\x00\x00\x00\x00\xca?\x00\x00\x00\x96" + b"\xca\x00\x00\x00\x00" * 6
                    + b"\x90\xc0")
     assert len(buf) < 64
     assert decode(buf) == msg
+
+
+def test_every_id_on_the_wire_is_1_based():
+    """Agent 3 in slot index 2 (slot id 3), hearing 1, 2, 4, locked in agent 3's txn 9; its
+    telemetry says the same slot id; a swap from 1 to 2; the ack of agent 5."""
+    est = msgpack.unpackb(encode(SAMPLES[0]))
+    assert est[:5] == [2, "E", 3, 3, 7] and est[9] == [1, 2, 4] and est[10] == [3, 9]
+    tel = msgpack.unpackb(encode(SAMPLES[4]))
+    assert tel[:6] == [2, "T", 4, 10, 4, 1] and tel[10] == [3, 5]
+    assert msgpack.unpackb(encode(SAMPLES[3]))[:4] == [1, "S", 1, 2]
+    assert msgpack.unpackb(encode(SAMPLES[7]))[:3] == [1, "A", 5]
+    assert decode(encode(SAMPLES[0])).slot == 2 and decode(encode(SAMPLES[4])).slot == 3
+
+
+def test_literal_bytes_of_a_telemetry():
+    msg = Telemetry(2, 0, 0, 0, 0.0, 0.0, 0.0, -1.0, (1,), 100.0, 0.0, 0.0, 0.0, "x", True)
+    buf = encode(msg)
+    assert buf[:8] == b"\xdc\x00\x16\x02\xa1T\x02\x00" and buf[8:10] == b"\x01\x00"
+    assert decode(buf) == msg
+
+
+@pytest.mark.parametrize(("kind", "body"), [
+    ("E", [3, 3, 7, 5, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
+    ("T", [4, 10, 3, 1, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0, False, 0.0]),
+])
+def test_version_1_estimates_and_telemetry_are_refused(kind, body):
+    """Version 1 carried the 0-based slot index: a process of that version is refused
+    (counted as a decode error), not misread one slot off."""
+    assert VERSIONS[kind] == 2
+    name = {"E": "Estimate", "T": "Telemetry"}[kind]
+    with pytest.raises(WireError, match=f"{name}: schema version 1, expected 2"):
+        decode(msgpack.packb([1, kind, *body]))
+    # the same fields at version 2: slot id 3 is the index 2
+    assert decode(msgpack.packb([2, kind, *body])).slot == 2
 
 
 def test_3d_estimate_is_compact():
@@ -62,19 +98,25 @@ def test_3d_estimate_is_compact():
     (b"", "not msgpack"),
     (b"\xc1", "not msgpack"),
     (msgpack.packb({"a": 1}), "expected \\[schema"),
-    (msgpack.packb([2, "E"]), "schema version"),
+    (msgpack.packb([1, "E"]), "Estimate: schema version 1, expected 2"),
+    (msgpack.packb([2, "L"]), "LeaderState: schema version 2, expected 1"),
     (msgpack.packb([1, "Z", 1]), "unknown kind"),
+    (msgpack.packb([1, ["E"], 1]), "unknown kind"),
     (msgpack.packb([1, "L", 0, 0, True, [0.0, 0.0], [0.0, 0.0]]), "expected 8 fields"),
     (msgpack.packb([1, "L", 0, 0, True, [0.0, float("nan")], [0.0, 0.0], [0.0, 0.0]]),
      "finite"),
     (msgpack.packb([1, "L", 0, 0, True, [0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0]]),
      "LeaderState.v"),
-    (msgpack.packb([1, "E", 0, 0, 0, 0, [0.0, 0.0], [0.0, 0.0], [0.0] * 6, [], None]),
+    (msgpack.packb([2, "E", 0, 1, 0, 0, [0.0, 0.0], [0.0, 0.0], [0.0] * 6, [], None]),
      "Estimate.agent"),
-    (msgpack.packb([1, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 5, [], None]),
+    (msgpack.packb([2, "E", 1, 1, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 5, [], None]),
      "Estimate.est"),
-    (msgpack.packb([1, "E", 1, -1, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
+    (msgpack.packb([2, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
      "Estimate.slot"),
+    (msgpack.packb([2, "T", 1, 0, 0, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0,
+                    False, 0.0]), "Telemetry.slot"),
+    (msgpack.packb([2, "T", 1, 0, 1, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0,
+                    0.0]), "expected 22 fields"),
     (msgpack.packb([1, "C", "selfdestruct", 1, 0]), "Command.cmd"),
     (msgpack.packb([1, "S", 1, 2, ["not", "a", "map"]]), "Swap.body"),
     (b"\x00" * 70000, "exceeds"),
@@ -118,7 +160,8 @@ def test_fuzz_mutations_only_decode_or_raise_wire_error():
                     lambda ch: st.lists(ch, max_size=12)
                     | st.dictionaries(st.text(max_size=3), ch, max_size=4), max_leaves=30))
 def test_arbitrary_msgpack_structures(kind, obj):
-    buf = msgpack.packb([1, kind, obj] if not isinstance(obj, list) else [1, kind, *obj])
+    v = VERSIONS.get(kind, 1)
+    buf = msgpack.packb([v, kind, obj] if not isinstance(obj, list) else [v, kind, *obj])
     try:
         decode(buf)
     except WireError:
