@@ -13,6 +13,9 @@
 | ``cmd``                      | ground    | Command                            |
 | ``ack/<agent>``              | agent     | CommandAck                         |
 | ``truth/<vehicle>``          | plant     | ground truth (never read by agents)|
+|                              |           | (gscommon.truth)                   |
+| ``plant/stats``              | plant     | PlantStats ~1 Hz: real-time factor |
+|                              |           | (gscommon.plant_stats)             |
 | liveliness ``alive/<agent>`` | agent     | membership token                   |
 | liveliness ``ready/<agent>`` | agent     | its vehicle is in OFFBOARD         |
 | liveliness ``leader/alive``  | leader    | the leader is up (failsafe input)  |
@@ -91,6 +94,10 @@ class Keys:
 
     def truth(self, vehicle: int | str) -> str:
         return f"{self.root}/truth/{vehicle}"
+
+    def plant_stats(self) -> str:
+        """The plant's statistics (gscommon.plant_stats): does its physics keep real time?"""
+        return f"{self.root}/plant/stats"
 
     def alive(self, agent: int | str) -> str:
         return f"{self.root}/alive/{agent}"

@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fixed altitude of 2-D (planar) vehicles [m, z up] (0)")
     ap.add_argument("--truth", metavar="SWARM", default=None,
                     help="also publish ground truth on zenoh under gs/SWARM/truth/<id> "
-                         "(for the monitor; agents must not use it)")
+                         "(for the monitor; agents must not use it), the plant's contact "
+                         "events and its statistics (gs/SWARM/plant/stats, ~1 Hz)")
     ap.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
                     help="zenoh router endpoint for --truth (tcp/127.0.0.1:7447)")
     ap.add_argument("--truth-rate-hz", type=float, default=20.0)

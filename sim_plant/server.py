@@ -10,7 +10,10 @@ Loop (single thread, ``selectors``):
 2. check every pair of vehicles for contact (closer than 2 x ``[safety]
    vehicle_radius_m``, :mod:`sim_plant.contact`): a contact is a WARNING in the log, counted
    in ``stats['contacts']`` and, with ``--truth``, an Event on ``events/plant``;
-3. send every telemetry message the :class:`StreamScheduler` says is due;
+3. send every telemetry message the :class:`StreamScheduler` says is due; with ``--truth``,
+   publish ground truth (``truth_rate_hz``) and, every ``STATS_PERIOD_S`` and once more on
+   the way out, the plant's statistics (:meth:`PlantServer.statistics` on ``plant/stats``:
+   what ``goalswap up`` judges a run by);
 4. wait on all sockets until the next physics step or telemetry deadline, and hand each
    arriving datagram to its vehicle's endpoint.
 
@@ -31,6 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from gscommon.plant_stats import PlantStats
 from gscommon.scenario import Scenario
 from gscommon.truth import TruthSample
 from gscommon.wire import WireError, encode
@@ -52,6 +56,7 @@ __all__ = ["PlantOptions", "PlantServer", "PortConfig", "parse_vehicle_ids"]
 log = logging.getLogger(__name__)
 
 _STEPS_PER_PASS = 5
+STATS_PERIOD_S = 1.0  # plant/stats publication period
 
 
 @dataclass(frozen=True)
@@ -215,6 +220,21 @@ class PlantServer:
                                    ep.commander.mode.label))
         return out
 
+    def statistics(self, wall_s: float) -> PlantStats:
+        """The loop's counters after ``wall_s`` of wall time: real-time factor = simulated
+        time (steps run x dt) / wall time, over the plant's life (start-up included)."""
+        st, dt = self.stats, self.dt_s
+        return PlantStats(wall_s, st["steps"], st["steps"] * dt / max(wall_s, 1e-9),
+                          st["overruns"], st["skipped_steps"] * dt, st["contacts"])
+
+    def _publish_stats(self, stats: PlantStats) -> None:
+        if self.truth is None:
+            return
+        try:
+            self.truth.publish_stats(stats)
+        except Exception as exc:  # noqa: BLE001 - statistics must not stop the plant
+            log.warning("plant statistics on zenoh not published: %s", exc)
+
     def _bind(self, link: Link) -> Link:
         self._bound.append(link)
         return link
@@ -242,6 +262,7 @@ class PlantServer:
         world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
         truth_period = 1.0 / self.options.truth_rate_hz
         next_truth = 0.0
+        next_stats = STATS_PERIOD_S
         try:
             while not self._stop.is_set():
                 now = self.now_s()
@@ -281,6 +302,9 @@ class PlantServer:
                     except Exception as exc:  # noqa: BLE001 - truth must not stop the plant
                         log.warning("ground truth on zenoh stopped: %s", exc)
                         self.truth = None
+                if now >= next_stats:
+                    next_stats = max(next_stats + STATS_PERIOD_S, now)
+                    self._publish_stats(self.statistics(now))
                 for row, kind, msg_id in self.scheduler.pop_due(now):
                     ep = self.endpoints[row]
                     ep.now_s = now
@@ -295,11 +319,12 @@ class PlantServer:
                     self._sync(ep.index)
         finally:
             sel.close()
-            wall = self.now_s()
+            self.stats["steps"] = steps
+            end = self.statistics(self.now_s())
+            self._publish_stats(end)
             log.info("plant: %d physics steps in %.1f s of wall time (real-time factor %.3f), "
-                     "%d overruns, %.3f s skipped, %d contacts", steps, wall,
-                     steps * dt / max(wall, 1e-9), self.stats["overruns"],
-                     self.stats["skipped_steps"] * dt, self.stats["contacts"])
+                     "%d overruns, %.3f s skipped, %d contacts", end.steps, end.wall_s,
+                     end.real_time_factor, end.overruns, end.skipped_s, end.contacts)
 
     def _on_contact(self, c: Contact) -> None:
         """Log, count and (with --truth) publish a contact starting or ending."""

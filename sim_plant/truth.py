@@ -1,5 +1,6 @@
-"""The plant's ground-truth publisher on zenoh (``gs/<swarm>/truth/<id>``, codec in
-:mod:`gscommon.truth`) and its events (``gs/<swarm>/events/plant``).
+"""The plant's publisher on zenoh: ground truth (``gs/<swarm>/truth/<id>``, codec in
+:mod:`gscommon.truth`), its events (``gs/<swarm>/events/plant``) and its statistics
+(``gs/<swarm>/plant/stats``, codec in :mod:`gscommon.plant_stats`).
 
 If zenoh cannot be opened (no router, bad endpoint) the plant logs one warning and runs
 without it.
@@ -9,14 +10,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from gscommon.keys import Keys
+from gscommon.plant_stats import PlantStats, encode_plant_stats
 from gscommon.truth import TruthSample, encode_truth, plant_events_key, truth_key
 
 __all__ = ["TruthPublisher"]
 
 
 class TruthPublisher:
-    """Publishes one sample per hosted vehicle on each :meth:`publish` call, and the plant's
-    events (encoded ``Event`` payloads) with :meth:`publish_event`."""
+    """Publishes one sample per hosted vehicle on each :meth:`publish` call, the plant's
+    events (encoded ``Event`` payloads) with :meth:`publish_event` and its statistics with
+    :meth:`publish_stats`."""
 
     def __init__(self, swarm: str, vehicle_ids: Sequence[int], connect: Sequence[str],
                  mode: str = "client") -> None:
@@ -35,6 +39,10 @@ class TruthPublisher:
         # leader's and the agents' event publishers
         self._events = self._session.declare_publisher(
             plant_events_key(swarm), congestion_control=zenoh.CongestionControl.BLOCK)
+        # ~1 Hz, each sample supersedes the last: DROP, so a congested link never stalls
+        # the physics loop
+        self._stats = self._session.declare_publisher(
+            Keys(swarm).plant_stats(), congestion_control=zenoh.CongestionControl.DROP)
         self.published = 0
         self.events_published = 0
 
@@ -47,11 +55,15 @@ class TruthPublisher:
         self._events.put(payload)
         self.events_published += 1
 
+    def publish_stats(self, stats: PlantStats) -> None:
+        self._stats.put(encode_plant_stats(stats))
+
     def close(self) -> None:
         for p in self._pubs.values():
             p.undeclare()
         self._pubs.clear()
         self._events.undeclare()
+        self._stats.undeclare()
         self._session.close()
 
 

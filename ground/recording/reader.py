@@ -7,7 +7,8 @@ schema (``goalswap.<Kind>``, ground/recording/schemas.py) and groups them:
 * ``leader``: the ``leader/state`` samples, sorted by receive time;
 * ``estimates[agent]``: each follower's broadcasts from ``ctl/<id>`` and ``est/<cell>/<id>``
   (the beacon repeats a ctl payload: duplicates by stamp are dropped), sorted by stamp;
-* ``truth[vehicle]``: plant ground truth; ``telemetry``, ``events``: lists with receive times.
+* ``truth[vehicle]``: plant ground truth; ``telemetry``, ``events``, ``plant_stats``: lists
+  with receive times.
 
 Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
 the payloads keep their own clocks (see docs/recording.md). What turns these into the
@@ -37,6 +38,7 @@ from ground.recording.schemas import (
     schema_version,
 )
 from gscommon.errors import GoalswapError
+from gscommon.plant_stats import PlantStats, decode_plant_stats, encode_plant_stats
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
 from gscommon.wire import (
     CommandAck,
@@ -104,6 +106,7 @@ class Recording:
     telemetry: list[tuple[int, Telemetry]] = field(default_factory=list)
     events: list[tuple[int, Event]] = field(default_factory=list)
     acks: list[tuple[int, CommandAck]] = field(default_factory=list)
+    plant_stats: list[tuple[int, PlantStats]] = field(default_factory=list)
     counts: Counter[str] = field(default_factory=Counter)  # messages per kind, "raw", "bad"
     topics: dict[str, str] = field(default_factory=dict)  # topic -> kind (or "raw")
     truncated: bool = False
@@ -190,6 +193,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:  # noqa: C901, PL
                 rec.events.append((rx, msg))
             elif isinstance(msg, CommandAck):
                 rec.acks.append((rx, msg))
+            elif isinstance(msg, PlantStats):
+                rec.plant_stats.append((rx, msg))
     rec.leader = _leader_series(leader)
     rec.estimates = {a: s for a, lst in sorted(ests.items())
                      if (s := _estimate_series(a, lst)) is not None}
@@ -217,6 +222,8 @@ def _validated(msg: object) -> object:
     not written by ``goalswap record`` must not put strings or NaN into the arrays."""
     if isinstance(msg, TruthSample):
         return decode_truth(encode_truth(msg))
+    if isinstance(msg, PlantStats):
+        return decode_plant_stats(encode_plant_stats(msg))
     return decode(encode(msg))  # type: ignore[arg-type]
 
 

@@ -5,12 +5,13 @@ payloads to JSON messages with a JSON Schema per message kind (MCAP ``jsonschema
 One channel per key expression (topic = the key, e.g. ``gs/s1/ctl/3``); its kind follows
 from the key (``leader/state`` -> LeaderState, ``est/<cell>/<id>`` and ``ctl/<id>`` ->
 Estimate, ``swap/<dest>`` -> Swap, ``telemetry/<id>`` -> Telemetry, ``events/<id>`` ->
-Event, ``cmd`` -> Command, ``ack/<id>`` -> CommandAck, ``truth/<id>`` -> Truth), or, for a
-key outside that table, from the payload. The JSON object mirrors the message dataclass
-field by field (gscommon/wire.py, gscommon/truth.py), so :func:`message_from_json` gives
-the dataclass back; tuples become arrays and units are those of the dataclass (integer
-microseconds ``t_us``, metres, paper frame). Ids are 1-based as on the wire: ``slot`` is the
-slot id, which the dataclass holds as the 0-based index (gscommon/ids.py; converted here).
+Event, ``cmd`` -> Command, ``ack/<id>`` -> CommandAck, ``truth/<id>`` -> Truth,
+``plant/stats`` -> PlantStats), or, for a key outside that table, from the payload. The JSON
+object mirrors the message dataclass field by field (gscommon/wire.py, gscommon/truth.py,
+gscommon/plant_stats.py), so :func:`message_from_json` gives the dataclass back; tuples
+become arrays and units are those of the dataclass (integer microseconds ``t_us``, metres,
+paper frame). Ids are 1-based as on the wire: ``slot`` is the slot id, which the dataclass
+holds as the 0-based index (gscommon/ids.py; converted here).
 
 Each schema carries a ``version`` (a keyword JSON Schema tools ignore): the version of the
 payload it was recorded from (``gscommon.wire.VERSIONS``), so a reader can refuse a
@@ -29,6 +30,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from gscommon.ids import slot_id, slot_index
+from gscommon.plant_stats import SCHEMA_VERSION as PLANT_STATS_VERSION
+from gscommon.plant_stats import PlantStats, decode_plant_stats
 from gscommon.truth import SCHEMA_VERSION as TRUTH_VERSION
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
@@ -144,6 +147,16 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "att_rad": _vec("roll, pitch, yaw (3,) [rad]"),
         "armed": _BOOL, "mode": _STR,
     }, TRUTH_VERSION),
+    "PlantStats": _obj("PlantStats", "The plant's statistics, plant/stats (~1 Hz and once when "
+                       "it stops): did its physics keep real time?", {
+        "wall_s": {**_NUM, "description": "wall time since the plant started [s]"},
+        "steps": {**_UINT, "description": "physics steps run"},
+        "real_time_factor": {**_NUM, "description": "simulated / wall time over the plant's "
+                                                    "life (1.0: real time)"},
+        "overruns": {**_UINT, "description": "times the loop skipped physics time"},
+        "skipped_s": {**_NUM, "description": "physics time skipped in total [s]"},
+        "contacts": {**_UINT, "description": "vehicle contacts seen"},
+    }, PLANT_STATS_VERSION),
     LIVELINESS: _obj(LIVELINESS, "A liveliness token appearing/disappearing (alive/<id>, "
                      "ready/<id>).", {"key": _STR, "alive": _BOOL}),
 }
@@ -151,7 +164,8 @@ KINDS = tuple(k for k in SCHEMAS if k != LIVELINESS)
 
 _TYPES: dict[str, type] = {"Estimate": Estimate, "LeaderState": LeaderState, "Swap": Swap,
                            "Telemetry": Telemetry, "Event": Event, "Command": Command,
-                           "CommandAck": CommandAck, "Truth": TruthSample}
+                           "CommandAck": CommandAck, "Truth": TruthSample,
+                           "PlantStats": PlantStats}
 _BY_TYPE = {v: k for k, v in _TYPES.items()}
 _SEGMENT = {"est": "Estimate", "ctl": "Estimate", "swap": "Swap", "telemetry": "Telemetry",
             "events": "Event", "ack": "CommandAck", "truth": "Truth"}
@@ -183,17 +197,22 @@ def expected_kind(key: str, root: str) -> str | None:
         return "LeaderState"
     if parts == ["cmd"]:
         return "Command"
+    if parts == ["plant", "stats"]:
+        return "PlantStats"
     n_parts = 3 if parts[0] == "est" else 2
     if len(parts) == n_parts and parts[0] in _SEGMENT:
         return _SEGMENT[parts[0]]
     return None
 
 
-def kind_of(msg: Message | TruthSample) -> str:
+Decoded = Message | TruthSample | PlantStats
+
+
+def kind_of(msg: Decoded) -> str:
     return _BY_TYPE[type(msg)]
 
 
-def to_json(msg: Message | TruthSample) -> bytes:
+def to_json(msg: Decoded) -> bytes:
     """The JSON message for ``msg`` (compact, UTF-8)."""
     # the instance dict, not dataclasses.asdict: a flat message needs no deep copy (3x faster)
     fields = getattr(msg, "__dict__", None)
@@ -212,7 +231,7 @@ def _tuples(x: Any) -> Any:
     return tuple(x) if isinstance(x, list) else x
 
 
-def message_from_json(kind: str, data: bytes | str) -> Message | TruthSample:
+def message_from_json(kind: str, data: bytes | str) -> Decoded:
     """Inverse of :func:`to_json` (the reader's side). Raises ValueError/TypeError/KeyError
     for JSON that does not fit ``kind``."""
     d = json.loads(data)
@@ -243,7 +262,7 @@ class Undecodable:
     reason: str
 
 
-def _stamp_ns(msg: Message | TruthSample) -> int | None:
+def _stamp_ns(msg: Decoded) -> int | None:
     us: int | None = None
     if isinstance(msg, Estimate | Telemetry | Event):
         us = msg.t_us
@@ -259,8 +278,9 @@ def convert(key: str, payload: bytes, root: str) -> Converted | Undecodable:
     """Decode one sample of ``key`` (under ``root`` = ``gs/<swarm>``) into its JSON message."""
     want = expected_kind(key, root)
     try:
-        msg: Message | TruthSample = decode_truth(payload) if want == "Truth" else \
-            decode(payload)
+        msg: Decoded = (decode_truth(payload) if want == "Truth" else
+                        decode_plant_stats(payload) if want == "PlantStats" else
+                        decode(payload))
     except (WireError, TruthDecodeError) as exc:
         return Undecodable(str(exc)[:200])
     except Exception as exc:  # noqa: BLE001 - a decoder bug must not stop a recording

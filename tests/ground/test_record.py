@@ -31,6 +31,7 @@ from ground.recording.schemas import (
     expected_kind,
     message_from_json,
 )
+from gscommon.plant_stats import PlantStats, decode_plant_stats, encode_plant_stats
 from gscommon.truth import TruthSample, decode_truth, encode_truth
 from gscommon.wire import (
     Command,
@@ -64,10 +65,13 @@ SAMPLES = {  # key -> message of the kind the key carries
     f"{ROOT}/ack/5": CommandAck(5, "hold", 3, True, ""),
     f"{ROOT}/truth/2": TruthSample(2, 12.5, (1.0, 2.0, 10.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.1),
                                    True, "OFFBOARD"),
+    f"{ROOT}/plant/stats": PlantStats(12.0, 11_990, 0.99917, 1, 0.01, 0),
 }
 
 
 def _payload(msg):
+    if isinstance(msg, PlantStats):
+        return encode_plant_stats(msg)
     return encode_truth(msg) if isinstance(msg, TruthSample) else encode(msg)
 
 
@@ -114,7 +118,9 @@ def test_every_kind_converts_to_json_that_fits_its_schema_and_round_trips(key):
     assert set(data) == set(SCHEMAS[out.kind]["properties"])
     back = message_from_json(out.kind, out.data)
     # JSON carries exactly what the wire decodes to (float32 vectors widened to float64)
-    wire = decode_truth(_payload(msg)) if isinstance(msg, TruthSample) else decode(_payload(msg))
+    wire = (decode_truth(_payload(msg)) if isinstance(msg, TruthSample) else
+            decode_plant_stats(_payload(msg)) if isinstance(msg, PlantStats) else
+            decode(_payload(msg)))
     assert back == wire
 
 
@@ -137,10 +143,12 @@ def test_key_table():
     assert expected_kind(f"{ROOT}/est/12", ROOT) is None
     assert expected_kind(f"{ROOT}/leader/state", ROOT) == "LeaderState"
     assert expected_kind(f"{ROOT}/truth/1", ROOT) == "Truth"
+    assert expected_kind(f"{ROOT}/plant/stats", ROOT) == "PlantStats"
+    assert expected_kind(f"{ROOT}/plant/other", ROOT) is None
     assert expected_kind(f"{ROOT}/something/else", ROOT) is None
     assert expected_kind("gs/other/ctl/1", ROOT) is None
     assert set(KINDS) == {"Estimate", "LeaderState", "Swap", "Telemetry", "Event", "Command",
-                          "CommandAck", "Truth"}
+                          "CommandAck", "Truth", "PlantStats"}
 
 
 def test_wrong_kind_on_a_key_and_garbage_are_undecodable():
@@ -148,6 +156,7 @@ def test_wrong_kind_on_a_key_and_garbage_are_undecodable():
     out = convert(f"{ROOT}/leader/state", est, ROOT)
     assert isinstance(out, Undecodable) and "Estimate" in out.reason
     assert isinstance(convert(f"{ROOT}/truth/1", est, ROOT), Undecodable)
+    assert isinstance(convert(f"{ROOT}/plant/stats", est, ROOT), Undecodable)
     assert isinstance(convert(f"{ROOT}/ctl/1", b"", ROOT), Undecodable)
     # valid msgpack, an Event whose data holds bytes: not JSON
     bad = encode(Event(1, 5, "fault", {"blob": b"\x00\x01"}))
@@ -231,6 +240,7 @@ def test_sink_writes_channels_schemas_raw_and_metadata_that_the_mcap_reader_read
     np.testing.assert_allclose(rec.leader.p, [[0.25, 0.5]])
     assert rec.truth[2].pos_m.shape == (1, 3)
     assert [e.kind for _, e in rec.events] == ["swap", "contact"]
+    assert [s for _, s in rec.plant_stats] == [SAMPLES[f"{ROOT}/plant/stats"]]
 
 
 def test_reader_keeps_what_a_killed_recorder_wrote(tmp_path):
