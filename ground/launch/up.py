@@ -20,8 +20,10 @@ Exit status: 0 when the mission ran and stopped cleanly (end of ``--duration`` o
 two vehicles touched (*collision*: the plant's contact event, seen live or in the
 recording; ``collision: vehicles i and j at t = T s (D m)``), or the run was *degraded* —
 the plant's physics fell behind the wall clock (an overloaded machine: vehicles lag the
-mission clock, so the run says nothing about the controller; the plant's warnings are
-relayed live and its real-time factor is in ``up.json``), 2 for a bad scenario or option.
+mission clock, so the run says nothing about the controller; the plant's statistics on
+``plant/stats`` are relayed live as warnings and its real-time factor is in ``up.json``),
+2 for a bad scenario or option. The plan is :mod:`ground.launch.plan`, the verdict
+:mod:`ground.launch.verdict`.
 
 Port choices (written down because PX4 SITL may share the machine): the router listens on
 127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) with
@@ -36,7 +38,6 @@ import dataclasses
 import json
 import math
 import os
-import re
 import signal
 import socket
 import sys
@@ -46,15 +47,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ground.launch.agent_command import agent_command
-from ground.launch.processes import (
-    Procs,
-    free_tcp_port,
-    free_udp_offset,
-    port_bound,
-    udp_range_free,
+from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
+from ground.launch.processes import Procs, port_bound
+from ground.launch.verdict import (
+    PlantHealth,
+    exit_status,
+    plant_timing,
+    print_summary,
+    run_result,
 )
 from ground.recording.contacts import (
     ContactReport,
@@ -64,111 +66,17 @@ from ground.recording.contacts import (
 )
 from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
-from gscommon.scenario import Scenario, load_scenario
+from gscommon.plant_stats import PlantStats
+from gscommon.scenario import Scenario
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from ground.monitor.watch import SwarmWatch
 
 __all__ = ["main"]
 
-DEFAULT_ROUTER_PORT = 7447
-_RTF = re.compile(r"real-time factor ([0-9.]+)\), \d+ overruns, ([0-9.]+) s skipped")
-# a run whose plant's physics ran slower than (1 - this) x real time over its life (start-up
-# included: a plant behind at the start lags the whole mission) is reported as degraded
-DEGRADED_SKIP_SHARE = 0.02
 PLANT_PRIORITY_BOOST = 10  # nice -10 for the plant when permitted
-
-
-class UpError(GoalswapError):
-    """The swarm could not be started (a port, a process, a timeout)."""
-
-
-@dataclass
-class Plan:
-    """Everything ``up`` decides before starting a process (kept pure for tests)."""
-
-    scenario_path: str
-    sc: Scenario
-    run_dir: Path
-    swarm: str
-    router_port: int
-    udp_offset: int
-    gcs: bool
-    no_ga: bool
-    record: bool
-    on_exit: str
-    hover_altitude_m: float
-    extra_agent_args: list[str] = field(default_factory=list)
-
-    @property
-    def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.router_port}"
-
-    def commands(self) -> dict[str, list[str]]:
-        """Process name -> ``goalswap`` arguments, in start order."""
-        ep, s, sw = self.endpoint, self.scenario_path, self.swarm
-        cmds: dict[str, list[str]] = {"router": ["router", "--listen", ep]}
-        plant = ["plant", s, "--port-offset", str(self.udp_offset), "--truth", sw,
-                 "--zenoh-connect", ep]
-        if not self.gcs:
-            plant.append("--no-gcs")
-        if self.sc.dim == 2:
-            plant += ["--hover-altitude-m", f"{self.hover_altitude_m:g}"]
-        cmds["plant"] = plant
-        if self.record:
-            cmds["recorder"] = ["record", "--out", str(self.run_dir / "recording.mcap"),
-                                "--swarm", sw, "--zenoh", ep, "--scenario", s]
-        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep]
-        for i in range(1, self.sc.n_agents + 1):
-            cmds[f"agent{i}"] = agent_command(
-                s, i, sw, ep, f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
-                on_exit=self.on_exit, no_ga=self.no_ga, extra=self.extra_agent_args)
-        return cmds
-
-    def ports(self) -> list[tuple[int, bool]]:
-        """(port, udp) pairs this swarm binds on 127.0.0.1."""
-        out = [(self.router_port, False)]
-        n, o = self.sc.n_agents, self.udp_offset
-        out += [(14540 + o + i, True) for i in range(n)]
-        out += [(14580 + o + i, True) for i in range(n)]
-        if self.gcs:
-            out += [(18570 + o + i, True) for i in range(n)]
-        return out
-
-
-def make_plan(args: argparse.Namespace) -> Plan:
-    sc = load_scenario(args.scenario)
-    if args.duration is not None and not args.duration > 0:
-        raise UpError(f"--duration: expected a positive number of seconds (or inf), found "
-                      f"{args.duration}")
-    if args.router_port is not None:
-        if not 1 <= args.router_port <= 65535:
-            raise UpError(f"--router-port: expected a TCP port 1..65535, found "
-                          f"{args.router_port}")
-        if port_bound(args.router_port):
-            raise UpError(f"--router-port {args.router_port}: 127.0.0.1:{args.router_port} is "
-                          f"in use (another router or swarm?); pick another or omit the flag")
-        router_port = args.router_port
-    else:
-        router_port = (DEFAULT_ROUTER_PORT if not port_bound(DEFAULT_ROUTER_PORT)
-                       else free_tcp_port())
-    n = sc.n_agents
-    if args.port_offset is not None:
-        if not 0 <= args.port_offset <= 65535 - 18570 - n:
-            raise UpError(f"--port-offset: expected 0..{65535 - 18570 - n} for {n} vehicles, "
-                          f"found {args.port_offset}")
-        if not udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
-            raise UpError(f"--port-offset {args.port_offset}: some of the UDP ports "
-                          f"14540/14580/18570+{args.port_offset}+i (i < {n}) are in use "
-                          f"(a PX4 SITL or another swarm?); pick another offset or omit it")
-        offset, gcs = args.port_offset, not args.no_gcs
-    elif not args.no_gcs and udp_range_free(0, n, gcs=True):
-        offset, gcs = 0, True
-    else:
-        offset, gcs = free_udp_offset(n, gcs=False), False
-    swarm = args.swarm or "default"  # what monitor/command/record default to
-    run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
-        f"{sc.name}-%Y%m%d-%H%M%S")
-    return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
-                not args.no_record, args.on_exit, args.hover_altitude_m,
-                ["--no-safety"] if getattr(args, "no_safety", False) else [])
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -252,8 +160,11 @@ class Supervisor:
         self.procs = Procs(plan.run_dir / "logs")
         self.deaths: dict[str, int] = {}
         self.started_s: dict[str, float] = {}
-        self._plant_log_pos = 0
-        self.plant_warnings = 0
+        self.plant = PlantHealth()
+
+    @property
+    def plant_warnings(self) -> int:
+        return self.plant.warnings
 
     def start_all(self, stop: _Stop) -> None:
         for name, argv in self.plan.commands().items():
@@ -303,29 +214,12 @@ class Supervisor:
         if not stop.requested:
             raise UpError(f"the router did not listen on {self.plan.endpoint} within 15 s")
 
-    def check_plant(self) -> None:
-        """Relay the plant's warnings (physics behind the wall clock) as they happen."""
-        path = self.procs.log_dir / "plant.log"
-        try:
-            with open(path, "rb") as f:
-                f.seek(self._plant_log_pos)
-                chunk = f.read()
-        except OSError:
-            return
-        self._plant_log_pos += len(chunk)
-        for line in chunk.decode(errors="replace").splitlines():
-            if "fell behind" in line:
-                self.plant_warnings += 1
-                _say("WARNING " + line.split("plant: ", 1)[-1])
-
-    def plant_timing(self) -> dict[str, float] | None:
-        """The plant's exit report: real-time factor and physics time skipped."""
-        m = None
-        for line in self.procs.tail("plant", 40):
-            m = _RTF.search(line) or m
-        if m is None:
-            return None
-        return {"real_time_factor": float(m.group(1)), "skipped_s": float(m.group(2))}
+    def check_plant(self, stats: PlantStats | None) -> None:
+        """Relay the plant's warnings (physics behind the wall clock) as its statistics
+        (``plant/stats``) report them."""
+        warning = self.plant.update(stats)
+        if warning is not None:
+            _say("WARNING " + warning)
 
     def check_children(self) -> list[str]:
         """Names of children that died since the last call (each reported once)."""
@@ -373,7 +267,7 @@ class _Flight:
         if self.stop.requested:
             return True
         died = self.sup.check_children()
-        self.sup.check_plant()
+        self.sup.check_plant(self.watch.plant_stats)
         t = self.watch.mission_time_s()
         self._report_contacts()
         if not self.mission_started:
@@ -496,7 +390,20 @@ def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
         return None
 
 
-def main(argv: list[str] | None = None) -> int:  # noqa: C901, PLR0915 - being split (issue 9)
+@dataclass
+class _Flown:
+    """What the flight leaves for the verdict."""
+
+    result: str = "ok"  # or "stopped: <reason>", "failed: <why>"
+    mission_started: bool = False
+    codes: dict[str, int | None] = field(default_factory=dict)  # child -> exit code
+    swaps: int = 0  # swap transactions seen live
+    contacts: list[ContactReport] = field(default_factory=list)  # seen live
+    last_snapshot: dict[str, Any] | None = None  # the monitor's
+    plant: PlantStats | None = None  # the plant's last statistics
+
+
+def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     plan = make_plan(args)
     sc = plan.sc
@@ -504,6 +411,14 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901, PLR0915 - being s
     start_timeout = (args.start_timeout if args.start_timeout is not None
                      else 30.0 + 3.0 * sc.n_agents)
     make_output_dir(plan.run_dir)
+    _announce(plan, args)
+    sup = Supervisor(plan)
+    flown = _fly(plan, args, sup, duration, start_timeout)
+    return _conclude(plan, args, sup, duration, flown)
+
+
+def _announce(plan: Plan, args: argparse.Namespace) -> None:
+    sc = plan.sc
     _say(f"{sc.name}: {sc.n_agents} followers, swarm {plan.swarm!r}, router {plan.endpoint}, "
          f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
     _say(f"from another terminal: goalswap monitor --zenoh {plan.endpoint} --swarm "
@@ -511,13 +426,16 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901, PLR0915 - being s
     if not plan.gcs and not args.no_gcs:
         _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
              f"{plan.udp_offset}, without GCS links")
-    sup = Supervisor(plan)
-    session = watch = None
+
+
+def _fly(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: float,
+         start_timeout: float) -> _Flown:
+    """Start the swarm, watch it until the flight ends and stop it in order, whatever
+    happened (a failure becomes the result)."""
+    out = _Flown()
+    session: zenoh.Session | None = None
+    watch: SwarmWatch | None = None
     flight: _Flight | None = None
-    live_contacts: list[ContactReport] = []
-    result = "ok"
-    last_snapshot: dict[str, Any] | None = None
-    mission_started = False
     with _Stop() as stop:
         try:
             sup.start_all(stop)
@@ -527,103 +445,96 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901, PLR0915 - being s
             session = open_session("client", [plan.endpoint])
             keys = Keys(plan.swarm)
             watch = SwarmWatch(session, keys)
-            flight = _Flight(sup, watch, sc, stop, duration, start_timeout,
+            flight = _Flight(sup, watch, plan.sc, stop, duration, start_timeout,
                              args.stop_on_death)
-            if args.headless:
-                _run_headless(flight.should_stop, lambda: _status_line(watch, sc, sup),
-                              args.interval)
-            else:
-                from ground.monitor.cli import run_monitor
-
-                # from the start: the user sees the followers join and arm, and the monitor
-                # sees the first exchanges (they come within the first second)
-                last_snapshot = run_monitor(session, keys, sc, stop=flight.should_stop,
-                                            plain=args.plain or not sys.stdout.isatty(),
-                                            interval_s=args.interval,
-                                            status_line=lambda: _procs_line(sup, duration))
-            mission_started = flight.mission_started
+            out.last_snapshot = _watch_flight(args, flight, session, keys, duration)
+            out.mission_started = flight.mission_started
             if flight.failure:
                 raise UpError(flight.failure)
             if stop.reason and stop.reason != "duration reached":
-                result = f"stopped: {stop.reason}"
+                out.result = f"stopped: {stop.reason}"
         except GoalswapError as exc:  # UpError, or e.g. no zenoh session to our own router
-            result = "failed: " + str(exc).splitlines()[0]
+            out.result = "failed: " + str(exc).splitlines()[0]
             _say(str(exc))
         except Exception:  # a bug (monitor, watch): still stop, reap and write up.json
-            result = "failed: internal error (traceback above)"
+            out.result = "failed: internal error (traceback above)"
             _say("internal error:\n" + traceback.format_exc())
         finally:
-            if watch is not None:
-                watch.drain()
-            _say("stopping: followers (" + plan.on_exit + "), leader, recorder, plant, router")
-            codes = sup.stop_all()
-            swaps = ({e.data.get("txn") for e in watch.events if e.kind == "swap"}
-                     if watch is not None else set())
-            if watch is not None:
-                watch.drain()  # the plant's last events
-                live_contacts = contacts_from_events(
-                    watch.events, flight.offset_s if flight is not None else None)
-                watch.close()
+            _stop_swarm(plan, sup, watch, flight, out)
             if session is not None:
                 session.close()
+    return out
+
+
+def _watch_flight(args: argparse.Namespace, flight: _Flight, session: zenoh.Session,
+                  keys: Keys, duration: float) -> dict[str, Any] | None:
+    """The live monitor (or, ``--headless``, status lines) until the flight ends; the
+    monitor's last snapshot."""
+    sc, sup = flight.sc, flight.sup
+    if args.headless:
+        _run_headless(flight.should_stop, lambda: _status_line(flight.watch, sc, sup),
+                      args.interval)
+        return None
+    from ground.monitor.cli import run_monitor
+
+    # from the start: the user sees the followers join and arm, and the monitor sees the
+    # first exchanges (they come within the first second)
+    return run_monitor(session, keys, sc, stop=flight.should_stop,
+                       plain=args.plain or not sys.stdout.isatty(), interval_s=args.interval,
+                       status_line=lambda: _procs_line(sup, duration))
+
+
+def _stop_swarm(plan: Plan, sup: Supervisor, watch: SwarmWatch | None,
+                flight: _Flight | None, out: _Flown) -> None:
+    """Stop every child in order; keep what the watch saw last."""
+    if watch is not None:
+        watch.drain()
+    _say("stopping: followers (" + plan.on_exit + "), leader, recorder, plant, router")
+    out.codes = sup.stop_all()
+    if watch is None:
+        return
+    out.swaps = len({e.data.get("txn") for e in watch.events if e.kind == "swap"})
+    watch.drain()  # the plant's last events and statistics
+    out.contacts = contacts_from_events(watch.events,
+                                        flight.offset_s if flight is not None else None)
+    out.plant = watch.plant_stats
+    watch.close()
+
+
+def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: float,
+              flown: _Flown) -> int:
+    """Check that every child is gone and every port free, turn the recording into
+    summary.json and figures, judge the run (ground/launch/verdict.py), write up.json; the
+    exit status."""
     time.sleep(0.2)
     still_bound = [p for p, udp in plan.ports() if port_bound(p, udp)]
-    unclean = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM)
+    unclean = {n: c for n, c in flown.codes.items() if c not in (0, -signal.SIGTERM)
                and n not in sup.deaths}
     _say("every child reaped; " + ("ports released" if not still_bound else
                                    f"ports still bound: {still_bound}"))
     if unclean:
         _say(f"children that did not exit cleanly (None = killed): {unclean}")
-    summary = _post_process(plan, args.no_figures) if mission_started else None
-    plant = sup.plant_timing()
-    degraded = plant is not None and plant["real_time_factor"] < 1.0 - DEGRADED_SKIP_SHARE
-    if degraded and not result.startswith("failed"):
-        assert plant is not None
-        result = (f"degraded: the plant's physics ran at {plant['real_time_factor']:.2f}x "
-                  f"real time ({plant['skipped_s']:.1f} s skipped): the machine was "
-                  f"overloaded, vehicles lagged the mission clock and the figures do not show "
-                  f"the controller's performance"
-                  + (f" ({result})" if result != "ok" else ""))
+    summary = _post_process(plan, args.no_figures) if flown.mission_started else None
+    plant = plant_timing(flown.plant)
     # the recording's mission times are the better ones (median clock offset); the live
     # events cover a run without a recording
-    contacts = contacts_from_summary(summary) or live_contacts
-    collision = collision_result(contacts)
-    if collision is not None:
-        result = collision + (f" ({result})" if result != "ok" else "")
+    contacts = contacts_from_summary(summary) or flown.contacts
+    result = run_result(flown.result, plant, collision_result(contacts))
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
         "duration_s": duration if math.isfinite(duration) else None,
-        "mission_started": mission_started, "exit_codes": codes, "died": sup.deaths,
-        "ports_still_bound": still_bound, "swap_events": len(swaps),
+        "mission_started": flown.mission_started, "exit_codes": flown.codes,
+        "died": sup.deaths, "ports_still_bound": still_bound, "swap_events": flown.swaps,
         "processes": {n: argv for n, argv in plan.commands().items()},
         "pids": {n: p.pid for n, p in sup.procs.procs.items()},
         "plant": plant, "plant_warnings": sup.plant_warnings,
         "contacts": [dataclasses.asdict(c) for c in contacts],
-        "last_snapshot": last_snapshot,
+        "last_snapshot": flown.last_snapshot,
     }
     (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
     if summary is not None:
-        _print_summary(summary)
+        print_summary(summary)
     _say(f"run directory: {plan.run_dir} ({result})")
-    if not mission_started or result.startswith(("failed", "degraded", "collision")):
-        return 1
-    return 0 if not unclean and not still_bound and not sup.deaths else 1
-
-
-def _print_summary(summary: dict[str, Any]) -> None:
-    run = summary.get("field")
-    if not isinstance(run, dict):
-        return
-    final = run.get("final", {})
-    print(f"field run: {run.get('n_swaps', 0)} swaps, int V dt = {run.get('integral_V', 0):.4g}"
-          f", int sum|d|^2 dt = {run.get('integral_sum_delta_sq', 0):.4g}, max|d| at "
-          f"t = {final.get('t', 0):.2f} s: {final.get('max_delta_norm', 0):.3g} m"
-          + _closest_text(run), flush=True)
-
-
-def _closest_text(run: dict[str, Any]) -> str:
-    sep, pair = run.get("min_separation_m"), run.get("min_separation_pair") or []
-    if not isinstance(sep, int | float):
-        return ""
-    return f", closest pair {'-'.join(map(str, pair))} {sep:.3g} m"
+    return exit_status(result, flown.mission_started,
+                       clean=not unclean and not still_bound and not sup.deaths)

@@ -1,6 +1,7 @@
 """A passive observer of a swarm on zenoh: the newest telemetry, ground truth, leader
-state and every event, plus payload bytes per publisher (for the monitor, tests and
-benchmarks). Samples are read from RingChannels by :meth:`drain`; nothing here blocks.
+state and plant statistics (``plant/stats``) and every event, plus payload bytes per
+publisher (for the monitor, ``goalswap up``, tests and benchmarks). Samples are read from
+RingChannels by :meth:`drain`; nothing here blocks.
 
 With a ``state`` (:class:`ground.monitor.state.MonitorState`) every decoded message, every
 liveliness change (``alive/<id>``, ``ready/<id>``), the ground commands on ``cmd``, the
@@ -20,6 +21,7 @@ import zenoh
 
 from ground.monitor.state import MonitorState
 from gscommon.keys import Keys, agent_of_key
+from gscommon.plant_stats import PlantStats, decode_plant_stats
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
     Command,
@@ -49,6 +51,7 @@ class SwarmWatch:
     telemetry: dict[int, Telemetry] = field(default_factory=dict)
     truth: dict[int, TruthSample] = field(default_factory=dict)
     leader: LeaderState | None = None
+    plant_stats: PlantStats | None = None
     events: list[Event] = field(default_factory=list)
     acks: list[CommandAck] = field(default_factory=list)
     bytes_by_key: Counter[str] = field(default_factory=Counter)
@@ -65,6 +68,7 @@ class SwarmWatch:
             ("truth", s.declare_subscriber(k.truth("*"), ring(1024))),
             ("events", s.declare_subscriber(k.events("*"), ring(4096))),
             ("acks", s.declare_subscriber(k.ack("*"), ring(1024))),
+            ("plant", s.declare_subscriber(k.plant_stats(), ring(4))),
         ]
         self._liveliness: deque[tuple[str, str, bool]] = deque()
         self._liv_subs: list[Any] = []
@@ -108,6 +112,9 @@ class SwarmWatch:
                         self.truth[tr.vehicle_id] = tr
                         if st is not None:
                             st.on_truth(tr)
+                        continue
+                    if kind == "plant":
+                        self.plant_stats = decode_plant_stats(buf)
                         continue
                     msg = decode(buf)
                 except (WireError, TruthDecodeError) as exc:

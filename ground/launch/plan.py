@@ -1,0 +1,115 @@
+"""What ``goalswap up`` decides before it starts a process: the :class:`Plan` (ports, swarm
+name, run directory, every child's command line) from the options and the scenario. Pure
+but for probing which local ports are free; :class:`UpError` is up's one-line user error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ground.launch.agent_command import agent_command
+from ground.launch.processes import free_tcp_port, free_udp_offset, port_bound, udp_range_free
+from gscommon.errors import GoalswapError
+from gscommon.scenario import Scenario, load_scenario
+
+__all__ = ["DEFAULT_ROUTER_PORT", "Plan", "UpError", "make_plan"]
+
+DEFAULT_ROUTER_PORT = 7447
+
+
+class UpError(GoalswapError):
+    """The swarm could not be started (a port, a process, a timeout)."""
+
+
+@dataclass
+class Plan:
+    """Everything ``up`` decides before starting a process (kept pure for tests)."""
+
+    scenario_path: str
+    sc: Scenario
+    run_dir: Path
+    swarm: str
+    router_port: int
+    udp_offset: int
+    gcs: bool
+    no_ga: bool
+    record: bool
+    on_exit: str
+    hover_altitude_m: float
+    extra_agent_args: list[str] = field(default_factory=list)
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.router_port}"
+
+    def commands(self) -> dict[str, list[str]]:
+        """Process name -> ``goalswap`` arguments, in start order."""
+        ep, s, sw = self.endpoint, self.scenario_path, self.swarm
+        cmds: dict[str, list[str]] = {"router": ["router", "--listen", ep]}
+        plant = ["plant", s, "--port-offset", str(self.udp_offset), "--truth", sw,
+                 "--zenoh-connect", ep]
+        if not self.gcs:
+            plant.append("--no-gcs")
+        if self.sc.dim == 2:
+            plant += ["--hover-altitude-m", f"{self.hover_altitude_m:g}"]
+        cmds["plant"] = plant
+        if self.record:
+            cmds["recorder"] = ["record", "--out", str(self.run_dir / "recording.mcap"),
+                                "--swarm", sw, "--zenoh", ep, "--scenario", s]
+        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep]
+        for i in range(1, self.sc.n_agents + 1):
+            cmds[f"agent{i}"] = agent_command(
+                s, i, sw, ep, f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
+                on_exit=self.on_exit, no_ga=self.no_ga, extra=self.extra_agent_args)
+        return cmds
+
+    def ports(self) -> list[tuple[int, bool]]:
+        """(port, udp) pairs this swarm binds on 127.0.0.1."""
+        out = [(self.router_port, False)]
+        n, o = self.sc.n_agents, self.udp_offset
+        out += [(14540 + o + i, True) for i in range(n)]
+        out += [(14580 + o + i, True) for i in range(n)]
+        if self.gcs:
+            out += [(18570 + o + i, True) for i in range(n)]
+        return out
+
+
+def make_plan(args: argparse.Namespace) -> Plan:
+    sc = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise UpError(f"--duration: expected a positive number of seconds (or inf), found "
+                      f"{args.duration}")
+    if args.router_port is not None:
+        if not 1 <= args.router_port <= 65535:
+            raise UpError(f"--router-port: expected a TCP port 1..65535, found "
+                          f"{args.router_port}")
+        if port_bound(args.router_port):
+            raise UpError(f"--router-port {args.router_port}: 127.0.0.1:{args.router_port} is "
+                          f"in use (another router or swarm?); pick another or omit the flag")
+        router_port = args.router_port
+    else:
+        router_port = (DEFAULT_ROUTER_PORT if not port_bound(DEFAULT_ROUTER_PORT)
+                       else free_tcp_port())
+    n = sc.n_agents
+    if args.port_offset is not None:
+        if not 0 <= args.port_offset <= 65535 - 18570 - n:
+            raise UpError(f"--port-offset: expected 0..{65535 - 18570 - n} for {n} vehicles, "
+                          f"found {args.port_offset}")
+        if not udp_range_free(args.port_offset, n, gcs=not args.no_gcs):
+            raise UpError(f"--port-offset {args.port_offset}: some of the UDP ports "
+                          f"14540/14580/18570+{args.port_offset}+i (i < {n}) are in use "
+                          f"(a PX4 SITL or another swarm?); pick another offset or omit it")
+        offset, gcs = args.port_offset, not args.no_gcs
+    elif not args.no_gcs and udp_range_free(0, n, gcs=True):
+        offset, gcs = 0, True
+    else:
+        offset, gcs = free_udp_offset(n, gcs=False), False
+    swarm = args.swarm or "default"  # what monitor/command/record default to
+    run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
+        f"{sc.name}-%Y%m%d-%H%M%S")
+    return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
+                not args.no_record, args.on_exit, args.hover_altitude_m,
+                ["--no-safety"] if getattr(args, "no_safety", False) else [])
