@@ -35,6 +35,7 @@ import numpy as np
 
 from agent.core.safety import closest_pairs
 from ground.monitor.text import contact_text, event_text, finite, id_pair, swap_text
+from gscommon.ids import slot_id
 from gscommon.scenario import Scenario
 from gscommon.truth import TruthSample
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
@@ -447,78 +448,17 @@ class MonitorState:
         """
         now = self.clock()
         sc = self.scenario
-        rows = []
-        for aid in sorted(self.agents):
-            a = self.agents[aid]
-            t = a.tel
-            age = now - a.tel_rx_s if t is not None else None
-            if a.alive is False:
-                status = "left"
-            elif t is None:
-                status = "silent"
-            elif age is not None and age > self.stale_after_s:
-                status = "stale"
-            elif sc is not None and aid > sc.n_agents:
-                status = "unknown"
-            elif any(t.vehicle.startswith(b) for b in _BAD_VEHICLE_STATES):
-                status = "vehicle"
-            else:
-                status = "ok"
-            own_err = _opt(t.est_err) if t is not None else None
-            est_err, src = ((own_err, "agent") if own_err is not None else
-                            (a.beacon_err_m, "beacon") if a.beacon_err_m is not None else
-                            (None, None))
-            rows.append({
-                "id": aid,
-                "slot": t.slot + 1 if t is not None else None,
-                "epoch": t.epoch if t is not None else None,
-                "alive": a.alive, "ready": a.ready, "status": status,
-                "vehicle": t.vehicle if t is not None else None,
-                "assignment": t.assignment if t is not None else None,
-                "neighbours": list(t.neighbours) if t is not None else [],
-                "e1_m": finite(t.e1) if t else None,
-                "e2_m_s": finite(t.e2) if t else None,
-                "v_i": finite(t.v_i) if t else None,
-                "delta_m": a.delta_m,
-                "est_err_m": est_err, "est_err_src": src,
-                "loop_hz": finite(t.loop_hz) if t else None,
-                "late_p50_ms": _opt(t.late_p50_ms) if t else None,
-                "late_p99_ms": _opt(t.late_p99_ms) if t else None,
-                "lat_p50_ms": _opt(t.lat_p50_ms) if t else None,
-                "lat_p99_ms": _opt(t.lat_p99_ms) if t else None,
-                "cpu_pct": _opt(t.cpu_pct) if t else None,
-                "rx_per_s": finite(t.rx_per_s) if t else None,
-                "telemetry_age_s": round(age, 3) if age is not None else None,
-                "safety_active": t.safety_active if t is not None else None,
-                "closest_m": _opt(t.closest_m) if t is not None else None,
-            })
         ld = self.leader
-        if ld is None:
-            leader = "unseen"
-        elif now - self.leader_rx_s > self.stale_after_s:
-            leader = "silent"
-        else:
-            leader = "running" if ld.running else "waiting"
-        if leader in ("unseen", "silent"):
-            # what the followers' leader watch concluded (agent/leader_watch.py), so a
-            # monitor started after the leader died does not say "mission not started"
-            held = {a.tel.vehicle.split(" ")[0].split("_", 1)[-1] for a in self.agents.values()
-                    if a.tel is not None}
-            for reason, word in (("leader_restarted", "restarted"), ("leader_lost", "lost"),
-                                 ("mission_end", "ended")):
-                if reason in held:
-                    leader = word
-                    break
         v, d2 = self.swarm_sums(now)
         mt = self.mission_time_s(now)
-        evs = list(self.log)[-events:] if events > 0 else []
         return {
             "schema": SCHEMA,
             "swarm": self.swarm,
             "scenario": sc.name if sc is not None else None,
             "wall_unix_s": round(self.wall(), 3),
             "uptime_s": round(now - self._t0_s, 3),
-            "mission": {"t_s": round(mt, 3) if mt is not None else None, "leader": leader,
+            "mission": {"t_s": round(mt, 3) if mt is not None else None,
+                        "leader": self._leader_status(now),
                         "leader_age_s": (round(now - self.leader_rx_s, 3) if ld is not None
                                          else None)},
             "expected": sc.n_agents if sc is not None else None,
@@ -535,11 +475,83 @@ class MonitorState:
             "malformed": {"total": sum(self.malformed.values()),
                           "by_source": dict(self.malformed)},
             "event_counts": dict(self.kinds),
-            "agents": rows,
-            "events": [{"seq": e.seq, "age_s": round(now - e.rx_s, 3),
-                        "wall_unix_s": round(e.wall_s, 3),
-                        "mission_t_s": round(e.mission_t_s, 3) if e.mission_t_s is not None
-                        else None,
-                        "agent": e.agent, "kind": e.kind, "level": e.level, "text": e.text,
-                        "data": e.data} for e in evs],
+            "agents": [self._agent_row(self.agents[aid], now) for aid in sorted(self.agents)],
+            "events": self._event_rows(events, now),
         }
+
+    def _agent_status(self, a: _Agent, now: float) -> str:
+        """The snapshot's ``status`` of one agent (see :meth:`snapshot`)."""
+        t = a.tel
+        sc = self.scenario
+        if a.alive is False:
+            return "left"
+        if t is None:
+            return "silent"
+        if now - a.tel_rx_s > self.stale_after_s:
+            return "stale"
+        if sc is not None and a.id > sc.n_agents:
+            return "unknown"
+        if any(t.vehicle.startswith(b) for b in _BAD_VEHICLE_STATES):
+            return "vehicle"
+        return "ok"
+
+    def _agent_row(self, a: _Agent, now: float) -> dict[str, Any]:
+        """One entry of the snapshot's ``agents``."""
+        t = a.tel
+        age = now - a.tel_rx_s if t is not None else None
+        own_err = _opt(t.est_err) if t is not None else None
+        est_err, src = ((own_err, "agent") if own_err is not None else
+                        (a.beacon_err_m, "beacon") if a.beacon_err_m is not None else
+                        (None, None))
+        return {
+            "id": a.id,
+            "slot": slot_id(t.slot) if t is not None else None,
+            "epoch": t.epoch if t is not None else None,
+            "alive": a.alive, "ready": a.ready, "status": self._agent_status(a, now),
+            "vehicle": t.vehicle if t is not None else None,
+            "assignment": t.assignment if t is not None else None,
+            "neighbours": list(t.neighbours) if t is not None else [],
+            "e1_m": finite(t.e1) if t else None,
+            "e2_m_s": finite(t.e2) if t else None,
+            "v_i": finite(t.v_i) if t else None,
+            "delta_m": a.delta_m,
+            "est_err_m": est_err, "est_err_src": src,
+            "loop_hz": finite(t.loop_hz) if t else None,
+            "late_p50_ms": _opt(t.late_p50_ms) if t else None,
+            "late_p99_ms": _opt(t.late_p99_ms) if t else None,
+            "lat_p50_ms": _opt(t.lat_p50_ms) if t else None,
+            "lat_p99_ms": _opt(t.lat_p99_ms) if t else None,
+            "cpu_pct": _opt(t.cpu_pct) if t else None,
+            "rx_per_s": finite(t.rx_per_s) if t else None,
+            "telemetry_age_s": round(age, 3) if age is not None else None,
+            "safety_active": t.safety_active if t is not None else None,
+            "closest_m": _opt(t.closest_m) if t is not None else None,
+        }
+
+    def _leader_status(self, now: float) -> str:
+        """The snapshot's ``mission.leader`` (see :meth:`snapshot`)."""
+        ld = self.leader
+        if ld is None:
+            leader = "unseen"
+        elif now - self.leader_rx_s > self.stale_after_s:
+            leader = "silent"
+        else:
+            return "running" if ld.running else "waiting"
+        # what the followers' leader watch concluded (agent/leader_watch.py), so a monitor
+        # started after the leader died does not say "mission not started"
+        held = {a.tel.vehicle.split(" ")[0].split("_", 1)[-1] for a in self.agents.values()
+                if a.tel is not None}
+        for reason, word in (("leader_restarted", "restarted"), ("leader_lost", "lost"),
+                             ("mission_end", "ended")):
+            if reason in held:
+                return word
+        return leader
+
+    def _event_rows(self, events: int, now: float) -> list[dict[str, Any]]:
+        """The newest ``events`` log lines, oldest first."""
+        evs = list(self.log)[-events:] if events > 0 else []
+        return [{"seq": e.seq, "age_s": round(now - e.rx_s, 3),
+                 "wall_unix_s": round(e.wall_s, 3),
+                 "mission_t_s": round(e.mission_t_s, 3) if e.mission_t_s is not None else None,
+                 "agent": e.agent, "kind": e.kind, "level": e.level, "text": e.text,
+                 "data": e.data} for e in evs]
