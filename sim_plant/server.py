@@ -51,7 +51,8 @@ from sim_plant.telemetry import DEFAULT_RATES_HZ, StreamScheduler
 from sim_plant.truth import TruthPublisher
 from sim_plant.world import World
 
-__all__ = ["PlantOptions", "PlantServer", "PortConfig", "parse_vehicle_ids"]
+__all__ = ["PlantOptions", "PlantServer", "PortConfig", "hosted_vehicle_ids", "initial_positions",
+           "parse_vehicle_ids", "physics_dt_s"]
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +83,46 @@ class PlantOptions:
     truth_rate_hz: float = 20.0
 
 
+def hosted_vehicle_ids(scenario: Scenario, requested: tuple[int, ...] | None) -> tuple[int, ...]:
+    """The 1-based ids of the vehicles to host: ``requested`` (``--vehicles``), validated
+    against the scenario, or all of them."""
+    n_all = scenario.n_agents
+    ids = requested or tuple(range(1, n_all + 1))
+    bad = [i for i in ids if not 1 <= i <= n_all]
+    if bad:
+        raise PlantConfigError(f"--vehicles: id {bad[0]} is not in 1..{n_all} "
+                               f"(scenario {scenario.name!r} has {n_all} vehicles)")
+    if len(set(ids)) != len(ids):
+        raise PlantConfigError("--vehicles: an id is listed twice")
+    return tuple(ids)
+
+
+def physics_dt_s(scenario: Scenario, rate_hz: float | None) -> float:
+    """The physics step [s]: 1 / ``rate_hz`` (``--rate-hz``), or the scenario's
+    ``[plant] physics_dt_s``."""
+    rate = rate_hz or 1.0 / scenario.plant.physics_dt_s
+    if not rate > 0:
+        raise PlantConfigError(f"--rate-hz: expected a positive rate, found {rate}")
+    return 1.0 / rate
+
+
+def initial_positions(scenario: Scenario, vehicle_ids: tuple[int, ...],
+                      seed: int | None) -> np.ndarray:
+    """(n, 3) [m] paper frame: where the hosted vehicles start (at rest, see docs/plant.md);
+    z = 0 for a planar scenario (the world puts them at the hover altitude)."""
+    p0, _v0 = scenario.initial_state(seed)
+    pos0 = np.zeros((len(vehicle_ids), 3))
+    pos0[:, : scenario.dim] = p0[[i - 1 for i in vehicle_ids]]
+    return pos0
+
+
+def _quadrotor_params(scenario: Scenario) -> QuadrotorParams:
+    try:
+        return QuadrotorParams.from_mapping(scenario.plant.quadrotor)
+    except ValueError as exc:
+        raise PlantConfigError(f"{scenario.source}: [plant.quadrotor] {exc}") from None
+
+
 class PlantServer:
     """Hosts the scenario's vehicles; :meth:`run` blocks, :meth:`start` runs a thread."""
 
@@ -89,32 +130,13 @@ class PlantServer:
         opts = options or PlantOptions()
         self.scenario = scenario
         self.options = opts
-        n_all = scenario.n_agents
-        ids = opts.vehicle_ids or tuple(range(1, n_all + 1))
-        bad = [i for i in ids if not 1 <= i <= n_all]
-        if bad:
-            raise PlantConfigError(f"--vehicles: id {bad[0]} is not in 1..{n_all} "
-                                   f"(scenario {scenario.name!r} has {n_all} vehicles)")
-        if len(set(ids)) != len(ids):
-            raise PlantConfigError("--vehicles: an id is listed twice")
-        self.vehicle_ids = tuple(ids)
-        rate = opts.physics_rate_hz or 1.0 / scenario.plant.physics_dt_s
-        if not rate > 0:
-            raise PlantConfigError(f"--rate-hz: expected a positive rate, found {rate}")
-        self.dt_s = 1.0 / rate
-        try:
-            params = QuadrotorParams.from_mapping(scenario.plant.quadrotor)
-        except ValueError as exc:
-            raise PlantConfigError(f"{scenario.source}: [plant.quadrotor] {exc}") from None
-        planar = scenario.dim == 2
-        p0, _v0 = scenario.initial_state(opts.seed)  # vehicles start at rest (see docs)
-        rows = [i - 1 for i in self.vehicle_ids]
-        pos0 = np.zeros((len(rows), 3))
-        pos0[:, : scenario.dim] = p0[rows]
-        self.world = World(scenario.plant.model, pos0, params, planar=planar,
+        self.vehicle_ids = hosted_vehicle_ids(scenario, opts.vehicle_ids)
+        self.dt_s = physics_dt_s(scenario, opts.physics_rate_hz)
+        params = _quadrotor_params(scenario)
+        pos0 = initial_positions(scenario, self.vehicle_ids, opts.seed)
+        self.world = World(scenario.plant.model, pos0, params, planar=scenario.dim == 2,
                            hover_altitude_m=opts.hover_altitude_m)
         self.limits = Limits(max_accel_m_s2=scenario.plant.max_accel_m_s2)
-        ccfg = replace(opts.commander, planar=planar)
         self.scheduler = StreamScheduler()
         self.counters: dict[int, Counter[str]] = {}
         self.endpoints: list[VehicleEndpoint] = []
@@ -123,7 +145,7 @@ class PlantServer:
         self._bound: list[Link] = []
         self.truth: TruthPublisher | None = None
         self.contacts = ContactDetector(self.vehicle_ids, scenario.safety.vehicle_radius_m)
-        n = len(rows)
+        n = len(self.vehicle_ids)
         self._pos_sp = np.full((n, 3), np.nan)
         self._vel_sp = np.full((n, 3), np.nan)
         self._acc_sp = np.full((n, 3), np.nan)
@@ -131,45 +153,51 @@ class PlantServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._start_mono = time.monotonic()
-        ports = opts.ports
-        check_port_layout(ports, self.vehicle_ids, opts.gcs_link)
+        check_port_layout(opts.ports, self.vehicle_ids, opts.gcs_link)
         try:
             for row, vid in enumerate(self.vehicle_ids):
-                inst = vid - 1
-                counters: Counter[str] = Counter()
-                self.counters[vid] = counters
-                key = opts.signing_keys.get(vid)
-                links = {"offboard": self._bind(Link("offboard", vid, ports.host,
-                                                     ports.offboard_local + inst,
-                                                     ports.offboard_remote + inst, counters,
-                                                     key))}
-                if opts.gcs_link:
-                    links["gcs"] = self._bind(Link("gcs", vid, ports.host,
-                                                   ports.gcs_local + inst, ports.gcs_remote,
-                                                   counters, key))
-                home = (float(pos0[row, 0]), float(pos0[row, 1]),
-                        float(self.world.state.pos[row, 2]))
-                cmdr = Commander.create(ccfg, home)
-                ep = VehicleEndpoint(row, vid, self.world, cmdr, self.scheduler, self.limits,
-                                     links, counters, boot_s=0.0)
-                self.endpoints.append(ep)
-                for kind, link in links.items():
-                    self.scheduler.add_link(row, kind, opts.rates_hz.get(kind, {}), 0.0,
-                                            phase=row / len(rows))
-                    self._links.append((link, ep))
-                self._sync(row)
+                self._add_vehicle(row, vid)
         except BaseException:
             self.close()
             raise
         if opts.truth_swarm:
-            try:
-                self.truth = TruthPublisher(opts.truth_swarm, self.vehicle_ids,
-                                            opts.truth_connect)
-            except Exception as exc:  # noqa: BLE001 - truth is optional, never fatal
-                log.warning("ground truth on zenoh disabled: %s", exc)
+            self._open_truth(opts.truth_swarm)
         log.info("plant: %d %s vehicle(s) %s, physics %.0f Hz, offboard ports %s:%d+i",
-                 n, scenario.plant.model, list(self.vehicle_ids), rate, ports.host,
-                 ports.offboard_local)
+                 n, scenario.plant.model, list(self.vehicle_ids), 1.0 / self.dt_s,
+                 opts.ports.host, opts.ports.offboard_local)
+
+    def _add_vehicle(self, row: int, vid: int) -> None:
+        """Bind vehicle ``vid``'s links (offboard, and GCS unless disabled) on the ports of its
+        instance ``vid - 1`` and give it a commander homed where it starts."""
+        opts, ports = self.options, self.options.ports
+        inst = vid - 1
+        counters: Counter[str] = Counter()
+        self.counters[vid] = counters
+        key = opts.signing_keys.get(vid)
+        links = {"offboard": self._bind(Link("offboard", vid, ports.host,
+                                             ports.offboard_local + inst,
+                                             ports.offboard_remote + inst, counters, key))}
+        if opts.gcs_link:
+            links["gcs"] = self._bind(Link("gcs", vid, ports.host, ports.gcs_local + inst,
+                                           ports.gcs_remote, counters, key))
+        pos = self.world.state.pos[row]
+        home = (float(pos[0]), float(pos[1]), float(pos[2]))
+        cmdr = Commander.create(replace(opts.commander, planar=self.scenario.dim == 2), home)
+        ep = VehicleEndpoint(row, vid, self.world, cmdr, self.scheduler, self.limits, links,
+                             counters, boot_s=0.0)
+        self.endpoints.append(ep)
+        for kind, link in links.items():
+            self.scheduler.add_link(row, kind, opts.rates_hz.get(kind, {}), 0.0,
+                                    phase=row / len(self.vehicle_ids))
+            self._links.append((link, ep))
+        self._sync(row)
+
+    def _open_truth(self, swarm: str) -> None:
+        """The zenoh publisher of truth, events and statistics; optional, never fatal."""
+        try:
+            self.truth = TruthPublisher(swarm, self.vehicle_ids, self.options.truth_connect)
+        except Exception as exc:  # noqa: BLE001 - truth is optional, never fatal
+            log.warning("ground truth on zenoh disabled: %s", exc)
 
     # ------------------------------------------------------------------ public API
 

@@ -179,3 +179,49 @@ def test_signing_key_formats() -> None:
     raw = bytes(range(200, 232))
     assert key_from_bytes(raw) == raw
     assert len(key_from_bytes(b"my passphrase\n")) == 32
+
+
+# ----------------------------------------------------------------- server set-up
+
+
+def test_hosted_vehicle_ids_default_to_all_and_are_checked() -> None:
+    from plant_scenarios import quad_scenario
+
+    from sim_plant.errors import PlantConfigError
+    from sim_plant.server import hosted_vehicle_ids
+
+    sc = quad_scenario(3)
+    assert hosted_vehicle_ids(sc, None) == (1, 2, 3)
+    assert hosted_vehicle_ids(sc, (3, 1)) == (3, 1)
+    with pytest.raises(PlantConfigError, match=r"--vehicles: id 4 is not in 1..3 "):
+        hosted_vehicle_ids(sc, (1, 4))
+    with pytest.raises(PlantConfigError, match="--vehicles: id 0"):
+        hosted_vehicle_ids(sc, (0,))
+    with pytest.raises(PlantConfigError, match="listed twice"):
+        hosted_vehicle_ids(sc, (2, 2))
+
+
+def test_physics_step_from_the_option_or_the_scenario() -> None:
+    from plant_scenarios import quad_scenario
+
+    from sim_plant.errors import PlantConfigError
+    from sim_plant.server import physics_dt_s
+
+    sc = quad_scenario(1)
+    assert physics_dt_s(sc, None) == pytest.approx(sc.plant.physics_dt_s)
+    assert physics_dt_s(sc, 500.0) == pytest.approx(0.002)
+    with pytest.raises(PlantConfigError, match="--rate-hz: expected a positive rate"):
+        physics_dt_s(sc, -5.0)
+
+
+def test_initial_positions_of_the_hosted_vehicles() -> None:
+    from plant_scenarios import di2_scenario
+
+    from sim_plant.server import initial_positions
+
+    sc = di2_scenario(3)
+    p0, _ = sc.initial_state(None)
+    pos = initial_positions(sc, (3, 1), None)
+    assert pos.shape == (2, 3)
+    assert_allclose(pos[:, :2], p0[[2, 0]])
+    assert_allclose(pos[:, 2], 0.0)
