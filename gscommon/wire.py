@@ -6,10 +6,9 @@ schema version of that kind (:data:`VERSIONS`), raised whenever the meaning of i
 changes, so that a process of another version refuses the message instead of misreading it.
 Times are integer microseconds of the mission clock (exact, no float drift); vectors are
 float32 (5 bytes per number; 1e-4 m resolution at 1 km is far below anything the controller
-sees). ``decode``
-raises :class:`WireError` — and only that — for anything that does not validate: not msgpack,
-unknown kind, wrong schema version, wrong arity or types, NaN/inf, ids out of range. Callers
-count and drop; nothing from the network raises into a control loop.
+sees). ``decode`` raises :class:`WireError` — and only that — for anything that does not
+validate: not msgpack, unknown kind, wrong schema version, wrong arity or types, NaN/inf, ids
+out of range. Callers count and drop; nothing from the network raises into a control loop.
 
 Ids: every id on the wire is 1-based — agent ids (``agent``, ``hears``, ``neighbours``,
 ``src``/``dst``, a lock's initiator) and slot ids (``slot``). The dataclasses hold
