@@ -34,6 +34,7 @@ Kinds:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -374,7 +375,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return _decode_general(buf)
 
 
-def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C901 - not yet split (issue 9)
+def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
     try:
         body = msgpack.unpackb(bytes(buf), raw=False, strict_map_key=True)
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
@@ -388,68 +389,89 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:  # noqa: C9
     if body[0] != version:
         raise WireError(f"{_NAMES[kind]}: schema version {body[0]!r}, expected {version} "
                         "(a process of another goalswap version?)")
-    if kind == "E":
-        _arity(body, 11, "Estimate")
-        p = _fvec(body[6], "Estimate.p", (2, 3))
-        v = _fvec(body[7], "Estimate.v", (len(p),))
-        est = _fvec(body[8], "Estimate.est", (3 * len(p),))
-        txn = body[10]
-        lock: tuple[AgentId, int] | None = None
-        if txn is not None:
-            if type(txn) is not list or len(txn) != 2:
-                raise WireError("Estimate.lock: expected [initiator id, seq] or nil")
-            lock = (_agent(txn[0], "Estimate.lock"), _int(txn[1], "Estimate.lock", 0))
-        return Estimate(_agent(body[2], "Estimate.agent"),
-                        slot_index(_int(body[3], "Estimate.slot", 1, _MAX_ID)),
-                        _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
-                        p, v, est, _ids(body[9], "Estimate.hears"), lock)
-    if kind == "L":
-        _arity(body, 8, "LeaderState")
-        if not isinstance(body[4], bool):
-            raise WireError("LeaderState.running: expected a boolean")
-        p = _fvec(body[5], "LeaderState.p", (2, 3))
-        return LeaderState(_int(body[2], "LeaderState.t_us", 0),
-                           _int(body[3], "LeaderState.stamp_us", 0), body[4], p,
-                           _fvec(body[6], "LeaderState.v", (len(p),)),
-                           _fvec(body[7], "LeaderState.u", (len(p),)))
-    if kind == "S":
-        _arity(body, 5, "Swap")
-        return Swap(_agent(body[2], "Swap.src"), _agent(body[3], "Swap.dst"),
-                    _map(body[4], "Swap.body"))
-    if kind == "T":
-        _arity(body, 22, "Telemetry")
-        if not isinstance(body[16], bool):
-            raise WireError("Telemetry.assignment: expected a boolean")
-        if not isinstance(body[20], bool):
-            raise WireError("Telemetry.safety_active: expected a boolean")
-        return Telemetry(_agent(body[2], "Telemetry.agent"),
-                         _int(body[3], "Telemetry.t_us", 0),
-                         slot_index(_int(body[4], "Telemetry.slot", 1, _MAX_ID)),
-                         _int(body[5], "Telemetry.epoch", 0), _num(body[6], "Telemetry.e1"),
-                         _num(body[7], "Telemetry.e2"), _num(body[8], "Telemetry.v_i"),
-                         _num(body[9], "Telemetry.est_err"), _ids(body[10], "Telemetry.neighbours"),
-                         _num(body[11], "Telemetry.loop_hz"), _num(body[12], "Telemetry.late_p50"),
-                         _num(body[13], "Telemetry.late_p99"), _num(body[14], "Telemetry.rx"),
-                         _str(body[15], "Telemetry.vehicle"), body[16],
-                         _num(body[17], "Telemetry.lat_p50"), _num(body[18], "Telemetry.lat_p99"),
-                         _num(body[19], "Telemetry.cpu"), body[20],
-                         _num(body[21], "Telemetry.closest_m"))
-    if kind == "V":
-        _arity(body, 6, "Event")
-        return Event(_int(body[2], "Event.agent", 0, _MAX_ID), _int(body[3], "Event.t_us", 0),
-                     _str(body[4], "Event.kind", 40), _map(body[5], "Event.data"))
-    if kind == "C":
-        _arity(body, 5, "Command")
-        cmd = _str(body[2], "Command.cmd", 20)
-        if cmd not in COMMANDS:
-            raise WireError(f"Command.cmd: expected one of {', '.join(COMMANDS)}, found {cmd!r}")
-        return Command(cmd, _int(body[3], "Command.seq", 0), _int(body[4], "Command.target", 0,
-                                                                   _MAX_ID))
-    if kind == "A":
-        _arity(body, 7, "CommandAck")
-        if not isinstance(body[5], bool):
-            raise WireError("CommandAck.ok: expected a boolean")
-        return CommandAck(_agent(body[2], "CommandAck.agent"),
-                          _str(body[3], "CommandAck.cmd", 20), _int(body[4], "CommandAck.seq", 0),
-                          body[5], _str(body[6], "CommandAck.detail"))
-    raise WireError(f"unknown kind {kind!r}")
+    return _DECODERS[kind](body)
+
+
+def _estimate(body: list[Any]) -> Estimate:
+    _arity(body, 11, "Estimate")
+    p = _fvec(body[6], "Estimate.p", (2, 3))
+    v = _fvec(body[7], "Estimate.v", (len(p),))
+    est = _fvec(body[8], "Estimate.est", (3 * len(p),))
+    txn = body[10]
+    lock: tuple[AgentId, int] | None = None
+    if txn is not None:
+        if type(txn) is not list or len(txn) != 2:
+            raise WireError("Estimate.lock: expected [initiator id, seq] or nil")
+        lock = (_agent(txn[0], "Estimate.lock"), _int(txn[1], "Estimate.lock", 0))
+    return Estimate(_agent(body[2], "Estimate.agent"),
+                    slot_index(_int(body[3], "Estimate.slot", 1, _MAX_ID)),
+                    _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
+                    p, v, est, _ids(body[9], "Estimate.hears"), lock)
+
+
+def _leader_state(body: list[Any]) -> LeaderState:
+    _arity(body, 8, "LeaderState")
+    if not isinstance(body[4], bool):
+        raise WireError("LeaderState.running: expected a boolean")
+    p = _fvec(body[5], "LeaderState.p", (2, 3))
+    return LeaderState(_int(body[2], "LeaderState.t_us", 0),
+                       _int(body[3], "LeaderState.stamp_us", 0), body[4], p,
+                       _fvec(body[6], "LeaderState.v", (len(p),)),
+                       _fvec(body[7], "LeaderState.u", (len(p),)))
+
+
+def _swap(body: list[Any]) -> Swap:
+    _arity(body, 5, "Swap")
+    return Swap(_agent(body[2], "Swap.src"), _agent(body[3], "Swap.dst"),
+                _map(body[4], "Swap.body"))
+
+
+def _telemetry(body: list[Any]) -> Telemetry:
+    _arity(body, 22, "Telemetry")
+    if not isinstance(body[16], bool):
+        raise WireError("Telemetry.assignment: expected a boolean")
+    if not isinstance(body[20], bool):
+        raise WireError("Telemetry.safety_active: expected a boolean")
+    return Telemetry(_agent(body[2], "Telemetry.agent"),
+                     _int(body[3], "Telemetry.t_us", 0),
+                     slot_index(_int(body[4], "Telemetry.slot", 1, _MAX_ID)),
+                     _int(body[5], "Telemetry.epoch", 0), _num(body[6], "Telemetry.e1"),
+                     _num(body[7], "Telemetry.e2"), _num(body[8], "Telemetry.v_i"),
+                     _num(body[9], "Telemetry.est_err"), _ids(body[10], "Telemetry.neighbours"),
+                     _num(body[11], "Telemetry.loop_hz"), _num(body[12], "Telemetry.late_p50"),
+                     _num(body[13], "Telemetry.late_p99"), _num(body[14], "Telemetry.rx"),
+                     _str(body[15], "Telemetry.vehicle"), body[16],
+                     _num(body[17], "Telemetry.lat_p50"), _num(body[18], "Telemetry.lat_p99"),
+                     _num(body[19], "Telemetry.cpu"), body[20],
+                     _num(body[21], "Telemetry.closest_m"))
+
+
+def _event(body: list[Any]) -> Event:
+    _arity(body, 6, "Event")
+    return Event(_int(body[2], "Event.agent", 0, _MAX_ID), _int(body[3], "Event.t_us", 0),
+                 _str(body[4], "Event.kind", 40), _map(body[5], "Event.data"))
+
+
+def _command(body: list[Any]) -> Command:
+    _arity(body, 5, "Command")
+    cmd = _str(body[2], "Command.cmd", 20)
+    if cmd not in COMMANDS:
+        raise WireError(f"Command.cmd: expected one of {', '.join(COMMANDS)}, found {cmd!r}")
+    return Command(cmd, _int(body[3], "Command.seq", 0),
+                   _int(body[4], "Command.target", 0, _MAX_ID))
+
+
+def _command_ack(body: list[Any]) -> CommandAck:
+    _arity(body, 7, "CommandAck")
+    if not isinstance(body[5], bool):
+        raise WireError("CommandAck.ok: expected a boolean")
+    return CommandAck(_agent(body[2], "CommandAck.agent"),
+                      _str(body[3], "CommandAck.cmd", 20), _int(body[4], "CommandAck.seq", 0),
+                      body[5], _str(body[6], "CommandAck.detail"))
+
+
+# the general decoder of each kind (a body whose version was checked); one per VERSIONS key
+_DECODERS: dict[str, Callable[[list[Any]], Message]] = {
+    "E": _estimate, "L": _leader_state, "S": _swap, "T": _telemetry, "V": _event,
+    "C": _command, "A": _command_ack}
+assert _DECODERS.keys() == VERSIONS.keys() == _NAMES.keys()
