@@ -90,7 +90,8 @@ class SwarmWatch:
             q.append((token, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
         return on_sample
 
-    def drain(self) -> None:  # noqa: C901 - not yet split (issue 9)
+    def drain(self) -> None:
+        """Take every pending liveliness change and sample (nothing blocks)."""
         st = self.state
         while self._liveliness:
             token, key, up = self._liveliness.popleft()
@@ -105,41 +106,48 @@ class SwarmWatch:
                 buf = smp.payload.to_bytes()
                 if kind == "bytes":
                     self.bytes_by_key[str(smp.key_expr)] += len(buf)
-                    continue
-                try:
-                    if kind == "truth":
-                        tr = decode_truth(buf)
-                        self.truth[tr.vehicle_id] = tr
-                        if st is not None:
-                            st.on_truth(tr)
-                        continue
-                    if kind == "plant":
-                        self.plant_stats = decode_plant_stats(buf)
-                        continue
-                    msg = decode(buf)
-                except (WireError, TruthDecodeError) as exc:
-                    self.bad += 1
-                    if st is not None:
-                        st.on_malformed(kind, str(exc))
-                    continue
-                if not isinstance(msg, _EXPECTED[kind]):
-                    self.bad += 1
-                    if st is not None:
-                        st.on_malformed(kind, f"a {type(msg).__name__} on {kind}")
-                    continue
-                if isinstance(msg, Telemetry):
-                    self.telemetry[msg.agent] = msg
-                elif isinstance(msg, LeaderState):
-                    self.leader = msg
-                elif isinstance(msg, Event):
-                    if self.history:
-                        self.events.append(msg)
-                elif isinstance(msg, CommandAck) and self.history:
-                    self.acks.append(msg)
-                if st is not None:
-                    st.ingest(msg)
+                else:
+                    self._take(kind, buf)
         if st is not None:
             st.tick()
+
+    def _take(self, kind: str, buf: bytes) -> None:
+        """Decode one payload of subscription ``kind``, keep it and hand it to the state;
+        count what does not decode or is not what ``kind`` carries."""
+        st = self.state
+        try:
+            if kind == "truth":
+                tr = decode_truth(buf)
+                self.truth[tr.vehicle_id] = tr
+                if st is not None:
+                    st.on_truth(tr)
+                return
+            if kind == "plant":
+                self.plant_stats = decode_plant_stats(buf)
+                return
+            msg = decode(buf)
+        except (WireError, TruthDecodeError) as exc:
+            self._bad(kind, str(exc))
+            return
+        if not isinstance(msg, _EXPECTED[kind]):
+            self._bad(kind, f"a {type(msg).__name__} on {kind}")
+            return
+        if isinstance(msg, Telemetry):
+            self.telemetry[msg.agent] = msg
+        elif isinstance(msg, LeaderState):
+            self.leader = msg
+        elif isinstance(msg, Event):
+            if self.history:
+                self.events.append(msg)
+        elif isinstance(msg, CommandAck) and self.history:
+            self.acks.append(msg)
+        if st is not None:
+            st.ingest(msg)
+
+    def _bad(self, kind: str, reason: str) -> None:
+        self.bad += 1
+        if self.state is not None:
+            self.state.on_malformed(kind, reason)
 
     def mission_time_s(self) -> float:
         """Mission clock of the newest leader sample, -1 before the mission runs."""
