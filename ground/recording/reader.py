@@ -140,68 +140,87 @@ def _records(path: Path, rec: Recording) -> list[object]:
     return out
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:  # noqa: C901, PLR0915 - not yet split (issue 9)
+@dataclass
+class _Grouped:
+    """What :func:`load_recording` turns into series once the file is read."""
+
+    leader: list[tuple[int, LeaderState]] = field(default_factory=list)
+    ests: dict[int, list[tuple[int, Estimate]]] = field(default_factory=dict)
+    truth: dict[int, list[tuple[int, TruthSample]]] = field(default_factory=dict)
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
     """Read an MCAP file written by ``goalswap record``. Raises :class:`RecordingError` for a
     missing file or one that is not MCAP; payloads that do not fit their schema are counted
     (``counts["bad"]``) and skipped."""
     p = Path(path)
     rec = Recording(p)
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}  # id -> (topic, kind)
-    leader: list[tuple[int, LeaderState]] = []
-    ests: dict[int, list[tuple[int, Estimate]]] = {}
-    truth: dict[int, list[tuple[int, TruthSample]]] = {}
+    schemas: dict[int, str] = {}  # schema id -> kind ("" for a schema not ours)
+    channels: dict[int, str] = {}  # channel id -> kind ("raw", "" for none of ours)
+    got = _Grouped()
     for r in _records(p, rec):
         if isinstance(r, Schema):
-            name = r.name.removeprefix("goalswap.")
-            schemas[r.id] = name if name in SCHEMAS else ""
-            if name in SCHEMAS:
-                _check_version(p, name, schema_version(r.data))
+            schemas[r.id] = _schema_kind(p, r)
         elif isinstance(r, Channel):
-            if r.message_encoding == RAW_ENCODING:
-                kind = "raw"
-            else:
-                kind = schemas.get(r.schema_id, "") if r.message_encoding == "json" else ""
-            channels[r.id] = (r.topic, kind)
-            rec.topics[r.topic] = kind or "unknown"
+            channels[r.id] = _channel_kind(r, schemas)
+            rec.topics[r.topic] = channels[r.id] or "unknown"
         elif isinstance(r, Metadata):
             rec.metadata[r.name] = dict(r.metadata)
         elif isinstance(r, Attachment):
             if r.name == SCENARIO_ATTACHMENT:
                 rec.scenario_toml = r.data.decode(errors="replace")
         elif isinstance(r, Message):
-            topic, kind = channels.get(r.channel_id, ("", ""))
-            if kind in ("raw", "") or kind == LIVELINESS:
-                rec.counts[kind or "unknown"] += 1
-                continue
-            try:
-                msg = _validated(message_from_json(kind, r.data))
-            except (ValueError, TypeError, KeyError, WireError, TruthDecodeError):
-                rec.counts["bad"] += 1
-                continue
-            rec.counts[kind] += 1
-            rx = int(r.log_time)
-            if isinstance(msg, LeaderState):
-                leader.append((rx, msg))
-            elif isinstance(msg, Estimate):
-                ests.setdefault(msg.agent, []).append((rx, msg))
-            elif isinstance(msg, TruthSample):
-                truth.setdefault(msg.vehicle_id, []).append((rx, msg))
-            elif isinstance(msg, Telemetry):
-                rec.telemetry.append((rx, msg))
-            elif isinstance(msg, Event):
-                rec.events.append((rx, msg))
-            elif isinstance(msg, CommandAck):
-                rec.acks.append((rx, msg))
-            elif isinstance(msg, PlantStats):
-                rec.plant_stats.append((rx, msg))
-    rec.leader = _leader_series(leader)
-    rec.estimates = {a: s for a, lst in sorted(ests.items())
+            _take(rec, got, channels.get(r.channel_id, ""), r)
+    rec.leader = _leader_series(got.leader)
+    rec.estimates = {a: s for a, lst in sorted(got.ests.items())
                      if (s := _estimate_series(a, lst)) is not None}
-    rec.truth = {v: _truth_series(v, lst) for v, lst in sorted(truth.items())}
+    rec.truth = {v: _truth_series(v, lst) for v, lst in sorted(got.truth.items())}
     rec.telemetry.sort(key=lambda x: x[0])
     rec.events.sort(key=lambda x: x[0])
     return rec
+
+
+def _schema_kind(path: Path, r: Schema) -> str:
+    """The kind of one of our schemas (its version checked), "" for any other."""
+    name = r.name.removeprefix("goalswap.")
+    if name not in SCHEMAS:
+        return ""
+    _check_version(path, name, schema_version(r.data))
+    return name
+
+
+def _channel_kind(r: Channel, schemas: dict[int, str]) -> str:
+    if r.message_encoding == RAW_ENCODING:
+        return "raw"
+    return schemas.get(r.schema_id, "") if r.message_encoding == "json" else ""
+
+
+def _take(rec: Recording, got: _Grouped, kind: str, r: Message) -> None:
+    """Count one message of a channel of ``kind``; validate and keep ours."""
+    if kind in ("raw", "") or kind == LIVELINESS:
+        rec.counts[kind or "unknown"] += 1
+        return
+    try:
+        msg = _validated(message_from_json(kind, r.data))
+    except (ValueError, TypeError, KeyError, WireError, TruthDecodeError):
+        rec.counts["bad"] += 1
+        return
+    rec.counts[kind] += 1
+    rx = int(r.log_time)
+    if isinstance(msg, LeaderState):
+        got.leader.append((rx, msg))
+    elif isinstance(msg, Estimate):
+        got.ests.setdefault(msg.agent, []).append((rx, msg))
+    elif isinstance(msg, TruthSample):
+        got.truth.setdefault(msg.vehicle_id, []).append((rx, msg))
+    elif isinstance(msg, Telemetry):
+        rec.telemetry.append((rx, msg))
+    elif isinstance(msg, Event):
+        rec.events.append((rx, msg))
+    elif isinstance(msg, CommandAck):
+        rec.acks.append((rx, msg))
+    elif isinstance(msg, PlantStats):
+        rec.plant_stats.append((rx, msg))
 
 
 def _check_version(path: Path, kind: str, version: int | None) -> None:
