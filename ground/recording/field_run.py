@@ -300,7 +300,7 @@ def _swaps(rec: Recording, fd: FieldData) -> list[dict[str, Any]]:
     return out
 
 
-def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",  # noqa: PLR0915 - not yet split (issue 9)
+def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
               fd: FieldData | None = None) -> RunResult:
     """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
     if not dt_s > 0:
@@ -329,15 +329,31 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
     res.final_slot_of = [int(s) for s in slots[:, -1]]
     res.swaps = _swaps(rec, fd)
     res.wall_s = fd.t_end_s
+    res.snapshots = _snapshots(res.swaps, fd, sc)
+    _closest_over_run(res, pos, n)
+    res.safety = field_safety(rec, sc)
+    res.filter_active = field_filter_active(rec, grid)
+    kinds = Counter(ev.kind for _, ev in rec.events
+                    if ev.kind.startswith("swap_") or ev.kind == "slot_change")
+    res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
+                          "events": dict(sorted(kinds.items())),
+                          "delta_from": fd.delta_source, "agents": n}
+    return res
+
+
+def _snapshots(swaps: list[dict[str, Any]], fd: FieldData, sc: Scenario) -> list[Snapshot]:
+    """The formation before and after each swap (at most _MAX_SNAPSHOTS) and at the
+    scenario's ``snapshot_t_s``, with the control graph mapped through slot_of."""
     slot_adj = sc.slot_adjacency().astype(bool)
+    out: list[Snapshot] = []
 
     def snap(t: float, label: str, slot_of: np.ndarray, hl: tuple[int, ...] = ()) -> None:
         tt = np.array([t])
-        res.snapshots.append(Snapshot(t, label, fd.positions(tt)[:, 0], fd.p0(tt)[0],
-                                      slot_of.copy(), _edges(slot_adj, slot_of), hl))
+        out.append(Snapshot(t, label, fd.positions(tt)[:, 0], fd.p0(tt)[0], slot_of.copy(),
+                            _edges(slot_adj, slot_of), hl))
 
-    for sw in res.swaps:
-        if len(res.snapshots) >= _MAX_SNAPSHOTS:
+    for sw in swaps:
+        if len(out) >= _MAX_SNAPSHOTS:
             break
         t = sw["t"]
         a, b = sw["agents"][0] - 1, sw["agents"][1] - 1
@@ -350,20 +366,18 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
         snap(t, "after", after, hl)
     if sc.snapshot_t_s <= fd.t_end_s:
         snap(sc.snapshot_t_s, "snapshot", fd.slots(np.array([sc.snapshot_t_s]))[:, 0])
+    return out
+
+
+def _closest_over_run(res: RunResult, pos: np.ndarray, n: int) -> None:
+    """``min_distance`` at every grid time and the closest approach of the run, from the
+    positions ``pos`` (n, m, d) [m]."""
     dmin, ii, jj = closest_pairs(pos)
-    res.min_distance = dmin.tolist() if n > 1 else [-1.0] * len(grid)
-    if n > 1 and len(grid):
+    res.min_distance = dmin.tolist() if n > 1 else [-1.0] * len(res.t)
+    if n > 1 and len(res.t):
         k = int(np.argmin(dmin))
         res.min_separation_m, res.min_separation_t_s = float(dmin[k]), res.t[k]
         res.min_separation_pair = (int(ii[k]) + 1, int(jj[k]) + 1)
-    res.safety = field_safety(rec, sc)
-    res.filter_active = field_filter_active(rec, grid)
-    kinds = Counter(ev.kind for _, ev in rec.events
-                    if ev.kind.startswith("swap_") or ev.kind == "slot_change")
-    res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
-                          "events": dict(sorted(kinds.items())),
-                          "delta_from": fd.delta_source, "agents": n}
-    return res
 
 
 def _finite(x: Any) -> float | None:
