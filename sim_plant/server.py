@@ -123,10 +123,23 @@ def _quadrotor_params(scenario: Scenario) -> QuadrotorParams:
         raise PlantConfigError(f"{scenario.source}: [plant.quadrotor] {exc}") from None
 
 
+@dataclass
+class _Loop:
+    """The state of :meth:`PlantServer.run` between passes."""
+
+    u: np.ndarray  # (n, 3) [m/s^2] the position controller's output, held between updates
+    tick_every: int  # physics steps per commander tick
+    ctrl_every: int  # physics steps per position-controller update
+    next_stats_s: float
+    steps: int = 0  # physics steps run
+    lag_s: float = 0.0  # physics time skipped so far
+    next_truth_s: float = 0.0
+
+
 class PlantServer:
     """Hosts the scenario's vehicles; :meth:`run` blocks, :meth:`start` runs a thread."""
 
-    def __init__(self, scenario: Scenario, options: PlantOptions | None = None) -> None:  # noqa: PLR0915 - being split (issue 9)
+    def __init__(self, scenario: Scenario, options: PlantOptions | None = None) -> None:
         opts = options or PlantOptions()
         self.scenario = scenario
         self.options = opts
@@ -275,84 +288,98 @@ class PlantServer:
 
     # ------------------------------------------------------------------ loop
 
-    def run(self) -> None:  # noqa: C901, PLR0915 - not yet split (issue 9)
+    def run(self) -> None:
         """Serve until :meth:`request_stop` (sockets stay open; :meth:`close` them)."""
         sel = selectors.DefaultSelector()
         for link, ep in self._links:
             sel.register(link.sock, selectors.EVENT_READ, (link, ep))
-        dt = self.dt_s
-        rate_hz = 1.0 / dt
-        tick_every = max(1, round(rate_hz / self.options.commander_rate_hz))
-        ctrl_every = max(1, round(rate_hz / self.options.control_rate_hz))
-        u = np.zeros((self.world.n, 3))
-        steps = 0
-        lag_s = 0.0
-        world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
-        truth_period = 1.0 / self.options.truth_rate_hz
-        next_truth = 0.0
-        next_stats = STATS_PERIOD_S
+        rate_hz = 1.0 / self.dt_s
+        lp = _Loop(u=np.zeros((self.world.n, 3)),
+                   tick_every=max(1, round(rate_hz / self.options.commander_rate_hz)),
+                   ctrl_every=max(1, round(rate_hz / self.options.control_rate_hz)),
+                   next_stats_s=STATS_PERIOD_S)
         try:
             while not self._stop.is_set():
                 now = self.now_s()
-                due = int((now - lag_s) / dt) - steps
-                if due > self.options.max_catchup_steps:
-                    skip = due - self.options.max_catchup_steps
-                    lag_s += skip * dt
-                    self.stats["overruns"] += 1
-                    self.stats["skipped_steps"] += skip
-                    if self.stats["overruns"] in (1, 10, 100) or self.stats["overruns"] % 1000 == 0:
-                        log.warning("plant: physics fell behind the wall clock (%d times, "
-                                    "%.3f s of simulated time skipped so far): the machine is "
-                                    "overloaded, vehicles lag the mission clock",
-                                    self.stats["overruns"], self.stats["skipped_steps"] * dt)
-                    due = self.options.max_catchup_steps
-                # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
-                # so a slow pass does not starve them (the remaining steps run next pass)
-                ran = min(due, _STEPS_PER_PASS)
-                for _ in range(ran):
-                    if steps % ctrl_every == 0:
-                        st = world.state
-                        u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
-                                             self._acc_sp, gains, amax)
-                    world.step(u, dt)
-                    steps += 1
-                    if steps % tick_every == 0:
-                        self._tick_all(now)
-                self.stats["steps"] = steps
-                self.stats["passes"] += 1
-                if ran > 0:
-                    for c in self.contacts.update(world.state.pos, now):
+                if self._physics_pass(lp, now) > 0:
+                    for c in self.contacts.update(self.world.state.pos, now):
                         self._on_contact(c)
-                if self.truth is not None and now >= next_truth:
-                    next_truth = max(next_truth + truth_period, now)
-                    try:
-                        self.truth.publish(self.truth_samples(now))
-                    except Exception as exc:  # noqa: BLE001 - truth must not stop the plant
-                        log.warning("ground truth on zenoh stopped: %s", exc)
-                        self.truth = None
-                if now >= next_stats:
-                    next_stats = max(next_stats + STATS_PERIOD_S, now)
-                    self._publish_stats(self.statistics(now))
+                self._publish_due(lp, now)
                 for row, kind, msg_id in self.scheduler.pop_due(now):
                     ep = self.endpoints[row]
                     ep.now_s = now
                     ep.send(ep.links[kind], msg_id)
-                next_t = min(lag_s + (steps + 1) * dt, self.scheduler.next_due_s())
-                timeout = max(0.0, next_t - self.now_s())
-                for key, _mask in sel.select(timeout):
-                    link, ep = key.data
-                    t = self.now_s()
-                    ep.now_s = t
-                    link.receive(t, ep.handle)
-                    self._sync(ep.index)
+                next_t = min(lp.lag_s + (lp.steps + 1) * self.dt_s, self.scheduler.next_due_s())
+                self._serve(sel, max(0.0, next_t - self.now_s()))
         finally:
             sel.close()
-            self.stats["steps"] = steps
+            self.stats["steps"] = lp.steps
             end = self.statistics(self.now_s())
             self._publish_stats(end)
             log.info("plant: %d physics steps in %.1f s of wall time (real-time factor %.3f), "
                      "%d overruns, %.3f s skipped, %d contacts", end.steps, end.wall_s,
                      end.real_time_factor, end.overruns, end.skipped_s, end.contacts)
+
+    def _physics_pass(self, lp: _Loop, now: float) -> int:
+        """Run the physics steps due at ``now`` (at most _STEPS_PER_PASS, after skipping
+        what is beyond ``max_catchup_steps``); how many ran."""
+        dt = self.dt_s
+        due = self._catch_up(lp, int((now - lp.lag_s) / dt) - lp.steps)
+        # at most _STEPS_PER_PASS steps before telemetry and sockets get a turn,
+        # so a slow pass does not starve them (the remaining steps run next pass)
+        ran = min(due, _STEPS_PER_PASS)
+        world, gains, amax = self.world, self.options.gains, self.limits.max_accel_m_s2
+        for _ in range(ran):
+            if lp.steps % lp.ctrl_every == 0:
+                st = world.state
+                lp.u = position_control(st.pos, st.vel, self._pos_sp, self._vel_sp,
+                                        self._acc_sp, gains, amax)
+            world.step(lp.u, dt)
+            lp.steps += 1
+            if lp.steps % lp.tick_every == 0:
+                self._tick_all(now)
+        self.stats["steps"] = lp.steps
+        self.stats["passes"] += 1
+        return ran
+
+    def _catch_up(self, lp: _Loop, due: int) -> int:
+        """``due`` steps, or at most ``max_catchup_steps`` of them: the rest is skipped
+        physics time (counted, and logged at 1, 10, 100 and every 1000 overruns)."""
+        limit = self.options.max_catchup_steps
+        if due <= limit:
+            return due
+        skip = due - limit
+        lp.lag_s += skip * self.dt_s
+        self.stats["overruns"] += 1
+        self.stats["skipped_steps"] += skip
+        n = self.stats["overruns"]
+        if n in (1, 10, 100) or n % 1000 == 0:
+            log.warning("plant: physics fell behind the wall clock (%d times, %.3f s of "
+                        "simulated time skipped so far): the machine is overloaded, vehicles "
+                        "lag the mission clock", n, self.stats["skipped_steps"] * self.dt_s)
+        return limit
+
+    def _publish_due(self, lp: _Loop, now: float) -> None:
+        """Ground truth at ``truth_rate_hz`` and statistics every STATS_PERIOD_S."""
+        if self.truth is not None and now >= lp.next_truth_s:
+            lp.next_truth_s = max(lp.next_truth_s + 1.0 / self.options.truth_rate_hz, now)
+            try:
+                self.truth.publish(self.truth_samples(now))
+            except Exception as exc:  # noqa: BLE001 - truth must not stop the plant
+                log.warning("ground truth on zenoh stopped: %s", exc)
+                self.truth = None
+        if now >= lp.next_stats_s:
+            lp.next_stats_s = max(lp.next_stats_s + STATS_PERIOD_S, now)
+            self._publish_stats(self.statistics(now))
+
+    def _serve(self, sel: selectors.BaseSelector, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams and hand each to its vehicle."""
+        for key, _mask in sel.select(timeout_s):
+            link, ep = key.data
+            t = self.now_s()
+            ep.now_s = t
+            link.receive(t, ep.handle)
+            self._sync(ep.index)
 
     def _on_contact(self, c: Contact) -> None:
         """Log, count and (with --truth) publish a contact starting or ending."""
