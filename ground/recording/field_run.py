@@ -176,7 +176,7 @@ def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | No
     if len(keep) < 2:
         return None
     if np.any(es.slot[keep] >= sc.n_agents):
-        raise RecordingError(f"agent {es.agent}: slot index {int(es.slot[keep].max())} beyond "
+        raise RecordingError(f"agent {es.agent}: slot {int(es.slot[keep].max()) + 1} beyond "
                              f"the scenario's {sc.n_agents} slots: wrong scenario?")
     if sc.control.estimator_init == "leader":
         init = LeaderTrajectory.from_config(sc.leader).stacked(0.0)
