@@ -51,7 +51,9 @@ raises :class:`IllegalTransition`. Indices are 0-based (agent id = index + 1).
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -104,34 +106,9 @@ TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset({
     (Phase.IDLE, Phase.PREPARED),  # PREPARE accepted: voted YES
     (Phase.PREPARED, Phase.IDLE),  # decision/evidence applied, lock expiry, in-doubt timeout
 })
-
-_EVENTS = ("instant", "tick", "broadcast", "prepare", "vote", "decision", "ack", "query")
-_P = Phase
-DISPATCH: dict[tuple[Phase, str], str] = {
-    (_P.IDLE, "instant"): "_initiate",
-    (_P.INITIATING, "instant"): "_nothing", (_P.AWAIT_ACK, "instant"): "_nothing",
-    (_P.PREPARED, "instant"): "_nothing",
-    (_P.IDLE, "tick"): "_nothing", (_P.INITIATING, "tick"): "_tick_initiating",
-    (_P.AWAIT_ACK, "tick"): "_tick_await", (_P.PREPARED, "tick"): "_tick_prepared",
-    (_P.IDLE, "broadcast"): "_nothing", (_P.INITIATING, "broadcast"): "_nothing",
-    (_P.AWAIT_ACK, "broadcast"): "_bcast_await", (_P.PREPARED, "broadcast"): "_bcast_prepared",
-    (_P.IDLE, "prepare"): "_prepare_idle", (_P.INITIATING, "prepare"): "_prepare_busy",
-    (_P.AWAIT_ACK, "prepare"): "_prepare_busy", (_P.PREPARED, "prepare"): "_prepare_busy",
-    (_P.IDLE, "vote"): "_nothing", (_P.INITIATING, "vote"): "_vote",
-    (_P.AWAIT_ACK, "vote"): "_nothing", (_P.PREPARED, "vote"): "_nothing",
-    (_P.IDLE, "decision"): "_decision_other", (_P.INITIATING, "decision"): "_decision_other",
-    (_P.AWAIT_ACK, "decision"): "_decision_other",
-    (_P.PREPARED, "decision"): "_decision_prepared",
-    (_P.IDLE, "ack"): "_ack_outbox", (_P.INITIATING, "ack"): "_ack_outbox",
-    (_P.AWAIT_ACK, "ack"): "_ack_await", (_P.PREPARED, "ack"): "_ack_outbox",
-    (_P.IDLE, "query"): "_query", (_P.INITIATING, "query"): "_query",
-    (_P.AWAIT_ACK, "query"): "_query", (_P.PREPARED, "query"): "_query",
-}
-assert set(DISPATCH) == {(p, e) for p in Phase for e in _EVENTS}
+# DISPATCH, (phase, input) -> handler, is at the end of the module: it names the methods.
 
 _KIND = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack", Query: "query"}
-
-
 
 
 @dataclass
@@ -289,9 +266,7 @@ class SwapAgent:
     # ------------------------------------------------------------------ machinery
 
     def _dispatch(self, event: str, t: float, arg: object) -> list[Action]:
-        handler = getattr(self, DISPATCH[(self.phase, event)])
-        out: list[Action] = handler(t, arg)
-        return out
+        return DISPATCH[(self.phase, event)](self, t, arg)
 
     def _goto(self, new: Phase) -> None:
         if (self.phase, new) not in TRANSITIONS:
@@ -676,3 +651,32 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
+
+
+# The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error
+# at import and mypy checks every entry's signature.
+Handler = Callable[[SwapAgent, float, Any], list[Action]]
+_A = SwapAgent
+_EVENTS = ("instant", "tick", "broadcast", "prepare", "vote", "decision", "ack", "query")
+_P = Phase
+DISPATCH: dict[tuple[Phase, str], Handler] = {
+    (_P.IDLE, "instant"): _A._initiate,
+    (_P.INITIATING, "instant"): _A._nothing, (_P.AWAIT_ACK, "instant"): _A._nothing,
+    (_P.PREPARED, "instant"): _A._nothing,
+    (_P.IDLE, "tick"): _A._nothing, (_P.INITIATING, "tick"): _A._tick_initiating,
+    (_P.AWAIT_ACK, "tick"): _A._tick_await, (_P.PREPARED, "tick"): _A._tick_prepared,
+    (_P.IDLE, "broadcast"): _A._nothing, (_P.INITIATING, "broadcast"): _A._nothing,
+    (_P.AWAIT_ACK, "broadcast"): _A._bcast_await, (_P.PREPARED, "broadcast"): _A._bcast_prepared,
+    (_P.IDLE, "prepare"): _A._prepare_idle, (_P.INITIATING, "prepare"): _A._prepare_busy,
+    (_P.AWAIT_ACK, "prepare"): _A._prepare_busy, (_P.PREPARED, "prepare"): _A._prepare_busy,
+    (_P.IDLE, "vote"): _A._nothing, (_P.INITIATING, "vote"): _A._vote,
+    (_P.AWAIT_ACK, "vote"): _A._nothing, (_P.PREPARED, "vote"): _A._nothing,
+    (_P.IDLE, "decision"): _A._decision_other, (_P.INITIATING, "decision"): _A._decision_other,
+    (_P.AWAIT_ACK, "decision"): _A._decision_other,
+    (_P.PREPARED, "decision"): _A._decision_prepared,
+    (_P.IDLE, "ack"): _A._ack_outbox, (_P.INITIATING, "ack"): _A._ack_outbox,
+    (_P.AWAIT_ACK, "ack"): _A._ack_await, (_P.PREPARED, "ack"): _A._ack_outbox,
+    (_P.IDLE, "query"): _A._query, (_P.INITIATING, "query"): _A._query,
+    (_P.AWAIT_ACK, "query"): _A._query, (_P.PREPARED, "query"): _A._query,
+}
+assert set(DISPATCH) == {(p, e) for p in Phase for e in _EVENTS}

@@ -73,6 +73,8 @@ def initiate(w: World, t: float = 1.0):
 
 def test_tables_are_complete_and_closed():
     assert {p for p, _ in DISPATCH} == set(Phase)
+    # every handler is a method of the machine (the table holds the functions, not names)
+    assert all(getattr(SwapAgent, h.__name__) is h for h in DISPATCH.values())
     assert all(a != b for a, b in TRANSITIONS)
     with pytest.raises(ValueError):
         SwapTimers(lock_ttl_s=0.05, vote_timeout_s=0.1)
