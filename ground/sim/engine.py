@@ -317,18 +317,38 @@ class LockstepSim:
                 "active_agent_s": sum(tr.active_time_s for tr in self._trackers),
                 "agents_intervening": sum(1 for tr in self._trackers if tr.count)}
 
-    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:  # noqa: C901, PLR0915 - being split (issue 9)
+    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
+        """Simulate the scenario; ``progress`` gets the fraction done at every percent."""
+        st = self._setup()
+        dt, n_steps = self.cfg.control_dt_s, st.n_steps
+        last_progress = -1
+        for s in range(n_steps + 1):
+            t = s * dt
+            x0 = self.leader.stacked(t)
+            recs, v_before = self._assignment_instant(st, s, t, x0) if st.use_ga else ([], None)
+            u, vv = self._control(st, s, t, x0)
+            self._account(st, s, t, x0, vv, recs, v_before)
+            if s == n_steps:
+                break
+            self._advance(st, t, u)
+            if progress is not None:
+                pct = (100 * s) // n_steps
+                if pct != last_progress:
+                    last_progress = pct
+                    progress(s / n_steps)
+        return self._finish(st)
+
+    def _setup(self) -> _Run:
+        """The initial state: positions and velocities of the seed, the initial slots (the
+        identity or ``initial_slots``), the estimators per ``estimator_init``, the plant."""
         sc, cfg = self.sc, self.cfg
         n, d = sc.n_agents, sc.dim
         seed = sc.seed if cfg.seed is None else cfg.seed
         duration = sc.duration_s if cfg.duration_s is None else cfg.duration_s
         dt = cfg.control_dt_s
-        n_steps = int(round(duration / dt))
         p, v = sc.initial_state(seed)
         if cfg.at_rest:
             v = np.zeros_like(v)
-        k1, k2 = sc.control.k1, sc.control.k2
-        max_acc = sc.plant.max_accel_m_s2
 
         table = SlotTable.initial(sc.slot_adjacency(), sc.leader_mask())
         if cfg.initial_slots is not None:
@@ -348,106 +368,144 @@ class LockstepSim:
             qstate = QuadrotorState.at_rest(p, v)
 
         a_cfg = sc.assignment
-        use_ga = cfg.assignment and a_cfg.enabled
-        period_steps = max(1, int(round(a_cfg.period_s / dt)))
-        start_step = int(round(a_cfg.start_s / dt))
-        sample_every = max(1, int(round(cfg.sample_dt_s / dt)))
-        snap_steps = {int(round(ts / dt)): ts for ts in cfg.snapshot_times_s}
-
-        res = RunResult(name=self.name, seed=seed)
         self._trackers = []
-        closest = math.inf
-        view = self.assigner.start(table)
-        drive_m = sp.csr_matrix(view.adjacency.astype(float))
-        deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
-        b = view.leader_links.astype(float)
-        last_progress = -1
+        st = _Run(res=RunResult(name=self.name, seed=seed), p=p, v=v, est=est,
+                  n_steps=int(round(duration / dt)),
+                  use_ga=cfg.assignment and a_cfg.enabled,
+                  period_steps=max(1, int(round(a_cfg.period_s / dt))),
+                  start_step=int(round(a_cfg.start_s / dt)),
+                  sample_every=max(1, int(round(cfg.sample_dt_s / dt))),
+                  snap_steps={int(round(ts / dt)): ts for ts in cfg.snapshot_times_s},
+                  quad=quad, qstate=qstate)
+        st.use_view(self.assigner.start(table))
+        return st
 
-        def record(t: float, x0: np.ndarray, vv: float, dsq: float) -> None:
+    def _assignment_instant(self, st: _Run, s: int, t: float, x0: np.ndarray,
+                            ) -> tuple[list[SwapRecord], float | None]:
+        """The assigner's step (an instant t_k or its protocol's timers); on a new view,
+        V(t_k^-) with the old goals, the before/after snapshots of a swap, the new graph."""
+        instant = s > 0 and s >= st.start_step and (s - st.start_step) % st.period_steps == 0
+        new_view, recs = self.assigner.step(t, instant, st.p, st.v, st.est)
+        if new_view is None:
+            return recs, None
+        sc = self.sc
+        old = backstepping(st.p, st.v, st.est, self.goals[st.view.slot_of], sc.control.k1,
+                           sc.control.k2)
+        v_before = 0.5 * float(np.sum(old.e1**2) + np.sum(old.e2**2))
+        if recs and len(st.res.snapshots) < 40:
+            hl = tuple(sorted({i for r in recs for i in r.agents}))
+            self._snapshot(st, t, "before", x0, st.view, hl)
+            self._snapshot(st, t, "after", x0, new_view, hl)
+        st.use_view(new_view)
+        return recs, v_before
+
+    def _control(self, st: _Run, s: int, t: float, x0: np.ndarray) -> tuple[np.ndarray, float]:
+        """(u (n, d) of eq. (7) through the collision filter, V of eq. (8)) at step s; the
+        snapshot asked for at this step."""
+        sc = self.sc
+        out = backstepping(st.p, st.v, st.est, self.goals[st.view.slot_of], sc.control.k1,
+                           sc.control.k2)
+        u, st.closest = self._filter(t, st.p, st.v, out.u, st.res)
+        if s in st.snap_steps:
+            self._snapshot(st, st.snap_steps[s], "snapshot", x0, st.view)
+        return u, 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+
+    def _account(self, st: _Run, s: int, t: float, x0: np.ndarray, vv: float,
+                 recs: list[SwapRecord], v_before: float | None) -> None:
+        """The swaps of this step, the integrals of V and of sum |delta|^2, a sample."""
+        res = st.res
+        for r in recs:  # V(tau^-) with the old goals, V(tau) with the new ones
+            rec = r.as_dict()
+            rec["V_before"] = v_before
+            rec["V_after"] = vv
+            res.swaps.append(rec)
+        delta = st.p - x0[0] - self.goals[st.view.slot_of]
+        dsq = float(np.sum(delta * delta))
+        dt = self.cfg.control_dt_s
+        if s > 0:
+            st.int_delta += dsq * dt
+            st.int_v += vv * dt
+        if s % st.sample_every == 0 or s == st.n_steps:
             res.t.append(round(t, 9))
-            res.min_distance.append(closest if math.isfinite(closest) else -1.0)
+            res.min_distance.append(st.closest if math.isfinite(st.closest) else -1.0)
             res.filter_active.append(sum(1 for tr in self._trackers if tr.active))
             res.v.append(vv)
             res.sum_delta_sq.append(dsq)
-            res.est_err.append(float(np.max(np.linalg.norm(est[:, 0] - x0[0], axis=1))))
+            res.est_err.append(float(np.max(np.linalg.norm(st.est[:, 0] - x0[0], axis=1))))
 
-        def snapshot(t: float, label: str, x0: np.ndarray, vw: AssignmentView,
-                     hl: tuple[int, ...] = ()) -> None:
-            ii, jj = np.nonzero(np.triu(vw.adjacency | vw.adjacency.T))
-            res.snapshots.append(Snapshot(t, label, p.copy(), x0[0].copy(), vw.slot_of.copy(),
-                                          tuple(zip(ii.tolist(), jj.tolist(), strict=True)),
-                                          hl))
+    def _advance(self, st: _Run, t: float, u: np.ndarray) -> None:
+        """One step dt: u saturated at the plant's limit and held (the plant in physics
+        sub-steps), then every estimator with its eq. (2) drive at mid-step."""
+        sc, dt = self.sc, self.cfg.control_dt_s
+        n, d = sc.n_agents, sc.dim
+        max_acc = sc.plant.max_accel_m_s2
+        norm = np.linalg.norm(u, axis=1, keepdims=True)
+        u = np.where(norm > max_acc, u * (max_acc / np.maximum(norm, 1e-12)), u)
+        if st.quad is not None and st.qstate is not None:
+            for _ in range(self.substeps):
+                st.quad.step(st.qstate, u, self.phys_dt)
+            st.p, st.v = st.qstate.pos.copy(), st.qstate.vel.copy()
+        else:
+            st.p, st.v = double_integrator_step(st.p, st.v, u, dt)
+        mid = propagate(st.est, 0.5 * dt)
+        drive = (st.drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
+        drive += st.b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
+        st.est = self.estimator.step(st.est, st.deg, drive)
+        if not np.all(np.isfinite(st.est)) or not np.all(np.isfinite(st.p)):
+            raise SimError(f"{self.name}: state became non-finite at t = {t:.3f} s")
 
-        int_delta = 0.0
-        int_v = 0.0
-        for s in range(n_steps + 1):
-            t = s * dt
-            x0 = self.leader.stacked(t)
-            v_before: float | None = None
-            recs: list[SwapRecord] = []
-            if use_ga:
-                instant = s > 0 and s >= start_step and (s - start_step) % period_steps == 0
-                new_view, recs = self.assigner.step(t, instant, p, v, est)
-                if new_view is not None:
-                    old = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
-                    v_before = 0.5 * float(np.sum(old.e1**2) + np.sum(old.e2**2))
-                    if recs and len(res.snapshots) < 40:
-                        hl = tuple(sorted({i for r in recs for i in r.agents}))
-                        snapshot(t, "before", x0, view, hl)
-                        snapshot(t, "after", x0, new_view, hl)
-                    view = new_view
-                    drive_m = sp.csr_matrix(view.adjacency.astype(float))
-                    deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
-                    b = view.leader_links.astype(float)
-            out = backstepping(p, v, est, self.goals[view.slot_of], k1, k2)
-            u, closest = self._filter(t, p, v, out.u, res)
-            if s in snap_steps:
-                snapshot(snap_steps[s], "snapshot", x0, view)
-            vv = 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
-            for r in recs:  # V(tau^-) with the old goals, V(tau) with the new ones
-                rec = r.as_dict()
-                rec["V_before"] = v_before
-                rec["V_after"] = vv
-                res.swaps.append(rec)
-            delta = p - x0[0] - self.goals[view.slot_of]
-            dsq = float(np.sum(delta * delta))
-            if s > 0:
-                int_delta += dsq * dt
-                int_v += vv * dt
-            if s % sample_every == 0 or s == n_steps:
-                record(t, x0, vv, dsq)
-            if s == n_steps:
-                break
-            norm = np.linalg.norm(u, axis=1, keepdims=True)
-            u = np.where(norm > max_acc, u * (max_acc / np.maximum(norm, 1e-12)), u)
-            if quad is not None and qstate is not None:
-                for _ in range(self.substeps):
-                    quad.step(qstate, u, self.phys_dt)
-                p, v = qstate.pos.copy(), qstate.vel.copy()
-            else:
-                p, v = double_integrator_step(p, v, u, dt)
-            # eq. (2): drive at mid-step
-            mid = propagate(est, 0.5 * dt)
-            drive = (drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
-            drive += b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
-            est = self.estimator.step(est, deg, drive)
-            if not np.all(np.isfinite(est)) or not np.all(np.isfinite(p)):
-                raise SimError(f"{self.name}: state became non-finite at t = {t:.3f} s")
-            if progress is not None:
-                pct = (100 * s) // n_steps
-                if pct != last_progress:
-                    last_progress = pct
-                    progress(s / n_steps)
-        x0 = self.leader.stacked(n_steps * dt)
-        res.final_delta = np.linalg.norm(p - x0[0] - self.goals[view.slot_of],
+    def _snapshot(self, st: _Run, t: float, label: str, x0: np.ndarray, vw: AssignmentView,
+                  hl: tuple[int, ...] = ()) -> None:
+        ii, jj = np.nonzero(np.triu(vw.adjacency | vw.adjacency.T))
+        st.res.snapshots.append(Snapshot(t, label, st.p.copy(), x0[0].copy(), vw.slot_of.copy(),
+                                         tuple(zip(ii.tolist(), jj.tolist(), strict=True)), hl))
+
+    def _finish(self, st: _Run) -> RunResult:
+        """The final deltas and slots, the integrals, the filter's statistics."""
+        res = st.res
+        x0 = self.leader.stacked(st.n_steps * self.cfg.control_dt_s)
+        res.final_delta = np.linalg.norm(st.p - x0[0] - self.goals[st.view.slot_of],
                                          axis=1).tolist()
-        res.final_slot_of = view.slot_of.tolist()
-        res.integral_sum_delta_sq = int_delta
-        res.integral_v = int_v
+        res.final_slot_of = st.view.slot_of.tolist()
+        res.integral_sum_delta_sq = st.int_delta
+        res.integral_v = st.int_v
         res.safety = self._safety_stats()
-        if not math.isfinite(int_v):
+        if not math.isfinite(st.int_v):
             raise SimError(f"{self.name}: V diverged")
         return res
+
+
+@dataclass
+class _Run:
+    """The mutable state of one :meth:`LockstepSim.run`: the true p, v (n, d), the estimates
+    est (n, 3, d), the followers' current view with its eq. (2) matrices, the step schedule
+    and the running integrals."""
+
+    res: RunResult
+    p: np.ndarray
+    v: np.ndarray
+    est: np.ndarray
+    n_steps: int
+    use_ga: bool
+    period_steps: int
+    start_step: int
+    sample_every: int
+    snap_steps: dict[int, float]
+    quad: Quadrotor | None = None
+    qstate: QuadrotorState | None = None
+    view: AssignmentView = field(init=False)
+    drive_m: sp.csr_matrix = field(init=False)  # a_ij of the followers' view
+    deg: np.ndarray = field(init=False)  # (n,) sum_j a_ij + b_i
+    b: np.ndarray = field(init=False)  # (n,) b_i
+    closest: float = math.inf  # closest pairwise distance of the current step
+    int_delta: float = 0.0
+    int_v: float = 0.0
+
+    def use_view(self, view: AssignmentView) -> None:
+        self.view = view
+        self.drive_m = sp.csr_matrix(view.adjacency.astype(float))
+        self.deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
+        self.b = view.leader_links.astype(float)
 
 
 def hungarian_slots(scenario: Scenario, seed: int | None) -> tuple[int, ...]:
