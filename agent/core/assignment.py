@@ -1,12 +1,11 @@
 """Algorithm 1 (distributed goal assignment) in the slot view of the control graph.
 
-Slots are the scenario's goals G_k with a fixed slot graph (edges + leader-linked slots).
-Agent i starts in slot i. An agent's control neighbours N_bar_i are the agents occupying the
-slots adjacent to its own, and its leader link b_i is its slot's. Exchanging the slots of
-alpha and beta is exactly the rule of eq. (12) for N_bar_alpha, N_bar_beta and every
-N_bar_m, m in N_bar_alpha u N_bar_beta - {alpha, beta}, and the goals p*_alpha <-> p*_beta.
-Because the slot graph never changes, the spanning-tree property (Assumption 4) is kept by
-every swap; Assumption 6 ensures the new control edges are communication edges.
+Slots, their holders, control neighbours and leader links are the slot view
+(agent/core/slots.py): agent i starts in slot i, and exchanging the slots of alpha and beta
+is the rule of eq. (12) for every neighbour set and the goals. Because the slot graph never
+changes, the spanning-tree property (Assumption 4) is kept by every swap; Assumption 6
+ensures the new control edges are communication edges. Here the view is the true
+assignment of the idealised setting (every claim known, a permutation).
 
 Indices in this module are 0-based array indices (agent id = index + 1).
 
@@ -19,78 +18,19 @@ Criteria (Step 3 / Step 4 of Algorithm 1):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from agent.core.control import error_surfaces
 from agent.core.lyapunov import cost_to_go
+from agent.core.slots import SlotView
 
-__all__ = ["CRITERIA", "SlotTable", "SwapRecord", "assumption6", "comm_adjacency",
+__all__ = ["CRITERIA", "SwapRecord", "assumption6", "comm_adjacency",
            "candidate_pairs", "evaluate_pair", "pair_scores", "select_swaps",
            "swap_participants"]
 
 CRITERIA = ("paper", "cost_to_go")
-
-
-@dataclass(frozen=True)
-class SlotTable:
-    """Slot occupancy and the fixed slot graph. ``slot_of`` (n,) int: agent index -> slot index."""
-
-    slot_of: np.ndarray
-    slot_adjacency: np.ndarray  # (n, n) 0/1 symmetric
-    leader_slots: np.ndarray  # (n,) bool
-
-    @classmethod
-    def initial(cls, slot_adjacency: np.ndarray, leader_slots: np.ndarray) -> SlotTable:
-        n = slot_adjacency.shape[0]
-        return cls(np.arange(n), np.asarray(slot_adjacency, dtype=np.int8),
-                   np.asarray(leader_slots, dtype=bool))
-
-    @property
-    def n(self) -> int:
-        return int(self.slot_of.shape[0])
-
-    def agent_of(self) -> np.ndarray:
-        """(n,) slot index -> agent index."""
-        inv = np.empty_like(self.slot_of)
-        inv[self.slot_of] = np.arange(self.n)
-        return inv
-
-    def is_permutation(self) -> bool:
-        return bool(np.array_equal(np.sort(self.slot_of), np.arange(self.n)))
-
-    def control_adjacency(self) -> np.ndarray:
-        """(n, n) agent adjacency a_ij of the control graph G_bar_F."""
-        s = self.slot_of
-        return self.slot_adjacency[np.ix_(s, s)]
-
-    def leader_links(self) -> np.ndarray:
-        """(n,) b_i of the agents."""
-        return self.leader_slots[self.slot_of]
-
-    @cached_property
-    def slot_neighbours(self) -> tuple[tuple[int, ...], ...]:
-        """Adjacent slot indices of every slot (the fixed slot graph)."""
-        return tuple(tuple(int(k) for k in np.flatnonzero(row)) for row in self.slot_adjacency)
-
-    def neighbours(self, i: int, agent_of: np.ndarray | None = None) -> frozenset[int]:
-        """N_bar_i: agent indices adjacent in the control graph (``agent_of`` may be passed
-        when the caller already has it)."""
-        inv = self.agent_of() if agent_of is None else agent_of
-        return frozenset(int(inv[k]) for k in self.slot_neighbours[int(self.slot_of[i])])
-
-    def swapped(self, a: int, b: int) -> SlotTable:
-        """The table after alpha = a and beta = b exchange slots (eq. (12))."""
-        if a == b:
-            raise ValueError(f"cannot swap agent {a + 1} with itself")
-        s = self.slot_of.copy()
-        s[a], s[b] = s[b], s[a]
-        out = SlotTable(s, self.slot_adjacency, self.leader_slots)
-        if "slot_neighbours" in self.__dict__:  # the slot graph is shared: keep the cache
-            out.__dict__["slot_neighbours"] = self.slot_neighbours
-        return out
 
 
 @dataclass(frozen=True)
@@ -122,7 +62,7 @@ def comm_adjacency(p: np.ndarray, comm_range_m: float) -> np.ndarray:
     return adj
 
 
-def assumption6(table: SlotTable, comm: np.ndarray, a: int, b: int) -> bool:
+def assumption6(table: SlotView, comm: np.ndarray, a: int, b: int) -> bool:
     """Assumption 6: N_bar_a - {b} subset N_b and N_bar_b - {a} subset N_a; and a, b talk."""
     if not comm[a, b]:
         return False
@@ -151,7 +91,7 @@ def evaluate_pair(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal_a: np.ndar
     raise ValueError(f"unknown criterion {criterion!r}; expected one of {', '.join(CRITERIA)}")
 
 
-def swap_participants(table: SlotTable, a: int, b: int) -> frozenset[int]:
+def swap_participants(table: SlotView, a: int, b: int) -> frozenset[int]:
     """alpha, beta and every m whose control neighbours change (N_bar_alpha u N_bar_beta)."""
     return frozenset({a, b}) | table.neighbours(a) | table.neighbours(b)
 
@@ -187,9 +127,9 @@ def pair_scores(p: np.ndarray, v: np.ndarray, est: np.ndarray, agent_goals: np.n
 
 
 def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
-                 table: SlotTable, goals: np.ndarray, k1: float, k2: float,
+                 table: SlotView, goals: np.ndarray, k1: float, k2: float,
                  comm_range_m: float, criterion: str = "paper", max_swaps: int = 1,
-                 ) -> tuple[SlotTable, list[SwapRecord]]:
+                 ) -> tuple[SlotView, list[SwapRecord]]:
     """The idealised assignment instant t_k: atomic swaps on the states at t_k^-.
 
     Every pair (alpha, beta) in communication range with e_cur > e_new that satisfies
@@ -198,21 +138,21 @@ def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
     disjoint from all executed ones — what the distributed protocol's locks allow — up to
     ``max_swaps``. Disjoint participant sets leave a later pair's goals and neighbour sets
     untouched by earlier swaps, so its scores stay valid.
-    p, v (n, d); est (n, 3, d); goals (n, d) indexed by slot. Returns the new table and the
+    p, v (n, d); est (n, 3, d); goals (n, d) indexed by slot; ``table`` the assignment (every
+    agent's claim known). Returns the new table (``table`` itself is not changed) and the
     records (empty when nothing improves).
     """
     pairs = candidate_pairs(p, comm_range_m)
     if pairs.shape[0] == 0:
         return table, []
-    e_cur, e_new = pair_scores(p, v, est, goals[table.slot_of], pairs, k1, k2, criterion)
+    slot_of0 = table.slot_array()
+    e_cur, e_new = pair_scores(p, v, est, goals[slot_of0], pairs, k1, k2, criterion)
     gain = e_cur - e_new
     better = np.flatnonzero(gain > 0)
     order = better[np.lexsort((pairs[better, 1], pairs[better, 0], -gain[better]))]
     r2 = comm_range_m * comm_range_m
     records: list[SwapRecord] = []
     locked: set[int] = set()
-    slot_of0 = table.slot_of
-    agent_of = table.agent_of()
     n = table.n
     for idx in order:
         if len(records) >= max_swaps or len(locked) >= n:
@@ -220,7 +160,7 @@ def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
         a, b = int(pairs[idx, 0]), int(pairs[idx, 1])
         if a in locked or b in locked:
             continue
-        na, nb = table.neighbours(a, agent_of), table.neighbours(b, agent_of)
+        na, nb = table.neighbours(a), table.neighbours(b)
         parts = frozenset({a, b}) | na | nb
         if parts & locked:
             continue
@@ -234,5 +174,4 @@ def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
                                   float(e_cur[idx]), float(e_new[idx]), criterion))
         locked |= parts
         table = table.swapped(a, b)
-        agent_of[table.slot_of[a]], agent_of[table.slot_of[b]] = a, b
     return table, records

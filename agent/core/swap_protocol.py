@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from agent.core.assignment import SwapRecord, evaluate_pair
+from agent.core.slots import SlotView
 from agent.core.swap_messages import (
     Ack,
     Broadcast,
@@ -68,7 +69,7 @@ from agent.core.swap_messages import (
     TxnId,
     Vote,
 )
-from agent.core.swap_select import occupancy_of, select_partner
+from agent.core.swap_select import select_partner
 from agent.core.swap_types import (
     Action,
     Committed,
@@ -137,13 +138,25 @@ class _Outbox:
 
 
 class SwapAgent:
-    """The protocol state machine of agent ``me`` (index), starting in ``slot`` at ``epoch``."""
+    """The protocol state machine of agent ``me`` (index), starting in ``slot`` at ``epoch``.
 
-    def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0) -> None:
+    Its claims live in ``slots`` (agent/core/slots.py): its own, which only this machine
+    changes, and the newest it has learnt of the others (broadcasts, decisions). A follower
+    passes its own slot view so that both read one picture; by default the machine starts
+    one knowing only its own claim."""
+
+    def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0, *,
+                 slots: SlotView | None = None) -> None:
         if not (0 <= me < config.n and 0 <= slot < config.n):
             raise ValueError(f"agent {me} / slot {slot} outside 0..{config.n - 1}")
+        if slots is None:
+            slots = SlotView(config.graph, {me: (slot, epoch)}, me)
+        elif slots.me != me or (slots.slot, slots.epoch) != (slot, epoch) \
+                or slots.n != config.n:
+            raise ValueError(f"agent {me + 1}: the slot view given is not this agent's "
+                             f"(slot {slot + 1}, epoch {epoch}): {slots!r}")
         self.me, self.cfg, self.tm = me, config, config.timers
-        self.slot, self.epoch = slot, epoch
+        self.slots = slots
         self.phase = Phase.IDLE
         self._adj = config.slot_adjacency.astype(bool)
         self._seq = 0
@@ -153,10 +166,27 @@ class SwapAgent:
         self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
-        self._claims: dict[int, tuple[int, int]] = {}  # agent -> (slot, epoch), max epoch
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
         self._view: LocalView | None = None
         self.counters: dict[str, int] = {}
+
+    @property
+    def slot(self) -> int:
+        """This agent's slot (its claim in ``slots``)."""
+        return self.slots.slot
+
+    @slot.setter
+    def slot(self, value: int) -> None:
+        self.slots.move(value, self.slots.epoch)
+
+    @property
+    def epoch(self) -> int:
+        """The epoch of this agent's claim."""
+        return self.slots.epoch
+
+    @epoch.setter
+    def epoch(self, value: int) -> None:
+        self.slots.move(self.slots.slot, value)
 
     # ------------------------------------------------------------------ public inputs
 
@@ -230,19 +260,11 @@ class SwapAgent:
 
     def claim_of(self, agent: int) -> tuple[int, int] | None:
         """The newest (slot, epoch) known for ``agent`` (its own for this agent)."""
-        if agent == self.me:
-            return self.slot, self.epoch
-        return self._claims.get(agent)
+        return self.slots.claim(agent)
 
     def occupancy(self, t: float, view: LocalView) -> dict[int, int]:
         """slot -> agent among this agent and the fresh agents of ``view`` (highest epoch)."""
-        return occupancy_of(self._view_claims(t, view))
-
-    def control_neighbours(self, t: float, view: LocalView) -> frozenset[int]:
-        """N_bar of this agent: the fresh occupants of the slots adjacent to its own."""
-        occ = self.occupancy(t, view)
-        adj = (int(k) for k in np.flatnonzero(self._adj[self.slot]))
-        return frozenset(occ[k] for k in adj if k in occ and occ[k] != self.me)
+        return self._picture(t, view).holders()
 
     def check_invariants(self) -> None:
         """Raise AssertionError when the internal state is inconsistent (used by tests)."""
@@ -283,25 +305,25 @@ class SwapAgent:
         self.counters[key] = self.counters.get(key, 0) + 1
 
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
-        cur = self._claims.get(agent)
-        if cur is None or epoch > cur[1]:
-            self._claims[agent] = (slot, epoch)
+        self.slots.learn(agent, slot, epoch)
 
     def _claim(self, b: Broadcast) -> tuple[int, int]:
         """The newer of ``b``'s claim and what this agent already knows of its sender."""
-        c = self._claims.get(b.agent)
+        c = self.slots.claim(b.agent)
         return (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
 
-    def _view_claims(self, t: float, view: LocalView) -> dict[int, tuple[int, int]]:
+    def _picture(self, t: float, view: LocalView) -> SlotView:
+        """The slot view of this agent and the agents it hears fresh only (the newest claim
+        of each): what Algorithm 1 and the votes reason on."""
         claims = {self.me: (self.slot, self.epoch)}
         for b in self._fresh(t, view):
             claims[b.agent] = self._claim(b)
-        return claims
+        return SlotView(self.cfg.graph, claims, self.me)
 
     def _fresh(self, t: float, view: LocalView) -> list[Broadcast]:
-        lim = self.tm.stale_after_s
-        return [b for b in view.neighbours
-                if 0 <= b.agent < self.cfg.n and b.agent != self.me and t - b.t_s <= lim]
+        lim, n = self.tm.stale_after_s, self.cfg.n
+        return [b for b in view.neighbours if 0 <= b.agent < n and b.agent != self.me
+                and 0 <= b.slot < n and t - b.t_s <= lim]
 
     def _nothing(self, t: float, arg: object) -> list[Action]:
         return []
@@ -312,12 +334,12 @@ class SwapAgent:
         view = self._view
         assert view is not None
         fresh = self._fresh(t, view)
-        claims = self._view_claims(t, view)
-        pick = select_partner(self.me, view, fresh, claims, self.cfg)
+        pic = self._picture(t, view)
+        pick = select_partner(self.me, view, fresh, pic, self.cfg)
         if pick is None:
             return []
         partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
-        ps, pe = claims[partner]
+        ps, pe = pic.slot_of(partner), pic.epoch_of(partner)
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
@@ -520,14 +542,14 @@ class SwapAgent:
         if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
             return no("assumption6")
         named = {m.slot: m for m in pr.members}
-        claims = self._view_claims(t, view)
-        occ = occupancy_of(claims)
+        pic = self._picture(t, view)
+        occ = pic.holders()
         for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
             if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (self.me, pr.src):
                 continue
             m = named.get(k)
             holder = occ[k]
-            if m is None or (m.agent != holder and claims[holder][1] > m.epoch):
+            if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
                 return no("stale")  # the initiator's view misses a participant
         d = view.p.shape[0]
         try:

@@ -20,10 +20,11 @@ import numpy as np
 
 from agent.core.assignment import pair_scores
 from agent.core.scalar import backstepping
+from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
 
-__all__ = ["Candidate", "Pick", "may_initiate", "occupancy_of", "select_partner"]
+__all__ = ["Candidate", "Pick", "may_initiate", "select_partner"]
 
 
 @dataclass(frozen=True)
@@ -36,25 +37,14 @@ class Pick:
     e_new: float
 
 
-def occupancy_of(claims: dict[int, tuple[int, int]]) -> dict[int, int]:
-    """slot -> agent from agent -> (slot, epoch): the highest epoch holds the slot (ties, which
-    only an unresolved conflict can produce, go to the lower index)."""
-    best: dict[int, tuple[int, int]] = {}
-    for a, (s, e) in claims.items():
-        cur = best.get(s)
-        if cur is None or (e, -a) > (cur[0], -cur[1]):
-            best[s] = (e, a)
-    return {s: a for s, (_, a) in best.items()}
-
-
 def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C901 - not yet split (issue 9)
-                   claims: dict[int, tuple[int, int]], cfg: SwapConfig) -> Pick | None:
+                   slots: SlotView, cfg: SwapConfig) -> Pick | None:
     """The pair this agent should initiate at an assignment instant, or None.
 
-    ``fresh``: the broadcasts it currently hears (not stale); ``claims``: agent -> (slot,
-    epoch) for ``me`` and every agent of ``fresh`` (the newest known). Pairs need both
-    agents to hear each other; the agent's own pair also needs a known occupant for every
-    slot adjacent to the two slots (the participants it must lock).
+    ``fresh``: the broadcasts it currently hears (not stale); ``slots``: the claims (newest
+    known) of ``me`` and of the agents of ``fresh`` only. Pairs need both agents to hear
+    each other; the agent's own pair also needs a holder for every slot adjacent to the two
+    slots (the participants it must lock).
     """
     if not fresh:
         return None
@@ -66,7 +56,6 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C9
         heard[b.agent] = b.heard
         if b.lock is not None:
             locked.add(b.agent)
-    occ = occupancy_of(claims)
     adj = cfg.slot_adjacency.astype(bool)
     order_ids = sorted(ids)
     pairs = [(a, c) for i, a in enumerate(order_ids) for c in order_ids[i + 1:]
@@ -78,14 +67,11 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C9
     p = np.vstack([view.p] + [b.p for b in fresh])
     v = np.vstack([view.v] + [b.v for b in fresh])
     est = np.stack([view.est] + [b.est for b in fresh])
-    goals = cfg.goals[[claims[a][0] for a in ids]]
+    goals = cfg.goals[[slots.slot_of(a) for a in ids]]
     e_cur, e_new = pair_scores(p, v, est, goals, rows, cfg.k1, cfg.k2, cfg.criterion)
     gain = e_cur - e_new
     better = np.flatnonzero(gain > 0)
     order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
-
-    def nbrs(a: int) -> set[int]:
-        return {occ[k] for k in map(int, np.flatnonzero(adj[claims[a][0]])) if k in occ} - {a}
 
     used: set[int] = set()
     chosen = 0
@@ -93,23 +79,24 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C9
         if chosen >= cfg.max_swaps:
             break
         a, c = int(pa[k, 0]), int(pa[k, 1])
-        na, nc = nbrs(a), nbrs(c)
+        na, nc = slots.neighbours(a), slots.neighbours(c)
         parts = {a, c} | na | nc
         if parts & (used | locked):
             continue
         if not (na - {c} <= heard[c] and nc - {a} <= heard[a]):  # Assumption 6
             continue
         if me in (a, c):
-            sa, sc = claims[a][0], claims[c][0]
+            sa, sc = slots.slot_of(a), slots.slot_of(c)
             affected = set(np.flatnonzero(adj[sa] | adj[sc]).tolist()) - {sa, sc}
-            if not affected <= set(occ):
+            if affected & slots.vacant():
                 continue
         chosen += 1
         used |= parts
         if me in (a, c):
             if me != a:
                 return None  # the lower index of the pair initiates
-            members = tuple(Member(m, *claims[m]) for m in sorted(parts - {a, c}))
+            members = tuple(Member(m, slots.slot_of(m), slots.epoch_of(m))
+                            for m in sorted(parts - {a, c}))
             return Pick(c, members, float(e_cur[k]), float(e_new[k]))
     return None
 

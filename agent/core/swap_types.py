@@ -11,7 +11,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.core.assignment import CRITERIA, SwapRecord
+from agent.core.slots import SlotGraph
 from agent.core.swap_messages import Broadcast, Message, TxnId
+from gscommon.scenario import Scenario
 
 __all__ = ["Action", "Committed", "Event", "LocalView", "Send", "SlotChange", "SwapConfig",
            "SwapTimers"]
@@ -44,7 +46,9 @@ class SwapTimers:
 @dataclass(frozen=True, eq=False)
 class SwapConfig:
     """What every agent knows from the scenario. goals (n, d) [m] by slot; slot_adjacency
-    (n, n) 0/1 symmetric; gains k1, k2 of eq. (6)-(7); Algorithm 1's criterion."""
+    (n, n) 0/1 symmetric; gains k1, k2 of eq. (6)-(7); Algorithm 1's criterion;
+    leader_slots (n,) bool, b of each slot (None: no slot is leader-linked; the protocol
+    itself never reads them, the slot views it shares with a follower do)."""
 
     goals: np.ndarray
     slot_adjacency: np.ndarray
@@ -53,6 +57,17 @@ class SwapConfig:
     criterion: str = "paper"
     max_swaps: int = 1
     timers: SwapTimers = field(default_factory=SwapTimers)
+    leader_slots: np.ndarray | None = None
+    graph: SlotGraph = field(init=False, repr=False)  # of slot_adjacency and leader_slots
+
+    @classmethod
+    def of(cls, scenario: Scenario, criterion: str | None = None,
+           timers: SwapTimers | None = None) -> SwapConfig:
+        """The scenario's (``criterion`` default: the scenario's)."""
+        a, c = scenario.assignment, scenario.control
+        return cls(scenario.goals, scenario.slot_adjacency(), c.k1, c.k2,
+                   a.criterion if criterion is None else criterion, a.max_swaps_per_instant,
+                   timers or SwapTimers(), scenario.leader_mask())
 
     def __post_init__(self) -> None:
         n = self.goals.shape[0]
@@ -63,6 +78,8 @@ class SwapConfig:
             raise ValueError(f"SwapConfig: unknown criterion {self.criterion!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
+        lead = np.zeros(n, dtype=bool) if self.leader_slots is None else self.leader_slots
+        object.__setattr__(self, "graph", SlotGraph(self.slot_adjacency, lead))
 
     @property
     def n(self) -> int:

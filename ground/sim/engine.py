@@ -28,7 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 import scipy.sparse as sp
 
-from agent.core.assignment import SlotTable, SwapRecord, select_swaps
+from agent.core.assignment import SwapRecord, select_swaps
 from agent.core.control import backstepping
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
@@ -40,6 +40,7 @@ from agent.core.safety import (
     filter_accel,
     pair_constraints,
 )
+from agent.core.slots import SlotGraph, SlotView
 from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
@@ -148,8 +149,9 @@ class AssignmentView:
     leader_links: np.ndarray  # (n,) bool
 
     @classmethod
-    def from_table(cls, table: SlotTable) -> AssignmentView:
-        return cls(table.slot_of.copy(), table.control_adjacency(), table.leader_links())
+    def from_table(cls, table: SlotView) -> AssignmentView:
+        """Of the true assignment ``table`` (every claim known)."""
+        return cls(table.slot_array(), table.control_adjacency(), table.leader_links())
 
 
 class Assigner(Protocol):
@@ -159,7 +161,7 @@ class Assigner(Protocol):
     committed during the step. The idealised assigner swaps atomically at t_k; a distributed
     protocol exchanges messages over an in-memory transport on every step."""
 
-    def start(self, table: SlotTable) -> AssignmentView: ...
+    def start(self, table: SlotView) -> AssignmentView: ...
 
     def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
              est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]: ...
@@ -175,9 +177,9 @@ class IdealAssigner:
         self.comm_range_m = comm_range_m
         self.criterion = criterion
         self.max_swaps = max_swaps
-        self.table: SlotTable | None = None
+        self.table: SlotView | None = None
 
-    def start(self, table: SlotTable) -> AssignmentView:
+    def start(self, table: SlotView) -> AssignmentView:
         self.table = table
         return AssignmentView.from_table(table)
 
@@ -350,12 +352,13 @@ class LockstepSim:
         if cfg.at_rest:
             v = np.zeros_like(v)
 
-        table = SlotTable.initial(sc.slot_adjacency(), sc.leader_mask())
+        graph = SlotGraph.of(sc)
+        table = SlotView.initial(graph)
         if cfg.initial_slots is not None:
-            table = SlotTable(np.asarray(cfg.initial_slots, dtype=np.intp),
-                              table.slot_adjacency, table.leader_slots)
-            if not table.is_permutation():
-                raise SimError("initial_slots is not a permutation of the slots")
+            try:
+                table = SlotView.of_slots(graph, cfg.initial_slots)
+            except ValueError as exc:
+                raise SimError("initial_slots is not a permutation of the slots") from exc
 
         est = np.zeros((n, 3, d))
         if sc.control.estimator_init == "leader":

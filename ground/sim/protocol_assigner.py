@@ -13,10 +13,12 @@ Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every con
    link completes a whole transaction within the step, like the idealised assigner;
 4. every agent's timers run (``on_tick``).
 
-The returned view is each agent's own belief: its slot, row i of the adjacency = the control
-neighbours agent i sees (the fresh occupants of the slots adjacent to its slot), so rows
-may disagree while a commit propagates. Determinism: the same scenario, seed and link
-model give the same run.
+Every agent's slot view (agent/core/slots.py) starts from the initial assignment, as a field
+follower's does, and is the one its state machine updates. The returned view is each agent's
+own belief: its slot, and row i of the adjacency = the control neighbours agent i uses, by
+the field follower's rule: the holders, in its slot view, of the slots adjacent to its slot
+that it hears fresh (a stale one gets a_ij = 0). Rows may disagree while a commit
+propagates. Determinism: the same scenario, seed and link model give the same run.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agent.core.assignment import SlotTable, SwapRecord, comm_adjacency
+from agent.core.assignment import SwapRecord, comm_adjacency
+from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast, Message, TxnId, message_from_dict
 from agent.core.swap_protocol import (
     Action,
@@ -52,11 +55,8 @@ class ProtocolAssigner:
     def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
                  delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
                  timers: SwapTimers | None = None, jitter_s: float = 0.0) -> None:
-        a = scenario.assignment
-        self.cfg = SwapConfig(scenario.goals, scenario.slot_adjacency(), scenario.control.k1,
-                              scenario.control.k2, criterion, a.max_swaps_per_instant,
-                              timers or SwapTimers())
-        self.comm_range_m = a.comm_range_m
+        self.cfg = SwapConfig.of(scenario, criterion, timers)
+        self.comm_range_m = scenario.assignment.comm_range_m
         self.dt = control_dt_s
         self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
         self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed)
@@ -73,11 +73,14 @@ class ProtocolAssigner:
 
     # ------------------------------------------------------------------ Assigner
 
-    def start(self, table: SlotTable) -> AssignmentView:
+    def start(self, table: SlotView) -> AssignmentView:
         n = table.n
-        self.agents = [SwapAgent(i, int(table.slot_of[i]), self.cfg) for i in range(n)]
+        slot_of = table.slot_array()
+        self.agents = [SwapAgent(i, int(slot_of[i]), self.cfg,
+                                 slots=SlotView.of_slots(self.cfg.graph, slot_of, i))
+                       for i in range(n)]
         self._heard = [() for _ in range(n)]
-        self._slots = table.slot_of.copy()
+        self._slots = slot_of
         self._adj = table.control_adjacency().astype(np.int8)
         return AssignmentView(self._slots.copy(), self._adj.copy(),
                               self.leader_slots[self._slots])
@@ -119,8 +122,10 @@ class ProtocolAssigner:
             return None, records
         slots = np.array([ag.slot for ag in self.agents])
         adj = np.zeros((n, n), dtype=np.int8)
+        stale = self.cfg.timers.stale_after_s
         for i, ag in enumerate(self.agents):
-            for j in ag.control_neighbours(t_s, view(i)):
+            fresh = {b.agent for b in self._heard[i] if t_s - b.t_s <= stale}
+            for j in ag.slots.neighbours(fresh=fresh):
                 adj[i, j] = 1
         assert self._slots is not None and self._adj is not None
         if np.array_equal(slots, self._slots) and np.array_equal(adj, self._adj) \

@@ -7,14 +7,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.core import SlotTable, assumption6, comm_adjacency, evaluate_pair, select_swaps
+from agent.core import (
+    SlotGraph,
+    SlotView,
+    assumption6,
+    comm_adjacency,
+    evaluate_pair,
+    select_swaps,
+)
 from agent.core.assignment import pair_scores
 from agent.core.lyapunov import error_trajectory
 from ground.sim.engine import LockstepSim, SimConfig
 
 
-def _pentagon_table(pentagon) -> SlotTable:
-    return SlotTable.initial(pentagon.slot_adjacency(), pentagon.leader_mask())
+def _pentagon_table(pentagon) -> SlotView:
+    return SlotView.initial(SlotGraph.of(pentagon))
 
 
 def test_swap_exchanges_goals_and_neighbour_sets_as_eq12(pentagon):
@@ -30,7 +37,7 @@ def test_swap_exchanges_goals_and_neighbour_sets_as_eq12(pentagon):
     # m = agent 3 (index 2) was a neighbour of 4, now of 5; agent 1 (index 0) the reverse
     assert s.neighbours(2) == {1, b}
     assert s.neighbours(0) == {1, a}
-    assert s.slot_of[a] == 4 and s.slot_of[b] == 3
+    assert s.slot_of(a) == 4 and s.slot_of(b) == 3
     # the leader link follows the slot
     s2 = t.swapped(0, 2)
     assert s2.leader_links().tolist() == [False, False, True, False, False]
@@ -50,7 +57,7 @@ def test_assumption6_matches_the_papers_remark_example():
     for i, js in comm_sets.items():
         for j in js:
             comm[i - 1, j - 1] = comm[j - 1, i - 1] = True
-    t = SlotTable.initial(adj, np.eye(n, dtype=bool)[0])
+    t = SlotView.initial(SlotGraph(adj, np.eye(n, dtype=bool)[0]))
     assert assumption6(t, comm, 3, 4)
     comm2 = comm.copy()
     comm2[4, 0] = comm2[0, 4] = False  # 1 in N_bar_4 - {5} but no longer in N_5
@@ -206,7 +213,7 @@ def test_swaps_keep_a_permutation_and_a_spanning_tree(world, criterion, max_swap
     n = adj.shape[0]
     rng = np.random.default_rng(seed)
     goals = rng.uniform(-2, 2, size=(n, 2))
-    table = SlotTable.initial(adj, leaders)
+    table = SlotView.initial(SlotGraph(adj, leaders))
     radius = 2.5
     for k in range(12):
         p = rng.uniform(-1.5, 1.5, size=(n, 2))

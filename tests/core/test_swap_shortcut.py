@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast
 from agent.core.swap_select import Candidate, may_initiate, select_partner
 from agent.core.swap_types import LocalView, SwapConfig
@@ -35,7 +36,7 @@ def test_no_means_select_partner_finds_nothing(scenario, request):
                  for j in sorted(hears[me])]
         view = LocalView(me, p[me], v[me], est[me], tuple(fresh))
         claims = {me: (int(slots[me]), 0)} | {b.agent: (b.slot, 0) for b in fresh}
-        pick = select_partner(me, view, fresh, claims, cfg)
+        pick = select_partner(me, view, fresh, SlotView(cfg.graph, claims, me), cfg)
         partners = [Candidate(b.agent, b.slot, b.p.tolist(), b.v.tolist(),
                               b.est.ravel().tolist()) for b in fresh if me in b.heard]
         ok = may_initiate(Candidate(me, int(slots[me]), p[me].tolist(), v[me].tolist(),

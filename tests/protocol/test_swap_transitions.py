@@ -125,7 +125,10 @@ def test_happy_path_commit_point_and_record():
     assert w.ag[0].phase is Phase.IDLE
     # members learnt the new occupancy from the COMMIT
     assert w.ag[2].claim_of(0) == (1, 1) and w.ag[2].claim_of(1) == (0, 1)
-    assert w.ag[2].control_neighbours(t + 0.02, w.view(2, t + 0.02)) == {0, 3}  # slots 1, 3
+    # its slot view (the one its follower reads) holds 0 in slot 1 now: a neighbour (slot 3's
+    # holder, agent 3, it has not heard of: no broadcast reached it in this world)
+    assert w.ag[2].slots.holders() == {0: 1, 1: 0, 2: 2} and w.ag[2].slots.neighbours() == {0}
+    assert w.ag[2].occupancy(t + 0.02, w.view(2, t + 0.02)) == {0: 1, 1: 0, 2: 2, 3: 3}
     # duplicates are harmless: no second slot change, just another ack
     dup = w.ag[1].on_message(t + 0.03, sends(out, Decision)[0].msg)
     assert not any(isinstance(a, SlotChange) for a in dup) and w.ag[1].slot == 0

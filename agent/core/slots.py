@@ -1,0 +1,263 @@
+"""Who holds which slot: the one slot view of the follower, the swap protocol and the lockstep
+simulator's assigners (Algorithm 1's exchange rule, eq. (12); the leader links b_i of eq. (2)).
+
+Slots are the scenario's goals G_k with a fixed slot graph (:class:`SlotGraph`: its edges and
+leader-linked slots). Every agent holds one claim (slot, epoch); in the initial assignment
+agent i holds (i, 0). A committed exchange of alpha (slot a, epoch e_a) and beta (b, e_b)
+gives alpha (b, E) and beta (a, E) with E = max(e_a, e_b) + 1: a Lamport step, so an agent's
+successive claims and a slot's successive holders carry strictly increasing epochs
+(docs/swap-protocol.md).
+
+A :class:`SlotView` is one picture of the claims: an agent's (``me``: its own claim is the
+authoritative one, the others' are the newest it has learnt) or the true assignment of the
+idealised assigner (``me`` None). Its rules:
+
+* per agent the claim with the highest epoch is kept (:meth:`SlotView.learn`);
+* a slot is held by its claimant with the highest epoch (ties, which only an unresolved
+  conflict can produce, go to the lower index); a slot nobody claims is vacant;
+* the control neighbours N_bar_i are the holders of the slots adjacent to i's slot, and i's
+  leader link b_i is its slot's.
+
+So exchanging the slots of alpha and beta (:meth:`SlotView.swapped`) *is* eq. (12) (the
+exchange rule, eq. 20 in the published numbering) for N_bar_alpha, N_bar_beta and every
+N_bar_m, m in N_bar_alpha u N_bar_beta - {alpha, beta}, and for the goals
+p*_alpha <-> p*_beta; as the slot graph never changes, every swap keeps the spanning tree of
+Assumption 4.
+
+Freshness is the caller's: the agents it currently hears, as a set (``fresh``), because the
+follower judges a sample by its age on its own clock and the protocol by its broadcast's.
+Indices are 0-based (agent id = index + 1). Pure: no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gscommon.scenario import Scenario
+
+__all__ = ["SlotGraph", "SlotView"]
+
+
+@dataclass(frozen=True, eq=False)
+class SlotGraph:
+    """The fixed slot graph: ``adjacency`` (n, n) 0/1 symmetric, ``leader_slots`` (n,) bool
+    (b of each slot)."""
+
+    adjacency: np.ndarray
+    leader_slots: np.ndarray
+
+    def __post_init__(self) -> None:
+        adj = np.asarray(self.adjacency, dtype=np.int8)
+        lead = np.asarray(self.leader_slots, dtype=bool)
+        n = adj.shape[0] if adj.ndim == 2 else -1
+        if adj.shape != (n, n) or lead.shape != (n,):
+            raise ValueError(f"SlotGraph: expected adjacency (n, n) and leader_slots (n,), "
+                             f"found {adj.shape} and {lead.shape}")
+        object.__setattr__(self, "adjacency", adj)
+        object.__setattr__(self, "leader_slots", lead)
+        object.__setattr__(self, "_nbrs", tuple(tuple(int(k) for k in np.flatnonzero(row))
+                                                for row in adj))
+        object.__setattr__(self, "_lead", tuple(bool(b) for b in lead))
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> SlotGraph:
+        """The scenario's slot graph."""
+        return cls(scenario.slot_adjacency(), scenario.leader_mask())
+
+    @property
+    def n(self) -> int:
+        return int(self.adjacency.shape[0])
+
+    def neighbours(self, slot: int) -> tuple[int, ...]:
+        """The slots adjacent to ``slot``, ascending."""
+        nbrs: tuple[tuple[int, ...], ...] = self.__dict__["_nbrs"]
+        return nbrs[slot]
+
+    def leader_linked(self, slot: int) -> bool:
+        """b of ``slot``."""
+        lead: tuple[bool, ...] = self.__dict__["_lead"]
+        return lead[slot]
+
+
+class SlotView:
+    """Claims agent -> (slot, epoch) over a :class:`SlotGraph` and what follows from them:
+    holders, vacancy, control neighbours, leader links (module doc). ``me``: the agent whose
+    picture this is (its claim must be given; only :meth:`move` changes it)."""
+
+    def __init__(self, graph: SlotGraph, claims: Mapping[int, tuple[int, int]],
+                 me: int | None = None) -> None:
+        n = graph.n
+        for a, (s, e) in claims.items():
+            if not (0 <= a < n and 0 <= s < n and e >= 0):
+                raise ValueError(f"SlotView: claim of agent {a + 1} to slot {s + 1} epoch {e}: "
+                                 f"expected agents and slots in 1..{n}, epoch >= 0")
+        if me is not None and me not in claims:
+            raise ValueError(f"SlotView: expected the claim of agent {me + 1} (me)")
+        self.graph = graph
+        self.me = me
+        self._claims = dict(claims)
+        self._holders: dict[int, int] | None = None
+        self.version = 0  # incremented by every change (callers cache on it)
+
+    @classmethod
+    def initial(cls, graph: SlotGraph, me: int | None = None) -> SlotView:
+        """The initial assignment: agent i in slot i at epoch 0, every claim known."""
+        return cls(graph, {i: (i, 0) for i in range(graph.n)}, me)
+
+    @classmethod
+    def of_slots(cls, graph: SlotGraph, slot_of: Sequence[int] | np.ndarray,
+                 me: int | None = None) -> SlotView:
+        """Agent i in ``slot_of[i]`` at epoch 0; ValueError unless a permutation of the slots."""
+        slots = [int(s) for s in slot_of]
+        if sorted(slots) != list(range(graph.n)):
+            raise ValueError(f"expected a permutation of the slots 1..{graph.n}, found "
+                             f"{[s + 1 for s in slots]}")
+        return cls(graph, {i: (s, 0) for i, s in enumerate(slots)}, me)
+
+    def copy(self) -> SlotView:
+        return SlotView(self.graph, self._claims, self.me)
+
+    # ------------------------------------------------------------------ claims
+    @property
+    def n(self) -> int:
+        return self.graph.n
+
+    @property
+    def slot(self) -> int:
+        """My slot."""
+        return self._claims[self._me()][0]
+
+    @property
+    def epoch(self) -> int:
+        """My epoch."""
+        return self._claims[self._me()][1]
+
+    def claim(self, agent: int) -> tuple[int, int] | None:
+        """The newest (slot, epoch) known of ``agent`` (None: never heard of)."""
+        return self._claims.get(agent)
+
+    def claims(self) -> dict[int, tuple[int, int]]:
+        """A copy of every known claim, agent -> (slot, epoch)."""
+        return dict(self._claims)
+
+    def slot_of(self, agent: int) -> int:
+        """``agent``'s slot (KeyError if its claim is not known)."""
+        return self._claims[agent][0]
+
+    def epoch_of(self, agent: int) -> int:
+        """``agent``'s epoch (KeyError if its claim is not known)."""
+        return self._claims[agent][1]
+
+    def move(self, slot: int, epoch: int) -> None:
+        """Set my own claim (a committed swap, a fence, a late commit)."""
+        me = self._me()
+        if not (0 <= slot < self.n and epoch >= 0):
+            raise ValueError(f"SlotView.move: slot {slot + 1} epoch {epoch}: expected a slot in "
+                             f"1..{self.n}, epoch >= 0")
+        if self._claims[me] != (slot, epoch):
+            self._claims[me] = (slot, epoch)
+            self._changed()
+
+    def learn(self, agent: int, slot: int, epoch: int) -> bool:
+        """Keep ``agent``'s claim (slot, epoch) if it is newer (higher epoch) than the one
+        known. My own claim, agents and slots outside the graph are not learnt. True if
+        anything changed."""
+        if agent == self.me or not (0 <= agent < self.n and 0 <= slot < self.n):
+            return False
+        cur = self._claims.get(agent)
+        if cur is not None and epoch <= cur[1]:
+            return False
+        self._claims[agent] = (slot, epoch)
+        self._changed()
+        return True
+
+    # ------------------------------------------------------------------ derived
+    def holders(self) -> dict[int, int]:
+        """slot -> agent: per slot the claimant with the highest epoch (ties: lower index);
+        vacant slots are absent."""
+        h = self._holders
+        if h is None:
+            best: dict[int, tuple[int, int]] = {}
+            for a, (s, e) in self._claims.items():
+                cur = best.get(s)
+                if cur is None or (e, -a) > (cur[0], -cur[1]):
+                    best[s] = (e, a)
+            h = self._holders = {s: a for s, (_, a) in best.items()}
+        return h
+
+    def holder(self, slot: int) -> int | None:
+        """The agent holding ``slot``, None when it is vacant."""
+        return self.holders().get(slot)
+
+    def vacant(self) -> frozenset[int]:
+        """The slots nobody (known) holds."""
+        h = self.holders()
+        return frozenset(k for k in range(self.n) if k not in h)
+
+    def neighbours(self, agent: int | None = None,
+                   fresh: Collection[int] | None = None) -> frozenset[int]:
+        """N_bar of ``agent`` (default me): the holders of the slots adjacent to its slot,
+        without itself; with ``fresh``, only the agents in it (a neighbour that is not heard
+        is not used: a_ij = 0)."""
+        a = self._me() if agent is None else agent
+        h = self.holders()
+        out = (h[k] for k in self.graph.neighbours(self._claims[a][0]) if k in h)
+        if fresh is None:
+            return frozenset(j for j in out if j != a)
+        return frozenset(j for j in out if j != a and j in fresh)
+
+    def leader_linked(self, agent: int | None = None) -> bool:
+        """b of ``agent`` (default me): whether its slot is leader-linked."""
+        a = self._me() if agent is None else agent
+        return self.graph.leader_linked(self._claims[a][0])
+
+    # ------------------------------------------------------------------ the whole swarm
+    def slot_array(self) -> np.ndarray:
+        """(n,) agent index -> slot index; ValueError unless every agent's claim is known."""
+        if len(self._claims) != self.n:
+            missing = sorted(set(range(self.n)) - set(self._claims))
+            raise ValueError(f"slot_array: claims of agents {[a + 1 for a in missing]} unknown")
+        return np.array([self._claims[a][0] for a in range(self.n)], dtype=np.intp)
+
+    def is_permutation(self) -> bool:
+        """Every agent known and every slot held by exactly one."""
+        return (len(self._claims) == self.n
+                and sorted(s for s, _ in self._claims.values()) == list(range(self.n)))
+
+    def control_adjacency(self) -> np.ndarray:
+        """(n, n) int8 a_ij of the control graph G_bar_F (every agent's claim known)."""
+        s = self.slot_array()
+        return self.graph.adjacency[np.ix_(s, s)]
+
+    def leader_links(self) -> np.ndarray:
+        """(n,) bool b_i of the agents (every agent's claim known)."""
+        return self.graph.leader_slots[self.slot_array()]
+
+    def swapped(self, a: int, b: int) -> SlotView:
+        """A new view in which alpha = a and beta = b have exchanged slots, both at epoch
+        max(e_a, e_b) + 1 (eq. (12)); this one is unchanged."""
+        if a == b:
+            raise ValueError(f"cannot swap agent {a + 1} with itself")
+        (sa, ea), (sb, eb) = self._claims[a], self._claims[b]
+        e = max(ea, eb) + 1
+        out = self.copy()
+        out._claims[a], out._claims[b] = (sb, e), (sa, e)
+        return out
+
+    # ------------------------------------------------------------------ machinery
+    def _me(self) -> int:
+        if self.me is None:
+            raise ValueError("this SlotView is nobody's: name the agent")
+        return self.me
+
+    def _changed(self) -> None:
+        self._holders = None
+        self.version += 1
+
+    def __repr__(self) -> str:
+        me = "" if self.me is None else f" me={self.me + 1}"
+        cl = ", ".join(f"{a + 1}:{s + 1}@{e}" for a, (s, e) in sorted(self._claims.items()))
+        return f"SlotView({cl}{me})"
