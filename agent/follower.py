@@ -18,10 +18,13 @@ Before the mission clock runs (leader ``running`` false) the follower commands z
 acceleration (hover / hold velocity) and does not estimate; at the first running leader
 sample it initialises its estimate per the scenario (``estimator_init``).
 
-Control neighbours come from the slot view: an occupancy map slot -> (agent, epoch) learnt
-from estimate broadcasts (a higher epoch wins). What arrives from the network is validated
-here too: unknown agent ids, our own id from another process (duplicate id), senders
-beyond R, non-finite values — each counted in ``faults`` and dropped.
+Control neighbours and the leader link come from the slot view (agent/core/slots.py), which
+starts from the initial assignment and learns every accepted broadcast's claim (a higher
+epoch wins); the swap protocol's state machine shares it (agent/runtime/swapper.py), so a
+committed swap and the claims learnt from its decision messages show here at once. What
+arrives from the network is validated here too: unknown agent ids, our own id from another
+process (duplicate id), senders beyond R, non-finite values — each counted in ``faults``
+and dropped.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import numpy as np
 from agent.core import scalar
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import SafetyParams, filter_accel
+from agent.core.slots import SlotGraph, SlotView
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
 
@@ -73,7 +77,8 @@ class TickResult:
 
 @dataclass
 class FollowerCore:
-    """One follower's estimator state and slot view. The per-tick arithmetic runs on plain
+    """One follower's estimator state and slot view (``slots``: its own claim, starting in
+    slot agent_id - 1 at epoch 0, and what it has learnt). The per-tick arithmetic runs on plain
     floats (agent/core/scalar.py, tested against the numpy core): one agent's 3-vectors are
     too small for numpy to pay off. ``est`` is the (3, d) array view of that state."""
 
@@ -81,26 +86,18 @@ class FollowerCore:
     agent_id: int  # 1-based
     control_dt_s: float
     stale_s: float = 0.05
-    slot: int = -1  # 0-based; defaults to agent_id - 1
-    epoch: int = 0
-    occupancy: dict[int, tuple[int, int]] = field(default_factory=dict)  # slot -> (agent, epoch)
     latest: dict[int, NeighbourSample] = field(default_factory=dict)
     faults: Counter[str] = field(default_factory=Counter)
     leader: LeaderState | None = None
     mission_t_s: float = 0.0
     safety: bool | None = None  # the collision filter; None: the scenario's [safety] enabled
+    slots: SlotView = field(init=False)
 
     def __post_init__(self) -> None:
         sc = self.scenario
         if not 1 <= self.agent_id <= sc.n_agents:
             raise ValueError(f"agent id {self.agent_id} not in 1..{sc.n_agents} of {sc.name}")
-        if self.slot < 0:
-            self.slot = self.agent_id - 1
-        if not self.occupancy:
-            self.occupancy = {k: (k + 1, 0) for k in range(sc.n_agents)}
-        self._adj = sc.slot_adjacency()
-        self._slot_nbrs = [tuple(int(k) for k in np.flatnonzero(row)) for row in self._adj]
-        self._leader_slots = tuple(bool(b) for b in sc.leader_mask())
+        self.slots = SlotView.initial(SlotGraph.of(sc), self.agent_id - 1)
         self._goals = tuple(tuple(float(a) for a in g) for g in sc.goals)
         self._k1, self._k2 = float(sc.control.k1), float(sc.control.k2)
         self._dim = sc.dim
@@ -117,7 +114,8 @@ class FollowerCore:
               else np.zeros((3, sc.dim)))
         self._x0 = tuple(float(a) for a in np.asarray(x0, dtype=float).ravel())
         self._est_arr: np.ndarray | None = None
-        self._nbrs: tuple[int, ...] | None = None  # neighbours() cache
+        self._nbrs: tuple[int, ...] = ()  # neighbours() of slot view version _nbrs_version
+        self._nbrs_version = -1
         self._h_us = int(round(self.control_dt_s * 1e6))
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
@@ -157,24 +155,27 @@ class FollowerCore:
 
     # ------------------------------------------------------------------ slot view
     @property
+    def slot(self) -> int:
+        """Our slot (0-based)."""
+        return self.slots.slot
+
+    @property
+    def epoch(self) -> int:
+        return self.slots.epoch
+
+    @property
     def leader_linked(self) -> bool:
-        return self._leader_slots[self.slot]
+        """b_i: whether our slot is leader-linked."""
+        return self.slots.leader_linked()
 
     def neighbours(self) -> tuple[int, ...]:
-        """Agent ids occupying the slots adjacent to ours (our control neighbours N_bar_i)."""
-        nb = self._nbrs
-        if nb is None:
-            occ = self.occupancy
-            nb = self._nbrs = tuple(sorted(a for k in self._slot_nbrs[self.slot]
-                                           if (a := occ[k][0]) != self.agent_id))
-        return nb
-
-    def set_slot(self, slot: int, epoch: int) -> None:
-        """Adopt ``slot`` (a committed swap or a reconciled one)."""
-        self.slot = slot
-        self.epoch = epoch
-        self.occupancy[slot] = (self.agent_id, epoch)
-        self._nbrs = None
+        """Agent ids holding the slots adjacent to ours in the slot view (our control
+        neighbours N_bar_i), ascending; :meth:`tick` uses those whose sample is fresh."""
+        sv = self.slots
+        if sv.version != self._nbrs_version:
+            self._nbrs = tuple(sorted(j + 1 for j in sv.neighbours()))
+            self._nbrs_version = sv.version
+        return self._nbrs
 
     # ------------------------------------------------------------------ inputs
     def on_estimate(self, msg: Estimate, rx_us: int) -> bool:
@@ -211,10 +212,7 @@ class FollowerCore:
             if msg.t_us < prev.msg.t_us:  # equal: the same broadcast on its second key
                 self.faults["reordered"] += 1
             return False
-        cur = self.occupancy.get(msg.slot)
-        if cur is None or msg.epoch > cur[1]:
-            self.occupancy[msg.slot] = (agent, msg.epoch)
-            self._nbrs = None
+        self.slots.learn(agent - 1, msg.slot, msg.epoch)
         self.latest[agent] = NeighbourSample(msg, rx_us)
         return True
 
@@ -265,7 +263,7 @@ class FollowerCore:
             deg += 1
             used.append(agent)
         leader_used = False
-        if self._leader_slots[self.slot]:
+        if self.slots.leader_linked():
             age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
             if age <= stale:
                 scalar.propagate_add(drive, ld.p + ld.v + ld.u, age + 0.5 * h, d)

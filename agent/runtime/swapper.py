@@ -1,8 +1,9 @@
 """The field adapter of the two-phase swap protocol (agent/core/swap_protocol.py).
 
 It converts between the wire (gscommon.wire ``Estimate`` / ``Swap``) and the protocol's
-``Broadcast`` / messages, feeds the state machine, and turns its actions into effects on
-the follower core (slot changes) and into outgoing messages and events. No decisions here.
+``Broadcast`` / messages, feeds the state machine, and turns its actions into outgoing
+messages and events. The machine keeps its claims in the follower core's slot view
+(agent/core/slots.py), so its slot changes are the core's. No decisions here.
 Protocol time is the wall clock in seconds, the clock estimate stamps use.
 """
 
@@ -68,11 +69,9 @@ class SwapAdapter:
     _fed_t: dict[int, float] = field(default_factory=dict)  # index -> when fed
 
     def __post_init__(self) -> None:
-        sc = self.core.scenario
-        cfg = SwapConfig(sc.goals, sc.slot_adjacency(), sc.control.k1, sc.control.k2,
-                         sc.assignment.criterion, sc.assignment.max_swaps_per_instant,
-                         self.timers)
-        self.sm = SwapAgent(self.core.agent_id - 1, self.core.slot, cfg, self.core.epoch)
+        core = self.core
+        cfg = SwapConfig.of(core.scenario, timers=self.timers)
+        self.sm = SwapAgent(core.agent_id - 1, core.slot, cfg, core.epoch, slots=core.slots)
 
     @property
     def lock(self) -> tuple[int, int] | None:
@@ -160,7 +159,6 @@ class SwapAdapter:
                 body: dict[str, Any] = a.msg.to_dict()
                 self.send(a.dest + 1, Swap(self.core.agent_id, a.dest + 1, body), a.reliable)
             elif isinstance(a, SlotChange):
-                self.core.set_slot(a.new_slot, a.epoch)
                 self.emit("slot_change", txn=str(a.txn), old_slot=a.old_slot + 1,
                           new_slot=a.new_slot + 1, epoch=a.epoch)
             elif isinstance(a, Committed):
@@ -173,7 +171,3 @@ class SwapAdapter:
             elif isinstance(a, Event):
                 self.emit(f"swap_{a.kind}", txn=str(a.txn) if a.txn else None,
                           detail=a.detail[:200])
-        # the state machine owns slot and epoch (an in-doubt abort fences the epoch without
-        # a slot change): the core, and so every broadcast, follows it
-        if (self.core.slot, self.core.epoch) != (self.sm.slot, self.sm.epoch):
-            self.core.set_slot(self.sm.slot, self.sm.epoch)

@@ -63,7 +63,7 @@ def test_only_a_leader_linked_slot_keeps_the_leader_stream(pentagon):
     ag.core.on_leader(_leader(True), 0)
     ag._follow_leader()
     assert ses.log == ["-gs/t/leader/state"] and ag.leader_sub is None
-    ag.core.set_slot(0, 1)  # a swap into the leader-linked slot 1
+    ag.core.slots.move(0, 1)  # a swap into the leader-linked slot 1
     ag._follow_leader()
     assert ses.log[-1] == "+gs/t/leader/state" and ag.leader_sub is not None
     ag._follow_leader()
@@ -84,7 +84,7 @@ def test_ctl_subscriptions_follow_the_control_neighbours(pentagon):
     ses.log.clear()
     ag._follow_neighbours()
     assert ses.log == []
-    ag.core.set_slot(2, 1)  # now in slot 3: neighbours are the occupants of slots 2 and 4
+    ag.core.slots.move(2, 1)  # now in slot 3: neighbours are the occupants of slots 2 and 4
     ag._follow_neighbours()
     assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/5"]  # new before old
 

@@ -32,6 +32,28 @@ def test_neighbours_follow_the_slot_graph_and_epochs(pentagon):
     # an older epoch does not overwrite
     assert core.on_estimate(_est(2, 1, 11, epoch=2), 11)
     assert core.neighbours() == (3, 5)
+    # agent 3 left slot 3 for slot 2: slot 3 is vacant until its new holder is heard of
+    assert core.slots.vacant() == {2}
+
+
+def test_the_follower_and_its_swap_machine_read_one_slot_view(pentagon):
+    from agent.core.swap_messages import Decision, TxnId
+    from agent.runtime.swapper import SwapAdapter
+    from gscommon.wire import Swap
+
+    core = FollowerCore(pentagon, 3, 0.01)  # slot 3: neighbours 2 and 4
+    sent = []
+    ad = SwapAdapter(core, lambda *a: sent.append(a), lambda *a, **k: None)
+    assert ad.sm.slots is core.slots and core.neighbours() == (2, 4)
+    # agent 3 is a member of 1 <-> 2 (slots 1, 2): the COMMIT it receives makes 1 its
+    # neighbour at once, before any broadcast of 1 or 2 says so
+    dec = Decision(TxnId(0, 1), True, 1, 0, 1, 1)
+    ad.on_swap(1.0, Swap(1, 3, dec.to_dict()), ad.view(1.0, (0.0, 0.0), (0.0, 0.0)))
+    assert core.neighbours() == (1, 4) and sent  # and it acknowledged
+    # the machine's own slot change is the core's (and so every broadcast's)
+    ad.sm.slot, ad.sm.epoch = 0, 2
+    assert (core.slot, core.epoch) == (0, 2) and core.estimate_fields(0, (0, 0), (0, 0))[1:3] \
+        == (0, 2)
 
 
 def test_bad_samples_are_counted_and_dropped(pentagon):

@@ -79,7 +79,6 @@ def test_the_feed_reaches_the_machine_on_claim_changes_and_once_per_period(penta
     assert len(calls) == 2
     est(11.015, epoch=3, slot=2)  # a new claim: at once
     assert calls[-1][2:] == (2, 3) and len(calls) == 3
-    ad.core.set_slot(3, 1)  # our own claim changed (a swap): the next copy goes through
-    ad.sm.slot, ad.sm.epoch = 3, 1
+    ad.core.slots.move(3, 1)  # our own claim changed (a swap): the next copy goes through
     est(11.025, epoch=3, slot=2)
     assert len(calls) == 4
