@@ -25,6 +25,7 @@ import numpy as np
 from gscommon.errors import GoalswapError
 
 __all__ = [
+    "CRITERIA",
     "AssignmentConfig",
     "ControlConfig",
     "InitialConfig",
@@ -75,6 +76,9 @@ class ControlConfig:
     estimator_init: str  # "zero": p_hat = v_hat = u_hat = 0; "leader": the leader's t = 0 state
 
 
+CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/assignment.py)
+
+
 @dataclass(frozen=True)
 class AssignmentConfig:
     """Algorithm 1 parameters. ``period_s`` is the spacing of the instants t_k."""
@@ -82,7 +86,7 @@ class AssignmentConfig:
     enabled: bool
     period_s: float
     start_s: float
-    criterion: str  # "paper" | "cost_to_go"
+    criterion: str  # one of CRITERIA
     comm_range_m: float
     max_swaps_per_instant: int
 
@@ -415,7 +419,7 @@ def _parse_assignment(at: _Reader) -> AssignmentConfig:
         enabled=at.boolean("enabled", True),
         period_s=at.number("period_s", positive=True),
         start_s=at.number("start_s", 0.0, nonneg=True),
-        criterion=at.string("criterion", "paper", choices=("paper", "cost_to_go")),
+        criterion=at.string("criterion", "paper", choices=CRITERIA),
         comm_range_m=at.number("comm_range_m", positive=True),
         max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1),
     )

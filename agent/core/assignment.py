@@ -17,6 +17,7 @@ Criteria (Step 3 / Step 4 of Algorithm 1):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,12 +26,45 @@ from scipy.spatial import cKDTree
 from agent.core.control import error_surfaces
 from agent.core.lyapunov import cost_to_go
 from agent.core.slots import SlotView
+from gscommon.scenario import CRITERIA
 
-__all__ = ["CRITERIA", "SwapRecord", "assumption6", "comm_adjacency",
+__all__ = ["CRITERIA", "InstantSchedule", "SwapRecord", "assumption6", "comm_adjacency",
            "candidate_pairs", "evaluate_pair", "pair_scores", "select_swaps",
            "swap_participants"]
 
-CRITERIA = ("paper", "cost_to_go")
+
+@dataclass
+class InstantSchedule:
+    """The assignment instants t_k = start_s + k period_s, k = 0, 1, ..., those with t_k > 0
+    (with start_s = 0 the first is period_s), on a clock that advances in steps: the field
+    agent's mission clock at its control rate, the lockstep simulator's s dt. One call of
+    :meth:`crossed` per step; Algorithm 1 runs at the first step at or after each t_k (once
+    when a step passes several)."""
+
+    start_s: float
+    period_s: float
+    last: int = -1  # index of the newest instant crossed
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.start_s) and math.isfinite(self.period_s)
+                and self.period_s > 0):
+            raise ValueError(f"InstantSchedule: expected a finite start and a positive period, "
+                             f"found {self.start_s}, {self.period_s}")
+
+    def index(self, t_s: float) -> int:
+        """k of the newest instant at or before ``t_s`` (-1 before the first). A clock that
+        lands on t_k up to rounding (1e-9 of a period) counts as on it."""
+        k = math.floor((t_s - self.start_s) / self.period_s + 1e-9)
+        first = 0 if self.start_s > 0 else math.floor(-self.start_s / self.period_s) + 1
+        return k if k >= first else -1
+
+    def crossed(self, t_s: float) -> bool:
+        """Whether the step to ``t_s`` reached a new instant."""
+        k = self.index(t_s)
+        if k > self.last:
+            self.last = k
+            return True
+        return False
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ControlOutput", "backstepping", "error_surfaces", "lyapunov_v"]
+__all__ = ["ControlOutput", "backstepping", "error_surfaces", "lyapunov_v", "lyapunov_v_i"]
 
 
 class ControlOutput(NamedTuple):
@@ -48,6 +48,12 @@ def backstepping(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal: np.ndarray
     return ControlOutput(-k2a * e2 - e1 + zeta_dot, e1, e2)
 
 
-def lyapunov_v(e1: np.ndarray, e2: np.ndarray) -> float:
-    """V = 1/2 e1'e1 + 1/2 e2'e2, eq. (8), over all agents."""
+def lyapunov_v(e1: np.ndarray | float, e2: np.ndarray | float) -> float:
+    """V = 1/2 e1'e1 + 1/2 e2'e2, eq. (8), over all agents: e1, e2 of any shape (n, d), or
+    the norms |e1_i|, |e2_i| of one agent (then V_i)."""
     return 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
+
+
+def lyapunov_v_i(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """V_i = 1/2 |e1_i|^2 + 1/2 |e2_i|^2 of eq. (8) per row: e1, e2 (..., d) -> (...)."""
+    return 0.5 * (np.sum(e1 * e1, axis=-1) + np.sum(e2 * e2, axis=-1))

@@ -26,6 +26,8 @@ from typing import Any
 
 import zenoh
 
+from agent.core.assignment import InstantSchedule
+from agent.core.control import lyapunov_v
 from agent.core.safety import InterventionTracker
 from agent.core.swap_types import SwapTimers
 from agent.follower import FollowerCore, TickResult
@@ -131,7 +133,7 @@ class Agent:
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event, timers,
                                    feed_period_s=1.0)
         self._swap_pubs: dict[tuple[int, bool], Any] = {}
-        self._last_instant = -1
+        self._instants = InstantSchedule(sc.assignment.start_s, sc.assignment.period_s)
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
         self._have_state = False
@@ -381,12 +383,7 @@ class Agent:
 
     def _assignment(self, now_us: int) -> None:
         """Protocol timers every tick; an instant t_k when the mission clock crosses one."""
-        a = self.sc.assignment
-        mt = self.core.mission_t_s
-        k = int((mt - a.start_s) // a.period_s) if mt > a.start_s else -1
-        instant = k > self._last_instant and k >= 1
-        if k > self._last_instant:
-            self._last_instant = k
+        instant = self._instants.crossed(self.core.mission_t_s)
         ok = (self.assignment_on and self._have_state and self.sup.flying
               and not self.holding and self.core.est_flat is not None)
         t = now_us * 1e-6
@@ -552,7 +549,7 @@ class Agent:
             if wall1 - wall0 >= 1.0:
                 self._cpu_prev = (wall1, cpu1)
             msg = Telemetry(self.id, _now_us(), self.core.slot, self.core.epoch, e1, e2,
-                            0.5 * (e1 * e1 + e2 * e2), self.core.estimation_error(),
+                            lyapunov_v(e1, e2), self.core.estimation_error(),
                             self.core.neighbours(), float(ticks), pcts[0], pcts[1],
                             float(rx), vehicle[:200], self.assignment_on, pcts[2], pcts[3],
                             cpu_pct, self.safety.active, self._closest_m)

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.core.control import error_surfaces
+from agent.core.control import error_surfaces, lyapunov_v, lyapunov_v_i
 from agent.core.estimator import propagate
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import closest_pairs
@@ -191,7 +191,7 @@ def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | No
                     init[None])
     p, v, slot = es.p[keep], es.v[keep], es.slot[keep]
     e1, e2 = error_surfaces(p, v, used, sc.goals[slot], sc.control.k1)
-    v_i = 0.5 * (np.sum(e1 * e1, axis=1) + np.sum(e2 * e2, axis=1))  # eq. (8) per tick
+    v_i = lyapunov_v_i(e1, e2)  # eq. (8) per tick
     return AgentTrack(es.agent, tau[keep], p, v, used, slot, v_i, est_tau[keep],
                       es.est[keep, 0, :], h)
 
@@ -261,7 +261,7 @@ def _pair_v(fd: FieldData, t: float, agents: tuple[int, int],
         v = _interp_rows(tt, tr.tau_s, tr.v)
         est = _interp_rows(tt, tr.tau_s, tr.est_used)
         e1, e2 = error_surfaces(p, v, est, fd.sc.goals[[s]], fd.sc.control.k1)
-        total += 0.5 * float(np.sum(e1 * e1) + np.sum(e2 * e2))
+        total += lyapunov_v(e1, e2)
     return total
 
 

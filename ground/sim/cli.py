@@ -9,6 +9,7 @@ import sys
 import time
 from typing import Any
 
+from agent.core.assignment import CRITERIA
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.protocol_assigner import ProtocolAssigner
@@ -32,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="run without assignment, with it, the Hungarian baseline, and with "
                            "assignment but without the collision filter (when the scenario "
                            "enables it)")
-    ap.add_argument("--criterion", choices=("paper", "cost_to_go"), default=None,
+    ap.add_argument("--criterion", choices=CRITERIA, default=None,
                     help="swap criterion (default: the scenario's, normally 'paper')")
     ap.add_argument("--seed", type=int, default=None,
                     help="seed of the random initial conditions (default: the scenario's)")

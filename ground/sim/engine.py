@@ -3,8 +3,9 @@ assignment of Algorithm 1 on one virtual clock, vectorised over agents, determin
 
 Step order at t = s * dt (s = 0, 1, ...):
 
-1. at an assignment instant t_k (every ``period_s`` from ``start_s``, t_k > 0) the assigner
-   sees the states at t_k^- and may exchange slots (the idealised assigner swaps atomically);
+1. at an assignment instant t_k = start_s + k period_s > 0 (the first step at or after it:
+   ``InstantSchedule``, the field agent's schedule too) the assigner sees the states at
+   t_k^- and may exchange slots (the idealised assigner swaps atomically);
 2. each agent computes u from its own p, v, estimate and goal (eq. 7), then runs it
    through the collision-avoidance filter (agent/core/safety.py) against the true states
    of the agents within R, when the scenario's ``[safety]`` is enabled;
@@ -28,8 +29,8 @@ from typing import Any, Protocol
 import numpy as np
 import scipy.sparse as sp
 
-from agent.core.assignment import SwapRecord, select_swaps
-from agent.core.control import backstepping
+from agent.core.assignment import CRITERIA, InstantSchedule, SwapRecord, select_swaps
+from agent.core.control import backstepping, lyapunov_v
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import (
@@ -215,8 +216,9 @@ class LockstepSim:
         self.assigner: Assigner = assigner or IdealAssigner(
             scenario.goals, scenario.control.k1, scenario.control.k2, a.comm_range_m,
             config.criterion, a.max_swaps_per_instant)
-        if config.criterion not in ("paper", "cost_to_go"):
-            raise SimError(f"unknown criterion {config.criterion!r}; expected paper or cost_to_go")
+        if config.criterion not in CRITERIA:
+            raise SimError(f"unknown criterion {config.criterion!r}; expected one of "
+                           f"{', '.join(CRITERIA)}")
         on = scenario.safety.enabled if config.safety is None else config.safety
         self.safety = SafetyParams.from_scenario(scenario) if on else None
         self._trackers: list[InterventionTracker] = []
@@ -327,7 +329,7 @@ class LockstepSim:
         for s in range(n_steps + 1):
             t = s * dt
             x0 = self.leader.stacked(t)
-            recs, v_before = self._assignment_instant(st, s, t, x0) if st.use_ga else ([], None)
+            recs, v_before = self._assignment_instant(st, t, x0) if st.use_ga else ([], None)
             u, vv = self._control(st, s, t, x0)
             self._account(st, s, t, x0, vv, recs, v_before)
             if s == n_steps:
@@ -375,26 +377,24 @@ class LockstepSim:
         st = _Run(res=RunResult(name=self.name, seed=seed), p=p, v=v, est=est,
                   n_steps=int(round(duration / dt)),
                   use_ga=cfg.assignment and a_cfg.enabled,
-                  period_steps=max(1, int(round(a_cfg.period_s / dt))),
-                  start_step=int(round(a_cfg.start_s / dt)),
+                  instants=InstantSchedule(a_cfg.start_s, a_cfg.period_s),
                   sample_every=max(1, int(round(cfg.sample_dt_s / dt))),
                   snap_steps={int(round(ts / dt)): ts for ts in cfg.snapshot_times_s},
                   quad=quad, qstate=qstate)
         st.use_view(self.assigner.start(table))
         return st
 
-    def _assignment_instant(self, st: _Run, s: int, t: float, x0: np.ndarray,
+    def _assignment_instant(self, st: _Run, t: float, x0: np.ndarray,
                             ) -> tuple[list[SwapRecord], float | None]:
         """The assigner's step (an instant t_k or its protocol's timers); on a new view,
         V(t_k^-) with the old goals, the before/after snapshots of a swap, the new graph."""
-        instant = s > 0 and s >= st.start_step and (s - st.start_step) % st.period_steps == 0
-        new_view, recs = self.assigner.step(t, instant, st.p, st.v, st.est)
+        new_view, recs = self.assigner.step(t, st.instants.crossed(t), st.p, st.v, st.est)
         if new_view is None:
             return recs, None
         sc = self.sc
         old = backstepping(st.p, st.v, st.est, self.goals[st.view.slot_of], sc.control.k1,
                            sc.control.k2)
-        v_before = 0.5 * float(np.sum(old.e1**2) + np.sum(old.e2**2))
+        v_before = lyapunov_v(old.e1, old.e2)
         if recs and len(st.res.snapshots) < 40:
             hl = tuple(sorted({i for r in recs for i in r.agents}))
             self._snapshot(st, t, "before", x0, st.view, hl)
@@ -411,7 +411,7 @@ class LockstepSim:
         u, st.closest = self._filter(t, st.p, st.v, out.u, st.res)
         if s in st.snap_steps:
             self._snapshot(st, st.snap_steps[s], "snapshot", x0, st.view)
-        return u, 0.5 * float(np.sum(out.e1**2) + np.sum(out.e2**2))
+        return u, lyapunov_v(out.e1, out.e2)
 
     def _account(self, st: _Run, s: int, t: float, x0: np.ndarray, vv: float,
                  recs: list[SwapRecord], v_before: float | None) -> None:
@@ -490,8 +490,7 @@ class _Run:
     est: np.ndarray
     n_steps: int
     use_ga: bool
-    period_steps: int
-    start_step: int
+    instants: InstantSchedule
     sample_every: int
     snap_steps: dict[int, float]
     quad: Quadrotor | None = None
