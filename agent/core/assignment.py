@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from agent.core.control import error_surfaces
+from agent.core.control import error_surfaces, lyapunov_v
 from agent.core.lyapunov import cost_to_go
 from agent.core.slots import SlotView
 from gscommon.scenario import CRITERIA
@@ -118,7 +118,7 @@ def evaluate_pair(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal_a: np.ndar
     e1c, e2c = error_surfaces(p, v, est, cur, k1)
     e1n, e2n = error_surfaces(p, v, est, new, k1)
     if criterion == "paper":
-        return float(np.sum(e1c**2) + np.sum(e2c**2)), float(np.sum(e1n**2) + np.sum(e2n**2))
+        return 2.0 * lyapunov_v(e1c, e2c), 2.0 * lyapunov_v(e1n, e2n)
     if criterion == "cost_to_go":
         return (float(np.sum(cost_to_go(e1c, e2c, k1, k2))),
                 float(np.sum(cost_to_go(e1n, e2n, k1, k2))))
@@ -152,6 +152,8 @@ def pair_scores(p: np.ndarray, v: np.ndarray, est: np.ndarray, agent_goals: np.n
         e1a, e2a = error_surfaces(p[a], v[a], est[a], ga, k1)
         e1b, e2b = error_surfaces(p[b], v[b], est[b], gb, k1)
         if criterion == "paper":
+            # 2 (V_a + V_b) of eq. (8) (lyapunov_v_i) written out: this summation order is
+            # the one every recorded e_cur/e_new was computed with
             val = (np.sum(e1a**2, -1) + np.sum(e2a**2, -1) + np.sum(e1b**2, -1)
                    + np.sum(e2b**2, -1))
         else:

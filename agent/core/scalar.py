@@ -15,7 +15,8 @@ simulator keeps using the numpy core; nothing here is shared state.
 - :class:`ZohStep`: one exact zero-order-hold step of eq. (2),
   x+ = Phi(deg) x + Gamma(deg) (g1 D_p + g2 D_v + g3 D_u), with Phi, Gamma from
   ``estimator._zoh_matrices`` (the same matrices the numpy core uses);
-- :func:`backstepping`: e1, e2 of eq. (5) with zeta of eq. (6) and u of eq. (7).
+- :func:`backstepping`: e1, e2 of eq. (5) with zeta of eq. (6) and u of eq. (7);
+- :func:`lyapunov_v`: V_i of eq. (8) (``control.lyapunov_v`` of one agent).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from collections.abc import Sequence
 
 from agent.core.estimator import EstimatorGains, _zoh_matrices
 
-__all__ = ["ZohStep", "backstepping", "propagate_add"]
+__all__ = ["ZohStep", "backstepping", "lyapunov_v", "propagate_add"]
 
 Flat = Sequence[float]
 
@@ -85,3 +86,8 @@ def backstepping(p: Flat, v: Flat, x: Flat, goal: Flat, k1: float, k2: float,
         e1_out[k] = e1
         e2_out[k] = e2
     return u_out, e1_out, e2_out
+
+
+def lyapunov_v(e1: Flat, e2: Flat) -> float:
+    """V_i = 1/2 |e1|^2 + 1/2 |e2|^2 of eq. (8) for one agent's e1, e2 (d)."""
+    return 0.5 * (sum(x * x for x in e1) + sum(x * x for x in e2))

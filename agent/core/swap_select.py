@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent.core.assignment import pair_scores
-from agent.core.scalar import backstepping
+from agent.core.scalar import backstepping, lyapunov_v
 from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
@@ -114,10 +114,10 @@ class Candidate(NamedTuple):
 
 def _v_sum(p: Sequence[float], v: Sequence[float], est: Sequence[float],
            goal: Sequence[float], k1: float) -> float:
-    """|e1|^2 + |e2|^2 of eqs. (5)-(6), the terms of the "paper" criterion (the field
-    agent's own float path, agent/core/scalar.py; k2 only enters u, not used here)."""
+    """|e1|^2 + |e2|^2 = 2 V_i (eqs. (5)-(6), (8)), the terms of the "paper" criterion (the
+    field agent's own float path, agent/core/scalar.py; k2 only enters u, not used here)."""
     _, e1, e2 = backstepping(p, v, est, goal, k1, 0.0, len(p))
-    return sum(x * x for x in e1) + sum(x * x for x in e2)
+    return 2.0 * lyapunov_v(e1, e2)
 
 
 def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) -> bool:

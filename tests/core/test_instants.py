@@ -7,6 +7,7 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
+from agent.core import scalar
 from agent.core.assignment import InstantSchedule
 from agent.core.control import lyapunov_v, lyapunov_v_i
 
@@ -69,3 +70,7 @@ def test_v_of_eq8():
     npt.assert_allclose(lyapunov_v_i(a, b), [lyapunov_v(float(np.linalg.norm(x)),
                                                         float(np.linalg.norm(y)))
                                              for x, y in zip(a, b, strict=True)], rtol=1e-14)
+    # the float path of one agent (the field's, agent/core/scalar.py)
+    for x, y in zip(a, b, strict=True):
+        npt.assert_allclose(scalar.lyapunov_v(x.tolist(), y.tolist()), lyapunov_v(x, y),
+                            rtol=1e-14)
