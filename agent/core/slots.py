@@ -98,6 +98,7 @@ class SlotView:
             raise ValueError(f"SlotView: expected the claim of agent {me + 1} (me)")
         self.graph = graph
         self.me = me
+        self._n = n
         self._claims = dict(claims)
         self._holders: dict[int, int] | None = None
         self.version = 0  # incremented by every change (callers cache on it)
@@ -123,7 +124,7 @@ class SlotView:
     # ------------------------------------------------------------------ claims
     @property
     def n(self) -> int:
-        return self.graph.n
+        return self._n
 
     @property
     def slot(self) -> int:
@@ -165,7 +166,8 @@ class SlotView:
         """Keep ``agent``'s claim (slot, epoch) if it is newer (higher epoch) than the one
         known. My own claim, agents and slots outside the graph are not learnt. True if
         anything changed."""
-        if agent == self.me or not (0 <= agent < self.n and 0 <= slot < self.n):
+        n = self._n
+        if agent == self.me or not (0 <= agent < n and 0 <= slot < n):
             return False
         cur = self._claims.get(agent)
         if cur is not None and epoch <= cur[1]:
