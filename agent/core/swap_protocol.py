@@ -514,33 +514,58 @@ class SwapAgent:
             return []  # the initiator has long moved on
         return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
 
-    def _evaluate(self, t: float, pr: Prepare) -> Vote:  # noqa: C901 - not yet split (issue 9)
-        def no(reason: str) -> Vote:
-            return Vote(pr.txn, self.me, False, reason)
-
+    def _evaluate(self, t: float, pr: Prepare) -> Vote:
+        """This participant's vote on ``pr`` (step 2 of the module doc)."""
         view = self._view
         if view is None:
-            return no("no_view")
+            return Vote(pr.txn, self.me, False, "no_view")
         if t - pr.t_s > self.tm.vote_timeout_s:
-            return no("late")
+            return Vote(pr.txn, self.me, False, "late")
         fresh = {b.agent for b in self._fresh(t, view)}
-        adj = self._adj
         if self.me != pr.partner:
-            mine = next(m for m in pr.members if m.agent == self.me)
-            if (self.slot, self.epoch) != (mine.slot, mine.epoch):
-                return no("stale")
-            near_a, near_b = adj[self.slot, pr.slot_a], adj[self.slot, pr.slot_b]
-            if not (near_a or near_b):
-                return no("stale")
-            if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
-                return no("assumption6")
-            return Vote(pr.txn, self.me, True, "ok")
+            return Vote(pr.txn, self.me, *self._member_check(pr, fresh))
+        reason = self._partner_check(t, pr, view, fresh)
+        if reason is not None:
+            return Vote(pr.txn, self.me, False, reason)
+        d = view.p.shape[0]
+        try:
+            p = np.stack([np.asarray(pr.p), view.p])
+            v = np.stack([np.asarray(pr.v), view.v])
+            est = np.stack([np.asarray(pr.est).reshape(3, d), view.est])
+            e_cur, e_new = evaluate_pair(p, v, est, self.cfg.goals[pr.slot_a],
+                                         self.cfg.goals[pr.slot_b], self.cfg.k1, self.cfg.k2,
+                                         self.cfg.criterion)
+        except ValueError:  # dimension mismatch: not a PREPARE for this swarm
+            return Vote(pr.txn, self.me, False, "stale")
+        if not e_cur > e_new:
+            return Vote(pr.txn, self.me, False, "criterion", e_cur, e_new)
+        return Vote(pr.txn, self.me, True, "ok", e_cur, e_new)
+
+    def _member_check(self, pr: Prepare, fresh: set[int]) -> tuple[bool, str]:
+        """A member's vote: its claim is the one named, and it hears the agent that becomes
+        its neighbour (beta if it is adjacent to slot a, alpha if to slot b)."""
+        mine = next(m for m in pr.members if m.agent == self.me)
+        if (self.slot, self.epoch) != (mine.slot, mine.epoch):
+            return False, "stale"
+        near_a, near_b = self._adj[self.slot, pr.slot_a], self._adj[self.slot, pr.slot_b]
+        if not (near_a or near_b):
+            return False, "stale"
+        if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
+            return False, "assumption6"
+        return True, "ok"
+
+    def _partner_check(self, t: float, pr: Prepare, view: LocalView,
+                       fresh: set[int]) -> str | None:
+        """Why the partner must refuse before the criterion (None: it need not): its claim
+        is not the one named, Assumption 6 fails, or alpha's member list misses a holder
+        this agent knows of."""
+        adj = self._adj
         if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
-            return no("stale")
+            return "stale"
         na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
         nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
         if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
-            return no("assumption6")
+            return "assumption6"
         named = {m.slot: m for m in pr.members}
         pic = self._picture(t, view)
         occ = pic.holders()
@@ -550,20 +575,8 @@ class SwapAgent:
             m = named.get(k)
             holder = occ[k]
             if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
-                return no("stale")  # the initiator's view misses a participant
-        d = view.p.shape[0]
-        try:
-            p = np.stack([np.asarray(pr.p), view.p])
-            v = np.stack([np.asarray(pr.v), view.v])
-            est = np.stack([np.asarray(pr.est).reshape(3, d), view.est])
-            e_cur, e_new = evaluate_pair(p, v, est, self.cfg.goals[pr.slot_a],
-                                         self.cfg.goals[pr.slot_b], self.cfg.k1, self.cfg.k2,
-                                         self.cfg.criterion)
-        except ValueError:
-            return no("stale")  # dimension mismatch: not a PREPARE for this swarm
-        if not e_cur > e_new:
-            return Vote(pr.txn, self.me, False, "criterion", e_cur, e_new)
-        return Vote(pr.txn, self.me, True, "ok", e_cur, e_new)
+                return "stale"  # the initiator's view misses a participant
+        return None
 
     def _decision_prepared(self, t: float, msg: Decision) -> list[Action]:
         p = self._prep

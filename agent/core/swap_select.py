@@ -37,8 +37,8 @@ class Pick:
     e_new: float
 
 
-def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C901 - not yet split (issue 9)
-                   slots: SlotView, cfg: SwapConfig) -> Pick | None:
+def select_partner(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
+                   cfg: SwapConfig) -> Pick | None:
     """The pair this agent should initiate at an assignment instant, or None.
 
     ``fresh``: the broadcasts it currently hears (not stale); ``slots``: the claims (newest
@@ -48,31 +48,13 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C9
     """
     if not fresh:
         return None
-    ids = [me] + [b.agent for b in fresh]
-    row = {a: k for k, a in enumerate(ids)}
-    heard = {me: frozenset(b.agent for b in fresh)}
-    locked = set()
-    for b in fresh:
-        heard[b.agent] = b.heard
-        if b.lock is not None:
-            locked.add(b.agent)
-    adj = cfg.slot_adjacency.astype(bool)
-    order_ids = sorted(ids)
-    pairs = [(a, c) for i, a in enumerate(order_ids) for c in order_ids[i + 1:]
-             if c in heard[a] and a in heard[c]]
-    if not pairs:
+    heard = {me: frozenset(b.agent for b in fresh)} | {b.agent: b.heard for b in fresh}
+    locked = {b.agent for b in fresh if b.lock is not None}
+    ranked = _ranked_pairs(me, view, fresh, slots, heard, cfg)
+    if ranked is None:
         return None
-    pa = np.asarray(pairs, dtype=np.intp)
-    rows = np.asarray([[row[a], row[c]] for a, c in pairs], dtype=np.intp)
-    p = np.vstack([view.p] + [b.p for b in fresh])
-    v = np.vstack([view.v] + [b.v for b in fresh])
-    est = np.stack([view.est] + [b.est for b in fresh])
-    goals = cfg.goals[[slots.slot_of(a) for a in ids]]
-    e_cur, e_new = pair_scores(p, v, est, goals, rows, cfg.k1, cfg.k2, cfg.criterion)
-    gain = e_cur - e_new
-    better = np.flatnonzero(gain > 0)
-    order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
-
+    pa, order, e_cur, e_new = ranked
+    adj = cfg.slot_adjacency.astype(bool)
     used: set[int] = set()
     chosen = 0
     for k in order:
@@ -99,6 +81,32 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast],  # noqa: C9
                             for m in sorted(parts - {a, c}))
             return Pick(c, members, float(e_cur[k]), float(e_new[k]))
     return None
+
+
+def _ranked_pairs(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
+                  heard: dict[int, frozenset[int]], cfg: SwapConfig,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The pairs (m, 2) of agents that hear each other, the indices of those that improve
+    (e_cur > e_new) by decreasing gain (ties by index), and e_cur, e_new (m,); None
+    without a pair."""
+    ids = [me] + [b.agent for b in fresh]
+    row = {a: k for k, a in enumerate(ids)}
+    order_ids = sorted(ids)
+    pairs = [(a, c) for i, a in enumerate(order_ids) for c in order_ids[i + 1:]
+             if c in heard[a] and a in heard[c]]
+    if not pairs:
+        return None
+    pa = np.asarray(pairs, dtype=np.intp)
+    rows = np.asarray([[row[a], row[c]] for a, c in pairs], dtype=np.intp)
+    p = np.vstack([view.p] + [b.p for b in fresh])
+    v = np.vstack([view.v] + [b.v for b in fresh])
+    est = np.stack([view.est] + [b.est for b in fresh])
+    goals = cfg.goals[[slots.slot_of(a) for a in ids]]
+    e_cur, e_new = pair_scores(p, v, est, goals, rows, cfg.k1, cfg.k2, cfg.criterion)
+    gain = e_cur - e_new
+    better = np.flatnonzero(gain > 0)
+    order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
+    return pa, order, e_cur, e_new
 
 
 class Candidate(NamedTuple):

@@ -23,7 +23,7 @@ propagates. Determinism: the same scenario, seed and link model give the same ru
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -85,41 +85,59 @@ class ProtocolAssigner:
         return AssignmentView(self._slots.copy(), self._adj.copy(),
                               self.leader_slots[self._slots])
 
-    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,  # noqa: C901 - not yet split (issue 9)
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
              est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
-        n = len(self.agents)
         records: list[SwapRecord] = []
         bcast = instant or self._step % self.bcast_every == 0
         self._step += 1
-        touched = bcast
 
         def view(i: int) -> LocalView:
             return LocalView(i, p[i], v[i], est[i], self._heard[i])
 
+        touched = bcast  # a broadcast step may change any belief
         if bcast:
-            comm = comm_adjacency(p, self.comm_range_m)
-            out = [ag.broadcast(t_s, view(i)) for i, ag in enumerate(self.agents)]
-            heard_by = [np.flatnonzero(comm[i]) for i in range(n)]
-            self._heard = [tuple(out[j] for j in heard_by[i]) for i in range(n)]
-            for i in range(n):
-                for b in self._heard[i]:
-                    touched |= self._handle(i, t_s, self.agents[i].on_broadcast(t_s, b),
-                                            records)
+            self._broadcasts(t_s, p, view, records)
         if instant:
             for i, ag in enumerate(self.agents):
                 self._handle(i, t_s, ag.on_instant(t_s, view(i)), records)
-        for _ in range(64):  # zero-delay chains complete within the step
-            due = self.link.pop_due(t_s + 1e-12)
-            if not due:
-                break
-            touched = True
-            for d in due:
-                ag = self.agents[d.dst]
-                self._handle(d.dst, t_s, ag.on_message(t_s, d.payload, view(d.dst)), records)
+        touched |= self._deliver(t_s, view, records)
         for i, ag in enumerate(self.agents):
             touched |= self._handle(i, t_s, ag.on_tick(t_s), records)
         if not touched:
             return None, records
+        return self._beliefs(t_s, records), records
+
+    def _broadcasts(self, t_s: float, p: np.ndarray, view: Callable[[int], LocalView],
+                    records: list[SwapRecord]) -> None:
+        """Every agent's estimate broadcast, heard at once by everyone within comm range."""
+        n = len(self.agents)
+        comm = comm_adjacency(p, self.comm_range_m)
+        out = [ag.broadcast(t_s, view(i)) for i, ag in enumerate(self.agents)]
+        heard_by = [np.flatnonzero(comm[i]) for i in range(n)]
+        self._heard = [tuple(out[j] for j in heard_by[i]) for i in range(n)]
+        for i in range(n):
+            for b in self._heard[i]:
+                self._handle(i, t_s, self.agents[i].on_broadcast(t_s, b), records)
+
+    def _deliver(self, t_s: float, view: Callable[[int], LocalView],
+                 records: list[SwapRecord]) -> bool:
+        """The protocol messages due by ``t_s``, and those their handling makes due at once
+        (zero-delay chains complete within the step); True if any was delivered."""
+        delivered = False
+        for _ in range(64):
+            due = self.link.pop_due(t_s + 1e-12)
+            if not due:
+                break
+            delivered = True
+            for d in due:
+                ag = self.agents[d.dst]
+                self._handle(d.dst, t_s, ag.on_message(t_s, d.payload, view(d.dst)), records)
+        return delivered
+
+    def _beliefs(self, t_s: float, records: list[SwapRecord]) -> AssignmentView | None:
+        """Every agent's slot and control neighbours (module doc), None when nothing changed
+        and nothing committed."""
+        n = len(self.agents)
         slots = np.array([ag.slot for ag in self.agents])
         adj = np.zeros((n, n), dtype=np.int8)
         stale = self.cfg.timers.stale_after_s
@@ -130,9 +148,9 @@ class ProtocolAssigner:
         assert self._slots is not None and self._adj is not None
         if np.array_equal(slots, self._slots) and np.array_equal(adj, self._adj) \
                 and not records:
-            return None, records
+            return None
         self._slots, self._adj = slots, adj
-        return AssignmentView(slots.copy(), adj.copy(), self.leader_slots[slots]), records
+        return AssignmentView(slots.copy(), adj.copy(), self.leader_slots[slots])
 
     # ------------------------------------------------------------------ plumbing
 
