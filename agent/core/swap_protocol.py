@@ -51,11 +51,14 @@ raises :class:`IllegalTransition`. Indices are 0-based (agent id = index + 1).
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from agent.core.assignment import SwapRecord, evaluate_pair
+from agent.core.slots import SlotView
 from agent.core.swap_messages import (
     Ack,
     Broadcast,
@@ -66,7 +69,7 @@ from agent.core.swap_messages import (
     TxnId,
     Vote,
 )
-from agent.core.swap_select import occupancy_of, select_partner
+from agent.core.swap_select import select_partner
 from agent.core.swap_types import (
     Action,
     Committed,
@@ -104,34 +107,9 @@ TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset({
     (Phase.IDLE, Phase.PREPARED),  # PREPARE accepted: voted YES
     (Phase.PREPARED, Phase.IDLE),  # decision/evidence applied, lock expiry, in-doubt timeout
 })
-
-_EVENTS = ("instant", "tick", "broadcast", "prepare", "vote", "decision", "ack", "query")
-_P = Phase
-DISPATCH: dict[tuple[Phase, str], str] = {
-    (_P.IDLE, "instant"): "_initiate",
-    (_P.INITIATING, "instant"): "_nothing", (_P.AWAIT_ACK, "instant"): "_nothing",
-    (_P.PREPARED, "instant"): "_nothing",
-    (_P.IDLE, "tick"): "_nothing", (_P.INITIATING, "tick"): "_tick_initiating",
-    (_P.AWAIT_ACK, "tick"): "_tick_await", (_P.PREPARED, "tick"): "_tick_prepared",
-    (_P.IDLE, "broadcast"): "_nothing", (_P.INITIATING, "broadcast"): "_nothing",
-    (_P.AWAIT_ACK, "broadcast"): "_bcast_await", (_P.PREPARED, "broadcast"): "_bcast_prepared",
-    (_P.IDLE, "prepare"): "_prepare_idle", (_P.INITIATING, "prepare"): "_prepare_busy",
-    (_P.AWAIT_ACK, "prepare"): "_prepare_busy", (_P.PREPARED, "prepare"): "_prepare_busy",
-    (_P.IDLE, "vote"): "_nothing", (_P.INITIATING, "vote"): "_vote",
-    (_P.AWAIT_ACK, "vote"): "_nothing", (_P.PREPARED, "vote"): "_nothing",
-    (_P.IDLE, "decision"): "_decision_other", (_P.INITIATING, "decision"): "_decision_other",
-    (_P.AWAIT_ACK, "decision"): "_decision_other",
-    (_P.PREPARED, "decision"): "_decision_prepared",
-    (_P.IDLE, "ack"): "_ack_outbox", (_P.INITIATING, "ack"): "_ack_outbox",
-    (_P.AWAIT_ACK, "ack"): "_ack_await", (_P.PREPARED, "ack"): "_ack_outbox",
-    (_P.IDLE, "query"): "_query", (_P.INITIATING, "query"): "_query",
-    (_P.AWAIT_ACK, "query"): "_query", (_P.PREPARED, "query"): "_query",
-}
-assert set(DISPATCH) == {(p, e) for p in Phase for e in _EVENTS}
+# DISPATCH, (phase, input) -> handler, is at the end of the module: it names the methods.
 
 _KIND = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack", Query: "query"}
-
-
 
 
 @dataclass
@@ -160,13 +138,25 @@ class _Outbox:
 
 
 class SwapAgent:
-    """The protocol state machine of agent ``me`` (index), starting in ``slot`` at ``epoch``."""
+    """The protocol state machine of agent ``me`` (index), starting in ``slot`` at ``epoch``.
 
-    def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0) -> None:
+    Its claims live in ``slots`` (agent/core/slots.py): its own, which only this machine
+    changes, and the newest it has learnt of the others (broadcasts, decisions). A follower
+    passes its own slot view so that both read one picture; by default the machine starts
+    one knowing only its own claim."""
+
+    def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0, *,
+                 slots: SlotView | None = None) -> None:
         if not (0 <= me < config.n and 0 <= slot < config.n):
             raise ValueError(f"agent {me} / slot {slot} outside 0..{config.n - 1}")
+        if slots is None:
+            slots = SlotView(config.graph, {me: (slot, epoch)}, me)
+        elif slots.me != me or (slots.slot, slots.epoch) != (slot, epoch) \
+                or slots.n != config.n:
+            raise ValueError(f"agent {me + 1}: the slot view given is not this agent's "
+                             f"(slot {slot + 1}, epoch {epoch}): {slots!r}")
         self.me, self.cfg, self.tm = me, config, config.timers
-        self.slot, self.epoch = slot, epoch
+        self.slots = slots
         self.phase = Phase.IDLE
         self._adj = config.slot_adjacency.astype(bool)
         self._seq = 0
@@ -176,10 +166,27 @@ class SwapAgent:
         self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
-        self._claims: dict[int, tuple[int, int]] = {}  # agent -> (slot, epoch), max epoch
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
         self._view: LocalView | None = None
         self.counters: dict[str, int] = {}
+
+    @property
+    def slot(self) -> int:
+        """This agent's slot (its claim in ``slots``)."""
+        return self.slots.slot
+
+    @slot.setter
+    def slot(self, value: int) -> None:
+        self.slots.move(value, self.slots.epoch)
+
+    @property
+    def epoch(self) -> int:
+        """The epoch of this agent's claim."""
+        return self.slots.epoch
+
+    @epoch.setter
+    def epoch(self, value: int) -> None:
+        self.slots.move(self.slots.slot, value)
 
     # ------------------------------------------------------------------ public inputs
 
@@ -253,19 +260,11 @@ class SwapAgent:
 
     def claim_of(self, agent: int) -> tuple[int, int] | None:
         """The newest (slot, epoch) known for ``agent`` (its own for this agent)."""
-        if agent == self.me:
-            return self.slot, self.epoch
-        return self._claims.get(agent)
+        return self.slots.claim(agent)
 
     def occupancy(self, t: float, view: LocalView) -> dict[int, int]:
         """slot -> agent among this agent and the fresh agents of ``view`` (highest epoch)."""
-        return occupancy_of(self._view_claims(t, view))
-
-    def control_neighbours(self, t: float, view: LocalView) -> frozenset[int]:
-        """N_bar of this agent: the fresh occupants of the slots adjacent to its own."""
-        occ = self.occupancy(t, view)
-        adj = (int(k) for k in np.flatnonzero(self._adj[self.slot]))
-        return frozenset(occ[k] for k in adj if k in occ and occ[k] != self.me)
+        return self._picture(t, view).holders()
 
     def check_invariants(self) -> None:
         """Raise AssertionError when the internal state is inconsistent (used by tests)."""
@@ -289,9 +288,7 @@ class SwapAgent:
     # ------------------------------------------------------------------ machinery
 
     def _dispatch(self, event: str, t: float, arg: object) -> list[Action]:
-        handler = getattr(self, DISPATCH[(self.phase, event)])
-        out: list[Action] = handler(t, arg)
-        return out
+        return DISPATCH[(self.phase, event)](self, t, arg)
 
     def _goto(self, new: Phase) -> None:
         if (self.phase, new) not in TRANSITIONS:
@@ -308,25 +305,25 @@ class SwapAgent:
         self.counters[key] = self.counters.get(key, 0) + 1
 
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
-        cur = self._claims.get(agent)
-        if cur is None or epoch > cur[1]:
-            self._claims[agent] = (slot, epoch)
+        self.slots.learn(agent, slot, epoch)
 
     def _claim(self, b: Broadcast) -> tuple[int, int]:
         """The newer of ``b``'s claim and what this agent already knows of its sender."""
-        c = self._claims.get(b.agent)
+        c = self.slots.claim(b.agent)
         return (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
 
-    def _view_claims(self, t: float, view: LocalView) -> dict[int, tuple[int, int]]:
+    def _picture(self, t: float, view: LocalView) -> SlotView:
+        """The slot view of this agent and the agents it hears fresh only (the newest claim
+        of each): what Algorithm 1 and the votes reason on."""
         claims = {self.me: (self.slot, self.epoch)}
         for b in self._fresh(t, view):
             claims[b.agent] = self._claim(b)
-        return claims
+        return SlotView(self.cfg.graph, claims, self.me)
 
     def _fresh(self, t: float, view: LocalView) -> list[Broadcast]:
-        lim = self.tm.stale_after_s
-        return [b for b in view.neighbours
-                if 0 <= b.agent < self.cfg.n and b.agent != self.me and t - b.t_s <= lim]
+        lim, n = self.tm.stale_after_s, self.cfg.n
+        return [b for b in view.neighbours if 0 <= b.agent < n and b.agent != self.me
+                and 0 <= b.slot < n and t - b.t_s <= lim]
 
     def _nothing(self, t: float, arg: object) -> list[Action]:
         return []
@@ -337,12 +334,12 @@ class SwapAgent:
         view = self._view
         assert view is not None
         fresh = self._fresh(t, view)
-        claims = self._view_claims(t, view)
-        pick = select_partner(self.me, view, fresh, claims, self.cfg)
+        pic = self._picture(t, view)
+        pick = select_partner(self.me, view, fresh, pic, self.cfg)
         if pick is None:
             return []
         partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
-        ps, pe = claims[partner]
+        ps, pe = pic.slot_of(partner), pic.epoch_of(partner)
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
@@ -517,43 +514,19 @@ class SwapAgent:
             return []  # the initiator has long moved on
         return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
 
-    def _evaluate(self, t: float, pr: Prepare) -> Vote:  # noqa: C901 - not yet split (issue 9)
-        def no(reason: str) -> Vote:
-            return Vote(pr.txn, self.me, False, reason)
-
+    def _evaluate(self, t: float, pr: Prepare) -> Vote:
+        """This participant's vote on ``pr`` (step 2 of the module doc)."""
         view = self._view
         if view is None:
-            return no("no_view")
+            return Vote(pr.txn, self.me, False, "no_view")
         if t - pr.t_s > self.tm.vote_timeout_s:
-            return no("late")
+            return Vote(pr.txn, self.me, False, "late")
         fresh = {b.agent for b in self._fresh(t, view)}
-        adj = self._adj
         if self.me != pr.partner:
-            mine = next(m for m in pr.members if m.agent == self.me)
-            if (self.slot, self.epoch) != (mine.slot, mine.epoch):
-                return no("stale")
-            near_a, near_b = adj[self.slot, pr.slot_a], adj[self.slot, pr.slot_b]
-            if not (near_a or near_b):
-                return no("stale")
-            if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
-                return no("assumption6")
-            return Vote(pr.txn, self.me, True, "ok")
-        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
-            return no("stale")
-        na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
-        nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
-        if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
-            return no("assumption6")
-        named = {m.slot: m for m in pr.members}
-        claims = self._view_claims(t, view)
-        occ = occupancy_of(claims)
-        for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
-            if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (self.me, pr.src):
-                continue
-            m = named.get(k)
-            holder = occ[k]
-            if m is None or (m.agent != holder and claims[holder][1] > m.epoch):
-                return no("stale")  # the initiator's view misses a participant
+            return Vote(pr.txn, self.me, *self._member_check(pr, fresh))
+        reason = self._partner_check(t, pr, view, fresh)
+        if reason is not None:
+            return Vote(pr.txn, self.me, False, reason)
         d = view.p.shape[0]
         try:
             p = np.stack([np.asarray(pr.p), view.p])
@@ -562,11 +535,48 @@ class SwapAgent:
             e_cur, e_new = evaluate_pair(p, v, est, self.cfg.goals[pr.slot_a],
                                          self.cfg.goals[pr.slot_b], self.cfg.k1, self.cfg.k2,
                                          self.cfg.criterion)
-        except ValueError:
-            return no("stale")  # dimension mismatch: not a PREPARE for this swarm
+        except ValueError:  # dimension mismatch: not a PREPARE for this swarm
+            return Vote(pr.txn, self.me, False, "stale")
         if not e_cur > e_new:
             return Vote(pr.txn, self.me, False, "criterion", e_cur, e_new)
         return Vote(pr.txn, self.me, True, "ok", e_cur, e_new)
+
+    def _member_check(self, pr: Prepare, fresh: set[int]) -> tuple[bool, str]:
+        """A member's vote: its claim is the one named, and it hears the agent that becomes
+        its neighbour (beta if it is adjacent to slot a, alpha if to slot b)."""
+        mine = next(m for m in pr.members if m.agent == self.me)
+        if (self.slot, self.epoch) != (mine.slot, mine.epoch):
+            return False, "stale"
+        near_a, near_b = self._adj[self.slot, pr.slot_a], self._adj[self.slot, pr.slot_b]
+        if not (near_a or near_b):
+            return False, "stale"
+        if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
+            return False, "assumption6"
+        return True, "ok"
+
+    def _partner_check(self, t: float, pr: Prepare, view: LocalView,
+                       fresh: set[int]) -> str | None:
+        """Why the partner must refuse before the criterion (None: it need not): its claim
+        is not the one named, Assumption 6 fails, or alpha's member list misses a holder
+        this agent knows of."""
+        adj = self._adj
+        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
+            return "stale"
+        na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
+        nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
+        if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
+            return "assumption6"
+        named = {m.slot: m for m in pr.members}
+        pic = self._picture(t, view)
+        occ = pic.holders()
+        for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
+            if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (self.me, pr.src):
+                continue
+            m = named.get(k)
+            holder = occ[k]
+            if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
+                return "stale"  # the initiator's view misses a participant
+        return None
 
     def _decision_prepared(self, t: float, msg: Decision) -> list[Action]:
         p = self._prep
@@ -676,3 +686,32 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
+
+
+# The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error
+# at import and mypy checks every entry's signature.
+Handler = Callable[[SwapAgent, float, Any], list[Action]]
+_A = SwapAgent
+_EVENTS = ("instant", "tick", "broadcast", "prepare", "vote", "decision", "ack", "query")
+_P = Phase
+DISPATCH: dict[tuple[Phase, str], Handler] = {
+    (_P.IDLE, "instant"): _A._initiate,
+    (_P.INITIATING, "instant"): _A._nothing, (_P.AWAIT_ACK, "instant"): _A._nothing,
+    (_P.PREPARED, "instant"): _A._nothing,
+    (_P.IDLE, "tick"): _A._nothing, (_P.INITIATING, "tick"): _A._tick_initiating,
+    (_P.AWAIT_ACK, "tick"): _A._tick_await, (_P.PREPARED, "tick"): _A._tick_prepared,
+    (_P.IDLE, "broadcast"): _A._nothing, (_P.INITIATING, "broadcast"): _A._nothing,
+    (_P.AWAIT_ACK, "broadcast"): _A._bcast_await, (_P.PREPARED, "broadcast"): _A._bcast_prepared,
+    (_P.IDLE, "prepare"): _A._prepare_idle, (_P.INITIATING, "prepare"): _A._prepare_busy,
+    (_P.AWAIT_ACK, "prepare"): _A._prepare_busy, (_P.PREPARED, "prepare"): _A._prepare_busy,
+    (_P.IDLE, "vote"): _A._nothing, (_P.INITIATING, "vote"): _A._vote,
+    (_P.AWAIT_ACK, "vote"): _A._nothing, (_P.PREPARED, "vote"): _A._nothing,
+    (_P.IDLE, "decision"): _A._decision_other, (_P.INITIATING, "decision"): _A._decision_other,
+    (_P.AWAIT_ACK, "decision"): _A._decision_other,
+    (_P.PREPARED, "decision"): _A._decision_prepared,
+    (_P.IDLE, "ack"): _A._ack_outbox, (_P.INITIATING, "ack"): _A._ack_outbox,
+    (_P.AWAIT_ACK, "ack"): _A._ack_await, (_P.PREPARED, "ack"): _A._ack_outbox,
+    (_P.IDLE, "query"): _A._query, (_P.INITIATING, "query"): _A._query,
+    (_P.AWAIT_ACK, "query"): _A._query, (_P.PREPARED, "query"): _A._query,
+}
+assert set(DISPATCH) == {(p, e) for p in Phase for e in _EVENTS}
