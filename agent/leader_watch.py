@@ -29,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from gscommon.kinds import EventKind, HoldReason
+
 __all__ = ["LeaderWatch"]
 
 RESTART_MARGIN_US = 1_000_000
@@ -41,8 +43,8 @@ class LeaderWatch:
     epoch_us: int | None = None  # the leader's wall time at our mission's t = 0, once seen
     restarted: bool = False
     ended: bool = False
-    fired: str = ""  # "", "leader_lost", "leader_restarted" or "mission_end": latched
-    events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+    fired: HoldReason | None = None  # latched until a resume lets it go
+    events: list[tuple[EventKind, dict[str, Any]]] = field(default_factory=list)
     _told: bool = False  # a leader_gone event went out for the current absence
 
     @property
@@ -67,13 +69,13 @@ class LeaderWatch:
     def token(self, up: bool, t: float) -> None:
         if up:
             if self.gone_at is not None and self._told:
-                self.events.append(("leader_back", {"after_s": round(t - self.gone_at, 2)}))
+                self.events.append((EventKind.LEADER_BACK, {"after_s": round(t - self.gone_at, 2)}))
             self.gone_at, self._told = None, False
         elif self.gone_at is None:
             self.gone_at = t
             self._told = self.has_run  # before the mission an absent leader is normal
             if self._told:
-                self.events.append(("leader_gone", {}))
+                self.events.append((EventKind.LEADER_GONE, {}))
 
     def mission_start(self, stamp_us: int) -> None:
         """The leader announced a mission start at ``stamp_us`` (its wall clock). The
@@ -86,30 +88,29 @@ class LeaderWatch:
         if self.has_run:
             self.ended = True
 
-    def poll(self, t: float) -> str | None:
-        """What to hold for now ("leader_lost", "leader_restarted", "mission_end"), or
-        None."""
-        if self.fired or not self.has_run:
+    def poll(self, t: float) -> HoldReason | None:
+        """What to hold for now (leader_lost, leader_restarted, mission_end), or None."""
+        if self.fired is not None or not self.has_run:
             return None
         if self.ended:
-            self.fired = "mission_end"
-            self.events.append(("mission_end", {}))
+            self.fired = HoldReason.MISSION_END
+            self.events.append((EventKind.MISSION_END, {}))
             return self.fired
         if self.restarted:
-            self.fired = "leader_restarted"
+            self.fired = HoldReason.LEADER_RESTARTED
         elif self.gone_at is not None and t - self.gone_at >= self.loss_s:
-            self.fired = "leader_lost"
+            self.fired = HoldReason.LEADER_LOST
         else:
             return None
         after = 0.0 if self.gone_at is None else round(t - self.gone_at, 2)
-        self.events.append(("failsafe", {"what": self.fired, "after_s": after}))
+        self.events.append((EventKind.FAILSAFE, {"what": str(self.fired), "after_s": after}))
         return self.fired
 
     def refuse_resume(self) -> str:
         """Why a ground ``resume`` must not re-engage now ("" = it may; then the latch is
         cleared). Only a fired failsafe refuses: a resume before or without one is the
         ground's business."""
-        if not self.fired:
+        if self.fired is None:
             return ""
         if self.ended:
             return "the leader ended the mission"
@@ -117,9 +118,9 @@ class LeaderWatch:
             return "the leader restarted its mission clock: restart the followers"
         if self.gone_at is not None:
             return "the leader is gone (no leader/alive token)"
-        self.fired = ""
+        self.fired = None
         return ""
 
-    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+    def take_events(self) -> list[tuple[EventKind, dict[str, Any]]]:
         out, self.events = self.events, []
         return out

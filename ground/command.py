@@ -43,6 +43,7 @@ import zenoh
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys, agent_of_key
+from gscommon.kinds import EventKind
 from gscommon.wire import (
     COMMANDS,
     Command,
@@ -241,7 +242,7 @@ class _Exchange:
         for m in _drain(self.leader):
             if isinstance(m, LeaderState):
                 running = m.running or bool(running)
-        started = any(isinstance(m, Event) and m.kind == "mission_start"
+        started = any(isinstance(m, Event) and m.kind == EventKind.MISSION_START
                       for m in _drain(self.leader_ev))
         return running, started
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import msgpack
 
+from gscommon.kinds import EventKind
 from gscommon.wire import WireError
 
 __all__ = ["CONTACT_EVENT", "PLANT_EVENTS", "SCHEMA_VERSION", "TruthDecodeError", "TruthSample",
@@ -47,7 +48,7 @@ class TruthSample:
 
 
 PLANT_EVENTS = "plant"  # the events/<publisher> segment of the plant's events
-CONTACT_EVENT = "contact"  # Event.kind of a vehicle contact the plant detected
+CONTACT_EVENT = EventKind.CONTACT  # Event.kind of a vehicle contact the plant detected
 
 
 def truth_key(swarm: str, vehicle_id: int) -> str:

@@ -47,6 +47,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gscommon.kinds import EventKind
+
 __all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "binding_reach_m",
            "closest_pairs", "constraint", "constraints_of", "filter_accel", "max_violation",
            "pair_constraints", "solve_halfspaces", "solve_relaxed"]
@@ -575,8 +577,8 @@ class InterventionTracker:
         self._max_corr = 0.0
 
     def update(self, t_s: float, active: bool, closest_m: float = math.inf,
-               correction_m_s2: float = 0.0) -> tuple[str, dict[str, float]] | None:
-        """Feed one tick; returns ("safety_start" | "safety_end", data) on a change."""
+               correction_m_s2: float = 0.0) -> tuple[EventKind, dict[str, float]] | None:
+        """Feed one tick; returns (SAFETY_START | SAFETY_END, data) on a change."""
         dt = 0.0 if self._prev_s is None else max(0.0, t_s - self._prev_s)
         self._prev_s = t_s
         if active:
@@ -589,26 +591,26 @@ class InterventionTracker:
                 self.count += 1
                 self._start_s = t_s
                 self._min_m, self._max_corr = closest_m, correction_m_s2
-                return "safety_start", {"t_s": t_s, "closest_m": _finite(closest_m)}
+                return EventKind.SAFETY_START, {"t_s": t_s, "closest_m": _finite(closest_m)}
             return None
         if self.active and t_s - self._last_s >= self.hold_s:
             self.active = False
-            return "safety_end", {"t_s": t_s, "duration_s": self._last_s - self._start_s,
-                                  "closest_m": _finite(self._min_m),
-                                  "max_correction_m_s2": self._max_corr}
+            return EventKind.SAFETY_END, {"t_s": t_s, "duration_s": self._last_s - self._start_s,
+                                          "closest_m": _finite(self._min_m),
+                                          "max_correction_m_s2": self._max_corr}
         return None
 
 
-    def close(self, t_s: float) -> tuple[str, dict[str, float]] | None:
+    def close(self, t_s: float) -> tuple[EventKind, dict[str, float]] | None:
         """End an open intervention now (the mission stopped or the vehicle holds): the
-        ("safety_end", data) to report, or None when none is open."""
+        (SAFETY_END, data) to report, or None when none is open."""
         if not self.active:
             return None
         self.active = False
         self._prev_s = None
-        return "safety_end", {"t_s": t_s, "duration_s": self._last_s - self._start_s,
-                              "closest_m": _finite(self._min_m),
-                              "max_correction_m_s2": self._max_corr}
+        return EventKind.SAFETY_END, {"t_s": t_s, "duration_s": self._last_s - self._start_s,
+                                      "closest_m": _finite(self._min_m),
+                                      "max_correction_m_s2": self._max_corr}
 
 
 def _finite(x: float) -> float:

@@ -31,6 +31,7 @@ import zenoh
 from agent.core.leader import LeaderTrajectory
 from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from gscommon.keys import Keys, agent_of_key
+from gscommon.kinds import EventKind
 from gscommon.scenario import load_scenario
 from gscommon.wire import Command, Event, LeaderState, WireError, decode, encode
 
@@ -99,7 +100,7 @@ async def run_leader(args: argparse.Namespace) -> int:  # noqa: C901, PLR0915 - 
                     alive >= set(range(1, sc.n_agents + 1)):
                 start_mono = time.monotonic()
             if start_mono is not None and not announced:
-                ev_pub.put(encode(Event(0, _now_us(), "mission_start",
+                ev_pub.put(encode(Event(0, _now_us(), EventKind.MISSION_START,
                                         {"followers_ready": len(alive)})))
                 print(f"goalswap leader: mission clock started ({len(alive)} followers "
                       f"{args.wait})", flush=True)
@@ -125,7 +126,7 @@ async def run_leader(args: argparse.Namespace) -> int:  # noqa: C901, PLR0915 - 
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay))
         if start_mono is not None:  # in order (--duration or SIGINT/SIGTERM): the followers hold
-            ev_pub.put(encode(Event(0, _now_us(), "mission_end",
+            ev_pub.put(encode(Event(0, _now_us(), EventKind.MISSION_END,
                                     {"mission_s": round(time.monotonic() - start_mono, 2)})))
     finally:
         token.undeclare()

@@ -41,6 +41,7 @@ from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import close_or_exit, open_session
 from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys, agent_of_key
+from gscommon.kinds import EventKind, HoldCommand, HoldReason, VehicleState, format_vehicle
 from gscommon.scenario import Scenario
 from gscommon.wire import (
     Command,
@@ -98,8 +99,8 @@ class Agent:
         self.counters: Counter[str] = Counter()
         self.assignment_on = sc.assignment.enabled and not args.no_ga
         self.holding = False
-        self.hold_cmd = ""  # "hold" / "land" while a ground command holds the vehicle
-        self.hold_reason = ""  # "commanded" (ground) or "leader_lost" (failsafe)
+        self.hold_cmd = HoldCommand.HOLD  # what holds the vehicle while ``holding``
+        self.hold_reason: HoldReason | None = None  # and why (None: not holding)
         self._leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
         self.leader_watch = LeaderWatch(args.leader_loss_s)
         self._last_cmd: tuple[int, str] = (-1, "")
@@ -165,24 +166,29 @@ class Agent:
         sub = self.leader_ev_sub
         while sub is not None and (smp := sub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
-            if isinstance(msg, Event) and msg.kind == "mission_start":
+            if isinstance(msg, Event) and msg.kind == EventKind.MISSION_START:
                 w.mission_start(msg.t_us)
-            elif isinstance(msg, Event) and msg.kind == "mission_end":
+            elif isinstance(msg, Event) and msg.kind == EventKind.MISSION_END:
                 w.mission_end()
         what = w.poll(t)
         for kind, data in w.take_events():
             self._event(kind, **data)
         if what is None:
             return
-        action = "hold" if what == "mission_end" else self.args.leader_loss_action
-        if action == "none" or self.holding:  # a ground hold/land already holds it
+        if what is HoldReason.MISSION_END:
+            action = HoldCommand.HOLD
+        elif self.args.leader_loss_action == "none":
+            return
+        else:
+            action = HoldCommand(self.args.leader_loss_action)
+        if self.holding:  # a ground hold/land already holds it
             return
         self.holding, self.hold_cmd, self.hold_reason = True, action, what
         self._hold_sent, self._hold_retries = t, 0
         self.link.send_command(action)
         self.counters[f"hold_{what}"] += 1
 
-    def _event(self, kind: str, **data: Any) -> None:
+    def _event(self, kind: EventKind, **data: Any) -> None:
         log.info("event %s %s", kind, data)
         self.ev_pub.put(encode(Event(self.id, _now_us(), kind, data)))
 
@@ -205,7 +211,7 @@ class Agent:
             if not up:
                 self.swapper.forget(agent)
                 if self.core.latest.pop(agent, None) is not None:
-                    self._event("neighbour_left", agent=agent)
+                    self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
         lsub = self.leader_sub
         while lsub is not None and (smp := lsub.try_recv()) is not None:
             msg = self._decode(smp.payload.to_bytes())
@@ -312,17 +318,16 @@ class Agent:
             ok, detail = False, why  # re-engaging would fly without (or against) a reference
         elif cmd.cmd == "resume":
             self.assignment_on = self.sc.assignment.enabled and not self.args.no_ga
-            self.holding = False
-            self.hold_cmd = self.hold_reason = ""
+            self.holding, self.hold_reason = False, None
             self.sup.resume(t)
         elif cmd.cmd in ("hold", "land"):
             self.holding = True
-            self.hold_cmd, self.hold_reason = cmd.cmd, "commanded"
+            self.hold_cmd, self.hold_reason = HoldCommand(cmd.cmd), HoldReason.COMMANDED
             self._hold_sent, self._hold_retries = t, 0
             self.link.send_command(cmd.cmd)
         elif cmd.cmd == "start":
             detail = "start is the leader's"
-        self._event("command", cmd=cmd.cmd, seq=cmd.seq)
+        self._event(EventKind.COMMAND, cmd=cmd.cmd, seq=cmd.seq)
         self.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, ok, detail)))
 
     def _vehicle(self, t: float) -> None:
@@ -334,7 +339,7 @@ class Agent:
             command, result = st.acks.pop(0)
             if result != 0:  # MAV_RESULT_ACCEPTED = 0; PX4 says why not (1 rejected, 2 denied…)
                 self.counters["command_rejected"] += 1
-                self._event("command_rejected", command=command, result=result,
+                self._event(EventKind.COMMAND_REJECTED, command=command, result=result,
                             state=self.sup.state.value)
         if st.new_heartbeat and st.status is not None:
             st.new_heartbeat = False
@@ -357,7 +362,7 @@ class Agent:
         now = self.sup.state
         if now is before:
             return
-        self._event("vehicle", state=now.value, was=before.value)
+        self._event(EventKind.VEHICLE, state=now.value, was=before.value)
         if now is OffboardState.STREAMING:  # the vehicle is there: ask for what we need
             self.link.request_position_rate(max(self.rate_hz, 50.0))
         if now is OffboardState.OFFBOARD and self._ready_token is None:
@@ -526,24 +531,25 @@ class Agent:
             rx = (hist[-1][2] - hist[0][2]) / max(span, 0.1)
             e1, e2 = self._last_e
             status = self.link.state.status
-            state = self.sup.state.value
+            state = VehicleState(self.sup.state.value)
             if n % 2 == 0:
                 self._watch_leader(time.monotonic())
-            if self.holding and self.sup.state is OffboardState.LOST_OFFBOARD:
+            if (self.holding and self.hold_reason is not None
+                    and self.sup.state is OffboardState.LOST_OFFBOARD):
                 # left OFFBOARD on purpose (a ground command or our leader-loss failsafe),
                 # not the vehicle's failsafe
-                state = f"{self.hold_cmd}_{self.hold_reason}"
+                state = VehicleState.held(self.hold_cmd, self.hold_reason)
             elif self.holding and self.sup.state is OffboardState.OFFBOARD:
                 # the vehicle has not switched yet: keep asking (bounded), and show it
-                state = f"offboard_{self.hold_cmd}_pending"
+                state = VehicleState.pending(self.hold_cmd)
                 if now - self._hold_sent >= 1.0 and self._hold_retries < 5:
                     self._hold_retries += 1
                     self._hold_sent = now
                     self.link.send_command(self.hold_cmd)
-                    self._event("command_retry", cmd=self.hold_cmd, attempt=self._hold_retries)
-            vehicle = state + (
-                f" armed={status.armed} mode={status.main_mode}.{status.sub_mode}"
-                if status else "")
+                    self._event(EventKind.COMMAND_RETRY, cmd=self.hold_cmd,
+                                attempt=self._hold_retries)
+            vehicle = (format_vehicle(state, status.armed, status.main_mode, status.sub_mode)
+                       if status else format_vehicle(state))
             wall0, cpu0 = self._cpu_prev
             wall1, cpu1 = time.monotonic(), time.process_time()
             cpu_pct = 100.0 * (cpu1 - cpu0) / max(wall1 - wall0, 1e-6)
@@ -589,7 +595,7 @@ class Agent:
         try:
             async with VehicleLink(args.mavlink, self.id) as link:
                 self.link = link
-                self._event("agent_start", slot=self.core.slot + 1, mavlink=args.mavlink)
+                self._event(EventKind.AGENT_START, slot=self.core.slot + 1, mavlink=args.mavlink)
                 # everything allocated so far (modules, scenario, zenoh objects) lives as
                 # long as the process: keep it out of the collector's full passes
                 gc.collect()
@@ -601,7 +607,7 @@ class Agent:
                     tg.create_task(self.stop.wait(), name="signals")
                 await self.shutdown_vehicle()
                 wall = time.monotonic() - self._t_start
-                self._event("agent_stop", vehicle=self.sup.state.value,
+                self._event(EventKind.AGENT_STOP, vehicle=self.sup.state.value,
                             faults=dict(self.core.faults), counters=dict(self.counters),
                             cpu_process_pct=round(100 * time.process_time() / wall, 2),
                             cpu_main_thread_pct=round(100 * time.thread_time() / wall, 2),

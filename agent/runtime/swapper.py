@@ -31,6 +31,7 @@ from agent.core.swap_protocol import (
 from agent.core.swap_select import Candidate, may_initiate
 from agent.follower import FollowerCore
 from gscommon.ids import AgentId
+from gscommon.kinds import EventKind, swap_event_kind
 from gscommon.wire import Estimate, Swap
 
 __all__ = ["SwapAdapter", "broadcast_of"]
@@ -139,7 +140,7 @@ class SwapAdapter:
         except ProtocolError as exc:
             self.errors += 1
             if self.errors <= 5:
-                self.emit("fault", what="bad swap message", detail=str(exc)[:120])
+                self.emit(EventKind.FAULT, what="bad swap message", detail=str(exc)[:120])
             return
         if pm.src != msg.src - 1:
             self.errors += 1
@@ -161,7 +162,7 @@ class SwapAdapter:
                 dest = AgentId(a.dest + 1)
                 self.send(dest, Swap(AgentId(self.core.agent_id), dest, body), a.reliable)
             elif isinstance(a, SlotChange):
-                self.emit("slot_change", txn=str(a.txn), old_slot=a.old_slot + 1,
+                self.emit(EventKind.SLOT_CHANGE, txn=str(a.txn), old_slot=a.old_slot + 1,
                           new_slot=a.new_slot + 1, epoch=a.epoch)
             elif isinstance(a, Committed):
                 self.swaps += 1
@@ -169,7 +170,7 @@ class SwapAdapter:
                 rec["t_wall"] = rec["t"]
                 rec["t"] = round(self.core.mission_t_s, 4)  # mission clock, as in the sim
                 rec["txn"] = str(a.txn)
-                self.emit("swap", **rec)
+                self.emit(EventKind.SWAP, **rec)
             elif isinstance(a, Event):
-                self.emit(f"swap_{a.kind}", txn=str(a.txn) if a.txn else None,
+                self.emit(swap_event_kind(a.kind), txn=str(a.txn) if a.txn else None,
                           detail=a.detail[:200])

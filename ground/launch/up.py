@@ -66,6 +66,7 @@ from ground.recording.contacts import (
 )
 from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
+from gscommon.kinds import EventKind, parse_vehicle
 from gscommon.plant_stats import PlantStats
 from gscommon.scenario import Scenario
 
@@ -325,7 +326,7 @@ class _Flight:
             return ""
         tels = self.watch.telemetry
         missing = [i for i in range(1, self.sc.n_agents + 1)
-                   if i not in tels or not tels[i].vehicle.startswith("offboard")]
+                   if i not in tels or not parse_vehicle(tels[i].vehicle).in_offboard]
         tails = "\n".join(f"  agent{i}: " + " | ".join(self.sup.procs.tail(f"agent{i}", 2))
                           for i in missing[:5])
         return (f"the mission did not start within {self.start_timeout:.0f} s: followers "
@@ -336,7 +337,7 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
     watch.drain()
     t = watch.mission_time_s()
     tels = watch.telemetry
-    swaps = len({e.data.get("txn") for e in watch.events if e.kind == "swap"})
+    swaps = len({e.data.get("txn") for e in watch.events if e.kind == EventKind.SWAP})
     v = sum(x.v_i for x in tels.values()) if tels else float("nan")
     hz = [x.loop_hz for x in tels.values()]
     rate = f"{min(hz):.0f}-{max(hz):.0f} Hz" if hz else "-"
@@ -493,7 +494,7 @@ def _stop_swarm(plan: Plan, sup: Supervisor, watch: SwarmWatch | None,
     out.codes = sup.stop_all()
     if watch is None:
         return
-    out.swaps = len({e.data.get("txn") for e in watch.events if e.kind == "swap"})
+    out.swaps = len({e.data.get("txn") for e in watch.events if e.kind == EventKind.SWAP})
     watch.drain()  # the plant's last events and statistics
     out.contacts = contacts_from_events(watch.events,
                                         flight.offset_s if flight is not None else None)

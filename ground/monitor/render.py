@@ -16,6 +16,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from gscommon.kinds import EventKind, parse_vehicle
+
 __all__ = ["agent_cells", "closest_text", "render_plain", "render_rich", "sparkline"]
 
 BLOCKS = "▁▂▃▄▅▆▇█"
@@ -61,8 +63,8 @@ def sparkline(values: Sequence[float | None], width: int = 24, ascii_only: bool 
 def _link(vehicle: Any) -> str:
     if not isinstance(vehicle, str) or not vehicle:
         return "n/a"
-    parts = vehicle.split()
-    return parts[0][:22] + ("*" if "armed=True" in parts else "")  # hold_leader_restarted
+    r = parse_vehicle(vehicle)
+    return str(r.state)[:22] + ("*" if r.armed else "")  # hold_leader_restarted
 
 
 def agent_cells(a: dict[str, Any]) -> list[str]:
@@ -152,7 +154,7 @@ def _event_line(e: dict[str, Any]) -> str:
     kind = e.get("kind")
     who = (f"agent {agent}" if agent is not None else
            "ground" if kind in ("cmd", "malformed") else
-           "plant" if kind == "contact" else "leader")
+           "plant" if kind == EventKind.CONTACT else "leader")
     return f"{when} {who}: {e.get('text')}"
 
 

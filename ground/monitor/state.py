@@ -36,6 +36,7 @@ import numpy as np
 from agent.core.safety import closest_pairs
 from ground.monitor.text import contact_text, event_text, finite, id_pair, swap_text
 from gscommon.ids import slot_id
+from gscommon.kinds import EventKind, HoldReason, VehicleState, parse_vehicle
 from gscommon.scenario import Scenario
 from gscommon.truth import TruthSample
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
@@ -46,13 +47,17 @@ SCHEMA = "goalswap.monitor/1"
 
 # event kinds that are counted but not written to the log: they duplicate a line that is
 # (slot_change -> swap, command -> the ack) or fire at every assignment instant
-QUIET_KINDS = frozenset({"slot_change", "command", "swap_initiate", "swap_abort",
-                         "swap_applied"})
-WARN_KINDS = frozenset({"fault", "command_rejected", "swap_conflict", "swap_late_commit",
-                        "swap_in_doubt_timeout", "swap_lock_expired", "swap_ack_timeout",
-                        "left", "nack", "malformed", "failsafe", "leader_gone"})
-_BAD_VEHICLE_STATES = ("lost_offboard", "link_lost", "failed", "hold_leader_lost",
-                       "land_leader_lost", "hold_leader_restarted", "land_leader_restarted")
+QUIET_KINDS = frozenset({EventKind.SLOT_CHANGE, EventKind.COMMAND, EventKind.SWAP_INITIATE,
+                         EventKind.SWAP_ABORT, EventKind.SWAP_APPLIED})
+# warnings: these event kinds and the monitor's own log kinds left, nack, malformed
+WARN_KINDS = frozenset({EventKind.FAULT, EventKind.COMMAND_REJECTED, EventKind.SWAP_CONFLICT,
+                        EventKind.SWAP_LATE_COMMIT, EventKind.SWAP_IN_DOUBT_TIMEOUT,
+                        EventKind.SWAP_LOCK_EXPIRED, EventKind.SWAP_ACK_TIMEOUT,
+                        EventKind.FAILSAFE, EventKind.LEADER_GONE, "left", "nack", "malformed"})
+_V = VehicleState
+_BAD_VEHICLE_STATES = frozenset({_V.LOST_OFFBOARD, _V.LINK_LOST, _V.FAILED, _V.HOLD_LEADER_LOST,
+                                 _V.LAND_LEADER_LOST, _V.HOLD_LEADER_RESTARTED,
+                                 _V.LAND_LEADER_RESTARTED})
 # bounds on what a hostile or confused publisher can make the monitor remember
 MAX_AGENTS = 1024
 MAX_KINDS = 128
@@ -267,7 +272,7 @@ class MonitorState:
         kind, d = ev.kind, ev.data
         self._count(kind)
         who = ev.agent if ev.agent > 0 else None
-        if kind == "swap":
+        if kind == EventKind.SWAP:
             key = (ev.agent, str(d.get("txn", "")))
             if not d.get("txn") or key not in self._swap_txns:
                 self._swap_txns[key] = None
@@ -276,11 +281,11 @@ class MonitorState:
                 self.swaps += 1
             self._log(who, kind, swap_text(d), d)
             return
-        if kind == "mission_start":
+        if kind == EventKind.MISSION_START:
             self._mission_started = True
         if kind in QUIET_KINDS:
             return
-        if kind == "contact":
+        if kind == EventKind.CONTACT:
             self._on_contact(d)
             return
         try:
@@ -299,7 +304,7 @@ class MonitorState:
                 del self._contacts_active[next(iter(self._contacts_active))]
         elif pair is not None and phase == "end":
             self._contacts_active.pop(pair, None)
-        self._log(None, "contact", contact_text(d), d,
+        self._log(None, EventKind.CONTACT, contact_text(d), d,
                   level="warn" if phase == "start" else "info")
 
     def on_ack(self, ack: CommandAck) -> None:
@@ -491,7 +496,7 @@ class MonitorState:
             return "stale"
         if sc is not None and a.id > sc.n_agents:
             return "unknown"
-        if any(t.vehicle.startswith(b) for b in _BAD_VEHICLE_STATES):
+        if parse_vehicle(t.vehicle).state in _BAD_VEHICLE_STATES:
             return "vehicle"
         return "ok"
 
@@ -539,10 +544,10 @@ class MonitorState:
             return "running" if ld.running else "waiting"
         # what the followers' leader watch concluded (agent/leader_watch.py), so a monitor
         # started after the leader died does not say "mission not started"
-        held = {a.tel.vehicle.split(" ")[0].split("_", 1)[-1] for a in self.agents.values()
+        held = {parse_vehicle(a.tel.vehicle).hold_reason for a in self.agents.values()
                 if a.tel is not None}
-        for reason, word in (("leader_restarted", "restarted"), ("leader_lost", "lost"),
-                             ("mission_end", "ended")):
+        for reason, word in ((HoldReason.LEADER_RESTARTED, "restarted"),
+                             (HoldReason.LEADER_LOST, "lost"), (HoldReason.MISSION_END, "ended")):
             if reason in held:
                 return word
         return leader

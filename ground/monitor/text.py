@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from gscommon.kinds import EventKind
 from gscommon.wire import Event
 
 __all__ = ["contact_text", "event_text", "finite", "id_pair", "swap_text"]
@@ -60,23 +61,23 @@ def event_text(ev: Event) -> str:
     def g(key: str) -> str:
         return str(d.get(key, "?"))[:60]
 
-    if k == "vehicle":
+    if k == EventKind.VEHICLE:
         return f"vehicle {g('state')} (was {g('was')})"
-    if k == "neighbour_left":
+    if k == EventKind.NEIGHBOUR_LEFT:
         return f"dropped neighbour {g('agent')} (its token went away)"
-    if k == "command_rejected":
+    if k == EventKind.COMMAND_REJECTED:
         return f"vehicle rejected {g('command')} (MAV_RESULT {g('result')}) in {g('state')}"
-    if k == "fault":
+    if k == EventKind.FAULT:
         return f"fault: {g('what')} {g('detail')}".rstrip()
-    if k == "agent_start":
+    if k == EventKind.AGENT_START:
         return f"agent started in slot {g('slot')}"
-    if k == "agent_stop":
+    if k == EventKind.AGENT_STOP:
         return f"agent stopped (vehicle {g('vehicle')})"
-    if k == "mission_start":
+    if k == EventKind.MISSION_START:
         return f"mission clock started ({g('followers_ready')} followers)"
-    if k == "safety_start":
+    if k == EventKind.SAFETY_START:
         return f"safety filter engaged (closest neighbour {_fmt(d.get('closest_m'), '.3f')} m)"
-    if k == "safety_end":
+    if k == EventKind.SAFETY_END:
         return (f"safety filter released after {_fmt(d.get('duration_s'), '.2f')} s (closest "
                 f"{_fmt(d.get('closest_m'), '.3f')} m, max correction "
                 f"{_fmt(d.get('max_correction_m_s2'), '.3g')} m/s^2)")

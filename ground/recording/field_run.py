@@ -54,14 +54,15 @@ from agent.core.leader import LeaderTrajectory
 from agent.core.safety import closest_pairs
 from ground.recording.reader import EstimateSeries, Recording, RecordingError
 from ground.sim.engine import RunResult, Snapshot
+from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario
 from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
 
 __all__ = ["AgentTrack", "FieldData", "closest_pairs", "field_contacts", "field_data",
            "field_run", "field_safety"]
 
-SWAP_EVENT = "swap"  # agent/runtime/swapper.py: the initiator's Committed
-SAFETY_START, SAFETY_END = "safety_start", "safety_end"  # the agents' collision filter
+SWAP_EVENT = EventKind.SWAP  # agent/runtime/swapper.py: the initiator's Committed
+SAFETY_START, SAFETY_END = EventKind.SAFETY_START, EventKind.SAFETY_END  # collision filter
 _MAX_SNAPSHOTS = 40  # as the simulator
 
 
@@ -334,7 +335,7 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
     res.safety = field_safety(rec, sc)
     res.filter_active = field_filter_active(rec, grid)
     kinds = Counter(ev.kind for _, ev in rec.events
-                    if ev.kind.startswith("swap_") or ev.kind == "slot_change")
+                    if ev.kind.startswith("swap_") or ev.kind == EventKind.SLOT_CHANGE)
     res.assigner_stats = {"source": "field recording", "committed": len(res.swaps),
                           "events": dict(sorted(kinds.items())),
                           "delta_from": fd.delta_source, "agents": n}

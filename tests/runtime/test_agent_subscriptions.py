@@ -184,7 +184,7 @@ def test_leader_loss_mid_mission_holds_after_the_timeout(pentagon):
     ag._leader_liv.append(True)  # the leader is back (same clock): resume re-engages
     ag._watch_leader(13.0)
     ag._on_command(_cmd("resume", 8))
-    assert not ag.holding and ag.hold_reason == "" and ag.ack_pub.acks[-1][1] is True
+    assert not ag.holding and ag.hold_reason is None and ag.ack_pub.acks[-1][1] is True
     ag._watch_leader(13.2)
     assert link.sent == ["hold"] and not ag.holding
 
