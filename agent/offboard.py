@@ -24,8 +24,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
+from pymavlink.dialects.v20 import common as mavlink
+
 __all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleStatus"]
 
+# PX4's custom modes, its own and not MAVLink's (src/modules/commander/px4_custom_mode.h):
+# HEARTBEAT.custom_mode carries the main mode in bits 16-23 and the AUTO sub mode in bits
+# 24-31; DO_SET_MODE takes them as param2/param3. Defined once for the agent here
+# (tests/runtime/test_offboard.py checks them against pymavlink's mavutil.PX4_CUSTOM_*).
 PX4_MAIN_OFFBOARD = 6
 PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
@@ -83,7 +89,8 @@ class VehicleStatus:
 
     @classmethod
     def from_custom_mode(cls, base_mode: int, custom_mode: int) -> VehicleStatus:
-        return cls(bool(base_mode & 128), (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+        return cls(bool(base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                   (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
 @dataclass

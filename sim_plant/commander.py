@@ -43,8 +43,17 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from sim_plant.errors import IllegalTransition
-from sim_plant.px4 import LandedState, Mode, Result, mode_from_main_sub
+from sim_plant.px4 import (
+    BASE_MODE_CUSTOM,
+    LandedState,
+    Mode,
+    Result,
+    decode_custom_mode,
+    mode_from_main_sub,
+)
 from sim_plant.setpoints import Setpoint
 
 __all__ = [
@@ -60,12 +69,12 @@ __all__ = [
     "Observation",
 ]
 
-MAV_CMD_NAV_RTL = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-FORCE_MAGIC = 21196.0
+MAV_CMD_NAV_RTL = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+FORCE_MAGIC = 21196.0  # ARM_DISARM param2 that forces (MAVLink's description of the command)
 COMMANDER_COMMANDS = frozenset({MAV_CMD_NAV_RTL, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
                                 MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM})
 
@@ -261,9 +270,9 @@ class Commander:
 
     def set_mode(self, base_mode: int, custom_mode: int, t_s: float, obs: Observation) -> Result:
         """The SET_MODE message (no ACK on the wire in PX4; the result is for counters)."""
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        main, sub = decode_custom_mode(custom_mode)
         return self.command(Command(MAV_CMD_DO_SET_MODE,
-                                    (float(base_mode | 1), float(main), float(sub),
+                                    (float(base_mode | BASE_MODE_CUSTOM), float(main), float(sub),
                                      _NAN, _NAN, _NAN, _NAN)), t_s, obs)
 
     def setpoint(self, sp: Setpoint, t_s: float) -> None:

@@ -45,12 +45,15 @@ HOME_LAT_DEG = 47.397742
 HOME_LON_DEG = 8.545594
 _EARTH_R_M = 6378137.0
 
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_GET_MESSAGE_INTERVAL = 510
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+MAV_CMD_GET_MESSAGE_INTERVAL = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL
+MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # ours (sim_plant/link.py sends as it)
 
-_SENSORS = (1 | 2 | 4 | 8 | 32 | 0x10000000)  # gyro, accel, mag, baro, GPS, prearm check
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL |
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE |
+            mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 |
                  mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT |
                  mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
@@ -136,7 +139,7 @@ class VehicleEndpoint:
         self._log_events()
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
-        if target_system in (0, self.sysid) and target_component in (0, 1):
+        if target_system in (0, self.sysid) and target_component in (0, AUTOPILOT_COMPONENT):
             return True
         self.counters["rx_wrong_target"] += 1
         return False

@@ -1,15 +1,20 @@
 """PX4's flight-mode vocabulary and its MAVLink encodings (pure; no I/O).
 
 PX4 reports its navigation state in HEARTBEAT.custom_mode as
-``main_mode << 16 | sub_mode << 24`` (``px4_custom_mode.h``); DO_SET_MODE carries the same
-main/sub pair in param2/param3 and SET_MODE carries the packed word (PX4's
-``px4_custom_mode.h``; the MAVLink common dialect for the rest).
+``main_mode << 16 | sub_mode << 24``; DO_SET_MODE carries the same main/sub pair in
+param2/param3 and SET_MODE carries the packed word. The main and sub mode numbers and that
+packing are PX4's own (``src/modules/commander/px4_custom_mode.h``), not MAVLink's: they are
+defined here, once for the plant (tests/plant/test_plant_commander.py checks them against
+pymavlink's ``mavutil.PX4_CUSTOM_*``). Everything MAVLink defines (base-mode flags, MAV_RESULT,
+MAV_LANDED_STATE) comes from pymavlink's generated ``common`` dialect.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+
+from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = [
     "BASE_MODE_ARMED",
@@ -23,15 +28,17 @@ __all__ = [
     "mode_from_main_sub",
 ]
 
-BASE_MODE_CUSTOM = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-BASE_MODE_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+BASE_MODE_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+BASE_MODE_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 # PX4 also sets these in HEARTBEAT.base_mode for the position-controlled modes.
-BASE_MODE_STABILIZE = 16
-BASE_MODE_GUIDED = 8
-BASE_MODE_AUTO = 4
+BASE_MODE_STABILIZE = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+BASE_MODE_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+BASE_MODE_AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 
 
 class MainMode(enum.IntEnum):
+    """PX4_CUSTOM_MAIN_MODE (px4_custom_mode.h)."""
+
     MANUAL = 1
     ALTCTL = 2
     POSCTL = 3
@@ -42,6 +49,7 @@ class MainMode(enum.IntEnum):
 
 
 class AutoSub(enum.IntEnum):
+    """PX4_CUSTOM_SUB_MODE_AUTO (px4_custom_mode.h)."""
     READY = 1
     TAKEOFF = 2
     LOITER = 3
@@ -75,21 +83,21 @@ class Mode(enum.Enum):
 class LandedState(enum.IntEnum):
     """MAV_LANDED_STATE."""
 
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
+    UNDEFINED = mavlink.MAV_LANDED_STATE_UNDEFINED
+    ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+    IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
+    TAKEOFF = mavlink.MAV_LANDED_STATE_TAKEOFF
+    LANDING = mavlink.MAV_LANDED_STATE_LANDING
 
 
 class Result(enum.IntEnum):
     """MAV_RESULT values used in COMMAND_ACK."""
 
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
+    ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+    TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    DENIED = mavlink.MAV_RESULT_DENIED
+    UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+    FAILED = mavlink.MAV_RESULT_FAILED
 
 
 # Modes PX4 knows but that need an RC (or a mission) this plant does not have: PX4 refuses

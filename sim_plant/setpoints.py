@@ -18,15 +18,26 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from gscommon.frames import ned_to_world
 from sim_plant.errors import SetpointRejected
 
 __all__ = ["ACCEL_ONLY_MASK", "Limits", "Setpoint", "setpoint_from_local_ned"]
 
-ACCEL_ONLY_MASK = 0x0C3F
-MAV_FRAME_LOCAL_NED = 1
-_POS_BITS, _VEL_BITS, _ACC_BITS, _FORCE_BIT = 0x7, 0x38, 0x1C0, 0x200
+_POS_BITS = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_VEL_BITS = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_ACC_BITS = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+_FORCE_BIT = mavlink.POSITION_TARGET_TYPEMASK_FORCE_SET
+ACCEL_ONLY_MASK = (_POS_BITS | _VEL_BITS | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)  # 0x0C3F
+MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 _NAN3 = (math.nan, math.nan, math.nan)
 
 

@@ -4,7 +4,7 @@ One :class:`StreamScheduler` serves every hosted vehicle: a heap of (due time, s
 so that a loop only touches the streams that are due (100 vehicles x 2 links x 7 streams
 would otherwise be 1,400 checks per loop pass). Keys are ``(vehicle_index, link, msg_id)``.
 
-SET_MESSAGE_INTERVAL semantics (MAV_CMD 511): interval -1 disables, 0 restores the default,
+MAV_CMD_SET_MESSAGE_INTERVAL semantics: interval -1 disables, 0 restores the default,
 > 0 is the interval in microseconds. A stream whose due time was missed (the loop stalled)
 is not sent in a burst: its next due time restarts from now.
 """
@@ -15,6 +15,8 @@ import heapq
 import math
 from collections.abc import Mapping
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from sim_plant.px4 import Result
 
 __all__ = ["DEFAULT_RATES_HZ", "MSG", "STREAMABLE", "StreamScheduler"]
@@ -23,14 +25,14 @@ __all__ = ["DEFAULT_RATES_HZ", "MSG", "STREAMABLE", "StreamScheduler"]
 class MSG:
     """MAVLink message ids the plant produces."""
 
-    HEARTBEAT = 0
-    SYS_STATUS = 1
-    ATTITUDE = 30
-    LOCAL_POSITION_NED = 32
-    GLOBAL_POSITION_INT = 33
-    AUTOPILOT_VERSION = 148
-    HOME_POSITION = 242
-    EXTENDED_SYS_STATE = 245
+    HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
+    ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+    LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
+    EXTENDED_SYS_STATE = mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 
 
 STREAMABLE = frozenset({MSG.HEARTBEAT, MSG.SYS_STATUS, MSG.ATTITUDE, MSG.LOCAL_POSITION_NED,

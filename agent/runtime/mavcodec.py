@@ -17,17 +17,25 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
+from pymavlink.dialects.v20 import common as mavlink
+
 __all__ = ["HEARTBEAT_ID", "LOCAL_POSITION_NED_ID", "SET_POSITION_TARGET_LOCAL_NED_ID",
            "Frame", "LocalPositionNed", "crc_x25", "decode_heartbeat",
            "decode_local_position_ned", "encode_set_position_target_local_ned", "split_frame"]
 
-STX_V2 = 0xFD
-HEARTBEAT_ID = 0
-LOCAL_POSITION_NED_ID = 32
-SET_POSITION_TARGET_LOCAL_NED_ID = 84
-CRC_EXTRA = {HEARTBEAT_ID: 50, LOCAL_POSITION_NED_ID: 185, SET_POSITION_TARGET_LOCAL_NED_ID: 143}
-_IFLAG_SIGNED = 0x01
-_SIGNATURE_LEN = 13
+STX_V2: int = mavlink.PROTOCOL_MARKER_V2  # 0xFD
+HEARTBEAT_ID: int = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+LOCAL_POSITION_NED_ID: int = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+SET_POSITION_TARGET_LOCAL_NED_ID: int = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+CRC_EXTRA: dict[int, int] = {
+    HEARTBEAT_ID: mavlink.MAVLink_heartbeat_message.crc_extra,
+    LOCAL_POSITION_NED_ID: mavlink.MAVLink_local_position_ned_message.crc_extra,
+    SET_POSITION_TARGET_LOCAL_NED_ID:
+        mavlink.MAVLink_set_position_target_local_ned_message.crc_extra,
+}
+_SPT_CRC_EXTRA = CRC_EXTRA[SET_POSITION_TARGET_LOCAL_NED_ID]
+_IFLAG_SIGNED: int = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNATURE_LEN: int = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 
 
 def _table() -> tuple[int, ...]:
@@ -139,5 +147,5 @@ def encode_set_position_target_local_ned(
     head = _SPT_HEAD.pack(STX_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid,
                           SET_POSITION_TARGET_LOCAL_NED_ID, 0)
     crc = crc_x25(payload, crc_x25(memoryview(head)[1:]))
-    crc = (crc >> 8) ^ _CRC_TABLE[(crc ^ 143) & 0xFF]
+    crc = (crc >> 8) ^ _CRC_TABLE[(crc ^ _SPT_CRC_EXTRA) & 0xFF]
     return head + payload + struct.pack("<H", crc)

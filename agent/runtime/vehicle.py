@@ -42,8 +42,17 @@ from gscommon.frames import ned_to_world, world_to_ned  # noqa: E402
 
 __all__ = ["MavlinkUrl", "VehicleLink", "VehicleLinkError", "parse_url"]
 
-ACCEL_ONLY_MASK = 0x0C3F  # ignore position, velocity, yaw, yaw rate (PX4 offboard accel)
-COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+# PX4 offboard acceleration: ignore position, velocity, yaw and yaw rate (0x0C3F)
+ACCEL_ONLY_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                   | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
 
 
 class VehicleLinkError(GoalswapError):
@@ -182,7 +191,7 @@ class VehicleLink:
         st = self.state
         fr = mavcodec.split_frame(data)
         if fr is not None and fr.msgid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
-            if fr.sysid != self.target_system or fr.compid != 1:
+            if fr.sysid != self.target_system or fr.compid != AUTOPILOT_COMPONENT:
                 return
             if fr.crc_ok is False:
                 st.bad_frames += 1
@@ -208,7 +217,8 @@ class VehicleLink:
             if m.get_type() == "BAD_DATA":
                 st.bad_frames += 1
                 continue
-            if m.get_srcSystem() != self.target_system or m.get_srcComponent() != 1:
+            if (m.get_srcSystem() != self.target_system
+                    or m.get_srcComponent() != AUTOPILOT_COMPONENT):
                 continue
             self._seen(addr)
             st.rx_frames += 1
@@ -290,13 +300,14 @@ class VehicleLink:
         mav = self._mav
         buf = mavcodec.encode_set_position_target_local_ned(
             mav.seq, mav.srcSystem, mav.srcComponent, time_boot_ms & 0xFFFFFFFF,
-            self.target_system, 1, mavlink.MAV_FRAME_LOCAL_NED, ACCEL_ONLY_MASK,
-            afx=a[0], afy=a[1], afz=a[2])
+            self.target_system, AUTOPILOT_COMPONENT, mavlink.MAV_FRAME_LOCAL_NED,
+            ACCEL_ONLY_MASK, afx=a[0], afy=a[1], afz=a[2])
         self._count_sent(len(buf))
         self._sendto(buf)
     def _command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        self._send(self._mav.command_long_encode(self.target_system, 1, command, 0, *p))
+        self._send(self._mav.command_long_encode(self.target_system, AUTOPILOT_COMPONENT,
+                                                 command, 0, *p))
 
     def send_command(self, name: str) -> None:
         """``arm``, ``offboard``, ``hold``, ``land``, ``disarm``."""

@@ -17,7 +17,15 @@ from sim_plant.commander import (
     Observation,
 )
 from sim_plant.errors import IllegalTransition
-from sim_plant.px4 import LandedState, Mode, Result, decode_custom_mode, encode_custom_mode
+from sim_plant.px4 import (
+    AutoSub,
+    LandedState,
+    MainMode,
+    Mode,
+    Result,
+    decode_custom_mode,
+    encode_custom_mode,
+)
 from sim_plant.setpoints import Setpoint
 
 NAN = math.nan
@@ -61,6 +69,22 @@ def test_px4_custom_mode_encoding() -> None:
     assert Mode.POSCTL.custom_mode == 196608
     assert Mode.AUTO_LOITER.custom_mode == 50593792
     assert decode_custom_mode(encode_custom_mode(4, 6)) == (4, 6)
+
+
+def test_px4_modes_agree_with_pymavlink() -> None:
+    """The plant's PX4 mode numbers and packing (px4_custom_mode.h, typed in once in
+    sim_plant/px4.py) against pymavlink's, an independent copy of the same header."""
+    from pymavlink import mavutil
+
+    for m in MainMode:
+        assert m == getattr(mavutil, f"PX4_CUSTOM_MAIN_MODE_{m.name}")
+    for s in AutoSub:
+        assert s == getattr(mavutil, f"PX4_CUSTOM_SUB_MODE_AUTO_{s.name}")
+    names = {Mode.POSCTL: "POSCTL", Mode.AUTO_TAKEOFF: "TAKEOFF", Mode.AUTO_LOITER: "LOITER",
+             Mode.AUTO_RTL: "RTL", Mode.AUTO_LAND: "LAND", Mode.OFFBOARD: "OFFBOARD"}
+    for mode, name in names.items():
+        assert mavutil.interpret_px4_mode(0, mode.custom_mode) == name
+        assert mavutil.px4_map[name][1:] == mode.value
 
 
 def test_boots_disarmed_in_hold_on_ground(c: Commander) -> None:

@@ -3,12 +3,31 @@
 from __future__ import annotations
 
 import pytest
+from pymavlink import mavutil
 
+from agent import offboard
 from agent.offboard import IllegalTransition, OffboardState, OffboardSupervisor, VehicleStatus
 
 DISARMED_HOLD = VehicleStatus(False, 4, 3)
 ARMED_HOLD = VehicleStatus(True, 4, 3)
 ARMED_OFFBOARD = VehicleStatus(True, 6, 0)
+
+
+def test_px4_modes_agree_with_pymavlink():
+    """The agent's PX4 mode numbers (px4_custom_mode.h, typed in once in agent/offboard.py)
+    and its HEARTBEAT decoding against pymavlink's independent copy and decoder."""
+    assert offboard.PX4_MAIN_OFFBOARD == mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+    assert offboard.PX4_MAIN_AUTO == mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
+    assert offboard.PX4_SUB_LOITER == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER
+    assert offboard.PX4_SUB_LAND == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+    armed = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1
+    # HEARTBEAT.custom_mode words as PX4 sends them: OFFBOARD, AUTO.LOITER, AUTO.LAND, POSCTL
+    for word in (393216, 50593792, 100925440, 196608):
+        st = VehicleStatus.from_custom_mode(armed, word)
+        name = mavutil.interpret_px4_mode(armed, word)
+        assert st.armed and st.offboard == (name == "OFFBOARD")
+        assert st.holding == (name in ("LOITER", "LAND"))
+    assert not VehicleStatus.from_custom_mode(1, 393216).armed
 
 
 def test_startup_sequence_streams_arms_then_requests_offboard():
