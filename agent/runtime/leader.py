@@ -25,18 +25,23 @@ import signal
 import sys
 import time
 from collections import deque
+from typing import Any
 
 import zenoh
 
 from agent.core.leader import LeaderTrajectory
+from agent.mission_clock import MissionClock, leader_sample
 from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
+from agent.timing import Pacer
 from gscommon.keys import Keys, agent_of_key
 from gscommon.kinds import EventKind
-from gscommon.scenario import load_scenario
-from gscommon.wire import Command, Event, LeaderState, WireError, decode, encode
+from gscommon.scenario import Scenario, load_scenario
+from gscommon.wire import Command, Event, WireError, decode, encode
 
 __all__ = ["main"]
 
+# a hung leader or a cut link loses its leader/alive token in ~2 s rather than zenoh's
+# default 10 s; the followers' leader-loss failsafe (agent/leader_watch.py) acts 1 s later
 LEASE_MS = 2000
 
 
@@ -44,97 +49,102 @@ def _now_us() -> int:
     return time.time_ns() // 1000
 
 
-async def run_leader(args: argparse.Namespace) -> int:  # noqa: C901, PLR0915 - being split (issue 9)
-    sc = load_scenario(args.scenario)
-    keys = Keys(args.swarm)
+class _LeaderIO:
+    """The leader's zenoh entities, declared in an ExitStack: whatever was declared is
+    undeclared and the session closed on exit, also when a declaration fails half-way."""
+
+    def __init__(self, session: Any, keys: Keys, wait: str) -> None:
+        self.joins: deque[tuple[str, bool]] = deque()
+        self._stack = contextlib.ExitStack()
+        self._stack.callback(close_or_exit, session, "goalswap leader")
+        try:
+            self.pub = self._add(session.declare_publisher(
+                keys.leader(), congestion_control=zenoh.CongestionControl.DROP, express=True))
+            self.ev_pub = self._add(session.declare_publisher(
+                keys.events("leader"), congestion_control=zenoh.CongestionControl.BLOCK))
+            token_key = keys.ready("*") if wait == "ready" else keys.alive("*")
+            self._add(session.liveliness().declare_subscriber(token_key, self._on_token,
+                                                              history=True))
+            self.cmds = self._add(session.declare_subscriber(keys.cmd(),
+                                                             zenoh.handlers.RingChannel(16)))
+            # the followers watch this token (agent/leader_watch.py)
+            self._add(session.liveliness().declare_token(keys.leader_alive()))
+        except BaseException:
+            self._stack.close()
+            raise
+
+    def _add(self, entity: Any) -> Any:
+        self._stack.callback(entity.undeclare)
+        return entity
+
+    def _on_token(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
+        self.joins.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    def __enter__(self) -> _LeaderIO:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def feed(self, clock: MissionClock, t_s: float) -> int:
+        """Hand the followers' tokens and the ground's commands to ``clock``; returns the
+        number of undecodable commands."""
+        while self.joins:
+            key, up = self.joins.popleft()
+            agent = agent_of_key(key)
+            if agent is not None:
+                clock.token(agent, up)
+        bad = 0
+        while (smp := self.cmds.try_recv()) is not None:
+            try:
+                msg = decode(smp.payload.to_bytes())
+            except WireError:
+                bad += 1
+                continue
+            if isinstance(msg, Command):
+                clock.command(msg.cmd, t_s)
+        return bad
+
+    def event(self, kind: EventKind, data: dict[str, Any]) -> None:
+        self.ev_pub.put(encode(Event(0, _now_us(), kind, data)))
+
+
+async def _serve(io: _LeaderIO, sc: Scenario, args: argparse.Namespace,
+                 stop: asyncio.Event) -> None:
+    """Publish ``leader/state`` at the control rate until ``--duration`` or ``stop``;
+    announce the mission's start and (if it started) its end."""
     traj = LeaderTrajectory.from_config(sc.leader)
-    rate = args.rate_hz or sc.control.rate_hz
-    period = 1.0 / rate
-    # a 2 s lease: a hung leader or a cut link loses its leader/alive token in ~2 s rather
-    # than zenoh's default 10 s, and the agents' leader-loss failsafe (agent/leader_watch.py)
-    # acts 1 s after that
+    clock = MissionClock(args.wait, sc.n_agents)
+    period = 1.0 / (args.rate_hz or sc.control.rate_hz)
+    pacer = Pacer(period, time.monotonic())
+    while not stop.is_set():
+        io.feed(clock, time.monotonic())
+        if clock.poll(time.monotonic()):
+            io.event(EventKind.MISSION_START, {"followers_ready": len(clock.present)})
+            print(f"goalswap leader: mission clock started ({len(clock.present)} followers "
+                  f"{args.wait})", flush=True)
+        now = time.monotonic()
+        io.pub.put(encode(leader_sample(traj, sc.dim, clock.mission_t_s(now), _now_us())))
+        if clock.finished(now, args.duration):
+            break
+        delay = pacer.advance(time.monotonic()) - time.monotonic()
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay))
+    mt = clock.mission_t_s(time.monotonic())
+    if mt is not None:  # in order (--duration or SIGINT/SIGTERM): the followers hold
+        io.event(EventKind.MISSION_END, {"mission_s": round(mt, 2)})
+
+
+async def run_leader(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
     session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                            lease_ms=LEASE_MS)
-    alive: set[int] = set()
-    joins: deque[tuple[str, bool]] = deque()
-
-    def on_alive(sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
-        joins.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
-
-    pub = session.declare_publisher(keys.leader(), congestion_control=zenoh.CongestionControl.DROP,
-                                    express=True)
-    ev_pub = session.declare_publisher(keys.events("leader"),
-                                       congestion_control=zenoh.CongestionControl.BLOCK)
-    token_key = keys.ready("*") if args.wait == "ready" else keys.alive("*")
-    liv = session.liveliness().declare_subscriber(token_key, on_alive, history=True)
-    cmds = session.declare_subscriber(keys.cmd(), zenoh.handlers.RingChannel(16))
-    # agents watch this token: gone mid-mission (process killed, network cut and the zenoh
-    # lease expired) they fail safe after --leader-loss-s (agent/runtime/main.py)
-    token = session.liveliness().declare_token(keys.leader_alive())
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    start_mono: float | None = None
-    if args.wait == "none":
-        start_mono = time.monotonic()
-    t_next = time.monotonic()
-    bad = 0
-    announced = False
-    try:
-        while not stop.is_set():
-            while joins:
-                key, up = joins.popleft()
-                agent = agent_of_key(key)
-                if agent is not None:
-                    (alive.add if up else alive.discard)(agent)
-            while (smp := cmds.try_recv()) is not None:
-                try:
-                    msg = decode(smp.payload.to_bytes())
-                except WireError:
-                    bad += 1
-                    continue
-                if isinstance(msg, Command) and msg.cmd == "start" and start_mono is None:
-                    start_mono = time.monotonic()
-            if start_mono is None and args.wait in ("alive", "ready") and \
-                    alive >= set(range(1, sc.n_agents + 1)):
-                start_mono = time.monotonic()
-            if start_mono is not None and not announced:
-                ev_pub.put(encode(Event(0, _now_us(), EventKind.MISSION_START,
-                                        {"followers_ready": len(alive)})))
-                print(f"goalswap leader: mission clock started ({len(alive)} followers "
-                      f"{args.wait})", flush=True)
-                announced = True
-            now = time.monotonic()
-            if start_mono is None:
-                p, _, _ = traj.state(0.0)
-                msg_l = LeaderState(0, _now_us(), False, tuple(p), (0.0,) * sc.dim,
-                                    (0.0,) * sc.dim)
-            else:
-                t = now - start_mono
-                p, v, u = traj.state(t)
-                msg_l = LeaderState(int(t * 1e6), _now_us(), True, tuple(p), tuple(v), tuple(u))
-            pub.put(encode(msg_l))
-            if args.duration is not None and start_mono is not None and \
-                    now - start_mono >= args.duration:
-                break
-            t_next += period
-            delay = t_next - time.monotonic()
-            if delay < -10 * period:  # fell far behind (suspended?): re-phase, don't burst
-                t_next = time.monotonic()
-                delay = 0.0
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay))
-        if start_mono is not None:  # in order (--duration or SIGINT/SIGTERM): the followers hold
-            ev_pub.put(encode(Event(0, _now_us(), EventKind.MISSION_END,
-                                    {"mission_s": round(time.monotonic() - start_mono, 2)})))
-    finally:
-        token.undeclare()
-        liv.undeclare()
-        cmds.undeclare()
-        pub.undeclare()
-        ev_pub.undeclare()
-        close_or_exit(session, "goalswap leader")
+    with _LeaderIO(session, Keys(args.swarm), args.wait) as io:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await _serve(io, sc, args, stop)
     return 0
 
 
