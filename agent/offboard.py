@@ -26,7 +26,8 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleStatus"]
+__all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleStatus",
+           "command_rejected"]
 
 # PX4's custom modes, its own and not MAVLink's (src/modules/commander/px4_custom_mode.h):
 # HEARTBEAT.custom_mode carries the main mode in bits 16-23 and the AUTO sub mode in bits
@@ -36,6 +37,12 @@ PX4_MAIN_OFFBOARD = 6
 PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
 PX4_SUB_LAND = 6
+
+
+def command_rejected(result: int) -> bool:
+    """A COMMAND_ACK result that is not MAV_RESULT_ACCEPTED (PX4 says why: 1 temporarily
+    rejected, 2 denied, ...)."""
+    return result != mavlink.MAV_RESULT_ACCEPTED
 
 
 class IllegalTransition(RuntimeError):
@@ -120,6 +127,12 @@ class OffboardSupervisor:
     @property
     def flying(self) -> bool:
         return self.state is OffboardState.OFFBOARD
+
+    @property
+    def streams_setpoints(self) -> bool:
+        """Setpoints go to the vehicle from its first heartbeat until it is stopped (also
+        while LINK_LOST: harmless if nobody listens, ready if the link comes back)."""
+        return self.state not in (S.WAIT_HEARTBEAT, S.STOPPED)
 
     def heartbeat(self, t_s: float, status: VehicleStatus) -> None:
         self._last_hb_s = t_s
