@@ -2,7 +2,8 @@
 reference (COM_OF_LOSS_T, then an action): the formation's reference is the leader, so a
 follower must not fly on along its own dead-reckoned estimate of it for long.
 
-Inputs (agent/runtime/main.py feeds them at ~5 Hz, nothing per control tick):
+Inputs (agent/runtime/inbox.py feeds them from the follower's telemetry loop at ~5 Hz,
+nothing per control tick):
 
 * the leader's liveliness token ``leader/alive``: PUT (up) / DELETE (gone). It goes when the
   leader process ends or dies at once, when it hangs or the network cuts it off once zenoh's

@@ -6,86 +6,97 @@ from __future__ import annotations
 
 import argparse
 
+import pytest
+
+from agent.hold import Hold
+from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.main import Agent
+from gscommon.kinds import HoldCommand, HoldReason
 from gscommon.wire import LeaderState
+from tests.runtime.fake_zenoh import FakeSession as _Session
 
 
-class _Sub:
-    def __init__(self, log: list[str], key: str) -> None:
-        self.log, self.key = log, key
-
-    def undeclare(self) -> None:
-        self.log.append(f"-{self.key}")
-
-
-class _Session:
-    def __init__(self) -> None:
-        self.log: list[str] = []
-
-    def declare_subscriber(self, key: str, handler: object) -> _Sub:
-        self.log.append(f"+{key}")
-        return _Sub(self.log, key)
-
-    def declare_publisher(self, key: str, congestion_control: object = None,
-                          priority: object = None) -> _Pub:
-        self.log.append(f"pub {key} {congestion_control}")
-        return _Pub(self.log, key)
+def _args(**kw: object) -> argparse.Namespace:
+    base = dict(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t", beacon_hz=20.0,
+                no_ga=False, no_safety=False, leader_loss_s=1.0, leader_loss_action="hold")
+    base.update(kw)
+    return argparse.Namespace(**base)
 
 
-class _Pub(_Sub):
-    def put(self, payload: bytes) -> None:
-        self.log.append(f"put {self.key}")
-
-
-def _agent(sc, agent_id: int) -> tuple[Agent, _Session]:
-    args = argparse.Namespace(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t",
-                              beacon_hz=20.0, no_ga=False, no_safety=False, leader_loss_s=1.0,
-                              leader_loss_action="hold")
-    ag = Agent(sc, agent_id, args)
+def _agent(sc, agent_id: int, **kw: object) -> tuple[Agent, _Session]:
+    ag = Agent(sc, agent_id, _args(**kw))
     ses = _Session()
-    ag.session = ses  # type: ignore[assignment]
-    ag.leader_sub = ses.declare_subscriber(ag.keys.leader(), None)
+    ag.attach(AgentEndpoints(ses, ag.keys, agent_id, ag.grid))
     ses.log.clear()
     return ag, ses
+
+
+def test_a_declaration_failing_half_way_leaves_nothing_declared_and_the_session_closed(
+        pentagon):
+    ag = Agent(pentagon, 1, _args())
+    full = _Session()
+    with AgentEndpoints(full, ag.keys, 1, ag.grid):
+        n = len(full.entities)
+    assert n >= 10 and full.closed and all(e.undeclared for e in full.entities)
+    for k in range(n):
+        ses = _Session(fail_at=k)
+        with pytest.raises(RuntimeError, match="failed"):
+            AgentEndpoints(ses, ag.keys, 1, ag.grid)
+        assert ses.closed, k
+        assert len(ses.entities) == k and all(e.undeclared for e in ses.entities), k
+
+
+def test_closing_undeclares_what_was_declared_while_flying(pentagon):
+    ag, ses = _agent(pentagon, 1)
+    with ag.io:
+        ag.io.follow_neighbours((2, 5))
+        ag.io.swap_pub(3, True)
+        ag.io.set_ready(True)
+    assert ses.closed and all(e.undeclared for e in ses.entities)
 
 
 def _leader(running: bool) -> LeaderState:
     return LeaderState(1000 if running else 0, 5, running, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
 
 
+def _leader_log(ses: _Session) -> list[str]:
+    return [e for e in ses.log if "leader/state" in e]
+
+
 def test_only_a_leader_linked_slot_keeps_the_leader_stream(pentagon):
     ag, ses = _agent(pentagon, 2)  # slot 2: not leader-linked in the pentagon
-    ag._follow_leader()
-    assert ses.log == []  # no sample yet: keep listening
+    ag._follow_streams()
+    assert _leader_log(ses) == []  # no sample yet: keep listening
     ag.core.on_leader(_leader(False), 0)
-    ag._follow_leader()
-    assert ses.log == []  # not running yet: the start must be seen
+    ag._follow_streams()
+    assert _leader_log(ses) == []  # not running yet: the start must be seen
     ag.core.on_leader(_leader(True), 0)
-    ag._follow_leader()
-    assert ses.log == ["-gs/t/leader/state"] and ag.leader_sub is None
+    ag._follow_streams()
+    assert _leader_log(ses) == ["-gs/t/leader/state"] and ag.io.leader_sub is None
     ag.core.slots.move(0, 1)  # a swap into the leader-linked slot 1
-    ag._follow_leader()
-    assert ses.log[-1] == "+gs/t/leader/state" and ag.leader_sub is not None
-    ag._follow_leader()
-    assert len(ses.log) == 2
+    ag._follow_streams()
+    assert _leader_log(ses)[-1] == "+gs/t/leader/state" and ag.io.leader_sub is not None
+    ag._follow_streams()
+    assert len(_leader_log(ses)) == 2
+    assert ag.counters["leader_unsubscribe"] == ag.counters["leader_subscribe"] == 1
 
 
 def test_a_leader_linked_agent_keeps_listening(pentagon):
     ag, ses = _agent(pentagon, 1)
     ag.core.on_leader(_leader(True), 0)
-    ag._follow_leader()
-    assert ses.log == [] and ag.leader_sub is not None
+    ag._follow_streams()
+    assert _leader_log(ses) == [] and ag.io.leader_sub is not None
 
 
 def test_ctl_subscriptions_follow_the_control_neighbours(pentagon):
     ag, ses = _agent(pentagon, 1)  # ring 1-2-3-4-5-1: neighbours 2 and 5
-    ag._follow_neighbours()
+    ag._follow_streams()
     assert sorted(ses.log) == ["+gs/t/ctl/2", "+gs/t/ctl/5"]
     ses.log.clear()
-    ag._follow_neighbours()
+    ag._follow_streams()
     assert ses.log == []
     ag.core.slots.move(2, 1)  # now in slot 3: neighbours are the occupants of slots 2 and 4
-    ag._follow_neighbours()
+    ag._follow_streams()
     assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/5"]  # new before old
 
 
@@ -94,13 +105,13 @@ def test_swap_publishers_exist_before_the_first_swap(pentagon):
     heard, not at the first PREPARE; acks get their own DROP publisher."""
     import zenoh
 
-    from gscommon.wire import Estimate, encode
+    from gscommon.wire import Estimate
 
     ag, ses = _agent(pentagon, 1)
     est = Estimate(3, 2, 0, 1_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6)
-    ag._on_estimate_payload(encode(est), 1_000)
+    ag._on_estimate(est, 1_000)
     assert ses.log == [f"pub gs/t/swap/3 {zenoh.CongestionControl.BLOCK}"]
-    ag._on_estimate_payload(encode(est), 2_000)
+    ag._on_estimate(est, 2_000)
     assert len(ses.log) == 1  # once
     ag._send_swap(3, est, reliable=True)  # (any message: the publisher is what is checked)
     assert ses.log[-1] == "put gs/t/swap/3" and len(ses.log) == 2
@@ -114,12 +125,12 @@ def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):
 
     ag, ses = _agent(pentagon, 1)
     sent: list[bytes] = []
-    ag.ack_pub = type("P", (), {"put": lambda self, b: sent.append(b)})()  # type: ignore
+    ag.io.ack_pub = type("P", (), {"put": lambda self, b: sent.append(b)})()  # type: ignore
     events: list[str] = []
     ag._event = lambda kind, **data: events.append(kind)  # type: ignore[method-assign]
     ag._on_command(Command("pause", 7))
     assert not ag.assignment_on and events == ["command"]
-    ag.assignment_on = True  # (as if resumed by other means) a repeat must not pause again
+    ag.hold.assignment_on = True  # (as if resumed by other means): a repeat must not pause
     ag._on_command(Command("pause", 7))
     assert ag.assignment_on and events == ["command"]
     acks = [decode(b) for b in sent]
@@ -137,9 +148,8 @@ class _Link:
         self.sent.append(cmd)
 
 
-class _AckPub(_Pub):
-    def __init__(self, log: list[str], key: str) -> None:
-        super().__init__(log, key)
+class _AckPub:
+    def __init__(self) -> None:
         self.acks: list[tuple[str, bool, str]] = []
 
     def put(self, payload: bytes) -> None:
@@ -151,10 +161,10 @@ class _AckPub(_Pub):
 
 def _failsafe_agent(sc, action: str = "hold") -> tuple[Agent, _Link, list[tuple[str, dict]]]:
     ag, _ = _agent(sc, 2)
-    ag.args.leader_loss_s, ag.args.leader_loss_action = 1.0, action
+    ag.hold.leader_loss_action = action
     link = _Link()
     ag.link = link  # type: ignore[assignment]
-    ag.ack_pub = _AckPub([], "ack")
+    ag.io.ack_pub = _AckPub()
     events: list[tuple[str, dict]] = []
     ag._event = lambda kind, **data: events.append((kind, data))  # type: ignore[method-assign]
     return ag, link, events
@@ -163,54 +173,54 @@ def _failsafe_agent(sc, action: str = "hold") -> tuple[Agent, _Link, list[tuple[
 def test_leader_loss_mid_mission_holds_after_the_timeout(pentagon):
     ag, link, events = _failsafe_agent(pentagon)
     ag.core.on_leader(_leader(True), 0)
-    ag._leader_liv.extend([True, False])  # history PUT, then the token disappears
+    ag.io.leader_liv.extend([True, False])  # history PUT, then the token disappears
     ag._watch_leader(10.0)
     assert [k for k, _ in events] == ["leader_gone"] and link.sent == []
     ag._watch_leader(10.9)
     assert link.sent == [] and not ag.holding  # within --leader-loss-s: keep flying
     ag._watch_leader(11.05)
     assert link.sent == ["hold"] and ag.holding
-    assert (ag.hold_cmd, ag.hold_reason) == ("hold", "leader_lost")
+    assert ag.hold.hold == Hold(HoldCommand.HOLD, HoldReason.LEADER_LOST)
     assert events[-1] == ("failsafe", {"what": "leader_lost", "after_s": 1.05})
     ag._watch_leader(12.0)
     assert link.sent == ["hold"]  # once: the telemetry loop re-sends while OFFBOARD
     # a resume while the leader is still gone is refused (it would re-engage OFFBOARD and
     # the failsafe would take it out again: the vehicle flapping between modes)
     ag._on_command(_cmd("resume", 7))
-    assert ag.holding and ag.ack_pub.acks[-1][1:] == (False, "the leader is gone "
-                                                       "(no leader/alive token)")
+    assert ag.holding and ag.io.ack_pub.acks[-1][1:] == (False, "the leader is gone "
+                                                          "(no leader/alive token)")
     ag._watch_leader(12.2)
     assert link.sent == ["hold"]
-    ag._leader_liv.append(True)  # the leader is back (same clock): resume re-engages
+    ag.io.leader_liv.append(True)  # the leader is back (same clock): resume re-engages
     ag._watch_leader(13.0)
     ag._on_command(_cmd("resume", 8))
-    assert not ag.holding and ag.hold_reason is None and ag.ack_pub.acks[-1][1] is True
+    assert not ag.holding and ag.hold.hold is None and ag.io.ack_pub.acks[-1][1] is True
     ag._watch_leader(13.2)
     assert link.sent == ["hold"] and not ag.holding
 
 
 def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(pentagon):
     ag, link, events = _failsafe_agent(pentagon, "land")
-    ag._leader_liv.append(False)  # not running yet: a leader that is not up is normal
+    ag.io.leader_liv.append(False)  # not running yet: a leader that is not up is normal
     ag._watch_leader(0.0)
     ag._watch_leader(5.0)
     assert link.sent == [] and events == []
-    ag._leader_liv.append(True)
+    ag.io.leader_liv.append(True)
     ag.core.on_leader(LeaderState(1000, 5, False, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), 0)
-    ag._leader_liv.append(False)  # a leader sample, but not running: still before
+    ag.io.leader_liv.append(False)  # a leader sample, but not running: still before
     ag._watch_leader(6.0)
     ag._watch_leader(8.0)
     assert link.sent == []
-    ag._leader_liv.append(True)
+    ag.io.leader_liv.append(True)
     ag.core.on_leader(_leader(True), 0)
-    ag._leader_liv.append(False)
+    ag.io.leader_liv.append(False)
     ag._watch_leader(9.0)
-    ag._leader_liv.append(True)  # a router hiccup: back after 0.5 s
+    ag.io.leader_liv.append(True)  # a router hiccup: back after 0.5 s
     ag._watch_leader(9.5)
     ag._watch_leader(12.0)
     assert link.sent == [] and [k for k, _ in events] == ["leader_gone", "leader_back"]
-    ag.args.leader_loss_action = "none"
-    ag._leader_liv.append(False)
+    ag.hold.leader_loss_action = "none"
+    ag.io.leader_liv.append(False)
     ag._watch_leader(13.0)
     ag._watch_leader(20.0)
     assert link.sent == [] and not ag.holding
@@ -219,12 +229,13 @@ def test_leader_back_within_the_timeout_or_loss_before_the_mission_does_nothing(
 def test_the_failsafe_commands_the_configured_action(pentagon):
     ag, link, _ = _failsafe_agent(pentagon, "land")
     ag.core.on_leader(_leader(True), 0)
-    ag._leader_liv.append(False)
+    ag.io.leader_liv.append(False)
     ag._watch_leader(1.0)
     ag._watch_leader(2.5)
     # (what telemetry shows, hold_leader_lost, is asserted on a live swarm in
     # tests/integration/test_field_swarm.py)
-    assert link.sent == ["land"] and (ag.hold_cmd, ag.hold_reason) == ("land", "leader_lost")
+    assert link.sent == ["land"]
+    assert ag.hold.hold == Hold(HoldCommand.LAND, HoldReason.LEADER_LOST)
 
 
 def _cmd(name: str, seq: int):

@@ -1,0 +1,149 @@
+"""The follower's zenoh entities and their lifetime.
+
+Everything is declared inside one ``ExitStack`` whose first entry closes the session: on
+exit — and when a declaration half-way through start-up raises — whatever was declared is
+undeclared (newest first) and the session closed. The entities that change while flying
+(the leader stream, the control neighbours' ``ctl/<id>``, ``swap/<id>`` publishers, the
+``ready/<id>`` token) are kept here too and follow what agent/streams.py decides. zenoh
+callbacks (liveliness only) append to a deque and return: the tick reads them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+from collections.abc import Sequence
+from typing import Any
+
+import zenoh
+
+from agent.runtime.cells import CellSubscriptions
+from agent.runtime.zsession import close_or_exit
+from agent.streams import neighbour_changes
+from gscommon.keys import CellGrid, Keys, agent_of_key
+
+__all__ = ["AgentEndpoints"]
+
+
+def _undeclare(entity: Any) -> None:
+    with contextlib.suppress(Exception):  # ending anyway: one failure must not stop the rest
+        entity.undeclare()
+
+
+class AgentEndpoints:
+    """Subscribers (``*_sub``, RingChannels polled by the tick), publishers (``*_pub``) and
+    tokens of follower ``agent_id`` on ``session``; a context manager."""
+
+    def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid) -> None:
+        self.session, self.keys, self.id = session, keys, agent_id
+        self.membership: deque[tuple[int, bool]] = deque()  # (agent, token up) of alive/*
+        self.leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
+        self.leader_sub: Any = None  # None while not listening to leader/state
+        self.ctl_subs: dict[int, Any] = {}
+        self.swap_pubs: dict[tuple[int, bool], Any] = {}
+        self.ready_token: Any = None
+        self._followed: tuple[int, ...] | None = None
+        self._stack = contextlib.ExitStack()
+        self._stack.callback(close_or_exit, session, f"agent{agent_id}")
+        try:
+            self._declare_all(session, keys, grid)
+        except BaseException:
+            self._stack.close()
+            raise
+
+    def _add(self, entity: Any) -> Any:
+        self._stack.callback(_undeclare, entity)
+        return entity
+
+    def _declare_all(self, s: Any, k: Keys, grid: CellGrid) -> None:
+        drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+        self._stack.callback(self._close_dynamic)
+        self._add(s.liveliness().declare_token(k.alive(self.id)))
+        self._add(s.liveliness().declare_subscriber(k.alive("*"), self._on_alive,
+                                                    history=True))
+        self.follow_leader(True)
+        self._add(s.liveliness().declare_subscriber(k.leader_alive(), self._on_leader_alive,
+                                                    history=True))
+        self.leader_ev_sub = self._add(s.declare_subscriber(k.events("leader"),
+                                                            zenoh.handlers.RingChannel(8)))
+        self.swap_sub = self._add(s.declare_subscriber(k.swap(self.id),
+                                                       zenoh.handlers.RingChannel(256)))
+        self.cmd_sub = self._add(s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16)))
+        self.tel_pub = self._add(s.declare_publisher(k.telemetry(self.id),
+                                                     congestion_control=drop))
+        self.ev_pub = self._add(s.declare_publisher(k.events(self.id), congestion_control=block))
+        self.ack_pub = self._add(s.declare_publisher(k.ack(self.id), congestion_control=block))
+        self.cells = CellSubscriptions(s, k, grid, self.id)
+        self._stack.callback(self.cells.close)
+        self.ctl_pub = self._add(s.declare_publisher(k.ctl(self.id), congestion_control=drop,
+                                                     express=True))
+
+    def _close_dynamic(self) -> None:
+        for ent in (self.leader_sub, self.ready_token, *self.swap_pubs.values(),
+                    *self.ctl_subs.values()):
+            if ent is not None:
+                _undeclare(ent)
+        self.leader_sub, self.ready_token = None, None
+        self.swap_pubs.clear()
+        self.ctl_subs.clear()
+
+    def __enter__(self) -> AgentEndpoints:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    # ------------------------------------------------------------------ zenoh threads
+    def _on_alive(self, sample: zenoh.Sample) -> None:  # hand over only
+        agent = agent_of_key(str(sample.key_expr))
+        if agent is not None:
+            self.membership.append((agent, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_leader_alive(self, sample: zenoh.Sample) -> None:  # hand over only
+        self.leader_liv.append(sample.kind == zenoh.SampleKind.PUT)
+
+    # ------------------------------------------------------------------ what changes
+    def follow_leader(self, want: bool) -> str | None:
+        """(Un)subscribe ``leader/state``; the change made ("leader_subscribe" or
+        "leader_unsubscribe"), or None."""
+        if want and self.leader_sub is None:
+            self.leader_sub = self.session.declare_subscriber(self.keys.leader(),
+                                                              zenoh.handlers.RingChannel(4))
+            return "leader_subscribe"
+        if not want and self.leader_sub is not None:
+            self.leader_sub.undeclare()
+            self.leader_sub = None
+            return "leader_unsubscribe"
+        return None
+
+    def follow_neighbours(self, nbrs: Sequence[int] | tuple[int, ...]) -> None:
+        """``ctl/<id>`` of exactly ``nbrs`` (declare new before undeclaring old)."""
+        nbrs = tuple(nbrs)
+        if nbrs == self._followed:
+            return
+        self._followed = nbrs
+        add, drop = neighbour_changes(nbrs, self.ctl_subs)
+        for j in add:
+            self.ctl_subs[j] = self.session.declare_subscriber(self.keys.ctl(j),
+                                                               zenoh.handlers.RingChannel(8))
+        for j in drop:
+            self.ctl_subs.pop(j).undeclare()
+
+    def swap_pub(self, dest: int, reliable: bool) -> Any:
+        """The publisher of ``swap/<dest>``: BLOCK for protocol messages that must not
+        vanish, DROP for the idempotent acks (one of each, keyed by both)."""
+        pub = self.swap_pubs.get((dest, reliable))
+        if pub is None:
+            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            pub = self.session.declare_publisher(self.keys.swap(dest), congestion_control=cc,
+                                                 priority=zenoh.Priority.INTERACTIVE_HIGH)
+            self.swap_pubs[(dest, reliable)] = pub
+        return pub
+
+    def set_ready(self, want: bool) -> None:
+        """Hold the ``ready/<id>`` liveliness token or not."""
+        if want and self.ready_token is None:
+            self.ready_token = self.session.liveliness().declare_token(self.keys.ready(self.id))
+        elif not want and self.ready_token is not None:
+            self.ready_token.undeclare()
+            self.ready_token = None
