@@ -187,27 +187,36 @@ class VehicleLink:
             self._on_datagram(data, addr)
         return n
 
-    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:  # noqa: C901 - not yet split (issue 9)
-        st = self.state
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         fr = mavcodec.split_frame(data)
         if fr is not None and fr.msgid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
-            if fr.sysid != self.target_system or fr.compid != AUTOPILOT_COMPONENT:
-                return
-            if fr.crc_ok is False:
-                st.bad_frames += 1
-                return
-            self._seen(addr)
-            st.rx_frames += 1
-            if fr.msgid not in _USED:
-                return
-            st.fast_frames += 1
-            if fr.msgid == mavcodec.LOCAL_POSITION_NED_ID:
-                m = mavcodec.decode_local_position_ned(fr.payload)
-                self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
-            else:
-                custom, _, _, base, _, _ = mavcodec.decode_heartbeat(fr.payload)
-                self._heartbeat(base, custom)
+            self._on_frame(fr, addr)
+        else:
+            self._on_other(data, addr)
+
+    def _on_frame(self, fr: mavcodec.Frame, addr: tuple[str, int]) -> None:
+        """One v2 frame split by mavcodec (the hot path: positions and heartbeats)."""
+        st = self.state
+        if fr.sysid != self.target_system or fr.compid != AUTOPILOT_COMPONENT:
             return
+        if fr.crc_ok is False:
+            st.bad_frames += 1
+            return
+        self._seen(addr)
+        st.rx_frames += 1
+        if fr.msgid not in _USED:
+            return
+        st.fast_frames += 1
+        if fr.msgid == mavcodec.LOCAL_POSITION_NED_ID:
+            m = mavcodec.decode_local_position_ned(fr.payload)
+            self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        else:
+            custom, _, _, base, _, _ = mavcodec.decode_heartbeat(fr.payload)
+            self._heartbeat(base, custom)
+
+    def _on_other(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Anything else (v1, several frames, COMMAND_ACK, garbage): pymavlink's parser."""
+        st = self.state
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises many types on garbage
