@@ -43,14 +43,16 @@ def test_every_offboard_state_is_a_vehicle_state():
 
 
 def _protocol_event_kinds() -> set[str]:
-    """The literal kinds of every ``Event(t, "<kind>", ...)`` the swap protocol builds."""
-    tree = ast.parse((ROOT / "agent/core/swap_protocol.py").read_text())
+    """The literal kinds of every ``Event(t, "<kind>", ...)`` (or ``kind="<kind>"``) the
+    swap protocol's modules build."""
     kinds = set()
-    for node in ast.walk(tree):
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-                and node.func.id == "Event" and len(node.args) >= 2
-                and isinstance(node.args[1], ast.Constant)):
-            kinds.add(node.args[1].value)
+    for path in (ROOT / "agent/core").glob("swap_*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                    and node.func.id == "Event"):
+                continue
+            args = [*node.args[1:2], *(k.value for k in node.keywords if k.arg == "kind")]
+            kinds |= {a.value for a in args if isinstance(a, ast.Constant)}
     return kinds
 
 
