@@ -116,7 +116,7 @@ class AgentEndpoints:
             return "leader_unsubscribe"
         return None
 
-    def follow_neighbours(self, nbrs: Sequence[int] | tuple[int, ...]) -> None:
+    def follow_neighbours(self, nbrs: Sequence[int]) -> None:
         """``ctl/<id>`` of exactly ``nbrs`` (declare new before undeclaring old)."""
         nbrs = tuple(nbrs)
         if nbrs == self._followed:
