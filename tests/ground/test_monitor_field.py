@@ -35,7 +35,7 @@ def goalswap(*args: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess
                           text=True, timeout=timeout_s, cwd=ROOT)
 
 
-def test_monitor_and_commands_on_a_real_swarm(tmp_path):  # noqa: PLR0915 - not yet split (issue 9)
+def test_monitor_and_commands_on_a_real_swarm(tmp_path):  # noqa: PLR0915 - one swarm, many checks
     sc_path = str(SCENARIOS / "pentagon.toml")
     sc = load_scenario(sc_path)
     port = free_tcp_port()

@@ -26,7 +26,7 @@ from tests.conftest import SCENARIOS
 pytestmark = pytest.mark.integration
 
 
-def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - not yet split (issue 9)
+def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm, many checks
     sc_path = str(SCENARIOS / "pentagon.toml")
     sc = load_scenario(sc_path)
     port = free_tcp_port()

@@ -153,12 +153,25 @@ class Swarm:
         if self.crash_sends.get(i) == self.sends[i]:
             self.crash(i)
 
-    def step(self, instant: bool) -> None:  # noqa: C901 - not yet split (issue 9)
+    def step(self, instant: bool) -> None:
+        """One time step: crashes due, broadcasts, Algorithm 1 at an instant, the protocol's
+        messages (zero-delay chains settle within the step), timers, then the invariants."""
         self.t = round(self.t + self.prm.dt_s, 9)
         t = self.t
         while self.crash_at and self.crash_at[0][0] <= t:
             self.crash(self.crash_at.pop(0)[1])
         self.n_steps += 1
+        self._broadcasts(t)
+        if instant:
+            self.est[:, 0] += self.rng.normal(0, self.prm.walk, (self.n, 2))
+            for i in self.live():
+                self.handle(i, self.agents[i].on_instant(t, self.view(i)))
+        self._deliver(t)
+        for i in self.live():
+            self.handle(i, self.agents[i].on_tick(t))
+        self.check()
+
+    def _broadcasts(self, t: float) -> None:
         if self.n_steps % self.bcast_every == 0:
             for i in self.live():  # estimate broadcasts
                 b = self.agents[i].broadcast(t, self.view(i))
@@ -167,10 +180,8 @@ class Swarm:
         for d in self.bcast_link.pop_due(t):
             self.inbox[d.dst][d.src] = d.payload
             self.handle(d.dst, self.agents[d.dst].on_broadcast(t, d.payload))
-        if instant:
-            self.est[:, 0] += self.rng.normal(0, self.prm.walk, (self.n, 2))
-            for i in self.live():
-                self.handle(i, self.agents[i].on_instant(t, self.view(i)))
+
+    def _deliver(self, t: float) -> None:
         for _ in range(50):  # zero-delay chains settle within the step
             due = self.links.pop_due(t)
             if not due:
@@ -179,9 +190,6 @@ class Swarm:
                 if d.dst not in self.dead:
                     self.handle(d.dst, self.agents[d.dst].on_message(t, d.payload,
                                                                      self.view(d.dst)))
-        for i in self.live():
-            self.handle(i, self.agents[i].on_tick(t))
-        self.check()
 
     def run(self) -> None:
         every = max(1, round(self.prm.period_s / self.prm.dt_s))
