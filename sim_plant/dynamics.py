@@ -5,8 +5,8 @@
   the attitude sliding-mode controller of Example 2, with phi_d, theta_d and U_z computed from
   the virtual translational input u = (u_x, u_y, u_z) as in the paper (eqs. (20), (21)), yaw_d = 0.
 
-Equation numbers follow ``paper/choi-kim-goal-assignment.tex`` as typeset (see
-docs/paper-notes.md: the issue tracker quotes another numbering, where this model is eq. 12).
+Equation numbers follow the paper's LaTeX source as typeset (docs/paper-notes.md, "Equation
+numbers"; the published version numbers differently, and there this model is eq. 12).
 
 Choices where the paper is silent (all overridable in a scenario's ``[plant.quadrotor]``):
 
