@@ -85,10 +85,10 @@ class Procs:
     def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - child owns it
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # the children inherit our working directory: the paths a user typed (scenario,
+        # --out) mean the same to every process of the swarm
         p = subprocess.Popen([sys.executable, "-m", "ground.cli", *args], stdout=log,
-                             stderr=subprocess.STDOUT, env=env,
-                             cwd=Path(__file__).resolve().parents[1],
-                             start_new_session=True,
+                             stderr=subprocess.STDOUT, env=env, start_new_session=True,
                              preexec_fn=_child_setup if _PRCTL is not None else None)
         log.close()
         self.procs[name] = p

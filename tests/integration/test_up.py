@@ -26,10 +26,11 @@ PENTAGON = str(SCENARIOS / "pentagon.toml")
 FLIGHT_S = 8.0
 
 
-def _up_cmd(out: Path, *extra: str, n: int = 5) -> tuple[list[str], str]:
+def _up_cmd(out: Path | str, *extra: str, n: int = 5, scenario: str = PENTAGON
+            ) -> tuple[list[str], str]:
     port = free_tcp_port()
     swarm = f"up{port}"
-    return [sys.executable, "-m", "ground.cli", "up", PENTAGON, "--headless", "--out", str(out),
+    return [sys.executable, "-m", "ground.cli", "up", scenario, "--headless", "--out", str(out),
             "--router-port", str(port), "--port-offset", str(free_udp_offset(n, gcs=True)),
             "--swarm", swarm, *extra], swarm
 
@@ -50,10 +51,13 @@ def _alive(pid: int) -> bool:
 @pytest.fixture(scope="module")
 def field_run(tmp_path_factory: pytest.TempPathFactory,
               ) -> tuple[Path, subprocess.CompletedProcess[str]]:
-    out = tmp_path_factory.mktemp("up") / "run"
-    proc = subprocess.run(_up_cmd(out, "--duration", str(FLIGHT_S))[0], cwd=ROOT,
-                          capture_output=True, text=True, timeout=150)
-    return out, proc
+    # run from a directory that is not the repository's, with relative paths, as a user in a
+    # terminal would: every process of the swarm must read them from the user's directory
+    here = tmp_path_factory.mktemp("up")
+    cmd = _up_cmd("run", "--duration", str(FLIGHT_S),
+                  scenario=os.path.relpath(PENTAGON, here))[0]
+    proc = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=150)
+    return here / "run", proc
 
 
 def test_main_job_flies_records_and_leaves_nothing_behind(field_run):
