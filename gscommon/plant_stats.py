@@ -23,7 +23,7 @@ from typing import Any
 
 import msgpack
 
-from gscommon.wire import WireError
+from gscommon.wire import WireError, decode_versioned_map
 
 __all__ = ["SCHEMA_VERSION", "PlantStats", "PlantStatsDecodeError", "decode_plant_stats",
            "encode_plant_stats"]
@@ -72,13 +72,6 @@ def _count(d: dict[str, Any], key: str) -> int:
 
 
 def decode_plant_stats(buf: bytes) -> PlantStats:
-    try:
-        d = msgpack.unpackb(buf, raw=False, strict_map_key=True)
-    except Exception as exc:  # noqa: BLE001 - msgpack raises several types on garbage
-        raise PlantStatsDecodeError(f"not msgpack: {type(exc).__name__}") from None
-    if not isinstance(d, dict):
-        raise PlantStatsDecodeError("expected a map")
-    if d.get("v") != SCHEMA_VERSION:
-        raise PlantStatsDecodeError(f"schema version {d.get('v')!r}, expected {SCHEMA_VERSION}")
+    d = decode_versioned_map(buf, SCHEMA_VERSION, PlantStatsDecodeError)
     return PlantStats(_num(d, "t"), _count(d, "steps"), _num(d, "rtf"), _count(d, "overruns"),
                       _num(d, "skipped"), _count(d, "contacts"))

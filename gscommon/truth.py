@@ -23,7 +23,7 @@ from typing import Any
 import msgpack
 
 from gscommon.kinds import EventKind
-from gscommon.wire import WireError
+from gscommon.wire import WireError, decode_versioned_map
 
 __all__ = ["CONTACT_EVENT", "PLANT_EVENTS", "SCHEMA_VERSION", "TruthDecodeError", "TruthSample",
            "decode_truth", "encode_truth", "plant_events_key", "truth_key"]
@@ -77,14 +77,7 @@ def _vec3(d: dict[str, Any], key: str) -> Vec3:
 
 
 def decode_truth(buf: bytes) -> TruthSample:
-    try:
-        d = msgpack.unpackb(buf, raw=False, strict_map_key=True)
-    except Exception as exc:  # noqa: BLE001 - msgpack raises several types on garbage
-        raise TruthDecodeError(f"not msgpack: {exc}") from None
-    if not isinstance(d, dict):
-        raise TruthDecodeError("expected a map")
-    if d.get("v") != SCHEMA_VERSION:
-        raise TruthDecodeError(f"schema version {d.get('v')!r}, expected {SCHEMA_VERSION}")
+    d = decode_versioned_map(buf, SCHEMA_VERSION, TruthDecodeError)
     vid, t, armed, mode = d.get("id"), d.get("t"), d.get("armed"), d.get("mode")
     if isinstance(vid, bool) or not isinstance(vid, int) or vid < 1:
         raise TruthDecodeError(f"field 'id': expected a vehicle id >= 1, found {vid!r}")

@@ -44,8 +44,8 @@ from gscommon.errors import GoalswapError
 from gscommon.ids import AgentId, SlotIndex, slot_id, slot_index
 
 __all__ = ["COMMANDS", "VERSIONS", "Command", "CommandAck", "Estimate", "Event",
-           "LeaderState", "Message", "Swap", "Telemetry", "WireError", "decode", "encode",
-           "encode_estimate"]
+           "LeaderState", "Message", "Swap", "Telemetry", "WireError", "decode",
+           "decode_versioned_map", "encode", "encode_estimate"]
 
 # schema version per kind (the first element of every payload)
 VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 2, "V": 1, "C": 1, "A": 1}
@@ -373,6 +373,20 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         if fast is not None:
             return fast
     return _decode_general(buf)
+
+
+def decode_versioned_map(buf: bytes, version: int, error: type[WireError]) -> dict[str, Any]:
+    """The msgpack map ``{"v": version, ...}`` of the plant's payloads (truth, statistics), or
+    ``error`` naming what is wrong (not msgpack, not a map, another schema version)."""
+    try:
+        d = msgpack.unpackb(buf, raw=False, strict_map_key=True)
+    except Exception as exc:  # noqa: BLE001 - msgpack raises several types on garbage
+        raise error(f"not msgpack: {type(exc).__name__}") from None
+    if not isinstance(d, dict):
+        raise error("expected a map")
+    if d.get("v") != version:
+        raise error(f"schema version {d.get('v')!r}, expected {version}")
+    return d
 
 
 def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
