@@ -44,15 +44,14 @@ kept, so a late PREPARE never re-locks), and a decision never undoes an applied 
 Inputs: :meth:`on_instant`, :meth:`on_tick`, :meth:`on_message`, :meth:`on_broadcast`, all
 taking the time ``t`` [s] of the agent's clock; outputs: lists of :class:`Send`,
 :class:`SlotChange`, :class:`Committed` and :class:`Event`. The (phase, input) dispatch and
-the allowed phase changes are the tables ``DISPATCH`` and ``TRANSITIONS`` below; leaving them
+the allowed phase changes are the tables ``DISPATCH`` (at the end of this module) and
+``TRANSITIONS`` (swap_types.py, with the phases and the per-transaction records); leaving them
 raises :class:`IllegalTransition`. Indices are 0-based (agent id = index + 1).
 """
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -71,10 +70,16 @@ from agent.core.swap_messages import (
 )
 from agent.core.swap_select import select_partner
 from agent.core.swap_types import (
+    TRANSITIONS,
     Action,
     Committed,
     Event,
+    IllegalTransition,
+    InitiatorTxn,
     LocalView,
+    Outbox,
+    ParticipantTxn,
+    Phase,
     Send,
     SlotChange,
     SwapConfig,
@@ -87,54 +92,9 @@ __all__ = ["Action", "Broadcast", "Committed", "DISPATCH", "Event", "IllegalTran
            "TRANSITIONS"]
 
 
-class IllegalTransition(RuntimeError):
-    """The state machine was driven outside its transition table: a bug, not bad input (so
-    not a :class:`~gscommon.errors.GoalswapError`: the CLI keeps its traceback)."""
-
-
-class Phase(enum.Enum):
-    IDLE = "idle"
-    INITIATING = "initiating"  # coordinator: PREPARE sent, collecting votes
-    AWAIT_ACK = "await_ack"  # coordinator: committed, waiting for the partner to apply
-    PREPARED = "prepared"  # participant: voted YES, locked (the partner is in doubt)
-
-
-TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset({
-    (Phase.IDLE, Phase.INITIATING),  # instant: initiate
-    (Phase.INITIATING, Phase.IDLE),  # a NO vote or the vote timeout: abort
-    (Phase.INITIATING, Phase.AWAIT_ACK),  # all YES: commit point
-    (Phase.AWAIT_ACK, Phase.IDLE),  # partner applied (ack or broadcast) or ack timeout
-    (Phase.IDLE, Phase.PREPARED),  # PREPARE accepted: voted YES
-    (Phase.PREPARED, Phase.IDLE),  # decision/evidence applied, lock expiry, in-doubt timeout
-})
 # DISPATCH, (phase, input) -> handler, is at the end of the module: it names the methods.
 
 _KIND = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack", Query: "query"}
-
-
-@dataclass
-class _Coord:
-    prep: Prepare
-    deadline: float
-    next_retx: float
-    votes: dict[int, Vote] = field(default_factory=dict)
-
-
-@dataclass
-class _Prep:
-    prep: Prepare
-    partner: bool  # role: partner (in doubt) or member
-    vote: Vote
-    expires: float  # member lock expiry
-    last_heard: float  # partner: last time anything arrived from the initiator
-    next_query: float
-
-
-@dataclass
-class _Outbox:
-    decision: Decision
-    deadline: dict[int, float]  # recipient -> stop retransmitting
-    next_retx: float
 
 
 class SwapAgent:
@@ -160,9 +120,9 @@ class SwapAgent:
         self.phase = Phase.IDLE
         self._adj = config.slot_adjacency.astype(bool)
         self._seq = 0
-        self._coord: _Coord | None = None
-        self._prep: _Prep | None = None
-        self._outbox: dict[TxnId, _Outbox] = {}
+        self._coord: InitiatorTxn | None = None
+        self._prep: ParticipantTxn | None = None
+        self._outbox: dict[TxnId, Outbox] = {}
         self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
@@ -346,7 +306,7 @@ class SwapAgent:
         prep = Prepare(txn, t, partner, self.slot, self.epoch, ps, pe, members,
                        tuple(map(float, view.p)), tuple(map(float, view.v)),
                        tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new)
-        self._coord = _Coord(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
+        self._coord = InitiatorTxn(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
         self._goto(Phase.INITIATING)
         out: list[Action] = [Event(t, "initiate", txn, f"with {partner + 1}")]
         return out + [Send(d, prep) for d in sorted(prep.participants())]
@@ -374,7 +334,7 @@ class SwapAgent:
         self._commit_log[pr.txn] = dec
         dl = {m.agent: t + self.tm.lock_ttl_s for m in pr.members}
         dl[pr.partner] = t + self.tm.ack_timeout_s
-        self._outbox[pr.txn] = _Outbox(dec, dl, t + self.tm.retransmit_s)
+        self._outbox[pr.txn] = Outbox(dec, dl, t + self.tm.retransmit_s)
         c.deadline = t + self.tm.ack_timeout_s
         self._goto(Phase.AWAIT_ACK)
         pv = c.votes[pr.partner]
@@ -391,7 +351,7 @@ class SwapAgent:
         locked = [a for a in sorted(pr.participants())
                   if a not in c.votes or c.votes[a].yes]
         if locked:
-            self._outbox[pr.txn] = _Outbox(dec, {a: t + self.tm.lock_ttl_s for a in locked},
+            self._outbox[pr.txn] = Outbox(dec, {a: t + self.tm.lock_ttl_s for a in locked},
                                            t + self.tm.retransmit_s)
         self._coord = None
         self._goto(Phase.IDLE)
@@ -488,7 +448,7 @@ class SwapAgent:
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
             partner = self.me == pr.partner
-            self._prep = _Prep(pr, partner, vote, t + self.tm.lock_ttl_s, t,
+            self._prep = ParticipantTxn(pr, partner, vote, t + self.tm.lock_ttl_s, t,
                                t + self.tm.vote_timeout_s)
             self._goto(Phase.PREPARED)
         return [Send(pr.src, vote)]

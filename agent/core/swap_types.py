@@ -1,10 +1,14 @@
-"""Inputs, outputs and configuration of the swap-protocol state machine (swap_protocol.py).
+"""Inputs, outputs, configuration and state of the swap-protocol state machine
+(swap_protocol.py).
 
-All frozen dataclasses; indices are 0-based (agent id = index + 1).
+Inputs, outputs and configuration are frozen dataclasses; the phases, the table of allowed
+phase changes and the per-transaction records are the machine's state. Indices are 0-based
+(agent id = index + 1).
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 
@@ -12,10 +16,11 @@ import numpy as np
 
 from agent.core.assignment import CRITERIA, SwapRecord
 from agent.core.slots import SlotGraph
-from agent.core.swap_messages import Broadcast, Message, TxnId
+from agent.core.swap_messages import Broadcast, Decision, Message, Prepare, TxnId, Vote
 from gscommon.scenario import Scenario
 
-__all__ = ["Action", "Committed", "Event", "LocalView", "Send", "SlotChange", "SwapConfig",
+__all__ = ["TRANSITIONS", "Action", "Committed", "Event", "IllegalTransition", "InitiatorTxn",
+           "LocalView", "Outbox", "ParticipantTxn", "Phase", "Send", "SlotChange", "SwapConfig",
            "SwapTimers"]
 
 
@@ -144,3 +149,60 @@ class Event:
 
 
 Action = Send | SlotChange | Committed | Event
+
+
+# ---------------------------------------------------------------------- the machine's state
+
+
+class IllegalTransition(RuntimeError):
+    """The state machine was driven outside its transition table: a bug, not bad input (so
+    not a :class:`~gscommon.errors.GoalswapError`: the CLI keeps its traceback)."""
+
+
+class Phase(enum.Enum):
+    IDLE = "idle"
+    INITIATING = "initiating"  # coordinator: PREPARE sent, collecting votes
+    AWAIT_ACK = "await_ack"  # coordinator: committed, waiting for the partner to apply
+    PREPARED = "prepared"  # participant: voted YES, locked (the partner is in doubt)
+
+
+TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset({
+    (Phase.IDLE, Phase.INITIATING),  # instant: initiate
+    (Phase.INITIATING, Phase.IDLE),  # a NO vote or the vote timeout: abort
+    (Phase.INITIATING, Phase.AWAIT_ACK),  # all YES: commit point
+    (Phase.AWAIT_ACK, Phase.IDLE),  # partner applied (ack or broadcast) or ack timeout
+    (Phase.IDLE, Phase.PREPARED),  # PREPARE accepted: voted YES
+    (Phase.PREPARED, Phase.IDLE),  # decision/evidence applied, lock expiry, in-doubt timeout
+})
+
+
+@dataclass
+class InitiatorTxn:
+    """The initiator's transaction (INITIATING, AWAIT_ACK): its PREPARE, the votes so far,
+    the vote (then ack) deadline and the next PREPARE retransmission."""
+
+    prep: Prepare
+    deadline: float
+    next_retx: float
+    votes: dict[int, Vote] = field(default_factory=dict)
+
+
+@dataclass
+class ParticipantTxn:
+    """A participant's lock (PREPARED): the PREPARE it voted YES on and its timers."""
+
+    prep: Prepare
+    partner: bool  # role: partner (in doubt) or member
+    vote: Vote
+    expires: float  # member lock expiry
+    last_heard: float  # partner: last time anything arrived from the initiator
+    next_query: float
+
+
+@dataclass
+class Outbox:
+    """A decision being retransmitted until each recipient acknowledged or its deadline."""
+
+    decision: Decision
+    deadline: dict[int, float]  # recipient -> stop retransmitting
+    next_retx: float
