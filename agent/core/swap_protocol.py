@@ -31,10 +31,8 @@ claimant with the highest epoch holds it.
    safety claim is in docs/swap-protocol.md). Members' locks simply expire: their slots
    never change.
 
-What every estimate broadcast must carry (``Broadcast``): agent, t (sender's clock), slot,
-epoch, lock (the txn it is engaged in, or none), p, v, est = (p_hat0, v_hat0, u_hat0), and
-heard = the ids whose estimates it currently receives (its comm neighbours, Assumption 6).
-The runtime fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
+What every estimate broadcast must carry is ``Broadcast`` (swap_messages.py). The runtime
+fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
 :meth:`SwapAgent.broadcast`) and passes every broadcast it receives to :meth:`on_broadcast`.
 
 Messages may be lost, duplicated, reordered: retransmission is driven by timers, every
@@ -46,7 +44,8 @@ taking the time ``t`` [s] of the agent's clock; outputs: lists of :class:`Send`,
 :class:`SlotChange`, :class:`Committed` and :class:`Event`. The (phase, input) dispatch and
 the allowed phase changes are the tables ``DISPATCH`` (at the end of this module) and
 ``TRANSITIONS`` (swap_types.py, with the phases and the per-transaction records); leaving them
-raises :class:`IllegalTransition`. Indices are 0-based (agent id = index + 1).
+raises :class:`IllegalTransition`. Step 2's vote is swap_vote.py. Indices are 0-based (agent
+id = index + 1).
 """
 
 from __future__ import annotations
@@ -56,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.core.assignment import SwapRecord, evaluate_pair
+from agent.core.assignment import SwapRecord
 from agent.core.slots import SlotView
 from agent.core.swap_messages import (
     Ack,
@@ -85,6 +84,7 @@ from agent.core.swap_types import (
     SwapConfig,
     SwapTimers,
 )
+from agent.core.swap_vote import evaluate_prepare, fresh_broadcasts, local_picture
 
 # The types are re-exported: ``from agent.core.swap_protocol import ...`` is the public API.
 __all__ = ["Action", "Broadcast", "Committed", "DISPATCH", "Event", "IllegalTransition",
@@ -118,7 +118,6 @@ class SwapAgent:
         self.me, self.cfg, self.tm = me, config, config.timers
         self.slots = slots
         self.phase = Phase.IDLE
-        self._adj = config.slot_adjacency.astype(bool)
         self._seq = 0
         self._coord: InitiatorTxn | None = None
         self._prep: ParticipantTxn | None = None
@@ -214,7 +213,7 @@ class SwapAgent:
 
     def broadcast(self, t: float, view: LocalView) -> Broadcast:
         """This agent's estimate broadcast (the fields the protocol needs)."""
-        heard = frozenset(b.agent for b in self._fresh(t, view))
+        heard = frozenset(b.agent for b in fresh_broadcasts(t, view, self.me, self.cfg))
         return Broadcast(self.me, t, self.slot, self.epoch, self.lock, view.p, view.v,
                          view.est, heard)
 
@@ -224,7 +223,7 @@ class SwapAgent:
 
     def occupancy(self, t: float, view: LocalView) -> dict[int, int]:
         """slot -> agent among this agent and the fresh agents of ``view`` (highest epoch)."""
-        return self._picture(t, view).holders()
+        return local_picture(t, view, self.slots, self.cfg).holders()
 
     def check_invariants(self) -> None:
         """Raise AssertionError when the internal state is inconsistent (used by tests)."""
@@ -267,24 +266,6 @@ class SwapAgent:
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
         self.slots.learn(agent, slot, epoch)
 
-    def _claim(self, b: Broadcast) -> tuple[int, int]:
-        """The newer of ``b``'s claim and what this agent already knows of its sender."""
-        c = self.slots.claim(b.agent)
-        return (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
-
-    def _picture(self, t: float, view: LocalView) -> SlotView:
-        """The slot view of this agent and the agents it hears fresh only (the newest claim
-        of each): what Algorithm 1 and the votes reason on."""
-        claims = {self.me: (self.slot, self.epoch)}
-        for b in self._fresh(t, view):
-            claims[b.agent] = self._claim(b)
-        return SlotView(self.cfg.graph, claims, self.me)
-
-    def _fresh(self, t: float, view: LocalView) -> list[Broadcast]:
-        lim, n = self.tm.stale_after_s, self.cfg.n
-        return [b for b in view.neighbours if 0 <= b.agent < n and b.agent != self.me
-                and 0 <= b.slot < n and t - b.t_s <= lim]
-
     def _nothing(self, t: float, arg: object) -> list[Action]:
         return []
 
@@ -293,8 +274,8 @@ class SwapAgent:
     def _initiate(self, t: float, _: object) -> list[Action]:
         view = self._view
         assert view is not None
-        fresh = self._fresh(t, view)
-        pic = self._picture(t, view)
+        fresh = fresh_broadcasts(t, view, self.me, self.cfg)
+        pic = local_picture(t, view, self.slots, self.cfg)
         pick = select_partner(self.me, view, fresh, pic, self.cfg)
         if pick is None:
             return []
@@ -444,7 +425,7 @@ class SwapAgent:
         known = self._known(pr)
         if known is not None:
             return known
-        vote = self._evaluate(t, pr)
+        vote = evaluate_prepare(t, pr, self.slots, self._view, self.cfg)
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
             partner = self.me == pr.partner
@@ -473,70 +454,6 @@ class SwapAgent:
         if pr.txn.seq < seen[0]:
             return []  # the initiator has long moved on
         return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
-
-    def _evaluate(self, t: float, pr: Prepare) -> Vote:
-        """This participant's vote on ``pr`` (step 2 of the module doc)."""
-        view = self._view
-        if view is None:
-            return Vote(pr.txn, self.me, False, "no_view")
-        if t - pr.t_s > self.tm.vote_timeout_s:
-            return Vote(pr.txn, self.me, False, "late")
-        fresh = {b.agent for b in self._fresh(t, view)}
-        if self.me != pr.partner:
-            return Vote(pr.txn, self.me, *self._member_check(pr, fresh))
-        reason = self._partner_check(t, pr, view, fresh)
-        if reason is not None:
-            return Vote(pr.txn, self.me, False, reason)
-        d = view.p.shape[0]
-        try:
-            p = np.stack([np.asarray(pr.p), view.p])
-            v = np.stack([np.asarray(pr.v), view.v])
-            est = np.stack([np.asarray(pr.est).reshape(3, d), view.est])
-            e_cur, e_new = evaluate_pair(p, v, est, self.cfg.goals[pr.slot_a],
-                                         self.cfg.goals[pr.slot_b], self.cfg.k1, self.cfg.k2,
-                                         self.cfg.criterion)
-        except ValueError:  # dimension mismatch: not a PREPARE for this swarm
-            return Vote(pr.txn, self.me, False, "stale")
-        if not e_cur > e_new:
-            return Vote(pr.txn, self.me, False, "criterion", e_cur, e_new)
-        return Vote(pr.txn, self.me, True, "ok", e_cur, e_new)
-
-    def _member_check(self, pr: Prepare, fresh: set[int]) -> tuple[bool, str]:
-        """A member's vote: its claim is the one named, and it hears the agent that becomes
-        its neighbour (beta if it is adjacent to slot a, alpha if to slot b)."""
-        mine = next(m for m in pr.members if m.agent == self.me)
-        if (self.slot, self.epoch) != (mine.slot, mine.epoch):
-            return False, "stale"
-        near_a, near_b = self._adj[self.slot, pr.slot_a], self._adj[self.slot, pr.slot_b]
-        if not (near_a or near_b):
-            return False, "stale"
-        if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
-            return False, "assumption6"
-        return True, "ok"
-
-    def _partner_check(self, t: float, pr: Prepare, view: LocalView,
-                       fresh: set[int]) -> str | None:
-        """Why the partner must refuse before the criterion (None: it need not): its claim
-        is not the one named, Assumption 6 fails, or alpha's member list misses a holder
-        this agent knows of."""
-        adj = self._adj
-        if (self.slot, self.epoch) != (pr.slot_b, pr.epoch_b):
-            return "stale"
-        na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
-        nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
-        if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
-            return "assumption6"
-        named = {m.slot: m for m in pr.members}
-        pic = self._picture(t, view)
-        occ = pic.holders()
-        for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
-            if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (self.me, pr.src):
-                continue
-            m = named.get(k)
-            holder = occ[k]
-            if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
-                return "stale"  # the initiator's view misses a participant
-        return None
 
     def _decision_prepared(self, t: float, msg: Decision) -> list[Action]:
         p = self._prep

@@ -83,6 +83,7 @@ class SwapConfig:
             raise ValueError(f"SwapConfig: unknown criterion {self.criterion!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
+        object.__setattr__(self, "_adjacent", self.slot_adjacency.astype(bool))
         lead = np.zeros(n, dtype=bool) if self.leader_slots is None else self.leader_slots
         object.__setattr__(self, "graph", SlotGraph(self.slot_adjacency, lead))
 
@@ -95,6 +96,12 @@ class SwapConfig:
         """``goals`` as tuples of floats (scalar code reads them without numpy)."""
         rows: tuple[tuple[float, ...], ...] = self.__dict__["_goal_rows"]
         return rows
+
+    @property
+    def adjacent(self) -> np.ndarray:
+        """``slot_adjacency`` as bool (n, n), computed once (what the votes index)."""
+        adj: np.ndarray = self.__dict__["_adjacent"]
+        return adj
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,124 @@
+"""A participant's vote on a PREPARE (step 2 of the two-phase swap protocol, swap_protocol.py).
+
+Pure functions of the PREPARE, the voter's slot view (``SlotView``: its own claim and the
+newest claims it has learnt of the others), its ``LocalView`` and the ``SwapConfig``; the
+time ``t`` [s] is the voter's clock. ``SwapAgent`` calls :func:`evaluate_prepare`, then locks
+and records as the vote says. :func:`fresh_broadcasts` and :func:`local_picture` are also
+what the initiator reasons on when it picks a partner, so both sides see the same claims.
+
+A vote refuses with one of ``swap_messages.VOTE_REASONS``: ``no_view`` (no local view yet),
+``late`` (the PREPARE is older than the vote timeout), ``stale`` (the voter's claim is not
+the one named, or the PREPARE does not fit its picture), ``assumption6`` (a new neighbour
+is not heard), ``criterion`` (the partner finds e_cur <= e_new); YES is ``ok``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.core.assignment import evaluate_pair
+from agent.core.slots import SlotView
+from agent.core.swap_messages import Broadcast, Prepare, Vote
+from agent.core.swap_types import LocalView, SwapConfig
+
+__all__ = ["evaluate_prepare", "fresh_broadcasts", "local_picture", "member_check",
+           "partner_check"]
+
+
+def fresh_broadcasts(t: float, view: LocalView, me: int, cfg: SwapConfig) -> list[Broadcast]:
+    """The broadcasts of ``view`` from other agents, with valid ids and slots, at most
+    ``stale_after_s`` old at ``t``."""
+    lim, n = cfg.timers.stale_after_s, cfg.n
+    return [b for b in view.neighbours if 0 <= b.agent < n and b.agent != me
+            and 0 <= b.slot < n and t - b.t_s <= lim]
+
+
+def local_picture(t: float, view: LocalView, slots: SlotView, cfg: SwapConfig) -> SlotView:
+    """The slot view of the agent ``slots.me`` and the agents it hears fresh only (for each,
+    the newer of its broadcast claim and what ``slots`` knows): what Algorithm 1 and the
+    votes reason on."""
+    me = _voter(slots)
+    claims = {me: (slots.slot, slots.epoch)}
+    for b in fresh_broadcasts(t, view, me, cfg):
+        c = slots.claim(b.agent)
+        claims[b.agent] = (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
+    return SlotView(cfg.graph, claims, me)
+
+
+def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | None,
+                     cfg: SwapConfig) -> Vote:
+    """The vote of the participant ``slots.me`` on ``pr``: the partner re-evaluates
+    e_cur > e_new with its own state and alpha's state in the PREPARE, after
+    :func:`partner_check`; a member votes :func:`member_check`."""
+    me = _voter(slots)
+    if view is None:
+        return Vote(pr.txn, me, False, "no_view")
+    if t - pr.t_s > cfg.timers.vote_timeout_s:
+        return Vote(pr.txn, me, False, "late")
+    fresh = {b.agent for b in fresh_broadcasts(t, view, me, cfg)}
+    if me != pr.partner:
+        return Vote(pr.txn, me, *member_check(pr, slots, fresh, cfg))
+    reason = partner_check(t, pr, slots, view, fresh, cfg)
+    if reason is not None:
+        return Vote(pr.txn, me, False, reason)
+    d = view.p.shape[0]
+    try:
+        p = np.stack([np.asarray(pr.p), view.p])
+        v = np.stack([np.asarray(pr.v), view.v])
+        est = np.stack([np.asarray(pr.est).reshape(3, d), view.est])
+        e_cur, e_new = evaluate_pair(p, v, est, cfg.goals[pr.slot_a], cfg.goals[pr.slot_b],
+                                     cfg.k1, cfg.k2, cfg.criterion)
+    except ValueError:  # dimension mismatch: not a PREPARE for this swarm
+        return Vote(pr.txn, me, False, "stale")
+    if not e_cur > e_new:
+        return Vote(pr.txn, me, False, "criterion", e_cur, e_new)
+    return Vote(pr.txn, me, True, "ok", e_cur, e_new)
+
+
+def member_check(pr: Prepare, slots: SlotView, fresh: set[int],
+                 cfg: SwapConfig) -> tuple[bool, str]:
+    """A member's vote (yes, reason): its claim is the one ``pr`` names, and it hears
+    (``fresh``) the agent that becomes its neighbour (beta if it is adjacent to slot a,
+    alpha if to slot b)."""
+    me = _voter(slots)
+    mine = next(m for m in pr.members if m.agent == me)
+    if (slots.slot, slots.epoch) != (mine.slot, mine.epoch):
+        return False, "stale"
+    adj = cfg.adjacent
+    near_a, near_b = adj[slots.slot, pr.slot_a], adj[slots.slot, pr.slot_b]
+    if not (near_a or near_b):
+        return False, "stale"
+    if (near_a and pr.partner not in fresh) or (near_b and pr.src not in fresh):
+        return False, "assumption6"
+    return True, "ok"
+
+
+def partner_check(t: float, pr: Prepare, slots: SlotView, view: LocalView, fresh: set[int],
+                  cfg: SwapConfig) -> str | None:
+    """Why the partner must refuse before the criterion (None: it need not): its claim
+    is not the one named, Assumption 6 fails (with its own heard set ``fresh`` and alpha's
+    in ``pr``), or alpha's member list misses a holder this agent knows of."""
+    adj = cfg.adjacent
+    if (slots.slot, slots.epoch) != (pr.slot_b, pr.epoch_b):
+        return "stale"
+    na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
+    nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
+    if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):
+        return "assumption6"
+    named = {m.slot: m for m in pr.members}
+    pic = local_picture(t, view, slots, cfg)
+    occ = pic.holders()
+    for k in map(int, np.flatnonzero(adj[pr.slot_a] | adj[pr.slot_b])):
+        if k in (pr.slot_a, pr.slot_b) or k not in occ or occ[k] in (pic.me, pr.src):
+            continue
+        m = named.get(k)
+        holder = occ[k]
+        if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
+            return "stale"  # the initiator's view misses a participant
+    return None
+
+
+def _voter(slots: SlotView) -> int:
+    if slots.me is None:
+        raise ValueError("expected the voter's slot view, found one that is nobody's")
+    return slots.me
