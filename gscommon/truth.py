@@ -26,7 +26,7 @@ from gscommon.kinds import EventKind
 from gscommon.wire import WireError, decode_versioned_map
 
 __all__ = ["CONTACT_EVENT", "PLANT_EVENTS", "SCHEMA_VERSION", "TruthDecodeError", "TruthSample",
-           "decode_truth", "encode_truth", "plant_events_key", "truth_key"]
+           "decode_truth", "encode_truth"]
 
 SCHEMA_VERSION = 1
 Vec3 = tuple[float, float, float]
@@ -47,16 +47,8 @@ class TruthSample:
     mode: str
 
 
-PLANT_EVENTS = "plant"  # the events/<publisher> segment of the plant's events
+PLANT_EVENTS = "plant"  # the events/<publisher> segment: Keys(swarm).events(PLANT_EVENTS)
 CONTACT_EVENT = EventKind.CONTACT  # Event.kind of a vehicle contact the plant detected
-
-
-def truth_key(swarm: str, vehicle_id: int) -> str:
-    return f"gs/{swarm}/truth/{vehicle_id}"
-
-
-def plant_events_key(swarm: str) -> str:
-    return f"gs/{swarm}/events/{PLANT_EVENTS}"
 
 
 def encode_truth(s: TruthSample) -> bytes:

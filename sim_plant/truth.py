@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from gscommon.keys import Keys
 from gscommon.plant_stats import PlantStats, encode_plant_stats
-from gscommon.truth import TruthSample, encode_truth, plant_events_key, truth_key
+from gscommon.truth import PLANT_EVENTS, TruthSample, encode_truth
 
 __all__ = ["TruthPublisher"]
 
@@ -32,17 +32,18 @@ class TruthPublisher:
         conf.insert_json5("listen/endpoints", "[]")
         conf.insert_json5("scouting/multicast/enabled", "false")
         self._session = zenoh.open(conf)
+        keys = Keys(swarm)
         self._pubs = {vid: self._session.declare_publisher(
-            truth_key(swarm, vid), congestion_control=zenoh.CongestionControl.DROP)
+            keys.truth(vid), congestion_control=zenoh.CongestionControl.DROP)
             for vid in vehicle_ids}
         # events are rare and must arrive (a contact is the run's verdict): BLOCK, as the
         # leader's and the agents' event publishers
         self._events = self._session.declare_publisher(
-            plant_events_key(swarm), congestion_control=zenoh.CongestionControl.BLOCK)
+            keys.events(PLANT_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK)
         # ~1 Hz, each sample supersedes the last: DROP, so a congested link never stalls
         # the physics loop
         self._stats = self._session.declare_publisher(
-            Keys(swarm).plant_stats(), congestion_control=zenoh.CongestionControl.DROP)
+            keys.plant_stats(), congestion_control=zenoh.CongestionControl.DROP)
         self.published = 0
         self.events_published = 0
 
