@@ -16,7 +16,16 @@ idealised assigner (``me`` None). Its rules:
 * a slot is held by its claimant with the highest epoch (ties, which only an unresolved
   conflict can produce, go to the lower index); a slot nobody claims is vacant;
 * the control neighbours N_bar_i are the holders of the slots adjacent to i's slot, and i's
-  leader link b_i is its slot's.
+  leader link b_i is its slot's;
+* an agent marked *absent* (:meth:`SlotView.set_present`: in the field its liveliness token
+  ``alive/<id>`` or ``ready/<id>`` is gone — the process died, or its vehicle is disarmed, in
+  failsafe or link-lost) holds nothing: its claim is kept (a later claim on its slot must
+  carry a higher epoch) but its slot is vacant, nobody counts it as a neighbour, and its slot
+  can be refilled (docs/swap-protocol.md, "Faults");
+* an agent *has a leader path* when the control graph over the present holders connects it
+  to a present holder of a leader-linked slot (:meth:`SlotView.leader_path`): without one its
+  estimator has no reference (eq. (2) needs a spanning tree rooted at the leader,
+  Assumption 4).
 
 So exchanging the slots of alpha and beta (:meth:`SlotView.swapped`) *is* eq. (12) (the
 exchange rule, eq. 20 in the published numbering) for N_bar_alpha, N_bar_beta and every
@@ -31,14 +40,14 @@ Indices are 0-based (agent id = index + 1). Pure: no clock, no I/O.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from gscommon.scenario import Scenario
 
-__all__ = ["SlotGraph", "SlotView"]
+__all__ = ["SlotGraph", "SlotView", "join_claim"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,6 +109,7 @@ class SlotView:
         self.me = me
         self._n = n
         self._claims = dict(claims)
+        self._absent: set[int] = set()
         self._holders: dict[int, int] | None = None
         self.version = 0  # incremented by every change (callers cache on it)
 
@@ -119,7 +129,9 @@ class SlotView:
         return cls(graph, {i: (s, 0) for i, s in enumerate(slots)}, me)
 
     def copy(self) -> SlotView:
-        return SlotView(self.graph, self._claims, self.me)
+        out = SlotView(self.graph, self._claims, self.me)
+        out._absent = set(self._absent)
+        return out
 
     # ------------------------------------------------------------------ claims
     @property
@@ -176,14 +188,42 @@ class SlotView:
         self._changed()
         return True
 
+    def set_present(self, agent: int, present: bool) -> bool:
+        """Mark ``agent`` present (default) or absent (module doc); True if it changed."""
+        if not 0 <= agent < self._n or (agent not in self._absent) == present:
+            return False
+        if present:
+            self._absent.discard(agent)
+        else:
+            self._absent.add(agent)
+        self._changed()
+        return True
+
+    def present(self, agent: int) -> bool:
+        """Whether ``agent`` is not marked absent."""
+        return agent not in self._absent
+
+    @property
+    def absent(self) -> frozenset[int]:
+        """The agents marked absent."""
+        return frozenset(self._absent)
+
+    def max_epoch(self, slot: int | None = None) -> int:
+        """The highest epoch known of any claim (on ``slot`` only, when given; 0: none)."""
+        return max((e for s, e in self._claims.values() if slot is None or s == slot),
+                   default=0)
+
     # ------------------------------------------------------------------ derived
     def holders(self) -> dict[int, int]:
-        """slot -> agent: per slot the claimant with the highest epoch (ties: lower index);
-        vacant slots are absent."""
+        """slot -> agent: per slot the present claimant with the highest epoch (ties: lower
+        index); vacant slots are absent."""
         h = self._holders
         if h is None:
             best: dict[int, tuple[int, int]] = {}
+            absent = self._absent
             for a, (s, e) in self._claims.items():
+                if a in absent:
+                    continue
                 cur = best.get(s)
                 if cur is None or (e, -a) > (cur[0], -cur[1]):
                     best[s] = (e, a)
@@ -215,6 +255,32 @@ class SlotView:
         """b of ``agent`` (default me): whether its slot is leader-linked."""
         a = self._me() if agent is None else agent
         return self.graph.leader_linked(self._claims[a][0])
+
+    def beaten_by(self, agent: int | None = None) -> int | None:
+        """The present agent that holds ``agent``'s (default my) claimed slot instead of it
+        (a higher epoch, or the same epoch and a lower index), None when it holds its slot or
+        the slot is vacant (the agent itself is absent)."""
+        a = self._me() if agent is None else agent
+        h = self.holder(self._claims[a][0])
+        return None if h is None or h == a else h
+
+    def leader_path(self, agent: int | None = None) -> bool:
+        """Whether ``agent`` (default me), taken as holding its claimed slot, is connected
+        through slots held by present agents to a leader-linked slot (module doc)."""
+        a = self._me() if agent is None else agent
+        start = self._claims[a][0]
+        h = self.holders()
+        g = self.graph
+        seen, todo = {start}, [start]
+        while todo:
+            k = todo.pop()
+            if g.leader_linked(k):
+                return True
+            for j in g.neighbours(k):
+                if j not in seen and j in h:
+                    seen.add(j)
+                    todo.append(j)
+        return False
 
     # ------------------------------------------------------------------ the whole swarm
     def slot_array(self) -> np.ndarray:
@@ -263,3 +329,22 @@ class SlotView:
         me = "" if self.me is None else f" me={self.me + 1}"
         cl = ", ".join(f"{a + 1}:{s + 1}@{e}" for a, (s, e) in sorted(self._claims.items()))
         return f"SlotView({cl}{me})"
+
+
+def join_claim(view: SlotView, preferred: int | None = None,
+               cost: Callable[[int], float] | None = None) -> tuple[int, int] | None:
+    """The claim (slot, epoch) a joining agent (``view.me``, absent while it listens) takes
+    after its join phase: ``preferred`` (its previous slot) when it is vacant, else the vacant
+    slot of lowest ``cost`` (ties: lower slot), at an epoch above every claim it has seen;
+    None when no slot is vacant (it must hold and report ``no_vacant_slot``). Never a slot
+    a present agent holds (docs/swap-protocol.md, "Faults")."""
+    me = view._me()
+    h = view.holders()
+    vacant = [k for k in range(view.n) if k not in h or h[k] == me]
+    if not vacant:
+        return None
+    if preferred is not None and preferred in vacant:
+        slot = preferred
+    else:
+        slot = min(vacant, key=lambda k: ((cost(k) if cost is not None else 0.0), k))
+    return slot, view.max_epoch() + 1

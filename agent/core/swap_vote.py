@@ -35,14 +35,17 @@ def fresh_broadcasts(t: float, view: LocalView, me: int, cfg: SwapConfig) -> lis
 
 def local_picture(t: float, view: LocalView, slots: SlotView, cfg: SwapConfig) -> SlotView:
     """The slot view of the agent ``slots.me`` and the agents it hears fresh only (for each,
-    the newer of its broadcast claim and what ``slots`` knows): what Algorithm 1 and the
-    votes reason on."""
+    the newer of its broadcast claim and what ``slots`` knows; those ``slots`` marks absent
+    stay absent): what Algorithm 1 and the votes reason on."""
     me = _voter(slots)
     claims = {me: (slots.slot, slots.epoch)}
     for b in fresh_broadcasts(t, view, me, cfg):
         c = slots.claim(b.agent)
         claims[b.agent] = (b.slot, b.epoch) if c is None or b.epoch > c[1] else c
-    return SlotView(cfg.graph, claims, me)
+    pic = SlotView(cfg.graph, claims, me)
+    for a in slots.absent:  # heard but marked absent (a vehicle that cannot fly) holds nothing
+        pic.set_present(a, False)
+    return pic
 
 
 def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | None,

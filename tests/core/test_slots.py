@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.core.slots import SlotGraph, SlotView
+from agent.core.slots import SlotGraph, SlotView, join_claim
 
 RING5 = np.array([[0, 1, 0, 0, 1], [1, 0, 1, 0, 0], [0, 1, 0, 1, 0], [0, 0, 1, 0, 1],
                   [1, 0, 0, 1, 0]])
@@ -114,3 +114,69 @@ def test_any_exchanges_keep_a_permutation_and_follow_eq12(graph, data):
         assert all(adj[x, j] for x in range(n) for j in new.neighbours(x))
         assert int(adj.sum()) == sum(len(new.neighbours(x)) for x in range(n))
         sv = new
+
+
+# ---------------------------------------------------------------- presence, faults
+
+
+def _chain(n: int, leader: int = 0) -> SlotGraph:
+    adj = np.zeros((n, n), dtype=int)
+    for k in range(n - 1):
+        adj[k, k + 1] = adj[k + 1, k] = 1
+    lead = np.zeros(n, dtype=bool)
+    lead[leader] = True
+    return SlotGraph(adj, lead)
+
+
+def test_an_absent_agent_holds_nothing_and_is_nobodys_neighbour() -> None:
+    sv = SlotView.initial(_chain(4), me=1)
+    assert sv.neighbours() == {0, 2}
+    assert sv.set_present(2, False)
+    assert not sv.set_present(2, False)  # no change
+    assert sv.holder(2) is None and 2 in sv.vacant()
+    assert sv.neighbours() == {0}
+    assert sv.claim(2) == (2, 0)  # the claim is kept: a refill must beat its epoch
+    assert sv.set_present(2, True) and sv.neighbours() == {0, 2}
+
+
+def test_leader_path_needs_present_holders_up_to_a_leader_linked_slot() -> None:
+    sv = SlotView.initial(_chain(4), me=3)
+    assert sv.leader_path() and sv.leader_path(2)
+    sv.set_present(0, False)  # the leader-linked slot's holder is gone: nobody has a path
+    assert not any(sv.leader_path(a) for a in (1, 2, 3))
+    sv.set_present(0, True)
+    sv.set_present(1, False)  # a gap in the chain: those beyond it lose the path
+    assert sv.leader_path(0) and not sv.leader_path(2) and not sv.leader_path(3)
+
+
+def test_beaten_by_names_the_agent_whose_claim_wins_my_slot() -> None:
+    sv = SlotView.initial(_chain(3), me=2)
+    assert sv.beaten_by() is None
+    sv.learn(0, 2, 5)  # agent 1 claims my slot 3 at a higher epoch
+    assert sv.beaten_by() == 0 and sv.holder(2) == 0
+    sv.set_present(0, False)
+    assert sv.beaten_by() is None  # an absent claimant beats nobody
+    sv.set_present(0, True)
+    sv.move(2, 5)  # same epoch: the lower index wins
+    assert sv.beaten_by() == 0
+
+
+def test_join_claim_never_takes_a_held_slot() -> None:
+    g = _chain(4)
+    sv = SlotView(g, {0: (2, 3), 1: (1, 4), 2: (2, 0), 3: (3, 1)}, me=2)
+    sv.set_present(2, False)  # the joiner listens, holding nothing
+    # slot 3 (index 2) is held by agent 1 at epoch 3: the joiner's old slot is taken
+    assert join_claim(sv, preferred=2) == (0, 5)  # the only vacant slot, above every epoch
+    sv.set_present(0, False)  # agent 1 gone too: two vacancies
+    assert join_claim(sv, preferred=2) == (2, 5)
+    assert join_claim(sv, cost=lambda k: -k) == (2, 5)
+    assert join_claim(sv, cost=lambda k: k) == (0, 5)
+    full = SlotView.initial(g, me=2)
+    full.learn(0, 2, 1)
+    full.set_present(2, False)
+    full.learn(0, 0, 2)
+    assert join_claim(full) == (2, 3)  # its own slot came free again
+    busy = SlotView(g, {0: (0, 0), 1: (1, 0), 2: (3, 0), 3: (2, 0)}, me=2)
+    busy.learn(3, 3, 1)  # agent 4 holds slot 4 above the joiner's stale claim
+    busy.set_present(2, False)
+    assert join_claim(busy) == (2, 2)
