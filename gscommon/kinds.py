@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-__all__ = ["EventKind", "HoldCommand", "HoldReason", "VehicleReport", "VehicleState",
+__all__ = ["EventKind", "HoldCommand", "HoldReason", "SlotState", "VehicleReport", "VehicleState",
            "format_vehicle", "parse_vehicle", "swap_event_kind"]
 
 
@@ -29,6 +29,11 @@ class EventKind(StrEnum):
     AGENT_STOP = "agent_stop"
     VEHICLE = "vehicle"  # the offboard supervisor changed state (data: state, was)
     NEIGHBOUR_LEFT = "neighbour_left"
+    NEIGHBOUR_ABSENT = "neighbour_absent"  # an agent's alive/ready token went (data: agent)
+    NEIGHBOUR_PRESENT = "neighbour_present"  # and came back
+    # the follower's slot state (agent/placement.py; data: state, was, slot, epoch)
+    SLOT_STATE = "slot_state"
+    LEADER_PATH = "leader_path"  # the follower gained / lost its leader path (data: ok)
     COMMAND = "command"  # a ground command acted on
     COMMAND_REJECTED = "command_rejected"  # the vehicle refused a MAVLink command
     COMMAND_RETRY = "command_retry"  # a hold/land the vehicle has not followed yet
@@ -56,6 +61,15 @@ class EventKind(StrEnum):
     MISSION_END = "mission_end"
     # the plant (sim_plant/contact.py, on events/plant)
     CONTACT = "contact"
+
+
+class SlotState(StrEnum):
+    """``Telemetry.slot_state``: does this follower hold the slot its telemetry names?"""
+
+    HELD = "held"  # it holds its slot and flies to its goal
+    JOINING = "joining"  # started mid-mission: listening for the swarm's claims
+    BEATEN = "beaten"  # another live agent's claim wins its slot: it holds, then moves
+    OUT = "out"  # no vacant slot to take: it holds (event no_vacant_slot)
 
 
 def swap_event_kind(protocol_kind: str) -> EventKind:

@@ -15,7 +15,9 @@ Ids: every id on the wire is 1-based — agent ids (``agent``, ``hears``, ``neig
 :data:`~gscommon.ids.AgentId` (1-based) and :data:`~gscommon.ids.SlotIndex` (0-based, the
 row of the scenario's goals): this codec converts a slot, and nothing else does
 (gscommon/ids.py). Estimate and Telemetry are at version 2 since their slot became 1-based
-(version 1 carried the 0-based index).
+(version 1 carried the 0-based index); Telemetry is at version 3 since it carries
+``slot_state`` and ``leader_path`` (issue 10: whether the agent holds its slot and has a
+path to the leader).
 
 Kinds:
   ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
@@ -42,19 +44,21 @@ import msgpack
 
 from gscommon.errors import GoalswapError
 from gscommon.ids import AgentId, SlotIndex, slot_id, slot_index
+from gscommon.kinds import SlotState
 
 __all__ = ["COMMANDS", "VERSIONS", "Command", "CommandAck", "Estimate", "Event",
            "LeaderState", "Message", "Swap", "Telemetry", "WireError", "decode",
            "decode_versioned_map", "encode", "encode_estimate"]
 
 # schema version per kind (the first element of every payload)
-VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 2, "V": 1, "C": 1, "A": 1}
+VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 3, "V": 1, "C": 1, "A": 1}
 _NAMES = {"E": "Estimate", "L": "LeaderState", "S": "Swap", "T": "Telemetry", "V": "Event",
           "C": "Command", "A": "CommandAck"}
 _E, _L, _S, _T, _V, _C, _A = (VERSIONS[k] for k in "ELSTVCA")
 COMMANDS = ("start", "pause", "resume", "hold", "land")
 _MAX_ID = 1_000_000
 _MAX_PAYLOAD = 64 * 1024
+_SLOT_STATES = frozenset(s.value for s in SlotState)
 
 
 class WireError(GoalswapError):
@@ -116,6 +120,8 @@ class Telemetry:
     cpu_pct: float = -1.0  # this process' CPU over the last second, % of one core
     safety_active: bool = False  # the collision filter changed the command (last 0.25 s)
     closest_m: float = -1.0  # distance to the nearest neighbour this agent hears [m]
+    slot_state: str = "held"  # gscommon.kinds.SlotState: held | joining | beaten | out
+    leader_path: bool = True  # its control graph reaches the leader (else it holds)
 
 
 @dataclass(frozen=True)
@@ -191,7 +197,8 @@ def encode(msg: Message) -> bytes:
         body = [_T, "T", msg.agent, msg.t_us, slot_id(msg.slot), msg.epoch, msg.e1, msg.e2,
                 msg.v_i, msg.est_err, list(msg.neighbours), msg.loop_hz, msg.late_p50_ms,
                 msg.late_p99_ms, msg.rx_per_s, msg.vehicle, msg.assignment, msg.lat_p50_ms,
-                msg.lat_p99_ms, msg.cpu_pct, msg.safety_active, msg.closest_m]
+                msg.lat_p99_ms, msg.cpu_pct, msg.safety_active, msg.closest_m,
+                msg.slot_state, msg.leader_path]
     elif isinstance(msg, Event):
         body = [_V, "V", msg.agent, msg.t_us, msg.kind, msg.data]
     elif isinstance(msg, Command):
@@ -441,11 +448,16 @@ def _swap(body: list[Any]) -> Swap:
 
 
 def _telemetry(body: list[Any]) -> Telemetry:
-    _arity(body, 22, "Telemetry")
+    _arity(body, 24, "Telemetry")
     if not isinstance(body[16], bool):
         raise WireError("Telemetry.assignment: expected a boolean")
     if not isinstance(body[20], bool):
         raise WireError("Telemetry.safety_active: expected a boolean")
+    if not isinstance(body[23], bool):
+        raise WireError("Telemetry.leader_path: expected a boolean")
+    if body[22] not in _SLOT_STATES:
+        raise WireError(f"Telemetry.slot_state: expected one of {sorted(_SLOT_STATES)}, "
+                        f"found {str(body[22])[:20]!r}")
     return Telemetry(_agent(body[2], "Telemetry.agent"),
                      _int(body[3], "Telemetry.t_us", 0),
                      slot_index(_int(body[4], "Telemetry.slot", 1, _MAX_ID)),
@@ -457,7 +469,7 @@ def _telemetry(body: list[Any]) -> Telemetry:
                      _str(body[15], "Telemetry.vehicle"), body[16],
                      _num(body[17], "Telemetry.lat_p50"), _num(body[18], "Telemetry.lat_p99"),
                      _num(body[19], "Telemetry.cpu"), body[20],
-                     _num(body[21], "Telemetry.closest_m"))
+                     _num(body[21], "Telemetry.closest_m"), body[22], body[23])
 
 
 def _event(body: list[Any]) -> Event:

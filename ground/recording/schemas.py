@@ -126,6 +126,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                                                   "in the last 0.25 s"},
         "closest_m": {**_NUM, "description": "distance to the nearest neighbour the agent "
                                              "hears [m], -1 unknown"},
+        "slot_state": {**_STR, "description": "held | joining | beaten | out: whether the "
+                                              "agent holds the slot it names"},
+        "leader_path": {**_BOOL, "description": "its control graph reaches the leader (else "
+                                                "it holds)"},
     }, VERSIONS["T"]),
     "Event": _obj("Event", "Swaps, joins/leaves, faults, failsafes, events/<id>.", {
         "agent": {**_UINT, "description": "agent id (0 = the leader)"},

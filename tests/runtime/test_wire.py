@@ -62,7 +62,7 @@ def test_every_id_on_the_wire_is_1_based():
     est = msgpack.unpackb(encode(SAMPLES[0]))
     assert est[:5] == [2, "E", 3, 3, 7] and est[9] == [1, 2, 4] and est[10] == [3, 9]
     tel = msgpack.unpackb(encode(SAMPLES[4]))
-    assert tel[:6] == [2, "T", 4, 10, 4, 1] and tel[10] == [3, 5]
+    assert tel[:6] == [3, "T", 4, 10, 4, 1] and tel[10] == [3, 5]
     assert msgpack.unpackb(encode(SAMPLES[3]))[:4] == [1, "S", 1, 2]
     assert msgpack.unpackb(encode(SAMPLES[7]))[:3] == [1, "A", 5]
     assert decode(encode(SAMPLES[0])).slot == 2 and decode(encode(SAMPLES[4])).slot == 3
@@ -71,23 +71,38 @@ def test_every_id_on_the_wire_is_1_based():
 def test_literal_bytes_of_a_telemetry():
     msg = Telemetry(2, 0, 0, 0, 0.0, 0.0, 0.0, -1.0, (1,), 100.0, 0.0, 0.0, 0.0, "x", True)
     buf = encode(msg)
-    assert buf[:8] == b"\xdc\x00\x16\x02\xa1T\x02\x00" and buf[8:10] == b"\x01\x00"
+    assert buf[:8] == b"\xdc\x00\x18\x03\xa1T\x02\x00" and buf[8:10] == b"\x01\x00"
+    assert buf[-6:] == b"\xa4held\xc3"  # slot_state "held", leader_path true
     assert decode(buf) == msg
+
+
+def test_telemetry_v3_says_whether_the_agent_holds_its_slot_and_reaches_the_leader():
+    body = [4, 10, 3, 1, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0, False, 0.0]
+    tel = decode(msgpack.packb([3, "T", *body, "beaten", False]))
+    assert (tel.slot_state, tel.leader_path) == ("beaten", False)
+    with pytest.raises(WireError, match="Telemetry.slot_state"):
+        decode(msgpack.packb([3, "T", *body, "mine", True]))
+    with pytest.raises(WireError, match="Telemetry.leader_path"):
+        decode(msgpack.packb([3, "T", *body, "held", 1]))
+    with pytest.raises(WireError, match="Telemetry: schema version 2, expected 3"):
+        decode(msgpack.packb([2, "T", *body]))
 
 
 @pytest.mark.parametrize(("kind", "body"), [
     ("E", [3, 3, 7, 5, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
-    ("T", [4, 10, 3, 1, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0, False, 0.0]),
+    ("T", [4, 10, 3, 1, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0, False, 0.0,
+           "held", True]),
 ])
 def test_version_1_estimates_and_telemetry_are_refused(kind, body):
     """Version 1 carried the 0-based slot index: a process of that version is refused
     (counted as a decode error), not misread one slot off."""
-    assert VERSIONS[kind] == 2
+    v = VERSIONS[kind]
+    assert v >= 2
     name = {"E": "Estimate", "T": "Telemetry"}[kind]
-    with pytest.raises(WireError, match=f"{name}: schema version 1, expected 2"):
+    with pytest.raises(WireError, match=f"{name}: schema version 1, expected {v}"):
         decode(msgpack.packb([1, kind, *body]))
-    # the same fields at version 2: slot id 3 is the index 2
-    assert decode(msgpack.packb([2, kind, *body])).slot == 2
+    # the same fields at the current version: slot id 3 is the index 2
+    assert decode(msgpack.packb([v, kind, *body])).slot == 2
 
 
 def test_3d_estimate_is_compact():
@@ -113,10 +128,10 @@ def test_3d_estimate_is_compact():
      "Estimate.est"),
     (msgpack.packb([2, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
      "Estimate.slot"),
-    (msgpack.packb([2, "T", 1, 0, 0, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0,
-                    False, 0.0]), "Telemetry.slot"),
-    (msgpack.packb([2, "T", 1, 0, 1, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0,
-                    0.0]), "expected 22 fields"),
+    (msgpack.packb([3, "T", 1, 0, 0, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0,
+                    False, 0.0, "held", True]), "Telemetry.slot"),
+    (msgpack.packb([3, "T", 1, 0, 1, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0,
+                    0.0]), "expected 24 fields"),
     (msgpack.packb([1, "C", "selfdestruct", 1, 0]), "Command.cmd"),
     (msgpack.packb([1, "S", 1, 2, ["not", "a", "map"]]), "Swap.body"),
     (b"\x00" * 70000, "exceeds"),
