@@ -34,6 +34,7 @@ class EventKind(StrEnum):
     # the follower's slot state (agent/placement.py; data: state, was, slot, epoch)
     SLOT_STATE = "slot_state"
     LEADER_PATH = "leader_path"  # the follower gained / lost its leader path (data: ok)
+    NO_VACANT_SLOT = "no_vacant_slot"  # a joiner found every slot held: it holds, stays out
     COMMAND = "command"  # a ground command acted on
     COMMAND_REJECTED = "command_rejected"  # the vehicle refused a MAVLink command
     COMMAND_RETRY = "command_retry"  # a hold/land the vehicle has not followed yet

@@ -37,6 +37,8 @@ class AgentEndpoints:
     def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid) -> None:
         self.session, self.keys, self.id = session, keys, agent_id
         self.membership: deque[tuple[int, bool]] = deque()  # (agent, token up) of alive/*
+        self.readiness: deque[tuple[int, bool]] = deque()  # (agent, token up) of ready/*
+        self.tel_sub: Any = None  # telemetry/* while joining (agent/placement.py)
         self.leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
         self.leader_sub: Any = None  # None while not listening to leader/state
         self.ctl_subs: dict[int, Any] = {}
@@ -61,6 +63,8 @@ class AgentEndpoints:
         self._add(s.liveliness().declare_token(k.alive(self.id)))
         self._add(s.liveliness().declare_subscriber(k.alive("*"), self._on_alive,
                                                     history=True))
+        self._add(s.liveliness().declare_subscriber(k.ready("*"), self._on_ready,
+                                                    history=True))
         self.follow_leader(True)
         self._add(s.liveliness().declare_subscriber(k.leader_alive(), self._on_leader_alive,
                                                     history=True))
@@ -79,11 +83,11 @@ class AgentEndpoints:
                                                      express=True))
 
     def _close_dynamic(self) -> None:
-        for ent in (self.leader_sub, self.ready_token, *self.swap_pubs.values(),
+        for ent in (self.leader_sub, self.ready_token, self.tel_sub, *self.swap_pubs.values(),
                     *self.ctl_subs.values()):
             if ent is not None:
                 _undeclare(ent)
-        self.leader_sub, self.ready_token = None, None
+        self.leader_sub, self.ready_token, self.tel_sub = None, None, None
         self.swap_pubs.clear()
         self.ctl_subs.clear()
 
@@ -98,6 +102,11 @@ class AgentEndpoints:
         agent = agent_of_key(str(sample.key_expr))
         if agent is not None:
             self.membership.append((agent, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_ready(self, sample: zenoh.Sample) -> None:  # hand over only
+        agent = agent_of_key(str(sample.key_expr))
+        if agent is not None:
+            self.readiness.append((agent, sample.kind == zenoh.SampleKind.PUT))
 
     def _on_leader_alive(self, sample: zenoh.Sample) -> None:  # hand over only
         self.leader_liv.append(sample.kind == zenoh.SampleKind.PUT)
@@ -139,6 +148,15 @@ class AgentEndpoints:
                                                  priority=zenoh.Priority.INTERACTIVE_HIGH)
             self.swap_pubs[(dest, reliable)] = pub
         return pub
+
+    def follow_telemetry(self, want: bool) -> None:
+        """Subscribe ``telemetry/*`` or not (a joiner learns every agent's claim from it)."""
+        if want and self.tel_sub is None:
+            self.tel_sub = self.session.declare_subscriber(self.keys.telemetry("*"),
+                                                           zenoh.handlers.RingChannel(256))
+        elif not want and self.tel_sub is not None:
+            self.tel_sub.undeclare()
+            self.tel_sub = None
 
     def set_ready(self, want: bool) -> None:
         """Hold the ``ready/<id>`` liveliness token or not."""

@@ -17,7 +17,16 @@ from agent.runtime.tickprof import TickProfile
 from agent.streams import beacon_is_duplicate
 from gscommon.keys import agent_of_key
 from gscommon.kinds import EventKind
-from gscommon.wire import Command, Estimate, Event, LeaderState, Swap, WireError, decode
+from gscommon.wire import (
+    Command,
+    Estimate,
+    Event,
+    LeaderState,
+    Swap,
+    Telemetry,
+    WireError,
+    decode,
+)
 
 __all__ = ["Inbox"]
 
@@ -45,11 +54,29 @@ class Inbox:
 
     def departures(self) -> Iterator[int]:
         """Other agents whose ``alive/<id>`` token went away."""
-        q = self.io.membership
-        while q:
-            agent, up = q.popleft()
-            if agent != self.id and not up:
+        for kind, agent, up in self.tokens():
+            if kind == "alive" and not up:
                 yield agent
+
+    def tokens(self) -> Iterator[tuple[str, int, bool]]:
+        """(``"alive"`` | ``"ready"``, agent, up) of other agents' tokens, in arrival order
+        per kind."""
+        for kind, q in (("alive", self.io.membership), ("ready", self.io.readiness)):
+            while q:
+                agent, up = q.popleft()
+                if agent != self.id:
+                    yield kind, agent, up
+
+    def telemetry(self) -> Iterator[Telemetry]:
+        """Other agents' telemetry while subscribed (joining)."""
+        sub = self.io.tel_sub
+        if sub is None:
+            return
+        for msg in self._decoded(sub):
+            if isinstance(msg, Telemetry) and msg.agent != self.id:
+                yield msg
+            elif not isinstance(msg, Telemetry):
+                self.counters["wrong_kind"] += 1
 
     def leader_states(self) -> Iterator[LeaderState]:
         sub = self.io.leader_sub

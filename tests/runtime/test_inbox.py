@@ -26,7 +26,8 @@ def _est(agent: int, t_us: int = 5) -> bytes:
 
 
 def _io(**rings: _Ring) -> SimpleNamespace:
-    base = dict(membership=deque(), leader_liv=deque(), leader_sub=None, ctl_subs={},
+    base = dict(membership=deque(), readiness=deque(), tel_sub=None, leader_liv=deque(),
+                leader_sub=None, ctl_subs={},
                 leader_ev_sub=_Ring(), swap_sub=_Ring(), cmd_sub=_Ring(),
                 cells=SimpleNamespace(subs={}))
     base.update(rings)
@@ -52,6 +53,13 @@ def test_garbage_and_wrong_kinds_are_counted_and_dropped():
 def test_departures_are_other_agents_tokens_going():
     io = _io(membership=deque([(2, True), (3, False), (1, False), (4, False)]))
     assert list(Inbox(io, 1, Counter()).departures()) == [3, 4]  # type: ignore[arg-type]
+
+
+def test_tokens_give_both_kinds_of_other_agents_in_order():
+    io = _io(membership=deque([(2, True), (1, False), (3, False)]),
+             readiness=deque([(3, True), (1, True), (2, False)]))
+    assert list(Inbox(io, 1, Counter()).tokens()) == [  # type: ignore[arg-type]
+        ("alive", 2, True), ("alive", 3, False), ("ready", 3, True), ("ready", 2, False)]
 
 
 def test_a_control_neighbours_beacon_is_skipped_while_its_ctl_delivers():
