@@ -117,6 +117,9 @@ class FollowerCore:
         self._nbrs: tuple[int, ...] = ()  # neighbours() of slot view version _nbrs_version
         self._nbrs_version = -1
         self._h_us = int(round(self.control_dt_s * 1e6))
+        # more than two periods ahead of the receiver's clock is "from the future": the
+        # estimator's sample-age rule (tick: age < -2 h), applied before the reordering check
+        self._ahead_us = 2 * self._h_us
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
@@ -207,6 +210,12 @@ class FollowerCore:
             if (prev := self.latest.get(agent)) is not None and msg.t_us > prev.msg.t_us:
                 self._beyond[agent] = msg.t_us
             return False
+        if msg.t_us - rx_us > self._ahead_us:
+            # stamped more than two periods ahead of our clock (a skewed clock or a forgery):
+            # the estimator would discard it anyway, and kept as the newest it would make
+            # every later real sample of this agent look reordered
+            self.faults["future"] += 1
+            return False
         prev = self.latest.get(agent)
         if prev is not None and msg.t_us <= prev.msg.t_us:
             if msg.t_us < prev.msg.t_us:  # equal: the same broadcast on its second key
@@ -219,6 +228,9 @@ class FollowerCore:
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
         if len(msg.p) != self._dim:
             self.faults["wrong_dimension"] += 1
+            return False
+        if msg.stamp_us - rx_us > self._ahead_us:  # sampled in our future: as for estimates
+            self.faults["future"] += 1
             return False
         if self.leader is not None and msg.t_us < self.leader.t_us and msg.running:
             self.faults["reordered"] += 1
@@ -242,7 +254,7 @@ class FollowerCore:
         self.mission_t_s = ld.t_us * 1e-6 + max(0.0, (now_us - ld.stamp_us) * 1e-6)
         x = self._x
         if x is None:
-            x = self._x = list(self._x0)
+            x = self._x = self._first_estimate(ld, now_us)
             self._est_arr = None
         h = self.control_dt_s
         # eq. (2): the drive D_i = sum_j a_ij x_j + b_i x_0, each sample propagated to
@@ -287,6 +299,21 @@ class FollowerCore:
         return TickResult(np.array(cmd), True, np.array(e1), np.array(e2), tuple(used),
                           leader_used, math.sqrt(sum(a * a for a in e1)),
                           math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
+
+    JOIN_LATE_S = 1.0  # a follower whose first running tick comes later joined mid-mission
+
+    def _first_estimate(self, ld: LeaderState, now_us: int) -> list[float]:
+        """x_i when the estimator starts: the scenario's ``estimator_init`` at the mission
+        start; a follower started mid-mission (a restart) starts from the leader's newest
+        state, propagated to now, rather than from the trajectory at t = 0 or from zero, so
+        that its first broadcasts do not pull its neighbours' estimates away (a choice:
+        the paper has every agent start at t = 0)."""
+        if self.mission_t_s < self.JOIN_LATE_S:
+            return list(self._x0)
+        out = [0.0] * (3 * self._dim)
+        age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
+        scalar.propagate_add(out, ld.p + ld.v + ld.u, age, self._dim)
+        return out
 
     # a neighbour's sample is propagated at its velocity for up to SAFETY_PROPAGATE_S; an
     # older one is held there at rest (a vehicle whose agent stopped sending, died or was

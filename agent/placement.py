@@ -80,17 +80,7 @@ class Placement:
         ``cost(slot)`` (what taking a slot costs, for the join)."""
         st = self.state
         if st is SlotState.JOINING:
-            if not vehicle_ready:
-                self._listen_from = None
-                return
-            if self._listen_from is None:
-                self._listen_from = t
-            if t - self._listen_from < self.join_s:
-                return
-            if not running and slots.max_epoch() == 0:
-                self._set(SlotState.HELD, slots, how="initial")
-            else:
-                self._claim(t, slots, cost)
+            self._join(t, slots, vehicle_ready, running, cost)
         elif st is SlotState.OUT:
             if t >= self._next_try:
                 self._claim(t, slots, cost)
@@ -108,6 +98,20 @@ class Placement:
                 self.leader_path = path
                 self._events.append((EventKind.LEADER_PATH, {"ok": path,
                                                              "slot": slots.slot + 1}))
+
+    def _join(self, t: float, slots: SlotView, vehicle_ready: bool, running: bool,
+              cost: Callable[[int], float] | None) -> None:
+        if not vehicle_ready:
+            self._listen_from = None
+            return
+        if self._listen_from is None:
+            self._listen_from = t
+        if t - self._listen_from < self.join_s:
+            return
+        if not running and slots.max_epoch() == 0:
+            self._set(SlotState.HELD, slots, how="initial")
+        else:
+            self._claim(t, slots, cost)
 
     def _claim(self, t: float, slots: SlotView, cost: Callable[[int], float] | None) -> None:
         claim = join_claim(slots, None, cost)

@@ -30,11 +30,14 @@ from typing import Any
 from agent.core.assignment import InstantSchedule
 from agent.core.control import lyapunov_v
 from agent.core.safety import InterventionTracker
+from agent.core.swap_types import Phase
 from agent.follower import FollowerCore, TickResult
 from agent.hold import HoldControl
 from agent.leader_watch import LeaderWatch
 from agent.loop_stats import LoopReport, LoopStats
 from agent.offboard import OffboardState, OffboardSupervisor
+from agent.placement import Placement, brake_accel
+from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.inbox import Inbox
@@ -64,6 +67,10 @@ from gscommon.wire import (
 __all__ = ["Agent", "main"]
 
 OWN_POSITION_MAX_AGE_S = 0.5  # older: zero acceleration, no estimate broadcast
+# the lease our zenoh session announces: a hung agent's alive/<id> token goes after this
+# long (a killed one's at once, with its TCP connection), as the leader's does
+LEASE_MS = 2000
+JOIN_BEACON_PERIODS = 10  # the join phase listens this many beacon periods (>= 0.5 s)
 
 log = logging.getLogger("goalswap.agent")
 
@@ -99,6 +106,9 @@ class Agent:
         self.stats = LoopStats(time.monotonic(), time.process_time())
         self._t_start = time.monotonic()
         self._beacon_every = beacon_every(self.rate_hz, args.beacon_hz)
+        self.placement = Placement(join_s=max(0.5, JOIN_BEACON_PERIODS / args.beacon_hz))
+        self.presence = Presence(sc.n_agents, agent_id)
+        self._vehicle_ready = False  # the vehicle side of the ready/<id> token
         self._n_ticks = 0
         prof_s = os.environ.get("GOALSWAP_TICK_PROFILE")
         self._prof = TickProfile(float(prof_s)) if prof_s else None
@@ -161,10 +171,17 @@ class Agent:
     # ------------------------------------------------------------------ the tick
     def _poll(self, now_us: int) -> None:
         inbox, core, t = self.inbox, self.core, now_us * 1e-6
-        for agent in inbox.departures():
-            self.swapper.forget(agent)
-            if core.latest.pop(agent, None) is not None:
-                self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
+        for kind, agent, up in inbox.tokens():
+            if kind == "alive" and not up:
+                self.swapper.forget(agent)
+                if core.latest.pop(agent, None) is not None:
+                    self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
+            if (change := self.presence.token(kind, agent, up)) is not None:
+                core.slots.set_present(agent - 1, change[1])
+                self._event(EventKind.NEIGHBOUR_PRESENT if change[1]
+                            else EventKind.NEIGHBOUR_ABSENT, agent=agent)
+        for tel in inbox.telemetry():  # joining: every agent's claim
+            core.slots.learn(tel.agent - 1, tel.slot, tel.epoch)
         for ld in inbox.leader_states():
             core.on_leader(ld, now_us)
         for est in inbox.estimates(now_us, core.latest, self._stamp_us):
@@ -200,13 +217,34 @@ class Agent:
         self._event(EventKind.VEHICLE, state=now.value, was=before.value)
         if now is OffboardState.STREAMING:  # the vehicle is there: ask for what we need
             self.link.request_position_rate(position_rate_hz(self.rate_hz))
-        self.io.set_ready(ready_token_wanted(now, self.io.ready_token is not None))
+        self._vehicle_ready = ready_token_wanted(now, self._vehicle_ready)
+        self._place(time.monotonic())
+
+    def _place(self, t: float) -> None:
+        """The slot state (agent/placement.py) and what follows from it: the ready/<id>
+        token, the telemetry subscription of the join phase, its events."""
+        core, pl = self.core, self.placement
+        ld = core.leader
+        p0 = ld.p if ld is not None else self._p
+        goals, p = self.sc.goals, self._p
+
+        def cost(k: int) -> float:
+            return math.dist(p, [g + o for g, o in zip(goals[k], p0, strict=True)])
+
+        pl.update(t, core.slots, vehicle_ready=self.sup.state is OffboardState.OFFBOARD,
+                  running=ld is not None and ld.running,
+                  in_transaction=self.swapper.sm.phase is not Phase.IDLE, cost=cost)
+        for kind, data in pl.take_events():
+            self._event(kind, **data)
+        self.io.set_ready(self._vehicle_ready and pl.counts_as_present)
+        self.io.follow_telemetry(not pl.counts_as_present)
 
     def _assignment(self, now_us: int) -> None:
         """Protocol timers every tick; an instant t_k when the mission clock crosses one."""
         instant = self._instants.crossed(self.core.mission_t_s)
         ok = (self.assignment_on and self._have_state and self.sup.flying
-              and not self.holding and self.core.est_flat is not None)
+              and not self.holding and self.core.est_flat is not None
+              and self.placement.counts_as_present)
         t = now_us * 1e-6
         # the view is what Algorithm 1 reads: built only at an instant that may lead to a
         # swap (most do not: see SwapAdapter.may_initiate); the timers need none
@@ -223,6 +261,7 @@ class Agent:
         if prof:
             prof.mark("poll")
         self._vehicle(t)
+        self._place(t)
         if prof:
             prof.mark("vehicle_rx")
         accel = self._step(now_us) if self._have_state else self._zero3
@@ -243,18 +282,21 @@ class Agent:
         prof = self._prof
         res = self.core.tick(now_us, self._p, self._v)
         self._last_e = (res.e1_norm, res.e2_norm)
-        flies = self.hold.flies_formation(self.sup.flying)
+        flying = self.hold.flies_formation(self.sup.flying)
+        flies = flying and self.placement.flies
         if res.running and flies:
             self._track_safety(res)
         elif (end := self.safety.close(self.core.mission_t_s)) is not None:
             self._event(end[0], **end[1], neighbour=0)  # stopped while giving way
         if prof:
             prof.mark("core")
-        accel = self._zero3
+        accel: tuple[float, ...] = self._zero3
         if res.running:
             self._assignment(now_us)
             if flies:
                 accel = (*res.u.tolist(), 0.0)[:3]
+            elif flying:  # no slot, a lost conflict or no leader path: brake and hold
+                accel = (*brake_accel(self._v), 0.0)[:3]
         if prof:
             prof.mark("swap")
         return accel
@@ -320,14 +362,16 @@ class Agent:
                          rep.loop_hz, rep.late_p50_ms,
                          rep.late_p99_ms, rep.rx_per_s, vehicle[:200], self.hold.assignment_on,
                          rep.lat_p50_ms, rep.lat_p99_ms, rep.cpu_pct, self.safety.active,
-                         self._closest_m)
+                         self._closest_m, self.placement.state.value,
+                         self.placement.leader_path)
 
     async def run(self) -> int:
         args = self.args
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.stop.set)
-        session = open_session(args.mode, connect=args.zenoh, listen=args.listen)
+        session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
+                               lease_ms=LEASE_MS)
         with AgentEndpoints(session, self.keys, self.id, self.grid) as io:
             self.attach(io)
             async with VehicleLink(args.mavlink, self.id) as link:

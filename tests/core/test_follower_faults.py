@@ -1,0 +1,59 @@
+"""The follower core against bad timing inputs and mid-mission starts (issue 10)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from agent.follower import FollowerCore
+from gscommon.scenario import load_scenario
+from gscommon.wire import Estimate, LeaderState
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _core() -> FollowerCore:
+    sc = load_scenario(ROOT / "scenarios" / "pentagon.toml")
+    return FollowerCore(sc, 1, 0.01)
+
+
+def _est(agent: int, t_us: int) -> Estimate:
+    return Estimate(agent, agent - 1, 0, t_us, (0.0, 0.0), (0.0, 0.0), (0.0,) * 6)
+
+
+def test_one_future_stamped_estimate_does_not_lock_out_the_real_ones():
+    """A sample stamped 10 s ahead (a skewed host or a forgery) is dropped as ``future``
+    before the reordering check, so the sender's later real samples are still used."""
+    core = _core()
+    now = 1_000_000_000
+    assert not core.on_estimate(_est(2, now + 10_000_000), now)
+    assert core.faults["future"] == 1
+    assert core.on_estimate(_est(2, now + 10_000), now)  # one period ahead: a normal stamp
+    assert core.on_estimate(_est(2, now + 20_000), now + 10_000)
+    assert core.faults["reordered"] == 0
+    assert not core.on_estimate(_est(2, now + 15_000), now + 10_000)  # a real reorder
+    assert core.faults["reordered"] == 1
+
+
+def test_a_future_leader_sample_is_dropped_too():
+    core = _core()
+    now = 1_000_000_000
+    ld = LeaderState(5_000_000, now + 60_000_000, True, (1.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert not core.on_leader(ld, now) and core.faults["future"] == 1
+    assert core.leader is None
+
+
+def test_a_follower_started_mid_mission_estimates_from_the_leaders_newest_state():
+    core = _core()
+    now = 1_000_000_000
+    ld = LeaderState(30_000_000, now, True, (4.0, 2.0), (1.0, 0.0), (0.0, 0.0))
+    assert core.on_leader(ld, now)
+    core.tick(now, (4.0, 2.0), (0.0, 0.0))
+    est = core.est
+    assert est is not None
+    # x starts at the leader's (p, v, u), then one estimator step without neighbours
+    assert abs(est[0][0] - 4.0) < 0.05 and abs(est[1][0] - 1.0) < 0.05
+    fresh = _core()
+    ld0 = LeaderState(0, now, True, (4.0, 2.0), (1.0, 0.0), (0.0, 0.0))
+    fresh.on_leader(ld0, now)
+    fresh.tick(now, (4.0, 2.0), (0.0, 0.0))
+    assert fresh.est is not None and abs(fresh.est[0][0] - 4.0) > 0.5  # estimator_init
