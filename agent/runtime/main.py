@@ -196,7 +196,7 @@ class Agent:
         # published at stamp - h (the broadcast carries x(t + h), see follower.py)
         self.stats.estimate((now_us - msg.t_us + self._stamp_us) * 1e-3)
         if self.core.on_estimate(msg, now_us):
-            self.swapper.on_estimate(now_us * 1e-6, msg)
+            self.swapper.on_estimate(now_us * 1e-6, msg, self.placement.counts_as_present)
             self.io.swap_pub(msg.agent, True)  # declared long before a swap needs it
 
     def _follow_streams(self) -> None:

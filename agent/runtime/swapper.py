@@ -117,10 +117,14 @@ class SwapAdapter:
         return may_initiate(Candidate(me - 1, sm.slot, p, v, est), partners, sm.cfg)
 
     # ------------------------------------------------------------------ inputs
-    def on_estimate(self, t_s: float, msg: Estimate) -> None:
-        """An estimate the follower core accepted (in range, known agent)."""
+    def on_estimate(self, t_s: float, msg: Estimate, feed: bool = True) -> None:
+        """An estimate the follower core accepted (in range, known agent); kept for the next
+        view, and fed to the machine unless ``feed`` is False (while this agent joins: it
+        holds no slot, so a claim on the slot it started with is no conflict)."""
         i = msg.agent - 1
         self._latest[i] = msg
+        if not feed:
+            return
         sm = self.sm
         key = (msg.slot, msg.epoch, msg.lock, sm.slot, sm.epoch)
         if (self.feed_period_s > 0 and sm.phase is Phase.IDLE and not sm.has_timed_out

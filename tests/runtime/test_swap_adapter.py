@@ -82,3 +82,23 @@ def test_the_feed_reaches_the_machine_on_claim_changes_and_once_per_period(penta
     ad.core.slots.move(3, 1)  # our own claim changed (a swap): the next copy goes through
     est(11.025, epoch=3, slot=2)
     assert len(calls) == 4
+
+
+def test_a_joining_agent_keeps_estimates_for_its_view_but_reports_no_conflict(pentagon):
+    """Restarted agent 3 hears agent 2 claim its start slot 3 at epoch 3: while it joins
+    (feed=False) that is no conflict (it holds nothing yet); the estimate still
+    counts for its next view."""
+    events: list[str] = []
+    core = FollowerCore(pentagon, 3, 0.01)
+    core.est = np.zeros((3, pentagon.dim))
+    ad = SwapAdapter(core, lambda *a: None, lambda kind, **k: events.append(kind),
+                     SwapTimers(stale_after_s=0.125), feed_period_s=1.0)
+    now = 10 * US
+    msg = Estimate(2, 2, 3, now, (0.0, 0.0), (0.0, 0.0), (0.0,) * 6, (3,))
+    assert core.on_estimate(msg, now)
+    ad.on_estimate(now * 1e-6, msg, feed=False)
+    assert events == [] and [b.agent for b in ad.view(now * 1e-6, (0.0, 0.0),
+                                                       (0.0, 0.0)).neighbours] == [1]
+    ad.on_estimate(now * 1e-6, Estimate(2, 2, 3, now + 1, (0.0, 0.0), (0.0, 0.0),
+                                        (0.0,) * 6, (3,)))
+    assert events == ["swap_conflict"]
