@@ -118,8 +118,11 @@ class FollowerCore:
         self._nbrs_version = -1
         self._h_us = int(round(self.control_dt_s * 1e6))
         # more than two periods ahead of the receiver's clock is "from the future": the
-        # estimator's sample-age rule (tick: age < -2 h), applied before the reordering check
-        self._ahead_us = 2 * self._h_us
+        # estimator's sample-age rule (tick: age < -2 h), applied before the reordering check,
+        # with 20 ms of slack: our tick reads the clock before it polls, and a loaded field
+        # run saw 2 samples in ~5,000 arrive 2-3 periods "ahead" (the tick had lost the GIL
+        # between the two); the tick itself still skips such a sample until it is due
+        self._ahead_us = 2 * self._h_us + 20_000
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
