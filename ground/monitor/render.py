@@ -67,13 +67,27 @@ def _link(vehicle: Any) -> str:
     return str(r.state)[:22] + ("*" if r.armed else "")  # hold_leader_restarted
 
 
+def _slot_cell(a: dict[str, Any]) -> str:
+    """The slot, or what it is when the agent does not hold it; ``!`` marks no leader
+    path."""
+    state = a.get("slot_state")
+    if state == "joining":
+        return "join"
+    if state == "out":
+        return "out"
+    slot = str(a["slot"]) if a.get("slot") is not None else "n/a"
+    if state == "beaten":
+        slot += " lost"
+    return slot + ("!" if a.get("leader_path") is False else "")
+
+
 def agent_cells(a: dict[str, Any]) -> list[str]:
     """One agent row as display strings, in ``COLUMNS`` order."""
     ga = a.get("assignment")
     nb = a.get("neighbours") or []
     return [
         str(a.get("id")),
-        str(a["slot"]) if a.get("slot") is not None else "n/a",
+        _slot_cell(a),
         _link(a.get("vehicle")) if a.get("status") != "left" else "left",
         "n/a" if ga is None else ("on" if ga else "off"),
         "on" if a.get("safety_active") is True else "-",
@@ -102,8 +116,9 @@ def _header(s: dict[str, Any]) -> str:
 
 def closest_text(s: dict[str, Any]) -> tuple[str, bool]:
     """(the header's separation part, flagged): ``closest 3-4 0.52 m`` (``(est.)`` when
-    from the estimates), ``BELOW min_separation 0.6 m`` / ``CONTACT`` when so, and the
-    plant's contacts seen; flagged when below the separation or any contact was seen."""
+    from the estimates), ``BELOW min_separation 0.6 m`` / ``CONTACT`` when so, the
+    plant's contacts seen and any slot held by two live agents; flagged when below the
+    separation, any contact was seen or a slot is held twice."""
     c = s.get("closest")
     ct = s.get("contacts")
     ct = ct if isinstance(ct, dict) else {}
@@ -125,6 +140,12 @@ def closest_text(s: dict[str, Any]) -> tuple[str, bool]:
         active = ct.get("active") or []
         parts.append(f"CONTACTS {seen}" + (" (now " + ", ".join(
             f"{p[0]}-{p[1]}" for p in active[:4]) + ")" if active else ""))
+        flagged = True
+    conflicts = s.get("slot_conflicts") or []
+    if conflicts:
+        parts.append("SLOT HELD TWICE " + ", ".join(
+            f"{c.get('slot')}: {'+'.join(str(x) for x in c.get('agents') or [])}"
+            for c in conflicts[:4] if isinstance(c, dict)))
         flagged = True
     return "  ".join(parts), flagged
 
@@ -183,7 +204,8 @@ def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None
 
 
 _STATUS_STYLE = {"ok": "", "stale": "yellow", "left": "dim", "silent": "dim",
-                 "unknown": "magenta", "vehicle": "red"}
+                 "unknown": "magenta", "vehicle": "red", "joining": "yellow", "beaten": "red",
+                 "out": "red", "no_leader_path": "red"}
 
 
 def render_rich(s: dict[str, Any], max_events: int = 10,

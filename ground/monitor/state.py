@@ -432,6 +432,7 @@ class MonitorState:
           swaps: int (committed swaps seen since this monitor started, one per transaction)
           V: float|null (Σ V_i)   sum_delta_sq: float|null (Σ‖δ‖² [m²], needs the scenario)
           trend: {period_s, V: [float|null], sum_delta_sq: [float|null]} (oldest first)
+          slot_conflicts: [{slot, agents: [int]}] (a slot that several live agents hold)
           closest: {pair: [i, j], distance_m, source: "truth"|"estimates",
                     min_separation_m|null, contact_m|null, below_min_separation: bool|null,
                     contact: bool|null} | null   (see closest_pair)
@@ -439,7 +440,10 @@ class MonitorState:
           malformed: {total: int, by_source: {source: int}}
           event_counts: {kind: int}
           agents: [{id, slot (1-based)|null, epoch|null, alive: bool|null, ready: bool,
-                    status: "ok"|"stale"|"left"|"silent"|"unknown"|"vehicle",
+                    status: "ok"|"stale"|"left"|"silent"|"unknown"|"vehicle"|"joining"|
+                            "beaten"|"out"|"no_leader_path",
+                    slot_state: "held"|"joining"|"beaten"|"out"|null,
+                    leader_path: bool|null (its control graph reaches the leader),
                     vehicle: str|null, assignment: bool|null, neighbours: [int],
                     e1_m, e2_m_s, v_i, delta_m, est_err_m, est_err_src: "agent"|"beacon"|null,
                     loop_hz, late_p50_ms, late_p99_ms, lat_p50_ms, lat_p99_ms, cpu_pct,
@@ -475,6 +479,7 @@ class MonitorState:
                       "V": [p[1] for p in self._trend],
                       "sum_delta_sq": [p[2] for p in self._trend]},
             "closest": self.closest_pair(now),
+            "slot_conflicts": self.slot_conflicts(now),
             "contacts": {"seen": self.contacts,
                          "active": [list(p) for p in self._contacts_active]},
             "malformed": {"total": sum(self.malformed.values()),
@@ -498,7 +503,25 @@ class MonitorState:
             return "unknown"
         if parse_vehicle(t.vehicle).state in _BAD_VEHICLE_STATES:
             return "vehicle"
+        if t.slot_state != "held":  # joining, beaten (lost its slot), out (none vacant)
+            return t.slot_state
+        if not t.leader_path:
+            return "no_leader_path"
         return "ok"
+
+    def slot_conflicts(self, now_s: float | None = None) -> list[dict[str, Any]]:
+        """Slots that two or more fresh, alive agents say they hold (``slot_state`` held):
+        the protocol's safety invariant broken, or the moment before it resolves."""
+        now = self.clock() if now_s is None else now_s
+        by_slot: dict[int, list[int]] = {}
+        for a in self.agents.values():
+            t = a.tel
+            if (t is None or a.alive is False or t.slot_state != "held"
+                    or now - a.tel_rx_s > self.stale_after_s):
+                continue
+            by_slot.setdefault(slot_id(t.slot), []).append(a.id)
+        return [{"slot": k, "agents": sorted(v)} for k, v in sorted(by_slot.items())
+                if len(v) > 1]
 
     def _agent_row(self, a: _Agent, now: float) -> dict[str, Any]:
         """One entry of the snapshot's ``agents``."""
@@ -531,6 +554,8 @@ class MonitorState:
             "telemetry_age_s": round(age, 3) if age is not None else None,
             "safety_active": t.safety_active if t is not None else None,
             "closest_m": _opt(t.closest_m) if t is not None else None,
+            "slot_state": t.slot_state if t is not None else None,
+            "leader_path": t.leader_path if t is not None else None,
         }
 
     def _leader_status(self, now: float) -> str:

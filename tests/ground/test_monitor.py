@@ -391,3 +391,28 @@ def test_safety_column_and_safety_and_contact_events(st, clock, pentagon):
     st.on_event(Event(0, 1, "contact", {"vehicles": "x", "phase": None}))  # hostile
     assert "CONTACT: vehicles ? and ?" in st.snapshot()["events"][-1]["text"]
     json.dumps(st.snapshot(), allow_nan=False)
+
+
+def test_slot_state_and_leader_path_show_and_a_slot_held_twice_is_flagged(st, clock,
+                                                                          pentagon):
+    """What issue 10's operator could not see: a follower that lost its slot or has no
+    path to the leader is not ``ok``, and two live agents on one slot is a header flag."""
+    from dataclasses import replace
+
+    from ground.monitor.render import closest_text
+    fly(st, clock, pentagon, {})
+    st.on_telemetry(replace(tel(2, 1), slot_state="beaten"))
+    st.on_telemetry(replace(tel(4, 3), leader_path=False))
+    st.on_telemetry(replace(tel(5, 2)))  # agent 5 says it holds slot 3, as agent 3 does
+    snap = st.snapshot()
+    rows = {a["id"]: a for a in snap["agents"]}
+    assert rows[2]["status"] == "beaten" and rows[2]["slot_state"] == "beaten"
+    assert rows[4]["status"] == "no_leader_path" and rows[4]["leader_path"] is False
+    assert rows[1]["status"] == "ok"
+    assert snap["slot_conflicts"] == [{"slot": 3, "agents": [3, 5]}]
+    assert agent_cells(rows[2])[1] == "2 lost" and agent_cells(rows[4])[1] == "4!"
+    text, flagged = closest_text(snap)
+    assert "SLOT HELD TWICE 3: 3+5" in text and flagged
+    st.on_liveliness("alive", 5, False)  # a dead agent's last word holds nothing
+    assert st.snapshot()["slot_conflicts"] == []
+    json.dumps(snap, allow_nan=False)
