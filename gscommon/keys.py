@@ -34,6 +34,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from gscommon.validate import check_key_segment
+
 __all__ = ["CellGrid", "Keys", "agent_of_key"]
 
 MAX_AGENT_ID = 1_000_000
@@ -53,9 +55,10 @@ class Keys:
     """Key expressions of one swarm."""
 
     def __init__(self, swarm: str) -> None:
-        if not swarm or any(c in swarm for c in "/*$?#@ "):
-            raise ValueError(f"swarm name {swarm!r}: expected a non-empty name without "
-                             "'/', '*', '$', '?', '#', '@' or spaces")
+        try:
+            check_key_segment(swarm)  # one chunk of a zenoh key expression
+        except ValueError as exc:
+            raise ValueError(f"swarm name: {exc}") from None
         self.root = f"gs/{swarm}"
 
     def leader(self) -> str:
