@@ -23,6 +23,15 @@ from typing import Any
 import numpy as np
 
 from gscommon.errors import GoalswapError
+from gscommon.validate import (
+    CONTROL_RATE_HZ,
+    MAX_AGENTS,
+    MAX_DURATION_S,
+    MAX_GAIN,
+    PHYSICS_RATE_HZ,
+    in_range,
+    interval,
+)
 
 __all__ = [
     "CRITERIA",
@@ -34,10 +43,14 @@ __all__ = [
     "Scenario",
     "SafetyConfig",
     "ScenarioError",
+    "decode_utf8",
     "load_scenario",
     "parse_scenario",
     "smallest_graph_eigenvalue",
 ]
+
+
+MAX_RANGE_M = 1e5  # R: the range cells are (1 + eta) R wide; beyond this it is a typo
 
 
 class ScenarioError(GoalswapError):
@@ -223,7 +236,10 @@ class _Reader:
         return self.table[name]
 
     def number(self, name: str, default: Any = ..., *, positive: bool = False,
-               nonneg: bool = False) -> float:
+               nonneg: bool = False, minimum: float | None = None,
+               maximum: float | None = None) -> float:
+        """A finite float; ``positive`` (> 0) or ``nonneg`` (>= 0) or ``minimum``, and at
+        most ``maximum``: out of range is an error naming the key and the range."""
         val = self.get(name, default)
         if isinstance(val, bool) or not isinstance(val, int | float):
             raise self.err(name, f"expected a number, found {type(val).__name__} {val!r}")
@@ -234,12 +250,23 @@ class _Reader:
             raise self.err(name, f"expected a positive number, found {val!r}")
         if nonneg and fval < 0:
             raise self.err(name, f"expected a number >= 0, found {val!r}")
+        if minimum is not None or maximum is not None:
+            lo = minimum if minimum is not None else 0.0 if positive or nonneg else -math.inf
+            hi = maximum if maximum is not None else math.inf
+            lo_open = positive and minimum is None
+            if not in_range(fval, lo, hi, lo_open):
+                raise self.err(name, f"expected a number in {interval(lo, hi, lo_open)}, "
+                                     f"found {val!r}")
         return fval
 
-    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None) -> int:
+    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None,
+                maximum: int | None = None) -> int:
         val = self.get(name, default)
         if isinstance(val, bool) or not isinstance(val, int):
             raise self.err(name, f"expected an integer, found {val!r}")
+        if maximum is not None and not (minimum or 0) <= val <= maximum:
+            raise self.err(name, f"expected an integer in {minimum or 0}..{maximum}, "
+                                 f"found {val}")
         if minimum is not None and val < minimum:
             raise self.err(name, f"expected an integer >= {minimum}, found {val}")
         return int(val)
@@ -296,10 +323,22 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; raise :class:`ScenarioError` on any problem."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as exc:
         raise ScenarioError(str(p), "-", f"cannot read file: {exc.strerror or exc}") from None
-    return parse_scenario(text, source=str(p))
+    return parse_scenario(decode_utf8(data, str(p)), source=str(p))
+
+
+def decode_utf8(data: bytes, source: str) -> str:
+    """``data`` decoded as UTF-8 (a leading byte-order mark dropped), or a
+    :class:`ScenarioError` naming the byte offset and line of the first bad byte."""
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError(source, "-", f"not UTF-8 text: byte 0x{data[exc.start]:02x} at "
+                                         f"offset {exc.start} (line {line}); TOML files are "
+                                         "UTF-8") from None
 
 
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
@@ -319,7 +358,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     if dim not in (2, 3):
         raise r.err("dim", f"expected 2 or 3, found {dim}")
     seed = r.integer("seed", 0, minimum=0)
-    duration_s = r.number("duration_s", positive=True)
+    duration_s = r.number("duration_s", positive=True, maximum=MAX_DURATION_S)
 
     goals = _parse_goals(r.table_reader("slots", required=True), dim)
     n = goals.shape[0]
@@ -327,12 +366,13 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     leader = _parse_leader(r.table_reader("leader", required=True), dim)
     control = _parse_control(r.table_reader("control", required=True))
     _check_estimator_stable(source, n, edges, linked, control)
-    assignment = _parse_assignment(r.table_reader("assignment", required=True))
+    assignment = _parse_assignment(r.table_reader("assignment", required=True), n)
     initial = _parse_initial(r.table_reader("initial", required=True), n, dim)
     plant = _parse_plant(r.table_reader("plant"), dim)
     safety = _parse_safety(r.table_reader("safety"), plant, goals)
     ft = r.table_reader("figures")
-    snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True)
+    snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True,
+                             maximum=MAX_DURATION_S)
     ft.finish()
     r.finish()
 
@@ -346,8 +386,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
 def _parse_goals(slots: _Reader, dim: int) -> np.ndarray:
     """``[slots]``: the goals, (n, d) [m] relative to the leader, at least one."""
     goals = slots.array("goals", (None, dim))
-    if goals.shape[0] < 1:
-        raise slots.err("goals", "expected at least one slot")
+    if not 1 <= goals.shape[0] <= MAX_AGENTS:
+        raise slots.err("goals", f"expected 1..{MAX_AGENTS} slots, found {goals.shape[0]}")
     slots.finish()
     return goals
 
@@ -387,13 +427,14 @@ def _parse_leader(lt: _Reader, dim: int) -> LeaderConfig:
 
 def _parse_control(ct: _Reader) -> ControlConfig:
     """``[control]``: the gains of eqs. (2), (6), (7), the field's rate, the estimator start."""
-    k1 = ct.number("k1", positive=True)
-    k2 = ct.number("k2", positive=True)
+    k1 = ct.number("k1", positive=True, maximum=MAX_GAIN)
+    k2 = ct.number("k2", positive=True, maximum=MAX_GAIN)
     gamma_arr = ct.array("gamma", (3,))
-    if np.any(gamma_arr <= 0):
-        raise ct.err("gamma", "expected three positive estimator gains, found "
+    if np.any(gamma_arr <= 0) or np.any(gamma_arr > MAX_GAIN):
+        raise ct.err("gamma", f"expected three positive estimator gains <= {MAX_GAIN:g}, found "
                               f"{gamma_arr.tolist()}")
-    rate_hz = ct.number("rate_hz", 100.0, positive=True)
+    rate_hz = ct.number("rate_hz", 100.0, minimum=CONTROL_RATE_HZ[0],
+                        maximum=CONTROL_RATE_HZ[1])
     estimator_init = ct.string("estimator_init", "zero", choices=("zero", "leader"))
     ct.finish()
     return ControlConfig(k1, k2, (float(gamma_arr[0]), float(gamma_arr[1]),
@@ -413,15 +454,17 @@ def _check_estimator_stable(source: str, n: int, edges: Sequence[tuple[int, int]
                             "(Routh-Hurwitz); add leader-linked slots or edges")
 
 
-def _parse_assignment(at: _Reader) -> AssignmentConfig:
+def _parse_assignment(at: _Reader, n: int) -> AssignmentConfig:
     """``[assignment]``: Algorithm 1's instants, criterion and range."""
     assignment = AssignmentConfig(
         enabled=at.boolean("enabled", True),
-        period_s=at.number("period_s", positive=True),
-        start_s=at.number("start_s", 0.0, nonneg=True),
+        # instants closer than the fastest control tick could not be told apart
+        period_s=at.number("period_s", minimum=1.0 / CONTROL_RATE_HZ[1], maximum=3600.0),
+        start_s=at.number("start_s", 0.0, nonneg=True, maximum=MAX_DURATION_S),
         criterion=at.string("criterion", "paper", choices=CRITERIA),
-        comm_range_m=at.number("comm_range_m", positive=True),
-        max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1),
+        comm_range_m=at.number("comm_range_m", positive=True, maximum=MAX_RANGE_M),
+        max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1,
+                                         maximum=max(1, n // 2)),
     )
     at.finish()
     return assignment
@@ -456,8 +499,9 @@ def _parse_plant(pt: _Reader, dim: int) -> PlantConfig:
     model = pt.string("model", "double_integrator", choices=("double_integrator", "quadrotor"))
     if model == "quadrotor" and dim != 3:
         raise pt.err("model", "the quadrotor model needs dim = 3")
-    physics_dt_s = pt.number("physics_dt_s", 0.001, positive=True)
-    max_accel = pt.number("max_accel_m_s2", 50.0, positive=True)
+    physics_dt_s = pt.number("physics_dt_s", 0.001, minimum=1.0 / PHYSICS_RATE_HZ[1],
+                             maximum=1.0 / PHYSICS_RATE_HZ[0])
+    max_accel = pt.number("max_accel_m_s2", 50.0, positive=True, maximum=1000.0)
     quad: dict[str, float] = {}
     if pt.has("quadrotor"):
         qt = pt.table_reader("quadrotor")
@@ -488,7 +532,7 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
     enabled = st.boolean("enabled", True)
     # double integrators are points in the paper; the default is a Crazyflie-class
     # vehicle (~0.1 m across), which Example 1's 1.4 m start box suits
-    radius = st.number("vehicle_radius_m", arm if quad else 0.05, positive=True)
+    radius = st.number("vehicle_radius_m", arm if quad else 0.05, positive=True, maximum=100.0)
     n = goals.shape[0]
     if n > 1:
         gd = np.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
@@ -518,8 +562,8 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
     if brake > plant.max_accel_m_s2:
         raise st.err("max_brake_m_s2", f"expected at most [plant] max_accel_m_s2 = "
                                        f"{plant.max_accel_m_s2:g}, found {brake}")
-    gain = st.number("barrier_gain_per_s", 3.0, positive=True)
-    lag = st.number("response_lag_s", lag, nonneg=True)
+    gain = st.number("barrier_gain_per_s", 3.0, positive=True, maximum=MAX_GAIN)
+    lag = st.number("response_lag_s", lag, nonneg=True, maximum=10.0)
     # at least 5 % of the separation: the ages of the vehicles' own states (100 Hz
     # LOCAL_POSITION_NED, not propagated) and the 10 ms zero-order hold of the command are
     # not in the formula (docs/safety.md)

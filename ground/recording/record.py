@@ -48,6 +48,7 @@ from ground.recording.schemas import (
 )
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
+from gscommon.validate import OneLineParser, duration_s, key_segment
 
 __all__ = ["McapSink", "RecordError", "goalswap_version", "main", "record", "run_metadata"]
 
@@ -163,12 +164,13 @@ class McapSink:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="goalswap record",
-                                 description="Record every key of a swarm into an MCAP file "
-                                             "(JSON messages with JSON schemas: Foxglove, mcap "
-                                             "CLI). Stops on SIGINT/SIGTERM or --duration.")
+    ap = OneLineParser(prog="goalswap record",
+                       description="Record every key of a swarm into an MCAP file (JSON "
+                                   "messages with JSON schemas: Foxglove, mcap CLI). Stops "
+                                   "on SIGINT/SIGTERM or --duration.")
     ap.add_argument("--out", required=True, help="output file, e.g. run/recording.mcap")
-    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--swarm", type=key_segment, default="default",
+                    help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None,
                     help="zenoh endpoint to connect to (repeatable; default "
                          "tcp/127.0.0.1:7447)")
@@ -176,7 +178,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="zenoh mode (default client of a router)")
     ap.add_argument("--scenario", default=None,
                     help="scenario TOML to store in the recording (goalswap plot uses it)")
-    ap.add_argument("--duration", type=float, default=None,
+    ap.add_argument("--duration", type=duration_s(), default=None,
                     help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     ap.add_argument("--quiet", action="store_true", help="no line at start")
     return ap
@@ -263,7 +265,7 @@ def _read_scenario(scenario_path: str | None) -> tuple[str, str | None]:
     from gscommon.scenario import load_scenario
 
     name = load_scenario(scenario_path).name
-    return name, Path(scenario_path).read_text()
+    return name, Path(scenario_path).read_text(encoding="utf-8")  # load checked it decodes
 
 
 def run_metadata(swarm: str, start_ns: int, mode: str, endpoints: tuple[str, ...],
