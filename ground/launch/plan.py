@@ -1,6 +1,14 @@
 """What ``goalswap up`` decides before it starts a process: the :class:`Plan` (ports, swarm
 name, run directory, every child's command line) from the options and the scenario. Pure
 but for probing which local ports are free; :class:`UpError` is up's one-line user error.
+
+Limits are checked before any process starts (:func:`check_vehicle_limit`,
+:func:`check_port_range`): the number of vehicles one plant can host on PX4 SITL's port
+layout (``sim_plant.ports.check_port_layout``, which refuses more than 40), and every port
+the plan derives in 1..65535. Of those, the ports the swarm binds on 127.0.0.1 (the router's
+TCP port, the plant's 14580+o+i and 18570+o+i, the agents' 14540+o+i) are probed free; the
+GCS remote port 14550+o is where QGroundControl listens, so ours never binds it and it is
+not probed.
 """
 
 from __future__ import annotations
@@ -14,8 +22,10 @@ from ground.launch.agent_command import agent_command
 from ground.launch.processes import free_tcp_port, free_udp_offset, port_bound, udp_range_free
 from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario, load_scenario
+from sim_plant.ports import PortConfig, check_port_layout
 
-__all__ = ["DEFAULT_ROUTER_PORT", "Plan", "UpError", "make_plan"]
+__all__ = ["DEFAULT_ROUTER_PORT", "Plan", "UpError", "check_port_range", "check_vehicle_limit",
+           "make_plan", "max_vehicles"]
 
 DEFAULT_ROUTER_PORT = 7447
 
@@ -76,9 +86,47 @@ class Plan:
             out += [(18570 + o + i, True) for i in range(n)]
         return out
 
+    def derived_ports(self) -> list[int]:
+        """Every port number the plan uses: :meth:`ports` and the GCS remote port."""
+        return [p for p, _ in self.ports()] + ([PortConfig().gcs_remote + self.udp_offset]
+                                               if self.gcs else [])
+
+
+def max_vehicles(gcs: bool) -> int:
+    """The most vehicles one plant hosts on PX4 SITL's port layout (whatever the offset:
+    it shifts every base alike), as ``sim_plant.ports.check_port_layout`` decides."""
+    n = 0
+    while True:
+        try:
+            check_port_layout(PortConfig(), tuple(range(1, n + 2)), gcs)
+        except GoalswapError:
+            return n
+        n += 1
+
+
+def check_vehicle_limit(sc: Scenario, gcs: bool) -> None:
+    """:class:`UpError` (one line) when the plant would refuse ``sc``'s vehicles."""
+    try:
+        check_port_layout(PortConfig(), tuple(range(1, sc.n_agents + 1)), gcs)
+    except GoalswapError:
+        raise UpError(f"{sc.source}: {sc.n_agents} followers, but one plant on PX4 SITL's "
+                      f"ports hosts at most {max_vehicles(gcs)} and goalswap up starts one; "
+                      "run the swarm by hand over several plants (goalswap plant --vehicles "
+                      "with --offboard-remote-port, docs/plant.md)") from None
+
+
+def check_port_range(plan: Plan) -> None:
+    """:class:`UpError` unless every port ``plan`` derives is in 1..65535."""
+    bad = sorted(p for p in plan.derived_ports() if not 1 <= p <= 65535)
+    if bad:
+        raise UpError(f"the ports for {plan.sc.n_agents} vehicles at UDP offset "
+                      f"{plan.udp_offset} leave 1..65535 (e.g. {bad[-1]}); use a smaller "
+                      "--port-offset")
+
 
 def make_plan(args: argparse.Namespace) -> Plan:
     sc = load_scenario(args.scenario)
+    check_vehicle_limit(sc, gcs=False)  # before probing ports, not after starting the plant
     if args.duration is not None and not args.duration > 0:
         raise UpError(f"--duration: expected a positive number of seconds (or inf), found "
                       f"{args.duration}")
@@ -106,10 +154,17 @@ def make_plan(args: argparse.Namespace) -> Plan:
     elif not args.no_gcs and udp_range_free(0, n, gcs=True):
         offset, gcs = 0, True
     else:
-        offset, gcs = free_udp_offset(n, gcs=False), False
+        try:
+            offset, gcs = free_udp_offset(n, gcs=False), False
+        except RuntimeError as exc:
+            raise UpError(f"{n} vehicles: {exc}") from None
     swarm = args.swarm or "default"  # what monitor/command/record default to
     run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
         f"{sc.name}-%Y%m%d-%H%M%S")
-    return Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
+    plan = Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
                 not args.no_record, args.on_exit, args.hover_altitude_m,
                 ["--no-safety"] if getattr(args, "no_safety", False) else [])
+    if gcs:
+        check_vehicle_limit(sc, gcs=True)
+    check_port_range(plan)
+    return plan

@@ -1,0 +1,72 @@
+"""``goalswap up`` refuses what the plant or the port space cannot hold before it starts
+anything (ground/launch/plan.py): the plant's vehicle limit, taken from
+``sim_plant.ports.check_port_layout``, and every derived port inside 1..65535."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ground.launch import up
+from ground.launch.plan import (
+    Plan,
+    UpError,
+    check_port_range,
+    check_vehicle_limit,
+    make_plan,
+    max_vehicles,
+)
+from ground.scenario_gen import generate
+from gscommon.errors import GoalswapError
+from gscommon.scenario import load_scenario, parse_scenario
+from sim_plant.ports import PortConfig, check_port_layout
+
+
+def _grid(n: int) -> str:
+    return generate("grid", n, 2)
+
+
+def test_max_vehicles_is_the_largest_layout_the_plant_accepts():
+    for gcs in (False, True):
+        n = max_vehicles(gcs)
+        check_port_layout(PortConfig(), tuple(range(1, n + 1)), gcs)  # accepted
+        with pytest.raises(GoalswapError):
+            check_port_layout(PortConfig(), tuple(range(1, n + 2)), gcs)
+    assert max_vehicles(False) == 40  # PX4 SITL's 14540+i / 14580+i (docs/plant.md)
+
+
+def test_a_swarm_the_plant_would_refuse_is_refused_in_one_line():
+    check_vehicle_limit(parse_scenario(_grid(40), "forty.toml"), gcs=True)  # fits
+    with pytest.raises(UpError) as info:
+        check_vehicle_limit(parse_scenario(_grid(200), "big.toml"), gcs=False)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith("big.toml: 200 followers, but one plant on PX4 SITL's ports hosts "
+                          "at most 40")
+
+
+def test_make_plan_refuses_200_followers_before_probing_ports_or_making_the_run_dir(
+        tmp_path: Path):
+    path = tmp_path / "big.toml"
+    path.write_text(_grid(200))
+    run_dir = tmp_path / "run"
+    args = up._parser().parse_args([str(path), "--out", str(run_dir)])
+    with pytest.raises(UpError, match="200 followers"):
+        make_plan(args)
+    assert not run_dir.exists()
+
+
+def _plan(offset: int, gcs: bool, router_port: int = 7447) -> Plan:
+    sc = load_scenario("scenarios/pentagon.toml")
+    return Plan("scenarios/pentagon.toml", sc, Path("runs/x"), "default", router_port, offset,
+                gcs, False, True, "hold", 10.0)
+
+
+def test_every_derived_port_must_be_a_port():
+    check_port_range(_plan(0, gcs=True))
+    assert 14550 in _plan(0, gcs=True).derived_ports()  # the GCS remote port counts too
+    assert max(_plan(0, gcs=False).derived_ports()) == 14584
+    with pytest.raises(UpError, match=r"leave 1\.\.65535 \(e\.g\. 65574\)"):
+        check_port_range(_plan(47000, gcs=True))  # 18570 + 47000 + 4
+    check_port_range(_plan(47000, gcs=False))  # without GCS links the top is 14584 + 47000
