@@ -1,8 +1,9 @@
 """The ``goalswap`` console script: one entry point, one subcommand per tool.
 
 Every subcommand is a module with ``main(argv) -> int`` that tests call directly. Errors
-goalswap raises on purpose (a bad scenario, a port in use, ...) are printed as one line and
-exit with status 2; anything else is a bug and keeps its traceback.
+goalswap raises on purpose (a bad scenario, a port in use, ...) and bad options (argparse,
+gscommon/validate.py) are printed as one line and exit with status 2; anything else is a bug
+and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -56,6 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     except GoalswapError as exc:
         print(f"goalswap {name}: error: {exc}", file=sys.stderr)
         return 2
+    except SystemExit as exc:  # argparse: --help (0), a bad option (2, its line printed)
+        if exc.code is None or isinstance(exc.code, int):
+            return exc.code or 0
+        print(exc.code, file=sys.stderr)  # sys.exit("message"), as the interpreter does
+        return 1
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:

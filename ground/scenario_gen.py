@@ -18,7 +18,6 @@ through the centre at the same moment.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 
@@ -28,11 +27,13 @@ from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 from gscommon.scenario import smallest_graph_eigenvalue
+from gscommon.validate import MAX_AGENTS, MAX_SEED, OneLineParser, count, duration_s, number
 
 __all__ = ["antipodal", "generate", "main"]
 
 
 MIN_GOAL_ALTITUDE_M = 2.0
+_LENGTH = number(0.0, 1e4, lo_open=True, unit="m", what="a length")
 
 
 def _grid(n: int, dim: int, spacing: float) -> np.ndarray:
@@ -198,19 +199,21 @@ def antipodal(n: int, dim: int = 2, spacing: float = 2.0, model: str = "double_i
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="goalswap scenario", description=__doc__.split("\n")[0])
+    ap = OneLineParser(prog="goalswap scenario", description=__doc__.split("\n")[0])
     ap.add_argument("kind", choices=("grid", "sphere", "antipodal"))
-    ap.add_argument("--n", type=int, required=True, help="number of followers")
+    ap.add_argument("--n", type=count(1, MAX_AGENTS, "a number of followers"), required=True,
+                    help=f"number of followers (1..{MAX_AGENTS})")
     ap.add_argument("--dim", type=int, default=3, choices=(2, 3))
-    ap.add_argument("--spacing", type=float, default=2.0, help="goal spacing [m]")
-    ap.add_argument("--k", type=int, default=3, help="nearest neighbours per slot in the graph")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--spacing", type=_LENGTH, default=2.0, help="goal spacing [m]")
+    ap.add_argument("--k", type=count(1, 64, "a neighbour count"), default=3,
+                    help="nearest neighbours per slot in the graph")
+    ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=0)
     ap.add_argument("--model", choices=("double_integrator", "quadrotor"),
                     default="double_integrator")
-    ap.add_argument("--leader-links", type=int, default=1)
-    ap.add_argument("--duration", type=float, default=None,
+    ap.add_argument("--leader-links", type=count(1, MAX_AGENTS, "a number of slots"), default=1)
+    ap.add_argument("--duration", type=duration_s(), default=None,
                     help="seconds (default 10; antipodal 15)")
-    ap.add_argument("--comm-range", type=float, default=None)
+    ap.add_argument("--comm-range", type=_LENGTH, default=None, help="R [m]")
     args = ap.parse_args(argv)
     if args.model == "quadrotor" and args.dim != 3:
         ap.error("--model quadrotor needs --dim 3")

@@ -21,49 +21,65 @@ from types import FrameType
 
 from gscommon.errors import GoalswapError
 from gscommon.scenario import load_scenario
+from gscommon.validate import (
+    HOVER_ALTITUDE_M,
+    MAX_SEED,
+    PHYSICS_RATE_HZ,
+    OneLineParser,
+    count,
+    key_segment,
+    number,
+    port_number,
+)
 from sim_plant.errors import PlantConfigError
 from sim_plant.server import PlantOptions, PlantServer, PortConfig, parse_vehicle_ids
 from sim_plant.signing import load_signing_key
 
 __all__ = ["build_parser", "main"]
 
+_PHYSICS_RATE = number(*PHYSICS_RATE_HZ, unit="Hz", what="a physics rate")
+_TRUTH_RATE = number(0.0, 1000.0, lo_open=True, unit="Hz", what="a rate")
+_ALTITUDE = number(*HOVER_ALTITUDE_M, unit="m", what="an altitude")
+
 
 def build_parser() -> argparse.ArgumentParser:
     d = PortConfig()
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap plant",
         description="Simulated vehicles speaking MAVLink 2 like PX4 SITL (one UDP port pair "
                     "per vehicle: offboard 14580+i -> 14540+i, GCS 18570+i -> 14550).")
     ap.add_argument("scenario", help="scenario TOML file")
     ap.add_argument("--vehicles", metavar="I,J,...",
                     help="host only these vehicle ids (1-based; default: all)")
-    ap.add_argument("--rate-hz", type=float, default=None,
-                    help="physics rate [Hz] (default: 1 / scenario plant.physics_dt_s)")
+    ap.add_argument("--rate-hz", type=_PHYSICS_RATE, default=None,
+                    help=f"physics rate {PHYSICS_RATE_HZ[0]:g}..{PHYSICS_RATE_HZ[1]:g} Hz "
+                         "(default: 1 / scenario plant.physics_dt_s)")
     ap.add_argument("--host", default=d.host, help=f"address to bind and send to ({d.host})")
-    ap.add_argument("--port-offset", type=int, default=0,
+    ap.add_argument("--port-offset", type=count(0, 65535, "a port offset"), default=0,
                     help="added to all four base ports (e.g. 10000 for a second world)")
-    ap.add_argument("--offboard-port", type=int, default=d.offboard_local,
+    ap.add_argument("--offboard-port", type=port_number(), default=d.offboard_local,
                     help=f"offboard link local base port ({d.offboard_local})")
-    ap.add_argument("--offboard-remote-port", type=int, default=d.offboard_remote,
+    ap.add_argument("--offboard-remote-port", type=port_number(), default=d.offboard_remote,
                     help=f"offboard link remote base port ({d.offboard_remote})")
-    ap.add_argument("--gcs-port", type=int, default=d.gcs_local,
+    ap.add_argument("--gcs-port", type=port_number(), default=d.gcs_local,
                     help=f"GCS link local base port ({d.gcs_local})")
-    ap.add_argument("--gcs-remote-port", type=int, default=d.gcs_remote,
+    ap.add_argument("--gcs-remote-port", type=port_number(), default=d.gcs_remote,
                     help=f"GCS remote port, shared by all vehicles ({d.gcs_remote})")
     ap.add_argument("--no-gcs", action="store_true", help="do not open the GCS links")
     ap.add_argument("--signing-key", action="append", default=[], metavar="[ID=]FILE",
                     help="enable MAVLink 2 signing with the key in FILE (for every vehicle, "
                          "or only vehicle ID); repeatable")
-    ap.add_argument("--hover-altitude-m", type=float, default=0.0,
+    ap.add_argument("--hover-altitude-m", type=_ALTITUDE, default=0.0,
                     help="fixed altitude of 2-D (planar) vehicles [m, z up] (0)")
-    ap.add_argument("--truth", metavar="SWARM", default=None,
+    ap.add_argument("--truth", metavar="SWARM", type=key_segment, default=None,
                     help="also publish ground truth on zenoh under gs/SWARM/truth/<id> "
                          "(for the monitor; agents must not use it), the plant's contact "
                          "events and its statistics (gs/SWARM/plant/stats, ~1 Hz)")
     ap.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
                     help="zenoh router endpoint for --truth (tcp/127.0.0.1:7447)")
-    ap.add_argument("--truth-rate-hz", type=float, default=20.0)
-    ap.add_argument("--seed", type=int, default=None,
+    ap.add_argument("--truth-rate-hz", type=_TRUTH_RATE, default=20.0,
+                    help="ground-truth publication rate, 0 < hz <= 1000 (20)")
+    ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=None,
                     help="seed for random initial positions (default: the scenario's)")
     ap.add_argument("--log-level", default="info",
                     choices=["debug", "info", "warning", "error"])

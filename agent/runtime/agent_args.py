@@ -4,33 +4,39 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 
 from agent.runtime.zsession import DEFAULT_ROUTER
+from gscommon.keys import MAX_AGENT_ID
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.validate import (
+    BEACON_DEFAULT_HZ,
+    CONTROL_RATE_HZ,
+    OneLineParser,
+    count,
+    key_segment,
+    number,
+)
 
 __all__ = ["parse_agent_args"]
 
 DESCRIPTION = "goalswap agent SCENARIO --id I: one follower as a standalone asyncio process."
 
 
-def _positive(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") \
-            from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
-    return x
+# what each option may be (gscommon/validate.py has the reasons for the bounds)
+_RATE = number(*CONTROL_RATE_HZ, unit="Hz", what="a control rate")
+_BEACON = number(0.0, CONTROL_RATE_HZ[1], lo_open=True, unit="Hz",
+                 what="a beacon rate")
+_STALE_MS = number(1.0, 10000.0, unit="ms", what="a sample age")
+_LEADER_LOSS_S = number(0.0, 3600.0, lo_open=True, unit="s", what="seconds")
 
 
 def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.Namespace]:
     """The command line of ``goalswap agent`` (logging configured, scenario loaded and the
     id checked against it; argparse errors exit 2 naming the bad option)."""
-    ap = argparse.ArgumentParser(prog="goalswap agent", description=DESCRIPTION)
+    ap = OneLineParser(prog="goalswap agent", description=DESCRIPTION)
     ap.add_argument("scenario")
-    ap.add_argument("--id", type=int, required=True, help="follower id 1..N (starts in slot id)")
+    ap.add_argument("--id", type=count(1, MAX_AGENT_ID, "an agent id"), required=True,
+                    help="follower id 1..N (starts in slot id)")
     ap.add_argument("--zenoh", action="append", default=None,
                     help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
     ap.add_argument("--mode", choices=("client", "peer"), default="client",
@@ -39,17 +45,20 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--mavlink", default=None,
                     help="vehicle URL (default udpin:127.0.0.1:<14540+id-1>, PX4 SITL's "
                          "offboard link of instance id-1)")
-    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
-    ap.add_argument("--rate-hz", type=float, default=None, help="control rate (default: "
-                                                                "scenario's)")
-    ap.add_argument("--stale-ms", type=float, default=50.0,
-                    help="neighbour samples older than this are not used (default 50)")
-    ap.add_argument("--beacon-hz", type=float, default=20.0,
+    ap.add_argument("--swarm", type=key_segment, default="default",
+                    help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--rate-hz", type=_RATE, default=None,
+                    help=f"control rate {CONTROL_RATE_HZ[0]:g}..{CONTROL_RATE_HZ[1]:g} Hz "
+                         "(default: the scenario's)")
+    ap.add_argument("--stale-ms", type=_STALE_MS, default=50.0,
+                    help="neighbour samples older than this are not used (1..10000, "
+                         "default 50)")
+    ap.add_argument("--beacon-hz", type=_BEACON, default=BEACON_DEFAULT_HZ,
                     help="rate of the range-filtered estimate beacon (est/<cell>/<id>) that "
                          "every agent within R receives; control neighbours get every tick on "
-                         "ctl/<id> (default 20)")
+                         "ctl/<id> (0 < hz <= the control rate; default 20)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
-    ap.add_argument("--leader-loss-s", type=_positive, default=1.0,
+    ap.add_argument("--leader-loss-s", type=_LEADER_LOSS_S, default=1.0,
                     help="fail safe when the leader's liveliness token has been gone this "
                          "long during the mission (default 1.0, as PX4's COM_OF_LOSS_T)")
     ap.add_argument("--leader-loss-action", choices=("hold", "land", "none"), default="hold",
@@ -58,13 +67,18 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--no-safety", action="store_true",
                     help="fly the paper's command unfiltered: no collision avoidance (for "
                          "comparisons; the scenario's [safety] enabled = false does the same)")
-    ap.add_argument("--log-level", default="INFO")
+    ap.add_argument("--log-level", default="INFO", type=str.upper,
+                    choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     args = ap.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(),
+    logging.basicConfig(level=args.log_level,
                         format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
     sc = load_scenario(args.scenario)
     if not 1 <= args.id <= sc.n_agents:
         ap.error(f"--id {args.id}: expected 1..{sc.n_agents} for scenario {sc.name}")
+    rate_hz = args.rate_hz or sc.control.rate_hz
+    if args.beacon_hz > rate_hz:
+        ap.error(f"--beacon-hz {args.beacon_hz:g}: expected at most the control rate, "
+                 f"{rate_hz:g} Hz (the beacon goes out on control ticks)")
     args.zenoh = args.zenoh or [DEFAULT_ROUTER]
     args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
     return sc, args

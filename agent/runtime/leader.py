@@ -36,6 +36,7 @@ from agent.timing import Pacer
 from gscommon.keys import Keys, agent_of_key
 from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.validate import CONTROL_RATE_HZ, OneLineParser, duration_s, key_segment, number
 from gscommon.wire import Command, Event, WireError, decode, encode
 
 __all__ = ["main"]
@@ -149,19 +150,21 @@ async def run_leader(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="goalswap leader", description=__doc__.split("\n")[0])
+    ap = OneLineParser(prog="goalswap leader", description=__doc__.split("\n")[0])
     ap.add_argument("scenario")
-    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--swarm", type=key_segment, default="default",
+                    help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None,
                     help=f"zenoh endpoint to connect to (default {DEFAULT_ROUTER})")
     ap.add_argument("--mode", choices=("client", "peer"), default="client")
     ap.add_argument("--listen", action="append", default=[], help="listen endpoint (peer mode)")
-    ap.add_argument("--rate-hz", type=float, default=None, help="default: scenario control rate")
+    ap.add_argument("--rate-hz", type=number(*CONTROL_RATE_HZ, unit="Hz", what="a control rate"),
+                    default=None, help="default: scenario control rate")
     ap.add_argument("--wait", choices=("ready", "alive", "start", "none"), default="ready",
                     help="start the mission clock when every follower's vehicle is in OFFBOARD "
                          "(ready, default), when all followers are alive, on a start "
                          "command, or at once")
-    ap.add_argument("--duration", type=float, default=None,
+    ap.add_argument("--duration", type=duration_s(), default=None,
                     help="stop after this many seconds of mission time")
     args = ap.parse_args(argv)
     args.zenoh = args.zenoh or [DEFAULT_ROUTER]

@@ -3,18 +3,18 @@ zenoh-python router also enforces TLS, user/password and ACL when configured).""
 
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 import threading
 
 from agent.runtime.zsession import close_or_exit, open_session
+from gscommon.validate import OneLineParser
 
 __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="goalswap router", description=__doc__)
+    ap = OneLineParser(prog="goalswap router", description=__doc__)
     ap.add_argument("--listen", action="append", default=None,
                     help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447; "
                          "tcp/0.0.0.0:7447 to accept other hosts)")

@@ -45,6 +45,7 @@ from ground.launch.agent_command import agent_command
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
+from gscommon.validate import OneLineParser, port_number
 from sim_plant.ports import PortConfig, parse_vehicle_ids
 
 __all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "dump_yaml",
@@ -72,7 +73,7 @@ def _swarm_name(text: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap compose",
         description="Print a docker-compose file (YAML) for a field swarm of SCENARIO: zenoh "
                     "router, plant, leader, one service per follower, recorder, monitor.")
@@ -109,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--publish-mavlink", action="store_true",
                     help="publish the plant's offboard UDP ports on the host (agents on other "
                          "hosts then use --plant none --mavlink-host THIS_HOST)")
-    ap.add_argument("--publish-port", type=int, default=ZENOH_PORT, metavar="PORT",
+    ap.add_argument("--publish-port", type=port_number(lo=0), default=ZENOH_PORT, metavar="PORT",
                     help=f"host port published for the router's {ZENOH_PORT} (default "
                          f"{ZENOH_PORT}; 0: not published)")
     return ap

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from gscommon.errors import GoalswapError
-from gscommon.keys import Keys
+from gscommon.keys import MAX_AGENT_ID, Keys
+from gscommon.validate import OneLineParser, count, number
 
 __all__ = ["HealthError", "HealthResult", "build_parser", "check", "main"]
 
@@ -50,19 +51,20 @@ class HealthResult:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap health",
         description="Exit 0 if ROLE of the swarm is alive on zenoh, else 1 with the reason "
                     "(for docker-compose healthchecks).")
     ap.add_argument("role", choices=(*ROLES, "agent"),
                     help="router | leader | plant | follower (= agent)")
-    ap.add_argument("--id", type=int, default=None,
+    ap.add_argument("--id", type=count(1, MAX_AGENT_ID, "an id"), default=None,
                     help="follower id (required for follower); vehicle id for plant "
                          "(default: any vehicle)")
     ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None, metavar="ENDPOINT",
                     help="zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447)")
-    ap.add_argument("--timeout", type=float, default=5.0, metavar="S",
+    ap.add_argument("--timeout", type=number(0.0, 600.0, lo_open=True, unit="s", what="seconds"),
+                    default=5.0, metavar="S",
                     help="give up after S seconds (default 5)")
     ap.add_argument("--ready", action="store_true",
                     help="follower: require ready/<id> (vehicle in OFFBOARD), not only alive")

@@ -69,6 +69,15 @@ from gscommon.keys import Keys
 from gscommon.kinds import EventKind, parse_vehicle
 from gscommon.plant_stats import PlantStats
 from gscommon.scenario import Scenario
+from gscommon.validate import (
+    HOVER_ALTITUDE_M,
+    OneLineParser,
+    count,
+    duration_s,
+    key_segment,
+    number,
+    port_number,
+)
 
 if TYPE_CHECKING:
     import zenoh
@@ -81,7 +90,7 @@ PLANT_PRIORITY_BOOST = 10  # nice -10 for the plant when permitted
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap up",
         description="Start a whole local swarm (router, plant, recorder, leader, one process "
                     "per follower), show the live monitor, stop it cleanly and write "
@@ -91,22 +100,24 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-safety", action="store_true",
                     help="followers fly the paper's command unfiltered: no collision "
                          "avoidance (for comparisons)")
-    ap.add_argument("--duration", type=float, default=None,
+    ap.add_argument("--duration", type=duration_s(allow_inf=True), default=None,
                     help="seconds of mission time, then stop (default: the scenario's "
                          "duration_s; 'inf' = until Ctrl-C)")
     ap.add_argument("--headless", action="store_true",
                     help="no live monitor: a status line every --interval seconds")
     ap.add_argument("--plain", action="store_true",
                     help="monitor without cursor control (for logs and dumb terminals)")
-    ap.add_argument("--interval", type=float, default=1.0, help="monitor refresh [s] (1)")
+    ap.add_argument("--interval", type=number(0.05, 3600.0, unit="s", what="seconds"),
+                    default=1.0, help="monitor refresh [s] (1)")
     ap.add_argument("--out", metavar="RUN_DIR", default=None,
                     help="run directory (default runs/<scenario>-<date>-<time>)")
-    ap.add_argument("--swarm", default=None,
+    ap.add_argument("--swarm", type=key_segment, default=None,
                     help="swarm name, the key prefix gs/<swarm> (default 'default', as the "
                          "other tools assume; swarms on different routers never meet)")
-    ap.add_argument("--router-port", type=int, default=None,
+    ap.add_argument("--router-port", type=port_number(), default=None,
                     help=f"router TCP port on 127.0.0.1 (default {DEFAULT_ROUTER_PORT} if free)")
-    ap.add_argument("--port-offset", type=int, default=None,
+    ap.add_argument("--port-offset", type=count(0, 65535, "a port offset"),
+                    default=None,
                     help="vehicle UDP port offset (default 0 = PX4 SITL's ports, if free)")
     ap.add_argument("--no-gcs", action="store_true",
                     help="do not open the vehicles' GCS links (14550 for QGroundControl)")
@@ -115,11 +126,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-figures", action="store_true", help="summary.json only")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold",
                     help="what the followers command their vehicles at the end (hold)")
-    ap.add_argument("--hover-altitude-m", type=float, default=10.0,
+    ap.add_argument("--hover-altitude-m", type=number(*HOVER_ALTITUDE_M, unit="m"),
+                    default=10.0,
                     help="altitude of planar (2-D) scenarios' vehicles (10)")
     ap.add_argument("--stop-on-death", action="store_true",
                     help="end the run when any child process dies (default: fly on)")
-    ap.add_argument("--start-timeout", type=float, default=None,
+    ap.add_argument("--start-timeout", type=duration_s(3600.0), default=None,
                     help="seconds to wait for every vehicle in OFFBOARD (default 30 + 3 per "
                          "follower)")
     return ap

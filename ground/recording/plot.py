@@ -29,6 +29,7 @@ from ground.recording.reader import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario, parse_scenario
+from gscommon.validate import OneLineParser, number
 
 __all__ = ["RECORDING_NAME", "SIM_RUN", "find_recording", "main", "plot_recording",
            "recording_scenario"]
@@ -141,7 +142,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap plot",
         description="Turn a field recording (RUN_DIR holding recording.mcap, or a .mcap file) "
                     "into summary.json and the same figures as goalswap sim.")
@@ -153,7 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--compare-sim", action="store_true",
                     help="also simulate the scenario with the swap protocol from the field's "
                          "initial state and draw both on the same figures")
-    ap.add_argument("--dt", type=float, default=0.01,
+    ap.add_argument("--dt", type=number(1e-4, 10.0, unit="s", what="a step"), default=0.01,
                     help="resampling step of the series [s] (default 0.01)")
     ap.add_argument("--no-figures", action="store_true", help="write summary.json only")
     ap.add_argument("--quiet", action="store_true")

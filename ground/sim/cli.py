@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from typing import Any
@@ -15,14 +14,18 @@ from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.validate import MAX_SEED, OneLineParser, count, duration_s, number
 
 __all__ = ["NO_SAFETY_RUN", "main", "run_scenario"]
 
 NO_SAFETY_RUN = "with_ga_no_safety"  # --compare's run with assignment, filter off
+# virtual time: no real-time bound, but each step costs; 10 kHz is ten times the paper's
+# continuous-time setting (1 kHz)
+SIM_CONTROL_RATE_HZ = (1.0, 10000.0)
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="goalswap sim",
         description="Simulate a scenario (lockstep, deterministic) and write summary.json and "
                     "the paper's figures.")
@@ -35,19 +38,23 @@ def _parser() -> argparse.ArgumentParser:
                            "enables it)")
     ap.add_argument("--criterion", choices=CRITERIA, default=None,
                     help="swap criterion (default: the scenario's, normally 'paper')")
-    ap.add_argument("--seed", type=int, default=None,
+    ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=None,
                     help="seed of the random initial conditions (default: the scenario's)")
-    ap.add_argument("--duration", type=float, default=None, help="seconds of virtual time")
-    ap.add_argument("--control-rate", type=float, default=1000.0,
+    ap.add_argument("--duration", type=duration_s(), default=None,
+                    help="seconds of virtual time")
+    ap.add_argument("--control-rate", type=number(*SIM_CONTROL_RATE_HZ, unit="Hz", what="a rate"),
+                    default=1000.0,
                     help="controller/estimator rate in the lockstep sim [Hz] (default 1000: the "
                          "paper's continuous-time setting; the field runs the scenario's rate)")
     ap.add_argument("--assignment", choices=("ideal", "protocol"), default="ideal",
                     help="how the with-GA run assigns: 'ideal' = Algorithm 1 atomically at "
                          "t_k; 'protocol' = the two-phase swap protocol, one state machine per "
                          "agent over an in-memory link (default ideal)")
-    ap.add_argument("--delay-ms", type=float, default=5.0,
+    ap.add_argument("--delay-ms", type=number(0.0, 10000.0, unit="ms", what="a delay"),
+                    default=5.0,
                     help="protocol message delay with --assignment protocol [ms] (default 5)")
-    ap.add_argument("--loss", type=float, default=0.0,
+    ap.add_argument("--loss", type=number(0.0, 1.0, hi_open=True, what="a probability"),
+                    default=0.0,
                     help="protocol message loss probability with --assignment protocol "
                          "(default 0)")
     ap.add_argument("--at-rest", action="store_true",
@@ -130,19 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     sc = load_scenario(args.scenario)
     criterion = args.criterion or sc.assignment.criterion
-    if args.duration is not None and args.duration <= 0:
-        print(f"goalswap sim: --duration must be positive, found {args.duration}",
-              file=sys.stderr)
-        return 2
-    if args.control_rate <= 0:
-        print("goalswap sim: --control-rate must be positive", file=sys.stderr)
-        return 2
-    if not (math.isfinite(args.delay_ms) and args.delay_ms >= 0):
-        print(f"goalswap sim: --delay-ms must be >= 0, found {args.delay_ms}", file=sys.stderr)
-        return 2
-    if not (0.0 <= args.loss < 1.0):
-        print(f"goalswap sim: --loss must be in [0, 1), found {args.loss}", file=sys.stderr)
-        return 2
+    # the options' ranges are checked by the parser (gscommon/validate.py)
     out = make_output_dir(args.out)  # before the simulation, not after it
     delay_s = args.delay_ms / 1e3
     names = (["without_ga", "with_ga", "hungarian"] if args.compare

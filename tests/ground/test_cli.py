@@ -37,3 +37,23 @@ def test_a_state_machine_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch
     _fake_command(monkeypatch, bug)
     with pytest.raises(type(bug)):
         cli.main(["sim", "x.toml"])
+
+
+@pytest.mark.parametrize("code, rc, err", [(2, 2, ""), (0, 0, ""), (None, 0, ""),
+                                           ("bad thing", 1, "bad thing\n")])
+def test_an_argparse_exit_becomes_the_return_code(monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str],
+                                                  code: int | str | None, rc: int,
+                                                  err: str) -> None:
+    """argparse exits 2 on a bad option (after its one line) and 0 on --help: ``main``
+    returns that code, so callers and tests see the same status as the shell."""
+    _fake_command(monkeypatch, SystemExit(code))
+    assert cli.main(["agent", "x.toml"]) == rc
+    assert capsys.readouterr().err == err
+
+
+def test_a_real_bad_option_returns_2_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["sim", "scenarios/pentagon.toml", "--control-rate", "inf"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("goalswap sim: error: argument --control-rate: expected a rate in "
+                   "[1, 10000] Hz, found 'inf' (see goalswap sim --help)\n")

@@ -264,10 +264,10 @@ def test_reader_errors_name_the_file(tmp_path):
 def test_record_cli_rejects_bad_options_before_touching_the_network(tmp_path):
     with pytest.raises(RecordError, match="is a directory"):
         record_main(["--out", str(tmp_path), "--zenoh", "tcp/127.0.0.1:1"])
-    with pytest.raises(RecordError, match="--duration"):
-        record_main(["--out", str(tmp_path / "a.mcap"), "--duration", "0"])
-    with pytest.raises(RecordError, match="--swarm"):
-        record_main(["--out", str(tmp_path / "a.mcap"), "--swarm", "a/b"])
+    for bad in (["--duration", "0"], ["--swarm", "a/b"]):  # argparse errors: exit 2
+        with pytest.raises(SystemExit) as exc:
+            record_main(["--out", str(tmp_path / "a.mcap"), *bad])
+        assert exc.value.code == 2
     from gscommon.scenario import ScenarioError
 
     sc = tmp_path / "bad.toml"
