@@ -105,14 +105,7 @@ def _options(args: argparse.Namespace, vehicle_count_hint: int) -> PlantOptions:
     if all_key is not None:
         keys = {i: keys.get(i, all_key) for i in range(1, vehicle_count_hint + 1)}
     vids = parse_vehicle_ids(args.vehicles) if args.vehicles else None
-    if args.rate_hz is not None and not args.rate_hz > 0:
-        raise PlantConfigError(f"--rate-hz: expected a positive rate, found {args.rate_hz}")
-    if not args.truth_rate_hz > 0:
-        raise PlantConfigError(f"--truth-rate-hz: expected a positive rate, found "
-                               f"{args.truth_rate_hz}")
-    if args.truth is not None and (not args.truth or "/" in args.truth or "*" in args.truth):
-        raise PlantConfigError(f"--truth: expected a swarm name without '/' or '*', "
-                               f"found {args.truth!r}")
+    # --rate-hz, --truth-rate-hz and --truth were checked by the parser (gscommon/validate.py)
     return PlantOptions(ports=ports, vehicle_ids=vids, physics_rate_hz=args.rate_hz,
                         hover_altitude_m=args.hover_altitude_m, signing_keys=keys,
                         gcs_link=not args.no_gcs, seed=args.seed, truth_swarm=args.truth,

@@ -141,8 +141,6 @@ class ComposeOptions:
             if not re.fullmatch(r"(tcp|udp|tls|quic)/[^\s/\"']+:\d+", ep):
                 raise ComposeError(f"--router-connect {ep!r}: expected e.g. tcp/10.0.0.2:7447")
         self.router_connect = tuple(args.router_connect)
-        if not 0 <= args.publish_port < 65536:
-            raise ComposeError(f"--publish-port {args.publish_port}: expected 0..65535")
         self.publish_port = args.publish_port
         if args.publish_mavlink and args.plant == "none":
             raise ComposeError("--publish-mavlink needs a plant service (not --plant none)")

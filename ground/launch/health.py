@@ -79,14 +79,10 @@ def _validate(args: argparse.Namespace) -> tuple[str, Keys, list[str]]:
         raise HealthError(f"--swarm: {exc}") from None
     if role == "follower" and args.id is None:
         raise HealthError("follower: --id I is required")
-    if args.id is not None and not args.id >= 1:
-        raise HealthError(f"--id {args.id}: expected a positive id")
     if args.id is not None and role in ("router", "leader"):
         raise HealthError(f"--id is not used for {role}")
     if args.ready and role != "follower":
         raise HealthError("--ready is only for follower")
-    if not 0 < args.timeout <= 600:
-        raise HealthError(f"--timeout {args.timeout}: expected 0 < S <= 600")
     endpoints = list(args.zenoh or ["tcp/127.0.0.1:7447"])
     for ep in endpoints:
         if not _ENDPOINT.fullmatch(ep):

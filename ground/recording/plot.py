@@ -163,8 +163,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if not args.dt > 0:
-        raise RecordingError(f"--dt must be positive, found {args.dt}")
     s = plot_recording(args.run, args.out, args.scenario, args.compare_sim,
                        not args.no_figures, args.dt)
     if not args.quiet:
