@@ -27,6 +27,7 @@ _RATE = number(*CONTROL_RATE_HZ, unit="Hz", what="a control rate")
 _BEACON = number(0.0, CONTROL_RATE_HZ[1], lo_open=True, unit="Hz",
                  what="a beacon rate")
 _STALE_MS = number(1.0, 10000.0, unit="ms", what="a sample age")
+STALE_DEFAULT_MS = 50.0
 _LEADER_LOSS_S = number(0.0, 3600.0, lo_open=True, unit="s", what="seconds")
 
 
@@ -50,13 +51,15 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--rate-hz", type=_RATE, default=None,
                     help=f"control rate {CONTROL_RATE_HZ[0]:g}..{CONTROL_RATE_HZ[1]:g} Hz "
                          "(default: the scenario's)")
-    ap.add_argument("--stale-ms", type=_STALE_MS, default=50.0,
-                    help="neighbour samples older than this are not used (1..10000, "
-                         "default 50)")
-    ap.add_argument("--beacon-hz", type=_BEACON, default=BEACON_DEFAULT_HZ,
+    ap.add_argument("--stale-ms", type=_STALE_MS, default=None,
+                    help="neighbour samples older than this are not used (1..10000 and at "
+                         f"least one control period; default {STALE_DEFAULT_MS:g}, or two "
+                         "control periods when longer, i.e. below 40 Hz)")
+    ap.add_argument("--beacon-hz", type=_BEACON, default=None,
                     help="rate of the range-filtered estimate beacon (est/<cell>/<id>) that "
                          "every agent within R receives; control neighbours get every tick on "
-                         "ctl/<id> (0 < hz <= the control rate; default 20)")
+                         "ctl/<id> (0 < hz <= the control rate; default 20, at most the "
+                         "control rate)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
     ap.add_argument("--leader-loss-s", type=_LEADER_LOSS_S, default=1.0,
                     help="fail safe when the leader's liveliness token has been gone this "
@@ -76,9 +79,19 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     if not 1 <= args.id <= sc.n_agents:
         ap.error(f"--id {args.id}: expected 1..{sc.n_agents} for scenario {sc.name}")
     rate_hz = args.rate_hz or sc.control.rate_hz
-    if args.beacon_hz > rate_hz:
+    if args.beacon_hz is None:
+        args.beacon_hz = min(BEACON_DEFAULT_HZ, rate_hz)
+    elif args.beacon_hz > rate_hz:
         ap.error(f"--beacon-hz {args.beacon_hz:g}: expected at most the control rate, "
                  f"{rate_hz:g} Hz (the beacon goes out on control ticks)")
+    period_ms = 1000.0 / rate_hz
+    if args.stale_ms is None:
+        args.stale_ms = max(STALE_DEFAULT_MS, 2.0 * period_ms)
+    elif args.stale_ms < period_ms:
+        # a neighbour's newest sample is up to one of its periods old: a shorter limit
+        # would drop most of them and the estimator would run without its neighbours
+        ap.error(f"--stale-ms {args.stale_ms:g}: expected at least one control period, "
+                 f"{period_ms:g} ms at {rate_hz:g} Hz")
     args.zenoh = args.zenoh or [DEFAULT_ROUTER]
     args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
     return sc, args
