@@ -39,6 +39,8 @@ __all__ = [
     "ControlConfig",
     "InitialConfig",
     "LeaderConfig",
+    "QUADROTOR_MAX",
+    "QUADROTOR_ZERO_ALLOWED",
     "PlantConfig",
     "Scenario",
     "SafetyConfig",
@@ -51,6 +53,17 @@ __all__ = [
 
 
 MAX_RANGE_M = 1e5  # R: the range cells are (1 + eta) R wide; beyond this it is a typo
+
+# ``[plant.quadrotor]``: every field of sim_plant.dynamics.QuadrotorParams (a test keeps the
+# two in step; gscommon cannot import sim_plant) -> its largest value. All are positive
+# (masses, inertias, lengths, gains, the attitude filter's bandwidth) but boundary_layer,
+# whose 0 selects sign(); the tilt stays below 1.5 rad (the safety filter's tan()).
+QUADROTOR_MAX: dict[str, float] = {
+    "g": 100.0, "mass": 1e4, "ixx": 1e4, "iyy": 1e4, "izz": 1e4, "arm": 100.0,
+    "k_smc": MAX_GAIN, "lambda_smc": MAX_GAIN, "boundary_layer": 100.0, "max_tilt_rad": 1.5,
+    "ref_omega": MAX_GAIN,
+}
+QUADROTOR_ZERO_ALLOWED = frozenset({"boundary_layer"})
 
 
 class ScenarioError(GoalswapError):
@@ -506,7 +519,12 @@ def _parse_plant(pt: _Reader, dim: int) -> PlantConfig:
     if pt.has("quadrotor"):
         qt = pt.table_reader("quadrotor")
         for key in list(qt.table):
-            quad[key] = qt.number(key)
+            if key not in QUADROTOR_MAX:
+                raise qt.err(key, "unknown key (known here: "
+                                  f"{', '.join(sorted(QUADROTOR_MAX))})")
+            zero = key in QUADROTOR_ZERO_ALLOWED
+            quad[key] = qt.number(key, positive=not zero, nonneg=zero,
+                                  maximum=QUADROTOR_MAX[key])
         qt.finish()
     pt.finish()
     return PlantConfig(model, physics_dt_s, max_accel, quad)

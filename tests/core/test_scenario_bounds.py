@@ -98,3 +98,42 @@ def test_more_slots_than_max_agents_is_refused_before_the_pairwise_checks():
 @pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")))
 def test_shipped_scenarios_are_inside_the_bounds(path):
     assert load_scenario(path).n_agents >= 1
+
+
+SPHERE14 = (ROOT / "scenarios/sphere14.toml").read_text(encoding="utf-8")
+
+
+def _quad(line: str) -> ScenarioError:
+    text = SPHERE14.replace("[figures]", f"[plant.quadrotor]\n{line}\n\n[figures]", 1)
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(text, source="quad.toml")
+    return info.value
+
+
+@pytest.mark.parametrize("line, key, words", [
+    ("ref_omega = 0.0", "plant.quadrotor.ref_omega", "positive"),  # was ZeroDivisionError
+    ("mass = -1.0", "plant.quadrotor.mass", "positive"),
+    ("k_smc = 1e9", "plant.quadrotor.k_smc", "(0, 10000]"),
+    ("max_tilt_rad = 3.0", "plant.quadrotor.max_tilt_rad", "(0, 1.5]"),
+    ("boundary_layer = -0.1", "plant.quadrotor.boundary_layer", ">= 0"),
+    ("bogus = 1.0", "plant.quadrotor.bogus", "unknown key (known here: arm, boundary_layer"),
+])
+def test_quadrotor_parameters_are_bounded_and_known(line, key, words):
+    err = _quad(line)
+    assert err.key == key and words in err.message
+
+
+def test_quadrotor_table_covers_exactly_the_model_parameters():
+    import dataclasses
+
+    from gscommon.scenario import QUADROTOR_MAX, QUADROTOR_ZERO_ALLOWED
+    from sim_plant.dynamics import QuadrotorParams
+
+    fields = {f.name: f.default for f in dataclasses.fields(QuadrotorParams)}
+    assert set(QUADROTOR_MAX) == set(fields)
+    for name, default in fields.items():  # the model's defaults are inside the bounds
+        assert (0.0 <= default if name in QUADROTOR_ZERO_ALLOWED else 0.0 < default)
+        assert default <= QUADROTOR_MAX[name]
+    text = SPHERE14.replace("[figures]", "[plant.quadrotor]\nboundary_layer = 0.0\n\n"
+                                         "[figures]", 1)
+    assert parse_scenario(text, "q.toml").plant.quadrotor == {"boundary_layer": 0.0}
