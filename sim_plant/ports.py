@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 from sim_plant.errors import PlantConfigError
 
-__all__ = ["PortConfig", "check_port_layout", "parse_vehicle_ids"]
+__all__ = ["PortConfig", "check_port_layout", "max_vehicles", "parse_vehicle_ids"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,20 @@ def check_port_layout(ports: PortConfig, vehicle_ids: tuple[int, ...], gcs: bool
                     f"vehicle {vid} would send to UDP {port}, which is the plant's own "
                     f"{local[port]} (PX4's 14540+i / 14580+i convention collides beyond 40 "
                     f"instances); pass e.g. --offboard-remote-port 20540")
+
+
+def max_vehicles(ports: PortConfig, gcs: bool, limit: int = 65535) -> int:
+    """The most vehicles 1..n one plant hosts on ``ports`` (:func:`check_port_layout`
+    accepts them; 40 on PX4 SITL's ports, whatever the offset), at most ``limit``. What a
+    launcher checks before it starts a plant."""
+    n = 0
+    while n < limit:
+        try:
+            check_port_layout(ports, tuple(range(1, n + 2)), gcs)
+        except PlantConfigError:
+            return n
+        n += 1
+    return n
 
 
 def parse_vehicle_ids(text: str) -> tuple[int, ...]:

@@ -46,7 +46,7 @@ from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from gscommon.validate import OneLineParser, port_number
-from sim_plant.ports import PortConfig, parse_vehicle_ids
+from sim_plant.ports import PortConfig, check_port_layout, max_vehicles, parse_vehicle_ids
 
 __all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "dump_yaml",
            "main", "render"]
@@ -133,6 +133,8 @@ class ComposeOptions:
         self.scenarios_dir = _host_dir(args.scenarios_dir or default_dir, "--scenarios-dir")
         self.scenario_in_container = f"{SCENARIO_MOUNT}/{scen.name}"
         self.plant = args.plant
+        if self.plant == "shared":
+            _check_shared_plant(self.sc.n_agents, self.sc.name)
         n = self.sc.n_agents
         self.followers = (_followers(args.followers, n, self.sc.name) if args.followers
                           else tuple(range(1, n + 1)))
@@ -154,6 +156,17 @@ class ComposeOptions:
     @property
     def zenoh(self) -> str:
         return f"tcp/{ROUTER_SERVICE}:{ZENOH_PORT}"
+
+
+def _check_shared_plant(n: int, scenario_name: str) -> None:
+    """One plant service hosts every vehicle on PX4 SITL's ports (GCS links on): refuse what
+    ``sim_plant.ports.check_port_layout`` would refuse at its start, in a restart loop."""
+    try:
+        check_port_layout(PortConfig(), tuple(range(1, n + 1)), gcs=True)
+    except GoalswapError:
+        raise ComposeError(f"scenario {scenario_name!r} has {n} followers, but one shared "
+                           f"plant hosts at most {max_vehicles(PortConfig(), gcs=True)} on "
+                           "PX4 SITL's ports; use --plant per-vehicle") from None
 
 
 def _followers(text: str, n: int, scenario_name: str) -> tuple[int, ...]:

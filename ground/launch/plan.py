@@ -22,10 +22,10 @@ from ground.launch.agent_command import agent_command
 from ground.launch.processes import free_tcp_port, free_udp_offset, port_bound, udp_range_free
 from gscommon.errors import GoalswapError
 from gscommon.scenario import Scenario, load_scenario
-from sim_plant.ports import PortConfig, check_port_layout
+from sim_plant.ports import PortConfig, check_port_layout, max_vehicles
 
 __all__ = ["DEFAULT_ROUTER_PORT", "Plan", "UpError", "check_port_range", "check_vehicle_limit",
-           "make_plan", "max_vehicles"]
+           "make_plan"]
 
 DEFAULT_ROUTER_PORT = 7447
 
@@ -92,25 +92,14 @@ class Plan:
                                                if self.gcs else [])
 
 
-def max_vehicles(gcs: bool) -> int:
-    """The most vehicles one plant hosts on PX4 SITL's port layout (whatever the offset:
-    it shifts every base alike), as ``sim_plant.ports.check_port_layout`` decides."""
-    n = 0
-    while True:
-        try:
-            check_port_layout(PortConfig(), tuple(range(1, n + 2)), gcs)
-        except GoalswapError:
-            return n
-        n += 1
-
-
 def check_vehicle_limit(sc: Scenario, gcs: bool) -> None:
     """:class:`UpError` (one line) when the plant would refuse ``sc``'s vehicles."""
     try:
         check_port_layout(PortConfig(), tuple(range(1, sc.n_agents + 1)), gcs)
     except GoalswapError:
         raise UpError(f"{sc.source}: {sc.n_agents} followers, but one plant on PX4 SITL's "
-                      f"ports hosts at most {max_vehicles(gcs)} and goalswap up starts one; "
+                      f"ports hosts at most {max_vehicles(PortConfig(), gcs)} and goalswap up "
+                      "starts one; "
                       "run the swarm by hand over several plants (goalswap plant --vehicles "
                       "with --offboard-remote-port, docs/plant.md)") from None
 

@@ -15,12 +15,11 @@ from ground.launch.plan import (
     check_port_range,
     check_vehicle_limit,
     make_plan,
-    max_vehicles,
 )
 from ground.scenario_gen import generate
 from gscommon.errors import GoalswapError
 from gscommon.scenario import load_scenario, parse_scenario
-from sim_plant.ports import PortConfig, check_port_layout
+from sim_plant.ports import PortConfig, check_port_layout, max_vehicles
 
 
 def _grid(n: int) -> str:
@@ -29,11 +28,14 @@ def _grid(n: int) -> str:
 
 def test_max_vehicles_is_the_largest_layout_the_plant_accepts():
     for gcs in (False, True):
-        n = max_vehicles(gcs)
+        n = max_vehicles(PortConfig(), gcs)
         check_port_layout(PortConfig(), tuple(range(1, n + 1)), gcs)  # accepted
         with pytest.raises(GoalswapError):
             check_port_layout(PortConfig(), tuple(range(1, n + 2)), gcs)
-    assert max_vehicles(False) == 40  # PX4 SITL's 14540+i / 14580+i (docs/plant.md)
+    assert max_vehicles(PortConfig(), False) == 40  # PX4's 14540+i / 14580+i (docs/plant.md)
+    assert max_vehicles(PortConfig().shifted(20000), True) == 40  # whatever the offset
+    moved = PortConfig(offboard_remote=20540)  # the plant's advice for more vehicles
+    assert max_vehicles(moved, False, limit=500) == 500
 
 
 def test_a_swarm_the_plant_would_refuse_is_refused_in_one_line():
@@ -70,3 +72,17 @@ def test_every_derived_port_must_be_a_port():
     with pytest.raises(UpError, match=r"leave 1\.\.65535 \(e\.g\. 65574\)"):
         check_port_range(_plan(47000, gcs=True))  # 18570 + 47000 + 4
     check_port_range(_plan(47000, gcs=False))  # without GCS links the top is 14584 + 47000
+
+
+def test_compose_refuses_a_shared_plant_it_could_not_start(tmp_path: Path, capsys):
+    from ground.cli import main as goalswap
+
+    path = tmp_path / "big.toml"
+    path.write_text(_grid(200))
+    assert goalswap(["compose", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "200 followers, but one shared plant hosts at most 40" in err
+    assert "--plant per-vehicle" in err
+    assert goalswap(["compose", str(path), "--plant", "per-vehicle"]) == 0  # one each
+    assert capsys.readouterr().out.count("plant-") >= 200
