@@ -10,7 +10,10 @@ bounds for the same quantities. The numbers and why (also in docs/scenario-forma
   follower costs ~10 % of a core at 100 Hz (README benchmarks), so 1 kHz is one whole core
   per follower, the most one process can tick; below 1 Hz the vehicle's offboard failsafe
   (a setpoint stream of > 2 Hz) would trip anyway.
-* **beacon rate** 0 < hz <= the control rate: the beacon goes out on control ticks.
+* **beacon rate** 1 Hz up to the control rate: the beacon goes out on control ticks, and a
+  starting follower listens for a few beacon periods before it claims a slot (and the swap
+  protocol's staleness is counted in beacon periods), so a slower beacon would leave it
+  listening for many seconds.
 * **physics rate** 10..10000 Hz (``plant --rate-hz``; ``[plant] physics_dt_s`` 1e-4..0.1 s):
   one loop pass of the plant takes tens of microseconds in Python.
 * **durations** (``--duration``, ``duration_s``) at most a day, 86400 s, of mission or
@@ -34,6 +37,7 @@ from typing import NoReturn
 
 __all__ = [
     "BEACON_DEFAULT_HZ",
+    "BEACON_RATE_HZ",
     "CONTROL_RATE_HZ",
     "HOVER_ALTITUDE_M",
     "MAX_AGENTS",
@@ -56,6 +60,7 @@ __all__ = [
 CONTROL_RATE_HZ = (1.0, 1000.0)
 PHYSICS_RATE_HZ = (10.0, 10000.0)
 BEACON_DEFAULT_HZ = 20.0
+BEACON_RATE_HZ = (1.0, CONTROL_RATE_HZ[1])  # and at most the control rate in use
 MAX_DURATION_S = 86400.0
 HOVER_ALTITUDE_M = (0.0, 1000.0)  # a planar scenario's fixed altitude [m, z up]
 MAX_AGENTS = 2000

@@ -10,6 +10,7 @@ from gscommon.keys import MAX_AGENT_ID
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
+    BEACON_RATE_HZ,
     CONTROL_RATE_HZ,
     OneLineParser,
     count,
@@ -24,8 +25,7 @@ DESCRIPTION = "goalswap agent SCENARIO --id I: one follower as a standalone asyn
 
 # what each option may be (gscommon/validate.py has the reasons for the bounds)
 _RATE = number(*CONTROL_RATE_HZ, unit="Hz", what="a control rate")
-_BEACON = number(0.0, CONTROL_RATE_HZ[1], lo_open=True, unit="Hz",
-                 what="a beacon rate")
+_BEACON = number(*BEACON_RATE_HZ, unit="Hz", what="a beacon rate")
 _STALE_MS = number(1.0, 10000.0, unit="ms", what="a sample age")
 STALE_DEFAULT_MS = 50.0
 _LEADER_LOSS_S = number(0.0, 3600.0, lo_open=True, unit="s", what="seconds")
@@ -58,7 +58,7 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--beacon-hz", type=_BEACON, default=None,
                     help="rate of the range-filtered estimate beacon (est/<cell>/<id>) that "
                          "every agent within R receives; control neighbours get every tick on "
-                         "ctl/<id> (0 < hz <= the control rate; default 20, at most the "
+                         "ctl/<id> (1 Hz up to the control rate; default 20, at most the "
                          "control rate)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold")
     ap.add_argument("--leader-loss-s", type=_LEADER_LOSS_S, default=1.0,

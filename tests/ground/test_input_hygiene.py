@@ -26,7 +26,7 @@ TIMEOUT_S = 60.0  # an overloaded 2-core machine; each case needs about a second
 # name -> (argv after ``goalswap``, words the one stderr line must hold)
 CASES: dict[str, tuple[list[str], list[str]]] = {
     "beacon_zero": (["agent", str(PENTAGON), "--id", "1", "--beacon-hz", "0"],
-                    ["--beacon-hz", "'0'", "(0, 1000] Hz"]),
+                    ["--beacon-hz", "'0'", "[1, 1000] Hz"]),
     "beacon_negative": (["agent", str(PENTAGON), "--id", "1", "--beacon-hz", "-20"],
                         ["--beacon-hz", "'-20'"]),
     "beacon_above_rate": (["agent", str(PENTAGON), "--id", "1", "--beacon-hz", "500"],

@@ -29,6 +29,7 @@ def test_slow_control_rates_get_a_beacon_and_staleness_that_fit():
 
 @pytest.mark.parametrize("argv, line", [
     (["--beacon-hz", "500"], "--beacon-hz 500: expected at most the control rate, 100 Hz"),
+    (["--beacon-hz", "0.5"], "argument --beacon-hz: expected a beacon rate in [1, 1000] Hz"),
     (["--rate-hz", "10", "--stale-ms", "50"],
      "--stale-ms 50: expected at least one control period, 100 ms at 10 Hz"),
     (["--stale-ms", "5"], "--stale-ms 5: expected at least one control period, 10 ms"),
