@@ -15,15 +15,18 @@ last monitor snapshot).
 A child that dies while flying is reported at once with its last log lines; the swarm flies
 on without it (``--stop-on-death`` ends the run instead).
 
-Exit status: 0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C),
-1 when it could not start, a child died, a child had to be killed, a port stayed bound,
-two vehicles touched (*collision*: the plant's contact event, seen live or in the
-recording; ``collision: vehicles i and j at t = T s (D m)``), or the run was *degraded* —
-the plant's physics fell behind the wall clock (an overloaded machine: vehicles lag the
-mission clock, so the run says nothing about the controller; the plant's statistics on
-``plant/stats`` are relayed live as warnings and its real-time factor is in ``up.json``),
-2 for a bad scenario or option. The plan is :mod:`ground.launch.plan`, the verdict
-:mod:`ground.launch.verdict`.
+Exit status (the same verdict as ``up.json``'s ``result``, :mod:`ground.launch.verdict`):
+0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C) with nothing
+wrong in flight; 1 (*failed*) when it could not start, a child died, a child had to be
+killed, a port stayed bound, or two vehicles touched (*collision*: the plant's contact
+event, seen live or in the recording; ``collision: vehicles i and j at t = T s (D m)``);
+3 (*degraded*) when a vehicle failed safe, a follower was held by a ground command or went
+silent while its process lived, or the plant's physics fell behind the wall clock (an
+overloaded machine: vehicles lag the mission clock, so the run says nothing about the
+controller; the plant's statistics on ``plant/stats`` are relayed live as warnings and its
+real-time factor is in ``up.json``); 4 after a swarm-wide failsafe (every follower's
+vehicle failed safe); 2 for a bad scenario or option. The plan is
+:mod:`ground.launch.plan`.
 
 Port choices (written down because PX4 SITL may share the machine): the router listens on
 127.0.0.1:7447 if free, else on a free port; vehicles use PX4 SITL's ports (offset 0) with
@@ -52,11 +55,12 @@ from typing import TYPE_CHECKING, Any
 from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
 from ground.launch.processes import Procs, port_bound
 from ground.launch.verdict import (
+    FlightLog,
     PlantHealth,
-    exit_status,
+    hold_check,
+    judge,
     plant_timing,
     print_summary,
-    run_result,
 )
 from ground.recording.contacts import (
     ContactReport,
@@ -274,6 +278,9 @@ class _Flight:
         self.failure = ""
         self._leader_dead_at: float | None = None
         self._events_seen = 0
+        self.log = FlightLog(sc.n_agents)  # what went wrong in flight, for the verdict
+        self._log_events_seen = 0
+        self.leader_death_check = ""  # what hold_check saw after the leader died
         self.offset_s: float | None = None  # wall - mission clock, once the leader runs
 
     def should_stop(self) -> bool:
@@ -283,6 +290,7 @@ class _Flight:
         self.sup.check_plant(self.watch.plant_stats)
         t = self.watch.mission_time_s()
         self._report_contacts()
+        self._observe(died, t)
         if not self.mission_started:
             if t >= 0:
                 self.mission_started = True
@@ -301,18 +309,45 @@ class _Flight:
             self.stop.reason = self.stop.reason or "duration reached"
             return True
         if "leader" in self.sup.deaths:
-            # the mission clock died with it, so --duration can never be reached: the
-            # followers' leader-loss failsafe holds their vehicles after --leader-loss-s;
-            # let the monitor and the recording show that, then stop the run
-            now = time.monotonic()
-            if self._leader_dead_at is None:
-                self._leader_dead_at = now
-                _say(f"the leader died at t = {t:.2f} s: the followers hold (leader-loss "
-                     f"failsafe); stopping in {LEADER_DEATH_GRACE_S:g} s")
-            elif now - self._leader_dead_at >= LEADER_DEATH_GRACE_S:
-                self.stop.requested, self.stop.reason = True, "the leader died"
-                return True
+            return self._after_leader_death(t)
         return False
+
+    def _observe(self, died: list[str], t: float) -> None:
+        """Feed the flight log: deaths, and while the mission runs the followers' telemetry
+        and failsafe events."""
+        mt = t if t >= 0 else None
+        for name in died:
+            self.log.on_death(name, self.sup.deaths[name], mt)
+        if not self.mission_started and t < 0:
+            return
+        new = self.watch.events[self._log_events_seen:]
+        self._log_events_seen = len(self.watch.events)
+        dead = {int(n[5:]) for n in self.sup.deaths if n.startswith("agent")}
+        self.log.observe(time.monotonic(), mt, self.watch.telemetry, new, dead)
+
+    def _after_leader_death(self, t: float) -> bool:
+        """The mission clock died with the leader, so --duration can never be reached: the
+        followers' leader-loss failsafe should hold their vehicles after --leader-loss-s.
+        Check from their telemetry and the plant's truth that they do (for up to twice the
+        grace), say what was seen, then stop the run."""
+        now = time.monotonic()
+        if self._leader_dead_at is None:
+            self._leader_dead_at = now
+            _say(f"the leader died at t = {t:.2f} s: checking that the followers hold "
+                 f"(leader-loss failsafe) before stopping")
+            return False
+        waited = now - self._leader_dead_at
+        if waited < LEADER_DEATH_GRACE_S:
+            return False
+        dead = {int(n[5:]) for n in self.sup.deaths if n.startswith("agent")}
+        check = hold_check(range(1, self.sc.n_agents + 1), self.watch.telemetry,
+                           self.watch.truth, dead)
+        if not check.all_held and waited < 2 * LEADER_DEATH_GRACE_S:
+            return False
+        self.leader_death_check = check.text
+        _say(f"the leader died: {check.text} {waited:.1f} s later; stopping")
+        self.stop.requested, self.stop.reason = True, "the leader died"
+        return True
 
     def _report_contacts(self) -> None:
         """Say a contact the moment the plant reports it (the run flies on)."""
@@ -414,6 +449,8 @@ class _Flown:
     contacts: list[ContactReport] = field(default_factory=list)  # seen live
     last_snapshot: dict[str, Any] | None = None  # the monitor's
     plant: PlantStats | None = None  # the plant's last statistics
+    log: FlightLog | None = None  # what went wrong in flight
+    leader_death_check: str = ""  # what was seen of the followers after the leader died
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -460,8 +497,10 @@ def _fly(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: float,
             watch = SwarmWatch(session, keys)
             flight = _Flight(sup, watch, plan.sc, stop, duration, start_timeout,
                              args.stop_on_death)
+            out.log = flight.log
             out.last_snapshot = _watch_flight(args, flight, session, keys, duration)
             out.mission_started = flight.mission_started
+            out.leader_death_check = flight.leader_death_check
             if flight.failure:
                 raise UpError(flight.failure)
             if stop.reason and stop.reason != "duration reached":
@@ -532,22 +571,28 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
     # the recording's mission times are the better ones (median clock offset); the live
     # events cover a run without a recording
     contacts = contacts_from_summary(summary) or flown.contacts
-    result = run_result(flown.result, plant, collision_result(contacts))
+    log = flown.log if flown.log is not None else FlightLog(plan.sc.n_agents)
+    for name, rc in sup.deaths.items():
+        log.on_death(name, rc, None)  # seen only at the start (no flight log then)
+    verdict = judge(flown.result, flown.mission_started, log, unclean, still_bound, plant,
+                    collision_result(contacts))
+    result = verdict.result
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
         "duration_s": duration if math.isfinite(duration) else None,
+        "exit_code": verdict.exit_code,
         "mission_started": flown.mission_started, "exit_codes": flown.codes,
         "died": sup.deaths, "ports_still_bound": still_bound, "swap_events": flown.swaps,
         "processes": {n: argv for n, argv in plan.commands().items()},
         "pids": {n: p.pid for n, p in sup.procs.procs.items()},
         "plant": plant, "plant_warnings": sup.plant_warnings,
         "contacts": [dataclasses.asdict(c) for c in contacts],
+        "leader_death_check": flown.leader_death_check or None,
         "last_snapshot": flown.last_snapshot,
     }
     (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
     if summary is not None:
         print_summary(summary)
     _say(f"run directory: {plan.run_dir} ({result})")
-    return exit_status(result, flown.mission_started,
-                       clean=not unclean and not still_bound and not sup.deaths)
+    return verdict.exit_code

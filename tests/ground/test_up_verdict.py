@@ -7,13 +7,23 @@ import pytest
 
 from ground.launch.verdict import (
     DEGRADED_SKIP_SHARE,
+    EXIT_DEGRADED,
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_SWARM_FAILSAFE,
+    FlightLog,
     PlantHealth,
     exit_status,
+    hold_check,
+    judge,
     plant_timing,
     print_summary,
     run_result,
 )
+from gscommon.kinds import EventKind
 from gscommon.plant_stats import PlantStats
+from gscommon.truth import TruthSample
+from gscommon.wire import Event, Telemetry
 
 
 def _stats(t: float, overruns: int = 0, rtf: float = 1.0, skipped: float = 0.0) -> PlantStats:
@@ -68,13 +78,115 @@ def test_run_result(result, rtf, collision, want):
         assert got.endswith("performance (stopped: SIGINT)" + (")" if collision else ""))
 
 
-@pytest.mark.parametrize(("result", "started", "clean", "code"), [
-    ("ok", True, True, 0), ("stopped: SIGINT", True, True, 0), ("ok", True, False, 1),
-    ("ok", False, True, 1), ("degraded: ...", True, True, 1), ("collision: ...", True, True, 1),
-    ("failed: ...", True, True, 1),
+@pytest.mark.parametrize(("result", "started", "code"), [
+    ("ok", True, 0), ("stopped: SIGINT", True, 0), ("ok", False, 1),
+    ("degraded: ...", True, 3), ("degraded: swarm-wide failsafe: ...", True, 4),
+    ("collision: ...", True, 1), ("failed: ...", True, 1),
 ])
-def test_exit_status(result, started, clean, code):
-    assert exit_status(result, started, clean) == code
+def test_exit_status(result, started, code):
+    assert exit_status(result, started) == code
+
+
+def _tel(agent: int, vehicle: str, t_us: int = 1) -> Telemetry:
+    return Telemetry(agent, t_us, 0, 0, 0.0, 0.0, 0.0, 0.0, (), 100.0, 0.0, 0.0, 0.0, vehicle,
+                     True)
+
+
+def _truth(vid: int, speed: float) -> TruthSample:
+    return TruthSample(vid, 1.0, (0.0, 0.0, 10.0), (speed, 0.0, 0.0), (0.0, 0.0, 0.0), True,
+                       "AUTO.LOITER")
+
+
+OFF = "offboard armed=True mode=6.0"
+
+
+def test_a_child_that_died_fails_the_run_whatever_the_flight_said():
+    """up printed the death and exited 1, while up.json said ok (issue 10)."""
+    log = FlightLog(5)
+    log.on_death("agent3", -9, 4.2)
+    v = judge("ok", True, log)
+    assert v.result == "failed: agent3 died (exit -9) at t = 4.20 s"
+    assert v.exit_code == EXIT_FAILED
+    v = judge("stopped: SIGINT", True, log)
+    assert v.result == "failed: agent3 died (exit -9) at t = 4.20 s (stopped: SIGINT)"
+    assert v.exit_code == EXIT_FAILED
+
+
+def test_the_stop_and_the_start_fail_the_run_too():
+    assert judge("ok", False).result == "failed: the mission did not run"
+    v = judge("ok", True, unclean={"plant": None})
+    assert v.result.startswith("failed: children did not exit cleanly") and "plant None" in \
+        v.result and v.exit_code == EXIT_FAILED
+    v = judge("ok", True, still_bound=[7447])
+    assert v.result == "failed: ports still bound after the stop: [7447]"
+    assert judge("ok", True, FlightLog(5)) == judge("ok", True)
+    assert judge("ok", True).exit_code == EXIT_OK
+
+
+def test_a_vehicle_failsafe_degrades_the_run_and_names_the_vehicle():
+    log = FlightLog(3)
+    tels = {i: _tel(i, OFF) for i in (1, 2, 3)}
+    log.observe(0.0, 1.0, tels)
+    assert judge("ok", True, log).result == "ok"
+    tels[2] = _tel(2, "lost_offboard armed=False mode=4.3", 2)
+    log.observe(0.1, 1.1, tels)
+    tels[2] = _tel(2, OFF, 3)  # it came back: the failsafe still happened
+    log.observe(0.2, 1.2, tels)
+    v = judge("ok", True, log)
+    assert v.result == "degraded: vehicle failsafe: agent 2 lost_offboard at t = 1.10 s"
+    assert v.exit_code == EXIT_DEGRADED
+
+
+def test_every_follower_failing_safe_is_a_swarm_wide_failsafe():
+    log = FlightLog(3)
+    tels = {i: _tel(i, OFF) for i in (1, 2, 3)}
+    log.observe(0.0, 2.0, tels)
+    log.observe(0.1, 2.1, tels, [Event(1, 0, EventKind.FAILSAFE, {"what": "leader_lost"})])
+    tels = {i: _tel(i, "hold_leader_lost armed=True mode=4.3", 2) for i in (2, 3)}
+    log.observe(0.2, 2.2, tels)
+    v = judge("ok", True, log)
+    assert v.result == ("degraded: swarm-wide failsafe: every follower's vehicle failed safe "
+                        "(hold_leader_lost, leader_lost) from t = 2.10 s")
+    assert v.exit_code == EXIT_SWARM_FAILSAFE
+    # the plant behind as well: kept after the swarm's failsafe, still exit 4
+    v = judge("ok", True, log, plant={"real_time_factor": 0.5, "skipped_s": 3.0})
+    assert v.exit_code == EXIT_SWARM_FAILSAFE and "(degraded: the plant's physics" in v.result
+
+
+def test_a_ground_hold_and_a_silent_agent_degrade_the_run():
+    log = FlightLog(2, stale_s=2.0)
+    log.observe(0.0, 1.0, {1: _tel(1, OFF), 2: _tel(2, OFF)})
+    log.observe(1.0, 2.0, {1: _tel(1, "hold_commanded armed=True mode=4.3", 2),
+                           2: _tel(2, OFF, 2)})
+    # agent 2's telemetry stops (SIGSTOP, a partition); it comes back 5 s later
+    for k in range(2, 6):
+        log.observe(float(k), 1.0 + k, {1: _tel(1, OFF, k + 2), 2: _tel(2, OFF, 2)})
+    log.observe(6.0, 7.0, {1: _tel(1, OFF, 9), 2: _tel(2, OFF, 9)})
+    assert log.lost == {2: (5.0, 2.0)}
+    v = judge("ok", True, log)
+    assert v.result == ("degraded: held by the ground: agent 1 hold_commanded at t = 2.00 s "
+                        "(degraded: lost agent: agent 2 silent for 5.0 s from t = 2.00 s)")
+    assert v.exit_code == EXIT_DEGRADED
+
+
+def test_a_dead_follower_is_a_death_not_a_lost_agent():
+    log = FlightLog(2)
+    log.observe(0.0, 1.0, {1: _tel(1, OFF), 2: _tel(2, OFF)})
+    log.observe(5.0, 6.0, {1: _tel(1, OFF, 2), 2: _tel(2, OFF)}, dead={2})
+    assert log.lost == {}
+
+
+def test_hold_check_believes_telemetry_and_truth_together():
+    held = "hold_leader_lost armed=True mode=4.3"
+    tels = {1: _tel(1, held), 2: _tel(2, held), 3: _tel(3, OFF)}
+    c = hold_check([1, 2, 3], tels, {1: _truth(1, 0.01), 2: _truth(2, 0.5), 3: _truth(3, 0.0)})
+    assert c.held == (1,) and c.not_held == (2, 3) and not c.all_held
+    assert c.text == ("followers 2,3 do NOT hold (from telemetry and truth: 1 hold_leader_lost "
+                      "0.01 m/s, 2 hold_leader_lost 0.50 m/s, 3 offboard 0.00 m/s)")
+    c = hold_check([1, 2, 3], tels, {}, dead={3})
+    assert c.all_held and c.text == ("followers 1,2 hold (from telemetry: 1 hold_leader_lost, "
+                                     "2 hold_leader_lost)")
+    assert not hold_check([1], {}, {}).all_held
 
 
 def test_print_summary(capsys):

@@ -169,9 +169,11 @@ def test_ctrl_c_and_a_killed_follower(tmp_path):
     assert "agent3 exited with code -9" in err, err[-2000:]
     assert "last log lines" in err
     meta = json.loads((out / "up.json").read_text())
-    assert meta["result"] == "stopped: SIGINT"
+    # a child died: the run failed, and up.json says what up printed and its exit code
+    assert meta["result"].startswith("failed: agent3 died (exit -9) at t = "), meta["result"]
+    assert meta["result"].endswith("(stopped: SIGINT)"), meta["result"]
     assert meta["died"] == {"agent3": -9}
-    assert proc.returncode == 1  # a child died: not a clean run
+    assert proc.returncode == 1 == meta["exit_code"]
     others = {n: c for n, c in meta["exit_codes"].items() if n != "agent3"}
     assert all(c == 0 for c in others.values()), others
     assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
@@ -214,9 +216,13 @@ def test_a_dead_leader_holds_the_followers_and_ends_the_run(tmp_path):
             proc.communicate()
     assert "the leader died at t =" in err, err[-2000:]
     meta = json.loads((out / "up.json").read_text())
-    assert meta["result"] == "stopped: the leader died", meta["result"]
+    assert meta["result"].startswith("failed: leader died (exit -9) at t = "), meta["result"]
     assert meta["died"] == {"leader": -9}
-    assert proc.returncode == 1
+    assert proc.returncode == 1 == meta["exit_code"]
+    # up said the followers hold only after it saw it (telemetry and the plant's truth)
+    assert "the leader died: followers 1,2,3,4,5 hold (from telemetry and truth:" in err, \
+        err[-2000:]
+    assert meta["leader_death_check"].startswith("followers 1,2,3,4,5 hold")
     others = {n: c for n, c in meta["exit_codes"].items() if n != "leader"}
     assert all(c == 0 for c in others.values()), others
     assert not [n for n, pid in meta["pids"].items() if _alive(pid)]
