@@ -1,14 +1,27 @@
 """What holds the follower's vehicle and why, as a pure decision: the ground's commands
 (``pause``, ``resume``, ``hold``, ``land``, ``start``) and the leader watch's failsafe holds.
 
-Events in, with the time passed in: :meth:`HoldControl.on_command` (a ground command),
-:meth:`HoldControl.on_leader_decision` (what agent/leader_watch.py decided) and
-:meth:`HoldControl.retry` (the telemetry loop, ~10 Hz). Actions out: the acknowledgement,
-the MAVLink command (``hold``/``land``) to send the vehicle, whether to re-engage OFFBOARD,
-and :meth:`HoldControl.vehicle_state`, the state telemetry reports.
+Events in, with the time passed in: :meth:`HoldControl.on_command` (a ground command, with
+the offboard supervisor's state and the vehicle's last heartbeat),
+:meth:`HoldControl.on_leader_decision` (what agent/leader_watch.py decided),
+:meth:`HoldControl.retry` and :meth:`HoldControl.settle` (the telemetry loop, ~10 Hz).
+Actions out: the acknowledgement (now, or from ``settle`` once the vehicle did it), the
+MAVLink command (``hold``/``land``) to send the vehicle, whether to re-engage OFFBOARD (and
+re-arm first), and :meth:`HoldControl.vehicle_state`, the state telemetry reports.
 
-Rules. A ground station that missed an ack repeats the command with the same sequence
-number: it is acked again (detail ``repeat``) and not acted on twice. ``resume`` is refused
+Rules. The ack of ``resume``, ``hold`` and ``land`` says what the *vehicle* did, from its
+heartbeat, not that the agent accepted: ``resume`` is answered ``ok`` (detail ``offboard``)
+once the vehicle is armed in OFFBOARD, ``hold``/``land`` once it is in AUTO.LOITER/AUTO.LAND;
+``failed: ...`` (not ok) when it is not within ``settle_s``. A ``resume`` on a disarmed
+vehicle answers ``failed: disarmed`` at once and changes nothing, unless the command carries
+``arm`` (``goalswap command resume --arm``): then the agent arms it and re-enters OFFBOARD
+and the answer follows what happened. That is PX4/MAVSDK practice: a vehicle that came back
+disarmed (a restarted autopilot or plant, an auto-disarm) is armed only when a ground
+station asks for it explicitly; a companion computer never re-arms on its own. A ``resume``
+with no link to the vehicle fails at once (``failed: no vehicle link``).
+A ground station that missed an ack repeats the command with the same sequence number: it
+is not acted on twice, and answered with the first answer (or not yet, while the vehicle's
+outcome is pending). ``resume`` is refused
 while the leader watch says re-engaging would fly without (or against) a reference. A hold
 the vehicle has not followed yet (still in OFFBOARD) is re-sent every ``retry_s``, at most
 ``max_retries`` times: ACKs can be lost, the heartbeat shows what the vehicle does. A hold
@@ -21,10 +34,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from agent.offboard import OffboardState
+from agent.offboard import PX4_SUB_LAND, OffboardState, VehicleStatus
 from gscommon.kinds import HoldCommand, HoldReason, VehicleState
 
-__all__ = ["CommandOutcome", "Hold", "HoldControl"]
+__all__ = ["Answer", "CommandOutcome", "Hold", "HoldControl"]
+
+_NO_LINK = frozenset({OffboardState.WAIT_HEARTBEAT, OffboardState.LINK_LOST,
+                      OffboardState.STOPPING, OffboardState.STOPPED})
 
 
 @dataclass(frozen=True)
@@ -35,14 +51,36 @@ class Hold:
 
 @dataclass(frozen=True)
 class CommandOutcome:
-    """What to do about one ground command: ack it with (``ok``, ``detail``); unless it is
-    a ``repeat`` log it, ``send`` the vehicle a hold/land, ``resume`` OFFBOARD."""
+    """What to do about one ground command: ack it with (``ok``, ``detail``) now, unless
+    ``wait`` (:meth:`HoldControl.settle` answers once the vehicle did it); unless it is a
+    ``repeat`` log it, ``send`` the vehicle a hold/land, ``resume`` OFFBOARD (``arm``: arm
+    the vehicle first)."""
 
     ok: bool = True
     detail: str = ""
     repeat: bool = False
     send: HoldCommand | None = None
     resume: bool = False
+    arm: bool = False
+    wait: bool = False
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A command's acknowledgement: ``ok`` and what the vehicle did (``detail``)."""
+
+    cmd: str
+    seq: int
+    ok: bool
+    detail: str
+
+
+@dataclass(frozen=True)
+class _Pending:
+    cmd: str
+    seq: int
+    until_s: float
+    arm: bool
 
 
 @dataclass
@@ -51,11 +89,14 @@ class HoldControl:
     leader_loss_action: str = "hold"  # --leader-loss-action: hold | land | none
     retry_s: float = 1.0
     max_retries: int = 5
+    settle_s: float = 3.0  # a resume/hold/land the vehicle has not followed by then: failed
     hold: Hold | None = None
     retries: int = 0
     assignment_on: bool = field(init=False)
     _sent_s: float = 0.0
     _last_cmd: tuple[int, str] = (-1, "")
+    _last_answer: Answer | None = None
+    _pending: _Pending | None = None
 
     def __post_init__(self) -> None:
         self.assignment_on = self.assignment_enabled
@@ -74,26 +115,89 @@ class HoldControl:
         self._sent_s, self.retries = t, 0
         return cmd
 
-    def on_command(self, cmd: str, seq: int, t: float,
-                   refuse_resume: Callable[[], str]) -> CommandOutcome:
-        """A ground command; ``refuse_resume`` (LeaderWatch.refuse_resume) is asked only for
-        a new ``resume``: why it must not re-engage now, "" if it may."""
+    def on_command(self, cmd: str, seq: int, t: float, refuse_resume: Callable[[], str],
+                   state: OffboardState, status: VehicleStatus | None,
+                   arm: bool = False) -> CommandOutcome:
+        """A ground command, with the supervisor's ``state`` and the vehicle's last
+        heartbeat (``status``, None before the first); ``refuse_resume``
+        (LeaderWatch.refuse_resume) is asked only for a new ``resume``: why it must not
+        re-engage now, "" if it may. ``arm``: the command's re-arm flag (``resume``)."""
         if (seq, cmd) == self._last_cmd:
+            pend = self._pending
+            if pend is not None and (pend.seq, pend.cmd) == (seq, cmd):
+                return CommandOutcome(repeat=True, wait=True)  # the vehicle's answer is due
+            last = self._last_answer
+            if last is not None and (last.seq, last.cmd) == (seq, cmd):
+                return CommandOutcome(last.ok, last.detail, repeat=True)
             return CommandOutcome(repeat=True, detail="repeat")
         self._last_cmd = (seq, cmd)
+        out = self._decide(cmd, seq, t, refuse_resume, state, status, arm)
+        if out.wait:
+            self._pending = _Pending(cmd, seq, t + self.settle_s, out.arm)
+        else:
+            self._answered(Answer(cmd, seq, out.ok, out.detail))
+        return out
+
+    def _answered(self, answer: Answer) -> Answer:
+        self._last_answer, self._pending = answer, None
+        return answer
+
+    def _decide(self, cmd: str, seq: int, t: float, refuse_resume: Callable[[], str],
+                state: OffboardState, status: VehicleStatus | None,
+                arm: bool) -> CommandOutcome:
         if cmd == "pause":
             self.assignment_on = False
         elif cmd == "resume":
             if why := refuse_resume():
                 return CommandOutcome(ok=False, detail=why)
+            if state in _NO_LINK or status is None:
+                return CommandOutcome(ok=False, detail=f"failed: no vehicle link ({state.value})")
+            if not status.armed and not arm:
+                return CommandOutcome(ok=False, detail="failed: disarmed (resume --arm arms "
+                                                       "it and re-enters offboard)")
             self.assignment_on = self.assignment_enabled
             self.hold = None
-            return CommandOutcome(resume=True)
+            if state is OffboardState.OFFBOARD and status.armed:
+                return CommandOutcome(detail="offboard", resume=True)
+            return CommandOutcome(resume=True, arm=not status.armed, wait=True)
         elif cmd in ("hold", "land"):
-            return CommandOutcome(send=self._start(HoldCommand(cmd), HoldReason.COMMANDED, t))
+            send = self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
+            if status is not None and status.holding and state is not OffboardState.OFFBOARD:
+                return CommandOutcome(send=send, detail=_holding_text(status))
+            return CommandOutcome(send=send, wait=True)
         elif cmd == "start":
             return CommandOutcome(detail="start is the leader's")
         return CommandOutcome()
+
+    def settle(self, t: float, state: OffboardState,
+               status: VehicleStatus | None) -> Answer | None:
+        """The answer of a command waiting for the vehicle, once it is known: what the
+        heartbeat shows, or ``failed: ...`` after ``settle_s`` (None: still waiting, or
+        nothing waits)."""
+        p = self._pending
+        if p is None:
+            return None
+        armed = status is not None and status.armed
+        if p.cmd == "resume":
+            if state is OffboardState.OFFBOARD and armed:
+                return self._answered(Answer(p.cmd, p.seq, True,
+                                             "offboard (re-armed)" if p.arm else "offboard"))
+            if not armed and not p.arm and status is not None:
+                return self._answered(Answer(p.cmd, p.seq, False, "failed: disarmed"))
+            if state is OffboardState.FAILED:
+                return self._answered(Answer(p.cmd, p.seq, False, "failed: the vehicle did "
+                                             "not " + ("arm or " if p.arm else "")
+                                             + "enter offboard"))
+        elif status is not None and status.holding and state is not OffboardState.OFFBOARD:
+            return self._answered(Answer(p.cmd, p.seq, True, _holding_text(status)))
+        if t < p.until_s:
+            return None
+        want = "in offboard" if p.cmd == "resume" else ("landing" if p.cmd == "land"
+                                                        else "holding")
+        mode = (f", mode {status.main_mode}.{status.sub_mode}, armed={status.armed}"
+                if status is not None else ", no heartbeat")
+        return self._answered(Answer(p.cmd, p.seq, False, f"failed: not {want} after "
+                                     f"{self.settle_s:g} s ({state.value}{mode})"))
 
     def on_leader_decision(self, what: HoldReason, t: float) -> HoldCommand | None:
         """The leader watch fired (leader lost or restarted, mission ended): the command to
@@ -129,3 +233,7 @@ class HoldControl:
         if h is not None and state is OffboardState.OFFBOARD:
             return VehicleState.pending(h.cmd)
         return VehicleState(state.value)
+
+
+def _holding_text(status: VehicleStatus) -> str:
+    return "landing (AUTO.LAND)" if status.sub_mode == PX4_SUB_LAND else "holding (AUTO.LOITER)"

@@ -13,6 +13,9 @@ and keeps streaming so an operator can re-engage with a ``resume`` command. A ve
 heartbeat stops for ``link_timeout_s`` (3 s, what ground stations use) is ``LINK_LOST``:
 setpoints keep streaming (harmless if nobody listens, and the vehicle is not dropped into
 a failsafe if the link comes back), the agent refuses swaps while its own position is stale.
+A vehicle whose heartbeat comes back *disarmed* after it flew (a restarted autopilot or
+plant) is ``LOST_OFFBOARD``, not armed again: PX4 practice is that only a ground station
+arms, explicitly (``resume`` with ``arm``); start-up re-arms only a vehicle that never flew.
 
 Events in: :meth:`heartbeat`, :meth:`tick` (time), :meth:`request_stop`, :meth:`resume`.
 Actions out: the commands to send now (``"arm"``, ``"offboard"``, ``"hold"``, ``"land"``).
@@ -114,12 +117,14 @@ class OffboardSupervisor:
     _since_s: float = 0.0
     _last_cmd_s: float = -1e9
     _tries: int = 0
+    _flew: bool = False  # it was in OFFBOARD once: never re-armed without an operator
 
     def _go(self, new: OffboardState, t_s: float, why: str = "") -> None:
         if new not in _TRANSITIONS[self.state]:
             raise IllegalTransition(f"offboard: {self.state.value} -> {new.value}")
         self.events.append(f"{self.state.value} -> {new.value}" + (f" ({why})" if why else ""))
         self.state = new
+        self._flew = self._flew or new is S.OFFBOARD
         self._since_s = t_s
         self._tries = 0
         self._last_cmd_s = -1e9
@@ -142,7 +147,8 @@ class OffboardSupervisor:
             self._go(S.STREAMING, t_s, "heartbeat")
         elif st is S.LINK_LOST:
             self._go(S.OFFBOARD if status.offboard and status.armed else
-                     S.LOST_OFFBOARD if status.armed else S.STREAMING, t_s, "heartbeat back")
+                     S.LOST_OFFBOARD if status.armed or self._flew else S.STREAMING, t_s,
+                     "heartbeat back")
         elif st is S.REQUEST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s)
         elif st is S.OFFBOARD and not (status.offboard and status.armed):
@@ -151,10 +157,13 @@ class OffboardSupervisor:
         elif st is S.LOST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s, "re-engaged")
 
-    def resume(self, t_s: float) -> None:
-        """Operator asks to re-engage OFFBOARD after a failsafe."""
+    def resume(self, t_s: float, arm: bool = False) -> None:
+        """Operator asks to re-engage OFFBOARD after a failsafe; ``arm``: the operator also
+        asked to arm a vehicle that is disarmed (never done without that: PX4 practice)."""
         if self.state in (S.LOST_OFFBOARD, S.FAILED):
             self._go(S.REQUEST_OFFBOARD, t_s, "resume")
+            if arm and self.status is not None and not self.status.armed:
+                self._go(S.ARMING, t_s, "resume --arm: vehicle disarmed")
 
     def request_stop(self, t_s: float) -> None:
         if self.state in (S.STOPPING, S.STOPPED):

@@ -2,14 +2,21 @@
 
 Publishes a :class:`gscommon.wire.Command` on ``gs/<swarm>/cmd`` (BLOCK congestion control)
 with a fresh sequence number and waits for a :class:`CommandAck` on ``ack/<id>`` from every
-agent that holds an ``alive/<id>`` token (or from ``--target``). Prints who accepted, who
-refused and who did not answer; exit 0 if every expected agent accepted, 1 otherwise.
+agent that holds an ``alive/<id>`` token (or from ``--target``). Prints, per agent, what
+its vehicle did (or why it refused) and who did not answer; exit 0 only if every expected
+agent succeeded, 1 otherwise.
 
 What acts on what (agent/runtime/main.py, agent/runtime/leader.py):
   pause   agents stop initiating/accepting goal exchanges (telemetry ``assignment`` off)
-  resume  assignment back on, hold cleared, a vehicle that left OFFBOARD re-engages
-  hold    agents stop commanding and ask their vehicle to hold position
-  land    agents ask their vehicle to land
+  resume  assignment back on, hold cleared, a vehicle that left OFFBOARD re-engages; the
+          answer comes once the vehicle is armed in OFFBOARD ("ok (offboard)"), or says
+          why not: "failed: disarmed" (a restarted plant or autopilot: the vehicle came
+          back disarmed; ``--arm`` asks the agent to arm it and re-enter OFFBOARD, the
+          answer then follows what happened), "failed: no vehicle link", "failed: not in
+          offboard after 3 s (...)"
+  hold    agents stop commanding and ask their vehicle to hold position; answered once
+          the vehicle is in AUTO.LOITER ("holding (AUTO.LOITER)") or "failed: not holding ..."
+  land    agents ask their vehicle to land; answered likewise (AUTO.LAND)
   start   agents only ack it ("start is the leader's"); the **leader** starts the mission
           clock if it was waiting. The leader sends no CommandAck: its acknowledgement is
           its ``mission_start`` event on ``events/leader`` or a ``running`` leader state
@@ -124,26 +131,29 @@ class AckTally:
             return False
         return set(self.accepted) == set(self.expected) and self.leader_ok
 
+    def _answer(self, a: int) -> str:
+        if a in self.accepted:
+            return "accepted" + (f" ({self.accepted[a]})" if self.accepted[a] else "")
+        if self.refused.get(a, "").startswith("failed"):  # the vehicle did not do it
+            return f"FAILED{self.refused[a][6:]}"
+        if a in self.refused:
+            return f"REFUSED ({self.refused[a] or 'no reason given'})"
+        return "left the swarm before answering" if a in self.left else "no answer"
+
     def report(self) -> list[str]:
         """Human-readable result, one line per agent."""
         to = "every agent" if self.target == 0 else f"agent {self.target}"
+        failed = sum(1 for d in self.refused.values() if d.startswith("failed"))
+        refused = len(self.refused) - failed
         lines = [f"{self.cmd} #{self.seq} to {to}: {len(self.accepted)}/{len(self.expected)} "
-                 f"accepted" + (f", {len(self.refused)} refused" if self.refused else "")
+                 f"accepted" + (f", {failed} failed" if failed else "")
+                 + (f", {refused} refused" if refused else "")
                  + (f", {len(self.pending)} no answer" if self.pending else "")
                  + (f", {len(self.left)} left" if self.left else "")]
         if not self.expected:
             lines.append("  no agent alive in the swarm (no alive/<id> liveliness token)"
                          if self.target == 0 else "")
-        for a in sorted(self.expected):
-            if a in self.accepted:
-                lines.append(f"  agent {a}: accepted" + (f" ({self.accepted[a]})"
-                                                         if self.accepted[a] else ""))
-            elif a in self.refused:
-                lines.append(f"  agent {a}: REFUSED ({self.refused[a] or 'no reason given'})")
-            elif a in self.left:
-                lines.append(f"  agent {a}: left the swarm before answering")
-            else:
-                lines.append(f"  agent {a}: no answer")
+        lines += [f"  agent {a}: {self._answer(a)}" for a in sorted(self.expected)]
         for a, ok in sorted(self.unexpected.items()):
             lines.append(f"  agent {a}: {'accepted' if ok else 'refused'} (joined after the "
                          "command was sent)")
@@ -260,9 +270,10 @@ def _drain(sub: Any) -> list[Any]:
 
 def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
                  timeout_s: float = 5.0, retry_s: float = 1.0, seq: int | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> AckTally:
+                 clock: Callable[[], float] = time.monotonic, arm: bool = False) -> AckTally:
     """Publish ``cmd`` and collect the answers until all expected agents answered or
-    ``timeout_s`` passed; returns the tally (``tally.ok()`` is the verdict)."""
+    ``timeout_s`` passed; returns the tally (``tally.ok()`` is the verdict). ``arm``
+    (resume): the agents may arm a disarmed vehicle."""
     if cmd not in COMMANDS:
         raise CommandError(f"command {cmd!r}: expected one of {', '.join(COMMANDS)}")
     with ExitStack() as stack:
@@ -276,8 +287,8 @@ def send_command(session: zenoh.Session, keys: Keys, cmd: str, target: int = 0,
         expected = frozenset({target} if target else ex.alive)
         tally = AckTally(cmd, seq if seq is not None else new_seq(), expected, target,
                          leader_was_running=leader_running)
-        ex.put(Command(cmd, tally.seq, target))
-        _collect(ex, tally, deadline, retry_s)
+        ex.put(Command(cmd, tally.seq, target, arm))
+        _collect(ex, tally, deadline, retry_s, arm)
         return tally
 
 
@@ -296,7 +307,8 @@ def _settle(ex: _Exchange, t0: float, until: float, target: int) -> bool | None:
     return leader_running
 
 
-def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float) -> None:
+def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float,
+             arm: bool = False) -> None:
     """Feed acks, departures and the leader's state into ``tally`` until it is done or
     ``deadline``; every ``retry_s`` the command (same seq) goes again to each agent that
     has not answered, addressed to it alone."""
@@ -313,7 +325,7 @@ def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float) ->
             return
         if ex.clock() >= next_retry:
             for a in sorted(tally.pending):
-                ex.put(Command(tally.cmd, tally.seq, a))
+                ex.put(Command(tally.cmd, tally.seq, a, arm))
             next_retry = ex.clock() + retry_s
         time.sleep(POLL_S)
 
@@ -330,6 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--retry", type=float, default=1.0,
                     help="repeat the command to agents that have not answered after this "
                          "many seconds [s]")
+    ap.add_argument("--arm", action="store_true",
+                    help="resume: arm a vehicle that is disarmed (e.g. after a plant or "
+                         "autopilot restart) and re-enter OFFBOARD")
     args = ap.parse_args(argv)
     if args.target < 0:
         raise CommandError(f"--target {args.target}: expected an agent id >= 1")
@@ -341,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
         raise CommandError(str(exc)) from None
     session = open_session(args.mode, connect=args.zenoh or [DEFAULT_ROUTER])
     try:
-        tally = send_command(session, keys, args.cmd, args.target, args.timeout, args.retry)
+        tally = send_command(session, keys, args.cmd, args.target, args.timeout, args.retry,
+                             arm=args.arm)
     finally:
         session.close()
     print("\n".join(tally.report()), flush=True)

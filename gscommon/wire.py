@@ -29,7 +29,8 @@ Kinds:
   ``S`` Swap      — a swap-protocol message (``swap/<dest>``), body a plain dict.
   ``T`` Telemetry — per-agent loop and error statistics (``telemetry/<agent>``).
   ``V`` Event     — swaps, joins/leaves, faults, failsafes (``events/<agent>``).
-  ``C`` Command   — ground commands (``cmd``): start, pause, resume, hold, land.
+  ``C`` Command   — ground commands (``cmd``): start, pause, resume, hold, land; version 2
+                    added ``arm`` (a ``resume`` that may re-arm a disarmed vehicle).
   ``A`` CommandAck
 """
 
@@ -51,7 +52,7 @@ __all__ = ["COMMANDS", "VERSIONS", "Command", "CommandAck", "Estimate", "Event",
            "decode_versioned_map", "encode", "encode_estimate"]
 
 # schema version per kind (the first element of every payload)
-VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 3, "V": 1, "C": 1, "A": 1}
+VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 3, "V": 1, "C": 2, "A": 1}
 _NAMES = {"E": "Estimate", "L": "LeaderState", "S": "Swap", "T": "Telemetry", "V": "Event",
           "C": "Command", "A": "CommandAck"}
 _E, _L, _S, _T, _V, _C, _A = (VERSIONS[k] for k in "ELSTVCA")
@@ -137,6 +138,7 @@ class Command:
     cmd: str
     seq: int
     target: int = 0  # 0 = every agent
+    arm: bool = False  # resume: re-arm a disarmed vehicle (version 2; PX4 needs an explicit arm)
 
 
 @dataclass(frozen=True)
@@ -202,7 +204,7 @@ def encode(msg: Message) -> bytes:
     elif isinstance(msg, Event):
         body = [_V, "V", msg.agent, msg.t_us, msg.kind, msg.data]
     elif isinstance(msg, Command):
-        body = [_C, "C", msg.cmd, msg.seq, msg.target]
+        body = [_C, "C", msg.cmd, msg.seq, msg.target, msg.arm]
     elif isinstance(msg, CommandAck):
         body = [_A, "A", msg.agent, msg.cmd, msg.seq, msg.ok, msg.detail]
     else:
@@ -479,12 +481,14 @@ def _event(body: list[Any]) -> Event:
 
 
 def _command(body: list[Any]) -> Command:
-    _arity(body, 5, "Command")
+    _arity(body, 6, "Command")
     cmd = _str(body[2], "Command.cmd", 20)
     if cmd not in COMMANDS:
         raise WireError(f"Command.cmd: expected one of {', '.join(COMMANDS)}, found {cmd!r}")
+    if not isinstance(body[5], bool):
+        raise WireError(f"Command.arm: expected a boolean, found {body[5]!r}")
     return Command(cmd, _int(body[3], "Command.seq", 0),
-                   _int(body[4], "Command.target", 0, _MAX_ID))
+                   _int(body[4], "Command.target", 0, _MAX_ID), body[5])
 
 
 def _command_ack(body: list[Any]) -> CommandAck:

@@ -154,15 +154,24 @@ class Agent:
             self.counters[f"hold_{what}"] += 1
 
     def _on_command(self, cmd: Command) -> None:
+        """Act on a ground command; ack it now, or (resume/hold/land) once the vehicle's
+        heartbeat shows what it did (:meth:`_settle_command`, agent/hold.py)."""
         t = time.monotonic()
-        out = self.hold.on_command(cmd.cmd, cmd.seq, t, self.leader_watch.refuse_resume)
+        out = self.hold.on_command(cmd.cmd, cmd.seq, t, self.leader_watch.refuse_resume,
+                                   self.sup.state, self.sup.status, cmd.arm)
         if not out.repeat:
             if out.send is not None:
                 self.link.send_command(out.send)
             if out.resume:
-                self.sup.resume(t)
-            self._event(EventKind.COMMAND, cmd=cmd.cmd, seq=cmd.seq)
-        self.io.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, out.ok, out.detail)))
+                self.sup.resume(t, arm=out.arm)
+            self._event(EventKind.COMMAND, cmd=cmd.cmd, seq=cmd.seq, arm=cmd.arm)
+        if not out.wait:
+            self.io.ack_pub.put(encode(CommandAck(self.id, cmd.cmd, cmd.seq, out.ok,
+                                                  out.detail)))
+
+    def _settle_command(self, t: float) -> None:
+        if (a := self.hold.settle(t, self.sup.state, self.sup.status)) is not None:
+            self.io.ack_pub.put(encode(CommandAck(self.id, a.cmd, a.seq, a.ok, a.detail)))
 
     def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
         self.io.swap_pub(dest, reliable).put(encode(msg))
@@ -345,6 +354,7 @@ class Agent:
             rep = self.stats.report(now, time.process_time())
             if n % 2 == 0:
                 self._watch_leader(time.monotonic())
+            self._settle_command(now)
             if (cmd := self.hold.retry(now, self.sup.state)) is not None:
                 self.link.send_command(cmd)
                 self._event(EventKind.COMMAND_RETRY, cmd=cmd, attempt=self.hold.retries)

@@ -139,6 +139,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "Command": _obj("Command", "A ground command, cmd.", {
         "cmd": {**_STR, "enum": ["start", "pause", "resume", "hold", "land"]},
         "seq": _UINT, "target": {**_UINT, "description": "agent id, 0 = every agent"},
+        "arm": {**_BOOL, "description": "resume: re-arm a disarmed vehicle (version 2)"},
     }, VERSIONS["C"]),
     "CommandAck": _obj("CommandAck", "An agent's acknowledgement, ack/<id>.", {
         "agent": _INT, "cmd": _STR, "seq": _UINT, "ok": _BOOL, "detail": _STR,

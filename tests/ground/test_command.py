@@ -35,6 +35,22 @@ def test_all_accepted_is_ok():
                           "  agent 2: accepted", "  agent 3: accepted"]
 
 
+def test_what_the_vehicles_did_is_reported_per_agent():
+    """After a plant restart every vehicle is disarmed: resume fails on each (exit 1), it
+    does not say '5/5 accepted'."""
+    t = tally("resume", expected=(1, 2, 3))
+    t.on_ack(CommandAck(1, "resume", 7, True, "offboard (re-armed)"))
+    t.on_ack(CommandAck(2, "resume", 7, False, "failed: disarmed (resume --arm arms it and "
+                                               "re-enters offboard)"))
+    t.on_ack(CommandAck(3, "resume", 7, False, "the leader is gone"))
+    assert t.done() and not t.ok()
+    assert t.report() == [
+        "resume #7 to every agent: 1/3 accepted, 1 failed, 1 refused",
+        "  agent 1: accepted (offboard (re-armed))",
+        "  agent 2: FAILED: disarmed (resume --arm arms it and re-enters offboard)",
+        "  agent 3: REFUSED (the leader is gone)"]
+
+
 def test_refused_silent_and_left_are_reported():
     t = tally(expected=(1, 2, 3, 4))
     t.on_ack(CommandAck(1, "pause", 7, True))

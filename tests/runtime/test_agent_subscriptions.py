@@ -9,6 +9,7 @@ import argparse
 import pytest
 
 from agent.hold import Hold
+from agent.offboard import OffboardState, VehicleStatus
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.main import Agent
 from gscommon.kinds import HoldCommand, HoldReason
@@ -135,7 +136,7 @@ def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):
     assert ag.assignment_on and events == ["command"]
     acks = [decode(b) for b in sent]
     assert [(a.cmd, a.seq, a.ok) for a in acks] == [("pause", 7, True)] * 2
-    assert all(isinstance(a, CommandAck) for a in acks) and acks[1].detail == "repeat"
+    assert all(isinstance(a, CommandAck) for a in acks) and acks[1] == acks[0]
     ag._on_command(Command("pause", 8))  # a new command acts again
     assert not ag.assignment_on and events == ["command", "command"]
 
@@ -193,8 +194,15 @@ def test_leader_loss_mid_mission_holds_after_the_timeout(pentagon):
     assert link.sent == ["hold"]
     ag.io.leader_liv.append(True)  # the leader is back (same clock): resume re-engages
     ag._watch_leader(13.0)
+    ag.sup.state, ag.sup.status = OffboardState.LOST_OFFBOARD, VehicleStatus(True, 4, 3)
+    n_acks = len(ag.io.ack_pub.acks)
     ag._on_command(_cmd("resume", 8))
-    assert not ag.holding and ag.hold.hold is None and ag.io.ack_pub.acks[-1][1] is True
+    assert not ag.holding and ag.hold.hold is None
+    assert ag.sup.state is OffboardState.REQUEST_OFFBOARD
+    assert len(ag.io.ack_pub.acks) == n_acks  # answered when the vehicle is in OFFBOARD
+    ag.sup.heartbeat(13.1, VehicleStatus(True, 6, 0))
+    ag._settle_command(13.1)
+    assert ag.io.ack_pub.acks[-1] == ("resume", True, "offboard")
     ag._watch_leader(13.2)
     assert link.sent == ["hold"] and not ag.holding
 

@@ -59,6 +59,40 @@ def test_a_failsafe_is_reported_and_not_overridden():
     assert s.tick(6.0) == ["offboard"]
 
 
+def test_a_vehicle_that_came_back_disarmed_is_armed_only_when_resume_asks():
+    """A restarted plant (or PX4): OFFBOARD -> disarmed. Never re-armed by the companion on
+    its own; ``resume(arm=True)`` arms, then requests OFFBOARD."""
+    s = OffboardSupervisor()
+    s.heartbeat(0.0, DISARMED_HOLD)
+    s.tick(1.3)
+    s.heartbeat(1.4, ARMED_HOLD)
+    s.tick(1.4)
+    s.heartbeat(1.5, ARMED_OFFBOARD)
+    s.heartbeat(5.0, DISARMED_HOLD)
+    assert s.state is OffboardState.LOST_OFFBOARD
+    sent = []
+    for t in (5.5, 6.5, 7.5, 8.5, 9.5):
+        s.heartbeat(t, DISARMED_HOLD)
+        sent += s.tick(t)
+    assert sent == [] and s.state is OffboardState.LOST_OFFBOARD  # no re-arm by itself
+    s.resume(10.0, arm=True)
+    assert s.state is OffboardState.ARMING and s.tick(10.0) == ["arm"]
+    s.heartbeat(10.2, ARMED_HOLD)
+    assert s.tick(10.6) == ["offboard"]
+    s.heartbeat(10.8, ARMED_OFFBOARD)
+    assert s.flying
+    s.heartbeat(20.0, ARMED_HOLD)
+    s.resume(21.0, arm=True)  # armed already: straight to the OFFBOARD request
+    assert s.state is OffboardState.REQUEST_OFFBOARD
+    # the link lost for longer than link_timeout_s (a plant restart), then back disarmed:
+    # it flew, so it is not armed again by the start-up sequence
+    s.heartbeat(21.2, ARMED_OFFBOARD)
+    assert s.flying and s.tick(25.0) == [] and s.state is OffboardState.LINK_LOST
+    s.heartbeat(26.0, DISARMED_HOLD)
+    assert s.state is OffboardState.LOST_OFFBOARD
+    assert [c for t in (27.0, 28.0) for c in (s.heartbeat(t, DISARMED_HOLD), s.tick(t))[1]] == []
+
+
 def test_link_loss_after_three_seconds_and_recovery():
     s = OffboardSupervisor()
     s.heartbeat(0.0, DISARMED_HOLD)

@@ -37,6 +37,7 @@ SAMPLES = [
     Event(2, 99, "swap", {"agents": [2, 5], "e_cur": 1.5, "e_new": 0.5}),
     Command("hold", 3, 0),
     CommandAck(5, "hold", 3, True, ""),
+    Command("resume", 4, 2, arm=True),
 ]
 
 
@@ -132,7 +133,9 @@ def test_3d_estimate_is_compact():
                     False, 0.0, "held", True]), "Telemetry.slot"),
     (msgpack.packb([3, "T", 1, 0, 1, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0,
                     0.0]), "expected 24 fields"),
-    (msgpack.packb([1, "C", "selfdestruct", 1, 0]), "Command.cmd"),
+    (msgpack.packb([2, "C", "selfdestruct", 1, 0, False]), "Command.cmd"),
+    (msgpack.packb([2, "C", "resume", 1, 0, 1]), "Command.arm"),
+    (msgpack.packb([1, "C", "resume", 1, 0]), "version"),  # before --arm: refused, not misread
     (msgpack.packb([1, "S", 1, 2, ["not", "a", "map"]]), "Swap.body"),
     (b"\x00" * 70000, "exceeds"),
 ])
