@@ -18,7 +18,8 @@ from rich.text import Text
 
 from gscommon.kinds import EventKind, parse_vehicle
 
-__all__ = ["agent_cells", "closest_text", "render_plain", "render_rich", "sparkline"]
+__all__ = ["agent_cells", "closest_text", "render_plain", "render_rich", "sparkline",
+           "status_text"]
 
 BLOCKS = "▁▂▃▄▅▆▇█"
 ASCII_BLOCKS = "_.-=+*#@"
@@ -81,6 +82,15 @@ def _slot_cell(a: dict[str, Any]) -> str:
     return slot + ("!" if a.get("leader_path") is False else "")
 
 
+def _delta_cell(a: dict[str, Any]) -> str:
+    """‖δ‖ from truth, else from the agent's beacon (marked ``(est)``); ``DRIFT`` when the
+    monitor flags it."""
+    d = a.get("delta_m")
+    est = d is None and a.get("drift_src") == "estimate"
+    txt = _n(a.get("drift_m") if est else d, ".4f") + (" (est)" if est else "")
+    return txt + (" DRIFT" if a.get("drift") is True else "")
+
+
 def agent_cells(a: dict[str, Any]) -> list[str]:
     """One agent row as display strings, in ``COLUMNS`` order."""
     ga = a.get("assignment")
@@ -93,7 +103,7 @@ def agent_cells(a: dict[str, Any]) -> list[str]:
         "on" if a.get("safety_active") is True else "-",
         ",".join(str(x) for x in nb) or "-",
         _n(a.get("e1_m"), ".4f"),  # metres to 0.1 mm; the JSON keeps full precision
-        _n(a.get("delta_m"), ".4f"),
+        _delta_cell(a),
         _n(a.get("est_err_m"), ".4f"),
         _n(a.get("loop_hz"), ".0f"),
         f"{_n(a.get('late_p50_ms'), '.1f')}/{_n(a.get('late_p99_ms'), '.1f')}",
@@ -150,6 +160,21 @@ def closest_text(s: dict[str, Any]) -> tuple[str, bool]:
     return "  ".join(parts), flagged
 
 
+def status_text(s: dict[str, Any]) -> tuple[str, bool]:
+    """(the header's status part, flagged): ``status ok``, or ``status WARN: drift 2,3 (> 0.47
+    m from their goals about the leader); vehicle 1``."""
+    st = s.get("status")
+    if not isinstance(st, dict):
+        return "", False
+    flags = [str(f)[:40] for f in (st.get("flags") or [])][:8]
+    if not flags:
+        return "status ok", False
+    thr = st.get("drift_threshold_m")
+    flags = [f + (f" (> {_n(thr, '.2g')} m from goal vs leader)" if f.startswith("drift")
+                  and thr is not None else "") for f in flags]
+    return "status WARN: " + "; ".join(flags), True
+
+
 def _sums(s: dict[str, Any], ascii_only: bool) -> str:
     tr = s.get("trend") or {}
     d2 = s.get("sum_delta_sq")
@@ -187,7 +212,9 @@ def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None
     rows = [list(cols)] + [agent_cells(a) for a in s.get("agents") or []]
     widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
     sep, _ = closest_text(s)
-    lines = ["== goalswap monitor: " + _header(s) + (f"  {sep}" if sep else "")]
+    status, _ = status_text(s)
+    lines = ["== goalswap monitor: " + _header(s) + (f"  {sep}" if sep else "")
+             + (f"  {status}" if status else "")]
     if status_line:
         lines.append(status_line)
     lines.append(_sums(s, ascii_only))
@@ -203,7 +230,7 @@ def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None
     return text.encode("ascii", "replace").decode() if ascii_only else text
 
 
-_STATUS_STYLE = {"ok": "", "stale": "yellow", "left": "dim", "silent": "dim",
+_STATUS_STYLE = {"ok": "", "drift": "red", "stale": "yellow", "left": "dim", "silent": "dim",
                  "unknown": "magenta", "vehicle": "red", "joining": "yellow", "beaten": "red",
                  "out": "red", "no_leader_path": "red"}
 
@@ -215,6 +242,9 @@ def render_rich(s: dict[str, Any], max_events: int = 10,
     sep, flagged = closest_text(s)
     if sep:
         head.append("  " + sep, style="bold red" if flagged else "bold")
+    status, warn = status_text(s)
+    if status:
+        head.append("  " + status, style="bold red" if warn else "bold green")
     parts: list[RenderableType] = [head]
     if status_line:
         parts.append(Text(status_line, style="cyan"))

@@ -16,6 +16,12 @@ Quantities (paper notation, slots 1-based in everything shown):
   the plant publishes it for at least two agents, else from the agents' estimate beacons
   (their own p); flagged against the scenario's ``[safety] min_separation_m`` and contact
   distance 2 x ``vehicle_radius_m``. Contacts: the plant's ``contact`` events.
+  formation drift, measured against the leader (not V, which a formation detached from
+  its leader can keep small): per agent ‖δ_i‖ from ground truth where the plant publishes it,
+  else from the agent's own p in its estimate beacon (p₀ at the beacon's stamp, its slot's
+  goal); flagged while the mission runs when above :func:`drift_threshold_m` (half the
+  scenario's smallest goal spacing: past it a vehicle is nearer another slot's goal than
+  its own). A flagged agent's ``status`` is ``drift`` and the snapshot's ``status`` counts it.
 
 The snapshot schema (``SCHEMA``) is documented in :func:`MonitorState.snapshot`. Numbers that
 are unknown, negative sentinels (-1) or non-finite become ``None``; event payloads from the
@@ -41,7 +47,8 @@ from gscommon.scenario import Scenario
 from gscommon.truth import TruthSample
 from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Telemetry
 
-__all__ = ["SCHEMA", "MonitorState", "json_safe"]
+__all__ = ["DRIFT_SPACING_FRACTION", "SCHEMA", "MonitorState", "drift_threshold_m",
+           "json_safe"]
 
 SCHEMA = "goalswap.monitor/1"
 
@@ -58,6 +65,20 @@ _V = VehicleState
 _BAD_VEHICLE_STATES = frozenset({_V.LOST_OFFBOARD, _V.LINK_LOST, _V.FAILED, _V.HOLD_LEADER_LOST,
                                  _V.LAND_LEADER_LOST, _V.HOLD_LEADER_RESTARTED,
                                  _V.LAND_LEADER_RESTARTED})
+DRIFT_SPACING_FRACTION = 0.5
+
+
+def drift_threshold_m(goals: np.ndarray) -> float:
+    """The drift flag's threshold [m]: ``DRIFT_SPACING_FRACTION`` x the smallest distance
+    between two goals (``goals``: (n, d) [m]); inf with fewer than two goals."""
+    g = np.asarray(goals, dtype=float)
+    if g.ndim != 2 or g.shape[0] < 2:
+        return math.inf
+    d = np.linalg.norm(g[:, None, :] - g[None, :, :], axis=-1)
+    d[np.diag_indices_from(d)] = np.inf
+    return DRIFT_SPACING_FRACTION * float(d.min())
+
+
 # bounds on what a hostile or confused publisher can make the monitor remember
 MAX_AGENTS = 1024
 MAX_KINDS = 128
@@ -102,6 +123,7 @@ class _Agent:
     est_rx_s: float = -math.inf
     delta_m: float | None = None
     beacon_err_m: float | None = None
+    est_delta_m: float | None = None  # ‖δ_i‖ from its beacon (own p, slot, leader at stamp)
 
 
 @dataclass
@@ -149,6 +171,8 @@ class MonitorState:
         self._mission_started = False
         self.contacts = 0  # contact starts seen (the plant's events)
         self._contacts_active: dict[tuple[int, int], None] = {}
+        self.drift_threshold_m = (drift_threshold_m(scenario.goals) if scenario is not None
+                                  else None)
 
     # ------------------------------------------------------------------ helpers
     def _agent(self, agent_id: int) -> _Agent | None:
@@ -262,10 +286,14 @@ class MonitorState:
             return
         p0 = self._leader_at((msg.t_us - ld.stamp_us) * 1e-6)
         if p0 is None:
-            a.beacon_err_m = None
+            a.beacon_err_m = a.est_delta_m = None
             return
         err = float(np.linalg.norm(np.asarray(msg.est[:dim]) - p0))
         a.beacon_err_m = err if math.isfinite(err) else None
+        sc = self.scenario
+        if sc is not None and sc.dim == dim and 0 <= msg.slot < sc.n_agents:
+            d = float(np.linalg.norm(np.asarray(msg.p) - p0 - sc.goals[msg.slot]))
+            a.est_delta_m = d if math.isfinite(d) else None
 
     def on_event(self, ev: Event) -> None:
         self.received += 1
@@ -395,6 +423,47 @@ class MonitorState:
                 "below_min_separation": dist < sep if sep is not None else None,
                 "contact": dist < contact if contact is not None else None}
 
+    def drift(self, a: _Agent, now: float) -> tuple[float | None, str | None, bool]:
+        """(‖δ_i‖ against the leader [m], its source "truth"|"estimate", flagged): from fresh
+        truth where available, else from a fresh beacon; flagged only while the mission
+        runs and above the threshold."""
+        if a.delta_m is not None and now - a.truth_rx_s <= self.stale_after_s:
+            d, src = a.delta_m, "truth"
+        elif a.est_delta_m is not None and now - a.est_rx_s <= self.stale_after_s:
+            d, src = a.est_delta_m, "estimate"
+        else:
+            return None, None, False
+        thr = self.drift_threshold_m
+        running = self.leader is not None and self.leader.running
+        return d, src, bool(running and thr is not None and a.alive is not False and d > thr)
+
+    def overall(self, now_s: float | None = None) -> dict[str, Any]:
+        """The snapshot's ``status``: ``ok``, or ``warn`` with what is flagged (agents not
+        ``ok``, formation drift, separation below the minimum, contacts)."""
+        now = self.clock() if now_s is None else now_s
+        flags: list[str] = []
+        drifting = [a.id for a in self.agents.values() if self.drift(a, now)[2]]
+        if drifting:
+            flags.append("drift " + ",".join(map(str, drifting)))
+        bad: dict[str, list[int]] = {}
+        for a in sorted(self.agents.values(), key=lambda a: a.id):
+            if (st := self._agent_status(a, now)) not in ("ok", "drift"):
+                bad.setdefault(st, []).append(a.id)
+        flags += [f"{st} {','.join(map(str, ids))}" for st, ids in sorted(bad.items())]
+        flags += [f"slot {c['slot']} held by {'+'.join(map(str, c['agents']))}"
+                  for c in self.slot_conflicts(now)]
+        c = self.closest_pair(now)
+        if c is not None and c.get("contact"):
+            flags.append("contact")
+        elif c is not None and c.get("below_min_separation"):
+            flags.append("below_min_separation")
+        if self.contacts:
+            flags.append(f"contacts {self.contacts}")
+        return {"overall": "warn" if flags else "ok", "flags": flags,
+                "drift_threshold_m": self.drift_threshold_m
+                if self.drift_threshold_m is not None and math.isfinite(self.drift_threshold_m)
+                else None, "drifting": drifting}
+
     def tick(self) -> None:
         """Record a trend point (V, Σ‖δ‖²) if one is due; call after each batch of input."""
         now = self.clock()
@@ -437,15 +506,21 @@ class MonitorState:
                     min_separation_m|null, contact_m|null, below_min_separation: bool|null,
                     contact: bool|null} | null   (see closest_pair)
           contacts: {seen: int (contact starts), active: [[i, j]]} (the plant's events)
+          status: {overall: "ok"|"warn", flags: [str] (e.g. "drift 2,3", "vehicle 1",
+                   "no_leader_path 2" (the agents of each status that is not ok), "slot 3
+                   held by 3+5", "below_min_separation", "contacts 1"),
+                   drift_threshold_m: float|null, drifting: [int]}
           malformed: {total: int, by_source: {source: int}}
           event_counts: {kind: int}
           agents: [{id, slot (1-based)|null, epoch|null, alive: bool|null, ready: bool,
-                    status: "ok"|"stale"|"left"|"silent"|"unknown"|"vehicle"|"joining"|
+                    status: "ok"|"drift"|"stale"|"left"|"silent"|"unknown"|"vehicle"|"joining"|
                             "beaten"|"out"|"no_leader_path",
                     slot_state: "held"|"joining"|"beaten"|"out"|null,
                     leader_path: bool|null (its control graph reaches the leader),
                     vehicle: str|null, assignment: bool|null, neighbours: [int],
                     e1_m, e2_m_s, v_i, delta_m, est_err_m, est_err_src: "agent"|"beacon"|null,
+                    drift_m: float|null (‖δ_i‖ from truth, else from its beacon),
+                    drift_src: "truth"|"estimate"|null, drift: bool (flagged),
                     loop_hz, late_p50_ms, late_p99_ms, lat_p50_ms, lat_p99_ms, cpu_pct,
                     rx_per_s, telemetry_age_s: float|null,
                     safety_active: bool|null (the collision filter changed the command in
@@ -480,6 +555,7 @@ class MonitorState:
                       "sum_delta_sq": [p[2] for p in self._trend]},
             "closest": self.closest_pair(now),
             "slot_conflicts": self.slot_conflicts(now),
+            "status": self.overall(now),
             "contacts": {"seen": self.contacts,
                          "active": [list(p) for p in self._contacts_active]},
             "malformed": {"total": sum(self.malformed.values()),
@@ -507,7 +583,7 @@ class MonitorState:
             return t.slot_state
         if not t.leader_path:
             return "no_leader_path"
-        return "ok"
+        return "drift" if self.drift(a, now)[2] else "ok"
 
     def slot_conflicts(self, now_s: float | None = None) -> list[dict[str, Any]]:
         """Slots that two or more fresh, alive agents say they hold (``slot_state`` held):
@@ -531,6 +607,7 @@ class MonitorState:
         est_err, src = ((own_err, "agent") if own_err is not None else
                         (a.beacon_err_m, "beacon") if a.beacon_err_m is not None else
                         (None, None))
+        drift_m, drift_src, drifting = self.drift(a, now)
         return {
             "id": a.id,
             "slot": slot_id(t.slot) if t is not None else None,
@@ -543,6 +620,7 @@ class MonitorState:
             "e2_m_s": finite(t.e2) if t else None,
             "v_i": finite(t.v_i) if t else None,
             "delta_m": a.delta_m,
+            "drift_m": drift_m, "drift_src": drift_src, "drift": drifting,
             "est_err_m": est_err, "est_err_src": src,
             "loop_hz": finite(t.loop_hz) if t else None,
             "late_p50_ms": _opt(t.late_p50_ms) if t else None,

@@ -410,9 +410,64 @@ def test_slot_state_and_leader_path_show_and_a_slot_held_twice_is_flagged(st, cl
     assert rows[4]["status"] == "no_leader_path" and rows[4]["leader_path"] is False
     assert rows[1]["status"] == "ok"
     assert snap["slot_conflicts"] == [{"slot": 3, "agents": [3, 5]}]
+    # agent 5 sits at goal 5 but claims slot 3: far from the goal it claims, so drift too
+    assert snap["status"]["flags"] == ["drift 5", "beaten 2", "no_leader_path 4",
+                                       "slot 3 held by 3+5"]
     assert agent_cells(rows[2])[1] == "2 lost" and agent_cells(rows[4])[1] == "4!"
     text, flagged = closest_text(snap)
     assert "SLOT HELD TWICE 3: 3+5" in text and flagged
     st.on_liveliness("alive", 5, False)  # a dead agent's last word holds nothing
     assert st.snapshot()["slot_conflicts"] == []
     json.dumps(snap, allow_nan=False)
+
+
+def test_drift_threshold_is_half_the_smallest_goal_spacing(pentagon):
+    from ground.monitor.state import drift_threshold_m
+
+    assert drift_threshold_m(np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 1.0]])) == 0.5
+    assert drift_threshold_m(np.zeros((1, 2))) == math.inf
+    g = pentagon.goals
+    assert drift_threshold_m(g) == pytest.approx(0.5 * np.linalg.norm(g[0] - g[1]))
+
+
+def test_formation_drift_from_truth_is_flagged_although_v_is_small(st, clock, pentagon):
+    """A formation detached from its leader while every agent's V stays small (issue 10):
+    the monitor measures each vehicle against p0 + its goal, not V alone."""
+    thr = st.drift_threshold_m
+    fly(st, clock, pentagon, {2: (thr + 0.2, 0.0), 4: (0.0, 0.9 * thr)})
+    s = st.snapshot()
+    rows = {a["id"]: a for a in s["agents"]}
+    assert rows[2]["drift"] is True and rows[2]["status"] == "drift"
+    assert rows[2]["drift_src"] == "truth" and rows[2]["drift_m"] == pytest.approx(thr + 0.2)
+    assert rows[4]["drift"] is False and rows[4]["status"] == "ok"  # below the threshold
+    assert s["V"] < 0.2  # V says all is well
+    assert s["status"]["overall"] == "warn" and s["status"]["drifting"] == [2]
+    assert s["status"]["flags"] == ["drift 2"]
+    text = render_plain(s)
+    assert "status WARN: drift 2 (> 0.47 m from goal vs leader)" in text
+    assert "DRIFT" in text.splitlines()[4]  # agent 2's row (header, sums, columns, 1, 2)
+    json.dumps(s, allow_nan=False)
+
+
+def test_without_truth_the_drift_comes_from_the_estimate_beacons(pentagon, clock):
+    st = MonitorState("t", pentagon, clock=clock, wall=lambda: 1.7e9)
+    st.on_leader(LeaderState(5_000_000, 1_000, True, (1.0, 2.0), (0.0, 0.0), (0.0, 0.0)))
+    for i in range(1, 6):
+        st.on_liveliness("alive", i, True)
+        st.on_telemetry(tel(i, i - 1))
+        g = pentagon.goals[i - 1]
+        off = 2.5 if i == 3 else 0.0  # agent 3 flies 2.5 m off, relative to the leader
+        st.on_estimate(Estimate(i, i - 1, 0, 1_000, (1.0 + g[0] + off, 2.0 + g[1]),
+                                (0.0, 0.0), (1.0, 2.0, 0.0, 0.0, 0.0, 0.0)))
+    s = st.snapshot()
+    rows = {a["id"]: a for a in s["agents"]}
+    assert rows[3]["drift"] and rows[3]["drift_src"] == "estimate"
+    assert rows[3]["drift_m"] == pytest.approx(2.5, abs=1e-5)
+    assert [a["id"] for a in s["agents"] if a["drift"]] == [3]
+    assert s["status"]["flags"] == ["drift 3"]
+    assert "(est) DRIFT" in render_plain(s)
+    # before the mission runs nothing is flagged (vehicles are at their start positions)
+    st.on_leader(LeaderState(0, 1_000, False, (1.0, 2.0), (0.0, 0.0), (0.0, 0.0)))
+    assert st.snapshot()["status"] == {"overall": "ok", "flags": [],
+                                       "drift_threshold_m": st.drift_threshold_m,
+                                       "drifting": []}
