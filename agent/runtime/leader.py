@@ -31,6 +31,7 @@ import zenoh
 
 from agent.core.leader import LeaderTrajectory
 from agent.mission_clock import MissionClock, leader_sample
+from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from agent.timing import Pacer
 from gscommon.keys import Keys, agent_of_key
@@ -54,7 +55,7 @@ class _LeaderIO:
     """The leader's zenoh entities, declared in an ExitStack: whatever was declared is
     undeclared and the session closed on exit, also when a declaration fails half-way."""
 
-    def __init__(self, session: Any, keys: Keys, wait: str) -> None:
+    def __init__(self, session: Any, keys: Keys, wait: str, mode: str = "client") -> None:
         self.joins: deque[tuple[str, bool]] = deque()
         self._stack = contextlib.ExitStack()
         self._stack.callback(close_or_exit, session, "goalswap leader")
@@ -63,6 +64,8 @@ class _LeaderIO:
                 keys.leader(), congestion_control=zenoh.CongestionControl.DROP, express=True))
             self.ev_pub = self._add(session.declare_publisher(
                 keys.events("leader"), congestion_control=zenoh.CongestionControl.BLOCK))
+            # events raised while the router is gone go out late (event_outbox.py)
+            self.outbox = EventOutbox(self.ev_pub.put, has_router(session, mode), _now_us)
             token_key = keys.ready("*") if wait == "ready" else keys.alive("*")
             self._add(session.liveliness().declare_subscriber(token_key, self._on_token,
                                                               history=True))
@@ -107,7 +110,7 @@ class _LeaderIO:
         return bad
 
     def event(self, kind: EventKind, data: dict[str, Any]) -> None:
-        self.ev_pub.put(encode(Event(0, _now_us(), kind, data)))
+        self.outbox.publish(Event(0, _now_us(), kind, data))
 
 
 async def _serve(io: _LeaderIO, sc: Scenario, args: argparse.Namespace,
@@ -120,6 +123,7 @@ async def _serve(io: _LeaderIO, sc: Scenario, args: argparse.Namespace,
     pacer = Pacer(period, time.monotonic())
     while not stop.is_set():
         io.feed(clock, time.monotonic())
+        io.outbox.flush()
         if clock.poll(time.monotonic()):
             io.event(EventKind.MISSION_START, {"followers_ready": len(clock.present)})
             print(f"goalswap leader: mission clock started ({len(clock.present)} followers "
@@ -140,7 +144,7 @@ async def run_leader(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                            lease_ms=LEASE_MS)
-    with _LeaderIO(session, Keys(args.swarm), args.wait) as io:
+    with _LeaderIO(session, Keys(args.swarm), args.wait, args.mode) as io:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):

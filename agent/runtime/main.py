@@ -40,6 +40,7 @@ from agent.placement import Placement, brake_accel
 from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
 from agent.runtime.endpoints import AgentEndpoints
+from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.inbox import Inbox
 from agent.runtime.supervised import SupervisedVehicle
 from agent.runtime.swapper import SwapAdapter
@@ -127,6 +128,9 @@ class Agent:
         """Use ``io``'s zenoh entities (run() opens them; tests pass fakes)."""
         self.io = io
         self.inbox = Inbox(io, self.id, self.counters, self._prof)
+        # events raised while the router is gone go out late (agent/runtime/event_outbox.py)
+        self.outbox = EventOutbox(io.ev_pub.put, has_router(io.session, self.args.mode),
+                                  _now_us)
 
     @property
     def assignment_on(self) -> bool:
@@ -139,7 +143,7 @@ class Agent:
     # ------------------------------------------------------------------ messages
     def _event(self, kind: EventKind, **data: Any) -> None:
         log.info("event %s %s", kind, data)
-        self.io.ev_pub.put(encode(Event(self.id, _now_us(), kind, data)))
+        self.outbox.publish(Event(self.id, _now_us(), kind, data))
 
     def _watch_leader(self, t: float) -> None:
         """Feed the leader watch (the leader's samples, token and events) and carry out a
@@ -355,6 +359,7 @@ class Agent:
             if n % 2 == 0:
                 self._watch_leader(time.monotonic())
             self._settle_command(now)
+            self.outbox.flush()
             if (cmd := self.hold.retry(now, self.sup.state)) is not None:
                 self.link.send_command(cmd)
                 self._event(EventKind.COMMAND_RETRY, cmd=cmd, attempt=self.hold.retries)

@@ -40,7 +40,14 @@ from typing import Any
 import numpy as np
 
 from agent.core.safety import closest_pairs
-from ground.monitor.text import contact_text, event_text, finite, id_pair, swap_text
+from ground.monitor.text import (
+    contact_text,
+    event_text,
+    finite,
+    id_pair,
+    late_text,
+    swap_text,
+)
 from gscommon.ids import slot_id
 from gscommon.kinds import EventKind, HoldReason, VehicleState, parse_vehicle
 from gscommon.scenario import Scenario
@@ -320,7 +327,7 @@ class MonitorState:
             text = event_text(ev)
         except Exception as exc:  # noqa: BLE001 - a display bug must not stop the monitor
             text = f"{kind} (unprintable data: {type(exc).__name__})"
-        self._log(who, kind, text, d)
+        self._log(who, kind, text + late_text(d), d)
 
     def _on_contact(self, d: dict[str, Any]) -> None:
         pair = id_pair(d.get("vehicles"))

@@ -10,7 +10,7 @@ from typing import Any
 from gscommon.kinds import EventKind
 from gscommon.wire import Event
 
-__all__ = ["contact_text", "event_text", "finite", "id_pair", "swap_text"]
+__all__ = ["contact_text", "event_text", "finite", "id_pair", "late_text", "swap_text"]
 
 
 def finite(x: Any) -> float | None:
@@ -55,6 +55,16 @@ def swap_text(d: dict[str, Any]) -> str:
             f"  (t={_fmt(d.get('t'), '.2f')} s)")
 
 
+def late_text(d: dict[str, Any]) -> str:
+    """`` (LATE: raised 2.5 s earlier, 3 dropped)`` for an event its publisher held back
+    while it had no router (agent/runtime/event_outbox.py); "" otherwise."""
+    if d.get("late") is not True:
+        return ""
+    dropped = d.get("late_dropped")
+    return (f" (LATE: raised {_fmt(d.get('late_by_s'), '.3g')} s earlier, router outage"
+            + (f"; {str(dropped)[:8]} earlier events dropped" if dropped else "") + ")")
+
+
 def event_text(ev: Event) -> str:
     d, k = ev.data, ev.kind
 
@@ -83,5 +93,6 @@ def event_text(ev: Event) -> str:
                 f"{_fmt(d.get('max_correction_m_s2'), '.3g')} m/s^2)")
     if k.startswith("swap_"):
         return f"{k}: {g('detail')}"
-    body = ", ".join(f"{key}={str(v)[:30]}" for key, v in list(d.items())[:6])
+    body = ", ".join(f"{key}={str(v)[:30]}" for key, v in list(d.items())[:6]
+                     if not key.startswith("late"))
     return f"{k}: {body}" if body else k

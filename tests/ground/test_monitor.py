@@ -471,3 +471,12 @@ def test_without_truth_the_drift_comes_from_the_estimate_beacons(pentagon, clock
     assert st.snapshot()["status"] == {"overall": "ok", "flags": [],
                                        "drift_threshold_m": st.drift_threshold_m,
                                        "drifting": []}
+
+
+def test_a_late_event_says_so_in_the_log(st, clock):
+    st.on_event(Event(2, 1, "failsafe", {"what": "leader_lost", "after_s": 1.0, "late": True,
+                                         "late_by_s": 2.5, "late_dropped": 3}))
+    line = st.snapshot()["events"][-1]
+    assert line["text"] == ("failsafe: what=leader_lost, after_s=1.0 (LATE: raised 2.5 s "
+                            "earlier, router outage; 3 earlier events dropped)")
+    assert line["data"]["late"] is True

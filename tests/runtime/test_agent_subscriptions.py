@@ -19,7 +19,8 @@ from tests.runtime.fake_zenoh import FakeSession as _Session
 
 def _args(**kw: object) -> argparse.Namespace:
     base = dict(rate_hz=None, stale_ms=50.0, on_exit="hold", swarm="t", beacon_hz=20.0,
-                no_ga=False, no_safety=False, leader_loss_s=1.0, leader_loss_action="hold")
+                no_ga=False, no_safety=False, leader_loss_s=1.0, leader_loss_action="hold",
+                mode="client")
     base.update(kw)
     return argparse.Namespace(**base)
 
