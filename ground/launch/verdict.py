@@ -128,8 +128,8 @@ _V = VehicleState
 FAILSAFE_STATES = frozenset({_V.LOST_OFFBOARD, _V.LINK_LOST, _V.FAILED, _V.HOLD_LEADER_LOST,
                              _V.LAND_LEADER_LOST, _V.HOLD_LEADER_RESTARTED,
                              _V.LAND_LEADER_RESTARTED})
-HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED, _V.OFFBOARD_HOLD_PENDING,
-                         _V.OFFBOARD_LAND_PENDING})
+# held by a ground command (offboard_*_pending says a hold is asked, not whose: not here)
+HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED})
 
 
 def _at(t: float | None) -> str:

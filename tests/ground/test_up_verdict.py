@@ -142,7 +142,11 @@ def test_every_follower_failing_safe_is_a_swarm_wide_failsafe():
     tels = {i: _tel(i, OFF) for i in (1, 2, 3)}
     log.observe(0.0, 2.0, tels)
     log.observe(0.1, 2.1, tels, [Event(1, 0, EventKind.FAILSAFE, {"what": "leader_lost"})])
-    tels = {i: _tel(i, "hold_leader_lost armed=True mode=4.3", 2) for i in (2, 3)}
+    # the hold asked, not switched yet: neither a failsafe nor a ground hold on its own
+    log.observe(0.15, 2.15, {i: _tel(i, "offboard_hold_pending armed=True mode=6.0", 2)
+                             for i in (2, 3)})
+    assert set(log.failsafes) == {1} and not log.holds
+    tels = {i: _tel(i, "hold_leader_lost armed=True mode=4.3", 3) for i in (2, 3)}
     log.observe(0.2, 2.2, tels)
     v = judge("ok", True, log)
     assert v.result == ("degraded: swarm-wide failsafe: every follower's vehicle failed safe "

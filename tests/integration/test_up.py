@@ -246,3 +246,30 @@ def _wait_for_mission(proc: subprocess.Popen[str], timeout_s: float) -> bool:
         if line.startswith("t=") and "waiting" not in line:
             return True
     return False
+
+
+def test_a_swarm_wide_failsafe_is_not_ok(tmp_path):
+    """The leader hangs (SIGSTOP) for longer than its lease + --leader-loss-s: every follower
+    holds on the leader-loss failsafe, then the leader goes on. No child died, yet the run
+    must not say ok: degraded: swarm-wide failsafe, exit 4 (was ok, exit 0)."""
+    out = tmp_path / "run"
+    cmd, swarm = _up_cmd(out, "--duration", "10", "--no-record")
+    proc = subprocess.Popen(cmd, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for_mission(proc, 60), "the mission clock did not start"
+        leader = _pids_of(swarm)["leader"]
+        os.kill(leader, signal.SIGSTOP)
+        time.sleep(4.5)  # 2 s lease + 1 s --leader-loss-s + telemetry to show the hold
+        os.kill(leader, signal.SIGCONT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    meta = json.loads((out / "up.json").read_text())
+    assert meta["result"].startswith("degraded: swarm-wide failsafe: every follower's vehicle "
+                                     "failed safe (leader_lost) from t = "), meta["result"]
+    assert proc.returncode == 4 == meta["exit_code"], err[-2000:]
+    assert f"({meta['result']})" in err  # the last line says the same
+    assert not meta["died"]
