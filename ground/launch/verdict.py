@@ -12,8 +12,9 @@ parentheses), with the exit status of each:
 * ``degraded: swarm-wide failsafe: ...`` -- exit 4: every follower's vehicle failed safe
   (left OFFBOARD by itself, lost its link, or held on the leader-loss failsafe): the
   formation did not fly to the end;
-* ``degraded: ...`` -- exit 3: the mission ran, but a vehicle failed safe, a follower was held
-  (a ground ``hold``/``land``), a follower's telemetry stopped for longer than
+* ``degraded: ...`` -- exit 3: the mission ran, but a vehicle failed safe, a follower left
+  the formation (its telemetry's ``slot_state`` ``beaten`` or ``out``, or no leader path),
+  was held (a ground ``hold``/``land``), a follower's telemetry stopped for longer than
   ``FlightLog.stale_s`` while its process lived (a lost agent: SIGSTOP, a partition), or the
   plant's physics ran slower than ``1 - DEGRADED_SKIP_SHARE`` x real time over its life
   (start-up included: a plant behind at the start lags the whole mission);
@@ -142,8 +143,9 @@ class FlightLog:
     passed in: ``now_s`` monotonic, ``t`` the mission clock).
 
     Per follower the first of each: a vehicle failsafe (its telemetry's vehicle state in
-    :data:`FAILSAFE_STATES`, or a ``failsafe`` event), a hold by the ground (``hold``/
-    ``land``), a loss (no new telemetry for ``stale_s`` while its process lives), and the
+    :data:`FAILSAFE_STATES`, or a ``failsafe`` event), leaving the formation (slot state
+    ``beaten``/``out``, or holding a slot without a leader path), a hold by the ground
+    (``hold``/``land``), a loss (no new telemetry for ``stale_s`` while its process lives), and the
     children that died. Only call :meth:`observe` while the mission runs (the stop holds
     every vehicle on purpose)."""
 
@@ -151,6 +153,8 @@ class FlightLog:
     stale_s: float = 2.0
     failsafes: dict[int, tuple[str, float | None]] = field(default_factory=dict)
     holds: dict[int, tuple[str, float | None]] = field(default_factory=dict)
+    # out of the formation: lost its slot (beaten), no vacant slot (out), no leader path
+    formation: dict[int, tuple[str, float | None]] = field(default_factory=dict)
     lost: dict[int, tuple[float, float | None]] = field(default_factory=dict)  # -> (s, t)
     deaths: dict[str, tuple[int, float | None]] = field(default_factory=dict)  # -> (rc, t)
     # agent -> (its newest telemetry's t_us, received [now_s], received [mission t])
@@ -183,6 +187,10 @@ class FlightLog:
             self.failsafes.setdefault(i, (str(state), t))
         elif state in HELD_STATES:
             self.holds.setdefault(i, (str(state), t))
+        if tel.slot_state in ("beaten", "out"):
+            self.formation.setdefault(i, (tel.slot_state, t))
+        elif not tel.leader_path and tel.slot_state == "held":
+            self.formation.setdefault(i, ("no_leader_path", t))
 
     def _check_lost(self, i: int, now_s: float, t: float | None, dead: bool) -> None:
         last = self._last.get(i)
@@ -223,6 +231,9 @@ class FlightLog:
         elif fs:
             out.append("degraded: vehicle failsafe: " + "; ".join(
                 f"agent {i} {w}{_at(t)}" for i, (w, t) in sorted(fs.items())))
+        if self.formation:
+            out.append("degraded: out of formation: " + "; ".join(
+                f"agent {i} {w}{_at(t)}" for i, (w, t) in sorted(self.formation.items())))
         if self.holds:
             out.append("degraded: held by the ground: " + "; ".join(
                 f"agent {i} {w}{_at(t)}" for i, (w, t) in sorted(self.holds.items())))

@@ -202,3 +202,18 @@ def test_print_summary(capsys):
     assert capsys.readouterr().out == ("field run: 3 swaps, int V dt = 0.6123, int sum|d|^2 dt "
                                        "= 2.5, max|d| at t = 8.00 s: 0.0123 m, closest pair "
                                        "2-4 0.432 m\n")
+
+
+def test_a_follower_out_of_the_formation_degrades_the_run():
+    from dataclasses import replace
+
+    log = FlightLog(3)
+    log.observe(0.0, 1.0, {1: _tel(1, OFF), 2: replace(_tel(2, OFF), slot_state="joining"),
+                           3: _tel(3, OFF)})
+    assert judge("ok", True, log).result == "ok"  # a join phase is no fault
+    log.observe(0.1, 1.5, {1: replace(_tel(1, OFF), leader_path=False),
+                           2: replace(_tel(2, OFF), slot_state="out"), 3: _tel(3, OFF)})
+    v = judge("ok", True, log)
+    assert v.result == ("degraded: out of formation: agent 1 no_leader_path at t = 1.50 s; "
+                        "agent 2 out at t = 1.50 s")
+    assert v.exit_code == EXIT_DEGRADED
