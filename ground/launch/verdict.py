@@ -150,7 +150,7 @@ class FlightLog:
     every vehicle on purpose)."""
 
     n_agents: int
-    stale_s: float = 2.0
+    stale_s: float = 3.0  # as the vehicles' link timeout; the monitor's stale is 2 s
     failsafes: dict[int, tuple[str, float | None]] = field(default_factory=dict)
     holds: dict[int, tuple[str, float | None]] = field(default_factory=dict)
     # out of the formation: lost its slot (beaten), no vacant slot (out), no leader path
