@@ -112,6 +112,15 @@ def test_a_child_that_died_fails_the_run_whatever_the_flight_said():
     assert v.exit_code == EXIT_FAILED
 
 
+def test_a_death_the_start_already_reported_is_not_said_twice():
+    log = FlightLog(5)
+    log.on_death("plant", 1, None)
+    log.on_death("agent2", -9, None)
+    v = judge("failed: plant died before the mission started (see above)", False, log)
+    assert v.result == ("failed: plant died before the mission started (see above) "
+                        "(failed: agent2 died (exit -9))")
+
+
 def test_the_stop_and_the_start_fail_the_run_too():
     assert judge("ok", False).result == "failed: the mission did not run"
     v = judge("ok", True, unclean={"plant": None})
