@@ -524,7 +524,8 @@ def _watch_flight(args: argparse.Namespace, flight: _Flight, session: zenoh.Sess
     monitor's last snapshot."""
     sc, sup = flight.sc, flight.sup
     if args.headless:
-        _run_headless(flight.should_stop, lambda: _status_line(flight.watch, sc, sup),
+        _run_headless(flight.should_stop,
+                      lambda: _status_line(flight.watch, sc, sup) + flight.log.flags(),
                       args.interval)
         return None
     from ground.monitor.cli import run_monitor

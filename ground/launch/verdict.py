@@ -213,6 +213,13 @@ class FlightLog:
         if old is None or silent_s > old[0]:
             self.lost[i] = (silent_s, old[1] if old is not None else t0)
 
+    def flags(self) -> str:
+        """What went wrong so far, for ``up``'s status line: ``  FAILSAFE 2,3  LOST 4``
+        ("" while nothing did)."""
+        parts = [(w, d) for w, d in (("FAILSAFE", self.failsafes), ("OUT", self.formation),
+                                     ("HELD", self.holds), ("LOST", self.lost)) if d]
+        return "".join(f"  {w} {','.join(map(str, sorted(d)))}" for w, d in parts)
+
     @property
     def swarm_wide(self) -> bool:
         """Every follower's vehicle failed safe (the formation did not fly to the end)."""

@@ -176,6 +176,8 @@ def test_a_ground_hold_and_a_silent_agent_degrade_the_run():
         log.observe(float(k), 1.0 + k, {1: _tel(1, OFF, k + 2), 2: _tel(2, OFF, 2)})
     log.observe(6.0, 7.0, {1: _tel(1, OFF, 9), 2: _tel(2, OFF, 9)})
     assert log.lost == {2: (5.0, 2.0)}
+    assert log.flags() == "  HELD 1  LOST 2"  # up's status line
+    assert FlightLog(2).flags() == ""
     v = judge("ok", True, log)
     assert v.result == ("degraded: held by the ground: agent 1 hold_commanded at t = 2.00 s "
                         "(degraded: lost agent: agent 2 silent for 5.0 s from t = 2.00 s)")
