@@ -324,7 +324,7 @@ def judge(flown: str, mission_started: bool, log: FlightLog | None = None,
     if not mission_started and not failed:
         failed.append("failed: the mission did not run")
     for name, (rc, t) in sorted((log.deaths if log is not None else {}).items()):
-        if f"{name} died" not in flown:  # (the start's failure may have said it already)
+        if not (failed and f"{name} died" in flown):  # the start's failure said it already
             failed.append(f"failed: {name} died (exit {rc}){_at(t)}")
     if unclean:
         failed.append("failed: children did not exit cleanly at the stop (None = had to be "

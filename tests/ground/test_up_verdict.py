@@ -119,6 +119,11 @@ def test_a_death_the_start_already_reported_is_not_said_twice():
     v = judge("failed: plant died before the mission started (see above)", False, log)
     assert v.result == ("failed: plant died before the mission started (see above) "
                         "(failed: agent2 died (exit -9))")
+    # "stopped: the leader died" is the flight's stop reason, not a failure: said as one
+    log = FlightLog(5)
+    log.on_death("leader", -9, 3.0)
+    assert judge("stopped: the leader died", True, log).result == (
+        "failed: leader died (exit -9) at t = 3.00 s (stopped: the leader died)")
 
 
 def test_the_stop_and_the_start_fail_the_run_too():
