@@ -36,7 +36,6 @@ The decisions are pure: when the membership view is settled enough to publish
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections import deque
@@ -49,8 +48,9 @@ import zenoh
 
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.errors import GoalswapError
-from gscommon.keys import Keys, agent_of_key
+from gscommon.keys import MAX_AGENT_ID, Keys, agent_of_key
 from gscommon.kinds import EventKind
+from gscommon.validate import OneLineParser, count, key_segment, number
 from gscommon.wire import (
     COMMANDS,
     Command,
@@ -331,25 +331,24 @@ def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="goalswap command", description=__doc__.split("\n")[0])
+    ap = OneLineParser(prog="goalswap command", description=__doc__.split("\n")[0])
     ap.add_argument("cmd", choices=COMMANDS)
-    ap.add_argument("--target", type=int, default=0, help="one agent id (default: every agent)")
-    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap.add_argument("--target", type=count(0, MAX_AGENT_ID, "an agent id"), default=0,
+                    help="one agent id (default 0: every agent)")
+    ap.add_argument("--swarm", default="default", type=key_segment,
+                    help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None,
                     help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
     ap.add_argument("--mode", choices=("client", "peer"), default="client")
-    ap.add_argument("--timeout", type=float, default=5.0, help="wait for acks this long [s]")
-    ap.add_argument("--retry", type=float, default=1.0,
+    ap.add_argument("--timeout", type=number(0.05, 3600.0, unit="s"), default=5.0,
+                    help="wait for acks this long [s] (0.05..3600)")
+    ap.add_argument("--retry", type=number(0.05, 3600.0, unit="s"), default=1.0,
                     help="repeat the command to agents that have not answered after this "
                          "many seconds [s]")
     ap.add_argument("--arm", action="store_true",
                     help="resume: arm a vehicle that is disarmed (e.g. after a plant or "
                          "autopilot restart) and re-enter OFFBOARD")
     args = ap.parse_args(argv)
-    if args.target < 0:
-        raise CommandError(f"--target {args.target}: expected an agent id >= 1")
-    if not args.timeout > 0 or not args.retry > 0:
-        raise CommandError("--timeout and --retry must be positive seconds")
     try:
         keys = Keys(args.swarm)
     except ValueError as exc:

@@ -23,7 +23,6 @@ its snapshots; ``goalswap up`` embeds :func:`run_monitor` in its own process.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import sys
@@ -42,6 +41,7 @@ from ground.monitor.watch import SwarmWatch
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.validate import OneLineParser, key_segment, number
 
 __all__ = ["SCHEMA", "MonitorState", "main", "run_monitor", "snapshot_once"]
 
@@ -142,8 +142,9 @@ def _nothing_reason(swarm: str, endpoints: list[str], collect_s: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="goalswap monitor", description=__doc__.split("\n")[0])
-    ap.add_argument("--swarm", default="default", help="swarm name (key prefix gs/<swarm>)")
+    ap = OneLineParser(prog="goalswap monitor", description=__doc__.split("\n")[0])
+    ap.add_argument("--swarm", default="default", type=key_segment,
+                    help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None,
                     help=f"zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
     ap.add_argument("--mode", choices=("client", "peer"), default="client")
@@ -154,12 +155,11 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"JSON snapshots (schema {SCHEMA}); JSON lines without --once")
     ap.add_argument("--plain", action="store_true",
                     help="plain text blocks, no cursor control (default if not a terminal)")
-    ap.add_argument("--interval", type=float, default=1.0, help="refresh period [s]")
-    ap.add_argument("--collect", type=float, default=1.5,
-                    help="--once: collect at most this long [s] (default 1.5)")
+    ap.add_argument("--interval", type=number(0.05, 3600.0, unit="s"), default=1.0,
+                    help="refresh period [s] (0.05..3600)")
+    ap.add_argument("--collect", type=number(0.05, 3600.0, unit="s"), default=1.5,
+                    help="--once: collect at most this long [s] (default 1.5; 0.05..3600)")
     args = ap.parse_args(argv)
-    if not args.interval > 0 or not args.collect > 0:
-        raise MonitorArgsError("--interval and --collect must be positive seconds")
     keys = _keys(args.swarm)
     sc = load_scenario(args.scenario) if args.scenario else None
     endpoints = args.zenoh or [DEFAULT_ROUTER]

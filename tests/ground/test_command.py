@@ -192,3 +192,26 @@ def test_send_command_against_fake_agents_on_a_router(capsys):
         ground.close()
         agents.close()
         router.close()
+
+
+@pytest.mark.parametrize("argv", [["hold", "--timeout", "inf"], ["hold", "--retry", "nan"],
+                                  ["hold", "--target", "-1"], ["hold", "--swarm", "a/b"],
+                                  ["resume", "--timeout", "0"]])
+def test_bad_options_are_one_line_errors_before_any_session(argv, capsys):
+    from ground.command import main
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("goalswap command: error: argument --"), err
+
+
+@pytest.mark.parametrize("argv", [["--interval", "inf"], ["--collect", "0"],
+                                  ["--swarm", "x y"]])
+def test_monitor_bad_options_are_one_line_errors(argv, capsys):
+    from ground.monitor.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "goalswap monitor: error: argument --" in err[0], err
