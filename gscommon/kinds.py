@@ -34,7 +34,8 @@ class EventKind(StrEnum):
     # the follower's slot state (agent/placement.py; data: state, was, slot, epoch)
     SLOT_STATE = "slot_state"
     LEADER_PATH = "leader_path"  # the follower gained / lost its leader path (data: ok)
-    NO_VACANT_SLOT = "no_vacant_slot"  # a joiner found every slot held: it holds, stays out
+    # a joiner found every slot held, or a beaten agent knows no vacant slot: it holds, out
+    NO_VACANT_SLOT = "no_vacant_slot"
     COMMAND = "command"  # a ground command acted on
     COMMAND_REJECTED = "command_rejected"  # the vehicle refused a MAVLink command
     COMMAND_RETRY = "command_retry"  # a hold/land the vehicle has not followed yet
@@ -57,6 +58,7 @@ class EventKind(StrEnum):
     SWAP_LATE_COMMIT = "swap_late_commit"
     SWAP_LOCK_EXPIRED = "swap_lock_expired"
     SWAP_IN_DOUBT_TIMEOUT = "swap_in_doubt_timeout"
+    SLOT_MOVE = "slot_move"  # a MOVE into a vacant slot committed (data: old/new slot, reason)
     # the leader (agent/runtime/leader.py); MISSION_END is also the followers' hold
     MISSION_START = "mission_start"
     MISSION_END = "mission_end"
@@ -73,9 +75,16 @@ class SlotState(StrEnum):
     OUT = "out"  # no vacant slot to take: it holds (event no_vacant_slot)
 
 
+# the swap protocol's own event kinds that are not named swap_<kind>
+_UNPREFIXED = frozenset({EventKind.NO_VACANT_SLOT})
+
+
 def swap_event_kind(protocol_kind: str) -> EventKind:
     """The event kind of one of the swap protocol's own events (``"abort"`` ->
-    ``swap_abort``); ValueError for a kind this vocabulary lacks (a bug: add it here)."""
+    ``swap_abort``, ``"no_vacant_slot"`` -> ``no_vacant_slot``); ValueError for a kind this
+    vocabulary lacks (a bug: add it here)."""
+    if protocol_kind in _UNPREFIXED:
+        return EventKind(protocol_kind)
     return EventKind("swap_" + protocol_kind)
 
 

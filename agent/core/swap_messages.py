@@ -83,11 +83,16 @@ class Prepare(_WireForm):
 
     ``t_s`` is alpha's clock at the first send; ``p``/``v`` (d,) and ``est`` (3, d) flattened
     row-major to 3d floats are alpha's state for beta's re-evaluation; ``heard`` alpha's comm
-    neighbours (Assumption 6); ``e_cur``/``e_new`` alpha's own evaluation (for the log)."""
+    neighbours (Assumption 6); ``e_cur``/``e_new`` alpha's own evaluation (for the log).
+
+    ``partner`` None makes it a MOVE: alpha alone moves from ``slot_a`` into the vacant
+    ``slot_b`` (``epoch_b``: the highest epoch alpha knows on it), the members are the
+    holders of the slots adjacent to either, and ``e_cur``/``e_new`` are alpha's own cost at
+    a and at b (docs/swap-protocol.md, "Faults")."""
 
     txn: TxnId
     t_s: float
-    partner: int
+    partner: int | None
     slot_a: int
     epoch_a: int
     slot_b: int
@@ -106,14 +111,23 @@ class Prepare(_WireForm):
 
     @property
     def new_epoch(self) -> int:
-        """E_T: the epoch both new claims get if T commits (a Lamport step)."""
+        """E_T: the epoch both new claims get if T commits (a Lamport step); for a move,
+        alpha's new claim on b, above every epoch alpha knows on b and its own."""
         return max(self.epoch_a, self.epoch_b) + 1
 
+    @property
+    def is_move(self) -> bool:
+        """A MOVE (no partner): alpha alone moves into the vacant slot_b."""
+        return self.partner is None
+
     def participants(self) -> frozenset[int]:
-        return frozenset({self.partner, *(m.agent for m in self.members)})
+        """The agents that vote: the partner (none for a move) and every member."""
+        ms = (m.agent for m in self.members)
+        return frozenset(ms) if self.partner is None else frozenset({self.partner, *ms})
 
 
-VOTE_REASONS = ("ok", "busy", "stale", "late", "old", "criterion", "assumption6", "no_view")
+VOTE_REASONS = ("ok", "busy", "stale", "late", "old", "criterion", "assumption6", "no_view",
+                "unavailable", "occupied")
 
 
 @dataclass(frozen=True)
@@ -132,11 +146,12 @@ class Vote(_WireForm):
 @dataclass(frozen=True)
 class Decision(_WireForm):
     """Phase 2, initiator -> every participant: COMMIT (``commit``) or ABORT. On commit alpha
-    holds ``slot_b`` and the partner ``slot_a``, both with ``epoch`` = E_T (0 on abort)."""
+    holds ``slot_b`` and the partner ``slot_a``, both with ``epoch`` = E_T (0 on abort); a
+    move's (``partner`` None) leaves ``slot_a`` vacant."""
 
     txn: TxnId
     commit: bool
-    partner: int
+    partner: int | None
     slot_a: int
     slot_b: int
     epoch: int
@@ -212,11 +227,16 @@ def _members_to_list(ms: tuple[Member, ...]) -> list[list[int]]:
     return [[m.agent + 1, m.slot + 1, m.epoch] for m in ms]
 
 
+def _opt_id(index: int | None) -> int | None:
+    return None if index is None else index + 1
+
+
 def message_to_dict(msg: Message) -> dict[str, Any]:
     """The plain-data form of ``msg`` (1-based ids); inverse of :func:`message_from_dict`."""
     if isinstance(msg, Prepare):
         return {"kind": "prepare", "txn": msg.txn.to_list(), "t": float(msg.t_s),
-                "partner": msg.partner + 1, "slot_a": msg.slot_a + 1, "epoch_a": msg.epoch_a,
+                "partner": _opt_id(msg.partner), "slot_a": msg.slot_a + 1,
+                "epoch_a": msg.epoch_a,
                 "slot_b": msg.slot_b + 1, "epoch_b": msg.epoch_b,
                 "members": _members_to_list(msg.members), "p": list(msg.p), "v": list(msg.v),
                 "est": list(msg.est), "heard": [i + 1 for i in msg.heard],
@@ -226,7 +246,7 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
                 "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
     if isinstance(msg, Decision):
         return {"kind": "decision", "txn": msg.txn.to_list(), "commit": msg.commit,
-                "partner": msg.partner + 1, "slot_a": msg.slot_a + 1,
+                "partner": _opt_id(msg.partner), "slot_a": msg.slot_a + 1,
                 "slot_b": msg.slot_b + 1, "epoch": msg.epoch}
     if isinstance(msg, Ack):
         return {"kind": "ack", "txn": msg.txn.to_list(), "src": msg.src + 1}
@@ -259,15 +279,20 @@ def message_from_dict(d: object) -> Message:
         dim = len(p)
         members = tuple(Member(*row) for row in r.member_list("members"))
         prep = Prepare(
-            txn=txn, t_s=r.num("t"), partner=r.ident("partner"), slot_a=r.ident("slot_a"),
+            txn=txn, t_s=r.num("t"), partner=r.opt_ident("partner"), slot_a=r.ident("slot_a"),
             epoch_a=r.count("epoch_a"), slot_b=r.ident("slot_b"), epoch_b=r.count("epoch_b"),
             members=members, p=tuple(p), v=tuple(r.vec("v", dim)),
             est=tuple(r.vec("est", 3 * dim)), heard=tuple(r.ident_list("heard")),
             e_cur=r.num("e_cur"), e_new=r.num("e_new"))
-        agents = [prep.txn.initiator, prep.partner, *(m.agent for m in members)]
+        agents = [prep.txn.initiator, *(m.agent for m in members)]
+        if prep.partner is not None:
+            agents.append(prep.partner)
         if len(set(agents)) != len(agents):
             raise ProtocolError("initiator, partner and members must be distinct agents",
                                 "members")
+        if prep.partner is None and prep.slot_a == prep.slot_b:
+            raise ProtocolError("a move (partner null) must name two different slots",
+                                "slot_b")
         return prep
     if kind == "vote":
         reason = r.raw("reason")
@@ -276,7 +301,7 @@ def message_from_dict(d: object) -> Message:
                                 "reason")
         return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"))
     if kind == "decision":
-        return Decision(txn, r.flag("commit"), r.ident("partner"), r.ident("slot_a"),
+        return Decision(txn, r.flag("commit"), r.opt_ident("partner"), r.ident("slot_a"),
                         r.ident("slot_b"), r.count("epoch"))
     if kind == "ack":
         return Ack(txn, r.ident("src"))
@@ -330,6 +355,10 @@ class _Dict:
         if not _is_int(x) or x < 1:
             raise ProtocolError(f"expected an id >= 1, found {x!r}", key)
         return int(x) - 1
+
+    def opt_ident(self, key: str) -> int | None:
+        """An id >= 1 or None (nil on the wire)."""
+        return None if self.d[key] is None else self.ident(key)
 
     def flag(self, key: str) -> bool:
         x = self.d[key]

@@ -31,6 +31,22 @@ claimant with the highest epoch holds it.
    safety claim is in docs/swap-protocol.md). Members' locks simply expire: their slots
    never change.
 
+5. MOVE (docs/swap-protocol.md, "Faults"): an idle agent whose slot view has a vacant slot
+   (no present holder: its holder is marked absent, or left it) may move into it alone --
+   to give more agents a leader path, to lower its own cost by more than
+   ``SwapConfig.move_margin``, or because its own slot is beaten (another present agent's
+   claim wins it: it must not swap from it). Only the best-placed idle candidate it hears
+   initiates (swap_select.select_move). PREPARE with no partner goes to the holders of the
+   slots adjacent to a and to v; each votes YES when its claim matches, v has no present
+   holder in its view and it hears alpha if alpha becomes its neighbour. All YES (or no
+   members) is the commit point: alpha takes (v, max(e_a, max epoch known on v) + 1), sends
+   the decision to the members (retransmitted until ``lock_ttl_s``) and is IDLE again. Racing
+   moves into one v share v's neighbours as members, so at most one commits (a member whose
+   lock on a move expired without the outcome refuses other moves into v until it hears
+   from that mover); with no members the epoch rule settles it afterwards. An unavailable
+   agent (``available`` False: its vehicle cannot fly) never initiates and refuses every
+   PREPARE (``unavailable``).
+
 What every estimate broadcast must carry is ``Broadcast`` (swap_messages.py). The runtime
 fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
 :meth:`SwapAgent.broadcast`) and passes every broadcast it receives to :meth:`on_broadcast`.
@@ -67,7 +83,7 @@ from agent.core.swap_messages import (
     TxnId,
     Vote,
 )
-from agent.core.swap_select import select_partner
+from agent.core.swap_select import select_move, select_partner
 from agent.core.swap_types import (
     TRANSITIONS,
     Action,
@@ -76,6 +92,8 @@ from agent.core.swap_types import (
     IllegalTransition,
     InitiatorTxn,
     LocalView,
+    Moved,
+    MoveDoubt,
     Outbox,
     ParticipantTxn,
     Phase,
@@ -88,8 +106,8 @@ from agent.core.swap_vote import evaluate_prepare, fresh_broadcasts, local_pictu
 
 # The types are re-exported: ``from agent.core.swap_protocol import ...`` is the public API.
 __all__ = ["Action", "Broadcast", "Committed", "DISPATCH", "Event", "IllegalTransition",
-           "LocalView", "Phase", "Send", "SlotChange", "SwapAgent", "SwapConfig", "SwapTimers",
-           "TRANSITIONS"]
+           "LocalView", "Moved", "Phase", "Send", "SlotChange", "SwapAgent", "SwapConfig",
+           "SwapTimers", "TRANSITIONS"]
 
 
 # DISPATCH, (phase, input) -> handler, is at the end of the module: it names the methods.
@@ -103,7 +121,9 @@ class SwapAgent:
     Its claims live in ``slots`` (agent/core/slots.py): its own, which only this machine
     changes, and the newest it has learnt of the others (broadcasts, decisions). A follower
     passes its own slot view so that both read one picture; by default the machine starts
-    one knowing only its own claim."""
+    one knowing only its own claim (it then never moves: a move needs every claim known).
+    ``available`` False (its vehicle cannot fly): it initiates nothing and refuses every
+    PREPARE."""
 
     def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0, *,
                  slots: SlotView | None = None) -> None:
@@ -126,6 +146,9 @@ class SwapAgent:
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
+        self._move_doubt: dict[int, MoveDoubt] = {}  # slot -> a move into it, outcome unknown
+        self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
+        self.available = True
         self._view: LocalView | None = None
         self.counters: dict[str, int] = {}
 
@@ -195,6 +218,10 @@ class SwapAgent:
             self._count("ignored_broadcast")
             return []
         self._merge(b.agent, b.slot, b.epoch)
+        if self._move_doubt:  # the mover's claim after its PREPARE tells how its move ended
+            for k, d in list(self._move_doubt.items()):
+                if d.prep.src == b.agent and b.t_s > d.prep.t_s:
+                    del self._move_doubt[k]
         out = self._dispatch("broadcast", t, b)
         if self._timed_out:  # an initiator given up on shows it committed after all
             for txn, pr in list(self._timed_out.items()):
@@ -216,6 +243,15 @@ class SwapAgent:
         heard = frozenset(b.agent for b in fresh_broadcasts(t, view, self.me, self.cfg))
         return Broadcast(self.me, t, self.slot, self.epoch, self.lock, view.p, view.v,
                          view.est, heard)
+
+    def may_move(self) -> bool:
+        """Whether an assignment instant may start a MOVE (or report ``no_vacant_slot``): an
+        idle, available machine whose slot view knows every claim and has a vacant slot or
+        beats this agent's own claim. Cheap (the view caches its holders)."""
+        s = self.slots
+        if not self.available or self.phase is not Phase.IDLE:
+            return False
+        return s.beaten_by() is not None or (len(s.claims()) == self.cfg.n and bool(s.vacant()))
 
     def claim_of(self, agent: int) -> tuple[int, int] | None:
         """The newest (slot, epoch) known for ``agent`` (its own for this agent)."""
@@ -274,7 +310,12 @@ class SwapAgent:
     def _initiate(self, t: float, _: object) -> list[Action]:
         view = self._view
         assert view is not None
+        if not self.available:
+            return []
         fresh = fresh_broadcasts(t, view, self.me, self.cfg)
+        moved = self._initiate_move(t, view, fresh)
+        if moved is not None:
+            return moved
         pic = local_picture(t, view, self.slots, self.cfg)
         pick = select_partner(self.me, view, fresh, pic, self.cfg)
         if pick is None:
@@ -290,6 +331,47 @@ class SwapAgent:
         self._coord = InitiatorTxn(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
         self._goto(Phase.INITIATING)
         out: list[Action] = [Event(t, "initiate", txn, f"with {partner + 1}")]
+        return out + [Send(d, prep) for d in sorted(prep.participants())]
+
+    def _initiate_move(self, t: float, view: LocalView,
+                       fresh: list[Broadcast]) -> list[Action] | None:
+        """A MOVE at an instant (module doc, 5); None when there is nothing to move for and
+        a swap may be tried. An agent whose slot is beaten never swaps: it moves, waits
+        for a vacant slot it is the best candidate for, or stays out (``no_vacant_slot``,
+        reported once per loss)."""
+        slots = self.slots
+        winner = slots.beaten_by()
+        if winner is None:
+            self._out_reported = False
+            if not slots.vacant():
+                return None  # the common case: every slot held, mine included
+        for k in [k for k, d in self._move_doubt.items() if t >= d.until]:
+            del self._move_doubt[k]
+        pick = select_move(self.me, view, fresh, slots, self.cfg, self._move_doubt.keys())
+        if pick is None:
+            if winner is None:
+                return None
+            if not slots.vacant() and not self._out_reported:
+                self._out_reported = True
+                return [Event(t, "no_vacant_slot", None,
+                              f"slot {self.slot + 1} is held by agent {winner + 1} (epoch "
+                              f"{slots.epoch_of(winner)}, mine {self.epoch}); no slot is "
+                              "vacant")]
+            return []
+        self._seq += 1
+        txn = TxnId(self.me, self._seq)
+        heard = tuple(sorted(b.agent for b in fresh))
+        prep = Prepare(txn, t, None, self.slot, self.epoch, pick.slot, pick.epoch_v,
+                       pick.members, tuple(map(float, view.p)), tuple(map(float, view.v)),
+                       tuple(map(float, np.ravel(view.est))), heard, pick.cost_old,
+                       pick.cost_new)
+        self._coord = InitiatorTxn(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s,
+                                   reason=pick.reason)
+        self._goto(Phase.INITIATING)
+        out: list[Action] = [Event(t, "initiate", txn,
+                                   f"move to slot {pick.slot + 1} ({pick.reason})")]
+        if not prep.members:
+            return out + self._commit(t)
         return out + [Send(d, prep) for d in sorted(prep.participants())]
 
     def _vote(self, t: float, msg: Vote) -> list[Action]:
@@ -308,6 +390,8 @@ class SwapAgent:
         c = self._coord
         assert c is not None
         pr = c.prep
+        if pr.partner is None:
+            return self._commit_move(t, c)
         e_t, old = pr.new_epoch, self.slot
         self.slot, self.epoch = pr.slot_b, e_t
         self._merge(pr.partner, pr.slot_a, e_t)
@@ -322,6 +406,23 @@ class SwapAgent:
         rec = SwapRecord(t, (self.me, pr.partner), (pr.slot_a, pr.slot_b), pv.e_cur, pv.e_new,
                          self.cfg.criterion)
         out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e_t), Committed(pr.txn, rec)]
+        return out + [Send(d, dec) for d in sorted(dl)]
+
+    def _commit_move(self, t: float, c: InitiatorTxn) -> list[Action]:
+        """The commit point of a MOVE: take (v, E), tell the members (retransmitted until
+        ``lock_ttl_s``), back to IDLE -- nobody else changes slot, so nobody is in doubt."""
+        pr = c.prep
+        e, old = pr.new_epoch, self.slot
+        self.slot, self.epoch = pr.slot_b, e
+        dec = Decision(pr.txn, True, None, pr.slot_a, pr.slot_b, e)
+        dl = {m.agent: t + self.tm.lock_ttl_s for m in pr.members}
+        if dl:
+            self._outbox[pr.txn] = Outbox(dec, dl, t + self.tm.retransmit_s)
+        self._coord = None
+        self._goto(Phase.IDLE)
+        self._out_reported = False
+        out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e),
+                             Moved(t, pr.txn, old, self.slot, e, c.reason, pr.e_cur, pr.e_new)]
         return out + [Send(d, dec) for d in sorted(dl)]
 
     def _abort(self, t: float, reason: str) -> list[Action]:
@@ -355,7 +456,9 @@ class SwapAgent:
         if t >= c.deadline:
             self._coord = None
             self._goto(Phase.IDLE)
-            return [Event(t, "ack_timeout", c.prep.txn, f"partner {c.prep.partner + 1} silent")]
+            partner = c.prep.partner
+            assert partner is not None  # a move never waits for an ack
+            return [Event(t, "ack_timeout", c.prep.txn, f"partner {partner + 1} silent")]
         return []
 
     def _bcast_await(self, t: float, b: Broadcast) -> list[Action]:
@@ -379,7 +482,7 @@ class SwapAgent:
         txn = c.prep.txn
         self._commit_log.pop(txn, None)
         ob = self._outbox.get(txn)
-        if ob is not None:
+        if ob is not None and c.prep.partner is not None:
             ob.deadline.pop(c.prep.partner, None)
         self._coord = None
         self._goto(Phase.IDLE)
@@ -425,6 +528,11 @@ class SwapAgent:
         known = self._known(pr)
         if known is not None:
             return known
+        if not self.available:
+            return self._refuse(pr, "unavailable")
+        doubt = self._move_doubt.get(pr.slot_b) if pr.partner is None else None
+        if doubt is not None and doubt.prep.txn != pr.txn and t < doubt.until:
+            return self._refuse(pr, "busy")  # an earlier move into that slot may have committed
         vote = evaluate_prepare(t, pr, self.slots, self._view, self.cfg)
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
@@ -443,8 +551,12 @@ class SwapAgent:
         known = self._known(pr)
         if known is not None:
             return known
+        return self._refuse(pr, "busy" if self.available else "unavailable")
+
+    def _refuse(self, pr: Prepare, reason: str) -> list[Action]:
+        """Vote NO on a new PREPARE and remember it (a duplicate gets ``old``, never a lock)."""
         self._seen[pr.txn.initiator] = (pr.txn.seq, "refused")
-        return [Send(pr.src, Vote(pr.txn, self.me, False, "busy"))]
+        return [Send(pr.src, Vote(pr.txn, self.me, False, reason))]
 
     def _known(self, pr: Prepare) -> list[Action] | None:
         """Answer for a PREPARE of a transaction already seen (None for a new one)."""
@@ -475,8 +587,12 @@ class SwapAgent:
             if p.partner:
                 old, self.slot, self.epoch = self.slot, pr.slot_a, e_t
                 out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
-            else:
+            elif pr.partner is not None:
                 self._merge(pr.partner, pr.slot_a, e_t)
+        elif how == "expiry" and pr.partner is None:
+            # the mover may have committed (its decisions lost): until it is heard again, no
+            # other move into that slot gets this member's YES
+            self._move_doubt[pr.slot_b] = MoveDoubt(pr, t + self.tm.in_doubt_timeout_s)
         outcome = "commit" if commit else ("timeout" if how == "timeout" else "abort")
         self._seen[pr.txn.initiator] = (pr.txn.seq, outcome)
         if how == "timeout":
@@ -498,7 +614,11 @@ class SwapAgent:
         ini, seq = msg.txn.initiator, msg.txn.seq
         if msg.commit:
             self._merge(ini, msg.slot_b, msg.epoch)
-            self._merge(msg.partner, msg.slot_a, msg.epoch)
+            if msg.partner is not None:
+                self._merge(msg.partner, msg.slot_a, msg.epoch)
+        doubt = self._move_doubt.get(msg.slot_b)
+        if doubt is not None and doubt.prep.txn == msg.txn:
+            del self._move_doubt[msg.slot_b]
         seen = self._seen.get(ini)
         if seen is None or seq > seen[0]:
             self._seen[ini] = (seq, "commit" if msg.commit else "abort")

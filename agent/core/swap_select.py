@@ -1,4 +1,5 @@
-"""Algorithm 1 Steps 1-3 on one agent's local view: which swap, if any, it should initiate.
+"""Algorithm 1 Steps 1-3 on one agent's local view: which swap, if any, it should initiate;
+and which MOVE into a vacant slot (:func:`select_move`, docs/swap-protocol.md "Faults").
 
 The idealised assignment (``select_swaps`` in assignment.py) sees every agent. An agent in the
 field sees itself and the agents it hears. :func:`select_partner` runs the same greedy --
@@ -8,23 +9,35 @@ heard sets and locks the broadcasts carry. Agents that hear the same neighbourho
 the same selection, so only one of them (the pair's lower index) initiates and concurrent
 prepares over overlapping neighbourhoods are rare; they stay safe anyway (locks refuse).
 With everybody in range and no locks, the selection equals ``select_swaps`` on the same data.
+An agent whose slot is beaten (another present agent's claim wins it) is in no pair.
+
+A move is chosen from the agent's slot view (every claim known, presence included): a slot
+with no present holder is vacant; an agent moves into one when that gives more agents a
+leader path (:func:`leader_reach`), or, leader paths unchanged, when it lowers its own cost
+(:func:`agent_costs`, Algorithm 1's criterion for one agent) by more than the margin; an agent
+whose slot is beaten must move (to the cheapest vacant slot). Per vacant slot only the best
+candidate among the idle agents it hears initiates (more leader paths, then the lower cost
+at that slot, then the lower index): agents that hear the same agents agree on who it is.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from agent.core.assignment import pair_scores
+from agent.core.control import error_surfaces
+from agent.core.lyapunov import cost_to_go
 from agent.core.scalar import backstepping, lyapunov_v
-from agent.core.slots import SlotView
+from agent.core.slots import SlotGraph, SlotView
 from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
 
-__all__ = ["Candidate", "Pick", "may_initiate", "select_partner"]
+__all__ = ["Candidate", "MovePick", "Pick", "agent_costs", "leader_reach", "may_initiate",
+           "select_move", "select_partner"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +63,7 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast], slots: Slot
         return None
     heard = {me: frozenset(b.agent for b in fresh)} | {b.agent: b.heard for b in fresh}
     locked = {b.agent for b in fresh if b.lock is not None}
+    locked |= {a for a in heard if slots.beaten_by(a) is not None}  # lost its slot: no swap
     ranked = _ranked_pairs(me, view, fresh, slots, heard, cfg)
     if ranked is None:
         return None
@@ -107,6 +121,155 @@ def _ranked_pairs(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotV
     better = np.flatnonzero(gain > 0)
     order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
     return pa, order, e_cur, e_new
+
+
+@dataclass(frozen=True)
+class MovePick:
+    """The move to initiate: into the vacant ``slot`` (``epoch_v``: the highest epoch known
+    on it), the members to lock with their claims, why, and the mover's cost at its current
+    goal and at the new one."""
+
+    slot: int
+    epoch_v: int
+    members: tuple[Member, ...]
+    reason: str  # conflict | leader | cost
+    cost_old: float
+    cost_new: float
+
+
+def agent_costs(p: np.ndarray, v: np.ndarray, est: np.ndarray, goals: np.ndarray, k1: float,
+                k2: float, criterion: str = "paper") -> np.ndarray:
+    """One agent's cost at each of ``goals`` (m, d) -> (m,): Algorithm 1's criterion for one
+    agent (``paper``: |e1|^2 + |e2|^2 of eqs. (5)-(6); ``cost_to_go``: J = 1/2 e'Pe).
+    p, v (d,) [m, m/s]; est (3, d) its leader estimate."""
+    m = goals.shape[0]
+    e1, e2 = error_surfaces(np.broadcast_to(p, (m, p.shape[0])),
+                            np.broadcast_to(v, (m, v.shape[0])),
+                            np.broadcast_to(est, (m, *est.shape)), goals, k1)
+    if criterion == "paper":
+        out: np.ndarray = np.sum(e1 * e1, axis=-1) + np.sum(e2 * e2, axis=-1)
+        return out
+    return np.asarray(cost_to_go(e1, e2, k1, k2), dtype=float)
+
+
+def leader_reach(graph: SlotGraph, held: Collection[int]) -> int:
+    """How many of the ``held`` slots are connected, through held slots, to a held
+    leader-linked slot: the number of holders with a leader path (``SlotView.leader_path``)."""
+    hs = set(held)
+    todo = [k for k in hs if graph.leader_linked(k)]
+    seen = set(todo)
+    while todo:
+        k = todo.pop()
+        for j in graph.neighbours(k):
+            if j in hs and j not in seen:
+                seen.add(j)
+                todo.append(j)
+    return len(seen)
+
+
+_State = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, v (d,), est (3, d)
+
+
+def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
+                cfg: SwapConfig, blocked: Collection[int] = ()) -> MovePick | None:
+    """The move this agent should initiate at an assignment instant, or None (module doc).
+
+    ``slots``: its slot view (every agent's claim must be known, else None: an unknown claim
+    could hold any slot); ``fresh``: the broadcasts it hears; ``blocked``: slots it must not
+    target (a move into them may have committed unseen). While another present agent's slot
+    is beaten (a commit propagating, or a conflict being resolved) only beaten agents move."""
+    n = cfg.n
+    if len(slots.claims()) < n:
+        return None
+    vacant = sorted(k for k in slots.vacant() if k not in blocked)
+    if not vacant:
+        return None
+    present = [a for a in range(n) if slots.present(a)]
+    beaten = {a for a in present if slots.beaten_by(a) is not None}
+    mine_beaten = me in beaten
+    if beaten and not mine_beaten:
+        return None
+    # the candidates: me and the idle present agents I hear in the same class (beaten or not)
+    states: dict[int, _State] = {me: (view.p, view.v, view.est)}
+    states |= {b.agent: (b.p, b.v, b.est) for b in fresh if b.lock is None and b.agent != me
+               and slots.present(b.agent) and (b.agent in beaten) == mine_beaten}
+    keys, mine = _move_keys(me, states, vacant, slots, cfg, mine_beaten)
+    fresh_ids = {b.agent for b in fresh}
+    for slot in sorted(mine, key=lambda k: keys[me][k]):
+        if _best(keys, slot) != me:
+            continue  # another candidate is better placed for this slot: it initiates
+        members = _move_members(me, slot, slots, fresh_ids, mine_beaten)
+        if members is None:
+            continue
+        reason, c_old, c_new = mine[slot]
+        return MovePick(slot, slots.max_epoch(slot), members, reason, c_old, c_new)
+    return None
+
+
+def _best(keys: dict[int, dict[int, tuple[int, float, int]]], slot: int) -> int:
+    """The candidate with the lowest rank key for ``slot``."""
+    return min(kk[slot] for kk in keys.values() if slot in kk)[2]
+
+
+def _move_keys(me: int, states: dict[int, _State], vacant: list[int], slots: SlotView,
+               cfg: SwapConfig, beaten: bool,
+               ) -> tuple[dict[int, dict[int, tuple[int, float, int]]],
+                          dict[int, tuple[str, float, float]]]:
+    """Per candidate, per vacant slot it would move to, its rank key (fewer leader paths
+    gained last, then higher cost at the slot, then higher index); and my own reasons and
+    costs (old, new) per such slot. ``beaten``: the candidates lost their slots (any vacant
+    slot will do, cheapest first)."""
+    held = set(slots.holders())
+    reach0 = leader_reach(cfg.graph, held)
+    goals = cfg.goals[vacant]
+    keys: dict[int, dict[int, tuple[int, float, int]]] = {}
+    mine: dict[int, tuple[str, float, float]] = {}
+    for a, (p, v, est) in states.items():
+        sa = slots.slot_of(a)
+        try:
+            costs = agent_costs(np.asarray(p), np.asarray(v), np.asarray(est),
+                                np.vstack([cfg.goals[sa], goals]), cfg.k1, cfg.k2,
+                                cfg.criterion)
+        except ValueError:  # a broadcast of another dimension: not of this swarm
+            continue
+        left = {sa} if slots.holder(sa) == a else set()
+        ka = keys[a] = {}
+        for k, slot in enumerate(vacant):
+            gain = leader_reach(cfg.graph, (held - left) | {slot}) - reach0
+            c_old, c_new = float(costs[0]), float(costs[k + 1])
+            if beaten:
+                reason = "conflict"
+            elif gain > 0:
+                reason = "leader"
+            elif gain == 0 and c_old - c_new > cfg.move_margin:
+                reason = "cost"
+            else:
+                continue
+            ka[slot] = (0 if beaten else -gain, c_new, a)
+            if a == me:
+                mine[slot] = (reason, c_old, c_new)
+    return keys, mine
+
+
+def _move_members(me: int, slot: int, slots: SlotView, fresh: set[int],
+                  beaten: bool) -> tuple[Member, ...] | None:
+    """The present holders of the slots adjacent to ``slot`` (all must be heard: they get me
+    as a neighbour) and, unless my own slot is beaten, those of my slot's neighbours that I
+    hear (they lose me); None when a new neighbour is not heard."""
+    g = slots.graph
+    h = slots.holders()
+    out: set[int] = set()
+    for k in g.neighbours(slot):
+        j = h.get(k)
+        if j is None or j == me:
+            continue
+        if j not in fresh:
+            return None
+        out.add(j)
+    if not beaten:
+        out |= {h[k] for k in g.neighbours(slots.slot) if k in h and h[k] != me
+                and h[k] in fresh}
+    return tuple(Member(j, slots.slot_of(j), slots.epoch_of(j)) for j in sorted(out))
 
 
 class Candidate(NamedTuple):

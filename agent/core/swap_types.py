@@ -19,9 +19,18 @@ from agent.core.slots import SlotGraph
 from agent.core.swap_messages import Broadcast, Decision, Message, Prepare, TxnId, Vote
 from gscommon.scenario import Scenario
 
-__all__ = ["TRANSITIONS", "Action", "Committed", "Event", "IllegalTransition", "InitiatorTxn",
-           "LocalView", "Outbox", "ParticipantTxn", "Phase", "Send", "SlotChange", "SwapConfig",
-           "SwapTimers"]
+__all__ = ["DEFAULT_MOVE_MARGIN", "TRANSITIONS", "Action", "Committed", "Event",
+           "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved", "Outbox",
+           "ParticipantTxn", "Phase", "Send", "SlotChange", "SwapConfig", "SwapTimers"]
+
+# A move for cost alone must lower the mover's own cost (Algorithm 1's criterion for one
+# agent at a goal) by more than this: with the "paper" criterion, |e1|^2 + |e2|^2 of an agent
+# at rest relative to the leader is (1 + k1^2) |goal error|^2, so 0.2 is a goal 0.4 m nearer
+# at k1 = 0.5 -- well below the goal spacing of the scenarios (1.2-2 m: a vacant goal next to
+# an agent's own is never a gain) and well above the cost jitter of a settled agent's
+# estimate (< 0.01), so two vacant goals at about the same cost do not make agents hop
+# (docs/swap-protocol.md, "Faults").
+DEFAULT_MOVE_MARGIN = 0.2
 
 
 @dataclass(frozen=True)
@@ -63,16 +72,18 @@ class SwapConfig:
     max_swaps: int = 1
     timers: SwapTimers = field(default_factory=SwapTimers)
     leader_slots: np.ndarray | None = None
+    move_margin: float = DEFAULT_MOVE_MARGIN  # a move for cost alone must gain more than this
     graph: SlotGraph = field(init=False, repr=False)  # of slot_adjacency and leader_slots
 
     @classmethod
     def of(cls, scenario: Scenario, criterion: str | None = None,
-           timers: SwapTimers | None = None) -> SwapConfig:
+           timers: SwapTimers | None = None,
+           move_margin: float = DEFAULT_MOVE_MARGIN) -> SwapConfig:
         """The scenario's (``criterion`` default: the scenario's)."""
         a, c = scenario.assignment, scenario.control
         return cls(scenario.goals, scenario.slot_adjacency(), c.k1, c.k2,
                    a.criterion if criterion is None else criterion, a.max_swaps_per_instant,
-                   timers or SwapTimers(), scenario.leader_mask())
+                   timers or SwapTimers(), scenario.leader_mask(), move_margin)
 
     def __post_init__(self) -> None:
         n = self.goals.shape[0]
@@ -81,6 +92,9 @@ class SwapConfig:
                              f"found {self.goals.shape} and {self.slot_adjacency.shape}")
         if self.criterion not in CRITERIA:
             raise ValueError(f"SwapConfig: unknown criterion {self.criterion!r}")
+        if not (math.isfinite(self.move_margin) and self.move_margin >= 0):
+            raise ValueError(f"SwapConfig.move_margin: expected a number >= 0, found "
+                             f"{self.move_margin!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
         object.__setattr__(self, "_adjacent", self.slot_adjacency.astype(bool))
@@ -145,9 +159,32 @@ class Committed:
 
 
 @dataclass(frozen=True)
+class Moved:
+    """The commit point of the MOVE ``txn`` passed at its initiator, this agent: it left
+    ``old_slot`` (now vacant) for the vacant ``new_slot`` at ``epoch``. ``reason``:
+    ``conflict`` (its slot was beaten), ``leader`` (more agents get a leader path) or
+    ``cost``; ``cost_old``/``cost_new`` its own cost at the two goals (its criterion)."""
+
+    t_s: float
+    txn: TxnId
+    old_slot: int
+    new_slot: int
+    epoch: int
+    reason: str
+    cost_old: float
+    cost_new: float
+
+    def as_dict(self) -> dict[str, object]:
+        """User-facing form (1-based slot ids), the data of a ``slot_move`` event."""
+        return {"t": round(self.t_s, 9), "txn": str(self.txn), "old_slot": self.old_slot + 1,
+                "new_slot": self.new_slot + 1, "epoch": self.epoch, "reason": self.reason,
+                "cost_old": self.cost_old, "cost_new": self.cost_new}
+
+
+@dataclass(frozen=True)
 class Event:
     """Something worth logging: initiate, abort, applied, lock_expired, in_doubt_timeout,
-    ack_timeout, late_commit, conflict."""
+    ack_timeout, late_commit, conflict, no_vacant_slot."""
 
     t_s: float
     kind: str
@@ -155,7 +192,7 @@ class Event:
     detail: str = ""
 
 
-Action = Send | SlotChange | Committed | Event
+Action = Send | SlotChange | Committed | Moved | Event
 
 
 # ---------------------------------------------------------------------- the machine's state
@@ -192,6 +229,7 @@ class InitiatorTxn:
     deadline: float
     next_retx: float
     votes: dict[int, Vote] = field(default_factory=dict)
+    reason: str = ""  # a move's: conflict, leader or cost
 
 
 @dataclass
@@ -204,6 +242,16 @@ class ParticipantTxn:
     expires: float  # member lock expiry
     last_heard: float  # partner: last time anything arrived from the initiator
     next_query: float
+
+
+@dataclass
+class MoveDoubt:
+    """A member's lock on a MOVE into ``prep.slot_b`` expired without the outcome: until
+    evidence from the mover arrives (a decision, a broadcast sent after the PREPARE) or
+    ``until`` passes, the member refuses other moves into that slot (the mover may hold it)."""
+
+    prep: Prepare
+    until: float
 
 
 @dataclass

@@ -9,7 +9,9 @@ what the initiator reasons on when it picks a partner, so both sides see the sam
 A vote refuses with one of ``swap_messages.VOTE_REASONS``: ``no_view`` (no local view yet),
 ``late`` (the PREPARE is older than the vote timeout), ``stale`` (the voter's claim is not
 the one named, or the PREPARE does not fit its picture), ``assumption6`` (a new neighbour
-is not heard), ``criterion`` (the partner finds e_cur <= e_new); YES is ``ok``.
+is not heard), ``criterion`` (the partner finds e_cur <= e_new), ``occupied`` (a MOVE's
+target slot has a present holder in the voter's view); YES is ``ok``. (``busy``, ``old`` and
+``unavailable`` are the state machine's.)
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from agent.core.swap_messages import Broadcast, Prepare, Vote
 from agent.core.swap_types import LocalView, SwapConfig
 
 __all__ = ["evaluate_prepare", "fresh_broadcasts", "local_picture", "member_check",
-           "partner_check"]
+           "move_member_check", "partner_check"]
 
 
 def fresh_broadcasts(t: float, view: LocalView, me: int, cfg: SwapConfig) -> list[Broadcast]:
@@ -59,6 +61,8 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
     if t - pr.t_s > cfg.timers.vote_timeout_s:
         return Vote(pr.txn, me, False, "late")
     fresh = {b.agent for b in fresh_broadcasts(t, view, me, cfg)}
+    if pr.partner is None:
+        return Vote(pr.txn, me, *move_member_check(pr, slots, fresh, cfg))
     if me != pr.partner:
         return Vote(pr.txn, me, *member_check(pr, slots, fresh, cfg))
     reason = partner_check(t, pr, slots, view, fresh, cfg)
@@ -96,14 +100,36 @@ def member_check(pr: Prepare, slots: SlotView, fresh: set[int],
     return True, "ok"
 
 
+def move_member_check(pr: Prepare, slots: SlotView, fresh: set[int],
+                      cfg: SwapConfig) -> tuple[bool, str]:
+    """A member's vote (yes, reason) on a MOVE of alpha from slot a into slot b: its claim is
+    the one named, it is adjacent to a or b, b has no present holder in its view and alpha is
+    not marked absent there (``occupied``/``stale`` otherwise), and it hears alpha when
+    alpha becomes its neighbour (adjacent to b)."""
+    me = _voter(slots)
+    mine = next(m for m in pr.members if m.agent == me)
+    if (slots.slot, slots.epoch) != (mine.slot, mine.epoch):
+        return False, "stale"
+    adj = cfg.adjacent
+    near_b = adj[slots.slot, pr.slot_b]
+    if not (near_b or adj[slots.slot, pr.slot_a]) or not slots.present(pr.src):
+        return False, "stale"
+    h = slots.holder(pr.slot_b)
+    if h is not None and h != pr.src:
+        return False, "occupied"
+    if near_b and pr.src not in fresh:
+        return False, "assumption6"
+    return True, "ok"
+
+
 def partner_check(t: float, pr: Prepare, slots: SlotView, view: LocalView, fresh: set[int],
                   cfg: SwapConfig) -> str | None:
     """Why the partner must refuse before the criterion (None: it need not): its claim
     is not the one named, Assumption 6 fails (with its own heard set ``fresh`` and alpha's
     in ``pr``), or alpha's member list misses a holder this agent knows of."""
     adj = cfg.adjacent
-    if (slots.slot, slots.epoch) != (pr.slot_b, pr.epoch_b):
-        return "stale"
+    if (slots.slot, slots.epoch) != (pr.slot_b, pr.epoch_b) or slots.beaten_by() is not None:
+        return "stale"  # not the claim named, or one that has lost its slot: no swap from it
     na = {m.agent for m in pr.members if adj[m.slot, pr.slot_a]}
     nb = {m.agent for m in pr.members if adj[m.slot, pr.slot_b]}
     if pr.src not in fresh or not na <= fresh or not nb <= set(pr.heard):

@@ -21,6 +21,7 @@ from agent.core.swap_protocol import (
     Committed,
     Event,
     LocalView,
+    Moved,
     Phase,
     Send,
     SlotChange,
@@ -101,10 +102,10 @@ class SwapAdapter:
         newest estimates directly, so that the common answer, no, needs no view."""
         sm = self.sm
         est = self.core.est_flat
-        if sm.phase is not Phase.IDLE:
-            return False  # on_instant does nothing outside IDLE
-        if est is None:
-            return True
+        if sm.phase is not Phase.IDLE or not sm.available:
+            return False  # on_instant does nothing outside IDLE, nor when unavailable
+        if est is None or sm.may_move():
+            return True  # a vacant slot or a beaten claim: a move (or no_vacant_slot) may follow
         me = self.core.agent_id
         lim = self.timers.stale_after_s
         partners = []
@@ -175,6 +176,11 @@ class SwapAdapter:
                 rec["t"] = round(self.core.mission_t_s, 4)  # mission clock, as in the sim
                 rec["txn"] = str(a.txn)
                 self.emit(EventKind.SWAP, **rec)
+            elif isinstance(a, Moved):
+                data = a.as_dict()
+                data["t_wall"] = data["t"]
+                data["t"] = round(self.core.mission_t_s, 4)
+                self.emit(EventKind.SLOT_MOVE, **data)
             elif isinstance(a, Event):
                 self.emit(swap_event_kind(a.kind), txn=str(a.txn) if a.txn else None,
                           detail=a.detail[:200])

@@ -36,6 +36,7 @@ from agent.core.swap_protocol import (
     Committed,
     Event,
     LocalView,
+    Moved,
     Send,
     SlotChange,
     SwapAgent,
@@ -70,6 +71,7 @@ class ProtocolAssigner:
         self.initiated: dict[TxnId, float] = {}
         self.applied: dict[TxnId, dict[int, float]] = {}
         self.committed: dict[TxnId, float] = {}
+        self.moves: list[Moved] = []  # committed MOVEs (vacancy repair, conflicts)
 
     # ------------------------------------------------------------------ Assigner
 
@@ -169,6 +171,9 @@ class ProtocolAssigner:
                 changed = True
                 records.append(act.record)
                 self.committed[act.txn] = t
+            elif isinstance(act, Moved):
+                changed = True
+                self.moves.append(act)
             else:
                 self.events.append(act)
                 if act.kind == "initiate" and act.txn is not None:
@@ -194,7 +199,8 @@ class ProtocolAssigner:
             return float(np.percentile(xs, q)) if xs else None
 
         return {"initiated": len(self.initiated), "committed": len(self.committed),
-                "events": kinds, "link": dict(self.link.stats),
+                "moves": [m.as_dict() for m in self.moves], "events": kinds,
+                "link": dict(self.link.stats),
                 "latency_commit_s": {"p50": pct(lat_commit, 50), "p99": pct(lat_commit, 99),
                                      "max": max(lat_commit, default=None)},
                 "latency_all_applied_s": {"p50": pct(lat_all, 50), "p99": pct(lat_all, 99),

@@ -59,8 +59,10 @@ def _protocol_event_kinds() -> set[str]:
 def test_every_swap_protocol_event_has_a_kind():
     kinds = _protocol_event_kinds()
     assert {"initiate", "abort", "applied", "conflict"} <= kinds  # the scan sees them
-    for k in kinds:
+    assert "no_vacant_slot" in kinds
+    for k in kinds - {"no_vacant_slot"}:
         assert swap_event_kind(k) == "swap_" + k
+    assert swap_event_kind("no_vacant_slot") == EventKind.NO_VACANT_SLOT
     with pytest.raises(ValueError):
         swap_event_kind("no_such_event")
 
