@@ -351,7 +351,8 @@ class SwapAgent:
         if pick is None:
             if winner is None:
                 return None
-            if not slots.vacant() and not self._out_reported:
+            known = len(slots.claims()) == self.cfg.n  # else an unknown claim may hold any
+            if not (known and slots.vacant()) and not self._out_reported:
                 self._out_reported = True
                 return [Event(t, "no_vacant_slot", None,
                               f"slot {self.slot + 1} is held by agent {winner + 1} (epoch "

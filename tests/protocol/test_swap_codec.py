@@ -40,6 +40,41 @@ def test_literal_prepare_uses_one_based_ids():
     assert PREP.new_epoch == 5 and PREP.participants() == {1, 2, 4}
 
 
+MOVE = Prepare(TxnId(1, 2), 3.5, None, 1, 2, 0, 4, (Member(4, 4, 1),), (0.5, -1.0),
+               (0.0, 0.25), (0.1, 0.2, 0.3, 0.4, 0.5, 0.6), (0, 4), 1.5, 0.25)
+
+
+def test_literal_move_has_a_null_partner():
+    d = MOVE.to_dict()
+    assert d == {"kind": "prepare", "txn": [2, 2], "t": 3.5, "partner": None, "slot_a": 2,
+                 "epoch_a": 2, "slot_b": 1, "epoch_b": 4, "members": [[5, 5, 1]],
+                 "p": [0.5, -1.0], "v": [0.0, 0.25], "est": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+                 "heard": [1, 5], "e_cur": 1.5, "e_new": 0.25}
+    back = Prepare.from_dict(msgpack.unpackb(msgpack.packb(d)))
+    assert back == MOVE and back.is_move and not PREP.is_move
+    # alpha alone changes slot: only the members vote; its new epoch is above both it knows
+    assert back.participants() == {4} and back.new_epoch == 5
+    dec = Decision(TxnId(1, 2), True, None, 1, 0, 5)
+    assert dec.to_dict()["partner"] is None
+    assert message_from_dict(msgpack.unpackb(msgpack.packb(dec.to_dict()))) == dec
+    # a move with no member at all is well formed (its commit needs no vote)
+    d["members"] = []
+    assert Prepare.from_dict(d).participants() == frozenset()
+
+
+@pytest.mark.parametrize("mutate, key", [
+    (lambda d: d.update(slot_b=2), "slot_b"),  # a move to the slot it leaves
+    (lambda d: d.update(members=[[2, 5, 1]]), "members"),  # the initiator as a member
+    (lambda d: d.update(partner="none"), "partner"),
+])
+def test_malformed_move_raises_protocol_error(mutate, key):
+    d = MOVE.to_dict()
+    mutate(d)
+    with pytest.raises(ProtocolError) as exc:
+        message_from_dict(d)
+    assert exc.value.key == key
+
+
 def test_literal_bytes_round_trip_through_msgpack():
     buf = msgpack.packb(Ack(TxnId(2, 9), 4).to_dict())
     assert buf == b"\x83\xa4kind\xa3ack\xa3txn\x92\x03\x09\xa3src\x05"
@@ -47,7 +82,9 @@ def test_literal_bytes_round_trip_through_msgpack():
 
 
 @pytest.mark.parametrize("msg", [
-    PREP, Vote(TxnId(0, 3), 1, True, "ok", 2.0, 1.0), Vote(TxnId(0, 3), 2, False, "busy"),
+    PREP, MOVE, Vote(TxnId(0, 3), 1, True, "ok", 2.0, 1.0), Vote(TxnId(0, 3), 2, False, "busy"),
+    Vote(TxnId(1, 2), 4, False, "unavailable"), Vote(TxnId(1, 2), 4, False, "occupied"),
+    Decision(TxnId(1, 2), True, None, 1, 0, 5), Decision(TxnId(1, 2), False, None, 1, 0, 0),
     Decision(TxnId(0, 3), True, 1, 0, 1, 5), Decision(TxnId(0, 3), False, 1, 0, 1, 0),
     Ack(TxnId(0, 3), 1), Query(TxnId(0, 3), 1)])
 def test_round_trip_every_kind(msg):
@@ -112,8 +149,9 @@ _leaf = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**12), st.floats()
                   st.text(max_size=5), st.binary(max_size=3))
 _json = st.recursive(_leaf, lambda c: st.lists(c, max_size=4)
                      | st.dictionaries(st.text(max_size=8), c, max_size=5), max_leaves=20)
-_samples = [message_to_dict(m) for m in (PREP, Vote(TxnId(0, 3), 1, True, "ok", 2.0, 1.0),
+_samples = [message_to_dict(m) for m in (PREP, MOVE, Vote(TxnId(0, 3), 1, True, "ok", 2.0, 1.0),
                                          Decision(TxnId(0, 3), True, 1, 0, 1, 5),
+                                         Decision(TxnId(1, 2), True, None, 1, 0, 5),
                                          Ack(TxnId(0, 3), 1), Query(TxnId(0, 3), 1))]
 
 
