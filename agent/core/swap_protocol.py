@@ -147,6 +147,8 @@ class SwapAgent:
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
         self._move_doubt: dict[int, MoveDoubt] = {}  # slot -> a move into it, outcome unknown
+        self._avoid: dict[int, float] = {}  # slot -> until: a member found it held
+        self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
         self._view: LocalView | None = None
@@ -228,9 +230,11 @@ class SwapAgent:
                 if pr.src == b.agent and (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
                     out += self._timed_out_commit(t, txn) or []
         if (self.phase is Phase.IDLE and b.slot == self.slot and b.lock is None
-                and b.epoch >= self.epoch and (b.agent, b.epoch) not in self._conflicts):
-            # Two settled agents claim one slot: only possible after the failure-detection
-            # assumption was violated (docs/swap-protocol.md). Report it once per claim.
+                and b.epoch >= self.epoch and (b.agent, b.epoch) not in self._conflicts
+                and self.available and self.slots.present(b.agent)):
+            # Two settled agents claim one slot: only after the failure-detection assumption
+            # was violated (a partition), a restart or a forgery (docs/swap-protocol.md,
+            # "Faults"); the loser moves at its next instant. Report it once per claim.
             self._conflicts.add((b.agent, b.epoch))
             out.append(Event(t, "conflict", None, f"agent {b.agent + 1} also claims slot "
                              f"{b.slot + 1} (epoch {b.epoch}, mine {self.epoch})"))
@@ -341,13 +345,25 @@ class SwapAgent:
         reported once per loss)."""
         slots = self.slots
         winner = slots.beaten_by()
+        vacant = slots.vacant()
         if winner is None:
             self._out_reported = False
-            if not slots.vacant():
+            if not vacant:
+                self._vacant_since.clear()
                 return None  # the common case: every slot held, mine included
         for k in [k for k, d in self._move_doubt.items() if t >= d.until]:
             del self._move_doubt[k]
-        pick = select_move(self.me, view, fresh, slots, self.cfg, self._move_doubt.keys())
+        for k in [k for k, until in self._avoid.items() if t >= until]:
+            del self._avoid[k]
+        since = self._vacant_since
+        for k in [k for k in since if k not in vacant]:
+            del since[k]
+        for k in vacant:
+            since.setdefault(k, t)
+        patience = self.tm.in_doubt_timeout_s
+        eager = [k for k, t0 in since.items() if t - t0 >= patience]
+        pick = select_move(self.me, view, fresh, slots, self.cfg,
+                           self._move_doubt.keys() | self._avoid.keys(), eager)
         if pick is None:
             if winner is None:
                 return None
@@ -381,6 +397,8 @@ class SwapAgent:
         if msg.txn != c.prep.txn or msg.src not in c.prep.participants() or msg.src in c.votes:
             return []
         c.votes[msg.src] = msg
+        if not msg.yes and msg.reason == "occupied":  # my picture of that slot is stale
+            self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s
         if not msg.yes:
             return self._abort(t, f"agent {msg.src + 1} refused: {msg.reason}")
         if len(c.votes) == len(c.prep.participants()):
@@ -422,8 +440,8 @@ class SwapAgent:
         self._coord = None
         self._goto(Phase.IDLE)
         self._out_reported = False
-        out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e),
-                             Moved(t, pr.txn, old, self.slot, e, c.reason, pr.e_cur, pr.e_new)]
+        out: list[Action] = [Moved(t, pr.txn, old, self.slot, e, c.reason, pr.e_cur, pr.e_new),
+                             SlotChange(t, pr.txn, old, self.slot, e)]
         return out + [Send(d, dec) for d in sorted(dl)]
 
     def _abort(self, t: float, reason: str) -> list[Action]:

@@ -18,6 +18,9 @@ leader path (:func:`leader_reach`), or, leader paths unchanged, when it lowers i
 whose slot is beaten must move (to the cheapest vacant slot). Per vacant slot only the best
 candidate among the idle agents it hears initiates (more leader paths, then the lower cost
 at that slot, then the lower index): agents that hear the same agents agree on who it is.
+Agents whose pictures differ may not (a stale claim can keep the best one from initiating),
+so a slot that stays vacant longer than the patience is tried by every candidate: the
+members' locks keep racing moves safe.
 """
 
 from __future__ import annotations
@@ -63,7 +66,8 @@ def select_partner(me: int, view: LocalView, fresh: list[Broadcast], slots: Slot
         return None
     heard = {me: frozenset(b.agent for b in fresh)} | {b.agent: b.heard for b in fresh}
     locked = {b.agent for b in fresh if b.lock is not None}
-    locked |= {a for a in heard if slots.beaten_by(a) is not None}  # lost its slot: no swap
+    # an agent that lost its slot, or is marked absent (it cannot fly), is in no pair
+    locked |= {a for a in heard if slots.beaten_by(a) is not None or not slots.present(a)}
     ranked = _ranked_pairs(me, view, fresh, slots, heard, cfg)
     if ranked is None:
         return None
@@ -171,13 +175,17 @@ _State = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, v (d,), est (3, d)
 
 
 def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
-                cfg: SwapConfig, blocked: Collection[int] = ()) -> MovePick | None:
+                cfg: SwapConfig, blocked: Collection[int] = (),
+                eager: Collection[int] = ()) -> MovePick | None:
     """The move this agent should initiate at an assignment instant, or None (module doc).
 
     ``slots``: its slot view (every agent's claim must be known, else None: an unknown claim
     could hold any slot); ``fresh``: the broadcasts it hears; ``blocked``: slots it must not
-    target (a move into them may have committed unseen). While another present agent's slot
-    is beaten (a commit propagating, or a conflict being resolved) only beaten agents move."""
+    target (a move into them may have committed unseen, or a member found them held);
+    ``eager``: slots vacant for so long that the best candidate evidently cannot take them
+    (its picture differs): this agent no longer defers to it there. While another present
+    agent's slot is beaten (a commit propagating, or a conflict being resolved) only beaten
+    agents move."""
     n = cfg.n
     if len(slots.claims()) < n:
         return None
@@ -196,7 +204,7 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
     keys, mine = _move_keys(me, states, vacant, slots, cfg, mine_beaten)
     fresh_ids = {b.agent for b in fresh}
     for slot in sorted(mine, key=lambda k: keys[me][k]):
-        if _best(keys, slot) != me:
+        if slot not in eager and _best(keys, slot) != me:
             continue  # another candidate is better placed for this slot: it initiates
         members = _move_members(me, slot, slots, fresh_ids, mine_beaten)
         if members is None:

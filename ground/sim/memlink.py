@@ -7,7 +7,9 @@ copied (with its own delay) with probability ``duplicate``. ``max_consecutive_dr
 bounds the losses in a row per (src, dst) -- the fair-lossy channel the protocol's
 liveness and its failure detection assume (see docs/swap-protocol.md). A crashed agent
 sends nothing and receives nothing; what it sent before crashing is still delivered
-(it was already on the wire).
+(it was already on the wire); :meth:`MemLink.restart` brings an endpoint back (a new
+process under the same address). Links can be cut (:meth:`MemLink.cut`, a partition): what
+is sent over a cut link, or due while it is cut, is lost.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -63,12 +66,22 @@ class MemLink(Generic[T]):
         self._heap: list[tuple[float, int, Delivery[T]]] = []
         self._seq = 0
         self._crashed: set[int] = set()
+        self._cut: frozenset[tuple[int, int]] = frozenset()
         self._drops_in_row: dict[tuple[int, int], int] = {}
         self.stats = {"sent": 0, "dropped": 0, "duplicated": 0, "delivered": 0,
-                      "to_crashed": 0}
+                      "to_crashed": 0, "cut": 0}
 
     def crash(self, agent: int) -> None:
         self._crashed.add(agent)
+
+    def restart(self, agent: int) -> None:
+        """``agent`` sends and receives again (a new process at the same address)."""
+        self._crashed.discard(agent)
+
+    def cut(self, links: Iterable[tuple[int, int]]) -> None:
+        """The directed links (src, dst) that are down from now on (replaces the previous
+        set; an empty one heals every link)."""
+        self._cut = frozenset(links)
 
     def is_alive(self, agent: int) -> bool:
         return agent not in self._crashed
@@ -84,6 +97,9 @@ class MemLink(Generic[T]):
         m = self.model
         self.stats["sent"] += 1
         key = (src, dst)
+        if key in self._cut:
+            self.stats["cut"] += 1
+            return
         if m.loss > 0 and self._rng.random() < m.loss:
             cap = m.max_consecutive_drops
             if cap is None or self._drops_in_row.get(key, 0) < cap:
@@ -109,6 +125,9 @@ class MemLink(Generic[T]):
             d = heapq.heappop(self._heap)[2]
             if d.dst in self._crashed:
                 self.stats["to_crashed"] += 1
+                continue
+            if (d.src, d.dst) in self._cut:
+                self.stats["cut"] += 1
                 continue
             self.stats["delivered"] += 1
             out.append(d)

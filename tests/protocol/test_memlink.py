@@ -54,6 +54,30 @@ def test_crash_stops_sending_and_receiving_but_wire_keeps_what_was_sent():
     assert link.stats["to_crashed"] == 1 and link.in_flight() == 0
 
 
+def test_a_restarted_endpoint_sends_and_receives_again():
+    link: MemLink[str] = MemLink(LinkModel(delay_s=1.0), 0)
+    link.crash(0)
+    link.send(0.0, 0, 1, "dead")
+    link.restart(0)
+    link.send(0.1, 0, 1, "back")
+    link.send(0.1, 1, 0, "to the new process")
+    assert sorted(d.payload for d in link.pop_due(2.0)) == ["back", "to the new process"]
+
+
+def test_a_cut_link_loses_what_is_sent_and_what_is_due_until_healed():
+    link: MemLink[str] = MemLink(LinkModel(delay_s=1.0), 0)
+    link.send(0.0, 0, 1, "in flight")
+    link.send(0.0, 1, 2, "other side")
+    link.cut({(0, 1), (1, 0)})
+    link.send(0.5, 0, 1, "sent over the cut")
+    link.send(0.5, 1, 0, "back over the cut")
+    assert [d.payload for d in link.pop_due(1.2)] == ["other side"]
+    link.cut(())  # healed
+    link.send(1.5, 0, 1, "after")
+    assert [d.payload for d in link.pop_due(3.0)] == ["after"]
+    assert link.stats["cut"] == 3
+
+
 def test_pending_and_take_for_adversaries():
     link: MemLink[int] = MemLink(LinkModel(delay_s=1.0), 0)
     for k in range(3):

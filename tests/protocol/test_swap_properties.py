@@ -9,7 +9,12 @@ draining (nobody locked, live slots distinct, vacant slots = crashed agents, eve
 agent's occupancy picture right):
 
 * a seeded random swarm (hypothesis draws size, graph, positions, loss, duplication, delay,
-  jitter, crashes at times and crashes right after an agent's k-th protocol send);
+  jitter, crashes at times and crashes right after an agent's k-th protocol send; the
+  survivors mark a crashed agent absent after a detection delay, and its slot is vacant);
+* the same with restarts (a crashed agent comes back as a new agent that joins), vehicles
+  that cannot fly any more, and a partition that heals, checking the slot safety invariant
+  after settling (docs/swap-protocol.md, "Faults"); and scripted cases: the leader-linked
+  slot refilled, a partition healed with moves on both sides, a restart into its old slot;
 * a hypothesis ``RuleBasedStateMachine`` in which the network is the adversary: it picks
   which message is delivered, dropped or duplicated next, and when time advances.
 """
@@ -45,6 +50,78 @@ def params(draw: st.DrawFn) -> Params:
 def test_random_swarms_keep_every_invariant(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # raises InvariantError on the first violation
+
+
+@st.composite
+def fault_params(draw: st.DrawFn) -> Params:
+    n = draw(st.integers(3, 7))
+    crashes = draw(st.lists(st.tuples(st.floats(0.0, 0.6), st.integers(0, n - 1)),
+                            max_size=2, unique_by=lambda c: c[1]))
+    restarts = tuple((t + draw(st.floats(0.1, 0.3)), a) for t, a in crashes
+                     if draw(st.booleans()))
+    parts: tuple[tuple[float, float, tuple[int, ...]], ...] = ()
+    if draw(st.booleans()):
+        t0 = draw(st.floats(0.0, 0.5))
+        side = draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n - 1))
+        parts = ((t0, t0 + draw(st.floats(0.1, 0.5)), tuple(sorted(side))),)
+    unavailable = tuple(draw(st.lists(st.tuples(st.floats(0.0, 0.8), st.integers(0, n - 1)),
+                                      max_size=1)))
+    return Params(
+        n=n, seed=draw(st.integers(0, 2**31 - 1)),
+        loss=draw(st.sampled_from([0.0, 0.1, 0.3])),
+        duplicate=draw(st.sampled_from([0.0, 0.2])),
+        delay_s=draw(st.sampled_from([0.0, 0.002, 0.01])),
+        jitter_s=draw(st.sampled_from([0.0, 0.01])),
+        bcast_loss=draw(st.sampled_from([0.0, 0.2])),
+        crash_at=tuple(crashes), restarts=restarts, partitions=parts,
+        unavailable=unavailable, active_s=0.8)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(fault_params())
+def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
+    sw = Swarm(prm, FAST_TIMERS)
+    sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
+
+
+def _slot_of(sw: Swarm, i: int) -> int:
+    return sw.agents[i].slot
+
+
+def test_the_leader_linked_slot_is_refilled_when_its_holder_dies() -> None:
+    for seed in range(4):
+        sw = Swarm(Params(n=6, seed=seed, comm_range_m=10.0, crash_holder_at=((0.1, 0),),
+                          second_leader_slot=False, walk=0.0), FAST_TIMERS)
+        sw.run()
+        holders = {_slot_of(sw, i): i for i in sw.live()}
+        assert 0 in holders, (seed, holders)  # slot 0 is leader-linked: refilled first
+        assert all(sw.agents[i].slots.leader_path() for i in sw.live())
+        assert any(m.reason == "leader" for m in sw.moves)
+
+
+def test_a_partition_heals_without_a_slot_held_twice() -> None:
+    moves_on_both_sides = 0
+    for seed in range(4):
+        sw = Swarm(Params(n=6, seed=seed, comm_range_m=10.0, walk=0.05,
+                          second_leader_slot=False, partitions=((0.2, 0.6, (0, 1, 2)),)),
+                   FAST_TIMERS)
+        sw.run()  # no slot held twice after settling, none vacant
+        assert sorted(_slot_of(sw, i) for i in range(6)) == list(range(6))
+        sides = {m.txn.initiator < 3 for m in sw.moves}
+        moves_on_both_sides += sides == {True, False}
+        # side {3, 4, 5} refilled the leader-linked slot; after healing one of the two
+        # claimants lost it and moved (a conflict move)
+        assert any(m.reason == "conflict" for m in sw.moves)
+    assert moves_on_both_sides >= 1
+
+
+def test_a_restarted_agent_rejoins_in_its_previous_slot_when_vacant() -> None:
+    # slot 3 is neither leader-linked nor cheaper for anyone else: nobody fills it meanwhile
+    sw = Swarm(Params(n=5, seed=3, comm_range_m=10.0, walk=0.0, crash_at=((0.1, 3),),
+                      restarts=((0.3, 3),)), FAST_TIMERS)
+    sw.run()
+    assert 3 not in sw.dead and sorted(_slot_of(sw, i) for i in range(5)) == list(range(5))
+    assert sw.agents[3].slots.present(3) and sw.agents[0].slots.present(3)
 
 
 def test_swaps_do_happen_and_settle_without_crashes() -> None:
