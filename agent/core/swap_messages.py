@@ -86,7 +86,7 @@ class Prepare(_WireForm):
     neighbours (Assumption 6); ``e_cur``/``e_new`` alpha's own evaluation (for the log).
 
     ``partner`` None makes it a MOVE: alpha alone moves from ``slot_a`` into the vacant
-    ``slot_b`` (``epoch_b``: the highest epoch alpha knows on it), the members are the
+    ``slot_b`` (``epoch_b``: at least the highest epoch alpha knows on it), the members are the
     holders of the slots adjacent to either, and ``e_cur``/``e_new`` are alpha's own cost at
     a and at b (docs/swap-protocol.md, "Faults")."""
 
@@ -133,7 +133,9 @@ VOTE_REASONS = ("ok", "busy", "stale", "late", "old", "criterion", "assumption6"
 @dataclass(frozen=True)
 class Vote(_WireForm):
     """Phase 1 answer, participant -> initiator. The partner's ``e_cur``/``e_new`` are its
-    re-evaluation with its fresh state (0.0 from members and refusals before evaluation)."""
+    re-evaluation with its fresh state (0.0 from members and refusals before evaluation).
+    ``claim``: the voter's own (slot, epoch) when it voted (None: not given), which the
+    initiator learns -- a ``stale`` refusal then corrects its picture even out of range."""
 
     txn: TxnId
     src: int
@@ -141,6 +143,7 @@ class Vote(_WireForm):
     reason: str
     e_cur: float = 0.0
     e_new: float = 0.0
+    claim: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -243,7 +246,8 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
                 "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
     if isinstance(msg, Vote):
         return {"kind": "vote", "txn": msg.txn.to_list(), "src": msg.src + 1, "yes": msg.yes,
-                "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
+                "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new),
+                "claim": None if msg.claim is None else [msg.claim[0] + 1, msg.claim[1]]}
     if isinstance(msg, Decision):
         return {"kind": "decision", "txn": msg.txn.to_list(), "commit": msg.commit,
                 "partner": _opt_id(msg.partner), "slot_a": msg.slot_a + 1,
@@ -258,7 +262,7 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
 _KEYS: dict[str, set[str]] = {
     "prepare": {"kind", "txn", "t", "partner", "slot_a", "epoch_a", "slot_b", "epoch_b",
                 "members", "p", "v", "est", "heard", "e_cur", "e_new"},
-    "vote": {"kind", "txn", "src", "yes", "reason", "e_cur", "e_new"},
+    "vote": {"kind", "txn", "src", "yes", "reason", "e_cur", "e_new", "claim"},
     "decision": {"kind", "txn", "commit", "partner", "slot_a", "slot_b", "epoch"},
     "ack": {"kind", "txn", "src"},
     "query": {"kind", "txn", "src"},
@@ -299,7 +303,8 @@ def message_from_dict(d: object) -> Message:
         if reason not in VOTE_REASONS:
             raise ProtocolError(f"expected one of {', '.join(VOTE_REASONS)}, found {reason!r}",
                                 "reason")
-        return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"))
+        return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"),
+                    r.claim("claim"))
     if kind == "decision":
         return Decision(txn, r.flag("commit"), r.opt_ident("partner"), r.ident("slot_a"),
                         r.ident("slot_b"), r.count("epoch"))
@@ -359,6 +364,16 @@ class _Dict:
     def opt_ident(self, key: str) -> int | None:
         """An id >= 1 or None (nil on the wire)."""
         return None if self.d[key] is None else self.ident(key)
+
+    def claim(self, key: str) -> tuple[int, int] | None:
+        """[slot id >= 1, epoch >= 0] or None (nil)."""
+        x = self.d[key]
+        if x is None:
+            return None
+        if (not isinstance(x, list | tuple) or len(x) != 2 or not all(_is_int(e) for e in x)
+                or x[0] < 1 or x[1] < 0):
+            raise ProtocolError(f"expected [slot id, epoch] or nil, found {x!r}", key)
+        return int(x[0]) - 1, int(x[1])
 
     def flag(self, key: str) -> bool:
         x = self.d[key]

@@ -66,7 +66,8 @@ id = index + 1).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Collection
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -149,6 +150,10 @@ class SwapAgent:
         self._move_doubt: dict[int, MoveDoubt] = {}  # slot -> a move into it, outcome unknown
         self._avoid: dict[int, float] = {}  # slot -> until: a member found it held
         self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
+        self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
+        # (slot b, E_T) of my aborted swaps: a partner in doubt takes my claim (b, E_T) for
+        # the commit, so I must never reach it otherwise (a move, another swap)
+        self._offered: set[tuple[int, int]] = set()
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
         self._view: LocalView | None = None
@@ -303,6 +308,9 @@ class SwapAgent:
     def _count(self, key: str) -> None:
         self.counters[key] = self.counters.get(key, 0) + 1
 
+    def _claim(self) -> tuple[int, int]:
+        return self.slot, self.epoch
+
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
         self.slots.learn(agent, slot, epoch)
 
@@ -326,6 +334,8 @@ class SwapAgent:
             return []
         partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
         ps, pe = pic.slot_of(partner), pic.epoch_of(partner)
+        if self._reserved(ps, max(self.epoch, pe) + 1):
+            return []  # that claim would read as an aborted swap's commit: not this one
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
@@ -355,15 +365,13 @@ class SwapAgent:
             del self._move_doubt[k]
         for k in [k for k, until in self._avoid.items() if t >= until]:
             del self._avoid[k]
-        since = self._vacant_since
-        for k in [k for k in since if k not in vacant]:
-            del since[k]
-        for k in vacant:
-            since.setdefault(k, t)
         patience = self.tm.in_doubt_timeout_s
-        eager = [k for k, t0 in since.items() if t - t0 >= patience]
+        beaten = {a for a in range(self.cfg.n) if a != self.me and slots.present(a)
+                  and slots.claim(a) is not None and slots.beaten_by(a) is not None}
+        eager = _overdue(self._vacant_since, vacant, t, patience)
+        long_beaten = _overdue(self._beaten_since, beaten, t, patience)
         pick = select_move(self.me, view, fresh, slots, self.cfg,
-                           self._move_doubt.keys() | self._avoid.keys(), eager)
+                           self._move_doubt.keys() | self._avoid.keys(), eager, long_beaten)
         if pick is None:
             if winner is None:
                 return None
@@ -375,10 +383,13 @@ class SwapAgent:
                               f"{slots.epoch_of(winner)}, mine {self.epoch}); no slot is "
                               "vacant")]
             return []
+        epoch_v = max(self.epoch, pick.epoch_v)
+        while self._reserved(pick.slot, epoch_v + 1):
+            epoch_v += 1
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
-        prep = Prepare(txn, t, None, self.slot, self.epoch, pick.slot, pick.epoch_v,
+        prep = Prepare(txn, t, None, self.slot, self.epoch, pick.slot, epoch_v,
                        pick.members, tuple(map(float, view.p)), tuple(map(float, view.v)),
                        tuple(map(float, np.ravel(view.est))), heard, pick.cost_old,
                        pick.cost_new)
@@ -397,6 +408,8 @@ class SwapAgent:
         if msg.txn != c.prep.txn or msg.src not in c.prep.participants() or msg.src in c.votes:
             return []
         c.votes[msg.src] = msg
+        if msg.claim is not None and 0 <= msg.claim[0] < self.cfg.n:
+            self._merge(msg.src, *msg.claim)  # the voter's own claim: newer than my picture?
         if not msg.yes and msg.reason == "occupied":  # my picture of that slot is stale
             self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s
         if not msg.yes:
@@ -444,10 +457,20 @@ class SwapAgent:
                              SlotChange(t, pr.txn, old, self.slot, e)]
         return out + [Send(d, dec) for d in sorted(dl)]
 
+    def _reserved(self, slot: int, epoch: int) -> bool:
+        """Whether my claim (slot, epoch) would be an aborted swap's commit evidence."""
+        off = self._offered
+        if off:
+            for k in [k for k in off if k[1] <= self.epoch]:
+                off.discard(k)  # my epochs only grow: never again reachable
+        return (slot, epoch) in off
+
     def _abort(self, t: float, reason: str) -> list[Action]:
         c = self._coord
         assert c is not None
         pr = c.prep
+        if pr.partner is not None:
+            self._offered.add((pr.slot_b, pr.new_epoch))
         dec = Decision(pr.txn, False, pr.partner, pr.slot_a, pr.slot_b, 0)
         locked = [a for a in sorted(pr.participants())
                   if a not in c.votes or c.votes[a].yes]
@@ -552,7 +575,10 @@ class SwapAgent:
         doubt = self._move_doubt.get(pr.slot_b) if pr.partner is None else None
         if doubt is not None and doubt.prep.txn != pr.txn and t < doubt.until:
             return self._refuse(pr, "busy")  # an earlier move into that slot may have committed
-        vote = evaluate_prepare(t, pr, self.slots, self._view, self.cfg)
+        if pr.partner == self.me and self._reserved(pr.slot_a, pr.new_epoch):
+            return self._refuse(pr, "stale")  # my new claim would read as an aborted commit
+        vote = replace(evaluate_prepare(t, pr, self.slots, self._view, self.cfg),
+                       claim=self._claim())
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
             partner = self.me == pr.partner
@@ -575,7 +601,7 @@ class SwapAgent:
     def _refuse(self, pr: Prepare, reason: str) -> list[Action]:
         """Vote NO on a new PREPARE and remember it (a duplicate gets ``old``, never a lock)."""
         self._seen[pr.txn.initiator] = (pr.txn.seq, "refused")
-        return [Send(pr.src, Vote(pr.txn, self.me, False, reason))]
+        return [Send(pr.src, Vote(pr.txn, self.me, False, reason, claim=self._claim()))]
 
     def _known(self, pr: Prepare) -> list[Action] | None:
         """Answer for a PREPARE of a transaction already seen (None for a new one)."""
@@ -584,7 +610,7 @@ class SwapAgent:
             return None
         if pr.txn.seq < seen[0]:
             return []  # the initiator has long moved on
-        return [Send(pr.src, Vote(pr.txn, self.me, False, "old"))]
+        return [Send(pr.src, Vote(pr.txn, self.me, False, "old", claim=self._claim()))]
 
     def _decision_prepared(self, t: float, msg: Decision) -> list[Action]:
         p = self._prep
@@ -702,6 +728,17 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
+
+
+def _overdue(since: dict[int, float], now_set: Collection[int], t: float,
+             patience: float) -> list[int]:
+    """Track since when each key of ``now_set`` has been in it (``since``, updated in place)
+    and return those in it for at least ``patience``."""
+    for k in [k for k in since if k not in now_set]:
+        del since[k]
+    for k in now_set:
+        since.setdefault(k, t)
+    return [k for k, t0 in since.items() if t - t0 >= patience]
 
 
 # The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error

@@ -176,7 +176,8 @@ _State = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, v (d,), est (3, d)
 
 def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
                 cfg: SwapConfig, blocked: Collection[int] = (),
-                eager: Collection[int] = ()) -> MovePick | None:
+                eager: Collection[int] = (),
+                long_beaten: Collection[int] = ()) -> MovePick | None:
     """The move this agent should initiate at an assignment instant, or None (module doc).
 
     ``slots``: its slot view (every agent's claim must be known, else None: an unknown claim
@@ -185,7 +186,8 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
     ``eager``: slots vacant for so long that the best candidate evidently cannot take them
     (its picture differs): this agent no longer defers to it there. While another present
     agent's slot is beaten (a commit propagating, or a conflict being resolved) only beaten
-    agents move."""
+    agents move, unless that agent is in ``long_beaten`` (beaten for longer than the
+    patience: a stale claim of an agent out of range)."""
     n = cfg.n
     if len(slots.claims()) < n:
         return None
@@ -195,20 +197,17 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
     present = [a for a in range(n) if slots.present(a)]
     beaten = {a for a in present if slots.beaten_by(a) is not None}
     mine_beaten = me in beaten
-    if beaten and not mine_beaten:
+    if not mine_beaten and beaten - set(long_beaten):
         return None
     # the candidates: me and the idle present agents I hear in the same class (beaten or not)
     states: dict[int, _State] = {me: (view.p, view.v, view.est)}
     states |= {b.agent: (b.p, b.v, b.est) for b in fresh if b.lock is None and b.agent != me
                and slots.present(b.agent) and (b.agent in beaten) == mine_beaten}
     keys, mine = _move_keys(me, states, vacant, slots, cfg, mine_beaten)
-    fresh_ids = {b.agent for b in fresh}
     for slot in sorted(mine, key=lambda k: keys[me][k]):
         if slot not in eager and _best(keys, slot) != me:
             continue  # another candidate is better placed for this slot: it initiates
-        members = _move_members(me, slot, slots, fresh_ids, mine_beaten)
-        if members is None:
-            continue
+        members = _move_members(me, slot, slots, mine_beaten)
         reason, c_old, c_new = mine[slot]
         return MovePick(slot, slots.max_epoch(slot), members, reason, c_old, c_new)
     return None
@@ -259,24 +258,18 @@ def _move_keys(me: int, states: dict[int, _State], vacant: list[int], slots: Slo
     return keys, mine
 
 
-def _move_members(me: int, slot: int, slots: SlotView, fresh: set[int],
-                  beaten: bool) -> tuple[Member, ...] | None:
-    """The present holders of the slots adjacent to ``slot`` (all must be heard: they get me
-    as a neighbour) and, unless my own slot is beaten, those of my slot's neighbours that I
-    hear (they lose me); None when a new neighbour is not heard."""
+def _move_members(me: int, slot: int, slots: SlotView, beaten: bool) -> tuple[Member, ...]:
+    """The present holders of the slots adjacent to ``slot`` (they get me as a neighbour:
+    each checks it hears me) and, unless my own slot is beaten, those of my slot's
+    neighbours (they lose me: they must learn it even if out of my range). A holder I do not
+    hear is asked all the same: its claim may be stale, and its vote (which carries its
+    claim) corrects my picture."""
     g = slots.graph
     h = slots.holders()
     out: set[int] = set()
-    for k in g.neighbours(slot):
-        j = h.get(k)
-        if j is None or j == me:
-            continue
-        if j not in fresh:
-            return None
-        out.add(j)
+    out |= {h[k] for k in g.neighbours(slot) if k in h and h[k] != me}
     if not beaten:
-        out |= {h[k] for k in g.neighbours(slots.slot) if k in h and h[k] != me
-                and h[k] in fresh}
+        out |= {h[k] for k in g.neighbours(slots.slot) if k in h and h[k] != me}
     return tuple(Member(j, slots.slot_of(j), slots.epoch_of(j)) for j in sorted(out))
 
 

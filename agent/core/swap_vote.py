@@ -103,9 +103,11 @@ def member_check(pr: Prepare, slots: SlotView, fresh: set[int],
 def move_member_check(pr: Prepare, slots: SlotView, fresh: set[int],
                       cfg: SwapConfig) -> tuple[bool, str]:
     """A member's vote (yes, reason) on a MOVE of alpha from slot a into slot b: its claim is
-    the one named, it is adjacent to a or b, b has no present holder in its view and alpha is
-    not marked absent there (``occupied``/``stale`` otherwise), and it hears alpha when
-    alpha becomes its neighbour (adjacent to b)."""
+    the one named, it is adjacent to a or b, b has no present holder in its view that it
+    hears and alpha is not marked absent there (``occupied``/``stale`` otherwise), and it
+    hears alpha when alpha becomes its neighbour (adjacent to b). A holder of b it does not
+    hear is a stale claim (the holder of an adjacent slot is a control neighbour, heard by
+    Assumption 6): it left b unseen, e.g. across a partition, and must not block the repair."""
     me = _voter(slots)
     mine = next(m for m in pr.members if m.agent == me)
     if (slots.slot, slots.epoch) != (mine.slot, mine.epoch):
@@ -115,7 +117,7 @@ def move_member_check(pr: Prepare, slots: SlotView, fresh: set[int],
     if not (near_b or adj[slots.slot, pr.slot_a]) or not slots.present(pr.src):
         return False, "stale"
     h = slots.holder(pr.slot_b)
-    if h is not None and h != pr.src:
+    if h is not None and h != pr.src and h in fresh:
         return False, "occupied"
     if near_b and pr.src not in fresh:
         return False, "assumption6"

@@ -139,10 +139,22 @@ def test_wrong_class_and_non_maps():
             message_from_dict(junk)
     with pytest.raises(ProtocolError):
         message_from_dict({"kind": "vote", "txn": [1, 1], "src": 2, "yes": 1, "reason": "ok",
-                           "e_cur": 0.0, "e_new": 0.0})
+                           "e_cur": 0.0, "e_new": 0.0, "claim": None})
     with pytest.raises(ProtocolError):
         message_from_dict({"kind": "vote", "txn": [1, 1], "src": 2, "yes": True,
-                           "reason": "because", "e_cur": 0.0, "e_new": 0.0})
+                           "reason": "because", "e_cur": 0.0, "e_new": 0.0, "claim": None})
+    for bad in ([0, 1], [1, -1], [1], [1, 2, 3], [1, True], "1,2"):
+        with pytest.raises(ProtocolError) as exc:
+            message_from_dict({"kind": "vote", "txn": [1, 1], "src": 2, "yes": True,
+                               "reason": "ok", "e_cur": 0.0, "e_new": 0.0, "claim": bad})
+        assert exc.value.key == "claim"
+
+
+def test_a_vote_carries_the_voters_claim():
+    v = Vote(TxnId(1, 2), 4, False, "stale", claim=(2, 7))
+    d = v.to_dict()
+    assert d["claim"] == [3, 7] and message_from_dict(d) == v
+    assert Vote(TxnId(1, 2), 4, True, "ok").to_dict()["claim"] is None
 
 
 _leaf = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**12), st.floats(),

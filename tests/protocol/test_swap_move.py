@@ -238,17 +238,27 @@ def test_a_loser_that_knows_no_vacant_slot_stays_out_and_says_so_once():
     assert [k for k, _ in events(out)] == ["no_vacant_slot"] and ag.phase is Phase.IDLE
     assert "agent 4" in events(out)[0][1]
     assert ag.on_instant(T + 0.05, view) == []  # once
-    for j in (0, 1, 4):  # it learns everybody's claim: slot 3 is vacant
+    for j in (0, 1, 4):  # it learns everybody's claim: slot 3 is vacant, it moves there
         ag.slots.learn(j, j, 0)
-    # but it hears neither of slot 3's holders-to-be neighbours (3 and 4): it waits
-    assert ag.on_instant(T + 0.1, view) == []
-    w = World()
-    w.ag[3].slots.move(2, 5)
-    heard = LocalView(2, p[2], np.zeros(2), np.zeros((3, 2)),
-                      (w.bcast(3, T + 0.15), w.bcast(4, T + 0.15)))
-    out = ag.on_instant(T + 0.15, heard)
+    out = ag.on_instant(T + 0.1, view)
     pr = sends(out, Prepare)[0].msg
+    # its new neighbours are asked even unheard (each checks it hears the mover)
     assert pr.slot_b == 3 and [m.agent for m in pr.members] == [3, 4]
+
+
+def test_a_stale_refusal_teaches_the_mover_the_members_claim():
+    w = World()
+    w.kill(0)
+    w.hears[1, 2] = w.hears[2, 1] = False  # 1 does not hear 2, and has missed its swap
+    w.ag[2].slots.move(3, 4)
+    w.ag[3].slots.move(2, 4)
+    acts = w.ag[1].on_instant(T, w.view(1))
+    pr = sends(acts, Prepare)[0].msg
+    assert Member(2, 2, 0) in pr.members  # its stale picture: 2 still in slot 2
+    v = sends(w.ag[2].on_message(T, pr, w.view(2)))[0].msg
+    assert (v.yes, v.reason, v.claim) == (False, "stale", (3, 4))
+    w.ag[1].on_message(T, v)
+    assert w.ag[1].phase is Phase.IDLE and w.ag[1].slots.claim(2) == (3, 4)
 
 
 def test_select_move_waits_while_another_claim_is_beaten():
