@@ -124,10 +124,12 @@ class SwapAgent:
     passes its own slot view so that both read one picture; by default the machine starts
     one knowing only its own claim (it then never moves: a move needs every claim known).
     ``available`` False (its vehicle cannot fly): it initiates nothing and refuses every
-    PREPARE."""
+    PREPARE. ``seq0``: a restarted agent's transactions must be numbered above its previous
+    incarnation's, which the others remember (a lower one is refused as ``old``): e.g. the
+    wall-clock milliseconds at start."""
 
     def __init__(self, me: int, slot: int, config: SwapConfig, epoch: int = 0, *,
-                 slots: SlotView | None = None) -> None:
+                 slots: SlotView | None = None, seq0: int = 0) -> None:
         if not (0 <= me < config.n and 0 <= slot < config.n):
             raise ValueError(f"agent {me} / slot {slot} outside 0..{config.n - 1}")
         if slots is None:
@@ -139,7 +141,7 @@ class SwapAgent:
         self.me, self.cfg, self.tm = me, config, config.timers
         self.slots = slots
         self.phase = Phase.IDLE
-        self._seq = 0
+        self._seq = seq0  # the first transaction gets seq0 + 1
         self._coord: InitiatorTxn | None = None
         self._prep: ParticipantTxn | None = None
         self._outbox: dict[TxnId, Outbox] = {}

@@ -146,6 +146,9 @@ class Swarm:
         self.comm_lists = [[int(j) for j in np.flatnonzero(self.comm[i])] for i in range(n)]
         self.n_steps = 0
         self.bcast_every = max(1, round(prm.bcast_period_s / prm.dt_s))
+        self._init_faults(prm)
+
+    def _init_faults(self, prm: Params) -> None:
         self.crash_at = sorted(prm.crash_at)
         self.crash_holder = sorted(prm.crash_holder_at)
         self.crash_sends = dict(prm.crash_after_sends)
@@ -210,7 +213,8 @@ class Swarm:
         for j in range(self.n):  # liveliness: who is there (on its side of a partition)
             if j in self.absent_truth or j in self.dead or j == i or not self.reachable(i, j):
                 sv.set_present(j, False)
-        ag = SwapAgent(i, i, self.cfg, slots=sv)
+        # numbered above the old incarnation's transactions (the field: wall-clock ms)
+        ag = SwapAgent(i, i, self.cfg, slots=sv, seq0=int(self.t * 1e6))
         ag.available = False
         self.agents[i] = ag
         self.inbox[i] = {}

@@ -7,7 +7,7 @@ import copy
 
 import numpy as np
 
-from agent.core.swap_protocol import Send
+from agent.core.swap_protocol import Event, Send
 from agent.core.swap_types import SwapTimers
 from agent.follower import FollowerCore
 from agent.runtime.swapper import SwapAdapter
@@ -26,7 +26,7 @@ def _adapter(sc, agent_id: int, feed_period_s: float = 1.0) -> SwapAdapter:
 def test_no_from_may_initiate_means_the_instant_would_not_initiate(pentagon):
     rng = np.random.default_rng(8)
     n, d = pentagon.n_agents, pentagon.dim
-    seen = {"no": 0, "initiated": 0}
+    seen = {"no": 0, "initiated": 0, "moves": 0}
     for trial in range(300):
         me = int(rng.integers(1, n + 1))
         ad = _adapter(pentagon, me)
@@ -44,17 +44,21 @@ def test_no_from_may_initiate_means_the_instant_would_not_initiate(pentagon):
                            hears)
             if ad.core.on_estimate(msg, now):
                 ad.on_estimate(now * 1e-6, msg)
+        if trial % 4 == 3:  # an agent gone (liveliness): its slot is vacant, a move may follow
+            gone = int(rng.choice([j for j in range(n) if j != me - 1]))
+            ad.core.slots.set_present(gone, False)
         p = tuple(float(x) for x in rng.normal(size=d) * spread)
         v = tuple(float(x) for x in rng.normal(size=d) * spread * 0.1)
         t = now * 1e-6
         quick = ad.may_initiate(t, p, v)
         sm = copy.deepcopy(ad.sm)
         acts = sm.on_instant(t, ad.view(t, p, v))
-        initiated = any(isinstance(a, Send) for a in acts)
+        initiated = any(isinstance(a, Send | Event) for a in acts)
         assert quick or not initiated, trial
         seen["no"] += not quick
         seen["initiated"] += initiated
-    assert seen["no"] > 30 and seen["initiated"] > 5, seen
+        seen["moves"] += any(isinstance(a, Event) and a.detail.startswith("move") for a in acts)
+    assert seen["no"] > 30 and seen["initiated"] > 5 and seen["moves"] > 3, seen
 
 
 def test_the_feed_reaches_the_machine_on_claim_changes_and_once_per_period(pentagon):
