@@ -153,6 +153,7 @@ class SwapAgent:
         self._avoid: dict[int, float] = {}  # slot -> until: a member found it held
         self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
+        self._last_absent: frozenset[int] = frozenset()
         # (slot b, E_T) of my aborted swaps: a partner in doubt takes my claim (b, E_T) for
         # the commit, so I must never reach it otherwise (a move, another swap)
         self._offered: set[tuple[int, int]] = set()
@@ -368,12 +369,20 @@ class SwapAgent:
         for k in [k for k, until in self._avoid.items() if t >= until]:
             del self._avoid[k]
         patience = self.tm.in_doubt_timeout_s
+        if slots.absent != self._last_absent:  # presence changed: turns start again
+            self._last_absent = slots.absent
+            self._vacant_since.clear()
+            self._beaten_since.clear()
         beaten = {a for a in range(self.cfg.n) if a != self.me and slots.present(a)
                   and slots.claim(a) is not None and slots.beaten_by(a) is not None}
-        eager = _overdue(self._vacant_since, vacant, t, patience)
-        long_beaten = _overdue(self._beaten_since, beaten, t, patience)
+        _overdue(self._vacant_since, vacant, t, patience)
+        waited = {k: t - t0 for k, t0 in self._vacant_since.items()}
+        # the losers of conflicts go first; a loser that cannot hear anyone's claims (stale
+        # for longer) stops blocking the others
+        long_beaten = _overdue(self._beaten_since, beaten, t, 3 * patience)
         pick = select_move(self.me, view, fresh, slots, self.cfg,
-                           self._move_doubt.keys() | self._avoid.keys(), eager, long_beaten)
+                           self._move_doubt.keys() | self._avoid.keys(), waited, patience,
+                           long_beaten)
         if pick is None:
             if winner is None:
                 return None

@@ -19,13 +19,13 @@ whose slot is beaten must move (to the cheapest vacant slot). Per vacant slot on
 candidate among the idle agents it hears initiates (more leader paths, then the lower cost
 at that slot, then the lower index): agents that hear the same agents agree on who it is.
 Agents whose pictures differ may not (a stale claim can keep the best one from initiating),
-so a slot that stays vacant longer than the patience is tried by every candidate: the
+so while a slot stays vacant the next candidates take their turns, one patience apart; the
 members' locks keep racing moves safe.
 """
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -176,15 +176,17 @@ _State = tuple[np.ndarray, np.ndarray, np.ndarray]  # p, v (d,), est (3, d)
 
 def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
                 cfg: SwapConfig, blocked: Collection[int] = (),
-                eager: Collection[int] = (),
+                waited: Mapping[int, float] | None = None, patience: float = 0.0,
                 long_beaten: Collection[int] = ()) -> MovePick | None:
     """The move this agent should initiate at an assignment instant, or None (module doc).
 
     ``slots``: its slot view (every agent's claim must be known, else None: an unknown claim
     could hold any slot); ``fresh``: the broadcasts it hears; ``blocked``: slots it must not
     target (a move into them may have committed unseen, or a member found them held);
-    ``eager``: slots vacant for so long that the best candidate evidently cannot take them
-    (its picture differs): this agent no longer defers to it there. While another present
+    ``waited``: per vacant slot, how long [s] it has been vacant: the r-th best candidate
+    tries a slot once it has waited r ``patience`` (the better ones evidently cannot take it:
+    their pictures differ), so candidates take their turns instead of all at once. While
+    another present
     agent's slot is beaten (a commit propagating, or a conflict being resolved) only beaten
     agents move, unless that agent is in ``long_beaten`` (beaten for longer than the
     patience: a stale claim of an agent out of range)."""
@@ -205,17 +207,13 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
                and slots.present(b.agent) and (b.agent in beaten) == mine_beaten}
     keys, mine = _move_keys(me, states, vacant, slots, cfg, mine_beaten)
     for slot in sorted(mine, key=lambda k: keys[me][k]):
-        if slot not in eager and _best(keys, slot) != me:
-            continue  # another candidate is better placed for this slot: it initiates
+        rank = sum(kk[slot] < keys[me][slot] for kk in keys.values() if slot in kk)
+        if rank and (waited is None or waited.get(slot, 0.0) < rank * patience):
+            continue  # a better placed candidate initiates (its turn)
         members = _move_members(me, slot, slots, mine_beaten)
         reason, c_old, c_new = mine[slot]
         return MovePick(slot, slots.max_epoch(slot), members, reason, c_old, c_new)
     return None
-
-
-def _best(keys: dict[int, dict[int, tuple[int, float, int]]], slot: int) -> int:
-    """The candidate with the lowest rank key for ``slot``."""
-    return min(kk[slot] for kk in keys.values() if slot in kk)[2]
 
 
 def _move_keys(me: int, states: dict[int, _State], vacant: list[int], slots: SlotView,
