@@ -421,7 +421,9 @@ class SwapAgent:
         c.votes[msg.src] = msg
         if msg.claim is not None and 0 <= msg.claim[0] < self.cfg.n:
             self._merge(msg.src, *msg.claim)  # the voter's own claim: newer than my picture?
-        if not msg.yes and msg.reason == "occupied":  # my picture of that slot is stale
+        if not msg.yes and c.prep.partner is None and msg.reason in ("occupied", "assumption6"):
+            # held after all, or a new neighbour that does not hear me: try the other
+            # vacant slots first
             self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s
         if not msg.yes:
             return self._abort(t, f"agent {msg.src + 1} refused: {msg.reason}")
