@@ -323,6 +323,8 @@ class Swarm:
         if isinstance(msg, Prepare):
             self.txns[msg.txn].prepare = msg
         if isinstance(msg, Vote) and msg.yes:
+            if not self.agents[i].available:
+                raise InvariantError(f"agent {i} cannot fly and voted YES on {msg.txn}")
             self.txns[msg.txn].yes.add(i)
         wire = msg.to_dict()
         self.links.send(self.t, i, act.dest, message_from_dict(wire))
@@ -472,6 +474,8 @@ class Swarm:
             raise InvariantError(f"{act.txn}: bad record {rec}")
 
     def _on_event(self, i: int, ev: Event) -> None:
+        if ev.kind == "initiate" and not self.agents[i].available:
+            raise InvariantError(f"agent {i} cannot fly and initiated {ev}")
         if not self.fd:
             return  # a partition violates FD: conflicts and late commits are expected
         if ev.kind in ("conflict", "late_commit"):
