@@ -159,6 +159,7 @@ class Swarm:
         # an in-doubt pair, and neither a conflict nor a late commit can happen
         self.fd = not (prm.partitions or prm.restarts)
         self.joining: dict[int, float] = {}  # restarted agent -> when it claims
+        self.grounded: set[int] = set()  # live agents whose vehicle cannot fly
         self.absent_truth: set[int] = set()  # dead, joining, unavailable or cut off (for all)
         self.cut_side: frozenset[int] | None = None  # one side of the current partition
         # (t, what, arg): presence changes, restarts, partitions, in time order
@@ -183,6 +184,7 @@ class Swarm:
         if i in self.dead:
             return
         self.dead.add(i)
+        self.grounded.discard(i)
         self.links.crash(i)
         self.bcast_link.crash(i)
         self.joining.pop(i, None)
@@ -227,6 +229,8 @@ class Swarm:
     def _join(self, i: int) -> None:
         ag = self.agents[i]
         del self.joining[i]
+        if i in self.grounded:
+            return  # its vehicle cannot fly: it stays absent
         prev_slot, prev_epoch = self.persisted[i]
         claim = join_claim(ag.slots, prev_slot, None)
         if claim is None:  # no slot vacant: it stays out, holding its start claim
@@ -264,7 +268,8 @@ class Swarm:
             self._restart(arg)
         elif what == "unavailable":
             assert isinstance(arg, int)
-            if arg not in self.dead:
+            if arg not in self.dead:  # (grounded for good; a joiner then never claims)
+                self.grounded.add(arg)
                 self.agents[arg].available = False
                 self.absent_truth.add(arg)
                 self._later(t + self.prm.detect_s, "absent", arg)
