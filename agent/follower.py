@@ -127,6 +127,9 @@ class FollowerCore:
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
         self._beyond: dict[int, int] = {}  # agent -> stamp of its newest sample beyond R
+        # agent -> last position of a follower whose process went (park()): its vehicle
+        # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
+        self.parked: dict[int, tuple[float, ...]] = {}
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -226,6 +229,25 @@ class FollowerCore:
             return False
         self.slots.learn(agent - 1, msg.slot, msg.epoch)
         self.latest[agent] = NeighbourSample(msg, rx_us)
+        if self.parked:
+            self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
+        return True
+
+    def park(self, agent: int) -> bool:
+        """``agent``'s process went (its liveliness token): drop its samples, but keep its
+        last position as an obstacle at rest for the collision filter, for as long as
+        nothing newer is heard of it — its vehicle is still there (PX4 holds position on
+        offboard loss), typically on the goal a vacancy repair sends someone else to
+        (measured: without this a refill flew into the dead agent's hovering vehicle,
+        0.012 m). True if it had a sample."""
+        smp = self.latest.pop(agent, None)
+        if smp is None:
+            return False
+        if self._beyond.get(agent, -1) <= smp.msg.t_us:  # not known to have left our range
+            # it flies on its last setpoint until the vehicle detects the loss (COM_OF_LOSS_T,
+            # 1 s), then loiters: park it where its last velocity takes it in that time
+            m, d = smp.msg, self.PARK_DRIFT_S
+            self.parked[agent] = tuple(q + w * d for q, w in zip(m.p, m.v, strict=True))
         return True
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
@@ -303,6 +325,7 @@ class FollowerCore:
                           leader_used, math.sqrt(sum(a * a for a in e1)),
                           math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
 
+    PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
     JOIN_LATE_S = 1.0  # a follower whose first running tick comes later joined mid-mission
 
     def _first_estimate(self, ld: LeaderState, now_us: int) -> list[float]:
@@ -352,6 +375,10 @@ class FollowerCore:
             ps.append((q[0] + w[0] * a, q[1] + w[1] * a, q[2] + w[2] * a) if three
                       else (q[0] + w[0] * a, q[1] + w[1] * a))
             vs.append(self._zero_v if held else w)
+            ids.append(agent)
+        for agent, q in self.parked.items():
+            ps.append(q)
+            vs.append(self._zero_v)
             ids.append(agent)
         if not ps:
             return u, False, 0.0, math.inf, 0

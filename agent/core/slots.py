@@ -110,6 +110,7 @@ class SlotView:
         self._n = n
         self._claims = dict(claims)
         self._absent: set[int] = set()
+        self._floor: dict[int, int] = {}  # slot -> highest epoch of a forgotten claim on it
         self._holders: dict[int, int] | None = None
         self.version = 0  # incremented by every change (callers cache on it)
 
@@ -131,6 +132,7 @@ class SlotView:
     def copy(self) -> SlotView:
         out = SlotView(self.graph, self._claims, self.me)
         out._absent = set(self._absent)
+        out._floor = dict(self._floor)
         return out
 
     # ------------------------------------------------------------------ claims
@@ -209,9 +211,30 @@ class SlotView:
         return frozenset(self._absent)
 
     def max_epoch(self, slot: int | None = None) -> int:
-        """The highest epoch known of any claim (on ``slot`` only, when given; 0: none)."""
-        return max((e for s, e in self._claims.values() if slot is None or s == slot),
-                   default=0)
+        """The highest epoch known of any claim (on ``slot`` only, when given; 0: none),
+        forgotten claims included."""
+        fl = self._floor
+        floor = max(fl.values(), default=0) if slot is None else fl.get(slot, 0)
+        return max(floor, max((e for s, e in self._claims.values() if slot is None or s == slot),
+                              default=0))
+
+    def knows_present_claims(self) -> bool:
+        """Whether the claim of every present agent is known (an absent one holds nothing
+        whatever it claims; an unknown present claim could hold any slot)."""
+        claims, absent = self._claims, self._absent
+        return all(a in claims or a in absent for a in range(self._n))
+
+    def forget(self, agent: int) -> bool:
+        """Drop ``agent``'s claim (its process is gone: a restart starts a new incarnation
+        whose first claim may carry a lower epoch than the old one's, and must be learnt);
+        its epoch stays as a floor of :meth:`max_epoch` on its slot, so a refill still
+        beats it. My own claim is never forgotten. True if a claim was dropped."""
+        if agent == self.me or agent not in self._claims:
+            return False
+        s, e = self._claims.pop(agent)
+        self._floor[s] = max(self._floor.get(s, 0), e)
+        self._changed()
+        return True
 
     # ------------------------------------------------------------------ derived
     def holders(self) -> dict[int, int]:

@@ -248,6 +248,17 @@ class SwapAgent:
                              f"{b.slot + 1} (epoch {b.epoch}, mine {self.epoch})"))
         return out
 
+    def forget(self, agent: int) -> None:
+        """``agent``'s process is gone (its liveliness token went): forget its claim
+        (``SlotView.forget``) and its last transaction number, so that a restarted process,
+        whose numbering starts again, is not refused as ``old``. A PREPARE still in flight
+        from the old process is refused anyway: by then it is older than the vote timeout
+        (``late``), a restart takes seconds."""
+        if agent == self.me:
+            return
+        self._seen.pop(agent, None)
+        self.slots.forget(agent)
+
     # ------------------------------------------------------------------ public queries
 
     def broadcast(self, t: float, view: LocalView) -> Broadcast:
@@ -258,12 +269,12 @@ class SwapAgent:
 
     def may_move(self) -> bool:
         """Whether an assignment instant may start a MOVE (or report ``no_vacant_slot``): an
-        idle, available machine whose slot view knows every claim and has a vacant slot or
+        idle, available machine whose slot view knows every present claim and has a vacant slot or
         beats this agent's own claim. Cheap (the view caches its holders)."""
         s = self.slots
         if not self.available or self.phase is not Phase.IDLE:
             return False
-        return s.beaten_by() is not None or (len(s.claims()) == self.cfg.n and bool(s.vacant()))
+        return s.beaten_by() is not None or (s.knows_present_claims() and bool(s.vacant()))
 
     def claim_of(self, agent: int) -> tuple[int, int] | None:
         """The newest (slot, epoch) known for ``agent`` (its own for this agent)."""
@@ -386,7 +397,7 @@ class SwapAgent:
         if pick is None:
             if winner is None:
                 return None
-            known = len(slots.claims()) == self.cfg.n  # else an unknown claim may hold any
+            known = slots.knows_present_claims()  # else an unknown claim may hold any slot
             if not (known and slots.vacant()) and not self._out_reported:
                 self._out_reported = True
                 return [Event(t, "no_vacant_slot", None,

@@ -191,8 +191,8 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
     agents move, unless that agent is in ``long_beaten`` (beaten for longer than the
     patience: a stale claim of an agent out of range)."""
     n = cfg.n
-    if len(slots.claims()) < n:
-        return None
+    if not slots.knows_present_claims():
+        return None  # a present agent whose claim is unknown could hold any slot
     vacant = sorted(k for k in slots.vacant() if k not in blocked)
     if not vacant:
         return None

@@ -109,6 +109,8 @@ class Agent:
         self._beacon_every = beacon_every(self.rate_hz, args.beacon_hz)
         self.placement = Placement(join_s=max(0.5, JOIN_BEACON_PERIODS / args.beacon_hz))
         self.presence = Presence(sc.n_agents, agent_id)
+        for other, present in self.presence.everyone():  # nobody is present until its
+            self.core.slots.set_present(other - 1, present)  # alive and ready tokens come
         self._vehicle_ready = False  # the vehicle side of the ready/<id> token
         self._n_ticks = 0
         prof_s = os.environ.get("GOALSWAP_TICK_PROFILE")
@@ -187,7 +189,7 @@ class Agent:
         for kind, agent, up in inbox.tokens():
             if kind == "alive" and not up:
                 self.swapper.forget(agent)
-                if core.latest.pop(agent, None) is not None:
+                if core.park(agent):  # its vehicle stays an obstacle where it was
                     self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
             if (change := self.presence.token(kind, agent, up)) is not None:
                 core.slots.set_present(agent - 1, change[1])
@@ -258,6 +260,9 @@ class Agent:
         ok = (self.assignment_on and self._have_state and self.sup.flying
               and not self.holding and self.core.est_flat is not None
               and self.placement.counts_as_present)
+        # a vehicle that cannot fly its slot (not in OFFBOARD, held, no position, no slot)
+        # neither initiates nor votes YES: it could not fly to a goal it took
+        self.swapper.sm.available = ok
         t = now_us * 1e-6
         # the view is what Algorithm 1 reads: built only at an instant that may lead to a
         # swap (most do not: see SwapAdapter.may_initiate); the timers need none

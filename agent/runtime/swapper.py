@@ -136,8 +136,11 @@ class SwapAdapter:
         self._apply(sm.on_broadcast(t_s, self._broadcast(i, msg)), t_s)
 
     def forget(self, agent_id: int) -> None:
+        """``agent_id``'s process is gone: drop its samples, its claim and its transaction
+        numbering (``SwapAgent.forget``)."""
         for d in (self._broadcasts, self._latest, self._fed, self._fed_t):
             d.pop(agent_id - 1, None)
+        self.sm.forget(agent_id - 1)
 
     def on_swap(self, t_s: float, msg: Swap, view: LocalView) -> None:
         try:

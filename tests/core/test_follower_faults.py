@@ -57,3 +57,25 @@ def test_a_follower_started_mid_mission_estimates_from_the_leaders_newest_state(
     fresh.on_leader(ld0, now)
     fresh.tick(now, (4.0, 2.0), (0.0, 0.0))
     assert fresh.est is not None and abs(fresh.est[0][0] - 4.0) > 0.5  # estimator_init
+
+
+def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
+    """Agent 2's process went while its vehicle hovered 0.3 m ahead of us: its samples are
+    dropped (not a control neighbour any more) but the collision filter still brakes for
+    it, until a new sample of it (a restart) says where it is."""
+    import dataclasses
+    core = _core()
+    assert core.safety
+    now = 1_000_000_000
+    ld = LeaderState(0, now, True, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    core.on_leader(ld, now)
+    me = tuple(float(x) for x in core.scenario.goals[0])
+    ahead = (me[0] + 0.3, me[1])
+    assert core.on_estimate(dataclasses.replace(_est(2, now), p=ahead), now)
+    assert core.park(2) and 2 not in core.latest and core.parked == {2: ahead}  # at rest
+    res = core.tick(now + 10_000_000, me, (2.0, 0.0))  # flying at it at 2 m/s, 10 s later
+    assert res.safety_active and res.closest_agent == 2 and res.u[0] < 0.0
+    assert not core.park(2)
+    back = dataclasses.replace(_est(2, now + 10_000_000), p=(me[0] + 1.0, me[1]))
+    assert core.on_estimate(back, now + 10_000_000)
+    assert core.parked == {}

@@ -180,3 +180,26 @@ def test_join_claim_never_takes_a_held_slot() -> None:
     busy.learn(3, 3, 1)  # agent 4 holds slot 4 above the joiner's stale claim
     busy.set_present(2, False)
     assert join_claim(busy) == (2, 2)
+
+
+def test_a_forgotten_claim_lets_a_restarted_agent_claim_lower_but_refills_stay_above() -> None:
+    """Agent 3 held slot 4 at epoch 7 (the highest) and died: the others forget the claim;
+    its new incarnation's claim (slot 2, epoch 3) is learnt although 3 < 7, and a refill of
+    slot 4 still beats the old epoch."""
+    sv = SlotView.initial(_chain(4), me=0)
+    sv.learn(2, 3, 7)
+    sv.learn(3, 2, 7)
+    assert sv.forget(2) and not sv.forget(2) and not sv.forget(0)
+    assert sv.claim(2) is None and sv.max_epoch(3) == 7 and sv.max_epoch() == 7
+    assert 3 in sv.vacant()
+    assert sv.learn(2, 1, 3) and sv.claim(2) == (1, 3)
+    assert sv.copy().max_epoch(3) == 7
+
+
+def test_knows_present_claims_ignores_the_absent() -> None:
+    sv = SlotView.initial(_chain(3), me=0)
+    assert sv.knows_present_claims()
+    sv.forget(2)
+    assert not sv.knows_present_claims()  # present (its token may be late) and unknown
+    sv.set_present(2, False)
+    assert sv.knows_present_claims()

@@ -360,3 +360,24 @@ def test_a_member_in_doubt_about_a_move_refuses_a_racing_one():
 def test_the_margin_is_validated(margin):
     with pytest.raises(ValueError, match="move_margin"):
         SwapConfig(GOALS, RING, k1=0.5, k2=1.0, move_margin=margin)
+
+
+def test_forget_drops_a_dead_agents_claim_and_numbering_and_the_repair_still_runs():
+    """Agent 1's process went (its alive token: ``forget``), after its transaction 5: a
+    restarted agent 1 numbers from 1 again and is judged afresh, not refused as ``old``;
+    with its claim forgotten the others still refill its leader-linked slot (a move needs
+    the claims of the *present* agents only), above its old epoch."""
+    w = World()
+    w.ag[0].slots.move(0, 4)
+    for a in w.ag[1:]:
+        a.slots.learn(0, 0, 4)
+        a._seen[0] = (5, "commit")
+    w.kill(0)
+    for a in w.ag[1:]:
+        a.forget(0)
+        assert 0 not in a._seen and a.slots.claim(0) is None
+    w.ag[1].forget(1)  # never itself
+    assert w.ag[1].slots.claim(1) == (1, 0)
+    acts = w.ag[1].on_instant(T, w.view(1))
+    pr = sends(acts, Prepare)[0].msg
+    assert pr.is_move and pr.slot_b == 0 and pr.new_epoch == 5

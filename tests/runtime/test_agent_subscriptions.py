@@ -30,7 +30,20 @@ def _agent(sc, agent_id: int, **kw: object) -> tuple[Agent, _Session]:
     ses = _Session()
     ag.attach(AgentEndpoints(ses, ag.keys, agent_id, ag.grid))
     ses.log.clear()
+    for j in range(1, sc.n_agents + 1):  # every follower's alive and ready tokens are up
+        for kind in ("alive", "ready"):
+            if (change := ag.presence.token(kind, j, True)) is not None:
+                ag.core.slots.set_present(j - 1, change[1])
     return ag, ses
+
+
+def test_nobody_is_a_control_neighbour_before_its_tokens_come(pentagon):
+    ag = Agent(pentagon, 1, _args())
+    assert ag.core.neighbours() == ()  # no alive/ready token seen yet
+    assert ag.presence.token("alive", 2, True) is None
+    assert ag.presence.token("ready", 2, True) == (2, True)
+    ag.core.slots.set_present(1, True)
+    assert ag.core.neighbours() == (2,)
 
 
 def test_a_declaration_failing_half_way_leaves_nothing_declared_and_the_session_closed(
