@@ -51,11 +51,13 @@ class Placement:
 
     join_s: float  # listening time after the vehicle is in OFFBOARD
     retry_s: float = 1.0  # out: try join_claim again this often
+    path_grace_s: float = 0.3  # a leader path lost for less than this is not acted on
     state: SlotState = SlotState.JOINING
     leader_path: bool = True
     _listen_from: float | None = None
     _next_try: float = 0.0
     _beaten_on: int = -1  # the slot it was beaten on
+    _no_path_since: float | None = None
     _events: list[tuple[EventKind, dict[str, Any]]] = field(default_factory=list)
 
     @property
@@ -93,11 +95,23 @@ class Placement:
             self._set(SlotState.HELD, slots,
                       how="moved" if slots.slot != self._beaten_on else "winner gone")
         if self.state is not SlotState.JOINING:
-            path = slots.leader_path()
-            if path != self.leader_path:
-                self.leader_path = path
-                self._events.append((EventKind.LEADER_PATH, {"ok": path,
-                                                             "slot": slots.slot + 1}))
+            self._track_path(t, slots)
+
+    def _track_path(self, t: float, slots: SlotView) -> None:
+        path = slots.leader_path()
+        since = self._no_path_since
+        if path:
+            since = None
+        elif since is None:
+            since = t
+        self._no_path_since = since
+        # a path lost for less than the grace is the commit transient of a swap with the
+        # leader-linked slot's holder (in a member's view alpha's commit vacates slot a
+        # until beta's claim arrives, ms later): not acted on
+        lost = since is not None and t - since >= self.path_grace_s
+        if path != self.leader_path and (path or lost):
+            self.leader_path = path
+            self._events.append((EventKind.LEADER_PATH, {"ok": path, "slot": slots.slot + 1}))
 
     def _join(self, t: float, slots: SlotView, vehicle_ready: bool, running: bool,
               cost: Callable[[int], float] | None) -> None:

@@ -63,6 +63,7 @@ def test_a_joiner_takes_the_vacant_slot_nearest_its_vehicle():
     p.update(0.2, sv, vehicle_ready=True, running=True, in_transaction=False,
              cost=lambda k: abs(k - 1.2))
     assert p.state is SlotState.HELD and (sv.slot, sv.epoch) == (1, 3)
+    p.update(0.6, sv, vehicle_ready=True, running=True, in_transaction=False)
     assert not p.leader_path  # slot 1, the leader-linked one, is still vacant
     assert [k for k, _ in p.take_events()] == [EventKind.SLOT_STATE, EventKind.LEADER_PATH]
 
@@ -88,11 +89,26 @@ def test_no_leader_path_holds_and_is_reported_once_each_way():
     sv.set_present(1, False)  # the middle slot's holder is gone
     p.update(0.0, sv, vehicle_ready=True, running=True, in_transaction=False)
     p.update(0.1, sv, vehicle_ready=True, running=True, in_transaction=False)
+    assert p.leader_path and p.flies  # within the grace: a swap's commit transient looks so
+    p.update(0.3, sv, vehicle_ready=True, running=True, in_transaction=False)
     assert not p.leader_path and not p.flies
     sv.set_present(1, True)
-    p.update(0.2, sv, vehicle_ready=True, running=True, in_transaction=False)
+    p.update(0.4, sv, vehicle_ready=True, running=True, in_transaction=False)
     assert p.flies
     assert [d["ok"] for k, d in p.take_events() if k == EventKind.LEADER_PATH] == [False, True]
+
+
+def test_a_commit_transient_does_not_cost_the_leader_path():
+    """Agent 2 sees agent 1 (slot 1, leader-linked) commit a swap into slot 3 before agent
+    3's claim on slot 1 arrives: slot 1 looks vacant for a few ms; nothing happens."""
+    sv = SlotView.initial(_chain(3), me=1)
+    p = Placement(join_s=0.0, state=SlotState.HELD)
+    sv.learn(0, 2, 1)  # agent 1's commit: slot 3 at epoch 1 (beats agent 3's epoch 0)
+    p.update(1.00, sv, vehicle_ready=True, running=True, in_transaction=False)
+    sv.learn(2, 0, 1)  # 5 ms later: agent 3 applied, it holds slot 1
+    p.update(1.005, sv, vehicle_ready=True, running=True, in_transaction=False)
+    p.update(2.0, sv, vehicle_ready=True, running=True, in_transaction=False)
+    assert p.flies and not [k for k, _ in p.take_events() if k == EventKind.LEADER_PATH]
 
 
 def test_brake_opposes_the_velocity():
