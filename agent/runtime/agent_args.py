@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 
+from agent.runtime.impair import ImpairError, ImpairSpec, parse_impair
 from agent.runtime.zsession import DEFAULT_ROUTER
 from gscommon.keys import MAX_AGENT_ID
 from gscommon.scenario import Scenario, load_scenario
@@ -29,6 +30,13 @@ _BEACON = number(*BEACON_RATE_HZ, unit="Hz", what="a beacon rate")
 _STALE_MS = number(1.0, 10000.0, unit="ms", what="a sample age")
 STALE_DEFAULT_MS = 50.0
 _LEADER_LOSS_S = number(0.0, 3600.0, lo_open=True, unit="s", what="seconds")
+
+
+def _impair(text: str) -> ImpairSpec:
+    try:
+        return parse_impair(text)
+    except ImpairError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.Namespace]:
@@ -70,6 +78,11 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--no-safety", action="store_true",
                     help="fly the paper's command unfiltered: no collision avoidance (for "
                          "comparisons; the scenario's [safety] enabled = false does the same)")
+    ap.add_argument("--impair", type=_impair, default=None,
+                    metavar="loss=P,delay_ms=D,jitter_ms=J,seed=S",
+                    help="fault injection (tests): drop received estimate samples with "
+                         "probability P, deliver the rest D +- J ms late, seeded "
+                         "(agent/runtime/impair.py)")
     ap.add_argument("--log-level", default="INFO", type=str.upper,
                     choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     args = ap.parse_args(argv)

@@ -1,7 +1,10 @@
 """What the follower's zenoh rings hold, decoded: bytes in, typed messages out, each ring
 drained by one generator the tick iterates. Nothing from the network raises: a payload
 that does not decode is counted (``decode_error``; the first five and every 1000th
-logged) and dropped, a message of the wrong kind for its key counted (``wrong_kind``)."""
+logged) and dropped, a message of the wrong kind for its key counted (``wrong_kind``).
+With an :class:`~agent.runtime.impair.ImpairSpec` (``--impair``, the fault campaign) the
+estimate samples go through seeded loss, delay and jitter before they are decoded
+(``impair_lost`` counts the dropped ones)."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ from typing import Any
 from agent.follower import NeighbourSample
 from agent.leader_watch import LeaderWatch
 from agent.runtime.endpoints import AgentEndpoints
+from agent.runtime.impair import EstimateImpairment, ImpairSpec
 from agent.runtime.tickprof import TickProfile
 from agent.streams import beacon_is_duplicate
 from gscommon.keys import agent_of_key
@@ -35,8 +39,12 @@ log = logging.getLogger("goalswap.agent")
 
 class Inbox:
     def __init__(self, io: AgentEndpoints, agent_id: int, counters: Counter[str],
-                 prof: TickProfile | None = None) -> None:
+                 prof: TickProfile | None = None, impair: ImpairSpec | None = None) -> None:
         self.io, self.id, self.counters, self.prof = io, agent_id, counters, prof
+        self.impair: EstimateImpairment[bytes] | None = (
+            EstimateImpairment(impair) if impair is not None else None)
+        if impair is not None:
+            log.warning("received estimates impaired (--impair %s)", impair)
 
     def decode(self, payload: bytes) -> Any:
         try:
@@ -116,10 +124,20 @@ class Inbox:
                                        now_us, period_us):
                     self.counters["beacon_of_ctl_neighbour"] += 1
                     continue
-                yield from self._estimate(smp.payload.to_bytes())
+                yield from self._arrived(smp.payload.to_bytes(), now_us)
         for sub in ctl.values():
             while (smp := sub.try_recv()) is not None:
-                yield from self._estimate(smp.payload.to_bytes())
+                yield from self._arrived(smp.payload.to_bytes(), now_us)
+        if (imp := self.impair) is not None:
+            for payload in imp.due(now_us):
+                yield from self._estimate(payload)
+            self.counters["impair_lost"] = imp.lost
+
+    def _arrived(self, payload: bytes, now_us: int) -> Iterator[Estimate]:
+        if self.impair is None:
+            yield from self._estimate(payload)
+        else:
+            self.impair.admit(payload, now_us)
 
     def _estimate(self, payload: bytes) -> Iterator[Estimate]:
         if self.prof:

@@ -129,7 +129,8 @@ class Agent:
     def attach(self, io: AgentEndpoints) -> None:
         """Use ``io``'s zenoh entities (run() opens them; tests pass fakes)."""
         self.io = io
-        self.inbox = Inbox(io, self.id, self.counters, self._prof)
+        self.inbox = Inbox(io, self.id, self.counters, self._prof,
+                           impair=getattr(self.args, "impair", None))
         # events raised while the router is gone go out late (agent/runtime/event_outbox.py)
         self.outbox = EventOutbox(io.ev_pub.put, has_router(io.session, self.args.mode),
                                   _now_us)

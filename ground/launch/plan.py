@@ -152,7 +152,8 @@ def make_plan(args: argparse.Namespace) -> Plan:
         f"{sc.name}-%Y%m%d-%H%M%S")
     plan = Plan(args.scenario, sc, run_dir, swarm, router_port, offset, gcs, args.no_ga,
                 not args.no_record, args.on_exit, args.hover_altitude_m,
-                ["--no-safety"] if getattr(args, "no_safety", False) else [])
+                (["--no-safety"] if getattr(args, "no_safety", False) else [])
+                + list(getattr(args, "agent_arg", None) or []))
     if gcs:
         check_vehicle_limit(sc, gcs=True)
     check_port_range(plan)

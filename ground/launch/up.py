@@ -135,6 +135,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="altitude of planar (2-D) scenarios' vehicles (10)")
     ap.add_argument("--stop-on-death", action="store_true",
                     help="end the run when any child process dies (default: fly on)")
+    ap.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                    help="one more argument for every follower's command line (repeatable, "
+                         "e.g. --agent-arg=--impair=loss=0.3,seed=7; see goalswap agent -h)")
     ap.add_argument("--start-timeout", type=duration_s(3600.0), default=None,
                     help="seconds to wait for every vehicle in OFFBOARD (default 30 + 3 per "
                          "follower)")

@@ -8,7 +8,8 @@ schema (``goalswap.<Kind>``, ground/recording/schemas.py) and groups them:
 * ``estimates[agent]``: each follower's broadcasts from ``ctl/<id>`` and ``est/<cell>/<id>``
   (the beacon repeats a ctl payload: duplicates by stamp are dropped), sorted by stamp;
 * ``truth[vehicle]``: plant ground truth; ``telemetry``, ``events``, ``plant_stats``: lists
-  with receive times.
+  with receive times; ``liveliness``: (receive time, key, alive) of every liveliness token
+  change (``alive/<id>``, ``ready/<id>``, ``leader/alive``).
 
 Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
 the payloads keep their own clocks (see docs/recording.md). What turns these into the
@@ -17,6 +18,7 @@ simulator's ``RunResult`` is ground/recording/field_run.py.
 
 from __future__ import annotations
 
+import json
 import os
 import struct
 from collections import Counter
@@ -107,6 +109,7 @@ class Recording:
     events: list[tuple[int, Event]] = field(default_factory=list)
     acks: list[tuple[int, CommandAck]] = field(default_factory=list)
     plant_stats: list[tuple[int, PlantStats]] = field(default_factory=list)
+    liveliness: list[tuple[int, str, bool]] = field(default_factory=list)  # rx, key, alive
     counts: Counter[str] = field(default_factory=Counter)  # messages per kind, "raw", "bad"
     topics: dict[str, str] = field(default_factory=dict)  # topic -> kind (or "raw")
     truncated: bool = False
@@ -177,6 +180,7 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     rec.truth = {v: _truth_series(v, lst) for v, lst in sorted(got.truth.items())}
     rec.telemetry.sort(key=lambda x: x[0])
     rec.events.sort(key=lambda x: x[0])
+    rec.liveliness.sort(key=lambda x: x[0])
     return rec
 
 
@@ -199,6 +203,8 @@ def _take(rec: Recording, got: _Grouped, kind: str, r: Message) -> None:
     """Count one message of a channel of ``kind``; validate and keep ours."""
     if kind in ("raw", "") or kind == LIVELINESS:
         rec.counts[kind or "unknown"] += 1
+        if kind == LIVELINESS:
+            _take_liveliness(rec, r)
         return
     try:
         msg = _validated(message_from_json(kind, r.data))
@@ -221,6 +227,19 @@ def _take(rec: Recording, got: _Grouped, kind: str, r: Message) -> None:
         rec.acks.append((rx, msg))
     elif isinstance(msg, PlantStats):
         rec.plant_stats.append((rx, msg))
+
+
+def _take_liveliness(rec: Recording, r: Message) -> None:
+    try:
+        obj = json.loads(r.data)
+        key, alive = obj["key"], obj["alive"]
+    except (ValueError, TypeError, KeyError):
+        rec.counts["bad"] += 1
+        return
+    if isinstance(key, str) and isinstance(alive, bool):
+        rec.liveliness.append((int(r.log_time), key, alive))
+    else:
+        rec.counts["bad"] += 1
 
 
 def _check_version(path: Path, kind: str, version: int | None) -> None:
