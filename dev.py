@@ -6,6 +6,8 @@
     python3 dev.py paper    # the paper's Examples 1 and 2 in the lockstep simulator, figures
     python3 dev.py test     # create .venv if missing, install test extras, lint, types,
                             # import-layering contracts (lint-imports), tests
+    python3 dev.py faults   # the fault campaign (docs/faults.md): every case, a few minutes
+    python3 dev.py faults --soak 100 [--seed S]   # 100 random faults, a summary table
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
 """
@@ -69,6 +71,12 @@ def main(argv: list[str]) -> int:
                 return 1
         rc = run([str(PY), "-m", "pytest", "-q", *rest])
         return 0 if rc == 5 else rc  # 5 = no tests collected
+    if task == "faults":
+        ensure_venv("test")
+        if rest[:1] == ["--soak"]:
+            return run([str(PY), "bench/fault_soak.py", "--n", *rest[1:]])
+        return run([str(PY), "-m", "pytest", "-q", "-s", "-m", "faults",
+                    "tests/integration/test_faults.py", *rest])
     print(__doc__)
     return 0 if task == "help" else 2
 

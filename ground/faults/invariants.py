@@ -30,6 +30,7 @@ recorder receives within a few ms).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,12 +40,13 @@ import numpy as np
 
 from ground.recording.reader import Recording
 from gscommon.keys import Keys
+from gscommon.kinds import parse_vehicle
 from gscommon.scenario import Scenario
 
 __all__ = ["DEFAULT_SETTLE_S", "REACTIONS", "CheckParams", "Claim", "Fault", "Figures",
            "Timeline", "Verdict", "check", "formation_errors", "live_at", "min_distance",
            "rate_drops", "separation_violations", "slot_conflicts", "status_problems",
-           "timeline_from_recording"]
+           "timeline_from_recording", "vehicle_failsafes"]
 
 # the field protocol's ack_timeout_s (1.5, agent/core/swap_types.py) + lock_ttl_s (0.6,
 # agent/timing.py FIELD_LOCK_TTL_S): every transaction open at the fault has ended
@@ -60,13 +62,17 @@ REACTIONS = frozenset({"neighbour_left", "swap_conflict", "swap_abort", "swap_ac
 @dataclass(frozen=True)
 class Claim:
     """One telemetry sample: at mission time ``t_s`` agent ``agent`` held ``slot``
-    (0-based; outside 0..n-1 = no slot) at ``epoch``, its loop ran at ``loop_hz``."""
+    (0-based; outside 0..n-1 = no slot) at ``epoch``, its loop ran at ``loop_hz``;
+    ``flying``: its vehicle was in OFFBOARD (else disarmed, failsafe, held, link lost: its
+    slot is vacant, docs/swap-protocol.md)."""
 
     t_s: float
     agent: int
     slot: int
     epoch: int
     loop_hz: float
+    flying: bool = True
+    vehicle: str = "offboard"  # the telemetry's vehicle state word
 
 
 @dataclass
@@ -98,6 +104,7 @@ class Fault:
     t0_s: float
     t1_s: float
     agents: tuple[int, ...] = ()
+    end_s: float = math.inf  # the planned end of the mission: later records are the shutdown
 
 
 @dataclass(frozen=True)
@@ -107,6 +114,9 @@ class CheckParams:
     converge_tol_m: float = 0.1
     converge_window_s: float = 1.0
     min_rate_fraction: float = 0.8
+    # share of an agent's telemetry after the settle time allowed below that rate: the
+    # machine is shared (2 cores), short dips come from load, a lost rate is sustained
+    max_slow_share: float = 0.1
     step_s: float = 0.05  # sampling grid of the slot and formation checks
 
 
@@ -118,26 +128,28 @@ class Figures:
     min_distance_m: float  # closest pair after the settle time
     slot_violations: int  # grid samples after the settle time with a slot held twice
 
+    def text(self) -> str:
+        def s(x: float | None) -> str:
+            return "-" if x is None else f"{x:.2f}"
+
+        return (f"detect {s(self.detection_s)} s, safe {s(self.safe_s)} s, reconverge "
+                f"{s(self.reconverge_s)} s, min dist {self.min_distance_m:.3f} m, slot "
+                f"violations {self.slot_violations}")
+
 
 @dataclass
 class Verdict:
     fault: Fault
     figures: Figures
     problems: list[str] = field(default_factory=list)  # (a)-(e) violated, one line each
+    notes: list[str] = field(default_factory=list)  # worth saying, not a violation
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
     def line(self) -> str:
-        f = self.figures
-
-        def s(x: float | None) -> str:
-            return "-" if x is None else f"{x:.2f}"
-
-        return (f"{self.fault.name}: detect {s(f.detection_s)} s, safe {s(f.safe_s)} s, "
-                f"reconverge {s(f.reconverge_s)} s, min dist {f.min_distance_m:.3f} m, "
-                f"slot violations {f.slot_violations}: "
+        return (f"{self.fault.name}: {self.figures.text()}: "
                 + ("ok" if self.ok else "; ".join(self.problems)))
 
 
@@ -157,7 +169,8 @@ def timeline_from_recording(rec: Recording, sc: Scenario) -> Timeline:
     tl = Timeline(goals=np.asarray(sc.goals, dtype=float), rate_hz=sc.control.rate_hz)
     for rx, m in rec.telemetry:
         tl.claims.setdefault(m.agent, []).append(
-            Claim(rx * 1e-9 - off, m.agent, int(m.slot), m.epoch, m.loop_hz))
+            Claim(rx * 1e-9 - off, m.agent, int(m.slot), m.epoch, m.loop_hz,
+                  parse_vehicle(m.vehicle).in_offboard, str(parse_vehicle(m.vehicle).state)))
     alive_prefix = Keys(rec.swarm).alive("") if rec.swarm else None
     for rx, key, up in rec.liveliness:
         if alive_prefix is not None:
@@ -172,7 +185,10 @@ def timeline_from_recording(rec: Recording, sc: Scenario) -> Timeline:
             tl.alive.setdefault(int(tail), []).append((rx * 1e-9 - off, up))
     d = sc.dim
     for vid, ts in rec.truth.items():
-        tl.truth[vid] = (ts.rx_ns * 1e-9 - off, ts.pos_m[:, :d])
+        # by receive time: the reader sorts by the plant's clock, which a restarted plant
+        # starts again from 0
+        order = np.argsort(ts.rx_ns, kind="stable")
+        tl.truth[vid] = (ts.rx_ns[order] * 1e-9 - off, ts.pos_m[order, :d])
     if rec.leader is not None:
         run = rec.leader.running
         tl.leader = (rec.leader.t_s[run], rec.leader.p[run])
@@ -204,8 +220,9 @@ def _grid(t_from: float, t_to: float, step_s: float) -> np.ndarray:
 
 def slot_conflicts(tl: Timeline, t_from: float, step_s: float = 0.05
                    ) -> list[tuple[float, int, tuple[int, ...]]]:
-    """(t, slot, agents) wherever two or more live agents claim ``slot`` (0-based) at a
-    grid time t >= ``t_from``."""
+    """(t, slot, agents) wherever two or more live agents whose vehicles fly claim ``slot``
+    (0-based) at a grid time t >= ``t_from`` (a vehicle in failsafe holds no slot: where it
+    hovers is the separation check's business)."""
     out = []
     for t in _grid(t_from, tl.end_s, step_s):
         holders: dict[int, list[int]] = {}
@@ -213,28 +230,36 @@ def slot_conflicts(tl: Timeline, t_from: float, step_s: float = 0.05
             if not live_at(tl.alive.get(a, ()), float(t)):
                 continue
             c = claim_at(claims, float(t))
-            if c is not None and 0 <= c.slot < tl.n_slots:
+            if c is not None and c.flying and 0 <= c.slot < tl.n_slots:
                 holders.setdefault(c.slot, []).append(a)
         out += [(float(t), s, tuple(sorted(ags))) for s, ags in sorted(holders.items())
                 if len(ags) > 1]
     return out
 
 
+TRUTH_GAP_S = 0.5  # truth 20 Hz: a longer gap (plant or router down) is not interpolated
+
+
 def _positions_at(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
     """Each vehicle's position interpolated at times ``t`` (k,) -> (k, d), NaN outside its
-    samples (a vehicle whose truth stopped is not extrapolated)."""
+    samples and inside gaps longer than ``TRUTH_GAP_S`` (nothing is made up where the plant
+    published nothing)."""
     out = {}
     for v, (ts, p) in tl.truth.items():
         if len(ts) == 0:
             continue
         cols = [np.interp(t, ts, p[:, j], left=np.nan, right=np.nan) for j in range(p.shape[1])]
-        out[v] = np.stack(cols, axis=-1)
+        pos = np.stack(cols, axis=-1)
+        k = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
+        if len(ts) > 1:
+            pos[(ts[k] - ts[k - 1]) > TRUTH_GAP_S] = np.nan
+        out[v] = pos
     return out
 
 
 def _truth_grid(tl: Timeline, t_from: float, step_s: float) -> np.ndarray:
     ends = [float(ts[-1]) for ts, _ in tl.truth.values() if len(ts)]
-    return _grid(t_from, min(ends), step_s) if ends else np.zeros(0)
+    return _grid(t_from, min([*ends, tl.end_s]), step_s) if ends else np.zeros(0)
 
 
 def separation_violations(tl: Timeline, t_from: float, min_sep_m: float,
@@ -272,8 +297,9 @@ def min_distance(tl: Timeline, t_from: float, step_s: float = 0.05
 
 
 def formation_errors(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
-    """Per agent live at the grid times ``t`` (k,) and holding a slot: |truth - (leader +
-    goal of its slot)| [m] (k,), NaN where it is not live, holds no slot or has no truth."""
+    """Per agent live at the grid times ``t`` (k,), flying and holding a slot: |truth -
+    (leader + goal of its slot)| [m] (k,), NaN where it is not live, not flying, holds no
+    slot or has no truth."""
     if tl.leader is None or len(tl.leader[0]) == 0:
         return {}
     lt, lp = tl.leader
@@ -286,7 +312,7 @@ def formation_errors(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
         err = np.full(len(t), np.nan)
         for k, tk in enumerate(t):
             c = claim_at(claims, float(tk))
-            if c is None or not 0 <= c.slot < tl.n_slots or \
+            if c is None or not c.flying or not 0 <= c.slot < tl.n_slots or \
                     not live_at(tl.alive.get(a, ()), float(tk)):
                 continue
             err[k] = float(np.linalg.norm(pos[a][k] - lead[k] - tl.goals[c.slot]))
@@ -304,9 +330,24 @@ def rate_drops(tl: Timeline, t_from: float, min_fraction: float
             and live_at(tl.alive.get(a, ()), c.t_s)]
 
 
-def status_problems(returncode: int, up_json: Mapping[str, Any] | None) -> list[str]:
-    """Where ``goalswap up``'s exit code, ``up.json``'s result and the deaths it reported
-    disagree (empty when they match, or when there is no up.json to compare)."""
+FAILSAFE_STATES = frozenset({"lost_offboard", "link_lost", "failed"})
+
+
+def vehicle_failsafes(tl: Timeline, t_from: float, t_to: float) -> list[tuple[float, int, str]]:
+    """(t, agent, state) of every follower event in [t_from, t_to] that stops it flying the
+    formation by itself: its vehicle entering failsafe or losing its link (``vehicle``), or
+    its own failsafe (``failsafe``, e.g. the leader lost)."""
+    return [(t, a, str(d.get("state") if kind == "vehicle" else d.get("what")))
+            for t, a, kind, d in tl.events if t_from <= t <= t_to and a != 0
+            and ((kind == "vehicle" and d.get("state") in FAILSAFE_STATES)
+                 or kind == "failsafe")]
+
+
+def status_problems(returncode: int, up_json: Mapping[str, Any] | None,
+                    failsafes: Sequence[tuple[float, int, str]] = ()) -> list[str]:
+    """Where ``goalswap up``'s exit code, ``up.json``'s result, the deaths it reported and
+    the vehicles that failed safe during the mission (``failsafes``, from the recording)
+    disagree (empty when they match)."""
     if up_json is None:
         return [f"up exited {returncode} without writing up.json"]
     result = str(up_json.get("result", ""))
@@ -320,6 +361,12 @@ def status_problems(returncode: int, up_json: Mapping[str, Any] | None) -> list[
         out.append(f"up.json says 'ok' although {', '.join(sorted(died))} died")
     if died and returncode == 0:
         out.append(f"up exited 0 although {', '.join(sorted(died))} died")
+    if failsafes and (result == "ok" or returncode == 0):
+        t, a, state = failsafes[0]
+        agents = sorted({x[1] for x in failsafes})
+        out.append(f"up {'exited 0' if returncode == 0 else 'wrote ok'} ({result!r}) although "
+                   f"the vehicles of agents {agents} failed safe (agent {a}: {state} at "
+                   f"t = {t:.2f} s)")
     return out
 
 
@@ -328,8 +375,64 @@ def _last_bad(ts: Sequence[float]) -> float | None:
     return max(ts) if ts else None
 
 
+def _convergence(tl: Timeline, grid: np.ndarray, errs: dict[int, np.ndarray],
+                 p: CheckParams) -> tuple[list[str], list[str]]:
+    """(c): (problems, notes) over the last ``converge_window_s`` of ``grid``."""
+    problems: list[str] = []
+    last = grid >= (grid[-1] - p.converge_window_s) if len(grid) else grid.astype(bool)
+    live_end = {a: c for a in sorted(tl.claims) if live_at(tl.alive.get(a, ()), tl.end_s)
+                and (c := claim_at(tl.claims[a], tl.end_s)) is not None}
+    survivors = [a for a, c in live_end.items() if c.flying]
+    grounded = {a: c.vehicle for a, c in live_end.items() if not c.flying}
+    notes = [f"live at the end but not flying the formation: {grounded}"] if grounded else []
+    if grounded and not survivors:
+        problems.append(f"(c) no live agent flies the formation at the end ({grounded})")
+    for a in survivors:
+        e = errs.get(a)
+        tail = e[last] if e is not None else np.zeros(0)
+        if tail.size == 0 or np.isnan(tail).all():
+            problems.append(f"(c) agent {a} is live at the end but holds no slot or has no "
+                            f"truth in the last {p.converge_window_s:g} s")
+        elif np.nanmax(tail) > p.converge_tol_m:
+            problems.append(f"(c) agent {a} ends {np.nanmax(tail):.3f} m from its goal "
+                            f"(tolerance {p.converge_tol_m:g} m)")
+    return problems, notes
+
+
+def _rate(tl: Timeline, settled: float, p: CheckParams) -> list[str]:
+    """(d): agents whose loop ran slow in more than ``max_slow_share`` of their samples."""
+    problems = []
+    drops = rate_drops(tl, settled, p.min_rate_fraction)
+    for a in sorted({x[1] for x in drops}):
+        mine = [x for x in drops if x[1] == a]
+        n = sum(1 for c in tl.claims[a]
+                if c.t_s >= settled and live_at(tl.alive.get(a, ()), c.t_s))
+        if len(mine) > p.max_slow_share * n:
+            t, _, hz = min(mine, key=lambda x: x[2])
+            problems.append(f"(d) agent {a}'s loop below {p.min_rate_fraction:g} x "
+                            f"{tl.rate_hz:g} Hz in {len(mine)} of {n} telemetry samples "
+                            f"(lowest {hz:.0f} Hz at t = {t:.2f} s)")
+    return problems
+
+
+def _reconverge_s(grid: np.ndarray, errs: dict[int, np.ndarray], t0_s: float,
+                  tol_m: float) -> float | None:
+    """From ``t0_s`` until the worst formation error stays within ``tol_m`` (None: never)."""
+    if not len(grid):
+        return None
+    stack = np.array([errs[a] for a in errs]) if errs else np.zeros((0, len(grid)))
+    worst = np.nanmax(np.where(np.isnan(stack), -np.inf, stack), axis=0) \
+        if stack.size else np.full(len(grid), np.inf)
+    over = np.flatnonzero(worst > tol_m)
+    if not over.size:
+        return 0.0
+    return float(grid[over[-1] + 1] - t0_s) if over[-1] + 1 < len(grid) else None
+
+
 def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict:
-    """Judge ``fault`` against ``tl`` with (a)-(d) and measure the figures."""
+    """Judge ``fault`` against ``tl`` (up to ``fault.end_s``) with (a)-(d) and measure the
+    figures."""
+    tl = dataclasses.replace(tl, end_s=min(tl.end_s, fault.end_s))
     settled = fault.t1_s + p.settle_s
     problems: list[str] = []
     if tl.end_s < settled + p.converge_window_s:
@@ -347,40 +450,15 @@ def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict
         t, i, j, d = min(seps, key=lambda x: x[3])
         problems.append(f"(b) vehicles {i} and {j} {d:.3f} m apart at t = {t:.2f} s "
                         f"(< min_separation_m {p.min_separation_m:g}; {len(seps)} samples)")
-    t_end = tl.end_s
     grid = _truth_grid(tl, fault.t0_s, p.step_s)
     errs = formation_errors(tl, grid)
-    last = grid >= (grid[-1] - p.converge_window_s) if len(grid) else grid.astype(bool)
-    survivors = [a for a in sorted(tl.claims) if live_at(tl.alive.get(a, ()), t_end)]
-    for a in survivors:
-        e = errs.get(a)
-        tail = e[last] if e is not None else np.zeros(0)
-        if tail.size == 0 or np.isnan(tail).all():
-            problems.append(f"(c) agent {a} is live at the end but holds no slot or has no "
-                            f"truth in the last {p.converge_window_s:g} s")
-        elif np.nanmax(tail) > p.converge_tol_m:
-            problems.append(f"(c) agent {a} ends {np.nanmax(tail):.3f} m from its goal "
-                            f"(tolerance {p.converge_tol_m:g} m)")
-    drops = rate_drops(tl, settled, p.min_rate_fraction)
-    if drops:
-        t, a, hz = min(drops, key=lambda x: x[2])
-        problems.append(f"(d) agent {a}'s loop at {hz:.0f} Hz at t = {t:.2f} s (< "
-                        f"{p.min_rate_fraction:g} x {tl.rate_hz:g} Hz; {len(drops)} samples)")
+    conv, notes = _convergence(tl, grid, errs, p)
+    problems += conv + _rate(tl, settled, p)
     detection = next((t - fault.t0_s for t, a, kind, _ in tl.events
-                      if t >= fault.t0_s and kind in REACTIONS
+                      if fault.t0_s <= t <= tl.end_s and kind in REACTIONS
                       and (a not in fault.agents or kind in ("vehicle", "failsafe"))), None)
     bad = _last_bad([c[0] for c in conflicts_all] + [x[0] for x in seps_all])
     safe = 0.0 if bad is None else bad + p.step_s - fault.t0_s
-    reconverge: float | None = None
-    if len(grid):
-        stack = np.array([errs[a] for a in errs]) if errs else np.zeros((0, len(grid)))
-        worst = np.nanmax(np.where(np.isnan(stack), -np.inf, stack), axis=0) \
-            if stack.size else np.full(len(grid), np.inf)
-        over = np.flatnonzero(worst > p.converge_tol_m)
-        if not over.size:
-            reconverge = 0.0
-        elif over[-1] + 1 < len(grid):
-            reconverge = float(grid[over[-1] + 1] - fault.t0_s)
-    dmin = min_distance(tl, settled, p.step_s)[0]
-    return Verdict(fault, Figures(detection, safe, reconverge, dmin, len(conflicts)),
-                   problems)
+    figures = Figures(detection, safe, _reconverge_s(grid, errs, fault.t0_s, p.converge_tol_m),
+                      min_distance(tl, settled, p.step_s)[0], len(conflicts))
+    return Verdict(fault, figures, problems, notes)

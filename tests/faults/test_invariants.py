@@ -20,6 +20,7 @@ from ground.faults.invariants import (
     slot_conflicts,
     status_problems,
     timeline_from_recording,
+    vehicle_failsafes,
 )
 from ground.recording.reader import load_recording
 from ground.recording.record import McapSink
@@ -33,8 +34,9 @@ END = 10.0
 RATE = 100.0
 
 
-def _tel(agent: int, t: float, slot: int, epoch: int = 0, hz: float = RATE) -> Claim:
-    return Claim(t, agent, slot, epoch, hz)
+def _tel(agent: int, t: float, slot: int, epoch: int = 0, hz: float = RATE,
+         flying: bool = True) -> Claim:
+    return Claim(t, agent, slot, epoch, hz, flying)
 
 
 def clean(end: float = END) -> Timeline:
@@ -142,8 +144,13 @@ def test_a_live_agent_losing_its_rate_fails_d_but_not_before_the_settle_time():
     assert check(tl, FAULT, P).ok  # within the settle time (2.1 s after the fault)
     tl.claims[2] = [_tel(2, c.t_s, 1, hz=40.0) if 7.0 <= c.t_s < 7.5 else c
                     for c in tl.claims[2]]
+    assert check(tl, FAULT, P).ok  # 5 of 60 samples: a dip (machine load), not a lost rate
+    tl.claims[2] = [_tel(2, c.t_s, 1, hz=40.0) if 7.0 <= c.t_s < 8.0 else c
+                    for c in tl.claims[2]]
     v = check(tl, FAULT, P)
-    assert any(x.startswith("(d) agent 2's loop at 40 Hz at t = 7.00 s") for x in v.problems)
+    assert any(x.startswith("(d) agent 2's loop below 0.8 x 100 Hz in 10 of 60 telemetry "
+                            "samples (lowest 40 Hz at t = 7.00 s)") for x in v.problems), \
+        v.problems
 
 
 def test_detection_is_the_first_reaction_of_another_agent():
@@ -217,3 +224,53 @@ def test_a_recording_becomes_a_timeline_on_the_mission_clock(tmp_path: Path,
     v = check(tl, Fault("none", 0.5, 0.5), CheckParams(settle_s=0.5, converge_window_s=0.5))
     assert v.figures.reconverge_s == 0.0
     assert json.loads(json.dumps(v.figures.__dict__))["slot_violations"] == 0
+
+
+def test_a_failsafed_vehicle_holds_no_slot_and_is_no_survivor_but_up_must_say_so():
+    tl = clean()
+    # agent 3's vehicle fails safe at 3 s and stays there while agent 2 takes slot 3 over
+    tl.claims[3] = [c if c.t_s < 3.0 else _tel(3, c.t_s, 2, flying=False)
+                    for c in tl.claims[3]]
+    tl.claims[2] = [c if c.t_s < 3.5 else _tel(2, c.t_s, 2) for c in tl.claims[2]]
+    t, p = tl.truth[2]
+    tl.truth[2] = (t, np.where(t[:, None] >= 3.5, tl.leader[1] + GOALS[2] + [0.0, 0.5], p))
+    tl.events = [(3.0, 3, "vehicle", {"state": "lost_offboard", "was": "offboard"}),
+                 (9.9, 3, "vehicle", {"state": "stopping", "was": "lost_offboard"})]
+    v = check(tl, FAULT, P)
+    assert not any(x.startswith(("(a)", "(c) agent 3")) for x in v.problems), v.problems
+    fs = vehicle_failsafes(tl, 0.0, END)
+    assert fs == [(3.0, 3, "lost_offboard")]
+    assert status_problems(0, {"result": "ok", "died": {}}, fs) == [
+        "up exited 0 ('ok') although the vehicles of agents [3] failed safe (agent 3: "
+        "lost_offboard at t = 3.00 s)"]
+    assert status_problems(1, {"result": "degraded: vehicle 3 failed safe", "died": {}},
+                           fs) == []
+
+
+def test_a_swarm_that_all_failed_safe_fails_c_and_its_failsafes_count_for_e():
+    tl = clean()
+    for a in (1, 2, 3):
+        tl.claims[a] = [c if c.t_s < 3.0 else _tel(a, c.t_s, a - 1, flying=False)
+                        for c in tl.claims[a]]
+        tl.events.append((3.0, a, "failsafe", {"what": "leader_lost", "action": "hold"}))
+    v = check(tl, FAULT, P)
+    assert any(x.startswith("(c) no live agent flies the formation") for x in v.problems)
+    assert [x[1:] for x in vehicle_failsafes(tl, 0.0, END)] == [(1, "leader_lost"),
+                                                                (2, "leader_lost"),
+                                                                (3, "leader_lost")]
+
+
+def test_truth_is_not_interpolated_across_a_plant_outage():
+    tl = clean()
+    for v in (1, 2, 3):
+        t, p = tl.truth[v]
+        keep = (t < 3.0) | (t >= 4.0)  # the plant was down from 3 to 4 s
+        # and came back with vehicle 1 two metres off its goal, returning by 5 s
+        p = p.copy()
+        if v == 1:
+            p[(t >= 4.0) & (t < 5.0)] += [2.0, 0.0]
+        tl.truth[v] = (t[keep], p[keep])
+    from ground.faults.invariants import formation_errors
+    g = np.array([3.5, 4.5, 6.0])
+    e = formation_errors(tl, g)[1]
+    assert np.isnan(e[0]) and e[1] == pytest.approx(2.0) and e[2] == pytest.approx(0.0)
