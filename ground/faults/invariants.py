@@ -52,11 +52,13 @@ __all__ = ["DEFAULT_SETTLE_S", "REACTIONS", "CheckParams", "Claim", "Fault", "Fi
 # agent/timing.py FIELD_LOCK_TTL_S): every transaction open at the fault has ended
 DEFAULT_SETTLE_S = 1.5 + 0.6
 
-# events that show the swarm noticed a fault (detection time)
+# events that show the swarm noticed a fault (detection time); a ``vehicle`` event counts
+# when it enters a failsafe state (FAILSAFE_STATES)
 REACTIONS = frozenset({"neighbour_left", "swap_conflict", "swap_abort", "swap_ack_timeout",
                        "swap_in_doubt_timeout", "swap_lock_expired", "leader_gone",
-                       "failsafe", "vehicle", "fault", "no_vacant_slot", "slot_vacant",
+                       "failsafe", "fault", "no_vacant_slot", "slot_vacant",
                        "leader_path_lost", "rejoin", "join"})
+FAILSAFE_STATES = frozenset({"lost_offboard", "link_lost", "failed"})
 
 
 @dataclass(frozen=True)
@@ -330,9 +332,6 @@ def rate_drops(tl: Timeline, t_from: float, min_fraction: float
             and live_at(tl.alive.get(a, ()), c.t_s)]
 
 
-FAILSAFE_STATES = frozenset({"lost_offboard", "link_lost", "failed"})
-
-
 def vehicle_failsafes(tl: Timeline, t_from: float, t_to: float) -> list[tuple[float, int, str]]:
     """(t, agent, state) of every follower event in [t_from, t_to] that stops it flying the
     formation by itself: its vehicle entering failsafe or losing its link (``vehicle``), or
@@ -454,9 +453,11 @@ def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict
     errs = formation_errors(tl, grid)
     conv, notes = _convergence(tl, grid, errs, p)
     problems += conv + _rate(tl, settled, p)
-    detection = next((t - fault.t0_s for t, a, kind, _ in tl.events
-                      if fault.t0_s <= t <= tl.end_s and kind in REACTIONS
-                      and (a not in fault.agents or kind in ("vehicle", "failsafe"))), None)
+    detection = next((t - fault.t0_s for t, a, kind, d in tl.events
+                      if fault.t0_s <= t <= tl.end_s and a != 0
+                      and ((kind in REACTIONS and (a not in fault.agents or kind == "failsafe"))
+                           or (kind == "vehicle" and d.get("state") in FAILSAFE_STATES))),
+                     None)
     bad = _last_bad([c[0] for c in conflicts_all] + [x[0] for x in seps_all])
     safe = 0.0 if bad is None else bad + p.step_s - fault.t0_s
     figures = Figures(detection, safe, _reconverge_s(grid, errs, fault.t0_s, p.converge_tol_m),

@@ -277,7 +277,8 @@ PARTITION_AT_S = 3.0
 # longer than zenoh's 10 s lease: each side drops the other's liveliness tokens (and side B
 # the leader's), so the agents act on a real partition, not on a few late samples
 PARTITION_DOWN_S = 12.0
-PARTITION_AFTER_S = 7.0  # flown after healing: settle time + reconvergence
+PARTITION_AFTER_S = 10.0  # flown after healing: settle time + reconvergence (both sides drift apart
+# while split: side A has no leader-linked slot after the first exchanges, side B no leader)
 
 
 def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1, 2),

@@ -156,8 +156,11 @@ def test_a_live_agent_losing_its_rate_fails_d_but_not_before_the_settle_time():
 def test_detection_is_the_first_reaction_of_another_agent():
     tl = clean()
     tl.events = [(1.0, 2, "neighbour_left", {}), (2.3, 3, "neighbour_left", {}),
-                 (2.4, 1, "swap", {}), (2.6, 2, "neighbour_left", {"agent": 3})]
+                 (2.4, 1, "swap", {}), (2.45, 1, "vehicle", {"state": "offboard"}),
+                 (2.6, 2, "neighbour_left", {"agent": 3})]
     assert check(tl, FAULT, P).figures.detection_s == pytest.approx(0.6)
+    tl.events.insert(4, (2.5, 1, "vehicle", {"state": "lost_offboard"}))
+    assert check(tl, FAULT, P).figures.detection_s == pytest.approx(0.5)
 
 
 def test_a_short_recording_is_a_problem():
