@@ -56,17 +56,19 @@ DEFAULT_SETTLE_S = 1.5 + 0.6
 # when it enters a failsafe state (FAILSAFE_STATES)
 REACTIONS = frozenset({"neighbour_left", "swap_conflict", "swap_abort", "swap_ack_timeout",
                        "swap_in_doubt_timeout", "swap_lock_expired", "leader_gone",
-                       "failsafe", "fault", "no_vacant_slot", "slot_vacant",
-                       "leader_path_lost", "rejoin", "join"})
+                       "failsafe", "fault", "no_vacant_slot", "neighbour_absent",
+                       "slot_state", "leader_path"})
 FAILSAFE_STATES = frozenset({"lost_offboard", "link_lost", "failed"})
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One telemetry sample: at mission time ``t_s`` agent ``agent`` held ``slot``
+    """One telemetry sample: at mission time ``t_s`` agent ``agent`` named ``slot``
     (0-based; outside 0..n-1 = no slot) at ``epoch``, its loop ran at ``loop_hz``;
     ``flying``: its vehicle was in OFFBOARD (else disarmed, failsafe, held, link lost: its
-    slot is vacant, docs/swap-protocol.md)."""
+    slot is vacant, docs/swap-protocol.md); ``slot_state``: whether it holds that slot
+    (``held``) or is ``joining``, ``beaten`` or ``out`` (gscommon.kinds.SlotState);
+    ``leader_path``: its control graph reaches the leader."""
 
     t_s: float
     agent: int
@@ -75,6 +77,13 @@ class Claim:
     loop_hz: float
     flying: bool = True
     vehicle: str = "offboard"  # the telemetry's vehicle state word
+    slot_state: str = "held"
+    leader_path: bool = True
+
+    @property
+    def holds(self) -> bool:
+        """It holds its slot: flying, in state ``held``, the slot one of the scenario's."""
+        return self.flying and self.slot_state == "held" and self.slot >= 0
 
 
 @dataclass
@@ -172,7 +181,8 @@ def timeline_from_recording(rec: Recording, sc: Scenario) -> Timeline:
     for rx, m in rec.telemetry:
         tl.claims.setdefault(m.agent, []).append(
             Claim(rx * 1e-9 - off, m.agent, int(m.slot), m.epoch, m.loop_hz,
-                  parse_vehicle(m.vehicle).in_offboard, str(parse_vehicle(m.vehicle).state)))
+                  parse_vehicle(m.vehicle).in_offboard, str(parse_vehicle(m.vehicle).state),
+                  str(getattr(m, "slot_state", "held")), bool(getattr(m, "leader_path", True))))
     alive_prefix = Keys(rec.swarm).alive("") if rec.swarm else None
     for rx, key, up in rec.liveliness:
         if alive_prefix is not None:
@@ -222,9 +232,10 @@ def _grid(t_from: float, t_to: float, step_s: float) -> np.ndarray:
 
 def slot_conflicts(tl: Timeline, t_from: float, step_s: float = 0.05
                    ) -> list[tuple[float, int, tuple[int, ...]]]:
-    """(t, slot, agents) wherever two or more live agents whose vehicles fly claim ``slot``
-    (0-based) at a grid time t >= ``t_from`` (a vehicle in failsafe holds no slot: where it
-    hovers is the separation check's business)."""
+    """(t, slot, agents) wherever two or more live agents hold ``slot`` (0-based; flying, in
+    slot state ``held``: :attr:`Claim.holds`) at a grid time t >= ``t_from`` (a vehicle in
+    failsafe, or an agent joining, beaten or out, holds no slot: where its vehicle hovers is
+    the separation check's business)."""
     out = []
     for t in _grid(t_from, tl.end_s, step_s):
         holders: dict[int, list[int]] = {}
@@ -232,7 +243,7 @@ def slot_conflicts(tl: Timeline, t_from: float, step_s: float = 0.05
             if not live_at(tl.alive.get(a, ()), float(t)):
                 continue
             c = claim_at(claims, float(t))
-            if c is not None and c.flying and 0 <= c.slot < tl.n_slots:
+            if c is not None and c.holds and c.slot < tl.n_slots:
                 holders.setdefault(c.slot, []).append(a)
         out += [(float(t), s, tuple(sorted(ags))) for s, ags in sorted(holders.items())
                 if len(ags) > 1]
@@ -260,8 +271,9 @@ def _positions_at(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
 
 
 def _truth_grid(tl: Timeline, t_from: float, step_s: float) -> np.ndarray:
+    # to the last truth of any vehicle: one that stopped reporting is NaN from then on
     ends = [float(ts[-1]) for ts, _ in tl.truth.values() if len(ts)]
-    return _grid(t_from, min([*ends, tl.end_s]), step_s) if ends else np.zeros(0)
+    return _grid(t_from, min(max(ends), tl.end_s), step_s) if ends else np.zeros(0)
 
 
 def separation_violations(tl: Timeline, t_from: float, min_sep_m: float,
@@ -299,9 +311,9 @@ def min_distance(tl: Timeline, t_from: float, step_s: float = 0.05
 
 
 def formation_errors(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
-    """Per agent live at the grid times ``t`` (k,), flying and holding a slot: |truth -
-    (leader + goal of its slot)| [m] (k,), NaN where it is not live, not flying, holds no
-    slot or has no truth."""
+    """Per agent live at the grid times ``t`` (k,) and holding a slot (:attr:`Claim.holds`):
+    |truth - (leader + goal of its slot)| [m] (k,), NaN where it is not live, holds no slot
+    or has no truth."""
     if tl.leader is None or len(tl.leader[0]) == 0:
         return {}
     lt, lp = tl.leader
@@ -314,7 +326,7 @@ def formation_errors(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
         err = np.full(len(t), np.nan)
         for k, tk in enumerate(t):
             c = claim_at(claims, float(tk))
-            if c is None or not c.flying or not 0 <= c.slot < tl.n_slots or \
+            if c is None or not c.holds or c.slot >= tl.n_slots or \
                     not live_at(tl.alive.get(a, ()), float(tk)):
                 continue
             err[k] = float(np.linalg.norm(pos[a][k] - lead[k] - tl.goals[c.slot]))
@@ -381,9 +393,10 @@ def _convergence(tl: Timeline, grid: np.ndarray, errs: dict[int, np.ndarray],
     last = grid >= (grid[-1] - p.converge_window_s) if len(grid) else grid.astype(bool)
     live_end = {a: c for a in sorted(tl.claims) if live_at(tl.alive.get(a, ()), tl.end_s)
                 and (c := claim_at(tl.claims[a], tl.end_s)) is not None}
-    survivors = [a for a, c in live_end.items() if c.flying]
-    grounded = {a: c.vehicle for a, c in live_end.items() if not c.flying}
-    notes = [f"live at the end but not flying the formation: {grounded}"] if grounded else []
+    survivors = [a for a, c in live_end.items() if c.holds]
+    grounded = {a: c.vehicle if not c.flying else c.slot_state
+                for a, c in live_end.items() if not c.holds}
+    notes = [f"live at the end but holding no slot: {grounded}"] if grounded else []
     if grounded and not survivors:
         problems.append(f"(c) no live agent flies the formation at the end ({grounded})")
     for a in survivors:
@@ -393,8 +406,9 @@ def _convergence(tl: Timeline, grid: np.ndarray, errs: dict[int, np.ndarray],
             problems.append(f"(c) agent {a} is live at the end but holds no slot or has no "
                             f"truth in the last {p.converge_window_s:g} s")
         elif np.nanmax(tail) > p.converge_tol_m:
+            path = "" if tl.claims[a][-1].leader_path else ", without a leader path"
             problems.append(f"(c) agent {a} ends {np.nanmax(tail):.3f} m from its goal "
-                            f"(tolerance {p.converge_tol_m:g} m)")
+                            f"(tolerance {p.converge_tol_m:g} m{path})")
     return problems, notes
 
 

@@ -35,8 +35,9 @@ RATE = 100.0
 
 
 def _tel(agent: int, t: float, slot: int, epoch: int = 0, hz: float = RATE,
-         flying: bool = True) -> Claim:
-    return Claim(t, agent, slot, epoch, hz, flying)
+         flying: bool = True, state: str = "held", path: bool = True) -> Claim:
+    return Claim(t, agent, slot, epoch, hz, flying, "offboard" if flying else "lost_offboard",
+                 state, path)
 
 
 def clean(end: float = END) -> Timeline:
@@ -129,12 +130,14 @@ def test_reconverge_time_is_from_the_fault_until_the_error_stays_small():
     assert v.figures.reconverge_s == pytest.approx(2.0, abs=0.06)
 
 
-def test_a_live_agent_without_a_slot_at_the_end_fails_c():
+def test_a_live_agent_whose_vehicle_has_no_truth_at_the_end_fails_c():
     tl = clean()
-    tl.claims[2] = [c if c.t_s < 5.0 else _tel(2, c.t_s, -1) for c in tl.claims[2]]
+    t, p = tl.truth[2]
+    tl.truth[2] = (t[t < 5.0], p[t < 5.0])  # the plant stopped reporting vehicle 2
+    tl.truth[1] = (t, tl.truth[1][1])
     v = check(tl, FAULT, P)
-    assert any(x.startswith("(c) agent 2 is live at the end but holds no slot")
-               for x in v.problems), v.problems
+    assert any(x.startswith("(c) agent 2 is live at the end but holds no slot or has no "
+                            "truth") for x in v.problems), v.problems
 
 
 def test_a_live_agent_losing_its_rate_fails_d_but_not_before_the_settle_time():
@@ -277,3 +280,23 @@ def test_truth_is_not_interpolated_across_a_plant_outage():
     g = np.array([3.5, 4.5, 6.0])
     e = formation_errors(tl, g)[1]
     assert np.isnan(e[0]) and e[1] == pytest.approx(2.0) and e[2] == pytest.approx(0.0)
+
+
+def test_a_beaten_agent_holds_no_slot_but_a_held_one_without_leader_path_must_converge():
+    tl = clean()
+    # agent 3 rejoins into slot 2 but knows it is beaten there: not a double claim
+    tl.claims[3] = [c if c.t_s < 3.0 else _tel(3, c.t_s, 1, state="beaten")
+                    for c in tl.claims[3]]
+    v = check(tl, FAULT, P)
+    assert not any(x.startswith(("(a)", "(c)")) for x in v.problems), v.problems
+    assert v.notes == ["live at the end but holding no slot: {3: 'beaten'}"]
+    # the same agent claiming it as held is a double claim
+    tl.claims[3] = [c if c.t_s < 3.0 else _tel(3, c.t_s, 1) for c in tl.claims[3]]
+    assert any(x.startswith("(a) slot 2") for x in check(tl, FAULT, P).problems)
+    # an agent that holds its slot without a leader path and so stays put fails (c)
+    tl = clean()
+    tl.claims[1] = [c if c.t_s < 3.0 else _tel(1, c.t_s, 0, path=False) for c in tl.claims[1]]
+    t, p = tl.truth[1]
+    tl.truth[1] = (t, np.where(t[:, None] >= 3.0, p[t >= 3.0][0], p))
+    assert any(x.startswith("(c) agent 1 ends 1.") and x.endswith("without a leader path)")
+               for x in check(tl, FAULT, P).problems)
