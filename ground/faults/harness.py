@@ -418,6 +418,7 @@ class CaseResult:
     problems: list[str]  # everything that failed: (a)-(e) and the case's own
     wall_s: float
     run_dir: Path
+    load_1min: float = -1.0  # the machine's load average at the end (shared: 2 cores)
 
     @property
     def ok(self) -> bool:
@@ -429,7 +430,8 @@ class CaseResult:
         res = (self.up_json or {}).get("result", "-")
         notes = f" [{'; '.join(self.verdict.notes)}]" if self.verdict and self.verdict.notes \
             else ""
-        return (f"{head}, up exit {self.returncode} ({res}), {self.wall_s:.0f} s wall: "
+        return (f"{head}, up exit {self.returncode} ({res}), {self.wall_s:.0f} s wall, "
+                f"load {self.load_1min:.1f}: "
                 + ("PASS" if self.ok else "FAIL: " + "; ".join(self.problems)) + notes)
 
 
@@ -477,4 +479,5 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
             problems.append(f"recording: {exc}")
     if spec.check_status and rc is not None:
         problems += [f"(e) {p}" for p in status_problems(rc, up_json, failsafes)]
-    return CaseResult(spec, verdict, rc, up_json, problems, time.monotonic() - t_wall, run_dir)
+    return CaseResult(spec, verdict, rc, up_json, problems, time.monotonic() - t_wall, run_dir,
+                      os.getloadavg()[0])

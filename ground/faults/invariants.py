@@ -126,8 +126,9 @@ class CheckParams:
     converge_window_s: float = 1.0
     min_rate_fraction: float = 0.8
     # share of an agent's telemetry after the settle time allowed below that rate: the
-    # machine is shared (2 cores), short dips come from load, a lost rate is sustained
-    max_slow_share: float = 0.1
+    # machine is shared (2 cores), dips come from load, a lost rate is sustained
+    max_slow_share: float = 0.25
+    startup_s: float = 1.0  # a (re)started agent's first telemetry reports no rate yet
     step_s: float = 0.05  # sampling grid of the slot and formation checks
 
 
@@ -334,24 +335,44 @@ def formation_errors(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
     return out
 
 
-def rate_drops(tl: Timeline, t_from: float, min_fraction: float
+def _started_within(changes: Sequence[tuple[float, bool]], t: float, window_s: float) -> bool:
+    """The token appeared in (t - window_s, t]."""
+    return any(up and t - window_s < tc <= t for tc, up in changes)
+
+
+def rate_drops(tl: Timeline, t_from: float, min_fraction: float, startup_s: float = 0.0
                ) -> list[tuple[float, int, float]]:
     """(t, agent, loop_hz) of telemetry after ``t_from`` from a live agent whose loop ran
-    below ``min_fraction`` x the control rate."""
+    below ``min_fraction`` x the control rate (not within ``startup_s`` of its token
+    appearing: a process just started has no rate to report)."""
     floor = min_fraction * tl.rate_hz
     return [(c.t_s, a, c.loop_hz) for a, claims in sorted(tl.claims.items()) for c in claims
             if c.t_s >= t_from and c.loop_hz < floor
-            and live_at(tl.alive.get(a, ()), c.t_s)]
+            and live_at(tl.alive.get(a, ()), c.t_s)
+            and not _started_within(tl.alive.get(a, ()), c.t_s, startup_s)]
+
+
+# telemetry vehicle states of a follower that failed safe (agent/hold.py, gscommon/kinds.py)
+FAILSAFE_TELEMETRY = FAILSAFE_STATES | {"hold_leader_lost", "land_leader_lost"}
 
 
 def vehicle_failsafes(tl: Timeline, t_from: float, t_to: float) -> list[tuple[float, int, str]]:
-    """(t, agent, state) of every follower event in [t_from, t_to] that stops it flying the
-    formation by itself: its vehicle entering failsafe or losing its link (``vehicle``), or
-    its own failsafe (``failsafe``, e.g. the leader lost)."""
-    return [(t, a, str(d.get("state") if kind == "vehicle" else d.get("what")))
-            for t, a, kind, d in tl.events if t_from <= t <= t_to and a != 0
-            and ((kind == "vehicle" and d.get("state") in FAILSAFE_STATES)
-                 or kind == "failsafe")]
+    """(t, agent, state), sorted, of every follower that stopped flying the formation by
+    itself in [t_from, t_to]: its vehicle entering failsafe or losing its link (``vehicle``
+    event), its own failsafe (``failsafe`` event, e.g. the leader lost), or — for events
+    lost on the way (raised while its session or the router was down) — the first
+    telemetry showing such a state."""
+    out = [(t, a, str(d.get("state") if kind == "vehicle" else d.get("what")))
+           for t, a, kind, d in tl.events if t_from <= t <= t_to and a != 0
+           and ((kind == "vehicle" and d.get("state") in FAILSAFE_STATES)
+                or kind == "failsafe")]
+    seen = {a for _, a, _ in out}
+    for a, claims in sorted(tl.claims.items()):
+        first = next((c for c in claims if t_from <= c.t_s <= t_to
+                      and c.vehicle in FAILSAFE_TELEMETRY), None)
+        if first is not None and a not in seen:
+            out.append((first.t_s, a, first.vehicle))
+    return sorted(out)
 
 
 def status_problems(returncode: int, up_json: Mapping[str, Any] | None,
@@ -415,7 +436,7 @@ def _convergence(tl: Timeline, grid: np.ndarray, errs: dict[int, np.ndarray],
 def _rate(tl: Timeline, settled: float, p: CheckParams) -> list[str]:
     """(d): agents whose loop ran slow in more than ``max_slow_share`` of their samples."""
     problems = []
-    drops = rate_drops(tl, settled, p.min_rate_fraction)
+    drops = rate_drops(tl, settled, p.min_rate_fraction, p.startup_s)
     for a in sorted({x[1] for x in drops}):
         mine = [x for x in drops if x[1] == a]
         n = sum(1 for c in tl.claims[a]

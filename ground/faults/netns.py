@@ -336,4 +336,5 @@ def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1
             problems += verdict.problems
         except (OSError, ValueError, GoalswapError) as exc:
             problems.append(f"recording: {exc}")
-    return CaseResult(spec, verdict, None, None, problems, time.monotonic() - t_wall, run_dir)
+    return CaseResult(spec, verdict, None, None, problems, time.monotonic() - t_wall, run_dir,
+                      os.getloadavg()[0])

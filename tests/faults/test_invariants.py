@@ -148,12 +148,18 @@ def test_a_live_agent_losing_its_rate_fails_d_but_not_before_the_settle_time():
     tl.claims[2] = [_tel(2, c.t_s, 1, hz=40.0) if 7.0 <= c.t_s < 7.5 else c
                     for c in tl.claims[2]]
     assert check(tl, FAULT, P).ok  # 5 of 60 samples: a dip (machine load), not a lost rate
-    tl.claims[2] = [_tel(2, c.t_s, 1, hz=40.0) if 7.0 <= c.t_s < 8.0 else c
+    tl.claims[2] = [_tel(2, c.t_s, 1, hz=40.0) if 7.0 <= c.t_s < 9.0 else c
                     for c in tl.claims[2]]
     v = check(tl, FAULT, P)
-    assert any(x.startswith("(d) agent 2's loop below 0.8 x 100 Hz in 10 of 60 telemetry "
+    assert any(x.startswith("(d) agent 2's loop below 0.8 x 100 Hz in 20 of 60 telemetry "
                             "samples (lowest 40 Hz at t = 7.00 s)") for x in v.problems), \
         v.problems
+    # a restarted agent's first second reports no rate: not a drop
+    tl = clean()
+    tl.alive[3] = [(-1.0, True), (2.0, False), (6.0, True)]
+    tl.claims[3] = [c if c.t_s < 2.0 or c.t_s >= 6.9 else _tel(3, c.t_s, 2, hz=0.0)
+                    for c in tl.claims[3] if c.t_s < 2.0 or c.t_s >= 6.0]
+    assert check(tl, FAULT, P).ok, check(tl, FAULT, P).problems
 
 
 def test_detection_is_the_first_reaction_of_another_agent():
@@ -264,6 +270,11 @@ def test_a_swarm_that_all_failed_safe_fails_c_and_its_failsafes_count_for_e():
     assert [x[1:] for x in vehicle_failsafes(tl, 0.0, END)] == [(1, "leader_lost"),
                                                                 (2, "leader_lost"),
                                                                 (3, "leader_lost")]
+    # the events lost (raised while the router was down): the telemetry still shows it
+    tl.events = []
+    assert [x[1:] for x in vehicle_failsafes(tl, 0.0, END)] == [(1, "lost_offboard"),
+                                                                (2, "lost_offboard"),
+                                                                (3, "lost_offboard")]
 
 
 def test_truth_is_not_interpolated_across_a_plant_outage():
