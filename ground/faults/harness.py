@@ -38,6 +38,7 @@ from ground.faults.invariants import (
     Fault,
     Verdict,
     check,
+    mission_offset_s,
     status_problems,
     vehicle_failsafes,
 )
@@ -50,7 +51,7 @@ from gscommon.scenario import Scenario, load_scenario
 from gscommon.wire import Estimate, Event, LeaderState, WireError, decode, encode
 
 __all__ = ["CaseResult", "CaseSpec", "HarnessError", "SwarmTap", "UpRun", "params_for",
-           "run_case"]
+           "on_recording_clock", "run_case"]
 
 START_TIMEOUT_S = 60.0
 END_MARGIN_S = 0.2  # up stops the followers when the mission clock reaches --duration
@@ -435,6 +436,17 @@ class CaseResult:
                 + ("PASS" if self.ok else "FAIL: " + "; ".join(self.problems)) + notes)
 
 
+def on_recording_clock(fault: Fault, harness_offset_s: float | None, rec: Recording) -> Fault:
+    """``fault`` (mission times by the harness' clock: wall - the leader's stamp offset) on
+    the recording's mission clock (wall - the median receive offset of the leader's samples,
+    later by the recorder's delivery latency, tens of ms on a loaded machine), so that the
+    reactions recorded just after a fault are not placed before it."""
+    if harness_offset_s is None:
+        return fault
+    d = harness_offset_s - mission_offset_s(rec)
+    return dataclasses.replace(fault, t0_s=fault.t0_s + d, t1_s=fault.t1_s + d)
+
+
 def params_for(sc: Scenario, overrides: dict[str, float]) -> CheckParams:
     base = CheckParams(min_separation_m=sc.safety.min_separation_m)
     return dataclasses.replace(base, **overrides)
@@ -470,6 +482,7 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
         try:
             rec = load_recording(run_dir / "recording.mcap")
             tl = _timeline(rec, run.sc)
+            fault = on_recording_clock(fault, run.seen.offset_s, rec)
             verdict = check(tl, fault, params_for(run.sc, spec.params))
             problems += verdict.problems
             if spec.extra is not None:

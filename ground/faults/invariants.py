@@ -43,10 +43,10 @@ from gscommon.keys import Keys
 from gscommon.kinds import parse_vehicle
 from gscommon.scenario import Scenario
 
-__all__ = ["DEFAULT_SETTLE_S", "REACTIONS", "CheckParams", "Claim", "Fault", "Figures",
-           "Timeline", "Verdict", "check", "formation_errors", "live_at", "min_distance",
-           "rate_drops", "separation_violations", "slot_conflicts", "status_problems",
-           "timeline_from_recording", "vehicle_failsafes"]
+__all__ = ["DEFAULT_SETTLE_S", "FAILSAFE_STATES", "REACTIONS", "CheckParams", "Claim", "Fault",
+           "Figures", "Timeline", "Verdict", "check", "formation_errors", "live_at",
+           "min_distance", "mission_offset_s", "rate_drops", "separation_violations",
+           "slot_conflicts", "status_problems", "timeline_from_recording", "vehicle_failsafes"]
 
 # the field protocol's ack_timeout_s (1.5, agent/core/swap_types.py) + lock_ttl_s (0.6,
 # agent/timing.py FIELD_LOCK_TTL_S): every transaction open at the fault has ended

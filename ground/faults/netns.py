@@ -293,7 +293,14 @@ def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1
     The followers run with ``--leader-loss-action none``: side B loses the leader with the
     link, and the default leader-loss hold would keep it held after healing (by design:
     ``resume`` is the operator's), which would hide what the partition did to the slots."""
-    from ground.faults.harness import CaseResult, CaseSpec, HarnessError, SwarmTap, params_for
+    from ground.faults.harness import (
+        CaseResult,
+        CaseSpec,
+        HarnessError,
+        SwarmTap,
+        on_recording_clock,
+        params_for,
+    )
     from ground.faults.invariants import Fault, check, timeline_from_recording
     from ground.recording.reader import load_recording
     from gscommon.keys import Keys
@@ -331,7 +338,9 @@ def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1
     verdict = None
     if fault is not None:
         try:
-            verdict = check(timeline_from_recording(load_recording(rec_path), sc), fault,
+            rec = load_recording(rec_path)
+            verdict = check(timeline_from_recording(rec, sc),
+                            on_recording_clock(fault, tap.seen.offset_s, rec),
                             params_for(sc, {}))
             problems += verdict.problems
         except (OSError, ValueError, GoalswapError) as exc:

@@ -7,6 +7,8 @@ import socket
 import time
 from pathlib import Path
 
+import pytest
+
 from ground.faults.cases import FORGED_REORDER_LIMIT, receivers_keep_the_sender
 from ground.faults.invariants import Fault
 from ground.faults.netns import UdpRelay
@@ -58,3 +60,22 @@ def test_a_forged_sample_that_poisons_a_stream_is_reported():
         f"(limit {FORGED_REORDER_LIMIT})"]
     rec.events = []
     assert receivers_keep_the_sender(rec, fault)[0].startswith("no agent_stop event")
+
+
+def test_a_fault_moves_onto_the_recordings_clock():
+    """The harness times a fault by the leader's stamps; the recording's clock is later by
+    the recorder's delivery latency: the fault moves by the difference."""
+    import numpy as np
+
+    from ground.faults.harness import on_recording_clock
+    from ground.recording.reader import LeaderSeries
+
+    rec = Recording(Path("x.mcap"))
+    t = np.arange(0.0, 5.0, 0.1)
+    # received 40 ms after stamping; stamped at wall = 1000 + mission t
+    rec.leader = LeaderSeries(((1000.04 + t) * 1e9).astype(np.int64), t, 1000.0 + t,
+                              np.ones(len(t), dtype=bool), np.zeros((len(t), 2)),
+                              np.zeros((len(t), 2)), np.zeros((len(t), 2)))
+    f = on_recording_clock(Fault("x", 3.0, 4.0), 1000.0, rec)
+    assert (f.t0_s, f.t1_s) == (pytest.approx(2.96), pytest.approx(3.96))
+    assert on_recording_clock(Fault("x", 3.0, 4.0), None, rec).t0_s == 3.0
