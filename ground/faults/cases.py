@@ -52,7 +52,8 @@ def _kill_at_event(run: UpRun, kind: str, what: str) -> Fault:
         raise HarnessError(f"no {kind} event in the first 5 s of the mission: nothing to hit")
     _, ev = hit
     t = run.kill(f"agent{ev.agent}")
-    return Fault(f"kill follower {ev.agent} {what} ({ev.data.get('txn')})", t, t, (ev.agent,))
+    return Fault(f"kill follower {ev.agent} {what} (txn {ev.data.get('txn')})", t, t,
+                 (ev.agent,))
 
 
 def kill_mid_prepare(run: UpRun) -> Fault:
@@ -159,13 +160,27 @@ def receivers_keep_the_sender(rec: Recording, fault: Fault) -> list[str]:
     return out
 
 
+def txn_outcome(rec: Recording, fault: Fault) -> list[str]:
+    """Where the kill landed in the transaction it hit: who recorded a commit of it."""
+    txn = fault.name.rsplit("txn ", 1)[-1].rstrip(")")
+    by = sorted({e.agent for _, e in rec.events
+                 if e.kind in ("swap", "swap_applied", "slot_change") and e.data.get("txn") == txn})
+    aborted = sorted({e.agent for _, e in rec.events
+                      if e.kind.startswith("swap_") and e.kind not in ("swap_applied",
+                                                                       "swap_initiate")
+                      and e.data.get("txn") == txn})
+    return [f"txn {txn}: committed by agents {by}" if by else
+            f"txn {txn}: no commit recorded (the kill landed before COMMIT)"] + \
+        ([f"txn {txn}: timeouts/aborts at agents {aborted}"] if aborted else [])
+
+
 def cases() -> list[CaseSpec]:
     """Every case of the campaign, in the order docs/faults.md lists them."""
     imp = "--impair=seed=7,"
     return [
         CaseSpec("kill_idle", kill_idle),
-        CaseSpec("kill_mid_prepare", kill_mid_prepare),
-        CaseSpec("kill_after_commit", kill_after_commit),
+        CaseSpec("kill_mid_prepare", kill_mid_prepare, describe=txn_outcome),
+        CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome),
         CaseSpec("kill_restart", kill_and_restart, duration_s=12.0),
         CaseSpec("kill_leader_linked", kill_leader_linked, extra=killed_in_slot_1,
                  before_mission=arm_leader_linked_kill),

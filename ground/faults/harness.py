@@ -408,6 +408,7 @@ class CaseSpec:
     extra: Callable[[Recording, Fault], list[str]] | None = None
     check_status: bool = True
     before_mission: Callable[[UpRun], None] | None = None  # once every child runs
+    describe: Callable[[Recording, Fault], list[str]] | None = None  # notes, not problems
 
 
 @dataclass
@@ -487,6 +488,8 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
             problems += verdict.problems
             if spec.extra is not None:
                 problems += spec.extra(rec, fault)
+            if spec.describe is not None:
+                verdict.notes += spec.describe(rec, fault)
             failsafes = vehicle_failsafes(tl, 0.0, fault.end_s)
         except (OSError, ValueError, GoalswapError) as exc:
             problems.append(f"recording: {exc}")

@@ -79,3 +79,19 @@ def test_a_fault_moves_onto_the_recordings_clock():
     f = on_recording_clock(Fault("x", 3.0, 4.0), 1000.0, rec)
     assert (f.t0_s, f.t1_s) == (pytest.approx(2.96), pytest.approx(3.96))
     assert on_recording_clock(Fault("x", 3.0, 4.0), None, rec).t0_s == 3.0
+
+
+def test_the_hit_transactions_outcome_is_described():
+    from ground.faults.cases import txn_outcome
+
+    fault = Fault("kill follower 1 mid-PREPARE (txn 1.1)", 0.1, 0.1, (1,))
+    rec = Recording(Path("x.mcap"))
+    rec.events = [(0, Event(1, 0, "swap_initiate", {"txn": "1.1"})),
+                  (0, Event(4, 0, "swap_in_doubt_timeout", {"txn": "1.1"}))]
+    assert txn_outcome(rec, fault) == [
+        "txn 1.1: no commit recorded (the kill landed before COMMIT)",
+        "txn 1.1: timeouts/aborts at agents [4]"]
+    rec.events = [(0, Event(4, 0, "slot_change", {"txn": "1.1"})),
+                  (0, Event(2, 0, "swap_applied", {"txn": "1.1"})),
+                  (0, Event(3, 0, "swap_applied", {"txn": "1.2"}))]
+    assert txn_outcome(rec, fault) == ["txn 1.1: committed by agents [2, 4]"]
