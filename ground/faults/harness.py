@@ -43,7 +43,7 @@ from ground.faults.invariants import (
     vehicle_failsafes,
 )
 from ground.faults.invariants import timeline_from_recording as _timeline
-from ground.launch.processes import Procs, free_tcp_port, free_udp_offset
+from ground.launch.processes import Procs, free_tcp_port
 from ground.recording.reader import Recording, load_recording
 from gscommon.errors import GoalswapError
 from gscommon.keys import CellGrid, Keys
@@ -241,9 +241,10 @@ class UpRun:
         self.keys = Keys(self.swarm)
         self.cmd = [sys.executable, "-m", "ground.cli", "up", self.scenario, "--headless",
                     "--interval", "2", "--out", str(self.run_dir), "--router-port",
-                    str(self.port), "--port-offset",
-                    str(free_udp_offset(self.sc.n_agents, gcs=False)), "--no-gcs",
-                    "--swarm", self.swarm, "--duration", f"{duration_s:g}", "--no-figures",
+                    # up picks the vehicles' port offset itself (from its own pid: a choice
+                    # made here could be taken by another swarm before up checks it)
+                    str(self.port), "--no-gcs", "--swarm", self.swarm, "--duration",
+                    f"{duration_s:g}", "--no-figures",
                     "--start-timeout", f"{START_TIMEOUT_S:g}",
                     *(f"--agent-arg={a}" for a in agent_args), *up_args]
         self.proc: subprocess.Popen[bytes] | None = None
