@@ -46,24 +46,27 @@ def kill_idle(run: UpRun) -> Fault:
     return Fault("kill idle follower 3", t, t, (3,))
 
 
-def _kill_at_event(run: UpRun, kind: str, what: str) -> Fault:
-    hit = run.wait_event(lambda e: e.kind == kind and e.agent != 0, timeout_s=5.0)
-    if hit is None:
-        raise HarnessError(f"no {kind} event in the first 5 s of the mission: nothing to hit")
-    _, ev = hit
-    t = run.kill(f"agent{ev.agent}")
-    return Fault(f"kill follower {ev.agent} {what} (txn {ev.data.get('txn')})", t, t,
-                 (ev.agent,))
+def _arm(kind: str) -> Callable[[UpRun], None]:
+    def arm(run: UpRun) -> None:
+        run.armed = run.kill_on_event(lambda e: e.kind == kind)
+    return arm
 
 
-def kill_mid_prepare(run: UpRun) -> Fault:
-    """The first initiator, the moment its ``swap_initiate`` (PREPARE sent) arrives."""
-    return _kill_at_event(run, "swap_initiate", "mid-PREPARE")
+def _killed(what: str) -> Callable[[UpRun], Fault]:
+    def inject(run: UpRun) -> Fault:
+        assert run.armed is not None
+        if not run.armed.wait(5.0) or run.killed_by is None:
+            raise HarnessError(f"no event to kill {what} in the first 5 s of the mission")
+        t, ev = run.killed_by
+        return Fault(f"kill follower {ev.agent} {what} (txn {ev.data.get('txn')})", t, t,
+                     (ev.agent,))
+    return inject
 
 
-def kill_after_commit(run: UpRun) -> Fault:
-    """The first initiator, the moment its commit record (``swap``) arrives."""
-    return _kill_at_event(run, "swap", "right after COMMIT")
+# the first initiator, killed from the callback delivering its ``swap_initiate`` (PREPARE
+# sent) / its commit record (``swap``)
+kill_mid_prepare = _killed("mid-PREPARE")
+kill_after_commit = _killed("right after COMMIT")
 
 
 def kill_and_restart(run: UpRun) -> Fault:
@@ -179,9 +182,11 @@ def cases() -> list[CaseSpec]:
     imp = "--impair=seed=7,"
     return [
         CaseSpec("kill_idle", kill_idle),
-        CaseSpec("kill_mid_prepare", kill_mid_prepare, describe=txn_outcome),
-        CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome),
-        CaseSpec("kill_restart", kill_and_restart, duration_s=12.0),
+        CaseSpec("kill_mid_prepare", kill_mid_prepare, describe=txn_outcome,
+                 before_mission=_arm("swap_initiate")),
+        CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome,
+                 before_mission=_arm("swap")),
+        CaseSpec("kill_restart", kill_and_restart, duration_s=14.0),
         CaseSpec("kill_leader_linked", kill_leader_linked, extra=killed_in_slot_1,
                  before_mission=arm_leader_linked_kill),
         CaseSpec("sigstop_follower", stop_follower),

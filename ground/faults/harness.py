@@ -119,6 +119,7 @@ class SwarmTap:
         # called once from zenoh's thread with the first running leader sample (it must not
         # block: e.g. os.kill, a fault at mission start without the polling latency)
         self.on_mission_start: Callable[[], None] | None = None
+        self.on_event: Callable[[Event], None] | None = None  # each event, zenoh's thread
 
     def connect(self, timeout_s: float = 20.0) -> None:
         """Open the session once the router listens (bounded)."""
@@ -150,6 +151,8 @@ class SwarmTap:
             with contextlib.suppress(WireError):
                 m = decode(smp.payload.to_bytes())
                 if isinstance(m, Event):
+                    if (hook := self.on_event) is not None:
+                        hook(m)
                     with seen.lock:
                         seen.events.append((time.time(), m))
 
@@ -254,6 +257,8 @@ class UpRun:
         self.tap.on_wait = self._snapshot_children
         self.seen = self.tap.seen
         self.returncode: int | None = None
+        self.killed_by: tuple[float, Event] | None = None  # kill_on_event's victim
+        self.armed: threading.Event | None = None  # kill_on_event's flag
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> UpRun:
@@ -346,6 +351,25 @@ class UpRun:
         before the mission starts)."""
         pid = self.pid(name)
         self.tap.on_mission_start = lambda: os.kill(pid, signal.SIGKILL)
+
+    def kill_on_event(self, pred: Callable[[Event], bool]) -> threading.Event:
+        """SIGKILL the follower that raised the first event with ``pred``, from the zenoh
+        callback that delivers it (no polling, no /proc scan in between: the pids are
+        resolved now, before the mission). The returned flag is set once it was killed;
+        ``killed_by`` holds (mission time, event)."""
+        pids = {int(n[5:]): self.pid(n) for n in list(self.argv) if n.startswith("agent")}
+        done = threading.Event()
+
+        def hook(e: Event) -> None:
+            if done.is_set() or e.agent not in pids or not pred(e):
+                return
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pids[e.agent], signal.SIGKILL)
+            self.killed_by = (self.mission_t(), e)
+            done.set()
+
+        self.tap.on_event = hook
+        return done
 
     def kill(self, name: str) -> float:
         """SIGKILL child ``name`` and wait until it is gone; the mission time of the kill."""
@@ -495,6 +519,7 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
         except (OSError, ValueError, GoalswapError) as exc:
             problems.append(f"recording: {exc}")
     if spec.check_status and rc is not None:
-        problems += [f"(e) {p}" for p in status_problems(rc, up_json, failsafes)]
+        out = verdict.out_at_end if verdict is not None else []
+        problems += [f"(e) {p}" for p in status_problems(rc, up_json, failsafes, out)]
     return CaseResult(spec, verdict, rc, up_json, problems, time.monotonic() - t_wall, run_dir,
                       os.getloadavg()[0])

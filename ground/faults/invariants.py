@@ -155,6 +155,9 @@ class Verdict:
     figures: Figures
     problems: list[str] = field(default_factory=list)  # (a)-(e) violated, one line each
     notes: list[str] = field(default_factory=list)  # worth saying, not a violation
+    # live at the end but out of the formation (no slot held, or no leader path): a run
+    # that ends so is not 'ok' (status_problems)
+    out_at_end: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -376,10 +379,13 @@ def vehicle_failsafes(tl: Timeline, t_from: float, t_to: float) -> list[tuple[fl
 
 
 def status_problems(returncode: int, up_json: Mapping[str, Any] | None,
-                    failsafes: Sequence[tuple[float, int, str]] = ()) -> list[str]:
-    """Where ``goalswap up``'s exit code, ``up.json``'s result, the deaths it reported and
-    the vehicles that failed safe during the mission (``failsafes``, from the recording)
-    disagree (empty when they match)."""
+                    failsafes: Sequence[tuple[float, int, str]] = (),
+                    out_at_end: Sequence[int] = ()) -> list[str]:
+    """Where ``goalswap up``'s exit code, ``up.json``'s result, the deaths it reported, the
+    vehicles that failed safe during the mission (``failsafes``) and the followers out of the
+    formation at its end (``out_at_end``), both from the recording, disagree (empty when they
+    match). Exit codes as ground/launch/verdict.py: 0 ok/stopped, 1 failed/collision,
+    3 degraded, 4 swarm-wide failsafe."""
     if up_json is None:
         return [f"up exited {returncode} without writing up.json"]
     result = str(up_json.get("result", ""))
@@ -393,6 +399,9 @@ def status_problems(returncode: int, up_json: Mapping[str, Any] | None,
         out.append(f"up.json says 'ok' although {', '.join(sorted(died))} died")
     if died and returncode == 0:
         out.append(f"up exited 0 although {', '.join(sorted(died))} died")
+    if out_at_end and (result == "ok" or returncode == 0):
+        out.append(f"up {'exited 0' if returncode == 0 else 'wrote ok'} ({result!r}) although "
+                   f"agents {list(out_at_end)} ended out of the formation")
     if failsafes and (result == "ok" or returncode == 0):
         t, a, state = failsafes[0]
         agents = sorted({x[1] for x in failsafes})
@@ -488,6 +497,9 @@ def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict
     errs = formation_errors(tl, grid)
     conv, notes = _convergence(tl, grid, errs, p)
     problems += conv + _rate(tl, settled, p)
+    out_at_end = [a for a in sorted(tl.claims) if live_at(tl.alive.get(a, ()), tl.end_s)
+                  and (c := claim_at(tl.claims[a], tl.end_s)) is not None
+                  and not (c.holds and c.leader_path)]
     detection = next((t - fault.t0_s for t, a, kind, d in tl.events
                       if fault.t0_s <= t <= tl.end_s and a != 0
                       and ((kind in REACTIONS and (a not in fault.agents or kind == "failsafe"))
@@ -497,4 +509,4 @@ def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict
     safe = 0.0 if bad is None else bad + p.step_s - fault.t0_s
     figures = Figures(detection, safe, _reconverge_s(grid, errs, fault.t0_s, p.converge_tol_m),
                       min_distance(tl, settled, p.step_s)[0], len(conflicts))
-    return Verdict(fault, figures, problems, notes)
+    return Verdict(fault, figures, problems, notes, out_at_end)

@@ -255,8 +255,11 @@ def test_a_failsafed_vehicle_holds_no_slot_and_is_no_survivor_but_up_must_say_so
     assert status_problems(0, {"result": "ok", "died": {}}, fs) == [
         "up exited 0 ('ok') although the vehicles of agents [3] failed safe (agent 3: "
         "lost_offboard at t = 3.00 s)"]
-    assert status_problems(1, {"result": "degraded: vehicle 3 failed safe", "died": {}},
+    assert status_problems(3, {"result": "degraded: vehicle 3 failed safe", "died": {}},
                            fs) == []
+    assert v.out_at_end == [3]
+    assert status_problems(0, {"result": "ok", "died": {}}, (), v.out_at_end) == [
+        "up exited 0 ('ok') although agents [3] ended out of the formation"]
 
 
 def test_a_swarm_that_all_failed_safe_fails_c_and_its_failsafes_count_for_e():
