@@ -464,8 +464,9 @@ def _reconverge_s(grid: np.ndarray, errs: dict[int, np.ndarray], t0_s: float,
     if not len(grid):
         return None
     stack = np.array([errs[a] for a in errs]) if errs else np.zeros((0, len(grid)))
-    worst = np.nanmax(np.where(np.isnan(stack), -np.inf, stack), axis=0) \
-        if stack.size else np.full(len(grid), np.inf)
+    if not stack.size or np.isnan(stack[:, -1]).all():
+        return None  # nobody holds a slot at the end: nothing reconverged
+    worst = np.nanmax(np.where(np.isnan(stack), -np.inf, stack), axis=0)
     over = np.flatnonzero(worst > tol_m)
     if not over.size:
         return 0.0

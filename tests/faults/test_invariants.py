@@ -208,7 +208,7 @@ def test_a_recording_becomes_a_timeline_on_the_mission_clock(tmp_path: Path,
                                                             (0.0, 0.0))), rx)
         sink.write_sample(keys.telemetry(2), encode(Telemetry(
             2, t0_ns // 1000 + t_us, 1, 3, 0.0, 0.0, 0.0, 0.0, (1, 3), 99.0, 0.1, 0.2, 1.0,
-            "OFFBOARD armed", True)), rx)
+            "offboard armed=True", True)), rx)
         sink.write_sample(keys.truth(2), encode_truth(TruthSample(
             2, k * 0.1, (0.02 * k + 0.246, 0.757, 10.0), (0.2, 0.0, 0.0), (0.0, 0.0, 0.0),
             True, "OFFBOARD")), rx)
@@ -232,8 +232,9 @@ def test_a_recording_becomes_a_timeline_on_the_mission_clock(tmp_path: Path,
     t, p = tl.truth[2]
     assert p.shape == (50, 2) and t[10] == pytest.approx(1.0, abs=1e-6)
     assert tl.end_s == pytest.approx(4.9, abs=1e-6)
-    # on its goal (slot 2 of the pentagon) while live: error ~0
-    v = check(tl, Fault("none", 0.5, 0.5), CheckParams(settle_s=0.5, converge_window_s=0.5))
+    # on its goal (slot 2 of the pentagon) while live (its token goes at 3 s): error ~0
+    v = check(tl, Fault("none", 0.5, 0.5, end_s=2.9),
+              CheckParams(settle_s=0.5, converge_window_s=0.5))
     assert v.figures.reconverge_s == 0.0
     assert json.loads(json.dumps(v.figures.__dict__))["slot_violations"] == 0
 
@@ -270,6 +271,7 @@ def test_a_swarm_that_all_failed_safe_fails_c_and_its_failsafes_count_for_e():
         tl.events.append((3.0, a, "failsafe", {"what": "leader_lost", "action": "hold"}))
     v = check(tl, FAULT, P)
     assert any(x.startswith("(c) no live agent flies the formation") for x in v.problems)
+    assert v.figures.reconverge_s is None  # nobody holds a slot at the end
     assert [x[1:] for x in vehicle_failsafes(tl, 0.0, END)] == [(1, "leader_lost"),
                                                                 (2, "leader_lost"),
                                                                 (3, "leader_lost")]
