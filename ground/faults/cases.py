@@ -116,13 +116,22 @@ def stop_router(run: UpRun) -> Fault:
     return _stop_cont(run, "router", ())
 
 
-def _kill_restart(run: UpRun, name: str) -> Fault:
+RESUME_AFTER_S = 3.0  # the operator's resume comes this long after the restart
+
+
+def _kill_restart(run: UpRun, name: str, *resume: str) -> Fault:
+    """Kill ``name``, restart it 1 s later, then resume as the operator must (the leader-loss
+    hold and a vehicle's failsafe are not left by themselves, by design): the fault ends
+    with the resume."""
     t0 = _wait_idle(run, IDLE_T_S)
     run.pid(name)  # its command line, before it is gone
     t0 = run.kill(name)
     run.wait_mission(t0 + RESTART_AFTER_S)
     t1 = run.restart(name)
-    return Fault(f"kill {name}, restart it", t0, t1, ())
+    run.wait_mission(t1 + RESUME_AFTER_S)
+    run.command("resume", *resume)
+    return Fault(f"kill {name}, restart it, resume {' '.join(resume)}".rstrip(), t0,
+                 run.mission_t(), ())
 
 
 def restart_router(run: UpRun) -> Fault:
@@ -130,7 +139,7 @@ def restart_router(run: UpRun) -> Fault:
 
 
 def restart_plant(run: UpRun) -> Fault:
-    return _kill_restart(run, "plant")
+    return _kill_restart(run, "plant", "--arm")
 
 
 def whole_run(name: str) -> Callable[[UpRun], Fault]:
@@ -191,8 +200,8 @@ def cases() -> list[CaseSpec]:
                  before_mission=arm_leader_linked_kill),
         CaseSpec("sigstop_follower", stop_follower),
         CaseSpec("sigstop_router", stop_router),
-        CaseSpec("restart_router", restart_router, duration_s=12.0),
-        CaseSpec("restart_plant", restart_plant, duration_s=12.0),
+        CaseSpec("restart_router", restart_router, duration_s=16.0),
+        CaseSpec("restart_plant", restart_plant, duration_s=16.0),
         CaseSpec("loss10", whole_run("estimate loss 10 %"), agent_args=(imp + "loss=0.1",)),
         CaseSpec("loss30", whole_run("estimate loss 30 %"), agent_args=(imp + "loss=0.3",)),
         CaseSpec("loss50", whole_run("estimate loss 50 %"), agent_args=(imp + "loss=0.5",)),

@@ -258,6 +258,7 @@ class UpRun:
         self.seen = self.tap.seen
         self.returncode: int | None = None
         self.killed_by: tuple[float, Event] | None = None  # kill_on_event's victim
+        self.commands: list[tuple[tuple[str, ...], int, str]] = []  # operator commands sent
         self.armed: threading.Event | None = None  # kill_on_event's flag
 
     # ------------------------------------------------------------------ lifetime
@@ -395,6 +396,20 @@ class UpRun:
     def forge_estimate(self, agent: int, shift_s: float) -> float:
         return self.tap.forge_estimate(self.sc, agent, shift_s)
 
+    def command(self, *args: str, timeout_s: float = 30.0) -> tuple[int, str]:
+        """Run ``goalswap command ARGS`` against this swarm, as an operator would; (exit
+        code, its output's last line)."""
+        cmd = [sys.executable, "-m", "ground.cli", "command", *args, "--swarm", self.swarm,
+               "--zenoh", f"tcp/127.0.0.1:{self.port}"]
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            raise HarnessError(f"goalswap command {' '.join(args)} did not end within "
+                               f"{timeout_s:g} s") from None
+        lines = (r.stdout + r.stderr).strip().splitlines()
+        self.commands.append((args, r.returncode, lines[-1] if lines else ""))
+        return r.returncode, lines[-1] if lines else ""
+
     # ------------------------------------------------------------------ the end
     def finish(self, timeout_s: float) -> int:
         """Wait for ``up`` to end by itself (its ``--duration``), stopping the processes the
@@ -515,6 +530,8 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
                 problems += spec.extra(rec, fault)
             if spec.describe is not None:
                 verdict.notes += spec.describe(rec, fault)
+            verdict.notes += [f"goalswap command {' '.join(a)}: exit {rc}: {last}"
+                              for a, rc, last in run.commands]
             failsafes = vehicle_failsafes(tl, 0.0, fault.end_s)
         except (OSError, ValueError, GoalswapError) as exc:
             problems.append(f"recording: {exc}")
