@@ -19,10 +19,13 @@ from tests.conftest import SCENARIOS
 PENTAGON = str(SCENARIOS / "pentagon.toml")
 SMOKE = ("loss30",)  # passes on today's main and exercises injection + every check
 
-pytestmark = [pytest.mark.integration, pytest.mark.faults]
+# only the smoke case is also `integration`: `pytest -m integration` (which overrides the
+# addopts' marker expression) must not start the whole campaign
+pytestmark = pytest.mark.faults
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.faults_smoke)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=[pytest.mark.faults_smoke,
+                                                         pytest.mark.integration])
                                   if n in SMOKE else n for n in CASES])
 def test_fault_case(name: str, tmp_path: Path) -> None:
     r = run_case(CASES[name], tmp_path, PENTAGON)
