@@ -57,7 +57,7 @@ DEFAULT_SETTLE_S = 1.5 + 0.6
 REACTIONS = frozenset({"neighbour_left", "swap_conflict", "swap_abort", "swap_ack_timeout",
                        "swap_in_doubt_timeout", "swap_lock_expired", "leader_gone",
                        "failsafe", "fault", "no_vacant_slot", "neighbour_absent",
-                       "slot_state", "leader_path"})
+                       "slot_state", "leader_path", "slot_move"})
 FAILSAFE_STATES = frozenset({"lost_offboard", "link_lost", "failed"})
 
 
