@@ -12,7 +12,7 @@ import signal
 import time
 from collections.abc import Callable
 
-from ground.faults.harness import CaseSpec, HarnessError, UpRun
+from ground.faults.harness import CaseSpec, NothingToHit, UpRun
 from ground.faults.invariants import Fault
 from ground.recording.reader import Recording
 
@@ -56,7 +56,7 @@ def _killed(what: str) -> Callable[[UpRun], Fault]:
     def inject(run: UpRun) -> Fault:
         assert run.armed is not None
         if not run.armed.wait(5.0) or run.killed_by is None:
-            raise HarnessError(f"no event to kill {what} in the first 5 s of the mission")
+            raise NothingToHit(f"no event to kill {what} in the first 5 s of the mission")
         t, ev = run.killed_by
         return Fault(f"kill follower {ev.agent} {what} (txn {ev.data.get('txn')})", t, t,
                      (ev.agent,))
@@ -192,9 +192,9 @@ def cases() -> list[CaseSpec]:
     return [
         CaseSpec("kill_idle", kill_idle),
         CaseSpec("kill_mid_prepare", kill_mid_prepare, describe=txn_outcome,
-                 before_mission=_arm("swap_initiate")),
+                 before_mission=_arm("swap_initiate"), retries=2),
         CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome,
-                 before_mission=_arm("swap")),
+                 before_mission=_arm("swap"), retries=2),
         CaseSpec("kill_restart", kill_and_restart, duration_s=14.0),
         CaseSpec("kill_leader_linked", kill_leader_linked, extra=killed_in_slot_1,
                  before_mission=arm_leader_linked_kill),

@@ -50,8 +50,8 @@ from gscommon.keys import CellGrid, Keys
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.wire import Estimate, Event, LeaderState, WireError, decode, encode
 
-__all__ = ["CaseResult", "CaseSpec", "HarnessError", "SwarmTap", "UpRun", "params_for",
-           "on_recording_clock", "run_case"]
+__all__ = ["CaseResult", "CaseSpec", "HarnessError", "NothingToHit", "SwarmTap", "UpRun",
+           "on_recording_clock", "params_for", "run_case"]
 
 START_TIMEOUT_S = 60.0
 END_MARGIN_S = 0.2  # up stops the followers when the mission clock reaches --duration
@@ -59,6 +59,10 @@ END_MARGIN_S = 0.2  # up stops the followers when the mission clock reaches --du
 
 class HarnessError(RuntimeError):
     """The harness could not carry out a case (the swarm did not start, no exchange to hit)."""
+
+
+class NothingToHit(HarnessError):
+    """The run never raised the event the case's fault waits for (e.g. no commit)."""
 
 
 @dataclass
@@ -449,6 +453,9 @@ class CaseSpec:
     check_status: bool = True
     before_mission: Callable[[UpRun], None] | None = None  # once every child runs
     describe: Callable[[Recording, Fault], list[str]] | None = None  # notes, not problems
+    # fly again (a fresh swarm) when the run offered nothing to hit (NothingToHit): the
+    # first exchanges depend on timing, a run may commit none
+    retries: int = 0
 
 
 @dataclass
@@ -461,6 +468,7 @@ class CaseResult:
     wall_s: float
     run_dir: Path
     load_1min: float = -1.0  # the machine's load average at the end (shared: 2 cores)
+    nothing_to_hit: bool = False  # the fault could not be injected (NothingToHit)
 
     @property
     def ok(self) -> bool:
@@ -494,9 +502,20 @@ def params_for(sc: Scenario, overrides: dict[str, float]) -> CheckParams:
 
 
 def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult:
-    """Fly ``spec`` once under ``work_dir/<name>`` and judge it (see the module)."""
+    """Fly ``spec`` under ``work_dir/<name>`` and judge it (see the module); again, up to
+    ``spec.retries`` times, when the run offered nothing to hit."""
+    for attempt in range(spec.retries + 1):
+        sub = Path(work_dir) / (f"try{attempt}" if attempt else "")
+        r = _run_once(spec, sub, scenario)
+        if not r.nothing_to_hit:
+            break
+    return r
+
+
+def _run_once(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult:
     t_wall = time.monotonic()
     run_dir = Path(work_dir) / spec.name.replace(" ", "_").replace("/", "_")
+    nothing = False
     problems: list[str] = []
     verdict: Verdict | None = None
     fault: Fault | None = None
@@ -510,6 +529,7 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
             run.wait_mission(0.0)
             fault = dataclasses.replace(spec.inject(run), end_s=spec.duration_s - END_MARGIN_S)
         except HarnessError as exc:
+            nothing = isinstance(exc, NothingToHit)
             problems.append(f"harness: {exc}")
         try:
             run.finish(spec.duration_s + 90.0)
@@ -539,4 +559,4 @@ def run_case(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResult
         out = verdict.out_at_end if verdict is not None else []
         problems += [f"(e) {p}" for p in status_problems(rc, up_json, failsafes, out)]
     return CaseResult(spec, verdict, rc, up_json, problems, time.monotonic() - t_wall, run_dir,
-                      os.getloadavg()[0])
+                      os.getloadavg()[0], nothing)
