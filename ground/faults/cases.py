@@ -201,7 +201,7 @@ def cases() -> list[CaseSpec]:
         CaseSpec("sigstop_follower", stop_follower),
         CaseSpec("sigstop_router", stop_router),
         CaseSpec("restart_router", restart_router, duration_s=16.0),
-        CaseSpec("restart_plant", restart_plant, duration_s=16.0),
+        CaseSpec("restart_plant", restart_plant, duration_s=18.0),
         CaseSpec("loss10", whole_run("estimate loss 10 %"), agent_args=(imp + "loss=0.1",)),
         CaseSpec("loss30", whole_run("estimate loss 30 %"), agent_args=(imp + "loss=0.3",)),
         CaseSpec("loss50", whole_run("estimate loss 50 %"), agent_args=(imp + "loss=0.5",)),

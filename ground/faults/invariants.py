@@ -44,7 +44,7 @@ from gscommon.kinds import parse_vehicle
 from gscommon.scenario import Scenario
 
 __all__ = ["DEFAULT_SETTLE_S", "FAILSAFE_STATES", "REACTIONS", "CheckParams", "Claim", "Fault",
-           "Figures", "Timeline", "Verdict", "check", "formation_errors", "live_at",
+           "Figures", "Timeline", "Verdict", "check", "formation_errors", "lasting", "live_at",
            "min_distance", "mission_offset_s", "rate_drops", "separation_violations",
            "slot_conflicts", "status_problems", "timeline_from_recording", "vehicle_failsafes"]
 
@@ -130,6 +130,9 @@ class CheckParams:
     max_slow_share: float = 0.25
     startup_s: float = 1.0  # a (re)started agent's first telemetry reports no rate yet
     step_s: float = 0.05  # sampling grid of the slot and formation checks
+    # a slot held twice counts when it lasts at least this long: telemetry comes at 10 Hz,
+    # so both sides of a committed exchange can show the same slot for up to one period
+    min_conflict_s: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -255,6 +258,25 @@ def slot_conflicts(tl: Timeline, t_from: float, step_s: float = 0.05
 
 
 TRUTH_GAP_S = 0.5  # truth 20 Hz: a longer gap (plant or router down) is not interpolated
+
+
+def lasting(conflicts: Sequence[tuple[float, int, tuple[int, ...]]], min_s: float,
+            step_s: float) -> list[tuple[float, int, tuple[int, ...]]]:
+    """The samples of ``conflicts`` (from :func:`slot_conflicts`) that belong to an episode
+    (the same slot and agents on consecutive grid samples) lasting at least ``min_s``."""
+    out: list[tuple[float, int, tuple[int, ...]]] = []
+    runs: dict[tuple[int, tuple[int, ...]], list[tuple[float, int, tuple[int, ...]]]] = {}
+    for c in sorted(conflicts, key=lambda x: (x[1], x[2], x[0])):
+        run = runs.setdefault((c[1], c[2]), [])
+        if run and c[0] - run[-1][0] > 1.5 * step_s:
+            if run[-1][0] - run[0][0] + step_s >= min_s - 1e-9:
+                out += run
+            run.clear()
+        run.append(c)
+    for run in runs.values():
+        if run and run[-1][0] - run[0][0] + step_s >= min_s - 1e-9:
+            out += run
+    return sorted(out)
 
 
 def _positions_at(tl: Timeline, t: np.ndarray) -> dict[int, np.ndarray]:
@@ -482,7 +504,8 @@ def check(tl: Timeline, fault: Fault, p: CheckParams = CheckParams()) -> Verdict
     if tl.end_s < settled + p.converge_window_s:
         problems.append(f"the recording ends at t = {tl.end_s:.2f} s, before the settle "
                         f"time {settled:.2f} s + {p.converge_window_s:g} s")
-    conflicts_all = slot_conflicts(tl, fault.t0_s, p.step_s)
+    conflicts_all = lasting(slot_conflicts(tl, fault.t0_s, p.step_s), p.min_conflict_s,
+                            p.step_s)
     conflicts = [c for c in conflicts_all if c[0] >= settled]
     if conflicts:
         t, s, ags = conflicts[0]

@@ -316,3 +316,20 @@ def test_a_beaten_agent_holds_no_slot_but_a_held_one_without_leader_path_must_co
     tl.truth[1] = (t, np.where(t[:, None] >= 3.0, p[t >= 3.0][0], p))
     assert any(x.startswith("(c) agent 1 ends 1.") and x.endswith("without a leader path)")
                for x in check(tl, FAULT, P).problems)
+
+
+def test_a_committed_exchange_seen_one_telemetry_period_late_is_no_double_hold():
+    """Agents 2 and 3 swap slots 2 and 3 at 5.0 s; agent 3's telemetry shows it 0.1 s late
+    (10 Hz), so for one period both name slot 3 — not a violation, unlike a lasting one."""
+    tl = clean()
+    tl.claims[2] = [c if c.t_s < 5.0 else _tel(2, c.t_s, 2, 1) for c in tl.claims[2]]
+    tl.claims[3] = [c if c.t_s < 5.1 else _tel(3, c.t_s, 1, 1) for c in tl.claims[3]]
+    for a, g in ((2, 2), (3, 1)):
+        t, p = tl.truth[a]
+        tl.truth[a] = (t, np.where(t[:, None] >= 5.0, tl.leader[1] + GOALS[g], p))
+    assert slot_conflicts(tl, 4.0)  # the sampling sees it
+    v = check(tl, FAULT, P)
+    assert v.ok and v.figures.slot_violations == 0, v.problems
+    tl.claims[3] = [c if c.t_s < 5.5 else _tel(3, c.t_s, 1, 1) for c in clean().claims[3]]
+    assert any(x.startswith("(a) slot 3 held by agents [2, 3] at t = 5.0")
+               for x in check(tl, FAULT, P).problems)
