@@ -130,6 +130,7 @@ class FollowerCore:
         # agent -> last position of a follower whose process went (park()): its vehicle
         # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
         self.parked: dict[int, tuple[float, ...]] = {}
+        self._prev: dict[int, NeighbourSample] = {}  # agent -> the sample before its newest
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -228,10 +229,15 @@ class FollowerCore:
                 self.faults["reordered"] += 1
             return False
         self.slots.learn(agent - 1, msg.slot, msg.epoch)
-        self.latest[agent] = NeighbourSample(msg, rx_us)
+        self._keep(agent, NeighbourSample(msg, rx_us), prev)
+        return True
+
+    def _keep(self, agent: int, smp: NeighbourSample, prev: NeighbourSample | None) -> None:
+        if prev is not None:
+            self._prev[agent] = prev  # its acceleration, should its process die (park)
+        self.latest[agent] = smp
         if self.parked:
             self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
-        return True
 
     def park(self, agent: int) -> bool:
         """``agent``'s process went (its liveliness token): drop its samples, but keep its
@@ -241,14 +247,29 @@ class FollowerCore:
         (measured: without this a refill flew into the dead agent's hovering vehicle,
         0.012 m). True if it had a sample."""
         smp = self.latest.pop(agent, None)
+        prev = self._prev.pop(agent, None)
         if smp is None:
             return False
         if self._beyond.get(agent, -1) <= smp.msg.t_us:  # not known to have left our range
-            # it flies on its last setpoint until the vehicle detects the loss (COM_OF_LOSS_T,
-            # 1 s), then loiters: park it where its last velocity takes it in that time
-            m, d = smp.msg, self.PARK_DRIFT_S
-            self.parked[agent] = tuple(q + w * d for q, w in zip(m.p, m.v, strict=True))
+            self.parked[agent] = self._drift(smp.msg, prev.msg if prev is not None else None)
         return True
+
+    def _drift(self, m: Estimate, before: Estimate | None) -> tuple[float, ...]:
+        """Where a vehicle whose agent died stops: it flies on its last (acceleration)
+        setpoint until it detects the offboard loss (COM_OF_LOSS_T, 1 s), then loiters at
+        that position. Its acceleration from its last two samples (0 if they are more than
+        0.2 s apart), capped at the lateral limit of a quadrotor tilted 30 deg (5.7 m/s^2).
+        Measured: at mission start, a vehicle accelerating at ~2 m/s^2 ended ~1 m beyond
+        p + v T, and a refill that used p + v T touched it."""
+        d = self.PARK_DRIFT_S
+        acc = [0.0] * len(m.p)
+        if before is not None and 0 < m.t_us - before.t_us <= 200_000:
+            dt = (m.t_us - before.t_us) * 1e-6
+            acc = [(w - w0) / dt for w, w0 in zip(m.v, before.v, strict=True)]
+            norm = math.sqrt(sum(a * a for a in acc))
+            if norm > self.PARK_MAX_ACCEL:
+                acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
+        return tuple(q + w * d + 0.5 * a * d * d for q, w, a in zip(m.p, m.v, acc, strict=True))
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
         if len(msg.p) != self._dim:
@@ -326,6 +347,7 @@ class FollowerCore:
                           math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
 
     PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
+    PARK_MAX_ACCEL = 9.81 * math.tan(math.radians(30.0))
     JOIN_LATE_S = 1.0  # a follower whose first running tick comes later joined mid-mission
 
     def _first_estimate(self, ld: LeaderState, now_us: int) -> list[float]:

@@ -10,7 +10,13 @@ import threading
 from agent.runtime.zsession import close_or_exit, open_session
 from gscommon.validate import OneLineParser
 
-__all__ = ["main"]
+__all__ = ["LEASE_MS", "main"]
+
+# the lease this router announces: a router on the far side of a partition (or a hung one)
+# is dropped after this long, and with it every liveliness token behind it, so that the
+# followers see the other side's agents absent (zenoh's default, 10 s, hid a 12 s partition
+# until it healed); as the followers' and the leader's sessions
+LEASE_MS = 2000
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session("router", connect=args.connect, listen=listen)
+    session = open_session("router", connect=args.connect, listen=listen, lease_ms=LEASE_MS)
     print(f"goalswap router: listening on {', '.join(listen)}", flush=True)
     try:
         # wake up now and then: a process-directed SIGTERM may be delivered to one of

@@ -274,11 +274,11 @@ class Partition:
 
 
 PARTITION_AT_S = 3.0
-# longer than the 10 s lease the routers announce each other (zenoh's default; the agents'
-# and the leader's sessions announce 2 s to their own router): past it each side may drop
-# the other's liveliness tokens (and side B the leader's), a real partition, not a few late
-# samples
-PARTITION_DOWN_S = 12.0
+# longer than the 2 s lease the routers announce each other (agent/runtime/router.py; the
+# agents' and the leader's sessions announce 2 s to their own router too): past it each side
+# drops the other's liveliness tokens (and side B the leader's), a real partition, not a few
+# late samples
+PARTITION_DOWN_S = 5.0
 PARTITION_AFTER_S = 10.0  # flown after healing: settle time + reconvergence (both sides drift apart
 # while split: side A has no leader-linked slot after the first exchanges, side B no leader)
 

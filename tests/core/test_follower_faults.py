@@ -79,3 +79,18 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
     back = dataclasses.replace(_est(2, now + 10_000_000), p=(me[0] + 1.0, me[1]))
     assert core.on_estimate(back, now + 10_000_000)
     assert core.parked == {}
+
+
+def test_a_dead_vehicle_is_parked_where_its_last_acceleration_takes_it():
+    """Accelerating at 2 m/s^2 (two samples 10 ms apart) with v = 1 m/s: it stops where it
+    detects the loss, 1 s later: p + v + a / 2 = p + 2 m."""
+    import dataclasses
+    core = _core()
+    now = 1_000_000_000
+    me = tuple(float(x) for x in core.scenario.goals[0])
+    first = dataclasses.replace(_est(2, now), p=(me[0] + 0.5, me[1]), v=(0.98, 0.0))
+    second = dataclasses.replace(_est(2, now + 10_000), p=(me[0] + 0.51, me[1]), v=(1.0, 0.0))
+    assert core.on_estimate(first, now) and core.on_estimate(second, now + 10_000)
+    core.park(2)
+    (x, y), = core.parked.values()
+    assert abs(x - (me[0] + 0.51 + 1.0 + 1.0)) < 1e-6 and abs(y - me[1]) < 1e-9
