@@ -257,18 +257,22 @@ class FollowerCore:
     def _drift(self, m: Estimate, before: Estimate | None) -> tuple[float, ...]:
         """Where a vehicle whose agent died stops: it flies on its last (acceleration)
         setpoint until it detects the offboard loss (COM_OF_LOSS_T, 1 s), then loiters at
-        that position. Its acceleration from its last two samples (0 if they are more than
+        that position. The acceleration is the one its last broadcast says it commanded
+        (``Estimate.u``), else the one its last two samples show (0 if they are more than
         0.2 s apart), capped at the lateral limit of a quadrotor tilted 30 deg (5.7 m/s^2).
         Measured: at mission start, a vehicle accelerating at ~2 m/s^2 ended ~1 m beyond
-        p + v T, and a refill that used p + v T touched it."""
+        p + v T, and a refill that used p + v T touched it; the velocity difference misses
+        a command that changed in the last tick (a commit), up to ~1 m off."""
         d = self.PARK_DRIFT_S
         acc = [0.0] * len(m.p)
-        if before is not None and 0 < m.t_us - before.t_us <= 200_000:
+        if len(m.u) == len(m.p):  # what it commanded: what its vehicle keeps flying
+            acc = list(m.u)
+        elif before is not None and 0 < m.t_us - before.t_us <= 200_000:
             dt = (m.t_us - before.t_us) * 1e-6
             acc = [(w - w0) / dt for w, w0 in zip(m.v, before.v, strict=True)]
-            norm = math.sqrt(sum(a * a for a in acc))
-            if norm > self.PARK_MAX_ACCEL:
-                acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
+        norm = math.sqrt(sum(a * a for a in acc))
+        if norm > self.PARK_MAX_ACCEL:
+            acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
         return tuple(q + w * d + 0.5 * a * d * d for q, w, a in zip(m.p, m.v, acc, strict=True))
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
@@ -410,7 +414,8 @@ class FollowerCore:
 
     def estimate_fields(self, now_us: int, p: np.ndarray | tuple[float, ...],
                         v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),
-                        lock: tuple[int, int] | None = None) -> tuple[Any, ...]:
+                        lock: tuple[int, int] | None = None,
+                        u: tuple[float, ...] = ()) -> tuple[Any, ...]:
         """The fields of :meth:`estimate_message`, in ``Estimate``'s order (for
         ``gscommon.wire.encode_estimate``, which skips building the message)."""
         x = self._x
@@ -418,7 +423,7 @@ class FollowerCore:
         pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(map(float, p))
         vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
         return (self.agent_id, self.slot, self.epoch, stamp, pt, vt,
-                tuple(x) if x is not None else self._x0, hears, lock)
+                tuple(x) if x is not None else self._x0, hears, lock, u)
 
     def estimate_message(self, now_us: int, p: np.ndarray | tuple[float, ...],
                          v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),

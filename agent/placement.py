@@ -94,8 +94,10 @@ class Placement:
         elif st is SlotState.BEATEN and slots.beaten_by() is None:
             self._set(SlotState.HELD, slots,
                       how="moved" if slots.slot != self._beaten_on else "winner gone")
-        if self.state is not SlotState.JOINING:
+        if self.state is not SlotState.JOINING and running:
             self._track_path(t, slots)
+        elif not running:  # before the mission the others' ready tokens come one by one
+            self.leader_path, self._no_path_since = True, None
 
     def _track_path(self, t: float, slots: SlotView) -> None:
         path = slots.leader_path()

@@ -17,7 +17,9 @@ row of the scenario's goals): this codec converts a slot, and nothing else does
 (gscommon/ids.py). Estimate and Telemetry are at version 2 since their slot became 1-based
 (version 1 carried the 0-based index); Telemetry is at version 3 since it carries
 ``slot_state`` and ``leader_path`` (issue 10: whether the agent holds its slot and has a
-path to the leader).
+path to the leader); Estimate is at version 3 since it carries ``u``, the acceleration the
+agent commands (a vehicle whose agent dies flies on it until the offboard loss is detected:
+its neighbours predict where it stops from it).
 
 Kinds:
   ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
@@ -52,7 +54,7 @@ __all__ = ["COMMANDS", "VERSIONS", "Command", "CommandAck", "Estimate", "Event",
            "decode_versioned_map", "encode", "encode_estimate"]
 
 # schema version per kind (the first element of every payload)
-VERSIONS = {"E": 2, "L": 1, "S": 1, "T": 3, "V": 1, "C": 2, "A": 1}
+VERSIONS = {"E": 3, "L": 1, "S": 1, "T": 3, "V": 1, "C": 2, "A": 1}
 _NAMES = {"E": "Estimate", "L": "LeaderState", "S": "Swap", "T": "Telemetry", "V": "Event",
           "C": "Command", "A": "CommandAck"}
 _E, _L, _S, _T, _V, _C, _A = (VERSIONS[k] for k in "ELSTVCA")
@@ -80,6 +82,7 @@ class Estimate:
     est: Vec  # (3 d,) p_hat0, v_hat0, u_hat0 flattened
     hears: tuple[AgentId, ...] = ()  # agent ids this agent hears (its comm neighbours)
     lock: tuple[AgentId, int] | None = None  # swap txn it is engaged in: (initiator id, seq)
+    u: Vec = ()  # (d,) [m/s^2] the acceleration it commands its vehicle; () unknown
 
 
 @dataclass(frozen=True)
@@ -164,14 +167,14 @@ _INT = frozenset({int})
 
 def encode_estimate(agent: AgentId, slot: SlotIndex, epoch: int, t_us: int, p: Vec, v: Vec,
                     est: Vec, hears: tuple[AgentId, ...] = (),
-                    lock: tuple[AgentId, int] | None = None) -> bytes:
+                    lock: tuple[AgentId, int] | None = None, u: Vec = ()) -> bytes:
     """``encode(Estimate(agent, ...))`` without building the message: the same bytes (the
     agent's per-tick broadcast; tests/runtime/test_wire.py checks the equality)."""
-    vals = (*p, *v, *est)
+    vals = (*p, *v, *est, *u)
     if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
-        return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock))
+        return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock, u))
     body = [_E, "E", agent, slot_id(slot), epoch, t_us, list(p), list(v), list(est),
-            list(hears), list(lock) if lock is not None else None]
+            list(hears), list(lock) if lock is not None else None, list(u)]
     try:
         out = _PACK32.pack(body)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -187,8 +190,8 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Estimate):
         body: list[Any] = [_E, "E", msg.agent, slot_id(msg.slot), msg.epoch, msg.t_us,
                            _vec(msg.p), _vec(msg.v), _vec(msg.est), list(msg.hears),
-                           list(msg.lock) if msg.lock is not None else None]
-        _check_finite(msg.p + msg.v + msg.est, "Estimate")
+                           list(msg.lock) if msg.lock is not None else None, _vec(msg.u)]
+        _check_finite(msg.p + msg.v + msg.est + tuple(msg.u), "Estimate")
     elif isinstance(msg, LeaderState):
         _check_finite(msg.p + msg.v + msg.u, "LeaderState")
         body = [_L, "L", msg.t_us, msg.stamp_us, msg.running, _vec(msg.p), _vec(msg.v),
@@ -416,10 +419,11 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
 
 
 def _estimate(body: list[Any]) -> Estimate:
-    _arity(body, 11, "Estimate")
+    _arity(body, 12, "Estimate")
     p = _fvec(body[6], "Estimate.p", (2, 3))
     v = _fvec(body[7], "Estimate.v", (len(p),))
     est = _fvec(body[8], "Estimate.est", (3 * len(p),))
+    u = _fvec(body[11], "Estimate.u", (0, len(p)))
     txn = body[10]
     lock: tuple[AgentId, int] | None = None
     if txn is not None:
@@ -429,7 +433,7 @@ def _estimate(body: list[Any]) -> Estimate:
     return Estimate(_agent(body[2], "Estimate.agent"),
                     slot_index(_int(body[3], "Estimate.slot", 1, _MAX_ID)),
                     _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
-                    p, v, est, _ids(body[9], "Estimate.hears"), lock)
+                    p, v, est, _ids(body[9], "Estimate.hears"), lock, u)
 
 
 def _leader_state(body: list[Any]) -> LeaderState:

@@ -124,6 +124,7 @@ class Agent:
         self._have_state = False
         self._last_e = (0.0, 0.0)
         self._zero3 = (0.0, 0.0, 0.0)
+        self._u_cmd: tuple[float, ...] = ()  # the acceleration commanded (broadcast as u)
         self._stamp_us = int(round(self.period_s * 1e6))  # publish time = stamp - h
 
     def attach(self, io: AgentEndpoints) -> None:
@@ -286,6 +287,7 @@ class Agent:
         accel = self._step(now_us) if self._have_state else self._zero3
         if self.sup.streams_setpoints:
             self.link.send_accel(accel, int(t * 1000))
+        self._u_cmd = accel[: self.sc.dim]
         if prof:
             prof.mark("setpoint_tx")
         self._follow_streams()
@@ -324,7 +326,7 @@ class Agent:
         io = self.io
         io.cells.update(self._p)
         payload = encode_estimate(*self.core.estimate_fields(
-            now_us, self._p, self._v, self.core.hears(now_us), self.swapper.lock))
+            now_us, self._p, self._v, self.core.hears(now_us), self.swapper.lock, self._u_cmd))
         if self._prof:
             self._prof.mark("encode")
         io.ctl_pub.put(payload)

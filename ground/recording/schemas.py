@@ -80,8 +80,10 @@ def _obj(title: str, desc: str, props: dict[str, Any], version: int = 1) -> dict
 
 # what changed at each version of a kind (for the reader's refusal of an older recording)
 VERSION_CHANGES: dict[str, dict[int, str]] = {
-    "Estimate": {2: "slot is the 1-based slot id; version 1 carried the 0-based index"},
-    "Telemetry": {2: "slot is the 1-based slot id; version 1 carried the 0-based index"},
+    "Estimate": {2: "slot is the 1-based slot id; version 1 carried the 0-based index",
+                 3: "u, the commanded acceleration, added"},
+    "Telemetry": {2: "slot is the 1-based slot id; version 1 carried the 0-based index",
+                  3: "slot_state and leader_path added"},
 }
 
 
@@ -99,6 +101,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "hears": _ids("agent ids this agent hears (its comm neighbours)"),
         "lock": {"type": ["array", "null"], "items": _INT,
                  "description": "swap transaction it is locked in: [initiator id, seq]"},
+        "u": _vec("the acceleration it commands its vehicle (d,) [m/s^2]; [] unknown"),
     }, VERSIONS["E"]),
     "LeaderState": _obj("LeaderState", "The virtual leader (node 0), leader/state.", {
         "t_us": {**_UINT, "description": "mission clock [us]"},

@@ -94,3 +94,20 @@ def test_a_dead_vehicle_is_parked_where_its_last_acceleration_takes_it():
     core.park(2)
     (x, y), = core.parked.values()
     assert abs(x - (me[0] + 0.51 + 1.0 + 1.0)) < 1e-6 and abs(y - me[1]) < 1e-9
+
+
+def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_its_velocity():
+    """Its last broadcast says it commands (0, -3) m/s^2 (a commit just turned it), while its
+    velocities still show (+2, 0) m/s^2: the commanded one is what its vehicle flies for
+    COM_OF_LOSS_T, so it is parked at p + v + u / 2."""
+    import dataclasses
+    core = _core()
+    now = 1_000_000_000
+    me = tuple(float(x) for x in core.scenario.goals[0])
+    first = dataclasses.replace(_est(2, now), p=(me[0] + 0.5, me[1]), v=(0.98, 0.0))
+    second = dataclasses.replace(_est(2, now + 10_000), p=(me[0] + 0.51, me[1]), v=(1.0, 0.0),
+                                 u=(0.0, -3.0))
+    assert core.on_estimate(first, now) and core.on_estimate(second, now + 10_000)
+    core.park(2)
+    (x, y), = core.parked.values()
+    assert abs(x - (me[0] + 0.51 + 1.0)) < 1e-6 and abs(y - (me[1] - 1.5)) < 1e-6

@@ -130,7 +130,7 @@ def test_literal_estimate_json_and_publish_time():
     assert isinstance(out, Converted)
     assert out.data == (b'{"agent":3,"slot":3,"epoch":1,"t_us":1700000000000000,'
                         b'"p":[0.5,-0.25],"v":[0.125,0.0],"est":[0.0,0.0,0.0,0.0,0.0,0.0],'
-                        b'"hears":[1,2],"lock":[1,7]}')
+                        b'"hears":[1,2],"lock":[1,7],"u":[]}')
     assert out.publish_time_ns == T_US * 1000
     leader = convert(f"{ROOT}/leader/state", encode(SAMPLES[f"{ROOT}/leader/state"]), ROOT)
     assert isinstance(leader, Converted) and leader.publish_time_ns == (T_US + 5) * 1000
@@ -330,7 +330,7 @@ def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
     assert rec.estimates[3].p.shape == (1, 2)
 
 
-@pytest.mark.parametrize("version", [None, 1, 3])
+@pytest.mark.parametrize("version", [None, 1, 2, 4])
 def test_reader_refuses_an_estimate_schema_of_another_version(tmp_path, version):
     """Version 1 (schemas without a version: recordings made before slot ids became
     1-based) would be read one slot off: refused with an error naming both versions."""
@@ -351,9 +351,9 @@ def test_reader_refuses_an_estimate_schema_of_another_version(tmp_path, version)
         w.finish()
     want = "version 1" if version is None else f"version {version}"
     with pytest.raises(RecordingError, match=f"old.mcap: goalswap.Estimate recorded at {want}, "
-                                             "this goalswap reads version 2"):
+                                             "this goalswap reads version 3"):
         load_recording(path)
-    if version != 3:
+    if version in (None, 1):
         with pytest.raises(RecordingError, match="1-based slot id"):
             load_recording(path)
 

@@ -47,21 +47,36 @@ def test_round_trip(msg):
 
 
 def test_literal_bytes_of_a_2d_estimate():
-    """Version 2, agent id 1, slot id 1 (the message's 0-based slot index 0), epoch 0."""
+    """Version 3, agent id 1, slot id 1 (the message's 0-based slot index 0), epoch 0, no
+    commanded acceleration known (empty u)."""
     msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6)
     buf = encode(msg)
-    assert buf == (b"\x9b\x02\xa1E\x01\x01\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
+    assert buf == (b"\x9c\x03\xa1E\x01\x01\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
                    b"\x92\xca\x00\x00\x00\x00\xca?\x00\x00\x00\x96" + b"\xca\x00\x00\x00\x00" * 6
-                   + b"\x90\xc0")
-    assert len(buf) < 64
+                   + b"\x90\xc0\x90")
+    assert len(buf) <= 64
     assert decode(buf) == msg
+
+
+def test_estimate_v3_carries_the_commanded_acceleration():
+    msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6, u=(-1.5, 2.0))
+    buf = encode(msg)
+    assert buf.endswith(b"\x92\xca\xbf\xc0\x00\x00\xca@\x00\x00\x00")
+    assert decode(buf) == msg and len(buf) <= 74
+    body = [1, 1, 0, 1, [1.0, 2.0], [0.0, 0.5], [0.0] * 6, [], None]
+    with pytest.raises(WireError, match="Estimate.u"):
+        decode(msgpack.packb([3, "E", *body, [1.0]]))  # neither empty nor d numbers
+    with pytest.raises(WireError, match="Estimate.u"):
+        decode(msgpack.packb([3, "E", *body, [1.0, float("nan")]]))
+    with pytest.raises(WireError, match="Estimate: schema version 2, expected 3"):
+        decode(msgpack.packb([2, "E", *body]))
 
 
 def test_every_id_on_the_wire_is_1_based():
     """Agent 3 in slot index 2 (slot id 3), hearing 1, 2, 4, locked in agent 3's txn 9; its
     telemetry says the same slot id; a swap from 1 to 2; the ack of agent 5."""
     est = msgpack.unpackb(encode(SAMPLES[0]))
-    assert est[:5] == [2, "E", 3, 3, 7] and est[9] == [1, 2, 4] and est[10] == [3, 9]
+    assert est[:5] == [3, "E", 3, 3, 7] and est[9] == [1, 2, 4] and est[10] == [3, 9]
     tel = msgpack.unpackb(encode(SAMPLES[4]))
     assert tel[:6] == [3, "T", 4, 10, 4, 1] and tel[10] == [3, 5]
     assert msgpack.unpackb(encode(SAMPLES[3]))[:4] == [1, "S", 1, 2]
@@ -90,7 +105,7 @@ def test_telemetry_v3_says_whether_the_agent_holds_its_slot_and_reaches_the_lead
 
 
 @pytest.mark.parametrize(("kind", "body"), [
-    ("E", [3, 3, 7, 5, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
+    ("E", [3, 3, 7, 5, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None, []]),
     ("T", [4, 10, 3, 1, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0, False, 0.0,
            "held", True]),
 ])
@@ -114,7 +129,7 @@ def test_3d_estimate_is_compact():
     (b"", "not msgpack"),
     (b"\xc1", "not msgpack"),
     (msgpack.packb({"a": 1}), "expected \\[schema"),
-    (msgpack.packb([1, "E"]), "Estimate: schema version 1, expected 2"),
+    (msgpack.packb([1, "E"]), "Estimate: schema version 1, expected 3"),
     (msgpack.packb([2, "L"]), "LeaderState: schema version 2, expected 1"),
     (msgpack.packb([1, "Z", 1]), "unknown kind"),
     (msgpack.packb([1, ["E"], 1]), "unknown kind"),
@@ -123,11 +138,11 @@ def test_3d_estimate_is_compact():
      "finite"),
     (msgpack.packb([1, "L", 0, 0, True, [0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0]]),
      "LeaderState.v"),
-    (msgpack.packb([2, "E", 0, 1, 0, 0, [0.0, 0.0], [0.0, 0.0], [0.0] * 6, [], None]),
+    (msgpack.packb([3, "E", 0, 1, 0, 0, [0.0, 0.0], [0.0, 0.0], [0.0] * 6, [], None, []]),
      "Estimate.agent"),
-    (msgpack.packb([2, "E", 1, 1, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 5, [], None]),
+    (msgpack.packb([3, "E", 1, 1, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 5, [], None, []]),
      "Estimate.est"),
-    (msgpack.packb([2, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None]),
+    (msgpack.packb([3, "E", 1, 0, 0, 0, [0.0, 1.0], [0.0, 1.0], [0.0] * 6, [], None, []]),
      "Estimate.slot"),
     (msgpack.packb([3, "T", 1, 0, 0, 0, *[0.0] * 4, [], *[0.0] * 4, "x", True, 0.0, 0.0, 0.0,
                     False, 0.0, "held", True]), "Telemetry.slot"),
