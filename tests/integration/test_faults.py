@@ -27,10 +27,10 @@ pytestmark = pytest.mark.faults
 # Open problems the campaign shows (docs/faults.md, "Open"): reported, not hidden — a case
 # listed here still runs, prints its figures and counts as XPASS when it passes.
 _DEAD_VEHICLE = ("a vehicle whose follower dies flies on its last acceleration setpoint for "
-                 "COM_OF_LOSS_T (1 s) before it loiters; its neighbours predict where it "
-                 "stops from its last two broadcasts, which do not carry that setpoint: at "
-                 "mission start or right after a commit the prediction is off by up to ~1 m "
-                 "and a neighbour can come closer than min_separation_m to it")
+                 "COM_OF_LOSS_T (1 s), then brakes into a loiter; its neighbours park it "
+                 "where that setpoint (Estimate.u) takes it, but not along the braking "
+                 "overshoot, so a neighbour flying there in the next second can come closer "
+                 "than min_separation_m to it (docs/faults.md, Open)")
 KNOWN_OPEN = {
     "kill_mid_prepare": _DEAD_VEHICLE,
     "kill_after_commit": _DEAD_VEHICLE,
