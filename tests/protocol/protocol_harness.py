@@ -328,7 +328,10 @@ class Swarm:
         if isinstance(msg, Prepare):
             self.txns[msg.txn].prepare = msg
         if isinstance(msg, Vote) and msg.yes:
-            if not self.agents[i].available:
+            ag = self.agents[i]
+            # a vote repeated for a duplicate PREPARE is the one cast when it was locked (2PC:
+            # a YES cannot be taken back); a new YES from an agent that cannot fly is a bug
+            if not ag.available and ag.lock != msg.txn:
                 raise InvariantError(f"agent {i} cannot fly and voted YES on {msg.txn}")
             self.txns[msg.txn].yes.add(i)
         wire = msg.to_dict()
@@ -450,7 +453,10 @@ class Swarm:
         if pr.partner not in log.yes or not {m.agent for m in pr.members} <= log.yes:
             raise InvariantError(f"{act.txn}: agent {i} applied a commit without every YES")
         want = (pr.slot_a, pr.slot_b) if i == pr.src else (pr.slot_b, pr.slot_a)
-        if (act.old_slot, act.new_slot) != want or act.epoch != pr.new_epoch:
+        # the partner applies at E_T, or at E_T + 2 when it applies late (its in-doubt timer
+        # had given up on a live initiator: docs/swap-protocol.md, "late_commit")
+        epochs = (pr.new_epoch,) if i == pr.src else (pr.new_epoch, pr.new_epoch + 2)
+        if (act.old_slot, act.new_slot) != want or act.epoch not in epochs:
             raise InvariantError(f"{act.txn}: agent {i} moved {act} instead of {want}")
         if i == pr.partner and log.committed_at is None:
             raise InvariantError(f"{act.txn}: partner applied before the commit point")
