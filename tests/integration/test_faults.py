@@ -31,9 +31,13 @@ _DEAD_VEHICLE = ("a vehicle whose follower dies flies on its last acceleration s
                  "where that setpoint (Estimate.u) takes it, but not along the braking "
                  "overshoot, so a neighbour flying there in the next second can come closer "
                  "than min_separation_m to it (docs/faults.md, Open)")
+_PINNED = ("the formation flies on over the dead vehicle's loiter point; a survivor whose "
+           "goal passes over it is held behind it by the collision filter, which does not "
+           "steer around a static obstacle dead ahead, and ends up to 0.6 m off its goal "
+           "(docs/faults.md, Open)")
 KNOWN_OPEN = {
     "kill_mid_prepare": _DEAD_VEHICLE,
-    "kill_after_commit": _DEAD_VEHICLE,
+    "kill_after_commit": _PINNED,
 }
 
 
