@@ -58,6 +58,8 @@ class Placement:
     _next_try: float = 0.0
     _beaten_on: int = -1  # the slot it was beaten on
     _no_path_since: float | None = None
+    _path_key: tuple[int, int] = (0, -1)  # (view, version) _path was computed for
+    _path: bool = True
     _events: list[tuple[EventKind, dict[str, Any]]] = field(default_factory=list)
 
     @property
@@ -69,6 +71,10 @@ class Placement:
     def counts_as_present(self) -> bool:
         """Whether it should hold its ``ready/<id>`` token (module doc)."""
         return self.state in (SlotState.HELD, SlotState.BEATEN)
+
+    @property
+    def has_events(self) -> bool:
+        return bool(self._events)
 
     def take_events(self) -> list[tuple[EventKind, dict[str, Any]]]:
         out, self._events = self._events, []
@@ -100,7 +106,10 @@ class Placement:
             self.leader_path, self._no_path_since = True, None
 
     def _track_path(self, t: float, slots: SlotView) -> None:
-        path = slots.leader_path()
+        key = (id(slots), slots.version)
+        if key != self._path_key:  # every tick: search again only after a change
+            self._path_key, self._path = key, slots.leader_path()
+        path = self._path
         since = self._no_path_since
         if path:
             since = None

@@ -242,19 +242,22 @@ class Agent:
         token, the telemetry subscription of the join phase, its events."""
         core, pl = self.core, self.placement
         ld = core.leader
-        p0 = ld.p if ld is not None else self._p
-        goals, p = self.sc.goals, self._p
-
-        def cost(k: int) -> float:
-            return math.dist(p, [g + o for g, o in zip(goals[k], p0, strict=True)])
-
         pl.update(t, core.slots, vehicle_ready=self.sup.state is OffboardState.OFFBOARD,
                   running=ld is not None and ld.running,
-                  in_transaction=self.swapper.sm.phase is not Phase.IDLE, cost=cost)
-        for kind, data in pl.take_events():
-            self._event(kind, **data)
+                  in_transaction=self.swapper.sm.phase is not Phase.IDLE,
+                  cost=self._slot_cost if ld is not None else None)
+        if pl.has_events:
+            for kind, data in pl.take_events():
+                self._event(kind, **data)
         self.io.set_ready(self._vehicle_ready and pl.counts_as_present)
         self.io.follow_telemetry(not pl.counts_as_present)
+
+    def _slot_cost(self, k: int) -> float:
+        """What taking slot ``k`` costs a joining follower: its vehicle's distance from that
+        goal around the leader's newest position."""
+        ld = self.core.leader
+        assert ld is not None
+        return math.dist(self._p, [g + o for g, o in zip(self.sc.goals[k], ld.p, strict=True)])
 
     def _assignment(self, now_us: int) -> None:
         """Protocol timers every tick; an instant t_k when the mission clock crosses one."""
