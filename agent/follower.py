@@ -130,7 +130,6 @@ class FollowerCore:
         # agent -> last position of a follower whose process went (park()): its vehicle
         # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
         self.parked: dict[int, tuple[float, ...]] = {}
-        self._prev: dict[int, NeighbourSample] = {}  # agent -> the sample before its newest
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -229,15 +228,10 @@ class FollowerCore:
                 self.faults["reordered"] += 1
             return False
         self.slots.learn(agent - 1, msg.slot, msg.epoch)
-        self._keep(agent, NeighbourSample(msg, rx_us), prev)
-        return True
-
-    def _keep(self, agent: int, smp: NeighbourSample, prev: NeighbourSample | None) -> None:
-        if prev is not None:
-            self._prev[agent] = prev  # its acceleration, should its process die (park)
-        self.latest[agent] = smp
+        self.latest[agent] = NeighbourSample(msg, rx_us)
         if self.parked:
             self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
+        return True
 
     def park(self, agent: int) -> bool:
         """``agent``'s process went (its liveliness token): drop its samples, but keep its
@@ -247,29 +241,23 @@ class FollowerCore:
         (measured: without this a refill flew into the dead agent's hovering vehicle,
         0.012 m). True if it had a sample."""
         smp = self.latest.pop(agent, None)
-        prev = self._prev.pop(agent, None)
         if smp is None:
             return False
         if self._beyond.get(agent, -1) <= smp.msg.t_us:  # not known to have left our range
-            self.parked[agent] = self._drift(smp.msg, prev.msg if prev is not None else None)
+            self.parked[agent] = self._drift(smp.msg)
         return True
 
-    def _drift(self, m: Estimate, before: Estimate | None) -> tuple[float, ...]:
+    def _drift(self, m: Estimate) -> tuple[float, ...]:
         """Where a vehicle whose agent died stops: it flies on its last (acceleration)
         setpoint until it detects the offboard loss (COM_OF_LOSS_T, 1 s), then loiters at
         that position. The acceleration is the one its last broadcast says it commanded
-        (``Estimate.u``), else the one its last two samples show (0 if they are more than
-        0.2 s apart), capped at the lateral limit of a quadrotor tilted 30 deg (5.7 m/s^2).
-        Measured: at mission start, a vehicle accelerating at ~2 m/s^2 ended ~1 m beyond
-        p + v T, and a refill that used p + v T touched it; the velocity difference misses
-        a command that changed in the last tick (a commit), up to ~1 m off."""
+        (``Estimate.u``; none known: 0), capped at the lateral limit of a quadrotor tilted
+        30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m short at mission start (a
+        vehicle accelerating at ~2 m/s^2), and the velocity difference of the last two
+        samples missed a command that changed in the last tick (a commit); a refill touched
+        the vehicle in both cases."""
         d = self.PARK_DRIFT_S
-        acc = [0.0] * len(m.p)
-        if len(m.u) == len(m.p):  # what it commanded: what its vehicle keeps flying
-            acc = list(m.u)
-        elif before is not None and 0 < m.t_us - before.t_us <= 200_000:
-            dt = (m.t_us - before.t_us) * 1e-6
-            acc = [(w - w0) / dt for w, w0 in zip(m.v, before.v, strict=True)]
+        acc = list(m.u) if len(m.u) == len(m.p) else [0.0] * len(m.p)
         norm = math.sqrt(sum(a * a for a in acc))
         if norm > self.PARK_MAX_ACCEL:
             acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]

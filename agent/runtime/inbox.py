@@ -60,12 +60,6 @@ class Inbox:
             if (msg := self.decode(smp.payload.to_bytes())) is not None:
                 yield msg
 
-    def departures(self) -> Iterator[int]:
-        """Other agents whose ``alive/<id>`` token went away."""
-        for kind, agent, up in self.tokens():
-            if kind == "alive" and not up:
-                yield agent
-
     def tokens(self) -> Iterator[tuple[str, int, bool]]:
         """(``"alive"`` | ``"ready"``, agent, up) of other agents' tokens, in arrival order
         per kind."""

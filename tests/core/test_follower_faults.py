@@ -81,25 +81,24 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
     assert core.parked == {}
 
 
-def test_a_dead_vehicle_is_parked_where_its_last_acceleration_takes_it():
-    """Accelerating at 2 m/s^2 (two samples 10 ms apart) with v = 1 m/s: it stops where it
-    detects the loss, 1 s later: p + v + a / 2 = p + 2 m."""
+def test_a_dead_vehicle_without_a_known_command_is_parked_where_its_velocity_takes_it():
+    """A sender that broadcasts no ``u`` (another client): p + v T, T = COM_OF_LOSS_T."""
     import dataclasses
     core = _core()
     now = 1_000_000_000
     me = tuple(float(x) for x in core.scenario.goals[0])
-    first = dataclasses.replace(_est(2, now), p=(me[0] + 0.5, me[1]), v=(0.98, 0.0))
-    second = dataclasses.replace(_est(2, now + 10_000), p=(me[0] + 0.51, me[1]), v=(1.0, 0.0))
-    assert core.on_estimate(first, now) and core.on_estimate(second, now + 10_000)
+    assert core.on_estimate(dataclasses.replace(_est(2, now), p=(me[0] + 0.51, me[1]),
+                                                v=(1.0, 0.0)), now)
     core.park(2)
     (x, y), = core.parked.values()
-    assert abs(x - (me[0] + 0.51 + 1.0 + 1.0)) < 1e-6 and abs(y - me[1]) < 1e-9
+    assert abs(x - (me[0] + 0.51 + 1.0)) < 1e-6 and abs(y - me[1]) < 1e-9
 
 
 def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_its_velocity():
     """Its last broadcast says it commands (0, -3) m/s^2 (a commit just turned it), while its
     velocities still show (+2, 0) m/s^2: the commanded one is what its vehicle flies for
-    COM_OF_LOSS_T, so it is parked at p + v + u / 2."""
+    COM_OF_LOSS_T, so it is parked at p + v + u / 2; a command above the tilt limit is
+    capped."""
     import dataclasses
     core = _core()
     now = 1_000_000_000
@@ -111,3 +110,8 @@ def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_it
     core.park(2)
     (x, y), = core.parked.values()
     assert abs(x - (me[0] + 0.51 + 1.0)) < 1e-6 and abs(y - (me[1] - 1.5)) < 1e-6
+    third = dataclasses.replace(_est(3, now + 10_000), p=(me[0], me[1] + 0.5), v=(0.0, 0.0),
+                                u=(0.0, 50.0))
+    assert core.on_estimate(third, now + 10_000)
+    core.park(3)
+    assert abs(core.parked[3][1] - (me[1] + 0.5 + 0.5 * core.PARK_MAX_ACCEL)) < 1e-6

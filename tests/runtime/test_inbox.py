@@ -50,11 +50,6 @@ def test_garbage_and_wrong_kinds_are_counted_and_dropped():
     assert c == Counter(decode_error=2, wrong_kind=3)
 
 
-def test_departures_are_other_agents_tokens_going():
-    io = _io(membership=deque([(2, True), (3, False), (1, False), (4, False)]))
-    assert list(Inbox(io, 1, Counter()).departures()) == [3, 4]  # type: ignore[arg-type]
-
-
 def test_tokens_give_both_kinds_of_other_agents_in_order():
     io = _io(membership=deque([(2, True), (1, False), (3, False)]),
              readiness=deque([(3, True), (1, True), (2, False)]))
