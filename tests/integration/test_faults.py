@@ -37,7 +37,7 @@ _PINNED = ("the formation flies on over the dead vehicle's loiter point; a survi
            "(docs/faults.md, Open)")
 KNOWN_OPEN = {
     "kill_mid_prepare": _DEAD_VEHICLE,
-    "kill_after_commit": _PINNED,
+    "kill_after_commit": _DEAD_VEHICLE + "; or " + _PINNED,
 }
 
 
