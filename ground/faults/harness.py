@@ -262,7 +262,8 @@ class UpRun:
         self.seen = self.tap.seen
         self.returncode: int | None = None
         self.killed_by: tuple[float, Event] | None = None  # kill_on_event's victim
-        self.commands: list[tuple[tuple[str, ...], int, str]] = []  # operator commands sent
+        # operator commands sent: (args, exit code, last output line, wall time taken [s])
+        self.commands: list[tuple[tuple[str, ...], int, str, float]] = []
         self.armed: threading.Event | None = None  # kill_on_event's flag
 
     # ------------------------------------------------------------------ lifetime
@@ -405,13 +406,15 @@ class UpRun:
         code, its output's last line)."""
         cmd = [sys.executable, "-m", "ground.cli", "command", *args, "--swarm", self.swarm,
                "--zenoh", f"tcp/127.0.0.1:{self.port}"]
+        t0 = time.monotonic()
         try:
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
         except subprocess.TimeoutExpired:
             raise HarnessError(f"goalswap command {' '.join(args)} did not end within "
                                f"{timeout_s:g} s") from None
         lines = (r.stdout + r.stderr).strip().splitlines()
-        self.commands.append((args, r.returncode, lines[-1] if lines else ""))
+        self.commands.append((args, r.returncode, lines[-1] if lines else "",
+                              time.monotonic() - t0))
         return r.returncode, lines[-1] if lines else ""
 
     # ------------------------------------------------------------------ the end
@@ -550,8 +553,8 @@ def _run_once(spec: CaseSpec, work_dir: Path, scenario: str | Path) -> CaseResul
                 problems += spec.extra(rec, fault)
             if spec.describe is not None:
                 verdict.notes += spec.describe(rec, fault)
-            verdict.notes += [f"goalswap command {' '.join(a)}: exit {rc}: {last}"
-                              for a, rc, last in run.commands]
+            verdict.notes += [f"goalswap command {' '.join(a)}: exit {rc} after {took:.1f} s: "
+                              f"{last}" for a, rc, last, took in run.commands]
             failsafes = vehicle_failsafes(tl, 0.0, fault.end_s)
         except (OSError, ValueError, GoalswapError) as exc:
             problems.append(f"recording: {exc}")
