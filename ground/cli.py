@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("ground.recording.plot", "summary.json and figures from a recording (RUN_DIR, .mcap)"),
     "compose": ("ground.launch.compose", "print a docker-compose file for a scenario"),
     "health": ("ground.launch.health", "exit 0 if a swarm role is alive on zenoh (healthchecks)"),
+    "secure": ("ground.secure.cli", "create / show / bundle a security profile (TLS, ACL, keys)"),
 }
 
 
