@@ -50,6 +50,7 @@ from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID, Keys, agent_of_key
 from gscommon.kinds import EventKind
+from gscommon.secure import GROUND, add_secure_argument, resolve_secure
 from gscommon.validate import OneLineParser, count, key_segment, number
 from gscommon.wire import (
     COMMANDS,
@@ -348,12 +349,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--arm", action="store_true",
                     help="resume: arm a vehicle that is disarmed (e.g. after a plant or "
                          "autopilot restart) and re-enter OFFBOARD")
+    add_secure_argument(ap, GROUND)
     args = ap.parse_args(argv)
+    resolve_secure(ap, args, GROUND, insecure_default=DEFAULT_ROUTER)
     try:
         keys = Keys(args.swarm)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    session = open_session(args.mode, connect=args.zenoh or [DEFAULT_ROUTER])
+    session = open_session(args.mode, connect=args.zenoh, creds=args.creds)
     try:
         tally = send_command(session, keys, args.cmd, args.target, args.timeout, args.retry,
                              arm=args.arm)

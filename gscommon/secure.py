@@ -28,6 +28,12 @@ from gscommon.errors import GoalswapError
 
 __all__ = [
     "FIXED_ROLES",
+    "GROUND",
+    "LEADER",
+    "MONITOR",
+    "PLANT",
+    "RECORDER",
+    "ROUTER",
     "SCHEMA",
     "Profile",
     "RoleCreds",
@@ -37,6 +43,7 @@ __all__ = [
     "creds_from",
     "follower_role",
     "load_profile",
+    "resolve_secure",
     "secure_endpoints",
 ]
 
@@ -261,3 +268,25 @@ def creds_from(secure_dir: str | os.PathLike[str] | None, role: str) -> RoleCred
     if secure_dir is None:
         return None
     return load_profile(secure_dir).role(role)
+
+
+def resolve_secure(ap: argparse.ArgumentParser, args: argparse.Namespace, role: str,
+                   attr: str = "zenoh", option: str = "--zenoh",
+                   insecure_default: str = "tcp/127.0.0.1:7447") -> RoleCreds | None:
+    """After ``ap.parse_args``: with ``--secure DIR``, ``role``'s credentials and the
+    endpoints in ``args.<attr>`` checked to be TLS (default ``tls/127.0.0.1:7447``);
+    without, the endpoints default to ``insecure_default``. A bad profile or endpoint is
+    ``ap.error`` (one line, exit 2). Sets ``args.creds`` too."""
+    args.creds = None
+    if args.secure is None:
+        setattr(args, attr, getattr(args, attr) or [insecure_default])
+        return None
+    if getattr(args, "mode", "client") == "peer":
+        ap.error("--mode peer with --secure: a secured session is a client of the router, "
+                 "which enforces the access rules")
+    try:
+        args.creds = creds_from(args.secure, role)
+        setattr(args, attr, secure_endpoints(getattr(args, attr), option))
+    except SecureError as exc:
+        ap.error(str(exc))
+    return args.creds

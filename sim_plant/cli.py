@@ -17,10 +17,12 @@ import argparse
 import logging
 import signal
 import sys
+from collections.abc import Iterable
 from types import FrameType
 
 from gscommon.errors import GoalswapError
 from gscommon.scenario import load_scenario
+from gscommon.secure import PLANT, Profile, add_secure_argument, load_profile, secure_endpoints
 from gscommon.validate import (
     HOVER_ALTITUDE_M,
     MAX_SEED,
@@ -79,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="zenoh router endpoint for --truth (tcp/127.0.0.1:7447)")
     ap.add_argument("--truth-rate-hz", type=_TRUTH_RATE, default=20.0,
                     help="ground-truth publication rate, 0 < hz <= 1000 (20)")
+    add_secure_argument(ap, PLANT)
     ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=None,
                     help="seed for random initial positions (default: the scenario's)")
     ap.add_argument("--log-level", default="info",
@@ -105,12 +108,31 @@ def _options(args: argparse.Namespace, vehicle_count_hint: int) -> PlantOptions:
     if all_key is not None:
         keys = {i: keys.get(i, all_key) for i in range(1, vehicle_count_hint + 1)}
     vids = parse_vehicle_ids(args.vehicles) if args.vehicles else None
+    profile = load_profile(args.secure) if args.secure is not None else None
+    truth_zenoh: tuple[tuple[str, str], ...] = ()
+    if profile is not None:
+        keys = _profile_keys(profile, vids or range(1, vehicle_count_hint + 1), keys)
+        truth_zenoh = tuple(profile.role(PLANT).zenoh_inserts("client"))
+        connect = tuple(secure_endpoints(args.zenoh_connect, "--zenoh-connect"))
+    else:
+        connect = tuple(args.zenoh_connect or ("tcp/127.0.0.1:7447",))
     # --rate-hz, --truth-rate-hz and --truth were checked by the parser (gscommon/validate.py)
     return PlantOptions(ports=ports, vehicle_ids=vids, physics_rate_hz=args.rate_hz,
                         hover_altitude_m=args.hover_altitude_m, signing_keys=keys,
                         gcs_link=not args.no_gcs, seed=args.seed, truth_swarm=args.truth,
-                        truth_connect=tuple(args.zenoh_connect or ("tcp/127.0.0.1:7447",)),
-                        truth_rate_hz=args.truth_rate_hz)
+                        truth_connect=connect, truth_rate_hz=args.truth_rate_hz,
+                        truth_zenoh=truth_zenoh)
+
+
+def _profile_keys(profile: Profile, vids: Iterable[int], given: dict[int, bytes]
+                  ) -> dict[int, bytes]:
+    """``--secure``: every hosted vehicle's signing key from the profile (a ``--signing-key``
+    given for a vehicle wins)."""
+    out = dict(given)
+    for vid in vids:
+        if vid not in out:
+            out[vid] = load_signing_key(profile.mavlink_key_path(vid))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -81,6 +81,9 @@ class PlantOptions:
     truth_swarm: str | None = None  # publish ground truth on zenoh under gs/<swarm>/truth/
     truth_connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     truth_rate_hz: float = 20.0
+    # more zenoh configuration for the truth session: the security profile's (key, JSON5)
+    # pairs (TLS, the plant role's credentials; gscommon/secure.py)
+    truth_zenoh: tuple[tuple[str, str], ...] = ()
 
 
 def hosted_vehicle_ids(scenario: Scenario, requested: tuple[int, ...] | None) -> tuple[int, ...]:
@@ -208,7 +211,8 @@ class PlantServer:
     def _open_truth(self, swarm: str) -> None:
         """The zenoh publisher of truth, events and statistics; optional, never fatal."""
         try:
-            self.truth = TruthPublisher(swarm, self.vehicle_ids, self.options.truth_connect)
+            self.truth = TruthPublisher(swarm, self.vehicle_ids, self.options.truth_connect,
+                                        inserts=self.options.truth_zenoh)
         except Exception as exc:  # noqa: BLE001 - truth is optional, never fatal
             log.warning("ground truth on zenoh disabled: %s", exc)
 

@@ -23,7 +23,9 @@ class TruthPublisher:
     :meth:`publish_stats`."""
 
     def __init__(self, swarm: str, vehicle_ids: Sequence[int], connect: Sequence[str],
-                 mode: str = "client") -> None:
+                 mode: str = "client", inserts: Sequence[tuple[str, str]] = ()) -> None:
+        """``inserts``: more zenoh configuration, (key, JSON5 value) pairs: the security
+        profile's TLS and credentials of the plant role (gscommon/secure.py)."""
         import zenoh  # only when truth publishing is asked for
 
         conf = zenoh.Config()
@@ -31,6 +33,8 @@ class TruthPublisher:
         conf.insert_json5("connect/endpoints", _json_list(connect))
         conf.insert_json5("listen/endpoints", "[]")
         conf.insert_json5("scouting/multicast/enabled", "false")
+        for key, value in inserts:
+            conf.insert_json5(key, value)
         self._session = zenoh.open(conf)
         keys = Keys(swarm)
         self._pubs = {vid: self._session.declare_publisher(

@@ -7,8 +7,10 @@ import logging
 
 from agent.runtime.impair import ImpairError, ImpairSpec, parse_impair
 from agent.runtime.zsession import DEFAULT_ROUTER
+from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.secure import add_secure_argument, follower_role, load_profile, secure_endpoints
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
     BEACON_RATE_HZ,
@@ -39,6 +41,27 @@ def _impair(text: str) -> ImpairSpec:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _secure(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``--secure DIR``: this follower's zenoh credentials (``args.creds``, None without a
+    profile), tls/ endpoints, and its vehicle's MAVLink signing key from the profile unless
+    ``--mavlink-key`` names one (``args.mavlink_key``: the key file, read by the MAVLink
+    link's option)."""
+    args.creds = None
+    if args.secure is None:
+        return
+    if args.mode == "peer":
+        ap.error("--mode peer with --secure: a secured follower is a client of the router, "
+                 "which enforces the access rules")
+    try:
+        profile = load_profile(args.secure)
+        args.creds = profile.role(follower_role(args.id))
+        args.zenoh = secure_endpoints(args.zenoh)
+        if getattr(args, "mavlink_key", None) is None:
+            args.mavlink_key = str(profile.mavlink_key_path(args.id))
+    except GoalswapError as exc:
+        ap.error(str(exc))
+
+
 def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.Namespace]:
     """The command line of ``goalswap agent`` (logging configured, scenario loaded and the
     id checked against it; argparse errors exit 2 naming the bad option)."""
@@ -51,6 +74,7 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--mode", choices=("client", "peer"), default="client",
                     help="zenoh mode (client of a router, default; or peer)")
     ap.add_argument("--listen", action="append", default=[], help="listen endpoint (peer mode)")
+    add_secure_argument(ap, "follower-<id>")
     ap.add_argument("--mavlink", default=None,
                     help="vehicle URL (default udpin:127.0.0.1:<14540+id-1>, PX4 SITL's "
                          "offboard link of instance id-1)")
@@ -91,6 +115,7 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     sc = load_scenario(args.scenario)
     if not 1 <= args.id <= sc.n_agents:
         ap.error(f"--id {args.id}: expected 1..{sc.n_agents} for scenario {sc.name}")
+    _secure(ap, args)
     rate_hz = args.rate_hz or sc.control.rate_hz
     if args.beacon_hz is None:
         args.beacon_hz = min(BEACON_DEFAULT_HZ, rate_hz)

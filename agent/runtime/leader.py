@@ -37,6 +37,7 @@ from agent.timing import Pacer
 from gscommon.keys import Keys, agent_of_key
 from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.secure import LEADER, add_secure_argument, resolve_secure
 from gscommon.validate import CONTROL_RATE_HZ, OneLineParser, duration_s, key_segment, number
 from gscommon.wire import Command, Event, WireError, decode, encode
 
@@ -143,7 +144,7 @@ async def _serve(io: _LeaderIO, sc: Scenario, args: argparse.Namespace,
 async def run_leader(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
-                           lease_ms=LEASE_MS)
+                           lease_ms=LEASE_MS, creds=args.creds)
     with _LeaderIO(session, Keys(args.swarm), args.wait, args.mode) as io:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
@@ -170,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
                          "command, or at once")
     ap.add_argument("--duration", type=duration_s(), default=None,
                     help="stop after this many seconds of mission time")
+    add_secure_argument(ap, LEADER)
     args = ap.parse_args(argv)
-    args.zenoh = args.zenoh or [DEFAULT_ROUTER]
+    resolve_secure(ap, args, LEADER, insecure_default=DEFAULT_ROUTER)
     return asyncio.run(run_leader(args))
 
 

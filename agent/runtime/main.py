@@ -397,7 +397,7 @@ class Agent:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.stop.set)
         session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
-                               lease_ms=LEASE_MS)
+                               lease_ms=LEASE_MS, creds=args.creds)
         with AgentEndpoints(session, self.keys, self.id, self.grid) as io:
             self.attach(io)
             async with VehicleLink(args.mavlink, self.id) as link:

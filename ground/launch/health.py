@@ -32,6 +32,7 @@ from typing import Any
 
 from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID, Keys
+from gscommon.secure import MONITOR, RoleCreds, add_secure_argument, creds_from, secure_endpoints
 from gscommon.validate import OneLineParser, count, number
 
 __all__ = ["HealthError", "HealthResult", "build_parser", "check", "main"]
@@ -68,10 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="give up after S seconds (default 5)")
     ap.add_argument("--ready", action="store_true",
                     help="follower: require ready/<id> (vehicle in OFFBOARD), not only alive")
+    add_secure_argument(ap, MONITOR)
     return ap
 
 
-def _validate(args: argparse.Namespace) -> tuple[str, Keys, list[str]]:
+def _validate(args: argparse.Namespace) -> tuple[str, Keys, list[str], RoleCreds | None]:
     role = "follower" if args.role == "agent" else args.role
     try:
         keys = Keys(args.swarm)
@@ -83,11 +85,13 @@ def _validate(args: argparse.Namespace) -> tuple[str, Keys, list[str]]:
         raise HealthError(f"--id is not used for {role}")
     if args.ready and role != "follower":
         raise HealthError("--ready is only for follower")
-    endpoints = list(args.zenoh or ["tcp/127.0.0.1:7447"])
+    creds = creds_from(args.secure, MONITOR)  # a health check only reads: the monitor role
+    endpoints = (secure_endpoints(args.zenoh) if creds is not None
+                 else list(args.zenoh or ["tcp/127.0.0.1:7447"]))
     for ep in endpoints:
         if not _ENDPOINT.fullmatch(ep):
             raise HealthError(f"--zenoh {ep!r}: expected e.g. tcp/127.0.0.1:7447")
-    return role, keys, endpoints
+    return role, keys, endpoints, creds
 
 
 def _accept(role: str, vehicle: int | None, payload: bytes) -> str | None:
@@ -110,7 +114,8 @@ def _accept(role: str, vehicle: int | None, payload: bytes) -> str | None:
 
 
 def check(role: str, keys: Keys, endpoints: list[str], timeout_s: float,
-          ident: int | None = None, ready: bool = False) -> HealthResult:
+          ident: int | None = None, ready: bool = False,
+          creds: RoleCreds | None = None) -> HealthResult:
     """One bounded check (see the module docstring); never raises for an unhealthy role."""
     import zenoh
 
@@ -123,7 +128,7 @@ def check(role: str, keys: Keys, endpoints: list[str], timeout_s: float,
         return HealthResult(False, f"{role}: no zenoh router at {where} ({refused})")
     try:
         session = open_session("client", connect=endpoints,
-                               timeout_ms=max(100, int(timeout_s * 1000)))
+                               timeout_ms=max(100, int(timeout_s * 1000)), creds=creds)
     except ZenohError as exc:
         return HealthResult(False, f"{role}: no zenoh router at {where} ({exc})")
     if role == "router":
@@ -167,11 +172,11 @@ def check(role: str, keys: Keys, endpoints: list[str], timeout_s: float,
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    role, keys, endpoints = _validate(args)
+    role, keys, endpoints, creds = _validate(args)
     box: list[HealthResult] = []
 
     def _run() -> None:
-        box.append(check(role, keys, endpoints, args.timeout, args.id, args.ready))
+        box.append(check(role, keys, endpoints, args.timeout, args.id, args.ready, creds))
 
     # a daemon thread and a hard bound: a zenoh open/close that hangs must not wedge the
     # healthcheck past its own timeout

@@ -35,12 +35,13 @@ from rich.console import Console
 from rich.live import Live
 
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
-from ground.monitor.render import render_plain, render_rich
+from ground.monitor.render import insecure_banner, render_plain, render_rich
 from ground.monitor.state import SCHEMA, MonitorState
 from ground.monitor.watch import SwarmWatch
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.secure import MONITOR, add_secure_argument, resolve_secure
 from gscommon.validate import OneLineParser, key_segment, number
 
 __all__ = ["SCHEMA", "MonitorState", "main", "run_monitor", "snapshot_once"]
@@ -60,14 +61,18 @@ def _ascii_only(stream: TextIO) -> bool:
 def run_monitor(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
                 stop: Callable[[], bool], plain: bool = False, interval_s: float = 1.0,
                 status_line: Callable[[], str] | None = None, json_lines: bool = False,
-                out: TextIO | None = None) -> dict[str, Any]:
+                out: TextIO | None = None,
+                insecure_endpoint: str | None = None) -> dict[str, Any]:
     """Watch the swarm on ``session`` until ``stop()`` is true; return the last snapshot.
 
     ``plain``: a text block every ``interval_s`` (no cursor control); otherwise a rich live
     view redrawn every ``interval_s`` (at most 4 Hz). ``json_lines``: one JSON snapshot per
     interval instead. ``status_line()`` (e.g. ``goalswap up``'s process summary) is shown
     under the header. ``stop`` is polled every 50 ms; the subscribers are undeclared on
-    return (the session stays open: it is the caller's)."""
+    return (the session stays open: it is the caller's). ``insecure_endpoint``: the swarm
+    runs without authentication there; a red banner says that anyone who reaches it can
+    command the swarm."""
+    banner = insecure_banner(insecure_endpoint) if insecure_endpoint else None
     out = out if out is not None else sys.stdout
     swarm = keys.root.split("/", 1)[1]
     state = MonitorState(swarm, scenario)
@@ -92,22 +97,23 @@ def run_monitor(session: zenoh.Session, keys: Keys, scenario: Scenario | None,
                     else:
                         out.write(render_plain(snap, status_line=status(),
                                                ascii_only=ascii_only, max_events=20,
-                                               after_seq=shown) + "\n\n")
+                                               after_seq=shown, banner=banner) + "\n\n")
                         if snap["events"]:
                             shown = snap["events"][-1]["seq"]
                     out.flush()
                 time.sleep(_POLL_S)
         else:
             console = Console(file=out)
-            with Live(render_rich(state.snapshot(), status_line=status()), console=console,
+            with Live(render_rich(state.snapshot(), status_line=status(), banner=banner),
+                      console=console,
                       auto_refresh=False, transient=False) as live:
                 t_next = time.monotonic()
                 while not stop():
                     watch.drain()
                     if time.monotonic() >= t_next:
                         t_next = time.monotonic() + min(period, 1.0)
-                        live.update(render_rich(state.snapshot(), status_line=status()),
-                                    refresh=True)
+                        live.update(render_rich(state.snapshot(), status_line=status(),
+                                                banner=banner), refresh=True)
                     time.sleep(_POLL_S)
         watch.drain()
         return state.snapshot()
@@ -159,11 +165,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="refresh period [s] (0.05..3600)")
     ap.add_argument("--collect", type=number(0.05, 3600.0, unit="s"), default=1.5,
                     help="--once: collect at most this long [s] (default 1.5; 0.05..3600)")
+    add_secure_argument(ap, MONITOR)
     args = ap.parse_args(argv)
+    resolve_secure(ap, args, MONITOR, insecure_default=DEFAULT_ROUTER)
     keys = _keys(args.swarm)
     sc = load_scenario(args.scenario) if args.scenario else None
-    endpoints = args.zenoh or [DEFAULT_ROUTER]
-    session = open_session(args.mode, connect=endpoints)
+    endpoints = args.zenoh
+    session = open_session(args.mode, connect=endpoints, creds=args.creds)
     try:
         if args.once:
             state = snapshot_once(session, keys, sc, args.collect)
@@ -171,7 +179,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 print(json.dumps(snap, allow_nan=False, indent=1))
             else:
-                print(render_plain(snap, max_events=20, ascii_only=_ascii_only(sys.stdout)))
+                print(render_plain(snap, max_events=20, ascii_only=_ascii_only(sys.stdout),
+                                   banner=None if args.creds else insecure_banner(
+                                       ", ".join(endpoints))))
             if not state.seen_anything:
                 print(f"goalswap monitor: {_nothing_reason(args.swarm, endpoints, args.collect)}",
                       file=sys.stderr)
@@ -186,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, on_signal)
         plain = args.plain or not sys.stdout.isatty()
         run_monitor(session, keys, sc, lambda: stopping, plain=plain, interval_s=args.interval,
-                    json_lines=args.json)
+                    json_lines=args.json,
+                    insecure_endpoint=None if args.creds else ", ".join(endpoints))
         return 0
     finally:
         session.close()

@@ -204,17 +204,25 @@ def _event_line(e: dict[str, Any]) -> str:
     return f"{when} {who}: {e.get('text')}"
 
 
+def insecure_banner(endpoint: str) -> str:
+    """The warning a monitor on an unauthenticated swarm shows above everything."""
+    return f"INSECURE: anyone who reaches {endpoint} can command this swarm"
+
+
 def render_plain(s: dict[str, Any], max_events: int = 8, status_line: str | None = None,
-                 ascii_only: bool = False, after_seq: int = 0) -> str:
+                 ascii_only: bool = False, after_seq: int = 0,
+                 banner: str | None = None) -> str:
     """A compact text block (fixed-width columns, no escape codes). Only events with a
-    ``seq`` above ``after_seq`` are listed (a scrolling log shows each line once)."""
+    ``seq`` above ``after_seq`` are listed (a scrolling log shows each line once).
+    ``banner``: a warning line above the block (:func:`insecure_banner`)."""
     cols = ASCII_COLUMNS if ascii_only else COLUMNS
     rows = [list(cols)] + [agent_cells(a) for a in s.get("agents") or []]
     widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
     sep, _ = closest_text(s)
     status, _ = status_text(s)
-    lines = ["== goalswap monitor: " + _header(s) + (f"  {sep}" if sep else "")
-             + (f"  {status}" if status else "")]
+    lines = [f"!! {banner} !!"] if banner else []
+    lines.append("== goalswap monitor: " + _header(s) + (f"  {sep}" if sep else "")
+                 + (f"  {status}" if status else ""))
     if status_line:
         lines.append(status_line)
     lines.append(_sums(s, ascii_only))
@@ -236,8 +244,8 @@ _STATUS_STYLE = {"ok": "", "drift": "red", "stale": "yellow", "left": "dim", "si
 
 
 def render_rich(s: dict[str, Any], max_events: int = 10,
-                status_line: str | None = None) -> RenderableType:
-    """Header, agent table and event log for ``rich.live.Live``."""
+                status_line: str | None = None, banner: str | None = None) -> RenderableType:
+    """Header, agent table and event log for ``rich.live.Live``; ``banner`` in red above."""
     head = Text(_header(s), style="bold")
     sep, flagged = closest_text(s)
     if sep:
@@ -245,7 +253,8 @@ def render_rich(s: dict[str, Any], max_events: int = 10,
     status, warn = status_text(s)
     if status:
         head.append("  " + status, style="bold red" if warn else "bold green")
-    parts: list[RenderableType] = [head]
+    parts: list[RenderableType] = [Text(banner, style="bold white on red")] if banner else []
+    parts.append(head)
     if status_line:
         parts.append(Text(status_line, style="cyan"))
     parts.append(Text(_sums(s, False)))

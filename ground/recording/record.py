@@ -48,6 +48,7 @@ from ground.recording.schemas import (
 )
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
+from gscommon.secure import RECORDER, RoleCreds, add_secure_argument, resolve_secure
 from gscommon.validate import OneLineParser, duration_s, key_segment
 
 __all__ = ["McapSink", "RecordError", "goalswap_version", "main", "record", "run_metadata"]
@@ -181,6 +182,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=duration_s(), default=None,
                     help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     ap.add_argument("--quiet", action="store_true", help="no line at start")
+    add_secure_argument(ap, RECORDER)
     return ap
 
 
@@ -199,7 +201,8 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
            mode: str = "client", scenario_path: str | None = None,
            duration_s: float | None = None, poll_s: float = 0.01, flush_s: float = 0.1,
            should_stop: Callable[[], bool] = lambda: False,
-           on_start: Callable[[str], None] | None = None) -> McapSink:
+           on_start: Callable[[str], None] | None = None,
+           creds: RoleCreds | None = None) -> McapSink:
     """Record until ``should_stop()`` or ``duration_s``; returns the (closed) sink.
 
     Options and the scenario are checked before the output file is created, and the file
@@ -216,7 +219,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
     path = Path(out)
     stream = _open_out(path)
-    session = _open_session(mode, endpoints, stream, path)
+    session = _open_session(mode, endpoints, stream, path, creds)
     start_ns = time.time_ns()
     meta = run_metadata(swarm, start_ns, mode, endpoints, sc_name, scenario_path,
                         socket.gethostname())
@@ -244,13 +247,14 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     return sink
 
 
-def _open_session(mode: str, endpoints: tuple[str, ...], stream: IO[bytes], path: Path) -> Any:
+def _open_session(mode: str, endpoints: tuple[str, ...], stream: IO[bytes], path: Path,
+                  creds: RoleCreds | None) -> Any:
     """The zenoh session; if it cannot be opened the new output file is closed and removed
     (no empty recording is left behind)."""
     from agent.runtime.zsession import open_session
 
     try:
-        return open_session(mode, connect=endpoints)
+        return open_session(mode, connect=endpoints, creds=creds)
     except BaseException:
         stream.close()
         path.unlink(missing_ok=True)
@@ -328,7 +332,9 @@ def _pump(sink: McapSink, data_sub: Any, liv_sub: Any, duration_s: float | None,
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    ap = _parser()
+    args = ap.parse_args(argv)
+    resolve_secure(ap, args, RECORDER)
     stop = False
 
     def on_signal(_sig: int, _frame: FrameType | None) -> None:
@@ -341,7 +347,8 @@ def main(argv: list[str] | None = None) -> int:
         sink = record(args.out, args.swarm, tuple(args.zenoh) if args.zenoh else None,
                       args.mode, args.scenario, args.duration, should_stop=lambda: stop,
                       on_start=None if args.quiet else
-                      (lambda line: print(line, file=sys.stderr, flush=True)))
+                      (lambda line: print(line, file=sys.stderr, flush=True)),
+                      creds=args.creds)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
