@@ -41,6 +41,7 @@ from agent.core import scalar
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
+from gscommon.binding import max_ahead_us
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
 
@@ -122,7 +123,7 @@ class FollowerCore:
         # with 20 ms of slack: our tick reads the clock before it polls, and a loaded field
         # run saw 2 samples in ~5,000 arrive 2-3 periods "ahead" (the tick had lost the GIL
         # between the two); the tick itself still skips such a sample until it is due
-        self._ahead_us = 2 * self._h_us + 20_000
+        self._ahead_us = max_ahead_us(self.control_dt_s)  # gscommon/binding.py
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
@@ -216,6 +217,17 @@ class FollowerCore:
             if (prev := self.latest.get(agent)) is not None and msg.t_us > prev.msg.t_us:
                 self._beyond[agent] = msg.t_us
             return False
+        if not self._admissible(agent, msg, rx_us):
+            return False
+        self.slots.learn(agent - 1, msg.slot, msg.epoch)
+        self.latest[agent] = NeighbourSample(msg, rx_us)
+        if self.parked:
+            self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
+        return True
+
+    def _admissible(self, agent: int, msg: Estimate, rx_us: int) -> bool:
+        """Not from our future, not older than the newest kept, not an epoch jump (each
+        dropped one counted)."""
         if msg.t_us - rx_us > self._ahead_us:
             # stamped more than two periods ahead of our clock (a skewed clock or a forgery):
             # the estimator would discard it anyway, and kept as the newest it would make
@@ -227,10 +239,11 @@ class FollowerCore:
             if msg.t_us < prev.msg.t_us:  # equal: the same broadcast on its second key
                 self.faults["reordered"] += 1
             return False
-        self.slots.learn(agent - 1, msg.slot, msg.epoch)
-        self.latest[agent] = NeighbourSample(msg, rx_us)
-        if self.parked:
-            self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
+        if not self.slots.admits(agent - 1, msg.epoch):
+            # an epoch further above every other claim than the protocol can explain
+            # (agent/core/slots.py, epoch bound): a forgery or a broken peer
+            self.faults["epoch_jump"] += 1
+            return False
         return True
 
     def park(self, agent: int) -> bool:

@@ -47,6 +47,7 @@ from typing import Any
 import zenoh
 
 from agent.runtime.zsession import DEFAULT_ROUTER, open_session
+from gscommon.binding import sender_mismatch
 from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID, Keys, agent_of_key
 from gscommon.kinds import EventKind
@@ -92,6 +93,7 @@ class AckTally:
     left: set[int] = field(default_factory=set)
     unexpected: dict[int, bool] = field(default_factory=dict)  # acks from agents not asked
     foreign: int = 0  # acks of other commands / seqs (another ground station)
+    forged: int = 0  # acks whose agent is not the one their key names (dropped)
     leader_was_running: bool | None = None  # start only: None = leader not heard before
     leader_running: bool = False
     leader_started: bool = False  # its mission_start event arrived
@@ -155,6 +157,9 @@ class AckTally:
             lines.append("  no agent alive in the swarm (no alive/<id> liveliness token)"
                          if self.target == 0 else "")
         lines += [f"  agent {a}: {self._answer(a)}" for a in sorted(self.expected)]
+        if self.forged:
+            lines.append(f"  {self.forged} forged ack(s) dropped (agent not the one its "
+                         "ack/<id> key names)")
         for a, ok in sorted(self.unexpected.items()):
             lines.append(f"  agent {a}: {'accepted' if ok else 'refused'} (joined after the "
                          "command was sent)")
@@ -205,6 +210,7 @@ class _Exchange:
                  clock: Callable[[], float]) -> None:
         self.keys = keys
         self.clock = clock
+        self.forged = 0  # acks dropped by the sender binding
         self.joins: deque[tuple[int, bool]] = deque()
         self.alive: set[int] = set()
         ring = zenoh.handlers.RingChannel
@@ -245,7 +251,17 @@ class _Exchange:
         return out
 
     def poll_acks(self) -> list[CommandAck]:
-        return [m for m in _drain(self.acks) if isinstance(m, CommandAck)]
+        """The acks that arrived; one whose agent is not its ``ack/<id>`` key's is dropped
+        and counted (``forged``): only agent i may answer for agent i."""
+        out = []
+        for key, m in _drain_keyed(self.acks):
+            if not isinstance(m, CommandAck):
+                continue
+            if sender_mismatch(self.keys.root, key, m) is not None:
+                self.forged += 1
+                continue
+            out.append(m)
+        return out
 
     def poll_leader(self) -> tuple[bool | None, bool]:
         """(running: None if no leader state arrived, mission_start event seen)."""
@@ -254,16 +270,22 @@ class _Exchange:
             if isinstance(m, LeaderState):
                 running = m.running or bool(running)
         started = any(isinstance(m, Event) and m.kind == EventKind.MISSION_START
-                      for m in _drain(self.leader_ev))
+                      and sender_mismatch(self.keys.root, k, m) is None
+                      for k, m in _drain_keyed(self.leader_ev))
         return running, started
 
 
 def _drain(sub: Any) -> list[Any]:
     """Every message waiting on a RingChannel subscriber; undecodable payloads dropped."""
+    return [m for _, m in _drain_keyed(sub)]
+
+
+def _drain_keyed(sub: Any) -> list[tuple[str, Any]]:
+    """(key, message) of every message waiting on ``sub``; undecodable payloads dropped."""
     out = []
     while (smp := sub.try_recv()) is not None:
         try:
-            out.append(decode(smp.payload.to_bytes()))
+            out.append((str(smp.key_expr), decode(smp.payload.to_bytes())))
         except WireError:
             continue
     return out
@@ -320,6 +342,7 @@ def _collect(ex: _Exchange, tally: AckTally, deadline: float, retry_s: float,
                 tally.on_left(a)
         for ack in ex.poll_acks():
             tally.on_ack(ack)
+        tally.forged = ex.forged
         r, started = ex.poll_leader()
         tally.on_leader(bool(r), started)
         if tally.done() or ex.clock() >= deadline:

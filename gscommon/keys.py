@@ -5,7 +5,7 @@
 | ``leader/state``             | leader    | LeaderState at the control rate    |
 | ``est/<cell>/<agent>``       | agent     | Estimate at the beacon rate (20 Hz)|
 | ``ctl/<agent>``              | agent     | Estimate at the control rate       |
-| ``swap/<dest>``              | agent     | Swap (two-phase protocol)          |
+| ``swap/<dest>/<src>``        | agent src | Swap (two-phase protocol) to dest  |
 | ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
 | ``events/<agent>``           | any       | Event on change (``events/leader``:|
 |                              |           | mission_start, mission_end;        |
@@ -19,6 +19,10 @@
 | liveliness ``alive/<agent>`` | agent     | membership token                   |
 | liveliness ``ready/<agent>`` | agent     | its vehicle is in OFFBOARD         |
 | liveliness ``leader/alive``  | leader    | the leader is up (failsafe input)  |
+
+Every per-agent key ends in its sender's id (``swap/<dest>/<src>`` names both), so the
+router's access control binds each key to one authenticated role and every receiver checks
+that a payload's claimed sender is the one its key names (gscommon/binding.py).
 
 Cells: an agent publishes its estimate under the cell of its current position and
 subscribes to the 3^d cells around a *home* cell that it re-centres with hysteresis. With
@@ -80,8 +84,13 @@ class Keys:
     def est_all(self) -> str:
         return f"{self.root}/est/**"
 
-    def swap(self, dest: int) -> str:
-        return f"{self.root}/swap/{dest}"
+    def swap(self, dest: int | str, src: int | str) -> str:
+        """Where ``src`` sends its swap-protocol messages to ``dest``."""
+        return f"{self.root}/swap/{dest}/{src}"
+
+    def swap_inbox(self, me: int) -> str:
+        """Every swap-protocol message addressed to ``me`` (any sender)."""
+        return f"{self.root}/swap/{me}/*"
 
     def telemetry(self, agent: int | str) -> str:
         return f"{self.root}/telemetry/{agent}"

@@ -28,7 +28,7 @@ Kinds:
                     swap transaction it is locked in, if any (the protocol's ``Broadcast``:
                     epochs + lock let anyone reconcile a missed commit).
   ``L`` Leader    — the virtual leader's state (``leader/state``).
-  ``S`` Swap      — a swap-protocol message (``swap/<dest>``), body a plain dict.
+  ``S`` Swap      — a swap-protocol message (``swap/<dest>/<src>``), body a plain dict.
   ``T`` Telemetry — per-agent loop and error statistics (``telemetry/<agent>``).
   ``V`` Event     — swaps, joins/leaves, faults, failsafes (``events/<agent>``).
   ``C`` Command   — ground commands (``cmd``): start, pause, resume, hold, land; version 2

@@ -33,6 +33,27 @@ N_bar_m, m in N_bar_alpha u N_bar_beta - {alpha, beta}, and for the goals
 p*_alpha <-> p*_beta; as the slot graph never changes, every swap keeps the spanning tree of
 Assumption 4.
 
+**Epoch bound** (issue 11: defence in depth inside an authenticated swarm). An agent's view
+(``me`` given) does not learn a claim whose epoch jumps further above the evidence than the
+protocol can explain: a claim of agent j with epoch e is refused (counted in
+:attr:`SlotView.epoch_jumps`) when e > M_j + K, where M_j is the highest epoch the view knows
+of anyone but j (its own claim and forgotten claims included) and K = :func:`epoch_allowance`
+(2 x EPOCH_STEP x n). Why no legitimate claim is refused: every epoch is made by a
+transaction (swap E_T = max(e_a, e_b) + 1, fence E_T + 1, late commit E_T + 2, MOVE
+max(e_a, max on v) + 1, a step or two more while that is an aborted swap's evidence) or a
+join (max seen + 1): at most EPOCH_STEP above an epoch some agent knew. Each agent is in at
+most one transaction per assignment instant, so in one instant a chain of transactions
+through all n agents raises the swarm's highest epoch by at most EPOCH_STEP x n; K allows
+the view to lag two such instants behind the agents it hears. Where it may lag further it
+has no evidence, and learns the next claim it hears of the agent unbounded (whatever that
+claim is, it uses up the credit): an agent never heard (or forgotten: its process went) and
+an agent that was absent (its liveliness tokens were gone: a partition, a restart).
+Excluding j's own claim from M_j means an insider cannot ratchet:
+each of its claims is bounded by what the *others* claim, which rises only through
+transactions. So "agent 5 holds slot 2, epoch 10000" is refused while agent 5 is heard;
+what a compromised follower can still do is claim a slot at an epoch within K of the
+others' (docs/swap-protocol.md, "Faults": epoch bound).
+
 Freshness is the caller's: the agents it currently hears, as a set (``fresh``), because the
 follower judges a sample by its age on its own clock and the protocol by its broadcast's.
 Indices are 0-based (agent id = index + 1). Pure: no clock, no I/O.
@@ -47,7 +68,17 @@ import numpy as np
 
 from gscommon.scenario import Scenario
 
-__all__ = ["SlotGraph", "SlotView", "join_claim"]
+__all__ = ["EPOCH_STEP", "SlotGraph", "SlotView", "epoch_allowance", "join_claim"]
+
+# the most one transaction (or a join) puts an epoch above the highest its maker knew: the
+# late commit's E_T + 2 = max(e_a, e_b) + 3
+EPOCH_STEP = 3
+
+
+def epoch_allowance(n_agents: int) -> int:
+    """K of the epoch bound (module doc): two instants' worth of the longest chain of
+    transactions through ``n_agents`` agents."""
+    return 2 * EPOCH_STEP * max(1, n_agents)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +128,7 @@ class SlotView:
     picture this is (its claim must be given; only :meth:`move` changes it)."""
 
     def __init__(self, graph: SlotGraph, claims: Mapping[int, tuple[int, int]],
-                 me: int | None = None) -> None:
+                 me: int | None = None, epoch_bound: int | None = -1) -> None:
         n = graph.n
         for a, (s, e) in claims.items():
             if not (0 <= a < n and 0 <= s < n and e >= 0):
@@ -113,6 +144,13 @@ class SlotView:
         self._floor: dict[int, int] = {}  # slot -> highest epoch of a forgotten claim on it
         self._holders: dict[int, int] | None = None
         self.version = 0  # incremented by every change (callers cache on it)
+        # K of the epoch bound (module doc); None: unbounded (the idealised assigner's
+        # truth, me None, by default)
+        self.epoch_bound: int | None = (
+            (epoch_allowance(n) if me is not None else None) if epoch_bound == -1
+            else epoch_bound)
+        self._unbounded: set[int] = set()  # agents whose next new claim is learnt unbounded
+        self.epoch_jumps = 0  # claims refused by the epoch bound
 
     @classmethod
     def initial(cls, graph: SlotGraph, me: int | None = None) -> SlotView:
@@ -130,9 +168,10 @@ class SlotView:
         return cls(graph, {i: (s, 0) for i, s in enumerate(slots)}, me)
 
     def copy(self) -> SlotView:
-        out = SlotView(self.graph, self._claims, self.me)
+        out = SlotView(self.graph, self._claims, self.me, self.epoch_bound)
         out._absent = set(self._absent)
         out._floor = dict(self._floor)
+        out._unbounded = set(self._unbounded)
         return out
 
     # ------------------------------------------------------------------ claims
@@ -178,17 +217,40 @@ class SlotView:
 
     def learn(self, agent: int, slot: int, epoch: int) -> bool:
         """Keep ``agent``'s claim (slot, epoch) if it is newer (higher epoch) than the one
-        known. My own claim, agents and slots outside the graph are not learnt. True if
-        anything changed."""
+        known and the epoch bound admits it (module doc; refused: ``epoch_jumps``). My own
+        claim, agents and slots outside the graph are not learnt. True if anything
+        changed. Any claim heard of an agent uses up its unbounded credit."""
         n = self._n
         if agent == self.me or not (0 <= agent < n and 0 <= slot < n):
             return False
         cur = self._claims.get(agent)
         if cur is not None and epoch <= cur[1]:
+            self._unbounded.discard(agent)  # heard again: the credit is for its next claim
             return False
+        if not self.admits(agent, epoch):
+            self.epoch_jumps += 1
+            return False
+        self._unbounded.discard(agent)
         self._claims[agent] = (slot, epoch)
         self._changed()
         return True
+
+    def admits(self, agent: int, epoch: int) -> bool:
+        """Whether the epoch bound (module doc) lets this view learn a claim of ``agent``
+        at ``epoch``: unbounded views, agents never heard, forgotten or back from an
+        absence, epochs not above the one known, and epochs at most K above the highest any
+        other agent is known at."""
+        k = self.epoch_bound
+        if k is None or agent not in self._claims or agent in self._unbounded:
+            return True
+        if epoch <= self._claims[agent][1]:
+            return True  # nothing new (a repeat, or older than what is known)
+        fl = self._floor  # scanned only for a new epoch of agent (a transaction's result)
+        top = max(fl.values(), default=0)
+        for a, (_, e) in self._claims.items():
+            if a != agent and e > top:
+                top = e
+        return epoch <= top + k
 
     def set_present(self, agent: int, present: bool) -> bool:
         """Mark ``agent`` present (default) or absent (module doc); True if it changed."""
@@ -198,6 +260,7 @@ class SlotView:
             self._absent.discard(agent)
         else:
             self._absent.add(agent)
+            self._unbounded.add(agent)  # what it did while absent is not in our evidence
         self._changed()
         return True
 

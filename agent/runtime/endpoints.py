@@ -3,7 +3,7 @@
 Everything is declared inside one ``ExitStack`` whose first entry closes the session: on
 exit — and when a declaration half-way through start-up raises — whatever was declared is
 undeclared (newest first) and the session closed. The entities that change while flying
-(the leader stream, the control neighbours' ``ctl/<id>``, ``swap/<id>`` publishers, the
+(the leader stream, the control neighbours' ``ctl/<id>``, ``swap/<id>/<me>`` publishers, the
 ``ready/<id>`` token) are kept here too and follow what agent/streams.py decides. zenoh
 callbacks (liveliness only) append to a deque and return: the tick reads them.
 """
@@ -70,7 +70,7 @@ class AgentEndpoints:
                                                     history=True))
         self.leader_ev_sub = self._add(s.declare_subscriber(k.events("leader"),
                                                             zenoh.handlers.RingChannel(8)))
-        self.swap_sub = self._add(s.declare_subscriber(k.swap(self.id),
+        self.swap_sub = self._add(s.declare_subscriber(k.swap_inbox(self.id),
                                                        zenoh.handlers.RingChannel(256)))
         self.cmd_sub = self._add(s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16)))
         self.tel_pub = self._add(s.declare_publisher(k.telemetry(self.id),
@@ -139,12 +139,13 @@ class AgentEndpoints:
             self.ctl_subs.pop(j).undeclare()
 
     def swap_pub(self, dest: int, reliable: bool) -> Any:
-        """The publisher of ``swap/<dest>``: BLOCK for protocol messages that must not
+        """The publisher of ``swap/<dest>/<me>``: BLOCK for protocol messages that must not
         vanish, DROP for the idempotent acks (one of each, keyed by both)."""
         pub = self.swap_pubs.get((dest, reliable))
         if pub is None:
             cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
-            pub = self.session.declare_publisher(self.keys.swap(dest), congestion_control=cc,
+            pub = self.session.declare_publisher(self.keys.swap(dest, self.id),
+                                                 congestion_control=cc,
                                                  priority=zenoh.Priority.INTERACTIVE_HIGH)
             self.swap_pubs[(dest, reliable)] = pub
         return pub

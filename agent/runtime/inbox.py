@@ -2,6 +2,10 @@
 drained by one generator the tick iterates. Nothing from the network raises: a payload
 that does not decode is counted (``decode_error``; the first five and every 1000th
 logged) and dropped, a message of the wrong kind for its key counted (``wrong_kind``).
+A message whose claimed sender is not the one its key names (gscommon/binding.py) is
+dropped and counted in the follower's faults (``sender_mismatch``), logged at most once per
+sender per second and reported to ``report`` (an Event FAULT, same rate); a command whose
+sequence number (the ground's wall clock, us) lies in our future is dropped (``future``).
 With an :class:`~agent.runtime.impair.ImpairSpec` (``--impair``, the fault campaign) the
 estimate samples go through seeded loss, delay and jitter before they are decoded
 (``impair_lost`` counts the dropped ones)."""
@@ -10,7 +14,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from agent.follower import NeighbourSample
@@ -19,6 +23,7 @@ from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.impair import EstimateImpairment, ImpairSpec
 from agent.runtime.tickprof import TickProfile
 from agent.streams import beacon_is_duplicate
+from gscommon.binding import COMMAND_AHEAD_US, FaultGate, is_future, sender_mismatch
 from gscommon.keys import agent_of_key
 from gscommon.kinds import EventKind
 from gscommon.wire import (
@@ -37,14 +42,45 @@ __all__ = ["Inbox"]
 log = logging.getLogger("goalswap.agent")
 
 
+Report = Callable[[str, str], None]  # (key, reason) of a dropped forgery
+
+
 class Inbox:
+    """``faults``: the follower's fault counters (``sender_mismatch``, ``future``; default:
+    ``counters``); ``report(key, reason)`` is called at most once per key per second for a
+    sender mismatch; ``ahead_us``: how far in our future a command's stamp may lie;
+    ``clock_s``: the time the report gate runs on."""
+
     def __init__(self, io: AgentEndpoints, agent_id: int, counters: Counter[str],
-                 prof: TickProfile | None = None, impair: ImpairSpec | None = None) -> None:
+                 prof: TickProfile | None = None, impair: ImpairSpec | None = None, *,
+                 faults: Counter[str] | None = None, report: Report | None = None,
+                 ahead_us: int = COMMAND_AHEAD_US,
+                 clock_s: Callable[[], float] | None = None) -> None:
         self.io, self.id, self.counters, self.prof = io, agent_id, counters, prof
-        self.impair: EstimateImpairment[bytes] | None = (
+        self.faults = counters if faults is None else faults
+        self.root = io.keys.root
+        self.report = report
+        self.ahead_us = ahead_us
+        self._gate = FaultGate(1.0)
+        self._clock_s = clock_s
+        self.impair: EstimateImpairment[tuple[str, bytes]] | None = (
             EstimateImpairment(impair) if impair is not None else None)
         if impair is not None:
             log.warning("received estimates impaired (--impair %s)", impair)
+
+    def bound(self, key: str, msg: Any) -> bool:
+        """Whether ``msg`` comes from the sender ``key`` names (else counted, and reported
+        once per key per second)."""
+        why = sender_mismatch(self.root, key, msg)
+        if why is None:
+            return True
+        n = self.faults["sender_mismatch"] = self.faults["sender_mismatch"] + 1
+        t = self._clock_s() if self._clock_s is not None else float(n)  # no clock: the count
+        if self._gate.allow(key, t):
+            log.warning("dropped a forged message: %s (%d so far)", why, n)
+            if self.report is not None:
+                self.report(key, why)
+        return False
 
     def decode(self, payload: bytes) -> Any:
         try:
@@ -56,8 +92,10 @@ class Inbox:
             return None
 
     def _decoded(self, sub: Any) -> Iterator[Any]:
+        """Decoded messages of ``sub`` whose claimed sender matches their key."""
         while (smp := sub.try_recv()) is not None:
-            if (msg := self.decode(smp.payload.to_bytes())) is not None:
+            if (msg := self.decode(smp.payload.to_bytes())) is not None and self.bound(
+                    str(smp.key_expr), msg):
                 yield msg
 
     def tokens(self) -> Iterator[tuple[str, int, bool]]:
@@ -118,27 +156,29 @@ class Inbox:
                                        now_us, period_us):
                     self.counters["beacon_of_ctl_neighbour"] += 1
                     continue
-                yield from self._arrived(smp.payload.to_bytes(), now_us)
+                yield from self._arrived(str(smp.key_expr), smp.payload.to_bytes(), now_us)
         for sub in ctl.values():
             while (smp := sub.try_recv()) is not None:
-                yield from self._arrived(smp.payload.to_bytes(), now_us)
+                yield from self._arrived(str(smp.key_expr), smp.payload.to_bytes(), now_us)
         if (imp := self.impair) is not None:
-            for payload in imp.due(now_us):
-                yield from self._estimate(payload)
+            for key, payload in imp.due(now_us):
+                yield from self._estimate(key, payload)
             self.counters["impair_lost"] = imp.lost
 
-    def _arrived(self, payload: bytes, now_us: int) -> Iterator[Estimate]:
+    def _arrived(self, key: str, payload: bytes, now_us: int) -> Iterator[Estimate]:
         if self.impair is None:
-            yield from self._estimate(payload)
+            yield from self._estimate(key, payload)
         else:
-            self.impair.admit(payload, now_us)
+            self.impair.admit((key, payload), now_us)
 
-    def _estimate(self, payload: bytes) -> Iterator[Estimate]:
+    def _estimate(self, key: str, payload: bytes) -> Iterator[Estimate]:
         if self.prof:
             self.prof.count("estimates")
         msg = self.decode(payload)
         if isinstance(msg, Estimate):
-            yield msg
+            # the key's sender, not the payload's: est/<cell>/<a> and ctl/<a> end in a
+            if msg.agent == agent_of_key(key) or self.bound(key, msg):
+                yield msg
         elif msg is not None:
             self.counters["wrong_kind"] += 1
 
@@ -150,8 +190,14 @@ class Inbox:
             else:
                 self.counters["wrong_kind"] += 1
 
-    def commands(self) -> Iterator[Command]:
-        """Ground commands for every agent or for us."""
+    def commands(self, now_us: int | None = None) -> Iterator[Command]:
+        """Ground commands for every agent or for us; with ``now_us`` (our wall clock), one
+        whose sequence number — the ground's wall clock when it was sent — lies more than
+        ``ahead_us`` in our future is dropped (``future``): the repeat rule (agent/hold.py)
+        must not be fed a stamp no real ground station can have sent yet."""
         for msg in self._decoded(self.io.cmd_sub):
             if isinstance(msg, Command) and msg.target in (0, self.id):
+                if now_us is not None and is_future(msg.seq, now_us, self.ahead_us):
+                    self.faults["future"] += 1
+                    continue
                 yield msg

@@ -34,6 +34,7 @@ from agent.mission_clock import MissionClock, leader_sample
 from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from agent.timing import Pacer
+from gscommon.binding import COMMAND_AHEAD_US, is_future
 from gscommon.keys import Keys, agent_of_key
 from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario, load_scenario
@@ -58,6 +59,7 @@ class _LeaderIO:
 
     def __init__(self, session: Any, keys: Keys, wait: str, mode: str = "client") -> None:
         self.joins: deque[tuple[str, bool]] = deque()
+        self.future = 0  # commands dropped as stamped in our future
         self._stack = contextlib.ExitStack()
         self._stack.callback(close_or_exit, session, "goalswap leader")
         try:
@@ -107,6 +109,14 @@ class _LeaderIO:
                 bad += 1
                 continue
             if isinstance(msg, Command):
+                # the seq is the ground's wall clock (us): one from our future is a forgery
+                # or a broken clock, and is not acted on (gscommon/binding.py)
+                if is_future(msg.seq, _now_us(), COMMAND_AHEAD_US):
+                    self.future += 1
+                    if self.future in (1, 10, 100, 1000):
+                        print(f"goalswap leader: dropped {self.future} command(s) stamped in "
+                              "the future", file=sys.stderr, flush=True)
+                    continue
                 clock.command(msg.cmd, t_s)
         return bad
 

@@ -50,6 +50,7 @@ from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import open_session
 from agent.streams import beacon_every, position_rate_hz, ready_token_wanted, wants_leader_stream
 from agent.timing import field_swap_timers
+from gscommon.binding import COMMAND_AHEAD_US
 from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys
 from gscommon.kinds import EventKind, format_vehicle
@@ -131,7 +132,9 @@ class Agent:
         """Use ``io``'s zenoh entities (run() opens them; tests pass fakes)."""
         self.io = io
         self.inbox = Inbox(io, self.id, self.counters, self._prof,
-                           impair=getattr(self.args, "impair", None))
+                           impair=getattr(self.args, "impair", None), faults=self.core.faults,
+                           report=self._forged, ahead_us=COMMAND_AHEAD_US,
+                           clock_s=time.monotonic)
         # events raised while the router is gone go out late (agent/runtime/event_outbox.py)
         self.outbox = EventOutbox(io.ev_pub.put, has_router(io.session, self.args.mode),
                                   _now_us)
@@ -148,6 +151,10 @@ class Agent:
     def _event(self, kind: EventKind, **data: Any) -> None:
         log.info("event %s %s", kind, data)
         self.outbox.publish(Event(self.id, _now_us(), kind, data))
+
+    def _forged(self, key: str, reason: str) -> None:
+        """A message whose claimed sender is not its key's (at most once per key per s)."""
+        self._event(EventKind.FAULT, what="sender mismatch", key=key[-80:], detail=reason)
 
     def _watch_leader(self, t: float) -> None:
         """Feed the leader watch (the leader's samples, token and events) and carry out a
@@ -206,7 +213,7 @@ class Agent:
         for sw in inbox.swaps():
             self.counters["swap_rx"] += 1
             self.swapper.on_swap(t, sw, self.swapper.view(t, self._p, self._v))
-        for cmd in inbox.commands():
+        for cmd in inbox.commands(now_us):
             self._on_command(cmd)
 
     def _on_estimate(self, msg: Estimate, now_us: int) -> None:
@@ -421,10 +428,19 @@ class Agent:
         await self.vehicle.shutdown(self._vehicle)
         wall = time.monotonic() - self._t_start
         self._event(EventKind.AGENT_STOP, vehicle=self.sup.state.value,
-                    faults=dict(self.core.faults), counters=dict(self.counters),
+                    faults=self._faults(), counters=dict(self.counters),
                     cpu_process_pct=round(100 * time.process_time() / wall, 2),
                     cpu_main_thread_pct=round(100 * time.thread_time() / wall, 2),
                     wall_s=round(wall, 1))
+
+
+    def _faults(self) -> dict[str, int]:
+        """The follower's fault counters, with the claims its slot view refused from swap
+        messages (the estimates' are counted by the core: both are ``epoch_jump``)."""
+        out = dict(self.core.faults)
+        if jumps := self.core.slots.epoch_jumps:
+            out["epoch_jump"] = out.get("epoch_jump", 0) + jumps
+        return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,6 +5,12 @@ It converts between the wire (gscommon.wire ``Estimate`` / ``Swap``) and the pro
 messages and events. The machine keeps its claims in the follower core's slot view
 (agent/core/slots.py), so its slot changes are the core's. No decisions here.
 Protocol time is the wall clock in seconds, the clock estimate stamps use.
+
+What the wire layer cannot check is checked here, before the machine sees a message: the
+protocol message's own sender (``src``; a PREPARE's and a decision's initiator) must be the
+Swap's ``src``, which the inbox has bound to the key (``sender_mismatch``), and a PREPARE
+stamped more than two control periods + 20 ms in our future is dropped (``future``) —
+kept, it would pass the vote's age check for as long as the forger likes.
 """
 
 from __future__ import annotations
@@ -15,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from agent.core.swap_messages import Broadcast, ProtocolError, TxnId, message_from_dict
+from agent.core.swap_messages import (
+    Broadcast,
+    Prepare,
+    ProtocolError,
+    TxnId,
+    message_from_dict,
+)
 from agent.core.swap_protocol import (
     Action,
     Committed,
@@ -31,6 +43,7 @@ from agent.core.swap_protocol import (
 )
 from agent.core.swap_select import Candidate, may_initiate
 from agent.follower import FollowerCore
+from gscommon.binding import FaultGate, max_ahead_us
 from gscommon.ids import AgentId
 from gscommon.kinds import EventKind, swap_event_kind
 from gscommon.wire import Estimate, Swap
@@ -75,6 +88,8 @@ class SwapAdapter:
         core = self.core
         cfg = SwapConfig.of(core.scenario, timers=self.timers)
         self.sm = SwapAgent(core.agent_id - 1, core.slot, cfg, core.epoch, slots=core.slots)
+        self._ahead_s = max_ahead_us(core.control_dt_s) * 1e-6
+        self._gate = FaultGate(1.0)
 
     @property
     def lock(self) -> tuple[int, int] | None:
@@ -150,8 +165,16 @@ class SwapAdapter:
             if self.errors <= 5:
                 self.emit(EventKind.FAULT, what="bad swap message", detail=str(exc)[:120])
             return
-        if pm.src != msg.src - 1:
-            self.errors += 1
+        faults = self.core.faults
+        if pm.src != msg.src - 1:  # speaks for another agent than the one its key names
+            faults["sender_mismatch"] += 1
+            if self._gate.allow(msg.src, t_s):
+                self.emit(EventKind.FAULT, what="sender mismatch",
+                          detail=f"swap {type(pm).__name__.lower()} from {msg.src} names "
+                                 f"{pm.src + 1} as sender")
+            return
+        if isinstance(pm, Prepare) and pm.t_s - t_s > self._ahead_s:
+            faults["future"] += 1
             return
         self._apply(self.sm.on_message(t_s, pm, view), t_s)
 

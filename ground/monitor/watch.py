@@ -8,10 +8,18 @@ liveliness change (``alive/<id>``, ``ready/<id>``), the ground commands on ``cmd
 estimate beacons and every malformed payload are also handed to it; ``history=False``
 stops the unbounded ``events``/``acks`` lists from growing (a long-running monitor).
 Liveliness callbacks run on zenoh threads and only append to a deque.
+
+Nothing is believed on its payload's word alone: a message whose claimed sender is not the
+one its key names (gscommon/binding.py: telemetry, events, acks, estimates) is dropped and
+counted (``forged``; the state logs it as a malformed payload of that source), and telemetry
+or a leader state stamped in the future (telemetry: more than two 10 Hz periods + 20 ms
+ahead of our wall clock; the leader: COMMAND_AHEAD_US) is dropped and counted (``future``)
+before it replaces the newest one.
 """
 
 from __future__ import annotations
 
+import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,6 +28,7 @@ from typing import Any
 import zenoh
 
 from ground.monitor.state import MonitorState
+from gscommon.binding import COMMAND_AHEAD_US, is_future, max_ahead_us, sender_mismatch
 from gscommon.keys import Keys, agent_of_key
 from gscommon.plant_stats import PlantStats, decode_plant_stats
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
@@ -39,6 +48,11 @@ __all__ = ["SwarmWatch"]
 # which message type belongs on which subscription (anything else there is malformed)
 _EXPECTED: dict[str, type] = {"telemetry": Telemetry, "leader": LeaderState, "events": Event,
                               "acks": CommandAck, "cmd": Command, "estimates": Estimate}
+TELEMETRY_AHEAD_US = max_ahead_us(0.1)  # agents publish telemetry at ~10 Hz
+
+
+def _wall_us() -> int:
+    return time.time_ns() // 1000
 
 
 @dataclass
@@ -56,6 +70,9 @@ class SwarmWatch:
     acks: list[CommandAck] = field(default_factory=list)
     bytes_by_key: Counter[str] = field(default_factory=Counter)
     bad: int = 0
+    forged: int = 0  # sender mismatches dropped
+    future: int = 0  # telemetry / leader states stamped in our future, dropped
+    wall_us: Callable[[], int] = _wall_us  # the clock stamps are compared with
 
     def __post_init__(self) -> None:
         ring = zenoh.handlers.RingChannel
@@ -107,13 +124,14 @@ class SwarmWatch:
                 if kind == "bytes":
                     self.bytes_by_key[str(smp.key_expr)] += len(buf)
                 else:
-                    self._take(kind, buf)
+                    self._take(kind, buf, str(smp.key_expr))
         if st is not None:
             st.tick()
 
-    def _take(self, kind: str, buf: bytes) -> None:
-        """Decode one payload of subscription ``kind``, keep it and hand it to the state;
-        count what does not decode or is not what ``kind`` carries."""
+    def _take(self, kind: str, buf: bytes, key: str = "") -> None:
+        """Decode one payload of subscription ``kind`` that arrived on ``key``, keep it and
+        hand it to the state; count what does not decode, is not what ``kind`` carries,
+        does not come from the sender its key names, or is stamped in our future."""
         st = self.state
         try:
             if kind == "truth":
@@ -129,8 +147,7 @@ class SwarmWatch:
         except (WireError, TruthDecodeError) as exc:
             self._bad(kind, str(exc))
             return
-        if not isinstance(msg, _EXPECTED[kind]):
-            self._bad(kind, f"a {type(msg).__name__} on {kind}")
+        if not self._believed(kind, key, msg):
             return
         if isinstance(msg, Telemetry):
             self.telemetry[msg.agent] = msg
@@ -143,6 +160,29 @@ class SwarmWatch:
             self.acks.append(msg)
         if st is not None:
             st.ingest(msg)
+
+    def _believed(self, kind: str, key: str, msg: object) -> bool:
+        """False (counted, and reported to the state) for a message of another type than
+        ``kind`` carries, one whose claimed sender is not its key's, or telemetry / a
+        leader state stamped in our future."""
+        st = self.state
+        if not isinstance(msg, _EXPECTED[kind]):
+            self._bad(kind, f"a {type(msg).__name__} on {kind}")
+            return False
+        if (why := sender_mismatch(self.keys.root, key, msg)) is not None:
+            self.forged += 1
+            if st is not None:
+                st.on_malformed(f"{kind} (sender mismatch)", why)
+            return False
+        if ((isinstance(msg, Telemetry) and is_future(msg.t_us, self.wall_us(),
+                                                      TELEMETRY_AHEAD_US))
+                or (isinstance(msg, LeaderState)
+                    and is_future(msg.stamp_us, self.wall_us(), COMMAND_AHEAD_US))):
+            self.future += 1
+            if st is not None:
+                st.on_malformed(f"{kind} (future stamp)", "stamped ahead of our clock")
+            return False
+        return True
 
     def _bad(self, kind: str, reason: str) -> None:
         self.bad += 1

@@ -11,6 +11,11 @@ schema (``goalswap.<Kind>``, ground/recording/schemas.py) and groups them:
   with receive times; ``liveliness``: (receive time, key, alive) of every liveliness token
   change (``alive/<id>``, ``ready/<id>``, ``leader/alive``).
 
+Sender binding (issue 11): the file keeps every raw sample as recorded, but these decoded
+views do not believe one whose claimed sender is not the one its topic names
+(gscommon/binding.py): it is skipped and counted (``counts["sender_mismatch"]``), so plots
+and the field-run figures never draw a forged agent's data as another's.
+
 Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
 the payloads keep their own clocks (see docs/recording.md). What turns these into the
 simulator's ``RunResult`` is ground/recording/field_run.py.
@@ -39,6 +44,7 @@ from ground.recording.schemas import (
     message_from_json,
     schema_version,
 )
+from gscommon.binding import sender_mismatch
 from gscommon.errors import GoalswapError
 from gscommon.plant_stats import PlantStats, decode_plant_stats, encode_plant_stats
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth, encode_truth
@@ -160,12 +166,14 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     rec = Recording(p)
     schemas: dict[int, str] = {}  # schema id -> kind ("" for a schema not ours)
     channels: dict[int, str] = {}  # channel id -> kind ("raw", "" for none of ours)
+    topic_of: dict[int, str] = {}  # channel id -> topic (the zenoh key)
     got = _Grouped()
     for r in _records(p, rec):
         if isinstance(r, Schema):
             schemas[r.id] = _schema_kind(p, r)
         elif isinstance(r, Channel):
             channels[r.id] = _channel_kind(r, schemas)
+            topic_of[r.id] = r.topic
             rec.topics[r.topic] = channels[r.id] or "unknown"
         elif isinstance(r, Metadata):
             rec.metadata[r.name] = dict(r.metadata)
@@ -173,7 +181,7 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
             if r.name == SCENARIO_ATTACHMENT:
                 rec.scenario_toml = r.data.decode(errors="replace")
         elif isinstance(r, Message):
-            _take(rec, got, channels.get(r.channel_id, ""), r)
+            _take(rec, got, channels.get(r.channel_id, ""), r, topic_of.get(r.channel_id, ""))
     rec.leader = _leader_series(got.leader)
     rec.estimates = {a: s for a, lst in sorted(got.ests.items())
                      if (s := _estimate_series(a, lst)) is not None}
@@ -199,8 +207,9 @@ def _channel_kind(r: Channel, schemas: dict[int, str]) -> str:
     return schemas.get(r.schema_id, "") if r.message_encoding == "json" else ""
 
 
-def _take(rec: Recording, got: _Grouped, kind: str, r: Message) -> None:
-    """Count one message of a channel of ``kind``; validate and keep ours."""
+def _take(rec: Recording, got: _Grouped, kind: str, r: Message, topic: str = "") -> None:
+    """Count one message of a channel of ``kind`` (on ``topic``); validate and keep ours
+    unless its claimed sender is not its topic's."""
     if kind in ("raw", "") or kind == LIVELINESS:
         rec.counts[kind or "unknown"] += 1
         if kind == LIVELINESS:
@@ -210,6 +219,9 @@ def _take(rec: Recording, got: _Grouped, kind: str, r: Message) -> None:
         msg = _validated(message_from_json(kind, r.data))
     except (ValueError, TypeError, KeyError, WireError, TruthDecodeError):
         rec.counts["bad"] += 1
+        return
+    if sender_mismatch("/".join(topic.split("/")[:2]), topic, msg) is not None:
+        rec.counts["sender_mismatch"] += 1
         return
     rec.counts[kind] += 1
     rx = int(r.log_time)

@@ -4,7 +4,7 @@ payloads to JSON messages with a JSON Schema per message kind (MCAP ``jsonschema
 
 One channel per key expression (topic = the key, e.g. ``gs/s1/ctl/3``); its kind follows
 from the key (``leader/state`` -> LeaderState, ``est/<cell>/<id>`` and ``ctl/<id>`` ->
-Estimate, ``swap/<dest>`` -> Swap, ``telemetry/<id>`` -> Telemetry, ``events/<id>`` ->
+Estimate, ``swap/<dest>/<src>`` -> Swap, ``telemetry/<id>`` -> Telemetry, ``events/<id>`` ->
 Event, ``cmd`` -> Command, ``ack/<id>`` -> CommandAck, ``truth/<id>`` -> Truth,
 ``plant/stats`` -> PlantStats), or, for a key outside that table, from the payload. The JSON
 object mirrors the message dataclass field by field (gscommon/wire.py, gscommon/truth.py,
@@ -109,7 +109,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "running": {**_BOOL, "description": "mission clock running"},
         "p": _vec("p0 (d,) [m]"), "v": _vec("v0 (d,) [m/s]"), "u": _vec("u0 (d,) [m/s^2]"),
     }, VERSIONS["L"]),
-    "Swap": _obj("Swap", "A two-phase swap protocol message, swap/<dest>.", {
+    "Swap": _obj("Swap", "A two-phase swap protocol message, swap/<dest>/<src>.", {
         "src": {**_INT, "description": "sender id"},
         "dst": {**_INT, "description": "destination id"},
         "body": {"type": "object", "description": "protocol message (agent/core/swap_messages)"},

@@ -203,3 +203,89 @@ def test_knows_present_claims_ignores_the_absent() -> None:
     assert not sv.knows_present_claims()  # present (its token may be late) and unknown
     sv.set_present(2, False)
     assert sv.knows_present_claims()
+
+
+# --------------------------------------------------------------------------- epoch bound
+
+def test_a_claim_far_above_every_other_epoch_is_refused_and_counted():
+    """Issue 11: "agent 5 holds slot 2, epoch 10000" — agent 5 heard at epoch 0 with every
+    other claim at epoch <= 1 — is not learnt; a step the protocol can make is."""
+    from agent.core.slots import epoch_allowance
+    sv = SlotView.initial(_ring(), 0)
+    k = epoch_allowance(5)
+    assert sv.epoch_bound == k == 30
+    sv.learn(1, 2, 1)
+    sv.learn(2, 1, 1)  # a swap of 2 and 3 committed at epoch 1
+    assert not sv.admits(4, 10_000)
+    assert not sv.learn(4, 1, 10_000) and sv.epoch_jumps == 1
+    assert sv.claim(4) == (4, 0) and sv.holder(1) == 2
+    assert sv.learn(4, 1, 1 + k) and sv.holder(1) == 4  # within K of the others: learnt
+    assert sv.epoch_jumps == 1
+
+
+def test_an_insider_cannot_ratchet_on_its_own_claims():
+    """M_j excludes j's own claim: each claim of j is bounded by what the others claim."""
+    sv = SlotView.initial(_ring(), 0)
+    k = sv.epoch_bound
+    assert k is not None
+    assert sv.learn(4, 1, k)
+    assert not sv.learn(4, 1, k + 1)  # above the others' max (0) + K, whatever j had
+    assert sv.learn(4, 1, k)  is False and sv.claim(4) == (1, k)  # a repeat: nothing new
+    assert sv.admits(4, k)  # ... and still admitted (its samples are not dropped)
+    sv.learn(2, 3, 5)
+    assert sv.learn(4, 1, 5 + k)
+
+
+def test_claims_without_evidence_are_learnt_unbounded():
+    """Never heard, forgotten (its process went) or back from an absence (a partition, a
+    restart): the view has no evidence of what it did, and learns its next claim."""
+    sv = SlotView(_ring(), {0: (0, 0), 1: (1, 0), 2: (2, 0)}, 0)
+    assert sv.learn(3, 3, 500)  # never heard
+    assert not sv.learn(1, 1, 900)
+    sv.set_present(1, False)
+    sv.set_present(1, True)
+    assert sv.learn(1, 1, 900) and not sv.learn(1, 1, 2_000)  # once, then bounded again
+    sv.forget(2)
+    assert sv.learn(2, 4, 5_000)
+    assert sv.epoch_jumps == 2
+
+
+def test_the_idealised_truth_and_an_explicit_none_are_unbounded():
+    truth = SlotView.initial(_ring())
+    assert truth.epoch_bound is None and truth.learn(3, 3, 10_000)
+    sv = SlotView.initial(_ring(), 0).copy()
+    assert sv.epoch_bound == 30
+    assert SlotView(_ring(), {0: (0, 0)}, 0, epoch_bound=None).learn(1, 1, 10**6)
+
+
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=1, max_size=60),
+       st.integers(0, 2))
+@settings(max_examples=200, deadline=None)
+def test_every_protocol_step_is_admitted(pairs, extra):
+    """Every epoch the protocol makes — a swap's max(e_a, e_b) + 1, plus up to 2 more (fence,
+    late commit) — learnt by a view that heard every step, is admitted."""
+    truth = SlotView.initial(_ring())
+    sv = SlotView.initial(_ring(), 0)
+    for a, b in pairs:
+        if a == b:
+            continue
+        truth = truth.swapped(a, b)
+        for j in (a, b):
+            s, e = truth.claim(j)  # type: ignore[misc]
+            if j == 0:
+                sv.move(s, e + extra)
+            else:
+                assert sv.admits(j, e + extra)
+                sv.learn(j, s, e + extra)
+    assert sv.epoch_jumps == 0
+
+
+def test_the_unbounded_credit_is_used_up_by_the_next_claim_heard():
+    """Back from an absence an agent's next claim is learnt unbounded — but hearing it at
+    its known claim uses the credit up (the field marks everyone absent until its tokens
+    come: a forgery arriving after the agent's first real broadcast must be bounded)."""
+    sv = SlotView.initial(_ring(), 0)
+    sv.set_present(4, False)
+    sv.set_present(4, True)
+    assert not sv.learn(4, 4, 0)  # its real claim, known: nothing new, credit used up
+    assert not sv.learn(4, 1, 10_000) and sv.epoch_jumps == 1

@@ -43,7 +43,7 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm,
         # hostile input while flying: garbage on every key an agent reads
         keys = Keys(ports.swarm)
         rng = np.random.default_rng(0)
-        targets = [keys.est("0_0", 3), keys.est("0_0", 99), keys.leader(), keys.swap(1),
+        targets = [keys.est("0_0", 3), keys.est("0_0", 99), keys.leader(), keys.swap(1, 2),
                    keys.cmd()]
         # BLOCK: a put under the default DROP can be dropped in the mission-start burst, and
         # then an agent may receive none of it

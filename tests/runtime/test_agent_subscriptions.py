@@ -125,14 +125,14 @@ def test_swap_publishers_exist_before_the_first_swap(pentagon):
     ag, ses = _agent(pentagon, 1)
     est = Estimate(3, 2, 0, 1_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6)
     ag._on_estimate(est, 1_000)
-    assert ses.log == [f"pub gs/t/swap/3 {zenoh.CongestionControl.BLOCK}"]
+    assert ses.log == [f"pub gs/t/swap/3/1 {zenoh.CongestionControl.BLOCK}"]
     ag._on_estimate(est, 2_000)
     assert len(ses.log) == 1  # once
     ag._send_swap(3, est, reliable=True)  # (any message: the publisher is what is checked)
-    assert ses.log[-1] == "put gs/t/swap/3" and len(ses.log) == 2
+    assert ses.log[-1] == "put gs/t/swap/3/1" and len(ses.log) == 2
     ag._send_swap(3, est, reliable=False)
-    assert ses.log[-2:] == [f"pub gs/t/swap/3 {zenoh.CongestionControl.DROP}",
-                            "put gs/t/swap/3"]
+    assert ses.log[-2:] == [f"pub gs/t/swap/3/1 {zenoh.CongestionControl.DROP}",
+                            "put gs/t/swap/3/1"]
 
 
 def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):

@@ -106,3 +106,35 @@ def test_a_joining_agent_keeps_estimates_for_its_view_but_reports_no_conflict(pe
     ad.on_estimate(now * 1e-6, Estimate(2, 2, 3, now + 1, (0.0, 0.0), (0.0, 0.0),
                                         (0.0,) * 6, (3,)))
     assert events == ["swap_conflict"]
+
+
+def _prepare_from_1(t_s: float, to: int = 2):
+    from agent.core.swap_messages import Prepare, TxnId
+    return Prepare(TxnId(0, 7), t_s, to - 1, 0, 0, to - 1, 0, (), (0.0, 0.0), (0.0, 0.0),
+                   (0.0,) * 6, (to - 1,), 1.0, 0.5)
+
+
+def test_a_future_stamped_prepare_or_one_speaking_for_another_agent_is_dropped(pentagon):
+    """Issue 11: a PREPARE stamped beyond two control periods + 20 ms in our future never
+    reaches the machine (it would pass the vote's age check for as long as the forger
+    likes): counted ``future``; a protocol message whose own sender is not the Swap's
+    (bound to the key by the inbox) is counted ``sender_mismatch`` and reported once per
+    second. A PREPARE stamped now reaches the machine (it is answered)."""
+    from gscommon.wire import Swap
+    sent: list[tuple[int, object]] = []
+    events: list[tuple[str, dict]] = []
+    core = FollowerCore(pentagon, 2, 0.01)
+    core.est = np.zeros((3, pentagon.dim))
+    ad = SwapAdapter(core, lambda d, m, r: sent.append((d, m)),
+                     lambda kind, **k: events.append((kind, k)), SwapTimers())
+    t = 100.0
+    view = ad.view(t, (0.0, 0.0), (0.0, 0.0))
+    future = _prepare_from_1(t + 0.041)  # 2 x 10 ms + 20 ms is the limit
+    ad.on_swap(t, Swap(1, 2, future.to_dict()), view)
+    assert sent == [] and core.faults == {"future": 1}
+    ad.on_swap(t, Swap(3, 2, _prepare_from_1(t).to_dict()), view)  # 3 speaking for 1
+    ad.on_swap(t + 0.5, Swap(3, 2, _prepare_from_1(t).to_dict()), view)
+    assert sent == [] and core.faults["sender_mismatch"] == 2
+    assert [k for k, _ in events] == ["fault"] and events[0][1]["what"] == "sender mismatch"
+    ad.on_swap(t, Swap(1, 2, _prepare_from_1(t + 0.039).to_dict()), view)
+    assert [d for d, _ in sent] == [1]  # answered (a vote to 1)
