@@ -48,6 +48,7 @@ from ground.recording.reader import Recording, load_recording
 from gscommon.errors import GoalswapError
 from gscommon.keys import CellGrid, Keys
 from gscommon.scenario import Scenario, load_scenario
+from gscommon.secure import MONITOR, RoleCreds, follower_role, load_profile
 from gscommon.wire import Estimate, Event, LeaderState, WireError, decode, encode
 
 __all__ = ["CaseResult", "CaseSpec", "HarnessError", "NothingToHit", "SwarmTap", "UpRun",
@@ -113,11 +114,16 @@ class SwarmTap:
     """The harness' own zenoh client session on a swarm: the leader's mission clock, every
     event and each agent's newest estimate (callbacks only append; nothing blocks there)."""
 
-    def __init__(self, endpoint: str, keys: Keys, alive: Callable[[], None] = lambda: None
-                 ) -> None:
+    def __init__(self, endpoint: str, keys: Keys, alive: Callable[[], None] = lambda: None,
+                 secure_dir: Path | None = None) -> None:
         self.endpoint, self.keys, self._alive_check = endpoint, keys, alive
+        # the run's security profile (None: an --insecure run): the tap reads as the
+        # monitor role, a forged sample of agent i goes out as follower-i (the only role
+        # the router lets put on agent i's keys)
+        self.secure_dir = secure_dir
         self.seen = _Seen()
         self._session: Any = None
+        self._forgers: dict[int, Any] = {}
         self._subs: list[Any] = []
         self.on_wait: Callable[[], None] = lambda: None  # called while waiting
         # called once from zenoh's thread with the first running leader sample (it must not
@@ -133,7 +139,8 @@ class SwarmTap:
         while True:
             self._alive_check()
             try:
-                self._session = open_session("client", [self.endpoint])
+                self._session = open_session("client", [self.endpoint],
+                                             creds=self._creds(MONITOR))
                 break
             except Exception:
                 if time.monotonic() > deadline:
@@ -171,18 +178,41 @@ class SwarmTap:
                        s.declare_subscriber(self.keys.events("*"), on_event),
                        s.declare_subscriber(self.keys.ctl("*"), on_ctl)]
 
+    def _creds(self, role: str) -> RoleCreds | None:
+        """``role``'s credentials in the run's profile (which up writes before its first
+        child starts; profile.json last). Raises until it is complete."""
+        if self.secure_dir is None:
+            return None
+        if not (self.secure_dir / "profile.json").exists():
+            raise HarnessError(f"no profile in {self.secure_dir} yet")
+        return load_profile(self.secure_dir).role(role)
+
     def close(self) -> None:
         for sub in self._subs:
             with contextlib.suppress(Exception):
                 sub.undeclare()
         self._subs = []
+        for s in self._forgers.values():
+            with contextlib.suppress(Exception):
+                s.close()
+        self._forgers = {}
         if self._session is not None:
             with contextlib.suppress(Exception):
                 self._session.close()
             self._session = None
 
-    def put(self, key: str, payload: bytes) -> None:
-        self._session.put(key, payload)
+    def put(self, key: str, payload: bytes, as_agent: int | None = None) -> None:
+        """Put ``payload`` on ``key``: from the tap's session, or (``as_agent``, secured
+        runs) from a session holding that follower's credentials."""
+        if as_agent is None or self.secure_dir is None:
+            self._session.put(key, payload)
+            return
+        if as_agent not in self._forgers:
+            from agent.runtime.zsession import open_session
+
+            self._forgers[as_agent] = open_session(
+                "client", [self.endpoint], creds=self._creds(follower_role(as_agent)))
+        self._forgers[as_agent].put(key, payload)
 
     def mission_t(self) -> float:
         """The mission clock now [s] (-inf before it runs)."""
@@ -229,8 +259,8 @@ class SwarmTap:
         grid = CellGrid(sc.assignment.comm_range_m, sc.dim)
         cell = grid.name(grid.cell_of(est.p))
         payload = encode(forged)
-        self.put(self.keys.ctl(agent), payload)
-        self.put(self.keys.est(cell, agent), payload)
+        self.put(self.keys.ctl(agent), payload, as_agent=agent)
+        self.put(self.keys.est(cell, agent), payload, as_agent=agent)
         return self.mission_t()
 
 
@@ -257,7 +287,12 @@ class UpRun:
         self.proc: subprocess.Popen[bytes] | None = None
         self.mine = Procs(self.run_dir / "restarted")
         self.argv: dict[str, list[str]] = {}  # child -> its goalswap arguments, first seen
-        self.tap = SwarmTap(f"tcp/127.0.0.1:{self.port}", self.keys, self._check_up)
+        # up is secure by default: it writes a throwaway profile into RUN_DIR/secure
+        self.secure_dir: Path | None = (None if "--insecure" in up_args
+                                        else self.run_dir / "secure")
+        proto = "tcp" if self.secure_dir is None else "tls"
+        self.endpoint = f"{proto}/127.0.0.1:{self.port}"
+        self.tap = SwarmTap(self.endpoint, self.keys, self._check_up, self.secure_dir)
         self.tap.on_wait = self._snapshot_children
         self.seen = self.tap.seen
         self.returncode: int | None = None
@@ -405,7 +440,8 @@ class UpRun:
         """Run ``goalswap command ARGS`` against this swarm, as an operator would; (exit
         code, its output's last line)."""
         cmd = [sys.executable, "-m", "ground.cli", "command", *args, "--swarm", self.swarm,
-               "--zenoh", f"tcp/127.0.0.1:{self.port}"]
+               "--zenoh", self.endpoint,
+               *(["--secure", str(self.secure_dir)] if self.secure_dir is not None else [])]
         t0 = time.monotonic()
         try:
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)

@@ -50,17 +50,41 @@ class Plan:
     on_exit: str
     hover_altitude_m: float
     extra_agent_args: list[str] = field(default_factory=list)
+    # the security profile every child runs with (None: --insecure, plain tcp, no ACL)
+    secure_dir: Path | None = None
+    listen_host: str = "127.0.0.1"  # where the router listens (clients dial 127.0.0.1)
+
+    @property
+    def proto(self) -> str:
+        return "tls" if self.secure_dir is not None else "tcp"
+
+    @property
+    def dial_host(self) -> str:
+        """The address this machine's clients dial the router at."""
+        wildcard = self.listen_host in ("0.0.0.0", "::")
+        return "127.0.0.1" if wildcard else self.listen_host
 
     @property
     def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.router_port}"
+        """Where this machine's clients dial the router."""
+        host = f"[{self.dial_host}]" if ":" in self.dial_host else self.dial_host
+        return f"{self.proto}/{host}:{self.router_port}"
+
+    @property
+    def listen_endpoint(self) -> str:
+        host = f"[{self.listen_host}]" if ":" in self.listen_host else self.listen_host
+        return f"{self.proto}/{host}:{self.router_port}"
+
+    def secure_args(self) -> list[str]:
+        return ["--secure", str(self.secure_dir)] if self.secure_dir is not None else []
 
     def commands(self) -> dict[str, list[str]]:
         """Process name -> ``goalswap`` arguments, in start order."""
-        ep, s, sw = self.endpoint, self.scenario_path, self.swarm
-        cmds: dict[str, list[str]] = {"router": ["router", "--listen", ep]}
+        ep, s, sw, sec = self.endpoint, self.scenario_path, self.swarm, self.secure_args()
+        cmds: dict[str, list[str]] = {"router": ["router", "--listen", self.listen_endpoint,
+                                                 *sec]}
         plant = ["plant", s, "--port-offset", str(self.udp_offset), "--truth", sw,
-                 "--zenoh-connect", ep]
+                 "--zenoh-connect", ep, *sec]
         if not self.gcs:
             plant.append("--no-gcs")
         if self.sc.dim == 2:
@@ -68,12 +92,13 @@ class Plan:
         cmds["plant"] = plant
         if self.record:
             cmds["recorder"] = ["record", "--out", str(self.run_dir / "recording.mcap"),
-                                "--swarm", sw, "--zenoh", ep, "--scenario", s]
-        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep]
+                                "--swarm", sw, "--zenoh", ep, "--scenario", s, *sec]
+        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep, *sec]
         for i in range(1, self.sc.n_agents + 1):
             cmds[f"agent{i}"] = agent_command(
                 s, i, sw, ep, f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",
-                on_exit=self.on_exit, no_ga=self.no_ga, extra=self.extra_agent_args)
+                on_exit=self.on_exit, no_ga=self.no_ga, extra=self.extra_agent_args,
+                secure=str(self.secure_dir) if self.secure_dir is not None else None)
         return cmds
 
     def ports(self) -> list[tuple[int, bool]]:
@@ -154,7 +179,33 @@ def make_plan(args: argparse.Namespace) -> Plan:
                 not args.no_record, args.on_exit, args.hover_altitude_m,
                 (["--no-safety"] if getattr(args, "no_safety", False) else [])
                 + list(getattr(args, "agent_arg", None) or []))
+    _security(plan, args)
     if gcs:
         check_vehicle_limit(sc, gcs=True)
     check_port_range(plan)
     return plan
+
+
+def _security(plan: Plan, args: argparse.Namespace) -> None:
+    """Where the router listens and the profile the children run with: ``--secure DIR``,
+    else (unless ``--insecure``) a new one in RUN_DIR/secure, made by up before any child
+    starts. A namespace without these options (a test's) plans an insecure run."""
+    plan.listen_host = _listen_host(getattr(args, "listen", None))
+    if getattr(args, "secure", None) is not None:
+        plan.secure_dir = Path(args.secure)
+    elif not getattr(args, "insecure", True):
+        plan.secure_dir = plan.run_dir / "secure"
+
+
+def _listen_host(text: str | None) -> str:
+    """``--listen HOST``: an IP address the router binds (default 127.0.0.1: nothing off
+    this machine can reach the swarm)."""
+    import ipaddress
+
+    if text is None:
+        return "127.0.0.1"
+    try:
+        return str(ipaddress.ip_address(text.strip("[]")))
+    except ValueError:
+        raise UpError(f"--listen {text!r}: expected the IP address the router listens on "
+                      "(e.g. 127.0.0.1, 0.0.0.0 for every interface)") from None

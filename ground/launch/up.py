@@ -54,6 +54,12 @@ from typing import TYPE_CHECKING, Any
 
 from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
 from ground.launch.processes import Procs, port_bound
+from ground.launch.secure_up import (
+    another_terminal,
+    make_run_profile,
+    prepare_security,
+    watch_creds,
+)
 from ground.launch.verdict import (
     FlightLog,
     PlantHealth,
@@ -141,6 +147,16 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--start-timeout", type=duration_s(3600.0), default=None,
                     help="seconds to wait for every vehicle in OFFBOARD (default 30 + 3 per "
                          "follower)")
+    sec = ap.add_mutually_exclusive_group()
+    sec.add_argument("--secure", metavar="DIR", default=None,
+                     help="fly with this security profile (goalswap secure init); default: "
+                          "a new one in RUN_DIR/secure")
+    sec.add_argument("--insecure", action="store_true",
+                     help="no security: plain tcp, no credentials, no access rules, unsigned "
+                          "MAVLink (anyone who reaches the router commands the swarm)")
+    ap.add_argument("--listen", metavar="ADDR", default=None,
+                    help="address the router listens on (default 127.0.0.1: only this "
+                         "machine; 0.0.0.0 for every interface)")
     return ap
 
 
@@ -228,7 +244,7 @@ class Supervisor:
                               + "\n  ".join(self.procs.tail("router")))
             with socket.socket() as s:
                 s.settimeout(0.2)
-                if s.connect_ex(("127.0.0.1", self.plan.router_port)) == 0:
+                if s.connect_ex((self.plan.dial_host, self.plan.router_port)) == 0:
                     return
             time.sleep(0.1)
         if not stop.requested:
@@ -458,12 +474,14 @@ class _Flown:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    prepare_security(args)
     plan = make_plan(args)
     sc = plan.sc
     duration = sc.duration_s if args.duration is None else args.duration
     start_timeout = (args.start_timeout if args.start_timeout is not None
                      else 30.0 + 3.0 * sc.n_agents)
     make_output_dir(plan.run_dir)
+    make_run_profile(plan, args)
     _announce(plan, args)
     sup = Supervisor(plan)
     flown = _fly(plan, args, sup, duration, start_timeout)
@@ -474,8 +492,8 @@ def _announce(plan: Plan, args: argparse.Namespace) -> None:
     sc = plan.sc
     _say(f"{sc.name}: {sc.n_agents} followers, swarm {plan.swarm!r}, router {plan.endpoint}, "
          f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
-    _say(f"from another terminal: goalswap monitor --zenoh {plan.endpoint} --swarm "
-         f"{plan.swarm} --scenario {plan.scenario_path}")
+    for line in another_terminal(plan):
+        _say(line)
     if not plan.gcs and not args.no_gcs:
         _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
              f"{plan.udp_offset}, without GCS links")
@@ -495,7 +513,7 @@ def _fly(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: float,
             from agent.runtime.zsession import open_session
             from ground.monitor.watch import SwarmWatch
 
-            session = open_session("client", [plan.endpoint])
+            session = open_session("client", [plan.endpoint], creds=watch_creds(plan))
             keys = Keys(plan.swarm)
             watch = SwarmWatch(session, keys)
             flight = _Flight(sup, watch, plan.sc, stop, duration, start_timeout,
@@ -537,7 +555,9 @@ def _watch_flight(args: argparse.Namespace, flight: _Flight, session: zenoh.Sess
     # first exchanges (they come within the first second)
     return run_monitor(session, keys, sc, stop=flight.should_stop,
                        plain=args.plain or not sys.stdout.isatty(), interval_s=args.interval,
-                       status_line=lambda: _procs_line(sup, duration))
+                       status_line=lambda: _procs_line(sup, duration),
+                       insecure_endpoint=(sup.plan.listen_endpoint
+                                          if sup.plan.secure_dir is None else None))
 
 
 def _stop_swarm(plan: Plan, sup: Supervisor, watch: SwarmWatch | None,
@@ -584,6 +604,7 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
         "router": plan.endpoint, "udp_offset": plan.udp_offset, "result": result,
+        "secure": str(plan.secure_dir) if plan.secure_dir is not None else None,
         "duration_s": duration if math.isfinite(duration) else None,
         "exit_code": verdict.exit_code,
         "mission_started": flown.mission_started, "exit_codes": flown.codes,
