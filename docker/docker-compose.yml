@@ -3,7 +3,7 @@
 # Build the image first (from the repository root):
 #   docker build -f docker/Dockerfile -t goalswap:latest .
 # then: docker compose -f <this file> up -d; docker compose -f <this file> logs -f monitor
-# zenoh: every process connects to tcp/router:7447 (no multicast scouting).
+# zenoh: every process connects to tcp/router:7447 (no multicast scouting); INSECURE (no --secure): anyone who reaches the router commands the swarm.
 # MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds 0.0.0.0 and
 # learns each agent's address from its heartbeat, as PX4 does (docs/deployment.md).
 name: "goalswap-sphere14"
@@ -13,7 +13,7 @@ services:
     init: true
     restart: "unless-stopped"
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
-    ports: ["7447:7447"]
+    ports: ["127.0.0.1:7447:7447"]
     healthcheck:
       test: ["CMD", "goalswap", "health", "router", "--swarm", "sphere14", "--zenoh", "tcp/127.0.0.1:7447", "--timeout", "5"]
       interval: "10s"

@@ -2,8 +2,9 @@
 
 Services (one image for all, ``docker/Dockerfile``; the entrypoint is ``goalswap``):
 
-* ``router`` — ``goalswap router`` listening on tcp/0.0.0.0:7447 (published on the host, so
-  ground tools and the routers of other hosts can connect);
+* ``router`` — ``goalswap router`` listening on tcp/0.0.0.0:7447 inside its container,
+  published on the host's 127.0.0.1:7447 only (``--publish-addr 0.0.0.0`` or a LAN address
+  lets ground tools and the routers of other hosts connect);
 * ``plant`` — the world process hosting every vehicle, or ``plant-<i>`` (one per vehicle,
   ``--plant per-vehicle``), or none (``--plant none``: real PX4 / SITL elsewhere);
 * ``leader``, ``agent-<i>`` for each follower, ``recorder`` and ``monitor``.
@@ -20,6 +21,14 @@ Topology (why it looks like this):
   restarted plant does not take the agents' network with it, as ``network_mode:
   service:plant`` would), and the same flags work across hosts or against a flight
   controller's companion port.
+
+Security (``--secure DIR``, a profile made with ``goalswap secure init DIR --router-host
+router``): every endpoint is ``tls/router:7447`` and every service runs ``--secure /secure``
+with only its own part of the profile mounted read-only (``profile.json``, ``ca.pem``, its
+role's directory; the router its user dictionary and access rules; agent i vehicle i's
+MAVLink key; the plant every vehicle key) — never baked into the image, never another
+role's secrets. The files must be readable by the image's user (uid 1000) and by no one
+else: ``chown -R 1000 DIR`` (modes stay 0600/0700).
 
 Healthchecks run ``goalswap health ROLE`` (zenoh-level liveness, bounded in time);
 ``depends_on`` waits for the router (everyone) and the plant (agents) to be healthy. The
@@ -54,6 +63,7 @@ __all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "d
 ROUTER_SERVICE = "router"
 ZENOH_PORT = 7447
 SCENARIO_MOUNT = "/scenarios"
+SECURE_MOUNT = "/secure"
 RUNS_MOUNT = "/runs"
 
 
@@ -113,6 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--publish-port", type=port_number(lo=0), default=ZENOH_PORT, metavar="PORT",
                     help=f"host port published for the router's {ZENOH_PORT} (default "
                          f"{ZENOH_PORT}; 0: not published)")
+    ap.add_argument("--publish-addr", default="127.0.0.1", metavar="ADDR",
+                    help="host address the router's port is published on (default 127.0.0.1: "
+                         "this host only; 0.0.0.0 every interface)")
+    ap.add_argument("--secure", default=None, metavar="DIR",
+                    help="security profile directory (goalswap secure init DIR --router-host "
+                         "router), relative to the compose file like --runs-dir: TLS, "
+                         "per-role credentials, MAVLink signing; each service mounts its part")
     return ap
 
 
@@ -144,6 +161,16 @@ class ComposeOptions:
                 raise ComposeError(f"--router-connect {ep!r}: expected e.g. tcp/10.0.0.2:7447")
         self.router_connect = tuple(args.router_connect)
         self.publish_port = args.publish_port
+        import ipaddress
+
+        try:
+            self.publish_addr = str(ipaddress.ip_address(args.publish_addr))
+        except ValueError:
+            raise ComposeError(f"--publish-addr {args.publish_addr!r}: expected an IP address "
+                               "(127.0.0.1, 0.0.0.0, a LAN address)") from None
+        self.secure = _host_dir(args.secure, "--secure") if args.secure else None
+        if self.secure and any(not ep.startswith("tls/") for ep in self.router_connect):
+            raise ComposeError("--router-connect with --secure: expected tls/HOST:PORT")
         if args.publish_mavlink and args.plant == "none":
             raise ComposeError("--publish-mavlink needs a plant service (not --plant none)")
         self.publish_mavlink = args.publish_mavlink
@@ -154,8 +181,28 @@ class ComposeOptions:
         self.argv = tuple(argv)
 
     @property
+    def proto(self) -> str:
+        return "tls" if self.secure else "tcp"
+
+    @property
     def zenoh(self) -> str:
-        return f"tcp/{ROUTER_SERVICE}:{ZENOH_PORT}"
+        return f"{self.proto}/{ROUTER_SERVICE}:{ZENOH_PORT}"
+
+    def secure_args(self) -> list[str]:
+        return ["--secure", SECURE_MOUNT] if self.secure else []
+
+    def secure_volumes(self, role: str, vehicles: Sequence[int] = ()) -> list[str]:
+        """``role``'s part of the profile, read-only (see the module docstring)."""
+        if not self.secure:
+            return []
+        d, m = self.secure, SECURE_MOUNT
+        vols = [f"{d}/profile.json:{m}/profile.json:ro", f"{d}/ca.pem:{m}/ca.pem:ro",
+                f"{d}/roles/{role}:{m}/roles/{role}:ro"]
+        if role == "router":
+            vols.append(f"{d}/router:{m}/router:ro")
+        vols += [f"{d}/mavlink/vehicle-{v}.key:{m}/mavlink/vehicle-{v}.key:ro"
+                 for v in vehicles]
+        return vols
 
 
 def _check_shared_plant(n: int, scenario_name: str) -> None:
@@ -223,7 +270,7 @@ def _health(role: str, opts: ComposeOptions, *extra: str, zenoh: str | None = No
     # --timeout stays below the check's own timeout so a wedged check reports its reason
     return {
         "test": ["CMD", "goalswap", "health", role, *extra, "--swarm", opts.swarm,
-                 "--zenoh", zenoh or opts.zenoh, "--timeout", "5"],
+                 "--zenoh", zenoh or opts.zenoh, "--timeout", "5", *opts.secure_args()],
         "interval": f"{interval_s}s", "timeout": "8s", "retries": 3, "start_period": "30s",
     }
 
@@ -245,8 +292,10 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
         # on-failure: a leader that exits 0 ended its mission on purpose
         services["leader"] = _base(opts, "on-failure:5") | {
             "command": ["leader", opts.scenario_in_container, "--swarm", opts.swarm,
-                        "--zenoh", opts.zenoh],
-            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE),
+                        "--zenoh", opts.zenoh, *opts.secure_args()],
+            "volumes": [scen_vol, *opts.secure_volumes("leader"),
+                        *opts.secure_volumes("monitor")],  # monitor: its healthcheck's role
+            "depends_on": _needs(ROUTER_SERVICE),
             "healthcheck": _health("leader", opts)}
     for i in opts.followers:
         services[f"agent-{i}"] = _agent_service(opts, i, scen_vol)
@@ -255,24 +304,30 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
 
 
 def _router_service(opts: ComposeOptions) -> dict[str, Any]:
-    router_cmd = ["router", "--listen", f"tcp/0.0.0.0:{ZENOH_PORT}"]
+    router_cmd = ["router", "--listen", f"{opts.proto}/0.0.0.0:{ZENOH_PORT}",
+                  *opts.secure_args()]
     for ep in opts.router_connect:
         router_cmd += ["--connect", ep]
     router = _base(opts, "unless-stopped") | {"command": router_cmd}
+    if opts.secure:
+        router["volumes"] = [*opts.secure_volumes("router"), *opts.secure_volumes("monitor")]
     if opts.publish_port:
-        router["ports"] = [f"{opts.publish_port}:{ZENOH_PORT}"]
-    router["healthcheck"] = _health("router", opts, zenoh=f"tcp/127.0.0.1:{ZENOH_PORT}")
+        router["ports"] = [f"{opts.publish_addr}:{opts.publish_port}:{ZENOH_PORT}"]
+    router["healthcheck"] = _health("router", opts,
+                                    zenoh=f"{opts.proto}/127.0.0.1:{ZENOH_PORT}")
     return router
 
 
 def _plant_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
     """``plant`` (shared), ``plant-<i>`` (per-vehicle) or nothing (``--plant none``)."""
     plant_cmd = ["plant", opts.scenario_in_container, "--host", "0.0.0.0", "--truth",
-                 opts.swarm, "--zenoh-connect", opts.zenoh]
+                 opts.swarm, "--zenoh-connect", opts.zenoh, *opts.secure_args()]
     base_port = PortConfig().offboard_local
     services: dict[str, Any] = {}
     if opts.plant == "shared":
-        plant = _base(opts, "on-failure:5") | {"command": plant_cmd, "volumes": [scen_vol]}
+        plant = _base(opts, "on-failure:5") | {"command": plant_cmd, "volumes": [
+            scen_vol, *opts.secure_volumes("plant", range(1, opts.sc.n_agents + 1)),
+            *opts.secure_volumes("monitor")]}
         if opts.publish_mavlink:
             lo, hi = base_port, base_port + opts.sc.n_agents - 1
             plant["ports"] = [f"{lo}-{hi}:{lo}-{hi}/udp"]
@@ -281,7 +336,9 @@ def _plant_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
     elif opts.plant == "per-vehicle":
         for i in opts.followers:
             plant = _base(opts, "on-failure:5") | {
-                "command": plant_cmd + ["--vehicles", str(i)], "volumes": [scen_vol]}
+                "command": plant_cmd + ["--vehicles", str(i)], "volumes": [
+                    scen_vol, *opts.secure_volumes("plant", [i]),
+                    *opts.secure_volumes("monitor")]}
             if opts.publish_mavlink:
                 plant["ports"] = [f"{base_port + i - 1}:{base_port + i - 1}/udp"]
             services[f"plant-{i}"] = plant | {
@@ -294,9 +351,11 @@ def _agent_service(opts: ComposeOptions, i: int, scen_vol: str) -> dict[str, Any
     """Follower ``i``, reaching its vehicle at ``udpout:<plant service or host>:<port>``."""
     host = plant_service(opts, i)
     cmd = agent_command(opts.scenario_in_container, i, opts.swarm, opts.zenoh,
-                        f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga)
+                        f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga,
+                        secure=SECURE_MOUNT if opts.secure else None)
     needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
-    agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [scen_vol]}
+    agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [
+        scen_vol, *opts.secure_volumes(f"follower-{i}", [i]), *opts.secure_volumes("monitor")]}
     if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)
         agent["extra_hosts"] = ["host.docker.internal:host-gateway"]
     return agent | {"depends_on": _needs(*needs),
@@ -312,15 +371,18 @@ def _ground_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
         # restart "no": a restarted recorder would overwrite the recording it crashed in
         services["recorder"] = _base(opts, "no") | {
             "command": ["record", "--out", f"{RUNS_MOUNT}/{opts.swarm}/recording.mcap",
-                        "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path],
-            "volumes": [scen_vol, f"{opts.runs_dir}:{RUNS_MOUNT}"],
+                        "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path,
+                        *opts.secure_args()],
+            "volumes": [scen_vol, f"{opts.runs_dir}:{RUNS_MOUNT}",
+                        *opts.secure_volumes("recorder")],
             "depends_on": _needs(ROUTER_SERVICE)}
     if opts.monitor:
         # plain text for `docker compose logs`; every 5 s so the log stays readable
         services["monitor"] = _base(opts, "unless-stopped") | {
             "command": ["monitor", "--swarm", opts.swarm, "--zenoh", zen, "--scenario", sc_path,
-                        "--plain", "--interval", "5"],
-            "volumes": [scen_vol], "depends_on": _needs(ROUTER_SERVICE)}
+                        "--plain", "--interval", "5", *opts.secure_args()],
+            "volumes": [scen_vol, *opts.secure_volumes("monitor")],
+            "depends_on": _needs(ROUTER_SERVICE)}
     return services
 
 
@@ -366,7 +428,9 @@ def render(opts: ComposeOptions) -> str:
         "#   docker build -f docker/Dockerfile -t goalswap:latest .",
         "# then: docker compose -f <this file> up -d; docker compose -f <this file> logs -f "
         "monitor",
-        "# zenoh: every process connects to tcp/router:7447 (no multicast scouting).",
+        f"# zenoh: every process connects to {opts.zenoh} (no multicast scouting)"
+        + (f"; profile {opts.secure} mounted per role at {SECURE_MOUNT}." if opts.secure else
+           "; INSECURE (no --secure): anyone who reaches the router commands the swarm."),
         "# MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds 0.0.0.0 and",
         "# learns each agent's address from its heartbeat, as PX4 does (docs/deployment.md).",
     ]

@@ -170,7 +170,7 @@ def test_zenoh_endpoints_all_point_at_the_router(committed, monkeypatch):
     services = committed["services"]
     router = parse_command(services["router"]["command"], monkeypatch)
     assert router.listen == ["tcp/0.0.0.0:7447"]
-    assert services["router"]["ports"] == ["7447:7447"]
+    assert services["router"]["ports"] == ["127.0.0.1:7447:7447"]  # this host only
     host, port = ROUTER_EP.split("/")[1].split(":")
     assert host in services and router.listen[0].endswith(f":{port}")
     for name, svc in services.items():
