@@ -313,8 +313,9 @@ def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
         w = Writer(f)
         w.start()
         sid = w.register_schema("goalswap.Estimate", "jsonschema", schema_bytes("Estimate"))
-        cid = w.register_channel(f"{ROOT}/ctl/1", "json", sid)
-        good = convert(f"{ROOT}/ctl/1", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
+        cid = w.register_channel(f"{ROOT}/ctl/3", "json", sid)
+        forged = w.register_channel(f"{ROOT}/ctl/1", "json", sid)  # agent 3 on 1's key
+        good = convert(f"{ROOT}/ctl/3", encode(SAMPLES[f"{ROOT}/ctl/3"]), ROOT)
         assert isinstance(good, Converted)
         d = json.loads(good.data)
         bad = [b"not json", b"[1, 2]", json.dumps({**d, "p": ["a", "b"]}).encode(),
@@ -324,9 +325,11 @@ def test_reader_counts_json_that_does_not_fit_its_kind(tmp_path):
                json.dumps({**d, "agent": "3"}).encode()]
         for i, data in enumerate([good.data, *bad]):
             w.add_message(cid, i, data, i)
+        w.add_message(forged, 99, good.data, 99)
         w.finish()
     rec = load_recording(path)
     assert rec.counts["Estimate"] == 1 and rec.counts["bad"] == len(bad)
+    assert rec.counts["sender_mismatch"] == 1  # not believed (gscommon/binding.py)
     assert rec.estimates[3].p.shape == (1, 2)
 
 
