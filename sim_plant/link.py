@@ -10,6 +10,14 @@ a new ephemeral port is picked up, while two clients cannot steal the link from 
 Every datagram is parsed on its own: a frame cut at the end of a datagram is counted as
 ``rx_truncated`` and discarded (UDP keeps MAVLink frames whole; gluing datagrams would let
 one bad datagram corrupt the next). Nothing that arrives can raise out of :meth:`receive`.
+
+Signing (a key given): outgoing frames are signed; an incoming frame is used only if its
+signature verifies and its timestamp is newer than its stream's (gscommon/mavsign.py,
+which replaces pymavlink's ``check_signature``: that one records a frame's timestamp before
+checking its signature, so one forged frame with a far-future timestamp locks the real
+sender out), except HEARTBEAT and RADIO_STATUS, which PX4 also accepts unsigned. Rejected
+frames are counted ``rx_unsigned``, ``rx_bad_signature`` or ``rx_replay``. The peer is
+learned only from a frame that verified: an unsigned heartbeat cannot redirect telemetry.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from gscommon.mavsign import Verdict, Verifier, signing_timestamp  # noqa: E402
 from sim_plant.errors import PortInUseError  # noqa: E402
 
 __all__ = ["PEER_TIMEOUT_S", "Link", "mavlink"]
@@ -34,9 +43,41 @@ log = logging.getLogger(__name__)
 
 PEER_TIMEOUT_S = 3.0
 _MAX_DATAGRAMS_PER_READ = 64
-_MAVLINK_EPOCH_S = 1420070400.0  # 2015-01-01, the signing timestamp origin
 # Unsigned messages a signing vehicle still accepts (harmless link keep-alives).
 _UNSIGNED_OK = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+_REJECTED = {Verdict.UNSIGNED: "rx_unsigned", Verdict.BAD_SIGNATURE: "rx_bad_signature",
+             Verdict.REPLAY: "rx_replay"}
+
+
+class _SigningMAVLink(mavlink.MAVLink):
+    """pymavlink's codec with the signature checked before the stream's timestamp is
+    recorded (gscommon.mavsign.Verifier); ``verdict`` keeps the last check's outcome for
+    the counters."""
+
+    def __init__(self, *args: Any, key: bytes, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.verifier = Verifier(key)
+        self.verdict: Verdict | None = None
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803 - pymavlink's names
+        v = self.verifier.check(msgbuf, srcSystem, srcComponent,
+                                signing_timestamp(time.time_ns()))
+        if v is not Verdict.OK:
+            self.verdict = v
+            return False
+        ts = int.from_bytes(msgbuf[-12:-6], "little")
+        self.signing.timestamp = max(self.signing.timestamp, ts)  # as pymavlink does
+        return True
+
+    def send(self, mavmsg: Any, force_mavlink1: bool = False) -> None:
+        # pymavlink adds 1 (10 us) per frame sent: ~1.6 ms per second at our rates, so an
+        # hour without a peer would leave the stream an hour behind and a new receiver would
+        # take it for a replay; the wall clock keeps it current
+        sg = self.signing
+        sg.timestamp = max(sg.timestamp, signing_timestamp(time.time_ns()))
+        super().send(mavmsg, force_mavlink1=force_mavlink1)
 
 
 def _bad_data_counter(reason: str) -> str:
@@ -72,21 +113,30 @@ class Link:
             reason = "address already in use" if exc.errno == errno.EADDRINUSE else str(exc)
             raise PortInUseError(host, local_port, vehicle_id, kind, reason) from None
         self.sock.setblocking(False)
-        self.mav = mavlink.MAVLink(self, srcSystem=vehicle_id, srcComponent=1)
-        self.mav.robust_parsing = True
         self.signing = signing_key is not None
-        if signing_key is not None:
+        if signing_key is None:
+            self.mav = mavlink.MAVLink(self, srcSystem=vehicle_id, srcComponent=1)
+        else:
+            self.mav = _SigningMAVLink(self, srcSystem=vehicle_id, srcComponent=1,
+                                       key=signing_key)
             sg = self.mav.signing
             sg.secret_key = signing_key
             sg.sign_outgoing = True
             sg.link_id = 0 if kind == "offboard" else 1
-            # Wall-clock time only seeds the signing timestamp (a protocol requirement: peers
-            # reject a new stream whose timestamp is far behind theirs).
-            sg.timestamp = int((time.time() - _MAVLINK_EPOCH_S) * 100_000)
+            # Wall-clock time seeds the signing timestamp (a protocol requirement: peers
+            # reject a new stream whose timestamp is far behind theirs); a restarted plant
+            # thereby starts above everything its predecessor sent.
+            sg.timestamp = signing_timestamp(time.time_ns())
             sg.allow_unsigned_callback = self._allow_unsigned
+        self.mav.robust_parsing = True
 
-    def _allow_unsigned(self, _mav: Any, msg_id: int) -> bool:
-        return msg_id in _UNSIGNED_OK
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        """pymavlink asks this for every frame that is unsigned or failed the check."""
+        verdict, mav.verdict = mav.verdict, None
+        if msg_id in _UNSIGNED_OK:
+            return True
+        self.counters[_REJECTED[verdict or Verdict.UNSIGNED]] += 1
+        return False
 
     # pymavlink calls this with every packed frame
     def write(self, buf: bytes) -> None:
@@ -112,7 +162,8 @@ class Link:
                 return
             self.counters["rx_datagrams"] += 1
             for msg in self._parse(data):
-                self._learn_peer(addr, t_s)
+                if not self.signing or msg.get_signed():
+                    self._learn_peer(addr, t_s)
                 try:
                     handle(msg, self)
                 except Exception:  # noqa: BLE001 - network input must never kill the plant
@@ -134,7 +185,9 @@ class Link:
         for m in msgs:
             typ = m.get_type()
             if typ == "BAD_DATA":
-                self.counters[_bad_data_counter(str(getattr(m, "reason", "")))] += 1
+                reason = str(getattr(m, "reason", ""))
+                if reason != "Invalid signature":  # counted by _allow_unsigned
+                    self.counters[_bad_data_counter(reason)] += 1
             elif typ.startswith("UNKNOWN_"):
                 self.counters["rx_unknown_msgid"] += 1
             else:

@@ -9,6 +9,7 @@ from agent.runtime.impair import ImpairError, ImpairSpec, parse_impair
 from agent.runtime.zsession import DEFAULT_ROUTER
 from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID
+from gscommon.mavsign import SigningKeyError, load_key
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.secure import add_secure_argument, follower_role, load_profile, secure_endpoints
 from gscommon.validate import (
@@ -78,6 +79,10 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
     ap.add_argument("--mavlink", default=None,
                     help="vehicle URL (default udpin:127.0.0.1:<14540+id-1>, PX4 SITL's "
                          "offboard link of instance id-1)")
+    ap.add_argument("--mavlink-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing key of the vehicle (64 hex digits, 32 bytes or a "
+                         "passphrase, as the plant's --signing-key): sign every frame, accept "
+                         "only signed frames from the vehicle")
     ap.add_argument("--swarm", type=key_segment, default="default",
                     help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--rate-hz", type=_RATE, default=None,
@@ -130,6 +135,11 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
         # would drop most of them and the estimator would run without its neighbours
         ap.error(f"--stale-ms {args.stale_ms:g}: expected at least one control period, "
                  f"{period_ms:g} ms at {rate_hz:g} Hz")
+    if args.mavlink_key is not None:
+        try:
+            args.mavlink_key = load_key(args.mavlink_key, "--mavlink-key")
+        except SigningKeyError as exc:
+            ap.error(str(exc))
     args.zenoh = args.zenoh or [DEFAULT_ROUTER]
     args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
     return sc, args

@@ -407,7 +407,8 @@ class Agent:
                                lease_ms=LEASE_MS, creds=args.creds)
         with AgentEndpoints(session, self.keys, self.id, self.grid) as io:
             self.attach(io)
-            async with VehicleLink(args.mavlink, self.id) as link:
+            async with VehicleLink(args.mavlink, self.id, key=args.mavlink_key,
+                                   counters=self.counters) as link:
                 self.link = link
                 self.vehicle = SupervisedVehicle(link, self.sup, self._event, self.counters,
                                                  self._state_changed, self._prof)

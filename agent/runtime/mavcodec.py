@@ -9,7 +9,9 @@ checks the output byte for byte against pymavlink and the decoder on pymavlink-p
 
 Frame (v2): 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes LE), payload
 (trailing zero bytes truncated), CRC-16/MCRF4XX (X.25) over bytes 1.. of header + payload
-+ the message's CRC_EXTRA byte, then 13 bytes of signature when incompat bit 0 is set.
++ the message's CRC_EXTRA byte, then 13 bytes of signature when incompat bit 0 is set
+(gscommon/mavsign.py computes and checks those; the encoder here sets the bit when asked,
+so that the CRC covers it as the signing specification requires).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = ["HEARTBEAT_ID", "LOCAL_POSITION_NED_ID", "SET_POSITION_TARGET_LOCAL_NED_ID",
            "Frame", "LocalPositionNed", "crc_x25", "decode_heartbeat",
-           "decode_local_position_ned", "encode_set_position_target_local_ned", "split_frame"]
+           "decode_local_position_ned", "encode_set_position_target_local_ned", "split_frame",
+           "split_frames"]
 
 STX_V2: int = mavlink.PROTOCOL_MARKER_V2  # 0xFD
 HEARTBEAT_ID: int = mavlink.MAVLINK_MSG_ID_HEARTBEAT
@@ -32,6 +35,7 @@ CRC_EXTRA: dict[int, int] = {
     LOCAL_POSITION_NED_ID: mavlink.MAVLink_local_position_ned_message.crc_extra,
     SET_POSITION_TARGET_LOCAL_NED_ID:
         mavlink.MAVLink_set_position_target_local_ned_message.crc_extra,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK: mavlink.MAVLink_command_ack_message.crc_extra,
 }
 _SPT_CRC_EXTRA = CRC_EXTRA[SET_POSITION_TARGET_LOCAL_NED_ID]
 _IFLAG_SIGNED: int = mavlink.MAVLINK_IFLAG_SIGNED
@@ -99,6 +103,30 @@ def split_frame(buf: bytes) -> Frame | None:
                  crc == (buf[end] | buf[end + 1] << 8))
 
 
+def split_frames(buf: bytes) -> list[tuple[Frame, bytes]] | None:
+    """Every frame of a datagram holding several whole v2 frames back to back (PX4 packs
+    the messages of one send cycle into one datagram), each with its raw bytes; None if
+    any part is not a whole v2 frame (v1, garbage, a frame cut short)."""
+    out: list[tuple[Frame, bytes]] = []
+    i, n = 0, len(buf)
+    while i < n:
+        if n - i < 12 or buf[i] != STX_V2:
+            return None
+        plen, incompat = buf[i + 1], buf[i + 2]
+        if incompat & ~_IFLAG_SIGNED:
+            return None
+        end = i + 12 + plen + (_SIGNATURE_LEN if incompat & _IFLAG_SIGNED else 0)
+        if end > n:
+            return None
+        raw = buf[i:end]
+        fr = split_frame(raw)
+        if fr is None:
+            return None
+        out.append((fr, raw))
+        i = end
+    return out or None
+
+
 class LocalPositionNed(NamedTuple):
     time_boot_ms: int
     x: float
@@ -138,13 +166,15 @@ def encode_set_position_target_local_ned(
         target_component: int, coordinate_frame: int, type_mask: int,
         x: float = 0.0, y: float = 0.0, z: float = 0.0, vx: float = 0.0, vy: float = 0.0,
         vz: float = 0.0, afx: float = 0.0, afy: float = 0.0, afz: float = 0.0,
-        yaw: float = 0.0, yaw_rate: float = 0.0) -> bytes:
-    """SET_POSITION_TARGET_LOCAL_NED (#84) as an unsigned v2 frame, byte for byte what
-    pymavlink's ``set_position_target_local_ned_encode(...).pack(mav)`` produces."""
+        yaw: float = 0.0, yaw_rate: float = 0.0, incompat_flags: int = 0) -> bytes:
+    """SET_POSITION_TARGET_LOCAL_NED (#84) as a v2 frame, byte for byte what pymavlink's
+    ``set_position_target_local_ned_encode(...).pack(mav)`` produces. With
+    ``incompat_flags = 1`` (signed) the header says so and the caller appends the
+    signature (gscommon.mavsign.Signer.sign): pymavlink's signed frame, byte for byte."""
     payload = _SPT.pack(time_boot_ms, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate,
                         type_mask, target_system, target_component, coordinate_frame)
     payload = payload.rstrip(b"\x00") or payload[:1]  # v2 truncation keeps >= 1 byte
-    head = _SPT_HEAD.pack(STX_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid,
+    head = _SPT_HEAD.pack(STX_V2, len(payload), incompat_flags, 0, seq & 0xFF, sysid, compid,
                           SET_POSITION_TARGET_LOCAL_NED_ID, 0)
     crc = crc_x25(payload, crc_x25(memoryview(head)[1:]))
     crc = (crc >> 8) ^ _CRC_TABLE[(crc ^ _SPT_CRC_EXTRA) & 0xFF]

@@ -28,6 +28,7 @@ class SupervisedVehicle:
                  prof: TickProfile | None = None) -> None:
         self.link, self.sup, self.emit, self.counters = link, sup, emit, counters
         self.on_change, self.prof = on_change, prof
+        self._problem: str | None = None
 
     def poll(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...], float] | None:
         """Read what the vehicle sent, run the supervisor at ``t``, send what it decides;
@@ -36,6 +37,10 @@ class SupervisedVehicle:
         if self.prof:
             self.prof.count("datagrams", n)
         st = self.link.state
+        if self.link.problem != self._problem:  # e.g. a signing key mismatch, once each
+            self._problem = self.link.problem
+            if self._problem is not None:
+                self.emit(EventKind.FAULT, what="mavlink link", detail=self._problem[:200])
         while st.acks:
             command, result = st.acks.pop(0)
             if command_rejected(result):

@@ -13,14 +13,35 @@ through pymavlink (errors counted, never raised). The setpoint is encoded by mav
 for byte pymavlink's frame, sharing its sequence counter); commands and heartbeats by
 pymavlink. It keeps the newest LOCAL_POSITION_NED / HEARTBEAT. Frames are converted in
 gscommon.frames only.
+
+Source lock: the link locks onto the vehicle's address with the first valid HEARTBEAT of
+the target system (component 1); from then on a datagram from any other address is dropped
+unread and counted (``mav_wrong_source``), and before it only that heartbeat is used. Like
+PX4, which keeps the first client address its UDP link hears, the lock does not follow a
+new address while the vehicle speaks; it moves (``mav_relock``, a warning) only to a new
+address that sends a valid heartbeat after the locked one has been silent ``RELOCK_AFTER_S``
+- a vehicle restarted on a new address (a container with a new IP). A plant or PX4 SITL
+restart keeps its address (it sends from its bound port), so the lock holds through it.
+
+Signing (``key``, the agent's ``--mavlink-key``): every frame sent is MAVLink 2 signed (link
+id 0, wall-clock timestamps, gscommon/mavsign.py; the hot-path setpoint by mavcodec +
+mavsign, commands and heartbeats by pymavlink's signing with the same timestamp sequence),
+and only frames whose signature verifies are used; the others are counted
+(``mav_unsigned``, ``mav_bad_signature``, ``mav_replay``). Frames that are not whole v2
+frames (v1, garbage) cannot be signed and are dropped. When the vehicle's frames keep
+failing and none verified, :attr:`VehicleLink.problem` says why (a key mismatch, or a
+vehicle without a key) and it is logged as an error every ``PROBLEM_LOG_PERIOD_S``; the
+same when this link has no key but the vehicle signs (its commands would be refused).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import socket
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -39,8 +60,22 @@ from agent.offboard import (  # noqa: E402
 from agent.runtime import mavcodec  # noqa: E402
 from gscommon.errors import GoalswapError  # noqa: E402
 from gscommon.frames import ned_to_world, world_to_ned  # noqa: E402
+from gscommon.mavsign import (  # noqa: E402
+    IFLAG_SIGNED,
+    Signer,
+    Verdict,
+    Verifier,
+    signing_timestamp,
+)
 
-__all__ = ["MavlinkUrl", "VehicleLink", "VehicleLinkError", "parse_url"]
+__all__ = ["RELOCK_AFTER_S", "MavlinkUrl", "VehicleLink", "VehicleLinkError", "parse_url"]
+
+log = logging.getLogger(__name__)
+
+RELOCK_AFTER_S = 3.0  # the locked address silent this long: a new one may take over
+PROBLEM_AFTER_FRAMES = 20  # rejected vehicle frames, none verified: say why
+PROBLEM_LOG_PERIOD_S = 10.0
+SIGNING_LINK_ID = 0
 
 # PX4 offboard acceleration: ignore position, velocity, yaw and yaw rate (0x0C3F)
 ACCEL_ONLY_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
@@ -117,14 +152,23 @@ class _State:
     _world: tuple[tuple[float, ...], tuple[float, ...], float] | None = None
 
 
+_REJECTED = {Verdict.UNSIGNED: "mav_unsigned", Verdict.BAD_SIGNATURE: "mav_bad_signature",
+             Verdict.REPLAY: "mav_replay"}
+
+
 class VehicleLink:
     """``async with VehicleLink(url, target_system) as link:``; call :meth:`poll` each tick,
-    then read :attr:`state`."""
+    then read :attr:`state`. ``key``: the 32-byte MAVLink 2 signing key (None: unsigned, as
+    before); ``counters``: where the ``mav_*`` drop counters go (the agent's)."""
 
-    def __init__(self, url: str, target_system: int, clock: object = time.monotonic) -> None:
+    def __init__(self, url: str, target_system: int,
+                 clock: Callable[[], float] = time.monotonic, key: bytes | None = None,
+                 counters: Counter[str] | None = None,
+                 wall_ns: Callable[[], int] = time.time_ns) -> None:
         self.url = parse_url(url)
         self.target_system = target_system
         self.state = _State()
+        self.counters: Counter[str] = Counter() if counters is None else counters
         self._mav = mavlink.MAVLink(None, srcSystem=target_system,
                                     srcComponent=COMPANION_COMPONENT)
         self._mav.robust_parsing = True
@@ -132,7 +176,20 @@ class VehicleLink:
         self._parser.robust_parsing = True
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
+        self._locked: tuple[str, int] | None = None  # the vehicle's address, once linked
+        self._locked_rx_s = 0.0
         self._clock = clock
+        self._wall_ns = wall_ns
+        self._signer = Signer(key, SIGNING_LINK_ID) if key is not None else None
+        self._verifier = Verifier(key) if key is not None else None
+        if key is not None:
+            sg = self._mav.signing
+            sg.secret_key, sg.link_id, sg.sign_outgoing = key, SIGNING_LINK_ID, True
+        self._verified = 0  # vehicle frames whose signature verified
+        self._rejected = 0  # vehicle frames rejected by the signature check
+        self._signed_seen = 0  # signed vehicle frames while we have no key
+        self.problem: str | None = None
+        self._problem_logged_s = -1e9
 
     async def __aenter__(self) -> VehicleLink:
         self.open()
@@ -188,34 +245,120 @@ class VehicleLink:
         return n
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        locked = self._locked
+        if (locked is not None and addr != locked
+                and self._clock() - self._locked_rx_s < RELOCK_AFTER_S):
+            self.counters["mav_wrong_source"] += 1  # the vehicle speaks: not even parsed
+            return
         fr = mavcodec.split_frame(data)
-        if fr is not None and fr.msgid != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
-            self._on_frame(fr, addr)
+        if fr is not None:
+            self._on_frame(fr, data, addr)
+            return
+        frames = mavcodec.split_frames(data)
+        if frames is not None:
+            for fr, raw in frames:
+                self._on_frame(fr, raw, addr)
+        elif self._verifier is not None:
+            self.state.bad_frames += 1  # v1 or garbage: nothing here can carry a signature
         else:
             self._on_other(data, addr)
 
-    def _on_frame(self, fr: mavcodec.Frame, addr: tuple[str, int]) -> None:
-        """One v2 frame split by mavcodec (the hot path: positions and heartbeats)."""
+    def _on_frame(self, fr: mavcodec.Frame, raw: bytes, addr: tuple[str, int]) -> None:
+        """One whole v2 frame (the hot path: positions and heartbeats)."""
         st = self.state
         if fr.sysid != self.target_system or fr.compid != AUTOPILOT_COMPONENT:
             return
         if fr.crc_ok is False:
             st.bad_frames += 1
             return
-        self._seen(addr)
+        if not self._admit(raw, fr.msgid, addr):
+            return
         st.rx_frames += 1
         if fr.msgid not in _USED:
             return
-        st.fast_frames += 1
         if fr.msgid == mavcodec.LOCAL_POSITION_NED_ID:
+            st.fast_frames += 1
             m = mavcodec.decode_local_position_ned(fr.payload)
             self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
-        else:
+        elif fr.msgid == mavcodec.HEARTBEAT_ID:
+            st.fast_frames += 1
             custom, _, _, base, _, _ = mavcodec.decode_heartbeat(fr.payload)
             self._heartbeat(base, custom)
+        else:  # COMMAND_ACK: pymavlink decodes it (its CRC too)
+            self._decode_other(raw, addr, admitted=True)
+
+    def _admit(self, raw: bytes | None, msgid: int, addr: tuple[str, int]) -> bool:
+        """Whether a frame of the target autopilot (``raw``: its bytes, None when only
+        pymavlink's parse of an unsigned link has it) may be used: its signature (with a
+        key), then its source (the lock)."""
+        ver = self._verifier
+        if ver is not None:
+            assert raw is not None
+            verdict = ver.check(raw, self.target_system, AUTOPILOT_COMPONENT,
+                                signing_timestamp(self._wall_ns()))
+            if verdict is not Verdict.OK:
+                self.counters[_REJECTED[verdict]] += 1
+                self._rejected += 1
+                if self._verified == 0 and self._rejected >= PROBLEM_AFTER_FRAMES:
+                    self._report("signature", verdict)
+                return False
+            self._verified += 1
+            if self.problem is not None:
+                self.problem = None
+        elif raw is not None and raw[2] & IFLAG_SIGNED:
+            self._signed_seen += 1
+            if self._signed_seen == PROBLEM_AFTER_FRAMES:
+                self._report("unkeyed", Verdict.OK)
+        if addr == self._locked:
+            self._locked_rx_s = self._clock()
+            return True
+        if msgid != mavcodec.HEARTBEAT_ID:  # before the link (or from a new address)
+            if self._locked is not None:
+                self.counters["mav_wrong_source"] += 1
+            return False
+        self._lock(addr)
+        return True
+
+    def _lock(self, addr: tuple[str, int]) -> None:
+        if self._locked is not None:
+            self.counters["mav_relock"] += 1
+            log.warning("vehicle %d: MAVLink link moves from %s:%d to %s:%d (the old address "
+                        "was silent %.1f s)", self.target_system, *self._locked, *addr,
+                        self._clock() - self._locked_rx_s)
+        self._locked = addr
+        self._locked_rx_s = self._clock()
+        if self.url.mode == "in":
+            self._peer = addr
+
+    def _report(self, kind: str, verdict: Verdict) -> None:
+        now = self._clock()
+        if self.problem is not None and now - self._problem_logged_s < PROBLEM_LOG_PERIOD_S:
+            return
+        if kind == "signature":
+            if verdict is Verdict.UNSIGNED:
+                why = ("its frames are unsigned: the vehicle has no signing key (give the "
+                       "plant --signing-key / provision PX4 with SETUP_SIGNING) or they are "
+                       "forged")
+            elif verdict is Verdict.REPLAY:
+                why = ("its frames carry old timestamps: a replay, or a vehicle clock more "
+                       "than a minute behind this host's")
+            else:
+                why = ("its frames fail the signature check: --mavlink-key is not this "
+                       "vehicle's key (or the frames are forged)")
+            self.problem = (f"vehicle {self.target_system}: {self._rejected} frames rejected "
+                            f"and none verified; {why}")
+        else:
+            self.problem = (f"vehicle {self.target_system} signs its MAVLink frames but this "
+                            "agent has no --mavlink-key: the vehicle will refuse its commands "
+                            "and setpoints")
+        self._problem_logged_s = now
+        log.error("%s", self.problem)
 
     def _on_other(self, data: bytes, addr: tuple[str, int]) -> None:
-        """Anything else (v1, several frames, COMMAND_ACK, garbage): pymavlink's parser."""
+        """Anything else on an unsigned link (v1, garbage): pymavlink's parser."""
+        self._decode_other(data, addr, admitted=False)
+
+    def _decode_other(self, data: bytes, addr: tuple[str, int], admitted: bool) -> None:
         st = self.state
         try:
             msgs = self._parser.parse_buffer(data) or []
@@ -229,9 +372,12 @@ class VehicleLink:
             if (m.get_srcSystem() != self.target_system
                     or m.get_srcComponent() != AUTOPILOT_COMPONENT):
                 continue
-            self._seen(addr)
-            st.rx_frames += 1
             kind = m.get_type()
+            if not admitted:
+                msgid = m.get_msgId()
+                if not self._admit(None, msgid, addr):
+                    continue
+                st.rx_frames += 1
             if kind == "LOCAL_POSITION_NED":
                 self._position(m.x, m.y, m.z, m.vx, m.vy, m.vz)
             elif kind == "HEARTBEAT":
@@ -240,28 +386,33 @@ class VehicleLink:
                 st.acks.append((m.command, m.result))
                 del st.acks[:-16]
 
-    def _seen(self, addr: tuple[str, int]) -> None:
-        if self._peer is None and self.url.mode == "in":
-            self._peer = addr
-
     def _position(self, x: float, y: float, z: float, vx: float, vy: float,
                   vz: float) -> None:
         st = self.state
         if not math.isfinite(x + y + z + vx + vy + vz):
             st.bad_frames += 1
             return
-        st.pos_ned, st.vel_ned, st.pos_rx_s = (x, y, z), (vx, vy, vz), self._clock()  # type: ignore[operator]
+        st.pos_ned, st.vel_ned, st.pos_rx_s = (x, y, z), (vx, vy, vz), self._clock()
         st._world = None
 
     def _heartbeat(self, base_mode: int, custom_mode: int) -> None:
         st = self.state
         st.status = VehicleStatus.from_custom_mode(base_mode, custom_mode)
-        st.hb_rx_s = self._clock()  # type: ignore[operator]
+        st.hb_rx_s = self._clock()
         st.new_heartbeat = True
 
     @property
     def connected(self) -> bool:
         return self._peer is not None
+
+    @property
+    def vehicle_address(self) -> tuple[str, int] | None:
+        """The address the link is locked to (None before the vehicle's first heartbeat)."""
+        return self._locked
+
+    @property
+    def signing(self) -> bool:
+        return self._signer is not None
 
     def world_state(self) -> tuple[tuple[float, ...], tuple[float, ...], float] | None:
         """(p, v) in the paper frame (3 floats each) and the receive time, or None before
@@ -287,6 +438,10 @@ class VehicleLink:
     def _send(self, msg: mavlink.MAVLink_message) -> None:
         if self._sock is None or self._peer is None:
             return
+        signer = self._signer
+        if signer is not None:  # pymavlink signs with the next timestamp of our sequence
+            self._mav.signing.timestamp = signer.next_timestamp(
+                signing_timestamp(self._wall_ns()))
         buf = msg.pack(self._mav)
         self._count_sent(len(buf))
         self._sendto(buf)
@@ -307,12 +462,17 @@ class VehicleLink:
         ax, ay, az = accel_world
         a = (sx * float(ax), sy * float(ay), sz * float(az))
         mav = self._mav
+        signer = self._signer
         buf = mavcodec.encode_set_position_target_local_ned(
             mav.seq, mav.srcSystem, mav.srcComponent, time_boot_ms & 0xFFFFFFFF,
             self.target_system, AUTOPILOT_COMPONENT, mavlink.MAV_FRAME_LOCAL_NED,
-            ACCEL_ONLY_MASK, afx=a[0], afy=a[1], afz=a[2])
+            ACCEL_ONLY_MASK, afx=a[0], afy=a[1], afz=a[2],
+            incompat_flags=IFLAG_SIGNED if signer is not None else 0)
+        if signer is not None:
+            buf = signer.sign(buf, signing_timestamp(self._wall_ns()))
         self._count_sent(len(buf))
         self._sendto(buf)
+
     def _command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self._send(self._mav.command_long_encode(self.target_system, AUTOPILOT_COMPONENT,

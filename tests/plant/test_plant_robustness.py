@@ -36,6 +36,10 @@ def test_signing_accepts_signed_and_rejects_unsigned_or_wrong_key(
     # it rejects the plant's signed frames, but the socket still learns the plant's address
     poll(lambda: bad.recv(0.01) is bad or bool(bad.conn.clients), 2.0,
          "first datagram from the plant")
+    # a forged frame whose timestamp is near the 48-bit end: pymavlink's own check records
+    # it before the signature fails, and the real sender's stream (link 0, 255, 190) would
+    # then be refused as a replay for good
+    bad.mav.signing.timestamp = (1 << 48) - 100
     bad.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     poll(lambda: cnt["rx_bad_signature"] >= 1, 2.0, "wrong-key command rejected")
     bad.close()
@@ -44,7 +48,7 @@ def test_signing_accepts_signed_and_rejects_unsigned_or_wrong_key(
     unsigned.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     unsigned.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x0C3F, 0, 0, 0, 0, 0, 0,
                                                     1, 0, 0, 0, 0)
-    poll(lambda: cnt["rx_bad_signature"] >= 3 and cnt["rx_heartbeats"] >= 1, 2.0,
+    poll(lambda: cnt["rx_unsigned"] >= 2 and cnt["rx_heartbeats"] >= 1, 2.0,
          "unsigned command and setpoint rejected")
     assert cnt["commands"] == 0 and cnt["setpoints"] == 0
     assert not srv.endpoint(1).commander.armed
@@ -54,6 +58,14 @@ def test_signing_accepts_signed_and_rejects_unsigned_or_wrong_key(
     assert hb.get_signed()  # the plant signs what it sends
     assert good.command(400, 1) == 0
     assert srv.endpoint(1).commander.armed
+    # a recorded signed frame sent again is a replay: not obeyed
+    frame = good.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(good.mav)
+    n_replay = cnt["rx_replay"]
+    good.conn.write(frame)
+    good.conn.write(frame)
+    poll(lambda: cnt["rx_replay"] > n_replay, 2.0, "the replayed disarm rejected")
+    assert cnt["commands"] == 2  # the arm and the first copy of the disarm
+    assert cnt["rx_bad_signature"] == 1
 
 
 def _frames() -> list[bytes]:

@@ -6,15 +6,18 @@ from __future__ import annotations
 import os
 import socket
 import struct
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
 import numpy.testing as npt  # noqa: E402
+import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from agent.runtime.vehicle import VehicleLink  # noqa: E402
+from agent.runtime.vehicle import RELOCK_AFTER_S, VehicleLink  # noqa: E402
 from gscommon.frames import ned_to_world, world_to_ned  # noqa: E402
+from gscommon.mavsign import signing_timestamp  # noqa: E402
 
 
 def _f32(xs):
@@ -63,10 +66,14 @@ def test_position_heartbeat_and_ack_reach_the_state_in_the_paper_frame():
     link, port = _link()
     veh = _Vehicle()
     try:
-        veh.send(port, veh.mav.local_position_ned_encode(5, 1.5, -2.0, -10.0, 0.25, 0.5, -1.0))
+        # before the vehicle's first heartbeat (the link) a position is not used
+        veh.send(port, veh.mav.local_position_ned_encode(5, 9.0, 9.0, 9.0, 0, 0, 0))
+        _poll_until(link, 1)
+        assert link.world_state() is None and not link.connected
         veh.send(port, veh.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
                                                 mavlink.MAV_AUTOPILOT_PX4, 128 | 1, 6 << 16,
                                                 mavlink.MAV_STATE_ACTIVE))
+        veh.send(port, veh.mav.local_position_ned_encode(5, 1.5, -2.0, -10.0, 0.25, 0.5, -1.0))
         veh.send(port, veh.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, 4))
         veh.send(port, veh.mav.sys_status_encode(1, 1, 1, 100, 16200, -1, 100, 0, 0, 0, 0, 0,
                                                  0))  # not used: dropped by its header
@@ -123,6 +130,179 @@ def test_setpoints_in_ned_with_one_sequence_for_all_frames():
         want = _f32(world_to_ned(np.array(accel)).tolist())
         assert [m1.afx, m1.afy, m1.afz] == want == [m3.afx, m3.afy, m3.afz]
         assert m1.type_mask == 0x0C3F and m1.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+    finally:
+        link.close()
+        veh.sock.close()
+
+
+# ---------------------------------------------------------------- signing and source lock
+
+KEY = bytes(range(32))
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _signed_vehicle(key: bytes) -> _Vehicle:
+    veh = _Vehicle()
+    sg = veh.mav.signing
+    sg.secret_key, sg.sign_outgoing, sg.link_id = key, True, 0
+    sg.timestamp = signing_timestamp(time.time_ns())
+    veh.parser.signing.secret_key = KEY
+    veh.parser.signing.timestamp = sg.timestamp
+    veh.parser.robust_parsing = True
+    return veh
+
+
+def _keyed_link(clock: _Clock, key: bytes | None = KEY) -> tuple[VehicleLink, int]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", 3, clock=clock, key=key)
+    link.open()
+    return link, port
+
+
+def _hb(veh: _Vehicle) -> mavlink.MAVLink_message:
+    return veh.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                    128 | 1, 6 << 16, mavlink.MAV_STATE_ACTIVE)
+
+
+def _lpn(veh: _Vehicle, x: float) -> mavlink.MAVLink_message:
+    return veh.mav.local_position_ned_encode(5, x, 0.0, -1.0, 0, 0, 0)
+
+
+def test_a_keyed_link_uses_only_correctly_signed_frames_and_signs_all_it_sends():
+    clock = _Clock()
+    link, port = _keyed_link(clock)
+    veh = _signed_vehicle(KEY)
+    plain = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    wrong = _signed_vehicle(bytes(32))
+    try:
+        veh.send(port, _hb(veh))
+        veh.send(port, _lpn(veh, 1.0))
+        _poll_until(link, 2)
+        assert link.connected and link.world_state()[0][0] == 1.0
+        # from the vehicle's own address: unsigned, wrongly signed, replayed
+        veh.sock.sendto(_lpn(veh, 9.0).pack(plain), ("127.0.0.1", port))
+        veh.sock.sendto(_lpn(wrong, 9.0).pack(wrong.mav), ("127.0.0.1", port))
+        recorded = _lpn(veh, 9.0).pack(veh.mav)
+        veh.sock.sendto(recorded, ("127.0.0.1", port))
+        veh.sock.sendto(recorded, ("127.0.0.1", port))
+        _poll_until(link, 4)
+        assert link.world_state()[0][0] == 9.0  # the first copy of the recorded frame
+        c = link.counters
+        assert (c["mav_unsigned"], c["mav_bad_signature"], c["mav_replay"]) == (1, 1, 1)
+        assert link.problem is None  # the vehicle's frames do verify
+        # everything the link sends is signed with the key, timestamps strictly increasing
+        link.send_heartbeat()
+        link.send_accel((0.5, 0.0, 0.0), 10)
+        link.send_command("arm")
+        link.send_accel((0.5, 0.0, 0.0), 11)
+        got = [veh.recv() for _ in range(4)]
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "SET_POSITION_TARGET_LOCAL_NED",
+                                              "COMMAND_LONG", "SET_POSITION_TARGET_LOCAL_NED"]
+        assert all(m.get_signed() for m in got)
+        assert [m.get_seq() for m in got] == [0, 1, 2, 3]
+        stamps = [int.from_bytes(m.get_msgbuf()[-12:-6], "little") for m in got]
+        assert stamps == sorted(set(stamps))
+        assert abs(stamps[0] - signing_timestamp(time.time_ns())) < 500_000  # wall clock, 5 s
+    finally:
+        link.close()
+        veh.sock.close()
+        wrong.sock.close()
+
+
+def test_a_key_mismatch_is_reported_not_silent():
+    clock = _Clock()
+    link, port = _keyed_link(clock)
+    veh = _signed_vehicle(bytes(32))  # the vehicle has another key
+    try:
+        for _ in range(25):
+            veh.send(port, _hb(veh))
+        _poll_until(link, 25)
+        assert not link.connected and link.state.status is None
+        assert link.counters["mav_bad_signature"] == 25
+        assert link.problem is not None and "--mavlink-key is not this vehicle's key" in \
+            link.problem
+    finally:
+        link.close()
+        veh.sock.close()
+    # an unkeyed agent whose vehicle signs: flies nothing, and says why
+    link, port = _keyed_link(clock, key=None)
+    veh = _signed_vehicle(KEY)
+    try:
+        for _ in range(25):
+            veh.send(port, _hb(veh))
+        _poll_until(link, 25)
+        assert link.problem is not None and "has no --mavlink-key" in link.problem
+    finally:
+        link.close()
+        veh.sock.close()
+
+
+@pytest.mark.parametrize("key", [None, KEY])
+def test_the_link_locks_onto_the_vehicles_address(key):
+    clock = _Clock()
+    link, port = _keyed_link(clock, key)
+    veh = _signed_vehicle(KEY) if key else _Vehicle()
+    spoofer = _Vehicle()  # another local socket, same system id, valid frames
+    if key:  # it even holds the key: the lock, not the signature, stops it
+        spoofer = _signed_vehicle(KEY)
+    try:
+        veh.send(port, _hb(veh))
+        veh.send(port, _lpn(veh, 1.0))
+        _poll_until(link, 2)
+        assert link.vehicle_address == veh.sock.getsockname()
+        spoofer.send(port, _lpn(spoofer, 50.0))
+        spoofer.send(port, _hb(spoofer))
+        _poll_until(link, 2)
+        assert link.world_state()[0][0] == 1.0
+        assert link.counters["mav_wrong_source"] == 2
+        # the vehicle silent for RELOCK_AFTER_S: a new address's heartbeat takes the link
+        # (a vehicle restarted elsewhere), its position before that heartbeat does not count
+        clock.t += RELOCK_AFTER_S + 0.1
+        spoofer.send(port, _lpn(spoofer, 60.0))
+        spoofer.send(port, _hb(spoofer))
+        spoofer.send(port, _lpn(spoofer, 70.0))
+        _poll_until(link, 3)
+        assert link.vehicle_address == spoofer.sock.getsockname()
+        assert link.world_state()[0][0] == 70.0
+        assert link.counters["mav_relock"] == 1 and link.counters["mav_wrong_source"] == 3
+        # and the old address is now the stranger
+        veh.send(port, _lpn(veh, 2.0))
+        _poll_until(link, 1)
+        assert link.world_state()[0][0] == 70.0 and link.counters["mav_wrong_source"] == 4
+    finally:
+        link.close()
+        veh.sock.close()
+        spoofer.sock.close()
+
+
+def test_several_frames_in_one_datagram_are_each_checked():
+    clock = _Clock()
+    link, port = _keyed_link(clock)
+    veh = _signed_vehicle(KEY)
+    plain = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    try:
+        # PX4 packs one send cycle's messages into one datagram
+        buf = _hb(veh).pack(veh.mav) + _lpn(veh, 4.0).pack(veh.mav) + \
+            _lpn(veh, 5.0).pack(plain) + veh.mav.command_ack_encode(176, 0).pack(veh.mav)
+        veh.sock.sendto(buf, ("127.0.0.1", port))
+        _poll_until(link, 1)
+        assert link.state.status is not None and link.world_state()[0][0] == 4.0
+        assert link.state.acks == [(176, 0)] and link.counters["mav_unsigned"] == 1
+        # a v1 frame cannot carry a signature
+        v1 = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+        v1.WIRE_PROTOCOL_VERSION = "1.0"
+        veh.sock.sendto(_lpn(veh, 6.0).pack(v1, force_mavlink1=True), ("127.0.0.1", port))
+        _poll_until(link, 1)
+        assert link.world_state()[0][0] == 4.0 and link.state.bad_frames == 1
     finally:
         link.close()
         veh.sock.close()
