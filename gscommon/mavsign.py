@@ -65,10 +65,7 @@ def signature(key: bytes, frame: bytes | bytearray | memoryview, link_id: int,
     """The 13-byte signature block for ``frame`` (a whole v2 frame up to and including its
     CRC, computed with bit 0 of incompat_flags set)."""
     tail = _LINK_TS.pack(link_id, timestamp)[:7]
-    h = hashlib.sha256(key)
-    h.update(frame)
-    h.update(tail)
-    return tail + h.digest()[:6]
+    return tail + hashlib.sha256(b"".join((key, frame, tail))).digest()[:6]
 
 
 class Signer:
@@ -120,9 +117,8 @@ class Verifier:
         clock ``now`` (10 us units); accepted timestamps are recorded."""
         if len(frame) < 12 + SIGNATURE_LEN or not frame[2] & IFLAG_SIGNED:
             return Verdict.UNSIGNED
-        h = hashlib.sha256(self.key)
-        h.update(frame[:-6])
-        if not hmac.compare_digest(h.digest()[:6], bytes(frame[-6:])):
+        mac = hashlib.sha256(b"".join((self.key, frame[:-6]))).digest()[:6]
+        if not hmac.compare_digest(mac, bytes(frame[-6:])):
             return Verdict.BAD_SIGNATURE
         link_id = frame[-13]
         ts = int.from_bytes(frame[-12:-6], "little")

@@ -44,3 +44,18 @@ def test_impossible_combinations_are_one_line_exit_2(capsys, argv, line):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("goalswap agent: error: ") and line in err
+
+
+def test_mavlink_key_is_read_at_start_and_a_bad_file_is_one_line(tmp_path, capsys):
+    _, args = parse_agent_args([S, "--id", "1"])
+    assert args.mavlink_key is None  # unsigned, as before
+    key = tmp_path / "vehicle-1.key"
+    key.write_text("ab" * 32 + "\n")
+    key.chmod(0o600)
+    _, args = parse_agent_args([S, "--id", "1", "--mavlink-key", str(key)])
+    assert args.mavlink_key == bytes.fromhex("ab" * 32)
+    with pytest.raises(SystemExit) as exc:
+        parse_agent_args([S, "--id", "1", "--mavlink-key", str(tmp_path / "nokey")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--mavlink-key" in err[0] and "nokey: cannot read" in err[0]

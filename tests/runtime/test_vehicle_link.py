@@ -13,6 +13,8 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 import numpy.testing as npt  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from agent.runtime.vehicle import RELOCK_AFTER_S, VehicleLink  # noqa: E402
@@ -306,3 +308,62 @@ def test_several_frames_in_one_datagram_are_each_checked():
     finally:
         link.close()
         veh.sock.close()
+
+
+def test_a_vehicle_restarted_on_the_same_address_keeps_the_link():
+    """A plant or PX4 SITL restart: same port, a new process with a new signing state; its
+    timestamps start from the wall clock, above everything its predecessor sent."""
+    clock = _Clock()
+    link, port = _keyed_link(clock)
+    veh = _signed_vehicle(KEY)
+    addr = veh.sock.getsockname()
+    try:
+        veh.send(port, _hb(veh))
+        veh.send(port, _lpn(veh, 1.0))
+        _poll_until(link, 2)
+        veh.sock.close()
+        clock.t += 1.0  # shorter than RELOCK_AFTER_S: no relock involved
+        veh = _signed_vehicle(KEY)
+        veh.sock.close()
+        veh.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        veh.sock.bind(addr)
+        veh.sock.settimeout(2.0)
+        veh.send(port, _hb(veh))
+        veh.send(port, _lpn(veh, 2.0))
+        _poll_until(link, 2)
+        assert link.world_state()[0][0] == 2.0
+        assert link.vehicle_address == addr and not link.counters
+    finally:
+        link.close()
+        veh.sock.close()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_no_datagram_raises_and_only_intact_signed_frames_count(data):
+    """Random bytes and mutations of valid signed datagrams: never an exception; a position
+    is taken only from a frame that still verifies."""
+    link = VehicleLink("udpin:127.0.0.1:14540", 3, clock=lambda: 1.0, key=KEY)
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
+    mav.signing.timestamp = signing_timestamp(time.time_ns())
+    addr = ("127.0.0.1", 14580)
+    link._on_datagram(bytes(_HB_MSG.pack(mav)), addr)
+    good = bytes(mav.local_position_ned_encode(5, 7.0, 0, 0, 0, 0, 0).pack(mav))
+    kind = data.draw(st.sampled_from(["random", "flip", "cut", "glue"]))
+    if kind == "random":
+        buf = data.draw(st.binary(max_size=300))
+    elif kind == "flip":
+        i = data.draw(st.integers(0, len(good) - 1))
+        buf = good[:i] + bytes([good[i] ^ data.draw(st.integers(1, 255))]) + good[i + 1:]
+    elif kind == "cut":
+        buf = good[:data.draw(st.integers(0, len(good) - 1))]
+    else:
+        buf = good + data.draw(st.binary(max_size=40))
+    link._on_datagram(buf, addr)
+    pos = link.world_state()
+    if pos is not None:
+        assert pos[0][0] == 7.0 and (kind == "glue" or buf == good)
+
+
+_HB_MSG = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
