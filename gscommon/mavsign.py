@@ -30,6 +30,7 @@ import hmac
 import logging
 import os
 import struct
+from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
 
@@ -57,7 +58,8 @@ class SigningKeyError(GoalswapError, ValueError):
 def signing_timestamp(unix_ns: int) -> int:
     """The signing timestamp of wall-clock time ``unix_ns`` [ns since 1970]: 10 us units
     since 2015-01-01, 48 bits."""
-    return max(0, min(_TS_MAX, (unix_ns - MAVLINK_EPOCH_NS) // 10_000))
+    ts = (unix_ns - MAVLINK_EPOCH_NS) // 10_000
+    return ts if 0 <= ts <= _TS_MAX else (0 if ts < 0 else _TS_MAX)
 
 
 def signature(key: bytes, frame: bytes | bytearray | memoryview, link_id: int,
@@ -100,32 +102,31 @@ class Verdict(Enum):
 
 class Verifier:
     """The receiving side: checks a frame's signature, then its timestamp (see the module
-    docstring). ``streams`` maps (link_id, sysid, compid) to the newest accepted
-    timestamp; only frames whose signature verified ever add to it."""
+    docstring). ``clock()`` is the receiver's signing timestamp now (10 us units), read only
+    when a new stream appears; ``streams`` maps (link_id, sysid, compid) to the newest
+    accepted timestamp, and only frames whose signature verified ever add to it."""
 
-    __slots__ = ("key", "streams")
+    __slots__ = ("clock", "key", "streams")
 
-    def __init__(self, key: bytes) -> None:
+    def __init__(self, key: bytes, clock: Callable[[], int]) -> None:
         if len(key) != KEY_LEN:
             raise ValueError(f"a signing key is {KEY_LEN} bytes, found {len(key)}")
-        self.key = key
+        self.key, self.clock = key, clock
         self.streams: dict[tuple[int, int, int], int] = {}
 
-    def check(self, frame: bytes | bytearray | memoryview, sysid: int, compid: int,
-              now: int) -> Verdict:
-        """The verdict on one whole v2 ``frame`` from (``sysid``, ``compid``) at receiver
-        clock ``now`` (10 us units); accepted timestamps are recorded."""
+    def check(self, frame: bytes | bytearray, sysid: int, compid: int) -> Verdict:
+        """The verdict on one whole v2 ``frame`` from (``sysid``, ``compid``); accepted
+        timestamps are recorded."""
         if len(frame) < 12 + SIGNATURE_LEN or not frame[2] & IFLAG_SIGNED:
             return Verdict.UNSIGNED
         mac = hashlib.sha256(b"".join((self.key, frame[:-6]))).digest()[:6]
-        if not hmac.compare_digest(mac, bytes(frame[-6:])):
+        if not hmac.compare_digest(mac, frame[-6:]):
             return Verdict.BAD_SIGNATURE
-        link_id = frame[-13]
         ts = int.from_bytes(frame[-12:-6], "little")
-        stream = (link_id, sysid, compid)
+        stream = (frame[-13], sysid, compid)
         last = self.streams.get(stream)
         if last is None:
-            if ts + NEW_STREAM_WINDOW < now:
+            if ts + NEW_STREAM_WINDOW < self.clock():
                 return Verdict.REPLAY
         elif ts <= last:
             return Verdict.REPLAY

@@ -58,12 +58,11 @@ class _SigningMAVLink(mavlink.MAVLink):
 
     def __init__(self, *args: Any, key: bytes, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.verifier = Verifier(key)
+        self.verifier = Verifier(key, lambda: signing_timestamp(time.time_ns()))
         self.verdict: Verdict | None = None
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803 - pymavlink's names
-        v = self.verifier.check(msgbuf, srcSystem, srcComponent,
-                                signing_timestamp(time.time_ns()))
+        v = self.verifier.check(msgbuf, srcSystem, srcComponent)
         if v is not Verdict.OK:
             self.verdict = v
             return False

@@ -181,7 +181,8 @@ class VehicleLink:
         self._clock = clock
         self._wall_ns = wall_ns
         self._signer = Signer(key, SIGNING_LINK_ID) if key is not None else None
-        self._verifier = Verifier(key) if key is not None else None
+        self._verifier = (Verifier(key, lambda: signing_timestamp(self._wall_ns()))
+                          if key is not None else None)
         if key is not None:
             sg = self._mav.signing
             sg.secret_key, sg.link_id, sg.sign_outgoing = key, SIGNING_LINK_ID, True
@@ -294,8 +295,7 @@ class VehicleLink:
         ver = self._verifier
         if ver is not None:
             assert raw is not None
-            verdict = ver.check(raw, self.target_system, AUTOPILOT_COMPONENT,
-                                signing_timestamp(self._wall_ns()))
+            verdict = ver.check(raw, self.target_system, AUTOPILOT_COMPONENT)
             if verdict is not Verdict.OK:
                 self.counters[_REJECTED[verdict]] += 1
                 self._rejected += 1

@@ -93,29 +93,29 @@ def _frame(key: bytes, ts: int, link_id: int = 0) -> bytes:
 
 
 def test_verifier_accepts_signed_rejects_unsigned_forged_and_replayed() -> None:
-    v = Verifier(KEY)
+    v = Verifier(KEY, lambda: T0)
     f1, f2 = _frame(KEY, T0), _frame(KEY, T0 + 5)
-    assert v.check(f1, 7, 1, T0) is Verdict.OK
-    assert v.check(f1, 7, 1, T0) is Verdict.REPLAY  # the same frame again
-    assert v.check(f2, 7, 1, T0) is Verdict.OK
-    assert v.check(f1, 7, 1, T0) is Verdict.REPLAY  # older than the stream's newest
+    assert v.check(f1, 7, 1) is Verdict.OK
+    assert v.check(f1, 7, 1) is Verdict.REPLAY  # the same frame again
+    assert v.check(f2, 7, 1) is Verdict.OK
+    assert v.check(f1, 7, 1) is Verdict.REPLAY  # older than the stream's newest
     # another stream (link id) is independent
-    assert v.check(_frame(KEY, T0 + 1, link_id=1), 7, 1, T0) is Verdict.OK
+    assert v.check(_frame(KEY, T0 + 1, link_id=1), 7, 1) is Verdict.OK
     unsigned = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
     raw = bytes(unsigned.local_position_ned_encode(5, 1.0, 2.0, 3.0, 0, 0, 0).pack(unsigned))
-    assert v.check(raw, 7, 1, T0) is Verdict.UNSIGNED
-    assert v.check(_frame(bytes(32), T0 + 9), 7, 1, T0) is Verdict.BAD_SIGNATURE
+    assert v.check(raw, 7, 1) is Verdict.UNSIGNED
+    assert v.check(_frame(bytes(32), T0 + 9), 7, 1) is Verdict.BAD_SIGNATURE
     tampered = bytearray(_frame(KEY, T0 + 10))
     tampered[12] ^= 0x01  # one payload bit
-    assert v.check(tampered, 7, 1, T0) is Verdict.BAD_SIGNATURE
+    assert v.check(tampered, 7, 1) is Verdict.BAD_SIGNATURE
 
 
 def test_a_forged_frame_with_a_future_timestamp_does_not_lock_the_sender_out() -> None:
-    v = Verifier(KEY)
-    assert v.check(_frame(KEY, T0), 7, 1, T0) is Verdict.OK
+    v = Verifier(KEY, lambda: T0)
+    assert v.check(_frame(KEY, T0), 7, 1) is Verdict.OK
     forged = _frame(bytes(32), (1 << 48) - 10)  # wrong key, far-future timestamp
-    assert v.check(forged, 7, 1, T0) is Verdict.BAD_SIGNATURE
-    assert v.check(_frame(KEY, T0 + 1), 7, 1, T0) is Verdict.OK
+    assert v.check(forged, 7, 1) is Verdict.BAD_SIGNATURE
+    assert v.check(_frame(KEY, T0 + 1), 7, 1) is Verdict.OK
     # pymavlink's own check records the forged timestamp first (why sim_plant overrides it)
     p = _parser(KEY)
     p.parse_buffer(_frame(KEY, T0))
@@ -125,10 +125,10 @@ def test_a_forged_frame_with_a_future_timestamp_does_not_lock_the_sender_out() -
 
 
 def test_a_new_stream_more_than_a_minute_old_is_a_replay() -> None:
-    v = Verifier(KEY)
     now = T0 + 2 * NEW_STREAM_WINDOW
-    assert v.check(_frame(KEY, now - NEW_STREAM_WINDOW - 1), 7, 1, now) is Verdict.REPLAY
-    assert v.check(_frame(KEY, now - NEW_STREAM_WINDOW + 100), 7, 1, now) is Verdict.OK
+    v = Verifier(KEY, lambda: now)
+    assert v.check(_frame(KEY, now - NEW_STREAM_WINDOW - 1), 7, 1) is Verdict.REPLAY
+    assert v.check(_frame(KEY, now - NEW_STREAM_WINDOW + 100), 7, 1) is Verdict.OK
 
 
 def test_key_formats() -> None:
