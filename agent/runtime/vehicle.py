@@ -28,8 +28,8 @@ id 0, wall-clock timestamps, gscommon/mavsign.py; the hot-path setpoint by mavco
 mavsign, commands and heartbeats by pymavlink's signing with the same timestamp sequence),
 and only frames whose signature verifies are used; the others are counted
 (``mav_unsigned``, ``mav_bad_signature``, ``mav_replay``). Frames that are not whole v2
-frames (v1, garbage) cannot be signed and are dropped. When the vehicle's frames keep
-failing and none verified, :attr:`VehicleLink.problem` says why (a key mismatch, or a
+frames (v1, garbage) cannot be signed and are dropped. When ``PROBLEM_AFTER_FRAMES`` of
+the vehicle's frames in a row fail, :attr:`VehicleLink.problem` says why (a key mismatch, or a
 vehicle without a key) and it is logged as an error every ``PROBLEM_LOG_PERIOD_S``; the
 same when this link has no key but the vehicle signs (its commands would be refused).
 """
@@ -186,8 +186,7 @@ class VehicleLink:
         if key is not None:
             sg = self._mav.signing
             sg.secret_key, sg.link_id, sg.sign_outgoing = key, SIGNING_LINK_ID, True
-        self._verified = 0  # vehicle frames whose signature verified
-        self._rejected = 0  # vehicle frames rejected by the signature check
+        self._rejected = 0  # vehicle frames rejected by the signature check in a row
         self._signed_seen = 0  # signed vehicle frames while we have no key
         self.problem: str | None = None
         self._problem_logged_s = -1e9
@@ -299,10 +298,10 @@ class VehicleLink:
             if verdict is not Verdict.OK:
                 self.counters[_REJECTED[verdict]] += 1
                 self._rejected += 1
-                if self._verified == 0 and self._rejected >= PROBLEM_AFTER_FRAMES:
+                if self._rejected >= PROBLEM_AFTER_FRAMES:
                     self._report("signature", verdict)
                 return False
-            self._verified += 1
+            self._rejected = 0
             if self.problem is not None:
                 self.problem = None
         elif raw is not None and raw[2] & IFLAG_SIGNED:
@@ -345,8 +344,8 @@ class VehicleLink:
             else:
                 why = ("its frames fail the signature check: --mavlink-key is not this "
                        "vehicle's key (or the frames are forged)")
-            self.problem = (f"vehicle {self.target_system}: {self._rejected} frames rejected "
-                            f"and none verified; {why}")
+            self.problem = (f"vehicle {self.target_system}: {self._rejected} frames in a row "
+                            f"rejected, none verified; {why}")
         else:
             self.problem = (f"vehicle {self.target_system} signs its MAVLink frames but this "
                             "agent has no --mavlink-key: the vehicle will refuse its commands "
