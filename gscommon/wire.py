@@ -303,7 +303,7 @@ def _arity(body: list[Any], n: int, kind: str) -> None:
         raise WireError(f"{kind}: expected {n} fields, found {len(body)}")
 
 
-_ESTIMATE_HEAD = bytes((0x9b, _E)) + b"\xa1E"  # fixarray(11), version, "E"
+_ESTIMATE_HEAD = bytes((0x9c, _E)) + b"\xa1E"  # fixarray(12), version, "E"
 _LEADER_HEAD = bytes((0x98, _L)) + b"\xa1L"  # fixarray(8), version, "L"
 _new = object.__new__
 
@@ -315,9 +315,9 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
         body = msgpack.unpackb(buf, use_list=False)
     except Exception:  # noqa: BLE001 - the general path reports it
         return None
-    if type(body) is not tuple or len(body) != 11:
+    if type(body) is not tuple or len(body) != 12:
         return None
-    _, _, agent, slot, epoch, t_us, p, v, est, hears, lock = body
+    _, _, agent, slot, epoch, t_us, p, v, est, hears, lock, u = body
     if (frozenset(map(type, (agent, slot, epoch, t_us))) != _INT
             or not (1 <= agent <= _MAX_ID and 1 <= slot <= _MAX_ID and 0 <= epoch <= 2**63
                     and 0 <= t_us <= 2**63)):
@@ -327,7 +327,9 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
     d = len(p)
     if d not in (2, 3) or len(v) != d or len(est) != 3 * d:
         return None
-    vals = p + v + est
+    if type(u) is not tuple or len(u) not in (0, d):
+        return None
+    vals = p + v + est + u
     if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
         return None
     if type(hears) is not tuple or len(hears) > 10_000:
@@ -343,7 +345,7 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
     # of the whole validation above); filling __dict__ gives the identical object
     msg: Estimate = _new(Estimate)
     msg.__dict__.update(agent=agent, slot=slot_index(slot), epoch=epoch, t_us=t_us, p=p, v=v,
-                        est=est, hears=hears, lock=lock)
+                        est=est, hears=hears, lock=lock, u=u)
     return msg
 
 

@@ -251,6 +251,24 @@ def test_the_fast_paths_decide_as_the_general_decoder():
         assert _same(decode(encode(m)), _general_or_error(encode(m)))
 
 
+def test_the_fast_paths_take_the_common_messages():
+    """The well-formed estimate (with and without its commanded acceleration u) and leader
+    state go through the fast paths: a schema change that leaves a fast path behind (the
+    estimate gained ``u`` in v3 and every estimate fell back to the general decoder) fails
+    here, not only in a benchmark."""
+    from gscommon.wire import _fast_estimate, _fast_leader
+
+    est = [m for m in SAMPLES if isinstance(m, Estimate)]
+    assert est
+    for m in est:
+        for u in ((), tuple(0.5 for _ in m.p)):
+            mu = Estimate(m.agent, m.slot, m.epoch, m.t_us, m.p, m.v, m.est, m.hears, m.lock, u)
+            fast = _fast_estimate(encode(mu))
+            assert fast is not None and _same(fast, decode(encode(mu)))
+    lead = [m for m in SAMPLES if isinstance(m, LeaderState)]
+    assert lead and all(_fast_leader(encode(m)) is not None for m in lead)
+
+
 @pytest.mark.parametrize("msg", SAMPLES[:2], ids=("2d", "3d"))
 def test_encode_estimate_is_encode_of_the_message(msg):
     from gscommon.wire import encode_estimate
