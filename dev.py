@@ -8,6 +8,8 @@
                             # import-layering contracts (lint-imports), tests
     python3 dev.py faults   # the fault campaign (docs/faults.md): every case, a few minutes
     python3 dev.py faults --soak 100 [--seed S]   # 100 random faults, a summary table
+    python3 dev.py fuzz [--n N] [TARGET ...]   # fuzz every network decoder, N inputs each
+                            # (default 1e5; atheris, coverage-guided): docs/deployment.md
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
 """
@@ -77,6 +79,9 @@ def main(argv: list[str]) -> int:
             return run([str(PY), "bench/fault_soak.py", "--n", *rest[1:]])
         return run([str(PY), "-m", "pytest", "-q", "-s", "-m", "faults",
                     "tests/integration/test_faults.py", *rest])
+    if task == "fuzz":
+        ensure_venv("test,fuzz")
+        return run([str(PY), "tests/fuzz/campaign.py", *rest])
     print(__doc__)
     return 0 if task == "help" else 2
 

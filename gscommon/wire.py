@@ -461,7 +461,7 @@ def _telemetry(body: list[Any]) -> Telemetry:
         raise WireError("Telemetry.safety_active: expected a boolean")
     if not isinstance(body[23], bool):
         raise WireError("Telemetry.leader_path: expected a boolean")
-    if body[22] not in _SLOT_STATES:
+    if not isinstance(body[22], str) or body[22] not in _SLOT_STATES:  # a list: unhashable
         raise WireError(f"Telemetry.slot_state: expected one of {sorted(_SLOT_STATES)}, "
                         f"found {str(body[22])[:20]!r}")
     return Telemetry(_agent(body[2], "Telemetry.agent"),

@@ -132,8 +132,8 @@ class VehicleEndpoint:
             self._setpoint(msg)
         elif typ == "TIMESYNC":
             if msg.tc1 == 0:
-                link.mav.timesync_send(int((self.now_s - self.boot_s) * 1e9), msg.ts1,
-                                       msg.get_srcSystem(), msg.get_srcComponent())
+                # pymavlink's TIMESYNC has (tc1, ts1) only: no target fields to fill
+                link.mav.timesync_send(int((self.now_s - self.boot_s) * 1e9), msg.ts1)
         else:
             c["rx_unsupported"] += 1
         self._log_events()

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import InvalidMagic, McapError
+from mcap.exceptions import InvalidMagic
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -130,7 +129,8 @@ def _records(path: Path, rec: Recording) -> list[object]:
                 if not out:
                     raise RecordingError(f"{path}: not an MCAP file") from None
                 rec.truncated = True
-            except (McapError, EOFError, ValueError, OSError, KeyError, struct.error):
+            except Exception:  # noqa: BLE001 - mcap and its decompressors (zstd, lz4) raise
+                # many types on a corrupt file (tests/fuzz found ZstdError escaping)
                 if not out:
                     raise RecordingError(f"{path}: not a readable MCAP file") from None
                 rec.truncated = True  # recorder killed before the summary: keep what is there
