@@ -18,13 +18,15 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.fuzz.engine import Stats, mutate, one  # noqa: E402
-from tests.fuzz.targets import all_targets  # noqa: E402
+# tests.fuzz.* (and through it gscommon, agent, ...) is imported only after atheris has
+# set up its instrumentation in the child: a module imported before is not instrumented,
+# and libFuzzer would then fuzz it blind
 
 
 def _have_atheris() -> bool:
@@ -40,6 +42,9 @@ def _atheris_child(name: str, n: int, out: Path) -> None:
     import atheris
 
     with atheris.instrument_imports(include=["gscommon", "agent", "sim_plant", "ground"]):
+        from tests.fuzz.engine import Stats, one
+        from tests.fuzz.targets import all_targets
+
         target = all_targets()[name]()
     stats = Stats(name, engine="atheris")
     t0 = time.perf_counter()
@@ -61,7 +66,9 @@ def _atheris_child(name: str, n: int, out: Path) -> None:
     atheris.Fuzz()
 
 
-def _run_atheris(name: str, n: int) -> Stats:
+def _run_atheris(name: str, n: int) -> Any:
+    from tests.fuzz.engine import Stats
+
     out = Path(tempfile.mkstemp(prefix=f"gs-fuzz-{name}-", suffix=".json")[1])
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, __file__, "--atheris-child", name, "--n", str(n),
@@ -94,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.atheris_child:
         _atheris_child(args.atheris_child, args.n, Path(args.out))
         return 0
+    from tests.fuzz.engine import mutate
+    from tests.fuzz.targets import all_targets
     table = all_targets()
     names = args.targets or list(table)
     unknown = [t for t in names if t not in table]
