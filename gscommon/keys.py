@@ -45,7 +45,7 @@ def agent_of_key(key: str) -> int | None:
     """The agent id a per-agent key ends with (``.../alive/3``, ``.../ctl/3``), or None when
     the last segment is not an id in 1..MAX_AGENT_ID (a hostile or foreign key)."""
     tail = key.rpartition("/")[2]
-    if not tail.isdigit():
+    if not (tail.isascii() and tail.isdigit()):  # "²".isdigit(), yet int("²") raises
         return None
     n = int(tail)
     return n if 0 < n <= MAX_AGENT_ID else None

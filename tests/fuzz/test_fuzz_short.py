@@ -103,3 +103,12 @@ def test_a_telemetry_slot_state_that_is_a_list_or_map_is_a_wire_error(slot_state
     body[22] = slot_state
     with pytest.raises(WireError, match="slot_state"):
         decode(msgpack.packb(body))
+
+
+@pytest.mark.parametrize("tail", ["\u00b2", "\u0663", "1\u00b9"])
+def test_a_key_ending_in_a_non_ascii_digit_names_no_agent(tail: str) -> None:
+    """Regression (found by the fuzzer through the leader's receive path): a liveliness key
+    ``alive/²`` passed str.isdigit() and int() raised ValueError in agent_of_key."""
+    from gscommon.keys import agent_of_key
+
+    assert agent_of_key(f"gs/t/alive/{tail}") is None
