@@ -155,7 +155,7 @@ def _agent_args() -> argparse.Namespace:
 
 def agent_target() -> Target:
     """The follower's whole receive path: samples on every key it subscribes (estimates in
-    its cells, ctl/<j>, leader/state, events/leader, swap/<me>, cmd, telemetry/*) and
+    its cells, ctl/<j>, leader/state, events/leader, swap/<me>/<src>, cmd, telemetry/*) and
     liveliness changes, drained by the tick's poll into the follower core, the swap adapter
     and the command handler."""
     import logging
@@ -284,13 +284,14 @@ def _mcap_seed() -> bytes:
     sink = McapSink(buf, "t", {"run": "fuzz"}, scenario_toml="name = 'x'\n", chunk_size=256)
     keys = {"Estimate": "est/0_0/{a}", "LeaderState": "leader/state",
             "Telemetry": "telemetry/{a}", "Event": "events/{a}", "Command": "cmd",
-            "CommandAck": "ack/{a}", "Swap": "swap/1"}
+            "CommandAck": "ack/{a}", "Swap": "swap/{d}/{a}"}
     t = 1_000
     for rep in range(2):
         for m, p in list(zip(S.wire_messages(), S.wire_payloads(), strict=True))[::2]:
             agent = getattr(m, "agent", None) or getattr(m, "src", None) or "leader"
             t += 1000 + rep
-            sink.write_sample("gs/t/" + keys[type(m).__name__].format(a=agent), p, t)
+            dest = getattr(m, "dst", 1)
+            sink.write_sample("gs/t/" + keys[type(m).__name__].format(a=agent, d=dest), p, t)
         sink.write_sample("gs/t/truth/1", S.truth_payloads()[0], t + 5)
         sink.write_liveliness("gs/t/alive/2", True, t + 6)
     sink.close(t + 10)
