@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compose": ("ground.launch.compose", "print a docker-compose file for a scenario"),
     "health": ("ground.launch.health", "exit 0 if a swarm role is alive on zenoh (healthchecks)"),
     "secure": ("ground.secure.cli", "create / show / bundle a security profile (TLS, ACL, keys)"),
+    "attack": ("ground.attacks.cli", "replay forged inputs against your swarm (security tests)"),
 }
 
 

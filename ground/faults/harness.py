@@ -268,7 +268,8 @@ class UpRun:
     """One ``goalswap up --headless`` run under the harness' control (see the module)."""
 
     def __init__(self, scenario: str | Path, run_dir: Path, duration_s: float,
-                 agent_args: Sequence[str] = (), up_args: Sequence[str] = ()) -> None:
+                 agent_args: Sequence[str] = (), up_args: Sequence[str] = (),
+                 gcs: bool = False) -> None:
         self.scenario = str(scenario)
         self.sc: Scenario = load_scenario(self.scenario)
         self.run_dir = Path(run_dir)
@@ -280,7 +281,9 @@ class UpRun:
                     "--interval", "2", "--out", str(self.run_dir), "--router-port",
                     # up picks the vehicles' port offset itself (from its own pid: a choice
                     # made here could be taken by another swarm before up checks it)
-                    str(self.port), "--no-gcs", "--swarm", self.swarm, "--duration",
+                    # gcs: the vehicles' GCS links too (ground/attacks sends to them)
+                    str(self.port), *(() if gcs else ("--no-gcs",)), "--swarm", self.swarm,
+                    "--duration",
                     f"{duration_s:g}", "--no-figures",
                     "--start-timeout", f"{START_TIMEOUT_S:g}",
                     *(f"--agent-arg={a}" for a in agent_args), *up_args]
