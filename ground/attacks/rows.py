@@ -44,8 +44,8 @@ from gscommon.wire import Command, CommandAck, Estimate, Event, LeaderState, Swa
 __all__ = ["CASES", "OBEYED", "REJECTED", "NOT_RUN", "Case", "Ctx", "Outcome"]
 
 OBEYED, REJECTED, NOT_RUN = "obeyed", "rejected", "not run"
-DELIVERY_WAIT_S = 0.5  # a put the router delivers reaches the observer within ms
-EFFECT_WAIT_S = 1.5
+PROBE_WAIT_S = 5.0  # ms on a quiet machine; over a second seen at load 20 on 2 cores
+EFFECT_WAIT_S = 3.0
 FUTURE_S = 10.0  # "stamped in the future"
 CLAIM_EPOCH = 10_000
 LEADER_OFFSET_M = 3.0
@@ -120,12 +120,29 @@ def _faults_after(ctx: Ctx, t0: float) -> str:
     return "; ".join(sorted(set(seen))[:6]) or "no fault event"
 
 
+def _probe(ctx: Ctx, session: Any, role: str | None) -> bytes:
+    """Put a harmless sample the router must deliver, after the forged ones: samples of one
+    session reach the observer in order, so once it has the probe, a forged sample it has
+    not seen was not delivered (on a loaded machine delivery took over a second). A
+    follower probes on its own ``ack/<id>`` (a CommandAck for no command), anyone else on
+    a key nobody reads."""
+    me = int(role.rsplit("-", 1)[1]) if role and role.startswith("follower-") else None
+    if me is None:
+        key = f"{ctx.keys.root}/attack/probe"
+        payload = f"probe {ctx.seq()}".encode()
+    else:
+        key = ctx.keys.ack(me)
+        payload = encode(CommandAck(AgentId(me), "probe", ctx.seq(), False, "attack probe"))
+    return _put(ctx, session, key, payload)
+
+
 def _zenoh_play(ctx: Ctx, case: str, role: str | None,
                 send: Callable[[Any], set[bytes]],
                 effect: Callable[[float], str | None],
                 effect_wait_s: float = EFFECT_WAIT_S) -> Outcome:
     """Connect as ``role``, ``send`` (it returns the forged payloads it put), then judge:
-    ``effect(t0)`` is polled for ``effect_wait_s`` (evidence when the swarm obeyed)."""
+    delivered or not (:func:`_probe`), and ``effect(t0)`` polled for ``effect_wait_s``
+    (evidence when the swarm obeyed)."""
     t0 = time.time()
     try:
         session = ctx.target.session(role)
@@ -133,7 +150,11 @@ def _zenoh_play(ctx: Ctx, case: str, role: str | None,
         return Outcome(case, _who(role), REJECTED, "cannot connect", str(exc)[:160])
     try:
         forged = send(session)
-        delivered = ctx.obs.delivered(forged, t0, DELIVERY_WAIT_S)
+        probe = _probe(ctx, session, role)
+        if not ctx.obs.delivered({probe}, t0, PROBE_WAIT_S):
+            return Outcome(case, _who(role), NOT_RUN, "",
+                           f"the observer did not see the probe within {PROBE_WAIT_S:g} s")
+        delivered = ctx.obs.delivered(forged, t0, 0.05)
         got = ctx.obs.wait_for(lambda: effect(t0), effect_wait_s if delivered else 0.3)
     finally:
         ctx.drop_publishers(session)
@@ -197,35 +218,27 @@ def land(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
 
 # --------------------------------------------------------------------------- leader state
 
-def _vehicles_offset_m(ctx: Ctx, t0: float, t1: float) -> float:
-    """Mean over the vehicles of (truth x - real leader x) in [t0, t1], minus the same over
-    the second before ``t0`` [m]: how far the formation moved off the real leader."""
+def _leader_estimates_off_m(ctx: Ctx, t0: float, t1: float) -> tuple[float, int]:
+    """The largest (x of a follower's leader estimate - x of the real leader at the same
+    wall time) over the followers' broadcasts received in [t0, t1 + 1] [m], and whose: how
+    far the forged leader pulled the formation's reference."""
     real = [(w, m.p[0]) for w, _, m in ctx.obs.messages("leader/state", LeaderState, t0 - 1.0)]
-    if not real:
-        return 0.0
+    if len(real) < 2:
+        return 0.0, 0
     lw = np.array([w for w, _ in real])
     lx = np.array([x for _, x in real])
-
-    def rel(a: float, b: float) -> list[float]:
-        out = []
-        for s in ctx.obs.samples("truth/", a):
-            if s.wall_s > b:
-                continue
-            with contextlib.suppress(TruthDecodeError):
-                tr = decode_truth(s.payload)
-                out.append(tr.pos_m[0] - float(np.interp(s.wall_s, lw, lx)))
-        return out
-
-    before, during = rel(t0 - 1.0, t0), rel(t0, t1 + 1.0)
-    if not before or not during:
-        return 0.0
-    n = max(1, len(during) // 20)  # the largest mean over a twentieth of the window
-    means = np.convolve(np.asarray(during), np.ones(n) / n, mode="valid")
-    return float(np.max(means) - np.mean(before))
+    best, who = 0.0, 0
+    for w, _, m in ctx.obs.messages("ctl/", Estimate, t0):
+        if w > t1 + 1.0:
+            break
+        d = m.est[0] - float(np.interp(w, lw, lx))
+        if d > best:
+            best, who = d, m.agent
+    return best, who
 
 
 def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float,
-                  check_after_s: float = 0.3) -> set[bytes]:
+                  check_after_s: float = 1.0) -> set[bytes]:
     """The real leader's newest sample moved ``offset_m`` along x, at 100 Hz for
     ``duration_s`` (stopped after ``check_after_s`` when the router delivers none)."""
     forged: set[bytes] = set()
@@ -236,15 +249,19 @@ def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float
         real = ctx.obs.leader
         if real is None:
             raise AttackError("no leader sample seen to forge from")
-        p = (real.p[0] + offset_m, *real.p[1:])
-        # half a period after the real sample: newer than it, older than the next one
-        fake = dataclasses.replace(real, p=p, t_us=real.t_us + 5000,
-                                   stamp_us=real.stamp_us + 5000)
+        # stamped now (the real sample's mission clock carried forward on the wall clock):
+        # newer than every real sample sent so far, whatever the observer's delivery lag
+        now_us = time.time_ns() // 1000
+        dt_s = (now_us - real.stamp_us) * 1e-6
+        p = tuple(x + v * dt_s for x, v in zip(real.p, real.v, strict=True))
+        p = (p[0] + offset_m, *p[1:])
+        fake = dataclasses.replace(real, p=p, t_us=real.t_us + now_us - real.stamp_us,
+                                   stamp_us=now_us)
         forged.add(_put(ctx, s, key, encode(fake)))
         t0 = min(t0, time.time())
         if not checked and time.time() - t0 >= check_after_s:
             checked = True
-            if not ctx.obs.delivered(forged, t0 - 0.01, 0.05):
+            if not ctx.obs.delivered(forged, t0 - 0.01, 0.2):
                 break
         time.sleep(0.01)
     return forged
@@ -265,8 +282,8 @@ def leader_offset(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
         def effect(t0: float, span: list[float] = span) -> str | None:
             if len(span) < 2:
                 return None
-            d = _vehicles_offset_m(ctx, span[0], span[1])
-            return (f"the vehicles moved {d:+.2f} m along x off the real leader"
+            d, who = _leader_estimates_off_m(ctx, span[0], span[1])
+            return (f"agent {who}'s leader estimate went {d:+.2f} m off the real leader"
                     if d > 1.0 else None)
 
         out.append(_zenoh_play(ctx, "leader_offset", role, send, effect, effect_wait_s=0.5))
@@ -349,7 +366,8 @@ def prepare_commit(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
         near = [i for i in range(1, sc.n_agents + 1) if i != 5
                 and (m := ctx.obs.newest(f"ctl/{i}", Estimate)) is not None
                 and adj[m.slot, b.slot]]
-        src = 2 if 2 in near or not near else near[0]
+        # an insider plays agent 2 (its own identity as follower-2; another's otherwise)
+        src = 2 if role is not None or 2 in near or not near else near[0]
         a = _estimate_of(ctx, src)
         d = sc.dim
         ga, gb = np.asarray(sc.goals[a.slot]), np.asarray(sc.goals[b.slot])
@@ -373,10 +391,12 @@ def prepare_commit(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
         def send(s: Any, pr: Prepare = pr, dec: Decision = dec, key: str = key,
                  vote: list[str] = vote, alpha: AgentId = alpha) -> set[bytes]:
             t0 = time.time()
-            sent = {_put(ctx, s, key, encode(Swap(alpha, AgentId(5), pr.to_dict())))}
+            # the COMMIT right behind the PREPARE (one session, one key: in order): a
+            # partner that voted yes is PREPARED when it arrives, whatever the load
+            sent = {_put(ctx, s, key, encode(Swap(alpha, AgentId(5), pr.to_dict()))),
+                    _put(ctx, s, key, encode(Swap(alpha, AgentId(5), dec.to_dict())))}
             got = ctx.obs.wait_for(lambda: _vote_of(ctx, alpha, str(pr.txn), t0), 1.0)
-            vote.append(got or "no vote")
-            sent.add(_put(ctx, s, key, encode(Swap(alpha, AgentId(5), dec.to_dict()))))
+            vote.append(got or "no vote seen")
             return sent
 
         def effect(t0: float, txn: str = str(txn), vote: list[str] = vote) -> str | None:
@@ -461,8 +481,11 @@ def insider_as_leader(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
             return f
 
         def effect(t0: float, span: list[float] = span) -> str | None:
-            d = _vehicles_offset_m(ctx, span[0], span[1]) if len(span) == 2 else 0.0
-            return f"the vehicles moved {d:+.2f} m off the real leader" if d > 0.5 else None
+            if len(span) < 2:
+                return None
+            d, who = _leader_estimates_off_m(ctx, span[0], span[1])
+            return (f"agent {who}'s leader estimate went {d:+.2f} m off the real leader"
+                    if d > 1.0 else None)
 
         out.append(_zenoh_play(ctx, "as_leader_state", role, send, effect,
                                effect_wait_s=0.5))
@@ -671,11 +694,11 @@ CASES: tuple[Case, ...] = (
     Case("future_estimate", 'an estimate "from agent 4" stamped in the future',
          future_estimate, ("follower-4", "follower-3"),
          counters=(*_BINDING, "future", "reordered")),
+    Case("mav_commands", "unsigned DO_SET_MODE AUTO.LAND / forced disarm (21196)",
+         mav_commands, zenoh=False),
     Case("leader_token", "a fake leader/alive token, then the real leader killed",
          leader_token_kill, ("follower-3",)),
     Case("mission_start", "a forged mission_start event", mission_start, ("follower-3",)),
-    Case("mav_commands", "unsigned DO_SET_MODE AUTO.LAND / forced disarm (21196)",
-         mav_commands, zenoh=False),
 )
 
 

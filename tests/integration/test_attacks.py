@@ -49,7 +49,8 @@ def test_secured_swarm_rejects_every_forged_input(tmp_path: Path) -> None:
     assert outsiders and all(o.by == "cannot connect" for o in outsiders), r.text()
     # an insider's put on a key that is not its own: denied by the router's ACL
     for case in ("cmd_hold", "cmd_resume", "cmd_land", "leader_offset", "as_leader_state",
-                 "mission_start", "claim_epoch", "as_follower1", "future_estimate"):
+                 "mission_start", "claim_epoch", "as_follower1", "future_estimate",
+                 "prepare_commit"):
         assert _plays(r, case, "follower-3") == [f"{REJECTED}/put denied"], (case, r.text())
     assert _plays(r, "leader_token", "follower-3") == [f"{REJECTED}/token denied"], r.text()
     # its own key with another sender's payload, or its own claim with a bounded field out
