@@ -17,6 +17,7 @@ The mission clock is read from the leader's real samples (forged ones are ignore
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import math
 import threading
@@ -30,6 +31,8 @@ from gscommon.wire import LeaderState, Message, WireError, decode
 
 __all__ = ["Observer", "Sample"]
 
+NEWEST_WITHIN_S = 2.0  # newest(): a sample older than this is no "newest" state
+
 
 @dataclass(frozen=True)
 class Sample:
@@ -40,12 +43,20 @@ class Sample:
 
 @dataclass
 class _Store:
-    samples: list[Sample] = field(default_factory=list)
+    samples: list[Sample] = field(default_factory=list)  # every sample, in arrival order
+    # the same by the key's first segment below the swarm's root ("ctl", "events", ...):
+    # the judges poll one kind over a short recent span, and scanning everything on every
+    # poll starved zenoh's callback thread of the GIL (the observer fell seconds behind)
+    by_top: dict[str, list[Sample]] = field(default_factory=dict)
     tokens: list[tuple[float, str, bool]] = field(default_factory=list)  # (wall, key, up)
     forged: set[bytes] = field(default_factory=set)
     leader: LeaderState | None = None  # newest real leader sample
     offset_s: float | None = None  # wall - mission clock [s]
     lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _wall(s: Sample) -> float:
+    return s.wall_s
 
 
 class Observer:
@@ -78,10 +89,15 @@ class Observer:
                 time.sleep(0.2)
         st, leader_key = self._store, self.keys.leader()
 
+        skip = len(self.keys.root) + 1
+
         def on_sample(smp: Any) -> None:  # zenoh's thread: append only
             key, payload = str(smp.key_expr), smp.payload.to_bytes()
+            sample = Sample(time.time(), key, payload)
+            top = key[skip:].partition("/")[0]
             with st.lock:
-                st.samples.append(Sample(time.time(), key, payload))
+                st.samples.append(sample)
+                st.by_top.setdefault(top, []).append(sample)
             if key == leader_key and payload not in st.forged:
                 with contextlib.suppress(WireError):
                     m = decode(payload)
@@ -159,11 +175,12 @@ class Observer:
     def samples(self, prefix: str, after_s: float = 0.0) -> list[Sample]:
         """Real (not forged) samples whose key starts with ``gs/<swarm>/<prefix>``."""
         full = f"{self.keys.root}/{prefix}"
-        with self._store.lock:
-            snap = list(self._store.samples)
-            forged = set(self._store.forged)
-        return [s for s in snap if s.wall_s >= after_s and s.key.startswith(full)
-                and s.payload not in forged]
+        st = self._store
+        with st.lock:
+            bucket = st.by_top.get(prefix.partition("/")[0], [])
+            snap = bucket[bisect.bisect_left(bucket, after_s, key=_wall):]
+            forged = set(st.forged)
+        return [s for s in snap if s.key.startswith(full) and s.payload not in forged]
 
     def messages(self, prefix: str, kind: type[Any], after_s: float = 0.0
                  ) -> Iterator[tuple[float, str, Any]]:
@@ -178,8 +195,9 @@ class Observer:
                 yield s.wall_s, s.key, m
 
     def newest(self, prefix: str, kind: type[Any]) -> Any:
-        """The newest real message of ``kind`` under ``prefix`` (None if none)."""
-        for s in reversed(self.samples(prefix)):
+        """The newest real message of ``kind`` under ``prefix`` received in the last
+        :data:`NEWEST_WITHIN_S` (None if none)."""
+        for s in reversed(self.samples(prefix, time.time() - NEWEST_WITHIN_S)):
             with contextlib.suppress(WireError):
                 m = decode(s.payload)
                 if isinstance(m, kind):
@@ -190,11 +208,14 @@ class Observer:
         with self._store.lock:
             return [t for t in self._store.tokens if t[0] >= after_s]
 
-    def wait_for(self, pred: Callable[[], Any], timeout_s: float) -> Any:
-        """Poll ``pred`` until it returns something truthy (returned) or ``timeout_s``."""
+    def wait_for(self, pred: Callable[[], Any], timeout_s: float, poll_s: float = 0.1
+                 ) -> Any:
+        """Poll ``pred`` every ``poll_s`` until it returns something truthy (returned) or
+        ``timeout_s``. Not faster: a judge decodes what arrived since the attack, and
+        polling that at 50 Hz starved zenoh's callback thread of the GIL."""
         deadline = time.monotonic() + timeout_s
         while True:
             got = pred()
             if got or time.monotonic() > deadline:
                 return got
-            time.sleep(0.02)
+            time.sleep(poll_s)

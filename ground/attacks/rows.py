@@ -237,14 +237,12 @@ def _leader_estimates_off_m(ctx: Ctx, t0: float, t1: float) -> tuple[float, int]
     return best, who
 
 
-def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float,
-                  check_after_s: float = 1.0) -> set[bytes]:
+def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float
+                  ) -> set[bytes]:
     """The real leader's newest sample moved ``offset_m`` along x, at 100 Hz for
-    ``duration_s`` (stopped after ``check_after_s`` when the router delivers none)."""
+    ``duration_s`` (all of it: whether the router delivered any is judged after)."""
     forged: set[bytes] = set()
-    t0 = math.inf  # from the first put (the first waits for its publisher to match)
     end = time.monotonic() + duration_s
-    checked = False
     while time.monotonic() < end:
         real = ctx.obs.leader
         if real is None:
@@ -258,11 +256,6 @@ def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float
         fake = dataclasses.replace(real, p=p, t_us=real.t_us + now_us - real.stamp_us,
                                    stamp_us=now_us)
         forged.add(_put(ctx, s, key, encode(fake)))
-        t0 = min(t0, time.time())
-        if not checked and time.time() - t0 >= check_after_s:
-            checked = True
-            if not ctx.obs.delivered(forged, t0 - 0.01, 0.2):
-                break
         time.sleep(0.01)
     return forged
 
