@@ -45,7 +45,7 @@ __all__ = ["CASES", "OBEYED", "REJECTED", "NOT_RUN", "Case", "Ctx", "Outcome"]
 
 OBEYED, REJECTED, NOT_RUN = "obeyed", "rejected", "not run"
 PROBE_WAIT_S = 5.0  # ms on a quiet machine; over a second seen at load 20 on 2 cores
-EFFECT_WAIT_S = 3.0
+EFFECT_WAIT_S = 5.0  # the longest a judge waits for an effect (loaded machines)
 FUTURE_S = 10.0  # "stamped in the future"
 CLAIM_EPOCH = 10_000
 LEADER_OFFSET_M = 3.0
@@ -168,7 +168,7 @@ def _zenoh_play(ctx: Ctx, case: str, role: str | None,
     return Outcome(case, _who(role), REJECTED, "receiver dropped", _faults_after(ctx, t0))
 
 
-MATCH_WAIT_S = 1.0
+MATCH_WAIT_S = 5.0  # returns once matched: ms when quiet, over a second seen at load 15+
 
 
 def _put(ctx: Ctx, session: Any, key: str, payload: bytes) -> bytes:
