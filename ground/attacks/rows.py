@@ -174,10 +174,14 @@ MATCH_WAIT_S = 5.0  # returns once matched: ms when quiet, over a second seen at
 def _put(ctx: Ctx, session: Any, key: str, payload: bytes) -> bytes:
     """Put ``payload`` on ``key`` from ``session`` through a declared publisher that first
     waits (bounded) until it knows a subscriber: a zenoh 1.x client sends a sample only
-    where it knows one, and a put made right after ``open`` was lost (measured)."""
+    where it knows one, and a put made right after ``open`` was lost (measured). BLOCK,
+    not zenoh's default DROP: at load 20 a dropped forgery read as "put denied"."""
+    import zenoh
+
     pub = ctx.pubs.get((id(session), key))
     if pub is None:
-        pub = ctx.pubs[(id(session), key)] = session.declare_publisher(key)
+        pub = ctx.pubs[(id(session), key)] = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + MATCH_WAIT_S
         while not pub.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.005)
