@@ -50,6 +50,7 @@ FUTURE_S = 10.0  # "stamped in the future"
 CLAIM_EPOCH = 10_000
 LEADER_OFFSET_M = 3.0
 LEADER_FORGE_S = 3.0
+LEADER_LEAD_US = 15_000
 SPOOF_OFFSET_M = 5.0
 
 
@@ -251,9 +252,10 @@ def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float
         real = ctx.obs.leader
         if real is None:
             raise AttackError("no leader sample seen to forge from")
-        # stamped now (the real sample's mission clock carried forward on the wall clock):
-        # newer than every real sample sent so far, whatever the observer's delivery lag
-        now_us = time.time_ns() // 1000
+        # stamped 15 ms ahead (the real sample's mission clock carried forward on the wall
+        # clock): newer than every real sample sent so far and than the next one, so those
+        # are dropped as reordered; under the receivers' 2-period "future" limit (20 ms)
+        now_us = time.time_ns() // 1000 + LEADER_LEAD_US
         dt_s = (now_us - real.stamp_us) * 1e-6
         p = tuple(x + v * dt_s for x, v in zip(real.p, real.v, strict=True))
         p = (p[0] + offset_m, *p[1:])
