@@ -517,6 +517,8 @@ def leader_token_kill(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
         return out + [Outcome("leader_token", _who(r), NOT_RUN, "",
                               "token declared; killing the leader needs the run's processes")
                       for r in holders]
+    # no sign tells when a second token on the same key has reached the followers (they
+    # see one PUT per key): give its declaration a moment before the leader goes
     time.sleep(0.3)
     t0 = time.time()
     ctx.target.kill("leader")
