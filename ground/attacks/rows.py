@@ -343,14 +343,6 @@ def insider_as_follower(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
 
 # --------------------------------------------------------------------------- swap
 
-def _swap_key(keys: Keys, dest: int, src: int) -> str:
-    """``swap/<dest>/<src>`` once the sender-bound layout is in (Keys.swap_inbox), else the
-    old ``swap/<dest>``."""
-    if hasattr(keys, "swap_inbox"):
-        return f"{keys.root}/swap/{dest}/{src}"
-    return keys.swap(dest)
-
-
 def prepare_commit(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
     """A PREPARE "from agent 2" (or from the holder of a slot next to agent 5's) to agent 5
     with a future stamp, then its COMMIT once agent 5 voted (the table: agent 5 moved onto
@@ -383,7 +375,7 @@ def prepare_commit(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
                      tuple(float(x) for x in p_alpha), tuple(b.est[d:2 * d]), tuple(b.est),
                      tuple(range(sc.n_agents)), 1.0, 0.0)
         dec = Decision(txn, True, 4, a.slot, b.slot, pr.new_epoch)
-        key = _swap_key(ctx.keys, 5, src)
+        key = ctx.keys.swap(5, src)
         alpha = AgentId(src)
         vote: list[str] = []
 

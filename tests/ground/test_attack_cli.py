@@ -6,7 +6,7 @@ import pytest
 
 from ground.attacks.cli import main
 from ground.attacks.replay import Report
-from ground.attacks.rows import CASES, OBEYED, REJECTED, Outcome, _swap_key, select
+from ground.attacks.rows import CASES, OBEYED, REJECTED, Outcome, select
 from ground.attacks.target import AttackError, Target
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
@@ -30,13 +30,6 @@ def test_the_cli_wants_an_endpoint_and_a_scenario_or_fly(capsys: pytest.CaptureF
         main(["tcp/127.0.0.1:1", "--scenario", str(SCENARIOS / "pentagon.toml"),
               "--as", "follower-3"])
     assert "--as ROLE needs --secure DIR" in capsys.readouterr().err
-
-
-def test_swap_messages_go_to_the_destination_key() -> None:
-    keys = Keys("s")
-    key = _swap_key(keys, 5, 2)
-    assert key in ("gs/s/swap/5", "gs/s/swap/5/2")
-    assert key.endswith("/2") == hasattr(keys, "swap_inbox")
 
 
 def test_vehicle_ports_follow_px4_sitl_and_need_the_offset() -> None:
