@@ -45,7 +45,14 @@ from gscommon.binding import max_ahead_us
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
 
-__all__ = ["FollowerCore", "NeighbourSample", "TickResult"]
+__all__ = ["CLAIM_RESTORE_S", "FollowerCore", "NeighbourSample", "TickResult"]
+
+# how long an agent's own broadcasts may contradict the claim a view holds for it before the
+# view takes the broadcast one back (FollowerCore._learn_claim): above the field protocol's
+# settle time (ack_timeout_s 1.5 + FIELD_LOCK_TTL_S 0.6 = 2.1 s), within which a partner that
+# missed its COMMIT learns it (late commit), so no transaction that can still resolve is undone
+CLAIM_RESTORE_S = 3.0
+CLAIM_RESTORE_US = int(CLAIM_RESTORE_S * 1e6)
 
 
 @dataclass
@@ -131,6 +138,9 @@ class FollowerCore:
         # agent -> last position of a follower whose process went (park()): its vehicle
         # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
         self.parked: dict[int, tuple[float, ...]] = {}
+        # agent -> receive time [us] of the first of its own broadcasts that contradicts the
+        # claim our view holds for it (see _learn_claim)
+        self._contra_us: dict[int, int] = {}
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -219,11 +229,34 @@ class FollowerCore:
             return False
         if not self._admissible(agent, msg, rx_us):
             return False
-        self.slots.learn(agent - 1, msg.slot, msg.epoch)
+        self._learn_claim(agent, msg, rx_us)
         self.latest[agent] = NeighbourSample(msg, rx_us)
         if self.parked:
             self.parked.pop(agent, None)  # it flies again (a restart): its samples say where
         return True
+
+    def _learn_claim(self, agent: int, msg: Estimate, rx_us: int) -> None:
+        """Learn the claim an agent broadcasts of itself; an agent's own broadcast is the
+        authority on its own claim. A view can hold a newer claim of ``agent`` than it
+        broadcasts only because a decision (a COMMIT, a member's copy) taught it first, and
+        the agent adopts it within a message delay, or within the protocol's settle time when
+        it missed the COMMIT (ack timeout + lock TTL, 2.1 s in the field). A contradiction that
+        outlasts :data:`CLAIM_RESTORE_S` is no transaction of that agent's: a forged COMMIT
+        (an insider speaking for its partner), a lost one that was never resolved. The view
+        takes the broadcast claim back (counted ``claim_restored``) instead of believing for
+        good that the agent holds a slot it does not fly to, which left its real partner
+        beaten and refused ("occupied") by everyone else, for the rest of the run."""
+        a = agent - 1
+        self.slots.learn(a, msg.slot, msg.epoch)
+        cur = self.slots.claim(a)
+        if cur is None or cur == (msg.slot, msg.epoch):
+            self._contra_us.pop(agent, None)
+            return
+        since = self._contra_us.setdefault(agent, rx_us)
+        if rx_us - since >= CLAIM_RESTORE_US:
+            self.slots.restore(a, msg.slot, msg.epoch)
+            self.faults["claim_restored"] += 1
+            del self._contra_us[agent]
 
     def _admissible(self, agent: int, msg: Estimate, rx_us: int) -> bool:
         """Not from our future, not older than the newest kept, not an epoch jump (each

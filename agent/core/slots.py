@@ -235,6 +235,20 @@ class SlotView:
         self._changed()
         return True
 
+    def restore(self, agent: int, slot: int, epoch: int) -> None:
+        """Set ``agent``'s claim to what it says of itself, also to a lower epoch than the one
+        known: the caller has seen the agent broadcast it for longer than any transaction
+        takes to resolve (agent/follower.py ``_learn_claim``), so the newer claim was never
+        the agent's own. Not for my own claim (that is :meth:`move`)."""
+        if agent == self.me or not (0 <= agent < self._n and 0 <= slot < self._n
+                                    and epoch >= 0):
+            raise ValueError(f"SlotView.restore: agent {agent + 1} slot {slot + 1} epoch "
+                             f"{epoch}: expected another agent, a slot in 1..{self._n}, "
+                             "epoch >= 0")
+        if self._claims.get(agent) != (slot, epoch):
+            self._claims[agent] = (slot, epoch)
+            self._changed()
+
     def admits(self, agent: int, epoch: int) -> bool:
         """Whether the epoch bound (module doc) lets this view learn a claim of ``agent``
         at ``epoch``: unbounded views, agents never heard, forgotten or back from an

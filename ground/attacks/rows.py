@@ -292,10 +292,16 @@ def leader_offset(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
 # --------------------------------------------------------------------------- claims
 
 def _beaten(ctx: Ctx, t0: float, but: int) -> str | None:
+    """An agent whose slot became beaten (or out) after ``t0``: one already beaten then
+    (an earlier row's residue) is not this row's effect."""
     from gscommon.wire import Telemetry
 
-    for _, _, tel in ctx.obs.messages("telemetry/", Telemetry, t0):
-        if tel.agent != but and tel.slot_state in ("beaten", "out"):
+    state: dict[int, str] = {}
+    for wall, _, tel in ctx.obs.messages("telemetry/", Telemetry, t0 - 2.0):
+        was = state.get(tel.agent)
+        state[tel.agent] = tel.slot_state
+        if (wall >= t0 and tel.agent != but and tel.slot_state in ("beaten", "out")
+                and was not in ("beaten", "out")):
             return (f"agent {tel.agent} (slot {tel.slot + 1}) reports its slot "
                     f"{tel.slot_state}")
     return None

@@ -115,3 +115,48 @@ def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_it
     assert core.on_estimate(third, now + 10_000)
     core.park(3)
     assert abs(core.parked[3][1] - (me[1] + 0.5 + 0.5 * core.PARK_MAX_ACCEL)) < 1e-6
+
+
+def _claiming(agent: int, slot: int, epoch: int, t_us: int) -> Estimate:
+    return Estimate(agent, slot, epoch, t_us, (0.0, 0.0), (0.0, 0.0), (0.0,) * 6)
+
+
+def test_a_claim_the_agent_itself_never_broadcasts_is_taken_back():
+    """A forged COMMIT taught this view that agent 2 holds slot 5 at epoch 10 (an insider
+    speaking for its partner, issue 11's attack replay). Agent 2 itself keeps broadcasting
+    slot 3 at epoch 3: within the protocol's settle time the view keeps the decision's claim
+    (a partner that missed its COMMIT adopts it that late), after CLAIM_RESTORE_S it takes
+    the agent's own claim back - before, agent 5 stayed beaten for the rest of the run."""
+    from agent.follower import CLAIM_RESTORE_S
+
+    core = _core()
+    now = 1_000_000_000
+    assert core.on_estimate(_claiming(2, 2, 3, now), now)
+    assert core.slots.claim(1) == (2, 3)
+    assert core.slots.learn(1, 4, 10)  # the decision
+    period = 10_000
+    t = now
+    while t - now < int((CLAIM_RESTORE_S - 0.1) * 1e6):
+        t += period
+        core.on_estimate(_claiming(2, 2, 3, t), t)
+    assert core.slots.claim(1) == (4, 10) and core.faults["claim_restored"] == 0
+    for _ in range(20):
+        t += period
+        core.on_estimate(_claiming(2, 2, 3, t), t)
+    assert core.slots.claim(1) == (2, 3)
+    assert core.faults["claim_restored"] == 1
+
+
+def test_a_decision_the_agent_adopts_is_kept():
+    """The legitimate order: the view learns agent 2's new claim from the COMMIT first, and
+    agent 2's broadcasts say the same a few messages later (stale ones in flight before):
+    nothing is restored."""
+    core = _core()
+    now = 1_000_000_000
+    core.on_estimate(_claiming(2, 2, 3, now), now)
+    core.slots.learn(1, 4, 4)  # the COMMIT
+    t = now
+    for k in range(400):
+        t += 10_000
+        core.on_estimate(_claiming(2, 2 if k < 5 else 4, 3 if k < 5 else 4, t), t)
+    assert core.slots.claim(1) == (4, 4) and core.faults["claim_restored"] == 0
