@@ -97,6 +97,64 @@ def test_main_job_flies_records_and_leaves_nothing_behind(field_run):
                ch.message_encoding)
 
 
+def _profile_secrets(profile: Path) -> dict[str, bytes]:
+    """Every secret of a profile, as the bytes that would betray it: each zenoh password,
+    each MAVLink key (its hex, either case, and its 32 raw bytes), each private key's PEM
+    body lines (base64) and its raw scalar."""
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.hazmat.primitives.serialization import load_pem_private_key
+
+    out: dict[str, bytes] = {}
+    for pw in sorted(profile.glob("roles/*/password")):
+        out[f"password of {pw.parent.name}"] = pw.read_bytes().strip()
+    for key in sorted(profile.glob("mavlink/*.key")):
+        hexkey = key.read_text().strip()
+        out[f"{key.name} (hex)"] = hexkey.lower().encode()
+        out[f"{key.name} (HEX)"] = hexkey.upper().encode()
+        out[f"{key.name} (raw)"] = bytes.fromhex(hexkey)
+    for pem in [profile / "ca.key", *sorted(profile.glob("roles/*/key.pem"))]:
+        name = str(pem.relative_to(profile))
+        body = [ln for ln in pem.read_bytes().splitlines() if ln and not ln.startswith(b"-----")]
+        for k, line in enumerate(body):
+            if len(line) >= 16:  # a short last line is too short to be evidence of anything
+                out[f"{name} line {k + 1}"] = line
+        key_obj = load_pem_private_key(pem.read_bytes(), password=None)
+        assert isinstance(key_obj, ec.EllipticCurvePrivateKey)
+        out[f"{name} (raw scalar)"] = key_obj.private_numbers().private_value.to_bytes(32, "big")
+    return out
+
+
+def leaked(run_dir: Path, printed: str) -> list[str]:
+    """Which of the run's profile secrets (RUN_DIR/secure) occur in any other file of the
+    run directory (logs, up.json, summary.json, recording.mcap, figures) or in what up
+    printed: "file: what"."""
+    secrets = _profile_secrets(run_dir / "secure")
+    n_roles = len(list((run_dir / "secure" / "roles").iterdir()))
+    assert sum(k.startswith("password of") for k in secrets) == n_roles
+    assert sum(k.endswith("(raw)") for k in secrets) == 5
+    assert sum(k.endswith("(raw scalar)") for k in secrets) == n_roles + 1  # + the CA
+    files = [p for p in sorted(run_dir.rglob("*")) if p.is_file() and
+             (run_dir / "secure") not in p.parents]
+    assert {"up.json", "summary.json", "recording.mcap"} <= {p.name for p in files}
+    assert any(p.parent.name == "logs" for p in files)
+    texts = {str(p.relative_to(run_dir)): p.read_bytes() for p in files}
+    texts["up's stdout/stderr"] = printed.encode()
+    return [f"{name}: {what}" for name, data in texts.items()
+            for what, secret in secrets.items() if secret in data]
+
+
+def test_a_secure_run_leaks_no_secret(field_run):
+    """up flew with its throwaway profile in RUN_DIR/secure (secure by default): no password,
+    MAVLink key or private key of it is in a log, up.json, summary.json, the recording or
+    up's own output."""
+    out, proc = field_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    meta = json.loads((out / "up.json").read_text())
+    assert meta["secure"] is not None and (out / "secure" / "profile.json").exists()
+    assert "tls/127.0.0.1:" in meta["router"]
+    assert leaked(out, proc.stdout + proc.stderr) == []
+
+
 def _sim_integral_v(tmp_path: Path, name: str, *args: str) -> tuple[float, dict]:
     out = tmp_path / name
     subprocess.run([sys.executable, "-m", "ground.cli", "sim", PENTAGON, "--control-rate", "100",
