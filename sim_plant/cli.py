@@ -164,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         c = server.counters[vid]
         dropped = {k: v for k, v in sorted(c.items())
                    if k.startswith(("rx_bad", "rx_trunc", "rx_unknown", "rx_wrong",
-                                    "setpoint_rej", "setpoint_non", "rx_handler"))}
+                                    "rx_unsigned", "rx_replay", "setpoint_rej",
+                                    "setpoint_non", "rx_handler"))}
         if dropped:
             logging.getLogger("sim_plant").info("vehicle %d dropped input: %s", vid, dropped)
     return 0

@@ -95,9 +95,23 @@ def test_one_neighbour_the_filtered_command_keeps_its_barrier(dim, data):
     assert -np.dot(n, res.u) <= c + 1e-9
     if -np.dot(n, u_nom) <= c:
         assert res.u == tuple(float(a) for a in u_nom)
-    else:  # the projection onto the half-space: the change is along n only
+    elif np.linalg.norm(res.u) < prm.max_accel_m_s2 - 1e-9:
+        # the projection onto the half-space: the change is along n only
         du = np.array(res.u) - u_nom
         npt.assert_allclose(du, np.dot(du, n) * np.array(n), atol=1e-9)
+    else:  # the limit binds: the barrier keeps its share, the rest of u yields to the clamp
+        assert np.linalg.norm(res.u) <= prm.max_accel_m_s2 + 1e-9
+
+
+def test_at_the_acceleration_limit_the_barrier_wins_over_the_tangential_command():
+    """The example hypothesis found (p, q 0.5 m apart, closing at 1 m/s, u_nom sideways): the
+    barrier asks the whole limit along n, so the sideways part of u_nom goes, not the
+    barrier (the old test demanded a change along n only and failed here)."""
+    prm = SafetyParams(0.5, 2.0, 3.0, 100.0, 10.0, deflect=0.0)
+    res = filter_accel((0.0, 1.0), (0.0, 0.0), (-1.0, 0.0), [(-0.5, 0.0)], [(0.0, 0.0)], prm)
+    n, c, _ = constraint((0.5, 0.0), (-1.0, 0.0), prm)
+    assert -np.dot(n, res.u) <= c + 1e-9
+    assert np.linalg.norm(res.u) <= prm.max_accel_m_s2 + 1e-9
 
 
 def test_vectorised_pair_constraints_equal_the_scalar_ones():
