@@ -47,6 +47,7 @@ _EARTH_R_M = 6378137.0
 
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 MAV_CMD_GET_MESSAGE_INTERVAL = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL
+INT32_MAX = 2**31 - 1
 MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # ours (sim_plant/link.py sends as it)
@@ -170,8 +171,12 @@ class VehicleEndpoint:
             if not math.isfinite(p[0]) or int(p[0]) not in STREAMABLE:
                 return Result.DENIED
             period = self.scheduler.interval_s(self.index, link.kind, int(p[0]))
+            # MESSAGE_INTERVAL.interval_us is an int32: a period set from a huge float
+            # (SET_MESSAGE_INTERVAL takes a float32, up to 3.4e38 us) reads back clamped
+            # instead of raising in the packer (found by the fuzzer, docs/fuzzing.md)
             link.mav.message_interval_send(int(p[0]),
-                                           -1 if math.isinf(period) else round(period * 1e6))
+                                           -1 if math.isinf(period)
+                                           else min(round(period * 1e6), INT32_MAX))
             return Result.ACCEPTED
         if cmd.command == MAV_CMD_REQUEST_MESSAGE:
             if not math.isfinite(p[0]) or p[0] != int(p[0]) or int(p[0]) not in STREAMABLE:

@@ -169,3 +169,29 @@ def _offline_endpoint() -> tuple[VehicleEndpoint, Link]:
         link.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         link.sock.bind(("127.0.0.1", 0))
     return ep, link
+
+
+def test_a_huge_message_interval_reads_back_clamped() -> None:
+    """SET_MESSAGE_INTERVAL takes a float (up to 3.4e38 us); GET_MESSAGE_INTERVAL answers in
+    an int32. The reply to the read-back raised in pymavlink's packer (the handler error the
+    fuzzer found, docs/fuzzing.md); it is clamped to the int32 range now."""
+    ep, link = _offline_endpoint()
+    ld = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    set_iv = mavlink.MAVLink_command_long_message(
+        1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ld, 3.0e38, 0, 0, 0, 0, 0)
+    get_iv = mavlink.MAVLink_command_long_message(
+        1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, ld, 0, 0, 0, 0, 0, 0)
+    sent: list[object] = []
+    real = link.mav.message_interval_send
+
+    def spy(msg_id: int, interval_us: int) -> None:
+        sent.append(interval_us)
+        real(msg_id, interval_us)
+
+    link.mav.message_interval_send = spy
+    try:
+        ep.handle(set_iv, link)
+        ep.handle(get_iv, link)  # raised struct.error before
+    finally:
+        link.mav.message_interval_send = real
+    assert sent == [2**31 - 1]
