@@ -5,8 +5,11 @@
 anyone (no credentials) and as the insiders each row names; each must be rejected, by
 what the design says rejects it (docs/deployment.md, "Security" / "Attacks replayed").
 
-``test_insecure_swarm_obeys_the_forged_inputs`` (marked ``faults``: ``python3 dev.py
-faults`` runs it, ``dev.py test`` does not): the "before" table. It checks that the
+Both are marked ``faults``: ``python3 dev.py faults`` (and so CI, after ``dev.py test``) runs
+them, ``dev.py test`` does not (each flies ~60-100 s of attacks; ``dev.py test`` keeps the
+security checks that take seconds: tests/secure, the signing, forged-input and leak tests).
+
+``test_insecure_swarm_obeys_the_forged_inputs``: the "before" table. It checks that the
 oracles see obedience at all (so that "rejected" in the secured run is not a blind
 oracle's verdict): the rows only authentication can stop must be obeyed by an insecure
 swarm; the rows an in-process check stops (sender binding, epoch and stamp bounds, the
@@ -37,6 +40,7 @@ def _plays(r: Report, case: str, role: str) -> list[str]:
 
 
 @pytest.mark.integration
+@pytest.mark.faults
 def test_secured_swarm_rejects_every_forged_input(tmp_path: Path) -> None:
     r = fly(PENTAGON, tmp_path / "secured", secure=True)
     print(r.text())
