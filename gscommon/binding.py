@@ -30,7 +30,7 @@ Pure: no clock, no I/O.
 
 from __future__ import annotations
 
-from gscommon.keys import MAX_AGENT_ID
+from gscommon.keys import agent_of_key
 from gscommon.wire import CommandAck, Estimate, Event, Swap, Telemetry
 
 __all__ = ["AHEAD_SLACK_US", "COMMAND_AHEAD_US", "FaultGate", "is_future", "max_ahead_us",
@@ -61,10 +61,8 @@ def is_future(stamp_us: int, now_us: int, ahead_us: int) -> bool:
 
 
 def _id(seg: str) -> int | None:
-    if not seg.isdigit() or len(seg) > 7:
-        return None
-    n = int(seg)
-    return n if 0 < n <= MAX_AGENT_ID else None
+    """The agent id one key segment names (None: not an id): :func:`agent_of_key`'s rule."""
+    return agent_of_key(seg)
 
 
 def sender_mismatch(root: str, key: str, msg: object) -> str | None:

@@ -49,7 +49,8 @@ def agent_of_key(key: str) -> int | None:
     """The agent id a per-agent key ends with (``.../alive/3``, ``.../ctl/3``), or None when
     the last segment is not an id in 1..MAX_AGENT_ID (a hostile or foreign key)."""
     tail = key.rpartition("/")[2]
-    if not (tail.isascii() and tail.isdigit()):  # "²".isdigit(), yet int("²") raises
+    # "²".isdigit(), yet int("²") raises; and int() of over 4300 digits raises too
+    if not (tail.isascii() and tail.isdigit()) or len(tail) > len(str(MAX_AGENT_ID)):
         return None
     n = int(tail)
     return n if 0 < n <= MAX_AGENT_ID else None

@@ -74,3 +74,17 @@ def test_the_gate_lets_one_report_per_sender_per_period_through():
     assert g.allow("b", 0.2) and g.allow("c", 0.2)
     assert g.allow("d", 0.3)  # the table was full: cleared, not grown
     assert g.allow("a", 1.6)  # forgotten with it: reported again (bounded, not exact)
+
+
+@pytest.mark.parametrize("tail", ["\u00b2", "\u0663", "1\u00b9", "9" * 5000, "0", "1000001"])
+def test_a_key_whose_last_segment_is_no_agent_id_is_named_not_raised(tail):
+    """An estimate on ``est/<cell>/²`` (which an agent's ``est/<cell>/*`` subscription
+    receives from anyone on an unsecured swarm) made sender_mismatch raise ValueError out of
+    the follower's inbox: ``"²".isdigit()`` is True and ``int("²")`` raises, as does int() of
+    a 5000-digit segment. Now it is a named mismatch, like any key naming no agent."""
+    for key in (f"{R}/est/0_0/{tail}", f"{R}/ctl/{tail}", f"{R}/telemetry/{tail}"):
+        msg = _tel(3) if "/telemetry/" in key else _est(3)
+        why = sender_mismatch(R, key, msg)
+        assert why is not None and "naming no agent" in why
+    why = sender_mismatch(R, f"{R}/swap/{tail}/2", Swap(2, 1, {}))
+    assert why is not None and "naming no agents" in why
