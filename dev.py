@@ -6,7 +6,7 @@
     python3 dev.py paper    # the paper's Examples 1 and 2 in the lockstep simulator, figures
     python3 dev.py test     # create .venv if missing, install test extras, lint, types,
                             # import-layering contracts (lint-imports), tests
-    python3 dev.py faults   # the fault campaign (docs/faults.md) and the attack replays (secured, insecure)
+    python3 dev.py faults   # the fault campaign (docs/faults.md), the attack replays
     python3 dev.py faults --soak 100 [--seed S]   # 100 random faults, a summary table
     python3 dev.py fuzz [--n N] [TARGET ...]   # fuzz every network decoder, N inputs each
                             # (default 1e5; atheris, coverage-guided): docs/deployment.md
