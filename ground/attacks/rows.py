@@ -266,15 +266,17 @@ def _forge_leader(ctx: Ctx, s: Any, key: str, duration_s: float, offset_m: float
     return forged
 
 
-def leader_offset(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
-    """A leader state 3 m off for 3 s (the table: the whole formation followed it)."""
+def _leader_plays(ctx: Ctx, roles: Sequence[str | None], case: str, span_s: float
+                  ) -> list[Outcome]:
+    """The leader's state LEADER_OFFSET_M off for ``span_s``, put by each role; obeyed when a
+    follower's leader estimate goes > 1 m off the real leader within the span."""
     out = []
     for role in roles:
         span: list[float] = []
 
         def send(s: Any, span: list[float] = span) -> set[bytes]:
             span.append(time.time())
-            f = _forge_leader(ctx, s, ctx.keys.leader(), LEADER_FORGE_S, LEADER_OFFSET_M)
+            f = _forge_leader(ctx, s, ctx.keys.leader(), span_s, LEADER_OFFSET_M)
             span.append(time.time())
             return f
 
@@ -285,8 +287,13 @@ def leader_offset(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
             return (f"agent {who}'s leader estimate went {d:+.2f} m off the real leader"
                     if d > 1.0 else None)
 
-        out.append(_zenoh_play(ctx, "leader_offset", role, send, effect, effect_wait_s=0.5))
+        out.append(_zenoh_play(ctx, case, role, send, effect, effect_wait_s=0.5))
     return out
+
+
+def leader_offset(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
+    """A leader state 3 m off for 3 s (the table: the whole formation followed it)."""
+    return _leader_plays(ctx, roles, "leader_offset", LEADER_FORGE_S)
 
 
 # --------------------------------------------------------------------------- claims
@@ -466,27 +473,8 @@ def _hearers_of(ctx: Ctx, agent: int, after_s: float) -> set[int]:
 # --------------------------------------------------------------------------- the leader
 
 def insider_as_leader(ctx: Ctx, roles: Sequence[str | None]) -> list[Outcome]:
-    """The leader's state (+3 m for 1 s) sent by another role."""
-    out = []
-    for role in roles:
-        span: list[float] = []
-
-        def send(s: Any, span: list[float] = span) -> set[bytes]:
-            span.append(time.time())
-            f = _forge_leader(ctx, s, ctx.keys.leader(), 1.5, LEADER_OFFSET_M)
-            span.append(time.time())
-            return f
-
-        def effect(t0: float, span: list[float] = span) -> str | None:
-            if len(span) < 2:
-                return None
-            d, who = _leader_estimates_off_m(ctx, span[0], span[1])
-            return (f"agent {who}'s leader estimate went {d:+.2f} m off the real leader"
-                    if d > 1.0 else None)
-
-        out.append(_zenoh_play(ctx, "as_leader_state", role, send, effect,
-                               effect_wait_s=0.5))
-    return out
+    """The leader's state (+3 m for 1.5 s) sent by another role."""
+    return _leader_plays(ctx, roles, "as_leader_state", 1.5)
 
 
 def _failsafes(ctx: Ctx, t0: float, what: str) -> list[int]:
