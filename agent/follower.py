@@ -115,6 +115,10 @@ class FollowerCore:
         self._r2 = sc.assignment.comm_range_m ** 2
         self._own_p: tuple[float, ...] = (0.0,) * sc.dim
         self._x: list[float] | None = None  # estimator state x_i (3 d), eq. (2)
+        # the wall time [us] _x refers to: eq. (2) is integrated over the time that passed,
+        # not one period per tick (see tick)
+        self._x_us: int | None = None
+        self._last_used: tuple[list[int], bool] = ([], False)
         # the initial estimate (estimator_init): what the estimator starts from when the
         # mission clock starts, and what this agent broadcasts before that, so that no
         # neighbour's eq. (2) is driven by a placeholder in the first ticks of the mission
@@ -159,6 +163,7 @@ class FollowerCore:
 
     @est.setter
     def est(self, value: np.ndarray | None) -> None:
+        self._x_us = None  # a set estimate refers to the next tick's time
         if value is None:
             self._x = None
         else:
@@ -340,9 +345,60 @@ class FollowerCore:
         if x is None:
             x = self._x = self._first_estimate(ld, now_us)
             self._est_arr = None
+        h_us = self._h_us
+        t_x = now_us if self._x_us is None else self._x_us
+        # eq. (2) is integrated over the wall time that passed, in steps of h: the tick after
+        # a stall (a starved CPU, measured: 20-27 skipped bursts of ticks per agent in 8 s
+        # on a loaded 2-core machine) catches up by several steps, a tick that came early
+        # (the burst after a stall) takes none. One step per tick, as before, made such an
+        # agent's estimate fall behind the leader by the time it lost (0.1-0.3 m at the
+        # leader's 0.2 m/s, and a formation that did not converge); the simulator's ticks
+        # are exact, so it takes one step per tick either way.
+        n = (now_us + h_us - t_x + h_us // 2) // h_us
+        if n > self.MAX_CATCHUP_STEPS:  # asleep for longer: the time beyond is not integrated
+            self.faults["estimator_gap"] += 1
+            t_x = now_us + h_us - self.MAX_CATCHUP_STEPS * h_us
+            n = self.MAX_CATCHUP_STEPS
+        used, leader_used = self._last_used  # a tick without a step reports the last one's
+        for _ in range(n - 1):  # catch up to this instant before the controller reads x
+            x, used, leader_used = self._estimator_step(x, t_x, now_us, ld)
+            t_x += h_us
+        # eqs. (5)-(7) from the estimate of this instant, then the estimator step
+        u, e1, e2 = scalar.backstepping(pt, vt, x, self._goals[self.slot], self._k1, self._k2,
+                                        d)
+        new_x = x
+        if n > 0:
+            new_x, used, leader_used = self._estimator_step(x, t_x, now_us, ld)
+            t_x += h_us
+        # finite iff the sum is (NaN and inf propagate; no overflow at these magnitudes)
+        if not math.isfinite(sum(new_x) + sum(u)):
+            self.faults["non_finite_state"] += 1
+            zero = self._zero
+            return TickResult(zero, True, zero, zero, tuple(used), leader_used)
+        self._x = new_x
+        self._x_us = t_x
+        self._last_used = (used, leader_used)
+        self._est_arr = None
+        active, corr, closest_m, closest = False, 0.0, math.inf, 0
+        cmd: Sequence[float] = u
+        if self._safety is not None:
+            cmd, active, corr, closest_m, closest = self._filter(now_us, pt, vt, u)
+        return TickResult(np.array(cmd), True, np.array(e1), np.array(e2), tuple(used),
+                          leader_used, math.sqrt(sum(a * a for a in e1)),
+                          math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
+
+    # the longest stall eq. (2) catches up on (0.5 s at 100 Hz): after a longer one every
+    # sample is stale anyway, and the estimate only extrapolates
+    MAX_CATCHUP_STEPS = 50
+
+    def _estimator_step(self, x: list[float], t_x: int, now_us: int, ld: LeaderState
+                        ) -> tuple[list[float], list[int], bool]:
+        """One step of eq. (2) from ``x`` = x(t_x) to x(t_x + h): the drive
+        D_i = sum_j a_ij x_j + b_i x_0, each sample propagated to mid-step (t_x + h / 2),
+        a_ij = 0 for a missing sample or one stale at ``now_us``."""
+        d = self._dim
         h = self.control_dt_s
-        # eq. (2): the drive D_i = sum_j a_ij x_j + b_i x_0, each sample propagated to
-        # mid-step (its age + h / 2), a_ij = 0 for a missing or stale sample
+        mid_us = t_x + self._h_us // 2
         drive = [0.0] * (3 * d)
         deg = 0
         used: list[int] = []
@@ -355,34 +411,17 @@ class FollowerCore:
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
             if age > stale or age < ahead:  # stale, or from a clock far ahead
                 continue
-            scalar.propagate_add(drive, smp.msg.est, age + 0.5 * h, d)
+            scalar.propagate_add(drive, smp.msg.est, (mid_us - smp.msg.t_us) * 1e-6, d)
             deg += 1
             used.append(agent)
         leader_used = False
         if self.slots.leader_linked():
-            age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
-            if age <= stale:
-                scalar.propagate_add(drive, ld.p + ld.v + ld.u, age + 0.5 * h, d)
+            if (now_us - ld.stamp_us) * 1e-6 <= stale:
+                scalar.propagate_add(drive, ld.p + ld.v + ld.u,
+                                     max(0.0, (mid_us - ld.stamp_us) * 1e-6), d)
                 deg += 1
                 leader_used = True
-        # eqs. (5)-(7) from the estimate of this instant, then the estimator step
-        u, e1, e2 = scalar.backstepping(pt, vt, x, self._goals[self.slot], self._k1, self._k2,
-                                        d)
-        new_x = self._zoh.step(x, deg, drive, d)
-        # finite iff the sum is (NaN and inf propagate; no overflow at these magnitudes)
-        if not math.isfinite(sum(new_x) + sum(u)):
-            self.faults["non_finite_state"] += 1
-            zero = self._zero
-            return TickResult(zero, True, zero, zero, tuple(used), leader_used)
-        self._x = new_x
-        self._est_arr = None
-        active, corr, closest_m, closest = False, 0.0, math.inf, 0
-        cmd: Sequence[float] = u
-        if self._safety is not None:
-            cmd, active, corr, closest_m, closest = self._filter(now_us, pt, vt, u)
-        return TickResult(np.array(cmd), True, np.array(e1), np.array(e2), tuple(used),
-                          leader_used, math.sqrt(sum(a * a for a in e1)),
-                          math.sqrt(sum(a * a for a in e2)), active, corr, closest_m, closest)
+        return self._zoh.step(x, deg, drive, d), used, leader_used
 
     PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
     PARK_MAX_ACCEL = 9.81 * math.tan(math.radians(30.0))
@@ -453,7 +492,8 @@ class FollowerCore:
         """The fields of :meth:`estimate_message`, in ``Estimate``'s order (for
         ``gscommon.wire.encode_estimate``, which skips building the message)."""
         x = self._x
-        stamp = now_us + (self._h_us if x is not None else 0)
+        # x refers to _x_us (about now + h after a tick); before the first tick, to now
+        stamp = (self._x_us if self._x_us is not None else now_us) if x is not None else now_us
         pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(map(float, p))
         vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
         return (self.agent_id, self.slot, self.epoch, stamp, pt, vt,

@@ -136,6 +136,49 @@ def test_five_cores_over_the_wire_keep_the_estimate_locked(pentagon):
     assert max(errs[400:]) < 0.01, max(errs[400:])
 
 
+
+def test_a_starved_agent_integrates_the_time_it_lost(pentagon):
+    """Agents descheduled for 0.12-0.2 s every ~0.5 s (what a starved 2-core machine does to
+    the field's processes; the tick then skips ahead): eq. (2) is integrated over the time
+    that passed, so the estimate stays locked to the leader and the formation converges.
+    Stepping one period per tick lost the stalled time: here the estimate then fell behind
+    the moving leader by up to 0.15-0.21 m (4 seeds; now 0.05-0.07 m, a sleeping agent's
+    own estimate included) and the formation error stayed at 0.05-0.06 m (now < 0.013 m);
+    in field runs under load, 0.3-0.55 m."""
+    from gscommon.wire import decode, encode
+
+    rng = np.random.default_rng(7)
+    traj = LeaderTrajectory.from_config(pentagon.leader)
+    cores = [FollowerCore(pentagon, i + 1, 0.01) for i in range(5)]
+    p, v = pentagon.initial_state()
+    u = np.zeros_like(p)
+    asleep_until = [0] * 5
+    inbox: list[Estimate] = []
+    errs, deltas = [], []
+    for k in range(1000):
+        now = k * 10_000
+        t = k * 0.01
+        out = []
+        for i, c in enumerate(cores):
+            if k >= asleep_until[i] and k > 20 and rng.random() < 0.02:
+                asleep_until[i] = k + int(rng.integers(12, 21))
+            if k < asleep_until[i]:
+                continue  # descheduled: no tick, the vehicle flies the last setpoint
+            c.on_leader(decode(encode(_leader(pentagon, t, now))), now)
+            for m in inbox:
+                c.on_estimate(m, now)
+            u[i] = c.tick(now + 500, p[i], v[i]).u
+            out.append(decode(encode(c.estimate_message(now + 500, p[i], v[i]))))
+        inbox = out
+        p, v = p + v * 0.01 + 0.5 * u * 1e-4, v + u * 0.01
+        s0 = traj.state(t + 0.01)
+        errs.append(max(float(np.linalg.norm(c.est[0] - s0[0])) for c in cores))
+        goals = np.array([pentagon.goals[c.slot] for c in cores])
+        deltas.append(float(np.max(np.linalg.norm(p - s0[0] - goals, axis=1))))
+    assert sum(c.faults["estimator_gap"] for c in cores) == 0
+    assert max(errs[500:]) < 0.1, max(errs[500:])
+    assert max(deltas[800:]) < 0.03, max(deltas[800:])
+
 def _reference_tick(core, est, now_us, p, v):
     """The tick written with the vectorised numpy core (drive_from_samples, step_one,
     backstepping): what FollowerCore's float path must reproduce."""
