@@ -9,6 +9,9 @@ of mission time the medians across agents of: CPU per agent (% of one core, the 
 own process_time), control-loop rate, tick lateness p50/p99, estimate latency
 publish -> receive p50/p99, estimates received per second, and application payload bytes
 per second each agent publishes (estimates + telemetry; zenoh framing not included).
+After the runs of an N, a line pools every run's swap transactions: commit latency
+(initiation -> the partner applied) p50/p90/p99/max, split at the initiator's commit
+(PREPARE + votes | COMMIT), and the aborts by reason.
 
 During the same window bench/baseline_loop.py (a bare asyncio 100 Hz loop with a zenoh
 session on the swarm's router) runs beside the swarm, so the machine's load affects both
@@ -28,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -67,9 +70,11 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
 
 
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
-          agent_args: tuple[str, ...] = ()) -> dict[str, float]:
+          agent_args: tuple[str, ...] = (),
+          swaps: SwapTimes | None = None) -> dict[str, float]:
     """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
-    the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile)."""
+    the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile); the run's
+    swap transactions are added to ``swaps``."""
     scen = _scenario_for(n, tmp)
     port = free_tcp_port()
     ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
@@ -88,6 +93,8 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
         med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
+        if swaps is not None:
+            swaps.add(watch.events)
         print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
               f"dead {sorted(procs.dead()) or '-'}", flush=True)
     finally:
@@ -172,6 +179,54 @@ def _swap_latencies_ms(events: Iterable[Event]) -> list[float]:
     return sorted((t_done[x] - t_init[x]) / 1000 for x in t_done if x in t_init)
 
 
+class SwapTimes:
+    """Swap transactions pooled over runs [ms]: ``commit`` = initiation (the initiator's
+    swap_initiate) -> the last slot_change of the transaction (the partner applied);
+    ``vote`` = initiation -> the initiator's commit (its ``swap`` record: PREPARE out,
+    every vote back); ``apply`` = that commit -> the last slot_change (COMMIT out). Aborts
+    are counted by reason."""
+
+    def __init__(self) -> None:
+        self.commit: list[float] = []
+        self.vote: list[float] = []
+        self.apply: list[float] = []
+        self.aborts: Counter[str] = Counter()
+
+    def add(self, events: Iterable[Event]) -> None:
+        t_init: dict[str, int] = {}
+        t_commit: dict[str, int] = {}
+        t_done: dict[str, int] = {}
+        for e in events:
+            txn = e.data.get("txn")
+            if e.kind == "swap_abort":
+                self.aborts[str(e.data.get("detail", ""))[:40]] += 1
+            if not txn:
+                continue
+            if e.kind == "swap_initiate":
+                t_init.setdefault(txn, e.t_us)
+            elif e.kind == "swap":
+                t_commit.setdefault(txn, e.t_us)
+            elif e.kind == "slot_change":
+                t_done[txn] = max(t_done.get(txn, 0), e.t_us)
+        for x, done in t_done.items():
+            if x in t_init:
+                self.commit.append((done - t_init[x]) / 1000)
+                if x in t_commit:
+                    self.vote.append((t_commit[x] - t_init[x]) / 1000)
+                    self.apply.append((done - t_commit[x]) / 1000)
+
+    def line(self) -> str:
+        def q(xs: list[float]) -> str:
+            if not xs:
+                return "-"
+            s = sorted(xs)
+            p50, p90, p99 = (s[min(len(s) - 1, int(f * len(s)))] for f in (0.5, 0.9, 0.99))
+            return f"p50 {p50:.1f} p90 {p90:.1f} p99 {p99:.1f} max {s[-1]:.1f}"
+        return (f"      swaps pooled: n={len(self.commit)}  commit (init -> partner applied) "
+                f"{q(self.commit)} ms;  init -> initiator commit {q(self.vote)};  "
+                f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}")
+
+
 def _line(n: int, med: dict[str, float]) -> str:
     return (f"N={n:>3}  cpu/agent {med.get('cpu', -1):5.2f} %  "
             f"baseline {med.get('base', -1):4.2f} %  ratio {med.get('ratio', -1):4.2f}  "
@@ -201,14 +256,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n:
             by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _ in variants}
+            pooled = {v: SwapTimes() for v, _ in variants}
             for r in range(args.repeat):
                 for label, extra in variants:
                     try:
-                        by_variant[label].append(bench(n, args.window, Path(tmp), r, extra))
+                        by_variant[label].append(bench(n, args.window, Path(tmp), r, extra,
+                                                       pooled[label]))
                     except TimeoutError as exc:  # a swarm that did not start (busy machine)
                         print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
             for label, runs in by_variant.items():
                 _report(n, runs, label)
+                print(pooled[label].line(), flush=True)
 
 
 def _report(n: int, runs: list[dict[str, float]], label: str) -> None:

@@ -5,14 +5,16 @@ exit — and when a declaration half-way through start-up raises — whatever wa
 undeclared (newest first) and the session closed. The entities that change while flying
 (the leader stream, the control neighbours' ``ctl/<id>``, ``swap/<id>/<me>`` publishers, the
 ``ready/<id>`` token) are kept here too and follow what agent/streams.py decides. zenoh
-callbacks (liveliness only) append to a deque and return: the tick reads them.
+callbacks append to a deque and return: the tick reads the liveliness ones; the swap inbox
+and the ground commands (:class:`Arrivals`) also wake the event loop, which handles them at
+once instead of at the next tick (docs/architecture-notes.md, "Field agent, per tick").
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -22,7 +24,10 @@ from agent.runtime.zsession import close_or_exit
 from agent.streams import neighbour_changes
 from gscommon.keys import CellGrid, Keys, agent_of_key
 
-__all__ = ["AgentEndpoints"]
+__all__ = ["AgentEndpoints", "Arrivals"]
+
+SWAP_INBOX_DEPTH = 256  # what the swap inbox keeps between two drains (oldest dropped)
+CMD_INBOX_DEPTH = 16
 
 
 def _undeclare(entity: Any) -> None:
@@ -30,9 +35,65 @@ def _undeclare(entity: Any) -> None:
         entity.undeclare()
 
 
+class Arrivals:
+    """The samples of one callback subscriber, handed from zenoh's thread to the event loop.
+
+    The zenoh callback (:meth:`on_sample`) appends the sample and, unless a wake-up is
+    already pending, schedules ``handler`` on the event loop with
+    ``loop.call_soon_threadsafe``: one wake-up per burst, not per sample. The handler runs
+    on the loop's thread and drains with :meth:`try_recv` (the tick drains too, as it
+    did the RingChannel this replaces). The flag is cleared *before* the handler drains and
+    set *after* the sample is appended, so a sample appended while a handler drains is
+    either seen by that drain or schedules the next one: none waits for the tick. Before
+    :meth:`wake_with` binds a loop (start-up), samples only queue. At most ``depth`` are
+    kept, the oldest dropped first (``dropped`` counts them), like the ring was."""
+
+    def __init__(self, depth: int) -> None:
+        self._q: deque[Any] = deque(maxlen=depth)
+        self._wake: Callable[[], None] | None = None
+        self._pending = False
+        self.dropped = 0
+        self.wakeups = 0
+
+    def wake_with(self, loop: Any, handler: Callable[[], None]) -> None:
+        """Run ``handler`` on ``loop`` after samples arrive (from now on)."""
+
+        def run() -> None:
+            self._pending = False  # before draining: see the class docstring
+            handler()
+
+        def wake() -> None:
+            loop.call_soon_threadsafe(run)
+
+        self._wake = wake
+
+    def on_sample(self, sample: Any) -> None:  # zenoh thread: hand over only
+        q = self._q
+        if len(q) == q.maxlen:
+            self.dropped += 1
+        q.append(sample)
+        wake = self._wake
+        if wake is not None and not self._pending:
+            self._pending = True
+            self.wakeups += 1
+            with contextlib.suppress(RuntimeError):  # the loop closed: we are ending
+                wake()
+
+    def try_recv(self) -> Any:
+        """The oldest sample not yet drained, or None."""
+        try:
+            return self._q.popleft()
+        except IndexError:
+            return None
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+
 class AgentEndpoints:
-    """Subscribers (``*_sub``, RingChannels polled by the tick), publishers (``*_pub``) and
-    tokens of follower ``agent_id`` on ``session``; a context manager."""
+    """Subscribers (``*_sub``: RingChannels polled by the tick; ``swap_sub`` and ``cmd_sub``
+    are :class:`Arrivals` of callback subscribers), publishers (``*_pub``) and tokens of
+    follower ``agent_id`` on ``session``; a context manager."""
 
     def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid) -> None:
         self.session, self.keys, self.id = session, keys, agent_id
@@ -70,9 +131,10 @@ class AgentEndpoints:
                                                     history=True))
         self.leader_ev_sub = self._add(s.declare_subscriber(k.events("leader"),
                                                             zenoh.handlers.RingChannel(8)))
-        self.swap_sub = self._add(s.declare_subscriber(k.swap_inbox(self.id),
-                                                       zenoh.handlers.RingChannel(256)))
-        self.cmd_sub = self._add(s.declare_subscriber(k.cmd(), zenoh.handlers.RingChannel(16)))
+        self.swap_sub = Arrivals(SWAP_INBOX_DEPTH)
+        self._add(s.declare_subscriber(k.swap_inbox(self.id), self.swap_sub.on_sample))
+        self.cmd_sub = Arrivals(CMD_INBOX_DEPTH)
+        self._add(s.declare_subscriber(k.cmd(), self.cmd_sub.on_sample))
         self.tel_pub = self._add(s.declare_publisher(k.telemetry(self.id),
                                                      congestion_control=drop))
         self.ev_pub = self._add(s.declare_publisher(k.events(self.id), congestion_control=block))

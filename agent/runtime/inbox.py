@@ -1,5 +1,7 @@
 """What the follower's zenoh rings hold, decoded: bytes in, typed messages out, each ring
-drained by one generator the tick iterates. Nothing from the network raises: a payload
+drained by one generator the tick iterates — the swap inbox and the ground commands
+(callback subscribers, agent/runtime/endpoints.py ``Arrivals``) also by the handler their
+arrival wakes, through the same checks. Nothing from the network raises: a payload
 that does not decode is counted (``decode_error``; the first five and every 1000th
 logged) and dropped, a message of the wrong kind for its key counted (``wrong_kind``).
 A message whose claimed sender is not the one its key names (gscommon/binding.py) is

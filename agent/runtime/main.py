@@ -10,7 +10,8 @@ leader watch (agent/leader_watch.py), which streams to keep (agent/streams.py), 
 Tasks (one TaskGroup): ``control`` (the fixed-rate tick: poll the zenoh rings, supervise
 the vehicle, run the follower core, send the setpoint, publish the estimate),
 ``telemetry`` (~10 Hz; the leader watch at ~5 Hz), ``heartbeat`` (1 Hz MAVLink heartbeat
-to the vehicle) and ``signals``.
+to the vehicle) and ``signals``. Swap messages and ground commands are no task's: their
+zenoh callback wakes the loop, which handles them at once (:meth:`Agent._on_arrival`).
 """
 
 from __future__ import annotations
@@ -194,7 +195,7 @@ class Agent:
 
     # ------------------------------------------------------------------ the tick
     def _poll(self, now_us: int) -> None:
-        inbox, core, t = self.inbox, self.core, now_us * 1e-6
+        inbox, core = self.inbox, self.core
         for kind, agent, up in inbox.tokens():
             if kind == "alive" and not up:
                 self.swapper.forget(agent)
@@ -210,11 +211,37 @@ class Agent:
             core.on_leader(ld, now_us)
         for est in inbox.estimates(now_us, core.latest, self._stamp_us):
             self._on_estimate(est, now_us)
-        for sw in inbox.swaps():
-            self.counters["swap_rx"] += 1
+        # normally handled on arrival already (_on_arrival); left-overs here
+        self._protocol_in(now_us, "tick")
+
+    def _protocol_in(self, now_us: int, path: str) -> None:
+        """Drain the swap inbox and the ground commands (``path``: who drains, counted)."""
+        t = now_us * 1e-6
+        n = 0
+        for sw in self.inbox.swaps():
+            n += 1
             self.swapper.on_swap(t, sw, self.swapper.view(t, self._p, self._v))
-        for cmd in inbox.commands(now_us):
+        for cmd in self.inbox.commands(now_us):
             self._on_command(cmd)
+        if n:
+            self.counters["swap_rx"] += n
+            self.counters[f"swap_rx_{path}"] += n
+
+    def _on_arrival(self) -> None:
+        """A swap message or a ground command arrived (agent/runtime/endpoints.py
+        ``Arrivals``): handled now, on the event loop's thread between ticks, with a fresh
+        clock; the machine's sends go out from here. Estimates wait for the tick."""
+        try:
+            self._protocol_in(_now_us(), "arrival")
+        except WireError as exc:  # our own message failed to encode (NaN state)
+            self.counters["encode_error"] += 1
+            log.error("arrival: %s", exc)
+
+    def listen_on_arrival(self, loop: asyncio.AbstractEventLoop) -> None:
+        """From now on the swap inbox and the commands wake ``loop`` (run() once the vehicle
+        link is up: a command may need it)."""
+        self.io.swap_sub.wake_with(loop, self._on_arrival)
+        self.io.cmd_sub.wake_with(loop, self._on_arrival)
 
     def _on_estimate(self, msg: Estimate, now_us: int) -> None:
         # published at stamp - h (the broadcast carries x(t + h), see follower.py)
@@ -412,6 +439,7 @@ class Agent:
                 self.link = link
                 self.vehicle = SupervisedVehicle(link, self.sup, self._event, self.counters,
                                                  self._state_changed, self._prof)
+                self.listen_on_arrival(loop)
                 await self._fly()
         return 0
 
