@@ -4,7 +4,10 @@ the swap protocol's timers in the field.
 The field's timers are longer than :class:`~agent.core.swap_types.SwapTimers`' defaults:
 broadcasts reach the protocol at the beacon rate, not the control rate, and on a loaded
 machine an event loop stalls for 100-200 ms around the mission start, when Example 1's
-first exchange pays (the runs that showed it: docs/swap-protocol.md, "Timers"). Only a
+first exchange pays. Swap messages are handled on arrival (agent/runtime/main.py), so a
+hop no longer waits for a tick, but a stalled process cannot handle anything: the vote
+timeout still covers that stall, and the lock TTL adds to it a bound on the decision's
+hop. Each value with the measurement behind it: docs/swap-protocol.md, "Timers". Only a
 failing transaction waits that long.
 """
 
@@ -14,11 +17,18 @@ from dataclasses import dataclass
 
 from agent.core.swap_types import SwapTimers
 
-__all__ = ["FIELD_LOCK_TTL_S", "FIELD_STALE_BEACONS", "FIELD_VOTE_TIMEOUT_S", "Pacer",
-           "field_swap_timers"]
+__all__ = ["FIELD_DECISION_HOP_S", "FIELD_LOCK_TTL_S", "FIELD_STALE_BEACONS",
+           "FIELD_VOTE_TIMEOUT_S", "Pacer", "field_swap_timers"]
 
+# PREPARE out and every vote back, from the instant's stamp: measured on arrival at most
+# 98 ms (Example 1, start-up burst), 2.5x margin for a slower CI machine
 FIELD_VOTE_TIMEOUT_S = 0.25
-FIELD_LOCK_TTL_S = 0.6
+# the decision's hop after the vote timeout: measured on arrival at most 29 ms (COMMIT ->
+# partner applied, Example 1); kept at 0.35 s (lock TTL 0.6 s, as before on-arrival
+# handling): the fault campaign's settle time and CLAIM_RESTORE_S are built on 0.6 s, and a
+# shorter TTL would only free a crashed initiator's members sooner
+FIELD_DECISION_HOP_S = 0.35
+FIELD_LOCK_TTL_S = FIELD_VOTE_TIMEOUT_S + FIELD_DECISION_HOP_S
 FIELD_STALE_BEACONS = 5.0  # a neighbour's beacon older than this many periods is not used
 
 

@@ -11,7 +11,9 @@ publish -> receive p50/p99, estimates received per second, and application paylo
 per second each agent publishes (estimates + telemetry; zenoh framing not included).
 After the runs of an N, a line pools every run's swap transactions: commit latency
 (initiation -> the partner applied) p50/p90/p99/max, split at the initiator's commit
-(PREPARE + votes | COMMIT), and the aborts by reason.
+(PREPARE + votes | COMMIT), and the aborts by reason. --cmd-rtt adds ground-command round
+trips in the window (cmd -> ack: how long an agent takes to act on a message it was sent,
+once the start-up burst is over).
 
 During the same window bench/baseline_loop.py (a bare asyncio 100 Hz loop with a zenoh
 session on the swarm's router) runs beside the swarm, so the machine's load affects both
@@ -24,6 +26,7 @@ GOALSWAP_TICK_PROFILE in the agents and adds the medians of their per-phase tick
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import statistics
@@ -34,6 +37,9 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
+
+import zenoh
 
 from agent.runtime.zsession import open_session
 from ground.launch.processes import (
@@ -47,7 +53,7 @@ from ground.launch.processes import (
 from ground.monitor.watch import SwarmWatch
 from ground.scenario_gen import generate
 from gscommon.keys import Keys
-from gscommon.wire import Event
+from gscommon.wire import Command, CommandAck, Event, WireError, decode, encode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,16 +77,17 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
 
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = (),
-          swaps: SwapTimes | None = None) -> dict[str, float]:
+          swaps: SwapTimes | None = None, cmd_rtt: bool = False) -> dict[str, float]:
     """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
     the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile); the run's
-    swap transactions are added to ``swaps``."""
+    swap transactions (and with ``cmd_rtt`` its command round trips) are added to
+    ``swaps``."""
     scen = _scenario_for(n, tmp)
     port = free_tcp_port()
     ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
     procs = Procs(tmp / f"logs{n}_{run}")
     t_start = time.monotonic()
-    session = watch = None
+    session = watch = probe = None
     try:
         start_swarm(procs, scen, n, ports, agent_args=agent_args,
                     plant_args=["--hover-altitude-m", "10"])
@@ -92,13 +99,18 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
-        med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
+        probe = CommandProbe(session, Keys(ports.swarm)) if cmd_rtt else None
+        med = _measure(watch, ports.endpoint, window_s, probe) | {"ready": ready_s}
         if swaps is not None:
             swaps.add(watch.events)
+            if probe is not None:
+                swaps.cmd_rtt.extend(probe.rtt_ms)
         print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
               f"dead {sorted(procs.dead()) or '-'}", flush=True)
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
+        if probe is not None:
+            probe.close()
         if watch is not None:
             watch.close()
         if session is not None:
@@ -121,14 +133,52 @@ def _scenario_for(n: int, tmp: Path) -> str:
     return str(scen)
 
 
-def _measure(watch: SwarmWatch, endpoint: str, window_s: float) -> dict[str, float]:
+class CommandProbe:
+    """Ground-command round trips [ms]: a ``pause`` (acked at once, acting on nothing the
+    window measures once the mission's first exchanges are over) put on ``cmd`` with a
+    fresh seq, to the ``ack/<id>`` of every agent, received by a callback here. Two hops,
+    the same path as a swap message's: the time the agent takes to act on a message it
+    was sent (at its next tick, or on arrival)."""
+
+    def __init__(self, session: Any, keys: Keys) -> None:
+        self._pub = session.declare_publisher(keys.cmd(),
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        self._sub = session.declare_subscriber(keys.ack("*"), self._on_ack)
+        self._sent: dict[int, float] = {}
+        self.rtt_ms: list[float] = []
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:  # zenoh thread
+        t = time.monotonic()
+        with contextlib.suppress(WireError):
+            ack = decode(sample.payload.to_bytes())
+            if isinstance(ack, CommandAck) and (t0 := self._sent.get(ack.seq)) is not None:
+                self.rtt_ms.append((t - t0) * 1000)
+
+    def send(self) -> None:
+        seq = time.time_ns() // 1000
+        self._sent[seq] = time.monotonic()
+        self._pub.put(encode(Command("pause", seq)))
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._pub.undeclare()
+
+
+def _measure(watch: SwarmWatch, endpoint: str, window_s: float,
+             probe: CommandProbe | None = None) -> dict[str, float]:
     """Medians over ``window_s`` of the agents' telemetry, with the baseline loop running
-    beside them, their payload bytes and the swap latencies."""
+    beside them, their payload bytes and the swap latencies; with ``probe``, a command
+    round trip every 0.25 s (at spread phases of the agents' ticks)."""
     base = _baseline(endpoint, window_s)
     samples: dict[str, list[float]] = defaultdict(list)
     t0 = time.monotonic()
     while time.monotonic() - t0 < window_s:
-        time.sleep(1.0)
+        if probe is None:
+            time.sleep(1.0)
+        else:
+            for k in range(4):
+                time.sleep(0.25 - 0.0137 * (k % 2))  # not a multiple of the 10 ms tick
+                probe.send()
         watch.drain()
         for t in watch.telemetry.values():
             samples["cpu"].append(t.cpu_pct)
@@ -191,6 +241,7 @@ class SwapTimes:
         self.vote: list[float] = []
         self.apply: list[float] = []
         self.aborts: Counter[str] = Counter()
+        self.cmd_rtt: list[float] = []
 
     def add(self, events: Iterable[Event]) -> None:
         t_init: dict[str, int] = {}
@@ -224,7 +275,9 @@ class SwapTimes:
             return f"p50 {p50:.1f} p90 {p90:.1f} p99 {p99:.1f} max {s[-1]:.1f}"
         return (f"      swaps pooled: n={len(self.commit)}  commit (init -> partner applied) "
                 f"{q(self.commit)} ms;  init -> initiator commit {q(self.vote)};  "
-                f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}")
+                f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}"
+                + (f"\n      command round trips (cmd -> ack): n={len(self.cmd_rtt)} "
+                   f"{q(self.cmd_rtt)} ms" if self.cmd_rtt else ""))
 
 
 def _line(n: int, med: dict[str, float]) -> str:
@@ -244,6 +297,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
     ap.add_argument("--profile", action="store_true",
                     help="per-phase tick CPU of the agents (GOALSWAP_TICK_PROFILE)")
+    ap.add_argument("--cmd-rtt", action="store_true",
+                    help="in the window, a ground command every 0.25 s: its round trip "
+                         "cmd -> every agent's ack (how fast an agent acts on a message)")
     ap.add_argument("--safety-ab", action="store_true",
                     help="each repeat twice, collision filter on then off (--no-safety), "
                          "interleaved so both see the same machine; both lines printed")
@@ -261,7 +317,7 @@ def main() -> None:
                 for label, extra in variants:
                     try:
                         by_variant[label].append(bench(n, args.window, Path(tmp), r, extra,
-                                                       pooled[label]))
+                                                       pooled[label], args.cmd_rtt))
                     except TimeoutError as exc:  # a swarm that did not start (busy machine)
                         print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
             for label, runs in by_variant.items():

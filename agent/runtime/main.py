@@ -456,6 +456,10 @@ class Agent:
             tg.create_task(self.stop.wait(), name="signals")
         await self.vehicle.shutdown(self._vehicle)
         wall = time.monotonic() - self._t_start
+        for name, arr in (("swap", self.io.swap_sub), ("cmd", self.io.cmd_sub)):
+            self.counters[f"{name}_wakeups"] = arr.wakeups  # event-loop wake-ups on arrival
+            if arr.dropped:
+                self.counters[f"{name}_inbox_dropped"] = arr.dropped
         self._event(EventKind.AGENT_STOP, vehicle=self.sup.state.value,
                     faults=self._faults(), counters=dict(self.counters),
                     cpu_process_pct=round(100 * time.process_time() / wall, 2),
