@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import re
 import statistics
@@ -87,7 +88,7 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
     ports = SwarmPorts(port, free_udp_offset(n), f"bench{port}")
     procs = Procs(tmp / f"logs{n}_{run}")
     t_start = time.monotonic()
-    session = watch = probe = None
+    session = watch = None
     try:
         start_swarm(procs, scen, n, ports, agent_args=agent_args,
                     plant_args=["--hover-altitude-m", "10"])
@@ -99,18 +100,17 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
-        probe = CommandProbe(session, Keys(ports.swarm)) if cmd_rtt else None
-        med = _measure(watch, ports.endpoint, window_s, probe) | {"ready": ready_s}
+        probe = _probe(ports.endpoint, ports.swarm, window_s) if cmd_rtt else None
+        med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
         if swaps is not None:
             swaps.add(watch.events)
             if probe is not None:
-                swaps.cmd_rtt.extend(probe.rtt_ms)
+                out, _ = probe.communicate(timeout=30)
+                swaps.cmd_rtt.extend(json.loads(out.strip().splitlines()[-1]))
         print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
               f"dead {sorted(procs.dead()) or '-'}", flush=True)
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
-        if probe is not None:
-            probe.close()
         if watch is not None:
             watch.close()
         if session is not None:
@@ -131,6 +131,31 @@ def _scenario_for(n: int, tmp: Path) -> str:
     scen = tmp / f"grid{n}.toml"
     scen.write_text(generate("grid", n, 2, duration_s=600.0))
     return str(scen)
+
+
+def _probe(endpoint: str, swarm: str, seconds: float) -> subprocess.Popen[str]:
+    """This script's --probe mode in its own process (the bench's own session receives
+    every sample of the swarm: at N = 14 its acks queued behind them for seconds)."""
+    return subprocess.Popen([sys.executable, __file__, "--probe", endpoint, swarm,
+                             f"{seconds:.1f}"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def _run_probe(endpoint: str, swarm: str, seconds: float) -> None:
+    """--probe: a command every ~0.24 s for ``seconds``; prints the round trips [ms] as
+    JSON."""
+    session = open_session("client", [endpoint])
+    probe = CommandProbe(session, Keys(swarm))
+    time.sleep(0.5)  # declarations propagate
+    t0 = time.monotonic()
+    k = 0
+    while time.monotonic() - t0 < seconds:
+        time.sleep(0.25 - 0.0137 * (k % 2))  # not a multiple of the 10 ms tick
+        probe.send()
+        k += 1
+    time.sleep(0.5)
+    probe.close()
+    print(json.dumps([round(x, 3) for x in probe.rtt_ms]), flush=True)
+    session.close()
 
 
 class CommandProbe:
@@ -164,21 +189,14 @@ class CommandProbe:
         self._pub.undeclare()
 
 
-def _measure(watch: SwarmWatch, endpoint: str, window_s: float,
-             probe: CommandProbe | None = None) -> dict[str, float]:
+def _measure(watch: SwarmWatch, endpoint: str, window_s: float) -> dict[str, float]:
     """Medians over ``window_s`` of the agents' telemetry, with the baseline loop running
-    beside them, their payload bytes and the swap latencies; with ``probe``, a command
-    round trip every 0.25 s (at spread phases of the agents' ticks)."""
+    beside them, their payload bytes and the swap latencies."""
     base = _baseline(endpoint, window_s)
     samples: dict[str, list[float]] = defaultdict(list)
     t0 = time.monotonic()
     while time.monotonic() - t0 < window_s:
-        if probe is None:
-            time.sleep(1.0)
-        else:
-            for k in range(4):
-                time.sleep(0.25 - 0.0137 * (k % 2))  # not a multiple of the 10 ms tick
-                probe.send()
+        time.sleep(1.0)
         watch.drain()
         for t in watch.telemetry.values():
             samples["cpu"].append(t.cpu_pct)
@@ -291,6 +309,9 @@ def _line(n: int, med: dict[str, float]) -> str:
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--probe"]:  # (internal) the command probe's own process
+        _run_probe(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[5, 14])
     ap.add_argument("--window", type=float, default=10.0)
@@ -298,8 +319,9 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true",
                     help="per-phase tick CPU of the agents (GOALSWAP_TICK_PROFILE)")
     ap.add_argument("--cmd-rtt", action="store_true",
-                    help="in the window, a ground command every 0.25 s: its round trip "
-                         "cmd -> every agent's ack (how fast an agent acts on a message)")
+                    help="in the window, a ground command every 0.25 s from a process of its "
+                         "own: its round trip cmd -> every agent's ack (how fast an agent "
+                         "acts on a message)")
     ap.add_argument("--safety-ab", action="store_true",
                     help="each repeat twice, collision filter on then off (--no-safety), "
                          "interleaved so both see the same machine; both lines printed")
