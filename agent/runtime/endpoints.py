@@ -86,9 +86,6 @@ class Arrivals:
         except IndexError:
             return None
 
-    def __len__(self) -> int:
-        return len(self._q)
-
 
 class AgentEndpoints:
     """Subscribers (``*_sub``: RingChannels polled by the tick; ``swap_sub`` and ``cmd_sub``
