@@ -9,14 +9,15 @@ A router, an echo process and this one (the pinger), on 127.0.0.1. The echo runs
 every ``ping`` with a ``pong`` either from the handler its zenoh callback wakes
 (``arrival``: an :class:`~agent.runtime.endpoints.Arrivals` bound to its loop, as the
 follower's swap inbox and commands) or from the tick that drains it (``tick``: the
-follower's swap inbox before issue 12). Pings go out every ~13.7 ms (not a multiple of the
-tick), one at a time; printed per mode: the round trip p50/p90/p99/max [ms].
+follower's swap inbox before issue 12). Pings go out one at a time, 5-25 ms apart (seeded,
+at random phases of the tick); printed per mode: the round trip p50/p90/p99/max [ms].
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import random
 import statistics
 import subprocess
 import sys
@@ -81,12 +82,13 @@ def _ping(endpoint: str, n: int) -> list[float]:
     sub = session.declare_subscriber("bench/pong", on_pong)
     pub = session.declare_publisher("bench/ping", congestion_control=BLOCK)
     time.sleep(1.0)  # declarations propagate
+    rng = random.Random(12)
     for _ in range(n):
         got.clear()
         sent[0] = time.perf_counter()
         pub.put(b"x")
         got.wait(1.0)
-        time.sleep(0.0137)
+        time.sleep(rng.uniform(0.005, 0.025))  # at random phases of the echo's tick
     sub.undeclare()
     pub.undeclare()
     session.close()
