@@ -20,13 +20,13 @@ from agent.core.swap_types import SwapTimers
 __all__ = ["FIELD_DECISION_HOP_S", "FIELD_LOCK_TTL_S", "FIELD_STALE_BEACONS",
            "FIELD_VOTE_TIMEOUT_S", "Pacer", "field_swap_timers"]
 
-# PREPARE out and every vote back, from the instant's stamp: measured on arrival at most
-# 98 ms (Example 1, start-up burst), 2.5x margin for a slower CI machine
+# PREPARE out and every vote back, from the instant's stamp, in the mission-start burst:
+# measured on arrival at most 98 ms at N = 5 (Example 1) and 214 ms at N = 14 (grid)
 FIELD_VOTE_TIMEOUT_S = 0.25
-# the decision's hop after the vote timeout: measured on arrival at most 29 ms (COMMIT ->
-# partner applied, Example 1); kept at 0.35 s (lock TTL 0.6 s, as before on-arrival
-# handling): the fault campaign's settle time and CLAIM_RESTORE_S are built on 0.6 s, and a
-# shorter TTL would only free a crashed initiator's members sooner
+# the decision's hop after the vote timeout: measured on arrival at most 29 ms at N = 5 and
+# 114 ms at N = 14 (COMMIT -> partner applied); kept at 0.35 s (lock TTL 0.6 s, as before
+# on-arrival handling): the fault campaign's settle time and CLAIM_RESTORE_S are built on
+# 0.6 s, and a shorter TTL would only free a crashed initiator's members sooner
 FIELD_DECISION_HOP_S = 0.35
 FIELD_LOCK_TTL_S = FIELD_VOTE_TIMEOUT_S + FIELD_DECISION_HOP_S
 FIELD_STALE_BEACONS = 5.0  # a neighbour's beacon older than this many periods is not used
