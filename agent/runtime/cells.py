@@ -7,7 +7,7 @@ not re-declare every tick)."""
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 import zenoh
@@ -19,7 +19,10 @@ __all__ = ["CellSubscriptions"]
 
 class CellSubscriptions:
     def __init__(self, session: zenoh.Session, keys: Keys, grid: CellGrid, agent_id: int,
-                 ring: int = 32, publisher_cache: int = 4) -> None:
+                 ring: int = 32, publisher_cache: int = 4,
+                 count: Callable[[str], None] | None = None) -> None:
+        """``count(what)``: called at every (un)declaration while flying (``decl_cell_sub``,
+        ``undecl_cell_sub``, ``decl_cell_pub``, ``undecl_cell_pub``)."""
         self.session = session
         self.keys = keys
         self.grid = grid
@@ -30,6 +33,7 @@ class CellSubscriptions:
         self.pubs: OrderedDict[tuple[int, ...], zenoh.Publisher] = OrderedDict()
         self.cache = publisher_cache
         self.recentres = 0
+        self._count = count if count is not None else (lambda what: None)
 
     def update(self, p: Sequence[float] | np.ndarray) -> bool:
         """Re-centre if needed; True when the subscription block changed."""
@@ -41,8 +45,10 @@ class CellSubscriptions:
             self.subs[cell] = self.session.declare_subscriber(
                 self.keys.est_cell(self.grid.name(cell)), zenoh.handlers.RingChannel(self.ring),
                 allowed_origin=zenoh.Locality.REMOTE)  # not our own echo
+            self._count("decl_cell_sub")
         for cell in set(self.subs) - want:
             self.subs.pop(cell).undeclare()
+            self._count("undecl_cell_sub")
         self.home = home
         self.recentres += 1
         return True
@@ -60,8 +66,10 @@ class CellSubscriptions:
                 self.keys.est(self.grid.name(cell), self.agent_id),
                 congestion_control=zenoh.CongestionControl.DROP, express=True)
             self.pubs[cell] = pub
+            self._count("decl_cell_pub")
             while len(self.pubs) > self.cache:
                 self.pubs.popitem(last=False)[1].undeclare()
+                self._count("undecl_cell_pub")
         else:
             self.pubs.move_to_end(cell)
         pub.put(payload)

@@ -11,7 +11,7 @@ callbacks (liveliness only) append to a deque and return: the tick reads them.
 from __future__ import annotations
 
 import contextlib
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -34,8 +34,13 @@ class AgentEndpoints:
     """Subscribers (``*_sub``, RingChannels polled by the tick), publishers (``*_pub``) and
     tokens of follower ``agent_id`` on ``session``; a context manager."""
 
-    def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid) -> None:
+    def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid,
+                 counters: Counter[str] | None = None) -> None:
         self.session, self.keys, self.id = session, keys, agent_id
+        # declarations made while flying, counted as decl_<what>_pre / _run (before the
+        # mission clock runs / after): bench/bench_start_burst.py reads them at agent_stop
+        self.counters: Counter[str] = Counter() if counters is None else counters
+        self.running = False  # the agent sets it once the leader's mission clock runs
         self.membership: deque[tuple[int, bool]] = deque()  # (agent, token up) of alive/*
         self.readiness: deque[tuple[int, bool]] = deque()  # (agent, token up) of ready/*
         self.tel_sub: Any = None  # telemetry/* while joining (agent/placement.py)
@@ -77,7 +82,7 @@ class AgentEndpoints:
                                                      congestion_control=drop))
         self.ev_pub = self._add(s.declare_publisher(k.events(self.id), congestion_control=block))
         self.ack_pub = self._add(s.declare_publisher(k.ack(self.id), congestion_control=block))
-        self.cells = CellSubscriptions(s, k, grid, self.id)
+        self.cells = CellSubscriptions(s, k, grid, self.id, count=self.count)
         self._stack.callback(self.cells.close)
         self.ctl_pub = self._add(s.declare_publisher(k.ctl(self.id), congestion_control=drop,
                                                      express=True))
@@ -112,16 +117,22 @@ class AgentEndpoints:
         self.leader_liv.append(sample.kind == zenoh.SampleKind.PUT)
 
     # ------------------------------------------------------------------ what changes
+    def count(self, what: str) -> None:
+        """One (un)declaration of ``what`` (``decl_ctl``, ``undecl_cell_sub``, ...)."""
+        self.counters[f"{what}_run" if self.running else f"{what}_pre"] += 1
+
     def follow_leader(self, want: bool) -> str | None:
         """(Un)subscribe ``leader/state``; the change made ("leader_subscribe" or
         "leader_unsubscribe"), or None."""
         if want and self.leader_sub is None:
             self.leader_sub = self.session.declare_subscriber(self.keys.leader(),
                                                               zenoh.handlers.RingChannel(4))
+            self.count("decl_leader")
             return "leader_subscribe"
         if not want and self.leader_sub is not None:
             self.leader_sub.undeclare()
             self.leader_sub = None
+            self.count("undecl_leader")
             return "leader_unsubscribe"
         return None
 
@@ -135,8 +146,10 @@ class AgentEndpoints:
         for j in add:
             self.ctl_subs[j] = self.session.declare_subscriber(self.keys.ctl(j),
                                                                zenoh.handlers.RingChannel(8))
+            self.count("decl_ctl")
         for j in drop:
             self.ctl_subs.pop(j).undeclare()
+            self.count("undecl_ctl")
 
     def swap_pub(self, dest: int, reliable: bool) -> Any:
         """The publisher of ``swap/<dest>/<me>``: BLOCK for protocol messages that must not
@@ -148,6 +161,7 @@ class AgentEndpoints:
                                                  congestion_control=cc,
                                                  priority=zenoh.Priority.INTERACTIVE_HIGH)
             self.swap_pubs[(dest, reliable)] = pub
+            self.count("decl_swap_pub")
         return pub
 
     def follow_telemetry(self, want: bool) -> None:
@@ -155,14 +169,18 @@ class AgentEndpoints:
         if want and self.tel_sub is None:
             self.tel_sub = self.session.declare_subscriber(self.keys.telemetry("*"),
                                                            zenoh.handlers.RingChannel(256))
+            self.count("decl_tel_sub")
         elif not want and self.tel_sub is not None:
             self.tel_sub.undeclare()
             self.tel_sub = None
+            self.count("undecl_tel_sub")
 
     def set_ready(self, want: bool) -> None:
         """Hold the ``ready/<id>`` liveliness token or not."""
         if want and self.ready_token is None:
             self.ready_token = self.session.liveliness().declare_token(self.keys.ready(self.id))
+            self.count("decl_ready")
         elif not want and self.ready_token is not None:
             self.ready_token.undeclare()
             self.ready_token = None
+            self.count("undecl_ready")

@@ -226,6 +226,7 @@ class Agent:
     def _follow_streams(self) -> None:
         self.io.follow_neighbours(self.core.neighbours())
         ld = self.core.leader
+        self.io.running = ld is not None and ld.running  # declarations counted _pre / _run
         change = self.io.follow_leader(wants_leader_stream(
             ld is not None, ld is not None and ld.running, self.core.leader_linked))
         if change is not None:
@@ -405,7 +406,7 @@ class Agent:
             loop.add_signal_handler(sig, self.stop.set)
         session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                                lease_ms=LEASE_MS, creds=args.creds)
-        with AgentEndpoints(session, self.keys, self.id, self.grid) as io:
+        with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters) as io:
             self.attach(io)
             async with VehicleLink(args.mavlink, self.id, key=args.mavlink_key,
                                    counters=self.counters) as link:
