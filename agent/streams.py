@@ -7,8 +7,17 @@
   a zenoh wake-up per sample. Before a running sample is seen everyone listens (the start
   must be seen). A swap into a leader-linked slot subscribes again; until its first samples
   arrive eq. (2) runs without the leader term, as for a lost sample.
-* ``ctl/<id>`` (every tick): exactly the current control neighbours; new ones are declared
-  before old ones are undeclared, so none is missed during a swap.
+  The subscription lingers ``LEADER_LINGER_S`` after it stops being wanted (see below).
+* ``ctl/<id>`` (every tick): the current control neighbours, declared before any former
+  one is let go, so none is missed during a swap. A former neighbour's subscription
+  lingers ``CTL_LINGER_S`` (revived, not re-declared, if it becomes a neighbour again):
+  its ring is not read (the samples are dropped by the ring, the tick never sees them) and
+  its beacons are not taken for duplicates.
+* Why linger: every (un)declaration is processed by the router and by every session whose
+  publishers or subscribers match it, and at mission start they came all at once (the
+  leader stream dropped by every non-leader-linked agent at t = 0, ``ctl/<id>`` churn at
+  each of the first exchanges, 0.07-0.35 s in Example 1) while the first swap transactions
+  needed the CPU: docs/architecture-notes.md, "Why the field's first exchanges come late".
 * A control neighbour's beacon on ``est/<cell>/<id>`` repeats the ``ctl/<id>`` sample of the
   same tick: skipped by its key's sender id — but only while ``ctl/<id>`` delivers (a new
   subscription still propagating, or samples dropped under congestion: then the beacon
@@ -20,12 +29,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Container, Iterable
+from collections.abc import Container, Iterable, Mapping
+from dataclasses import dataclass
 
 from agent.offboard import OffboardState
 
-__all__ = ["beacon_every", "beacon_is_duplicate", "neighbour_changes", "position_rate_hz",
+__all__ = ["CTL_LINGER_S", "LEADER_LINGER_S", "CtlChanges", "beacon_every",
+           "beacon_is_duplicate", "ctl_changes", "leader_unsubscribe_due", "position_rate_hz",
            "ready_token_wanted", "wants_leader_stream"]
+
+# How long a subscription no longer wanted is kept (docs/architecture-notes.md, "Why the
+# field's first exchanges come late", measured with bench/bench_start_burst.py). Longer
+# than the mission-start burst (~0.5 s) and the first exchanges of Example 1 (~0.35 s), so
+# none of them costs an undeclaration; short enough that a lingering 100 Hz stream
+# (~0.64 % of a core to receive, bench/bench_zenoh_floor.py) costs little: 2 s of it per
+# former neighbour.
+CTL_LINGER_S = 2.0
+LEADER_LINGER_S = 2.0
 
 _DROP_READY = frozenset({OffboardState.LOST_OFFBOARD, OffboardState.LINK_LOST,
                          OffboardState.FAILED})
@@ -37,11 +57,36 @@ def wants_leader_stream(seen: bool, running: bool, leader_linked: bool) -> bool:
     return not seen or not running or leader_linked
 
 
-def neighbour_changes(want: Iterable[int], have: Iterable[int]) -> tuple[list[int], list[int]]:
-    """(declare, undeclare): the ``ctl/<id>`` subscriptions to add and to drop, each
-    ascending; declare the first list before undeclaring the second."""
-    w, h = set(want), set(have)
-    return sorted(w - h), sorted(h - w)
+@dataclass(frozen=True)
+class CtlChanges:
+    """What to do with the ``ctl/<id>`` subscriptions, in this order: ``declare`` (new
+    neighbours), ``revive`` (lingering ones that are neighbours again), ``retire`` (former
+    neighbours: start lingering), ``expire`` (lingered long enough: undeclare). Each
+    ascending."""
+
+    declare: tuple[int, ...] = ()
+    revive: tuple[int, ...] = ()
+    retire: tuple[int, ...] = ()
+    expire: tuple[int, ...] = ()
+
+
+def ctl_changes(want: Iterable[int], active: Iterable[int], lingering: Mapping[int, float],
+                t_s: float, linger_s: float = CTL_LINGER_S) -> CtlChanges:
+    """``want``: the control neighbours now; ``active``: the ``ctl/<id>`` subscriptions in
+    use; ``lingering``: former ones and when each stopped being wanted [s, same clock as
+    ``t_s``]."""
+    w, a = set(want), set(active)
+    expire = sorted(j for j, since in lingering.items()
+                    if j not in w and t_s - since >= linger_s)
+    return CtlChanges(tuple(sorted(w - a - lingering.keys())),
+                      tuple(sorted(w & lingering.keys())), tuple(sorted(a - w)), tuple(expire))
+
+
+def leader_unsubscribe_due(unwanted_since_s: float | None, t_s: float,
+                           linger_s: float = LEADER_LINGER_S) -> bool:
+    """Whether to undeclare the ``leader/state`` subscription, unwanted since
+    ``unwanted_since_s`` (None: it is wanted)."""
+    return unwanted_since_s is not None and t_s - unwanted_since_s >= linger_s
 
 
 def beacon_is_duplicate(sender: int | None, ctl_following: Container[int],

@@ -12,9 +12,11 @@ in bins of ``--bin-ms`` from 1 s before to 1 s after the start:
 
 * ``all``: CPU of every thread of the run's processes, % of one core (200 % = both cores of
   this machine);
-* ``agent``: CPU per follower process, median and max over followers;
+* ``agent``: CPU per follower process, median and max over followers, and the medians of
+  its main thread's (our tick, the event loop) and its other threads' (zenoh's);
 * ``wait``: run-queue wait per follower (time its threads were runnable but not running,
-  summed over threads), ms in the bin, median and max.
+  summed over threads), ms in the bin, median and max;
+* the CPU of each other process of the run (router, plant, leader, recorder, up).
 
 and, from each follower's ``agent_stop`` counters, the zenoh declarations it made before
 the mission and from the start to the end of the run (``decl_*``/``undecl_*`` counters of
@@ -52,10 +54,11 @@ class _Proc:
 
 @dataclass
 class Samples:
-    """Per process name: a list of (wall s, cpu ns, wait ns) summed over its threads
-    (threads that exited keep their last values, so the sums never go back)."""
+    """Per process name: a list of (wall s, cpu ns, wait ns, main thread's cpu ns) summed
+    over its threads (threads that exited keep their last values: the sums never go
+    back)."""
 
-    series: dict[str, list[tuple[float, int, int]]] = field(
+    series: dict[str, list[tuple[float, int, int, int]]] = field(
         default_factory=lambda: defaultdict(list))
     sampler_cpu_s: float = 0.0
     wall_s: float = 0.0
@@ -131,7 +134,7 @@ class Sampler(threading.Thread):
                         pass
 
     def _sample(self, now: float) -> None:
-        per: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+        per: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
         for pid, pr in self.procs.items():
             for tid, fd in list(pr.fds.items()):
                 try:
@@ -145,12 +148,14 @@ class Sampler(threading.Thread):
                 acc = per[pr.name]
                 acc[0] += cw[0]
                 acc[1] += cw[1]
+                if tid == pid:
+                    acc[2] += cw[0]
             for (p, t), cw in self.last.items():  # exited threads keep their totals
                 if p == pid and t not in pr.fds:
                     per[pr.name][0] += cw[0]
                     per[pr.name][1] += cw[1]
-        for name, (cpu, wait) in per.items():
-            self.out.series[name].append((now, cpu, wait))
+        for name, (cpu, wait, main) in per.items():
+            self.out.series[name].append((now, cpu, wait, main))
 
     def run(self) -> None:
         t_cpu, t0 = time.thread_time(), time.time()
@@ -171,25 +176,28 @@ class Sampler(threading.Thread):
         self.out.wall_s = time.time() - t0
 
 
-def _at(series: list[tuple[float, int, int]], t: float) -> tuple[int, int] | None:
-    """Cumulative (cpu, wait) ns at wall time ``t`` (the last sample at or before it)."""
+def _at(series: list[tuple[float, int, int, int]], t: float) -> tuple[int, int, int] | None:
+    """Cumulative (cpu, wait, main thread's cpu) ns at wall time ``t`` (the last sample at
+    or before it)."""
     best = None
     for s in series:
         if s[0] > t:
             break
-        best = (s[1], s[2])
+        best = (s[1], s[2], s[3])
     return best
 
 
 def bins(samples: Samples, t0_wall: float, bin_s: float,
          span_s: float = 1.0) -> list[dict[str, float]]:
     """Per bin [a, b) relative to the mission start ``t0_wall``: all %, agent % (median,
-    max), run-queue wait ms per agent (median, max)."""
+    max; its main thread's and its other — zenoh — threads' medians), run-queue wait ms per
+    agent (median, max), and the CPU % of each other process (``p_<name>``)."""
     out = []
     n = round(2 * span_s / bin_s)
     for k in range(n):
         a, b = t0_wall - span_s + k * bin_s, t0_wall - span_s + (k + 1) * bin_s
-        tot, ag_cpu, ag_wait = 0.0, [], []
+        tot, ag_cpu, ag_wait, ag_main = 0.0, [], [], []
+        other: dict[str, float] = {}
         for name, ser in samples.series.items():
             x, y = _at(ser, a), _at(ser, b)
             if x is None or y is None:
@@ -199,7 +207,15 @@ def bins(samples: Samples, t0_wall: float, bin_s: float,
             if name.startswith("agent"):
                 ag_cpu.append(cpu)
                 ag_wait.append((y[1] - x[1]) / 1e6)
+                ag_main.append((y[2] - x[2]) / 1e9 / bin_s * 100.0)
+            else:
+                other[f"p_{name}"] = cpu
         out.append({"from_s": a - t0_wall, "all": tot,
+                    "agent_main": statistics.median(ag_main) if ag_main else float("nan"),
+                    "agent_zenoh": (statistics.median(c - m for c, m in zip(ag_cpu, ag_main,
+                                                                           strict=True))
+                                    if ag_cpu else float("nan")),
+                    **other,
                     "agent_med": statistics.median(ag_cpu) if ag_cpu else float("nan"),
                     "agent_max": max(ag_cpu, default=float("nan")),
                     "wait_med": statistics.median(ag_wait) if ag_wait else float("nan"),
@@ -262,12 +278,15 @@ def one_run(scenario: str, duration_s: float, period_s: float, bin_s: float,
 
 
 def _print_bins(rows: list[dict[str, float]], bin_s: float) -> None:
-    print(f"  {'bin [s]':>14} {'all %':>7} {'agent % med/max':>16} "
-          f"{'rq wait ms med/max':>19}")
+    procs = sorted(k for k in rows[0] if k.startswith("p_"))
+    print(f"  {'bin [s]':>14} {'all %':>6} {'agent % med/max':>15} {'main/other':>11} "
+          f"{'rq wait ms':>13} " + " ".join(f"{k[2:]:>8}" for k in procs))
     for r in rows:
-        print(f"  {r['from_s']:+6.2f}..{r['from_s'] + bin_s:+6.2f} {r['all']:7.1f} "
+        print(f"  {r['from_s']:+6.2f}..{r['from_s'] + bin_s:+6.2f} {r['all']:6.1f} "
               f"{r['agent_med']:7.1f}/{r['agent_max']:<7.1f} "
-              f"{r['wait_med']:8.1f}/{r['wait_max']:<8.1f}")
+              f"{r['agent_main']:5.1f}/{r['agent_zenoh']:<5.1f} "
+              f"{r['wait_med']:6.0f}/{r['wait_max']:<6.0f} "
+              + " ".join(f"{r.get(k, float('nan')):8.1f}" for k in procs))
 
 
 def _summary(rows: list[dict[str, float]], bin_s: float) -> str:
@@ -304,8 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             print("  declarations, median over followers: " + _decl_line(r.decl))
             sys.stdout.flush()
     if len(runs) > 1:
-        med = [{key: statistics.median(r.bins[i][key] for r in runs) for key in runs[0].bins[0]}
-               for i in range(len(runs[0].bins))]
+        med = [{key: statistics.median(r.bins[i].get(key, float("nan")) for r in runs)
+                for key in runs[0].bins[0]} for i in range(len(runs[0].bins))]
         print(f"median of {len(runs)} runs:")
         _print_bins(med, bin_s)
         print("  " + _summary(med, bin_s))

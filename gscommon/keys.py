@@ -26,9 +26,12 @@ that a payload's claimed sender is the one its key names (gscommon/binding.py).
 
 Cells: an agent publishes its estimate under the cell of its current position and
 subscribes to the 3^d cells around a *home* cell that it re-centres with hysteresis. With
-cell edge L = (1 + eta) R and re-centring once the agent is more than eta R outside its
-home cell, every agent within R of it publishes inside the subscribed block (the agent is
-within eta R of home, the neighbour within R of the agent, and eta R + R <= L).
+cell edge L = (1 + eta) R and re-centring once the agent is eta R or more outside its home
+cell, every agent within R of it publishes inside the subscribed block (the agent is less
+than eta R from home, the neighbour within R of the agent, and eta R + R <= L). eta = 1
+(the default: L = 2 R, a margin of R) is the widest hysteresis the 3^d block allows: take-off
+and the first metres of flight re-centre nothing (docs/architecture-notes.md, "Range
+filtering").
 """
 
 from __future__ import annotations
@@ -123,11 +126,12 @@ class Keys:
 
 
 class CellGrid:
-    """Cells of edge (1 + eta) R over the paper frame; cell names like ``3_-1_0``."""
+    """Cells of edge (1 + eta) R over the paper frame, re-centred at a margin of eta R; cell
+    names like ``3_-1_0``."""
 
-    def __init__(self, comm_range_m: float, dim: int, eta: float = 0.25) -> None:
-        if comm_range_m <= 0 or dim not in (2, 3) or not 0 < eta < 1:
-            raise ValueError("CellGrid needs comm_range_m > 0, dim 2 or 3, 0 < eta < 1")
+    def __init__(self, comm_range_m: float, dim: int, eta: float = 1.0) -> None:
+        if comm_range_m <= 0 or dim not in (2, 3) or not 0 < eta <= 1:
+            raise ValueError("CellGrid needs comm_range_m > 0, dim 2 or 3, 0 < eta <= 1")
         self.edge_m = (1.0 + eta) * comm_range_m
         self.margin_m = eta * comm_range_m
         self.dim = dim
@@ -145,10 +149,11 @@ class CellGrid:
                 for off in itertools.product((-1, 0, 1), repeat=self.dim)]
 
     def needs_recentre(self, home: tuple[int, ...], p: Sequence[float] | Any) -> bool:
-        """True once ``p`` is more than the margin outside the home cell."""
+        """True once ``p`` is the margin or more outside the home cell (strictly inside,
+        a neighbour within R is strictly inside the block: no boundary case)."""
         for h, x in zip(home, p[: self.dim], strict=True):
             lo = h * self.edge_m - self.margin_m
             hi = (h + 1) * self.edge_m + self.margin_m
-            if not lo <= float(x) <= hi:
+            if not lo < float(x) < hi:
                 return True
         return False

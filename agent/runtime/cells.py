@@ -1,12 +1,14 @@
 """Range-filtered estimate traffic: publish under the current cell, subscribe to the 3^d
 cells around a home cell re-centred with hysteresis (gscommon.keys.CellGrid). A re-centre
 declares the new subscribers before undeclaring the old ones, so no neighbour is missed
-during the switch. Publishers are cached per cell (a vehicle dithering on a boundary does
-not re-declare every tick)."""
+during the switch. It also declares the publishers of the whole block: until the next
+re-centre the agent stays inside it (less than the margin outside home), so moving from
+cell to cell — take-off, a vehicle dithering on a boundary — declares nothing. Before the
+mission starts the vehicles are at rest, so every declaration of a flight that does not
+leave its first home happens before the mission clock runs."""
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
@@ -19,8 +21,7 @@ __all__ = ["CellSubscriptions"]
 
 class CellSubscriptions:
     def __init__(self, session: zenoh.Session, keys: Keys, grid: CellGrid, agent_id: int,
-                 ring: int = 32, publisher_cache: int = 4,
-                 count: Callable[[str], None] | None = None) -> None:
+                 ring: int = 32, count: Callable[[str], None] | None = None) -> None:
         """``count(what)``: called at every (un)declaration while flying (``decl_cell_sub``,
         ``undecl_cell_sub``, ``decl_cell_pub``, ``undecl_cell_pub``)."""
         self.session = session
@@ -30,8 +31,7 @@ class CellSubscriptions:
         self.ring = ring
         self.home: tuple[int, ...] | None = None
         self.subs: dict[tuple[int, ...], zenoh.Subscriber] = {}
-        self.pubs: OrderedDict[tuple[int, ...], zenoh.Publisher] = OrderedDict()
-        self.cache = publisher_cache
+        self.pubs: dict[tuple[int, ...], zenoh.Publisher] = {}
         self.recentres = 0
         self._count = count if count is not None else (lambda what: None)
 
@@ -46,9 +46,14 @@ class CellSubscriptions:
                 self.keys.est_cell(self.grid.name(cell)), zenoh.handlers.RingChannel(self.ring),
                 allowed_origin=zenoh.Locality.REMOTE)  # not our own echo
             self._count("decl_cell_sub")
-        for cell in set(self.subs) - want:
+        for cell in want - set(self.pubs):
+            self._declare_pub(cell)
+        for cell in set(self.subs) - want:  # then let the old ones go
             self.subs.pop(cell).undeclare()
             self._count("undecl_cell_sub")
+        for cell in set(self.pubs) - want:
+            self.pubs.pop(cell).undeclare()
+            self._count("undecl_cell_pub")
         self.home = home
         self.recentres += 1
         return True
@@ -58,20 +63,20 @@ class CellSubscriptions:
             while (smp := sub.try_recv()) is not None:
                 yield smp
 
+    def _declare_pub(self, cell: tuple[int, ...]) -> zenoh.Publisher:
+        pub = self.pubs[cell] = self.session.declare_publisher(
+            self.keys.est(self.grid.name(cell), self.agent_id),
+            congestion_control=zenoh.CongestionControl.DROP, express=True)
+        self._count("decl_cell_pub")
+        return pub
+
     def publish(self, p: Sequence[float] | np.ndarray, payload: bytes) -> None:
+        """Under the cell of ``p`` (declared with the block; outside it — :meth:`update`
+        not called since the agent moved — declared now)."""
         cell = self.grid.cell_of(p)
         pub = self.pubs.get(cell)
         if pub is None:
-            pub = self.session.declare_publisher(
-                self.keys.est(self.grid.name(cell), self.agent_id),
-                congestion_control=zenoh.CongestionControl.DROP, express=True)
-            self.pubs[cell] = pub
-            self._count("decl_cell_pub")
-            while len(self.pubs) > self.cache:
-                self.pubs.popitem(last=False)[1].undeclare()
-                self._count("undecl_cell_pub")
-        else:
-            self.pubs.move_to_end(cell)
+            pub = self._declare_pub(cell)
         pub.put(payload)
 
     def close(self) -> None:

@@ -4,22 +4,26 @@ Everything is declared inside one ``ExitStack`` whose first entry closes the ses
 exit — and when a declaration half-way through start-up raises — whatever was declared is
 undeclared (newest first) and the session closed. The entities that change while flying
 (the leader stream, the control neighbours' ``ctl/<id>``, ``swap/<id>/<me>`` publishers, the
-``ready/<id>`` token) are kept here too and follow what agent/streams.py decides. zenoh
+``ready/<id>`` token) are kept here too and follow what agent/streams.py decides: the
+leader stream and a former neighbour's ``ctl/<id>`` linger a while after they stop being
+wanted, and both ``swap/<id>/<me>`` publishers of an agent are declared when it is first
+heard, so the first exchanges of a mission declare nothing (a quiet mission start). zenoh
 callbacks (liveliness only) append to a deque and return: the tick reads them.
 """
 
 from __future__ import annotations
 
 import contextlib
+import time
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
 
 from agent.runtime.cells import CellSubscriptions
 from agent.runtime.zsession import close_or_exit
-from agent.streams import neighbour_changes
+from agent.streams import CTL_LINGER_S, LEADER_LINGER_S, ctl_changes, leader_unsubscribe_due
 from gscommon.keys import CellGrid, Keys, agent_of_key
 
 __all__ = ["AgentEndpoints"]
@@ -32,11 +36,17 @@ def _undeclare(entity: Any) -> None:
 
 class AgentEndpoints:
     """Subscribers (``*_sub``, RingChannels polled by the tick), publishers (``*_pub``) and
-    tokens of follower ``agent_id`` on ``session``; a context manager."""
+    tokens of follower ``agent_id`` on ``session``; a context manager. ``clock``: monotonic
+    seconds, for the lingering subscriptions; ``ctl_linger_s``, ``leader_linger_s``: how
+    long they linger (agent/streams.py)."""
 
     def __init__(self, session: Any, keys: Keys, agent_id: int, grid: CellGrid,
-                 counters: Counter[str] | None = None) -> None:
+                 counters: Counter[str] | None = None, *,
+                 clock: Callable[[], float] = time.monotonic,
+                 ctl_linger_s: float = CTL_LINGER_S,
+                 leader_linger_s: float = LEADER_LINGER_S) -> None:
         self.session, self.keys, self.id = session, keys, agent_id
+        self.clock, self.ctl_linger_s, self.leader_linger_s = clock, ctl_linger_s, leader_linger_s
         # declarations made while flying, counted as decl_<what>_pre / _run (before the
         # mission clock runs / after): bench/bench_start_burst.py reads them at agent_stop
         self.counters: Counter[str] = Counter() if counters is None else counters
@@ -46,7 +56,10 @@ class AgentEndpoints:
         self.tel_sub: Any = None  # telemetry/* while joining (agent/placement.py)
         self.leader_liv: deque[bool] = deque()  # the leader's token: PUT True, DELETE False
         self.leader_sub: Any = None  # None while not listening to leader/state
-        self.ctl_subs: dict[int, Any] = {}
+        self.ctl_subs: dict[int, Any] = {}  # the control neighbours' (read by the tick)
+        self.ctl_lingering: dict[int, tuple[Any, float]] = {}  # former: (sub, since [s])
+        self._linger_due = float("inf")  # when the oldest lingering one expires
+        self._leader_unwanted_since: float | None = None
         self.swap_pubs: dict[tuple[int, bool], Any] = {}
         self.ready_token: Any = None
         self._followed: tuple[int, ...] | None = None
@@ -89,12 +102,13 @@ class AgentEndpoints:
 
     def _close_dynamic(self) -> None:
         for ent in (self.leader_sub, self.ready_token, self.tel_sub, *self.swap_pubs.values(),
-                    *self.ctl_subs.values()):
+                    *self.ctl_subs.values(), *(sub for sub, _ in self.ctl_lingering.values())):
             if ent is not None:
                 _undeclare(ent)
         self.leader_sub, self.ready_token, self.tel_sub = None, None, None
         self.swap_pubs.clear()
         self.ctl_subs.clear()
+        self.ctl_lingering.clear()
 
     def __enter__(self) -> AgentEndpoints:
         return self
@@ -123,45 +137,72 @@ class AgentEndpoints:
 
     def follow_leader(self, want: bool) -> str | None:
         """(Un)subscribe ``leader/state``; the change made ("leader_subscribe" or
-        "leader_unsubscribe"), or None."""
-        if want and self.leader_sub is None:
-            self.leader_sub = self.session.declare_subscriber(self.keys.leader(),
-                                                              zenoh.handlers.RingChannel(4))
-            self.count("decl_leader")
-            return "leader_subscribe"
-        if not want and self.leader_sub is not None:
-            self.leader_sub.undeclare()
-            self.leader_sub = None
-            self.count("undecl_leader")
-            return "leader_unsubscribe"
-        return None
+        "leader_unsubscribe"), or None. Not wanted any more, it lingers
+        ``leader_linger_s`` first (at mission start every agent whose slot is not
+        leader-linked stops wanting it at once)."""
+        if want:
+            self._leader_unwanted_since = None
+            if self.leader_sub is None:
+                self.leader_sub = self.session.declare_subscriber(
+                    self.keys.leader(), zenoh.handlers.RingChannel(4))
+                self.count("decl_leader")
+                return "leader_subscribe"
+            return None
+        if self.leader_sub is None:
+            return None
+        t = self.clock()
+        if self._leader_unwanted_since is None:
+            self._leader_unwanted_since = t
+        if not leader_unsubscribe_due(self._leader_unwanted_since, t, self.leader_linger_s):
+            return None
+        self.leader_sub.undeclare()
+        self.leader_sub, self._leader_unwanted_since = None, None
+        self.count("undecl_leader")
+        return "leader_unsubscribe"
 
     def follow_neighbours(self, nbrs: Sequence[int]) -> None:
-        """``ctl/<id>`` of exactly ``nbrs`` (declare new before undeclaring old)."""
+        """``ctl/<id>`` of ``nbrs`` in :attr:`ctl_subs` (new ones declared, or revived from
+        the lingering ones, before former ones are let go); a former neighbour's lingers in
+        :attr:`ctl_lingering` for ``ctl_linger_s`` before it is undeclared."""
         nbrs = tuple(nbrs)
-        if nbrs == self._followed:
+        if nbrs == self._followed and not self.ctl_lingering:
+            return
+        t = self.clock()
+        if nbrs == self._followed and t < self._linger_due:
             return
         self._followed = nbrs
-        add, drop = neighbour_changes(nbrs, self.ctl_subs)
-        for j in add:
+        since = {j: s for j, (_, s) in self.ctl_lingering.items()}
+        ch = ctl_changes(nbrs, self.ctl_subs, since, t, self.ctl_linger_s)
+        for j in ch.declare:
             self.ctl_subs[j] = self.session.declare_subscriber(self.keys.ctl(j),
                                                                zenoh.handlers.RingChannel(8))
             self.count("decl_ctl")
-        for j in drop:
-            self.ctl_subs.pop(j).undeclare()
+        for j in ch.revive:
+            self.ctl_subs[j] = self.ctl_lingering.pop(j)[0]
+            self.count("revive_ctl")
+        for j in ch.retire:
+            self.ctl_lingering[j] = (self.ctl_subs.pop(j), t)
+        for j in ch.expire:
+            self.ctl_lingering.pop(j)[0].undeclare()
             self.count("undecl_ctl")
+        self._linger_due = min((s + self.ctl_linger_s for _, s in self.ctl_lingering.values()),
+                               default=float("inf"))
 
     def swap_pub(self, dest: int, reliable: bool) -> Any:
         """The publisher of ``swap/<dest>/<me>``: BLOCK for protocol messages that must not
-        vanish, DROP for the idempotent acks (one of each, keyed by both)."""
+        vanish, DROP for the idempotent acks (one of each, keyed by both). The first call
+        for ``dest`` declares both (the agent calls it when ``dest`` is first heard, long
+        before the first exchange needs them)."""
         pub = self.swap_pubs.get((dest, reliable))
         if pub is None:
-            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
-            pub = self.session.declare_publisher(self.keys.swap(dest, self.id),
-                                                 congestion_control=cc,
-                                                 priority=zenoh.Priority.INTERACTIVE_HIGH)
-            self.swap_pubs[(dest, reliable)] = pub
-            self.count("decl_swap_pub")
+            for rel in (True, False):
+                cc = zenoh.CongestionControl.BLOCK if rel else zenoh.CongestionControl.DROP
+                if (dest, rel) not in self.swap_pubs:
+                    self.swap_pubs[(dest, rel)] = self.session.declare_publisher(
+                        self.keys.swap(dest, self.id), congestion_control=cc,
+                        priority=zenoh.Priority.INTERACTIVE_HIGH)
+                    self.count("decl_swap_pub")
+            pub = self.swap_pubs[(dest, reliable)]
         return pub
 
     def follow_telemetry(self, want: bool) -> None:

@@ -1,6 +1,7 @@
-"""agent.runtime.main.Agent's subscription decisions with a fake zenoh session: the leader
-stream only for a leader-linked slot once the mission runs; ctl/<id> exactly for the
-control neighbours."""
+"""agent.runtime.main.Agent's subscription decisions with a fake zenoh session and clock:
+the leader stream only for a leader-linked slot once the mission runs (after lingering);
+ctl/<id> for the control neighbours, a former one's lingering; what is declared before the
+mission so that its first exchanges declare nothing."""
 
 from __future__ import annotations
 
@@ -25,10 +26,20 @@ def _args(**kw: object) -> argparse.Namespace:
     return argparse.Namespace(**base)
 
 
-def _agent(sc, agent_id: int, **kw: object) -> tuple[Agent, _Session]:
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _agent(sc, agent_id: int, clock: _Clock | None = None,
+           **kw: object) -> tuple[Agent, _Session]:
     ag = Agent(sc, agent_id, _args(**kw))
     ses = _Session()
-    ag.attach(AgentEndpoints(ses, ag.keys, agent_id, ag.grid))
+    ag.attach(AgentEndpoints(ses, ag.keys, agent_id, ag.grid, ag.counters,
+                             clock=clock if clock is not None else _Clock()))
     ses.log.clear()
     for j in range(1, sc.n_agents + 1):  # every follower's alive and ready tokens are up
         for kind in ("alive", "ready"):
@@ -79,13 +90,19 @@ def _leader_log(ses: _Session) -> list[str]:
 
 
 def test_only_a_leader_linked_slot_keeps_the_leader_stream(pentagon):
-    ag, ses = _agent(pentagon, 2)  # slot 2: not leader-linked in the pentagon
+    clock = _Clock()
+    ag, ses = _agent(pentagon, 2, clock)  # slot 2: not leader-linked in the pentagon
     ag._follow_streams()
     assert _leader_log(ses) == []  # no sample yet: keep listening
     ag.core.on_leader(_leader(False), 0)
     ag._follow_streams()
     assert _leader_log(ses) == []  # not running yet: the start must be seen
     ag.core.on_leader(_leader(True), 0)
+    ag._follow_streams()
+    clock.t += ag.io.leader_linger_s - 0.01
+    ag._follow_streams()
+    assert _leader_log(ses) == []  # lingers through the mission-start burst
+    clock.t += 0.01
     ag._follow_streams()
     assert _leader_log(ses) == ["-gs/t/leader/state"] and ag.io.leader_sub is None
     ag.core.slots.move(0, 1)  # a swap into the leader-linked slot 1
@@ -104,7 +121,8 @@ def test_a_leader_linked_agent_keeps_listening(pentagon):
 
 
 def test_ctl_subscriptions_follow_the_control_neighbours(pentagon):
-    ag, ses = _agent(pentagon, 1)  # ring 1-2-3-4-5-1: neighbours 2 and 5
+    clock = _Clock()
+    ag, ses = _agent(pentagon, 1, clock)  # ring 1-2-3-4-5-1: neighbours 2 and 5
     ag._follow_streams()
     assert sorted(ses.log) == ["+gs/t/ctl/2", "+gs/t/ctl/5"]
     ses.log.clear()
@@ -112,12 +130,25 @@ def test_ctl_subscriptions_follow_the_control_neighbours(pentagon):
     assert ses.log == []
     ag.core.slots.move(2, 1)  # now in slot 3: neighbours are the occupants of slots 2 and 4
     ag._follow_streams()
-    assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/5"]  # new before old
+    assert ses.log == ["+gs/t/ctl/4"]  # 5 lingers (not read, not followed)
+    assert sorted(ag.io.ctl_subs) == [2, 4] and list(ag.io.ctl_lingering) == [5]
+    clock.t += 1.0
+    ag.core.slots.move(0, 2)  # back in slot 1 (a swap-back): 5 is revived, 4 lingers
+    ag._follow_streams()
+    assert ses.log == ["+gs/t/ctl/4"] and sorted(ag.io.ctl_subs) == [2, 5]
+    clock.t += ag.io.ctl_linger_s - 0.01
+    ag._follow_streams()
+    assert ses.log == ["+gs/t/ctl/4"]
+    clock.t += 0.01
+    ag._follow_streams()
+    assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/4"]  # lingered long enough
+    assert ag.counters["decl_ctl_pre"] == 3 and ag.counters["revive_ctl_pre"] == 1
 
 
 def test_swap_publishers_exist_before_the_first_swap(pentagon):
-    """A neighbour's swap/<id> publisher (BLOCK) is declared when the neighbour is first
-    heard, not at the first PREPARE; acks get their own DROP publisher."""
+    """Both swap/<id> publishers of a neighbour — BLOCK for the protocol, DROP for the
+    acks — are declared when the neighbour is first heard, not at the first PREPARE or
+    ack."""
     import zenoh
 
     from gscommon.wire import Estimate
@@ -125,14 +156,14 @@ def test_swap_publishers_exist_before_the_first_swap(pentagon):
     ag, ses = _agent(pentagon, 1)
     est = Estimate(3, 2, 0, 1_000, (0.1, 0.0), (0.0, 0.0), (0.0,) * 6)
     ag._on_estimate(est, 1_000)
-    assert ses.log == [f"pub gs/t/swap/3/1 {zenoh.CongestionControl.BLOCK}"]
+    assert ses.log == [f"pub gs/t/swap/3/1 {zenoh.CongestionControl.BLOCK}",
+                       f"pub gs/t/swap/3/1 {zenoh.CongestionControl.DROP}"]
     ag._on_estimate(est, 2_000)
-    assert len(ses.log) == 1  # once
+    assert len(ses.log) == 2  # once
     ag._send_swap(3, est, reliable=True)  # (any message: the publisher is what is checked)
-    assert ses.log[-1] == "put gs/t/swap/3/1" and len(ses.log) == 2
     ag._send_swap(3, est, reliable=False)
-    assert ses.log[-2:] == [f"pub gs/t/swap/3/1 {zenoh.CongestionControl.DROP}",
-                            "put gs/t/swap/3/1"]
+    assert ses.log[2:] == ["put gs/t/swap/3/1"] * 2
+    assert ag.counters["decl_swap_pub_pre"] == 2
 
 
 def test_a_repeated_command_is_acked_again_but_not_acted_on_twice(pentagon):

@@ -9,9 +9,11 @@ import pytest
 from agent.loop_stats import LoopStats, percentile
 from agent.offboard import OffboardState
 from agent.streams import (
+    CtlChanges,
     beacon_every,
     beacon_is_duplicate,
-    neighbour_changes,
+    ctl_changes,
+    leader_unsubscribe_due,
     position_rate_hz,
     ready_token_wanted,
     wants_leader_stream,
@@ -28,9 +30,22 @@ def test_only_a_leader_linked_slot_needs_the_running_leader():
     assert wants_leader_stream(True, True, True)
 
 
-def test_neighbour_changes_are_declare_then_undeclare():
-    assert neighbour_changes((4, 2), {2: None, 5: None}) == ([4], [5])
-    assert neighbour_changes((), ()) == ([], [])
+def test_a_former_control_neighbour_lingers_and_comes_back_without_a_declaration():
+    assert ctl_changes((4, 2), {2: None, 5: None}, {}, 10.0, 2.0) == CtlChanges(
+        declare=(4,), retire=(5,))
+    # 5 lingers since t = 10: it is a neighbour again at 11, revived (not declared)
+    assert ctl_changes((2, 5), {2: None, 4: None}, {5: 10.0}, 11.0, 2.0) == CtlChanges(
+        revive=(5,), retire=(4,))
+    assert ctl_changes((2,), {2: None}, {5: 10.0}, 11.99, 2.0) == CtlChanges()
+    assert ctl_changes((2,), {2: None}, {5: 10.0, 4: 11.0}, 12.0, 2.0) == CtlChanges(
+        expire=(5,))
+    assert ctl_changes((), (), {}, 0.0) == CtlChanges()
+
+
+def test_the_leader_stream_lingers_once_unwanted():
+    assert not leader_unsubscribe_due(None, 100.0, 2.0)  # wanted
+    assert not leader_unsubscribe_due(5.0, 6.99, 2.0)
+    assert leader_unsubscribe_due(5.0, 7.0, 2.0)
 
 
 def test_a_beacon_is_skipped_only_while_ctl_delivers():
