@@ -50,6 +50,21 @@ ROOT = Path(__file__).resolve().parents[1]
 class _Proc:
     name: str  # "agent3", "leader", "plant", "router", "recorder", "up", ...
     fds: dict[int, int] = field(default_factory=dict)  # tid -> open schedstat fd
+    kinds: dict[int, str] = field(default_factory=dict)  # tid -> "main", "tx", "rx", ...
+    gone_ns: list[int] = field(default_factory=lambda: [0, 0])  # exited threads' cpu, wait
+
+
+def _thread_kind(pid: int, tid: int) -> str:
+    """"main" for the process's own thread, else its name without a ``-<n>`` suffix
+    (zenoh's runtime threads are ``tx-0``, ``rx-1``, ``app-0``, ``net-0``, ``acc-0``)."""
+    if tid == pid:
+        return "main"
+    try:
+        comm = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+    except OSError:
+        return "?"
+    head, _, tail = comm.rpartition("-")
+    return head if head and tail.isdigit() else comm
 
 
 @dataclass
@@ -130,6 +145,7 @@ class Sampler(threading.Thread):
                 if tid not in pr.fds:
                     try:
                         pr.fds[tid] = os.open(f"/proc/{pid}/task/{tid}/schedstat", os.O_RDONLY)
+                        pr.kinds[tid] = _thread_kind(pid, tid)
                     except OSError:
                         pass
 
@@ -141,19 +157,22 @@ class Sampler(threading.Thread):
                     f = os.pread(fd, 64, 0).split()
                     cw = (int(f[0]), int(f[1]))
                     self.last[(pid, tid)] = cw
-                except (OSError, IndexError, ValueError):  # the thread is gone
-                    os.close(fd)
+                except (OSError, IndexError, ValueError):  # the thread is gone: keep its
+                    os.close(fd)  # last totals, so the sums never go back
                     del pr.fds[tid]
-                    cw = self.last.get((pid, tid), (0, 0))
+                    last = self.last.pop((pid, tid), (0, 0))
+                    pr.gone_ns[0] += last[0]
+                    pr.gone_ns[1] += last[1]
+                    continue
                 acc = per[pr.name]
                 acc[0] += cw[0]
                 acc[1] += cw[1]
                 if tid == pid:
                     acc[2] += cw[0]
-            for (p, t), cw in self.last.items():  # exited threads keep their totals
-                if p == pid and t not in pr.fds:
-                    per[pr.name][0] += cw[0]
-                    per[pr.name][1] += cw[1]
+                if pr.name.startswith("agent"):  # per thread kind: "agent3:tx"
+                    per[f"{pr.name}:{pr.kinds.get(tid, '?')}"][0] += cw[0]
+            per[pr.name][0] += pr.gone_ns[0]
+            per[pr.name][1] += pr.gone_ns[1]
         for name, (cpu, wait, main) in per.items():
             self.out.series[name].append((now, cpu, wait, main))
 
@@ -198,11 +217,15 @@ def bins(samples: Samples, t0_wall: float, bin_s: float,
         a, b = t0_wall - span_s + k * bin_s, t0_wall - span_s + (k + 1) * bin_s
         tot, ag_cpu, ag_wait, ag_main = 0.0, [], [], []
         other: dict[str, float] = {}
+        kinds: dict[str, list[float]] = defaultdict(list)
         for name, ser in samples.series.items():
             x, y = _at(ser, a), _at(ser, b)
             if x is None or y is None:
                 continue
             cpu = (y[0] - x[0]) / 1e9 / bin_s * 100.0
+            if ":" in name:
+                kinds[f"t_{name.partition(':')[2]}"].append(cpu)
+                continue
             tot += cpu
             if name.startswith("agent"):
                 ag_cpu.append(cpu)
@@ -210,12 +233,13 @@ def bins(samples: Samples, t0_wall: float, bin_s: float,
                 ag_main.append((y[2] - x[2]) / 1e9 / bin_s * 100.0)
             else:
                 other[f"p_{name}"] = cpu
+
         out.append({"from_s": a - t0_wall, "all": tot,
                     "agent_main": statistics.median(ag_main) if ag_main else float("nan"),
                     "agent_zenoh": (statistics.median(c - m for c, m in zip(ag_cpu, ag_main,
                                                                            strict=True))
                                     if ag_cpu else float("nan")),
-                    **other,
+                    **other, **{k: statistics.median(v) for k, v in kinds.items()},
                     "agent_med": statistics.median(ag_cpu) if ag_cpu else float("nan"),
                     "agent_max": max(ag_cpu, default=float("nan")),
                     "wait_med": statistics.median(ag_wait) if ag_wait else float("nan"),
@@ -287,6 +311,12 @@ def _print_bins(rows: list[dict[str, float]], bin_s: float) -> None:
               f"{r['agent_main']:5.1f}/{r['agent_zenoh']:<5.1f} "
               f"{r['wait_med']:6.0f}/{r['wait_max']:<6.0f} "
               + " ".join(f"{r.get(k, float('nan')):8.1f}" for k in procs))
+    kinds = sorted(k for k in rows[0] if k.startswith("t_") and k != "t_main")
+    print(f"  {'agent threads':>14} (median over followers, % of a core) "
+          + " ".join(f"{k[2:]:>7}" for k in kinds))
+    for r in rows:
+        print(f"  {r['from_s']:+6.2f}..{r['from_s'] + bin_s:+6.2f} {'':37}"
+              + " ".join(f"{r.get(k, float('nan')):7.2f}" for k in kinds))
 
 
 def _summary(rows: list[dict[str, float]], bin_s: float) -> str:
