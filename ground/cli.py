@@ -36,6 +36,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# The field's processes do arithmetic on arrays of a few dozen numbers, where a BLAS
+# thread pool only costs: its workers (numpy's and scipy's OpenBLAS, one per extra core)
+# spin for a while each time they are woken, and at mission start they took 10-15 % of a
+# core in every follower for 250 ms while the first exchanges needed the CPU
+# (docs/architecture-notes.md, "Why the field's first exchanges come late";
+# bench/bench_start_burst.py). Set before numpy is first imported; a user's value wins.
+_ONE_BLAS_THREAD = frozenset({"agent", "leader", "plant"})
+_BLAS_THREADS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _usage() -> str:
     lines = ["usage: goalswap COMMAND [ARGS...]", "", "commands:"]
     lines += [f"  {name:<10} {help_}" for name, (_, help_) in COMMANDS.items()]
@@ -52,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"goalswap: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    if name in _ONE_BLAS_THREAD:
+        for var in _BLAS_THREADS_VARS:
+            os.environ.setdefault(var, "1")
     try:
         # inside the try: a Ctrl-C while numpy/zenoh are still importing exits quietly too
         module = importlib.import_module(COMMANDS[name][0])
