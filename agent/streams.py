@@ -14,10 +14,12 @@
   its ring is not read (the samples are dropped by the ring, the tick never sees them) and
   its beacons are not taken for duplicates.
 * Why linger: every (un)declaration is processed by the router and by every session whose
-  publishers or subscribers match it, and at mission start they came all at once (the
-  leader stream dropped by every non-leader-linked agent at t = 0, ``ctl/<id>`` churn at
-  each of the first exchanges, 0.07-0.35 s in Example 1) while the first swap transactions
-  needed the CPU: docs/architecture-notes.md, "Why the field's first exchanges come late".
+  keys match it; lingering makes a swap-back, or an exchange back into a former
+  neighbourhood, declare nothing. At mission start it removes the leader stream's
+  undeclaration by every non-leader-linked agent at t = 0 and the ``ctl/<id>`` ones of the
+  first exchanges; measured, those were not the cause of the mission-start CPU burst (BLAS
+  worker threads were): docs/architecture-notes.md, "Why the field's first exchanges come
+  late".
 * A control neighbour's beacon on ``est/<cell>/<id>`` repeats the ``ctl/<id>`` sample of the
   same tick: skipped by its key's sender id — but only while ``ctl/<id>`` delivers (a new
   subscription still propagating, or samples dropped under congestion: then the beacon
@@ -40,10 +42,10 @@ __all__ = ["CTL_LINGER_S", "LEADER_LINGER_S", "CtlChanges", "beacon_every",
 
 # How long a subscription no longer wanted is kept (docs/architecture-notes.md, "Why the
 # field's first exchanges come late", measured with bench/bench_start_burst.py). Longer
-# than the mission-start burst (~0.5 s) and the first exchanges of Example 1 (~0.35 s), so
-# none of them costs an undeclaration; short enough that a lingering 100 Hz stream
-# (~0.64 % of a core to receive, bench/bench_zenoh_floor.py) costs little: 2 s of it per
-# former neighbour.
+# than the first exchanges of Example 1 (all within 0.5 s), so none of them costs an
+# undeclaration; short enough that a lingering 100 Hz stream (~0.64 % of a core to receive,
+# bench/bench_zenoh_floor.py; measured: an agent's zenoh rx 1.3 -> 1.9 % while it lingers)
+# costs little. 0 turns lingering off (undeclared at the next tick, after the new one).
 CTL_LINGER_S = 2.0
 LEADER_LINGER_S = 2.0
 

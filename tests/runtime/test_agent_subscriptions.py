@@ -295,3 +295,17 @@ def _cmd(name: str, seq: int):
     from gscommon.wire import Command
 
     return Command(name, seq, 0)
+
+
+def test_without_lingering_a_former_neighbour_goes_at_the_next_tick(pentagon):
+    ag = Agent(pentagon, 1, _args())
+    ses = _Session()
+    ag.attach(AgentEndpoints(ses, ag.keys, 1, ag.grid, ag.counters, clock=_Clock(),
+                             ctl_linger_s=0.0, leader_linger_s=0.0))
+    ag.io.follow_neighbours((2, 5))
+    ses.log.clear()
+    ag.io.follow_neighbours((2, 4))
+    ag.io.follow_neighbours((2, 4))
+    assert ses.log == ["+gs/t/ctl/4", "-gs/t/ctl/5"] and not ag.io.ctl_lingering
+    ag.io.follow_leader(False)
+    assert ag.io.leader_sub is None and ses.log[-1] == "-gs/t/leader/state"
