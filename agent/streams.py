@@ -41,7 +41,7 @@ __all__ = ["CTL_LINGER_S", "LEADER_LINGER_S", "CtlChanges", "beacon_every",
            "ready_token_wanted", "wants_leader_stream"]
 
 # How long a subscription no longer wanted is kept (docs/architecture-notes.md, "Why the
-# field's first exchanges come late", measured with bench/bench_start_burst.py). Longer
+# field's first exchanges came late", measured with bench/bench_start_burst.py). Longer
 # than the first exchanges of Example 1 (all within 0.5 s), so none of them costs an
 # undeclaration; short enough that a lingering 100 Hz stream (~0.64 % of a core to receive,
 # bench/bench_zenoh_floor.py; measured: an agent's zenoh rx 1.3 -> 1.9 % while it lingers)

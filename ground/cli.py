@@ -40,7 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 # thread pool only costs: its workers (numpy's and scipy's OpenBLAS, one per extra core)
 # spin for a while each time they are woken, and at mission start they took 10-15 % of a
 # core in every follower for 250 ms while the first exchanges needed the CPU
-# (docs/architecture-notes.md, "Why the field's first exchanges come late";
+# (docs/architecture-notes.md, "Why the field's first exchanges came late";
 # bench/bench_start_burst.py). Set before numpy is first imported; a user's value wins.
 _ONE_BLAS_THREAD = frozenset({"agent", "leader", "plant"})
 _BLAS_THREADS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
