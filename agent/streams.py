@@ -18,7 +18,7 @@
   neighbourhood, declare nothing. At mission start it removes the leader stream's
   undeclaration by every non-leader-linked agent at t = 0 and the ``ctl/<id>`` ones of the
   first exchanges; measured, those were not the cause of the mission-start CPU burst (BLAS
-  worker threads were): docs/architecture-notes.md, "Why the field's first exchanges come
+  worker threads were): docs/architecture-notes.md, "Why the field's first exchanges came
   late".
 * A control neighbour's beacon on ``est/<cell>/<id>`` repeats the ``ctl/<id>`` sample of the
   same tick: skipped by its key's sender id — but only while ``ctl/<id>`` delivers (a new
