@@ -13,6 +13,7 @@ estimate samples go through seeded loss, delay and jitter before they are decode
 from __future__ import annotations
 
 import logging
+import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
@@ -20,6 +21,7 @@ from typing import Any
 from agent.follower import NeighbourSample
 from agent.leader_watch import LeaderWatch
 from agent.runtime.endpoints import AgentEndpoints
+from agent.runtime.hops import HopStats, read_stamp
 from agent.runtime.impair import EstimateImpairment, ImpairSpec
 from agent.runtime.tickprof import TickProfile
 from agent.streams import beacon_is_duplicate
@@ -49,14 +51,18 @@ class Inbox:
     """``faults``: the follower's fault counters (``sender_mismatch``, ``future``; default:
     ``counters``); ``report(key, reason)`` is called at most once per key per second for a
     sender mismatch; ``ahead_us``: how far in our future a command's stamp may lie;
-    ``clock_s``: the time the report gate runs on."""
+    ``clock_s``: the time the report gate runs on; ``hops``: the swap messages' per-hop
+    latencies (agent/runtime/hops.py), on the wall clock ``wall_us``."""
 
     def __init__(self, io: AgentEndpoints, agent_id: int, counters: Counter[str],
                  prof: TickProfile | None = None, impair: ImpairSpec | None = None, *,
                  faults: Counter[str] | None = None, report: Report | None = None,
                  ahead_us: int = COMMAND_AHEAD_US,
-                 clock_s: Callable[[], float] | None = None) -> None:
+                 clock_s: Callable[[], float] | None = None,
+                 wall_us: Callable[[], int] = lambda: time.time_ns() // 1000) -> None:
         self.io, self.id, self.counters, self.prof = io, agent_id, counters, prof
+        self.hops = HopStats()
+        self._wall_us = wall_us
         self.faults = counters if faults is None else faults
         self.root = io.keys.root
         self.report = report
@@ -184,8 +190,15 @@ class Inbox:
 
     def swaps(self) -> Iterator[Swap]:
         """Swap messages addressed to us (anything else on our key: ``wrong_kind``)."""
-        for msg in self._decoded(self.io.swap_sub):
+        sub = self.io.swap_sub
+        while (smp := sub.try_recv()) is not None:
+            msg = self.decode(smp.payload.to_bytes())
+            if msg is None or not self.bound(str(smp.key_expr), msg):
+                continue
             if isinstance(msg, Swap) and msg.dst == self.id:
+                # handled now: the hop's latency from the sender's stamp (agent/runtime/hops.py)
+                stamp = read_stamp(getattr(smp, "attachment", None))
+                self.hops.record(msg.body.get("kind"), stamp, self._wall_us())
                 yield msg
             else:
                 self.counters["wrong_kind"] += 1

@@ -41,6 +41,7 @@ from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.event_outbox import EventOutbox, has_router
+from agent.runtime.hops import send_stamp
 from agent.runtime.inbox import Inbox
 from agent.runtime.supervised import SupervisedVehicle
 from agent.runtime.swapper import SwapAdapter
@@ -189,7 +190,8 @@ class Agent:
             self.io.ack_pub.put(encode(CommandAck(self.id, a.cmd, a.seq, a.ok, a.detail)))
 
     def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
-        self.io.swap_pub(dest, reliable).put(encode(msg))
+        # the send stamp rides as the attachment: per-hop latency (agent/runtime/hops.py)
+        self.io.swap_pub(dest, reliable).put(encode(msg), attachment=send_stamp(_now_us()))
         self.counters["swap_tx"] += 1
 
     # ------------------------------------------------------------------ the tick
@@ -430,6 +432,7 @@ class Agent:
         wall = time.monotonic() - self._t_start
         self._event(EventKind.AGENT_STOP, vehicle=self.sup.state.value,
                     faults=self._faults(), counters=dict(self.counters),
+                    swap_hops=self.inbox.hops.as_dict(),
                     cpu_process_pct=round(100 * time.process_time() / wall, 2),
                     cpu_main_thread_pct=round(100 * time.thread_time() / wall, 2),
                     wall_s=round(wall, 1))

@@ -11,12 +11,13 @@ from typing import Any
 from agent.core.assignment import CRITERIA
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
+from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario
 from gscommon.validate import MAX_SEED, OneLineParser, count, duration_s, number
 
-__all__ = ["NO_SAFETY_RUN", "main", "run_scenario"]
+__all__ = ["NO_SAFETY_RUN", "main", "resolve_latency", "run_scenario"]
 
 NO_SAFETY_RUN = "with_ga_no_safety"  # --compare's run with assignment, filter off
 # virtual time: no real-time bound, but each step costs; 10 kHz is ten times the paper's
@@ -50,9 +51,20 @@ def _parser() -> argparse.ArgumentParser:
                     help="how the with-GA run assigns: 'ideal' = Algorithm 1 atomically at "
                          "t_k; 'protocol' = the two-phase swap protocol, one state machine per "
                          "agent over an in-memory link (default ideal)")
+    ap.add_argument("--latency", default=None, metavar="field|constant|FILE",
+                    help="per-hop delay of the protocol's messages with --assignment protocol: "
+                         "'field' = the field's measured distribution per message kind, drawn "
+                         "per message (ground/sim/latency.py; the default); 'constant' = "
+                         "--delay-ms plus U(0, --jitter-ms); FILE = a model written by "
+                         "bench/bench_hops.py --write (default: field, or constant when "
+                         "--delay-ms or --jitter-ms is given)")
     ap.add_argument("--delay-ms", type=number(0.0, 10000.0, unit="ms", what="a delay"),
-                    default=5.0,
-                    help="protocol message delay with --assignment protocol [ms] (default 5)")
+                    default=None,
+                    help="constant protocol message delay [ms], added to a --latency model "
+                         "(default: 5 with --latency constant, else 0)")
+    ap.add_argument("--jitter-ms", type=number(0.0, 10000.0, unit="ms", what="a jitter"),
+                    default=0.0,
+                    help="extra protocol message delay U(0, J) [ms] (default 0)")
     ap.add_argument("--loss", type=number(0.0, 1.0, hi_open=True, what="a probability"),
                     default=0.0,
                     help="protocol message loss probability with --assignment protocol "
@@ -70,17 +82,32 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def resolve_latency(spec: str | None, delay_ms: float | None, jitter_ms: float
+                    ) -> tuple[HopLatency | None, float]:
+    """(per-hop model or None, constant delay [s]) of the ``--latency``/``--delay-ms``
+    options (see their help)."""
+    if spec is None:
+        spec = "constant" if delay_ms is not None or jitter_ms > 0 else "field"
+    if spec == "constant":
+        return None, (5.0 if delay_ms is None else delay_ms) / 1e3
+    model = FIELD_HOPS if spec == "field" else load_latency(spec)
+    return model, (delay_ms or 0.0) / 1e3
+
+
 def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
-                 progress: bool = False, assignment: str = "ideal", delay_s: float = 0.005,
+                 progress: bool = False, assignment: str = "ideal", delay_s: float = 0.0,
                  loss: float = 0.0, at_rest: bool = False,
-                 safety: bool | None = None) -> dict[str, RunResult]:
+                 safety: bool | None = None, hops: HopLatency | None = FIELD_HOPS,
+                 jitter_s: float = 0.0) -> dict[str, RunResult]:
     """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``,
     ``with_ga_no_safety``: with assignment, collision filter off) of ``sc``. ``safety``
     False turns the filter off in every run (None: the scenario's).
 
-    ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol with
-    messages delayed by ``delay_s`` and lost with probability ``loss``."""
+    ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol, each
+    message delayed by a draw of ``hops`` for its kind (default: the field's measured
+    distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
+    probability ``loss``."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     for name in names:
@@ -93,7 +120,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
         assigner = None
         if with_ga and assignment == "protocol":
             assigner = ProtocolAssigner(sc, criterion, control_dt_s, delay_s, loss,
-                                        seed=sc.seed if seed is None else seed)
+                                        seed=sc.seed if seed is None else seed,
+                                        jitter_s=jitter_s, hops=hops)
         sim = LockstepSim(sc, cfg, name, assigner)
         bar = ProgressBar(f"{sc.name}:{name}") if progress else None
         t0 = time.perf_counter()
@@ -109,8 +137,9 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
 
 def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
                  seed: int | None, control_dt_s: float, assignment: str = "ideal",
-                 delay_s: float = 0.005, loss: float = 0.0,
-                 at_rest: bool = False) -> dict[str, Any]:
+                 delay_s: float = 0.0, loss: float = 0.0,
+                 at_rest: bool = False, hops: HopLatency | None = FIELD_HOPS,
+                 jitter_s: float = 0.0) -> dict[str, Any]:
     out: dict[str, Any] = {
         "schema": "goalswap.summary/1",
         "scenario": {"name": sc.name, "source": sc.source, "n_agents": sc.n_agents,
@@ -124,6 +153,10 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
     }
     if assignment == "protocol":
         out["link"] = {"delay_ms": delay_s * 1e3, "loss": loss}
+        if jitter_s:
+            out["link"]["jitter_ms"] = jitter_s * 1e3
+        if hops is not None:
+            out["link"]["hops"] = hops.to_dict()
     for name, run in runs.items():
         d = run.summary()
         d["V_at_snapshot"] = run.value_at(run.v, sc.snapshot_t_s)
@@ -138,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     sc = load_scenario(args.scenario)
     criterion = args.criterion or sc.assignment.criterion
     # the options' ranges are checked by the parser (gscommon/validate.py)
+    hops, delay_s = resolve_latency(args.latency, args.delay_ms, args.jitter_ms)
+    jitter_s = args.jitter_ms / 1e3
     out = make_output_dir(args.out)  # before the simulation, not after it
-    delay_s = args.delay_ms / 1e3
     names = (["without_ga", "with_ga", "hungarian"] if args.compare
              else ["without_ga"] if args.no_ga else ["with_ga"])
     if args.compare and sc.safety.enabled and not args.no_safety:
@@ -148,9 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.quiet and sys.stderr.isatty()
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
                         args.assignment, delay_s, args.loss, args.at_rest,
-                        False if args.no_safety else None)
+                        False if args.no_safety else None, hops, jitter_s)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
-                           delay_s, args.loss, args.at_rest)
+                           delay_s, args.loss, args.at_rest, hops, jitter_s)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     written = [out / "summary.json"]
     if not args.no_figures:
@@ -160,7 +194,12 @@ def main(argv: list[str] | None = None) -> int:
                                  min_separation_m=sc.safety.min_separation_m,
                                  contact_m=2 * sc.safety.vehicle_radius_m)
     if not args.quiet:
-        how = (f", protocol assignment (delay {args.delay_ms:g} ms, loss {args.loss:g})"
+        hop = "field per-hop latency" if hops is FIELD_HOPS else (
+            f"per-hop latency {args.latency}" if hops is not None else "")
+        extra = " + ".join(x for x in (hop, f"{delay_s * 1e3:g} ms" if delay_s else "",
+                                       f"U(0, {args.jitter_ms:g}) ms" if jitter_s else "")
+                           if x) or "no delay"
+        how = (f", protocol assignment ({extra}, loss {args.loss:g})"
                if args.assignment == "protocol" else "")
         print(f"{sc.name}: seed {summary['seed']}, criterion {criterion}, "
               f"{sc.n_agents} agents{how}")

@@ -10,6 +10,10 @@ sends nothing and receives nothing; what it sent before crashing is still delive
 (it was already on the wire); :meth:`MemLink.restart` brings an endpoint back (a new
 process under the same address). Links can be cut (:meth:`MemLink.cut`, a partition): what
 is sent over a cut link, or due while it is cut, is lost.
+
+``hop_delay(payload, rng)`` (optional) adds a per-payload delay [s] drawn from the link's own
+seeded generator -- the measured field distribution of ground/sim/latency.py, per message
+kind -- on top of ``delay_s`` and the jitter.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -60,9 +64,11 @@ class Delivery(Generic[T]):
 class MemLink(Generic[T]):
     """A seeded lossy network between integer-addressed endpoints."""
 
-    def __init__(self, model: LinkModel, seed: int = 0) -> None:
+    def __init__(self, model: LinkModel, seed: int = 0,
+                 hop_delay: Callable[[T, random.Random], float] | None = None) -> None:
         self.model = model
         self._rng = random.Random(seed)
+        self._hop_delay = hop_delay
         self._heap: list[tuple[float, int, Delivery[T]]] = []
         self._seq = 0
         self._crashed: set[int] = set()
@@ -111,6 +117,8 @@ class MemLink(Generic[T]):
         self.stats["duplicated"] += copies - 1
         for _ in range(copies):
             due = t + m.delay_s + (self._rng.random() * m.jitter_s if m.jitter_s else 0.0)
+            if self._hop_delay is not None:
+                due += self._hop_delay(payload, self._rng)
             self._seq += 1
             heapq.heappush(self._heap, (due, self._seq, Delivery(due, src, dst, payload)))
 

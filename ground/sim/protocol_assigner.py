@@ -10,7 +10,10 @@ Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every con
    engine's estimator uses the true neighbour estimates anyway);
 2. at an assignment instant every agent gets ``on_instant`` with its view;
 3. protocol messages due by now are delivered (through the dict codec) -- a zero-delay
-   link completes a whole transaction within the step, like the idealised assigner;
+   link completes a whole transaction within the step, like the idealised assigner; with a
+   ``hops`` model (ground/sim/latency.py: the field's measured per-hop distribution) every
+   message is delayed by a draw for its kind, so a message is handled at the first control
+   step at or after its due time, as a field agent handles it at its first chance;
 4. every agent's timers run (``on_tick``).
 
 Every agent's slot view (agent/core/slots.py) starts from the initial assignment, as a field
@@ -30,7 +33,17 @@ import numpy as np
 
 from agent.core.assignment import SwapRecord, comm_adjacency
 from agent.core.slots import SlotView
-from agent.core.swap_messages import Broadcast, Message, TxnId, message_from_dict
+from agent.core.swap_messages import (
+    Ack,
+    Broadcast,
+    Decision,
+    Message,
+    Prepare,
+    Query,
+    TxnId,
+    Vote,
+    message_from_dict,
+)
 from agent.core.swap_protocol import (
     Action,
     Committed,
@@ -44,10 +57,19 @@ from agent.core.swap_protocol import (
     SwapTimers,
 )
 from ground.sim.engine import AssignmentView
+from ground.sim.latency import HopLatency
 from ground.sim.memlink import LinkModel, MemLink
 from gscommon.scenario import Scenario
 
-__all__ = ["ProtocolAssigner"]
+__all__ = ["ProtocolAssigner", "hop_kind"]
+
+_KINDS: dict[type, str] = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack",
+                           Query: "query"}
+
+
+def hop_kind(msg: Message) -> str:
+    """The wire ``kind`` of a protocol message (the latency model's key)."""
+    return _KINDS[type(msg)]
 
 
 class ProtocolAssigner:
@@ -55,12 +77,16 @@ class ProtocolAssigner:
 
     def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
                  delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
-                 timers: SwapTimers | None = None, jitter_s: float = 0.0) -> None:
+                 timers: SwapTimers | None = None, jitter_s: float = 0.0,
+                 hops: HopLatency | None = None) -> None:
         self.cfg = SwapConfig.of(scenario, criterion, timers)
         self.comm_range_m = scenario.assignment.comm_range_m
         self.dt = control_dt_s
         self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
-        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed)
+        self.hops = hops
+        draw = None if hops is None else (
+            lambda msg, rng: hops.sample_s(hop_kind(msg), rng))
+        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed, draw)
         self.leader_slots = scenario.leader_mask()
         self.agents: list[SwapAgent] = []
         self._heard: list[tuple[Broadcast, ...]] = []

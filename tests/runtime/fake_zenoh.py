@@ -16,7 +16,7 @@ class FakeEntity:
         self.undeclared = True
         self.ses.log.append(f"-{self.name}")
 
-    def put(self, payload: bytes) -> None:
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
         self.ses.log.append(f"put {self.key}")
 
     def try_recv(self) -> None:
