@@ -9,15 +9,25 @@ import time
 from typing import Any
 
 from agent.core.assignment import CRITERIA
+from agent.core.swap_types import SwapTimers
+from agent.streams import beacon_every
+from agent.timing import field_swap_timers
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import Scenario, load_scenario
-from gscommon.validate import MAX_SEED, OneLineParser, count, duration_s, number
+from gscommon.validate import (
+    BEACON_DEFAULT_HZ,
+    MAX_SEED,
+    OneLineParser,
+    count,
+    duration_s,
+    number,
+)
 
-__all__ = ["NO_SAFETY_RUN", "main", "resolve_latency", "run_scenario"]
+__all__ = ["NO_SAFETY_RUN", "field_timers", "main", "resolve_latency", "run_scenario"]
 
 NO_SAFETY_RUN = "with_ga_no_safety"  # --compare's run with assignment, filter off
 # virtual time: no real-time bound, but each step costs; 10 kHz is ten times the paper's
@@ -94,6 +104,13 @@ def resolve_latency(spec: str | None, delay_ms: float | None, jitter_ms: float
     return model, (delay_ms or 0.0) / 1e3
 
 
+def field_timers(sc: Scenario) -> SwapTimers:
+    """The swap timers a field follower of ``sc`` runs (agent/timing.py), at the default
+    beacon rate: what the simulator uses when it models the field's per-hop latency."""
+    rate = sc.control.rate_hz
+    return field_swap_timers(rate, beacon_every(rate, min(BEACON_DEFAULT_HZ, rate)))
+
+
 def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.0,
@@ -107,7 +124,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
     ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol, each
     message delayed by a draw of ``hops`` for its kind (default: the field's measured
     distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
-    probability ``loss``."""
+    probability ``loss``. With a ``hops`` model the agents run the field's swap timers
+    (:func:`field_timers`), else the protocol's defaults."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     for name in names:
@@ -121,7 +139,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
         if with_ga and assignment == "protocol":
             assigner = ProtocolAssigner(sc, criterion, control_dt_s, delay_s, loss,
                                         seed=sc.seed if seed is None else seed,
-                                        jitter_s=jitter_s, hops=hops)
+                                        jitter_s=jitter_s, hops=hops,
+                                        timers=None if hops is None else field_timers(sc))
         sim = LockstepSim(sc, cfg, name, assigner)
         bar = ProgressBar(f"{sc.name}:{name}") if progress else None
         t0 = time.perf_counter()

@@ -13,7 +13,11 @@ is sent over a cut link, or due while it is cut, is lost.
 
 ``hop_delay(payload, rng)`` (optional) adds a per-payload delay [s] drawn from the link's own
 seeded generator -- the measured field distribution of ground/sim/latency.py, per message
-kind -- on top of ``delay_s`` and the jitter.
+kind -- on top of ``delay_s`` and the jitter. ``fifo`` keeps every (src, dst) link in send
+order, as one zenoh publisher's samples through one router are: a payload is not due
+before the one sent before it on its link. With the field model this matters: a field hop's
+delay is mostly the receiver's (a busy event loop, the wait for its tick), so a
+retransmission does not overtake a slow original there, and must not here.
 """
 
 from __future__ import annotations
@@ -65,10 +69,12 @@ class MemLink(Generic[T]):
     """A seeded lossy network between integer-addressed endpoints."""
 
     def __init__(self, model: LinkModel, seed: int = 0,
-                 hop_delay: Callable[[T, random.Random], float] | None = None) -> None:
+                 hop_delay: Callable[[T, random.Random], float] | None = None,
+                 fifo: bool = False) -> None:
         self.model = model
         self._rng = random.Random(seed)
         self._hop_delay = hop_delay
+        self._last_due: dict[tuple[int, int], float] | None = {} if fifo else None
         self._heap: list[tuple[float, int, Delivery[T]]] = []
         self._seq = 0
         self._crashed: set[int] = set()
@@ -119,6 +125,8 @@ class MemLink(Generic[T]):
             due = t + m.delay_s + (self._rng.random() * m.jitter_s if m.jitter_s else 0.0)
             if self._hop_delay is not None:
                 due += self._hop_delay(payload, self._rng)
+            if self._last_due is not None:
+                due = self._last_due[key] = max(due, self._last_due.get(key, due))
             self._seq += 1
             heapq.heappush(self._heap, (due, self._seq, Delivery(due, src, dst, payload)))
 

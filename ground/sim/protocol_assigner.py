@@ -12,8 +12,9 @@ Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every con
 3. protocol messages due by now are delivered (through the dict codec) -- a zero-delay
    link completes a whole transaction within the step, like the idealised assigner; with a
    ``hops`` model (ground/sim/latency.py: the field's measured per-hop distribution) every
-   message is delayed by a draw for its kind, so a message is handled at the first control
-   step at or after its due time, as a field agent handles it at its first chance;
+   message is delayed by a draw for its kind, each (sender, receiver) link kept in send
+   order (ground/sim/memlink.py ``fifo``), and handled at the first control step at or
+   after its due time, as a field agent handles it at its first chance;
 4. every agent's timers run (``on_tick``).
 
 Every agent's slot view (agent/core/slots.py) starts from the initial assignment, as a field
@@ -86,7 +87,8 @@ class ProtocolAssigner:
         self.hops = hops
         draw = None if hops is None else (
             lambda msg, rng: hops.sample_s(hop_kind(msg), rng))
-        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed, draw)
+        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed, draw,
+                                              fifo=hops is not None)
         self.leader_slots = scenario.leader_mask()
         self.agents: list[SwapAgent] = []
         self._heard: list[tuple[Broadcast, ...]] = []
