@@ -9,12 +9,13 @@ Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every con
    set); every agent within comm range hears it at once (broadcasts are not lossy here: the
    engine's estimator uses the true neighbour estimates anyway);
 2. at an assignment instant every agent gets ``on_instant`` with its view;
-3. protocol messages due by now are delivered (through the dict codec) -- a zero-delay
-   link completes a whole transaction within the step, like the idealised assigner; with a
+3. protocol messages due by now are delivered (through the dict codec), earliest first,
+   each handled at its due time (on arrival, as a field follower does; what it changes
+   reaches the control at this step, as at the follower's next tick) -- a zero-delay link
+   completes a whole transaction within the step, like the idealised assigner; with a
    ``hops`` model (ground/sim/latency.py: the field's measured per-hop distribution) every
    message is delayed by a draw for its kind, each (sender, receiver) link kept in send
-   order (ground/sim/memlink.py ``fifo``), and handled at the first control step at or
-   after its due time, as a field agent handles it at its first chance;
+   order (ground/sim/memlink.py ``fifo``);
 4. every agent's timers run (``on_tick``).
 
 Every agent's slot view (agent/core/slots.py) starts from the initial assignment, as a field
@@ -151,17 +152,21 @@ class ProtocolAssigner:
 
     def _deliver(self, t_s: float, view: Callable[[int], LocalView],
                  records: list[SwapRecord]) -> bool:
-        """The protocol messages due by ``t_s``, and those their handling makes due at once
-        (zero-delay chains complete within the step); True if any was delivered."""
+        """The protocol messages due by ``t_s``, earliest first, each handled at its due
+        time, and those their handling makes due by ``t_s`` (zero-delay chains complete
+        within the step); True if any was delivered. Handling at the due time, not at the
+        step, is the field's: a follower handles a swap message when it arrives (issue 12),
+        and what it changes reaches the control at the next step, as at the next tick."""
         delivered = False
-        for _ in range(64):
-            due = self.link.pop_due(t_s + 1e-12)
-            if not due:
+        for _ in range(100_000):  # a bound, not a limit any run reaches
+            due_s = self.link.next_due()
+            if due_s is None or due_s > t_s + 1e-12:
                 break
-            delivered = True
-            for d in due:
+            for d in self.link.pop_due(due_s):
+                delivered = True
+                at = min(d.t_s, t_s)
                 ag = self.agents[d.dst]
-                self._handle(d.dst, t_s, ag.on_message(t_s, d.payload, view(d.dst)), records)
+                self._handle(d.dst, at, ag.on_message(at, d.payload, view(d.dst)), records)
         return delivered
 
     def _beliefs(self, t_s: float, records: list[SwapRecord]) -> AssignmentView | None:
