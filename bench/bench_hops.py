@@ -80,7 +80,11 @@ def hops_of_run(run_dir: Path) -> tuple[dict[str, list[Hop]], dict[str, int]]:
 def _fly(scenario: str, duration: float, out: Path) -> None:
     cmd = [str(Path(sys.executable).parent / "goalswap"), "up", scenario, "--headless",
            "--duration", f"{duration:g}", "--no-figures", "--out", str(out)]
-    subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    rc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL).returncode
+    if rc != 0:  # a degraded run still holds its hops; say so and read them
+        up = out / "up.json"
+        why = json.loads(up.read_text()).get("result", "") if up.is_file() else ""
+        print(f"{out.name}: goalswap up exited {rc}: {why[:160]}", flush=True)
 
 
 def _table(title: str, samples: dict[str, list[float]]) -> None:
