@@ -152,12 +152,25 @@ def load_latency(path: str | Path) -> HopLatency:
     return HopLatency.from_dict(data, str(p))
 
 
-# Measured: see FIELD_HOPS.source and docs/architecture-notes.md ("How far the field may lie
-# from the simulator"). Filled in by bench/bench_hops.py (its --print output).
+# Measured on this 2-core machine, 2026-12-22, with helper A's on-arrival receive path
+# (branch arrive 3b03f9f merged onto simlat), under the shared lock:
+#   flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_hops.py --runs 5 --write F
+# (5 x goalswap up scenarios/pentagon.toml --headless --duration 8; 375 hops, every one sent
+# in the mission's first second, where Example 1's exchanges are; p50 14.7 ms, p99 73 ms:
+# the start burst, not the handling path -- on-arrival or at the tick, the same, see
+# docs/architecture-notes.md, "How far the field may lie from the simulator").
+# Re-measure after changes to the field's timing and paste --print's output here.
 FIELD_HOPS = HopLatency.from_dict({
     "schema": "goalswap.hops/1",
-    "source": "placeholder",
+    "source": "bench/bench_hops.py --runs 5 (pentagon, 8 s), on-arrival receive path, "
+              "2026-12-22",
     "levels": list(LEVELS),
-    "quantiles_ms": {"all": [0.0, 1, 2, 3, 5, 7, 9, 10, 11, 12]},
-    "counts": {},
+    "quantiles_ms": {
+        "all": [1.216, 3.357, 5.156, 8.037, 14.73, 22.384, 33.808, 43.407, 73.456, 94.652],
+        "prepare": [1.594, 4.298, 5.649, 9.155, 17.087, 28.151, 45.63, 57.479, 90.971, 94.652],
+        "vote": [2.475, 3.407, 5.44, 8.714, 15.347, 22.726, 31.409, 43.155, 56.108, 67.509],
+        "decision": [1.216, 2.826, 4.761, 7.67, 13.615, 20.407, 31.081, 40.192, 70.308, 84.093],
+        "ack": [1.721, 4.166, 5.119, 7.812, 12.705, 18.459, 23.771, 27.543, 42.472, 42.746],
+    },
+    "counts": {"all": 375, "prepare": 110, "vote": 110, "decision": 77, "ack": 78},
 })
