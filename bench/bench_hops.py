@@ -8,8 +8,9 @@ Runs ``goalswap up SCENARIO --headless --duration D`` --runs times (or reads the
 directories), pools the per-hop latencies every follower measured (agent/runtime/hops.py:
 the send stamp rides as the zenoh attachment; each agent's ``agent_stop`` event carries its
 samples) and prints, per message kind (prepare, vote, decision = COMMIT/ABORT, ack, query)
-and pooled, the count and p50 / p90 / p99 / max in ms: all of them, those sent in the
-mission's first second (the start burst, when Example 1's exchanges happen) and the rest.
+and pooled, the count and p50 / p90 / p99 / max in ms: all of them, then by the mission
+time of the send in the --phases windows (the start burst, when Example 1's exchanges
+happen, and after), which the model keeps as phases.
 ``--write FILE`` writes the simulator's latency
 model (ground/sim/latency.py; ``goalswap sim --latency FILE``); ``--print`` prints it in
 the form of latency.py's FIELD_HOPS. Several --scenario options pool their runs.
@@ -117,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--print", dest="print_model", action="store_true",
                     help="print the model as ground/sim/latency.py's FIELD_HOPS")
     ap.add_argument("--source", default="", help="what to put in the model's source")
+    ap.add_argument("--phases", type=float, nargs="*", default=[0.15, 0.25],
+                    help="mission times [s] that split the model into phases (default 0.15 "
+                         "0.25: the start burst; none = one pooled model)")
     args = ap.parse_args(argv)
 
     dirs: list[Path] = list(args.from_dirs or [])
@@ -147,13 +151,14 @@ def main(argv: list[str] | None = None) -> int:
         print("no hop samples: do the agents stamp their swap messages (agent/runtime/hops.py)?")
         return 1
     inf = float("inf")
-    for title, lo, hi in ((f"per-hop latency, send -> handled, {len(dirs)} runs, all:", -inf,
-                           inf),
-                          ("  sent in the mission's first second (t < 1 s):", -inf, 1.0),
-                          ("  sent later (t >= 1 s):", 1.0, inf)):
-        _table(title, _window(pooled, lo, hi))
-    model = HopLatency.of_samples({k: [lat * 1e-3 for lat, _ in v] for k, v in pooled.items()},
-                                  args.source or f"bench/bench_hops.py, {len(dirs)} runs")
+    _table(f"per-hop latency, send -> handled, {len(dirs)} runs, all:", _window(pooled, -inf,
+                                                                                  inf))
+    bounds = [-inf, *sorted(args.phases), inf]
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        _table(f"  sent at mission time [{lo:g}, {hi:g}) s:", _window(pooled, lo, hi))
+    timed = {k: [(lat * 1e-3, t) for lat, t in v] for k, v in pooled.items()}
+    model = HopLatency.of_timed(timed, args.phases,
+                                args.source or f"bench/bench_hops.py, {len(dirs)} runs")
     if args.write:
         args.write.write_text(json.dumps(model.to_dict(), indent=1))
         print(f"wrote {args.write}")

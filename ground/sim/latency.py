@@ -6,7 +6,9 @@ machine (agent/runtime/hops.py stamps and measures it in the field). The model k
 kind (prepare, vote, decision = COMMIT/ABORT, ack, query), the empirical quantile function
 at fixed levels, and samples by inverting it with linear interpolation between levels:
 the draw reproduces the measured median and tail, not just a mean. A kind with too few
-field samples uses the pooled distribution of all kinds (``"all"``).
+field samples uses the pooled distribution of all kinds (``"all"``). Optional *phases* give
+the hops sent early in the mission their own model (the start burst: field hops are slowest
+in the first 0.15 s and shorten as it passes).
 
 :data:`FIELD_HOPS` is the shipped measurement (its ``source`` names the command, the commit
 and the runs); bench/bench_hops.py measures a new one and prints it in this module's form,
@@ -64,6 +66,9 @@ class HopLatency:
     quantiles_s: Mapping[str, tuple[float, ...]]
     counts: Mapping[str, int]
     source: str = ""
+    # (until_s, model): a hop sent before mission time until_s (increasing) uses the first
+    # such phase's model -- the start burst -- and one sent after the last uses this one
+    phases: tuple[tuple[float, HopLatency], ...] = ()
 
     def __post_init__(self) -> None:
         lv = self.levels
@@ -84,6 +89,38 @@ class HopLatency:
                 raise LatencyError(f"quantiles.{kind}: expected non-decreasing seconds >= 0, "
                                    f"found {list(qs)}")
 
+        ends = [u for u, _ in self.phases]
+        if any(not math.isfinite(u) for u in ends) or any(
+                b <= a for a, b in zip(ends, ends[1:], strict=False)):
+            raise LatencyError(f"phases: expected increasing finite until_s, found {ends}")
+
+    def at(self, t_s: float) -> HopLatency:
+        """The model of a hop sent at mission time ``t_s``."""
+        for until_s, m in self.phases:
+            if t_s < until_s:
+                return m
+        return self
+
+    @classmethod
+    def of_timed(cls, samples: Mapping[str, Sequence[tuple[float, float]]],
+                 edges_s: Sequence[float], source: str = "",
+                 levels: Sequence[float] = LEVELS) -> HopLatency:
+        """The model of (latency s, mission time of the send s) samples per kind, one phase
+        per window before each of ``edges_s``; the last window is the model itself."""
+        edges = sorted(edges_s)
+        bounds = [-math.inf, *edges, math.inf]
+
+        def window(lo: float, hi: float) -> dict[str, list[float]]:
+            return {k: [lat for lat, t in v if lo <= t < hi] for k, v in samples.items()}
+
+        phases = []
+        for lo, hi in zip(bounds[:-2], bounds[1:-1], strict=True):
+            w = window(lo, hi)
+            if any(w.values()):
+                phases.append((hi, cls.of_samples(w, f"t < {hi:g} s", levels)))
+        rest = cls.of_samples(window(bounds[-2], math.inf), source, levels)
+        return cls(rest.levels, rest.quantiles_s, rest.counts, source, tuple(phases))
+
     @classmethod
     def of_samples(cls, samples_s: Mapping[str, Sequence[float]], source: str = "",
                    levels: Sequence[float] = LEVELS) -> HopLatency:
@@ -102,12 +139,15 @@ class HopLatency:
     def of_kind(self, kind: str) -> tuple[float, ...]:
         return self.quantiles_s.get(kind) or self.quantiles_s["all"]
 
-    def sample_s(self, kind: str, rng: random.Random) -> float:
-        """One draw of a ``kind`` hop's latency [s] (inverse CDF, linear between levels)."""
-        qs = self.of_kind(kind)
+    def sample_s(self, kind: str, rng: random.Random, t_s: float = math.inf) -> float:
+        """One draw of the latency [s] of a ``kind`` hop sent at mission time ``t_s``
+        (inverse CDF, linear between levels)."""
+        m = self.at(t_s) if self.phases else self
+        qs = m.of_kind(kind)
         u = rng.random()
-        k = min(bisect.bisect_right(self.levels, u), len(self.levels) - 1)
-        lo, hi = self.levels[k - 1], self.levels[k]
+        lv = m.levels
+        k = min(bisect.bisect_right(lv, u), len(lv) - 1)
+        lo, hi = lv[k - 1], lv[k]
         return qs[k - 1] + (qs[k] - qs[k - 1]) * (u - lo) / (hi - lo)
 
     def quantile_s(self, kind: str, q: float) -> float:
@@ -118,10 +158,14 @@ class HopLatency:
         return qs[k - 1] + (qs[k] - qs[k - 1]) * (q - lo) / (hi - lo)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"schema": "goalswap.hops/1", "source": self.source, "levels": list(self.levels),
-                "quantiles_ms": {k: [round(x * 1e3, 3) for x in v]
-                                 for k, v in self.quantiles_s.items()},
-                "counts": dict(self.counts)}
+        out: dict[str, Any] = {
+            "schema": "goalswap.hops/1", "source": self.source, "levels": list(self.levels),
+            "quantiles_ms": {k: [round(x * 1e3, 3) for x in v]
+                             for k, v in self.quantiles_s.items()},
+            "counts": dict(self.counts)}
+        if self.phases:
+            out["phases"] = [{"until_s": u, **m.to_dict()} for u, m in self.phases]
+        return out
 
     @classmethod
     def from_dict(cls, d: object, where: str = "latency model") -> HopLatency:
@@ -130,9 +174,11 @@ class HopLatency:
         try:
             qs = {str(k): tuple(float(x) * 1e-3 for x in v)
                   for k, v in d["quantiles_ms"].items()}
+            phases = tuple((float(ph["until_s"]), cls.from_dict(ph, f"{where}: phases"))
+                           for ph in d.get("phases", ()))
             return cls(tuple(float(x) for x in d["levels"]), qs,
                        {str(k): int(v) for k, v in d.get("counts", {}).items()},
-                       str(d.get("source", "")))
+                       str(d.get("source", "")), phases)
         except LatencyError as exc:
             raise LatencyError(f"{where}: {exc}") from None
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
@@ -156,8 +202,9 @@ def load_latency(path: str | Path) -> HopLatency:
 # (branch arrive 3b03f9f merged onto simlat), under the shared lock:
 #   flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_hops.py --runs 5 --write F
 # (5 x goalswap up scenarios/pentagon.toml --headless --duration 8; 375 hops, every one sent
-# in the mission's first second, where Example 1's exchanges are; p50 14.7 ms, p99 73 ms:
-# the start burst, not the handling path -- on-arrival or at the tick, the same, see
+# in the mission's first half second, where Example 1's exchanges are; p50 22 / 13 / 11 ms
+# for hops sent before 0.15 s, at 0.15-0.25 s, after (the phases): the start burst, not the
+# handling path -- on-arrival or at the tick, the same pooled p50 14.7 ms; see
 # docs/architecture-notes.md, "How far the field may lie from the simulator").
 # Re-measure after changes to the field's timing and paste --print's output here.
 FIELD_HOPS = HopLatency.from_dict({
@@ -166,11 +213,34 @@ FIELD_HOPS = HopLatency.from_dict({
               "2026-12-22",
     "levels": list(LEVELS),
     "quantiles_ms": {
-        "all": [1.216, 3.357, 5.156, 8.037, 14.73, 22.384, 33.808, 43.407, 73.456, 94.652],
-        "prepare": [1.594, 4.298, 5.649, 9.155, 17.087, 28.151, 45.63, 57.479, 90.971, 94.652],
-        "vote": [2.475, 3.407, 5.44, 8.714, 15.347, 22.726, 31.409, 43.155, 56.108, 67.509],
-        "decision": [1.216, 2.826, 4.761, 7.67, 13.615, 20.407, 31.081, 40.192, 70.308, 84.093],
-        "ack": [1.721, 4.166, 5.119, 7.812, 12.705, 18.459, 23.771, 27.543, 42.472, 42.746],
+        "all": [1.721, 3.265, 4.551, 6.644, 10.825, 16.458, 21.173, 26.671, 35.053, 39.416],
+        "prepare": [3, 5.061, 5.471, 6.983, 10.589, 15.585, 20.388, 23.961, 27.835, 28.294],
+        "vote": [2.475, 3.303, 3.582, 7.299, 13.117, 17.746, 24.434, 27.649, 33.82, 36.077],
+        "decision": [1.909, 2.623, 4.661, 6.41, 9.631, 15.903, 21.66, 30.645, 37.471, 39.416],
+        "ack": [1.721, 3.961, 4.824, 6.644, 10.146, 15.714, 19.815, 21.21, 25.145, 26.447],
     },
-    "counts": {"all": 375, "prepare": 110, "vote": 110, "decision": 77, "ack": 78},
+    "counts": {"all": 144, "prepare": 30, "vote": 35, "decision": 35, "ack": 44},
+    "phases": [
+        {"schema": "goalswap.hops/1", "until_s": 0.15, "source": "t < 0.15 s",
+         "levels": list(LEVELS),
+         "quantiles_ms": {
+             "all": [2.599, 6.842, 11.046, 15.498, 22.208, 29.591, 43.887, 53.324, 91.015, 94.652],
+             "prepare": [4.329, 7.479, 9.822, 15.398, 24.393,
+                         33.355, 48.379, 73.997, 92.875, 94.652],
+             "vote": [2.599, 6.706, 12.594, 18.062, 21.898, 27.618, 37.993, 43.874, 54.72, 56.525],
+         },
+         "counts": {"all": 109, "prepare": 55, "vote": 40},
+        },
+        {"schema": "goalswap.hops/1", "until_s": 0.25, "source": "t < 0.25 s",
+         "levels": list(LEVELS),
+         "quantiles_ms": {
+             "all": [1.216, 2.695, 4.809, 7.719, 13.402, 21.706, 42.08, 45.705, 69.255, 84.093],
+             "prepare": [1.594, 2.212, 2.555, 6.721, 12.213, 19.761, 42.944, 57.245, 67.41, 69.719],
+             "vote": [2.496, 4.475, 6.616, 7.562, 11.101, 15.788, 36.346, 43.253, 59.308, 67.509],
+             "decision": [1.216, 3.07, 5.145, 8.72, 16.134, 23.963, 42.495, 60.181, 78.289, 84.093],
+             "ack": [2.693, 4.446, 5.52, 9.976, 15.94, 21.767, 27.963, 37.482, 42.646, 42.746],
+         },
+         "counts": {"all": 122, "prepare": 25, "vote": 35, "decision": 33, "ack": 29},
+        },
+    ],
 })

@@ -11,11 +11,12 @@ sends nothing and receives nothing; what it sent before crashing is still delive
 process under the same address). Links can be cut (:meth:`MemLink.cut`, a partition): what
 is sent over a cut link, or due while it is cut, is lost.
 
-``hop_delay(payload, rng)`` (optional) adds a per-payload delay [s] drawn from the link's own
-seeded generator -- the measured field distribution of ground/sim/latency.py, per message
-kind -- on top of ``delay_s`` and the jitter. ``fifo`` keeps every (src, dst) link in send
-order, as one zenoh publisher's samples through one router are: a payload is not due
-before the one sent before it on its link. With the field model this matters: a field hop's
+``hop_delay(payload, t, rng)`` (optional; t the send time) adds a per-payload delay [s]
+drawn from the link's own seeded generator -- the measured field distribution of
+ground/sim/latency.py, per message kind and send time -- on top of ``delay_s`` and the
+jitter. ``fifo`` keeps every (src, dst) link in send order, as one zenoh publisher's
+samples through one router are: a payload is not due before the one sent before it on its
+link. With the field model this matters: a field hop's
 delay is mostly the receiver's (a busy event loop, the wait for its tick), so a
 retransmission does not overtake a slow original there, and must not here.
 """
@@ -69,7 +70,7 @@ class MemLink(Generic[T]):
     """A seeded lossy network between integer-addressed endpoints."""
 
     def __init__(self, model: LinkModel, seed: int = 0,
-                 hop_delay: Callable[[T, random.Random], float] | None = None,
+                 hop_delay: Callable[[T, float, random.Random], float] | None = None,
                  fifo: bool = False) -> None:
         self.model = model
         self._rng = random.Random(seed)
@@ -124,7 +125,7 @@ class MemLink(Generic[T]):
         for _ in range(copies):
             due = t + m.delay_s + (self._rng.random() * m.jitter_s if m.jitter_s else 0.0)
             if self._hop_delay is not None:
-                due += self._hop_delay(payload, self._rng)
+                due += self._hop_delay(payload, t, self._rng)
             if self._last_due is not None:
                 due = self._last_due[key] = max(due, self._last_due.get(key, due))
             self._seq += 1

@@ -87,7 +87,7 @@ class ProtocolAssigner:
         self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
         self.hops = hops
         draw = None if hops is None else (
-            lambda msg, rng: hops.sample_s(hop_kind(msg), rng))
+            lambda msg, t, rng: hops.sample_s(hop_kind(msg), rng, t))
         self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed, draw,
                                               fifo=hops is not None)
         self.leader_slots = scenario.leader_mask()

@@ -67,7 +67,7 @@ def test_the_model_survives_its_json_form_and_bad_files_name_what_is_wrong(tmp_p
 def test_memlink_hop_delay_is_drawn_from_its_seed():
     def run(seed: int) -> list[float]:
         link: MemLink[str] = MemLink(LinkModel(delay_s=0.001), seed,
-                                     lambda msg, rng: FIELD_HOPS.sample_s(msg, rng))
+                                     lambda msg, t, rng: FIELD_HOPS.sample_s(msg, rng))
         for k in range(50):
             link.send(0.0, 0, 1, ("vote", "ack")[k % 2])
         return [d.t_s for d in link.pending()]
@@ -79,7 +79,8 @@ def test_memlink_hop_delay_is_drawn_from_its_seed():
 
 def test_a_fifo_link_delivers_in_send_order_however_long_each_draw():
     slow_first = iter([0.150, 0.001, 0.001])
-    link: MemLink[int] = MemLink(LinkModel(), 0, lambda msg, rng: next(slow_first), fifo=True)
+    link: MemLink[int] = MemLink(LinkModel(), 0, lambda msg, t, rng: next(slow_first),
+                                 fifo=True)
     for k, t in enumerate((0.0, 0.02, 0.04)):
         link.send(t, 0, 1, k)
     assert [(d.payload, d.t_s) for d in link.pop_due(1.0)] == [(0, 0.150), (1, 0.150),
@@ -153,3 +154,17 @@ def test_cli_protocol_run_says_which_latency_it_modelled(tmp_path, monkeypatch, 
     err = capsys.readouterr().err
     assert rc == 2 and "bad.json: expected a map with schema" in err
     assert not (tmp_path / "x").exists()  # refused before anything ran
+
+
+def test_phases_give_early_hops_their_own_distribution_and_survive_json():
+    early = [(0.050, t / 1000) for t in range(0, 100)]  # 50 ms hops sent before 0.1 s
+    late = [(0.002, 0.1 + t / 100) for t in range(0, 100)]
+    model = HopLatency.of_timed({"vote": early + late}, [0.1])
+    rng = random.Random(0)
+    assert model.sample_s("vote", rng, 0.05) == pytest.approx(0.050)
+    assert model.sample_s("vote", rng, 0.5) == pytest.approx(0.002)
+    assert model.sample_s("vote", rng) == pytest.approx(0.002)  # no time: the last phase
+    back = HopLatency.from_dict(json.loads(json.dumps(model.to_dict())))
+    assert back.at(0.05).of_kind("vote") == pytest.approx(model.at(0.05).of_kind("vote"))
+    with pytest.raises(LatencyError, match="phases"):
+        HopLatency(LEVELS, model.quantiles_s, {}, "", ((0.2, model), (0.1, model)))
