@@ -9,8 +9,13 @@ Implements the engine's ``Assigner`` interface (ground/sim/engine.py). Every con
    set); every agent within comm range hears it at once (broadcasts are not lossy here: the
    engine's estimator uses the true neighbour estimates anyway);
 2. at an assignment instant every agent gets ``on_instant`` with its view;
-3. protocol messages due by now are delivered (through the dict codec) -- a zero-delay
-   link completes a whole transaction within the step, like the idealised assigner;
+3. protocol messages due by now are delivered (through the dict codec), earliest first,
+   each handled at its due time (on arrival, as a field follower does; what it changes
+   reaches the control at this step, as at the follower's next tick) -- a zero-delay link
+   completes a whole transaction within the step, like the idealised assigner; with a
+   ``hops`` model (ground/sim/latency.py: the field's measured per-hop distribution) every
+   message is delayed by a draw for its kind, each (sender, receiver) link kept in send
+   order (ground/sim/memlink.py ``fifo``);
 4. every agent's timers run (``on_tick``).
 
 Every agent's slot view (agent/core/slots.py) starts from the initial assignment, as a field
@@ -30,7 +35,17 @@ import numpy as np
 
 from agent.core.assignment import SwapRecord, comm_adjacency
 from agent.core.slots import SlotView
-from agent.core.swap_messages import Broadcast, Message, TxnId, message_from_dict
+from agent.core.swap_messages import (
+    Ack,
+    Broadcast,
+    Decision,
+    Message,
+    Prepare,
+    Query,
+    TxnId,
+    Vote,
+    message_from_dict,
+)
 from agent.core.swap_protocol import (
     Action,
     Committed,
@@ -44,10 +59,19 @@ from agent.core.swap_protocol import (
     SwapTimers,
 )
 from ground.sim.engine import AssignmentView
+from ground.sim.latency import HopLatency
 from ground.sim.memlink import LinkModel, MemLink
 from gscommon.scenario import Scenario
 
-__all__ = ["ProtocolAssigner"]
+__all__ = ["ProtocolAssigner", "hop_kind"]
+
+_KINDS: dict[type, str] = {Prepare: "prepare", Vote: "vote", Decision: "decision", Ack: "ack",
+                           Query: "query"}
+
+
+def hop_kind(msg: Message) -> str:
+    """The wire ``kind`` of a protocol message (the latency model's key)."""
+    return _KINDS[type(msg)]
 
 
 class ProtocolAssigner:
@@ -55,12 +79,17 @@ class ProtocolAssigner:
 
     def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
                  delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
-                 timers: SwapTimers | None = None, jitter_s: float = 0.0) -> None:
+                 timers: SwapTimers | None = None, jitter_s: float = 0.0,
+                 hops: HopLatency | None = None) -> None:
         self.cfg = SwapConfig.of(scenario, criterion, timers)
         self.comm_range_m = scenario.assignment.comm_range_m
         self.dt = control_dt_s
         self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
-        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed)
+        self.hops = hops
+        draw = None if hops is None else (
+            lambda msg, t, rng: hops.sample_s(hop_kind(msg), rng, t))
+        self.link: MemLink[Message] = MemLink(LinkModel(delay_s, jitter_s, loss), seed, draw,
+                                              fifo=hops is not None)
         self.leader_slots = scenario.leader_mask()
         self.agents: list[SwapAgent] = []
         self._heard: list[tuple[Broadcast, ...]] = []
@@ -123,17 +152,21 @@ class ProtocolAssigner:
 
     def _deliver(self, t_s: float, view: Callable[[int], LocalView],
                  records: list[SwapRecord]) -> bool:
-        """The protocol messages due by ``t_s``, and those their handling makes due at once
-        (zero-delay chains complete within the step); True if any was delivered."""
+        """The protocol messages due by ``t_s``, earliest first, each handled at its due
+        time, and those their handling makes due by ``t_s`` (zero-delay chains complete
+        within the step); True if any was delivered. Handling at the due time, not at the
+        step, is the field's: a follower handles a swap message when it arrives (issue 12),
+        and what it changes reaches the control at the next step, as at the next tick."""
         delivered = False
-        for _ in range(64):
-            due = self.link.pop_due(t_s + 1e-12)
-            if not due:
+        for _ in range(100_000):  # a bound, not a limit any run reaches
+            due_s = self.link.next_due()
+            if due_s is None or due_s > t_s + 1e-12:
                 break
-            delivered = True
-            for d in due:
+            for d in self.link.pop_due(due_s):
+                delivered = True
+                at = min(d.t_s, t_s)
                 ag = self.agents[d.dst]
-                self._handle(d.dst, t_s, ag.on_message(t_s, d.payload, view(d.dst)), records)
+                self._handle(d.dst, at, ag.on_message(at, d.payload, view(d.dst)), records)
         return delivered
 
     def _beliefs(self, t_s: float, records: list[SwapRecord]) -> AssignmentView | None:
