@@ -35,6 +35,7 @@ from gscommon.validate import (
 
 __all__ = [
     "CRITERIA",
+    "DEFAULT_MIN_GAIN",
     "AssignmentConfig",
     "ControlConfig",
     "InitialConfig",
@@ -103,6 +104,10 @@ class ControlConfig:
 
 
 CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/assignment.py)
+# ``[assignment] min_gain``: an exchange must lower the pair's criterion by more than this
+# fraction of e_cur (docs/swap-protocol.md "Minimum gain": the measurement behind it)
+DEFAULT_MIN_GAIN = 0.0
+MAX_MIN_GAIN = 0.9  # e_new >= 0, so a gain is at most e_cur; 1 would forbid every exchange
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,7 @@ class AssignmentConfig:
     criterion: str  # one of CRITERIA
     comm_range_m: float
     max_swaps_per_instant: int
+    min_gain: float = DEFAULT_MIN_GAIN  # relative: e_cur - e_new > min_gain e_cur
 
 
 @dataclass(frozen=True)
@@ -478,6 +484,7 @@ def _parse_assignment(at: _Reader, n: int) -> AssignmentConfig:
         comm_range_m=at.number("comm_range_m", positive=True, maximum=MAX_RANGE_M),
         max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1,
                                          maximum=max(1, n // 2)),
+        min_gain=at.number("min_gain", DEFAULT_MIN_GAIN, nonneg=True, maximum=MAX_MIN_GAIN),
     )
     at.finish()
     return assignment

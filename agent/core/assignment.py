@@ -13,6 +13,13 @@ Criteria (Step 3 / Step 4 of Algorithm 1):
 * ``paper``: e_cur = sum_j |e_alpha,j|^2 + |e_beta,j|^2 under the current goals, e_new the
   same under the exchanged goals (with zeta recomputed, eq. (6)); swap when e_cur > e_new.
 * ``cost_to_go``: the same comparison on the remaining cost J = 1/2 e'Pe (see lyapunov.py).
+
+Minimum gain (``[assignment] min_gain``, docs/swap-protocol.md "Minimum gain"): the
+comparison is e_cur - e_new > min_gain e_cur (:func:`improves`), so an exchange must lower
+the pair's criterion by more than that fraction of it; with 0 it is the paper's
+e_cur > e_new. The idealised path here, the field agent's selection and the votes
+(swap_select.py, swap_vote.py) all apply this one rule, so an exchange the next instants'
+noise would undo is not made in the simulator either.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from agent.core.slots import SlotView
 from gscommon.scenario import CRITERIA
 
 __all__ = ["CRITERIA", "InstantSchedule", "SwapRecord", "assumption6", "comm_adjacency",
-           "candidate_pairs", "evaluate_pair", "pair_scores", "select_swaps",
+           "candidate_pairs", "evaluate_pair", "improves", "pair_scores", "select_swaps",
            "swap_participants"]
 
 
@@ -125,6 +132,15 @@ def evaluate_pair(p: np.ndarray, v: np.ndarray, est: np.ndarray, goal_a: np.ndar
     raise ValueError(f"unknown criterion {criterion!r}; expected one of {', '.join(CRITERIA)}")
 
 
+def improves(e_cur: np.ndarray | float, e_new: np.ndarray | float,
+             min_gain: float = 0.0) -> np.ndarray:
+    """Algorithm 1's swap condition with a minimum gain: e_cur - e_new > min_gain e_cur
+    (elementwise; bool array, 0-d for scalars). min_gain = 0 is the paper's e_cur > e_new."""
+    cur = np.asarray(e_cur, dtype=float)
+    out: np.ndarray = (cur - np.asarray(e_new, dtype=float)) > min_gain * cur
+    return out
+
+
 def swap_participants(table: SlotView, a: int, b: int) -> frozenset[int]:
     """alpha, beta and every m whose control neighbours change (N_bar_alpha u N_bar_beta)."""
     return frozenset({a, b}) | table.neighbours(a) | table.neighbours(b)
@@ -165,15 +181,15 @@ def pair_scores(p: np.ndarray, v: np.ndarray, est: np.ndarray, agent_goals: np.n
 def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
                  table: SlotView, goals: np.ndarray, k1: float, k2: float,
                  comm_range_m: float, criterion: str = "paper", max_swaps: int = 1,
-                 ) -> tuple[SlotView, list[SwapRecord]]:
+                 min_gain: float = 0.0) -> tuple[SlotView, list[SwapRecord]]:
     """The idealised assignment instant t_k: atomic swaps on the states at t_k^-.
 
-    Every pair (alpha, beta) in communication range with e_cur > e_new that satisfies
-    Assumption 6 is a candidate; the one with the largest improvement is executed, then
-    further ones whose participant sets (alpha, beta and their control neighbours) are
-    disjoint from all executed ones — what the distributed protocol's locks allow — up to
-    ``max_swaps``. Disjoint participant sets leave a later pair's goals and neighbour sets
-    untouched by earlier swaps, so its scores stay valid.
+    Every pair (alpha, beta) in communication range with e_cur - e_new > min_gain e_cur
+    (:func:`improves`) that satisfies Assumption 6 is a candidate; the one with the largest
+    improvement is executed, then further ones whose participant sets (alpha, beta and their
+    control neighbours) are disjoint from all executed ones — what the distributed
+    protocol's locks allow — up to ``max_swaps``. Disjoint participant sets leave a later
+    pair's goals and neighbour sets untouched by earlier swaps, so its scores stay valid.
     p, v (n, d); est (n, 3, d); goals (n, d) indexed by slot; ``table`` the assignment (every
     agent's claim known). Returns the new table (``table`` itself is not changed) and the
     records (empty when nothing improves).
@@ -184,7 +200,7 @@ def select_swaps(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray,
     slot_of0 = table.slot_array()
     e_cur, e_new = pair_scores(p, v, est, goals[slot_of0], pairs, k1, k2, criterion)
     gain = e_cur - e_new
-    better = np.flatnonzero(gain > 0)
+    better = np.flatnonzero(improves(e_cur, e_new, min_gain))
     order = better[np.lexsort((pairs[better, 1], pairs[better, 0], -gain[better]))]
     r2 = comm_range_m * comm_range_m
     records: list[SwapRecord] = []

@@ -3,7 +3,8 @@ and which MOVE into a vacant slot (:func:`select_move`, docs/swap-protocol.md "F
 
 The idealised assignment (``select_swaps`` in assignment.py) sees every agent. An agent in the
 field sees itself and the agents it hears. :func:`select_partner` runs the same greedy --
-pairs in communication range ordered by gain e_cur - e_new (ties by index), Assumption 6,
+pairs in communication range that improve by more than the minimum gain (e_cur - e_new >
+min_gain e_cur, assignment.improves) ordered by gain (ties by index), Assumption 6,
 participant sets disjoint, at most ``max_swaps`` -- over that local set only, using the
 heard sets and locks the broadcasts carry. Agents that hear the same neighbourhood compute
 the same selection, so only one of them (the pair's lower index) initiates and concurrent
@@ -31,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agent.core.assignment import pair_scores
+from agent.core.assignment import improves, pair_scores
 from agent.core.control import error_surfaces
 from agent.core.lyapunov import cost_to_go
 from agent.core.scalar import backstepping, lyapunov_v
@@ -105,8 +106,8 @@ def _ranked_pairs(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotV
                   heard: dict[int, frozenset[int]], cfg: SwapConfig,
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """The pairs (m, 2) of agents that hear each other, the indices of those that improve
-    (e_cur > e_new) by decreasing gain (ties by index), and e_cur, e_new (m,); None
-    without a pair."""
+    (e_cur - e_new > min_gain e_cur) by decreasing gain (ties by index), and e_cur, e_new
+    (m,); None without a pair."""
     ids = [me] + [b.agent for b in fresh]
     row = {a: k for k, a in enumerate(ids)}
     order_ids = sorted(ids)
@@ -122,7 +123,7 @@ def _ranked_pairs(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotV
     goals = cfg.goals[[slots.slot_of(a) for a in ids]]
     e_cur, e_new = pair_scores(p, v, est, goals, rows, cfg.k1, cfg.k2, cfg.criterion)
     gain = e_cur - e_new
-    better = np.flatnonzero(gain > 0)
+    better = np.flatnonzero(improves(e_cur, e_new, cfg.min_gain))
     order = better[np.lexsort((pa[better, 1], pa[better, 0], -gain[better]))]
     return pa, order, e_cur, e_new
 
@@ -293,7 +294,7 @@ def _v_sum(p: Sequence[float], v: Sequence[float], est: Sequence[float],
 def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) -> bool:
     """False only when :func:`select_partner` must return None: the greedy returns a pick
     only for a pair of its own in which it is the lower index and whose gain e_cur - e_new
-    is positive (Algorithm 1 Step 2), so if no such pair exists there is nothing to
+    exceeds min_gain e_cur (Algorithm 1 Step 2), so if no such pair exists there is nothing to
     initiate. ``partners``: the agents it hears that hear it (the pairs
     :func:`select_partner` forms with it); those of lower index are skipped. Plain floats, so the
     field agent can ask at every assignment instant without building a view; a pair whose
@@ -301,7 +302,7 @@ def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) 
     in ``pair_scores`` may differ). Only the "paper" criterion is short-cut."""
     if cfg.criterion != "paper":
         return True
-    goals, k1 = cfg.goal_rows, float(cfg.k1)
+    goals, k1, keep = cfg.goal_rows, float(cfg.k1), 1.0 - cfg.min_gain
     ga = goals[me.slot]
     own = _v_sum(me.p, me.v, me.est, ga, k1)
     for c in partners:
@@ -310,6 +311,7 @@ def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) 
         gc = goals[c.slot]
         e_cur = own + _v_sum(c.p, c.v, c.est, gc, k1)
         e_new = _v_sum(me.p, me.v, me.est, gc, k1) + _v_sum(c.p, c.v, c.est, ga, k1)
-        if e_cur - e_new > -1e-9 * (e_cur + e_new):
+        # e_cur - e_new > min_gain e_cur  <=>  keep e_cur - e_new > 0
+        if keep * e_cur - e_new > -1e-9 * (e_cur + e_new):
             return True
     return False

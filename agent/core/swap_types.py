@@ -73,6 +73,7 @@ class SwapConfig:
     timers: SwapTimers = field(default_factory=SwapTimers)
     leader_slots: np.ndarray | None = None
     move_margin: float = DEFAULT_MOVE_MARGIN  # a move for cost alone must gain more than this
+    min_gain: float = 0.0  # a swap must gain more than min_gain e_cur (assignment.improves)
     graph: SlotGraph = field(init=False, repr=False)  # of slot_adjacency and leader_slots
 
     @classmethod
@@ -83,7 +84,7 @@ class SwapConfig:
         a, c = scenario.assignment, scenario.control
         return cls(scenario.goals, scenario.slot_adjacency(), c.k1, c.k2,
                    a.criterion if criterion is None else criterion, a.max_swaps_per_instant,
-                   timers or SwapTimers(), scenario.leader_mask(), move_margin)
+                   timers or SwapTimers(), scenario.leader_mask(), move_margin, a.min_gain)
 
     def __post_init__(self) -> None:
         n = self.goals.shape[0]
@@ -95,6 +96,9 @@ class SwapConfig:
         if not (math.isfinite(self.move_margin) and self.move_margin >= 0):
             raise ValueError(f"SwapConfig.move_margin: expected a number >= 0, found "
                              f"{self.move_margin!r}")
+        if not (math.isfinite(self.min_gain) and 0 <= self.min_gain < 1):
+            raise ValueError(f"SwapConfig.min_gain: expected a number in [0, 1), found "
+                             f"{self.min_gain!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
         object.__setattr__(self, "_adjacent", self.slot_adjacency.astype(bool))

@@ -9,7 +9,8 @@ what the initiator reasons on when it picks a partner, so both sides see the sam
 A vote refuses with one of ``swap_messages.VOTE_REASONS``: ``no_view`` (no local view yet),
 ``late`` (the PREPARE is older than the vote timeout), ``stale`` (the voter's claim is not
 the one named, or the PREPARE does not fit its picture), ``assumption6`` (a new neighbour
-is not heard), ``criterion`` (the partner finds e_cur <= e_new), ``occupied`` (a MOVE's
+is not heard), ``criterion`` (the partner finds the exchange does not gain more than the
+minimum gain: e_cur - e_new <= min_gain e_cur, assignment.improves), ``occupied`` (a MOVE's
 target slot has a present holder in the voter's view); YES is ``ok``. (``busy``, ``old`` and
 ``unavailable`` are the state machine's.)
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.core.assignment import evaluate_pair
+from agent.core.assignment import evaluate_pair, improves
 from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast, Prepare, Vote
 from agent.core.swap_types import LocalView, SwapConfig
@@ -53,7 +54,7 @@ def local_picture(t: float, view: LocalView, slots: SlotView, cfg: SwapConfig) -
 def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | None,
                      cfg: SwapConfig) -> Vote:
     """The vote of the participant ``slots.me`` on ``pr``: the partner re-evaluates
-    e_cur > e_new with its own state and alpha's state in the PREPARE, after
+    e_cur - e_new > min_gain e_cur with its own state and alpha's state in the PREPARE, after
     :func:`partner_check`; a member votes :func:`member_check`."""
     me = _voter(slots)
     if view is None:
@@ -77,7 +78,7 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
                                      cfg.k1, cfg.k2, cfg.criterion)
     except ValueError:  # dimension mismatch: not a PREPARE for this swarm
         return Vote(pr.txn, me, False, "stale")
-    if not e_cur > e_new:
+    if not improves(e_cur, e_new, cfg.min_gain):
         return Vote(pr.txn, me, False, "criterion", e_cur, e_new)
     return Vote(pr.txn, me, True, "ok", e_cur, e_new)
 

@@ -10,7 +10,8 @@ stopped in order — followers first (each commands hold or land and exits), the
 recorder, plant, router — every child is reaped (SIGKILL after a deadline) and the ports are
 checked free. Then ``RUN_DIR`` gets ``summary.json`` and the figures from the recording
 (the same as ``goalswap sim`` writes) and ``up.json`` (processes, exit codes, ports, the
-last monitor snapshot).
+last monitor snapshot). ``--compare-sim`` also runs the protocol simulation from the field's
+initial state (``goalswap plot --compare-sim``) and prints the field/sim ratios.
 
 A child that dies while flying is reported at once with its last log lines; the swarm flies
 on without it (``--stop-on-death`` ends the run instead).
@@ -134,6 +135,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-record", action="store_true",
                     help="no recording (and so no figures at the end)")
     ap.add_argument("--no-figures", action="store_true", help="summary.json only")
+    ap.add_argument("--compare-sim", action="store_true",
+                    help="after the run, simulate the scenario with the swap protocol "
+                         "(goalswap sim --assignment protocol) from the field's initial state "
+                         "and print the field/sim ratios of int sum|d|^2 and int V, both "
+                         "runs' exchanges and swap-backs (also in summary.json's compare_sim)")
     ap.add_argument("--on-exit", choices=("hold", "land"), default="hold",
                     help="what the followers command their vehicles at the end (hold)")
     ap.add_argument("--hover-altitude-m", type=number(*HOVER_ALTITUDE_M, unit="m"),
@@ -436,7 +442,8 @@ def _run_headless(stop_cb: Callable[[], bool], line: Callable[[], str],
         time.sleep(0.1)
 
 
-def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
+def _post_process(plan: Plan, no_figures: bool, compare_sim: bool = False,
+                  ) -> dict[str, Any] | None:
     rec = plan.run_dir / "recording.mcap"
     if not plan.record:
         return None
@@ -447,7 +454,7 @@ def _post_process(plan: Plan, no_figures: bool) -> dict[str, Any] | None:
 
     try:
         return plot_recording(rec, plan.run_dir, scenario_path=plan.scenario_path,
-                              figures=not no_figures)
+                              compare_sim=compare_sim, figures=not no_figures)
     except GoalswapError as exc:
         _say(f"could not turn {rec} into figures: {exc}")
         return None
@@ -590,7 +597,8 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
                                    f"ports still bound: {still_bound}"))
     if unclean:
         _say(f"children that did not exit cleanly (None = killed): {unclean}")
-    summary = _post_process(plan, args.no_figures) if flown.mission_started else None
+    summary = (_post_process(plan, args.no_figures, args.compare_sim)
+               if flown.mission_started else None)
     plant = plant_timing(flown.plant)
     # the recording's mission times are the better ones (median clock offset); the live
     # events cover a run without a recording

@@ -33,6 +33,7 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from ground.recording.fidelity import compare_text
 from gscommon.kinds import EventKind, VehicleState, parse_vehicle
 from gscommon.plant_stats import PlantStats
 from gscommon.truth import TruthSample
@@ -106,7 +107,8 @@ def exit_status(result: str, mission_started: bool = True) -> int:
 
 
 def print_summary(summary: dict[str, Any]) -> None:
-    """One line on the field run of a ``summary.json`` (nothing without one)."""
+    """One line on the field run of a ``summary.json`` (nothing without one), and one on how
+    it compares with the protocol simulation when the summary has ``compare_sim``."""
     run = summary.get("field")
     if not isinstance(run, dict):
         return
@@ -115,6 +117,9 @@ def print_summary(summary: dict[str, Any]) -> None:
           f", int sum|d|^2 dt = {run.get('integral_sum_delta_sq', 0):.4g}, max|d| at "
           f"t = {final.get('t', 0):.2f} s: {final.get('max_delta_norm', 0):.3g} m"
           + _closest_text(run), flush=True)
+    cmp = summary.get("compare_sim")
+    if isinstance(cmp, dict) and "field_exchanges" in cmp:
+        print(f"compare-sim: {compare_text(cmp)}", flush=True)
 
 
 def _closest_text(run: dict[str, Any]) -> str:

@@ -7,7 +7,9 @@ writes). The scenario comes from ``--scenario`` or, by default, the copy ``goals
 --scenario`` stored in the file. ``--compare-sim`` also runs the lockstep simulator with the
 distributed swap protocol (``goalswap sim --assignment protocol``) from the field's own
 initial state at mission time 0, at the field's control period, for the field's duration,
-and draws both on the same V(t) and formation-error figures.
+draws both on the same V(t) and formation-error figures, and puts the field / sim ratios of
+∫Σ‖δ‖² and ∫V, both runs' exchanges and their swap-backs in ``summary.json``'s
+``compare_sim`` (:mod:`ground.recording.fidelity`).
 
 Python API (``goalswap up`` calls it in-process): :func:`plot_recording`.
 """
@@ -24,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from ground.recording.contacts import contacts_from_summary
+from ground.recording.fidelity import compare_runs, compare_text
 from ground.recording.field_run import FieldData, field_contacts, field_data, field_run
 from ground.recording.reader import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
@@ -116,9 +119,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     summary["assignment"] = "protocol" if on else "off"
     if compare_sim:
         summary["compare_sim"] = {"run": SIM_RUN, "initial_state": "field at t = 0",
-                                  "integral_V_ratio_field_over_sim":
-                                      field.integral_v / runs[SIM_RUN].integral_v
-                                      if runs[SIM_RUN].integral_v > 0 else None}
+                                  **compare_runs(summary["field"], summary[SIM_RUN])}
     else:
         summary.pop("link", None)
     contacts = field_contacts(rec, fd.offset_s)
@@ -180,9 +181,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"{f['safety']['interventions']} safety interventions")
         if args.compare_sim:
             sim = s[SIM_RUN]
-            print(f"sim (protocol): {sim['n_swaps']} swaps, int V {sim['integral_V']:.4g}; "
-                  f"field/sim int V = "
-                  f"{s['compare_sim']['integral_V_ratio_field_over_sim']:.3g}")
+            print(f"sim (protocol): {sim['n_swaps']} swaps, int V {sim['integral_V']:.4g}, "
+                  f"int sum|d|^2 {sim['integral_sum_delta_sq']:.4g}; "
+                  + compare_text(s["compare_sim"]))
         out = Path(args.out) if args.out else find_recording(args.run).parent
         print(f"wrote {out / 'summary.json'} and figures in {out}")
     return 0

@@ -172,12 +172,13 @@ class IdealAssigner:
     """Algorithm 1 executed atomically at t_k (the paper's idealised setting)."""
 
     def __init__(self, goals: np.ndarray, k1: float, k2: float, comm_range_m: float,
-                 criterion: str = "paper", max_swaps: int = 1) -> None:
+                 criterion: str = "paper", max_swaps: int = 1, min_gain: float = 0.0) -> None:
         self.goals = goals
         self.k1, self.k2 = k1, k2
         self.comm_range_m = comm_range_m
         self.criterion = criterion
         self.max_swaps = max_swaps
+        self.min_gain = min_gain
         self.table: SlotView | None = None
 
     def start(self, table: SlotView) -> AssignmentView:
@@ -190,7 +191,7 @@ class IdealAssigner:
             return None, []
         self.table, recs = select_swaps(t_s, p, v, est, self.table, self.goals, self.k1,
                                         self.k2, self.comm_range_m, self.criterion,
-                                        self.max_swaps)
+                                        self.max_swaps, self.min_gain)
         return (AssignmentView.from_table(self.table) if recs else None), recs
 
 
@@ -215,7 +216,7 @@ class LockstepSim:
         a = scenario.assignment
         self.assigner: Assigner = assigner or IdealAssigner(
             scenario.goals, scenario.control.k1, scenario.control.k2, a.comm_range_m,
-            config.criterion, a.max_swaps_per_instant)
+            config.criterion, a.max_swaps_per_instant, a.min_gain)
         if config.criterion not in CRITERIA:
             raise SimError(f"unknown criterion {config.criterion!r}; expected one of "
                            f"{', '.join(CRITERIA)}")
