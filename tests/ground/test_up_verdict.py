@@ -218,6 +218,14 @@ def test_print_summary(capsys):
     assert capsys.readouterr().out == ("field run: 3 swaps, int V dt = 0.6123, int sum|d|^2 dt "
                                        "= 2.5, max|d| at t = 8.00 s: 0.0123 m, closest pair "
                                        "2-4 0.432 m\n")
+    # with goalswap up --compare-sim: a second line, the field/sim ratios
+    cmp = {"integral_sum_delta_sq_ratio_field_over_sim": 1.2, "integral_V_ratio_field_over_sim":
+           1.05, "field_exchanges": [[1, 2]], "sim_exchanges": [[1, 2]], "same_exchanges": True,
+           "field_swap_backs": [], "sim_swap_backs": []}
+    print_summary({"field": {"n_swaps": 1}, "compare_sim": cmp})
+    assert capsys.readouterr().out.splitlines()[1] == (
+        "compare-sim: field/sim int sum|d|^2 = 1.2, int V = 1.05; exchanges same (field 1-2; "
+        "sim 1-2); swap-backs field 0, sim 0")
 
 
 def test_a_follower_out_of_the_formation_degrades_the_run():
