@@ -54,7 +54,7 @@ def field_run(tmp_path_factory: pytest.TempPathFactory,
     # run from a directory that is not the repository's, with relative paths, as a user in a
     # terminal would: every process of the swarm must read them from the user's directory
     here = tmp_path_factory.mktemp("up")
-    cmd = _up_cmd("run", "--duration", str(FLIGHT_S),
+    cmd = _up_cmd("run", "--duration", str(FLIGHT_S), "--compare-sim",
                   scenario=os.path.relpath(PENTAGON, here))[0]
     proc = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=150)
     return here / "run", proc
@@ -153,6 +153,36 @@ def test_a_secure_run_leaks_no_secret(field_run):
     assert meta["secure"] is not None and (out / "secure" / "profile.json").exists()
     assert "tls/127.0.0.1:" in meta["router"]
     assert leaked(out, proc.stdout + proc.stderr) == []
+
+
+# How late the field's first exchange may come after the protocol sim's from the same start.
+# Measured (bench/bench_fidelity.py, 5 runs of Example 1 on the 2-core machine shared by
+# four sessions): 0.048-0.063 s late. 0.3 s leaves room for a first transaction lost to a
+# stalled loop and one retry at a later instant (period 0.05 s) on a loaded CI machine.
+FIRST_EXCHANGE_LAG_S = 0.3
+
+
+def test_compare_sim_prints_the_ratios_and_the_field_makes_the_sims_first_exchange(field_run):
+    """``goalswap up --compare-sim``: the field/sim line at the end of the run, the same
+    figures in summary.json, and the field commits the sim's first exchange (same pair) at
+    most FIRST_EXCHANGE_LAG_S after it, with no exchange undone."""
+    out, proc = field_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = next((x for x in proc.stdout.splitlines() if x.startswith("compare-sim: ")), None)
+    assert line is not None and "field/sim int sum|d|^2 = " in line, proc.stdout[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    cmp = summary["compare_sim"]
+    ratio = cmp["integral_sum_delta_sq_ratio_field_over_sim"]
+    assert ratio == pytest.approx(summary["field"]["integral_sum_delta_sq"]
+                                  / summary["sim_protocol"]["integral_sum_delta_sq"])
+    assert f"= {ratio:.3g}," in line
+    field_sw = sorted(summary["field"]["swaps"], key=lambda s: s["t"])
+    sim_sw = sorted(summary["sim_protocol"]["swaps"], key=lambda s: s["t"])
+    assert sim_sw, "the protocol sim of Example 1 makes a first exchange"
+    assert field_sw, f"the field made no exchange; the sim's first: {sim_sw[0]}"
+    assert sorted(field_sw[0]["agents"]) == sorted(sim_sw[0]["agents"]), (field_sw, sim_sw)
+    assert field_sw[0]["t"] - sim_sw[0]["t"] <= FIRST_EXCHANGE_LAG_S, (field_sw, sim_sw)
+    assert cmp["field_swap_backs"] == [], cmp["field_swap_backs"]
 
 
 def _sim_integral_v(tmp_path: Path, name: str, *args: str) -> tuple[float, dict]:
