@@ -106,7 +106,7 @@ class ControlConfig:
 CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/assignment.py)
 # ``[assignment] min_gain``: an exchange must lower the pair's criterion by more than this
 # fraction of e_cur (docs/swap-protocol.md "Minimum gain": the measurement behind it)
-DEFAULT_MIN_GAIN = 0.0
+DEFAULT_MIN_GAIN = 0.015
 MAX_MIN_GAIN = 0.9  # e_new >= 0, so a gain is at most e_cur; 1 would forbid every exchange
 
 

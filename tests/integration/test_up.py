@@ -156,9 +156,9 @@ def test_a_secure_run_leaks_no_secret(field_run):
 
 
 # How late the field's first exchange may come after the protocol sim's from the same start.
-# Measured (bench/bench_fidelity.py, 5 runs of Example 1 on the 2-core machine shared by
-# four sessions): 0.048-0.063 s late. 0.3 s leaves room for a first transaction lost to a
-# stalled loop and one retry at a later instant (period 0.05 s) on a loaded CI machine.
+# Measured (bench/bench_fidelity.py, 10 runs of Example 1 on the 2-core machine shared by
+# four sessions): 0.005-0.089 s late. 0.3 s leaves room for a first transaction lost to a
+# stalled loop and a retry at a later instant (period 0.05 s) on a loaded CI machine.
 FIRST_EXCHANGE_LAG_S = 0.3
 
 
