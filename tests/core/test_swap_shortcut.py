@@ -11,14 +11,16 @@ from agent.core.swap_select import Candidate, may_initiate, select_partner
 from agent.core.swap_types import LocalView, SwapConfig
 
 
-def _config(sc, criterion="paper"):
-    return SwapConfig(sc.goals, sc.slot_adjacency(), sc.control.k1, sc.control.k2, criterion)
+def _config(sc, criterion="paper", min_gain=0.0):
+    return SwapConfig(sc.goals, sc.slot_adjacency(), sc.control.k1, sc.control.k2, criterion,
+                      min_gain=min_gain)
 
 
+@pytest.mark.parametrize("min_gain", [0.0, 0.015, 0.3])
 @pytest.mark.parametrize("scenario", ["pentagon", "sphere14"])
-def test_no_means_select_partner_finds_nothing(scenario, request):
+def test_no_means_select_partner_finds_nothing(scenario, min_gain, request):
     sc = request.getfixturevalue(scenario)
-    cfg = _config(sc)
+    cfg = _config(sc, min_gain=min_gain)
     n, d = sc.n_agents, sc.dim
     rng = np.random.default_rng(4)
     counts = {"no": 0, "pick": 0}
