@@ -158,15 +158,30 @@ def _polish(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float], lam: Se
     # constraints Hildreth made active or left violated, or that u_nom violates; where
     # Hildreth stopped early it may not have reached a constraint of the set yet, so the
     # constraints that the tried projections break join the candidates for a second round
-    cand = {k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom)
+    cand = _distinct(normals, bounds,
+                     {k for k, x in enumerate(lam) if x > 0.0} | violated(u_h) | violated(u_nom))
     for _ in range(2):
         if not cand or len(cand) > _POLISH_MAX:  # a bounded amount of work per tick
             return None
         best, broken = _best_projection(u_nom, normals, bounds, sorted(cand), tol)
         if best is not None or broken <= cand:
             break
-        cand |= broken
+        cand = _distinct(normals, bounds, cand | broken)
     return None if best is None else (best[1], best[2])
+
+
+def _distinct(normals: Sequence[Vec], bounds: Sequence[float], cand: set[int]) -> set[int]:
+    """``cand`` without the constraints another one of it makes redundant: the same normal
+    and a bound no tighter (several neighbours at one point give identical constraints;
+    five of them made the candidate set too large to polish, and the filter fell back to
+    the relaxed answer, breaking a barrier it could keep by 0.018 m/s^2)."""
+    out: set[int] = set()
+    for k in sorted(cand, key=lambda i: bounds[i]):  # tightest first
+        nk = normals[k]
+        if not any(all(abs(a - b) <= 1e-12 for a, b in zip(nk, normals[j], strict=True))
+                   for j in out):
+            out.add(k)
+    return out
 
 
 def _best_projection(u_nom: Vec, normals: Sequence[Vec], bounds: Sequence[float],

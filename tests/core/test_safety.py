@@ -267,6 +267,23 @@ def test_when_a_command_can_keep_every_barrier_the_filter_finds_one(dim, data):
     assert all(math.isfinite(a) for a in res.u)
 
 
+
+def test_neighbours_at_one_point_do_not_make_a_keepable_barrier_break():
+    """Five neighbours at the same point give five identical constraints: the polish keeps
+    one of them, finds the projection and every barrier is kept (the candidate set was too
+    large to polish and the relaxed answer broke one by 0.018 m/s^2; found by hypothesis
+    in test_when_a_command_can_keep_every_barrier_the_filter_finds_one)."""
+    prm = SafetyParams(0.4, 2.0, 3.0, 1e6, 10.0, deflect=0.0)
+    p, v = (-1.15625, 0.0), (0.0, 0.0)
+    qs = [(-0.5, 1.0), *[(0.0, 0.0)] * 5, (-1.25, -0.25)]
+    ws = [(0.0, -1.0), *[(0.0, 0.0)] * 6]
+    cons = [constraint((p[0] - q[0], p[1] - q[1]), (v[0] - w[0], v[1] - w[1]), prm)
+            for q, w in zip(qs, ws, strict=True)]
+    res = filter_accel((4.0, 0.0), p, v, qs, ws, prm)
+    assert max_violation(res.u, [c[0] for c in cons], [c[1] for c in cons]) <= 1e-6
+    # the projection scipy's linprog agrees is feasible: (2.6075, 0.6746)
+    assert res.u == pytest.approx((2.6075347, 0.6746435), abs=1e-6)
+
 def test_a_constraint_hildreth_had_not_reached_is_found_by_the_polish():
     """Found by the property test above: 3-D, a neighbour on top of the agent, one just
     below and one closing fast. Hildreth's 60 sweeps stop before the fourth constraint
