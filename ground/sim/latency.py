@@ -106,7 +106,8 @@ class HopLatency:
                  edges_s: Sequence[float], source: str = "",
                  levels: Sequence[float] = LEVELS) -> HopLatency:
         """The model of (latency s, mission time of the send s) samples per kind, one phase
-        per window before each of ``edges_s``; the last window is the model itself."""
+        per window before each of ``edges_s``; the last window is the model itself (all the
+        samples when none was sent in it: a run whose exchanges all came early)."""
         edges = sorted(edges_s)
         bounds = [-math.inf, *edges, math.inf]
 
@@ -118,7 +119,10 @@ class HopLatency:
             w = window(lo, hi)
             if any(w.values()):
                 phases.append((hi, cls.of_samples(w, f"t < {hi:g} s", levels)))
-        rest = cls.of_samples(window(bounds[-2], math.inf), source, levels)
+        last = window(bounds[-2], math.inf)
+        if not any(last.values()):  # nothing sent after the last edge: every sample serves
+            last = window(-math.inf, math.inf)
+        rest = cls.of_samples(last, source, levels)
         return cls(rest.levels, rest.quantiles_s, rest.counts, source, tuple(phases))
 
     @classmethod
@@ -198,49 +202,27 @@ def load_latency(path: str | Path) -> HopLatency:
     return HopLatency.from_dict(data, str(p))
 
 
-# Measured on this 2-core machine, 2026-12-22, with helper A's on-arrival receive path
-# (branch arrive 3b03f9f merged onto simlat), under the shared lock:
-#   flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_hops.py --runs 5 --write F
-# (5 x goalswap up scenarios/pentagon.toml --headless --duration 8; 375 hops, every one sent
-# in the mission's first half second, where Example 1's exchanges are; p50 22 / 13 / 11 ms
-# for hops sent before 0.15 s, at 0.15-0.25 s, after (the phases): the start burst, not the
-# handling path -- on-arrival or at the tick, the same pooled p50 14.7 ms; see
-# docs/architecture-notes.md, "How far the field may lie from the simulator").
-# Re-measure after changes to the field's timing and paste --print's output here.
+# Measured on this 2-core machine, 2026-12-22, on main after protocol I/O on arrival, the
+# quiet start (one BLAS thread per field process) and eq. (2)'s catch-up after a stall:
+#   .venv/bin/python bench/bench_hops.py --runs 5 --phases --write F
+# (5 x goalswap up scenarios/pentagon.toml --headless --duration 8; 209 hops, all sent in
+# the mission's first 0.25 s, where Example 1's exchanges are: p50 1.2 ms, p99 3.7 ms).
+# One pooled model: split at 0.15 s / 0.25 s the windows differ by less than their scatter
+# (p50 1.27 / 1.00 ms). Before (tick-polled, and the OpenBLAS workers of every follower
+# spinning at mission start) the same command measured p50 14.7 ms, p99 77 ms, and 22 ms
+# p50 before 0.15 s; see docs/architecture-notes.md, "How far the field may lie from the
+# simulator". Re-measure after changes to the field's timing and paste the model here.
 FIELD_HOPS = HopLatency.from_dict({
     "schema": "goalswap.hops/1",
-    "source": "bench/bench_hops.py --runs 5 (pentagon, 8 s), on-arrival receive path, "
-              "2026-12-22",
+    "source": "bench/bench_hops.py --runs 5 --phases (pentagon, 8 s), on arrival, one BLAS "
+              "thread, 2026-12-22",
     "levels": list(LEVELS),
     "quantiles_ms": {
-        "all": [1.721, 3.265, 4.551, 6.644, 10.825, 16.458, 21.173, 26.671, 35.053, 39.416],
-        "prepare": [3, 5.061, 5.471, 6.983, 10.589, 15.585, 20.388, 23.961, 27.835, 28.294],
-        "vote": [2.475, 3.303, 3.582, 7.299, 13.117, 17.746, 24.434, 27.649, 33.82, 36.077],
-        "decision": [1.909, 2.623, 4.661, 6.41, 9.631, 15.903, 21.66, 30.645, 37.471, 39.416],
-        "ack": [1.721, 3.961, 4.824, 6.644, 10.146, 15.714, 19.815, 21.21, 25.145, 26.447],
+        "all": [0.373, 0.43, 0.523, 0.767, 1.192, 1.727, 2.283, 2.669, 3.69, 3.997],
+        "prepare": [0.534, 0.623, 0.714, 0.996, 1.398, 1.939, 2.465, 2.77, 3.752, 3.997],
+        "vote": [0.373, 0.433, 0.521, 0.646, 0.928, 1.235, 1.667, 1.914, 2.208, 2.281],
+        "decision": [0.382, 0.403, 0.497, 0.738, 1.125, 1.681, 2.066, 2.724, 3.168, 3.315],
+        "ack": [0.384, 0.404, 0.452, 0.916, 1.364, 2.012, 2.494, 3.026, 3.709, 3.713],
     },
-    "counts": {"all": 144, "prepare": 30, "vote": 35, "decision": 35, "ack": 44},
-    "phases": [
-        {"schema": "goalswap.hops/1", "until_s": 0.15, "source": "t < 0.15 s",
-         "levels": list(LEVELS),
-         "quantiles_ms": {
-             "all": [2.599, 6.842, 11.046, 15.498, 22.208, 29.591, 43.887, 53.324, 91.015, 94.652],
-             "prepare": [4.329, 7.479, 9.822, 15.398, 24.393,
-                         33.355, 48.379, 73.997, 92.875, 94.652],
-             "vote": [2.599, 6.706, 12.594, 18.062, 21.898, 27.618, 37.993, 43.874, 54.72, 56.525],
-         },
-         "counts": {"all": 109, "prepare": 55, "vote": 40},
-        },
-        {"schema": "goalswap.hops/1", "until_s": 0.25, "source": "t < 0.25 s",
-         "levels": list(LEVELS),
-         "quantiles_ms": {
-             "all": [1.216, 2.695, 4.809, 7.719, 13.402, 21.706, 42.08, 45.705, 69.255, 84.093],
-             "prepare": [1.594, 2.212, 2.555, 6.721, 12.213, 19.761, 42.944, 57.245, 67.41, 69.719],
-             "vote": [2.496, 4.475, 6.616, 7.562, 11.101, 15.788, 36.346, 43.253, 59.308, 67.509],
-             "decision": [1.216, 3.07, 5.145, 8.72, 16.134, 23.963, 42.495, 60.181, 78.289, 84.093],
-             "ack": [2.693, 4.446, 5.52, 9.976, 15.94, 21.767, 27.963, 37.482, 42.646, 42.746],
-         },
-         "counts": {"all": 122, "prepare": 25, "vote": 35, "decision": 33, "ack": 29},
-        },
-    ],
+    "counts": {"all": 209, "prepare": 52, "vote": 52, "decision": 52, "ack": 53},
 })

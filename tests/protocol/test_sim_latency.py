@@ -168,3 +168,13 @@ def test_phases_give_early_hops_their_own_distribution_and_survive_json():
     assert back.at(0.05).of_kind("vote") == pytest.approx(model.at(0.05).of_kind("vote"))
     with pytest.raises(LatencyError, match="phases"):
         HopLatency(LEVELS, model.quantiles_s, {}, "", ((0.2, model), (0.1, model)))
+
+
+def test_a_run_whose_hops_all_came_before_the_last_edge_still_gives_a_model():
+    """Every exchange committed early (the field since protocol I/O on arrival): the phase
+    after the last edge has no samples, and it takes all of them instead of failing."""
+    early = [(0.001 + t / 1e5, t / 1000) for t in range(0, 100)]  # sent before 0.1 s
+    model = HopLatency.of_timed({"vote": early}, [0.15, 0.25])
+    rng = random.Random(0)
+    assert 0.001 <= model.sample_s("vote", rng, 1.0) <= 0.002
+    assert model.counts["all"] == 100
