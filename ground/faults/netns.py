@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import os
 import selectors
-import shutil
 import signal
 import socket
 import subprocess
@@ -35,6 +34,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ground.launch.netns_hosts import ip as _ip
+from ground.launch.netns_hosts import netns_unavailable, wait_listening
 from ground.launch.processes import free_tcp_port, free_udp_offset
 from gscommon.errors import GoalswapError
 
@@ -42,26 +43,6 @@ if TYPE_CHECKING:
     from ground.faults.harness import CaseResult
 
 __all__ = ["Partition", "UdpRelay", "netns_unavailable", "run_partition_case"]
-
-
-def netns_unavailable() -> str:
-    """Why this process cannot build namespaces ('' if it can)."""
-    if os.geteuid() != 0:
-        return "needs root (ip netns add): run the campaign as root to include the partition"
-    if shutil.which("ip") is None:
-        return "no 'ip' command (iproute2)"
-    probe = f"gsprobe{os.getpid()}"
-    r = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"ip netns add failed: {r.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
-    return ""
-
-
-def _ip(*args: str) -> None:
-    r = subprocess.run(["ip", *args], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"ip {' '.join(args)}: {r.stderr.strip()}")
 
 
 class UdpRelay:
@@ -179,15 +160,10 @@ class Partition:
         log.close()
 
     def _wait_port(self, ns: str, host: str, port: int, timeout_s: float = 15.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        probe = (f"import socket,sys; s=socket.socket(); s.settimeout(0.2); "
-                 f"sys.exit(s.connect_ex(({host!r}, {port})))")
-        while time.monotonic() < deadline:
-            if subprocess.run(["ip", "netns", "exec", ns, sys.executable, "-c", probe],
-                              capture_output=True).returncode == 0:
-                return
-            time.sleep(0.2)
-        raise RuntimeError(f"router in {ns} did not listen on {host}:{port}")
+        try:
+            wait_listening(ns, host, port, timeout_s)
+        except RuntimeError:
+            raise RuntimeError(f"router in {ns} did not listen on {host}:{port}") from None
 
     def start(self, mission_s: float, recording: Path) -> None:
         """Routers, relay, plant, recorder, leader, then the followers on both sides."""

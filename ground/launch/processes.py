@@ -82,12 +82,13 @@ class Procs:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
-    def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
+    def start(self, name: str, *args: str, prefix: Sequence[str] = ()) -> subprocess.Popen[bytes]:
+        """``goalswap ARGS`` (``prefix`` before it: e.g. ``ip netns exec NS``)."""
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - child owns it
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         # the children inherit our working directory: the paths a user typed (scenario,
         # --out) mean the same to every process of the swarm
-        p = subprocess.Popen([sys.executable, "-m", "ground.cli", *args], stdout=log,
+        p = subprocess.Popen([*prefix, sys.executable, "-m", "ground.cli", *args], stdout=log,
                              stderr=subprocess.STDOUT, env=env, start_new_session=True,
                              preexec_fn=_child_setup if _PRCTL is not None else None)
         log.close()
