@@ -150,11 +150,12 @@ class HostProcs:
 
     def __init__(self, run_dir: Path) -> None:
         self.procs = Procs(run_dir)
-        self.where: dict[str, str] = {}  # process name -> host name
 
     def start(self, name: str, host: Host, *args: str) -> None:
         self.procs.start(name, *args, prefix=("ip", "netns", "exec", host.ns))
-        self.where[name] = host.name
+
+    def names(self) -> list[str]:
+        return list(self.procs.procs)
 
     def log(self, name: str) -> str:
         try:
@@ -170,7 +171,7 @@ class HostProcs:
         a group last."""
         named = {n for g in groups for n in g}
         codes: dict[str, int | None] = {}
-        for g in [*groups, [n for n in self.procs.procs if n not in named]]:
+        for g in [*groups, [n for n in self.names() if n not in named]]:
             if members := [n for n in g if n in self.procs.procs]:
                 codes.update(self.procs.stop(timeout_s=8.0, only=members))
         return codes
@@ -263,7 +264,7 @@ def fly_multihost(scenario: str, run_dir: Path, split: Mapping[str, Sequence[int
         run.problems.append(str(exc))
     finally:
         try:
-            agents = [n for n in procs.procs.procs if n.startswith("agent")]
+            agents = [n for n in procs.names() if n.startswith("agent")]
             run.codes = procs.stop([["monitor"], agents, ["leader"], ["recorder"], ["plant"],
                                     [f"router@{h}" for h in reversed(hosts)]])
         finally:
