@@ -10,6 +10,8 @@
     python3 dev.py faults --soak 100 [--seed S]   # 100 random faults, a summary table
     python3 dev.py fuzz [--n N] [TARGET ...]   # fuzz every network decoder, N inputs each
                             # (default 1e5; atheris, coverage-guided): docs/deployment.md
+    python3 dev.py docker   # build the image, fly Example 1 in docker compose, clean up
+                            # (root; starts a private dockerd if none runs): docs/deployment.md
 
 The venv is (re)installed whenever pyproject.toml changes (a hash stamp in .venv).
 """
@@ -79,6 +81,10 @@ def main(argv: list[str]) -> int:
             return run([str(PY), "bench/fault_soak.py", "--n", *rest[1:]])
         return run([str(PY), "-m", "pytest", "-q", "-s", "-m", "faults",
                     "tests/integration/test_faults.py", "tests/integration/test_attacks.py",
+                    *rest])
+    if task == "docker":
+        ensure_venv("test")
+        return run([str(PY), "-m", "pytest", "-q", "-s", "-m", "docker", "tests/docker",
                     *rest])
     if task == "fuzz":
         ensure_venv("test,fuzz")

@@ -2,24 +2,27 @@
 # Swarm 'sphere14': scenario 'sphere14', 14 follower service(s), plant shared.
 # Build the image first (from the repository root):
 #   docker build -f docker/Dockerfile -t goalswap:latest .
-# then: docker compose -f <this file> up -d; docker compose -f <this file> logs -f monitor
+# then (Compose v2; docker-compose 1.29 takes the same -p/-f): docker compose -p goalswap-sphere14 -f <this file> up -d
+#   docker compose -p goalswap-sphere14 -f <this file> logs -f monitor
+# router: zenohd (eclipse/zenoh:1.10.2); network: bridge.
 # zenoh: every process connects to tcp/router:7447 (no multicast scouting); INSECURE (no --secure): anyone who reaches the router commands the swarm.
-# MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds 0.0.0.0 and
+# MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds its address and
 # learns each agent's address from its heartbeat, as PX4 does (docs/deployment.md).
-name: "goalswap-sphere14"
 services:
   router:
-    image: "goalswap:latest"
+    image: "eclipse/zenoh:1.10.2"
     init: true
     restart: "unless-stopped"
-    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
-    ports: ["127.0.0.1:7447:7447"]
+    entrypoint: ["/zenohd"]
+    command: ["--config", "/etc/zenoh/zenohd.json5", "--listen", "tcp/0.0.0.0:7447"]
+    volumes: ["./zenohd.json5:/etc/zenoh/zenohd.json5:ro"]
     healthcheck:
-      test: ["CMD", "goalswap", "health", "router", "--swarm", "sphere14", "--zenoh", "tcp/127.0.0.1:7447", "--timeout", "5"]
+      test: ["CMD", "wget", "-q", "-T", "5", "-O", "/dev/null", "http://127.0.0.1:8000/@/*/router"]
       interval: "10s"
       timeout: "8s"
       retries: 3
-      start_period: "30s"
+      start_period: "10s"
+    ports: ["127.0.0.1:7447:7447"]
   plant:
     image: "goalswap:latest"
     init: true

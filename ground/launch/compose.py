@@ -51,6 +51,7 @@ from pathlib import PurePosixPath
 from typing import Any
 
 from ground.launch.agent_command import agent_command
+from ground.secure.acl import build_acl
 from gscommon.errors import GoalswapError
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
@@ -62,6 +63,13 @@ __all__ = ["ComposeError", "ComposeOptions", "build_compose", "build_parser", "d
 
 ROUTER_SERVICE = "router"
 ZENOH_PORT = 7447
+# the eclipse-zenoh version pyproject.toml pins (1.10.x); zenohd speaks the same protocol
+ZENOHD_IMAGE = "eclipse/zenoh:1.10.2"
+ZENOHD_CONFIG = "zenohd.json5"
+ZENOHD_SECURE_CONFIG = "zenohd-secure.json5"
+ZENOHD_CONFIG_MOUNT = "/etc/zenoh"
+# zenohd's REST plugin, bound to the router's loopback only: its healthcheck asks it
+ZENOHD_REST = "127.0.0.1:8000"
 SCENARIO_MOUNT = "/scenarios"
 SECURE_MOUNT = "/secure"
 RUNS_MOUNT = "/runs"
@@ -126,6 +134,23 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--publish-addr", default="127.0.0.1", metavar="ADDR",
                     help="host address the router's port is published on (default 127.0.0.1: "
                          "this host only; 0.0.0.0 every interface)")
+    ap.add_argument("--network", choices=("bridge", "host"), default="bridge",
+                    help="bridge (default): one compose network, services by name; host: "
+                         "every service in the host's network namespace on 127.0.0.1 "
+                         "(one machine, tests); --publish-port is then the router's port")
+    ap.add_argument("--port-offset", type=port_number(lo=0), default=0, metavar="K",
+                    help="added to every MAVLink port of the plant and the agents (the "
+                         "plant's --port-offset; default 0: PX4 SITL's ports)")
+    ap.add_argument("--router", choices=("zenohd", "goalswap"), default="zenohd",
+                    help="zenohd (default): the zenoh project's router image configured "
+                         "from docker/zenohd.json5; goalswap: `goalswap router` in the "
+                         "goalswap image (machines that cannot pull --router-image)")
+    ap.add_argument("--router-image", default=ZENOHD_IMAGE, metavar="IMAGE",
+                    help=f"image of the zenohd router (default {ZENOHD_IMAGE}, the version "
+                         "of the eclipse-zenoh package goalswap pins)")
+    ap.add_argument("--docker-dir", default=".", metavar="DIR",
+                    help="host directory holding zenohd*.json5, relative to the compose file "
+                         "(default .: the file is written into docker/)")
     ap.add_argument("--secure", default=None, metavar="DIR",
                     help="security profile directory (goalswap secure init DIR --router-host "
                          "router), relative to the compose file like --runs-dir: TLS, "
@@ -179,14 +204,57 @@ class ComposeOptions:
         self.monitor = not args.no_monitor
         self.no_ga = args.no_ga
         self.argv = tuple(argv)
+        self._network_and_router(args, n)
+
+    def _network_and_router(self, args: argparse.Namespace, n: int) -> None:
+        self.network = args.network
+        if self.network == "host" and args.publish_mavlink:
+            raise ComposeError("--publish-mavlink with --network host: the plant's ports are "
+                               "the host's already")
+        if self.network == "host" and not args.publish_port:
+            raise ComposeError("--publish-port 0 with --network host: the router needs a "
+                               "port (it is the host's)")
+        self.port_offset = args.port_offset
+        if args.plant != "none":
+            self.mavlink_base += self.port_offset
+        if not 0 < self.mavlink_base < 65536 - n:
+            raise ComposeError(f"--port-offset {self.port_offset}: MAVLink ports beyond 65535")
+        self.router = args.router
+        if not args.router_image or any(c.isspace() for c in args.router_image):
+            raise ComposeError(f"--router-image {args.router_image!r}: expected an image "
+                               "reference")
+        self.router_image = args.router_image
+        self.docker_dir = _host_dir(args.docker_dir, "--docker-dir")
+        if self.router == "zenohd" and self.secure and self.network == "host":
+            raise ComposeError("--secure --network host with --router zenohd: its health "
+                               "probe (REST on 127.0.0.1:8000) would be the host's; use "
+                               "--router goalswap")
+        if self.router == "zenohd" and self.secure and self.router_connect:
+            raise ComposeError("--secure --router-connect with --router zenohd: zenohd "
+                               "would need the router's password in its file; use "
+                               "--router goalswap")
 
     @property
     def proto(self) -> str:
         return "tls" if self.secure else "tcp"
 
     @property
+    def router_host(self) -> str:
+        return "127.0.0.1" if self.network == "host" else ROUTER_SERVICE
+
+    @property
+    def router_port(self) -> int:
+        """The port the router listens on inside its network namespace."""
+        return self.publish_port if self.network == "host" else ZENOH_PORT
+
+    @property
     def zenoh(self) -> str:
-        return f"{self.proto}/{ROUTER_SERVICE}:{ZENOH_PORT}"
+        return f"{self.proto}/{self.router_host}:{self.router_port}"
+
+    @property
+    def router_listen(self) -> str:
+        host = "127.0.0.1" if self.network == "host" else "0.0.0.0"
+        return f"{self.proto}/{host}:{self.router_port}"
 
     def secure_args(self) -> list[str]:
         return ["--secure", SECURE_MOUNT] if self.secure else []
@@ -258,6 +326,8 @@ def _host_dir(text: str, flag: str) -> str:
 
 def plant_service(opts: ComposeOptions, vehicle: int) -> str:
     """The service hosting ``vehicle`` (or the MAVLink host with ``--plant none``)."""
+    if opts.network == "host" and opts.plant != "none":
+        return "127.0.0.1"
     if opts.plant == "shared":
         return "plant"
     if opts.plant == "per-vehicle":
@@ -276,7 +346,10 @@ def _health(role: str, opts: ComposeOptions, *extra: str, zenoh: str | None = No
 
 
 def _base(opts: ComposeOptions, restart: str) -> dict[str, Any]:
-    return {"image": opts.image, "init": True, "restart": restart}
+    base: dict[str, Any] = {"image": opts.image, "init": True, "restart": restart}
+    if opts.network == "host":
+        base["network_mode"] = "host"
+    return base
 
 
 def _needs(*services: str) -> dict[str, Any]:
@@ -300,29 +373,81 @@ def build_compose(opts: ComposeOptions) -> dict[str, Any]:
     for i in opts.followers:
         services[f"agent-{i}"] = _agent_service(opts, i, scen_vol)
     services |= _ground_services(opts, scen_vol)
-    return {"name": f"goalswap-{opts.swarm}", "services": services}
+    for svc in services.values():  # a role's part and its healthcheck's share profile files
+        if "volumes" in svc:  # (compose rejects a repeated mount)
+            svc["volumes"] = list(dict.fromkeys(svc["volumes"]))
+    # no top-level `name:` (docker-compose 1.29 rejects it): the project name goes on the
+    # command line (`-p goalswap-<swarm>`, see the header) or in COMPOSE_PROJECT_NAME
+    return {"services": services}
+
+
+def project_name(opts: ComposeOptions) -> str:
+    """The compose project name the header tells users to pass with ``-p``."""
+    return f"goalswap-{opts.swarm}"
 
 
 def _router_service(opts: ComposeOptions) -> dict[str, Any]:
-    router_cmd = ["router", "--listen", f"{opts.proto}/0.0.0.0:{ZENOH_PORT}",
-                  *opts.secure_args()]
-    for ep in opts.router_connect:
-        router_cmd += ["--connect", ep]
-    router = _base(opts, "unless-stopped") | {"command": router_cmd}
-    if opts.secure:
-        router["volumes"] = [*opts.secure_volumes("router"), *opts.secure_volumes("monitor")]
-    if opts.publish_port:
+    if opts.router == "zenohd":
+        router = _zenohd_service(opts)
+    else:
+        router_cmd = ["router", "--listen", opts.router_listen, *opts.secure_args()]
+        for ep in opts.router_connect:
+            router_cmd += ["--connect", ep]
+        router = _base(opts, "unless-stopped") | {"command": router_cmd}
+        if opts.secure:
+            router["volumes"] = [*opts.secure_volumes("router"),
+                                 *opts.secure_volumes("monitor")]
+    if opts.publish_port and opts.network == "bridge":
         router["ports"] = [f"{opts.publish_addr}:{opts.publish_port}:{ZENOH_PORT}"]
-    router["healthcheck"] = _health("router", opts,
-                                    zenoh=f"{opts.proto}/127.0.0.1:{ZENOH_PORT}")
+    if opts.router == "goalswap":
+        router["healthcheck"] = _health(
+            "router", opts, zenoh=f"{opts.proto}/127.0.0.1:{opts.router_port}")
+    return router
+
+
+def _zenohd_service(opts: ComposeOptions) -> dict[str, Any]:
+    """zenohd (the eclipse/zenoh image: alpine, entrypoint ``/zenohd``) configured from
+    docker/zenohd.json5 or, with ``--secure``, docker/zenohd-secure.json5 (the same keys plus
+    TLS, user/password and the profile's access rules, read from /secure)."""
+    conf = ZENOHD_SECURE_CONFIG if opts.secure else ZENOHD_CONFIG
+    cmd = ["--config", f"{ZENOHD_CONFIG_MOUNT}/{conf}", "--listen", opts.router_listen]
+    for ep in opts.router_connect:
+        cmd += ["--connect", ep]
+    if opts.secure:
+        # the profile's rules for this swarm (what `goalswap secure init` writes into
+        # router/acl.json5); zenoh reads one configuration file, so they come as --cfg
+        acl = build_acl(opts.swarm, range(1, opts.sc.n_agents + 1))
+        cmd += ["--cfg", "access_control:" + json.dumps(acl, separators=(",", ":"))]
+    # the image's /entrypoint.sh passes "$@" unquoted through a shell: call zenohd itself
+    router: dict[str, Any] = {"image": opts.router_image, "init": True,
+                              "restart": "unless-stopped", "entrypoint": ["/zenohd"]}
+    if opts.network == "host":
+        router["network_mode"] = "host"
+    router["command"] = cmd
+    vols = [f"{opts.docker_dir}/{conf}:{ZENOHD_CONFIG_MOUNT}/{conf}:ro"]
+    if opts.secure:
+        # zenohd reads its files as root: the router's part of the profile, no more
+        d, m = opts.secure, SECURE_MOUNT
+        vols += [f"{d}/ca.pem:{m}/ca.pem:ro", f"{d}/roles/router:{m}/roles/router:ro",
+                 f"{d}/router:{m}/router:ro"]
+    router["volumes"] = vols
+    # busybox wget asks the REST plugin (bound to the router's loopback) for the router's
+    # own admin entry: answered once zenohd runs with its configuration
+    router["healthcheck"] = {
+        "test": ["CMD", "wget", "-q", "-T", "5", "-O", "/dev/null",
+                 f"http://{ZENOHD_REST}/@/*/router"],
+        "interval": "10s", "timeout": "8s", "retries": 3, "start_period": "10s"}
     return router
 
 
 def _plant_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
     """``plant`` (shared), ``plant-<i>`` (per-vehicle) or nothing (``--plant none``)."""
-    plant_cmd = ["plant", opts.scenario_in_container, "--host", "0.0.0.0", "--truth",
+    bind = "127.0.0.1" if opts.network == "host" else "0.0.0.0"
+    plant_cmd = ["plant", opts.scenario_in_container, "--host", bind, "--truth",
                  opts.swarm, "--zenoh-connect", opts.zenoh, *opts.secure_args()]
-    base_port = PortConfig().offboard_local
+    if opts.port_offset:
+        plant_cmd += ["--port-offset", str(opts.port_offset)]
+    base_port = opts.mavlink_base
     services: dict[str, Any] = {}
     if opts.plant == "shared":
         plant = _base(opts, "on-failure:5") | {"command": plant_cmd, "volumes": [
@@ -347,16 +472,20 @@ def _plant_services(opts: ComposeOptions, scen_vol: str) -> dict[str, Any]:
     return services
 
 
+def _plant_name(opts: ComposeOptions, vehicle: int) -> str:
+    return "plant" if opts.plant == "shared" else f"plant-{vehicle}"
+
+
 def _agent_service(opts: ComposeOptions, i: int, scen_vol: str) -> dict[str, Any]:
     """Follower ``i``, reaching its vehicle at ``udpout:<plant service or host>:<port>``."""
     host = plant_service(opts, i)
     cmd = agent_command(opts.scenario_in_container, i, opts.swarm, opts.zenoh,
                         f"udpout:{host}:{opts.mavlink_base + i - 1}", no_ga=opts.no_ga,
                         secure=SECURE_MOUNT if opts.secure else None)
-    needs = [ROUTER_SERVICE] + ([host] if opts.plant != "none" else [])
+    needs = [ROUTER_SERVICE] + ([_plant_name(opts, i)] if opts.plant != "none" else [])
     agent = _base(opts, "on-failure:5") | {"command": cmd, "volumes": [
         scen_vol, *opts.secure_volumes(f"follower-{i}", [i]), *opts.secure_volumes("monitor")]}
-    if opts.plant == "none":  # e.g. PX4 SITL on the docker host (host.docker.internal)
+    if opts.plant == "none" and opts.network == "bridge":  # e.g. PX4 SITL on the host
         agent["extra_hosts"] = ["host.docker.internal:host-gateway"]
     return agent | {"depends_on": _needs(*needs),
                     # 30 s: on a small machine 14 checks every 10 s cost more CPU than they tell
@@ -420,18 +549,22 @@ def render(opts: ComposeOptions) -> str:
     """The whole file: a header naming the command that made it, then the document."""
     cmd = " ".join(shlex.quote(a) for a in ("goalswap", "compose", *opts.argv))
     n_f = len(opts.followers)
+    router = f"zenohd ({opts.router_image})" if opts.router == "zenohd" else "goalswap router"
     head = [
         f"# Generated by `{cmd}` - do not edit; regenerate.",
         f"# Swarm {opts.swarm!r}: scenario {opts.sc.name!r}, {n_f} follower service(s), "
         f"plant {opts.plant}.",
         "# Build the image first (from the repository root):",
         "#   docker build -f docker/Dockerfile -t goalswap:latest .",
-        "# then: docker compose -f <this file> up -d; docker compose -f <this file> logs -f "
-        "monitor",
+        f"# then (Compose v2; docker-compose 1.29 takes the same -p/-f): docker compose -p "
+        f"{project_name(opts)} -f <this file> up -d",
+        f"#   docker compose -p {project_name(opts)} -f <this file> logs -f monitor",
+        f"# router: {router}; network: {opts.network}.",
         f"# zenoh: every process connects to {opts.zenoh} (no multicast scouting)"
         + (f"; profile {opts.secure} mounted per role at {SECURE_MOUNT}." if opts.secure else
            "; INSECURE (no --secure): anyone who reaches the router commands the swarm."),
-        "# MAVLink: agent i sends to udpout:<plant>:<14580+i-1>; the plant binds 0.0.0.0 and",
+        f"# MAVLink: agent i sends to udpout:<plant>:<{opts.mavlink_base}+i-1>; the plant binds "
+        "its address and",
         "# learns each agent's address from its heartbeat, as PX4 does (docs/deployment.md).",
     ]
     return "\n".join(head) + "\n" + dump_yaml(build_compose(opts))

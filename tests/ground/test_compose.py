@@ -125,8 +125,47 @@ def parse_command(cmd: list[str], monkeypatch: pytest.MonkeyPatch) -> argparse.N
     raise AssertionError(f"goalswap {name}: main() returned without parsing arguments")
 
 
+def zenohd_command(svc: dict[str, Any]) -> argparse.Namespace:
+    """The router service's zenohd command line, parsed with zenohd's own flags (`zenohd
+    --help` of 1.10: -c/--config, -l/--listen, -e/--connect, --cfg KEY:VALUE)."""
+    assert svc["image"] == compose.ZENOHD_IMAGE and svc["entrypoint"] == ["/zenohd"]
+    ap = argparse.ArgumentParser(prog="zenohd", exit_on_error=False)
+    ap.add_argument("-c", "--config")
+    ap.add_argument("-l", "--listen", action="append", default=[])
+    ap.add_argument("-e", "--connect", action="append", default=[])
+    ap.add_argument("--cfg", action="append", default=[])
+    return ap.parse_args(svc["command"])
+
+
+def zenohd_config(svc: dict[str, Any], docker_dir: Path = DOCKER_DIR) -> Any:
+    """The zenoh.Config the router service runs with: its mounted file (read with zenoh's
+    own parser) plus its --listen/--connect/--cfg, applied as zenohd applies them."""
+    import zenoh
+
+    ns = zenohd_command(svc)
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in svc["volumes"]}
+    host = docker_dir / mounts[ns.config]
+    conf = zenoh.Config.from_file(str(host))
+    if ns.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(ns.listen))
+    if ns.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(ns.connect))
+    for kv in ns.cfg:
+        key, _, value = kv.partition(":")
+        conf.insert_json5(key, value)
+    return conf
+
+
 def test_every_service_command_and_healthcheck_parses(committed, monkeypatch):
     for name, svc in committed["services"].items():
+        if name == "router":
+            conf = zenohd_config(svc)
+            assert json.loads(conf.get_json("mode")) == "router"
+            rest = json.loads(conf.get_json("plugins"))["rest"]["http_port"]
+            probe = svc["healthcheck"]["test"]
+            assert probe[:2] == ["CMD", "wget"] and probe[-1] == f"http://{rest}/@/*/router"
+            assert rest.startswith("127.0.0.1:")  # the container's loopback only
+            continue
         ns = parse_command(svc["command"], monkeypatch)
         assert ns is not None, name
         hc = svc.get("healthcheck")
@@ -159,16 +198,19 @@ def test_services_cover_the_scenario(committed, sphere14):
     agents = {int(n.split("-")[1]) for n in services if n.startswith("agent-")}
     assert agents == set(range(1, sphere14.n_agents + 1)) and len(agents) == 14
     assert {"router", "plant", "leader", "recorder", "monitor"} <= set(services)
-    assert committed["name"] == "goalswap-sphere14"
+    # docker-compose 1.29 rejects a top-level name: the header gives `-p goalswap-sphere14`
+    assert "name" not in committed
+    assert "-p goalswap-sphere14 -f" in COMMITTED.read_text().split("services:")[0]
     for name, svc in services.items():
-        assert svc["image"] == "goalswap:latest", name
+        want = compose.ZENOHD_IMAGE if name == "router" else "goalswap:latest"
+        assert svc["image"] == want, name
         assert svc["restart"] in ("no", "unless-stopped", "always") or \
             re.fullmatch(r"on-failure(:\d+)?", svc["restart"]), name
 
 
 def test_zenoh_endpoints_all_point_at_the_router(committed, monkeypatch):
     services = committed["services"]
-    router = parse_command(services["router"]["command"], monkeypatch)
+    router = zenohd_command(services["router"])
     assert router.listen == ["tcp/0.0.0.0:7447"]
     assert services["router"]["ports"] == ["127.0.0.1:7447:7447"]  # this host only
     host, port = ROUTER_EP.split("/")[1].split(":")
@@ -183,9 +225,9 @@ def test_zenoh_endpoints_all_point_at_the_router(committed, monkeypatch):
             assert "--zenoh" in cmd or "--zenoh-connect" in cmd, name
             assert svc["depends_on"]["router"] == {"condition": "service_healthy"}, name
         hc = svc.get("healthcheck")
-        if hc:
+        if hc and name != "router":
             ep = hc["test"][hc["test"].index("--zenoh") + 1]
-            assert ep == ("tcp/127.0.0.1:7447" if name == "router" else ROUTER_EP), name
+            assert ep == ROUTER_EP, name
             assert hc["test"][hc["test"].index("--swarm") + 1] == "sphere14"
 
 
@@ -213,7 +255,7 @@ def test_depends_on_refers_to_services_with_healthchecks(committed):
             assert dep in services and dep != name, (name, dep)
             assert cond == {"condition": "service_healthy"}
             assert "healthcheck" in services[dep], dep
-    for role in ("router", "plant", "leader"):
+    for role in ("plant", "leader"):
         assert services[role]["healthcheck"]["test"][3] == role
 
 
@@ -332,13 +374,32 @@ def test_bad_scenario_content_names_the_file(tmp_path, capsys):
     assert "bad.toml" in err and err.count("\n") == 1
 
 
-@pytest.mark.skipif(shutil.which("docker") is None or subprocess.run(
-    ["docker", "compose", "version"], capture_output=True).returncode != 0,
-    reason="no `docker compose` here (the docker client has no compose plugin)")
-def test_docker_compose_config_accepts_the_file():
-    r = subprocess.run(["docker", "compose", "-f", str(COMMITTED), "config", "--quiet"],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
+def _compose_clis() -> list[list[str]]:
+    """Compose v2 (the docker plugin) and Debian's docker-compose 1.29, where installed."""
+    out = []
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"],
+                                                 capture_output=True).returncode == 0:
+        out.append(["docker", "compose"])
+    if shutil.which("docker-compose"):
+        out.append(["docker-compose"])
+    return out
+
+
+@pytest.mark.skipif(not _compose_clis(), reason="neither `docker compose` nor docker-compose")
+@pytest.mark.parametrize("args", [["scenarios/sphere14.toml"],
+                                  ["scenarios/pentagon.toml", "--network", "host",
+                                   "--router", "goalswap", "--port-offset", "100"],
+                                  ["scenarios/pentagon.toml", "--secure", "../secure-x"]])
+def test_compose_config_accepts_the_file(capsys, tmp_path, args):
+    """`config` validates the file against the compose schema, no engine needed."""
+    f = tmp_path / "docker" / "docker-compose.yml"
+    f.parent.mkdir()
+    f.write_text(generate(capsys, *args, "--scenarios-dir", str(SCENARIOS), "--docker-dir",
+                          str(DOCKER_DIR)))
+    for cli in _compose_clis():
+        r = subprocess.run([*cli, "-p", "goalswap-x", "-f", str(f), "config", "--quiet"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, (cli, r.stderr)
 
 
 # ---------------------------------------------------------------------- Dockerfile
@@ -346,7 +407,8 @@ def test_dockerfile_structure():
     text = (DOCKER_DIR / "Dockerfile").read_text()
     lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     froms = [ln for ln in lines if ln.startswith("FROM ")]
-    assert froms == ["FROM python:3.11-slim"]
+    assert froms == ["FROM ${BASE}"]
+    assert "ARG BASE=python:3.11-slim" in lines  # the official image by default
     assert any(re.search(r"\bpip install /src\b", ln) for ln in lines)
     assert 'ENTRYPOINT ["goalswap"]' in lines
     assert 'VOLUME ["/runs"]' in lines
@@ -355,7 +417,7 @@ def test_dockerfile_structure():
     # every COPY source exists in the build context and is not excluded by .dockerignore
     ignored = {ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines()
                if ln.strip() and not ln.startswith("#")}
-    assert {".venv", "runs", ".git"} <= ignored
+    assert {".venv", "runs", ".git", ".cache"} <= ignored  # .cache: the docker test's base
     copied = set()
     for ln in lines:
         if ln.startswith("COPY "):
@@ -447,3 +509,119 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     err = p.stderr.read().decode()
     assert p.wait(60) == 141, err
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+# ---------------------------------------------------------------------- zenohd router
+def test_zenohd_configs_parse_with_zenohs_parser_which_is_strict(tmp_path):
+    import zenoh
+
+    for name in (compose.ZENOHD_CONFIG, compose.ZENOHD_SECURE_CONFIG):
+        conf = zenoh.Config.from_file(str(DOCKER_DIR / name))
+        assert json.loads(conf.get_json("mode")) == "router"
+        assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    typo = tmp_path / "typo.json5"
+    typo.write_text((DOCKER_DIR / compose.ZENOHD_CONFIG).read_text()
+                    .replace("multicast: {", "multicats: {"))
+    with pytest.raises(zenoh.ZError):
+        zenoh.Config.from_file(str(typo))
+
+
+def _leaves(doc: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(doc, dict):
+        out: dict[str, Any] = {}
+        for k, v in doc.items():
+            out |= _leaves(v, f"{prefix}/{k}" if prefix else k)
+        return out
+    return {prefix: doc}
+
+
+def test_the_secure_zenohd_file_extends_the_plain_one():
+    import zenoh
+
+    # str(Config): the whole configuration as zenoh resolved it (defaults included)
+    plain = _leaves(json.loads(str(zenoh.Config.from_file(
+        str(DOCKER_DIR / compose.ZENOHD_CONFIG)))))
+    secure = _leaves(json.loads(str(zenoh.Config.from_file(
+        str(DOCKER_DIR / compose.ZENOHD_SECURE_CONFIG)))))
+    assert set(plain) == set(secure)
+    added = ("transport/link/tls/", "transport/auth/usrpwd/", "access_control/")
+    differ = {k for k in plain if secure[k] != plain[k] and not k.startswith(added)}
+    assert differ == {"listen/endpoints"}  # tcp/ -> tls/; everything else as in the plain
+    assert secure["listen/endpoints"] == ["tls/0.0.0.0:7447"]
+    tls = "transport/link/tls"
+    assert secure[f"{tls}/enable_mtls"] is True
+    assert secure["access_control/enabled"] is True
+    assert secure["access_control/default_permission"] == "deny"
+    assert secure["transport/auth/usrpwd/dictionary_file"] == "/secure/router/users"
+
+
+def test_secure_zenohd_service_mounts_what_its_file_names(capsys, tmp_path):
+    """Every file the secured zenohd configuration names lies in a mount of the router's
+    part of a real profile; its access rules are the profile's router/acl.json5."""
+    from ground.secure.init import init_profile
+
+    prof = tmp_path / "secure"
+    init_profile(prof, range(1, 6), swarm="pentagon", router_hosts=["router"])
+    out = tmp_path / "docker"
+    out.mkdir()
+    doc = load_subset(generate(capsys, "scenarios/pentagon.toml", "--secure", "../secure",
+                               "--docker-dir", str(DOCKER_DIR)))
+    svc = doc["services"]["router"]
+    conf = _leaves(json.loads(str(zenohd_config(svc))))
+    mounts = {v.split(":")[1]: out / v.split(":")[0] for v in svc["volumes"]}
+    assert all(v.endswith(":ro") for v in svc["volumes"])
+    named = [v for k, v in conf.items() if isinstance(v, str) and v.startswith("/secure/")]
+    assert len(named) >= 6
+    for path in named:
+        mount = max((m for m in mounts if path.startswith(m + "/") or path == m), key=len)
+        host = mounts[mount] / Path(path).relative_to(mount)
+        assert host.resolve().is_file(), path
+    rules = json.loads((prof / "router" / "acl.json5").read_text())
+    ns = zenohd_command(svc)
+    assert [c.partition(":")[0] for c in ns.cfg] == ["access_control"]
+    assert json.loads(ns.cfg[0].partition(":")[2]) == rules
+    # every client dials the TLS listener
+    for name, s in doc["services"].items():
+        if name != "router":
+            eps = [s["command"][i + 1] for i, a in enumerate(s["command"])
+                   if a in ("--zenoh", "--zenoh-connect")]
+            assert eps == ["tls/router:7447"], name
+
+
+def test_host_network_puts_everything_on_loopback(capsys, monkeypatch):
+    doc = load_subset(generate(capsys, "scenarios/pentagon.toml", "--network", "host",
+                               "--publish-port", "17447", "--port-offset", "300"))
+    services = doc["services"]
+    assert all(s["network_mode"] == "host" and "ports" not in s for s in services.values())
+    router = zenohd_command(services["router"])
+    assert router.listen == ["tcp/127.0.0.1:17447"]
+    plant = parse_command(services["plant"]["command"], monkeypatch)
+    assert plant.host == "127.0.0.1" and plant.port_offset == 300
+    assert plant.zenoh_connect == ["tcp/127.0.0.1:17447"] or \
+        plant.zenoh_connect == "tcp/127.0.0.1:17447"
+    for i in range(1, 6):
+        agent = parse_command(services[f"agent-{i}"]["command"], monkeypatch)
+        # the plant's offboard port of vehicle i with the offset
+        assert agent.mavlink == f"udpout:127.0.0.1:{plant.offboard_port + 300 + i - 1}"
+        assert agent.zenoh == ["tcp/127.0.0.1:17447"]
+        assert set(services[f"agent-{i}"]["depends_on"]) == {"router", "plant"}
+    goalswap_router = load_subset(generate(capsys, "scenarios/pentagon.toml", "--network",
+                                           "host", "--router", "goalswap"))["services"]["router"]
+    ns = parse_command(goalswap_router["command"], monkeypatch)
+    assert ns.listen == ["tcp/127.0.0.1:7447"]
+    hc = goalswap_router["healthcheck"]["test"]
+    assert hc[hc.index("--zenoh") + 1] == "tcp/127.0.0.1:7447"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--secure", "s", "--network", "host"], "--router goalswap"),
+    (["--secure", "s", "--router-connect", "tls/10.0.0.2:7447"], "--router goalswap"),
+    (["--network", "host", "--publish-mavlink"], "--publish-mavlink"),
+    (["--network", "host", "--publish-port", "0"], "--publish-port 0"),
+    (["--port-offset", "60000"], "--port-offset"),
+    (["--router-image", "a b"], "--router-image"),
+])
+def test_bad_router_and_network_options(capsys, args, message):
+    assert cli_main(["compose", "scenarios/pentagon.toml", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
