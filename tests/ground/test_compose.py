@@ -19,6 +19,7 @@ import re
 import shutil
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -625,3 +626,39 @@ def test_bad_router_and_network_options(capsys, args, message):
     assert cli_main(["compose", "scenarios/pentagon.toml", *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+@pytest.mark.integration
+def test_the_secure_zenohd_configuration_runs_in_zenohs_own_router(capsys, tmp_path):
+    """No zenohd binary here: the router service's resolved configuration (file + command
+    line), its /secure paths mapped to the mounted profile files, opens a router session
+    of the same zenoh core (the access rules parse and load); a client with the profile
+    opens a session through mutual TLS and user/password (`goalswap health router`), one
+    without it is refused."""
+    import zenoh
+
+    from ground.secure.init import init_profile
+
+    prof = tmp_path / "secure"
+    init_profile(prof, range(1, 6), swarm="pentagon", router_hosts=["router"])
+    doc = load_subset(generate(capsys, "scenarios/pentagon.toml", "--secure", str(prof),
+                               "--docker-dir", str(DOCKER_DIR)))
+    svc = doc["services"]["router"]
+    text = str(zenohd_config(svc))
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in svc["volumes"]}
+    for m, host in sorted(mounts.items(), key=lambda kv: -len(kv[0])):
+        if m.startswith(compose.SECURE_MOUNT):
+            text = text.replace(f'"{m}/', f'"{host}/').replace(f'"{m}"', f'"{host}"')
+    assert '"/secure' not in text
+    conf = zenoh.Config.from_json5(text)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ep = f"tls/127.0.0.1:{port}"
+    conf.insert_json5("listen/endpoints", json.dumps([ep]))
+    with zenoh.open(conf):
+        for extra, want in ((["--secure", str(prof)], 0), ([], 1)):
+            r = subprocess.run([sys.executable, "-m", "ground.cli", "health", "router",
+                                "--swarm", "pentagon", "--zenoh", ep, "--timeout", "3",
+                                *extra], capture_output=True, text=True, timeout=30, cwd=ROOT)
+            assert r.returncode == want, (extra, r.stdout, r.stderr)
