@@ -246,6 +246,7 @@ def _fly(d: Docker, swarm: Swarm, zenoh: str, key: str, sec: Sequence[str] = ())
     monitor.wait("flying", _flying, 120)
     d.figures[f"{key}: to a flying swarm s"] = round(time.monotonic() - t_up, 1)
     snap = monitor.wait("exchanged and converged", _converged, 120)
+    d.figures[f"{key}: to converged s"] = round(time.monotonic() - t_up, 1)
     d.figures[f"{key}: swaps seen"] = snap["swaps"]
     d.figures[f"{key}: max |delta| mm"] = round(
         1000 * max(a["delta_m"] for a in snap["agents"]), 1)
