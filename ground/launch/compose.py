@@ -2,12 +2,19 @@
 
 Services (one image for all, ``docker/Dockerfile``; the entrypoint is ``goalswap``):
 
-* ``router`` — ``goalswap router`` listening on tcp/0.0.0.0:7447 inside its container,
-  published on the host's 127.0.0.1:7447 only (``--publish-addr 0.0.0.0`` or a LAN address
-  lets ground tools and the routers of other hosts connect);
+* ``router`` — zenohd from the zenoh project's image (``eclipse/zenoh``, the pinned 1.10
+  version) configured by docker/zenohd.json5 (docker/zenohd-secure.json5 with ``--secure``),
+  or ``goalswap router`` (``--router goalswap``), listening on tcp/0.0.0.0:7447 inside its
+  container, published on the host's 127.0.0.1:7447 only (``--publish-addr 0.0.0.0`` or a
+  LAN address lets ground tools and the routers of other hosts connect);
 * ``plant`` — the world process hosting every vehicle, or ``plant-<i>`` (one per vehicle,
   ``--plant per-vehicle``), or none (``--plant none``: real PX4 / SITL elsewhere);
 * ``leader``, ``agent-<i>`` for each follower, ``recorder`` and ``monitor``.
+
+No top-level ``name:`` (docker-compose 1.29 rejects it): the header says ``-p
+goalswap-<swarm>``, so one file runs under Compose v2 and 1.29. ``--network host`` puts every
+service in the host's network namespace on 127.0.0.1 (one machine, tests; ``--publish-port``
+is then the router's port and ``--port-offset`` shifts the MAVLink ports).
 
 Topology (why it looks like this):
 

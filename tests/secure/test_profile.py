@@ -92,7 +92,9 @@ def test_show_and_init_print_no_secret(profile: Profile, capsys: pytest.CaptureF
 
 
 def test_compose_secure_mounts_each_service_only_its_part(sphere14: object) -> None:
-    args = build_parser().parse_args(["scenarios/pentagon.toml", "--secure", "../secure"])
+    # the goalswap router (zenohd's secured service: tests/ground/test_compose.py)
+    args = build_parser().parse_args(["scenarios/pentagon.toml", "--secure", "../secure",
+                                      "--router", "goalswap"])
     doc = build_compose(ComposeOptions(args, []))
     svcs = doc["services"]
     assert svcs["router"]["ports"] == ["127.0.0.1:7447:7447"]
