@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("ground.launch.up", "a whole local swarm: router, plant, leader, followers, monitor"),
     "monitor": ("ground.monitor.cli", "live terminal view of a swarm (or --once / --json)"),
     "command": ("ground.command", "send start|pause|resume|hold|land and wait for the acks"),
+    "foxglove": ("ground.foxglove.server", "serve a swarm as a live 3-D Foxglove WebSocket view"),
     "record": ("ground.recording.record", "record every key of a swarm into an MCAP file"),
     "plot": ("ground.recording.plot", "summary.json and figures from a recording (RUN_DIR, .mcap)"),
     "compose": ("ground.launch.compose", "print a docker-compose file for a scenario"),
@@ -42,7 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 # core in every follower for 250 ms while the first exchanges needed the CPU
 # (docs/architecture-notes.md, "Why the field's first exchanges came late";
 # bench/bench_start_burst.py). Set before numpy is first imported; a user's value wins.
-_ONE_BLAS_THREAD = frozenset({"agent", "leader", "plant"})
+_ONE_BLAS_THREAD = frozenset({"agent", "leader", "plant", "foxglove"})
 _BLAS_THREADS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 

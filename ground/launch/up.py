@@ -53,6 +53,8 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+from ground.foxglove import DEFAULT_PORT as FOXGLOVE_PORT
+from ground.foxglove import PORT_TRIES as FOXGLOVE_TRIES
 from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
 from ground.launch.processes import Procs, port_bound
 from ground.launch.secure_up import (
@@ -160,6 +162,11 @@ def _parser() -> argparse.ArgumentParser:
     sec.add_argument("--insecure", action="store_true",
                      help="no security: plain tcp, no credentials, no access rules, unsigned "
                           "MAVLink (anyone who reaches the router commands the swarm)")
+    ap.add_argument("--no-foxglove", action="store_true",
+                    help="do not serve the live Foxglove view (goalswap foxglove)")
+    ap.add_argument("--foxglove-port", type=port_number(), default=FOXGLOVE_PORT,
+                    help=f"its WebSocket port on 127.0.0.1 (default {FOXGLOVE_PORT}; the next "
+                         "free one if taken)")
     ap.add_argument("--listen", metavar="ADDR", default=None,
                     help="address the router listens on (default 127.0.0.1: only this "
                          "machine; 0.0.0.0 for every interface)")
@@ -195,10 +202,11 @@ def _say(msg: str) -> None:
 class Supervisor:
     """Starts the children of a plan, watches them and stops them in order."""
 
-    STOP_ORDER = ("agents", "leader", "recorder", "plant", "router")
+    STOP_ORDER = ("agents", "leader", "recorder", "foxglove", "plant", "router")
 
-    def __init__(self, plan: Plan) -> None:
+    def __init__(self, plan: Plan, foxglove: list[str] | None = None) -> None:
         self.plan = plan
+        self.foxglove = foxglove  # goalswap foxglove's arguments (None: not served)
         self.procs = Procs(plan.run_dir / "logs")
         self.deaths: dict[str, int] = {}
         self.started_s: dict[str, float] = {}
@@ -216,6 +224,8 @@ class Supervisor:
             self.started_s[name] = time.monotonic()
             if name == "router":
                 self._wait_router(stop)
+                if self.foxglove is not None:  # before the others: it sees the whole run
+                    self.procs.start("foxglove", *self.foxglove)
             elif name == "plant":
                 self._boost(proc.pid)
 
@@ -280,7 +290,7 @@ class Supervisor:
         agents = [n for n in self.procs.procs if n.startswith("agent")]
         # followers need the plant alive to confirm hold/land (bounded 3 s in the agent)
         codes.update(self.procs.stop(timeout_s=8.0, only=agents))
-        for group in (["leader", "recorder"], ["plant"], ["router"]):
+        for group in (["leader", "recorder", "foxglove"], ["plant"], ["router"]):
             codes.update(self.procs.stop(timeout_s=8.0, only=group))
         return codes
 
@@ -490,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
     make_output_dir(plan.run_dir)
     make_run_profile(plan, args)
     _announce(plan, args)
-    sup = Supervisor(plan)
+    sup = Supervisor(plan, None if args.no_foxglove else _foxglove(plan, args.foxglove_port))
     flown = _fly(plan, args, sup, duration, start_timeout)
     return _conclude(plan, args, sup, duration, flown)
 
@@ -504,6 +514,18 @@ def _announce(plan: Plan, args: argparse.Namespace) -> None:
     if not plan.gcs and not args.no_gcs:
         _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
              f"{plan.udp_offset}, without GCS links")
+
+
+def _foxglove(plan: Plan, port: int) -> list[str]:
+    """``goalswap foxglove``'s arguments, on ``port`` or the next free one (said here; the
+    child moves on too if it lost a race for it)."""
+    got = next((p for p in range(port, min(port + FOXGLOVE_TRIES, 65536))
+                if not port_bound(p)), port)
+    taken = f" (port {port} is taken)" if got != port else ""
+    _say(f"Foxglove: ws://127.0.0.1:{got}{taken} (Foxglove: Open connection -> Foxglove "
+         "WebSocket; one-click layout docs/foxglove-layout.json)")
+    return ["foxglove", "--swarm", plan.swarm, "--zenoh", plan.endpoint, "--scenario",
+            plan.scenario_path, "--port", str(got), *plan.secure_args()]
 
 
 def _fly(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: float,

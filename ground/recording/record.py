@@ -14,7 +14,11 @@ messages, one ``jsonschema`` schema per kind), ``publish_time`` the payload's wa
 stamp where it has one; undecodable payloads verbatim on ``_raw/<key>`` channels
 (``application/octet-stream``, no schema); metadata ``goalswap`` (swarm, version, start
 time, zenoh endpoints, scenario name) and, with ``--scenario``, the TOML as the attachment
-``scenario.toml``; at the end the metadata ``goalswap.counts``.
+``scenario.toml``; at the end the metadata ``goalswap.counts``. Next to them the Foxglove
+channels of the live view (``/scene``, ``/tf``, ``/metrics``, ``/log``, ``/agent/<id>/...``;
+docs/foxglove.md), built from the same samples by the same
+:class:`ground.foxglove.scene.SceneBuilder` at the recorder's receive times, so the file
+replays in Foxglove's 3-D panel as it flew.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from typing import IO, Any
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
+from ground.foxglove.scene import FoxChannel, FoxOut, SceneBuilder
 from ground.recording.schemas import (
     LIVELINESS,
     RAW_ENCODING,
@@ -46,8 +51,10 @@ from ground.recording.schemas import (
     liveliness_json,
     schema_bytes,
 )
+from gscommon.binding import sender_mismatch
 from gscommon.errors import GoalswapError
-from gscommon.keys import Keys
+from gscommon.keys import Keys, agent_of_key
+from gscommon.scenario import Scenario
 from gscommon.secure import RECORDER, RoleCreds, add_secure_argument, resolve_secure
 from gscommon.validate import OneLineParser, duration_s, key_segment
 
@@ -78,7 +85,7 @@ class McapSink:
 
     def __init__(self, stream: IO[bytes], swarm: str, metadata: dict[str, str],
                  scenario_toml: str | None = None, start_ns: int = 0,
-                 chunk_size: int = 1 << 20) -> None:
+                 chunk_size: int = 1 << 20, scene: SceneBuilder | None = None) -> None:
         self.root = Keys(swarm).root
         self.writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self.writer.start(profile=PROFILE, library=f"goalswap {goalswap_version()}")
@@ -88,6 +95,9 @@ class McapSink:
         self._channels: dict[tuple[str, str], int] = {}
         self._raw: dict[str, int] = {}
         self._kinds: dict[str, str] = {}  # topic -> kind of its channel
+        self.scene = scene  # the Foxglove channels' builder (None: raw channels only)
+        self.foxglove = 0  # messages written on the Foxglove channels
+        self._fox: dict[str, int] = {}  # Foxglove topic -> channel id
         self.writer.add_metadata(META_NAME, metadata)
         if scenario_toml is not None:
             self.writer.add_attachment(start_ns, start_ns, SCENARIO_ATTACHMENT,
@@ -121,6 +131,7 @@ class McapSink:
                 pub = out.publish_time_ns if out.publish_time_ns is not None else rx_ns
                 self.writer.add_message(cid, rx_ns, out.data, pub)
                 self.counts[out.kind] += 1
+                self._to_scene(key, out, rx_ns)
                 return out.kind
             reason = f"a {out.kind} on a channel of {self._kinds[key]}"
         else:
@@ -139,6 +150,42 @@ class McapSink:
         cid = self._channel(key, LIVELINESS)
         self.writer.add_message(cid, rx_ns, liveliness_json(key, alive), rx_ns)
         self.counts[LIVELINESS] += 1
+        if (self.scene is not None and key.startswith(self.root + "/alive/")
+                and (agent := agent_of_key(key)) is not None):
+            self.scene.on_liveliness(agent, alive)
+
+    def _to_scene(self, key: str, out: Converted, rx_ns: int) -> None:
+        """Hand a decoded sample to the scene builder as the live view would get it (the
+        estimate beacons, not the 100 Hz ``ctl`` copies; a sample whose sender is not its
+        key's is not believed) and write what it returns, and a frame when one is due."""
+        sc = self.scene
+        if sc is None or out.msg is None or out.kind in ("Swap", "Command", "CommandAck",
+                                                          "PlantStats"):
+            return
+        if out.kind == "Estimate" and not key.startswith(self.root + "/est/"):
+            return
+        if sender_mismatch(self.root, key, out.msg) is not None:
+            return
+        self._write_fox(sc.take(out.msg, rx_ns))
+        if sc.due(rx_ns):
+            self._write_fox(sc.frame(rx_ns))
+
+    def _fox_channel(self, ch: FoxChannel) -> int:
+        cid = self._fox.get(ch.topic)
+        if cid is None:
+            sid = self._schemas.get(ch.schema_name)
+            if sid is None:
+                sid = self._schemas[ch.schema_name] = self.writer.register_schema(
+                    ch.schema_name, ch.schema_encoding, ch.schema_data)
+            cid = self._fox[ch.topic] = self.writer.register_channel(
+                ch.topic, ch.message_encoding, sid, {"source": "goalswap foxglove"})
+        return cid
+
+    def _write_fox(self, outs: list[FoxOut]) -> None:
+        for o in outs:
+            self.writer.add_message(self._fox_channel(o.channel), o.log_time_ns, o.data,
+                                    o.log_time_ns)
+        self.foxglove += len(outs)
 
     def flush(self) -> None:
         self.writer.flush()
@@ -150,6 +197,7 @@ class McapSink:
         self._closed = True
         meta = {k: str(v) for k, v in sorted(self.counts.items())}
         meta["end_ns"] = str(end_ns)
+        meta["foxglove"] = str(self.foxglove)
         for reason, n in self.raw_reasons.most_common(10):
             meta[f"raw: {reason}"] = str(n)
         self.writer.add_metadata(COUNTS_NAME, meta)
@@ -158,7 +206,8 @@ class McapSink:
     def summary_line(self) -> str:
         total = sum(self.counts.values())
         parts = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
-        return f"{total} messages ({parts or 'none'})"
+        fox = f", {self.foxglove} on the Foxglove channels" if self.scene is not None else ""
+        return f"{total} messages ({parts or 'none'}){fox}"
 
 
 # --------------------------------------------------------------------------- the process
@@ -215,7 +264,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
         keys = Keys(swarm)
     except ValueError as exc:
         raise RecordError(f"--swarm: {exc}") from None
-    sc_name, toml_text = _read_scenario(scenario_path)
+    sc_name, toml_text, sc = _read_scenario(scenario_path)
     endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
     path = Path(out)
     stream = _open_out(path)
@@ -223,7 +272,7 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     start_ns = time.time_ns()
     meta = run_metadata(swarm, start_ns, mode, endpoints, sc_name, scenario_path,
                         socket.gethostname())
-    sink = McapSink(stream, swarm, meta, toml_text, start_ns)
+    sink = McapSink(stream, swarm, meta, toml_text, start_ns, scene=SceneBuilder(sc))
     failure: RecordError | None = None
     try:
         with ExitStack() as subs:
@@ -261,15 +310,15 @@ def _open_session(mode: str, endpoints: tuple[str, ...], stream: IO[bytes], path
         raise
 
 
-def _read_scenario(scenario_path: str | None) -> tuple[str, str | None]:
-    """(scenario name, TOML text) to store, ("", None) without one; the file is validated
-    first (a :class:`~gscommon.scenario.ScenarioError` names the key)."""
+def _read_scenario(scenario_path: str | None) -> tuple[str, str | None, Scenario | None]:
+    """(scenario name, TOML text, scenario) to store, ("", None, None) without one; the file
+    is validated first (a :class:`~gscommon.scenario.ScenarioError` names the key)."""
     if scenario_path is None:
-        return "", None
+        return "", None, None
     from gscommon.scenario import load_scenario
 
-    name = load_scenario(scenario_path).name
-    return name, Path(scenario_path).read_text(encoding="utf-8")  # load checked it decodes
+    sc = load_scenario(scenario_path)  # load checked it decodes
+    return sc.name, Path(scenario_path).read_text(encoding="utf-8"), sc
 
 
 def run_metadata(swarm: str, start_ns: int, mode: str, endpoints: tuple[str, ...],

@@ -263,6 +263,7 @@ class Converted:
     kind: str
     data: bytes  # JSON
     publish_time_ns: int | None  # the payload's own stamp, when it has one on the wall clock
+    msg: Decoded | None = dataclasses.field(default=None, repr=False, compare=False)  # decoded
 
 
 @dataclass(frozen=True)
@@ -302,4 +303,4 @@ def convert(key: str, payload: bytes, root: str) -> Converted | Undecodable:
         return Undecodable(f"not representable as JSON: {exc}"[:200])
     except Exception as exc:  # noqa: BLE001 - e.g. RecursionError: never stop a recording
         return Undecodable(f"not representable as JSON: {type(exc).__name__}"[:200])
-    return Converted(kind, data, _stamp_ns(msg))
+    return Converted(kind, data, _stamp_ns(msg), msg)
