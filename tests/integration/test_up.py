@@ -65,7 +65,8 @@ def test_main_job_flies_records_and_leaves_nothing_behind(field_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     meta = json.loads((out / "up.json").read_text())
     assert meta["mission_started"] and meta["result"] == "ok", meta["result"]
-    names = {"router", "plant", "recorder", "leader", *(f"agent{i}" for i in range(1, 6))}
+    names = {"router", "plant", "recorder", "foxglove", "leader",
+             *(f"agent{i}" for i in range(1, 6))}
     assert set(meta["exit_codes"]) == names
     assert all(code == 0 for code in meta["exit_codes"].values()), meta["exit_codes"]
     assert not meta["died"] and not meta["ports_still_bound"]
