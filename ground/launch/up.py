@@ -2,7 +2,8 @@
 
 Starts, each as its own OS process with its own log in ``RUN_DIR/logs/``: the zenoh router,
 the plant (every vehicle of the scenario on PX4 SITL ports, with ground truth), the recorder
-(``RUN_DIR/recording.mcap``), the virtual leader and one ``goalswap agent`` per follower.
+(``RUN_DIR/recording.mcap``), the virtual leader and one ``goalswap agent`` per follower,
+and (unless ``--no-foxglove``) ``goalswap foxglove``, the live 3-D view (docs/foxglove.md).
 The leader starts the mission clock when every follower's vehicle is in OFFBOARD. The live
 monitor runs in this process (``--headless``: a status line every few seconds instead).
 At the end of ``--duration`` seconds of mission time, or on Ctrl-C / SIGTERM, the swarm is
