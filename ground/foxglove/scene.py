@@ -180,6 +180,11 @@ def arrow_quaternion(d: Sequence[float]) -> tuple[float, float, float, float]:
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
+def _finite(x: float | None) -> float | None:
+    """JSON has no NaN or infinity: such a figure is unknown (None)."""
+    return x if x is not None and math.isfinite(x) else None
+
+
 def _stamp(t_ns: int) -> Timestamp:
     return Timestamp(sec=t_ns // _NS, nsec=t_ns % _NS)
 
@@ -305,7 +310,7 @@ class SceneBuilder:
             return None
         dt = (t_ns - self.leader_rx_ns) / _NS
         p = np.asarray(ld.p, dtype=float)
-        if abs(dt) > 1.0:
+        if abs(dt) > 1.0 or not len(p) == len(ld.v) == len(ld.u) or len(p) not in (2, 3):
             return None
         if not ld.running:
             return p
@@ -343,12 +348,10 @@ class SceneBuilder:
                 p0 = self.leader_at(self.leader_rx_ns + (a.est_t_us - ld.stamp_us) * 1000)
                 if p0 is not None and p0.shape[0] == len(a.est_p0):
                     errs.append(float(np.linalg.norm(np.asarray(a.est_p0) - p0)))
-        fin = [x for x in ds if math.isfinite(x)]
-        efin = [x for x in errs if math.isfinite(x)]
-        return {"t_mission_s": t_mission, "V": sum(vs) if vs else None,
-                "sum_delta_sq": sum(fin) if fin else None, "swaps": self.swaps,
+        return {"t_mission_s": _finite(t_mission), "V": _finite(sum(vs) if vs else None),
+                "sum_delta_sq": _finite(sum(ds) if ds else None), "swaps": self.swaps,
                 "vehicles": len(self._fresh_truth(now_ns)),
-                "max_estimate_error_m": max(efin) if efin else None}
+                "max_estimate_error_m": _finite(max(errs) if errs else None)}
 
     def frame(self, now_ns: int) -> list[FoxOut]:
         """The scene, the leader's transform and the metrics at ``now_ns``."""
@@ -410,7 +413,8 @@ class SceneBuilder:
             g = self._lift(p0 + sc.goals[a.slot], plane_z)
             yield self._entity(now_ns, f"goal/{i}", cubes=[CubePrimitive(
                 pose=_pose(g), size=Vector3(x=s, y=s, z=s), color=_color(i, 0.45))])
-            if i in pos and (L := float(np.linalg.norm(g - pos[i]))) > 1e-6:
+            L = float(np.linalg.norm(g - pos[i])) if i in pos else 0.0
+            if 1e-6 < L < 1e6:  # on its goal: no arrow; absurd distances neither
                 head = min(0.25 * L, 0.12)
                 x, y, z, w = arrow_quaternion(g - pos[i])
                 yield self._entity(now_ns, f"assignment/{i}", arrows=[ArrowPrimitive(

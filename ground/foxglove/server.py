@@ -127,13 +127,23 @@ class LiveView:
         swarm = self.keys.root.split("/", 1)[1]
         self.state = _FeedState(swarm, self.builder, self.sinks, self.wall_ns)
         self.watch = SwarmWatch(self.session, self.keys, state=self.state, history=False)
+        self.frame_errors = 0
 
     def step(self) -> None:
-        """Take what arrived; draw the scene when due and somebody watches it."""
+        """Take what arrived; draw the scene when due and somebody watches it. A frame that
+        cannot be drawn is skipped and counted (said once on stderr): the view goes on."""
         self.watch.drain()
         now = self.wall_ns()
         if self.builder.due(now) and self.sinks.scene_watched():
-            self.sinks.log(self.builder.frame(now))
+            try:
+                outs = self.builder.frame(now)
+            except Exception as exc:  # noqa: BLE001 - a drawing bug must not stop the view
+                self.frame_errors += 1
+                if self.frame_errors == 1:
+                    print(f"goalswap foxglove: a frame could not be drawn ({type(exc).__name__}:"
+                          f" {exc}); skipping such frames", file=sys.stderr, flush=True)
+                return
+            self.sinks.log(outs)
 
     def close(self) -> None:
         self.watch.close()

@@ -254,3 +254,28 @@ def test_arrow_quaternion_edge_cases():
     assert arrow_quaternion((-2.0, 0.0, 0.0)) == (0.0, 0.0, 1.0, 0.0)
     with pytest.raises(ValueError, match="non-zero direction"):
         arrow_quaternion((0.0, 0.0, 0.0))
+
+
+_F = st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False)
+_VEC = st.lists(_F, min_size=1, max_size=4).map(tuple)
+
+
+@given(msgs=st.lists(st.one_of(
+    st.builds(LeaderState, st.integers(0, 2**40), st.integers(0, 2**60), st.booleans(), _VEC,
+              _VEC, _VEC),
+    st.builds(TruthSample, st.integers(-3, 7), _F, st.tuples(_F, _F, _F),
+              st.just((0.0, 0.0, 0.0)), st.just((0.0, 0.0, 0.0)), st.booleans(), st.text()),
+    st.builds(Estimate, st.integers(-3, 7), st.integers(-2, 8), st.integers(0, 5),
+              st.integers(0, 2**60), _VEC, _VEC, st.lists(_F, max_size=10).map(tuple)),
+    st.builds(_tel, st.integers(-3, 7), st.integers(-2, 8), _F),
+    st.builds(Event, st.integers(-3, 7), st.integers(0, 2**60),
+              st.sampled_from(["swap", "fault", "contact", "x"]),
+              st.dictionaries(st.text(max_size=8), st.one_of(_F, st.text(), st.none()),
+                              max_size=4))), max_size=12),
+       dt=st.integers(0, 3 * S))
+def test_whatever_arrives_the_builder_draws_without_raising(pentagon, msgs, dt):
+    b = SceneBuilder(pentagon)
+    for m in msgs:
+        b.take(m, T0)
+    for o in b.frame(T0 + dt):
+        decode(o)  # and it is valid protobuf / JSON
