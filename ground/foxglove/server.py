@@ -53,8 +53,9 @@ def start_server(host: str, port: int, context: foxglove.Context,
         except RuntimeError as exc:  # the SDK's FoxgloveError: port taken, bad host
             last = str(exc)
             if "in use" not in last:
-                break
-    raise FoxgloveError(f"no Foxglove server on {host}:{port}..{port + tries - 1}: {last}")
+                raise FoxgloveError(f"no Foxglove server on {host}:{p}: {last}") from None
+    raise FoxgloveError(f"no Foxglove server on {host}:{port}..{p}: every port is taken "
+                        f"({last})")
 
 
 @dataclass
@@ -175,7 +176,10 @@ def serve(session: Any, keys: Keys, scenario: Scenario | None, host: str, port: 
 def main(argv: list[str] | None = None) -> int:
     from agent.runtime.zsession import DEFAULT_ROUTER, open_session
 
-    ap = OneLineParser(prog="goalswap foxglove", description=__doc__.split("\n")[0])
+    ap = OneLineParser(prog="goalswap foxglove",
+                       description="Serve a swarm as a live Foxglove WebSocket view (3-D "
+                                   "scene, V and sum |delta|^2, swaps as log lines; "
+                                   "docs/foxglove.md). Stops on SIGINT/SIGTERM or --duration.")
     ap.add_argument("--swarm", default="default", type=key_segment,
                     help="swarm name (key prefix gs/<swarm>)")
     ap.add_argument("--zenoh", action="append", default=None,
