@@ -253,7 +253,10 @@ class SceneBuilder:
         elif isinstance(msg, Telemetry):
             if (a := self._agent(msg.agent)) is not None:
                 a.tel, a.tel_rx_ns, a.slot = msg, rx_ns, msg.slot
-                return [self._json(msg.agent, "telemetry", to_json(msg), rx_ns)]
+                try:
+                    return [self._json(msg.agent, "telemetry", to_json(msg), rx_ns)]
+                except (TypeError, ValueError):  # not representable as JSON: no copy
+                    return []
         elif isinstance(msg, Event):
             return self._event(msg, rx_ns)
         return []

@@ -279,3 +279,9 @@ def test_whatever_arrives_the_builder_draws_without_raising(pentagon, msgs, dt):
         b.take(m, T0)
     for o in b.frame(T0 + dt):
         decode(o)  # and it is valid protobuf / JSON
+
+
+def test_telemetry_that_json_cannot_carry_is_kept_but_not_copied(flying):
+    bad = _tel(3, 2, v_i=float("nan"))
+    assert flying.take(bad, T0) == []
+    assert flying.agents[3].tel is bad and flying.metrics(T0)["V"] == pytest.approx(1.2)
