@@ -68,7 +68,7 @@ from gscommon.truth import TruthSample
 from gscommon.wire import Estimate, Event, LeaderState, Telemetry
 
 __all__ = ["CHANNELS", "FRAME_LEADER", "FRAME_WORLD", "METRICS_SCHEMA", "FoxChannel", "FoxOut",
-           "SceneBuilder", "arrow_quaternion", "agent_topic"]
+           "SceneBuilder", "agent_channel", "agent_topic", "arrow_quaternion"]
 
 FRAME_WORLD = "world"
 FRAME_LEADER = "leader"
@@ -140,7 +140,8 @@ def agent_topic(agent: int, what: str) -> str:
     return f"/agent/{agent}/{what}"
 
 
-def _agent_channel(agent: int, what: str) -> FoxChannel:
+def agent_channel(agent: int, what: str) -> FoxChannel:
+    """The JSON channel ``/agent/<id>/<what>`` (``telemetry`` or ``events``)."""
     kind = _JSON_KINDS[what]
     # not the raw channels' schema name: the recording's reader must not take these copies
     # for the agents' own messages (ground/recording/reader.py reads goalswap.<Kind>)
@@ -269,7 +270,7 @@ class SceneBuilder:
         topic = agent_topic(agent, what)
         ch = self._channels.get(topic)
         if ch is None:
-            ch = self._channels[topic] = _agent_channel(agent, what)
+            ch = self._channels[topic] = agent_channel(agent, what)
         return FoxOut(ch, data, t_ns)
 
     def _event(self, ev: Event, rx_ns: int) -> list[FoxOut]:

@@ -22,7 +22,7 @@ from typing import Any
 import foxglove
 
 from ground.foxglove import DEFAULT_PORT, PORT_TRIES
-from ground.foxglove.scene import CHANNELS, FoxChannel, FoxOut, SceneBuilder
+from ground.foxglove.scene import CHANNELS, FoxChannel, FoxOut, SceneBuilder, agent_channel
 from ground.monitor.state import MonitorState
 from ground.monitor.watch import SwarmWatch
 from gscommon.errors import GoalswapError
@@ -125,6 +125,9 @@ class LiveView:
         self.sinks = _Sinks(self.context)
         for ch in CHANNELS.values():  # advertised from the start
             self.sinks.channel(ch)
+        for i in range(1, self.scenario.n_agents + 1 if self.scenario is not None else 1):
+            for what in ("telemetry", "events"):
+                self.sinks.channel(agent_channel(i, what))
         swarm = self.keys.root.split("/", 1)[1]
         self.state = _FeedState(swarm, self.builder, self.sinks, self.wall_ns)
         self.watch = SwarmWatch(self.session, self.keys, state=self.state, history=False)

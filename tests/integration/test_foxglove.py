@@ -128,9 +128,11 @@ def test_a_client_sees_the_swarm_live_and_the_recording_replays_it(tmp_path):
             proc.kill()
             proc.wait(10)
     run = tmp_path / "run"
-    # every channel advertised, with the SDK's schemas for the scene, transforms and log
-    assert {"/scene", "/tf", "/log", "/metrics", *(f"/agent/{i}/telemetry"
-                                                   for i in range(1, 6))} <= set(channels)
+    # every channel advertised (the scenario's agents' from the start, whether or not they
+    # have sent anything), with the SDK's schemas for the scene, transforms and log
+    assert {"/scene", "/tf", "/log", "/metrics", *(f"/agent/{i}/{what}" for i in range(1, 6)
+                                                   for what in ("telemetry", "events"))
+            } <= set(channels)
     for topic, name in (("/scene", "foxglove.SceneUpdate"), ("/tf", "foxglove.FrameTransforms"),
                         ("/log", "foxglove.Log")):
         c = channels[topic]
