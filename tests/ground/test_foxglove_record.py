@@ -19,7 +19,7 @@ from ground.foxglove.server import FoxgloveError, start_server
 from ground.recording.reader import load_recording
 from ground.recording.record import COUNTS_NAME, McapSink
 from gscommon.scenario import Scenario
-from gscommon.truth import TruthSample, encode_truth
+from gscommon.truth import TruthSample, decode_truth, encode_truth
 from gscommon.wire import Estimate, Event, LeaderState, Telemetry, encode
 from tests.ground.test_foxglove_scene import proto_class
 
@@ -78,7 +78,6 @@ def test_a_recording_replays_the_scene_with_the_sdks_schemas(tmp_path, pentagon)
     truth = {}  # vehicle -> [(rx, pos)]
     for key, payload, rx in items:
         if "/truth/" in key:
-            from gscommon.truth import decode_truth
             s = decode_truth(payload)
             truth.setdefault(s.vehicle_id, []).append((rx, np.array(s.pos_m)))
     with open(path, "rb") as f:
