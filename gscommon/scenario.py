@@ -36,12 +36,16 @@ from gscommon.validate import (
 __all__ = [
     "CRITERIA",
     "DEFAULT_MIN_GAIN",
+    "DEFAULT_POLICY",
+    "POLICIES",
+    "POLICY_DEFAULTS",
     "AssignmentConfig",
     "ControlConfig",
     "InitialConfig",
     "LeaderConfig",
     "QUADROTOR_MAX",
     "QUADROTOR_ZERO_ALLOWED",
+    "policy_settings",
     "PlantConfig",
     "Scenario",
     "SafetyConfig",
@@ -104,15 +108,40 @@ class ControlConfig:
 
 
 CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/assignment.py)
+# ``[assignment] policy`` (docs/scenario-format.md): "paper" = Algorithm 1 as published, one
+# pairwise exchange per instant from t_1 on; "auction" = a distributed auction to
+# convergence at mission start, then online pairwise exchanges (agent/core/auction.py)
+POLICIES = ("paper", "auction")
+DEFAULT_POLICY = "auction"
+# what a scenario that leaves them out gets, per policy: criterion, period_s and
+# max_swaps_per_instant (None: max(1, N // 2), every disjoint pair)
+POLICY_DEFAULTS: dict[str, tuple[str, float, int | None]] = {
+    "paper": ("paper", 0.05, 1),
+    "auction": ("cost_to_go", 0.05, None),
+}
 # ``[assignment] min_gain``: an exchange must lower the pair's criterion by more than this
 # fraction of e_cur (docs/swap-protocol.md "Minimum gain": the measurement behind it)
 DEFAULT_MIN_GAIN = 0.015
 MAX_MIN_GAIN = 0.9  # e_new >= 0, so a gain is at most e_cur; 1 would forbid every exchange
 
 
+def policy_settings(a: AssignmentConfig, n: int, policy: str) -> tuple[str, int]:
+    """(criterion, max_swaps_per_instant) a run of ``policy`` uses: the scenario's own when
+    ``policy`` is the scenario's, else that policy's defaults (POLICY_DEFAULTS) -- what
+    ``goalswap sim --compare`` runs for the other policies."""
+    if policy not in POLICIES:
+        raise ValueError(f"unknown assignment policy {policy!r}; expected one of "
+                         f"{', '.join(POLICIES)}")
+    if policy == a.policy:
+        return a.criterion, a.max_swaps_per_instant
+    crit, _, swaps = POLICY_DEFAULTS[policy]
+    return crit, max(1, n // 2) if swaps is None else swaps
+
+
 @dataclass(frozen=True)
 class AssignmentConfig:
-    """Algorithm 1 parameters. ``period_s`` is the spacing of the instants t_k."""
+    """Algorithm 1 parameters. ``period_s`` is the spacing of the instants t_k; ``policy``
+    one of POLICIES."""
 
     enabled: bool
     period_s: float
@@ -121,6 +150,7 @@ class AssignmentConfig:
     comm_range_m: float
     max_swaps_per_instant: int
     min_gain: float = DEFAULT_MIN_GAIN  # relative: e_cur - e_new > min_gain e_cur
+    policy: str = "paper"
 
 
 @dataclass(frozen=True)
@@ -474,17 +504,23 @@ def _check_estimator_stable(source: str, n: int, edges: Sequence[tuple[int, int]
 
 
 def _parse_assignment(at: _Reader, n: int) -> AssignmentConfig:
-    """``[assignment]``: Algorithm 1's instants, criterion and range."""
+    """``[assignment]``: the policy, Algorithm 1's instants, criterion and range; what is
+    left out gets the policy's default (POLICY_DEFAULTS)."""
+    policy = at.string("policy", DEFAULT_POLICY, choices=POLICIES)
+    crit0, period0, swaps0 = POLICY_DEFAULTS[policy]
     assignment = AssignmentConfig(
         enabled=at.boolean("enabled", True),
         # instants closer than the fastest control tick could not be told apart
-        period_s=at.number("period_s", minimum=1.0 / CONTROL_RATE_HZ[1], maximum=3600.0),
+        period_s=at.number("period_s", period0, minimum=1.0 / CONTROL_RATE_HZ[1],
+                           maximum=3600.0),
         start_s=at.number("start_s", 0.0, nonneg=True, maximum=MAX_DURATION_S),
-        criterion=at.string("criterion", "paper", choices=CRITERIA),
+        criterion=at.string("criterion", crit0, choices=CRITERIA),
         comm_range_m=at.number("comm_range_m", positive=True, maximum=MAX_RANGE_M),
-        max_swaps_per_instant=at.integer("max_swaps_per_instant", 1, minimum=1,
-                                         maximum=max(1, n // 2)),
+        max_swaps_per_instant=at.integer("max_swaps_per_instant",
+                                         max(1, n // 2) if swaps0 is None else swaps0,
+                                         minimum=1, maximum=max(1, n // 2)),
         min_gain=at.number("min_gain", DEFAULT_MIN_GAIN, nonneg=True, maximum=MAX_MIN_GAIN),
+        policy=policy,
     )
     at.finish()
     return assignment

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -17,7 +18,7 @@ from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
-from gscommon.scenario import Scenario, load_scenario
+from gscommon.scenario import POLICIES, Scenario, load_scenario, policy_settings
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
     MAX_SEED,
@@ -44,11 +45,18 @@ def _parser() -> argparse.ArgumentParser:
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--no-ga", action="store_true", help="run without goal assignment only")
     mode.add_argument("--compare", action="store_true",
-                      help="run without assignment, with it, the Hungarian baseline, and with "
-                           "assignment but without the collision filter (when the scenario "
-                           "enables it)")
+                      help="run without assignment (without_ga), with the scenario's policy "
+                           "(with_ga), with each policy (paper, auction), the Hungarian "
+                           "baseline, and with assignment but without the collision filter "
+                           "(when the scenario enables it)")
+    ap.add_argument("--policy", choices=POLICIES, default=None,
+                    help="assignment policy of the with-GA run: 'paper' = Algorithm 1 as "
+                         "published; 'auction' = a distributed auction at mission start, then "
+                         "online pairwise exchanges (default: the scenario's [assignment] "
+                         "policy, whose default is auction)")
     ap.add_argument("--criterion", choices=CRITERIA, default=None,
-                    help="swap criterion (default: the scenario's, normally 'paper')")
+                    help="swap criterion of the with-GA run (default: the scenario's, or the "
+                         "policy's default)")
     ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=None,
                     help="seed of the random initial conditions (default: the scenario's)")
     ap.add_argument("--duration", type=duration_s(), default=None,
@@ -111,15 +119,18 @@ def field_timers(sc: Scenario) -> SwapTimers:
     return field_swap_timers(rate, beacon_every(rate, min(BEACON_DEFAULT_HZ, rate)))
 
 
-def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | None,
+def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: int | None,
                  duration_s: float | None, control_dt_s: float,
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.0,
                  loss: float = 0.0, at_rest: bool = False,
                  safety: bool | None = None, hops: HopLatency | None = FIELD_HOPS,
-                 jitter_s: float = 0.0) -> dict[str, RunResult]:
+                 jitter_s: float = 0.0, policy: str | None = None) -> dict[str, RunResult]:
     """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``,
-    ``with_ga_no_safety``: with assignment, collision filter off) of ``sc``. ``safety``
-    False turns the filter off in every run (None: the scenario's).
+    ``with_ga_no_safety``: with assignment, collision filter off; ``paper``, ``auction``:
+    with that policy and its defaults, docs/scenario-format.md) of ``sc``. ``with_ga`` runs
+    ``policy`` (None: the scenario's) with ``criterion`` (None: the policy's); a policy
+    run that would repeat ``with_ga`` is a copy of it. ``safety`` False turns the filter off
+    in every run (None: the scenario's).
 
     ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol, each
     message delayed by a draw of ``hops`` for its kind (default: the field's measured
@@ -128,19 +139,29 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str, seed: int | Non
     (:func:`field_timers`), else the protocol's defaults."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
+    own = sc.assignment.policy if policy is None else policy
+    own_crit = criterion or policy_settings(sc.assignment, sc.n_agents, own)[0]
     for name in names:
-        with_ga = name in ("with_ga", NO_SAFETY_RUN)
-        cfg = SimConfig(assignment=with_ga, criterion=criterion, seed=seed,
+        with_ga = name in ("with_ga", NO_SAFETY_RUN, *POLICIES)
+        pol = name if name in POLICIES else own
+        crit, max_swaps = policy_settings(sc.assignment, sc.n_agents, pol)
+        if pol == own:
+            crit = own_crit
+        if name in POLICIES and pol == own and crit == own_crit and "with_ga" in runs:
+            runs[name] = dataclasses.replace(runs["with_ga"], name=name)
+            continue
+        cfg = SimConfig(assignment=with_ga, criterion=crit, policy=pol, seed=seed,
                         duration_s=duration_s, control_dt_s=control_dt_s,
                         snapshot_times_s=snaps, at_rest=at_rest,
                         initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None,
                         safety=False if name == NO_SAFETY_RUN else safety)
         assigner = None
         if with_ga and assignment == "protocol":
-            assigner = ProtocolAssigner(sc, criterion, control_dt_s, delay_s, loss,
+            assigner = ProtocolAssigner(sc, crit, control_dt_s, delay_s, loss,
                                         seed=sc.seed if seed is None else seed,
                                         jitter_s=jitter_s, hops=hops,
-                                        timers=None if hops is None else field_timers(sc))
+                                        timers=None if hops is None else field_timers(sc),
+                                        max_swaps=max_swaps)
         sim = LockstepSim(sc, cfg, name, assigner)
         bar = ProgressBar(f"{sc.name}:{name}") if progress else None
         t0 = time.perf_counter()
@@ -188,12 +209,13 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     sc = load_scenario(args.scenario)
-    criterion = args.criterion or sc.assignment.criterion
+    policy = args.policy or sc.assignment.policy
+    criterion = args.criterion or policy_settings(sc.assignment, sc.n_agents, policy)[0]
     # the options' ranges are checked by the parser (gscommon/validate.py)
     hops, delay_s = resolve_latency(args.latency, args.delay_ms, args.jitter_ms)
     jitter_s = args.jitter_ms / 1e3
     out = make_output_dir(args.out)  # before the simulation, not after it
-    names = (["without_ga", "with_ga", "hungarian"] if args.compare
+    names = (["without_ga", "with_ga", *POLICIES, "hungarian"] if args.compare
              else ["without_ga"] if args.no_ga else ["with_ga"])
     if args.compare and sc.safety.enabled and not args.no_safety:
         names.append(NO_SAFETY_RUN)
@@ -201,9 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.quiet and sys.stderr.isatty()
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
                         args.assignment, delay_s, args.loss, args.at_rest,
-                        False if args.no_safety else None, hops, jitter_s)
+                        False if args.no_safety else None, hops, jitter_s, policy)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
                            delay_s, args.loss, args.at_rest, hops, jitter_s)
+    summary["policy"] = policy
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     written = [out / "summary.json"]
     if not args.no_figures:
@@ -220,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
                            if x) or "no delay"
         how = (f", protocol assignment ({extra}, loss {args.loss:g})"
                if args.assignment == "protocol" else "")
-        print(f"{sc.name}: seed {summary['seed']}, criterion {criterion}, "
+        print(f"{sc.name}: seed {summary['seed']}, policy {policy}, criterion {criterion}, "
               f"{sc.n_agents} agents{how}")
         print(f"{'run':<18}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
               f"{'int sum|d|^2':>14}{'max|d| end':>12}{'closest m':>11}{'filter':>8}"

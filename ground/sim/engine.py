@@ -3,6 +3,10 @@ assignment of Algorithm 1 on one virtual clock, vectorised over agents, determin
 
 Step order at t = s * dt (s = 0, 1, ...):
 
+0. (policy ``auction``) at t = 0, before the first step, while the vehicles hold: the
+   distributed auction of agent/core/auction.py on the states at t = 0 (its rounds of
+   messages between communication neighbours are counted, not timed) and its cycles applied
+   as the initial assignment (no vehicle has moved, so there is no transient);
 1. at an assignment instant t_k = start_s + k period_s > 0 (the first step at or after it:
    ``InstantSchedule``, the field agent's schedule too) the assigner sees the states at
    t_k^- and may exchange slots (the idealised assigner swaps atomically);
@@ -13,7 +17,8 @@ Step order at t = s * dt (s = 0, 1, ...):
    sub-steps);
 4. each estimator advances by dt (exact ZOH, see agent/core/estimator.py) with its drive
    evaluated at mid-step: neighbour estimates propagated by dt/2 with their own model and
-   the leader at t + dt/2.
+   the leader at t + dt/2. A control edge longer than R at the step is absent (a_ij = 0),
+   as in the field, where the follower cannot hear that neighbour.
 
 The arithmetic is the numpy core of agent/core (the field agent runs its float fast path,
 agent/core/scalar.py, tested equal); the safety filter's QP is the same function in both.
@@ -29,7 +34,14 @@ from typing import Any, Protocol
 import numpy as np
 import scipy.sparse as sp
 
-from agent.core.assignment import CRITERIA, InstantSchedule, SwapRecord, select_swaps
+from agent.core.assignment import (
+    CRITERIA,
+    InstantSchedule,
+    SwapRecord,
+    comm_adjacency,
+    select_swaps,
+)
+from agent.core.auction import apply_cycles, assignment_costs, distributed_auction
 from agent.core.control import backstepping, lyapunov_v
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
@@ -43,7 +55,7 @@ from agent.core.safety import (
 )
 from agent.core.slots import SlotGraph, SlotView
 from gscommon.errors import GoalswapError
-from gscommon.scenario import Scenario
+from gscommon.scenario import POLICIES, Scenario, policy_settings
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
 
 __all__ = ["Assigner", "AssignmentView", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig",
@@ -57,7 +69,8 @@ class SimError(GoalswapError):
 @dataclass(frozen=True)
 class SimConfig:
     assignment: bool = True
-    criterion: str = "paper"
+    criterion: str | None = None  # None: the policy's (policy_settings)
+    policy: str | None = None  # None: the scenario's [assignment] policy
     seed: int | None = None
     duration_s: float | None = None
     control_dt_s: float = 0.001  # idealised "continuous" controller; the field runs 100 Hz
@@ -103,6 +116,8 @@ class RunResult:
     min_separation_t_s: float = 0.0
     min_separation_pair: tuple[int, int] = (0, 0)  # agent ids (1-based)
     safety: dict[str, Any] = field(default_factory=dict)  # the filter's statistics
+    policy: str = "paper"
+    mission_start: dict[str, Any] | None = None  # the auction policy's t = 0 step
 
     def value_at(self, series: list[float], t_s: float) -> float:
         """The recorded value of ``series`` at the sample nearest to ``t_s``."""
@@ -111,6 +126,9 @@ class RunResult:
 
     def summary(self) -> dict[str, Any]:
         out = self._summary()
+        out["policy"] = self.policy
+        if self.mission_start is not None:
+            out["mission_start"] = self.mission_start
         if self.assigner_stats is not None:
             out["protocol"] = self.assigner_stats
         return out
@@ -214,12 +232,18 @@ class LockstepSim:
         self.estimator = LeaderEstimator(scenario.control.gamma, dt)
         self.goals = scenario.goals
         a = scenario.assignment
+        self.policy = a.policy if config.policy is None else config.policy
+        if self.policy not in POLICIES:
+            raise SimError(f"unknown assignment policy {self.policy!r}; expected one of "
+                           f"{', '.join(POLICIES)}")
+        crit, max_swaps = policy_settings(a, scenario.n_agents, self.policy)
+        self.criterion = crit if config.criterion is None else config.criterion
+        if self.criterion not in CRITERIA:
+            raise SimError(f"unknown criterion {self.criterion!r}; expected one of "
+                           f"{', '.join(CRITERIA)}")
         self.assigner: Assigner = assigner or IdealAssigner(
             scenario.goals, scenario.control.k1, scenario.control.k2, a.comm_range_m,
-            config.criterion, a.max_swaps_per_instant, a.min_gain)
-        if config.criterion not in CRITERIA:
-            raise SimError(f"unknown criterion {config.criterion!r}; expected one of "
-                           f"{', '.join(CRITERIA)}")
+            self.criterion, max_swaps, a.min_gain)
         on = scenario.safety.enabled if config.safety is None else config.safety
         self.safety = SafetyParams.from_scenario(scenario) if on else None
         self._trackers: list[InterventionTracker] = []
@@ -375,15 +399,40 @@ class LockstepSim:
 
         a_cfg = sc.assignment
         self._trackers = []
-        st = _Run(res=RunResult(name=self.name, seed=seed), p=p, v=v, est=est,
+        use_ga = cfg.assignment and a_cfg.enabled
+        res = RunResult(name=self.name, seed=seed, policy=self.policy if use_ga else "none")
+        if use_ga and self.policy == "auction" and cfg.initial_slots is None:
+            table, res.mission_start = self._mission_start(table, p, v, est)
+        st = _Run(res=res, p=p, v=v, est=est,
                   n_steps=int(round(duration / dt)),
-                  use_ga=cfg.assignment and a_cfg.enabled,
+                  use_ga=use_ga, comm_range_m=a_cfg.comm_range_m,
                   instants=InstantSchedule(a_cfg.start_s, a_cfg.period_s),
                   sample_every=max(1, int(round(cfg.sample_dt_s / dt))),
                   snap_steps={int(round(ts / dt)): ts for ts in cfg.snapshot_times_s},
                   quad=quad, qstate=qstate)
         st.use_view(self.assigner.start(table))
         return st
+
+    def _mission_start(self, table: SlotView, p: np.ndarray, v: np.ndarray, est: np.ndarray,
+                       ) -> tuple[SlotView, dict[str, Any]]:
+        """Step 0 of the module doc: the auction on the t = 0 states over the t = 0
+        communication graph, its cycles applied under Assumption 6 (agent/core/auction.py).
+        Returns the initial assignment and what it cost (for summary.json)."""
+        import time
+
+        sc = self.sc
+        t0 = time.perf_counter()
+        cost = assignment_costs(p, v, est, self.goals, sc.control.k1, sc.control.k2,
+                                self.criterion)
+        comm = comm_adjacency(p, sc.assignment.comm_range_m)
+        auction = distributed_auction(cost, comm)
+        out: dict[str, Any] = {"criterion": self.criterion, **auction.as_dict()}
+        if auction.converged:
+            cyc = apply_cycles(table, auction.slot_of, cost, p, sc.assignment.comm_range_m)
+            table = cyc.table
+            out.update(cyc.as_dict())
+        out["wall_s"] = time.perf_counter() - t0
+        return table, out
 
     def _assignment_instant(self, st: _Run, t: float, x0: np.ndarray,
                             ) -> tuple[list[SwapRecord], float | None]:
@@ -451,6 +500,7 @@ class LockstepSim:
             st.p, st.v = st.qstate.pos.copy(), st.qstate.vel.copy()
         else:
             st.p, st.v = double_integrator_step(st.p, st.v, u, dt)
+        st.range_filter()
         mid = propagate(st.est, 0.5 * dt)
         drive = (st.drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
         drive += st.b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
@@ -491,6 +541,7 @@ class _Run:
     est: np.ndarray
     n_steps: int
     use_ga: bool
+    comm_range_m: float
     instants: InstantSchedule
     sample_every: int
     snap_steps: dict[int, float]
@@ -500,15 +551,38 @@ class _Run:
     drive_m: sp.csr_matrix = field(init=False)  # a_ij of the followers' view
     deg: np.ndarray = field(init=False)  # (n,) sum_j a_ij + b_i
     b: np.ndarray = field(init=False)  # (n,) b_i
+    edges: tuple[np.ndarray, np.ndarray] = field(init=False)  # the view's a_ij = 1 (i, j)
+    out_of_range: np.ndarray | None = None  # (E,) bool: edges dropped at the last step
     closest: float = math.inf  # closest pairwise distance of the current step
     int_delta: float = 0.0
     int_v: float = 0.0
 
     def use_view(self, view: AssignmentView) -> None:
         self.view = view
-        self.drive_m = sp.csr_matrix(view.adjacency.astype(float))
-        self.deg = view.adjacency.sum(axis=1).astype(int) + view.leader_links
+        ii, jj = np.nonzero(view.adjacency)
+        self.edges = (ii, jj)
+        self.out_of_range = None
+        self._matrices(view.adjacency)
         self.b = view.leader_links.astype(float)
+
+    def _matrices(self, adjacency: np.ndarray) -> None:
+        self.drive_m = sp.csr_matrix(adjacency.astype(float))
+        self.deg = adjacency.sum(axis=1).astype(int) + self.view.leader_links
+
+    def range_filter(self) -> None:
+        """a_ij = 0 for the view's control edges longer than R now (the field follower does
+        not hear that neighbour); the matrices are rebuilt only when that set changes."""
+        ii, jj = self.edges
+        dp = self.p[ii] - self.p[jj]
+        out = np.einsum("ij,ij->i", dp, dp) > self.comm_range_m * self.comm_range_m
+        if self.out_of_range is None and not out.any():
+            return
+        if self.out_of_range is not None and np.array_equal(out, self.out_of_range):
+            return
+        self.out_of_range = out if out.any() else None
+        adj = self.view.adjacency.copy()
+        adj[ii[out], jj[out]] = 0
+        self._matrices(adj)
 
 
 def hungarian_slots(scenario: Scenario, seed: int | None) -> tuple[int, ...]:

@@ -28,6 +28,7 @@ propagates. Determinism: the same scenario, seed and link model give the same ru
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -80,8 +81,11 @@ class ProtocolAssigner:
     def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
                  delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
                  timers: SwapTimers | None = None, jitter_s: float = 0.0,
-                 hops: HopLatency | None = None) -> None:
-        self.cfg = SwapConfig.of(scenario, criterion, timers)
+                 hops: HopLatency | None = None, max_swaps: int | None = None) -> None:
+        cfg = SwapConfig.of(scenario, criterion, timers)
+        if max_swaps is not None and max_swaps != cfg.max_swaps:
+            cfg = dataclasses.replace(cfg, max_swaps=max_swaps)
+        self.cfg = cfg
         self.comm_range_m = scenario.assignment.comm_range_m
         self.dt = control_dt_s
         self.bcast_every = max(1, int(round(1.0 / (scenario.control.rate_hz * control_dt_s))))
