@@ -1,0 +1,206 @@
+"""Assignment policies against the centralised optimum (issue 13's target table).
+
+Scenarios x seeds x policies x {ideal, protocol} in the lockstep simulator; per group the
+median over seeds of
+
+* ∫Σ|δ|² and ∫V of the run divided by those of the Hungarian baseline of the same seed
+  (``hungarian_slots``: the optimal assignment of the t = 0 positions, no online swaps) and
+  by those without assignment; the worst seed's ∫Σ|δ|² ratio to none (>1: worse than none);
+* swaps (online exchanges) and swap-backs (an exchange that puts a pair back in the slots
+  it left in an earlier exchange), summed over seeds; the mission-start auction's cycles;
+* protocol messages per agent per second (the swap protocol's, over the in-memory link with
+  the field's per-hop latency) and the mission-start auction's broadcasts per agent (one
+  round = one broadcast of the changed (price, bidder) entries to the neighbours in range);
+* wall time of the assigner per assignment instant [ms] and of the mission-start auction.
+
+    flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_assignment.py
+    .venv/bin/python bench/bench_assignment.py --example1-seeds 3 --sizes 25 --seeds 1
+
+Generated formations are ``goalswap scenario grid|sphere --n N`` (3-D, seed 0 file, the run
+seeds 0..S-1); Example 1 is scenarios/pentagon.toml with its 'paper' policy and with
+'auction' (the default policy's settings: cost_to_go, every disjoint pair per instant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agent.core.assignment import SwapRecord  # noqa: E402
+from agent.core.slots import SlotView  # noqa: E402
+from ground.scenario_gen import generate  # noqa: E402
+from ground.sim.cli import field_timers  # noqa: E402
+from ground.sim.engine import (  # noqa: E402
+    Assigner,
+    AssignmentView,
+    IdealAssigner,
+    LockstepSim,
+    RunResult,
+    SimConfig,
+    hungarian_slots,
+)
+from ground.sim.latency import FIELD_HOPS  # noqa: E402
+from ground.sim.protocol_assigner import ProtocolAssigner  # noqa: E402
+from gscommon.scenario import POLICIES, Scenario, load_scenario, parse_scenario  # noqa: E402
+from gscommon.scenario import policy_settings  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Timed:
+    """An Assigner that counts the wall time of its inner assigner's steps."""
+
+    def __init__(self, inner: Assigner) -> None:
+        self.inner = inner
+        self.wall_s = 0.0
+        self.instants = 0
+
+    def start(self, table: SlotView) -> AssignmentView:
+        return self.inner.start(table)
+
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+             est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
+        t0 = time.perf_counter()
+        out = self.inner.step(t_s, instant, p, v, est)
+        self.wall_s += time.perf_counter() - t0
+        self.instants += int(instant)
+        return out
+
+
+def swap_backs(swaps: list[dict[str, Any]]) -> int:
+    """Exchanges that return a pair to the slots it held before an earlier exchange."""
+    seen: set[tuple[tuple[int, int], tuple[int, int]]] = set()
+    back = 0
+    for s in swaps:
+        a, b = s["agents"]
+        before = dict(zip((a, b), s["slots_before"], strict=True))
+        after = dict(zip((a, b), s["slots_after"], strict=True))
+        key_after = ((a, after[a]), (b, after[b]))
+        if tuple(sorted(key_after)) in seen:
+            back += 1
+        seen.add(tuple(sorted(((a, before[a]), (b, before[b])))))
+    return back
+
+
+def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
+            ) -> tuple[RunResult, dict[str, float]]:
+    """One run: ``policy`` None = no assignment; "hungarian" = the baseline."""
+    if policy is None or policy == "hungarian":
+        slots = hungarian_slots(sc, seed) if policy == "hungarian" else None
+        cfg = SimConfig(assignment=False, seed=seed, control_dt_s=dt, initial_slots=slots)
+        return LockstepSim(sc, cfg, policy or "none").run(), {}
+    crit, max_swaps = policy_settings(sc.assignment, sc.n_agents, policy)
+    inner: Assigner
+    if mode == "protocol":
+        inner = ProtocolAssigner(sc, crit, dt, 0.0, 0.0, seed=seed, hops=FIELD_HOPS,
+                                 timers=field_timers(sc), max_swaps=max_swaps)
+    else:
+        a = sc.assignment
+        inner = IdealAssigner(sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m, crit,
+                              max_swaps, a.min_gain)
+    timed = Timed(inner)
+    cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit)
+    res = LockstepSim(sc, cfg, policy, timed).run()
+    extra = {"assigner_ms_per_instant": 1e3 * timed.wall_s / max(1, timed.instants)}
+    duration = sc.duration_s
+    if isinstance(inner, ProtocolAssigner):
+        extra["msgs_per_agent_s"] = inner.link.stats["sent"] / sc.n_agents / duration
+    return res, extra
+
+
+def group(sc: Scenario, seeds: list[int], modes: list[str], dt: float,
+          ) -> list[dict[str, Any]]:
+    rows: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for seed in seeds:
+        none, _ = run_one(sc, seed, None, "ideal", dt)
+        hung, _ = run_one(sc, seed, "hungarian", "ideal", dt)
+        for mode in modes:
+            for pol in POLICIES:
+                res, extra = run_one(sc, seed, pol, mode, dt)
+                ms = res.mission_start or {}
+                rows.setdefault((pol, mode), []).append({
+                    "seed": seed,
+                    "d_hung": res.integral_sum_delta_sq / hung.integral_sum_delta_sq,
+                    "d_none": res.integral_sum_delta_sq / none.integral_sum_delta_sq,
+                    "v_hung": res.integral_v / hung.integral_v,
+                    "v_none": res.integral_v / none.integral_v,
+                    "swaps": len(res.swaps), "swap_backs": swap_backs(res.swaps),
+                    "cycles0": ms.get("cycles_applied", 0),
+                    "bcast0_per_agent": ms.get("broadcasts", 0) / sc.n_agents,
+                    "rounds0": ms.get("rounds", 0),
+                    "auction_wall_s": ms.get("wall_s", 0.0), **extra})
+        print(f"  {sc.name} seed {seed} done", file=sys.stderr, flush=True)
+    out = []
+    for (pol, mode), rs in rows.items():
+        def med(k: str, rs: list[dict[str, Any]] = rs) -> float:
+            vals = [r[k] for r in rs if k in r]
+            return float(statistics.median(vals)) if vals else float("nan")
+        out.append({"scenario": sc.name, "n": sc.n_agents, "policy": pol, "mode": mode,
+                    "seeds": len(rs), "d_hung": med("d_hung"), "d_none": med("d_none"),
+                    "worst_d_none": max(r["d_none"] for r in rs),
+                    "v_hung": med("v_hung"), "v_none": med("v_none"),
+                    "swaps": sum(r["swaps"] for r in rs),
+                    "swap_backs": sum(r["swap_backs"] for r in rs),
+                    "cycles0": sum(r["cycles0"] for r in rs),
+                    "rounds0": med("rounds0"), "bcast0_per_agent": med("bcast0_per_agent"),
+                    "msgs_per_agent_s": med("msgs_per_agent_s"),
+                    "assigner_ms_per_instant": med("assigner_ms_per_instant"),
+                    "auction_wall_s": med("auction_wall_s")})
+    return out
+
+
+def _print(rows: list[dict[str, Any]]) -> None:
+    head = (f"{'scenario':<10}{'N':>5} {'policy':<8}{'mode':<9}{'seeds':>5}{'d/hung':>8}"
+            f"{'d/none':>8}{'worst':>7}{'V/hung':>8}{'V/none':>8}{'swaps':>6}{'back':>5}"
+            f"{'cyc0':>5}{'rnd0':>6}{'bc0/ag':>7}{'msg/ag/s':>9}{'ms/inst':>8}{'auc s':>7}")
+    print(head)
+    for r in rows:
+        print(f"{r['scenario']:<10}{r['n']:>5} {r['policy']:<8}{r['mode']:<9}{r['seeds']:>5}"
+              f"{r['d_hung']:>8.3f}{r['d_none']:>8.3f}{r['worst_d_none']:>7.2f}"
+              f"{r['v_hung']:>8.3f}{r['v_none']:>8.3f}{r['swaps']:>6}{r['swap_backs']:>5}"
+              f"{r['cycles0']:>5}{r['rounds0']:>6.0f}{r['bcast0_per_agent']:>7.1f}"
+              f"{r['msgs_per_agent_s']:>9.2f}{r['assigner_ms_per_instant']:>8.2f}"
+              f"{r['auction_wall_s']:>7.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--example1-seeds", type=int, default=20)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per generated formation")
+    ap.add_argument("--sizes", type=int, nargs="*", default=[25, 50, 100])
+    ap.add_argument("--kinds", nargs="*", default=["grid", "sphere"])
+    ap.add_argument("--modes", nargs="*", default=["ideal", "protocol"])
+    ap.add_argument("--control-rate", type=float, default=1000.0,
+                    help="lockstep rate [Hz] of Example 1 (default 1000)")
+    ap.add_argument("--generated-rate", type=float, default=250.0,
+                    help="lockstep rate [Hz] of the generated formations (default 250)")
+    ap.add_argument("--json", default=None, help="write the rows here")
+    args = ap.parse_args(argv)
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    if args.example1_seeds > 0:
+        sc = load_scenario(ROOT / "scenarios" / "pentagon.toml")
+        rows += group(sc, list(range(args.example1_seeds)), args.modes,
+                      1.0 / args.control_rate)
+    for kind in args.kinds:
+        for n in args.sizes:
+            sc = parse_scenario(generate(kind, n), source=f"<{kind}{n}>")
+            rows += group(sc, list(range(args.seeds)), args.modes, 1.0 / args.generated_rate)
+    _print(rows)
+    print(f"wall {time.perf_counter() - t0:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
