@@ -50,8 +50,13 @@ from ground.sim.engine import (  # noqa: E402
 )
 from ground.sim.latency import FIELD_HOPS  # noqa: E402
 from ground.sim.protocol_assigner import ProtocolAssigner  # noqa: E402
-from gscommon.scenario import POLICIES, Scenario, load_scenario, parse_scenario  # noqa: E402
-from gscommon.scenario import policy_settings  # noqa: E402
+from gscommon.scenario import (  # noqa: E402
+    POLICIES,
+    Scenario,
+    load_scenario,
+    parse_scenario,
+    policy_settings,  # noqa: E402
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 

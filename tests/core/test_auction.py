@@ -1,0 +1,145 @@
+"""The auction policy's core (agent/core/auction.py): the distributed auction's optimality
+against scipy's Hungarian solver, its cycles under Assumption 6, its cost matrix against
+Algorithm 1's pair scores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
+
+from agent.core.assignment import pair_scores
+from agent.core.auction import (
+    apply_cycles,
+    assignment_costs,
+    distributed_auction,
+    permutation_cycles,
+)
+from agent.core.slots import SlotGraph, SlotView
+
+
+def _connected_graph(rng: np.random.Generator, n: int, extra: float) -> np.ndarray:
+    """A random spanning tree plus each other edge with probability ``extra``."""
+    comm = rng.random((n, n)) < extra
+    comm = comm | comm.T
+    order = rng.permutation(n)
+    for m in range(1, n):
+        a, b = order[m], order[rng.integers(0, m)]
+        comm[a, b] = comm[b, a] = True
+    np.fill_diagonal(comm, False)
+    return comm
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 9), seed=st.integers(0, 2**32 - 1),
+       extra=st.floats(0.0, 1.0), integer=st.booleans())
+def test_auction_is_within_n_eps_of_the_hungarian_optimum(n, seed, extra, integer):
+    rng = np.random.default_rng(seed)
+    cost = rng.integers(0, 20, (n, n)).astype(float) if integer else rng.exponential(3, (n, n))
+    comm = _connected_graph(rng, n, extra)
+    res = distributed_auction(cost, comm)
+    assert res.converged
+    assert sorted(res.slot_of.tolist()) == list(range(n))
+    rows, cols = linear_sum_assignment(cost)
+    optimum = cost[rows, cols].sum()
+    got = cost[np.arange(n), res.slot_of].sum()
+    assert got <= optimum + n * res.eps + 1e-9 * max(1.0, optimum)
+
+
+def test_auction_messages_stay_between_neighbours_and_are_counted():
+    # a path 0-1-2-3: prices reach the far end only through the middle agents, so the
+    # auction needs several rounds, each agent broadcasting at most once per round
+    rng = np.random.default_rng(3)
+    cost = rng.uniform(0, 10, (4, 4))
+    comm = np.zeros((4, 4), dtype=bool)
+    for a in range(3):
+        comm[a, a + 1] = comm[a + 1, a] = True
+    res = distributed_auction(cost, comm)
+    assert res.converged and res.rounds >= 3
+    assert 0 < res.broadcasts <= 4 * res.rounds
+    rows, cols = linear_sum_assignment(cost)
+    assert cost[np.arange(4), res.slot_of].sum() <= cost[rows, cols].sum() + 4 * res.eps
+
+
+def test_disconnected_graph_gives_no_assignment():
+    cost = np.arange(16.0).reshape(4, 4)
+    comm = np.zeros((4, 4), dtype=bool)
+    comm[0, 1] = comm[1, 0] = comm[2, 3] = comm[3, 2] = True
+    res = distributed_auction(cost, comm)
+    assert not res.converged and res.rounds == 0
+
+
+def test_bad_shapes_are_named():
+    with pytest.raises(ValueError, match=r"expected cost and comm \(n, n\)"):
+        distributed_auction(np.zeros((3, 3)), np.zeros((2, 2), dtype=bool))
+    with pytest.raises(ValueError, match="non-finite"):
+        distributed_auction(np.full((2, 2), np.nan), np.ones((2, 2), dtype=bool))
+
+
+def test_permutation_cycles():
+    start = np.array([0, 1, 2, 3, 4])
+    target = np.array([1, 2, 0, 3, 4])  # 0 -> slot 1 (held by 1) -> slot 2 (held by 2) -> 0
+    assert permutation_cycles(start, target) == [[0, 1, 2]]
+    assert permutation_cycles(start, start) == []
+    assert permutation_cycles(np.array([1, 0]), np.array([0, 1])) == [[0, 1]]
+
+
+def _pentagon_like_table(n: int) -> SlotView:
+    adj = np.zeros((n, n), dtype=np.int8)
+    for k in range(n):
+        adj[k, (k + 1) % n] = adj[(k + 1) % n, k] = 1
+    leader = np.zeros(n, dtype=bool)
+    leader[0] = True
+    return SlotView.initial(SlotGraph(adj, leader))
+
+
+def test_cycles_apply_best_first_and_never_raise_the_cost():
+    rng = np.random.default_rng(7)
+    n = 6
+    table = _pentagon_like_table(n)
+    cost = rng.uniform(0, 5, (n, n))
+    p = rng.uniform(-1, 1, (n, 2))
+    rows, cols = linear_sum_assignment(cost)
+    target = np.empty(n, dtype=np.intp)
+    target[rows] = cols
+    out = apply_cycles(table, target, cost, p, comm_range_m=100.0)
+    assert out.table.is_permutation()
+    assert out.cost_after <= out.cost_before
+    assert np.array_equal(out.table.slot_array(), target)  # everything in range: the optimum
+    assert out.cost_after == pytest.approx(cost[rows, cols].sum())
+
+
+def test_a_cycle_that_needs_an_edge_out_of_range_is_left_out():
+    # ring of 5 slots; agents 0, 1 near each other, far from 2, 3, 4. The optimum swaps
+    # 0 <-> 2: agent 0 would then hold slot 2 beside the holder of slot 3 (agent 3), a new
+    # control edge 10 m long with R = 2: not allowed (Assumption 6)
+    table = _pentagon_like_table(5)
+    p = np.array([[0.0, 0.0], [0.5, 0.0], [10.0, 0.0], [10.5, 0.0], [10.0, 0.5]])
+    cost = np.ones((5, 5))
+    cost[0, 2] = cost[2, 0] = 0.0
+    target = np.array([2, 1, 0, 3, 4])
+    out = apply_cycles(table, target, cost, p, comm_range_m=2.0)
+    assert out.skipped_range == 1 and out.applied == ()
+    assert np.array_equal(out.table.slot_array(), np.arange(5))
+    # with a range that covers everyone the same cycle is applied
+    assert apply_cycles(table, target, cost, p, comm_range_m=20.0).applied == ((0, 2),)
+
+
+@pytest.mark.parametrize("criterion", ["paper", "cost_to_go"])
+def test_cost_matrix_sums_to_algorithm_1_pair_scores(criterion):
+    rng = np.random.default_rng(11)
+    n, d = 5, 3
+    p, v = rng.normal(size=(n, d)), rng.normal(size=(n, d))
+    est = rng.normal(size=(n, 3, d))
+    goals = rng.normal(size=(n, d))
+    cost = assignment_costs(p, v, est, goals, 0.5, 1.0, criterion)
+    slot_of = rng.permutation(n)
+    pairs = np.array([[a, b] for a in range(n) for b in range(a + 1, n)])
+    e_cur, e_new = pair_scores(p, v, est, goals[slot_of], pairs, 0.5, 1.0, criterion)
+    a, b = pairs[:, 0], pairs[:, 1]
+    np.testing.assert_allclose(e_cur, cost[a, slot_of[a]] + cost[b, slot_of[b]], rtol=1e-12)
+    np.testing.assert_allclose(e_new, cost[a, slot_of[b]] + cost[b, slot_of[a]], rtol=1e-12)
+    with pytest.raises(ValueError, match="unknown criterion"):
+        assignment_costs(p, v, est, goals, 0.5, 1.0, "best")
