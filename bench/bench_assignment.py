@@ -181,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--example1-seeds", type=int, default=20)
     ap.add_argument("--seeds", type=int, default=3, help="seeds per generated formation")
+    ap.add_argument("--big-seeds", type=int, default=1,
+                    help="seeds per generated formation of 100 or more (default 1: a protocol "
+                         "run of 100 agents takes minutes)")
     ap.add_argument("--sizes", type=int, nargs="*", default=[25, 50, 100])
     ap.add_argument("--kinds", nargs="*", default=["grid", "sphere"])
     ap.add_argument("--modes", nargs="*", default=["ideal", "protocol"])
@@ -192,18 +195,22 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
+    todo: list[tuple[Scenario, int, float]] = []
     if args.example1_seeds > 0:
-        sc = load_scenario(ROOT / "scenarios" / "pentagon.toml")
-        rows += group(sc, list(range(args.example1_seeds)), args.modes,
-                      1.0 / args.control_rate)
+        todo.append((load_scenario(ROOT / "scenarios" / "pentagon.toml"), args.example1_seeds,
+                     1.0 / args.control_rate))
     for kind in args.kinds:
         for n in args.sizes:
-            sc = parse_scenario(generate(kind, n), source=f"<{kind}{n}>")
-            rows += group(sc, list(range(args.seeds)), args.modes, 1.0 / args.generated_rate)
-    _print(rows)
+            todo.append((parse_scenario(generate(kind, n), source=f"<{kind}{n}>"),
+                         args.big_seeds if n >= 100 else args.seeds, 1.0 / args.generated_rate))
+    for sc, seeds, dt in todo:  # each group printed (and saved) when done
+        new = group(sc, list(range(seeds)), args.modes, dt)
+        rows += new
+        _print(new)
+        sys.stdout.flush()
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1))
     print(f"wall {time.perf_counter() - t0:.0f} s")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
 
 

@@ -491,6 +491,7 @@ class LockstepSim:
         sub-steps), then every estimator with its eq. (2) drive at mid-step."""
         sc, dt = self.sc, self.cfg.control_dt_s
         n, d = sc.n_agents, sc.dim
+        st.range_filter()  # on the positions at t, where the control step heard them
         max_acc = sc.plant.max_accel_m_s2
         norm = np.linalg.norm(u, axis=1, keepdims=True)
         u = np.where(norm > max_acc, u * (max_acc / np.maximum(norm, 1e-12)), u)
@@ -500,7 +501,6 @@ class LockstepSim:
             st.p, st.v = st.qstate.pos.copy(), st.qstate.vel.copy()
         else:
             st.p, st.v = double_integrator_step(st.p, st.v, u, dt)
-        st.range_filter()
         mid = propagate(st.est, 0.5 * dt)
         drive = (st.drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
         drive += st.b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
