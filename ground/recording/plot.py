@@ -66,7 +66,9 @@ def recording_scenario(rec: Recording, scenario_path: str | os.PathLike[str] | N
 
 
 def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool) -> RunResult:
-    """The lockstep simulator with the swap protocol from the field's state at t = 0."""
+    """The lockstep simulator with the swap protocol from the field's state at t = 0, doing
+    what the field agents do: without the auction policy's t = 0 auction, which they do not
+    run (docs/paper-notes.md), so the comparison measures the runtime, not the policy."""
     import numpy as np
 
     from ground.sim.cli import run_scenario
@@ -80,7 +82,7 @@ def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool) -> RunResu
     dt = max(phys, round(fd.control_dt_s / phys) * phys)  # the sim steps whole physics steps
     duration = max(dt, round(fd.t_end_s / dt) * dt)
     runs = run_scenario(sc0, [name], sc.assignment.criterion, None, duration, dt,
-                        assignment="protocol")
+                        assignment="protocol", mission_start=False)
     res = runs[name]
     res.name = SIM_RUN
     return res
@@ -119,6 +121,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     summary["assignment"] = "protocol" if on else "off"
     if compare_sim:
         summary["compare_sim"] = {"run": SIM_RUN, "initial_state": "field at t = 0",
+                                  "mission_start_auction": False,
                                   **compare_runs(summary["field"], summary[SIM_RUN])}
     else:
         summary.pop("link", None)

@@ -124,7 +124,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.0,
                  loss: float = 0.0, at_rest: bool = False,
                  safety: bool | None = None, hops: HopLatency | None = FIELD_HOPS,
-                 jitter_s: float = 0.0, policy: str | None = None) -> dict[str, RunResult]:
+                 jitter_s: float = 0.0, policy: str | None = None,
+                 mission_start: bool = True) -> dict[str, RunResult]:
     """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``,
     ``with_ga_no_safety``: with assignment, collision filter off; ``paper``, ``auction``:
     with that policy and its defaults, docs/scenario-format.md) of ``sc``. ``with_ga`` runs
@@ -136,7 +137,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
     message delayed by a draw of ``hops`` for its kind (default: the field's measured
     distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
     probability ``loss``. With a ``hops`` model the agents run the field's swap timers
-    (:func:`field_timers`), else the protocol's defaults."""
+    (:func:`field_timers`), else the protocol's defaults. ``mission_start`` False skips the
+    auction policy's t = 0 auction (the field agents run its online part only)."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     own = sc.assignment.policy if policy is None else policy
@@ -152,7 +154,7 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
             continue
         cfg = SimConfig(assignment=with_ga, criterion=crit, policy=pol, seed=seed,
                         duration_s=duration_s, control_dt_s=control_dt_s,
-                        snapshot_times_s=snaps, at_rest=at_rest,
+                        snapshot_times_s=snaps, at_rest=at_rest, mission_start=mission_start,
                         initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None,
                         safety=False if name == NO_SAFETY_RUN else safety)
         assigner = None

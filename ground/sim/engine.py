@@ -78,6 +78,8 @@ class SimConfig:
     initial_slots: tuple[int, ...] | None = None  # agent index -> slot index (Hungarian)
     snapshot_times_s: tuple[float, ...] = ()
     at_rest: bool = False  # initial velocities zero, as the plant starts its vehicles
+    # the auction policy's t = 0 auction (False: its online part only, as the field agents)
+    mission_start: bool = True
     safety: bool | None = None  # the collision-avoidance filter; None: the scenario's
 
 
@@ -401,7 +403,8 @@ class LockstepSim:
         self._trackers = []
         use_ga = cfg.assignment and a_cfg.enabled
         res = RunResult(name=self.name, seed=seed, policy=self.policy if use_ga else "none")
-        if use_ga and self.policy == "auction" and cfg.initial_slots is None:
+        if (use_ga and self.policy == "auction" and cfg.initial_slots is None
+                and cfg.mission_start):
             table, res.mission_start = self._mission_start(table, p, v, est)
         st = _Run(res=res, p=p, v=v, est=est,
                   n_steps=int(round(duration / dt)),
