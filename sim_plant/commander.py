@@ -20,9 +20,13 @@ with the latest :class:`Observation`). Outputs are the ACK result of each comman
 PX4 rules implemented (PX4's commander and navigator; parameter names as in PX4's
 parameter reference):
 
-* OFFBOARD can only be entered once setpoints have streamed for more than
-  ``offboard_entry_s`` (1 s) at more than ``offboard_min_rate_hz`` (2 Hz, i.e. no gap
-  above 0.5 s); otherwise TEMPORARILY_REJECTED. Arming while in OFFBOARD needs that too.
+* OFFBOARD is available while the latest setpoint is younger than
+  ``offboard_loss_timeout_s`` (COM_OF_LOSS_T, 1.0 s) -- PX4's code
+  (``HealthAndArmingChecks/checks/offboardCheck.cpp``), not its user guide's "stream for a
+  second at > 2 Hz first", which is advice to the sender: one setpoint, then a mode switch,
+  is accepted (MAVSDK's documented pattern). The estimate each setpoint kind needs (position,
+  velocity, attitude) is always valid here. Otherwise TEMPORARILY_REJECTED (what commander
+  answers a mode switch whose requirements are not met). Arming while in OFFBOARD needs it too.
 * Offboard loss: in OFFBOARD, no setpoint for ``offboard_loss_timeout_s`` (COM_OF_LOSS_T,
   1.0 s) -> AUTO.LOITER holding the position where the loss was detected.
 * Auto-disarm while landed: ``disarm_preflight_s`` (COM_DISARM_PRFLT, 10 s) after arming
@@ -138,8 +142,6 @@ class CommanderConfig:
     """PX4 parameters (names in comments) and plant choices; times [s], speeds [m/s]."""
 
     offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
-    offboard_entry_s: float = 1.0
-    offboard_min_rate_hz: float = 2.0
     disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT
     disarm_land_s: float = 2.0  # COM_DISARM_LAND
     takeoff_alt_default_m: float = 2.5  # MIS_TAKEOFF_ALT
@@ -191,12 +193,6 @@ class Event:
 
 
 @dataclass
-class _Stream:
-    start_s: float | None = None
-    last_s: float | None = None
-
-
-@dataclass
 class Commander:
     """PX4-like commander of one vehicle. See the module docstring for the rules."""
 
@@ -207,7 +203,7 @@ class Commander:
     target: ControlTarget = field(default_factory=ControlTarget)
     last_setpoint: Setpoint | None = None
     on_ground: bool = True
-    _stream: _Stream = field(default_factory=_Stream)
+    _last_setpoint_s: float | None = None
     _landed_since_s: float | None = None
     _took_off: bool = False
     _takeoff_z: float = 0.0
@@ -233,12 +229,10 @@ class Commander:
         return LandedState.IN_AIR
 
     def offboard_available(self, t_s: float) -> bool:
-        """Setpoints have streamed for > offboard_entry_s without a gap > 1/min rate."""
-        s, cfg = self._stream, self.config
-        if s.start_s is None or s.last_s is None:
-            return False
-        fresh = t_s - s.last_s <= 1.0 / cfg.offboard_min_rate_hz
-        return fresh and (t_s - s.start_s) > cfg.offboard_entry_s
+        """The latest setpoint is younger than COM_OF_LOSS_T (PX4's offboardCheck.cpp:
+        ``now < timestamp + COM_OF_LOSS_T``); the estimate it needs is always valid here."""
+        last = self._last_setpoint_s
+        return last is not None and t_s - last < self.config.offboard_loss_timeout_s
 
     def drain_events(self) -> list[Event]:
         out, self._events = self._events, []
@@ -277,11 +271,7 @@ class Commander:
 
     def setpoint(self, sp: Setpoint, t_s: float) -> None:
         """A validated offboard setpoint: proof of life for the offboard timers."""
-        s = self._stream
-        gap = 1.0 / self.config.offboard_min_rate_hz
-        if s.last_s is None or t_s - s.last_s > gap:
-            s.start_s = t_s
-        s.last_s = t_s
+        self._last_setpoint_s = t_s
         self.last_setpoint = sp
         if self.mode is Mode.OFFBOARD:
             self.target = ControlTarget(sp.pos, sp.vel, sp.acc)
@@ -291,10 +281,9 @@ class Commander:
         cfg = self.config
         self._observe(obs)
         if self.mode is Mode.OFFBOARD:
-            last = self._stream.last_s
-            if last is None or t_s - last > cfg.offboard_loss_timeout_s:
+            if not self.offboard_available(t_s):
                 self._fire_mode(ModeTrigger.OFFBOARD_LOST, t_s, obs,
-                                f"offboard setpoints lost for > {cfg.offboard_loss_timeout_s} s")
+                                f"offboard setpoints lost for >= {cfg.offboard_loss_timeout_s} s")
         if self.mode is Mode.AUTO_TAKEOFF and self.armed:
             if cfg.planar or obs.pos[2] >= self._takeoff_z - cfg.takeoff_done_tol_m:
                 self._fire_mode(ModeTrigger.TAKEOFF_DONE, t_s, obs, "take-off altitude reached")

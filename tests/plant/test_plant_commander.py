@@ -112,21 +112,30 @@ def test_disarm_in_air_rejected_unless_forced(c: Commander) -> None:
     assert disarm(c, 0.3, AIR, force=True) is Result.ACCEPTED and not c.armed
 
 
-def test_offboard_needs_more_than_one_second_of_setpoints(c: Commander) -> None:
-    assert offboard(c, 0.0) is Result.TEMPORARILY_REJECTED
-    last = stream(c, 0.0, 0.9)
-    assert offboard(c, last) is Result.TEMPORARILY_REJECTED  # streamed 0.9 s only
-    last = stream(c, 1.0, 1.2)
-    assert offboard(c, last) is Result.ACCEPTED
+def test_one_setpoint_then_offboard_is_accepted(c: Commander) -> None:
+    # PX4's offboardCheck.cpp: available while the latest setpoint is younger than
+    # COM_OF_LOSS_T -- MAVSDK's "set one setpoint, then offboard.start()"
+    assert offboard(c, 0.0) is Result.TEMPORARILY_REJECTED  # no setpoint ever
+    c.setpoint(ACC, 5.0)
+    assert offboard(c, 5.0) is Result.ACCEPTED
     assert c.mode is Mode.OFFBOARD
     assert c.target.acc == (1.0, 0.0, 0.0)
 
 
-def test_offboard_stream_too_slow_is_rejected(c: Commander) -> None:
-    last = stream(c, 0.0, 3.0, rate_hz=1.5)  # gaps of 0.67 s > 0.5 s restart the stream
-    assert offboard(c, last) is Result.TEMPORARILY_REJECTED
-    last = stream(c, 10.0, 13.0, rate_hz=2.5)
-    assert offboard(c, last) is Result.ACCEPTED
+def test_offboard_refused_once_the_latest_setpoint_is_com_of_loss_t_old(c: Commander) -> None:
+    c.setpoint(ACC, 0.0)
+    assert offboard(c, 0.999) is Result.ACCEPTED
+    c.command(cmd(176, 1.0, 4.0, 3.0), 0.999, GROUND)  # back to AUTO.LOITER
+    assert offboard(c, 1.0) is Result.TEMPORARILY_REJECTED  # 1.0 s old: not recent
+    assert c.mode is Mode.AUTO_LOITER
+    last = stream(c, 10.0, 13.0, rate_hz=1.5)  # slow but recent: PX4 checks only the age
+    assert offboard(c, last + 0.5) is Result.ACCEPTED
+
+
+def test_offboard_entry_follows_com_of_loss_t() -> None:
+    c = Commander.create(CommanderConfig(offboard_loss_timeout_s=3.0), (0.0, 0.0, 0.0))
+    c.setpoint(ACC, 0.0)
+    assert offboard(c, 2.5) is Result.ACCEPTED
 
 
 def test_offboard_loss_falls_back_to_hold_after_timeout(c: Commander) -> None:

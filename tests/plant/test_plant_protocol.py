@@ -23,10 +23,10 @@ LOITER, OFFBOARD, POSCTL = 50593792, 393216, 196608
 
 def enter_offboard(c: Client, srv: PlantServer, vid: int = 1, arm: bool = True,
                    accel: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
-    """Stream acceleration setpoints > 1 s, then switch to OFFBOARD (and arm)."""
-    start = time.monotonic()
-    c.stream_until(lambda: c.accel(*accel, target=vid), lambda: time.monotonic() - start > 1.2,
-                   timeout_s=3.0)
+    """One acceleration setpoint, then switch to OFFBOARD (and arm): PX4's code accepts the
+    switch while the latest setpoint is younger than COM_OF_LOSS_T (MAVSDK's pattern)."""
+    c.drain()  # the telemetry that queued while the test was not reading
+    c.accel(*accel, target=vid)
     assert c.command(SET_MODE, 1, 6, 0, target=vid) == 0
     if arm:
         assert c.command(ARM, 1, target=vid) == 0
@@ -258,8 +258,8 @@ def test_planar_vehicle_reports_fixed_altitude(make_plant: PlantFactory,
     assert (lpn.x, lpn.y, lpn.z) == pytest.approx((2.0, -0.5, -4.0))
     enter_offboard(c, srv, vid=2, accel=(1.0, 0.0, -5.0))
     c.stream_until(lambda: c.accel(1.0, 0.0, -5.0, target=2),
-                   lambda: c.conn.messages["LOCAL_POSITION_NED"].x > 2.2, timeout_s=3.0)
-    assert c.conn.messages["LOCAL_POSITION_NED"].z == pytest.approx(-4.0)
+                   lambda: _xyz(c)[0] > 2.2, timeout_s=3.0)
+    assert _xyz(c)[2] == pytest.approx(-4.0)
 
 
 def test_peer_learned_from_first_packet(make_plant: PlantFactory) -> None:
