@@ -27,8 +27,9 @@ parameter reference):
   is accepted (MAVSDK's documented pattern). The estimate each setpoint kind needs (position,
   velocity, attitude) is always valid here. Otherwise TEMPORARILY_REJECTED (what commander
   answers a mode switch whose requirements are not met). Arming while in OFFBOARD needs it too.
-* Offboard loss: in OFFBOARD, no setpoint for ``offboard_loss_timeout_s`` (COM_OF_LOSS_T,
-  1.0 s) -> AUTO.LOITER holding the position where the loss was detected.
+* Offboard loss: armed in OFFBOARD, no setpoint for ``offboard_loss_timeout_s``
+  (COM_OF_LOSS_T, 1.0 s) -> AUTO.LOITER holding the position where the loss was detected.
+  Disarmed, nothing happens (PX4's failsafe framework acts only while armed).
 * Auto-disarm while landed: ``disarm_preflight_s`` (COM_DISARM_PRFLT, 10 s) after arming
   without taking off, ``disarm_land_s`` (COM_DISARM_LAND, 2 s) after a landing.
 * ARM_DISARM: param1 1/0 (anything else DENIED), param2 21196 forces (arm without checks,
@@ -228,6 +229,11 @@ class Commander:
             return LandedState.LANDING
         return LandedState.IN_AIR
 
+    @property
+    def last_setpoint_s(self) -> float | None:
+        """When the latest valid setpoint arrived (vehicle clock, s), None before any."""
+        return self._last_setpoint_s
+
     def offboard_available(self, t_s: float) -> bool:
         """The latest setpoint is younger than COM_OF_LOSS_T (PX4's offboardCheck.cpp:
         ``now < timestamp + COM_OF_LOSS_T``); the estimate it needs is always valid here."""
@@ -280,7 +286,10 @@ class Commander:
         """Periodic checks: offboard loss, take-off/RTL progress, landing, auto-disarm."""
         cfg = self.config
         self._observe(obs)
-        if self.mode is Mode.OFFBOARD:
+        # PX4's failsafe framework selects no action while disarmed (failsafe/framework.cpp
+        # getSelectedAction): a disarmed vehicle stays in OFFBOARD without setpoints, and
+        # arming it is refused until they are recent again.
+        if self.mode is Mode.OFFBOARD and self.armed:
             if not self.offboard_available(t_s):
                 self._fire_mode(ModeTrigger.OFFBOARD_LOST, t_s, obs,
                                 f"offboard setpoints lost for >= {cfg.offboard_loss_timeout_s} s")

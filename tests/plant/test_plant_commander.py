@@ -160,13 +160,15 @@ def test_setpoint_keeps_offboard_alive(c: Commander) -> None:
 
 
 def test_arming_in_offboard_requires_the_stream(c: Commander) -> None:
-    last = stream(c, 0.0, 1.5)
-    offboard(c, last)
-    c.tick(last + 1.2, GROUND)  # stream lost while disarmed -> hold
+    c.setpoint(ACC, 0.0)
+    assert offboard(c, 0.0) is Result.ACCEPTED  # disarmed: PX4 allows the switch
+    c.tick(5.0, GROUND)  # no failsafe while disarmed (PX4's framework): stays in OFFBOARD
+    assert c.mode is Mode.OFFBOARD
+    assert arm(c, 5.0) is Result.TEMPORARILY_REJECTED and not c.armed
+    c.setpoint(ACC, 6.0)
+    assert arm(c, 6.05) is Result.ACCEPTED
+    c.tick(7.1, GROUND)  # armed now: the loss failsafe acts
     assert c.mode is Mode.AUTO_LOITER
-    last = stream(c, 10.0, 11.5)
-    offboard(c, last)
-    assert arm(c, last + 0.05) is Result.ACCEPTED
 
 
 def test_preflight_auto_disarm_after_ten_seconds(c: Commander) -> None:
