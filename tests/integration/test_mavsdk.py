@@ -134,6 +134,12 @@ class Harness:
         """Plant ground truth, paper frame (x north, y west, z up) [m]."""
         return np.array(self.srv.world.state.pos[vid - 1], dtype=float)
 
+    async def truth_until(self, vid: int, cond: Callable[[np.ndarray], bool]) -> np.ndarray:
+        """Poll the truth every 20 ms until ``cond`` (bounded by :meth:`run`)."""
+        while not cond(p := self.truth(vid)):
+            await asyncio.sleep(0.02)
+        return p
+
     def mode(self, vid: int) -> Mode:
         return self.srv.endpoint(vid).commander.mode
 
@@ -170,15 +176,6 @@ async def count_updates(gen: AsyncIterator[Any], window_s: float) -> int:
                 break
             n += 1
         return n
-
-
-async def stream(send: Callable[[], Awaitable[None]], cond: Callable[[], bool],
-                 period_s: float = 0.05) -> None:
-    """Send a setpoint every ``period_s`` until ``cond()`` (MAVSDK also repeats the last one
-    at 20 Hz by itself once offboard is started; this changes it)."""
-    while not cond():
-        await send()
-        await asyncio.sleep(period_s)
 
 
 def ned(p_world: np.ndarray) -> tuple[float, float, float]:
@@ -283,19 +280,18 @@ def test_offboard_acceleration_velocity_position_then_return(h: Harness) -> None
     assert h.run(v.offboard.is_active())
     h.run(until(tel.flight_mode, lambda m: m is FlightMode.OFFBOARD), 3.0)
     # acceleration: 2 m/s^2 up (NED down = -2) -> climbs
-    h.run(until(lambda: asyncio.sleep(0, h.truth(vid)[2]), lambda z: z > 1.0), 5.0)
+    h.run(h.truth_until(vid, lambda p: p[2] > 1.0), 5.0)
     # velocity: 1 m/s east -> moves east (paper frame y is west: y decreases)
     y0 = h.truth(vid)[1]
     h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0)))
     h.run(until(tel.position_velocity_ned, lambda x: math.dist(
         (x.velocity.north_m_s, x.velocity.east_m_s, x.velocity.down_m_s), (0, 1, 0)) < 0.1),
         5.0)
-    h.run(until(lambda: asyncio.sleep(0, h.truth(vid)[1]), lambda y: y < y0 - 0.5), 3.0)
+    h.run(h.truth_until(vid, lambda p: p[1] < y0 - 0.5), 3.0)
     # position: 3 m north of home, 3 m up
     target = home + np.array([3.0, 0.0, 3.0])
     h.run(v.offboard.set_position_ned(PositionNedYaw(*ned(target), 0.0)))
-    h.run(until(lambda: asyncio.sleep(0, h.truth(vid)),
-                lambda p: bool(np.linalg.norm(p - target) < 0.15)), 15.0)
+    h.run(h.truth_until(vid, lambda p: bool(np.linalg.norm(p - target) < 0.15)), 15.0)
     pv = h.run(tel.position_velocity_ned())
     assert (pv.position.north_m, pv.position.east_m, pv.position.down_m) == pytest.approx(
         ned(target), abs=0.2)
@@ -415,7 +411,7 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(h: Harness) -> None:
     h.run(until(tel.armed, bool), 3.0)
     h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -1.0, 0.0)))
     h.run(v.offboard.start())
-    h.run(until(lambda: asyncio.sleep(0, h.truth(vid)[2]), lambda z: z > 1.5), 8.0)
+    h.run(h.truth_until(vid, lambda p: p[2] > 1.5), 8.0)
     h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
     h.run(until(tel.flight_mode, lambda m: m is FlightMode.OFFBOARD), 3.0)
     cmdr = h.srv.endpoint(vid).commander
