@@ -246,6 +246,8 @@ def test_position_and_velocity_setpoints_in_offboard(make_plant: PlantFactory,
 
 
 def _xyz(c: Client) -> tuple[float, float, float]:
+    # pymavlink keeps messages per source system and switches to the vehicle's on its first
+    # HEARTBEAT: just after that, the newest LOCAL_POSITION_NED may not be there yet
     m = c.conn.messages.get("LOCAL_POSITION_NED")
     return (math.inf, math.inf, math.inf) if m is None else (m.x, m.y, m.z)
 
@@ -258,7 +260,7 @@ def test_planar_vehicle_reports_fixed_altitude(make_plant: PlantFactory,
     assert (lpn.x, lpn.y, lpn.z) == pytest.approx((2.0, -0.5, -4.0))
     enter_offboard(c, srv, vid=2, accel=(1.0, 0.0, -5.0))
     c.stream_until(lambda: c.accel(1.0, 0.0, -5.0, target=2),
-                   lambda: _xyz(c)[0] > 2.2, timeout_s=3.0)
+                   lambda: 2.2 < _xyz(c)[0] < math.inf, timeout_s=3.0)
     assert _xyz(c)[2] == pytest.approx(-4.0)
 
 
