@@ -275,12 +275,13 @@ def test_offboard_acceleration_velocity_position_then_return(h: Harness) -> None
     h.run(v.action.arm())
     h.run(until(tel.armed, bool), 3.0)
     # MAVSDK's documented pattern: one setpoint, then start (PX4's offboardCheck.cpp)
-    h.run(v.offboard.set_acceleration_ned(AccelerationNed(0.0, 0.0, -2.0)))
+    h.run(v.offboard.set_acceleration_ned(AccelerationNed(1.0, 0.0, -2.0)))
     h.run(v.offboard.start())
     assert h.run(v.offboard.is_active())
     h.run(until(tel.flight_mode, lambda m: m is FlightMode.OFFBOARD), 3.0)
-    # acceleration: 2 m/s^2 up (NED down = -2) -> climbs
-    h.run(h.truth_until(vid, lambda p: p[2] > 1.0), 5.0)
+    # acceleration: 1 m/s^2 north, 2 m/s^2 up (NED down = -2) -> climbs, drifts north
+    p = h.run(h.truth_until(vid, lambda p: p[2] > 1.0), 5.0)
+    assert 0.2 < p[0] - home[0] < 0.5 * p[2] + 0.2 and abs(p[1] - home[1]) < 0.05
     # velocity: 1 m/s east -> moves east (paper frame y is west: y decreases)
     y0 = h.truth(vid)[1]
     h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0)))
