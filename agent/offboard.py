@@ -1,7 +1,9 @@
 """Companion-side offboard start-up and shutdown, as a pure state machine (PX4 rules).
 
-Theory of operation. PX4 refuses OFFBOARD until setpoints have streamed for a while
-(> 1 s at > 2 Hz), and leaves OFFBOARD on its own (offboard-loss failsafe, pilot). A
+Theory of operation. PX4 refuses OFFBOARD unless its latest setpoint is younger than
+COM_OF_LOSS_T (its code, offboardCheck.cpp; its user guide asks senders to stream for > 1 s
+at > 2 Hz first, which is what ``stream_before_s`` does: docs/plant.md, "Where PX4's guide
+and code differ"), and leaves OFFBOARD on its own (offboard-loss failsafe, pilot). A
 companion therefore: waits for the vehicle's HEARTBEAT, streams setpoints, arms, requests
 OFFBOARD, and flies; on shutdown it requests a hold (AUTO.LOITER) or a landing. Commands are
 re-sent every ``retry_s`` until the HEARTBEAT shows the wanted state (ACKs alone are not
