@@ -216,3 +216,15 @@ def test_compare_shows_every_policy(tmp_path, monkeypatch):
     assert s["with_ga"]["integral_sum_delta_sq"] == s["paper"]["integral_sum_delta_sq"]
     assert s["auction"]["mission_start"]["converged"]
     assert s["auction"]["integral_sum_delta_sq"] < s["paper"]["integral_sum_delta_sq"]
+
+
+def test_mission_start_false_runs_the_auction_policys_online_part_only(pentagon):
+    """What `goalswap plot --compare-sim` runs for an auction scenario: the field agents do
+    not run the t = 0 auction, so the sim it compares with must not either; the same seed
+    with the mission start reaches the optimum at t = 0 and ends below it."""
+    base = dict(seed=0, duration_s=1.0, policy="auction", criterion="cost_to_go")
+    on = LockstepSim(pentagon, SimConfig(**base), "auction").run()
+    off = LockstepSim(pentagon, SimConfig(**base, mission_start=False), "auction").run()
+    assert on.mission_start is not None and on.mission_start["converged"]
+    assert off.mission_start is None
+    assert on.integral_sum_delta_sq < off.integral_sum_delta_sq
