@@ -33,6 +33,7 @@ from gscommon.validate import (
     number,
     port_number,
 )
+from sim_plant.commander import CommanderConfig
 from sim_plant.errors import PlantConfigError
 from sim_plant.server import PlantOptions, PlantServer, PortConfig, parse_vehicle_ids
 from sim_plant.signing import load_signing_key
@@ -84,6 +85,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_secure_argument(ap, PLANT)
     ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=None,
                     help="seed for random initial positions (default: the scenario's)")
+    ap.add_argument("--com-obl-rc-act", type=int, default=CommanderConfig.com_obl_rc_act,
+                    metavar="N", help="PX4's COM_OBL_RC_ACT, the offboard-loss action: 3 "
+                    "Return, 4 Land, 5 Hold, 7 Disarm; 0-2 (manual modes) need RC, so without "
+                    "it NAV_RCL_ACT applies (default 5; PX4's own default is 0)")
+    ap.add_argument("--nav-rcl-act", type=int, default=CommanderConfig.nav_rcl_act,
+                    metavar="N", help="PX4's NAV_RCL_ACT, used when --com-obl-rc-act is 0-2: "
+                    "1 Hold, 2 Return, 3 Land, 6 Disarm (default 2, as PX4)")
+    ap.add_argument("--offboard-loss-latch", action="store_true",
+                    help="not PX4: stay in the offboard-loss failsafe mode until a mode "
+                    "request, instead of going back to OFFBOARD when setpoints resume")
     ap.add_argument("--log-level", default="info",
                     choices=["debug", "info", "warning", "error"])
     return ap
@@ -116,12 +127,18 @@ def _options(args: argparse.Namespace, vehicle_count_hint: int) -> PlantOptions:
         connect = tuple(secure_endpoints(args.zenoh_connect, "--zenoh-connect"))
     else:
         connect = tuple(args.zenoh_connect or ("tcp/127.0.0.1:7447",))
+    try:
+        commander = CommanderConfig(com_obl_rc_act=args.com_obl_rc_act,
+                                    nav_rcl_act=args.nav_rcl_act,
+                                    offboard_loss_latch=args.offboard_loss_latch)
+    except ValueError as exc:
+        raise PlantConfigError(f"--com-obl-rc-act / --nav-rcl-act: {exc}") from None
     # --rate-hz, --truth-rate-hz and --truth were checked by the parser (gscommon/validate.py)
     return PlantOptions(ports=ports, vehicle_ids=vids, physics_rate_hz=args.rate_hz,
                         hover_altitude_m=args.hover_altitude_m, signing_keys=keys,
                         gcs_link=not args.no_gcs, seed=args.seed, truth_swarm=args.truth,
                         truth_connect=connect, truth_rate_hz=args.truth_rate_hz,
-                        truth_zenoh=truth_zenoh)
+                        truth_zenoh=truth_zenoh, commander=commander)
 
 
 def _profile_keys(profile: Profile, vids: Iterable[int], given: dict[int, bytes]

@@ -28,8 +28,17 @@ parameter reference):
   velocity, attitude) is always valid here. Otherwise TEMPORARILY_REJECTED (what commander
   answers a mode switch whose requirements are not met). Arming while in OFFBOARD needs it too.
 * Offboard loss: armed in OFFBOARD, no setpoint for ``offboard_loss_timeout_s``
-  (COM_OF_LOSS_T, 1.0 s) -> AUTO.LOITER holding the position where the loss was detected.
-  Disarmed, nothing happens (PX4's failsafe framework acts only while armed).
+  (COM_OF_LOSS_T, 1.0 s) -> the failsafe action :func:`offboard_loss_action` picks from
+  COM_OBL_RC_ACT / NAV_RCL_ACT as PX4's ``failsafe.cpp`` ``checkModeFallback`` does for a
+  vehicle without manual control (the plant has no RC): Hold (AUTO.LOITER, holding the
+  position where the loss was detected), Return, Land or Disarm. Disarmed, nothing happens
+  (PX4's failsafe framework acts only while armed).
+* The offboard-loss failsafe is PX4's *mode fallback*, whose clear condition is
+  ``WhenConditionClears`` (``failsafe/framework.h``) and which leaves the user's intended
+  mode at OFFBOARD: when a setpoint arrives again the vehicle goes back to OFFBOARD by
+  itself, unless a mode was requested (or the vehicle disarmed) in between.
+  ``offboard_loss_latch`` keeps the vehicle in the failsafe mode until a mode request
+  instead (not PX4; the plant's behaviour before it followed the code).
 * Auto-disarm while landed: ``disarm_preflight_s`` (COM_DISARM_PRFLT, 10 s) after arming
   without taking off, ``disarm_land_s`` (COM_DISARM_LAND, 2 s) after a landing.
 * ARM_DISARM: param1 1/0 (anything else DENIED), param2 21196 forces (arm without checks,
@@ -63,7 +72,10 @@ from sim_plant.setpoints import Setpoint
 
 __all__ = [
     "ARM_TRANSITIONS",
+    "COM_OBL_RC_ACT_VALUES",
+    "DISARM",
     "MODE_TRANSITIONS",
+    "NAV_RCL_ACT_VALUES",
     "ArmTrigger",
     "Command",
     "Commander",
@@ -72,6 +84,7 @@ __all__ = [
     "Event",
     "ModeTrigger",
     "Observation",
+    "offboard_loss_action",
 ]
 
 MAV_CMD_NAV_RTL = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
@@ -103,7 +116,10 @@ class ModeTrigger(enum.Enum):
     REQ_LAND = "req_land"
     REQ_RTL = "req_rtl"
     TAKEOFF_DONE = "takeoff_done"
-    OFFBOARD_LOST = "offboard_lost"
+    OFFBOARD_LOST = "offboard_lost"  # failsafe action Hold
+    OFFBOARD_LOST_RTL = "offboard_lost_rtl"  # failsafe action Return
+    OFFBOARD_LOST_LAND = "offboard_lost_land"  # failsafe action Land
+    OFFBOARD_REGAINED = "offboard_regained"  # setpoints back: the failsafe clears
     RTL_ARRIVED = "rtl_arrived"
     LANDED_DISARMED = "landed_disarmed"
 
@@ -133,9 +149,55 @@ MODE_TRANSITIONS: dict[tuple[Mode, ModeTrigger], Mode] = {
     **{(src, trig): dst for src in Mode for trig, dst in _REQUESTS.items()},
     (Mode.AUTO_TAKEOFF, ModeTrigger.TAKEOFF_DONE): Mode.AUTO_LOITER,
     (Mode.OFFBOARD, ModeTrigger.OFFBOARD_LOST): Mode.AUTO_LOITER,
+    (Mode.OFFBOARD, ModeTrigger.OFFBOARD_LOST_RTL): Mode.AUTO_RTL,
+    (Mode.OFFBOARD, ModeTrigger.OFFBOARD_LOST_LAND): Mode.AUTO_LAND,
+    # the failsafe modes an offboard loss can leave the vehicle in (RTL goes on to LAND)
+    **{(m, ModeTrigger.OFFBOARD_REGAINED): Mode.OFFBOARD
+       for m in (Mode.AUTO_LOITER, Mode.AUTO_RTL, Mode.AUTO_LAND)},
     (Mode.AUTO_RTL, ModeTrigger.RTL_ARRIVED): Mode.AUTO_LAND,
     (Mode.AUTO_LAND, ModeTrigger.LANDED_DISARMED): Mode.AUTO_LOITER,
 }
+
+# PX4 parameter values (src/modules/commander/failsafe/failsafe.h and the parameter
+# reference): COM_OBL_RC_ACT and NAV_RCL_ACT.
+COM_OBL_RC_ACT_VALUES = {0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return",
+                         4: "Land", 5: "Hold", 6: "Terminate", 7: "Disarm"}
+NAV_RCL_ACT_VALUES = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate",
+                      6: "Disarm", 7: "Hold (no failsafe)"}
+DISARM = "disarm"
+
+
+def offboard_loss_action(com_obl_rc_act: int, nav_rcl_act: int) -> Mode | str:
+    """The offboard-loss failsafe of a vehicle without manual control, as PX4's
+    ``Failsafe::checkModeFallback`` (failsafe.cpp) selects it: COM_OBL_RC_ACT through
+    ``fromOffboardLossActParam``; its manual-mode fallbacks (0 Position, 1 Altitude,
+    2 Stabilized) need manual control, so with none they become NAV_RCL_ACT's action
+    (``manualControlLossFallbackAction``). Returns the failsafe mode, or :data:`DISARM`.
+    Values the plant cannot fly (Terminate; a NAV_RCL_ACT without an action) raise
+    ValueError naming the parameter."""
+    direct: dict[int, Mode | str] = {3: Mode.AUTO_RTL, 4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER,
+                                     7: DISARM}
+    rcl: dict[int, Mode | str] = {1: Mode.AUTO_LOITER, 2: Mode.AUTO_RTL, 3: Mode.AUTO_LAND,
+                                  6: DISARM}
+    if com_obl_rc_act not in COM_OBL_RC_ACT_VALUES:
+        raise ValueError(f"COM_OBL_RC_ACT {com_obl_rc_act}: PX4 knows 0..7")
+    if nav_rcl_act not in NAV_RCL_ACT_VALUES:
+        raise ValueError(f"NAV_RCL_ACT {nav_rcl_act}: PX4 knows 0, 1, 2, 3, 5, 6, 7")
+    if com_obl_rc_act in direct:
+        return direct[com_obl_rc_act]
+    if com_obl_rc_act == 6:
+        raise ValueError("COM_OBL_RC_ACT 6 (Terminate): the plant has no flight termination")
+    if nav_rcl_act not in rcl:
+        raise ValueError(
+            f"NAV_RCL_ACT {nav_rcl_act} ({NAV_RCL_ACT_VALUES[nav_rcl_act]}) with COM_OBL_RC_ACT "
+            f"{com_obl_rc_act} ({COM_OBL_RC_ACT_VALUES[com_obl_rc_act]}): without RC PX4 "
+            "would carry out NAV_RCL_ACT, which has no failsafe action the plant can fly")
+    return rcl[nav_rcl_act]
+
+
+_LOST_TRIGGER = {Mode.AUTO_LOITER: ModeTrigger.OFFBOARD_LOST,
+                 Mode.AUTO_RTL: ModeTrigger.OFFBOARD_LOST_RTL,
+                 Mode.AUTO_LAND: ModeTrigger.OFFBOARD_LOST_LAND}
 
 
 @dataclass(frozen=True)
@@ -143,6 +205,11 @@ class CommanderConfig:
     """PX4 parameters (names in comments) and plant choices; times [s], speeds [m/s]."""
 
     offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
+    # COM_OBL_RC_ACT: the plant's default is 5 (Hold), not PX4's 0 (Position, which without
+    # RC becomes NAV_RCL_ACT = 2, Return): docs/plant.md, "Where PX4's guide and code differ"
+    com_obl_rc_act: int = 5
+    nav_rcl_act: int = 2  # NAV_RCL_ACT (PX4's default, Return)
+    offboard_loss_latch: bool = False  # not PX4: no return to OFFBOARD when setpoints resume
     disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT
     disarm_land_s: float = 2.0  # COM_DISARM_LAND
     takeoff_alt_default_m: float = 2.5  # MIS_TAKEOFF_ALT
@@ -153,6 +220,9 @@ class CommanderConfig:
     max_altitude_m: float = 500.0
     planar: bool = False
     initial_mode: Mode = Mode.AUTO_LOITER
+
+    def __post_init__(self) -> None:
+        offboard_loss_action(self.com_obl_rc_act, self.nav_rcl_act)  # raises if unflyable
 
 
 @dataclass(frozen=True)
@@ -208,6 +278,7 @@ class Commander:
     _landed_since_s: float | None = None
     _took_off: bool = False
     _takeoff_z: float = 0.0
+    _offboard_failsafe: bool = False  # in the offboard-loss failsafe, OFFBOARD still intended
     _events: list[Event] = field(default_factory=list)
 
     @classmethod
@@ -289,10 +360,7 @@ class Commander:
         # PX4's failsafe framework selects no action while disarmed (failsafe/framework.cpp
         # getSelectedAction): a disarmed vehicle stays in OFFBOARD without setpoints, and
         # arming it is refused until they are recent again.
-        if self.mode is Mode.OFFBOARD and self.armed:
-            if not self.offboard_available(t_s):
-                self._fire_mode(ModeTrigger.OFFBOARD_LOST, t_s, obs,
-                                f"offboard setpoints lost for >= {cfg.offboard_loss_timeout_s} s")
+        self._offboard_check(t_s, obs)
         if self.mode is Mode.AUTO_TAKEOFF and self.armed:
             if cfg.planar or obs.pos[2] >= self._takeoff_z - cfg.takeoff_done_tol_m:
                 self._fire_mode(ModeTrigger.TAKEOFF_DONE, t_s, obs, "take-off altitude reached")
@@ -317,6 +385,28 @@ class Commander:
                 self._fire_mode(ModeTrigger.LANDED_DISARMED, t_s, obs, "landed and disarmed")
 
     # ------------------------------------------------------------------ internals
+
+    def _offboard_check(self, t_s: float, obs: Observation) -> None:
+        if self.mode is Mode.OFFBOARD and self.armed:
+            if not self.offboard_available(t_s):
+                self._offboard_lost(t_s, obs)
+        elif self._offboard_failsafe and self.armed and self.offboard_available(t_s):
+            # PX4's mode fallback clears when its condition clears (framework.cpp
+            # removeAction, WhenConditionClears): back to the intended mode, OFFBOARD
+            self._offboard_failsafe = False
+            self._fire_mode(ModeTrigger.OFFBOARD_REGAINED, t_s, obs,
+                            "offboard setpoints back: failsafe cleared")
+
+    def _offboard_lost(self, t_s: float, obs: Observation) -> None:
+        cfg = self.config
+        why = f"offboard setpoints lost for >= {cfg.offboard_loss_timeout_s} s"
+        action = offboard_loss_action(cfg.com_obl_rc_act, cfg.nav_rcl_act)
+        if isinstance(action, Mode):
+            self._fire_mode(_LOST_TRIGGER[action], t_s, obs, why)
+            self._offboard_failsafe = not cfg.offboard_loss_latch
+        else:  # Disarm: PX4 disarms at once, in the air too; the mode stays OFFBOARD
+            self._fire_arm(ArmTrigger.FORCE_DISARM, t_s, f"failsafe disarm: {why}")
+            self._observe(obs)
 
     def _observe(self, obs: Observation) -> None:
         if self.config.planar:
@@ -364,6 +454,7 @@ class Commander:
     def _request_mode(self, want: Mode, t_s: float, obs: Observation) -> Result:
         if want is Mode.OFFBOARD and not self.offboard_available(t_s):
             return Result.TEMPORARILY_REJECTED
+        self._offboard_failsafe = False  # a new intended mode ends the fallback (user takeover)
         self._fire_mode(_REQUEST_FOR[want], t_s, obs, "requested")
         return Result.ACCEPTED
 
@@ -372,6 +463,7 @@ class Commander:
         if key not in ARM_TRANSITIONS:
             raise IllegalTransition("arming", "armed" if self.armed else "disarmed", trig.value)
         self.armed = ARM_TRANSITIONS[key]
+        self._offboard_failsafe = False  # plant choice: after a disarm no OFFBOARD re-entry
         self._events.append(Event(t_s, "arm" if self.armed else "disarm", why))
 
     def _fire_mode(self, trig: ModeTrigger, t_s: float, obs: Observation, why: str) -> None:

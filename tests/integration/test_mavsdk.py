@@ -430,3 +430,24 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(h: Harness) -> None:
     z0 = h.truth(vid)[2]
     h.run(asyncio.sleep(1.0))
     assert h.truth(vid)[2] == pytest.approx(z0, abs=0.2)  # holds
+
+
+def test_setpoints_back_take_the_vehicle_back_to_offboard(h: Harness) -> None:
+    """After the failsafe, a new companion on vehicle 1's port sets one setpoint and never
+    calls ``offboard.start()``: the plant goes back to OFFBOARD by itself (PX4's mode
+    fallback clears with its condition, failsafe/framework.cpp), MAVSDK's GCS link reports
+    OFFBOARD and the vehicle flies the new setpoint. ``offboard.stop()`` then holds."""
+    vid, tel = 1, h.watch[1].telemetry
+    assert h.mode(vid) is Mode.AUTO_LOITER and h.run(tel.armed())  # the previous test's hold
+    found = h.run(h._discover("companion1b", ComponentType.COMPANION_COMPUTER,
+                              f"udpin://127.0.0.1:{h.ports.offboard_remote}", 1), 15.0)
+    v = found[vid]
+    z0 = h.truth(vid)[2]
+    h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -1.0, 0.0)))  # streams at 20 Hz
+    h.run(until(tel.flight_mode, lambda m: m is FlightMode.OFFBOARD), 3.0)
+    assert h.mode(vid) is Mode.OFFBOARD
+    h.run(h.truth_until(vid, lambda p: p[2] > z0 + 0.5), 5.0)  # climbs at the new setpoint
+    h.run(v.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
+    h.run(v.offboard.stop())
+    h.run(until(tel.flight_mode, lambda m: m is FlightMode.HOLD), 3.0)
+    h.destroy("companion1b")

@@ -58,6 +58,23 @@ def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "not in 1..2" in capsys.readouterr().err
     assert main([str(scen), "--signing-key", str(tmp_path / "nokey")]) == 2
     assert "signing key" in capsys.readouterr().err
+    assert main([str(scen), "--com-obl-rc-act", "6"]) == 2  # Terminate: not simulated
+    err = capsys.readouterr().err
+    assert "COM_OBL_RC_ACT 6 (Terminate)" in err and len(err.strip().splitlines()) == 1
+    assert main([str(scen), "--com-obl-rc-act", "0", "--nav-rcl-act", "0"]) == 2
+    assert "NAV_RCL_ACT 0 (Disabled)" in capsys.readouterr().err
+
+
+def test_offboard_loss_options_reach_every_vehicle() -> None:
+    from sim_plant.cli import _options, build_parser
+
+    args = build_parser().parse_args(["s.toml", "--com-obl-rc-act", "0", "--nav-rcl-act", "3",
+                                      "--offboard-loss-latch"])
+    cfg = _options(args, 2).commander
+    assert (cfg.com_obl_rc_act, cfg.nav_rcl_act, cfg.offboard_loss_latch) == (0, 3, True)
+    default = _options(build_parser().parse_args(["s.toml"]), 2).commander
+    assert (default.com_obl_rc_act, default.nav_rcl_act, default.offboard_loss_latch) == (
+        5, 2, False)
 
 
 @pytest.mark.integration

@@ -8,6 +8,7 @@ import pytest
 
 from sim_plant.commander import (
     ARM_TRANSITIONS,
+    DISARM,
     MODE_TRANSITIONS,
     ArmTrigger,
     Command,
@@ -15,6 +16,7 @@ from sim_plant.commander import (
     CommanderConfig,
     ModeTrigger,
     Observation,
+    offboard_loss_action,
 )
 from sim_plant.errors import IllegalTransition
 from sim_plant.px4 import (
@@ -259,3 +261,94 @@ def test_planar_vehicle_is_airborne_when_armed() -> None:
     c.tick(22.1, GROUND)
     c.tick(24.2, GROUND)
     assert not c.armed
+
+
+# ---------------------------------------------------------------- offboard loss, PX4's code
+# failsafe.cpp checkModeFallback / fromOffboardLossActParam / manualControlLossFallbackAction,
+# framework.cpp removeAction (docs/plant.md, "Where PX4's guide and code differ")
+
+
+def _lose_offboard(c: Commander) -> float:
+    """Arm, fly OFFBOARD, stop the setpoints; returns the time the failsafe acted."""
+    arm(c, 0.0)
+    last = stream(c, 0.0, 1.5)
+    assert offboard(c, last) is Result.ACCEPTED
+    c.tick(last + 1.01, AIR)
+    return last + 1.01
+
+
+@pytest.mark.parametrize(("obl", "rcl", "want"), [
+    (5, 2, Mode.AUTO_LOITER), (3, 1, Mode.AUTO_RTL), (4, 2, Mode.AUTO_LAND),
+    (7, 2, DISARM),
+    # manual-mode fallbacks need RC: without it NAV_RCL_ACT is carried out
+    (0, 2, Mode.AUTO_RTL), (1, 1, Mode.AUTO_LOITER), (2, 3, Mode.AUTO_LAND), (0, 6, DISARM),
+])
+def test_offboard_loss_action_as_px4_selects_it_without_rc(obl: int, rcl: int,
+                                                           want: Mode | str) -> None:
+    assert offboard_loss_action(obl, rcl) == want
+
+
+@pytest.mark.parametrize(("obl", "rcl", "says"), [
+    (6, 2, "Terminate"), (0, 0, "NAV_RCL_ACT 0"), (0, 7, "NAV_RCL_ACT 7"),
+    (0, 5, "NAV_RCL_ACT 5"), (8, 2, "COM_OBL_RC_ACT 8"), (5, 4, "NAV_RCL_ACT 4"),
+])
+def test_unflyable_offboard_loss_parameters_are_refused(obl: int, rcl: int, says: str) -> None:
+    with pytest.raises(ValueError, match=says):
+        CommanderConfig(com_obl_rc_act=obl, nav_rcl_act=rcl)
+
+
+def test_setpoints_back_return_the_vehicle_to_offboard(c: Commander) -> None:
+    t = _lose_offboard(c)
+    assert c.mode is Mode.AUTO_LOITER
+    c.tick(t + 3.0, AIR)
+    assert c.mode is Mode.AUTO_LOITER  # holds while nothing arrives
+    back = Setpoint(acc=(0.0, 2.0, 0.0))
+    c.setpoint(back, t + 3.1)
+    c.tick(t + 3.12, AIR)
+    assert c.mode is Mode.OFFBOARD and c.armed
+    assert c.target.acc == back.acc  # flies the new setpoint at once
+    assert any("failsafe cleared" in e.detail for e in c.drain_events())
+    c.tick(t + 4.2, AIR)  # and a second loss is a failsafe again
+    assert c.mode is Mode.AUTO_LOITER
+
+
+def test_a_mode_request_during_the_failsafe_ends_the_way_back(c: Commander) -> None:
+    t = _lose_offboard(c)
+    assert c.command(cmd(176, 1.0, 4.0, 3.0), t + 0.5, AIR) is Result.ACCEPTED  # Hold, asked
+    c.setpoint(ACC, t + 1.0)
+    c.tick(t + 1.02, AIR)
+    assert c.mode is Mode.AUTO_LOITER  # the operator's Hold, not the failsafe's
+    assert offboard(c, t + 1.05, AIR) is Result.ACCEPTED  # re-engaging is a request
+
+
+def test_latch_option_keeps_the_failsafe_mode_until_a_request() -> None:
+    c = Commander.create(CommanderConfig(offboard_loss_latch=True), (0.0, 0.0, 0.0))
+    t = _lose_offboard(c)
+    c.setpoint(ACC, t + 0.5)
+    c.tick(t + 0.52, AIR)
+    assert c.mode is Mode.AUTO_LOITER
+    assert offboard(c, t + 0.6, AIR) is Result.ACCEPTED
+
+
+def test_px4_defaults_without_rc_return_then_go_back_to_offboard() -> None:
+    c = Commander.create(CommanderConfig(com_obl_rc_act=0, nav_rcl_act=2), (0.0, 0.0, 0.0))
+    t = _lose_offboard(c)
+    assert c.mode is Mode.AUTO_RTL
+    assert c.target.pos[:2] == (0.0, 0.0)  # towards home
+    c.tick(t + 1.0, Observation((0.2, 0.1, 5.0), (0.0, 0.0, 0.0), False))
+    assert c.mode is Mode.AUTO_LAND  # RTL's landing: still the failsafe
+    c.setpoint(ACC, t + 1.5)
+    c.tick(t + 1.52, AIR)
+    assert c.mode is Mode.OFFBOARD
+
+
+def test_offboard_loss_land_and_disarm_actions() -> None:
+    c = Commander.create(CommanderConfig(com_obl_rc_act=4), (0.0, 0.0, 0.0))
+    _lose_offboard(c)
+    assert c.mode is Mode.AUTO_LAND
+    c = Commander.create(CommanderConfig(com_obl_rc_act=7), (0.0, 0.0, 0.0))
+    t = _lose_offboard(c)
+    assert not c.armed and c.mode is Mode.OFFBOARD  # disarmed in the air, as PX4 does
+    c.setpoint(ACC, t + 0.5)
+    c.tick(t + 0.52, AIR)
+    assert not c.armed  # setpoints do not arm it
