@@ -11,7 +11,10 @@ trusted: an ACK can be lost, a heartbeat repeats every second), at most ``max_tr
 
 If the vehicle leaves OFFBOARD while flying (a failsafe or an operator), the companion does
 *not* take it back — as MAVSDK's offboard plugin, it reports it (state ``LOST_OFFBOARD``)
-and keeps streaming so an operator can re-engage with a ``resume`` command. A vehicle whose
+and keeps streaming so an operator can re-engage with a ``resume`` command. After PX4's
+offboard-loss failsafe (the companion itself stalled) the stream alone takes the vehicle back
+to OFFBOARD, as PX4's code clears that failsafe when setpoints resume (docs/plant.md); the
+heartbeat then moves ``LOST_OFFBOARD`` to ``OFFBOARD`` ("re-engaged"). A vehicle whose
 heartbeat stops for ``link_timeout_s`` (3 s, what ground stations use) is ``LINK_LOST``:
 setpoints keep streaming (harmless if nobody listens, and the vehicle is not dropped into
 a failsafe if the link comes back), the agent refuses swaps while its own position is stale.
