@@ -14,7 +14,7 @@ import pytest
 from plant_client import Client
 from plant_scenarios import scenario_text_di2
 
-from sim_plant.cli import main
+from sim_plant.cli import _options, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[2]
 OFFSET = 11000  # offboard 25580+i -> 25540+i, GCS 29570+i -> 25550
@@ -66,8 +66,6 @@ def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 
 def test_offboard_loss_options_reach_every_vehicle() -> None:
-    from sim_plant.cli import _options, build_parser
-
     args = build_parser().parse_args(["s.toml", "--com-obl-rc-act", "0", "--nav-rcl-act", "3",
                                       "--offboard-loss-latch"])
     cfg = _options(args, 2).commander
