@@ -319,7 +319,10 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
     dsq = np.sum(delta * delta, axis=(0, 2))
     err = np.stack([np.linalg.norm(_interp_rows(grid, tr.est_tau_s, tr.p_hat0) - p0, axis=1)
                     for tr in fd.tracks]).max(axis=0)
-    res = RunResult(name=name, seed=sc.seed)
+    # the field agents run the policy's online exchanges only (no t = 0 auction;
+    # docs/scenario-format.md); plot_recording says "none" when their telemetry had GA off
+    res = RunResult(name=name, seed=sc.seed,
+                    policy=sc.assignment.policy if sc.assignment.enabled else "none")
     res.t = [round(float(x), 9) for x in grid]
     res.v = v_tot.tolist()
     res.sum_delta_sq = dsq.tolist()

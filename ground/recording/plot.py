@@ -112,6 +112,8 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     field = field_run(rec, sc, dt_s, "field", fd)
     runs: dict[str, RunResult] = {"field": field}
     on = _assignment_on(rec, sc)
+    if not on:
+        field.policy = "none"  # flown with --no-ga, as the sim's without_ga
     if compare_sim:
         runs[SIM_RUN] = _sim_from_field(sc, fd, on)
     control_dt = fd.control_dt_s

@@ -207,6 +207,18 @@ def test_plot_compare_sim_overlays_the_protocol_simulation(tmp_path, pent):
     assert (out / "lyapunov.png").is_file() and (out / "formation.png").is_file()
 
 
+def test_the_field_summary_names_the_scenarios_policy(tmp_path, pent):
+    """A field run of an auction scenario is not reported as the paper's policy."""
+    path = synthetic(tmp_path, pent, duration_s=0.3)
+    toml = (SCENARIOS / "pentagon.toml").read_text()
+    assert 'policy = "paper"' in toml
+    auction = tmp_path / "auction.toml"
+    auction.write_text(toml.replace('policy = "paper"', 'policy = "auction"'))
+    s = plot_recording(path, tmp_path / "a", scenario_path=auction, figures=False)
+    assert s["field"]["policy"] == "auction"
+    assert plot_recording(path, tmp_path / "p", figures=False)["field"]["policy"] == "paper"
+
+
 def test_bad_input_gets_one_line_errors(tmp_path, pent):
     with pytest.raises(RecordingError, match="no recording.mcap"):
         plot_recording(tmp_path)
