@@ -54,6 +54,18 @@ class Plan:
     secure_dir: Path | None = None
     listen_host: str = "127.0.0.1"  # where the router listens (clients dial 127.0.0.1)
 
+    def policy_note(self) -> str | None:
+        """What the field does not fly of the scenario's ``[assignment] policy``, for ``up``
+        to say before it starts: the auction policy's t = 0 auction runs in ``goalswap sim``
+        only; the field agents start from the identity assignment and run its online
+        exchanges (docs/scenario-format.md, "Assignment policies")."""
+        a = self.sc.assignment
+        if self.no_ga or not a.enabled or a.policy != "auction":
+            return None
+        return ("policy auction: the field agents run its online exchanges only, from slot = "
+                "id; its mission-start auction runs in goalswap sim only "
+                "(docs/scenario-format.md, \"Assignment policies\")")
+
     @property
     def proto(self) -> str:
         return "tls" if self.secure_dir is not None else "tcp"

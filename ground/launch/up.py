@@ -512,6 +512,9 @@ def _announce(plan: Plan, args: argparse.Namespace) -> None:
          f"vehicle ports offset {plan.udp_offset}, run dir {plan.run_dir}")
     for line in another_terminal(plan):
         _say(line)
+    note = plan.policy_note()
+    if note:
+        _say(note)
     if not plan.gcs and not args.no_gcs:
         _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
              f"{plan.udp_offset}, without GCS links")
