@@ -19,7 +19,7 @@ __all__ = ["main"]
 # subcommand -> (module with main(argv), one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("ground.sim.cli", "lockstep simulation of a scenario with summary and figures"),
-    "scenario": ("ground.scenario_gen", "generate a grid/sphere scenario for N agents"),
+    "scenario": ("ground.scenario_gen", "generate a grid/sphere/antipodal scenario for N agents"),
     "plant": ("sim_plant.cli", "run simulated vehicles that speak MAVLink like PX4"),
     "agent": ("agent.runtime.main", "one follower process (zenoh + MAVLink)"),
     "leader": ("agent.runtime.leader", "the virtual leader on the mission clock"),

@@ -223,17 +223,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("kind", choices=("grid", "sphere", "antipodal"))
     ap.add_argument("--n", type=count(1, MAX_AGENTS, "a number of followers"), required=True,
                     help=f"number of followers (1..{MAX_AGENTS})")
-    ap.add_argument("--dim", type=int, default=3, choices=(2, 3))
-    ap.add_argument("--spacing", type=_LENGTH, default=2.0, help="goal spacing [m]")
+    ap.add_argument("--dim", type=int, default=3, choices=(2, 3),
+                    help="dimension (default 3; antipodal 2)")
+    ap.add_argument("--spacing", type=_LENGTH, default=2.0, help="goal spacing [m] (default 2)")
     ap.add_argument("--k", type=count(1, 64, "a neighbour count"), default=3,
-                    help="nearest neighbours per slot in the graph")
-    ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=0)
+                    help="nearest neighbours per slot in the control graph (default 3)")
+    ap.add_argument("--seed", type=count(0, MAX_SEED, "a seed"), default=0,
+                    help="seed of the random initial positions (default 0)")
     ap.add_argument("--model", choices=("double_integrator", "quadrotor"),
-                    default="double_integrator")
-    ap.add_argument("--leader-links", type=count(1, MAX_AGENTS, "a number of slots"), default=1)
+                    default="double_integrator",
+                    help="plant model (default double_integrator; quadrotor needs --dim 3)")
+    ap.add_argument("--leader-links", type=count(1, MAX_AGENTS, "a number of slots"), default=1,
+                    help="at least this many leader-linked slots (default 1; more are added "
+                         "until the estimator is stable with a 3x margin)")
     ap.add_argument("--duration", type=duration_s(), default=None,
                     help="seconds (default 10; antipodal 15)")
-    ap.add_argument("--comm-range", type=_LENGTH, default=None, help="R [m]")
+    ap.add_argument("--comm-range", type=_LENGTH, default=None,
+                    help="communication range R [m] (default: the larger of 2.5 spacings "
+                         "and the initial box's diagonal)")
     args = ap.parse_args(argv)
     if args.model == "quadrotor" and args.dim != 3:
         ap.error("--model quadrotor needs --dim 3")
