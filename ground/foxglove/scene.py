@@ -240,9 +240,11 @@ class SceneBuilder:
             a = self.agents[agent] = _Agent()
         return a
 
-    def take(self, msg: object, rx_ns: int) -> list[FoxOut]:
+    def take(self, msg: object, rx_ns: int, json_data: bytes | None = None) -> list[FoxOut]:
         """Take one decoded message (its sender already checked against its key) received
-        at ``rx_ns``; returns what goes out at once (telemetry, events, log lines)."""
+        at ``rx_ns``; returns what goes out at once (telemetry, events, log lines).
+        ``json_data``: the message's ``to_json`` when the caller has it (the recorder's
+        convert() made it), so it is not encoded twice."""
         if isinstance(msg, TruthSample):
             if (a := self._agent(msg.vehicle_id)) is not None:
                 a.truth, a.truth_rx_ns = msg, rx_ns
@@ -255,11 +257,12 @@ class SceneBuilder:
             if (a := self._agent(msg.agent)) is not None:
                 a.tel, a.tel_rx_ns, a.slot = msg, rx_ns, msg.slot
                 try:
-                    return [self._json(msg.agent, "telemetry", to_json(msg), rx_ns)]
+                    data = to_json(msg) if json_data is None else json_data
+                    return [self._json(msg.agent, "telemetry", data, rx_ns)]
                 except (TypeError, ValueError):  # not representable as JSON: no copy
                     return []
         elif isinstance(msg, Event):
-            return self._event(msg, rx_ns)
+            return self._event(msg, rx_ns, json_data)
         return []
 
     def on_liveliness(self, agent: int, up: bool) -> None:
@@ -273,12 +276,13 @@ class SceneBuilder:
             ch = self._channels[topic] = agent_channel(agent, what)
         return FoxOut(ch, data, t_ns)
 
-    def _event(self, ev: Event, rx_ns: int) -> list[FoxOut]:
+    def _event(self, ev: Event, rx_ns: int, data: bytes | None = None) -> list[FoxOut]:
         out: list[FoxOut] = []
-        try:
-            data = to_json(ev)
-        except (TypeError, ValueError):  # a non-JSON value inside data: no JSON copy
-            data = None
+        if data is None:
+            try:
+                data = to_json(ev)
+            except (TypeError, ValueError):  # a non-JSON value inside data: no JSON copy
+                data = None
         if data is not None and ev.agent > 0 and self._agent(ev.agent) is not None:
             out.append(self._json(ev.agent, "events", data, rx_ns))
         if ev.kind == EventKind.SWAP:

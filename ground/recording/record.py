@@ -87,6 +87,7 @@ class McapSink:
                  scenario_toml: str | None = None, start_ns: int = 0,
                  chunk_size: int = 1 << 20, scene: SceneBuilder | None = None) -> None:
         self.root = Keys(swarm).root
+        self._est_prefix = self.root + "/est/"  # the beacons the live view draws
         self.writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self.writer.start(profile=PROFILE, library=f"goalswap {goalswap_version()}")
         self.counts: Counter[str] = Counter()
@@ -162,11 +163,11 @@ class McapSink:
         if sc is None or out.msg is None or out.kind in ("Swap", "Command", "CommandAck",
                                                           "PlantStats"):
             return
-        if out.kind == "Estimate" and not key.startswith(self.root + "/est/"):
+        if out.kind == "Estimate" and not key.startswith(self._est_prefix):
             return
         if sender_mismatch(self.root, key, out.msg) is not None:
             return
-        self._write_fox(sc.take(out.msg, rx_ns))
+        self._write_fox(sc.take(out.msg, rx_ns, out.data))
         if sc.due(rx_ns):
             self._write_fox(sc.frame(rx_ns))
 
