@@ -21,7 +21,8 @@ position, no rotation) so the panel can follow the leader. 2-D scenarios are dra
 plane the vehicles hover in: the leader, the goals and the estimates at the median of the
 vehicles' true altitude.
 
-Quantities (as ``goalswap monitor`` computes them, ground/monitor/state.py): p₀ is the newest
+Quantities (those of ``goalswap monitor``, ground/monitor/state.py, over the agents this
+builder holds: docs/foxglove.md, "/metrics"): p₀ is the newest
 leader state propagated to the time it is used (p + v dt + u dt²/2, at most 1 s); the goal of
 agent i is p₀ + G[slot_i]; V = Σ V_i over agents whose telemetry is at most
 ``stale_after_s`` old; Σ‖δ_i‖² with δ_i = p_i − p₀ − G[slot_i] from ground truth (p₀ at the
