@@ -58,8 +58,8 @@ from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario
 from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
 
-__all__ = ["AgentTrack", "FieldData", "closest_pairs", "field_contacts", "field_data",
-           "field_run", "field_safety"]
+__all__ = ["AgentTrack", "FieldData", "assignment_on", "closest_pairs", "field_contacts",
+           "field_data", "field_run", "field_safety"]
 
 SWAP_EVENT = EventKind.SWAP  # agent/runtime/swapper.py: the initiator's Committed
 SAFETY_START, SAFETY_END = EventKind.SAFETY_START, EventKind.SAFETY_END  # collision filter
@@ -301,6 +301,12 @@ def _swaps(rec: Recording, fd: FieldData) -> list[dict[str, Any]]:
     return out
 
 
+def assignment_on(rec: Recording, sc: Scenario) -> bool:
+    """Whether the agents ran goal assignment (their telemetry says so; else the scenario)."""
+    flags = [tel.assignment for _, tel in rec.telemetry]
+    return any(flags) if flags else sc.assignment.enabled
+
+
 def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
               fd: FieldData | None = None) -> RunResult:
     """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
@@ -320,9 +326,9 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
     err = np.stack([np.linalg.norm(_interp_rows(grid, tr.est_tau_s, tr.p_hat0) - p0, axis=1)
                     for tr in fd.tracks]).max(axis=0)
     # the field agents run the policy's online exchanges only (no t = 0 auction;
-    # docs/scenario-format.md); plot_recording says "none" when their telemetry had GA off
+    # docs/scenario-format.md); "none" when they flew without GA, as the sim's without_ga
     res = RunResult(name=name, seed=sc.seed,
-                    policy=sc.assignment.policy if sc.assignment.enabled else "none")
+                    policy=sc.assignment.policy if assignment_on(rec, sc) else "none")
     res.t = [round(float(x), 9) for x in grid]
     res.v = v_tot.tolist()
     res.sum_delta_sq = dsq.tolist()

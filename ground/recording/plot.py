@@ -27,7 +27,13 @@ from typing import Any
 
 from ground.recording.contacts import contacts_from_summary
 from ground.recording.fidelity import compare_runs, compare_text
-from ground.recording.field_run import FieldData, field_contacts, field_data, field_run
+from ground.recording.field_run import (
+    FieldData,
+    assignment_on,
+    field_contacts,
+    field_data,
+    field_run,
+)
 from ground.recording.reader import Recording, RecordingError, load_recording
 from ground.sim.engine import RunResult
 from gscommon.errors import make_output_dir
@@ -88,12 +94,6 @@ def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool) -> RunResu
     return res
 
 
-def _assignment_on(rec: Recording, sc: Scenario) -> bool:
-    """Whether the agents ran goal assignment (their telemetry says so; else the scenario)."""
-    flags = [tel.assignment for _, tel in rec.telemetry]
-    return any(flags) if flags else sc.assignment.enabled
-
-
 def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
                    scenario_path: str | os.PathLike[str] | None = None,
                    compare_sim: bool = False, figures: bool = True,
@@ -111,9 +111,7 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     fd = field_data(rec, sc)
     field = field_run(rec, sc, dt_s, "field", fd)
     runs: dict[str, RunResult] = {"field": field}
-    on = _assignment_on(rec, sc)
-    if not on:
-        field.policy = "none"  # flown with --no-ga, as the sim's without_ga
+    on = assignment_on(rec, sc)
     if compare_sim:
         runs[SIM_RUN] = _sim_from_field(sc, fd, on)
     control_dt = fd.control_dt_s
