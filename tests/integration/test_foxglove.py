@@ -143,9 +143,12 @@ def test_a_client_sees_the_swarm_live_and_the_recording_replays_it(tmp_path):
     log_cls = proto_class("foxglove.Log", base64.b64decode(channels["/log"]["schema"]))
     rec = load_recording(run / "recording.mcap")
     lo, hi, flown = _check_truth(rec, scene_cls, got["/scene"])
-    last = {e.id for e in scene_cls.FromString(flown[-1]).entities}
-    assert {"leader", "control_graph", "leader_estimates"} <= last
-    assert {f"goal/{i}" for i in range(1, 6)} <= last
+    # the whole scene in most frames (not every one: at the end the agents stop before the
+    # plant, so the view has truth but no slot holders and draws no control graph)
+    want = {"leader", "control_graph", "leader_estimates", *(f"goal/{i}" for i in range(1, 6))}
+    whole = [want <= {e.id for e in scene_cls.FromString(f).entities} for f in flown]
+    assert sum(whole) >= 0.5 * len(whole), (sum(whole), len(whole))
+    assert whole[len(whole) // 2]
     # the swaps the run made, as log lines; V and sum |delta|^2 plottable
     summary = json.loads((run / "summary.json").read_text())
     swaps = [m for m in (log_cls.FromString(d).message for _, d in got["/log"])
