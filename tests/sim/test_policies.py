@@ -228,3 +228,23 @@ def test_mission_start_false_runs_the_auction_policys_online_part_only(pentagon)
     assert on.mission_start is not None and on.mission_start["converged"]
     assert off.mission_start is None
     assert on.integral_sum_delta_sq < off.integral_sum_delta_sq
+
+
+# what d6e8446 (before assignment policies existed) computed for these runs, to the last bit
+LEGACY_PINS = {"pentagon": (2.0, 1.673033666036377, [(0.05, [2, 5]), (0.1, [3, 5]),
+                                                     (0.15, [1, 2])]),
+               "sphere14": (1.0, 11765.738223959414, [(0.1, [11, 12]), (0.2, [3, 10]),
+                                                      (0.3, [4, 8])])}
+
+
+@pytest.mark.parametrize("name", sorted(LEGACY_PINS))
+def test_paper_policy_reproduces_the_results_from_before_policies(name):
+    """The shipped scenarios (policy = "paper") give the very numbers the project gave before
+    policies, the range rule and the auction existed (seed 2, the lockstep engine at 1 kHz)."""
+    from gscommon.scenario import load_scenario
+
+    dur, integral, first = LEGACY_PINS[name]
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    res = LockstepSim(sc, SimConfig(seed=2, duration_s=dur), name).run()
+    assert res.integral_sum_delta_sq == integral
+    assert [(s["t"], s["agents"]) for s in res.swaps[:3]] == first
