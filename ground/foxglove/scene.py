@@ -60,7 +60,7 @@ from foxglove.messages import (
 )
 from foxglove.messages import Duration as FoxDuration
 
-from ground.monitor.state import QUIET_KINDS, WARN_KINDS
+from ground.monitor.state import QUIET_KINDS, WARN_KINDS, propagate_leader
 from ground.monitor.text import event_text, late_text, swap_text
 from ground.recording.schemas import schema_bytes, to_json
 from gscommon.kinds import EventKind
@@ -314,16 +314,7 @@ class SceneBuilder:
     def leader_at(self, t_ns: int) -> np.ndarray | None:
         """p₀ at wall time ``t_ns`` from the newest leader state: (d,) [m]; None without
         one or more than 1 s from it."""
-        ld = self.leader
-        if ld is None:
-            return None
-        dt = (t_ns - self.leader_rx_ns) / _NS
-        p = np.asarray(ld.p, dtype=float)
-        if abs(dt) > 1.0 or not len(p) == len(ld.v) == len(ld.u) or len(p) not in (2, 3):
-            return None
-        if not ld.running:
-            return p
-        return p + np.asarray(ld.v) * dt + 0.5 * np.asarray(ld.u) * dt * dt
+        return propagate_leader(self.leader, (t_ns - self.leader_rx_ns) / _NS)
 
     def _lift(self, p: np.ndarray, z: float) -> np.ndarray:
         """A point of the scenario's space in the 3-D world (2-D: at altitude ``z``)."""

@@ -117,6 +117,21 @@ def json_safe(x: Any, depth: int = 0) -> Any:
     return repr(x)[:100]
 
 
+def propagate_leader(ld: LeaderState | None, dt_s: float) -> np.ndarray | None:
+    """p₀ of leader state ``ld`` propagated by ``dt_s`` (p + v dt + u dt²/2; p itself when
+    the mission is not running): (d,) [m]. None without a state, more than 1 s from it, or
+    with vectors that do not agree in a dimension of 2 or 3 (what the monitor and the
+    Foxglove view draw from)."""
+    if ld is None or abs(dt_s) > 1.0:
+        return None
+    p = np.asarray(ld.p, dtype=float)
+    if not len(p) == len(ld.v) == len(ld.u) or len(p) not in (2, 3):
+        return None
+    if not ld.running:
+        return p
+    return p + np.asarray(ld.v) * dt_s + 0.5 * np.asarray(ld.u) * dt_s * dt_s
+
+
 @dataclass
 class _Agent:
     id: int
@@ -214,13 +229,7 @@ class MonitorState:
 
     def _leader_at(self, dt_s: float) -> np.ndarray | None:
         """p₀ propagated by dt_s from the newest leader sample: (d,) [m]."""
-        ld = self.leader
-        if ld is None or abs(dt_s) > 1.0:
-            return None
-        p, v, u = np.asarray(ld.p), np.asarray(ld.v), np.asarray(ld.u)
-        if not ld.running:
-            return p
-        return p + v * dt_s + 0.5 * u * dt_s * dt_s
+        return propagate_leader(self.leader, dt_s)
 
     def _update_delta(self, a: _Agent) -> None:
         sc = self.scenario
