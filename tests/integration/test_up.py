@@ -260,7 +260,9 @@ def test_ctrl_c_and_a_killed_follower(tmp_path):
     meta = json.loads((out / "up.json").read_text())
     # a child died: the run failed, and up.json says what up printed and its exit code
     assert meta["result"].startswith("failed: agent3 died (exit -9) at t = "), meta["result"]
-    assert meta["result"].endswith("(stopped: SIGINT)"), meta["result"]
+    # the verdict nests its clauses: a degraded note the kill caused (e.g. "out of formation:
+    # agent 4 beaten") wraps the stop reason, so it need not be the very end
+    assert "(stopped: SIGINT)" in meta["result"], meta["result"]
     assert meta["died"] == {"agent3": -9}
     assert proc.returncode == 1 == meta["exit_code"]
     others = {n: c for n, c in meta["exit_codes"].items() if n != "agent3"}
