@@ -174,8 +174,9 @@ def arrow_quaternion(d: Sequence[float]) -> tuple[float, float, float, float]:
     if not n > 0 or not math.isfinite(n):
         raise ValueError(f"expected a finite non-zero direction, found {tuple(v)}")
     u = v / n
-    w = 1.0 + u[0]
-    if w < 1e-9:
+    # 1 + x̂·u, without the cancellation near -x: 1 + u_x = (u_y² + u_z²) / (1 - u_x)
+    w = 1.0 + u[0] if u[0] >= 0 else (u[1] * u[1] + u[2] * u[2]) / (1.0 - u[0])
+    if w == 0.0:
         return (0.0, 0.0, 1.0, 0.0)
     q = np.array([0.0, -u[2], u[1], w])  # (x̂ × u, 1 + x̂·u), normalised
     q /= np.linalg.norm(q)
