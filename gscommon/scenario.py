@@ -16,7 +16,7 @@ import difflib
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,8 @@ from gscommon.validate import (
 
 __all__ = [
     "CRITERIA",
+    "GEOMETRIC_DEFAULTS",
+    "SCHEDULES",
     "DEFAULT_MIN_GAIN",
     "DEFAULT_POLICY",
     "POLICIES",
@@ -108,6 +110,11 @@ class ControlConfig:
 
 
 CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/assignment.py)
+# ``[assignment] schedule``: how the instants are spaced (agent/core/assignment.py
+# InstantSchedule): "even" every period_s (the paper's); "geometric" gaps period_s growth^k
+# up to period_max_s (dense while the errors are large, sparse later)
+SCHEDULES = ("even", "geometric")
+GEOMETRIC_DEFAULTS = (1.5, 0.5)  # growth, period_max_s [s] (docs/paper-notes.md)
 # ``[assignment] policy`` (docs/scenario-format.md): "paper" = Algorithm 1 as published, one
 # pairwise exchange per instant from t_1 on; "auction" = a distributed auction to
 # convergence at mission start, then online pairwise exchanges (agent/core/auction.py)
@@ -151,6 +158,9 @@ class AssignmentConfig:
     max_swaps_per_instant: int
     min_gain: float = DEFAULT_MIN_GAIN  # relative: e_cur - e_new > min_gain e_cur
     policy: str = "paper"
+    schedule: str = "even"  # one of SCHEDULES; "geometric": period_s is the first gap
+    growth: float = 1.0  # geometric: each gap this many times the one before
+    period_max_s: float = math.inf  # geometric: no gap longer than this
 
 
 @dataclass(frozen=True)
@@ -522,8 +532,25 @@ def _parse_assignment(at: _Reader, n: int) -> AssignmentConfig:
         min_gain=at.number("min_gain", DEFAULT_MIN_GAIN, nonneg=True, maximum=MAX_MIN_GAIN),
         policy=policy,
     )
+    assignment = replace(assignment, **_parse_schedule(at, assignment.period_s))
     at.finish()
     return assignment
+
+
+def _parse_schedule(at: _Reader, period_s: float) -> dict[str, Any]:
+    """``schedule``, ``growth``, ``period_max_s`` of ``[assignment]`` (SCHEDULES); the
+    growth and the longest gap only with a geometric schedule, whose first gap is
+    ``period_s``."""
+    schedule = at.string("schedule", "even", choices=SCHEDULES)
+    if schedule == "even":
+        for key in ("growth", "period_max_s"):
+            if at.has(key):
+                raise at.err(key, 'is used only with schedule = "geometric"')
+        return {"schedule": schedule}
+    growth = at.number("growth", GEOMETRIC_DEFAULTS[0], minimum=1.0, maximum=100.0)
+    period_max = at.number("period_max_s", max(period_s, GEOMETRIC_DEFAULTS[1]),
+                           minimum=period_s, maximum=3600.0)
+    return {"schedule": schedule, "growth": growth, "period_max_s": period_max}
 
 
 def _parse_initial(it: _Reader, n: int, dim: int) -> InitialConfig:

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from agent.core.control import error_surfaces, lyapunov_v
 from agent.core.lyapunov import cost_to_go
 from agent.core.slots import SlotView
-from gscommon.scenario import CRITERIA
+from gscommon.scenario import CRITERIA, SCHEDULES, AssignmentConfig
 
 __all__ = ["CRITERIA", "InstantSchedule", "SwapRecord", "assumption6", "comm_adjacency",
            "candidate_pairs", "evaluate_pair", "improves", "pair_scores", "select_swaps",
@@ -42,27 +42,91 @@ __all__ = ["CRITERIA", "InstantSchedule", "SwapRecord", "assumption6", "comm_adj
 
 @dataclass
 class InstantSchedule:
-    """The assignment instants t_k = start_s + k period_s, k = 0, 1, ..., those with t_k > 0
-    (with start_s = 0 the first is period_s), on a clock that advances in steps: the field
-    agent's mission clock at its control rate, the lockstep simulator's s dt. One call of
-    :meth:`crossed` per step; Algorithm 1 runs at the first step at or after each t_k (once
-    when a step passes several)."""
+    """The assignment instants t_k, k = 0, 1, ..., those with t_k > 0 (with start_s = 0 the
+    first is the first gap), on a clock that advances in steps: the field agent's mission
+    clock at its control rate, the lockstep simulator's s dt. One call of :meth:`crossed`
+    per step; Algorithm 1 runs at the first step at or after each t_k (once when a step
+    passes several).
+
+    ``schedule`` (``[assignment] schedule``, docs/paper-notes.md "Dense early, sparse
+    later"): ``"even"`` (the paper's) t_k = start_s + k period_s; ``"geometric"`` the gap
+    after t_k is min(period_s growth^k, period_max_s), so t_k = start_s + period_s
+    (growth^k - 1) / (growth - 1) until the gap reaches period_max_s, then evenly spaced
+    by it: dense while the errors are large, sparse once little is left to exchange."""
 
     start_s: float
     period_s: float
     last: int = -1  # index of the newest instant crossed
+    schedule: str = "even"
+    growth: float = 1.0
+    period_max_s: float = math.inf
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.start_s) and math.isfinite(self.period_s)
                 and self.period_s > 0):
             raise ValueError(f"InstantSchedule: expected a finite start and a positive period, "
                              f"found {self.start_s}, {self.period_s}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"InstantSchedule: unknown schedule {self.schedule!r}; expected "
+                             f"one of {', '.join(SCHEDULES)}")
+        if self.schedule == "geometric" and not (
+                math.isfinite(self.growth) and self.growth >= 1.0
+                and self.period_max_s >= self.period_s):
+            raise ValueError(f"InstantSchedule: a geometric schedule needs growth >= 1 and "
+                             f"period_max_s >= period_s, found growth {self.growth}, "
+                             f"period_max_s {self.period_max_s}, period_s {self.period_s}")
+        self._geometric = self.schedule == "geometric" and self.growth > 1.0
+        if self._geometric:
+            g, p0 = self.growth, self.period_s
+            # the first k whose gap period_s g^k reaches period_max_s, and t_k - start there
+            ratio = self.period_max_s / p0
+            self._k_cap = math.ceil(math.log(ratio) / math.log(g) - 1e-12) if ratio > 1 else 0
+            self._s_cap = self._offset(self._k_cap)
+
+    @classmethod
+    def of(cls, a: AssignmentConfig) -> InstantSchedule:
+        """The schedule of a scenario's ``[assignment]``."""
+        return cls(a.start_s, a.period_s, schedule=a.schedule, growth=a.growth,
+                   period_max_s=a.period_max_s)
+
+    def _offset(self, k: int) -> float:
+        """t_k - start_s of the geometric schedule."""
+        g, p0 = self.growth, self.period_s
+        if k <= getattr(self, "_k_cap", k):
+            return p0 * (g ** k - 1.0) / (g - 1.0)
+        return self._s_cap + (k - self._k_cap) * self.period_max_s
+
+    def time_of(self, k: int) -> float:
+        """t_k [s]."""
+        if not self._geometric:
+            return self.start_s + k * self.period_s
+        return self.start_s + self._offset(k)
+
+    def _k_at(self, x: float) -> int:
+        """The largest k with t_k - start_s <= x (up to rounding), geometric schedule."""
+        if x < 0:
+            return -1 if x < -1e-9 * self.period_s else 0
+        if x >= self._s_cap:
+            k = self._k_cap + math.floor((x - self._s_cap) / self.period_max_s + 1e-9)
+        else:
+            g = self.growth
+            k = math.floor(math.log(1.0 + x * (g - 1.0) / self.period_s) / math.log(g))
+        tol = 1e-9 * self.period_s
+        while self._offset(k + 1) <= x + tol:
+            k += 1
+        while k > 0 and self._offset(k) > x + tol:
+            k -= 1
+        return k
 
     def index(self, t_s: float) -> int:
         """k of the newest instant at or before ``t_s`` (-1 before the first). A clock that
         lands on t_k up to rounding (1e-9 of a period) counts as on it."""
-        k = math.floor((t_s - self.start_s) / self.period_s + 1e-9)
-        first = 0 if self.start_s > 0 else math.floor(-self.start_s / self.period_s) + 1
+        if not self._geometric:
+            k = math.floor((t_s - self.start_s) / self.period_s + 1e-9)
+            first = 0 if self.start_s > 0 else math.floor(-self.start_s / self.period_s) + 1
+            return k if k >= first else -1
+        k = self._k_at(t_s - self.start_s)
+        first = 0 if self.start_s > 0 else self._k_at(-self.start_s) + 1
         return k if k >= first else -1
 
     def crossed(self, t_s: float) -> bool:

@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from agent.core.lyapunov import cost_to_go
 from agent.core.slots import SlotView
@@ -78,89 +79,199 @@ class AuctionResult:
     bids: int
     eps: float  # the last phase's eps: the result is within n eps of the optimum
     phases: int
+    candidates: int = 0  # goals each agent bid over and relayed (0: every goal)
+    # the local auction's optimality certificate (distributed_auction): True when every
+    # agent's check passed, so the result is within n eps of the global optimum too
+    certified: bool = True
 
     def as_dict(self) -> dict[str, object]:
         return {"converged": self.converged, "rounds": self.rounds,
                 "broadcasts": self.broadcasts, "entries_sent": self.entries_sent,
-                "bids": self.bids, "eps": self.eps, "phases": self.phases}
-
-
-def _neighbour_lists(comm: np.ndarray) -> list[np.ndarray]:
-    n = comm.shape[0]
-    return [np.flatnonzero(comm[i] | (np.arange(n) == i)) for i in range(n)]
+                "bids": self.bids, "eps": self.eps, "phases": self.phases,
+                "candidates": self.candidates, "certified": self.certified}
 
 
 class _Auction:
     """Every agent's local copies (row i = agent i's): price[i, k], bidder[i, k] of goal k,
-    and mine[i], the goal agent i believes it holds (-1: none); what each last broadcast."""
+    and mine[i], the goal agent i believes it holds (-1: none).
 
-    def __init__(self, benefit: np.ndarray, nbrs: list[np.ndarray]) -> None:
+    Sparse change propagation: only the entries an agent changed since its last broadcast
+    travel (``dirty``), and a neighbour's copy is updated from those alone, over the edge
+    list (CSR) of the communication graph. That is the same synchronous max-consensus as
+    taking, in every round, the element-wise maximum over each agent's whole neighbourhood:
+    within an eps phase every copy's (price, bidder) only grows (lexicographically), so an
+    entry a neighbour did not change since it last sent it is already no larger than ours.
+    A round costs O(sum over changed entries of the sender's degree) instead of
+    O(n^2 degree); tests/core/test_auction.py checks it round for round against the dense
+    form."""
+
+    def __init__(self, benefit: np.ndarray, comm: np.ndarray,
+                 interest: np.ndarray | None = None) -> None:
         n = benefit.shape[0]
-        self.benefit, self.nbrs, self.n = benefit, nbrs, n
+        self.benefit, self.n, self.comm = benefit, n, comm
+        self.interest = interest  # (n, n) bool: goals agent i bids over and relays; None: all
+        if interest is None:
+            # a changed entry goes to every neighbour of its sender
+            adj = sp.csr_matrix(comm)
+        else:
+            # a changed entry of goal k goes only to the agents interested in k (then the
+            # receivers in range are filtered): the work per entry is the number of agents
+            # interested in a goal, not the sender's degree
+            adj = sp.csc_matrix(interest)
+            self.benefit = np.where(interest, benefit, -np.inf)
+        self.indptr, self.indices = adj.indptr, adj.indices
+        self.degree = np.diff(adj.indptr)
         self.price = np.zeros((n, n))
         self.bidder = np.full((n, n), -1, dtype=np.intp)
         self.mine = np.full(n, -1, dtype=np.intp)
-        self.sent_price = self.price.copy()
-        self.sent_bidder = self.bidder.copy()
+        self.dirty = np.zeros((n, n), dtype=bool)  # changed since the agent's last broadcast
         self.rounds = self.broadcasts = self.entries = self.bids = 0
 
     def communicate(self) -> None:
         """One round: each agent broadcasts the entries that changed since its last
-        broadcast, then takes the max over itself and its neighbours of (price, bidder),
-        ties to the higher bidder; an agent whose goal went to another loses it."""
+        broadcast; each receiver keeps the larger (price, bidder) of its own and what it
+        heard, ties to the higher bidder; an agent whose goal went to another loses it."""
+        n = self.n
         self.rounds += 1
-        diff = (self.price != self.sent_price) | (self.bidder != self.sent_bidder)
-        sending = diff.any(axis=1)
-        self.broadcasts += int(np.count_nonzero(sending))
-        self.entries += int(np.count_nonzero(diff))
-        self.sent_price[sending] = self.price[sending]
-        self.sent_bidder[sending] = self.bidder[sending]
-        for i in range(self.n):
-            nb = self.nbrs[i]
-            pp = self.sent_price[nb]
-            m = pp.max(axis=0)
-            self.bidder[i] = np.where(pp == m, self.sent_bidder[nb], -1).max(axis=0)
-            self.price[i] = m
-        idx = np.arange(self.n)
+        flat = np.flatnonzero(self.dirty)
+        self.dirty.fill(False)
+        if flat.size == 0:
+            return
+        src, goal = np.divmod(flat, n)
+        self.broadcasts += int(np.unique(src).size)
+        self.entries += int(flat.size)
+        pr, bd = self.price.ravel()[flat], self.bidder.ravel()[flat]
+        # every (sender entry, receiver) pair: the receivers of entry m are
+        # indices[indptr[r] : indptr[r + 1]], r = src[m] (its neighbours) or, in the local
+        # auction, r = goal[m] (the agents interested in the goal, then those in range)
+        row = src if self.interest is None else goal
+        deg = self.degree[row]
+        total = int(deg.sum())
+        if total == 0:
+            return
+        first = np.repeat(self.indptr[row] - np.cumsum(deg) + deg, deg)
+        dst = self.indices[first + np.arange(total)]
+        pr, bd = np.repeat(pr, deg), np.repeat(bd, deg)
+        goal_r = np.repeat(goal, deg)
+        if self.interest is not None:
+            heard = self.comm[np.repeat(src, deg), dst]
+            dst, goal_r, pr, bd = dst[heard], goal_r[heard], pr[heard], bd[heard]
+        key = dst * n + goal_r
+        order = np.lexsort((bd, pr, key))  # per receiver entry, the largest heard last
+        key, pr, bd = key[order], pr[order], bd[order]
+        last = np.append(key[1:] != key[:-1], True)
+        key, pr, bd = key[last], pr[last], bd[last]
+        cur_p, cur_b = self.price.ravel()[key], self.bidder.ravel()[key]
+        up = (pr > cur_p) | ((pr == cur_p) & (bd > cur_b))
+        key = key[up]
+        self.price.ravel()[key] = pr[up]
+        self.bidder.ravel()[key] = bd[up]
+        self.dirty.ravel()[key] = True
+        idx = np.arange(n)
         lost = (self.mine >= 0) & (self.bidder[idx, np.maximum(self.mine, 0)] != idx)
         self.mine[lost] = -1
 
     def bid(self, eps: float) -> int:
         """Every agent without a goal bids with its own prices (Bertsekas' bid: the best
-        goal's price rises by best - second best + eps); returns how many bid."""
+        goal's price rises by best - second best + eps); returns how many bid. An agent's
+        bid touches only its own row, so the bids of one round are computed together."""
         free = np.flatnonzero(self.mine < 0)
-        for i in free:
-            val = self.benefit[i] - self.price[i]
-            j = int(np.argmax(val))
-            best = float(val[j])
-            val[j] = -np.inf
-            self.price[i, j] += best - float(val.max()) + eps
-            self.bidder[i, j] = i
-            self.mine[i] = j
+        if free.size == 0:
+            return 0
+        val = self.benefit[free] - self.price[free]
+        rows = np.arange(free.size)
+        j = np.argmax(val, axis=1)
+        best = val[rows, j]
+        val[rows, j] = -np.inf
+        second = val.max(axis=1)
+        self.price[free, j] += best - second + eps
+        self.bidder[free, j] = free
+        self.dirty[free, j] = True
+        self.mine[free] = j
         self.bids += int(free.size)
         return int(free.size)
 
     def agreed(self) -> bool:
-        """Every agent holds a goal and every copy is the same (then a permutation)."""
-        return bool(np.all(self.mine >= 0) and np.all(self.price == self.price[0])
-                    and np.all(self.bidder == self.bidder[0]))
+        """Every agent holds a goal and every copy is the same (then a permutation); in
+        the local auction, every copy of the agents interested in the goal."""
+        if not np.all(self.mine >= 0):
+            return False
+        if self.interest is None:
+            return bool(np.all(self.price == self.price[0])
+                        and np.all(self.bidder == self.bidder[0]))
+        mask = self.interest
+        for arr in (self.price, self.bidder.astype(float)):
+            hi = np.where(mask, arr, -np.inf).max(axis=0)
+            lo = np.where(mask, arr, np.inf).min(axis=0)
+            if not np.all(hi == lo):
+                return False
+        return True
 
     def new_phase(self) -> None:
-        """Eps-scaling: prices kept, every claim cleared."""
+        """Eps-scaling: prices kept, every claim cleared. Every agent clears its own copy
+        when the phase ends (the copies agree then), so nothing needs to be sent for it."""
         self.bidder[:] = -1
         self.mine[:] = -1
+        self.dirty.fill(False)
+
+
+def _cheapest(cost: np.ndarray, m: int) -> np.ndarray:
+    """(n, n) bool: each agent's ``m`` cheapest goals (ties to the lower index)."""
+    n = cost.shape[0]
+    interest = np.zeros((n, n), dtype=bool)
+    interest[np.arange(n)[:, None], np.argsort(cost, axis=1, kind="stable")[:, :m]] = True
+    return interest
+
+
+def _local_feasible(interest: np.ndarray, comm: np.ndarray) -> bool:
+    """The local auction can end: a permutation of candidate pairs exists (else prices rise
+    forever) and every goal's interested agents are connected among themselves (its
+    entries are relayed only by them)."""
+    from scipy.sparse.csgraph import connected_components, maximum_bipartite_matching
+
+    if np.any(maximum_bipartite_matching(sp.csr_matrix(interest)) < 0):
+        return False
+    for k in range(interest.shape[1]):
+        who = np.flatnonzero(interest[:, k])
+        if who.size > 1 and connected_components(comm[np.ix_(who, who)],
+                                                 directed=False)[0] > 1:
+            return False
+    return True
+
+
+def _certificate(cost: np.ndarray, interest: np.ndarray, auc: _Auction, eps: float) -> bool:
+    """Every agent's local check (distributed_auction): its goal's cost and price against
+    its cheapest goal outside K_i plus the lowest price of any goal (p_lo: one more
+    min-consensus of a single number)."""
+    idx = np.arange(cost.shape[0])
+    held = cost[idx, auc.mine] + auc.price[idx, auc.mine]
+    outside = np.where(interest, np.inf, cost).min(axis=1)
+    floor = float(auc.price[idx, auc.mine].min())
+    return bool(np.all(held <= outside + floor + eps))
 
 
 def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-4,
-                        scale_factor: float = 5.0, max_rounds: int = 200_000,
-                        ) -> AuctionResult:
+                        scale_factor: float = 5.0, max_rounds: int = 200_000, *,
+                        candidates: int | None = None) -> AuctionResult:
     """Minimise sum_i cost[i, slot_of[i]] over permutations by the distributed auction of
     the module doc, messages only between ``comm`` neighbours ((n, n) bool, symmetric).
 
     The last phase's eps is ``rel_tol`` times the spread of ``cost`` divided by n, so the
     result is within rel_tol x spread of the optimum. Not converged (``converged`` False,
     ``slot_of`` then the partial claims, -1 unassigned) when the graph is disconnected or
-    ``max_rounds`` is reached."""
+    ``max_rounds`` is reached.
+
+    ``candidates`` = m < n makes it the local auction: agent i keeps prices of, bids over
+    and relays only its m cheapest goals K_i (for the position costs: the goals nearest to
+    it), so what an agent stores and sends does not grow with n. It solves the assignment
+    restricted to those pairs (spread and eps from their costs), which needs a perfect
+    matching among them and, for every goal, its interested agents connected among
+    themselves (else not converged). Then every agent checks the certificate
+    cost[i, a_i] + price[a_i] <= min over k not in K_i of cost[i, k] + p_lo + eps, with
+    p_lo the lowest price of any goal (a min-consensus of one number; every goal is held,
+    so its price is its holder's): no goal's price is below p_lo, so this is
+    eps-complementary slackness for every goal outside K_i too, and when all pass
+    (``certified``) the result is within n eps of the global optimum."""
     from scipy.sparse.csgraph import connected_components
 
     n = cost.shape[0]
@@ -169,15 +280,26 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
                          f"{cost.shape} and {comm.shape}")
     if not np.all(np.isfinite(cost)):
         raise ValueError("distributed_auction: cost has non-finite entries")
-    benefit = -np.asarray(cost, dtype=float)
-    spread = float(benefit.max() - benefit.min()) if n else 0.0
+    if candidates is not None and candidates < 2:
+        raise ValueError(f"distributed_auction: candidates must be >= 2 (a bid needs a "
+                         f"second-best goal), found {candidates}")
+    local = candidates is not None and candidates < n
+    cost = np.asarray(cost, dtype=float)
+    comm = comm.astype(bool) & ~np.eye(n, dtype=bool)
+    m = int(candidates) if local and candidates is not None else 0
+    interest = _cheapest(cost, m) if local else None
+    cand = cost if interest is None else cost[interest]
+    spread = float(cand.max() - cand.min()) if n else 0.0
     eps_final = max(rel_tol * spread / max(n, 1), 1e-300)
     if n <= 1 or spread == 0.0:
-        return AuctionResult(np.arange(n), True, 0, 0, 0, 0, eps_final, 0)
-    if connected_components(comm.astype(bool), directed=False)[0] > 1:
-        # goals would be claimed independently in each component: no assignment results
-        return AuctionResult(np.full(n, -1, dtype=np.intp), False, 0, 0, 0, 0, eps_final, 0)
-    auc = _Auction(benefit, _neighbour_lists(comm.astype(bool)))
+        return AuctionResult(np.arange(n), True, 0, 0, 0, 0, eps_final, 0, m)
+    if connected_components(comm, directed=False)[0] > 1 or (
+            interest is not None and not _local_feasible(interest, comm)):
+        # goals would be claimed independently in each component, or (local) a goal's
+        # bids could not reach everyone who wants it / no permutation of candidate pairs
+        return AuctionResult(np.full(n, -1, dtype=np.intp), False, 0, 0, 0, 0, eps_final, 0,
+                             m, False)
+    auc = _Auction(-cost, comm, interest)
     eps = max(spread / 4.0, eps_final)
     phases = 0
     while True:
@@ -186,15 +308,16 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
         while not auc.agreed():
             if auc.rounds >= max_rounds:
                 return AuctionResult(auc.mine.copy(), False, auc.rounds, auc.broadcasts,
-                                     auc.entries, auc.bids, eps, phases)
+                                     auc.entries, auc.bids, eps, phases, m, False)
             auc.communicate()
             auc.bid(eps)
         if eps <= eps_final:
             break
         eps = max(eps / scale_factor, eps_final)
         auc.new_phase()
+    certified = True if interest is None else _certificate(cost, interest, auc, eps)
     return AuctionResult(auc.mine.copy(), True, auc.rounds, auc.broadcasts, auc.entries,
-                         auc.bids, eps, phases)
+                         auc.bids, eps, phases, m, certified)
 
 
 def permutation_cycles(slot_from: np.ndarray, slot_to: np.ndarray) -> list[list[int]]:

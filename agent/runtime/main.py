@@ -121,7 +121,7 @@ class Agent:
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event,
                                    field_swap_timers(self.rate_hz, self._beacon_every),
                                    feed_period_s=1.0)
-        self._instants = InstantSchedule(sc.assignment.start_s, sc.assignment.period_s)
+        self._instants = InstantSchedule.of(sc.assignment)
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
         self._have_state = False

@@ -409,7 +409,7 @@ class LockstepSim:
         st = _Run(res=res, p=p, v=v, est=est,
                   n_steps=int(round(duration / dt)),
                   use_ga=use_ga, comm_range_m=a_cfg.comm_range_m,
-                  instants=InstantSchedule(a_cfg.start_s, a_cfg.period_s),
+                  instants=InstantSchedule.of(a_cfg),
                   sample_every=max(1, int(round(cfg.sample_dt_s / dt))),
                   snap_steps={int(round(ts / dt)): ts for ts in cfg.snapshot_times_s},
                   quad=quad, qstate=qstate)

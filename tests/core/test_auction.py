@@ -143,3 +143,116 @@ def test_cost_matrix_sums_to_algorithm_1_pair_scores(criterion):
     np.testing.assert_allclose(e_new, cost[a, slot_of[b]] + cost[b, slot_of[a]], rtol=1e-12)
     with pytest.raises(ValueError, match="unknown criterion"):
         assignment_costs(p, v, est, goals, 0.5, 1.0, "best")
+
+
+def _dense_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-4,
+                   scale_factor: float = 5.0) -> tuple[np.ndarray, int, int, int, int]:
+    """The auction as first written (every agent's whole copy against its whole
+    neighbourhood each round, one agent's bid at a time): the reference the sparse form must
+    reproduce round for round. Returns (slot_of, rounds, broadcasts, bids, phases)."""
+    n = cost.shape[0]
+    benefit = -cost
+    spread = float(benefit.max() - benefit.min())
+    eps_final = max(rel_tol * spread / n, 1e-300)
+    nbrs = [np.flatnonzero(comm[i] | (np.arange(n) == i)) for i in range(n)]
+    price, bidder = np.zeros((n, n)), np.full((n, n), -1, dtype=np.intp)
+    mine = np.full(n, -1, dtype=np.intp)
+    sent_p, sent_b = price.copy(), bidder.copy()
+    rounds = broadcasts = bids = phases = 0
+
+    def bid(eps: float) -> None:
+        nonlocal bids
+        for i in np.flatnonzero(mine < 0):
+            val = benefit[i] - price[i]
+            j = int(np.argmax(val))
+            best = float(val[j])
+            val[j] = -np.inf
+            price[i, j] += best - float(val.max()) + eps
+            bidder[i, j] = i
+            mine[i] = j
+            bids += 1
+
+    eps = max(spread / 4.0, eps_final)
+    while True:
+        phases += 1
+        bid(eps)
+        while not (np.all(mine >= 0) and np.all(price == price[0])
+                   and np.all(bidder == bidder[0])):
+            rounds += 1
+            sending = ((price != sent_p) | (bidder != sent_b)).any(axis=1)
+            broadcasts += int(np.count_nonzero(sending))
+            sent_p[sending], sent_b[sending] = price[sending], bidder[sending]
+            for i in range(n):
+                pp = sent_p[nbrs[i]]
+                m = pp.max(axis=0)
+                bidder[i] = np.where(pp == m, sent_b[nbrs[i]], -1).max(axis=0)
+                price[i] = m
+            idx = np.arange(n)
+            lost = (mine >= 0) & (bidder[idx, np.maximum(mine, 0)] != idx)
+            mine[lost] = -1
+            bid(eps)
+        if eps <= eps_final:
+            return mine.copy(), rounds, broadcasts, bids, phases
+        eps = max(eps / scale_factor, eps_final)
+        bidder[:] = -1
+        mine[:] = -1
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), extra=st.floats(0.0, 1.0),
+       integer=st.booleans())
+def test_sparse_propagation_is_the_dense_max_consensus_round_for_round(n, seed, extra,
+                                                                        integer):
+    """Only changed entries travel (agent/core/auction.py ``_Auction``): the same
+    assignment, rounds, broadcasts and bids as exchanging whole copies every round."""
+    rng = np.random.default_rng(seed)
+    cost = rng.integers(0, 6, (n, n)).astype(float) if integer else rng.exponential(3, (n, n))
+    comm = _connected_graph(rng, n, extra)
+    res = distributed_auction(cost, comm)
+    slot_of, rounds, broadcasts, bids, phases = _dense_auction(cost, comm)
+    assert res.slot_of.tolist() == slot_of.tolist()
+    assert (res.rounds, res.broadcasts, res.bids, res.phases) == (rounds, broadcasts, bids,
+                                                                  phases)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(4, 40), m=st.integers(2, 12), seed=st.integers(0, 2**32 - 1),
+       radius=st.floats(0.3, 3.0))
+def test_local_auction_certified_means_globally_optimal(n, m, seed, radius):
+    """candidates = m: each agent bids over and relays only its m cheapest goals. When it
+    converges it is a permutation; when certified, within n eps of the global optimum."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0, 3, (n, 2))
+    goals = rng.uniform(0, 3, (n, 2))
+    cost = np.sum((p[:, None] - goals[None]) ** 2, axis=-1)
+    comm = np.sum((p[:, None] - p[None]) ** 2, axis=-1) <= radius ** 2
+    np.fill_diagonal(comm, False)
+    res = distributed_auction(cost, comm, candidates=m)
+    if m >= n:
+        assert res.candidates == 0 and res.certified == res.converged  # the global auction
+    if not res.converged:
+        assert not res.certified
+        return
+    assert sorted(res.slot_of.tolist()) == list(range(n))
+    near = np.argsort(cost, axis=1, kind="stable")[:, :m]
+    assert all(res.slot_of[i] in near[i] for i in range(n)) or m >= n
+    if res.certified:
+        rows, cols = linear_sum_assignment(cost)
+        got = cost[np.arange(n), res.slot_of].sum()
+        assert got <= cost[rows, cols].sum() + n * res.eps + 1e-9
+
+
+def test_local_auction_refuses_too_few_candidates_and_certifies_a_clear_case():
+    with pytest.raises(ValueError, match="candidates must be >= 2"):
+        distributed_auction(np.zeros((3, 3)), np.ones((3, 3), dtype=bool), candidates=1)
+    # agents on a line, each beside its own goal: the nearest 3 goals suffice, and the
+    # far goals cost more than any price the auction reaches
+    n = 30
+    x = np.arange(n, dtype=float) * 2.0
+    cost = (x[:, None] - x[None] - 0.1) ** 2
+    comm = np.abs(x[:, None] - x[None]) <= 4.5
+    np.fill_diagonal(comm, False)
+    res = distributed_auction(cost, comm, candidates=3)
+    assert res.converged and res.certified and res.slot_of.tolist() == list(range(n))
+    glob = distributed_auction(cost, comm)
+    assert res.entries_sent < glob.entries_sent / 5  # what travels is the 3 goals' entries

@@ -74,3 +74,74 @@ def test_v_of_eq8():
     for x, y in zip(a, b, strict=True):
         npt.assert_allclose(scalar.lyapunov_v(x.tolist(), y.tolist()), lyapunov_v(x, y),
                             rtol=1e-14)
+
+
+def test_geometric_instants_are_dense_early_and_sparse_later():
+    """schedule = "geometric": gaps period_s growth^k, capped at period_max_s; every
+    instant fires once, at the first step at or after it, the field's ticks included."""
+    sched = InstantSchedule(0.0, 0.01, schedule="geometric", growth=2.0, period_max_s=0.16)
+    want = [0.01, 0.03, 0.07, 0.15, 0.31, 0.47, 0.63, 0.79, 0.95]  # gaps .01 .02 .04 .08 .16
+    dt = 0.001
+    got = [s * dt for s in range(1001) if sched.crossed(s * dt)]
+    npt.assert_allclose(got, want, atol=1e-12)
+    assert [sched.time_of(k) for k in range(1, 4)] == pytest.approx([0.01, 0.03, 0.07])
+    rng = np.random.default_rng(4)
+    ticks = np.cumsum(np.clip(rng.normal(0.01, 0.002, 120), 0.001, None))
+    field = InstantSchedule(0.0, 0.01, schedule="geometric", growth=2.0, period_max_s=0.16)
+    fired = [t for t in ticks[ticks <= 1.0] if field.crossed(float(t))]
+    # a tick passes the early instants in bunches (one call each), later each on its own
+    assert all(t >= w - 1e-9 for t, w in zip(fired[-4:], want[-4:], strict=True))
+    assert field.last == len(want)
+
+
+def test_geometric_with_start_and_growth_one():
+    even = InstantSchedule(0.2, 0.05)
+    flat = InstantSchedule(0.2, 0.05, schedule="geometric", growth=1.0, period_max_s=1.0)
+    times = [s * 0.001 for s in range(1500)]
+    assert [even.crossed(t) for t in times] == [flat.crossed(t) for t in times]
+    late = InstantSchedule(0.5, 0.1, schedule="geometric", growth=3.0, period_max_s=0.5)
+    assert late.index(0.49) == -1 and late.index(0.5) == 0 and late.index(0.6) == 1
+    assert late.index(0.89) == 1 and late.index(0.9) == 2  # t_2 = 0.5 + 0.1 + 0.3
+    assert late.index(0.9 + 0.5 * 3) == 5  # past the cap (gap 0.9 > 0.5: 0.5 from k = 2)
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"schedule": "random"}, "unknown schedule"),
+    ({"schedule": "geometric", "growth": 0.5, "period_max_s": 1.0}, "growth >= 1"),
+    ({"schedule": "geometric", "growth": 2.0, "period_max_s": 0.01}, "period_max_s >="),
+])
+def test_bad_schedules_are_named(kw, match):
+    with pytest.raises(ValueError, match=match):
+        InstantSchedule(0.0, 0.05, **kw)
+
+
+def _with_assignment_lines(extra: str):
+    from pathlib import Path
+
+    from gscommon.scenario import parse_scenario
+
+    root = Path(__file__).resolve().parents[2]
+    text = (root / "scenarios" / "pentagon.toml").read_text()
+    return parse_scenario(text.replace("period_s = 0.05\n", "period_s = 0.05\n" + extra),
+                          source="<test>")
+
+
+def test_scenario_schedule_keys():
+    from gscommon.scenario import GEOMETRIC_DEFAULTS, ScenarioError
+
+    a = _with_assignment_lines("").assignment
+    assert a.schedule == "even"  # the paper's, and what every shipped scenario keeps
+    a = _with_assignment_lines('schedule = "geometric"\n').assignment
+    assert (a.schedule, a.growth, a.period_max_s) == ("geometric", *GEOMETRIC_DEFAULTS)
+    sched = InstantSchedule.of(_with_assignment_lines(
+        'schedule = "geometric"\ngrowth = 2.0\nperiod_max_s = 0.2\n').assignment)
+    assert [sched.time_of(k) for k in range(4)] == pytest.approx([0.0, 0.05, 0.15, 0.35])
+    for extra, key, words in (
+            ("growth = 2.0\n", "assignment.growth", 'only with schedule = "geometric"'),
+            ('schedule = "fast"\n', "assignment.schedule", "geometric"),
+            ('schedule = "geometric"\ngrowth = 0.9\n', "assignment.growth", "[1, 100]"),
+            ('schedule = "geometric"\nperiod_max_s = 0.01\n', "assignment.period_max_s",
+             "0.05")):
+        with pytest.raises(ScenarioError) as exc:
+            _with_assignment_lines(extra)
+        assert key in str(exc.value) and words in str(exc.value)
