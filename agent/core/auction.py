@@ -43,8 +43,21 @@ from agent.core.lyapunov import cost_to_go
 from agent.core.slots import SlotView
 from gscommon.scenario import CRITERIA
 
-__all__ = ["AuctionResult", "CycleResult", "apply_cycles", "assignment_costs",
-           "distributed_auction", "permutation_cycles"]
+__all__ = ["LOCAL_AUCTION_CANDIDATES", "LOCAL_AUCTION_MIN_N", "AuctionResult", "CycleResult",
+           "apply_cycles", "assignment_costs", "distributed_auction", "mission_candidates",
+           "permutation_cycles"]
+
+# The mission-start auction is local (each agent bids over and relays its 16 cheapest goals)
+# from 200 agents on: measured (bench/bench_assignment.py --large, docs/paper-notes.md) it
+# stays within 0.13 % of the optimum on grids and spheres of 250 and 1,000 while what an
+# agent sends grows ~N^0.3 instead of ~N^1.2; below 200 the global auction is exact and cheap
+LOCAL_AUCTION_MIN_N = 200
+LOCAL_AUCTION_CANDIDATES = 16
+
+
+def mission_candidates(n: int) -> int | None:
+    """``candidates`` of the mission-start auction of ``n`` agents (None: every goal)."""
+    return LOCAL_AUCTION_CANDIDATES if n >= LOCAL_AUCTION_MIN_N else None
 
 
 def assignment_costs(p: np.ndarray, v: np.ndarray, est: np.ndarray, goals: np.ndarray,
@@ -96,7 +109,7 @@ class _Auction:
     and mine[i], the goal agent i believes it holds (-1: none).
 
     Sparse change propagation: only the entries an agent changed since its last broadcast
-    travel (``dirty``), and a neighbour's copy is updated from those alone, over the edge
+    travel (``pending``), and a neighbour's copy is updated from those alone, over the edge
     list (CSR) of the communication graph. That is the same synchronous max-consensus as
     taking, in every round, the element-wise maximum over each agent's whole neighbourhood:
     within an eps phase every copy's (price, bidder) only grows (lexicographically), so an
@@ -124,7 +137,8 @@ class _Auction:
         self.price = np.zeros((n, n))
         self.bidder = np.full((n, n), -1, dtype=np.intp)
         self.mine = np.full(n, -1, dtype=np.intp)
-        self.dirty = np.zeros((n, n), dtype=bool)  # changed since the agent's last broadcast
+        # flat indices i * n + k of the entries changed since their agent's last broadcast
+        self.pending: list[np.ndarray] = []
         self.rounds = self.broadcasts = self.entries = self.bids = 0
 
     def communicate(self) -> None:
@@ -133,8 +147,8 @@ class _Auction:
         heard, ties to the higher bidder; an agent whose goal went to another loses it."""
         n = self.n
         self.rounds += 1
-        flat = np.flatnonzero(self.dirty)
-        self.dirty.fill(False)
+        flat = np.unique(np.concatenate(self.pending)) if self.pending else np.empty(0, int)
+        self.pending = []
         if flat.size == 0:
             return
         src, goal = np.divmod(flat, n)
@@ -166,7 +180,7 @@ class _Auction:
         key = key[up]
         self.price.ravel()[key] = pr[up]
         self.bidder.ravel()[key] = bd[up]
-        self.dirty.ravel()[key] = True
+        self.pending.append(key)
         idx = np.arange(n)
         lost = (self.mine >= 0) & (self.bidder[idx, np.maximum(self.mine, 0)] != idx)
         self.mine[lost] = -1
@@ -186,7 +200,7 @@ class _Auction:
         second = val.max(axis=1)
         self.price[free, j] += best - second + eps
         self.bidder[free, j] = free
-        self.dirty[free, j] = True
+        self.pending.append(free * self.n + j)
         self.mine[free] = j
         self.bids += int(free.size)
         return int(free.size)
@@ -199,20 +213,17 @@ class _Auction:
         if self.interest is None:
             return bool(np.all(self.price == self.price[0])
                         and np.all(self.bidder == self.bidder[0]))
-        mask = self.interest
-        for arr in (self.price, self.bidder.astype(float)):
-            hi = np.where(mask, arr, -np.inf).max(axis=0)
-            lo = np.where(mask, arr, np.inf).min(axis=0)
-            if not np.all(hi == lo):
-                return False
-        return True
+        # nothing left to send: max-consensus is at its fixed point, and on each goal's
+        # connected interested agents that is agreement (what the agents themselves can
+        # see: a round in which nobody had anything new)
+        return not self.pending
 
     def new_phase(self) -> None:
         """Eps-scaling: prices kept, every claim cleared. Every agent clears its own copy
         when the phase ends (the copies agree then), so nothing needs to be sent for it."""
         self.bidder[:] = -1
         self.mine[:] = -1
-        self.dirty.fill(False)
+        self.pending = []
 
 
 def _cheapest(cost: np.ndarray, m: int) -> np.ndarray:

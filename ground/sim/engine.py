@@ -41,7 +41,12 @@ from agent.core.assignment import (
     comm_adjacency,
     select_swaps,
 )
-from agent.core.auction import apply_cycles, assignment_costs, distributed_auction
+from agent.core.auction import (
+    apply_cycles,
+    assignment_costs,
+    distributed_auction,
+    mission_candidates,
+)
 from agent.core.control import backstepping, lyapunov_v
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
@@ -428,7 +433,7 @@ class LockstepSim:
         cost = assignment_costs(p, v, est, self.goals, sc.control.k1, sc.control.k2,
                                 self.criterion)
         comm = comm_adjacency(p, sc.assignment.comm_range_m)
-        auction = distributed_auction(cost, comm)
+        auction = distributed_auction(cost, comm, candidates=mission_candidates(cost.shape[0]))
         out: dict[str, Any] = {"criterion": self.criterion, **auction.as_dict()}
         if auction.converged:
             cyc = apply_cycles(table, auction.slot_of, cost, p, sc.assignment.comm_range_m)
