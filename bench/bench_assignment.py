@@ -16,6 +16,20 @@ median over seeds of
     flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_assignment.py
     .venv/bin/python bench/bench_assignment.py --example1-seeds 3 --sizes 25 --seeds 1
 
+Further tables, each instead of the default run (docs/paper-notes.md):
+
+* ``--large``: grids and spheres of 250 and 1,000 (ideal assigner, seed 0, ``--large-duration``
+  s, collision filter off: its QP, not the assignment, is what a dense 1,000-agent start
+  costs per step) -- none, Hungarian, the auction policy, with the step's wall time;
+* ``--auction-scaling``: the mission-start auction alone on the t = 0 costs of
+  ``goalswap scenario grid|sphere --n N`` for N = 25 ... 1,000, global and local (16
+  candidates): rounds, broadcasts / entries / bids per agent, wall time, gap to scipy's
+  optimum, and the exponent a of a fit cost ~ N^a;
+* ``--beyond``: scenarios/pentagon_fast.toml, seeds 0-9: none, Hungarian at t = 0, the
+  auction at t = 0 only, auction + online exchanges;
+* ``--schedules``: the auction policy through the protocol with even and geometric
+  instants ([assignment] schedule): integral ratios, instants, messages per agent per s.
+
 Generated formations are ``goalswap scenario grid|sphere --n N`` (3-D, seed 0 file, the run
 seeds 0..S-1); Example 1 is scenarios/pentagon.toml with its 'paper' policy and with
 'auction' (the default policy's settings: cost_to_go, every disjoint pair per instant).
@@ -25,17 +39,27 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # a loaded 2-core machine: eigvalsh 2 s
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.core.assignment import SwapRecord  # noqa: E402
+from agent.core.assignment import (
+    SwapRecord,  # noqa: E402
+    comm_adjacency,  # noqa: E402
+)
+from agent.core.auction import (  # noqa: E402
+    LOCAL_AUCTION_CANDIDATES,
+    assignment_costs,
+    distributed_auction,
+)
 from agent.core.slots import SlotView  # noqa: E402
 from ground.scenario_gen import generate  # noqa: E402
 from ground.sim.cli import field_timers  # noqa: E402
@@ -96,13 +120,28 @@ def swap_backs(swaps: list[dict[str, Any]]) -> int:
     return back
 
 
+class HoldAfterStart:
+    """The mission-start auction only: no online exchange (``--beyond``)."""
+
+    def start(self, table: SlotView) -> AssignmentView:
+        return AssignmentView.from_table(table)
+
+    def step(self, t_s: float, instant: bool, p: np.ndarray, v: np.ndarray,
+             est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
+        return None, []
+
+
 def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
-            ) -> tuple[RunResult, dict[str, float]]:
+            safety: bool | None = None) -> tuple[RunResult, dict[str, float]]:
     """One run: ``policy`` None = no assignment; "hungarian" = the baseline."""
     if policy is None or policy == "hungarian":
         slots = hungarian_slots(sc, seed) if policy == "hungarian" else None
-        cfg = SimConfig(assignment=False, seed=seed, control_dt_s=dt, initial_slots=slots)
-        return LockstepSim(sc, cfg, policy or "none").run(), {}
+        cfg = SimConfig(assignment=False, seed=seed, control_dt_s=dt, initial_slots=slots,
+                        safety=safety)
+        t0 = time.perf_counter()
+        res = LockstepSim(sc, cfg, policy or "none").run()
+        steps = max(1, round(sc.duration_s / dt))
+        return res, {"ms_per_step": 1e3 * (time.perf_counter() - t0) / steps}
     crit, max_swaps = policy_settings(sc.assignment, sc.n_agents, policy)
     inner: Assigner
     if mode == "protocol":
@@ -113,9 +152,13 @@ def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
         inner = IdealAssigner(sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m, crit,
                               max_swaps, a.min_gain)
     timed = Timed(inner)
-    cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit)
+    cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit, safety=safety)
+    t0 = time.perf_counter()
     res = LockstepSim(sc, cfg, policy, timed).run()
-    extra = {"assigner_ms_per_instant": 1e3 * timed.wall_s / max(1, timed.instants)}
+    steps = max(1, round(sc.duration_s / dt))
+    extra = {"assigner_ms_per_instant": 1e3 * timed.wall_s / max(1, timed.instants),
+             "ms_per_step": 1e3 * (time.perf_counter() - t0) / steps,
+             "instants": float(timed.instants)}
     duration = sc.duration_s
     if isinstance(inner, ProtocolAssigner):
         extra["msgs_per_agent_s"] = inner.link.stats["sent"] / sc.n_agents / duration
@@ -177,6 +220,149 @@ def _print(rows: list[dict[str, Any]]) -> None:
               f"{r['auction_wall_s']:>7.2f}")
 
 
+def large(kinds: list[str], sizes: list[int], dt: float, duration_s: float) -> None:
+    """``--large``: none, Hungarian and the auction policy (ideal), seed 0, filter off."""
+    print(f"{'scenario':<12}{'policy':<10}{'d/hung':>8}{'d/none':>8}{'swaps':>6}{'cyc0':>6}"
+          f"{'cand':>5}{'cert':>5}{'rnd0':>6}{'bc0/ag':>7}{'auc s':>7}{'ms/step':>9}"
+          f"{'ms/inst':>8}")
+    for kind in kinds:
+        for n in sizes:
+            t0 = time.perf_counter()
+            sc = parse_scenario(generate(kind, n, duration_s=duration_s), source=f"<{kind}{n}>")
+            parse_s = time.perf_counter() - t0
+            none, ex_none = run_one(sc, 0, None, "ideal", dt, safety=False)
+            hung, _ = run_one(sc, 0, "hungarian", "ideal", dt, safety=False)
+            auc, ex = run_one(sc, 0, "auction", "ideal", dt, safety=False)
+            ms = auc.mission_start or {}
+            for name, res, e in (("none", none, ex_none), ("auction", auc, ex)):
+                print(f"{sc.name:<12}{name:<10}"
+                      f"{res.integral_sum_delta_sq / hung.integral_sum_delta_sq:>8.3f}"
+                      f"{res.integral_sum_delta_sq / none.integral_sum_delta_sq:>8.3f}"
+                      f"{len(res.swaps):>6}{ms.get('cycles_applied', 0) if res is auc else 0:>6}"
+                      f"{ms.get('candidates', 0) if res is auc else 0:>5}"
+                      f"{str(ms.get('certified', '-'))[0] if res is auc else '-':>5}"
+                      f"{ms.get('rounds', 0) if res is auc else 0:>6}"
+                      f"{ms.get('broadcasts', 0) / n if res is auc else 0:>7.1f}"
+                      f"{ms.get('wall_s', 0.0) if res is auc else 0:>7.2f}"
+                      f"{e.get('ms_per_step', float('nan')):>9.2f}"
+                      f"{e.get('assigner_ms_per_instant', float('nan')):>8.2f}", flush=True)
+            print(f"  ({sc.name}: scenario generated and parsed in {parse_s:.1f} s)", flush=True)
+
+
+def _t0_costs(sc: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The mission-start auction's inputs: the cost_to_go matrix of the t = 0 states with
+    the estimate at the leader (the generator's estimator_init) and the t = 0 graph."""
+    sim = LockstepSim(sc, SimConfig(seed=seed), "t0")
+    p, v = sc.initial_state(seed)
+    est = np.broadcast_to(sim.leader.stacked(0.0)[None], (sc.n_agents, 3, sc.dim)).copy()
+    cost = assignment_costs(p, v, est, sc.goals, sc.control.k1, sc.control.k2, "cost_to_go")
+    return cost, comm_adjacency(p, sc.assignment.comm_range_m)
+
+
+def auction_scaling(kinds: list[str], sizes: list[int], global_max_n: int,
+                    candidates: int) -> None:
+    """``--auction-scaling``: per-agent cost of the global and the local auction vs N."""
+    from scipy.optimize import linear_sum_assignment
+
+    print(f"{'scenario':<12}{'auction':<9}{'deg':>5}{'rounds':>7}{'bc/ag':>7}{'ent/ag':>8}"
+          f"{'bids/ag':>8}{'wall s':>8}{'gap':>9}{'cert':>5}")
+    for kind in kinds:
+        fits: dict[str, list[tuple[int, float, float, float]]] = {}
+        for n in sizes:
+            sc = parse_scenario(generate(kind, n), source=f"<{kind}{n}>")
+            cost, comm = _t0_costs(sc, 0)
+            rows, cols = linear_sum_assignment(cost)
+            opt = float(cost[rows, cols].sum())
+            for label, m in (("global", None), (f"local{candidates}", candidates)):
+                if m is None and n > global_max_n:
+                    continue
+                t0 = time.perf_counter()
+                res = distributed_auction(cost, comm, candidates=m)
+                wall = time.perf_counter() - t0
+                gap = float(cost[np.arange(n), res.slot_of].sum()) / opt - 1.0
+                print(f"{sc.name:<12}{label:<9}{comm.sum(axis=1).mean():>5.0f}{res.rounds:>7}"
+                      f"{res.broadcasts / n:>7.1f}{res.entries_sent / n:>8.1f}"
+                      f"{res.bids / n:>8.1f}{wall:>8.2f}{gap:>9.1e}"
+                      f"{str(res.certified)[0]:>5}", flush=True)
+                fits.setdefault(label, []).append((n, res.rounds, res.broadcasts / n,
+                                                   res.entries_sent / n))
+        for label, pts in fits.items():
+            if len(pts) < 2:
+                continue
+            ln = np.log([q[0] for q in pts])
+            slopes = [float(np.polyfit(ln, np.log([q[i] for q in pts]), 1)[0])
+                      for i in (1, 2, 3)]
+            print(f"  {kind} {label}: fit ~ N^a over N = {pts[0][0]}..{pts[-1][0]}: "
+                  f"rounds a = {slopes[0]:.2f}, broadcasts/agent a = {slopes[1]:.2f}, "
+                  f"entries/agent a = {slopes[2]:.2f}", flush=True)
+
+
+def beyond(seeds: int, dt: float) -> None:
+    """``--beyond``: none / Hungarian at t = 0 / auction at t = 0 only / auction + online."""
+    sc = load_scenario(ROOT / "scenarios" / "pentagon_fast.toml")
+    a = sc.assignment
+    ratios: dict[str, list[float]] = {"none": [], "auction_t0": [], "auction_online": []}
+    for seed in range(seeds):
+        none, _ = run_one(sc, seed, None, "ideal", dt)
+        hung, _ = run_one(sc, seed, "hungarian", "ideal", dt)
+        cfg = SimConfig(seed=seed, control_dt_s=dt)
+        start = LockstepSim(sc, cfg, "auction", HoldAfterStart()).run()
+        full = LockstepSim(sc, cfg, "auction", IdealAssigner(
+            sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m, a.criterion,
+            a.max_swaps_per_instant, a.min_gain)).run()
+        h = hung.integral_sum_delta_sq
+        row = {"none": none.integral_sum_delta_sq / h,
+               "auction_t0": start.integral_sum_delta_sq / h,
+               "auction_online": full.integral_sum_delta_sq / h}
+        for k, val in row.items():
+            ratios[k].append(val)
+        print(f"pentagon_fast seed {seed}: ∫Σ|δ|² ÷ Hungarian  none {row['none']:.3f}  "
+              f"auction t=0 {row['auction_t0']:.3f}  auction+online "
+              f"{row['auction_online']:.3f}  (online swaps {len(full.swaps)})", flush=True)
+    pairs = list(zip(ratios["auction_online"], ratios["auction_t0"], strict=True))
+    better = sum(f < t - 1e-9 for f, t in pairs)
+    worse = sum(f > t + 1e-9 for f, t in pairs)
+    print("median: " + "  ".join(f"{k} {statistics.median(v):.3f}" for k, v in ratios.items())
+          + f"; online better than t=0 only on {better} of {seeds} seeds, worse on {worse}")
+
+
+SCHEDULE_VARIANTS: tuple[tuple[str, str], ...] = (
+    ("even 0.05", ""),
+    ("even 0.2", "period_s = 0.2\n"),
+    ("geo .01 x1.5 ..0.5", 'schedule = "geometric"\nperiod_s = 0.01\ngrowth = 1.5\n'
+                           "period_max_s = 0.5\n"),
+    ("geo .05 x1.5 ..1", 'schedule = "geometric"\ngrowth = 1.5\nperiod_max_s = 1.0\n'),
+    ("geo .01 x2 ..2", 'schedule = "geometric"\nperiod_s = 0.01\ngrowth = 2.0\n'
+                       "period_max_s = 2.0\n"),
+)
+
+
+def schedules(names: list[str], seeds: int, dt: float) -> None:
+    """``--schedules``: the auction policy (protocol) under each instant schedule."""
+    print(f"{'scenario':<15}{'schedule':<20}{'d/hung':>8}{'V/hung':>8}{'swaps':>6}"
+          f"{'instants':>9}{'msg/ag/s':>9}")
+    for name in names:
+        text = (ROOT / "scenarios" / f"{name}.toml").read_text()
+        base = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+        for label, extra in SCHEDULE_VARIANTS:
+            body = text.replace('policy = "paper"', 'policy = "auction"').replace(
+                'criterion = "paper"', 'criterion = "cost_to_go"').replace(
+                "max_swaps_per_instant = 1\n", "")
+            body = body.replace("period_s = 0.05\n", "")
+            body = body.replace("[assignment]\n", "[assignment]\n" + extra)
+            sc = parse_scenario(body, source=f"<{name} {label}>")
+            rows = []
+            for seed in range(seeds):
+                hung, _ = run_one(sc, seed, "hungarian", "ideal", dt)
+                res, ex = run_one(sc, seed, "auction", "protocol", dt)
+                rows.append((res.integral_sum_delta_sq / hung.integral_sum_delta_sq,
+                             res.integral_v / hung.integral_v, len(res.swaps),
+                             ex.get("instants", 0.0), ex.get("msgs_per_agent_s", 0.0)))
+            med = [statistics.median(r[i] for r in rows) for i in range(5)]
+            print(f"{base.name:<15}{label:<20}{med[0]:>8.3f}{med[1]:>8.3f}"
+                  f"{sum(r[2] for r in rows):>6}{med[3]:>9.0f}{med[4]:>9.2f}", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--example1-seeds", type=int, default=20)
@@ -192,7 +378,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated-rate", type=float, default=250.0,
                     help="lockstep rate [Hz] of the generated formations (default 250)")
     ap.add_argument("--json", default=None, help="write the rows here")
+    ap.add_argument("--large", action="store_true",
+                    help="instead: grids and spheres of --large-sizes (module doc)")
+    ap.add_argument("--large-sizes", type=int, nargs="*", default=[250, 1000])
+    ap.add_argument("--large-duration", type=float, default=2.0)
+    ap.add_argument("--auction-scaling", action="store_true",
+                    help="instead: the mission-start auction's cost per agent vs N")
+    ap.add_argument("--scaling-sizes", type=int, nargs="*", default=[25, 50, 100, 250, 1000])
+    ap.add_argument("--global-max-n", type=int, default=250,
+                    help="largest N the global auction runs at in --auction-scaling")
+    ap.add_argument("--beyond", action="store_true",
+                    help="instead: scenarios/pentagon_fast.toml, none / Hungarian / auction")
+    ap.add_argument("--beyond-seeds", type=int, default=10)
+    ap.add_argument("--schedules", action="store_true",
+                    help="instead: the auction policy under each instant schedule")
+    ap.add_argument("--schedule-seeds", type=int, default=5)
     args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    if args.large or args.auction_scaling or args.beyond or args.schedules:
+        if args.auction_scaling:
+            auction_scaling(args.kinds, args.scaling_sizes, args.global_max_n,
+                            LOCAL_AUCTION_CANDIDATES)
+        if args.large:
+            large(args.kinds, args.large_sizes, 1.0 / args.generated_rate, args.large_duration)
+        if args.beyond:
+            beyond(args.beyond_seeds, 1.0 / args.control_rate)
+        if args.schedules:
+            schedules(["pentagon", "pentagon_fast"], args.schedule_seeds,
+                      1.0 / args.control_rate)
+        print(f"wall {time.perf_counter() - t_start:.0f} s")
+        return 0
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     todo: list[tuple[Scenario, int, float]] = []
