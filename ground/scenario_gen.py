@@ -12,6 +12,8 @@ hold for neighbouring pairs of the lattice) or the diagonal of the initial box w
 longer, so that no control edge starts out of range (the paper assumes the control graph
 is a subgraph of the communication graph); with a shorter ``--comm-range`` the generator
 names, on stderr, the control edges that start out of range for the seed's draw. The
+default holds at large N too (docs/scenario-format.md: a sparse R makes Assumption 6 refuse
+the giant cycle of the t = 0 assignment; the auction is made local instead). The
 estimator starts at the leader's t = 0 state (known from the mission plan), and the
 assignment is left to the project's default policy.
 
