@@ -5,7 +5,8 @@ Step order at t = s * dt (s = 0, 1, ...):
 
 0. (policy ``auction``) at t = 0, before the first step, while the vehicles hold: the
    distributed auction of agent/core/auction.py on the states at t = 0 (its rounds of
-   messages between communication neighbours are counted, not timed) and its cycles applied
+   messages between communication neighbours are counted, not timed; local, over each
+   agent's 16 cheapest goals, from 200 agents: ``mission_candidates``) and its cycles applied
    as the initial assignment (no vehicle has moved, so there is no transient);
 1. at an assignment instant t_k = start_s + k period_s > 0 (the first step at or after it:
    ``InstantSchedule``, the field agent's schedule too) the assigner sees the states at
