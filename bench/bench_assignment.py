@@ -337,30 +337,29 @@ SCHEDULE_VARIANTS: tuple[tuple[str, str], ...] = (
 )
 
 
-def schedules(names: list[str], seeds: int, dt: float) -> None:
-    """``--schedules``: the auction policy (protocol) under each instant schedule."""
-    print(f"{'scenario':<15}{'schedule':<20}{'d/hung':>8}{'V/hung':>8}{'swaps':>6}"
+def schedules(names: list[str], seeds: list[int], dt: float) -> None:
+    """``--schedules``: the auction policy (protocol) under each instant schedule, per seed
+    (the online part acts on few seeds, so a median would hide it)."""
+    print(f"{'scenario':<15}{'seed':>5} {'schedule':<20}{'d/hung':>8}{'V/hung':>8}{'swaps':>6}"
           f"{'instants':>9}{'msg/ag/s':>9}")
     for name in names:
         text = (ROOT / "scenarios" / f"{name}.toml").read_text()
         base = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-        for label, extra in SCHEDULE_VARIANTS:
-            body = text.replace('policy = "paper"', 'policy = "auction"').replace(
-                'criterion = "paper"', 'criterion = "cost_to_go"').replace(
-                "max_swaps_per_instant = 1\n", "")
-            body = body.replace("period_s = 0.05\n", "")
-            body = body.replace("[assignment]\n", "[assignment]\n" + extra)
-            sc = parse_scenario(body, source=f"<{name} {label}>")
-            rows = []
-            for seed in range(seeds):
-                hung, _ = run_one(sc, seed, "hungarian", "ideal", dt)
+        for seed in seeds:
+            hung, _ = run_one(base, seed, "hungarian", "ideal", dt)
+            for label, extra in SCHEDULE_VARIANTS:
+                body = text.replace('policy = "paper"', 'policy = "auction"').replace(
+                    'criterion = "paper"', 'criterion = "cost_to_go"').replace(
+                    "max_swaps_per_instant = 1\n", "")
+                body = body.replace("period_s = 0.05\n", "")
+                body = body.replace("[assignment]\n", "[assignment]\n" + extra)
+                sc = parse_scenario(body, source=f"<{name} {label}>")
                 res, ex = run_one(sc, seed, "auction", "protocol", dt)
-                rows.append((res.integral_sum_delta_sq / hung.integral_sum_delta_sq,
-                             res.integral_v / hung.integral_v, len(res.swaps),
-                             ex.get("instants", 0.0), ex.get("msgs_per_agent_s", 0.0)))
-            med = [statistics.median(r[i] for r in rows) for i in range(5)]
-            print(f"{base.name:<15}{label:<20}{med[0]:>8.3f}{med[1]:>8.3f}"
-                  f"{sum(r[2] for r in rows):>6}{med[3]:>9.0f}{med[4]:>9.2f}", flush=True)
+                print(f"{base.name:<15}{seed:>5} {label:<20}"
+                      f"{res.integral_sum_delta_sq / hung.integral_sum_delta_sq:>8.3f}"
+                      f"{res.integral_v / hung.integral_v:>8.3f}{len(res.swaps):>6}"
+                      f"{ex.get('instants', 0.0):>9.0f}{ex.get('msgs_per_agent_s', 0.0):>9.2f}",
+                      flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -392,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--beyond-seeds", type=int, default=10)
     ap.add_argument("--schedules", action="store_true",
                     help="instead: the auction policy under each instant schedule")
-    ap.add_argument("--schedule-seeds", type=int, default=5)
+    ap.add_argument("--schedule-seeds", type=int, nargs="*", default=[0, 5, 7])
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     if args.large or args.auction_scaling or args.beyond or args.schedules:

@@ -48,9 +48,11 @@ __all__ = ["LOCAL_AUCTION_CANDIDATES", "LOCAL_AUCTION_MIN_N", "AuctionResult", "
            "permutation_cycles"]
 
 # The mission-start auction is local (each agent bids over and relays its 16 cheapest goals)
-# from 200 agents on: measured (bench/bench_assignment.py --large, docs/paper-notes.md) it
-# stays within 0.13 % of the optimum on grids and spheres of 250 and 1,000 while what an
-# agent sends grows ~N^0.3 instead of ~N^1.2; below 200 the global auction is exact and cheap
+# from 200 agents on: measured (bench/bench_assignment.py --auction-scaling,
+# docs/paper-notes.md) it stays within 0.6 % of the optimum on the generated grids and
+# spheres of 250 and 1,000 while the entries an agent sends grow ~N^0.2 instead of ~N^1.3
+# (and its wall time in the simulator is 2.5 s at 1,000 instead of 61-67 s at 250); below
+# 200 the global auction is exact and cheap
 LOCAL_AUCTION_MIN_N = 200
 LOCAL_AUCTION_CANDIDATES = 16
 
