@@ -123,6 +123,20 @@ POLICY_DEFAULTS: dict[str, tuple[str, float, int | None]] = {
 # fraction of e_cur (docs/swap-protocol.md "Minimum gain": the measurement behind it)
 DEFAULT_MIN_GAIN = 0.015
 MAX_MIN_GAIN = 0.9  # e_new >= 0, so a gain is at most e_cur; 1 would forbid every exchange
+# ``[assignment] max_cycle_len``: the longest exchange the online part commits (2: pairs only,
+# the paper's; 3..MAX_CYCLE_LEN: k-party cycles through the swap protocol where no pair
+# improves, docs/swap-protocol.md "k-party cycles"). Per policy: the paper keeps pairs.
+CYCLE_LEN_DEFAULTS = {"paper": 2, "auction": 5}
+MAX_CYCLE_LEN = 8  # agent/core/swap_messages.py MAX_CYCLE_LEN: what one PREPARE may carry
+
+
+def cycle_len_of(a: AssignmentConfig, policy: str) -> int:
+    """``max_cycle_len`` a run of ``policy`` uses: the scenario's own when ``policy`` is the
+    scenario's, else that policy's default (CYCLE_LEN_DEFAULTS)."""
+    if policy not in POLICIES:
+        raise ValueError(f"unknown assignment policy {policy!r}; expected one of "
+                         f"{', '.join(POLICIES)}")
+    return a.max_cycle_len if policy == a.policy else CYCLE_LEN_DEFAULTS[policy]
 
 
 def policy_settings(a: AssignmentConfig, n: int, policy: str) -> tuple[str, int]:
@@ -151,6 +165,7 @@ class AssignmentConfig:
     max_swaps_per_instant: int
     min_gain: float = DEFAULT_MIN_GAIN  # relative: e_cur - e_new > min_gain e_cur
     policy: str = "paper"
+    max_cycle_len: int = 2  # longest online exchange (2: pairs only; CYCLE_LEN_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -521,7 +536,13 @@ def _parse_assignment(at: _Reader, n: int) -> AssignmentConfig:
                                          minimum=1, maximum=max(1, n // 2)),
         min_gain=at.number("min_gain", DEFAULT_MIN_GAIN, nonneg=True, maximum=MAX_MIN_GAIN),
         policy=policy,
+        max_cycle_len=at.integer("max_cycle_len", CYCLE_LEN_DEFAULTS[policy], minimum=2,
+                                 maximum=MAX_CYCLE_LEN),
     )
+    if policy == "paper" and assignment.max_cycle_len != 2:
+        raise at.err("max_cycle_len", f"the paper policy exchanges pairs only (max_cycle_len "
+                     f"= 2), found {assignment.max_cycle_len}; set policy = \"auction\" for "
+                     "cycles")
     at.finish()
     return assignment
 

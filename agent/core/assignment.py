@@ -76,21 +76,22 @@ class InstantSchedule:
 
 @dataclass(frozen=True)
 class SwapRecord:
-    """One executed exchange: tau_g and what was compared. Agents/slots are 0-based indices."""
+    """One executed exchange: tau_g and what was compared. Agents/slots are 0-based indices.
+    A pair, or a k-party cycle (docs/swap-protocol.md "k-party cycles"): agents[i] takes the
+    slot agents[i + 1] held (the last one agents[0]'s); e_cur/e_new sum over the agents."""
 
     t_s: float
-    agents: tuple[int, int]
-    slots_before: tuple[int, int]
+    agents: tuple[int, ...]
+    slots_before: tuple[int, ...]
     e_cur: float
     e_new: float
     criterion: str
 
     def as_dict(self) -> dict[str, object]:
         """User-facing form: agent and slot ids are 1-based like the paper."""
-        a, b = self.agents
-        sa, sb = self.slots_before
-        return {"t": round(self.t_s, 9), "agents": [a + 1, b + 1],
-                "slots_before": [sa + 1, sb + 1], "slots_after": [sb + 1, sa + 1],
+        before = [s + 1 for s in self.slots_before]
+        return {"t": round(self.t_s, 9), "agents": [a + 1 for a in self.agents],
+                "slots_before": before, "slots_after": before[1:] + before[:1],
                 "e_cur": self.e_cur, "e_new": self.e_new, "criterion": self.criterion}
 
 

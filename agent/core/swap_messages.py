@@ -18,15 +18,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from gscommon.errors import GoalswapError
 
-__all__ = ["Ack", "Broadcast", "Decision", "Member", "Message", "Prepare", "ProtocolError",
-           "Query", "TxnId", "Vote", "VOTE_REASONS", "message_from_dict", "message_to_dict"]
+__all__ = ["MAX_CYCLE_LEN", "Ack", "Broadcast", "Decision", "Member", "Message", "Prepare",
+           "ProtocolError", "Query", "TxnId", "Vote", "VOTE_REASONS", "cycle_moves",
+           "message_from_dict", "message_to_dict"]
+
+# The longest exchange a PREPARE or decision may carry: alpha, the partner and up to
+# MAX_CYCLE_LEN - 2 further cycle partners (``[assignment] max_cycle_len`` is capped by it).
+MAX_CYCLE_LEN = 8
 
 
 class ProtocolError(GoalswapError):
@@ -77,6 +82,21 @@ class Member:
     epoch: int
 
 
+def cycle_moves(initiator: int, partner: int | None, slot_a: int, slot_b: int,
+                cycle: tuple[Member, ...]) -> tuple[tuple[int, int, int], ...]:
+    """(agent, from slot, to slot) of every agent an exchange moves. alpha goes a -> b; a
+    pair's partner b -> a; in a k-cycle (``cycle`` the further partners, each with the slot
+    it holds) the partner goes b -> cycle[0].slot, cycle[i] -> cycle[i + 1].slot and the last
+    one -> a: every mover takes the slot of the next one (a pair is the 2-cycle)."""
+    if partner is None:
+        return ((initiator, slot_a, slot_b),)
+    chain = [(partner, slot_b), *((m.agent, m.slot) for m in cycle)]
+    out = [(initiator, slot_a, slot_b)]
+    for k, (agent, slot) in enumerate(chain):
+        out.append((agent, slot, chain[k + 1][1] if k + 1 < len(chain) else slot_a))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class Prepare(_WireForm):
     """Phase 1, initiator alpha -> partner beta and every member.
@@ -88,7 +108,13 @@ class Prepare(_WireForm):
     ``partner`` None makes it a MOVE: alpha alone moves from ``slot_a`` into the vacant
     ``slot_b`` (``epoch_b``: at least the highest epoch alpha knows on it), the members are the
     holders of the slots adjacent to either, and ``e_cur``/``e_new`` are alpha's own cost at
-    a and at b (docs/swap-protocol.md, "Faults")."""
+    a and at b (docs/swap-protocol.md, "Faults").
+
+    ``cycle`` (empty for a pair): the further partners of a k-party cycle (k = 2 +
+    len(cycle)) with the claims alpha believes they hold, in cycle order: alpha takes
+    slot_b, the partner takes cycle[0].slot, ..., the last takes slot_a (:func:`cycle_moves`;
+    docs/swap-protocol.md, "k-party cycles"); ``e_cur``/``e_new`` are then the sums over
+    the cycle's agents."""
 
     txn: TxnId
     t_s: float
@@ -104,6 +130,7 @@ class Prepare(_WireForm):
     heard: tuple[int, ...]
     e_cur: float
     e_new: float
+    cycle: tuple[Member, ...] = ()
 
     @property
     def src(self) -> int:
@@ -111,9 +138,21 @@ class Prepare(_WireForm):
 
     @property
     def new_epoch(self) -> int:
-        """E_T: the epoch both new claims get if T commits (a Lamport step); for a move,
-        alpha's new claim on b, above every epoch alpha knows on b and its own."""
-        return max(self.epoch_a, self.epoch_b) + 1
+        """E_T: the epoch every new claim gets if T commits (a Lamport step: one above every
+        mover's epoch); for a move, alpha's new claim on b, above every epoch alpha knows on
+        b and its own."""
+        return max(self.epoch_a, self.epoch_b, *(m.epoch for m in self.cycle)) + 1
+
+    def moves(self) -> tuple[tuple[int, int, int], ...]:
+        """(agent, from slot, to slot) of every agent T moves (:func:`cycle_moves`)."""
+        return cycle_moves(self.src, self.partner, self.slot_a, self.slot_b, self.cycle)
+
+    def partners(self) -> frozenset[int]:
+        """The agents that change slot besides alpha (in doubt until they learn the
+        outcome): the partner and the cycle's further partners; none for a move."""
+        if self.partner is None:
+            return frozenset()
+        return frozenset({self.partner, *(m.agent for m in self.cycle)})
 
     @property
     def is_move(self) -> bool:
@@ -122,8 +161,7 @@ class Prepare(_WireForm):
 
     def participants(self) -> frozenset[int]:
         """The agents that vote: the partner (none for a move) and every member."""
-        ms = (m.agent for m in self.members)
-        return frozenset(ms) if self.partner is None else frozenset({self.partner, *ms})
+        return frozenset(m.agent for m in self.members) | self.partners()
 
 
 VOTE_REASONS = ("ok", "busy", "stale", "late", "old", "criterion", "assumption6", "no_view",
@@ -150,7 +188,8 @@ class Vote(_WireForm):
 class Decision(_WireForm):
     """Phase 2, initiator -> every participant: COMMIT (``commit``) or ABORT. On commit alpha
     holds ``slot_b`` and the partner ``slot_a``, both with ``epoch`` = E_T (0 on abort); a
-    move's (``partner`` None) leaves ``slot_a`` vacant."""
+    move's (``partner`` None) leaves ``slot_a`` vacant. A cycle's (``cycle`` as in its
+    PREPARE) gives every mover the slot of the next one (:func:`cycle_moves`)."""
 
     txn: TxnId
     commit: bool
@@ -158,6 +197,11 @@ class Decision(_WireForm):
     slot_a: int
     slot_b: int
     epoch: int
+    cycle: tuple[Member, ...] = ()
+
+    def moves(self) -> tuple[tuple[int, int, int], ...]:
+        """(agent, from slot, to slot) of every agent a commit moves."""
+        return cycle_moves(self.src, self.partner, self.slot_a, self.slot_b, self.cycle)
 
     @property
     def src(self) -> int:
@@ -234,6 +278,11 @@ def _opt_id(index: int | None) -> int | None:
     return None if index is None else index + 1
 
 
+def _cycle_key(cycle: tuple[Member, ...]) -> dict[str, Any]:
+    """A pair's messages carry no ``cycle`` key: exactly the wire form of before cycles."""
+    return {"cycle": _members_to_list(cycle)} if cycle else {}
+
+
 def message_to_dict(msg: Message) -> dict[str, Any]:
     """The plain-data form of ``msg`` (1-based ids); inverse of :func:`message_from_dict`."""
     if isinstance(msg, Prepare):
@@ -243,7 +292,7 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
                 "slot_b": msg.slot_b + 1, "epoch_b": msg.epoch_b,
                 "members": _members_to_list(msg.members), "p": list(msg.p), "v": list(msg.v),
                 "est": list(msg.est), "heard": [i + 1 for i in msg.heard],
-                "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)}
+                "e_cur": float(msg.e_cur), "e_new": float(msg.e_new)} | _cycle_key(msg.cycle)
     if isinstance(msg, Vote):
         return {"kind": "vote", "txn": msg.txn.to_list(), "src": msg.src + 1, "yes": msg.yes,
                 "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new),
@@ -251,7 +300,7 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
     if isinstance(msg, Decision):
         return {"kind": "decision", "txn": msg.txn.to_list(), "commit": msg.commit,
                 "partner": _opt_id(msg.partner), "slot_a": msg.slot_a + 1,
-                "slot_b": msg.slot_b + 1, "epoch": msg.epoch}
+                "slot_b": msg.slot_b + 1, "epoch": msg.epoch} | _cycle_key(msg.cycle)
     if isinstance(msg, Ack):
         return {"kind": "ack", "txn": msg.txn.to_list(), "src": msg.src + 1}
     if isinstance(msg, Query):
@@ -267,6 +316,28 @@ _KEYS: dict[str, set[str]] = {
     "ack": {"kind", "txn", "src"},
     "query": {"kind", "txn", "src"},
 }
+_OPTIONAL: dict[str, set[str]] = {"prepare": {"cycle"}, "decision": {"cycle"}}
+
+
+def _read_cycle(r: _Dict, partner: int | None, slots: tuple[int, int]) -> tuple[Member, ...]:
+    """The optional ``cycle`` of a PREPARE or decision: absent or non-empty, only with a
+    partner, at most MAX_CYCLE_LEN agents in all, slots distinct from a, b and each other."""
+    if "cycle" not in r.d:
+        return ()
+    cycle = tuple(Member(*row) for row in r.member_list("cycle"))
+    if not cycle:
+        raise ProtocolError("expected at least one further partner (a pair has no cycle key)",
+                            "cycle")
+    if partner is None:
+        raise ProtocolError("a move (partner null) has no cycle", "cycle")
+    if len(cycle) + 2 > MAX_CYCLE_LEN:
+        raise ProtocolError(f"expected at most {MAX_CYCLE_LEN} agents in a cycle, found "
+                            f"{len(cycle) + 2}", "cycle")
+    all_slots = [*slots, *(m.slot for m in cycle)]
+    if len(set(all_slots)) != len(all_slots):
+        raise ProtocolError("a cycle's slots (slot_a, slot_b and the cycle's) must be distinct",
+                            "cycle")
+    return cycle
 
 
 def message_from_dict(d: object) -> Message:
@@ -276,28 +347,10 @@ def message_from_dict(d: object) -> Message:
     kind = d.get("kind")
     if not isinstance(kind, str) or kind not in _KEYS:
         raise ProtocolError(f"unknown kind {kind!r}; expected one of {', '.join(_KEYS)}", "kind")
-    r = _Dict(d, kind, _KEYS[kind])
+    r = _Dict(d, kind, _KEYS[kind], _OPTIONAL.get(kind, set()))
     txn = _txn(r.raw("txn"), "txn")
     if kind == "prepare":
-        p = r.vec("p")
-        dim = len(p)
-        members = tuple(Member(*row) for row in r.member_list("members"))
-        prep = Prepare(
-            txn=txn, t_s=r.num("t"), partner=r.opt_ident("partner"), slot_a=r.ident("slot_a"),
-            epoch_a=r.count("epoch_a"), slot_b=r.ident("slot_b"), epoch_b=r.count("epoch_b"),
-            members=members, p=tuple(p), v=tuple(r.vec("v", dim)),
-            est=tuple(r.vec("est", 3 * dim)), heard=tuple(r.ident_list("heard")),
-            e_cur=r.num("e_cur"), e_new=r.num("e_new"))
-        agents = [prep.txn.initiator, *(m.agent for m in members)]
-        if prep.partner is not None:
-            agents.append(prep.partner)
-        if len(set(agents)) != len(agents):
-            raise ProtocolError("initiator, partner and members must be distinct agents",
-                                "members")
-        if prep.partner is None and prep.slot_a == prep.slot_b:
-            raise ProtocolError("a move (partner null) must name two different slots",
-                                "slot_b")
-        return prep
+        return _prepare_from(r, txn)
     if kind == "vote":
         reason = r.raw("reason")
         if reason not in VOTE_REASONS:
@@ -306,11 +359,43 @@ def message_from_dict(d: object) -> Message:
         return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"),
                     r.claim("claim"))
     if kind == "decision":
-        return Decision(txn, r.flag("commit"), r.opt_ident("partner"), r.ident("slot_a"),
-                        r.ident("slot_b"), r.count("epoch"))
+        dec = Decision(txn, r.flag("commit"), r.opt_ident("partner"), r.ident("slot_a"),
+                       r.ident("slot_b"), r.count("epoch"))
+        cycle = _read_cycle(r, dec.partner, (dec.slot_a, dec.slot_b))
+        if not cycle:
+            return dec
+        if len({dec.src, dec.partner, *(m.agent for m in cycle)}) != len(cycle) + 2:
+            raise ProtocolError("initiator, partner and cycle must be distinct agents", "cycle")
+        return replace(dec, cycle=cycle)
     if kind == "ack":
         return Ack(txn, r.ident("src"))
     return Query(txn, r.ident("src"))
+
+
+def _prepare_from(r: _Dict, txn: TxnId) -> Prepare:
+    """A PREPARE's fields, checked (message_from_dict)."""
+    p = r.vec("p")
+    dim = len(p)
+    members = tuple(Member(*row) for row in r.member_list("members"))
+    prep = Prepare(
+        txn=txn, t_s=r.num("t"), partner=r.opt_ident("partner"), slot_a=r.ident("slot_a"),
+        epoch_a=r.count("epoch_a"), slot_b=r.ident("slot_b"), epoch_b=r.count("epoch_b"),
+        members=members, p=tuple(p), v=tuple(r.vec("v", dim)),
+        est=tuple(r.vec("est", 3 * dim)), heard=tuple(r.ident_list("heard")),
+        e_cur=r.num("e_cur"), e_new=r.num("e_new"))
+    cycle = _read_cycle(r, prep.partner, (prep.slot_a, prep.slot_b))
+    if cycle:
+        prep = replace(prep, cycle=cycle)
+    agents = [prep.txn.initiator, *(m.agent for m in members), *(m.agent for m in cycle)]
+    if prep.partner is not None:
+        agents.append(prep.partner)
+    if len(set(agents)) != len(agents):
+        raise ProtocolError("initiator, partner, cycle and members must be distinct agents",
+                            "members")
+    if prep.partner is None and prep.slot_a == prep.slot_b:
+        raise ProtocolError("a move (partner null) must name two different slots",
+                            "slot_b")
+    return prep
 
 
 def _txn(val: object, key: str) -> TxnId:
@@ -328,14 +413,16 @@ def _is_int(x: object) -> bool:
 
 
 class _Dict:
-    """Typed, strict access to one decoded map (exactly the expected keys)."""
+    """Typed, strict access to one decoded map (exactly the expected keys, and any of the
+    ``optional`` ones)."""
 
-    def __init__(self, d: object, what: str, keys: set[str]) -> None:
+    def __init__(self, d: object, what: str, keys: set[str],
+                 optional: set[str] | frozenset[str] = frozenset()) -> None:
         if not isinstance(d, Mapping):
             raise ProtocolError(f"{what}: expected a map, found {type(d).__name__}")
         found = set(d)
-        if found != keys:
-            missing, extra = sorted(keys - found), sorted(map(str, found - keys))
+        if not keys <= found or found - keys - optional:
+            missing, extra = sorted(keys - found), sorted(map(str, found - keys - optional))
             raise ProtocolError(f"{what}: missing keys {missing}, unknown keys {extra}",
                                 (missing or extra)[0])
         self.d = d

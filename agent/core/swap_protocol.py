@@ -74,6 +74,7 @@ import numpy as np
 
 from agent.core.assignment import SwapRecord
 from agent.core.slots import SlotView
+from agent.core.swap_cycles import select_cycle
 from agent.core.swap_messages import (
     Ack,
     Broadcast,
@@ -146,6 +147,7 @@ class SwapAgent:
         self._prep: ParticipantTxn | None = None
         self._outbox: dict[TxnId, Outbox] = {}
         self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
+        self._unapplied: dict[TxnId, set[int]] = {}  # of a logged commit: partners to apply
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
@@ -344,21 +346,29 @@ class SwapAgent:
             return moved
         pic = local_picture(t, view, self.slots, self.cfg)
         pick = select_partner(self.me, view, fresh, pic, self.cfg)
-        if pick is None:
-            return []
-        partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
+        if pick is None:  # no pair of mine: a k-party cycle where no pair improves
+            cyc = select_cycle(self.me, view, fresh, pic, self.cfg)
+            if cyc is None:
+                return []
+            partner, members, e_cur, e_new = cyc.partner, cyc.members, cyc.e_cur, cyc.e_new
+            cycle = cyc.cycle
+        else:
+            partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
+            cycle = ()
         ps, pe = pic.slot_of(partner), pic.epoch_of(partner)
-        if self._reserved(ps, max(self.epoch, pe) + 1):
+        if self._reserved(ps, max(self.epoch, pe, *(m.epoch for m in cycle)) + 1):
             return []  # that claim would read as an aborted swap's commit: not this one
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
         prep = Prepare(txn, t, partner, self.slot, self.epoch, ps, pe, members,
                        tuple(map(float, view.p)), tuple(map(float, view.v)),
-                       tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new)
+                       tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new, cycle)
         self._coord = InitiatorTxn(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
         self._goto(Phase.INITIATING)
-        out: list[Action] = [Event(t, "initiate", txn, f"with {partner + 1}")]
+        who = ", ".join(str(a + 1) for a in (partner, *(m.agent for m in cycle)))
+        out: list[Action] = [Event(t, "initiate", txn,
+                                   f"{'cycle ' if cycle else ''}with {who}")]
         return out + [Send(d, prep) for d in sorted(prep.participants())]
 
     def _initiate_move(self, t: float, view: LocalView,
@@ -450,17 +460,20 @@ class SwapAgent:
             return self._commit_move(t, c)
         e_t, old = pr.new_epoch, self.slot
         self.slot, self.epoch = pr.slot_b, e_t
-        self._merge(pr.partner, pr.slot_a, e_t)
-        dec = Decision(pr.txn, True, pr.partner, pr.slot_a, pr.slot_b, e_t)
+        moves = pr.moves()
+        for a, _, to in moves[1:]:
+            self._merge(a, to, e_t)
+        dec = Decision(pr.txn, True, pr.partner, pr.slot_a, pr.slot_b, e_t, pr.cycle)
         self._commit_log[pr.txn] = dec
+        self._unapplied[pr.txn] = set(pr.partners())
         dl = {m.agent: t + self.tm.lock_ttl_s for m in pr.members}
-        dl[pr.partner] = t + self.tm.ack_timeout_s
+        dl |= {a: t + self.tm.ack_timeout_s for a in pr.partners()}
         self._outbox[pr.txn] = Outbox(dec, dl, t + self.tm.retransmit_s)
         c.deadline = t + self.tm.ack_timeout_s
         self._goto(Phase.AWAIT_ACK)
-        pv = c.votes[pr.partner]
-        rec = SwapRecord(t, (self.me, pr.partner), (pr.slot_a, pr.slot_b), pv.e_cur, pv.e_new,
-                         self.cfg.criterion)
+        pv = c.votes[pr.partner]  # a cycle's: the partner's re-evaluation of the whole cycle
+        rec = SwapRecord(t, tuple(a for a, _, _ in moves), tuple(fr for _, fr, _ in moves),
+                         pv.e_cur, pv.e_new, self.cfg.criterion)
         out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e_t), Committed(pr.txn, rec)]
         return out + [Send(d, dec) for d in sorted(dl)]
 
@@ -522,44 +535,58 @@ class SwapAgent:
         if t >= c.deadline:
             self._coord = None
             self._goto(Phase.IDLE)
-            partner = c.prep.partner
-            assert partner is not None  # a move never waits for an ack
-            return [Event(t, "ack_timeout", c.prep.txn, f"partner {partner + 1} silent")]
+            silent = sorted(self._unapplied.get(c.prep.txn, ()))
+            who = ", ".join(str(a + 1) for a in silent)
+            return [Event(t, "ack_timeout", c.prep.txn,
+                          f"partner{'s' if len(silent) > 1 else ''} {who} silent")]
         return []
 
     def _bcast_await(self, t: float, b: Broadcast) -> list[Action]:
         c = self._coord
         assert c is not None
         pr = c.prep
-        if b.agent == pr.partner and (b.slot, b.epoch) == (pr.slot_a, pr.new_epoch):
-            return self._partner_applied(t)
+        for a, _, to in pr.moves()[1:]:
+            if b.agent == a and (b.slot, b.epoch) == (to, pr.new_epoch):
+                return self._partner_applied(t, a)
         return []
 
     def _ack_await(self, t: float, msg: Ack) -> list[Action]:
         c = self._coord
         assert c is not None
-        if msg.txn == c.prep.txn and msg.src == c.prep.partner:
-            return self._partner_applied(t)
+        if msg.txn == c.prep.txn and msg.src in c.prep.partners():
+            return self._partner_applied(t, msg.src)
         return self._ack_outbox(t, msg)
 
-    def _partner_applied(self, t: float) -> list[Action]:
+    def _partner_applied(self, t: float, partner: int) -> list[Action]:
+        """``partner`` applied the commit being awaited; IDLE once every partner has."""
         c = self._coord
         assert c is not None
         txn = c.prep.txn
-        self._commit_log.pop(txn, None)
+        self._applied_by(txn, partner)
         ob = self._outbox.get(txn)
-        if ob is not None and c.prep.partner is not None:
-            ob.deadline.pop(c.prep.partner, None)
+        if ob is not None:
+            ob.deadline.pop(partner, None)
+        if txn in self._commit_log:
+            return []  # a cycle partner has not applied yet
         self._coord = None
         self._goto(Phase.IDLE)
         return []
+
+    def _applied_by(self, txn: TxnId, partner: int) -> None:
+        """The commit log keeps ``txn`` until every partner has applied it."""
+        left = self._unapplied.get(txn)
+        if left is None:
+            return
+        left.discard(partner)
+        if not left:
+            del self._unapplied[txn]
+            self._commit_log.pop(txn, None)
 
     def _ack_outbox(self, t: float, msg: Ack) -> list[Action]:
         ob = self._outbox.get(msg.txn)
         if ob is not None:
             ob.deadline.pop(msg.src, None)
-            if msg.src == ob.decision.partner:
-                self._commit_log.pop(msg.txn, None)
+        self._applied_by(msg.txn, msg.src)
         return []
 
     def _query(self, t: float, msg: Query) -> list[Action]:
@@ -599,13 +626,14 @@ class SwapAgent:
         doubt = self._move_doubt.get(pr.slot_b) if pr.partner is None else None
         if doubt is not None and doubt.prep.txn != pr.txn and t < doubt.until:
             return self._refuse(pr, "busy")  # an earlier move into that slot may have committed
-        if pr.partner == self.me and self._reserved(pr.slot_a, pr.new_epoch):
+        if self.me in pr.partners() and self._reserved(
+                next(to for a, _, to in pr.moves() if a == self.me), pr.new_epoch):
             return self._refuse(pr, "stale")  # my new claim would read as an aborted commit
         vote = replace(evaluate_prepare(t, pr, self.slots, self._view, self.cfg),
                        claim=self._claim())
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
-            partner = self.me == pr.partner
+            partner = self.me in pr.partners()
             self._prep = ParticipantTxn(pr, partner, vote, t + self.tm.lock_ttl_s, t,
                                t + self.tm.vote_timeout_s)
             self._goto(Phase.PREPARED)
@@ -652,12 +680,12 @@ class SwapAgent:
         out: list[Action] = []
         e_t = pr.new_epoch
         if commit:
-            self._merge(pr.src, pr.slot_b, e_t)
-            if p.partner:
-                old, self.slot, self.epoch = self.slot, pr.slot_a, e_t
-                out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
-            elif pr.partner is not None:
-                self._merge(pr.partner, pr.slot_a, e_t)
+            for a, _, to in pr.moves():
+                if a != self.me:
+                    self._merge(a, to, e_t)
+                else:
+                    old, self.slot, self.epoch = self.slot, to, e_t
+                    out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
         elif how == "expiry" and pr.partner is None:
             # the mover may have committed (its decisions lost): until it is heard again, no
             # other move into that slot gets this member's YES
@@ -682,9 +710,9 @@ class SwapAgent:
         its PREPARE), learn the new claims, acknowledge, and repair an in-doubt timeout."""
         ini, seq = msg.txn.initiator, msg.txn.seq
         if msg.commit:
-            self._merge(ini, msg.slot_b, msg.epoch)
-            if msg.partner is not None:
-                self._merge(msg.partner, msg.slot_a, msg.epoch)
+            for a, _, to in msg.moves():
+                if a != self.me:
+                    self._merge(a, to, msg.epoch)
         doubt = self._move_doubt.get(msg.slot_b)
         if doubt is not None and doubt.prep.txn == msg.txn:
             del self._move_doubt[msg.slot_b]
@@ -704,10 +732,12 @@ class SwapAgent:
         """The initiator of ``txn`` committed although this agent's in-doubt timer gave up
         on it. None while this agent is busy (try again on the next evidence)."""
         pr = self._timed_out[txn]
-        if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1):
+        if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1) or pr.cycle:
+            # (a cycle partner's new slot is vacant only if its successor applied: no late
+            # commit; the conflict move repairs, docs/swap-protocol.md "k-party cycles")
             del self._timed_out[txn]
             return [Event(t, "conflict", txn, "initiator committed after this agent's "
-                          "in-doubt timeout, and this agent has moved on")]
+                          "in-doubt timeout, and this agent has moved on or is in a cycle")]
         if self.phase is not Phase.IDLE:
             return None
         return self._late_commit(t, pr)
@@ -728,6 +758,9 @@ class SwapAgent:
         assert p is not None
         pr = p.prep
         if b.agent != pr.src:
+            if pr.cycle and any((b.agent, b.slot, b.epoch) == (a, to, pr.new_epoch)
+                                for a, _, to in pr.moves()):
+                return self._finish(t, True, "broadcast")  # a cycle mover applied T
             return []
         if (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
             return self._finish(t, True, "broadcast")  # alpha holds b at E_T: committed

@@ -16,7 +16,15 @@ import numpy as np
 
 from agent.core.assignment import CRITERIA, SwapRecord
 from agent.core.slots import SlotGraph
-from agent.core.swap_messages import Broadcast, Decision, Message, Prepare, TxnId, Vote
+from agent.core.swap_messages import (
+    MAX_CYCLE_LEN,
+    Broadcast,
+    Decision,
+    Message,
+    Prepare,
+    TxnId,
+    Vote,
+)
 from gscommon.scenario import Scenario
 
 __all__ = ["DEFAULT_MOVE_MARGIN", "TRANSITIONS", "Action", "Committed", "Event",
@@ -74,6 +82,7 @@ class SwapConfig:
     leader_slots: np.ndarray | None = None
     move_margin: float = DEFAULT_MOVE_MARGIN  # a move for cost alone must gain more than this
     min_gain: float = 0.0  # a swap must gain more than min_gain e_cur (assignment.improves)
+    max_cycle_len: int = 2  # longest exchange initiated (2: pairs; swap_cycles.py for k >= 3)
     graph: SlotGraph = field(init=False, repr=False)  # of slot_adjacency and leader_slots
 
     @classmethod
@@ -84,7 +93,8 @@ class SwapConfig:
         a, c = scenario.assignment, scenario.control
         return cls(scenario.goals, scenario.slot_adjacency(), c.k1, c.k2,
                    a.criterion if criterion is None else criterion, a.max_swaps_per_instant,
-                   timers or SwapTimers(), scenario.leader_mask(), move_margin, a.min_gain)
+                   timers or SwapTimers(), scenario.leader_mask(), move_margin, a.min_gain,
+                   a.max_cycle_len)
 
     def __post_init__(self) -> None:
         n = self.goals.shape[0]
@@ -99,6 +109,9 @@ class SwapConfig:
         if not (math.isfinite(self.min_gain) and 0 <= self.min_gain < 1):
             raise ValueError(f"SwapConfig.min_gain: expected a number in [0, 1), found "
                              f"{self.min_gain!r}")
+        if not (isinstance(self.max_cycle_len, int) and 2 <= self.max_cycle_len <= MAX_CYCLE_LEN):
+            raise ValueError(f"SwapConfig.max_cycle_len: expected an integer in 2..{MAX_CYCLE_LEN},"
+                             f" found {self.max_cycle_len!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
         object.__setattr__(self, "_adjacent", self.slot_adjacency.astype(bool))

@@ -21,6 +21,7 @@ import numpy as np
 
 from agent.core.assignment import evaluate_pair, improves
 from agent.core.slots import SlotView
+from agent.core.swap_cycles import cycle_vote
 from agent.core.swap_messages import Broadcast, Prepare, Vote
 from agent.core.swap_types import LocalView, SwapConfig
 
@@ -61,6 +62,10 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
         return Vote(pr.txn, me, False, "no_view")
     if t - pr.t_s > cfg.timers.vote_timeout_s:
         return Vote(pr.txn, me, False, "late")
+    if pr.cycle:  # a k-party cycle (swap_cycles.py)
+        heard = fresh_broadcasts(t, view, me, cfg)
+        return Vote(pr.txn, me, *cycle_vote(t, pr, slots, view, heard,
+                                            local_picture(t, view, slots, cfg), cfg))
     fresh = {b.agent for b in fresh_broadcasts(t, view, me, cfg)}
     if pr.partner is None:
         return Vote(pr.txn, me, *move_member_check(pr, slots, fresh, cfg))

@@ -1,0 +1,228 @@
+"""k-party cycle exchanges (k = 3..``SwapConfig.max_cycle_len``) where no pair improves:
+which cycle an agent initiates, and how a participant votes on one (docs/swap-protocol.md,
+"k-party cycles"). Pure functions, like swap_select.py and swap_vote.py.
+
+Selection (:func:`select_cycle`). The per-agent cost of either criterion is separable in
+(agent, goal) (agent/core/auction.py ``assignment_costs``), so the best exchange among a set
+of agents is a linear assignment problem on their current slots. An agent solves it
+(``scipy.optimize.linear_sum_assignment``) on its local view -- itself and the agents it
+hears fresh that hear it, idle, present and not beaten -- and takes the cycle through
+itself of the optimal permutation when
+
+* its length is 3..K (a 2-cycle is a pair: swap_select.py's greedy handles pairs; a longer
+  one is not proposed -- K bounds how many agents one transaction keeps in doubt),
+* it gains more than the minimum gain, sum e_cur - sum e_new > min_gain sum e_cur
+  (assignment.improves: the same hysteresis as a pair; cost-to-go never rises by a commit),
+* its agents all hear each other (every partner re-evaluates the cycle with fresh states),
+* every control edge it creates joins agents that hear each other (Assumption 6, from the
+  heard sets the broadcasts carry) and every slot adjacent to a moved one has a known
+  holder (they are the members to lock),
+* no improving pair touches its participants (pairs first: a pair that would be initiated
+  at this instant would lock them), and
+* this agent is the cycle's lowest index (as pairs use me < beta): agents that hear the
+  same neighbourhood compute the same permutation, so one initiates.
+
+Vote (:func:`cycle_vote`): every participant checks its claim is the one named and that
+it hears every agent that becomes its control neighbour; a partner (an agent that changes
+slot) also checks alpha's member list misses no holder it knows and re-evaluates the
+cycle's gain with its own fresh state, alpha's state in the PREPARE and the fresh
+broadcasts of the other partners (refusing ``criterion`` when it does not gain more than
+the minimum gain).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from agent.core.assignment import improves
+from agent.core.auction import assignment_costs
+from agent.core.slots import SlotView
+from agent.core.swap_messages import Broadcast, Member, Prepare
+from agent.core.swap_types import LocalView, SwapConfig
+
+__all__ = ["CyclePick", "cycle_vote", "select_cycle"]
+
+
+@dataclass(frozen=True)
+class CyclePick:
+    """The cycle to initiate: alpha (this agent) takes the slot of ``partner``, the partner
+    that of ``cycle[0]``, ..., the last of ``cycle`` alpha's; the members (holders of the
+    slots adjacent to a moved one) with their claims; the sums of the cycle agents' costs
+    before and after."""
+
+    partner: int
+    cycle: tuple[Member, ...]
+    members: tuple[Member, ...]
+    e_cur: float
+    e_new: float
+
+
+def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView,
+                 cfg: SwapConfig) -> CyclePick | None:
+    """The cycle this agent should initiate at an assignment instant, or None (module doc).
+    ``fresh``: the broadcasts it hears; ``pic``: its picture of itself and those agents
+    (``local_picture``)."""
+    if cfg.max_cycle_len < 3 or pic.beaten_by(me) is not None:
+        return None
+    d = view.p.shape[0]
+    cands = [b for b in fresh if b.lock is None and me in b.heard and b.p.shape == (d,)
+             and pic.present(b.agent) and pic.beaten_by(b.agent) is None]
+    if len(cands) < 2:
+        return None
+    ids = [me] + [b.agent for b in cands]
+    heard = {me: frozenset(b.agent for b in fresh)} | {b.agent: b.heard for b in cands}
+    p = np.vstack([view.p] + [b.p for b in cands])
+    v = np.vstack([view.v] + [b.v for b in cands])
+    est = np.stack([view.est] + [b.est for b in cands])
+    slots = [pic.slot_of(a) for a in ids]
+    cost = assignment_costs(p, v, est, cfg.goals[slots], cfg.k1, cfg.k2, cfg.criterion)
+    _, perm = linear_sum_assignment(cost)  # row i takes the slot of candidate perm[i]
+    order = [0]
+    while int(perm[order[-1]]) != 0 and len(order) <= cfg.max_cycle_len:
+        order.append(int(perm[order[-1]]))
+    if not 3 <= len(order) <= cfg.max_cycle_len:
+        return None
+    agents = [ids[k] for k in order]
+    if min(agents) != me:
+        return None  # the cycle's lowest index initiates
+    e_cur = float(sum(cost[k, k] for k in order))
+    e_new = float(sum(cost[k, perm[k]] for k in order))
+    if not improves(e_cur, e_new, cfg.min_gain):
+        return None
+    if any(a not in heard[c] for a in agents for c in agents if a != c):
+        return None  # every partner must hear the others to re-evaluate the cycle
+    target = {ids[k]: slots[int(perm[k])] for k in order}
+    members = _members(agents, target, pic, cfg, heard)
+    if members is None:
+        return None
+    if _pair_first(cost, ids, heard, {*agents, *members}, cfg.min_gain):
+        return None
+    cycle = tuple(Member(a, pic.slot_of(a), pic.epoch_of(a)) for a in agents[2:])
+    return CyclePick(agents[1], cycle,
+                     tuple(Member(m, pic.slot_of(m), pic.epoch_of(m)) for m in sorted(members)),
+                     e_cur, e_new)
+
+
+def _members(agents: list[int], target: dict[int, int], pic: SlotView, cfg: SwapConfig,
+             heard: dict[int, frozenset[int]]) -> set[int] | None:
+    """The holders of the slots adjacent to a moved slot (they lock and vote), or None when
+    one of those slots has no known holder or a mover would not hear a new neighbour."""
+    adj = cfg.adjacent
+    moved = {pic.slot_of(a) for a in agents}
+    holders = pic.holders()
+    after = {k: a for k, a in holders.items() if k not in moved} | {s: a for a, s in
+                                                                     target.items()}
+    members: set[int] = set()
+    for s in moved:
+        for k in map(int, np.flatnonzero(adj[s])):
+            if k in moved:
+                continue
+            if k not in holders:
+                return None  # an unknown holder could not be locked
+            members.add(holders[k])
+    for a in agents:  # Assumption 6: a mover hears every new control neighbour
+        for k in map(int, np.flatnonzero(adj[target[a]])):
+            nb = after.get(k)
+            if nb is not None and nb != a and nb not in heard[a]:
+                return None
+    return members
+
+
+def _pair_first(cost: np.ndarray, ids: list[int], heard: dict[int, frozenset[int]],
+                parts: set[int], min_gain: float) -> bool:
+    """Whether a pair of the view that hear each other improves by more than the minimum
+    gain and touches ``parts``: pairs go first (swap_select.select_partner picks them)."""
+    idx = [k for k, a in enumerate(ids) if a in parts]
+    diag = np.diag(cost)
+    for i in idx:
+        for j in range(len(ids)):
+            if j == i or ids[j] not in heard[ids[i]] or ids[i] not in heard.get(ids[j], ()):
+                continue
+            cur = diag[i] + diag[j]
+            if improves(cur, cost[i, j] + cost[j, i], min_gain):
+                return True
+    return False
+
+
+def cycle_vote(t: float, pr: Prepare, slots: SlotView, view: LocalView,
+               fresh: list[Broadcast], pic: SlotView, cfg: SwapConfig,
+               ) -> tuple[bool, str, float, float]:
+    """A participant's vote on the cycle ``pr`` (module doc): (yes, reason, e_cur, e_new),
+    the sums a partner re-evaluated (0.0 from members). ``slots``: the voter's slot view;
+    ``fresh``: the broadcasts it hears; ``pic``: its picture (``local_picture``)."""
+    me = slots.me
+    assert me is not None
+    moves = pr.moves()
+    target = {a: to for a, _, to in moves}
+    named = {m.agent: (m.slot, m.epoch) for m in (*pr.members, *pr.cycle)}
+    if pr.partner is not None:
+        named[pr.partner] = (pr.slot_b, pr.epoch_b)
+    if (slots.slot, slots.epoch) != named[me]:
+        return False, "stale", 0.0, 0.0
+    heard = {b.agent for b in fresh}
+    adj = cfg.adjacent
+    moved = {fr for _, fr, _ in moves}
+    after = {s: m.agent for m in pr.members for s in [m.slot]} | {to: a for a, _, to in moves}
+    mine = target.get(me, slots.slot)
+    if me not in target and not any(adj[slots.slot, s] for s in moved):
+        return False, "stale", 0.0, 0.0  # a member next to no moved slot
+    for k in map(int, np.flatnonzero(adj[mine])):
+        nb = after.get(k)
+        # a mover hears every new neighbour; a member the movers that become its neighbours
+        if nb is not None and nb != me and (me in target or nb in target) and nb not in heard:
+            return False, "assumption6", 0.0, 0.0
+    if me not in target:
+        return True, "ok", 0.0, 0.0
+    if slots.beaten_by() is not None:
+        return False, "stale", 0.0, 0.0
+    occ = pic.holders()  # alpha's member list must not miss a holder this agent knows
+    listed = {m.slot: m for m in pr.members}
+    for s in (slots.slot, mine):
+        for k in map(int, np.flatnonzero(adj[s])):
+            if k in moved or k not in occ or occ[k] in target:
+                continue
+            m = listed.get(k)
+            if m is None or (m.agent != occ[k] and pic.epoch_of(occ[k]) > m.epoch):
+                return False, "stale", 0.0, 0.0
+    return _regain(pr, me, view, fresh, moves, cfg)
+
+
+def _regain(pr: Prepare, me: int, view: LocalView, fresh: list[Broadcast],
+            moves: tuple[tuple[int, int, int], ...], cfg: SwapConfig,
+            ) -> tuple[bool, str, float, float]:
+    """A partner's re-evaluation of the cycle's gain: its own state, alpha's in ``pr``, the
+    other partners' fresh broadcasts (one it does not hear: ``assumption6``)."""
+    d = view.p.shape[0]
+    by_agent = {b.agent: b for b in fresh}
+    rows_p, rows_v, rows_e = [], [], []
+    for a, _, _ in moves:
+        if a == me:
+            rows_p.append(view.p)
+            rows_v.append(view.v)
+            rows_e.append(view.est)
+        elif a == pr.src:
+            if len(pr.p) != d:
+                return False, "stale", 0.0, 0.0
+            rows_p.append(np.asarray(pr.p))
+            rows_v.append(np.asarray(pr.v))
+            rows_e.append(np.asarray(pr.est).reshape(3, d))
+        else:
+            b = by_agent.get(a)
+            if b is None or b.p.shape != (d,):
+                return False, "assumption6", 0.0, 0.0
+            rows_p.append(b.p)
+            rows_v.append(b.v)
+            rows_e.append(b.est)
+    goals = cfg.goals[[fr for _, fr, _ in moves] + [to for _, _, to in moves]]
+    cost = assignment_costs(np.vstack(rows_p), np.vstack(rows_v), np.stack(rows_e),
+                            goals[: len(moves)], cfg.k1, cfg.k2, cfg.criterion)
+    new = assignment_costs(np.vstack(rows_p), np.vstack(rows_v), np.stack(rows_e),
+                           goals[len(moves):], cfg.k1, cfg.k2, cfg.criterion)
+    e_cur = float(np.trace(cost))
+    e_new = float(np.trace(new))
+    if not improves(e_cur, e_new, cfg.min_gain):
+        return False, "criterion", e_cur, e_new
+    return True, "ok", e_cur, e_new
