@@ -79,6 +79,7 @@ class Params:
     comm_range_m: float | None = None  # None: drawn from the seed (1.6-3.0 m)
     second_leader_slot: bool = True  # a random slot leader-linked besides slot 0
     crash_holder_at: tuple[tuple[float, int], ...] = ()  # (t, slot): crash its holder then
+    max_cycle_len: int = 2  # SwapConfig.max_cycle_len: k-party cycles where no pair improves
 
 
 FAST_TIMERS = SwapTimers(retransmit_s=0.01, vote_timeout_s=0.06, lock_ttl_s=0.15,
@@ -125,7 +126,7 @@ class Swarm:
         extra = int(rng.integers(0, n))
         lead[extra] = prm.second_leader_slot
         self.cfg = cfg = SwapConfig(self.goals, adj, k1=0.5, k2=1.0, timers=self.timers,
-                                    leader_slots=lead)
+                                    leader_slots=lead, max_cycle_len=prm.max_cycle_len)
         self.agents = [SwapAgent(i, i, cfg, slots=SlotView.initial(cfg.graph, i))
                        for i in range(n)]
         self.links: MemLink[Message] = MemLink(
@@ -145,6 +146,7 @@ class Swarm:
         self.persisted: dict[int, tuple[int, int]] = {}
         self.comm_lists = [[int(j) for j in np.flatnonzero(self.comm[i])] for i in range(n)]
         self.n_steps = 0
+        self.cycles = 0  # committed k-party cycles (k >= 3)
         self.bcast_every = max(1, round(prm.bcast_period_s / prm.dt_s))
         self._init_faults(prm)
 
@@ -448,17 +450,18 @@ class Swarm:
             return
         if pr is None:
             raise InvariantError(f"agent {i} changed slot in unknown txn {act.txn}")
-        if i not in (pr.src, pr.partner):
+        if i != pr.src and i not in pr.partners():
             raise InvariantError(f"member {i} changed slot in {act.txn}")
-        if pr.partner not in log.yes or not {m.agent for m in pr.members} <= log.yes:
+        if not pr.participants() <= log.yes:
             raise InvariantError(f"{act.txn}: agent {i} applied a commit without every YES")
-        want = (pr.slot_a, pr.slot_b) if i == pr.src else (pr.slot_b, pr.slot_a)
-        # the partner applies at E_T, or at E_T + 2 when it applies late (its in-doubt timer
-        # had given up on a live initiator: docs/swap-protocol.md, "late_commit")
-        epochs = (pr.new_epoch,) if i == pr.src else (pr.new_epoch, pr.new_epoch + 2)
+        want = next((fr, to) for a, fr, to in pr.moves() if a == i)
+        # a partner applies at E_T, or a pair's at E_T + 2 when it applies late (its in-doubt
+        # timer had given up on a live initiator: docs/swap-protocol.md, "late_commit")
+        epochs = (pr.new_epoch,) if i == pr.src or pr.cycle else (pr.new_epoch,
+                                                                  pr.new_epoch + 2)
         if (act.old_slot, act.new_slot) != want or act.epoch not in epochs:
             raise InvariantError(f"{act.txn}: agent {i} moved {act} instead of {want}")
-        if i == pr.partner and log.committed_at is None:
+        if i in pr.partners() and log.committed_at is None:
             raise InvariantError(f"{act.txn}: partner applied before the commit point")
         self._history(i, act)
         log.applied[i] = "commit"
@@ -481,8 +484,28 @@ class Swarm:
                 raise InvariantError(f"{act.txn}: committed while participant {a} is "
                                      f"{ag.phase.value} on {ag.lock}")
         rec = act.record
-        if rec.agents != (pr.src, pr.partner) or not rec.e_cur > rec.e_new:
+        if rec.agents != tuple(a for a, _, _ in pr.moves()) or not rec.e_cur > rec.e_new:
             raise InvariantError(f"{act.txn}: bad record {rec}")
+        self._check_assumption6(pr)
+
+    def _check_assumption6(self, pr: Prepare) -> None:
+        """Every control edge the exchange creates joins agents within comm range (by the
+        true claims: the movers at their new slots, everyone else where it is)."""
+        target = {a: to for a, _, to in pr.moves()}
+        before = {a: fr for a, fr, _ in pr.moves()}
+        holder = {self.agents[j].slot: j for j in self.live() if j not in target
+                  and j not in self.absent_truth} | {to: a for a, to in target.items()}
+        adj = self.cfg.adjacent
+        for a, to in target.items():
+            for k in map(int, np.flatnonzero(adj[to])):
+                j = holder.get(k)
+                if j is None or j == a:
+                    continue
+                was = adj[before[a], before.get(j, self.agents[j].slot)]
+                if not was and not self.comm[a, j]:
+                    raise InvariantError(f"{pr.txn}: new control edge {a}-{j} out of range "
+                                         "(Assumption 6)")
+        self.cycles += len(pr.cycle) > 0
 
     def _on_event(self, i: int, ev: Event) -> None:
         if ev.kind == "initiate" and not self.agents[i].available:
@@ -522,14 +545,16 @@ class Swarm:
                                      "not an in-doubt pair")
 
     def _in_doubt_pair(self, alpha: int, beta: int) -> bool:
-        """alpha committed T and beta, its partner, has not yet learnt it."""
+        """alpha committed T (or, in a cycle, applied T's commit: it took beta's slot) and
+        beta, its partner, has not yet learnt it."""
         b = self.agents[beta]
         txn = b.lock
-        if txn is None or b.phase is not Phase.PREPARED or txn.initiator != alpha:
+        if txn is None or b.phase is not Phase.PREPARED:
             return False
         log = self.txns[txn]
-        return log.committed_at is not None and log.prepare is not None \
-            and log.prepare.partner == beta
+        pr = log.prepare
+        return log.committed_at is not None and pr is not None and beta in pr.partners() \
+            and alpha in {a for a, _, _ in pr.moves()}
 
     def check_settled(self) -> None:
         live = self.live()

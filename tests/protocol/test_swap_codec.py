@@ -161,7 +161,11 @@ _leaf = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**12), st.floats()
                   st.text(max_size=5), st.binary(max_size=3))
 _json = st.recursive(_leaf, lambda c: st.lists(c, max_size=4)
                      | st.dictionaries(st.text(max_size=8), c, max_size=5), max_leaves=20)
+CYCLE = Prepare(TxnId(0, 4), 2.0, 1, 0, 2, 1, 4, (Member(4, 4, 1),), (0.5, -1.0), (0.0, 0.25),
+                (0.1, 0.2, 0.3, 0.4, 0.5, 0.6), (1, 2, 4), 3.0, 1.0, (Member(2, 2, 6),))
 _samples = [message_to_dict(m) for m in (PREP, MOVE, Vote(TxnId(0, 3), 1, True, "ok", 2.0, 1.0),
+                                         CYCLE, Decision(TxnId(0, 4), True, 1, 0, 1, 7,
+                                                         (Member(2, 2, 6),)),
                                          Decision(TxnId(0, 3), True, 1, 0, 1, 5),
                                          Decision(TxnId(1, 2), True, None, 1, 0, 5),
                                          Ack(TxnId(0, 3), 1), Query(TxnId(0, 3), 1))]
