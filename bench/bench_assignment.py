@@ -53,6 +53,7 @@ from ground.sim.protocol_assigner import ProtocolAssigner  # noqa: E402
 from gscommon.scenario import (  # noqa: E402
     POLICIES,
     Scenario,
+    cycle_len_of,
     load_scenario,
     parse_scenario,
     policy_settings,  # noqa: E402
@@ -82,18 +83,52 @@ class Timed:
 
 
 def swap_backs(swaps: list[dict[str, Any]]) -> int:
-    """Exchanges that return a pair to the slots it held before an earlier exchange."""
-    seen: set[tuple[tuple[int, int], tuple[int, int]]] = set()
+    """Exchanges that return a pair (or a k-party cycle's agents) to the slots it held
+    before an earlier exchange."""
+    seen: set[tuple[tuple[int, int], ...]] = set()
     back = 0
     for s in swaps:
-        a, b = s["agents"]
-        before = dict(zip((a, b), s["slots_before"], strict=True))
-        after = dict(zip((a, b), s["slots_after"], strict=True))
-        key_after = ((a, after[a]), (b, after[b]))
-        if tuple(sorted(key_after)) in seen:
+        ags = s["agents"]
+        before = dict(zip(ags, s["slots_before"], strict=True))
+        after = dict(zip(ags, s["slots_after"], strict=True))
+        if tuple(sorted((a, after[a]) for a in ags)) in seen:
             back += 1
-        seen.add(tuple(sorted(((a, before[a]), (b, before[b])))))
+        seen.add(tuple(sorted((a, before[a]) for a in ags)))
     return back
+
+
+# --max-cycle-len, --no-mission-start, --at-rest (_cycle_options): the online k-party cycles
+# of the protocol (docs/swap-protocol.md "k-party cycles") on or off, where t = 0 misleads
+RUN_OPTS: dict[str, Any] = {}
+CYCLE_LEN: list[int] = []  # [K]: every protocol run's max_cycle_len; empty: the policy's
+
+
+def _cycle_len(sc: Scenario, policy: str) -> int:
+    return CYCLE_LEN[0] if CYCLE_LEN and policy != "paper" else cycle_len_of(sc.assignment,
+                                                                            policy)
+
+
+def _protocol_counts(inner: ProtocolAssigner) -> dict[str, float]:
+    st = inner.stats()
+    return {"cycles": st["cycles"], "aborts": st["events"].get("abort", 0)}
+
+
+def _cycle_options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--max-cycle-len", type=int, default=None,
+                    help="max_cycle_len of the auction policy's protocol runs (2: pairs only; "
+                         "default: the policy's)")
+    ap.add_argument("--no-mission-start", action="store_true",
+                    help="skip the auction policy's t = 0 auction (the field's online part)")
+    ap.add_argument("--at-rest", action="store_true", help="every vehicle starts at rest")
+
+
+def _apply_cycle_options(args: argparse.Namespace) -> None:
+    if args.max_cycle_len is not None:
+        CYCLE_LEN[:] = [args.max_cycle_len]
+    if args.no_mission_start:
+        RUN_OPTS["mission_start"] = False
+    if args.at_rest:
+        RUN_OPTS["at_rest"] = True
 
 
 def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
@@ -101,24 +136,27 @@ def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
     """One run: ``policy`` None = no assignment; "hungarian" = the baseline."""
     if policy is None or policy == "hungarian":
         slots = hungarian_slots(sc, seed) if policy == "hungarian" else None
-        cfg = SimConfig(assignment=False, seed=seed, control_dt_s=dt, initial_slots=slots)
+        cfg = SimConfig(assignment=False, seed=seed, control_dt_s=dt, initial_slots=slots,
+                        at_rest=RUN_OPTS.get("at_rest", False))
         return LockstepSim(sc, cfg, policy or "none").run(), {}
     crit, max_swaps = policy_settings(sc.assignment, sc.n_agents, policy)
     inner: Assigner
     if mode == "protocol":
         inner = ProtocolAssigner(sc, crit, dt, 0.0, 0.0, seed=seed, hops=FIELD_HOPS,
-                                 timers=field_timers(sc), max_swaps=max_swaps)
+                                 timers=field_timers(sc), max_swaps=max_swaps,
+                                 max_cycle_len=_cycle_len(sc, policy))
     else:
         a = sc.assignment
         inner = IdealAssigner(sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m, crit,
                               max_swaps, a.min_gain)
     timed = Timed(inner)
-    cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit)
+    cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit, **RUN_OPTS)
     res = LockstepSim(sc, cfg, policy, timed).run()
     extra = {"assigner_ms_per_instant": 1e3 * timed.wall_s / max(1, timed.instants)}
     duration = sc.duration_s
     if isinstance(inner, ProtocolAssigner):
         extra["msgs_per_agent_s"] = inner.link.stats["sent"] / sc.n_agents / duration
+        extra |= _protocol_counts(inner)
     return res, extra
 
 
@@ -139,6 +177,7 @@ def group(sc: Scenario, seeds: list[int], modes: list[str], dt: float,
                     "v_hung": res.integral_v / hung.integral_v,
                     "v_none": res.integral_v / none.integral_v,
                     "swaps": len(res.swaps), "swap_backs": swap_backs(res.swaps),
+                    "cycles": 0, "aborts": 0,
                     "cycles0": ms.get("cycles_applied", 0),
                     "bcast0_per_agent": ms.get("broadcasts", 0) / sc.n_agents,
                     "rounds0": ms.get("rounds", 0),
@@ -155,6 +194,8 @@ def group(sc: Scenario, seeds: list[int], modes: list[str], dt: float,
                     "v_hung": med("v_hung"), "v_none": med("v_none"),
                     "swaps": sum(r["swaps"] for r in rs),
                     "swap_backs": sum(r["swap_backs"] for r in rs),
+                    "cycles": sum(r["cycles"] for r in rs),
+                    "aborts": sum(r["aborts"] for r in rs),
                     "cycles0": sum(r["cycles0"] for r in rs),
                     "rounds0": med("rounds0"), "bcast0_per_agent": med("bcast0_per_agent"),
                     "msgs_per_agent_s": med("msgs_per_agent_s"),
@@ -166,7 +207,8 @@ def group(sc: Scenario, seeds: list[int], modes: list[str], dt: float,
 def _print(rows: list[dict[str, Any]]) -> None:
     head = (f"{'scenario':<10}{'N':>5} {'policy':<8}{'mode':<9}{'seeds':>5}{'d/hung':>8}"
             f"{'d/none':>8}{'worst':>7}{'V/hung':>8}{'V/none':>8}{'swaps':>6}{'back':>5}"
-            f"{'cyc0':>5}{'rnd0':>6}{'bc0/ag':>7}{'msg/ag/s':>9}{'ms/inst':>8}{'auc s':>7}")
+            f"{'cyc0':>5}{'rnd0':>6}{'bc0/ag':>7}{'msg/ag/s':>9}{'ms/inst':>8}{'auc s':>7}"
+            f"{'kcyc':>5}{'abort':>6}")
     print(head)
     for r in rows:
         print(f"{r['scenario']:<10}{r['n']:>5} {r['policy']:<8}{r['mode']:<9}{r['seeds']:>5}"
@@ -174,7 +216,7 @@ def _print(rows: list[dict[str, Any]]) -> None:
               f"{r['v_hung']:>8.3f}{r['v_none']:>8.3f}{r['swaps']:>6}{r['swap_backs']:>5}"
               f"{r['cycles0']:>5}{r['rounds0']:>6.0f}{r['bcast0_per_agent']:>7.1f}"
               f"{r['msgs_per_agent_s']:>9.2f}{r['assigner_ms_per_instant']:>8.2f}"
-              f"{r['auction_wall_s']:>7.2f}")
+              f"{r['auction_wall_s']:>7.2f}{r['cycles']:>5}{r['aborts']:>6}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -192,7 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated-rate", type=float, default=250.0,
                     help="lockstep rate [Hz] of the generated formations (default 250)")
     ap.add_argument("--json", default=None, help="write the rows here")
+    _cycle_options(ap)
     args = ap.parse_args(argv)
+    _apply_cycle_options(args)
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     todo: list[tuple[Scenario, int, float]] = []

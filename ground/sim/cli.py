@@ -18,7 +18,7 @@ from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
-from gscommon.scenario import POLICIES, Scenario, load_scenario, policy_settings
+from gscommon.scenario import POLICIES, Scenario, cycle_len_of, load_scenario, policy_settings
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
     MAX_SEED,
@@ -163,7 +163,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
                                         seed=sc.seed if seed is None else seed,
                                         jitter_s=jitter_s, hops=hops,
                                         timers=None if hops is None else field_timers(sc),
-                                        max_swaps=max_swaps)
+                                        max_swaps=max_swaps,
+                                        max_cycle_len=cycle_len_of(sc.assignment, pol))
         sim = LockstepSim(sc, cfg, name, assigner)
         bar = ProgressBar(f"{sc.name}:{name}") if progress else None
         t0 = time.perf_counter()

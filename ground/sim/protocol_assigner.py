@@ -81,10 +81,14 @@ class ProtocolAssigner:
     def __init__(self, scenario: Scenario, criterion: str, control_dt_s: float,
                  delay_s: float = 0.005, loss: float = 0.0, seed: int = 0,
                  timers: SwapTimers | None = None, jitter_s: float = 0.0,
-                 hops: HopLatency | None = None, max_swaps: int | None = None) -> None:
+                 hops: HopLatency | None = None, max_swaps: int | None = None,
+                 max_cycle_len: int | None = None) -> None:
         cfg = SwapConfig.of(scenario, criterion, timers)
         if max_swaps is not None and max_swaps != cfg.max_swaps:
             cfg = dataclasses.replace(cfg, max_swaps=max_swaps)
+        if max_cycle_len is not None and max_cycle_len != cfg.max_cycle_len:
+            # (the policy's: gscommon.scenario.cycle_len_of; None: the scenario's own)
+            cfg = dataclasses.replace(cfg, max_cycle_len=max_cycle_len)
         self.cfg = cfg
         self.comm_range_m = scenario.assignment.comm_range_m
         self.dt = control_dt_s
@@ -105,6 +109,7 @@ class ProtocolAssigner:
         self.applied: dict[TxnId, dict[int, float]] = {}
         self.committed: dict[TxnId, float] = {}
         self.moves: list[Moved] = []  # committed MOVEs (vacancy repair, conflicts)
+        self.records: list[SwapRecord] = []  # committed exchanges (pairs and cycles)
 
     # ------------------------------------------------------------------ Assigner
 
@@ -207,6 +212,7 @@ class ProtocolAssigner:
             elif isinstance(act, Committed):
                 changed = True
                 records.append(act.record)
+                self.records.append(act.record)
                 self.committed[act.txn] = t
             elif isinstance(act, Moved):
                 changed = True
@@ -235,7 +241,9 @@ class ProtocolAssigner:
         def pct(xs: list[float], q: float) -> float | None:
             return float(np.percentile(xs, q)) if xs else None
 
+        cycles = [len(r.agents) for r in self.records if len(r.agents) > 2]
         return {"initiated": len(self.initiated), "committed": len(self.committed),
+                "cycles": len(cycles), "cycle_lengths": sorted(cycles),
                 "moves": [m.as_dict() for m in self.moves], "events": kinds,
                 "link": dict(self.link.stats),
                 "latency_commit_s": {"p50": pct(lat_commit, 50), "p99": pct(lat_commit, 99),
