@@ -148,7 +148,7 @@ def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
     else:
         a = sc.assignment
         inner = IdealAssigner(sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m, crit,
-                              max_swaps, a.min_gain)
+                              max_swaps, a.min_gain, _cycle_len(sc, policy))
     timed = Timed(inner)
     cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit, **RUN_OPTS)
     res = LockstepSim(sc, cfg, policy, timed).run()

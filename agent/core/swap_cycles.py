@@ -37,13 +37,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agent.core.assignment import improves
+from agent.core.assignment import SwapRecord, comm_adjacency, improves
 from agent.core.auction import assignment_costs
 from agent.core.slots import SlotView
-from agent.core.swap_messages import Broadcast, Member, Prepare
+from agent.core.swap_messages import Broadcast, Member, Prepare, TxnId
 from agent.core.swap_types import LocalView, SwapConfig
 
-__all__ = ["CyclePick", "cycle_vote", "select_cycle"]
+__all__ = ["CyclePick", "cycle_vote", "ideal_cycles", "select_cycle"]
 
 
 @dataclass(frozen=True)
@@ -226,3 +226,45 @@ def _regain(pr: Prepare, me: int, view: LocalView, fresh: list[Broadcast],
     if not improves(e_cur, e_new, cfg.min_gain):
         return False, "criterion", e_cur, e_new
     return True, "ok", e_cur, e_new
+
+
+def ideal_cycles(t_s: float, p: np.ndarray, v: np.ndarray, est: np.ndarray, table: SlotView,
+                 cfg: SwapConfig, comm_range_m: float, busy: set[int],
+                 ) -> tuple[SlotView, list[SwapRecord]]:
+    """The idealised assigner's cycles at an instant (ground/sim/engine.py): what every
+    agent's :func:`select_cycle` proposes when each hears exactly the agents within
+    ``comm_range_m`` and every exchange commits atomically, in index order, participant
+    sets disjoint from each other and from ``busy`` (this instant's pairs' participants).
+    p, v (n, d), est (n, 3, d); ``table`` the assignment (not changed). Returns the new table
+    and one record per cycle."""
+    if cfg.max_cycle_len < 3:
+        return table, []
+    n = table.n
+    comm = comm_adjacency(p, comm_range_m)
+    nbrs = [tuple(int(j) for j in np.flatnonzero(comm[i])) for i in range(n)]
+    slot_of = table.slot_array()
+    records: list[SwapRecord] = []
+    used = set(busy)
+    busy_txn = TxnId(0, 1)  # any lock: a busy agent is no candidate
+    for me in range(n):
+        if me in used or len(nbrs[me]) < 2:
+            continue
+        fresh = [Broadcast(j, t_s, int(slot_of[j]), 0, busy_txn if j in used else None, p[j],
+                           v[j], est[j], frozenset(nbrs[j])) for j in nbrs[me]]
+        pic = SlotView(cfg.graph, {a: (int(slot_of[a]), 0) for a in (me, *nbrs[me])}, me)
+        pick = select_cycle(me, LocalView(me, p[me], v[me], est[me], tuple(fresh)), fresh,
+                            pic, cfg)
+        if pick is None:
+            continue
+        agents = (me, pick.partner, *(m.agent for m in pick.cycle))
+        parts = {*agents, *(m.agent for m in pick.members)}
+        if parts & used:
+            continue
+        used |= parts
+        before = tuple(int(slot_of[a]) for a in agents)
+        for k, a in enumerate(agents):
+            slot_of[a] = before[(k + 1) % len(agents)]
+        records.append(SwapRecord(t_s, agents, before, pick.e_cur, pick.e_new, cfg.criterion))
+    if not records:
+        return table, []
+    return SlotView.of_slots(table.graph, slot_of), records

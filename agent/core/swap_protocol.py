@@ -9,43 +9,28 @@ successive holders both carry strictly increasing epochs. Anyone reconciles occu
 estimate broadcasts: per agent keep the claim with the highest epoch; per slot the fresh
 claimant with the highest epoch holds it.
 
-1. At an assignment instant an idle agent runs Algorithm 1 on its latest broadcasts: the
-   greedy of ``select_swaps`` restricted to itself and the agents it hears (so agents that
-   hear the same neighbourhood pick the same pairs), Assumption 6 from the heard sets the
-   broadcasts carry. For a selected pair the lower index initiates: it locks itself
-   (INITIATING) and sends PREPARE to the partner beta and every m in N_bar_alpha u
-   N_bar_beta - {alpha, beta}, naming the claim it believes each one holds.
-2. beta re-evaluates e_cur > e_new with its own fresh state and alpha's state in the
-   PREPARE, re-checks Assumption 6 with its own heard set, checks its claim; every m checks
-   its claim and that it hears its new neighbour. Each votes; YES locks it (PREPARED).
-3. Commit point: alpha, holding YES from beta and every m, commits -- takes (b, E_T), logs
-   the decision, sends COMMIT to all and waits (AWAIT_ACK) for beta to apply. Any NO or the
-   vote timeout makes alpha ABORT (sent to all; presumed abort: no record needed).
-4. beta is the one party in doubt (voted YES, outcome unknown). It resolves only on evidence
-   from alpha: the COMMIT/ABORT message, alpha's answer to QUERY (commit log, else presumed
-   abort), or alpha's broadcast -- claim (b, E_T) means committed; a broadcast sent after
-   the PREPARE showing alpha unlocked from T still at (a, ea) means aborted. Only if it has
-   heard nothing at all from alpha for ``in_doubt_timeout_s`` does it presume alpha crashed
-   and abort, fencing its claim to (b, E_T + 1) so it beats an (a, E_T) a member may have
-   learnt (2PC's blocking problem, settled by a failure-detection assumption: the exact
-   safety claim is in docs/swap-protocol.md). Members' locks simply expire: their slots
-   never change.
+1. At an assignment instant an idle agent runs Algorithm 1 on its latest broadcasts (the
+   greedy of ``select_swaps`` on itself and the agents it hears, swap_select.py); for a
+   selected pair the lower index initiates: it locks itself (INITIATING) and sends PREPARE
+   to the partner beta and every m in N_bar_alpha u N_bar_beta - {alpha, beta}. Where no pair
+   improves it may initiate a k-party cycle instead (swap_cycles.py): PREPARE then names
+   every partner, each takes the next one's slot.
+2. Every partner re-evaluates the criterion with its own fresh state and re-checks
+   Assumption 6 and its claim; every m checks its claim and that it hears its new
+   neighbours (swap_vote.py). YES locks it (PREPARED).
+3. Commit point: alpha, holding YES from every participant, takes (b, E_T), E_T = one above
+   every mover's epoch, logs the decision until every partner applied it, sends COMMIT and
+   waits (AWAIT_ACK). Any NO or the vote timeout: ABORT to all (presumed abort).
+4. The partners are in doubt; each resolves only on evidence: the decision, alpha's QUERY
+   answer, alpha's broadcast (b, E_T) -- or in a cycle another partner's new claim at E_T --
+   or, after hearing nothing from alpha for ``in_doubt_timeout_s``, presumes a crash and
+   aborts, fencing its claim to E_T + 1 (2PC's blocking problem, settled by a
+   failure-detection assumption). Members' locks expire: their slots never change.
+5. MOVE into a vacant slot (no partner; "Faults" in the docs): the holders of the slots
+   adjacent to a and to v vote; all YES (or none to ask) is the commit point. An
+   unavailable agent never initiates and refuses every PREPARE.
 
-5. MOVE (docs/swap-protocol.md, "Faults"): an idle agent whose slot view has a vacant slot
-   (no present holder: its holder is marked absent, or left it) may move into it alone --
-   to give more agents a leader path, to lower its own cost by more than
-   ``SwapConfig.move_margin``, or because its own slot is beaten (another present agent's
-   claim wins it: it must not swap from it). Only the best-placed idle candidate it hears
-   initiates (swap_select.select_move). PREPARE with no partner goes to the holders of the
-   slots adjacent to a and to v; each votes YES when its claim matches, v has no present
-   holder in its view and it hears alpha if alpha becomes its neighbour. All YES (or no
-   members) is the commit point: alpha takes (v, max(e_a, max epoch known on v) + 1), sends
-   the decision to the members (retransmitted until ``lock_ttl_s``) and is IDLE again. Racing
-   moves into one v share v's neighbours as members, so at most one commits (a member whose
-   lock on a move expired without the outcome refuses other moves into v until it hears
-   from that mover); with no members the epoch rule settles it afterwards. An unavailable
-   agent (``available`` False: its vehicle cannot fly) never initiates and refuses every
-   PREPARE (``unavailable``).
+The full rules, the safety claim and what is tested: docs/swap-protocol.md.
 
 What every estimate broadcast must carry is ``Broadcast`` (swap_messages.py). The runtime
 fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
@@ -66,7 +51,7 @@ id = index + 1).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -85,7 +70,7 @@ from agent.core.swap_messages import (
     TxnId,
     Vote,
 )
-from agent.core.swap_select import select_move, select_partner
+from agent.core.swap_select import overdue, select_move, select_partner
 from agent.core.swap_types import (
     TRANSITIONS,
     Action,
@@ -400,11 +385,11 @@ class SwapAgent:
             self._beaten_since.clear()
         beaten = {a for a in range(self.cfg.n) if a != self.me and slots.present(a)
                   and slots.claim(a) is not None and slots.beaten_by(a) is not None}
-        _overdue(self._vacant_since, vacant, t, patience)
+        overdue(self._vacant_since, vacant, t, patience)
         waited = {k: t - t0 for k, t0 in self._vacant_since.items()}
         # the losers of conflicts go first; a loser that cannot hear anyone's claims (stale
         # for longer) stops blocking the others
-        long_beaten = _overdue(self._beaten_since, beaten, t, 3 * patience)
+        long_beaten = overdue(self._beaten_since, beaten, t, 3 * patience)
         pick = select_move(self.me, view, fresh, slots, self.cfg,
                            self._move_doubt.keys() | self._avoid.keys(), waited, patience,
                            long_beaten)
@@ -804,17 +789,6 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
-
-
-def _overdue(since: dict[int, float], now_set: Collection[int], t: float,
-             patience: float) -> list[int]:
-    """Track since when each key of ``now_set`` has been in it (``since``, updated in place)
-    and return those in it for at least ``patience``."""
-    for k in [k for k in since if k not in now_set]:
-        del since[k]
-    for k in now_set:
-        since.setdefault(k, t)
-    return [k for k, t0 in since.items() if t - t0 >= patience]
 
 
 # The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error

@@ -41,7 +41,7 @@ from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
 
 __all__ = ["Candidate", "MovePick", "Pick", "agent_costs", "leader_reach", "may_initiate",
-           "select_move", "select_partner"]
+           "overdue", "select_move", "select_partner"]
 
 
 @dataclass(frozen=True)
@@ -299,8 +299,8 @@ def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) 
     :func:`select_partner` forms with it); those of lower index are skipped. Plain floats, so the
     field agent can ask at every assignment instant without building a view; a pair whose
     gain is within 1e-9 (relative) of zero counts as possibly improving (rounding here and
-    in ``pair_scores`` may differ). Only the "paper" criterion is short-cut."""
-    if cfg.criterion != "paper":
+    in ``pair_scores`` may differ). Only the "paper" criterion without cycles is short-cut."""
+    if cfg.criterion != "paper" or cfg.max_cycle_len > 2:  # (a cycle needs no pair of mine)
         return True
     goals, k1, keep = cfg.goal_rows, float(cfg.k1), 1.0 - cfg.min_gain
     ga = goals[me.slot]
@@ -315,3 +315,14 @@ def may_initiate(me: Candidate, partners: Iterable[Candidate], cfg: SwapConfig) 
         if keep * e_cur - e_new > -1e-9 * (e_cur + e_new):
             return True
     return False
+
+
+def overdue(since: dict[int, float], now_set: Collection[int], t: float,
+            patience: float) -> list[int]:
+    """Track since when each key of ``now_set`` has been in it (``since``, updated in place)
+    and return those in it for at least ``patience``."""
+    for k in [k for k in since if k not in now_set]:
+        del since[k]
+    for k in now_set:
+        since.setdefault(k, t)
+    return [k for k, t0 in since.items() if t - t0 >= patience]

@@ -54,8 +54,10 @@ from agent.core.safety import (
     pair_constraints,
 )
 from agent.core.slots import SlotGraph, SlotView
+from agent.core.swap_cycles import ideal_cycles
+from agent.core.swap_types import SwapConfig
 from gscommon.errors import GoalswapError
-from gscommon.scenario import POLICIES, Scenario, policy_settings
+from gscommon.scenario import POLICIES, Scenario, cycle_len_of, policy_settings
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
 
 __all__ = ["Assigner", "AssignmentView", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig",
@@ -192,8 +194,11 @@ class IdealAssigner:
     """Algorithm 1 executed atomically at t_k (the paper's idealised setting)."""
 
     def __init__(self, goals: np.ndarray, k1: float, k2: float, comm_range_m: float,
-                 criterion: str = "paper", max_swaps: int = 1, min_gain: float = 0.0) -> None:
+                 criterion: str = "paper", max_swaps: int = 1, min_gain: float = 0.0,
+                 max_cycle_len: int = 2) -> None:
         self.goals = goals
+        self.max_cycle_len = max_cycle_len  # >= 3: k-party cycles (agent/core/swap_cycles.py)
+        self._cfg: SwapConfig | None = None
         self.k1, self.k2 = k1, k2
         self.comm_range_m = comm_range_m
         self.criterion = criterion
@@ -209,9 +214,20 @@ class IdealAssigner:
              est: np.ndarray) -> tuple[AssignmentView | None, list[SwapRecord]]:
         if not instant or self.table is None:
             return None, []
+        old = self.table
         self.table, recs = select_swaps(t_s, p, v, est, self.table, self.goals, self.k1,
                                         self.k2, self.comm_range_m, self.criterion,
                                         self.max_swaps, self.min_gain)
+        if self.max_cycle_len > 2:
+            if self._cfg is None:
+                self._cfg = SwapConfig(self.goals, self.table.graph.adjacency, self.k1,
+                                       self.k2, self.criterion, min_gain=self.min_gain,
+                                       max_cycle_len=self.max_cycle_len)
+            busy = {a for r in recs for a in r.agents}
+            busy |= {m for a in busy for t in (old, self.table) for m in t.neighbours(a)}
+            self.table, more = ideal_cycles(t_s, p, v, est, self.table, self._cfg,
+                                            self.comm_range_m, busy)
+            recs = recs + more
         return (AssignmentView.from_table(self.table) if recs else None), recs
 
 
@@ -245,7 +261,7 @@ class LockstepSim:
                            f"{', '.join(CRITERIA)}")
         self.assigner: Assigner = assigner or IdealAssigner(
             scenario.goals, scenario.control.k1, scenario.control.k2, a.comm_range_m,
-            self.criterion, max_swaps, a.min_gain)
+            self.criterion, max_swaps, a.min_gain, cycle_len_of(a, self.policy))
         on = scenario.safety.enabled if config.safety is None else config.safety
         self.safety = SafetyParams.from_scenario(scenario) if on else None
         self._trackers: list[InterventionTracker] = []
