@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from protocol_harness import FAST_TIMERS, Params, Swarm
 
 from agent.core.auction import assignment_costs
-from agent.core.swap_cycles import select_cycle
+from agent.core.slots import SlotView
+from agent.core.swap_cycles import ideal_cycles, select_cycle
 from agent.core.swap_messages import (
     Decision,
     Member,
@@ -151,6 +152,20 @@ def test_an_out_of_range_cycle_agent_is_not_proposed():
     assert _selection(sw, 0) is None
     sw.run()
     assert [a.slot for a in sw.agents] == [0, 1, 2]
+
+
+def test_the_idealised_assigner_commits_the_same_cycle_atomically():
+    sw = _three()
+    table = SlotView.initial(sw.cfg.graph)
+    new, recs = ideal_cycles(0.1, sw.p, sw.v, sw.est, table, sw.cfg, 10.0, set())
+    assert list(new.slot_array()) == [1, 2, 0] and len(recs) == 1
+    assert recs[0].agents == (0, 1, 2) and recs[0].e_cur > recs[0].e_new
+    assert list(table.slot_array()) == [0, 1, 2]  # not changed
+    # busy agents (this instant's pairs) take part in no cycle; out of range: none either
+    assert ideal_cycles(0.1, sw.p, sw.v, sw.est, table, sw.cfg, 10.0, {2})[1] == []
+    assert ideal_cycles(0.1, sw.p, sw.v, sw.est, table, sw.cfg, 0.5, set())[1] == []
+    # the cycle reached, nothing improves any more (no swap-back)
+    assert ideal_cycles(0.2, sw.p, sw.v, sw.est, new, sw.cfg, 10.0, set())[1] == []
 
 
 @st.composite
