@@ -6,11 +6,13 @@ Selection (:func:`select_cycle`). The per-agent cost of either criterion is sepa
 (agent, goal) (agent/core/auction.py ``assignment_costs``), so the best exchange among a set
 of agents is a linear assignment problem on their current slots. An agent solves it
 (``scipy.optimize.linear_sum_assignment``) on its local view -- itself and the agents it
-hears fresh that hear it, idle, present and not beaten -- and takes the cycle through
-itself of the optimal permutation when
+hears fresh that hear it, idle, present and not beaten. The cycles of the optimal
+permutation of length 3..K come first; the agents of its longer cycles (at most
+``FALLBACK_MAX`` of them, by index) are searched for the best 3-cycles (every ordered triple,
+vectorised). Taken best gain first, participant sets disjoint, a cycle is proposed when
 
 * its length is 3..K (a 2-cycle is a pair: swap_select.py's greedy handles pairs; a longer
-  one is not proposed -- K bounds how many agents one transaction keeps in doubt),
+  one is not proposed whole -- K bounds how many agents one transaction keeps in doubt),
 * it gains more than the minimum gain, sum e_cur - sum e_new > min_gain sum e_cur
   (assignment.improves: the same hysteresis as a pair; cost-to-go never rises by a commit),
 * its agents all hear each other (every partner re-evaluates the cycle with fresh states),
@@ -20,7 +22,8 @@ itself of the optimal permutation when
 * no improving pair touches its participants (pairs first: a pair that would be initiated
   at this instant would lock them), and
 * this agent is the cycle's lowest index (as pairs use me < beta): agents that hear the
-  same neighbourhood compute the same permutation, so one initiates.
+  same neighbourhood compute the same permutation and the same selection (orders by gain
+  and agent index), so one initiates each, and none overlap.
 
 Vote (:func:`cycle_vote`): every participant checks its claim is the one named and that
 it hears every agent that becomes its control neighbour; a partner (an agent that changes
@@ -79,31 +82,112 @@ def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView
     est = np.stack([view.est] + [b.est for b in cands])
     slots = [pic.slot_of(a) for a in ids]
     cost = assignment_costs(p, v, est, cfg.goals[slots], cfg.k1, cfg.k2, cfg.criterion)
+    ctx = _Ctx(me, ids, slots, cost, heard, pic, cfg)
     _, perm = linear_sum_assignment(cost)  # row i takes the slot of candidate perm[i]
-    order = [0]
-    while int(perm[order[-1]]) != 0 and len(order) <= cfg.max_cycle_len:
-        order.append(int(perm[order[-1]]))
-    if not 3 <= len(order) <= cfg.max_cycle_len:
-        return None
-    agents = [ids[k] for k in order]
-    if min(agents) != me:
-        return None  # the cycle's lowest index initiates
-    e_cur = float(sum(cost[k, k] for k in order))
-    e_new = float(sum(cost[k, perm[k]] for k in order))
-    if not improves(e_cur, e_new, cfg.min_gain):
-        return None
-    if any(a not in heard[c] for a in agents for c in agents if a != c):
-        return None  # every partner must hear the others to re-evaluate the cycle
-    target = {ids[k]: slots[int(perm[k])] for k in order}
-    members = _members(agents, target, pic, cfg, heard)
-    if members is None:
-        return None
-    if _pair_first(cost, ids, heard, {*agents, *members}, cfg.min_gain):
-        return None
-    cycle = tuple(Member(a, pic.slot_of(a), pic.epoch_of(a)) for a in agents[2:])
-    return CyclePick(agents[1], cycle,
-                     tuple(Member(m, pic.slot_of(m), pic.epoch_of(m)) for m in sorted(members)),
-                     e_cur, e_new)
+    cycles = _perm_cycles(perm)
+    # the view's optimal permutation first (its cycles are disjoint), then the best 3-cycles
+    # among the agents of its cycles that are too long; disjoint, best gain first
+    # (orders by gain and agent index, not by row: agents that share a view agree)
+    short = sorted((c for c in cycles if 3 <= len(c) <= cfg.max_cycle_len),
+                   key=lambda c: (-ctx.gain(c), sorted(ids[k] for k in c)))
+    long_ = sorted((k for c in cycles if len(c) > cfg.max_cycle_len for k in c),
+                   key=lambda k: ids[k])
+    used: set[int] = set()
+    for cyc in [*short, *_three_cycles(ctx, long_[:FALLBACK_MAX])]:
+        agents = [ids[k] for k in cyc]
+        if used & set(agents):
+            continue
+        pick = ctx.pick(cyc)
+        if pick is None:
+            continue
+        used |= {*agents, *(m.agent for m in pick.members)}
+        if me in agents:
+            return pick if min(agents) == me else None  # the cycle's lowest index initiates
+    return None
+
+
+# The 3-cycle fallback looks at most at this many agents of the view's too-long cycles (its
+# cost grows with their cube; agents of one neighbourhood compute the same set).
+FALLBACK_MAX = 24
+
+
+def _perm_cycles(perm: np.ndarray) -> list[list[int]]:
+    """The cycles of length >= 2 of ``perm`` (row i takes the slot of row perm[i]), each
+    starting at its lowest row, in order of that row."""
+    seen: set[int] = set()
+    out = []
+    for i in range(perm.size):
+        if i in seen or int(perm[i]) == i:
+            continue
+        cyc = [i]
+        seen.add(i)
+        while int(perm[cyc[-1]]) != i:
+            cyc.append(int(perm[cyc[-1]]))
+            seen.add(cyc[-1])
+        out.append(cyc)
+    return out
+
+
+def _three_cycles(ctx: _Ctx, rows: list[int]) -> list[list[int]]:
+    """The 3-cycles [i, j, k] among ``rows`` (i takes j's slot, j k's, k i's) that gain more
+    than the minimum gain, i the lowest agent index, by decreasing gain (ties by rows)."""
+    if len(rows) < 3:
+        return []
+    r = np.asarray(rows)
+    c = ctx.cost[np.ix_(r, r)]
+    dg = np.diag(c)
+    cur = dg[:, None, None] + dg[None, :, None] + dg[None, None, :]
+    new = c[:, :, None] + c[None, :, :] + c.T[:, None, :]  # c[i, j] + c[j, k] + c[k, i]
+    idx = np.asarray([ctx.ids[k] for k in rows])
+    ok = (idx[:, None, None] < idx[None, :, None]) & (idx[:, None, None] < idx[None, None, :])
+    ok &= idx[None, :, None] != idx[None, None, :]
+    ok &= improves(cur, new, ctx.cfg.min_gain)
+    i, j, k = np.nonzero(ok)
+    gain = (cur - new)[i, j, k]
+    order = np.lexsort((idx[k], idx[j], idx[i], -gain))
+    return [[rows[int(i[o])], rows[int(j[o])], rows[int(k[o])]] for o in order]
+
+
+@dataclass
+class _Ctx:
+    """One agent's view for the selection: rows = candidates (row 0 = me)."""
+
+    me: int
+    ids: list[int]
+    slots: list[int]
+    cost: np.ndarray
+    heard: dict[int, frozenset[int]]
+    pic: SlotView
+    cfg: SwapConfig
+
+    def gain(self, cyc: list[int]) -> float:
+        """Sum e_cur - sum e_new of the cycle of rows ``cyc``."""
+        c = self.cost
+        return float(sum(c[k, k] - c[k, cyc[(m + 1) % len(cyc)]] for m, k in enumerate(cyc)))
+
+    def pick(self, cyc: list[int]) -> CyclePick | None:
+        """The cycle of rows ``cyc`` (each takes the next one's slot) as a pick, rotated to
+        start at its lowest agent index; None unless it passes every rule (module doc)."""
+        ids, cost, pic, cfg, heard = self.ids, self.cost, self.pic, self.cfg, self.heard
+        low = min(range(len(cyc)), key=lambda m: ids[cyc[m]])
+        cyc = cyc[low:] + cyc[:low]
+        nxt = {cyc[m]: cyc[(m + 1) % len(cyc)] for m in range(len(cyc))}
+        agents = [ids[k] for k in cyc]
+        e_cur = float(sum(cost[k, k] for k in cyc))
+        e_new = float(sum(cost[k, nxt[k]] for k in cyc))
+        if not improves(e_cur, e_new, cfg.min_gain):
+            return None
+        if any(a not in heard[c] for a in agents for c in agents if a != c):
+            return None  # every partner must hear the others to re-evaluate the cycle
+        target = {ids[k]: self.slots[nxt[k]] for k in cyc}
+        members = _members(agents, target, pic, cfg, heard)
+        if members is None:
+            return None
+        if _pair_first(cost, ids, heard, {*agents, *members}, cfg.min_gain):
+            return None
+        cycle = tuple(Member(a, pic.slot_of(a), pic.epoch_of(a)) for a in agents[2:])
+        return CyclePick(agents[1], cycle, tuple(Member(m, pic.slot_of(m), pic.epoch_of(m))
+                                                 for m in sorted(members)), e_cur, e_new)
 
 
 def _members(agents: list[int], target: dict[int, int], pic: SlotView, cfg: SwapConfig,

@@ -14,8 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from protocol_harness import FAST_TIMERS, Params, Swarm
+from scipy.optimize import linear_sum_assignment
 
-from agent.core.auction import assignment_costs
+from agent.core.auction import assignment_costs, permutation_cycles
 from agent.core.slots import SlotView
 from agent.core.swap_cycles import ideal_cycles, select_cycle
 from agent.core.swap_messages import (
@@ -143,6 +144,25 @@ def test_only_the_cycles_lowest_index_initiates_and_k_bounds_the_length():
     assert pick.members == () and pick.e_cur > pick.e_new
     assert _selection(sw, 1) is None and _selection(sw, 2) is None
     assert _selection(_three(max_cycle_len=2), 0) is None
+
+
+def test_a_too_long_optimal_cycle_is_reached_through_a_three_cycle():
+    """Four agents whose optimum is a 4-cycle, no improving pair, K = 3: the 3-cycle fallback
+    (then what is left) still ends on the optimum."""
+    sw = Swarm(Params(n=4, seed=1, walk=0.0, comm_range_m=10.0, active_s=1.0,
+                      second_leader_slot=False, max_cycle_len=3), FAST_TIMERS)
+    sw.p[:] = [[0.38, 0.6], [-0.81, 0.63], [0.08, -0.48], [0.35, -0.42]]
+    sw.v[:] = 0.0
+    sw.est[:] = 0.0
+    c = _costs(sw)
+    pairs = itertools.combinations(range(4), 2)
+    assert all(c[i, j] + c[j, i] > c[i, i] + c[j, j] for i, j in pairs)
+    rows, opt = linear_sum_assignment(c)
+    assert len(permutation_cycles(np.arange(4), opt)[0]) == 4
+    sw.run()
+    final = np.array([a.slot for a in sw.agents])
+    assert np.isclose(c[np.arange(4), final].sum(), c[rows, opt].sum())
+    assert sw.cycles >= 1 and all(len(r.record.agents) <= 3 for r in sw.records)
 
 
 def test_an_out_of_range_cycle_agent_is_not_proposed():
