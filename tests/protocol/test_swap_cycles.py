@@ -220,3 +220,36 @@ def test_random_swarms_do_commit_cycles():
         sw.run()
         total += sw.cycles
     assert total > 0
+
+
+_idx = st.integers(0, 5)  # a swarm of 3: indices 3..5 belong to no agent or slot
+_member = st.builds(Member, _idx, _idx, st.integers(0, 3))
+
+
+@settings(max_examples=300, deadline=None)
+@given(kind=st.sampled_from(["prepare", "decision"]), partner=st.none() | _idx,
+       slots=st.tuples(_idx, _idx), epochs=st.tuples(st.integers(0, 3), st.integers(0, 3)),
+       members=st.lists(_member, max_size=3), cycle=st.lists(_member, max_size=3),
+       commit=st.booleans(), who=st.integers(0, 2))
+def test_arbitrary_cycle_messages_never_break_an_agent(kind, partner, slots, epochs, members,
+                                                         cycle, commit, who):
+    """Whatever decodes (ids and slots of another swarm included) is answered, ignored or
+    counted: no exception, and the machine's own invariants hold."""
+    sw = _three()
+    for _ in range(3 * sw.bcast_every):
+        sw.step(instant=False)
+    if kind == "prepare":
+        msg = Prepare(TxnId((who + 1) % 3, 1), sw.t, partner, slots[0], epochs[0], slots[1],
+                      epochs[1], tuple(members), (0.2, 1.1), (0.0, 0.0), (0.0,) * 6, (0, 1, 2),
+                      3.0, 1.0, tuple(cycle) if partner is not None else ())
+    else:
+        msg = Decision(TxnId((who + 1) % 3, 1), commit, partner, slots[0], slots[1], epochs[0],
+                       tuple(cycle) if partner is not None else ())
+    try:  # only what the codec lets through reaches an agent
+        msg = message_from_dict(msg.to_dict())
+    except ProtocolError:
+        return
+    sw.handle(who, sw.agents[who].on_message(sw.t, msg, sw.view(who)))  # checks invariants
+    for _ in range(40):  # its timers, and the others' answers, resolve whatever it locked
+        sw.step(instant=False)
+    sw.check()
