@@ -27,7 +27,7 @@ from gscommon.errors import GoalswapError
 
 __all__ = ["MAX_CYCLE_LEN", "Ack", "Broadcast", "Decision", "Member", "Message", "Prepare",
            "ProtocolError", "Query", "TxnId", "Vote", "VOTE_REASONS", "cycle_moves",
-           "message_from_dict", "message_to_dict"]
+           "fits_swarm", "message_from_dict", "message_to_dict"]
 
 # The longest exchange a PREPARE or decision may carry: alpha, the partner and up to
 # MAX_CYCLE_LEN - 2 further cycle partners (``[assignment] max_cycle_len`` is capped by it).
@@ -225,6 +225,16 @@ class Query(_WireForm):
 
 
 Message = Prepare | Vote | Decision | Ack | Query
+
+
+def fits_swarm(msg: Prepare | Decision, n: int) -> bool:
+    """Whether every agent and slot ``msg`` names is one of a swarm of ``n`` (the codec
+    cannot know n; the state machine drops what does not fit)."""
+    ms = (*msg.cycle, *(msg.members if isinstance(msg, Prepare) else ()))
+    idx = [msg.slot_a, msg.slot_b, *(m.agent for m in ms), *(m.slot for m in ms)]
+    if msg.partner is not None:
+        idx.append(msg.partner)
+    return all(0 <= k < n for k in idx)
 
 
 @dataclass(frozen=True, eq=False)

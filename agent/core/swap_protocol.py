@@ -69,6 +69,7 @@ from agent.core.swap_messages import (
     Query,
     TxnId,
     Vote,
+    fits_swarm,
 )
 from agent.core.swap_select import overdue, select_move, select_partner
 from agent.core.swap_types import (
@@ -206,7 +207,7 @@ class SwapAgent:
         if not 0 <= src < self.cfg.n or src == self.me:
             self._count("ignored_src")
             return []
-        if isinstance(msg, Prepare | Decision) and not _fits(msg, self.cfg.n):
+        if isinstance(msg, Prepare | Decision) and not fits_swarm(msg, self.cfg.n):
             self._count("ignored_range")  # an agent or slot of another swarm
             return []
         p = self._prep
@@ -792,15 +793,6 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
-
-
-def _fits(msg: Prepare | Decision, n: int) -> bool:
-    """Whether every agent and slot ``msg`` names is one of a swarm of ``n``."""
-    ms = (*msg.cycle, *(msg.members if isinstance(msg, Prepare) else ()))
-    idx = [msg.slot_a, msg.slot_b, *(m.agent for m in ms), *(m.slot for m in ms)]
-    if msg.partner is not None:
-        idx.append(msg.partner)
-    return all(0 <= k < n for k in idx)
 
 
 # The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error
