@@ -75,6 +75,11 @@ def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView
              and pic.present(b.agent) and pic.beaten_by(b.agent) is None]
     if len(cands) < 2:
         return None
+    if len(cands) > VIEW_MAX - 1:  # the nearest: one LAP per agent per instant stays cheap
+        dist = [float(np.sum((b.p - view.p) ** 2)) for b in cands]
+        cands = [cands[k] for k in sorted(range(len(cands)), key=lambda k: (dist[k],
+                                                                             cands[k].agent))]
+        cands = sorted(cands[:VIEW_MAX - 1], key=lambda b: b.agent)
     ids = [me] + [b.agent for b in cands]
     heard = {me: frozenset(b.agent for b in fresh)} | {b.agent: b.heard for b in cands}
     p = np.vstack([view.p] + [b.p for b in cands])
@@ -106,6 +111,10 @@ def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView
     return None
 
 
+# An agent's LAP looks at most at this many agents (itself and the nearest it hears): the
+# optimum's cycles of length <= K are local, and a view of 1,000 would cost a 1000 x 1000
+# LAP per agent per instant.
+VIEW_MAX = 48
 # The 3-cycle fallback looks at most at this many agents of the view's too-long cycles (its
 # cost grows with their cube; agents of one neighbourhood compute the same set).
 FALLBACK_MAX = 24

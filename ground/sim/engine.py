@@ -193,6 +193,11 @@ class Assigner(Protocol):
 class IdealAssigner:
     """Algorithm 1 executed atomically at t_k (the paper's idealised setting)."""
 
+    # above this many agents the idealised assigner runs pairs only: its cycles are every
+    # agent's selection in turn (one LAP each per instant), which the protocol spreads over
+    # the agents but one simulator process would have to run N times an instant
+    CYCLES_MAX_N = 150
+
     def __init__(self, goals: np.ndarray, k1: float, k2: float, comm_range_m: float,
                  criterion: str = "paper", max_swaps: int = 1, min_gain: float = 0.0,
                  max_cycle_len: int = 2) -> None:
@@ -218,7 +223,7 @@ class IdealAssigner:
         self.table, recs = select_swaps(t_s, p, v, est, self.table, self.goals, self.k1,
                                         self.k2, self.comm_range_m, self.criterion,
                                         self.max_swaps, self.min_gain)
-        if self.max_cycle_len > 2:
+        if self.max_cycle_len > 2 and old.n <= self.CYCLES_MAX_N:
             if self._cfg is None:
                 self._cfg = SwapConfig(self.goals, self.table.graph.adjacency, self.k1,
                                        self.k2, self.criterion, min_gain=self.min_gain,
