@@ -35,7 +35,7 @@ the minimum gain).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -168,6 +168,10 @@ class _Ctx:
     heard: dict[int, frozenset[int]]
     pic: SlotView
     cfg: SwapConfig
+    pairs: np.ndarray = field(init=False)  # _improving_pairs
+
+    def __post_init__(self) -> None:
+        self.pairs = _improving_pairs(self.cost, self.ids, self.heard, self.cfg.min_gain)
 
     def gain(self, cyc: list[int]) -> float:
         """Sum e_cur - sum e_new of the cycle of rows ``cyc``."""
@@ -192,7 +196,8 @@ class _Ctx:
         members = _members(agents, target, pic, cfg, heard)
         if members is None:
             return None
-        if _pair_first(cost, ids, heard, {*agents, *members}, cfg.min_gain):
+        parts = [k for k, a in enumerate(ids) if a in agents or a in members]
+        if self.pairs[parts].any():  # pairs first: select_partner picks them
             return None
         cycle = tuple(Member(a, pic.slot_of(a), pic.epoch_of(a)) for a in agents[2:])
         return CyclePick(agents[1], cycle, tuple(Member(m, pic.slot_of(m), pic.epoch_of(m))
@@ -224,20 +229,15 @@ def _members(agents: list[int], target: dict[int, int], pic: SlotView, cfg: Swap
     return members
 
 
-def _pair_first(cost: np.ndarray, ids: list[int], heard: dict[int, frozenset[int]],
-                parts: set[int], min_gain: float) -> bool:
-    """Whether a pair of the view that hear each other improves by more than the minimum
-    gain and touches ``parts``: pairs go first (swap_select.select_partner picks them)."""
-    idx = [k for k, a in enumerate(ids) if a in parts]
+def _improving_pairs(cost: np.ndarray, ids: list[int], heard: dict[int, frozenset[int]],
+                     min_gain: float) -> np.ndarray:
+    """(m, m) bool: rows i, j hear each other and exchanging them gains more than the
+    minimum gain (what swap_select.select_partner would pick)."""
     diag = np.diag(cost)
-    for i in idx:
-        for j in range(len(ids)):
-            if j == i or ids[j] not in heard[ids[i]] or ids[i] not in heard.get(ids[j], ()):
-                continue
-            cur = diag[i] + diag[j]
-            if improves(cur, cost[i, j] + cost[j, i], min_gain):
-                return True
-    return False
+    cur = diag[:, None] + diag[None, :]
+    out = improves(cur, cost + cost.T, min_gain)
+    talk = np.array([[a != c and c in heard[a] and a in heard[c] for c in ids] for a in ids])
+    return np.asarray(out & talk)
 
 
 def cycle_vote(t: float, pr: Prepare, slots: SlotView, view: LocalView,
