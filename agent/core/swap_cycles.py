@@ -98,7 +98,9 @@ def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView
     long_ = sorted((k for c in cycles if len(c) > cfg.max_cycle_len for k in c),
                    key=lambda k: ids[k])
     used: set[int] = set()
-    for cyc in [*short, *_three_cycles(ctx, long_[:FALLBACK_MAX])]:
+    for tried, cyc in enumerate([*short, *_three_cycles(ctx, long_[:FALLBACK_MAX])]):
+        if tried >= MAX_TRIED:
+            break
         agents = [ids[k] for k in cyc]
         if used & set(agents):
             continue
@@ -115,6 +117,9 @@ def select_cycle(me: int, view: LocalView, fresh: list[Broadcast], pic: SlotView
 # optimum's cycles of length <= K are local, and a view of 1,000 would cost a 1000 x 1000
 # LAP per agent per instant.
 VIEW_MAX = 48
+# Candidate cycles examined per selection, best first (each costs the member and range
+# checks; the rest wait for a later instant).
+MAX_TRIED = 32
 # The 3-cycle fallback looks at most at this many agents of the view's too-long cycles (its
 # cost grows with their cube; agents of one neighbourhood compute the same set).
 FALLBACK_MAX = 24
@@ -153,7 +158,7 @@ def _three_cycles(ctx: _Ctx, rows: list[int]) -> list[list[int]]:
     ok &= improves(cur, new, ctx.cfg.min_gain)
     i, j, k = np.nonzero(ok)
     gain = (cur - new)[i, j, k]
-    order = np.lexsort((idx[k], idx[j], idx[i], -gain))
+    order = np.lexsort((idx[k], idx[j], idx[i], -gain))[:MAX_TRIED]
     return [[rows[int(i[o])], rows[int(j[o])], rows[int(k[o])]] for o in order]
 
 
@@ -192,6 +197,8 @@ class _Ctx:
             return None
         if any(a not in heard[c] for a in agents for c in agents if a != c):
             return None  # every partner must hear the others to re-evaluate the cycle
+        if self.pairs[cyc].any():  # pairs first (select_partner picks them); members below
+            return None
         target = {ids[k]: self.slots[nxt[k]] for k in cyc}
         members = _members(agents, target, pic, cfg, heard)
         if members is None:
