@@ -251,9 +251,10 @@ def _edges(slot_adj: np.ndarray, slot_of: np.ndarray) -> tuple[tuple[int, int], 
     return tuple(zip(ii.tolist(), jj.tolist(), strict=True))
 
 
-def _pair_v(fd: FieldData, t: float, agents: tuple[int, int],
-            slots: tuple[int, int]) -> float:
-    """V_a + V_b at ``t`` with the pair in ``slots`` (0-based) instead of its own."""
+def _pair_v(fd: FieldData, t: float, agents: tuple[int, ...],
+            slots: tuple[int, ...]) -> float:
+    """Sum of V_a at ``t`` over ``agents`` (a pair or a cycle) in ``slots`` (0-based)
+    instead of their own."""
     total = 0.0
     tt = np.array([t])
     for a, s in zip(agents, slots, strict=True):
@@ -274,28 +275,29 @@ def _swaps(rec: Recording, fd: FieldData) -> list[dict[str, Any]]:
         if ev.kind != SWAP_EVENT:
             continue
         d = ev.data
-        try:
+        try:  # a pair, or a k-party cycle: agents[i] takes the slot agents[i + 1] held
             t = float(d["t"])
-            a, b = (int(x) for x in d["agents"])
-            sa, sb = (int(x) for x in d["slots_before"])
+            ags = [int(x) for x in d["agents"]]
+            before = [int(x) for x in d["slots_before"]]
         except (KeyError, TypeError, ValueError):
             continue
-        if not (math.isfinite(t) and 1 <= a <= n and 1 <= b <= n and a != b and
-                1 <= sa <= n and 1 <= sb <= n):
+        if not (math.isfinite(t) and 2 <= len(ags) == len(before) == len(set(ags))
+                and all(1 <= x <= n for x in (*ags, *before))):
             continue
-        ident = d.get("txn") or (round(t, 4), a, b)
+        ident = d.get("txn") or (round(t, 4), *ags)
         if ident in seen:
             continue
         seen.add(ident)
         rec_d = dict(d)
         rec_d["t"] = t
-        rec_d["agents"], rec_d["slots_before"] = [a, b], [sa, sb]
-        rec_d["slots_after"] = [sb, sa]
+        after = before[1:] + before[:1]
+        rec_d["agents"], rec_d["slots_before"], rec_d["slots_after"] = ags, before, after
         tv = np.array([t])
+        idx = tuple(a - 1 for a in ags)
         others = sum(float(np.interp(tv, tr.tau_s, tr.v_i)[0])
-                     for k, tr in enumerate(fd.tracks) if k not in (a - 1, b - 1))
-        rec_d["V_before"] = others + _pair_v(fd, t, (a - 1, b - 1), (sa - 1, sb - 1))
-        rec_d["V_after"] = others + _pair_v(fd, t, (a - 1, b - 1), (sb - 1, sa - 1))
+                     for k, tr in enumerate(fd.tracks) if k not in idx)
+        rec_d["V_before"] = others + _pair_v(fd, t, idx, tuple(s - 1 for s in before))
+        rec_d["V_after"] = others + _pair_v(fd, t, idx, tuple(s - 1 for s in after))
         out.append(rec_d)
     out.sort(key=lambda r: r["t"])
     return out
@@ -366,12 +368,12 @@ def _snapshots(swaps: list[dict[str, Any]], fd: FieldData, sc: Scenario) -> list
         if len(out) >= _MAX_SNAPSHOTS:
             break
         t = sw["t"]
-        a, b = sw["agents"][0] - 1, sw["agents"][1] - 1
+        ags = [a - 1 for a in sw["agents"]]
         before = fd.slots(np.array([t]))[:, 0]
-        before[a], before[b] = sw["slots_before"][0] - 1, sw["slots_before"][1] - 1
         after = before.copy()
-        after[a], after[b] = before[b], before[a]
-        hl = tuple(sorted((a, b)))
+        for a, s0, s1 in zip(ags, sw["slots_before"], sw["slots_after"], strict=True):
+            before[a], after[a] = s0 - 1, s1 - 1
+        hl = tuple(sorted(ags))
         snap(t, "before", before, hl)
         snap(t, "after", after, hl)
     if sc.snapshot_t_s <= fd.t_end_s:
