@@ -6,6 +6,7 @@ Assumption 6 and a positive gain at every commit)."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import msgpack
@@ -15,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from protocol_harness import FAST_TIMERS, Params, Swarm
 from scipy.optimize import linear_sum_assignment
+from test_swap_properties import fault_params
 
 from agent.core.auction import assignment_costs, permutation_cycles
 from agent.core.slots import SlotView
@@ -253,3 +255,12 @@ def test_arbitrary_cycle_messages_never_break_an_agent(kind, partner, slots, epo
     for _ in range(40):  # its timers, and the others' answers, resolve whatever it locked
         sw.step(instant=False)
     sw.check()
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(prm=fault_params(), k=st.integers(3, 5), walk=st.sampled_from([0.05, 0.2]))
+def test_cycles_under_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm, k, walk):
+    """The slot safety invariant after settling (docs/swap-protocol.md, "Faults") with
+    cycles on: a partition may leave a cycle partner in doubt; the fence and the conflict
+    move repair it."""
+    Swarm(dataclasses.replace(prm, max_cycle_len=k, walk=walk), FAST_TIMERS).run()
