@@ -82,6 +82,7 @@ from agent.core.swap_types import (
     LocalView,
     Moved,
     MoveDoubt,
+    OfferedClaims,
     Outbox,
     ParticipantTxn,
     Phase,
@@ -142,11 +143,7 @@ class SwapAgent:
         self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
         self._last_absent: frozenset[int] = frozenset()
-        # (slot b, E_T) of my aborted swaps: a partner in doubt takes my claim (b, E_T) for
-        # the commit, so I must never reach it otherwise (a move, another swap)
-        self._offered: set[tuple[int, int]] = set()
-        # of an aborted cycle's: the participants not yet heard unlocked from it since
-        self._offer_wait: dict[tuple[int, int], tuple[TxnId, float, set[int]]] = {}
+        self._offered = OfferedClaims()  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
         self._view: LocalView | None = None
@@ -225,8 +222,7 @@ class SwapAgent:
             for k, d in list(self._move_doubt.items()):
                 if d.prep.src == b.agent and b.t_s > d.prep.t_s:
                     del self._move_doubt[k]
-        if self._offer_wait:
-            self._release_offers(b)
+        self._offered.heard(b)
         out = self._dispatch("broadcast", t, b)
         if self._timed_out:  # an initiator given up on shows it committed after all
             for txn, pr in list(self._timed_out.items()):
@@ -489,33 +485,14 @@ class SwapAgent:
 
     def _reserved(self, slot: int, epoch: int) -> bool:
         """Whether my claim (slot, epoch) would be an aborted swap's commit evidence."""
-        off = self._offered
-        if off:
-            for k in [k for k in off if k[1] <= self.epoch]:
-                off.discard(k)  # my epochs only grow: never again reachable
-                self._offer_wait.pop(k, None)
-        return (slot, epoch) in off
-
-    def _release_offers(self, b: Broadcast) -> None:
-        """An aborted cycle's claim (b, E_T) is reserved while a participant may be in doubt
-        on it; once each has broadcast after the abort without its lock, nobody reads the
-        claim as that cycle's commit, and the cycle may be tried again (a pair's stays
-        reserved until the initiator's epoch passes it, as before cycles)."""
-        for key, (txn, t_abort, left) in list(self._offer_wait.items()):
-            if b.agent in left and b.t_s > t_abort and b.lock != txn:
-                left.discard(b.agent)
-                if not left:
-                    del self._offer_wait[key]
-                    self._offered.discard(key)
+        return self._offered.reserved(slot, epoch, self.epoch)
 
     def _abort(self, t: float, reason: str) -> list[Action]:
         c = self._coord
         assert c is not None
         pr = c.prep
         if pr.partner is not None:
-            self._offered.add((pr.slot_b, pr.new_epoch))
-            if pr.cycle:  # released once nobody can be in doubt on it (on_broadcast)
-                self._offer_wait[(pr.slot_b, pr.new_epoch)] = (pr.txn, t, set(pr.participants()))
+            self._offered.add(pr, t)
         dec = Decision(pr.txn, False, pr.partner, pr.slot_a, pr.slot_b, 0)
         locked = [a for a in sorted(pr.participants())
                   if a not in c.votes or c.votes[a].yes]

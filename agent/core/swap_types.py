@@ -28,8 +28,9 @@ from agent.core.swap_messages import (
 from gscommon.scenario import Scenario
 
 __all__ = ["DEFAULT_MOVE_MARGIN", "TRANSITIONS", "Action", "Committed", "Event",
-           "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved", "Outbox",
-           "ParticipantTxn", "Phase", "Send", "SlotChange", "SwapConfig", "SwapTimers"]
+           "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved",
+           "OfferedClaims", "Outbox", "ParticipantTxn", "Phase", "Send", "SlotChange",
+           "SwapConfig", "SwapTimers"]
 
 # A move for cost alone must lower the mover's own cost (Algorithm 1's criterion for one
 # agent at a goal) by more than this: with the "paper" criterion, |e1|^2 + |e2|^2 of an agent
@@ -278,3 +279,38 @@ class Outbox:
     decision: Decision
     deadline: dict[int, float]  # recipient -> stop retransmitting
     next_retx: float
+
+
+class OfferedClaims:
+    """(slot b, E_T) of an initiator's aborted swaps: a partner in doubt takes the
+    initiator's claim (b, E_T) for the commit, so the initiator must never reach it otherwise
+    (a move, another swap). A pair's stays reserved until the initiator's epoch passes it; an
+    aborted cycle's is released once every participant has broadcast after the abort without
+    its lock (nobody can be in doubt on it then: docs/swap-protocol.md "k-party cycles")."""
+
+    def __init__(self) -> None:
+        self.claims: set[tuple[int, int]] = set()
+        self._wait: dict[tuple[int, int], tuple[TxnId, float, set[int]]] = {}
+
+    def add(self, pr: Prepare, t: float) -> None:
+        key = (pr.slot_b, pr.new_epoch)
+        self.claims.add(key)
+        if pr.cycle:
+            self._wait[key] = (pr.txn, t, set(pr.participants()))
+
+    def reserved(self, slot: int, epoch: int, my_epoch: int) -> bool:
+        """Whether the claim (slot, epoch) is reserved; ``my_epoch``: the initiator's own."""
+        if self.claims:
+            for k in [k for k in self.claims if k[1] <= my_epoch]:
+                self.claims.discard(k)  # its epochs only grow: never again reachable
+                self._wait.pop(k, None)
+        return (slot, epoch) in self.claims
+
+    def heard(self, b: Broadcast) -> None:
+        """A broadcast: the participants of an aborted cycle seen unlocked from it since."""
+        for key, (txn, t_abort, left) in list(self._wait.items()):
+            if b.agent in left and b.t_s > t_abort and b.lock != txn:
+                left.discard(b.agent)
+                if not left:
+                    del self._wait[key]
+                    self.claims.discard(key)
