@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 from agent.core.swap_types import SwapTimers
 
-__all__ = ["FIELD_DECISION_HOP_S", "FIELD_LOCK_TTL_S", "FIELD_STALE_BEACONS",
-           "FIELD_VOTE_TIMEOUT_S", "Pacer", "field_swap_timers"]
+__all__ = ["FIELD_DECISION_HOP_S", "FIELD_LOCK_TTL_S", "FIELD_RETRANSMIT_MAX_S",
+           "FIELD_STALE_BEACONS", "FIELD_VOTE_TIMEOUT_S", "Pacer", "field_swap_timers"]
 
 # PREPARE out and every vote back, from the instant's stamp, in the mission-start burst:
 # measured on arrival at most 98 ms at N = 5 (Example 1) and 214 ms at N = 14 (grid)
@@ -29,6 +29,12 @@ FIELD_VOTE_TIMEOUT_S = 0.25
 # 0.6 s, and a shorter TTL would only free a crashed initiator's members sooner
 FIELD_DECISION_HOP_S = 0.35
 FIELD_LOCK_TTL_S = FIELD_VOTE_TIMEOUT_S + FIELD_DECISION_HOP_S
+# timer-driven repeats (PREPARE, decision, QUERY) back off from retransmit_s (20 ms) by
+# doubling up to this (agent/runtime/swapper.py Backoff): at N = 14 on 2 cores hops took
+# 100 ms-1.5 s once the machine saturated, and a 20 ms period then multiplied every slow
+# transaction's traffic ~10-fold (an aborted one: ~500 messages); 160 ms keeps a repeat
+# well inside the in-doubt timeout (1 s) and within the vote timeout (250 ms)
+FIELD_RETRANSMIT_MAX_S = 0.16
 FIELD_STALE_BEACONS = 5.0  # a neighbour's beacon older than this many periods is not used
 
 

@@ -51,7 +51,7 @@ from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
 from agent.runtime.zsession import open_session
 from agent.streams import beacon_every, position_rate_hz, ready_token_wanted, wants_leader_stream
-from agent.timing import field_swap_timers
+from agent.timing import FIELD_RETRANSMIT_MAX_S, field_swap_timers
 from gscommon.binding import COMMAND_AHEAD_US
 from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys
@@ -120,7 +120,8 @@ class Agent:
         self._prof = TickProfile(float(prof_s)) if prof_s else None
         self.swapper = SwapAdapter(self.core, self._send_swap, self._event,
                                    field_swap_timers(self.rate_hz, self._beacon_every),
-                                   feed_period_s=1.0)
+                                   feed_period_s=1.0,
+                                   retransmit_max_s=FIELD_RETRANSMIT_MAX_S)
         self._instants = InstantSchedule(sc.assignment.start_s, sc.assignment.period_s)
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
@@ -220,9 +221,12 @@ class Agent:
         """Drain the swap inbox and the ground commands (``path``: who drains, counted)."""
         t = now_us * 1e-6
         n = 0
+        view = None  # one view per drain: its inputs (t, the polled estimates) do not change
         for sw in self.inbox.swaps():
             n += 1
-            self.swapper.on_swap(t, sw, self.swapper.view(t, self._p, self._v))
+            if view is None:
+                view = self.swapper.view(t, self._p, self._v)
+            self.swapper.on_swap(t, sw, view)
         for cmd in self.inbox.commands(now_us):
             self._on_command(cmd)
         if n:
@@ -463,6 +467,8 @@ class Agent:
             self.counters[f"{name}_wakeups"] = arr.wakeups  # event-loop wake-ups on arrival
             if arr.dropped:
                 self.counters[f"{name}_inbox_dropped"] = arr.dropped
+        if (bo := self.swapper.backoff) is not None and bo.held:
+            self.counters["swap_retx_held"] = bo.held  # repeats the backoff held back
         self._event(EventKind.AGENT_STOP, vehicle=self.sup.state.value,
                     faults=self._faults(), counters=dict(self.counters),
                     swap_hops=self.inbox.hops.as_dict(),

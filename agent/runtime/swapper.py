@@ -6,6 +6,23 @@ messages and events. The machine keeps its claims in the follower core's slot vi
 (agent/core/slots.py), so its slot changes are the core's. No decisions here.
 Protocol time is the wall clock in seconds, the clock estimate stamps use.
 
+Two things the field needs and the lockstep simulator does not, both output-side only (the
+machine's decisions are unchanged):
+
+* **Retransmissions back off** (:class:`Backoff`): the machine re-sends a PREPARE, a
+  decision and a QUERY every ``retransmit_s`` / ``query_period_s`` until answered. When
+  hops are slower than that period (a saturated 2-core machine at N = 14: 100 ms-1.5 s),
+  every slow transaction multiplied its traffic (an aborted one sent ~500 messages in a
+  measured run) and the queues it filled made the next hops slower still. A repeat of the
+  same message to the same agent from a *timer* (``on_tick``) goes out only after 1, 2, 4,
+  ... times ``retransmit_s`` (at most ``retransmit_max_s``) since the last copy that went
+  out; first sends and answers to a message are never held back. Retransmissions only
+  serve liveness (a message may be lost anyway), so holding some back cannot break safety.
+* **Sends before reports**: the machine's sends go out before the events that report its
+  step (``slot_change``, ``swap``, ...), which cost a log line and a publish each; the
+  ``swap_initiate`` event is the exception, emitted before its PREPAREs, so that the
+  benches' initiation stamp is not moved later by the sends.
+
 What the wire layer cannot check is checked here, before the machine sees a message: the
 protocol message's own sender (``src``; a PREPARE's and a decision's initiator) must be the
 Swap's ``src``, which the inbox has bound to the key (``sender_mismatch``), and a PREPARE
@@ -48,7 +65,49 @@ from gscommon.ids import AgentId
 from gscommon.kinds import EventKind, swap_event_kind
 from gscommon.wire import Estimate, Swap
 
-__all__ = ["SwapAdapter", "broadcast_of"]
+__all__ = ["Backoff", "SwapAdapter", "broadcast_of"]
+
+_PRUNE_AFTER_S = 3.0  # a (dest, message) not sent for this long is forgotten (ack_timeout 1.5)
+
+
+@dataclass
+class Backoff:
+    """Spacing of timer-driven repeats of one message to one agent: after a copy goes out,
+    the next may go ``base_s`` later, then 2, 4, ... times that, at most ``max_s``
+    (exponential backoff, as TCP's and CoAP's retransmission timers do). ``held`` counts
+    the repeats held back."""
+
+    base_s: float
+    max_s: float
+    held: int = 0
+    _last: dict[tuple[int, Any], tuple[float, float]] = field(
+        default_factory=dict)  # (dest, message) -> (when the last copy went out, interval)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.base_s <= self.max_s:
+            raise ValueError(f"backoff: need 0 < base_s <= max_s, got base_s={self.base_s}, "
+                             f"max_s={self.max_s}")
+
+    def allow(self, t: float, dest: int, msg: Any, repeat: bool) -> bool:
+        """Whether ``msg`` may go to ``dest`` at ``t``; ``repeat``: the machine's timer
+        re-sends it (a first send or an answer always goes)."""
+        key = (dest, msg)
+        last = self._last.get(key)
+        if last is None:
+            self._last[key] = (t, self.base_s)
+            if len(self._last) > 256:
+                self._prune(t)
+            return True
+        sent, gap = last
+        if repeat and t < sent + gap - 1e-9:
+            self.held += 1
+            return False
+        self._last[key] = (t, min(2 * gap, self.max_s) if repeat else gap)
+        return True
+
+    def _prune(self, t: float) -> None:
+        for k in [k for k, (sent, _) in self._last.items() if t - sent > _PRUNE_AFTER_S]:
+            del self._last[k]
 
 
 def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
@@ -76,6 +135,7 @@ class SwapAdapter:
     emit: Callable[..., None]  # event(kind, **data)
     timers: SwapTimers = field(default_factory=SwapTimers)
     feed_period_s: float = 0.0  # 0: every estimate reaches the machine
+    retransmit_max_s: float | None = None  # timer repeats back off up to this; None: no backoff
     errors: int = 0
     swaps: int = 0
     _broadcasts: dict[int, Broadcast] = field(default_factory=dict)  # index -> converted
@@ -90,6 +150,8 @@ class SwapAdapter:
         self.sm = SwapAgent(core.agent_id - 1, core.slot, cfg, core.epoch, slots=core.slots)
         self._ahead_s = max_ahead_us(core.control_dt_s) * 1e-6
         self._gate = FaultGate(1.0)
+        self.backoff = (None if self.retransmit_max_s is None
+                        else Backoff(self.timers.retransmit_s, self.retransmit_max_s))
 
     @property
     def lock(self) -> tuple[int, int] | None:
@@ -183,30 +245,45 @@ class SwapAdapter:
         if instant:
             assert view is not None
             self._apply(self.sm.on_instant(t_s, view), t_s)
-        self._apply(self.sm.on_tick(t_s, view), t_s)
+        self._apply(self.sm.on_tick(t_s, view), t_s, timer=True)
 
     # ------------------------------------------------------------------ outputs
-    def _apply(self, actions: list[Action], t_s: float) -> None:
+    def _apply(self, actions: list[Action], t_s: float, timer: bool = False) -> None:
+        """Carry out the machine's actions: the initiation's event, then every send, then
+        the other reports (module docstring); ``timer``: they come from ``on_tick``, so a
+        send that repeats an earlier one is a retransmission (:class:`Backoff`)."""
+        for a in actions:
+            if isinstance(a, Event) and a.kind == "initiate":
+                self._report(a)
         for a in actions:
             if isinstance(a, Send):
+                if self.backoff is not None and not self.backoff.allow(t_s, a.dest, a.msg,
+                                                                       timer):
+                    continue
                 body: dict[str, Any] = a.msg.to_dict()
                 dest = AgentId(a.dest + 1)
                 self.send(dest, Swap(AgentId(self.core.agent_id), dest, body), a.reliable)
-            elif isinstance(a, SlotChange):
-                self.emit(EventKind.SLOT_CHANGE, txn=str(a.txn), old_slot=a.old_slot + 1,
-                          new_slot=a.new_slot + 1, epoch=a.epoch)
-            elif isinstance(a, Committed):
-                self.swaps += 1
-                rec = a.record.as_dict()
-                rec["t_wall"] = rec["t"]
-                rec["t"] = round(self.core.mission_t_s, 4)  # mission clock, as in the sim
-                rec["txn"] = str(a.txn)
-                self.emit(EventKind.SWAP, **rec)
-            elif isinstance(a, Moved):
-                data = a.as_dict()
-                data["t_wall"] = data["t"]
-                data["t"] = round(self.core.mission_t_s, 4)
-                self.emit(EventKind.SLOT_MOVE, **data)
-            elif isinstance(a, Event):
-                self.emit(swap_event_kind(a.kind), txn=str(a.txn) if a.txn else None,
-                          detail=a.detail[:200])
+        for a in actions:
+            if not isinstance(a, Send) and not (isinstance(a, Event) and a.kind == "initiate"):
+                self._report(a)
+
+    def _report(self, a: Action) -> None:
+        """The event (or record) an action reports."""
+        if isinstance(a, SlotChange):
+            self.emit(EventKind.SLOT_CHANGE, txn=str(a.txn), old_slot=a.old_slot + 1,
+                      new_slot=a.new_slot + 1, epoch=a.epoch)
+        elif isinstance(a, Committed):
+            self.swaps += 1
+            rec = a.record.as_dict()
+            rec["t_wall"] = rec["t"]
+            rec["t"] = round(self.core.mission_t_s, 4)  # mission clock, as in the sim
+            rec["txn"] = str(a.txn)
+            self.emit(EventKind.SWAP, **rec)
+        elif isinstance(a, Moved):
+            data = a.as_dict()
+            data["t_wall"] = data["t"]
+            data["t"] = round(self.core.mission_t_s, 4)
+            self.emit(EventKind.SLOT_MOVE, **data)
+        elif isinstance(a, Event):
+            self.emit(swap_event_kind(a.kind), txn=str(a.txn) if a.txn else None,
+                      detail=a.detail[:200])

@@ -138,3 +138,77 @@ def test_a_future_stamped_prepare_or_one_speaking_for_another_agent_is_dropped(p
     assert [k for k, _ in events] == ["fault"] and events[0][1]["what"] == "sender mismatch"
     ad.on_swap(t, Swap(1, 2, _prepare_from_1(t + 0.039).to_dict()), view)
     assert [d for d, _ in sent] == [1]  # answered (a vote to 1)
+
+
+def _sending_adapter(sc, sent: list) -> SwapAdapter:
+    core = FollowerCore(sc, 1, 0.01)
+    core.est = np.zeros((3, sc.dim))
+    return SwapAdapter(core, lambda d, m, r: sent.append((d, m.body["kind"])),
+                       lambda *a, **k: None, SwapTimers(), retransmit_max_s=0.16)
+
+
+def test_timer_retransmissions_back_off_but_first_sends_and_answers_never_wait(pentagon):
+    """The machine re-offers an unacknowledged ABORT to two members every 20 ms for its
+    0.6 s lock TTL (30 copies each): the field sends it after 0, 20, 60, 140, 300, 460 ms
+    (gaps 20, 40, 80, 160, 160 ms: 6 copies each). A new message from the same tick goes
+    out at once, and the same decision sent as an answer (to a QUERY) is never held."""
+    from agent.core.swap_messages import Decision, TxnId
+    sent: list[tuple[int, str]] = []
+    ad = _sending_adapter(pentagon, sent)
+    abort = Decision(TxnId(0, 3), False, 1, 0, 1, 0)
+    t0 = 50.0
+    ad._apply([Send(1, abort), Send(2, abort)], t0)  # the abort itself (from a vote)
+    offers: list[float] = []
+
+    def tick(t, view=None):
+        offers.append(t)
+        return [Send(1, abort), Send(2, abort)]
+
+    ad.sm.on_tick = tick  # type: ignore[method-assign]
+    times: list[float] = []
+    for k in range(1, 31):  # the machine's retransmit_s = 20 ms, through the lock TTL
+        n = len(sent)
+        ad.on_tick(t0 + 0.02 * k, None, False)
+        if len(sent) > n:
+            times.append(round(0.02 * k, 3))
+    assert len(offers) == 30
+    assert times == [0.02, 0.06, 0.14, 0.3, 0.46]
+    assert len(sent) == 2 * 6 and ad.backoff is not None and ad.backoff.held == 2 * 25
+    new = Decision(TxnId(0, 4), False, 1, 0, 1, 0)
+    ad.sm.on_tick = lambda t, view=None: [Send(1, abort), Send(1, new)]  # type: ignore
+    n = len(sent)
+    ad.on_tick(t0 + 0.61, None, False)  # 150 ms after the last copy: only the new one
+    assert len(sent) == n + 1
+    ad._apply([Send(1, abort)], t0 + 0.62)  # an answer (on_swap's path): at once
+    assert len(sent) == n + 2
+
+
+def test_without_backoff_every_offer_goes_out(pentagon):
+    """retransmit_max_s None (the default, as the lockstep sim runs): the machine's timer
+    alone paces the repeats."""
+    from agent.core.swap_messages import Query, TxnId
+    sent: list[tuple[int, str]] = []
+    core = FollowerCore(pentagon, 1, 0.01)
+    core.est = np.zeros((3, pentagon.dim))
+    ad = SwapAdapter(core, lambda d, m, r: sent.append((d, m.body["kind"])),
+                     lambda *a, **k: None, SwapTimers())
+    ad.sm.on_tick = lambda t, view=None: [Send(2, Query(TxnId(2, 1), 0))]  # type: ignore
+    for k in range(10):
+        ad.on_tick(1.0 + 0.05 * k, None, False)
+    assert ad.backoff is None and sent == [(3, "query")] * 10
+
+
+def test_sends_go_out_before_the_events_that_report_them_but_after_the_initiation(pentagon):
+    """A commit's decisions leave before its slot_change / swap events are logged and
+    published; the swap_initiate event (the benches' start stamp) still comes first."""
+    from agent.core.swap_messages import Query, TxnId
+    from agent.core.swap_types import SlotChange
+    order: list[str] = []
+    core = FollowerCore(pentagon, 1, 0.01)
+    ad = SwapAdapter(core, lambda d, m, r: order.append("send"),
+                     lambda kind, **k: order.append(str(kind)), SwapTimers())
+    txn = TxnId(0, 1)
+    ad._apply([Event(1.0, "initiate", txn, "with 2"), SlotChange(1.0, txn, 0, 1, 1),
+               Send(1, Query(txn, 0)), Event(1.0, "abort", txn, "x"),
+               Send(2, Query(txn, 0))], 1.0)
+    assert order == ["swap_initiate", "send", "send", "slot_change", "swap_abort"]
