@@ -11,7 +11,10 @@ publish -> receive p50/p99, estimates received per second, and application paylo
 per second each agent publishes (estimates + telemetry; zenoh framing not included).
 After the runs of an N, a line pools every run's swap transactions: commit latency
 (initiation -> the partner applied) p50/p90/p99/max, split at the initiator's commit
-(PREPARE + votes | COMMIT), and the aborts by reason. --cmd-rtt adds ground-command round
+(PREPARE + votes | COMMIT), and the aborts by reason; a second line pools the per-hop
+latencies every agent measured (send stamp -> handled, agent/runtime/hops.py, from the
+agents' ``agent_stop`` events) per message kind, with the swap messages they sent and the
+timer repeats their retransmission backoff held back (agent/runtime/swapper.py). --cmd-rtt adds ground-command round
 trips in the window (cmd -> ack: how long an agent takes to act on a message it was sent,
 once the start-up burst is over).
 
@@ -112,6 +115,11 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
     finally:
         procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
         if watch is not None:
+            if swaps is not None:  # the agents' agent_stop events: their hops and counters
+                with contextlib.suppress(Exception):
+                    time.sleep(0.3)
+                    watch.drain()
+                    swaps.add_stops(watch.events)
             watch.close()
         if session is not None:
             session.close()
@@ -260,6 +268,22 @@ class SwapTimes:
         self.apply: list[float] = []
         self.aborts: Counter[str] = Counter()
         self.cmd_rtt: list[float] = []
+        self.hops: dict[str, list[float]] = defaultdict(list)  # kind -> ms (agent_stop)
+        self.sent: Counter[str] = Counter()  # swap_tx, swap_retx_held summed over agents
+        self._stops: set[tuple[int, int]] = set()
+
+    def add_stops(self, events: Iterable[Event]) -> None:
+        """Pool the per-hop latencies (agent/runtime/hops.py) and the swap message counters
+        of every ``agent_stop`` in ``events`` (each once)."""
+        for e in events:
+            if e.kind != "agent_stop" or (e.agent, e.t_us) in self._stops:
+                continue
+            self._stops.add((e.agent, e.t_us))
+            for kind, xs in (e.data.get("swap_hops") or {}).get("samples", {}).items():
+                self.hops[kind].extend(float(x[0]) for x in xs)
+            counters = e.data.get("counters") or {}
+            for k in ("swap_tx", "swap_retx_held"):
+                self.sent[k] += int(counters.get(k, 0))
 
     def add(self, events: Iterable[Event]) -> None:
         t_init: dict[str, int] = {}
@@ -291,9 +315,13 @@ class SwapTimes:
             s = sorted(xs)
             p50, p90, p99 = (s[min(len(s) - 1, int(f * len(s)))] for f in (0.5, 0.9, 0.99))
             return f"p50 {p50:.1f} p90 {p90:.1f} p99 {p99:.1f} max {s[-1]:.1f}"
+        hops = "  ".join(f"{k} {q(v)}" for k, v in sorted(self.hops.items()))
         return (f"      swaps pooled: n={len(self.commit)}  commit (init -> partner applied) "
                 f"{q(self.commit)} ms;  init -> initiator commit {q(self.vote)};  "
                 f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}"
+                + (f"\n      hops (send -> handled, ms): {hops};  swap messages sent "
+                   f"{self.sent['swap_tx']}, repeats held back {self.sent['swap_retx_held']}"
+                   if self.hops else "")
                 + (f"\n      command round trips (cmd -> ack): n={len(self.cmd_rtt)} "
                    f"{q(self.cmd_rtt)} ms" if self.cmd_rtt else ""))
 
