@@ -15,8 +15,8 @@ After the runs of an N, a line pools every run's swap transactions: commit laten
 latencies every agent measured (send stamp -> handled, agent/runtime/hops.py, from the
 agents' ``agent_stop`` events) per message kind, with the swap messages they sent and the
 timer repeats their retransmission backoff held back (agent/runtime/swapper.py).
---cmd-rtt adds ground-command round trips in the window (cmd -> ack: how long an agent takes to act on a message it was sent,
-once the start-up burst is over).
+--cmd-rtt adds ground-command round trips in the window (cmd -> ack: how long an agent
+takes to act on a message it was sent, once the start-up burst is over).
 
 During the same window bench/baseline_loop.py (a bare asyncio 100 Hz loop with a zenoh
 session on the swarm's router) runs beside the swarm, so the machine's load affects both
