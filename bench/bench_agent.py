@@ -79,6 +79,36 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in vals.items()}
 
 
+def _sched(procs: Procs) -> tuple[float, dict[str, tuple[int, int]]]:
+    """(monotonic s, per child process: on-CPU ns and run-queue wait ns summed over its
+    threads, from /proc/<pid>/task/*/schedstat, the kernel's scheduler statistics, as
+    bench/bench_start_burst.py samples them; threads gone since are not counted)."""
+    out: dict[str, tuple[int, int]] = {}
+    for name, p in procs.procs.items():
+        cpu = wait = 0
+        with contextlib.suppress(OSError):
+            for task in Path(f"/proc/{p.pid}/task").iterdir():
+                with contextlib.suppress(OSError, ValueError):
+                    c, w, _ = (task / "schedstat").read_text().split()
+                    cpu, wait = cpu + int(c), wait + int(w)
+        out[name] = (cpu, wait)
+    return time.monotonic(), out
+
+
+def _wait_line(label: str, a: tuple[float, dict[str, tuple[int, int]]],
+               b: tuple[float, dict[str, tuple[int, int]]]) -> str:
+    """Run-queue wait between two :func:`_sched` samples, ms per s (1000 = one thread
+    runnable but waiting all the time): the agents' median and max, router, plant, leader."""
+    dt = max(1e-3, b[0] - a[0])
+
+    def w(name: str) -> float:
+        return (b[1].get(name, (0, 0))[1] - a[1].get(name, (0, 0))[1]) / 1e6 / dt
+    agents = sorted(w(k) for k in b[1] if k.startswith("agent"))
+    med = statistics.median(agents) if agents else -1.0
+    return (f"{label} agents median {med:.0f} max {agents[-1] if agents else -1:.0f}, router "
+            f"{w('router'):.0f}, plant {w('plant'):.0f}, leader {w('leader'):.0f}")
+
+
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = (),
           swaps: SwapTimes | None = None, cmd_rtt: bool = False) -> dict[str, float]:
@@ -99,27 +129,32 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
         wait_for(lambda: watch.mission_time_s() > 0, 60 + 8 * n, "mission start")
+        s0 = _sched(procs)
         ready_s = time.monotonic() - t_start
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
+        s1 = _sched(procs)
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
         probe = _probe(ports.endpoint, ports.swarm, window_s) if cmd_rtt else None
         med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
+        waits = (_wait_line("run-queue wait ms/s, mission 0-2 s:", s0, s1) + ";  "
+                 + _wait_line("window:", s1, _sched(procs)))
         if swaps is not None:
             swaps.add(watch.events)
             if probe is not None:
                 out, _ = probe.communicate(timeout=30)
                 swaps.cmd_rtt.extend(json.loads(out.strip().splitlines()[-1]))
         print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
-              f"dead {sorted(procs.dead()) or '-'}", flush=True)
+              f"dead {sorted(procs.dead()) or '-'}\n      {waits}", flush=True)
     finally:
-        procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
+        agents = [f"agent{i}" for i in range(1, n + 1)]
+        procs.stop(order=agents, only=agents)  # the router still up: their agent_stop events
+        if watch is not None and swaps is not None:  # carry their hops and counters
+            time.sleep(0.3)
+            watch.drain()
+            swaps.add_stops(watch.events)
+        procs.stop()
         if watch is not None:
-            if swaps is not None:  # the agents' agent_stop events: their hops and counters
-                with contextlib.suppress(Exception):
-                    time.sleep(0.3)
-                    watch.drain()
-                    swaps.add_stops(watch.events)
             watch.close()
         if session is not None:
             session.close()
