@@ -150,8 +150,11 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
         agents = [f"agent{i}" for i in range(1, n + 1)]
         procs.stop(order=agents, only=agents)  # the router still up: their agent_stop events
         if watch is not None and swaps is not None:  # carry their hops and counters
-            time.sleep(0.3)
-            watch.drain()
+            t_stop = time.monotonic()
+            while time.monotonic() - t_stop < 5.0 and sum(
+                    e.kind == "agent_stop" for e in watch.events) < n:  # queued in a busy router
+                time.sleep(0.1)
+                watch.drain()
             swaps.add_stops(watch.events)
         procs.stop()
         if watch is not None:
