@@ -1,7 +1,7 @@
 """Field runtime cost: real router + plant + leader + N agent processes on this machine.
 
     .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10] [--repeat 3]
-                                          [--profile]
+                                          [--profile] [--boost router [--boost-ab]]
 
 For each N (5 = scenarios/pentagon.toml; other N = a generated 2-D grid, double
 integrators) it waits for the mission clock, lets it run, then reports over a --window
@@ -23,7 +23,10 @@ session on the swarm's router) runs beside the swarm, so the machine's load affe
 alike; each line shows its CPU and the ratio agent / baseline. With --repeat K every N
 runs K times and a last line gives the medians over the runs. --profile sets
 GOALSWAP_TICK_PROFILE in the agents and adds the medians of their per-phase tick CPU
-(us per tick; agent/runtime/tickprof.py).
+(us per tick; agent/runtime/tickprof.py). Each run also prints the run-queue wait of the
+agents, router, plant and leader (schedstat: time runnable but not running, ms per s) in
+the mission's first 2 s and in the window. --boost router raises the router's autogroup
+to nice -10 (--boost-ab: each repeat without, then with it).
 """
 
 from __future__ import annotations
@@ -109,9 +112,27 @@ def _wait_line(label: str, a: tuple[float, dict[str, tuple[int, int]]],
             f"{w('router'):.0f}, plant {w('plant'):.0f}, leader {w('leader'):.0f}")
 
 
+def _boost(procs: Procs, names: Iterable[str], nice: int = -10) -> None:
+    """Raise the scheduling priority of the named children's autogroups (each child has a
+    session of its own, and Linux shares CPU between session autogroups before nice
+    values count; as ground/launch/up.py does for the plant). Needs root or
+    CAP_SYS_NICE."""
+    for name in names:
+        p = procs.procs.get(name)
+        if p is None:
+            raise SystemExit(f"--boost: no process {name!r}; expected one of "
+                             f"{', '.join(procs.procs)}")
+        try:
+            Path(f"/proc/{p.pid}/autogroup").write_text(f"{nice}\n")
+        except OSError as exc:
+            raise SystemExit(f"--boost {name}: cannot raise its autogroup's priority "
+                             f"({exc}); needs root or CAP_SYS_NICE") from None
+
+
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = (),
-          swaps: SwapTimes | None = None, cmd_rtt: bool = False) -> dict[str, float]:
+          swaps: SwapTimes | None = None, cmd_rtt: bool = False,
+          boost: tuple[str, ...] = ()) -> dict[str, float]:
     """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
     the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile); the run's
     swap transactions (and with ``cmd_rtt`` its command round trips) are added to
@@ -125,6 +146,7 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
     try:
         start_swarm(procs, scen, n, ports, agent_args=agent_args,
                     plant_args=["--hover-altitude-m", "10"])
+        _boost(procs, boost)
         wait_for(lambda: "listening" in procs.log("router"), 20, "router")
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
@@ -388,24 +410,33 @@ def main() -> None:
                     help="in the window, a ground command every 0.25 s from a process of its "
                          "own: its round trip cmd -> every agent's ack (how fast an agent "
                          "acts on a message)")
+    ap.add_argument("--boost", default="",
+                    help="comma-separated processes (router, plant, leader, agentK) whose "
+                         "autogroup runs at nice -10 (root / CAP_SYS_NICE)")
+    ap.add_argument("--boost-ab", action="store_true",
+                    help="each repeat twice, without then with --boost, interleaved")
     ap.add_argument("--safety-ab", action="store_true",
                     help="each repeat twice, collision filter on then off (--no-safety), "
                          "interleaved so both see the same machine; both lines printed")
     args = ap.parse_args()
-    variants: list[tuple[str, tuple[str, ...]]] = (
-        [("filter on", ()), ("filter off", ("--no-safety",))] if args.safety_ab
-        else [("", ())])
+    boost = tuple(b for b in args.boost.split(",") if b)
+    variants: list[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
+        [("filter on", (), boost), ("filter off", ("--no-safety",), boost)] if args.safety_ab
+        else [("no boost", (), ()), (f"boost {args.boost}", (), boost)] if args.boost_ab
+        else [("", (), boost)])
     if args.profile:
         os.environ["GOALSWAP_TICK_PROFILE"] = f"{max(2.0, args.window / 2):.1f}"
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n:
-            by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _ in variants}
-            pooled = {v: SwapTimes() for v, _ in variants}
+            by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _, _ in variants}
+            pooled = {v: SwapTimes() for v, _, _ in variants}
             for r in range(args.repeat):
-                for label, extra in variants:
+                for label, extra, bst in variants:
+                    if label:
+                        print(f"[{label}]", flush=True)
                     try:
                         by_variant[label].append(bench(n, args.window, Path(tmp), r, extra,
-                                                       pooled[label], args.cmd_rtt))
+                                                       pooled[label], args.cmd_rtt, bst))
                     except TimeoutError as exc:  # a swarm that did not start (busy machine)
                         print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
             for label, runs in by_variant.items():
