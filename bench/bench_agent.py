@@ -329,6 +329,7 @@ class SwapTimes:
         self.aborts: Counter[str] = Counter()
         self.cmd_rtt: list[float] = []
         self.hops: dict[str, list[float]] = defaultdict(list)  # kind -> ms (agent_stop)
+        self.wake: dict[str, list[float]] = defaultdict(list)  # kind -> ms: zenoh -> handled
         self.sent: Counter[str] = Counter()  # swap_tx, swap_retx_held summed over agents
         self._stops: set[tuple[int, int]] = set()
 
@@ -339,8 +340,11 @@ class SwapTimes:
             if e.kind != "agent_stop" or (e.agent, e.t_us) in self._stops:
                 continue
             self._stops.add((e.agent, e.t_us))
-            for kind, xs in (e.data.get("swap_hops") or {}).get("samples", {}).items():
+            hops = e.data.get("swap_hops") or {}
+            for kind, xs in hops.get("samples", {}).items():
                 self.hops[kind].extend(float(x[0]) for x in xs)
+            for kind, ws in hops.get("wake_ms", {}).items():
+                self.wake[kind].extend(float(w) for w in ws)
             counters = e.data.get("counters") or {}
             for k in ("swap_tx", "swap_retx_held"):
                 self.sent[k] += int(counters.get(k, 0))
@@ -375,12 +379,14 @@ class SwapTimes:
             s = sorted(xs)
             p50, p90, p99 = (s[min(len(s) - 1, int(f * len(s)))] for f in (0.5, 0.9, 0.99))
             return f"p50 {p50:.1f} p90 {p90:.1f} p99 {p99:.1f} max {s[-1]:.1f}"
-        hops = "  ".join(f"{k} {q(v)}" for k, v in sorted(self.hops.items()))
+        hops = "\n        ".join(f"{k} {q(v)} (of it zenoh -> handled {q(self.wake[k])})"
+                                for k, v in sorted(self.hops.items()))
         return (f"      swaps pooled: n={len(self.commit)}  commit (init -> partner applied) "
                 f"{q(self.commit)} ms;  init -> initiator commit {q(self.vote)};  "
                 f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}"
-                + (f"\n      hops (send -> handled, ms): {hops};  swap messages sent "
-                   f"{self.sent['swap_tx']}, repeats held back {self.sent['swap_retx_held']}"
+                + (f"\n      swap messages sent {self.sent['swap_tx']}, timer repeats held "
+                   f"back {self.sent['swap_retx_held']}; hops (send -> handled, ms):"
+                   f"\n        {hops}"
                    if self.hops else "")
                 + (f"\n      command round trips (cmd -> ack): n={len(self.cmd_rtt)} "
                    f"{q(self.cmd_rtt)} ms" if self.cmd_rtt else ""))

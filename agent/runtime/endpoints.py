@@ -50,10 +50,13 @@ class Arrivals:
     set *after* the sample is appended, so a sample appended while a handler drains is
     either seen by that drain or schedules the next one: none waits for the tick. Before
     :meth:`wake_with` binds a loop (start-up), samples only queue. At most ``depth`` are
-    kept, the oldest dropped first (``dropped`` counts them), like the ring was."""
+    kept, the oldest dropped first (``dropped`` counts them), like the ring was. Each sample
+    keeps the wall-clock time zenoh's thread handed it over (``last_arrival_us`` after
+    :meth:`try_recv`): agent/runtime/hops.py splits a hop there."""
 
     def __init__(self, depth: int) -> None:
-        self._q: deque[Any] = deque(maxlen=depth)
+        self._q: deque[tuple[Any, int]] = deque(maxlen=depth)  # (sample, arrival us)
+        self.last_arrival_us: int | None = None  # when the sample try_recv gave arrived
         self._wake: Callable[[], None] | None = None
         self._pending = False
         self.dropped = 0
@@ -75,7 +78,7 @@ class Arrivals:
         q = self._q
         if len(q) == q.maxlen:
             self.dropped += 1
-        q.append(sample)
+        q.append((sample, time.time_ns() // 1000))  # wall clock, as the send stamps
         wake = self._wake
         if wake is not None and not self._pending:
             self._pending = True
@@ -86,9 +89,10 @@ class Arrivals:
     def try_recv(self) -> Any:
         """The oldest sample not yet drained, or None."""
         try:
-            return self._q.popleft()
+            sample, self.last_arrival_us = self._q.popleft()
         except IndexError:
             return None
+        return sample
 
 
 class AgentEndpoints:

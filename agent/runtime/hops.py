@@ -12,6 +12,12 @@ machine; across machines it is as good as their clock sync, as the estimate late
 :meth:`HopStats.as_dict` goes into the agent's ``agent_stop`` event; bench/bench_hops.py pools
 them across agents and runs into the simulator's latency model (ground/sim/latency.py).
 
+Where the receiver's zenoh thread handed the sample over is known too (the callback
+subscriber's arrival stamp, agent/runtime/endpoints.py ``Arrivals``), so a hop splits into
+*transit* (send stamp -> zenoh thread: the sender's publish, the router, the receiver's
+zenoh thread getting a core) and *wake-up* (zenoh thread -> handled: the event loop getting
+the GIL and a core, or the tick, for what the tick drains); ``wake_ms`` per kind.
+
 Nothing from the network raises: an attachment that is not 8 bytes, or a latency outside
 [-1 ms, 10 s] (another machine's clock, a forger), is counted (``bad``) and not recorded.
 """
@@ -52,12 +58,16 @@ class HopStats:
     ``kind`` of the body: prepare, vote, decision = COMMIT/ABORT, ack, query)."""
 
     samples_us: dict[str, list[tuple[int, int]]] = field(default_factory=dict)  # (lat, sent)
+    wake_us: dict[str, list[int]] = field(default_factory=dict)  # zenoh thread -> handled
     counts: dict[str, int] = field(default_factory=dict)
     unstamped: int = 0
     bad: int = 0
 
-    def record(self, kind: object, sent_us: int | None, now_us: int) -> None:
-        """A message of ``kind`` sent at ``sent_us`` is handled at ``now_us``."""
+    def record(self, kind: object, sent_us: int | None, now_us: int,
+               arrived_us: int | None = None) -> None:
+        """A message of ``kind`` sent at ``sent_us`` is handled at ``now_us``; ``arrived_us``:
+        when zenoh's thread handed it over (kept as the wake-up ``now_us - arrived_us`` when
+        it lies between the two)."""
         if sent_us is None:
             self.unstamped += 1
             return
@@ -69,10 +79,15 @@ class HopStats:
         kept = self.samples_us.setdefault(kind, [])
         if len(kept) < KEEP_PER_KIND:
             kept.append((max(0, lat), sent_us))
+            if arrived_us is not None and sent_us - 1000 <= arrived_us <= now_us:
+                self.wake_us.setdefault(kind, []).append(now_us - arrived_us)
 
     def as_dict(self) -> dict[str, object]:
         """For the ``agent_stop`` event: per kind the count and the kept samples, each
-        [latency ms, send time s on the wall clock] (the time places it in the mission)."""
+        [latency ms, send time s on the wall clock] (the time places it in the mission), and
+        ``wake_ms``: the wake-up part of the kept samples that have one [ms]."""
         return {"unstamped": self.unstamped, "bad": self.bad, "counts": dict(self.counts),
                 "samples": {k: [[round(lat / 1000, 3), round(sent / 1e6, 4)]
-                                for lat, sent in v] for k, v in self.samples_us.items()}}
+                                for lat, sent in v] for k, v in self.samples_us.items()},
+                "wake_ms": {k: [round(w / 1000, 3) for w in v]
+                            for k, v in self.wake_us.items()}}

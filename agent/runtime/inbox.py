@@ -200,7 +200,8 @@ class Inbox:
             if isinstance(msg, Swap) and msg.dst == self.id:
                 # handled now: the hop's latency from the sender's stamp (agent/runtime/hops.py)
                 stamp = read_stamp(getattr(smp, "attachment", None))
-                self.hops.record(msg.body.get("kind"), stamp, self._wall_us())
+                self.hops.record(msg.body.get("kind"), stamp, self._wall_us(),
+                                 getattr(sub, "last_arrival_us", None))
                 yield msg
             else:
                 self.counters["wrong_kind"] += 1

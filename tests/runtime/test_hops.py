@@ -4,6 +4,7 @@ socket may put in the attachment is counted, never raised."""
 
 from __future__ import annotations
 
+import time
 from collections import Counter, deque
 from types import SimpleNamespace
 
@@ -67,3 +68,25 @@ def test_the_inbox_measures_each_swap_message_when_it_hands_it_on():
     assert [m.body["kind"] for m in inbox.swaps()] == ["vote", "vote", "prepare", "decision"]
     assert inbox.hops.samples_us == {"vote": [(3000, 10_000)], "decision": [(3000, 12_000)]}
     assert inbox.hops.unstamped == 2 and c == Counter(decode_error=1)
+
+
+def test_a_hop_splits_at_the_zenoh_thread_into_transit_and_wake_up():
+    """A vote sent at 10.000 ms, handed over by zenoh's thread at 13.0 ms and handled at
+    14.5 ms: a 4.5 ms hop of which 1.5 ms waited for the event loop. An arrival stamp outside
+    [sent, handled] (another clock) is not a wake-up: the hop is kept, its split is not."""
+    h = HopStats()
+    h.record("vote", 10_000, 14_500, arrived_us=13_000)
+    h.record("vote", 10_000, 14_500, arrived_us=15_000)
+    h.record("ack", 10_000, 12_000)
+    d = h.as_dict()
+    assert d["samples"]["vote"] == [[4.5, 0.01], [4.5, 0.01]]
+    assert d["wake_ms"] == {"vote": [1.5]}
+
+
+def test_the_callback_inbox_stamps_each_sample_when_zenoh_hands_it_over():
+    from agent.runtime.endpoints import Arrivals
+    arr = Arrivals(4)
+    arr.on_sample("a")
+    assert arr.last_arrival_us is None
+    assert arr.try_recv() == "a" and arr.last_arrival_us is not None
+    assert abs(arr.last_arrival_us - time.time_ns() // 1000) < 5_000_000
