@@ -1,7 +1,7 @@
 """Field runtime cost: real router + plant + leader + N agent processes on this machine.
 
     .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10] [--repeat 3]
-                                          [--profile] [--boost router [--boost-ab]]
+                                          [--profile] [--router-boost-ab]
 
 For each N (5 = scenarios/pentagon.toml; other N = a generated 2-D grid, double
 integrators) it waits for the mission clock, lets it run, then reports over a --window
@@ -25,8 +25,9 @@ runs K times and a last line gives the medians over the runs. --profile sets
 GOALSWAP_TICK_PROFILE in the agents and adds the medians of their per-phase tick CPU
 (us per tick; agent/runtime/tickprof.py). Each run also prints the run-queue wait of the
 agents, router, plant and leader (schedstat: time runnable but not running, ms per s) in
-the mission's first 2 s and in the window. --boost router raises the router's autogroup
-to nice -10 (--boost-ab: each repeat without, then with it).
+the mission's first 2 s and in the window. The router runs at nice -10 (its autogroup;
+ground/launch/processes.py start_swarm, as goalswap up runs it); --router-boost-ab runs
+each repeat with it at nice 0, then boosted; --boost PROC,... boosts other processes too.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def _boost(procs: Procs, names: Iterable[str], nice: int = -10) -> None:
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = (),
           swaps: SwapTimes | None = None, cmd_rtt: bool = False,
-          boost: tuple[str, ...] = ()) -> dict[str, float]:
+          boost: tuple[str, ...] = (), router_boost: bool = True) -> dict[str, float]:
     """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
     the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile); the run's
     swap transactions (and with ``cmd_rtt`` its command round trips) are added to
@@ -145,7 +146,7 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
     session = watch = None
     try:
         start_swarm(procs, scen, n, ports, agent_args=agent_args,
-                    plant_args=["--hover-altitude-m", "10"])
+                    plant_args=["--hover-altitude-m", "10"], router_boost=router_boost)
         _boost(procs, boost)
         wait_for(lambda: "listening" in procs.log("router"), 20, "router")
         session = open_session("client", [ports.endpoint])
@@ -419,17 +420,18 @@ def main() -> None:
     ap.add_argument("--boost", default="",
                     help="comma-separated processes (router, plant, leader, agentK) whose "
                          "autogroup runs at nice -10 (root / CAP_SYS_NICE)")
-    ap.add_argument("--boost-ab", action="store_true",
-                    help="each repeat twice, without then with --boost, interleaved")
+    ap.add_argument("--router-boost-ab", action="store_true",
+                    help="each repeat twice, the router at nice 0 then at nice -10 (as "
+                         "start_swarm and goalswap up run it), interleaved")
     ap.add_argument("--safety-ab", action="store_true",
                     help="each repeat twice, collision filter on then off (--no-safety), "
                          "interleaved so both see the same machine; both lines printed")
     args = ap.parse_args()
     boost = tuple(b for b in args.boost.split(",") if b)
-    variants: list[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
-        [("filter on", (), boost), ("filter off", ("--no-safety",), boost)] if args.safety_ab
-        else [("no boost", (), ()), (f"boost {args.boost}", (), boost)] if args.boost_ab
-        else [("", (), boost)])
+    variants: list[tuple[str, tuple[str, ...], bool]] = (
+        [("filter on", (), True), ("filter off", ("--no-safety",), True)] if args.safety_ab
+        else [("router at nice 0", (), False), ("router boosted", (), True)]
+        if args.router_boost_ab else [("", (), True)])
     if args.profile:
         os.environ["GOALSWAP_TICK_PROFILE"] = f"{max(2.0, args.window / 2):.1f}"
     with tempfile.TemporaryDirectory() as tmp:
@@ -437,12 +439,13 @@ def main() -> None:
             by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _, _ in variants}
             pooled = {v: SwapTimes() for v, _, _ in variants}
             for r in range(args.repeat):
-                for label, extra, bst in variants:
+                for label, extra, rb in variants:
                     if label:
                         print(f"[{label}]", flush=True)
                     try:
                         by_variant[label].append(bench(n, args.window, Path(tmp), r, extra,
-                                                       pooled[label], args.cmd_rtt, bst))
+                                                       pooled[label], args.cmd_rtt, boost,
+                                                       rb))
                     except TimeoutError as exc:  # a swarm that did not start (busy machine)
                         print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
             for label, runs in by_variant.items():

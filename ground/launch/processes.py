@@ -141,12 +141,39 @@ class SwarmPorts:
         self.endpoint = f"tcp/127.0.0.1:{self.router_port}"
 
 
+ROUTER_PRIORITY_BOOST = 10  # nice -10 for the router's autogroup when permitted
+
+
+def raise_priority(pid: int, boost: int = ROUTER_PRIORITY_BOOST) -> bool:
+    """Run process ``pid`` at nice -``boost`` where the OS allows (root / CAP_SYS_NICE): its
+    own nice value and, because every child has a session of its own and Linux shares CPU
+    between session autogroups before nice values count, its autogroup's. Returns whether
+    both took. The router forwards every sample of the swarm: starved on a saturated
+    2-core machine, it queued them for up to seconds (docs/architecture-notes.md, "Swap
+    commit latency at N = 14")."""
+    done = True
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, -boost)
+    except OSError:
+        done = False
+    autogroup = Path(f"/proc/{pid}/autogroup")
+    if autogroup.exists():
+        try:
+            autogroup.write_text(f"{-boost}\n")
+        except OSError:
+            done = False
+    return done
+
+
 def start_swarm(procs: Procs, scenario: str, n_agents: int, ports: SwarmPorts,
                 agent_args: Sequence[str] = (), plant_args: Sequence[str] = (),
-                leader_args: Sequence[str] = ()) -> None:
-    """Router, plant (with ground truth), leader and ``n_agents`` followers."""
+                leader_args: Sequence[str] = (), router_boost: bool = True) -> None:
+    """Router (with ``router_boost`` its priority raised where permitted,
+    :func:`raise_priority`), plant (with ground truth), leader and ``n_agents`` followers."""
     ep = ports.endpoint
-    procs.start("router", "router", "--listen", ep)
+    router = procs.start("router", "router", "--listen", ep)
+    if router_boost:
+        raise_priority(router.pid)
     time.sleep(0.3)
     procs.start("plant", "plant", scenario, "--port-offset", str(ports.udp_offset),
                 "--no-gcs", "--truth", ports.swarm, "--zenoh-connect", ep, *plant_args)

@@ -42,7 +42,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import signal
 import socket
 import sys
@@ -50,14 +49,13 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from ground.foxglove import DEFAULT_PORT as FOXGLOVE_PORT
 from ground.foxglove import PORT_TRIES as FOXGLOVE_TRIES
 from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
-from ground.launch.processes import Procs, port_bound
+from ground.launch.processes import Procs, port_bound, raise_priority
 from ground.launch.secure_up import (
     another_terminal,
     make_run_profile,
@@ -224,34 +222,27 @@ class Supervisor:
             proc = self.procs.start(name, *argv)
             self.started_s[name] = time.monotonic()
             if name == "router":
+                self._boost(proc.pid, "router")  # it forwards every sample of the swarm
                 self._wait_router(stop)
                 if self.foxglove is not None:  # before the others: it sees the whole run
                     self.procs.start("foxglove", *self.foxglove)
             elif name == "plant":
-                self._boost(proc.pid)
+                self._boost(proc.pid, "plant")
 
-    def _boost(self, pid: int) -> None:
+    def _boost(self, pid: int, name: str) -> None:
         """The plant stands in for physics: when the machine is short of CPU (Example 2 on
         2 cores) it must not be the one that falls behind the wall clock, or every vehicle
         lags the mission. Raise its priority where the OS allows (root / CAP_SYS_NICE):
         its nice value, and — because every child has its own session and Linux schedules
         sessions as autogroups, across which nice values do not count — its autogroup's.
-        Otherwise say so once (its log reports any physics it had to skip)."""
-        done = False
-        try:
-            os.setpriority(os.PRIO_PROCESS, pid, -PLANT_PRIORITY_BOOST)
-            done = True
-        except OSError:
-            pass
-        autogroup = Path(f"/proc/{pid}/autogroup")
-        if autogroup.exists():
-            try:
-                autogroup.write_text(f"{-PLANT_PRIORITY_BOOST}\n")
-            except OSError:
-                done = False
-        if not done:
-            _say("could not raise the plant's priority (needs CAP_SYS_NICE); on a loaded "
-                 "machine its physics may fall behind (see logs/plant.log)")
+        Otherwise say so once (its log reports any physics it had to skip). The router the
+        same way: it forwards every sample of the swarm, and starved at N = 14 on 2 cores it
+        queued them for up to seconds (docs/architecture-notes.md, "Swap commit latency at
+        N = 14")."""
+        if not raise_priority(pid, PLANT_PRIORITY_BOOST):
+            _say(f"could not raise the {name}'s priority (needs CAP_SYS_NICE); on a loaded "
+                 + ("machine its physics may fall behind (see logs/plant.log)"
+                    if name == "plant" else "machine it may delay every message"))
 
     def _wait_router(self, stop: _Stop) -> None:
         deadline = time.monotonic() + 15.0
