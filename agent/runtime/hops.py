@@ -4,8 +4,8 @@ Every swap message a follower sends carries its wall-clock send time (us, 8 byte
 endian) as the zenoh sample's *attachment* (:func:`send_stamp`): the message body and the
 wire codec stay as they are, and a receiver that ignores attachments loses nothing. The
 receiving inbox calls :meth:`HopStats.record` when it hands the message to the state machine
-(today at the next tick; on arrival with the receive path of issue 12), so a hop's latency is
-everything the protocol waits for: zenoh routing, the receiver's wake-up and its queueing.
+(on arrival, agent/runtime/main.py ``_on_arrival``; at a tick for what the tick drains), so
+a hop's latency is everything the protocol waits for: zenoh routing, the receiver's wake-up and its queueing.
 The clock is the one estimate stamps use (``time.time_ns``, shared by the processes of one
 machine; across machines it is as good as their clock sync, as the estimate latency is).
 
