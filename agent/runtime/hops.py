@@ -6,8 +6,9 @@ wire codec stay as they are, and a receiver that ignores attachments loses nothi
 receiving inbox calls :meth:`HopStats.record` when it hands the message to the state machine
 (on arrival, agent/runtime/main.py ``_on_arrival``; at a tick for what the tick drains), so
 a hop's latency is everything the protocol waits for: zenoh routing, the receiver's
-wake-up and its queueing. The clock is the one estimate stamps use (``time.time_ns``, shared by the processes of one
-machine; across machines it is as good as their clock sync, as the estimate latency is).
+wake-up and its queueing. The clock is the one estimate stamps use (``time.time_ns``,
+shared by the processes of one machine; across machines it is as good as their clock sync,
+as the estimate latency is).
 
 :meth:`HopStats.as_dict` goes into the agent's ``agent_stop`` event; bench/bench_hops.py pools
 them across agents and runs into the simulator's latency model (ground/sim/latency.py).
