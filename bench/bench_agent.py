@@ -1,7 +1,7 @@
 """Field runtime cost: real router + plant + leader + N agent processes on this machine.
 
     .venv/bin/python bench/bench_agent.py [--n 5 14 30] [--window 10] [--repeat 3]
-                                          [--profile]
+                                          [--profile] [--router-boost-ab]
 
 For each N (5 = scenarios/pentagon.toml; other N = a generated 2-D grid, double
 integrators) it waits for the mission clock, lets it run, then reports over a --window
@@ -11,16 +11,23 @@ publish -> receive p50/p99, estimates received per second, and application paylo
 per second each agent publishes (estimates + telemetry; zenoh framing not included).
 After the runs of an N, a line pools every run's swap transactions: commit latency
 (initiation -> the partner applied) p50/p90/p99/max, split at the initiator's commit
-(PREPARE + votes | COMMIT), and the aborts by reason. --cmd-rtt adds ground-command round
-trips in the window (cmd -> ack: how long an agent takes to act on a message it was sent,
-once the start-up burst is over).
+(PREPARE + votes | COMMIT), and the aborts by reason; a second line pools the per-hop
+latencies every agent measured (send stamp -> handled, agent/runtime/hops.py, from the
+agents' ``agent_stop`` events) per message kind, with the swap messages they sent and the
+timer repeats their retransmission backoff held back (agent/runtime/swapper.py).
+--cmd-rtt adds ground-command round trips in the window (cmd -> ack: how long an agent
+takes to act on a message it was sent, once the start-up burst is over).
 
 During the same window bench/baseline_loop.py (a bare asyncio 100 Hz loop with a zenoh
 session on the swarm's router) runs beside the swarm, so the machine's load affects both
 alike; each line shows its CPU and the ratio agent / baseline. With --repeat K every N
 runs K times and a last line gives the medians over the runs. --profile sets
 GOALSWAP_TICK_PROFILE in the agents and adds the medians of their per-phase tick CPU
-(us per tick; agent/runtime/tickprof.py).
+(us per tick; agent/runtime/tickprof.py). Each run also prints the run-queue wait of the
+agents, router, plant and leader (schedstat: time runnable but not running, ms per s) in
+the mission's first 2 s and in the window. The router runs at nice -10 (its autogroup;
+ground/launch/processes.py start_swarm, as goalswap up runs it); --router-boost-ab runs
+each repeat with it at nice 0, then boosted; --boost PROC,... boosts other processes too.
 """
 
 from __future__ import annotations
@@ -76,9 +83,57 @@ def _profile(procs: Procs, n: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in vals.items()}
 
 
+def _sched(procs: Procs) -> tuple[float, dict[str, tuple[int, int]]]:
+    """(monotonic s, per child process: on-CPU ns and run-queue wait ns summed over its
+    threads, from /proc/<pid>/task/*/schedstat, the kernel's scheduler statistics, as
+    bench/bench_start_burst.py samples them; threads gone since are not counted)."""
+    out: dict[str, tuple[int, int]] = {}
+    for name, p in procs.procs.items():
+        cpu = wait = 0
+        with contextlib.suppress(OSError):
+            for task in Path(f"/proc/{p.pid}/task").iterdir():
+                with contextlib.suppress(OSError, ValueError):
+                    c, w, _ = (task / "schedstat").read_text().split()
+                    cpu, wait = cpu + int(c), wait + int(w)
+        out[name] = (cpu, wait)
+    return time.monotonic(), out
+
+
+def _wait_line(label: str, a: tuple[float, dict[str, tuple[int, int]]],
+               b: tuple[float, dict[str, tuple[int, int]]]) -> str:
+    """Run-queue wait between two :func:`_sched` samples, ms per s (1000 = one thread
+    runnable but waiting all the time): the agents' median and max, router, plant, leader."""
+    dt = max(1e-3, b[0] - a[0])
+
+    def w(name: str) -> float:
+        return (b[1].get(name, (0, 0))[1] - a[1].get(name, (0, 0))[1]) / 1e6 / dt
+    agents = sorted(w(k) for k in b[1] if k.startswith("agent"))
+    med = statistics.median(agents) if agents else -1.0
+    return (f"{label} agents median {med:.0f} max {agents[-1] if agents else -1:.0f}, router "
+            f"{w('router'):.0f}, plant {w('plant'):.0f}, leader {w('leader'):.0f}")
+
+
+def _boost(procs: Procs, names: Iterable[str], nice: int = -10) -> None:
+    """Raise the scheduling priority of the named children's autogroups (each child has a
+    session of its own, and Linux shares CPU between session autogroups before nice
+    values count; as ground/launch/up.py does for the plant). Needs root or
+    CAP_SYS_NICE."""
+    for name in names:
+        p = procs.procs.get(name)
+        if p is None:
+            raise SystemExit(f"--boost: no process {name!r}; expected one of "
+                             f"{', '.join(procs.procs)}")
+        try:
+            Path(f"/proc/{p.pid}/autogroup").write_text(f"{nice}\n")
+        except OSError as exc:
+            raise SystemExit(f"--boost {name}: cannot raise its autogroup's priority "
+                             f"({exc}); needs root or CAP_SYS_NICE") from None
+
+
 def bench(n: int, window_s: float, tmp: Path, run: int = 0,
           agent_args: tuple[str, ...] = (),
-          swaps: SwapTimes | None = None, cmd_rtt: bool = False) -> dict[str, float]:
+          swaps: SwapTimes | None = None, cmd_rtt: bool = False,
+          boost: tuple[str, ...] = (), router_boost: bool = True) -> dict[str, float]:
     """Start a swarm of ``n``, measure ``window_s`` of its mission, print one line; returns
     the medians (keys as :func:`_line` reads them, ``prof_*`` with --profile); the run's
     swap transactions (and with ``cmd_rtt`` its command round trips) are added to
@@ -91,26 +146,40 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
     session = watch = None
     try:
         start_swarm(procs, scen, n, ports, agent_args=agent_args,
-                    plant_args=["--hover-altitude-m", "10"])
+                    plant_args=["--hover-altitude-m", "10"], router_boost=router_boost)
+        _boost(procs, boost)
         wait_for(lambda: "listening" in procs.log("router"), 20, "router")
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm), count_bytes=True)
         wait_for(lambda: watch.mission_time_s() > 0, 60 + 8 * n, "mission start")
+        s0 = _sched(procs)
         ready_s = time.monotonic() - t_start
         wait_for(lambda: watch.mission_time_s() > 2.0, 30, "2 s of mission")  # settle
+        s1 = _sched(procs)
         watch.drain()
         watch.bytes_by_key.clear()  # (events are kept: swaps happen early in the mission)
         probe = _probe(ports.endpoint, ports.swarm, window_s) if cmd_rtt else None
         med = _measure(watch, ports.endpoint, window_s) | {"ready": ready_s}
+        waits = (_wait_line("run-queue wait ms/s, mission 0-2 s:", s0, s1) + ";  "
+                 + _wait_line("window:", s1, _sched(procs)))
         if swaps is not None:
             swaps.add(watch.events)
             if probe is not None:
                 out, _ = probe.communicate(timeout=30)
                 swaps.cmd_rtt.extend(json.loads(out.strip().splitlines()[-1]))
         print(_line(n, med) + f"  ready after {ready_s:4.1f} s  swaps {int(med['swaps'])}  "
-              f"dead {sorted(procs.dead()) or '-'}", flush=True)
+              f"dead {sorted(procs.dead()) or '-'}\n      {waits}", flush=True)
     finally:
-        procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
+        agents = [f"agent{i}" for i in range(1, n + 1)]
+        procs.stop(order=agents, only=agents)  # the router still up: their agent_stop events
+        if watch is not None and swaps is not None:  # carry their hops and counters
+            t_stop = time.monotonic()
+            while time.monotonic() - t_stop < 5.0 and sum(
+                    e.kind == "agent_stop" for e in watch.events) < n:  # queued in a busy router
+                time.sleep(0.1)
+                watch.drain()
+            swaps.add_stops(watch.events)
+        procs.stop()
         if watch is not None:
             watch.close()
         if session is not None:
@@ -260,6 +329,26 @@ class SwapTimes:
         self.apply: list[float] = []
         self.aborts: Counter[str] = Counter()
         self.cmd_rtt: list[float] = []
+        self.hops: dict[str, list[float]] = defaultdict(list)  # kind -> ms (agent_stop)
+        self.wake: dict[str, list[float]] = defaultdict(list)  # kind -> ms: zenoh -> handled
+        self.sent: Counter[str] = Counter()  # swap_tx, swap_retx_held summed over agents
+        self._stops: set[tuple[int, int]] = set()
+
+    def add_stops(self, events: Iterable[Event]) -> None:
+        """Pool the per-hop latencies (agent/runtime/hops.py) and the swap message counters
+        of every ``agent_stop`` in ``events`` (each once)."""
+        for e in events:
+            if e.kind != "agent_stop" or (e.agent, e.t_us) in self._stops:
+                continue
+            self._stops.add((e.agent, e.t_us))
+            hops = e.data.get("swap_hops") or {}
+            for kind, xs in hops.get("samples", {}).items():
+                self.hops[kind].extend(float(x[0]) for x in xs)
+            for kind, ws in hops.get("wake_ms", {}).items():
+                self.wake[kind].extend(float(w) for w in ws)
+            counters = e.data.get("counters") or {}
+            for k in ("swap_tx", "swap_retx_held"):
+                self.sent[k] += int(counters.get(k, 0))
 
     def add(self, events: Iterable[Event]) -> None:
         t_init: dict[str, int] = {}
@@ -291,9 +380,15 @@ class SwapTimes:
             s = sorted(xs)
             p50, p90, p99 = (s[min(len(s) - 1, int(f * len(s)))] for f in (0.5, 0.9, 0.99))
             return f"p50 {p50:.1f} p90 {p90:.1f} p99 {p99:.1f} max {s[-1]:.1f}"
+        hops = "\n        ".join(f"{k} {q(v)} (of it zenoh -> handled {q(self.wake[k])})"
+                                for k, v in sorted(self.hops.items()))
         return (f"      swaps pooled: n={len(self.commit)}  commit (init -> partner applied) "
                 f"{q(self.commit)} ms;  init -> initiator commit {q(self.vote)};  "
                 f"commit -> applied {q(self.apply)};  aborts {dict(self.aborts) or '-'}"
+                + (f"\n      swap messages sent {self.sent['swap_tx']}, timer repeats held "
+                   f"back {self.sent['swap_retx_held']}; hops (send -> handled, ms):"
+                   f"\n        {hops}"
+                   if self.hops else "")
                 + (f"\n      command round trips (cmd -> ack): n={len(self.cmd_rtt)} "
                    f"{q(self.cmd_rtt)} ms" if self.cmd_rtt else ""))
 
@@ -322,24 +417,35 @@ def main() -> None:
                     help="in the window, a ground command every 0.25 s from a process of its "
                          "own: its round trip cmd -> every agent's ack (how fast an agent "
                          "acts on a message)")
+    ap.add_argument("--boost", default="",
+                    help="comma-separated processes (router, plant, leader, agentK) whose "
+                         "autogroup runs at nice -10 (root / CAP_SYS_NICE)")
+    ap.add_argument("--router-boost-ab", action="store_true",
+                    help="each repeat twice, the router at nice 0 then at nice -10 (as "
+                         "start_swarm and goalswap up run it), interleaved")
     ap.add_argument("--safety-ab", action="store_true",
                     help="each repeat twice, collision filter on then off (--no-safety), "
                          "interleaved so both see the same machine; both lines printed")
     args = ap.parse_args()
-    variants: list[tuple[str, tuple[str, ...]]] = (
-        [("filter on", ()), ("filter off", ("--no-safety",))] if args.safety_ab
-        else [("", ())])
+    boost = tuple(b for b in args.boost.split(",") if b)
+    variants: list[tuple[str, tuple[str, ...], bool]] = (
+        [("filter on", (), True), ("filter off", ("--no-safety",), True)] if args.safety_ab
+        else [("router at nice 0", (), False), ("router boosted", (), True)]
+        if args.router_boost_ab else [("", (), True)])
     if args.profile:
         os.environ["GOALSWAP_TICK_PROFILE"] = f"{max(2.0, args.window / 2):.1f}"
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.n:
-            by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _ in variants}
-            pooled = {v: SwapTimes() for v, _ in variants}
+            by_variant: dict[str, list[dict[str, float]]] = {v: [] for v, _, _ in variants}
+            pooled = {v: SwapTimes() for v, _, _ in variants}
             for r in range(args.repeat):
-                for label, extra in variants:
+                for label, extra, rb in variants:
+                    if label:
+                        print(f"[{label}]", flush=True)
                     try:
                         by_variant[label].append(bench(n, args.window, Path(tmp), r, extra,
-                                                       pooled[label], args.cmd_rtt))
+                                                       pooled[label], args.cmd_rtt, boost,
+                                                       rb))
                     except TimeoutError as exc:  # a swarm that did not start (busy machine)
                         print(f"N={n:>3}  run {r + 1}: {exc}", flush=True)
             for label, runs in by_variant.items():

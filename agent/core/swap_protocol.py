@@ -9,43 +9,28 @@ successive holders both carry strictly increasing epochs. Anyone reconciles occu
 estimate broadcasts: per agent keep the claim with the highest epoch; per slot the fresh
 claimant with the highest epoch holds it.
 
-1. At an assignment instant an idle agent runs Algorithm 1 on its latest broadcasts: the
-   greedy of ``select_swaps`` restricted to itself and the agents it hears (so agents that
-   hear the same neighbourhood pick the same pairs), Assumption 6 from the heard sets the
-   broadcasts carry. For a selected pair the lower index initiates: it locks itself
-   (INITIATING) and sends PREPARE to the partner beta and every m in N_bar_alpha u
-   N_bar_beta - {alpha, beta}, naming the claim it believes each one holds.
-2. beta re-evaluates e_cur > e_new with its own fresh state and alpha's state in the
-   PREPARE, re-checks Assumption 6 with its own heard set, checks its claim; every m checks
-   its claim and that it hears its new neighbour. Each votes; YES locks it (PREPARED).
-3. Commit point: alpha, holding YES from beta and every m, commits -- takes (b, E_T), logs
-   the decision, sends COMMIT to all and waits (AWAIT_ACK) for beta to apply. Any NO or the
-   vote timeout makes alpha ABORT (sent to all; presumed abort: no record needed).
-4. beta is the one party in doubt (voted YES, outcome unknown). It resolves only on evidence
-   from alpha: the COMMIT/ABORT message, alpha's answer to QUERY (commit log, else presumed
-   abort), or alpha's broadcast -- claim (b, E_T) means committed; a broadcast sent after
-   the PREPARE showing alpha unlocked from T still at (a, ea) means aborted. Only if it has
-   heard nothing at all from alpha for ``in_doubt_timeout_s`` does it presume alpha crashed
-   and abort, fencing its claim to (b, E_T + 1) so it beats an (a, E_T) a member may have
-   learnt (2PC's blocking problem, settled by a failure-detection assumption: the exact
-   safety claim is in docs/swap-protocol.md). Members' locks simply expire: their slots
-   never change.
+1. At an assignment instant an idle agent runs Algorithm 1 on its latest broadcasts (the
+   greedy of ``select_swaps`` on itself and the agents it hears, swap_select.py); for a
+   selected pair the lower index initiates: it locks itself (INITIATING) and sends PREPARE
+   to the partner beta and every m in N_bar_alpha u N_bar_beta - {alpha, beta}. Where no pair
+   improves it may initiate a k-party cycle instead (swap_cycles.py): PREPARE then names
+   every partner, each takes the next one's slot.
+2. Every partner re-evaluates the criterion with its own fresh state and re-checks
+   Assumption 6 and its claim; every m checks its claim and that it hears its new
+   neighbours (swap_vote.py). YES locks it (PREPARED).
+3. Commit point: alpha, holding YES from every participant, takes (b, E_T), E_T = one above
+   every mover's epoch, logs the decision until every partner applied it, sends COMMIT and
+   waits (AWAIT_ACK). Any NO or the vote timeout: ABORT to all (presumed abort).
+4. The partners are in doubt; each resolves only on evidence: the decision, alpha's QUERY
+   answer, alpha's broadcast (b, E_T) -- or in a cycle another partner's new claim at E_T --
+   or, after hearing nothing from alpha for ``in_doubt_timeout_s``, presumes a crash and
+   aborts, fencing its claim to E_T + 1 (2PC's blocking problem, settled by a
+   failure-detection assumption). Members' locks expire: their slots never change.
+5. MOVE into a vacant slot (no partner; "Faults" in the docs): the holders of the slots
+   adjacent to a and to v vote; all YES (or none to ask) is the commit point. An
+   unavailable agent never initiates and refuses every PREPARE.
 
-5. MOVE (docs/swap-protocol.md, "Faults"): an idle agent whose slot view has a vacant slot
-   (no present holder: its holder is marked absent, or left it) may move into it alone --
-   to give more agents a leader path, to lower its own cost by more than
-   ``SwapConfig.move_margin``, or because its own slot is beaten (another present agent's
-   claim wins it: it must not swap from it). Only the best-placed idle candidate it hears
-   initiates (swap_select.select_move). PREPARE with no partner goes to the holders of the
-   slots adjacent to a and to v; each votes YES when its claim matches, v has no present
-   holder in its view and it hears alpha if alpha becomes its neighbour. All YES (or no
-   members) is the commit point: alpha takes (v, max(e_a, max epoch known on v) + 1), sends
-   the decision to the members (retransmitted until ``lock_ttl_s``) and is IDLE again. Racing
-   moves into one v share v's neighbours as members, so at most one commits (a member whose
-   lock on a move expired without the outcome refuses other moves into v until it hears
-   from that mover); with no members the epoch rule settles it afterwards. An unavailable
-   agent (``available`` False: its vehicle cannot fly) never initiates and refuses every
-   PREPARE (``unavailable``).
+The full rules, the safety claim and what is tested: docs/swap-protocol.md.
 
 What every estimate broadcast must carry is ``Broadcast`` (swap_messages.py). The runtime
 fills slot/epoch/lock from ``SwapAgent.slot``/``.epoch``/``.lock`` (or calls
@@ -66,7 +51,7 @@ id = index + 1).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -74,6 +59,7 @@ import numpy as np
 
 from agent.core.assignment import SwapRecord
 from agent.core.slots import SlotView
+from agent.core.swap_cycles import select_cycle
 from agent.core.swap_messages import (
     Ack,
     Broadcast,
@@ -83,8 +69,9 @@ from agent.core.swap_messages import (
     Query,
     TxnId,
     Vote,
+    fits_swarm,
 )
-from agent.core.swap_select import select_move, select_partner
+from agent.core.swap_select import overdue, select_move, select_partner
 from agent.core.swap_types import (
     TRANSITIONS,
     Action,
@@ -95,6 +82,7 @@ from agent.core.swap_types import (
     LocalView,
     Moved,
     MoveDoubt,
+    OfferedClaims,
     Outbox,
     ParticipantTxn,
     Phase,
@@ -146,6 +134,7 @@ class SwapAgent:
         self._prep: ParticipantTxn | None = None
         self._outbox: dict[TxnId, Outbox] = {}
         self._commit_log: dict[TxnId, Decision] = {}  # committed, partner not known to apply
+        self._unapplied: dict[TxnId, set[int]] = {}  # of a logged commit: partners to apply
         self._seen: dict[int, tuple[int, str]] = {}  # initiator -> (last seq, outcome)
         self._timed_out: dict[TxnId, Prepare] = {}  # in-doubt timeouts (for late commits)
         self._conflicts: set[tuple[int, int]] = set()  # (agent, epoch) already reported
@@ -154,9 +143,7 @@ class SwapAgent:
         self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
         self._last_absent: frozenset[int] = frozenset()
-        # (slot b, E_T) of my aborted swaps: a partner in doubt takes my claim (b, E_T) for
-        # the commit, so I must never reach it otherwise (a move, another swap)
-        self._offered: set[tuple[int, int]] = set()
+        self._offered = OfferedClaims()  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
         self._view: LocalView | None = None
@@ -217,6 +204,9 @@ class SwapAgent:
         if not 0 <= src < self.cfg.n or src == self.me:
             self._count("ignored_src")
             return []
+        if isinstance(msg, Prepare | Decision) and not fits_swarm(msg, self.cfg.n):
+            self._count("ignored_range")  # an agent or slot of another swarm
+            return []
         p = self._prep
         if p is not None and p.partner and src == p.prep.txn.initiator:
             p.last_heard = t
@@ -232,6 +222,7 @@ class SwapAgent:
             for k, d in list(self._move_doubt.items()):
                 if d.prep.src == b.agent and b.t_s > d.prep.t_s:
                     del self._move_doubt[k]
+        self._offered.heard(b)
         out = self._dispatch("broadcast", t, b)
         if self._timed_out:  # an initiator given up on shows it committed after all
             for txn, pr in list(self._timed_out.items()):
@@ -344,21 +335,29 @@ class SwapAgent:
             return moved
         pic = local_picture(t, view, self.slots, self.cfg)
         pick = select_partner(self.me, view, fresh, pic, self.cfg)
-        if pick is None:
-            return []
-        partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
+        if pick is None:  # no pair of mine: a k-party cycle where no pair improves
+            cyc = select_cycle(self.me, view, fresh, pic, self.cfg)
+            if cyc is None:
+                return []
+            partner, members, e_cur, e_new = cyc.partner, cyc.members, cyc.e_cur, cyc.e_new
+            cycle = cyc.cycle
+        else:
+            partner, members, e_cur, e_new = pick.partner, pick.members, pick.e_cur, pick.e_new
+            cycle = ()
         ps, pe = pic.slot_of(partner), pic.epoch_of(partner)
-        if self._reserved(ps, max(self.epoch, pe) + 1):
+        if self._reserved(ps, max(self.epoch, pe, *(m.epoch for m in cycle)) + 1):
             return []  # that claim would read as an aborted swap's commit: not this one
         self._seq += 1
         txn = TxnId(self.me, self._seq)
         heard = tuple(sorted(b.agent for b in fresh))
         prep = Prepare(txn, t, partner, self.slot, self.epoch, ps, pe, members,
                        tuple(map(float, view.p)), tuple(map(float, view.v)),
-                       tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new)
+                       tuple(map(float, np.ravel(view.est))), heard, e_cur, e_new, cycle)
         self._coord = InitiatorTxn(prep, t + self.tm.vote_timeout_s, t + self.tm.retransmit_s)
         self._goto(Phase.INITIATING)
-        out: list[Action] = [Event(t, "initiate", txn, f"with {partner + 1}")]
+        who = ", ".join(str(a + 1) for a in (partner, *(m.agent for m in cycle)))
+        out: list[Action] = [Event(t, "initiate", txn,
+                                   f"{'cycle ' if cycle else ''}with {who}")]
         return out + [Send(d, prep) for d in sorted(prep.participants())]
 
     def _initiate_move(self, t: float, view: LocalView,
@@ -386,11 +385,11 @@ class SwapAgent:
             self._beaten_since.clear()
         beaten = {a for a in range(self.cfg.n) if a != self.me and slots.present(a)
                   and slots.claim(a) is not None and slots.beaten_by(a) is not None}
-        _overdue(self._vacant_since, vacant, t, patience)
+        overdue(self._vacant_since, vacant, t, patience)
         waited = {k: t - t0 for k, t0 in self._vacant_since.items()}
         # the losers of conflicts go first; a loser that cannot hear anyone's claims (stale
         # for longer) stops blocking the others
-        long_beaten = _overdue(self._beaten_since, beaten, t, 3 * patience)
+        long_beaten = overdue(self._beaten_since, beaten, t, 3 * patience)
         pick = select_move(self.me, view, fresh, slots, self.cfg,
                            self._move_doubt.keys() | self._avoid.keys(), waited, patience,
                            long_beaten)
@@ -450,17 +449,20 @@ class SwapAgent:
             return self._commit_move(t, c)
         e_t, old = pr.new_epoch, self.slot
         self.slot, self.epoch = pr.slot_b, e_t
-        self._merge(pr.partner, pr.slot_a, e_t)
-        dec = Decision(pr.txn, True, pr.partner, pr.slot_a, pr.slot_b, e_t)
+        moves = pr.moves()
+        for a, _, to in moves[1:]:
+            self._merge(a, to, e_t)
+        dec = Decision(pr.txn, True, pr.partner, pr.slot_a, pr.slot_b, e_t, pr.cycle)
         self._commit_log[pr.txn] = dec
+        self._unapplied[pr.txn] = set(pr.partners())
         dl = {m.agent: t + self.tm.lock_ttl_s for m in pr.members}
-        dl[pr.partner] = t + self.tm.ack_timeout_s
+        dl |= {a: t + self.tm.ack_timeout_s for a in pr.partners()}
         self._outbox[pr.txn] = Outbox(dec, dl, t + self.tm.retransmit_s)
         c.deadline = t + self.tm.ack_timeout_s
         self._goto(Phase.AWAIT_ACK)
-        pv = c.votes[pr.partner]
-        rec = SwapRecord(t, (self.me, pr.partner), (pr.slot_a, pr.slot_b), pv.e_cur, pv.e_new,
-                         self.cfg.criterion)
+        pv = c.votes[pr.partner]  # a cycle's: the partner's re-evaluation of the whole cycle
+        rec = SwapRecord(t, tuple(a for a, _, _ in moves), tuple(fr for _, fr, _ in moves),
+                         pv.e_cur, pv.e_new, self.cfg.criterion)
         out: list[Action] = [SlotChange(t, pr.txn, old, self.slot, e_t), Committed(pr.txn, rec)]
         return out + [Send(d, dec) for d in sorted(dl)]
 
@@ -483,18 +485,14 @@ class SwapAgent:
 
     def _reserved(self, slot: int, epoch: int) -> bool:
         """Whether my claim (slot, epoch) would be an aborted swap's commit evidence."""
-        off = self._offered
-        if off:
-            for k in [k for k in off if k[1] <= self.epoch]:
-                off.discard(k)  # my epochs only grow: never again reachable
-        return (slot, epoch) in off
+        return self._offered.reserved(slot, epoch, self.epoch)
 
     def _abort(self, t: float, reason: str) -> list[Action]:
         c = self._coord
         assert c is not None
         pr = c.prep
         if pr.partner is not None:
-            self._offered.add((pr.slot_b, pr.new_epoch))
+            self._offered.add(pr, t)
         dec = Decision(pr.txn, False, pr.partner, pr.slot_a, pr.slot_b, 0)
         locked = [a for a in sorted(pr.participants())
                   if a not in c.votes or c.votes[a].yes]
@@ -522,44 +520,58 @@ class SwapAgent:
         if t >= c.deadline:
             self._coord = None
             self._goto(Phase.IDLE)
-            partner = c.prep.partner
-            assert partner is not None  # a move never waits for an ack
-            return [Event(t, "ack_timeout", c.prep.txn, f"partner {partner + 1} silent")]
+            silent = sorted(self._unapplied.get(c.prep.txn, ()))
+            who = ", ".join(str(a + 1) for a in silent)
+            return [Event(t, "ack_timeout", c.prep.txn,
+                          f"partner{'s' if len(silent) > 1 else ''} {who} silent")]
         return []
 
     def _bcast_await(self, t: float, b: Broadcast) -> list[Action]:
         c = self._coord
         assert c is not None
         pr = c.prep
-        if b.agent == pr.partner and (b.slot, b.epoch) == (pr.slot_a, pr.new_epoch):
-            return self._partner_applied(t)
+        for a, _, to in pr.moves()[1:]:
+            if b.agent == a and (b.slot, b.epoch) == (to, pr.new_epoch):
+                return self._partner_applied(t, a)
         return []
 
     def _ack_await(self, t: float, msg: Ack) -> list[Action]:
         c = self._coord
         assert c is not None
-        if msg.txn == c.prep.txn and msg.src == c.prep.partner:
-            return self._partner_applied(t)
+        if msg.txn == c.prep.txn and msg.src in c.prep.partners():
+            return self._partner_applied(t, msg.src)
         return self._ack_outbox(t, msg)
 
-    def _partner_applied(self, t: float) -> list[Action]:
+    def _partner_applied(self, t: float, partner: int) -> list[Action]:
+        """``partner`` applied the commit being awaited; IDLE once every partner has."""
         c = self._coord
         assert c is not None
         txn = c.prep.txn
-        self._commit_log.pop(txn, None)
+        self._applied_by(txn, partner)
         ob = self._outbox.get(txn)
-        if ob is not None and c.prep.partner is not None:
-            ob.deadline.pop(c.prep.partner, None)
+        if ob is not None:
+            ob.deadline.pop(partner, None)
+        if txn in self._commit_log:
+            return []  # a cycle partner has not applied yet
         self._coord = None
         self._goto(Phase.IDLE)
         return []
+
+    def _applied_by(self, txn: TxnId, partner: int) -> None:
+        """The commit log keeps ``txn`` until every partner has applied it."""
+        left = self._unapplied.get(txn)
+        if left is None:
+            return
+        left.discard(partner)
+        if not left:
+            del self._unapplied[txn]
+            self._commit_log.pop(txn, None)
 
     def _ack_outbox(self, t: float, msg: Ack) -> list[Action]:
         ob = self._outbox.get(msg.txn)
         if ob is not None:
             ob.deadline.pop(msg.src, None)
-            if msg.src == ob.decision.partner:
-                self._commit_log.pop(msg.txn, None)
+        self._applied_by(msg.txn, msg.src)
         return []
 
     def _query(self, t: float, msg: Query) -> list[Action]:
@@ -599,13 +611,14 @@ class SwapAgent:
         doubt = self._move_doubt.get(pr.slot_b) if pr.partner is None else None
         if doubt is not None and doubt.prep.txn != pr.txn and t < doubt.until:
             return self._refuse(pr, "busy")  # an earlier move into that slot may have committed
-        if pr.partner == self.me and self._reserved(pr.slot_a, pr.new_epoch):
+        if self.me in pr.partners() and self._reserved(
+                next(to for a, _, to in pr.moves() if a == self.me), pr.new_epoch):
             return self._refuse(pr, "stale")  # my new claim would read as an aborted commit
         vote = replace(evaluate_prepare(t, pr, self.slots, self._view, self.cfg),
                        claim=self._claim())
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:
-            partner = self.me == pr.partner
+            partner = self.me in pr.partners()
             self._prep = ParticipantTxn(pr, partner, vote, t + self.tm.lock_ttl_s, t,
                                t + self.tm.vote_timeout_s)
             self._goto(Phase.PREPARED)
@@ -652,12 +665,12 @@ class SwapAgent:
         out: list[Action] = []
         e_t = pr.new_epoch
         if commit:
-            self._merge(pr.src, pr.slot_b, e_t)
-            if p.partner:
-                old, self.slot, self.epoch = self.slot, pr.slot_a, e_t
-                out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
-            elif pr.partner is not None:
-                self._merge(pr.partner, pr.slot_a, e_t)
+            for a, _, to in pr.moves():
+                if a != self.me:
+                    self._merge(a, to, e_t)
+                else:
+                    old, self.slot, self.epoch = self.slot, to, e_t
+                    out.append(SlotChange(t, pr.txn, old, self.slot, e_t))
         elif how == "expiry" and pr.partner is None:
             # the mover may have committed (its decisions lost): until it is heard again, no
             # other move into that slot gets this member's YES
@@ -682,9 +695,9 @@ class SwapAgent:
         its PREPARE), learn the new claims, acknowledge, and repair an in-doubt timeout."""
         ini, seq = msg.txn.initiator, msg.txn.seq
         if msg.commit:
-            self._merge(ini, msg.slot_b, msg.epoch)
-            if msg.partner is not None:
-                self._merge(msg.partner, msg.slot_a, msg.epoch)
+            for a, _, to in msg.moves():
+                if a != self.me:
+                    self._merge(a, to, msg.epoch)
         doubt = self._move_doubt.get(msg.slot_b)
         if doubt is not None and doubt.prep.txn == msg.txn:
             del self._move_doubt[msg.slot_b]
@@ -704,10 +717,12 @@ class SwapAgent:
         """The initiator of ``txn`` committed although this agent's in-doubt timer gave up
         on it. None while this agent is busy (try again on the next evidence)."""
         pr = self._timed_out[txn]
-        if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1):
+        if (self.slot, self.epoch) != (pr.slot_b, pr.new_epoch + 1) or pr.cycle:
+            # (a cycle partner's new slot is vacant only if its successor applied: no late
+            # commit; the conflict move repairs, docs/swap-protocol.md "k-party cycles")
             del self._timed_out[txn]
             return [Event(t, "conflict", txn, "initiator committed after this agent's "
-                          "in-doubt timeout, and this agent has moved on")]
+                          "in-doubt timeout, and this agent has moved on or is in a cycle")]
         if self.phase is not Phase.IDLE:
             return None
         return self._late_commit(t, pr)
@@ -728,6 +743,9 @@ class SwapAgent:
         assert p is not None
         pr = p.prep
         if b.agent != pr.src:
+            if pr.cycle and any((b.agent, b.slot, b.epoch) == (a, to, pr.new_epoch)
+                                for a, _, to in pr.moves()):
+                return self._finish(t, True, "broadcast")  # a cycle mover applied T
             return []
         if (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
             return self._finish(t, True, "broadcast")  # alpha holds b at E_T: committed
@@ -752,17 +770,6 @@ class SwapAgent:
             p.next_query = t + self.tm.query_period_s
             return [Send(p.prep.src, Query(p.prep.txn, self.me))]
         return []
-
-
-def _overdue(since: dict[int, float], now_set: Collection[int], t: float,
-             patience: float) -> list[int]:
-    """Track since when each key of ``now_set`` has been in it (``since``, updated in place)
-    and return those in it for at least ``patience``."""
-    for k in [k for k in since if k not in now_set]:
-        del since[k]
-    for k in now_set:
-        since.setdefault(k, t)
-    return [k for k, t0 in since.items() if t - t0 >= patience]
 
 
 # The handlers are the unbound methods (``handler(agent, t, arg)``), so a typo is a name error

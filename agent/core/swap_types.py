@@ -16,12 +16,21 @@ import numpy as np
 
 from agent.core.assignment import CRITERIA, SwapRecord
 from agent.core.slots import SlotGraph
-from agent.core.swap_messages import Broadcast, Decision, Message, Prepare, TxnId, Vote
+from agent.core.swap_messages import (
+    MAX_CYCLE_LEN,
+    Broadcast,
+    Decision,
+    Message,
+    Prepare,
+    TxnId,
+    Vote,
+)
 from gscommon.scenario import Scenario
 
 __all__ = ["DEFAULT_MOVE_MARGIN", "TRANSITIONS", "Action", "Committed", "Event",
-           "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved", "Outbox",
-           "ParticipantTxn", "Phase", "Send", "SlotChange", "SwapConfig", "SwapTimers"]
+           "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved",
+           "OfferedClaims", "Outbox", "ParticipantTxn", "Phase", "Send", "SlotChange",
+           "SwapConfig", "SwapTimers"]
 
 # A move for cost alone must lower the mover's own cost (Algorithm 1's criterion for one
 # agent at a goal) by more than this: with the "paper" criterion, |e1|^2 + |e2|^2 of an agent
@@ -74,6 +83,7 @@ class SwapConfig:
     leader_slots: np.ndarray | None = None
     move_margin: float = DEFAULT_MOVE_MARGIN  # a move for cost alone must gain more than this
     min_gain: float = 0.0  # a swap must gain more than min_gain e_cur (assignment.improves)
+    max_cycle_len: int = 2  # longest exchange initiated (2: pairs; swap_cycles.py for k >= 3)
     graph: SlotGraph = field(init=False, repr=False)  # of slot_adjacency and leader_slots
 
     @classmethod
@@ -84,7 +94,8 @@ class SwapConfig:
         a, c = scenario.assignment, scenario.control
         return cls(scenario.goals, scenario.slot_adjacency(), c.k1, c.k2,
                    a.criterion if criterion is None else criterion, a.max_swaps_per_instant,
-                   timers or SwapTimers(), scenario.leader_mask(), move_margin, a.min_gain)
+                   timers or SwapTimers(), scenario.leader_mask(), move_margin, a.min_gain,
+                   a.max_cycle_len)
 
     def __post_init__(self) -> None:
         n = self.goals.shape[0]
@@ -99,6 +110,9 @@ class SwapConfig:
         if not (math.isfinite(self.min_gain) and 0 <= self.min_gain < 1):
             raise ValueError(f"SwapConfig.min_gain: expected a number in [0, 1), found "
                              f"{self.min_gain!r}")
+        if not (isinstance(self.max_cycle_len, int) and 2 <= self.max_cycle_len <= MAX_CYCLE_LEN):
+            raise ValueError(f"SwapConfig.max_cycle_len: expected an integer in 2..{MAX_CYCLE_LEN},"
+                             f" found {self.max_cycle_len!r}")
         object.__setattr__(self, "_goal_rows",
                            tuple(tuple(float(x) for x in g) for g in self.goals))
         object.__setattr__(self, "_adjacent", self.slot_adjacency.astype(bool))
@@ -265,3 +279,38 @@ class Outbox:
     decision: Decision
     deadline: dict[int, float]  # recipient -> stop retransmitting
     next_retx: float
+
+
+class OfferedClaims:
+    """(slot b, E_T) of an initiator's aborted swaps: a partner in doubt takes the
+    initiator's claim (b, E_T) for the commit, so the initiator must never reach it otherwise
+    (a move, another swap). A pair's stays reserved until the initiator's epoch passes it; an
+    aborted cycle's is released once every participant has broadcast after the abort without
+    its lock (nobody can be in doubt on it then: docs/swap-protocol.md "k-party cycles")."""
+
+    def __init__(self) -> None:
+        self.claims: set[tuple[int, int]] = set()
+        self._wait: dict[tuple[int, int], tuple[TxnId, float, set[int]]] = {}
+
+    def add(self, pr: Prepare, t: float) -> None:
+        key = (pr.slot_b, pr.new_epoch)
+        self.claims.add(key)
+        if pr.cycle:
+            self._wait[key] = (pr.txn, t, set(pr.participants()))
+
+    def reserved(self, slot: int, epoch: int, my_epoch: int) -> bool:
+        """Whether the claim (slot, epoch) is reserved; ``my_epoch``: the initiator's own."""
+        if self.claims:
+            for k in [k for k in self.claims if k[1] <= my_epoch]:
+                self.claims.discard(k)  # its epochs only grow: never again reachable
+                self._wait.pop(k, None)
+        return (slot, epoch) in self.claims
+
+    def heard(self, b: Broadcast) -> None:
+        """A broadcast: the participants of an aborted cycle seen unlocked from it since."""
+        for key, (txn, t_abort, left) in list(self._wait.items()):
+            if b.agent in left and b.t_s > t_abort and b.lock != txn:
+                left.discard(b.agent)
+                if not left:
+                    del self._wait[key]
+                    self.claims.discard(key)

@@ -46,7 +46,7 @@ def test_online_exchanges_beat_a_one_shot_hungarian_on_pentagon_fast():
                          initial_slots=hungarian_slots(sc, seed)))
     start_only = run(SimConfig(seed=seed, control_dt_s=dt), _HoldAfterStart())
     online = IdealAssigner(sc.goals, sc.control.k1, sc.control.k2, a.comm_range_m,
-                           a.criterion, a.max_swaps_per_instant, a.min_gain)
+                           a.criterion, a.max_swaps_per_instant, a.min_gain, a.max_cycle_len)
     full = run(SimConfig(seed=seed, control_dt_s=dt), online)
     d = {k: r.integral_sum_delta_sq for k, r in
          (("none", none), ("hungarian", hung), ("start", start_only), ("full", full))}
