@@ -114,7 +114,7 @@ CRITERIA = ("paper", "cost_to_go")  # Algorithm 1's swap criteria (agent/core/as
 # InstantSchedule): "even" every period_s (the paper's); "geometric" gaps period_s growth^k
 # up to period_max_s (dense while the errors are large, sparse later)
 SCHEDULES = ("even", "geometric")
-GEOMETRIC_DEFAULTS = (1.5, 0.5)  # growth, period_max_s [s] (docs/paper-notes.md)
+GEOMETRIC_DEFAULTS = (1.5, 0.5)  # growth, period_max_s [s] (docs/paper-notes.md, measured)
 # ``[assignment] policy`` (docs/scenario-format.md): "paper" = Algorithm 1 as published, one
 # pairwise exchange per instant from t_1 on; "auction" = a distributed auction to
 # convergence at mission start, then online pairwise exchanges (agent/core/auction.py)
