@@ -6,7 +6,8 @@ Each tick (eqs. (2), (5)-(7)):
 1. the newest estimate of each control neighbour that is fresh (age <= ``stale_s``), within
    the communication range R of this agent, and the leader's state when this agent's slot is
    leader-linked (b_i = 1) and fresh;
-2. the estimator steps with those samples propagated to mid-step (agent/core/estimator.py);
+2. the estimator steps with those samples propagated to mid-step, by at most the propagation
+   horizon (agent/core/estimator.py);
 3. the backstepping control of eq. (7) from the vehicle's own position and velocity;
 4. the collision-avoidance filter (agent/core/safety.py) when the scenario's ``[safety]`` is
    enabled: the command changes as little as possible so that no agent heard within R comes
@@ -38,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from agent.core import scalar
+from agent.core.estimator import propagation_horizon_s
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
@@ -111,6 +113,7 @@ class FollowerCore:
         self._dim = sc.dim
         self._n = sc.n_agents
         self._zoh = scalar.ZohStep(sc.control.gamma, self.control_dt_s)
+        self._horizon_s = propagation_horizon_s(self.control_dt_s)
         self._trajectory = LeaderTrajectory.from_config(sc.leader)
         self._r2 = sc.assignment.comm_range_m ** 2
         self._own_p: tuple[float, ...] = (0.0,) * sc.dim
@@ -403,7 +406,7 @@ class FollowerCore:
         deg = 0
         used: list[int] = []
         latest = self.latest
-        stale, ahead = self.stale_s, -2.0 * h
+        stale, ahead, cap = self.stale_s, -2.0 * h, self._horizon_s
         for agent in self.neighbours():
             smp = latest.get(agent)
             if smp is None:
@@ -411,7 +414,10 @@ class FollowerCore:
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
             if age > stale or age < ahead:  # stale, or from a clock far ahead
                 continue
-            scalar.propagate_add(drive, smp.msg.est, (mid_us - smp.msg.t_us) * 1e-6, d)
+            # propagated by at most the horizon (estimator.propagation_horizon_s: beyond it
+            # the prediction costs eq. (2) its delay margin)
+            scalar.propagate_add(drive, smp.msg.est, min((mid_us - smp.msg.t_us) * 1e-6, cap),
+                                 d)
             deg += 1
             used.append(agent)
         leader_used = False

@@ -25,7 +25,23 @@ eigenvalue mu of H = L + B the error obeys s^3 + g3 mu s^2 + g2 mu s + g1 mu, Hu
 mu > g1 / (g2 g3) = 0.05 for the paper's gains; gscommon.scenario rejects graphs that fail.
 
 Neighbour samples that are ``age_s`` old are first propagated with their own model
-(p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias.
+(p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias —
+but only up to a horizon (:func:`propagation_horizon_s`, 15 ms at 100 Hz); an older sample is
+propagated by the horizon and otherwise used as it is. Why (issue 12, Example 2 diverging in
+the field): propagation is a predictor, its gain |1 + s a + (s a)^2 / 2| grows with the age a
+and the frequency, and inside the consensus loop it eats the delay margin. The lifted map of
+one tick (tests/core/test_estimator.py) at Example 2's gains and graph has spectral radius
+> 1 from 4 ticks (40 ms) of neighbour delay with full propagation — the field's estimate
+latency under load at N = 14 (p50 54 ms) — and < 1 up to 19 ticks (190 ms) with the 15 ms
+horizon; holding a sample without propagation tolerates ~40 ticks but keeps an O(delay)
+bias at every delay. The horizon is the age a sample has on a good link (half a step plus
+one period of transport), so there eq. (2) and its propagation are unchanged, and the
+lockstep simulator (age dt / 2) never reaches it. This is the usual predictor / delay-
+robustness trade of consensus with delayed neighbour states (Münz, Papachristodoulou &
+Allgöwer, "Delay robustness in consensus problems", Automatica 46 (2010): with the agent's
+own state undelayed and the neighbours' delayed, the loop keeps the stability of the
+delay-free one for large delays; a model-based prediction of the neighbours' states
+reintroduces the delay sensitivity it compensates).
 """
 
 from __future__ import annotations
@@ -36,10 +52,20 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["EstimatorGains", "LeaderEstimator", "drive_from_samples", "estimator_rhs",
-           "propagate"]
+__all__ = ["PROPAGATION_HORIZON_S", "EstimatorGains", "LeaderEstimator", "drive_from_samples",
+           "estimator_rhs", "propagate", "propagation_horizon_s"]
 
 EstimatorGains = tuple[float, float, float]
+
+# the longest a neighbour's sample is propagated with its own model (module doc): at 100 Hz
+# half a step plus one period of transport, what a sample's age is on a good link
+PROPAGATION_HORIZON_S = 0.015
+
+
+def propagation_horizon_s(dt_s: float) -> float:
+    """The propagation horizon [s] for a control period ``dt_s``: 15 ms, or 1.5 periods at
+    rates below 100 Hz (the mid-step propagation, dt / 2, is never cut)."""
+    return max(PROPAGATION_HORIZON_S, 1.5 * dt_s)
 
 
 def estimator_rhs(x: np.ndarray, deg: np.ndarray, drive: np.ndarray,
@@ -125,18 +151,23 @@ class LeaderEstimator:
 
 def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],
                        leader: tuple[np.ndarray, float] | None,
-                       dim: int) -> tuple[int, np.ndarray]:
+                       dim: int, horizon_s: float | None = None) -> tuple[int, np.ndarray]:
     """(deg, drive (3, d)) of one agent for one step of ``dt_s``, with the numpy core (the
     field computes the same with :func:`agent.core.scalar.propagate_add`; tests compare them).
 
     ``neighbours``: (estimate (3, d), age_s) of each control neighbour whose sample is fresh;
     ``leader``: (x0 (3, d), age_s) when the agent's slot is leader-linked and the leader's
-    sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2). A
-    neighbour whose sample is missing simply does not count (a_ij = 0 for this step).
+    sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2), a
+    neighbour's by at most ``horizon_s`` (None: :func:`propagation_horizon_s`; ``math.inf``:
+    no limit, as before issue 12's fix); the leader's by its whole age (its state is exact
+    and outside the consensus loop). A neighbour whose sample is missing simply does not
+    count (a_ij = 0 for this step).
     """
     items = list(neighbours) if leader is None else [*neighbours, leader]
     if not items:
         return 0, np.zeros((3, dim))
+    cap = propagation_horizon_s(dt_s) if horizon_s is None else horizon_s
     xs = np.array([x for x, _ in items])  # (m, 3, d)
     ages = np.array([age for _, age in items]) + 0.5 * dt_s
+    ages[: len(neighbours)] = np.minimum(ages[: len(neighbours)], cap)
     return len(items), propagate(xs, ages).sum(axis=0)

@@ -54,6 +54,7 @@ from agent.core.safety import (
     pair_constraints,
 )
 from agent.core.slots import SlotGraph, SlotView
+from ground.sim.est_link import EstLink, EstLinkSpec
 from gscommon.errors import GoalswapError
 from gscommon.scenario import POLICIES, Scenario, policy_settings
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
@@ -81,6 +82,8 @@ class SimConfig:
     # the auction policy's t = 0 auction (False: its online part only, as the field agents)
     mission_start: bool = True
     safety: bool | None = None  # the collision-avoidance filter; None: the scenario's
+    # the estimates' delay / jitter / loss (ground/sim/est_link.py); None: same-step samples
+    est_link: EstLinkSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,7 @@ class RunResult:
     safety: dict[str, Any] = field(default_factory=dict)  # the filter's statistics
     policy: str = "paper"
     mission_start: dict[str, Any] | None = None  # the auction policy's t = 0 step
+    est_link: dict[str, Any] | None = None  # the estimate link's model and counts
 
     def value_at(self, series: list[float], t_s: float) -> float:
         """The recorded value of ``series`` at the sample nearest to ``t_s``."""
@@ -133,6 +137,8 @@ class RunResult:
             out["mission_start"] = self.mission_start
         if self.assigner_stats is not None:
             out["protocol"] = self.assigner_stats
+        if self.est_link is not None:
+            out["est_link"] = self.est_link
         return out
 
     def _summary(self) -> dict[str, Any]:
@@ -413,6 +419,8 @@ class LockstepSim:
                   sample_every=max(1, int(round(cfg.sample_dt_s / dt))),
                   snap_steps={int(round(ts / dt)): ts for ts in cfg.snapshot_times_s},
                   quad=quad, qstate=qstate)
+        if cfg.est_link is not None:
+            st.link = EstLink(cfg.est_link, n, dt)
         st.use_view(self.assigner.start(table))
         return st
 
@@ -504,10 +512,17 @@ class LockstepSim:
             st.p, st.v = st.qstate.pos.copy(), st.qstate.vel.copy()
         else:
             st.p, st.v = double_integrator_step(st.p, st.v, u, dt)
-        mid = propagate(st.est, 0.5 * dt)
-        drive = (st.drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
-        drive += st.b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
-        st.est = self.estimator.step(st.est, st.deg, drive)
+        if st.link is not None:  # delayed, jittered, lost samples (ground/sim/est_link.py)
+            step = int(round(t / dt))
+            st.link.publish(step, st.est)
+            deg, drive = st.link.drive(step, st.drive_m.toarray(), st.b,
+                                       self.leader.stacked(t + 0.5 * dt))
+            st.est = self.estimator.step(st.est, deg, drive)
+        else:
+            mid = propagate(st.est, 0.5 * dt)
+            drive = (st.drive_m @ mid.reshape(n, 3 * d)).reshape(n, 3, d)
+            drive += st.b[:, None, None] * self.leader.stacked(t + 0.5 * dt)[None]
+            st.est = self.estimator.step(st.est, st.deg, drive)
         if not np.all(np.isfinite(st.est)) or not np.all(np.isfinite(st.p)):
             raise SimError(f"{self.name}: state became non-finite at t = {t:.3f} s")
 
@@ -527,6 +542,13 @@ class LockstepSim:
         res.integral_sum_delta_sq = st.int_delta
         res.integral_v = st.int_v
         res.safety = self._safety_stats()
+        if st.link is not None:
+            spec = st.link.spec
+            res.est_link = {"delay_ms": spec.delay_s * 1e3, "jitter_ms": spec.jitter_s * 1e3,
+                            "loss": spec.loss, "stale_ms": spec.stale_s * 1e3,
+                            "horizon_ms": (None if math.isinf(st.link.horizon_s)
+                                           else st.link.horizon_s * 1e3), "seed": spec.seed,
+                            "lost": st.link.lost, "stale_uses": st.link.stale_uses}
         if not math.isfinite(st.int_v):
             raise SimError(f"{self.name}: V diverged")
         return res
@@ -556,6 +578,7 @@ class _Run:
     b: np.ndarray = field(init=False)  # (n,) b_i
     edges: tuple[np.ndarray, np.ndarray] = field(init=False)  # the view's a_ij = 1 (i, j)
     out_of_range: np.ndarray | None = None  # (E,) bool: edges dropped at the last step
+    link: EstLink | None = None  # SimConfig.est_link's model, when one is set
     closest: float = math.inf  # closest pairwise distance of the current step
     int_delta: float = 0.0
     int_v: float = 0.0

@@ -8,7 +8,7 @@ import pytest
 
 from agent.core import scalar
 from agent.core.control import backstepping
-from agent.core.estimator import LeaderEstimator, drive_from_samples
+from agent.core.estimator import LeaderEstimator, drive_from_samples, propagation_horizon_s
 
 GAMMA = (100.0, 100.0, 20.0)
 
@@ -39,8 +39,11 @@ def test_drive_equals_the_numpy_propagation(dim):
         for ld in (None, leader):
             deg, want = drive_from_samples(h, samples, ld, dim)
             acc = [0.0] * (3 * dim)
-            for x, age in [*samples, *([ld] if ld else [])]:
-                scalar.propagate_add(acc, x.ravel().tolist(), age + 0.5 * h, dim)
+            cap = propagation_horizon_s(h)  # neighbours' propagation horizon, not the leader's
+            for x, age in samples:
+                scalar.propagate_add(acc, x.ravel().tolist(), min(age + 0.5 * h, cap), dim)
+            if ld:
+                scalar.propagate_add(acc, ld[0].ravel().tolist(), ld[1] + 0.5 * h, dim)
             assert deg == m + (ld is not None)
             npt.assert_allclose(np.reshape(acc, (3, dim)), want, rtol=1e-12, atol=1e-12)
 
