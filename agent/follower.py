@@ -407,6 +407,7 @@ class FollowerCore:
         used: list[int] = []
         latest = self.latest
         stale, ahead, cap = self.stale_s, -2.0 * h, self._horizon_s
+        plan_mid: list[float] | None = None  # the planned leader at mid-step, when needed
         for agent in self.neighbours():
             smp = latest.get(agent)
             if smp is None:
@@ -414,10 +415,20 @@ class FollowerCore:
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
             if age > stale or age < ahead:  # stale, or from a clock far ahead
                 continue
-            # propagated by at most the horizon (estimator.propagation_horizon_s: beyond it
-            # the prediction costs eq. (2) its delay margin)
-            scalar.propagate_add(drive, smp.msg.est, min((mid_us - smp.msg.t_us) * 1e-6, cap),
-                                 d)
+            # its own model for at most the horizon (estimator.propagation_horizon_s: beyond
+            # it the prediction costs eq. (2) its delay margin), the rest of its age with the
+            # mission plan's leader motion (exogenous: no loop gain, no bias)
+            a_mid = (mid_us - smp.msg.t_us) * 1e-6
+            if a_mid <= cap:
+                scalar.propagate_add(drive, smp.msg.est, a_mid, d)
+            else:
+                scalar.propagate_add(drive, smp.msg.est, cap, d)
+                tm = ld.t_us * 1e-6 + (mid_us - ld.stamp_us) * 1e-6  # mission time of mid
+                if plan_mid is None:
+                    plan_mid = self._plan(tm)
+                before = self._plan(tm - (a_mid - cap))
+                for k in range(3 * d):
+                    drive[k] += plan_mid[k] - before[k]
             deg += 1
             used.append(agent)
         leader_used = False
@@ -428,6 +439,10 @@ class FollowerCore:
                 deg += 1
                 leader_used = True
         return self._zoh.step(x, deg, drive, d), used, leader_used
+
+    def _plan(self, t_s: float) -> list[float]:
+        """The mission plan's leader [p0; v0; u0] (3 d, flat) at mission time ``t_s``."""
+        return self._trajectory.stacked(t_s).ravel().tolist()
 
     PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
     PARK_MAX_ACCEL = 9.81 * math.tan(math.radians(30.0))

@@ -26,27 +26,36 @@ mu > g1 / (g2 g3) = 0.05 for the paper's gains; gscommon.scenario rejects graphs
 
 Neighbour samples that are ``age_s`` old are first propagated with their own model
 (p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias —
-but only up to a horizon (:func:`propagation_horizon_s`, 15 ms at 100 Hz); an older sample is
-propagated by the horizon and otherwise used as it is. Why (issue 12, Example 2 diverging in
-the field): propagation is a predictor, its gain |1 + s a + (s a)^2 / 2| grows with the age a
-and the frequency, and inside the consensus loop it eats the delay margin. The lifted map of
-one tick (tests/core/test_estimator.py) at Example 2's gains and graph has spectral radius
-> 1 from 4 ticks (40 ms) of neighbour delay with full propagation — the field's estimate
-latency under load at N = 14 (p50 54 ms) — and < 1 up to 19 ticks (190 ms) with the 15 ms
-horizon; holding a sample without propagation tolerates ~40 ticks but keeps an O(delay)
-bias at every delay. The horizon is the age a sample has on a good link (half a step plus
-one period of transport), so there eq. (2) and its propagation are unchanged, and the
-lockstep simulator (age dt / 2) never reaches it. This is the usual predictor / delay-
-robustness trade of consensus with delayed neighbour states (Münz, Papachristodoulou &
-Allgöwer, "Delay robustness in consensus problems", Automatica 46 (2010): with the agent's
-own state undelayed and the neighbours' delayed, the loop keeps the stability of the
-delay-free one for large delays; a model-based prediction of the neighbours' states
-reintroduces the delay sensitivity it compensates).
+but with their own model only up to a horizon (:func:`propagation_horizon_s`, 15 ms at
+100 Hz, the age a sample has on a good link); the rest of an older sample's age is
+propagated with the mission plan's leader motion (``plan_delta``: the planned leader's
+change over that time), which is exogenous to the consensus loop.
+
+Why (issue 12, Example 2 diverging in the field). Propagation with the neighbour's own
+v_hat, u_hat is a predictor inside the loop: its gain |1 + s a + (s a)^2 / 2| grows with the
+age a, and it eats eq. (2)'s delay margin. The lifted map of one tick
+(tests/core/test_estimator.py) at Example 2's gains and graph has spectral radius > 1 from
+4-5 ticks (40-50 ms) of neighbour delay — the field's estimate latency under load at N = 14
+(p50 54 ms) — through the slow mode of the smallest eigenvalue of L + B (0.171, three times
+the Routh-Hurwitz bound g1 / (g2 g3) = 0.05; it oscillates at ~2 rad/s). Capping the own-model
+propagation at 15 ms keeps it < 1 up to 19 ticks (190 ms), but alone it leaves a bias: the
+unpropagated age times the leader's velocity on every edge, amplified by 1 / lambda_min
+(measured in the lockstep sim with 40 +- 30 ms: 2.4 m of estimation error, against 0.26 m
+with full propagation). The rest of the age propagated with the plan removes the bias
+(0.10 m; 0.06 m without delay) and, being the same for every agent and independent of
+their states, leaves the loop what the cap made of it. Both are no-ops on a good link
+(age <= horizon), so the lockstep simulator (age dt / 2) never reaches them. The scheme is
+the usual one for consensus with delayed neighbour states: keep the agent's own state
+undelayed and the delayed neighbours' unamplified, which keeps the delay-free loop's
+stability for large delays (Münz, Papachristodoulou & Allgöwer, "Delay robustness in
+consensus problems", Automatica 46 (2010)), plus a feedforward of the known reference
+(the exosystem every agent knows in cooperative output regulation, Su & Huang, IEEE TAC
+57 (2012)). Without a plan (``plan_delta`` None) only the cap applies.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -151,17 +160,21 @@ class LeaderEstimator:
 
 def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],
                        leader: tuple[np.ndarray, float] | None,
-                       dim: int, horizon_s: float | None = None) -> tuple[int, np.ndarray]:
+                       dim: int, horizon_s: float | None = None,
+                       plan_delta: Callable[[float], np.ndarray] | None = None,
+                       ) -> tuple[int, np.ndarray]:
     """(deg, drive (3, d)) of one agent for one step of ``dt_s``, with the numpy core (the
     field computes the same with :func:`agent.core.scalar.propagate_add`; tests compare them).
 
     ``neighbours``: (estimate (3, d), age_s) of each control neighbour whose sample is fresh;
     ``leader``: (x0 (3, d), age_s) when the agent's slot is leader-linked and the leader's
     sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2), a
-    neighbour's by at most ``horizon_s`` (None: :func:`propagation_horizon_s`; ``math.inf``:
-    no limit, as before issue 12's fix); the leader's by its whole age (its state is exact
-    and outside the consensus loop). A neighbour whose sample is missing simply does not
-    count (a_ij = 0 for this step).
+    neighbour's with its own model by at most ``horizon_s`` (None:
+    :func:`propagation_horizon_s`; ``math.inf``: no limit, as before issue 12's fix) and by
+    the rest of its age with ``plan_delta(e)`` (3, d), the planned leader's change over the e
+    seconds before mid-step (None: not at all); the leader's by its whole age (its state is
+    exact and outside the consensus loop). A neighbour whose sample is missing simply does
+    not count (a_ij = 0 for this step).
     """
     items = list(neighbours) if leader is None else [*neighbours, leader]
     if not items:
@@ -169,5 +182,11 @@ def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float
     cap = propagation_horizon_s(dt_s) if horizon_s is None else horizon_s
     xs = np.array([x for x, _ in items])  # (m, 3, d)
     ages = np.array([age for _, age in items]) + 0.5 * dt_s
-    ages[: len(neighbours)] = np.minimum(ages[: len(neighbours)], cap)
-    return len(items), propagate(xs, ages).sum(axis=0)
+    m = len(neighbours)
+    excess = ages[:m] - cap
+    ages[:m] = np.minimum(ages[:m], cap)
+    out = propagate(xs, ages).sum(axis=0)
+    if plan_delta is not None:
+        for e in excess[excess > 0]:
+            out = out + plan_delta(float(e))
+    return len(items), out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from typing import Any
@@ -15,6 +16,7 @@ from agent.streams import beacon_every
 from agent.timing import field_swap_timers
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
+from ground.sim.est_link import EstLinkSpec
 from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
@@ -28,7 +30,8 @@ from gscommon.validate import (
     number,
 )
 
-__all__ = ["NO_SAFETY_RUN", "field_timers", "main", "resolve_latency", "run_scenario"]
+__all__ = ["NO_SAFETY_RUN", "est_link_spec", "field_timers", "main", "resolve_latency",
+           "run_scenario"]
 
 NO_SAFETY_RUN = "with_ga_no_safety"  # --compare's run with assignment, filter off
 # virtual time: no real-time bound, but each step costs; 10 kHz is ten times the paper's
@@ -87,6 +90,25 @@ def _parser() -> argparse.ArgumentParser:
                     default=0.0,
                     help="protocol message loss probability with --assignment protocol "
                          "(default 0)")
+    est = ap.add_argument_group(
+        "estimate link", "delay, jitter and loss of the followers' estimate samples, as "
+        "`goalswap agent --impair` applies them in the field (ground/sim/est_link.py; default: "
+        "none, each agent reads its neighbours' estimates of the same step)")
+    est.add_argument("--est-delay-ms", type=number(0.0, 10000.0, unit="ms", what="a delay"),
+                     default=None, help="added estimate delay [ms]")
+    est.add_argument("--est-jitter-ms", type=number(0.0, 10000.0, unit="ms", what="a jitter"),
+                     default=None, help="estimate delay jitter: + U(-J, +J) [ms], never below 0")
+    est.add_argument("--est-loss", type=number(0.0, 1.0, hi_open=True, what="a probability"),
+                     default=None, help="estimate sample loss probability")
+    est.add_argument("--est-stale-ms", type=number(0.1, 10000.0, unit="ms", what="an age"),
+                     default=None,
+                     help="a sample older than this is unused, as the agent's --stale-ms "
+                          "(default 50)")
+    est.add_argument("--est-horizon-ms", default=None, metavar="MS|inf",
+                     help="longest propagation of a neighbour's sample (default: the field's, "
+                          "15 ms at 100 Hz; 'inf': unlimited, eq. (2) before issue 12's fix)")
+    est.add_argument("--est-seed", type=count(0, MAX_SEED, "a seed"), default=None,
+                     help="the estimate link's random stream (default: the run's seed)")
     ap.add_argument("--at-rest", action="store_true",
                     help="start the followers at rest (zero velocity), as the plant and real "
                          "vehicles do, instead of the scenario's initial velocities; use it to "
@@ -112,6 +134,29 @@ def resolve_latency(spec: str | None, delay_ms: float | None, jitter_ms: float
     return model, (delay_ms or 0.0) / 1e3
 
 
+def est_link_spec(args: argparse.Namespace, seed: int) -> EstLinkSpec | None:
+    """The ``--est-*`` options as an :class:`EstLinkSpec`, or None when none is given."""
+    opts = (args.est_delay_ms, args.est_jitter_ms, args.est_loss, args.est_stale_ms,
+            args.est_horizon_ms)
+    if all(o is None for o in opts):
+        return None
+    horizon: float | None = None
+    if args.est_horizon_ms is not None:
+        text = str(args.est_horizon_ms).strip().lower()
+        try:
+            horizon = math.inf if text == "inf" else float(text) / 1e3
+        except ValueError:
+            horizon = -1.0
+        if not horizon >= 0:
+            raise SystemExit(f"goalswap sim: --est-horizon-ms: expected milliseconds >= 0 or "
+                             f"'inf', found {args.est_horizon_ms!r}")
+    return EstLinkSpec(delay_s=(args.est_delay_ms or 0.0) / 1e3,
+                       jitter_s=(args.est_jitter_ms or 0.0) / 1e3,
+                       loss=args.est_loss or 0.0,
+                       stale_s=(50.0 if args.est_stale_ms is None else args.est_stale_ms) / 1e3,
+                       horizon_s=horizon, seed=seed if args.est_seed is None else args.est_seed)
+
+
 def field_timers(sc: Scenario) -> SwapTimers:
     """The swap timers a field follower of ``sc`` runs (agent/timing.py), at the default
     beacon rate: what the simulator uses when it models the field's per-hop latency."""
@@ -125,7 +170,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
                  loss: float = 0.0, at_rest: bool = False,
                  safety: bool | None = None, hops: HopLatency | None = FIELD_HOPS,
                  jitter_s: float = 0.0, policy: str | None = None,
-                 mission_start: bool = True) -> dict[str, RunResult]:
+                 mission_start: bool = True,
+                 est_link: EstLinkSpec | None = None) -> dict[str, RunResult]:
     """Run the named variants (``without_ga``, ``with_ga``, ``hungarian``,
     ``with_ga_no_safety``: with assignment, collision filter off; ``paper``, ``auction``:
     with that policy and its defaults, docs/scenario-format.md) of ``sc``. ``with_ga`` runs
@@ -138,7 +184,8 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
     distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
     probability ``loss``. With a ``hops`` model the agents run the field's swap timers
     (:func:`field_timers`), else the protocol's defaults. ``mission_start`` False skips the
-    auction policy's t = 0 auction (the field agents run its online part only)."""
+    auction policy's t = 0 auction (the field agents run its online part only). ``est_link``
+    delays, jitters and loses the estimate samples in every run (ground/sim/est_link.py)."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)
     own = sc.assignment.policy if policy is None else policy
@@ -156,7 +203,7 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
                         duration_s=duration_s, control_dt_s=control_dt_s,
                         snapshot_times_s=snaps, at_rest=at_rest, mission_start=mission_start,
                         initial_slots=hungarian_slots(sc, seed) if name == "hungarian" else None,
-                        safety=False if name == NO_SAFETY_RUN else safety)
+                        safety=False if name == NO_SAFETY_RUN else safety, est_link=est_link)
         assigner = None
         if with_ga and assignment == "protocol":
             assigner = ProtocolAssigner(sc, crit, control_dt_s, delay_s, loss,
@@ -223,9 +270,11 @@ def main(argv: list[str] | None = None) -> int:
         names.append(NO_SAFETY_RUN)
     control_dt = 1.0 / args.control_rate
     show = not args.quiet and sys.stderr.isatty()
+    link = est_link_spec(args, sc.seed if args.seed is None else args.seed)
     runs = run_scenario(sc, names, criterion, args.seed, args.duration, control_dt, show,
                         args.assignment, delay_s, args.loss, args.at_rest,
-                        False if args.no_safety else None, hops, jitter_s, policy)
+                        False if args.no_safety else None, hops, jitter_s, policy,
+                        est_link=link)
     summary = summary_dict(sc, runs, criterion, args.seed, control_dt, args.assignment,
                            delay_s, args.loss, args.at_rest, hops, jitter_s)
     summary["policy"] = policy
@@ -262,5 +311,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{filt:>8}{run.wall_s:>8.1f}")
         print(f"closest: the smallest distance between two followers (min_separation_m "
               f"{sc.safety.min_separation_m:g}; ! = below); filter: interventions")
+        if link is not None:
+            for name, run in runs.items():
+                el = run.est_link or {}
+                hz = el.get("horizon_ms")
+                print(f"{name}: estimate link {link.delay_s * 1e3:g} ms +- "
+                      f"{link.jitter_s * 1e3:g} ms, loss {link.loss:g}, stale "
+                      f"{link.stale_s * 1e3:g} ms, horizon "
+                      f"{'inf' if hz is None else format(hz, 'g')} ms: {el.get('lost', 0)} "
+                      f"samples lost, {el.get('stale_uses', 0)} neighbour-steps stale; "
+                      f"estimation error max {max(run.est_err):.3g} m, at the end "
+                      f"{run.est_err[-1]:.3g} m")
         print("wrote " + ", ".join(str(p) for p in written))
     return 0

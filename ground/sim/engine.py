@@ -516,7 +516,8 @@ class LockstepSim:
             step = int(round(t / dt))
             st.link.publish(step, st.est)
             deg, drive = st.link.drive(step, st.drive_m.toarray(), st.b,
-                                       self.leader.stacked(t + 0.5 * dt))
+                                       self.leader.stacked(t + 0.5 * dt),
+                                       self.leader.stacked)
             st.est = self.estimator.step(st.est, deg, drive)
         else:
             mid = propagate(st.est, 0.5 * dt)

@@ -10,11 +10,12 @@ is published, stamped t, to each other agent i; per (i, j) it is lost with proba
 Agent i keeps, per neighbour, the newest delivered sample (an older one arriving after it is
 dropped, as the field follower counts ``reordered``), and at a step t uses it while its age
 t - stamp is at most ``stale_s`` (the field's ``--stale-ms``, 50 ms), propagated to mid-step
-by its age + dt / 2 capped at ``horizon_s`` (agent/core/estimator.py,
-``drive_from_samples``); a stale or missing neighbour does not count (a_ij = 0, its degree
-drops), as in the field. The leader's link (b_i) is not delayed: ``--impair`` delays
-estimates only. With ``delay = jitter = loss = 0`` every sample arrives at its own step and
-the drive is the simulator's ordinary one (tested).
+by its age + dt / 2: with its own model for at most ``horizon_s``, for the rest with the
+mission plan's leader motion (agent/core/estimator.py, ``drive_from_samples``). A stale or
+missing neighbour does not count (a_ij = 0, its degree drops), as in the field. The
+leader's link (b_i) is not delayed: ``--impair`` delays estimates only. With
+``delay = jitter = loss = 0`` every sample arrives at its own step and the drive is the
+simulator's ordinary one (tested).
 
 Pure and deterministic: the random stream is ``numpy.random.default_rng(seed)``.
 """
@@ -22,6 +23,7 @@ Pure and deterministic: the random stream is ``numpy.random.default_rng(seed)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,10 +102,12 @@ class EstLink:
             del self._hist[k]
 
     def drive(self, step: int, adjacency: np.ndarray, b: np.ndarray,
-              leader_mid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              leader_mid: np.ndarray, plan: Callable[[float], np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
         """(deg (n,) int, drive (n, 3, d)) of eq. (2) for the step from ``step``:
         ``adjacency`` (n, n) a_ij of the agents (range filter applied), ``b`` (n,) b_i,
-        ``leader_mid`` (3, d) the leader's state at mid-step."""
+        ``leader_mid`` (3, d) the leader's state at mid-step, ``plan(t)`` (3, d) the mission
+        plan's leader at time t (None: no propagation beyond the horizon)."""
         self._deliver(step)
         dt = self.dt_s
         age_steps = step - self._newest
@@ -114,8 +118,12 @@ class EstLink:
         drive = np.zeros((self.n, 3, d))
         for k in np.unique(self._newest[use]):
             sel = use & (self._newest == k)
-            age = min((step - int(k)) * dt + 0.5 * dt, self.horizon_s)
+            full = (step - int(k)) * dt + 0.5 * dt
+            age = min(full, self.horizon_s)
             prop = propagate(self._hist[int(k)], age)  # (n, 3, d): every sender at stamp k
+            if plan is not None and full > age:
+                t_mid = (step + 0.5) * dt
+                prop = prop + (plan(t_mid) - plan(t_mid - (full - age)))[None]
             drive += np.einsum("ij,jkd->ikd", sel.astype(float), prop)
         deg = use.sum(axis=1).astype(int) + b.astype(int)
         drive += b.astype(float)[:, None, None] * leader_mid[None]

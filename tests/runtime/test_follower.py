@@ -200,7 +200,10 @@ def _reference_tick(core, est, now_us, p, v):
         age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
         if age <= core.stale_s:
             leader = (np.array((ld.p, ld.v, ld.u)), age)
-    deg, drive = drive_from_samples(h, samples, leader, d)
+    traj = core._trajectory  # the mission plan: a sample older than the horizon uses it
+    tm = ld.t_us * 1e-6 + (now_us + core._h_us // 2 - ld.stamp_us) * 1e-6  # mid-step
+    deg, drive = drive_from_samples(h, samples, leader, d,
+                                    plan_delta=lambda e: traj.stacked(tm) - traj.stacked(tm - e))
     out = backstepping(p[None], v[None], est[None], sc.goals[core.slot][None],
                        sc.control.k1, sc.control.k2)
     return out.u[0], LeaderEstimator(sc.control.gamma, h).step_one(est, deg, drive)
