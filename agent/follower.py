@@ -26,6 +26,14 @@ committed swap and the claims learnt from its decision messages show here at onc
 arrives from the network is validated here too: unknown agent ids, our own id from another
 process (duplicate id), senders beyond R, non-finite values — each counted in ``faults``
 and dropped.
+
+The estimate failsafe (agent/estimate_watch.py, issue 12): ``watch`` gets, every tick,
+whether eq. (2) had a fresh sample and how far its samples' mean lies from our estimate;
+while it holds (``watch.flies`` false: the process brakes the vehicle to rest), eq. (2) also
+uses control neighbours' samples from beyond R, which are otherwise dropped. That is the
+re-join path: a follower whose estimate drifted and whose vehicle followed it out of range
+would, with range filtering alone, never hear its neighbours again. Range still decides
+everything else (the swap protocol's view, ``hears``, the collision filter).
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ from agent.core.estimator import propagation_horizon_s
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
+from agent.estimate_watch import EstimateWatch
 from gscommon.binding import max_ahead_us
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
@@ -101,7 +110,10 @@ class FollowerCore:
     leader: LeaderState | None = None
     mission_t_s: float = 0.0
     safety: bool | None = None  # the collision filter; None: the scenario's [safety] enabled
+    # the estimate failsafe (agent/estimate_watch.py): hold when eq. (2) starves or disagrees
+    estimate_failsafe: bool = True
     slots: SlotView = field(init=False)
+    watch: EstimateWatch = field(init=False)
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -142,6 +154,12 @@ class FollowerCore:
         self._zero.setflags(write=False)
         self._zero_v = (0.0,) * sc.dim
         self._beyond: dict[int, int] = {}  # agent -> stamp of its newest sample beyond R
+        # control neighbour -> its newest sample from beyond R: eq. (2) uses it only while
+        # the estimate failsafe holds (the re-join path, see tick); nothing else sees it
+        self._far: dict[int, NeighbourSample] = {}
+        self.watch = EstimateWatch(0.5 * sc.assignment.comm_range_m)
+        self._fed = False  # the last estimator step used a fresh sample
+        self._disagree_m = 0.0  # and the disagreement of its samples with our estimate
         # agent -> last position of a follower whose process went (park()): its vehicle
         # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
         self.parked: dict[int, tuple[float, ...]] = {}
@@ -234,6 +252,10 @@ class FollowerCore:
             # safety filter would hold a ghost there)
             if (prev := self.latest.get(agent)) is not None and msg.t_us > prev.msg.t_us:
                 self._beyond[agent] = msg.t_us
+            far = self._far.get(agent)
+            if (agent in self.neighbours() and msg.t_us - rx_us <= self._ahead_us
+                    and (far is None or msg.t_us > far.msg.t_us)):
+                self._far[agent] = NeighbourSample(msg, rx_us)
             return False
         if not self._admissible(agent, msg, rx_us):
             return False
@@ -363,6 +385,7 @@ class FollowerCore:
             t_x = now_us + h_us - self.MAX_CATCHUP_STEPS * h_us
             n = self.MAX_CATCHUP_STEPS
         used, leader_used = self._last_used  # a tick without a step reports the last one's
+        stepped = n > 0
         for _ in range(n - 1):  # catch up to this instant before the controller reads x
             x, used, leader_used = self._estimator_step(x, t_x, now_us, ld)
             t_x += h_us
@@ -381,6 +404,8 @@ class FollowerCore:
         self._x = new_x
         self._x_us = t_x
         self._last_used = (used, leader_used)
+        if stepped and self.estimate_failsafe:
+            self.watch.update(now_us * 1e-6, self._fed, self._disagree_m)
         self._est_arr = None
         active, corr, closest_m, closest = False, 0.0, math.inf, 0
         cmd: Sequence[float] = u
@@ -406,10 +431,14 @@ class FollowerCore:
         deg = 0
         used: list[int] = []
         latest = self.latest
+        far = self._far if self.watch.holding else None  # the re-join path (module doc)
         stale, ahead, cap = self.stale_s, -2.0 * h, self._horizon_s
         plan_mid: list[float] | None = None  # the planned leader at mid-step, when needed
         for agent in self.neighbours():
             smp = latest.get(agent)
+            if far and (f := far.get(agent)) is not None and (smp is None
+                                                              or f.msg.t_us > smp.msg.t_us):
+                smp = f
             if smp is None:
                 continue
             age = (now_us - smp.msg.t_us) * 1e-6  # < 0 if it arrived within its own step
@@ -438,7 +467,30 @@ class FollowerCore:
                                      max(0.0, (mid_us - ld.stamp_us) * 1e-6), d)
                 deg += 1
                 leader_used = True
+        self._fed = deg > 0
+        if deg and self.estimate_failsafe:
+            x = self._consistency(x, deg, drive)
         return self._zoh.step(x, deg, drive, d), used, leader_used
+
+    def _consistency(self, x: list[float], deg: int, drive: list[float]) -> list[float]:
+        """The estimate failsafe's input: |p_hat_i - mean of the fresh samples' p_hat| at
+        mid-step (drive / deg). Once after a failsafe hold began, x is re-initialised from
+        that mean (agent/estimate_watch.py), propagated back to the step's start."""
+        d, hh = self._dim, 0.5 * self.control_dt_s
+        inv = 1.0 / deg
+        if self.watch.holding and self.watch.take_reinit():
+            x = [a * inv for a in drive]
+            for k in range(d):  # mid-step -> start of the step: p - v h/2 + u h^2/8, v - u h/2
+                p, v, u = x[k], x[d + k], x[2 * d + k]
+                x[k], x[d + k] = p - v * hh + 0.5 * u * hh * hh, v - u * hh
+            self.faults["estimate_reinit"] += 1
+        dis2 = 0.0
+        for k in range(d):
+            own = x[k] + x[d + k] * hh + 0.5 * x[2 * d + k] * hh * hh
+            e = own - drive[k] * inv
+            dis2 += e * e
+        self._disagree_m = math.sqrt(dis2)
+        return x
 
     def _plan(self, t_s: float) -> list[float]:
         """The mission plan's leader [p0; v0; u0] (3 d, flat) at mission time ``t_s``."""

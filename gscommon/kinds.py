@@ -34,6 +34,9 @@ class EventKind(StrEnum):
     # the follower's slot state (agent/placement.py; data: state, was, slot, epoch)
     SLOT_STATE = "slot_state"
     LEADER_PATH = "leader_path"  # the follower gained / lost its leader path (data: ok)
+    # the estimate failsafe (agent/estimate_watch.py): braking, why; flying again
+    ESTIMATE_HOLD = "estimate_hold"  # data: why (starved / implausible), after_s
+    ESTIMATE_REJOIN = "estimate_rejoin"  # data: held_s
     # a joiner found every slot held, or a beaten agent knows no vacant slot: it holds, out
     NO_VACANT_SLOT = "no_vacant_slot"
     COMMAND = "command"  # a ground command acted on

@@ -343,8 +343,10 @@ class Agent:
         prof = self._prof
         res = self.core.tick(now_us, self._p, self._v)
         self._last_e = (res.e1_norm, res.e2_norm)
+        for kind, data in self.core.watch.take_events():  # the estimate failsafe
+            self._event(kind, **data)
         flying = self.hold.flies_formation(self.sup.flying)
-        flies = flying and self.placement.flies
+        flies = flying and self.placement.flies and self.core.watch.flies
         if res.running and flies:
             self._track_safety(res)
         elif (end := self.safety.close(self.core.mission_t_s)) is not None:
@@ -356,7 +358,8 @@ class Agent:
             self._assignment(now_us)
             if flies:
                 accel = (*res.u.tolist(), 0.0)[:3]
-            elif flying:  # no slot, a lost conflict or no leader path: brake and hold
+            elif flying:  # no slot, a lost conflict, no leader path, an estimate failsafe:
+                # brake and hold
                 accel = (*brake_accel(self._v), 0.0)[:3]
         if prof:
             prof.mark("swap")

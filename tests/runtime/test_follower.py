@@ -214,7 +214,8 @@ def test_float_tick_equals_the_numpy_core(pentagon):
     estimate agree with the numpy formulation to 1e-12."""
     rng = np.random.default_rng(11)
     for agent in (1, 2, 3):  # slot 1 is leader-linked in the pentagon, others not
-        core = FollowerCore(pentagon, agent, 0.01, stale_s=0.05, safety=False)
+        core = FollowerCore(pentagon, agent, 0.01, stale_s=0.05, safety=False,
+                            estimate_failsafe=False)  # random samples: no failsafe re-init
         for k in range(200):
             now = 10 * US + k * 10_000
             core.on_leader(_leader(pentagon, 1.0 + k * 0.01, now - int(rng.integers(0, 70_000))),
