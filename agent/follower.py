@@ -127,6 +127,7 @@ class FollowerCore:
         self._zoh = scalar.ZohStep(sc.control.gamma, self.control_dt_s)
         self._horizon_s = propagation_horizon_s(self.control_dt_s)
         self._trajectory = LeaderTrajectory.from_config(sc.leader)
+        self._plan = scalar.PlanState(self._trajectory)  # its [p0; v0; u0] (3 d) at a time
         self._r2 = sc.assignment.comm_range_m ** 2
         self._own_p: tuple[float, ...] = (0.0,) * sc.dim
         self._x: list[float] | None = None  # estimator state x_i (3 d), eq. (2)
@@ -492,9 +493,6 @@ class FollowerCore:
         self._disagree_m = math.sqrt(dis2)
         return x
 
-    def _plan(self, t_s: float) -> list[float]:
-        """The mission plan's leader [p0; v0; u0] (3 d, flat) at mission time ``t_s``."""
-        return self._trajectory.stacked(t_s).ravel().tolist()
 
     PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
     PARK_MAX_ACCEL = 9.81 * math.tan(math.radians(30.0))

@@ -16,16 +16,20 @@ simulator keeps using the numpy core; nothing here is shared state.
   x+ = Phi(deg) x + Gamma(deg) (g1 D_p + g2 D_v + g3 D_u), with Phi, Gamma from
   ``estimator._zoh_matrices`` (the same matrices the numpy core uses);
 - :func:`backstepping`: e1, e2 of eq. (5) with zeta of eq. (6) and u of eq. (7);
-- :func:`lyapunov_v`: V_i of eq. (8) (``control.lyapunov_v`` of one agent).
+- :func:`lyapunov_v`: V_i of eq. (8) (``control.lyapunov_v`` of one agent);
+- :class:`PlanState`: the mission plan's leader [p0; v0; u0] at a time (``LeaderTrajectory.
+  stacked``), for the propagation of samples older than the horizon (estimator.py).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from agent.core.estimator import EstimatorGains, _zoh_matrices
+from agent.core.leader import LeaderTrajectory
 
-__all__ = ["ZohStep", "backstepping", "lyapunov_v", "propagate_add"]
+__all__ = ["PlanState", "ZohStep", "backstepping", "lyapunov_v", "propagate_add"]
 
 Flat = Sequence[float]
 
@@ -91,3 +95,22 @@ def backstepping(p: Flat, v: Flat, x: Flat, goal: Flat, k1: float, k2: float,
 def lyapunov_v(e1: Flat, e2: Flat) -> float:
     """V_i = 1/2 |e1|^2 + 1/2 |e2|^2 of eq. (8) for one agent's e1, e2 (d)."""
     return 0.5 * (sum(x * x for x in e1) + sum(x * x for x in e2))
+
+
+class PlanState:
+    """``LeaderTrajectory.stacked(t)`` flattened (3 d), in floats: p = offset + rate t +
+    A sin(w t + phi), v = rate + A w cos(w t + phi), u = -A w^2 sin(w t + phi)."""
+
+    def __init__(self, traj: LeaderTrajectory) -> None:
+        self._axes = tuple(zip(*(tuple(float(a) for a in arr) for arr in (
+            traj.offset, traj.rate, traj.amplitude, traj.omega, traj.phase)), strict=True))
+
+    def __call__(self, t_s: float) -> list[float]:
+        ps, vs, us = [], [], []
+        for off, rate, amp, w, ph in self._axes:
+            arg = w * t_s + ph
+            s, c = math.sin(arg), math.cos(arg)
+            ps.append(off + rate * t_s + amp * s)
+            vs.append(rate + amp * w * c)
+            us.append(-amp * w * w * s)
+        return ps + vs + us

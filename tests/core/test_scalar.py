@@ -61,3 +61,13 @@ def test_backstepping_equals_eq7_of_the_numpy_core(dim):
         npt.assert_allclose(u, want.u[0], rtol=1e-12, atol=1e-12)
         npt.assert_allclose(e1, want.e1[0], rtol=1e-12, atol=1e-12)
         npt.assert_allclose(e2, want.e2[0], rtol=1e-12, atol=1e-12)
+
+
+def test_plan_state_equals_the_trajectory(pentagon, sphere14):
+    from agent.core.leader import LeaderTrajectory
+
+    for sc in (pentagon, sphere14):
+        traj = LeaderTrajectory.from_config(sc.leader)
+        plan = scalar.PlanState(traj)
+        for t in (0.0, 0.37, 12.5, 101.0):
+            npt.assert_allclose(plan(t), traj.stacked(t).ravel(), rtol=1e-12, atol=1e-12)
