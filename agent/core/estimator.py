@@ -25,21 +25,56 @@ eigenvalue mu of H = L + B the error obeys s^3 + g3 mu s^2 + g2 mu s + g1 mu, Hu
 mu > g1 / (g2 g3) = 0.05 for the paper's gains; gscommon.scenario rejects graphs that fail.
 
 Neighbour samples that are ``age_s`` old are first propagated with their own model
-(p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias.
+(p + v age + u age^2/2, v + u age), see :func:`propagate`, which removes the O(delay) bias —
+but with their own model only up to a horizon (:func:`propagation_horizon_s`, 15 ms at
+100 Hz, the age a sample has on a good link); the rest of an older sample's age is
+propagated with the mission plan's leader motion (``plan_delta``: the planned leader's
+change over that time), which is exogenous to the consensus loop.
+
+Why (issue 12, Example 2 diverging in the field). Propagation with the neighbour's own
+v_hat, u_hat is a predictor inside the loop: its gain |1 + s a + (s a)^2 / 2| grows with the
+age a, and it eats eq. (2)'s delay margin. The lifted map of one tick
+(tests/core/test_estimator.py) at Example 2's gains and graph has spectral radius > 1 from
+4-5 ticks (40-50 ms) of neighbour delay — the field's estimate latency under load at N = 14
+(p50 54 ms) — through the slow mode of the smallest eigenvalue of L + B (0.171, three times
+the Routh-Hurwitz bound g1 / (g2 g3) = 0.05; it oscillates at ~2 rad/s). Capping the own-model
+propagation at 15 ms keeps it < 1 up to 19 ticks (190 ms), but alone it leaves a bias: the
+unpropagated age times the leader's velocity on every edge, amplified by 1 / lambda_min
+(measured in the lockstep sim with 40 +- 30 ms: 2.4 m of estimation error, against 0.26 m
+with full propagation). The rest of the age propagated with the plan removes the bias
+(0.10 m; 0.06 m without delay) and, being the same for every agent and independent of
+their states, leaves the loop what the cap made of it. Both are no-ops on a good link
+(age <= horizon), so the lockstep simulator (age dt / 2) never reaches them. The scheme is
+the usual one for consensus with delayed neighbour states: keep the agent's own state
+undelayed and the delayed neighbours' unamplified, which keeps the delay-free loop's
+stability for large delays (Münz, Papachristodoulou & Allgöwer, "Delay robustness in
+consensus problems", Automatica 46 (2010)), plus a feedforward of the known reference
+(the exosystem every agent knows in cooperative output regulation, Su & Huang, IEEE TAC
+57 (2012)). Without a plan (``plan_delta`` None) only the cap applies.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["EstimatorGains", "LeaderEstimator", "drive_from_samples", "estimator_rhs",
-           "propagate"]
+__all__ = ["PROPAGATION_HORIZON_S", "EstimatorGains", "LeaderEstimator", "drive_from_samples",
+           "estimator_rhs", "propagate", "propagation_horizon_s"]
 
 EstimatorGains = tuple[float, float, float]
+
+# the longest a neighbour's sample is propagated with its own model (module doc): at 100 Hz
+# half a step plus one period of transport, what a sample's age is on a good link
+PROPAGATION_HORIZON_S = 0.015
+
+
+def propagation_horizon_s(dt_s: float) -> float:
+    """The propagation horizon [s] for a control period ``dt_s``: 15 ms, or 1.5 periods at
+    rates below 100 Hz (the mid-step propagation, dt / 2, is never cut)."""
+    return max(PROPAGATION_HORIZON_S, 1.5 * dt_s)
 
 
 def estimator_rhs(x: np.ndarray, deg: np.ndarray, drive: np.ndarray,
@@ -125,18 +160,33 @@ class LeaderEstimator:
 
 def drive_from_samples(dt_s: float, neighbours: Sequence[tuple[np.ndarray, float]],
                        leader: tuple[np.ndarray, float] | None,
-                       dim: int) -> tuple[int, np.ndarray]:
+                       dim: int, horizon_s: float | None = None,
+                       plan_delta: Callable[[float], np.ndarray] | None = None,
+                       ) -> tuple[int, np.ndarray]:
     """(deg, drive (3, d)) of one agent for one step of ``dt_s``, with the numpy core (the
     field computes the same with :func:`agent.core.scalar.propagate_add`; tests compare them).
 
     ``neighbours``: (estimate (3, d), age_s) of each control neighbour whose sample is fresh;
     ``leader``: (x0 (3, d), age_s) when the agent's slot is leader-linked and the leader's
-    sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2). A
-    neighbour whose sample is missing simply does not count (a_ij = 0 for this step).
+    sample is fresh, else None. Each sample is propagated to mid-step (age + dt/2), a
+    neighbour's with its own model by at most ``horizon_s`` (None:
+    :func:`propagation_horizon_s`; ``math.inf``: no limit, as before issue 12's fix) and by
+    the rest of its age with ``plan_delta(e)`` (3, d), the planned leader's change over the e
+    seconds before mid-step (None: not at all); the leader's by its whole age (its state is
+    exact and outside the consensus loop). A neighbour whose sample is missing simply does
+    not count (a_ij = 0 for this step).
     """
     items = list(neighbours) if leader is None else [*neighbours, leader]
     if not items:
         return 0, np.zeros((3, dim))
+    cap = propagation_horizon_s(dt_s) if horizon_s is None else horizon_s
     xs = np.array([x for x, _ in items])  # (m, 3, d)
     ages = np.array([age for _, age in items]) + 0.5 * dt_s
-    return len(items), propagate(xs, ages).sum(axis=0)
+    m = len(neighbours)
+    excess = ages[:m] - cap
+    ages[:m] = np.minimum(ages[:m], cap)
+    out = propagate(xs, ages).sum(axis=0)
+    if plan_delta is not None:
+        for e in excess[excess > 0]:
+            out = out + plan_delta(float(e))
+    return len(items), out

@@ -200,7 +200,10 @@ def _reference_tick(core, est, now_us, p, v):
         age = max(0.0, (now_us - ld.stamp_us) * 1e-6)
         if age <= core.stale_s:
             leader = (np.array((ld.p, ld.v, ld.u)), age)
-    deg, drive = drive_from_samples(h, samples, leader, d)
+    traj = core._trajectory  # the mission plan: a sample older than the horizon uses it
+    tm = ld.t_us * 1e-6 + (now_us + core._h_us // 2 - ld.stamp_us) * 1e-6  # mid-step
+    deg, drive = drive_from_samples(h, samples, leader, d,
+                                    plan_delta=lambda e: traj.stacked(tm) - traj.stacked(tm - e))
     out = backstepping(p[None], v[None], est[None], sc.goals[core.slot][None],
                        sc.control.k1, sc.control.k2)
     return out.u[0], LeaderEstimator(sc.control.gamma, h).step_one(est, deg, drive)
@@ -211,7 +214,8 @@ def test_float_tick_equals_the_numpy_core(pentagon):
     estimate agree with the numpy formulation to 1e-12."""
     rng = np.random.default_rng(11)
     for agent in (1, 2, 3):  # slot 1 is leader-linked in the pentagon, others not
-        core = FollowerCore(pentagon, agent, 0.01, stale_s=0.05, safety=False)
+        core = FollowerCore(pentagon, agent, 0.01, stale_s=0.05, safety=False,
+                            estimate_failsafe=False)  # random samples: no failsafe re-init
         for k in range(200):
             now = 10 * US + k * 10_000
             core.on_leader(_leader(pentagon, 1.0 + k * 0.01, now - int(rng.integers(0, 70_000))),
