@@ -1,0 +1,447 @@
+"""One agent's side of the ``auction`` policy's mission-start auction in the field: a pure
+state machine (messages in, messages out, no clock, no I/O; agent/runtime/auctioneer.py
+moves the bytes).
+
+It is the asynchronous form of agent/core/auction.py's :func:`distributed_auction`
+(Zavlanos, Spesivtsev & Pappas' distributed auction of Bertsekas' auction): the agent keeps
+its own copy of every goal's (price, bidder), merges a neighbour's copy by the element-wise
+maximum of (price, bidder) (ties to the higher agent index), and when its goal went to
+another it bids with its own prices for its best goal j, raising j's price by
+(best - second best) + eps. Its benefit row is minus its own row C[i, :] of
+:func:`agent.core.auction.assignment_costs`, filled in once from its own state when the
+auction starts (the freeze: vehicles hold at rest before the mission clock runs).
+
+**Eps-scaling** runs ``PHASES`` phases (the same count on every agent: it depends only on n,
+``rel_tol`` and ``scale_factor``); agent i's eps in phase k is its own row's spread / 4 /
+scale^k, never below rel_tol x spread_i / n. An agent moves to the next phase when its copy
+shows every goal held by a different agent; a message of a later phase moves the receiver
+there (claims cleared, prices kept); one of an earlier phase is ignored. The result's bound
+only needs the last phase: each final holder's own bid was eps_i-complementary-slack with
+prices that can only have risen since, so the total is within sum_i eps_i <= rel_tol x the
+largest row spread of the optimum, whatever happened in earlier phases.
+
+**Local termination.** In the last phase, when an agent's copy H shows every goal held by a
+different agent, it makes its *record* for H: its slot and epoch now, its position and its
+costs C[i, cur] and C[i, target] (target: its goal in H), everything
+:func:`agent.core.auction.apply_cycles` needs of it. Messages carry the sender's copy, the
+digest of its H and the records it knows for that H; a receiver keeps the records for its
+own H only. Once an agent holds all n records for its H it is *done*, and no honest message
+can change H any more: copies only grow (element-wise, in (price, bidder) order); every
+agent reached exactly H, so everything any of them sent before was <= H and everything after
+is H (an agent at H has its goal and does not bid, and a merge of messages <= H leaves H).
+So every done agent holds the same H and the same n records, and computes the same
+:func:`apply_cycles` result and the same claims: each applied cycle's members take their
+targets at epoch max(their epochs) + 1, as a committed exchange's epochs (agent/core/slots.py).
+The digest of those claims is what the leader's mission clock waits for (agent/mission_clock.py).
+
+Indices are 0-based (agent id = index + 1). The wire form (:func:`encode_auction`,
+:func:`decode_auction`) is a msgpack array with float64 prices (digests compare exact bits);
+anything malformed raises one :class:`gscommon.wire.WireError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from agent.core.auction import apply_cycles
+from agent.core.slots import SlotGraph, SlotView
+from gscommon.wire import WireError
+
+__all__ = ["AUCTION_VERSION", "AuctionAgent", "AuctionMsg", "AuctionOutcome", "Record",
+           "claims_digest", "decode_auction", "encode_auction", "phase_count"]
+
+AUCTION_VERSION = 1
+REL_TOL = 1e-4  # as distributed_auction's default
+SCALE_FACTOR = 5.0
+MAX_AGENTS = 1024  # what the decoder accepts (a message is O(n) entries)
+
+
+def phase_count(n: int, rel_tol: float = REL_TOL, scale_factor: float = SCALE_FACTOR) -> int:
+    """How many eps-scaling phases run: eps starts at spread / 4 and is divided by
+    ``scale_factor`` until it reaches rel_tol x spread / n (as distributed_auction)."""
+    ratio = max(n, 1) / (4.0 * rel_tol)
+    return 1 + max(0, math.ceil(math.log(ratio) / math.log(scale_factor) - 1e-9))
+
+
+@dataclass(frozen=True)
+class Record:
+    """What apply_cycles needs of one agent, for the copy whose digest is ``h``."""
+
+    agent: int
+    slot: int  # its slot when the auction started
+    epoch: int
+    p: tuple[float, ...]  # its position at the freeze [m]
+    c_cur: float  # C[agent, slot]
+    c_target: float  # C[agent, its goal in H]
+
+
+@dataclass(frozen=True)
+class AuctionMsg:
+    """One agent's broadcast: its copy (phase, price, bidder), its frozen position, the
+    digest ``h`` of its copy when that is a complete last-phase assignment ("" otherwise),
+    the records it knows for ``h``, and ``digest``: its final claims' digest once done."""
+
+    src: int
+    phase: int
+    price: tuple[float, ...]
+    bidder: tuple[int, ...]
+    p: tuple[float, ...]
+    h: str = ""
+    records: tuple[Record, ...] = ()
+    digest: str = ""
+
+
+@dataclass(frozen=True)
+class AuctionOutcome:
+    """A done agent's result: the claims every agent takes (agent -> (slot, epoch)), their
+    digest, the cycles applied / left out (apply_cycles) and what the auction cost."""
+
+    claims: dict[int, tuple[int, int]]
+    digest: str
+    h: str
+    applied: tuple[tuple[int, ...], ...]
+    skipped_range: int
+    skipped_gain: int
+    cost_before: float
+    cost_after: float
+
+
+def _state_digest(phase: int, price: np.ndarray, bidder: np.ndarray) -> str:
+    hsh = hashlib.sha256()
+    hsh.update(phase.to_bytes(4, "little"))
+    hsh.update(np.ascontiguousarray(price, dtype="<f8").tobytes())
+    hsh.update(np.ascontiguousarray(bidder, dtype="<i8").tobytes())
+    return hsh.hexdigest()[:16]
+
+
+def claims_digest(claims: dict[int, tuple[int, int]]) -> str:
+    """The digest of a whole assignment (agent -> (slot, epoch)), 16 hex digits."""
+    hsh = hashlib.sha256()
+    for a in sorted(claims):
+        s, e = claims[a]
+        hsh.update(f"{a}:{s}:{e};".encode())
+    return hsh.hexdigest()[:16]
+
+
+@dataclass
+class AuctionAgent:
+    """Agent ``me``'s auction among ``n`` agents over ``graph`` (the scenario's slot graph);
+    messages from senders farther than ``comm_range_m`` from this agent's frozen position
+    are not used (Assumption 6's communication edges). Call :meth:`start` once with this
+    agent's own cost row, then :meth:`on_message` per message received and send
+    :meth:`outgoing` whenever it is not None."""
+
+    me: int
+    graph: SlotGraph
+    comm_range_m: float
+    rel_tol: float = REL_TOL
+    scale_factor: float = SCALE_FACTOR
+    phases: int = field(init=False)
+    phase: int = 0
+    started: bool = False
+    bids: int = 0
+    merges: int = 0  # received messages that changed this agent's copy
+    received: int = 0
+    ignored: int = 0  # out of range, an earlier phase, or after done
+    outcome: AuctionOutcome | None = None
+
+    def __post_init__(self) -> None:
+        n = self.graph.n
+        if not 0 <= self.me < n:
+            raise ValueError(f"AuctionAgent: agent {self.me + 1} not in 1..{n}")
+        self.n = n
+        self.phases = phase_count(n, self.rel_tol, self.scale_factor)
+        self.price = np.zeros(n)
+        self.bidder = np.full(n, -1, dtype=np.intp)
+        self.mine = -1
+        self._cost = np.zeros(n)
+        self._p: tuple[float, ...] = ()
+        self._slot = self._epoch = 0
+        self._eps0 = self._eps_final = 0.0
+        self._pending: dict[int, AuctionMsg] = {}  # before start: newest per sender
+        self._h = ""
+        self._records: dict[int, Record] = {}
+        self.version = 0  # incremented by every change of the copy or the records
+        self._sent_version = -1
+
+    # ------------------------------------------------------------------ inputs
+    def start(self, cost_row: Sequence[float] | np.ndarray, p: Sequence[float], slot: int,
+              epoch: int) -> None:
+        """Freeze: this agent's own row C[me, :], its position, its claim (slot, epoch)."""
+        row = np.asarray(cost_row, dtype=float)
+        if self.started:
+            raise ValueError("AuctionAgent.start: already started")
+        if row.shape != (self.n,) or not np.all(np.isfinite(row)):
+            raise ValueError(f"AuctionAgent.start: expected {self.n} finite costs, found "
+                             f"shape {row.shape}")
+        if not all(math.isfinite(x) for x in p) or not 0 <= slot < self.n or epoch < 0:
+            raise ValueError(f"AuctionAgent.start: position {tuple(p)}, slot {slot + 1}, "
+                             f"epoch {epoch}: expected finite, a slot in 1..{self.n}, >= 0")
+        self._cost = row
+        self._p = tuple(float(x) for x in p)
+        self._slot, self._epoch = int(slot), int(epoch)
+        spread = float(row.max() - row.min())
+        self._eps_final = max(self.rel_tol * spread / self.n, 1e-12)
+        self._eps0 = max(spread / 4.0, self._eps_final)
+        self.started = True
+        self.version += 1
+        for msg in self._pending.values():
+            if self._in_range(msg.p):
+                self._merge(msg)
+            else:
+                self.ignored += 1
+        self._pending.clear()
+        self._settle()
+
+    def on_message(self, msg: AuctionMsg) -> bool:
+        """Use a neighbour's broadcast; True if this agent's copy or records changed."""
+        if msg.src == self.me or not 0 <= msg.src < self.n:
+            return False
+        self.received += 1
+        if not self.started:
+            self._pending[msg.src] = msg
+            return False
+        if self.outcome is not None or not self._in_range(msg.p):
+            self.ignored += 1
+            return False
+        before = self.version
+        self._merge(msg)
+        self._settle()
+        return self.version != before
+
+    def outgoing(self) -> AuctionMsg | None:
+        """The broadcast to send when something changed since the last one (else None)."""
+        if not self.started or self.version == self._sent_version:
+            return None
+        return self.message()
+
+    def message(self) -> AuctionMsg:
+        """This agent's current broadcast (for a periodic repeat)."""
+        out = self.outcome
+        self._sent_version = self.version
+        return AuctionMsg(self.me, self.phase, tuple(float(x) for x in self.price),
+                          tuple(int(b) for b in self.bidder), self._p, self._h,
+                          tuple(self._records[a] for a in sorted(self._records)),
+                          "" if out is None else out.digest)
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    @property
+    def eps(self) -> float:
+        """This agent's eps in its current phase."""
+        if self.phase >= self.phases - 1:
+            return self._eps_final
+        return max(self._eps0 / self.scale_factor ** self.phase, self._eps_final)
+
+    @property
+    def eps_final(self) -> float:
+        return self._eps_final
+
+    # ------------------------------------------------------------------ machinery
+    def _in_range(self, p: tuple[float, ...]) -> bool:
+        if len(p) != len(self._p):
+            return False
+        r2 = sum((a - b) ** 2 for a, b in zip(p, self._p, strict=True))
+        return r2 <= self.comm_range_m * self.comm_range_m
+
+    def _merge(self, msg: AuctionMsg) -> None:
+        if msg.phase < self.phase or msg.phase >= self.phases:
+            self.ignored += 1
+            return
+        if msg.phase > self.phase:
+            self._enter_phase(msg.phase)
+        mp = np.asarray(msg.price, dtype=float)
+        mb = np.asarray(msg.bidder, dtype=np.intp)
+        win = (mp > self.price) | ((mp == self.price) & (mb > self.bidder))
+        if win.any():
+            self.price[win] = mp[win]
+            self.bidder[win] = mb[win]
+            self.merges += 1
+            self.version += 1
+        if self.mine >= 0 and self.bidder[self.mine] != self.me:
+            self.mine = -1
+        if msg.h and msg.h == self._sync_h():
+            for r in msg.records:
+                if r.agent not in self._records:
+                    self._records[r.agent] = r
+                    self.version += 1
+
+    def _enter_phase(self, phase: int) -> None:
+        """Eps-scaling: prices kept, every claim cleared."""
+        self.phase = phase
+        self.bidder[:] = -1
+        self.mine = -1
+        self.version += 1
+
+    def _complete(self) -> bool:
+        b = self.bidder
+        return bool(np.all(b >= 0)) and np.unique(b).size == self.n
+
+    def _state_h(self) -> str:
+        if self.phase != self.phases - 1 or not self._complete():
+            return ""
+        return _state_digest(self.phase, self.price, self.bidder)
+
+    def _bid(self) -> None:
+        val = -self._cost - self.price
+        j = int(np.argmax(val))
+        best = float(val[j])
+        val[j] = -np.inf
+        second = float(val.max()) if self.n > 1 else best
+        self.price[j] += best - second + self.eps
+        self.bidder[j] = self.me
+        self.mine = j
+        self.bids += 1
+        self.version += 1
+
+    def _settle(self) -> None:
+        """Bid if this agent holds nothing; move on a phase when its copy is complete;
+        keep its record and check termination in the last phase."""
+        while True:
+            if self.mine < 0:
+                self._bid()
+            if self.phase < self.phases - 1 and self._complete():
+                self._enter_phase(self.phase + 1)
+                continue
+            break
+        h = self._sync_h()
+        if not h:
+            return
+        if self.me not in self._records:
+            target = int(np.flatnonzero(self.bidder == self.me)[0])
+            self._records[self.me] = Record(self.me, self._slot, self._epoch, self._p,
+                                            float(self._cost[self._slot]),
+                                            float(self._cost[target]))
+            self.version += 1
+        if len(self._records) == self.n:
+            self.outcome = _outcome(self.graph, self.bidder, self._records, self.comm_range_m,
+                                    h)
+            self.version += 1
+
+    def _sync_h(self) -> str:
+        """The digest of the copy (module doc: "" unless a complete last-phase copy); a new
+        one drops the records kept for the old."""
+        h = self._state_h()
+        if h != self._h:
+            self._h = h
+            self._records = {}
+            self.version += 1
+        return h
+
+
+def _outcome(graph: SlotGraph, bidder: np.ndarray, records: dict[int, Record],
+             comm_range_m: float, h: str) -> AuctionOutcome:
+    """apply_cycles on the records (module doc): the same on every done agent."""
+    n = graph.n
+    target = np.empty(n, dtype=np.intp)
+    target[bidder] = np.arange(n)  # bidder: goal -> agent
+    cur = np.array([records[a].slot for a in range(n)], dtype=np.intp)
+    if sorted(cur.tolist()) != list(range(n)):
+        # the agents' claims were no permutation (a restart mid-auction): change nothing
+        claims = {a: (records[a].slot, records[a].epoch) for a in range(n)}
+        return AuctionOutcome(claims, claims_digest(claims), h, (), 0, 0, math.nan, math.nan)
+    cost = np.full((n, n), np.nan)
+    for a in range(n):
+        cost[a, cur[a]] = records[a].c_cur
+        cost[a, target[a]] = records[a].c_target
+    p = np.array([records[a].p for a in range(n)], dtype=float)
+    res = apply_cycles(SlotView.of_slots(graph, cur), target, cost, p, comm_range_m)
+    claims = {a: (records[a].slot, records[a].epoch) for a in range(n)}
+    for cyc in res.applied:
+        e = max(records[a].epoch for a in cyc) + 1
+        for a in cyc:
+            claims[a] = (int(target[a]), e)
+    return AuctionOutcome(claims, claims_digest(claims), h, res.applied, res.skipped_range,
+                          res.skipped_gain, res.cost_before, res.cost_after)
+
+
+# ---------------------------------------------------------------------- the wire
+def encode_auction(msg: AuctionMsg) -> bytes:
+    """The msgpack form (ids 0-based inside; the key carries the 1-based sender)."""
+    recs = [[r.agent, r.slot, r.epoch, list(r.p), r.c_cur, r.c_target] for r in msg.records]
+    body = [AUCTION_VERSION, "auction", msg.src, msg.phase, list(msg.price), list(msg.bidder),
+            list(msg.p), msg.h, recs, msg.digest]
+    out: bytes = msgpack.packb(body, use_single_float=False)
+    return out
+
+
+def _fail(what: str) -> WireError:
+    return WireError(f"auction message: {what}")
+
+
+def _int(x: Any, lo: int, hi: int, what: str) -> int:
+    if not isinstance(x, int) or isinstance(x, bool) or not lo <= x <= hi:
+        raise _fail(f"{what} {x!r}: expected an integer in {lo}..{hi}")
+    return x
+
+
+def _floats(x: Any, size: int, what: str) -> tuple[float, ...]:
+    if not isinstance(x, list | tuple) or len(x) != size:
+        raise _fail(f"{what}: expected {size} numbers")
+    out = []
+    for v in x:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise _fail(f"{what}: {v!r} is not a finite number")
+        out.append(float(v))
+    return tuple(out)
+
+
+def _digest(x: Any, what: str) -> str:
+    if not isinstance(x, str) or len(x) not in (0, 16) or any(c not in "0123456789abcdef"
+                                                              for c in x):
+        raise _fail(f"{what} {str(x)[:40]!r}: expected '' or 16 hex digits")
+    return x
+
+
+def decode_auction(buf: bytes, n: int, dim: int) -> AuctionMsg:
+    """The message of :func:`encode_auction` for a swarm of ``n`` agents in ``dim``
+    dimensions; WireError (naming what is wrong) for anything else."""
+    if not 1 <= n <= MAX_AGENTS:
+        raise ValueError(f"decode_auction: n {n} not in 1..{MAX_AGENTS}")
+    if len(buf) > 256 + n * (80 + 18 * dim):
+        raise _fail(f"{len(buf)} bytes: too long for {n} agents")
+    try:
+        body = msgpack.unpackb(buf, use_list=True, strict_map_key=True, max_bin_len=0,
+                               max_ext_len=0, max_map_len=0)
+    except Exception as exc:  # msgpack raises several kinds
+        raise _fail(f"not msgpack ({type(exc).__name__})") from None
+    if not isinstance(body, list) or len(body) != 10:
+        raise _fail("expected an array of 10 fields")
+    if body[0] != AUCTION_VERSION or body[1] != "auction":
+        raise _fail(f"version/kind {body[0]!r}/{str(body[1])[:20]!r}: expected "
+                    f"{AUCTION_VERSION}/'auction'")
+    src = _int(body[2], 0, n - 1, "sender")
+    phase = _int(body[3], 0, 64, "phase")
+    price = _floats(body[4], n, "prices")
+    if not isinstance(body[5], list) or len(body[5]) != n:
+        raise _fail(f"bidders: expected {n} integers")
+    bidder = tuple(_int(b, -1, n - 1, "bidder") for b in body[5])
+    p = _floats(body[6], dim, "position")
+    h = _digest(body[7], "state digest")
+    if not isinstance(body[8], list) or len(body[8]) > n:
+        raise _fail(f"records: expected at most {n}")
+    recs = []
+    seen: set[int] = set()
+    for r in body[8]:
+        if not isinstance(r, list) or len(r) != 6:
+            raise _fail("record: expected [agent, slot, epoch, p, c_cur, c_target]")
+        a = _int(r[0], 0, n - 1, "record agent")
+        if a in seen:
+            raise _fail(f"record of agent {a + 1} twice")
+        seen.add(a)
+        c = _floats(r[4:6], 2, "record costs")
+        recs.append(Record(a, _int(r[1], 0, n - 1, "record slot"),
+                           _int(r[2], 0, 2**62, "record epoch"),
+                           _floats(r[3], dim, "record position"), c[0], c[1]))
+    if recs and not h:
+        raise _fail("records without a state digest")
+    return AuctionMsg(src, phase, price, bidder, p, h, tuple(recs), _digest(body[9], "digest"))
