@@ -59,6 +59,9 @@ class EventKind(StrEnum):
     SWAP_LOCK_EXPIRED = "swap_lock_expired"
     SWAP_IN_DOUBT_TIMEOUT = "swap_in_doubt_timeout"
     SLOT_MOVE = "slot_move"  # a MOVE into a vacant slot committed (data: old/new slot, reason)
+    # the follower's mission-start auction (agent/runtime/auctioneer.py; data: outcome
+    # applied / abandoned, digest, cycles, messages)
+    AUCTION_DONE = "auction_done"
     # the leader (agent/runtime/leader.py); MISSION_END is also the followers' hold
     MISSION_START = "mission_start"
     MISSION_END = "mission_end"

@@ -28,10 +28,17 @@ from agent.runtime.zsession import close_or_exit
 from agent.streams import CTL_LINGER_S, LEADER_LINGER_S, ctl_changes, leader_unsubscribe_due
 from gscommon.keys import CellGrid, Keys, agent_of_key
 
-__all__ = ["AgentEndpoints", "Arrivals"]
+__all__ = ["AgentEndpoints", "Arrivals", "auction_key"]
 
 SWAP_INBOX_DEPTH = 256  # what the swap inbox keeps between two drains (oldest dropped)
 CMD_INBOX_DEPTH = 16
+AUCTION_INBOX_DEPTH = 256  # the mission-start auction's messages (agent/runtime/auctioneer.py)
+
+
+def auction_key(keys: Keys, agent: int | str) -> str:
+    """``auction/<id>``: agent ``id``'s mission-start auction broadcasts (its own key only;
+    every follower and the leader read ``auction/*``, ground/secure/acl.py)."""
+    return f"{keys.root}/auction/{agent}"
 
 
 def _undeclare(entity: Any) -> None:
@@ -102,7 +109,7 @@ class AgentEndpoints:
                  counters: Counter[str] | None = None, *,
                  clock: Callable[[], float] = time.monotonic,
                  ctl_linger_s: float = CTL_LINGER_S,
-                 leader_linger_s: float = LEADER_LINGER_S) -> None:
+                 leader_linger_s: float = LEADER_LINGER_S, auction: bool = False) -> None:
         self.session, self.keys, self.id = session, keys, agent_id
         self.clock, self.ctl_linger_s, self.leader_linger_s = clock, ctl_linger_s, leader_linger_s
         # declarations made while flying, counted as decl_<what>_pre / _run (before the
@@ -120,6 +127,10 @@ class AgentEndpoints:
         self._leader_unwanted_since: float | None = None
         self.swap_pubs: dict[tuple[int, bool], Any] = {}
         self.ready_token: Any = None
+        # the mission-start auction (``auction``): auction/* in, auction/<me> out
+        self.auction_sub: Arrivals | None = None
+        self.auction_pub: Any = None
+        self._auction = auction
         self._followed: tuple[int, ...] | None = None
         self._stack = contextlib.ExitStack()
         self._stack.callback(close_or_exit, session, f"agent{agent_id}")
@@ -158,6 +169,12 @@ class AgentEndpoints:
         self._stack.callback(self.cells.close)
         self.ctl_pub = self._add(s.declare_publisher(k.ctl(self.id), congestion_control=drop,
                                                      express=True))
+        if self._auction:
+            self.auction_sub = Arrivals(AUCTION_INBOX_DEPTH)
+            self._add(s.declare_subscriber(auction_key(k, "*"), self.auction_sub.on_sample))
+            self.auction_pub = self._add(s.declare_publisher(
+                auction_key(k, self.id), congestion_control=block,
+                priority=zenoh.Priority.INTERACTIVE_HIGH))
 
     def _close_dynamic(self) -> None:
         for ent in (self.leader_sub, self.ready_token, self.tel_sub, *self.swap_pubs.values(),

@@ -4,7 +4,10 @@ Publishes ``leader/state`` (t, p0, v0, u0 of the scenario's trajectory, exact de
 at the control rate. Before the mission starts it publishes the t = 0 position at rest with
 ``running = false``; the mission clock starts when every follower of the scenario is alive
 with its vehicle in OFFBOARD (liveliness ``ready/<id>``; ``--wait alive`` uses ``alive/<id>``),
-or on a ``start`` command with ``--wait start``, or at once with ``--wait none``. A ``hold``
+or on a ``start`` command with ``--wait start``, or at once with ``--wait none``; with the
+``auction`` policy it also waits (at most ``--auction-timeout`` s) until every follower
+reports the same mission-start auction digest on ``auction/<id>`` (agent/mission_clock.py,
+"The auction gate"). A ``hold``
 or ``pause`` command does not stop the leader: pausing is the assignment's business,
 holding the vehicles'.
 
@@ -29,8 +32,10 @@ from typing import Any
 
 import zenoh
 
+from agent.core.auction_agent import decode_auction
 from agent.core.leader import LeaderTrajectory
-from agent.mission_clock import MissionClock, leader_sample
+from agent.mission_clock import AUCTION_TIMEOUT_S, MissionClock, leader_sample
+from agent.runtime.endpoints import auction_key
 from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.zsession import DEFAULT_ROUTER, close_or_exit, open_session
 from agent.timing import Pacer
@@ -57,9 +62,14 @@ class _LeaderIO:
     """The leader's zenoh entities, declared in an ExitStack: whatever was declared is
     undeclared and the session closed on exit, also when a declaration fails half-way."""
 
-    def __init__(self, session: Any, keys: Keys, wait: str, mode: str = "client") -> None:
+    def __init__(self, session: Any, keys: Keys, wait: str, mode: str = "client",
+                 auction: tuple[int, int] | None = None) -> None:
         self.joins: deque[tuple[str, bool]] = deque()
         self.future = 0  # commands dropped as stamped in our future
+        # the followers' auction messages (key, payload), when ``auction`` = (n, dim)
+        self.auction = auction
+        self.auction_rx: deque[tuple[str, bytes]] = deque(maxlen=4096)
+        self.auction_bad = 0
         self._stack = contextlib.ExitStack()
         self._stack.callback(close_or_exit, session, "goalswap leader")
         try:
@@ -76,6 +86,8 @@ class _LeaderIO:
                                                              zenoh.handlers.RingChannel(16)))
             # the followers watch this token (agent/leader_watch.py)
             self._add(session.liveliness().declare_token(keys.leader_alive()))
+            if auction is not None:  # the auction gate reads the followers' digests
+                self._add(session.declare_subscriber(auction_key(keys, "*"), self._on_auction))
         except BaseException:
             self._stack.close()
             raise
@@ -86,6 +98,9 @@ class _LeaderIO:
 
     def _on_token(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
         self.joins.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_auction(self, sample: zenoh.Sample) -> None:  # zenoh thread: hand over only
+        self.auction_rx.append((str(sample.key_expr), sample.payload.to_bytes()))
 
     def __enter__(self) -> _LeaderIO:
         return self
@@ -118,7 +133,27 @@ class _LeaderIO:
                               "the future", file=sys.stderr, flush=True)
                     continue
                 clock.command(msg.cmd, t_s)
+        self._feed_auction(clock)
         return bad
+
+    def _feed_auction(self, clock: MissionClock) -> None:
+        """The digest of each well-formed auction message of the agent its key names (what
+        does not decode or speaks for another agent is counted and dropped)."""
+        if self.auction is None:
+            return
+        n, dim = self.auction
+        while self.auction_rx:
+            key, payload = self.auction_rx.popleft()
+            agent = agent_of_key(key)
+            try:
+                msg = decode_auction(payload, n, dim)
+            except WireError:
+                self.auction_bad += 1
+                continue
+            if agent != msg.src + 1:
+                self.auction_bad += 1
+                continue
+            clock.digest(agent, msg.digest)
 
     def event(self, kind: EventKind, data: dict[str, Any]) -> None:
         self.outbox.publish(Event(0, _now_us(), kind, data))
@@ -129,16 +164,25 @@ async def _serve(io: _LeaderIO, sc: Scenario, args: argparse.Namespace,
     """Publish ``leader/state`` at the control rate until ``--duration`` or ``stop``;
     announce the mission's start and (if it started) its end."""
     traj = LeaderTrajectory.from_config(sc.leader)
-    clock = MissionClock(args.wait, sc.n_agents)
+    gate = sc.assignment.enabled and sc.assignment.policy == "auction" and not args.no_auction
+    clock = MissionClock(args.wait, sc.n_agents, auction_gate=gate,
+                         auction_timeout_s=args.auction_timeout)
     period = 1.0 / (args.rate_hz or sc.control.rate_hz)
     pacer = Pacer(period, time.monotonic())
     while not stop.is_set():
         io.feed(clock, time.monotonic())
         io.outbox.flush()
         if clock.poll(time.monotonic()):
-            io.event(EventKind.MISSION_START, {"followers_ready": len(clock.present)})
+            auc = clock.auction_summary()
+            io.event(EventKind.MISSION_START, {"followers_ready": len(clock.present), **auc})
+            note = ""
+            if auc:
+                note = (f", auction {auc['auction']}: {auc['auction_followers_done']} of "
+                        f"{sc.n_agents} followers done, digest {auc['auction_digest'] or '-'}")
+                if auc["auction"] != "agreed":
+                    note += " (the mission starts on the followers' current claims)"
             print(f"goalswap leader: mission clock started ({len(clock.present)} followers "
-                  f"{args.wait})", flush=True)
+                  f"{args.wait}{note})", flush=True)
         now = time.monotonic()
         io.pub.put(encode(leader_sample(traj, sc.dim, clock.mission_t_s(now), _now_us())))
         if clock.finished(now, args.duration):
@@ -155,7 +199,9 @@ async def run_leader(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                            lease_ms=LEASE_MS, creds=args.creds)
-    with _LeaderIO(session, Keys(args.swarm), args.wait, args.mode) as io:
+    gate = sc.assignment.enabled and sc.assignment.policy == "auction" and not args.no_auction
+    with _LeaderIO(session, Keys(args.swarm), args.wait, args.mode,
+                   (sc.n_agents, sc.dim) if gate else None) as io:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -181,6 +227,14 @@ def main(argv: list[str] | None = None) -> int:
                          "command, or at once")
     ap.add_argument("--duration", type=duration_s(), default=None,
                     help="stop after this many seconds of mission time")
+    ap.add_argument("--auction-timeout", type=number(0.0, 600.0, unit="s", what="a timeout"),
+                    default=AUCTION_TIMEOUT_S,
+                    help="policy auction: wait at most this long after every follower is "
+                         "ready for their mission-start auction digests to agree "
+                         f"(default {AUCTION_TIMEOUT_S:g} s)")
+    ap.add_argument("--no-auction", action="store_true",
+                    help="do not wait for the followers' mission-start auction (they run "
+                         "with --no-ga)")
     add_secure_argument(ap, LEADER)
     args = ap.parse_args(argv)
     resolve_secure(ap, args, LEADER, insecure_default=DEFAULT_ROUTER)

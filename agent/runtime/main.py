@@ -40,6 +40,7 @@ from agent.offboard import OffboardState, OffboardSupervisor
 from agent.placement import Placement, brake_accel
 from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
+from agent.runtime.auctioneer import Auctioneer, auction_wanted
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.hops import send_stamp
@@ -122,6 +123,9 @@ class Agent:
                                    field_swap_timers(self.rate_hz, self._beacon_every),
                                    feed_period_s=1.0)
         self._instants = InstantSchedule(sc.assignment.start_s, sc.assignment.period_s)
+        # the auction policy's mission-start auction (agent/runtime/auctioneer.py)
+        self.auction = (Auctioneer(self.core, self._put_auction, self._event)
+                        if auction_wanted(self.core, args.no_ga) else None)
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
         self._have_state = False
@@ -190,6 +194,23 @@ class Agent:
         if (a := self.hold.settle(t, self.sup.state, self.sup.status)) is not None:
             self.io.ack_pub.put(encode(CommandAck(self.id, a.cmd, a.seq, a.ok, a.detail)))
 
+    def _put_auction(self, payload: bytes) -> None:
+        self.io.auction_pub.put(payload)
+        self.counters["auction_tx"] += 1
+
+    def _on_auction(self) -> None:
+        """Mission-start auction messages arrived (handled now, like swap messages)."""
+        if self.auction is not None and self.io.auction_sub is not None:
+            self.auction.drain(self.io.auction_sub)
+
+    def _auction_tick(self) -> None:
+        auc = self.auction
+        if auc is None or auc.finished or self.io.auction_sub is None:
+            return
+        auc.drain(self.io.auction_sub)
+        auc.tick(self._p, self._v,
+                 self._have_state and self.sup.state is OffboardState.OFFBOARD)
+
     def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
         # the send stamp rides as the attachment: per-hop latency (agent/runtime/hops.py)
         self.io.swap_pub(dest, reliable).put(encode(msg), attachment=send_stamp(_now_us()))
@@ -244,6 +265,8 @@ class Agent:
         link is up: a command may need it)."""
         self.io.swap_sub.wake_with(loop, self._on_arrival)
         self.io.cmd_sub.wake_with(loop, self._on_arrival)
+        if self.io.auction_sub is not None:
+            self.io.auction_sub.wake_with(loop, self._on_auction)
 
     def _on_estimate(self, msg: Estimate, now_us: int) -> None:
         # published at stamp - h (the broadcast carries x(t + h), see follower.py)
@@ -321,6 +344,7 @@ class Agent:
         if prof:
             prof.mark("poll")
         self._vehicle(t)
+        self._auction_tick()  # before the slot state: a result applied shows this tick
         self._place(t)
         if prof:
             prof.mark("vehicle_rx")
@@ -435,7 +459,8 @@ class Agent:
             loop.add_signal_handler(sig, self.stop.set)
         session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                                lease_ms=LEASE_MS, creds=args.creds)
-        with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters) as io:
+        with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters,
+                            auction=self.auction is not None) as io:
             self.attach(io)
             async with VehicleLink(args.mavlink, self.id, key=args.mavlink_key,
                                    counters=self.counters) as link:

@@ -55,16 +55,17 @@ class Plan:
     listen_host: str = "127.0.0.1"  # where the router listens (clients dial 127.0.0.1)
 
     def policy_note(self) -> str | None:
-        """What the field does not fly of the scenario's ``[assignment] policy``, for ``up``
-        to say before it starts: the auction policy's t = 0 auction runs in ``goalswap sim``
-        only; the field agents start from the identity assignment and run its online
-        exchanges (docs/scenario-format.md, "Assignment policies")."""
+        """What ``up`` says before it starts about the scenario's ``[assignment] policy``:
+        with ``auction`` the followers run its mission-start auction while their vehicles
+        hold, and the leader's clock waits for their common digest, then the online
+        exchanges (docs/swap-protocol.md, "The mission-start auction in the field")."""
         a = self.sc.assignment
         if self.no_ga or not a.enabled or a.policy != "auction":
             return None
-        return ("policy auction: the field agents run its online exchanges only, from slot = "
-                "id; its mission-start auction runs in goalswap sim only "
-                "(docs/scenario-format.md, \"Assignment policies\")")
+        return ("policy auction: the followers run its mission-start auction while their "
+                "vehicles hold; the mission clock starts once they all agree on its result "
+                "(at most 10 s after every vehicle is ready), then its online exchanges run "
+                "(docs/swap-protocol.md, \"The mission-start auction in the field\")")
 
     @property
     def proto(self) -> str:
@@ -105,7 +106,8 @@ class Plan:
         if self.record:
             cmds["recorder"] = ["record", "--out", str(self.run_dir / "recording.mcap"),
                                 "--swarm", sw, "--zenoh", ep, "--scenario", s, *sec]
-        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep, *sec]
+        cmds["leader"] = ["leader", s, "--swarm", sw, "--zenoh", ep, *sec,
+                          *(["--no-auction"] if self.no_ga else [])]
         for i in range(1, self.sc.n_agents + 1):
             cmds[f"agent{i}"] = agent_command(
                 s, i, sw, ep, f"udpin:127.0.0.1:{14540 + self.udp_offset + i - 1}",

@@ -58,8 +58,8 @@ from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario
 from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
 
-__all__ = ["AgentTrack", "FieldData", "assignment_on", "closest_pairs", "field_contacts",
-           "field_data", "field_run", "field_safety"]
+__all__ = ["AgentTrack", "FieldData", "assignment_on", "closest_pairs", "field_auction",
+           "field_contacts", "field_data", "field_run", "field_safety"]
 
 SWAP_EVENT = EventKind.SWAP  # agent/runtime/swapper.py: the initiator's Committed
 SAFETY_START, SAFETY_END = EventKind.SAFETY_START, EventKind.SAFETY_END  # collision filter
@@ -307,6 +307,36 @@ def assignment_on(rec: Recording, sc: Scenario) -> bool:
     return any(flags) if flags else sc.assignment.enabled
 
 
+def field_auction(rec: Recording) -> dict[str, Any] | None:
+    """What the field's mission-start auction did (policy ``auction``): the leader's
+    ``mission_start`` event's gate outcome (``auction``: agreed / timeout / overridden, its
+    digest) and the followers' ``auction_done`` events (``done``: how many applied it,
+    ``abandoned``, the median ``duration_s``, ``sent`` messages per agent); None when the
+    recording has no gate (another policy, --no-ga, a recording made before the field ran
+    the auction)."""
+    gate: dict[str, Any] | None = None
+    done: list[dict[str, Any]] = []
+    abandoned = 0
+    for _, ev in rec.events:
+        if ev.kind == EventKind.MISSION_START and ev.agent == 0 and "auction" in ev.data:
+            gate = {"auction": ev.data.get("auction"),
+                    "digest": ev.data.get("auction_digest", ""),
+                    "wait_s": ev.data.get("auction_wait_s")}
+        elif ev.kind == EventKind.AUCTION_DONE:
+            if ev.data.get("outcome") == "applied":
+                done.append(ev.data)
+            else:
+                abandoned += 1
+    if gate is None:
+        return None
+    gate["done"], gate["abandoned"] = len(done), abandoned
+    if done:
+        gate["duration_s_median"] = float(np.median([d.get("duration_s", 0.0) for d in done]))
+        gate["sent_median"] = float(np.median([d.get("sent", 0) for d in done]))
+        gate["cycles_applied"] = int(done[0].get("cycles_applied", 0))
+    return gate
+
+
 def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
               fd: FieldData | None = None) -> RunResult:
     """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
@@ -325,8 +355,8 @@ def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "fie
     dsq = np.sum(delta * delta, axis=(0, 2))
     err = np.stack([np.linalg.norm(_interp_rows(grid, tr.est_tau_s, tr.p_hat0) - p0, axis=1)
                     for tr in fd.tracks]).max(axis=0)
-    # the field agents run the policy's online exchanges only (no t = 0 auction;
-    # docs/scenario-format.md); "none" when they flew without GA, as the sim's without_ga
+    # the scenario's policy (with its mission-start auction when the field ran it, see
+    # field_auction); "none" when they flew without GA, as the sim's without_ga
     res = RunResult(name=name, seed=sc.seed,
                     policy=sc.assignment.policy if assignment_on(rec, sc) else "none")
     res.t = [round(float(x), 9) for x in grid]

@@ -30,6 +30,7 @@ from ground.recording.fidelity import compare_runs, compare_text
 from ground.recording.field_run import (
     FieldData,
     assignment_on,
+    field_auction,
     field_contacts,
     field_data,
     field_run,
@@ -71,10 +72,14 @@ def recording_scenario(rec: Recording, scenario_path: str | os.PathLike[str] | N
     return parse_scenario(rec.scenario_toml, source=f"{rec.path}:scenario.toml")
 
 
-def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool) -> RunResult:
-    """The lockstep simulator with the swap protocol from the field's state at t = 0, doing
-    what the field agents do: without the auction policy's t = 0 auction, which they do not
-    run (docs/paper-notes.md), so the comparison measures the runtime, not the policy."""
+def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool,
+                    mission_start: bool) -> RunResult:
+    """The lockstep simulator with the swap protocol from the field's state at t = 0 (the
+    vehicles at rest where they held), doing what the field agents did: the auction
+    policy's t = 0 auction when the field's ran and was applied (``mission_start``,
+    :func:`ground.recording.field_run.field_auction`), so the comparison measures the
+    runtime, not the policy. The sim's auction then starts from the identity on the field's
+    t = 0 positions, as the field's did from the positions its vehicles held."""
     import numpy as np
 
     from ground.sim.cli import run_scenario
@@ -88,7 +93,7 @@ def _sim_from_field(sc: Scenario, fd: FieldData, assignment_on: bool) -> RunResu
     dt = max(phys, round(fd.control_dt_s / phys) * phys)  # the sim steps whole physics steps
     duration = max(dt, round(fd.t_end_s / dt) * dt)
     runs = run_scenario(sc0, [name], sc.assignment.criterion, None, duration, dt,
-                        assignment="protocol", mission_start=False)
+                        assignment="protocol", mission_start=mission_start)
     res = runs[name]
     res.name = SIM_RUN
     return res
@@ -112,8 +117,10 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     field = field_run(rec, sc, dt_s, "field", fd)
     runs: dict[str, RunResult] = {"field": field}
     on = assignment_on(rec, sc)
+    auction = field_auction(rec)
+    ran_auction = auction is not None and auction.get("auction") == "agreed"
     if compare_sim:
-        runs[SIM_RUN] = _sim_from_field(sc, fd, on)
+        runs[SIM_RUN] = _sim_from_field(sc, fd, on, ran_auction)
     control_dt = fd.control_dt_s
     summary = summary_dict(sc, runs, sc.assignment.criterion, None, control_dt,
                            "protocol" if compare_sim else "ideal")
@@ -121,12 +128,14 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     summary["assignment"] = "protocol" if on else "off"
     if compare_sim:
         summary["compare_sim"] = {"run": SIM_RUN, "initial_state": "field at t = 0",
-                                  "mission_start_auction": False,
+                                  "mission_start_auction": ran_auction,
                                   **compare_runs(summary["field"], summary[SIM_RUN])}
     else:
         summary.pop("link", None)
     contacts = field_contacts(rec, fd.offset_s)
     summary["field"]["contacts"] = contacts
+    if auction is not None:
+        summary["field"]["mission_start_auction"] = auction
     summary["field"]["n_contacts"] = len(contacts_from_summary(summary))
     summary["field"]["wall_s"] = time.perf_counter() - t_start
     summary["recording"] = {

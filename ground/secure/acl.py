@@ -68,10 +68,13 @@ def build_acl(swarm: str, followers: Sequence[int]) -> dict[str, Any]:
     learn = a.rule("learn-subscribers", "egress", ["declare_subscriber"], [f"{k}/**"])
     for i in followers:
         r = f"f{i}"
+        # auction/<id>: the mission-start auction (agent/runtime/auctioneer.py); like ctl/*
+        # every follower may read every one (range is a receiver's rule: who is within R
+        # changes as they fly), only its own may it put
         sends = [f"{k}/ctl/{i}", f"{k}/est/*/{i}", f"{k}/telemetry/{i}", f"{k}/events/{i}",
-                 f"{k}/ack/{i}", f"{k}/swap/*/{i}"]
+                 f"{k}/ack/{i}", f"{k}/swap/*/{i}", f"{k}/auction/{i}"]
         reads = [f"{k}/est/**", f"{k}/ctl/*", f"{k}/swap/{i}/*", f"{k}/leader/state",
-                 f"{k}/cmd", f"{k}/events/leader", f"{k}/telemetry/*"]
+                 f"{k}/cmd", f"{k}/events/leader", f"{k}/telemetry/*", f"{k}/auction/*"]
         a.role(follower_role(i), [
             learn,
             a.rule(f"{r}-put", "ingress", ["put"], sends),
@@ -84,7 +87,7 @@ def build_acl(swarm: str, followers: Sequence[int]) -> dict[str, Any]:
         learn,
         a.rule("leader-put", "ingress", ["put"], [f"{k}/leader/state", f"{k}/events/leader"]),
         a.rule("leader-token", "ingress", ["liveliness_token"], [f"{k}/leader/alive"]),
-        *a.reads("leader", [f"{k}/cmd"]),
+        *a.reads("leader", [f"{k}/cmd", f"{k}/auction/*"]),  # the auction gate's digests
         *a.watches("leader", [f"{k}/alive/*", f"{k}/ready/*"]),
     ])
     a.role(GROUND, [

@@ -88,17 +88,19 @@ def test_compose_refuses_a_shared_plant_it_could_not_start(tmp_path: Path, capsy
     assert capsys.readouterr().out.count("plant-") >= 200
 
 
-def test_up_says_the_field_does_not_run_the_auction_policys_mission_start_auction(capsys):
-    """A new user flying an auction scenario is told before the start what the field flies
-    of it; paper scenarios and --no-ga runs get no such line."""
+def test_up_says_how_the_field_runs_the_auction_policys_mission_start_auction(capsys):
+    """A new user flying an auction scenario is told before the start that the mission clock
+    waits for the followers' auction; paper scenarios and --no-ga runs get no such line."""
     grid = parse_scenario(_grid(9), "grid9.toml")  # generated: the default policy, auction
     assert grid.assignment.policy == "auction"
     plan = Plan("grid9.toml", grid, Path("runs/x"), "default", 7447, 0, True, False, True,
                 "hold", 10.0)
     up._announce(plan, up._parser().parse_args(["grid9.toml"]))
     err = capsys.readouterr().err
-    assert "goalswap up: policy auction: the field agents run its online exchanges only" in err
-    assert "mission-start auction runs in goalswap sim only" in err
+    assert "goalswap up: policy auction: the followers run its mission-start auction" in err
+    assert "the mission clock starts once they all agree on its result" in err
     assert _plan(0, gcs=True).policy_note() is None  # pentagon: policy paper
+    assert "--no-auction" not in plan.commands()["leader"]
     plan.no_ga = True
     assert plan.policy_note() is None
+    assert "--no-auction" in plan.commands()["leader"]  # its followers run no auction
