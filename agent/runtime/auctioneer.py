@@ -140,9 +140,12 @@ class Auctioneer:
     # ------------------------------------------------------------------ machinery
     def _start(self, p: Sequence[float], v: Sequence[float]) -> None:
         core, sc = self.core, self.core.scenario
-        pa = np.asarray(p, dtype=float)[None]
-        va = np.asarray(v, dtype=float)[None]
-        row = assignment_costs(pa, va, self._x0[None], np.asarray(sc.goals, dtype=float),
+        n = sc.n_agents
+        # assignment_costs fills the whole (n, n) matrix: n copies of this agent's state
+        pa = np.repeat(np.asarray(p, dtype=float)[None], n, axis=0)
+        va = np.repeat(np.asarray(v, dtype=float)[None], n, axis=0)
+        est = np.repeat(self._x0[None], n, axis=0)
+        row = assignment_costs(pa, va, est, np.asarray(sc.goals, dtype=float),
                                sc.control.k1, sc.control.k2, sc.assignment.criterion)[0]
         self._t_start = self.clock()
         self.agent.start(row, pa[0], core.slot, core.epoch)
@@ -189,6 +192,13 @@ class Auctioneer:
                   cycles_out_of_range=out.skipped_range, cycles_no_gain=out.skipped_gain,
                   cost_before=out.cost_before, cost_after=out.cost_after,
                   duration_s=round(self.clock() - self._t_start, 3), **self._stats())
+
+    def fail(self, detail: str) -> None:
+        """An error inside the auction (the caller caught it): abandoned, said so."""
+        if not self.finished:
+            self.state = "abandoned"
+            self.emit(EventKind.AUCTION_DONE, outcome="failed", detail=detail[:200],
+                      slot=self.core.slot + 1, epoch=self.core.epoch, **self._stats())
 
     def _abandon(self) -> None:
         self.state = "abandoned"

@@ -200,16 +200,32 @@ class Agent:
 
     def _on_auction(self) -> None:
         """Mission-start auction messages arrived (handled now, like swap messages)."""
-        if self.auction is not None and self.io.auction_sub is not None:
-            self.auction.drain(self.io.auction_sub)
+        auc = self.auction
+        if auc is not None and not auc.finished and self.io.auction_sub is not None:
+            self._guard_auction(lambda: auc.drain(self.io.auction_sub))
 
     def _auction_tick(self) -> None:
         auc = self.auction
         if auc is None or auc.finished or self.io.auction_sub is None:
             return
-        auc.drain(self.io.auction_sub)
-        auc.tick(self._p, self._v,
-                 self._have_state and self.sup.state is OffboardState.OFFBOARD)
+        ready = self._have_state and self.sup.state is OffboardState.OFFBOARD
+
+        def step() -> None:
+            auc.drain(self.io.auction_sub)
+            auc.tick(self._p, self._v, ready)
+
+        self._guard_auction(step)
+
+    def _guard_auction(self, step: Any) -> None:
+        """The auction is an optimisation of the start: whatever goes wrong in it ends it
+        (this agent keeps its claim, the online exchanges run), never the process."""
+        try:
+            step()
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            assert self.auction is not None
+            log.exception("auction")
+            self.counters["auction_error"] += 1
+            self.auction.fail(f"{type(exc).__name__}: {exc}")
 
     def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
         # the send stamp rides as the attachment: per-hop latency (agent/runtime/hops.py)
