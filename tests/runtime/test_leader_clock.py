@@ -63,3 +63,57 @@ def test_a_declaration_failing_half_way_closes_the_leaders_session():
         with pytest.raises(RuntimeError):
             _LeaderIO(ses, Keys("t"), "ready")
         assert ses.closed and all(e.undeclared for e in ses.entities)
+
+
+def test_the_auction_gate_waits_for_one_common_digest():
+    c = MissionClock("ready", 3, auction_gate=True, auction_timeout_s=5.0)
+    for a in (1, 2, 3):
+        c.token(a, True)
+    assert not c.poll(1.0)  # every vehicle ready, no digest yet
+    c.digest(1, "a" * 16)
+    c.digest(2, "a" * 16)
+    c.digest(3, "")  # still running its auction
+    assert not c.poll(2.0)
+    c.digest(3, "b" * 16)  # another result: keeps the clock waiting
+    assert not c.poll(3.0)
+    c.digest(3, "a" * 16)
+    c.digest(9, "c" * 16)  # not one of ours
+    assert c.poll(3.5) and c.start_s == 3.5
+    s = c.auction_summary()
+    assert s == {"auction": "agreed", "auction_digest": "a" * 16,
+                 "auction_followers_done": 3, "auction_wait_s": 2.5}
+
+
+def test_the_auction_gate_times_out_and_says_so():
+    c = MissionClock("ready", 2, auction_gate=True, auction_timeout_s=5.0)
+    c.token(1, True)
+    c.digest(1, "a" * 16)
+    assert not c.poll(0.0)
+    c.token(2, True)  # the bound counts from every token up
+    assert not c.poll(1.0) and not c.poll(5.9)
+    c.token(2, False)
+    assert not c.poll(6.5)
+    c.token(2, True)  # a token went: counted again from here
+    assert not c.poll(7.0) and not c.poll(11.9)
+    assert c.poll(12.0)
+    assert c.auction_summary()["auction"] == "timeout"
+    assert c.auction_summary()["auction_followers_done"] == 1
+    s = MissionClock("start", 2, auction_gate=True)
+    s.command("start", 1.0)
+    assert s.poll(1.0) and s.auction == "overridden"
+    assert MissionClock("ready", 2).auction_summary() == {}
+    with pytest.raises(ValueError, match="auction_timeout_s"):
+        MissionClock("ready", 2, auction_timeout_s=-1.0)
+
+
+def test_the_leader_reads_each_followers_digest_from_its_own_key_only():
+    from agent.core.auction_agent import AuctionMsg, encode_auction
+
+    with _LeaderIO(_Session(), Keys("t"), "ready", auction=(3, 2)) as io:
+        c = MissionClock("ready", 3, auction_gate=True)
+        msg = AuctionMsg(1, 0, (0.0,) * 3, (-1,) * 3, (0.0, 0.0), digest="d" * 16)
+        io.auction_rx.append(("gs/t/auction/2", encode_auction(msg)))
+        io.auction_rx.append(("gs/t/auction/3", encode_auction(msg)))  # names agent 2
+        io.auction_rx.append(("gs/t/auction/1", b"\xc1not msgpack"))
+        io.feed(c, 0.0)
+        assert c.digests == {2: "d" * 16} and io.auction_bad == 2
