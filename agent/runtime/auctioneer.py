@@ -4,7 +4,9 @@ applied to the follower's slot view, events (docs/swap-protocol.md, "The mission
 auction in the field").
 
 Lifecycle. ``waiting``: the auction starts (the freeze) once the vehicle is in OFFBOARD with
-a fresh position, the leader's state has been heard and its mission clock does not run yet:
+a fresh position and this follower holds its slot after the join phase (agent/placement.py;
+the caller's ``vehicle_ready``), the leader's state has been heard and its mission clock does
+not run yet:
 the agent's cost row C[i, :] (agent/core/auction.py ``assignment_costs``) is filled in from
 its own position and velocity and the estimate it will start the mission from
 (``estimator_init``). ``running``: every change of its copy is published at once, and the

@@ -56,7 +56,7 @@ from agent.timing import field_swap_timers
 from gscommon.binding import COMMAND_AHEAD_US
 from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys
-from gscommon.kinds import EventKind, format_vehicle
+from gscommon.kinds import EventKind, SlotState, format_vehicle
 from gscommon.scenario import Scenario
 from gscommon.wire import (
     Command,
@@ -208,7 +208,12 @@ class Agent:
         auc = self.auction
         if auc is None or auc.finished or self.io.auction_sub is None:
             return
-        ready = self._have_state and self.sup.state is OffboardState.OFFBOARD
+        # the freeze waits for the join phase (agent/placement.py): an agent that has not
+        # placed itself yet would take the first applied claims it hears (epoch 1) for a
+        # mission already under way; no agent applies before every agent's record, so
+        # before every agent holds its slot
+        ready = (self._have_state and self.sup.state is OffboardState.OFFBOARD
+                 and self.placement.state is SlotState.HELD)
 
         def step() -> None:
             auc.drain(self.io.auction_sub)
