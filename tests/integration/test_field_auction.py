@@ -60,6 +60,7 @@ def test_the_vehicles_fly_the_auctions_assignment_from_t0(auction_run):
     out, scenario, proc = auction_run
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "policy auction: the followers run its mission-start auction" in proc.stderr
+    assert "router tls/" in proc.stderr  # the secure profile (ACL with auction/*) ran
     sc = load_scenario(scenario)
     rec = load_recording(out / "recording.mcap")
     done = {ev.agent: ev.data for _, ev in rec.events if ev.kind == EventKind.AUCTION_DONE}
