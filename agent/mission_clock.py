@@ -27,7 +27,10 @@ from gscommon.wire import LeaderState
 __all__ = ["WAITS", "MissionClock", "leader_sample"]
 
 WAITS = ("ready", "alive", "start", "none")
-AUCTION_TIMEOUT_S = 10.0  # the gate's default bound, from the moment every token is up
+# the gate's default bound, from the moment every token is up: 3x the slowest auction
+# measured (Example 1), and well inside PX4's auto-disarm of a vehicle armed on the ground
+# without take-off (~10 s; the plant does the same), which a longer wait ran into
+AUCTION_TIMEOUT_S = 3.0
 
 
 @dataclass

@@ -505,7 +505,10 @@ class Agent:
             tg.create_task(self.stop.wait(), name="signals")
         await self.vehicle.shutdown(self._vehicle)
         wall = time.monotonic() - self._t_start
-        for name, arr in (("swap", self.io.swap_sub), ("cmd", self.io.cmd_sub)):
+        arrivals = [("swap", self.io.swap_sub), ("cmd", self.io.cmd_sub)]
+        if self.io.auction_sub is not None:
+            arrivals.append(("auction", self.io.auction_sub))
+        for name, arr in arrivals:
             self.counters[f"{name}_wakeups"] = arr.wakeups  # event-loop wake-ups on arrival
             if arr.dropped:
                 self.counters[f"{name}_inbox_dropped"] = arr.dropped

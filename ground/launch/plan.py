@@ -64,7 +64,7 @@ class Plan:
             return None
         return ("policy auction: the followers run its mission-start auction while their "
                 "vehicles hold; the mission clock starts once they all agree on its result "
-                "(at most 10 s after every vehicle is ready), then its online exchanges run "
+                "(at most 3 s after every vehicle is ready), then its online exchanges run "
                 "(docs/swap-protocol.md, \"The mission-start auction in the field\")")
 
     @property
