@@ -40,6 +40,7 @@ from agent.offboard import OffboardState, OffboardSupervisor
 from agent.placement import Placement, brake_accel
 from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
+from agent.runtime.auctioneer import Auctioneer, auction_wanted
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.hops import send_stamp
@@ -55,7 +56,7 @@ from agent.timing import FIELD_RETRANSMIT_MAX_S, field_swap_timers
 from gscommon.binding import COMMAND_AHEAD_US
 from gscommon.ids import AgentId, SlotIndex
 from gscommon.keys import CellGrid, Keys
-from gscommon.kinds import EventKind, format_vehicle
+from gscommon.kinds import EventKind, SlotState, format_vehicle
 from gscommon.scenario import Scenario
 from gscommon.wire import (
     Command,
@@ -123,6 +124,9 @@ class Agent:
                                    feed_period_s=1.0,
                                    retransmit_max_s=FIELD_RETRANSMIT_MAX_S)
         self._instants = InstantSchedule.of(sc.assignment)
+        # the auction policy's mission-start auction (agent/runtime/auctioneer.py)
+        self.auction = (Auctioneer(self.core, self._put_auction, self._event)
+                        if auction_wanted(self.core, args.no_ga) else None)
         self._p: tuple[float, ...] = (0.0,) * sc.dim
         self._v: tuple[float, ...] = (0.0,) * sc.dim
         self._have_state = False
@@ -191,6 +195,44 @@ class Agent:
         if (a := self.hold.settle(t, self.sup.state, self.sup.status)) is not None:
             self.io.ack_pub.put(encode(CommandAck(self.id, a.cmd, a.seq, a.ok, a.detail)))
 
+    def _put_auction(self, payload: bytes) -> None:
+        self.io.auction_pub.put(payload)
+        self.counters["auction_tx"] += 1
+
+    def _on_auction(self) -> None:
+        """Mission-start auction messages arrived (handled now, like swap messages)."""
+        auc = self.auction
+        if auc is not None and not auc.finished and self.io.auction_sub is not None:
+            self._guard_auction(lambda: auc.drain(self.io.auction_sub))
+
+    def _auction_tick(self) -> None:
+        auc = self.auction
+        if auc is None or auc.finished or self.io.auction_sub is None:
+            return
+        # the freeze waits for the join phase (agent/placement.py): an agent that has not
+        # placed itself yet would take the first applied claims it hears (epoch 1) for a
+        # mission already under way; no agent applies before every agent's record, so
+        # before every agent holds its slot
+        ready = (self._have_state and self.sup.state is OffboardState.OFFBOARD
+                 and self.placement.state is SlotState.HELD)
+
+        def step() -> None:
+            auc.drain(self.io.auction_sub)
+            auc.tick(self._p, self._v, ready)
+
+        self._guard_auction(step)
+
+    def _guard_auction(self, step: Any) -> None:
+        """The auction is an optimisation of the start: whatever goes wrong in it ends it
+        (this agent keeps its claim, the online exchanges run), never the process."""
+        try:
+            step()
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            assert self.auction is not None
+            log.exception("auction")
+            self.counters["auction_error"] += 1
+            self.auction.fail(f"{type(exc).__name__}: {exc}")
+
     def _send_swap(self, dest: int, msg: Any, reliable: bool) -> None:
         # the send stamp rides as the attachment: per-hop latency (agent/runtime/hops.py)
         self.io.swap_pub(dest, reliable).put(encode(msg), attachment=send_stamp(_now_us()))
@@ -248,6 +290,8 @@ class Agent:
         link is up: a command may need it)."""
         self.io.swap_sub.wake_with(loop, self._on_arrival)
         self.io.cmd_sub.wake_with(loop, self._on_arrival)
+        if self.io.auction_sub is not None:
+            self.io.auction_sub.wake_with(loop, self._on_auction)
 
     def _on_estimate(self, msg: Estimate, now_us: int) -> None:
         # published at stamp - h (the broadcast carries x(t + h), see follower.py)
@@ -325,6 +369,7 @@ class Agent:
         if prof:
             prof.mark("poll")
         self._vehicle(t)
+        self._auction_tick()  # before the slot state: a result applied shows this tick
         self._place(t)
         if prof:
             prof.mark("vehicle_rx")
@@ -442,7 +487,8 @@ class Agent:
             loop.add_signal_handler(sig, self.stop.set)
         session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                                lease_ms=LEASE_MS, creds=args.creds)
-        with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters) as io:
+        with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters,
+                            auction=self.auction is not None) as io:
             self.attach(io)
             async with VehicleLink(args.mavlink, self.id, key=args.mavlink_key,
                                    counters=self.counters) as link:
@@ -466,7 +512,10 @@ class Agent:
             tg.create_task(self.stop.wait(), name="signals")
         await self.vehicle.shutdown(self._vehicle)
         wall = time.monotonic() - self._t_start
-        for name, arr in (("swap", self.io.swap_sub), ("cmd", self.io.cmd_sub)):
+        arrivals = [("swap", self.io.swap_sub), ("cmd", self.io.cmd_sub)]
+        if self.io.auction_sub is not None:
+            arrivals.append(("auction", self.io.auction_sub))
+        for name, arr in arrivals:
             self.counters[f"{name}_wakeups"] = arr.wakeups  # event-loop wake-ups on arrival
             if arr.dropped:
                 self.counters[f"{name}_inbox_dropped"] = arr.dropped
