@@ -184,7 +184,7 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
     distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
     probability ``loss``. With a ``hops`` model the agents run the field's swap timers
     (:func:`field_timers`), else the protocol's defaults. ``mission_start`` False skips the
-    auction policy's t = 0 auction (the field agents run its online part only). ``est_link``
+    auction policy's t = 0 auction (as a field run whose auction gate timed out). ``est_link``
     delays, jitters and loses the estimate samples in every run (ground/sim/est_link.py)."""
     runs: dict[str, RunResult] = {}
     snaps = (sc.snapshot_t_s,)

@@ -87,7 +87,8 @@ class SimConfig:
     initial_slots: tuple[int, ...] | None = None  # agent index -> slot index (Hungarian)
     snapshot_times_s: tuple[float, ...] = ()
     at_rest: bool = False  # initial velocities zero, as the plant starts its vehicles
-    # the auction policy's t = 0 auction (False: its online part only, as the field agents)
+    # the auction policy's t = 0 auction (False: its online part only, as a field run whose
+    # auction gate timed out or ran with --no-auction)
     mission_start: bool = True
     safety: bool | None = None  # the collision-avoidance filter; None: the scenario's
     # the estimates' delay / jitter / loss (ground/sim/est_link.py); None: same-step samples
