@@ -194,11 +194,18 @@ def bench(n: int, window_s: float, tmp: Path, run: int = 0,
 
 
 def _scenario_for(n: int, tmp: Path) -> str:
-    """Example 1 for n = 5, else a generated 2-D grid of n (written into ``tmp``)."""
+    """Example 1 for n = 5, else a generated 2-D grid of n (written into ``tmp``).
+
+    The grid keeps the paper's policy, as pentagon.toml does: with the default ``auction``
+    policy the followers' mission-start auction puts the grid on its optimum before t = 0
+    and the online protocol has no exchange left to time (measured: 0 swaps at N = 14)."""
     if n == 5:
         return str(ROOT / "scenarios/pentagon.toml")
     scen = tmp / f"grid{n}.toml"
-    scen.write_text(generate("grid", n, 2, duration_s=600.0))
+    text = generate("grid", n, 2, duration_s=600.0)
+    if "\n[assignment]\n" not in text:
+        raise RuntimeError("bench_agent: the generated grid has no [assignment] table")
+    scen.write_text(text.replace("\n[assignment]\n", '\n[assignment]\npolicy = "paper"\n', 1))
     return str(scen)
 
 
