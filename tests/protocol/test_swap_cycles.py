@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from protocol_harness import FAST_TIMERS, Params, Swarm
 from scipy.optimize import linear_sum_assignment
-from test_swap_properties import fault_params
+from test_swap_properties import fault_params, params
 
 from agent.core.auction import assignment_costs, permutation_cycles
 from agent.core.slots import SlotView
@@ -192,18 +192,11 @@ def test_the_idealised_assigner_commits_the_same_cycle_atomically():
 
 @st.composite
 def cycle_params(draw: st.DrawFn) -> Params:
-    n = draw(st.integers(3, 7))
-    crashes = draw(st.lists(st.tuples(st.floats(0.0, 0.8), st.integers(0, n - 1)),
-                            max_size=2))
-    mid = draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(1, 30)), max_size=2))
-    return Params(
-        n=n, seed=draw(st.integers(0, 2**31 - 1)),
-        loss=draw(st.sampled_from([0.0, 0.1, 0.3, 0.6])),
-        duplicate=draw(st.sampled_from([0.0, 0.2, 0.5])),
-        delay_s=draw(st.sampled_from([0.0, 0.002, 0.01, 0.03])),
-        jitter_s=draw(st.sampled_from([0.0, 0.01, 0.05])),
-        bcast_loss=draw(st.sampled_from([0.0, 0.2, 0.5])),
-        crash_at=tuple(crashes), crash_after_sends=tuple(mid), active_s=0.8,
+    """test_swap_properties' faulty swarms, crashes within the 0.8 s active window, with
+    cycles of up to 3..5 agents and a slower or faster random walk."""
+    base = draw(params())
+    return dataclasses.replace(
+        base, crash_at=tuple((0.8 * t, i) for t, i in base.crash_at),
         max_cycle_len=draw(st.integers(3, 5)), walk=draw(st.sampled_from([0.05, 0.2])))
 
 
