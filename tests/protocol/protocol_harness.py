@@ -490,11 +490,20 @@ class Swarm:
 
     def _check_assumption6(self, pr: Prepare) -> None:
         """Every control edge the exchange creates joins agents within comm range (by the
-        true claims: the movers at their new slots, everyone else where it is)."""
+        true claims: the movers at their new slots, everyone else where it is; two agents
+        on one slot after a partition: the claim that wins, the highest epoch, then the
+        lower index, as SlotView.holders -- the beaten one is nobody's control neighbour
+        and moves away)."""
         target = {a: to for a, _, to in pr.moves()}
         before = {a: fr for a, fr, _ in pr.moves()}
-        holder = {self.agents[j].slot: j for j in self.live() if j not in target
-                  and j not in self.absent_truth} | {to: a for a, to in target.items()}
+        best: dict[int, tuple[int, int]] = {}
+        for j in self.live():
+            if j in target or j in self.absent_truth:
+                continue
+            ag = self.agents[j]
+            if ag.slot not in best or (ag.epoch, -j) > (best[ag.slot][0], -best[ag.slot][1]):
+                best[ag.slot] = (ag.epoch, j)
+        holder = {s: j for s, (_, j) in best.items()} | {to: a for a, to in target.items()}
         adj = self.cfg.adjacent
         for a, to in target.items():
             for k in map(int, np.flatnonzero(adj[to])):
