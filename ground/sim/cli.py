@@ -17,7 +17,7 @@ from agent.timing import field_swap_timers
 from ground.progress import ProgressBar
 from ground.sim.engine import LockstepSim, RunResult, SimConfig, hungarian_slots
 from ground.sim.est_link import EstLinkSpec
-from ground.sim.latency import FIELD_HOPS, HopLatency, load_latency
+from ground.sim.latency import FIELD, HopLatency, SizedHops, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import POLICIES, Scenario, cycle_len_of, load_scenario, policy_settings
@@ -123,14 +123,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def resolve_latency(spec: str | None, delay_ms: float | None, jitter_ms: float
-                    ) -> tuple[HopLatency | None, float]:
+                    ) -> tuple[HopLatency | SizedHops | None, float]:
     """(per-hop model or None, constant delay [s]) of the ``--latency``/``--delay-ms``
-    options (see their help)."""
+    options (see their help); ``field`` is :data:`FIELD`, the field's models by swarm size."""
     if spec is None:
         spec = "constant" if delay_ms is not None or jitter_ms > 0 else "field"
     if spec == "constant":
         return None, (5.0 if delay_ms is None else delay_ms) / 1e3
-    model = FIELD_HOPS if spec == "field" else load_latency(spec)
+    model = FIELD if spec == "field" else load_latency(spec)
     return model, (delay_ms or 0.0) / 1e3
 
 
@@ -168,7 +168,7 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
                  duration_s: float | None, control_dt_s: float,
                  progress: bool = False, assignment: str = "ideal", delay_s: float = 0.0,
                  loss: float = 0.0, at_rest: bool = False,
-                 safety: bool | None = None, hops: HopLatency | None = FIELD_HOPS,
+                 safety: bool | None = None, hops: HopLatency | SizedHops | None = FIELD,
                  jitter_s: float = 0.0, policy: str | None = None,
                  mission_start: bool = True,
                  est_link: EstLinkSpec | None = None) -> dict[str, RunResult]:
@@ -180,13 +180,16 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
     in every run (None: the scenario's).
 
     ``assignment="protocol"`` makes ``with_ga`` use the distributed swap protocol, each
-    message delayed by a draw of ``hops`` for its kind (default: the field's measured
-    distribution; None: none) plus ``delay_s`` + U(0, ``jitter_s``), and lost with
-    probability ``loss``. With a ``hops`` model the agents run the field's swap timers
-    (:func:`field_timers`), else the protocol's defaults. ``mission_start`` False skips the
-    auction policy's t = 0 auction (as a field run whose auction gate timed out). ``est_link``
-    delays, jitters and loses the estimate samples in every run (ground/sim/est_link.py)."""
+    message delayed by a draw of ``hops`` for its kind (default: the field's distribution
+    measured at the swarm size nearest ``sc``'s, :class:`SizedHops`; None: none) plus
+    ``delay_s`` + U(0, ``jitter_s``), and lost with probability ``loss``. With a ``hops``
+    model the agents run the field's swap timers (:func:`field_timers`), else the protocol's
+    defaults. ``mission_start`` False skips the auction policy's t = 0 auction (as a field
+    run whose auction gate timed out). ``est_link`` delays, jitters and loses the estimate
+    samples in every run (ground/sim/est_link.py)."""
     runs: dict[str, RunResult] = {}
+    if isinstance(hops, SizedHops):
+        hops = hops.for_size(sc.n_agents)
     snaps = (sc.snapshot_t_s,)
     own = sc.assignment.policy if policy is None else policy
     own_crit = criterion or policy_settings(sc.assignment, sc.n_agents, own)[0]
@@ -228,8 +231,10 @@ def run_scenario(sc: Scenario, names: list[str], criterion: str | None, seed: in
 def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
                  seed: int | None, control_dt_s: float, assignment: str = "ideal",
                  delay_s: float = 0.0, loss: float = 0.0,
-                 at_rest: bool = False, hops: HopLatency | None = FIELD_HOPS,
+                 at_rest: bool = False, hops: HopLatency | SizedHops | None = FIELD,
                  jitter_s: float = 0.0) -> dict[str, Any]:
+    if isinstance(hops, SizedHops):
+        hops = hops.for_size(sc.n_agents)
     out: dict[str, Any] = {
         "schema": "goalswap.summary/1",
         "scenario": {"name": sc.name, "source": sc.source, "n_agents": sc.n_agents,
@@ -288,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                                  min_separation_m=sc.safety.min_separation_m,
                                  contact_m=2 * sc.safety.vehicle_radius_m)
     if not args.quiet:
-        hop = "field per-hop latency" if hops is FIELD_HOPS else (
-            f"per-hop latency {args.latency}" if hops is not None else "")
+        hop = (f"field per-hop latency (measured at N = {FIELD.size_for(sc.n_agents)})"
+               if hops is FIELD else (
+            f"per-hop latency {args.latency}" if hops is not None else ""))
         extra = " + ".join(x for x in (hop, f"{delay_s * 1e3:g} ms" if delay_s else "",
                                        f"U(0, {args.jitter_ms:g}) ms" if jitter_s else "")
                            if x) or "no delay"

@@ -28,8 +28,8 @@ from typing import Any
 
 from gscommon.errors import GoalswapError
 
-__all__ = ["FIELD_HOPS", "HOP_KINDS", "LEVELS", "HopLatency", "LatencyError", "load_latency",
-           "quantiles"]
+__all__ = ["FIELD", "FIELD_HOPS", "FIELD_HOPS_14", "HOP_KINDS", "LEVELS", "HopLatency",
+           "LatencyError", "SizedHops", "load_latency", "quantiles"]
 
 HOP_KINDS = ("prepare", "vote", "decision", "ack", "query")  # as agent/runtime/hops.py
 # the quantile levels kept: fine in the tail, where the field's exchanges are lost
@@ -226,3 +226,57 @@ FIELD_HOPS = HopLatency.from_dict({
     },
     "counts": {"all": 209, "prepare": 52, "vote": 52, "decision": 52, "ack": 53},
 })
+
+
+# Example 2's size, measured the same way (2026-12-24, main bf24efb + the router at nice -10,
+# paper policy, so that the online protocol has exchanges to time):
+#   .venv/bin/python bench/bench_hops.py --scenario scenarios/sphere14.toml --duration 20 \
+#       --runs 4 --phases --write F
+# 1,369 hops, p50 37 ms, p99 156 ms: a hop at N = 14 waits for a core behind 13 other
+# followers, the plant and the router (docs/architecture-notes.md, "Swap commit latency at
+# N = 14"), and the exchanges spread over the whole run, so there is no start phase. The
+# machine also ran other work (load 15-21): a quieter machine gives shorter hops
+# (bench/bench_agent.py measured hop p50 8-13 ms on an idle one).
+FIELD_HOPS_14 = HopLatency.from_dict({
+    "schema": "goalswap.hops/1",
+    "source": "bench/bench_hops.py --scenario scenarios/sphere14.toml --duration 20 --runs 4 "
+              "(paper policy), 2026-12-24, load 15-21",
+    "levels": list(LEVELS),
+    "quantiles_ms": {
+        "all": [2.067, 9.088, 12.916, 22.191, 37.356, 55.385, 79.512, 94.227, 155.93, 185.924],
+        "prepare": [2.067, 8.097, 9.963, 18.164, 29.16, 43.737, 59.855, 78.135, 102.592, 119.309],
+        "vote": [4.329, 12.506, 16.52, 27.748, 43.087, 67.381, 84.764, 95.416, 120.763, 163.831],
+        "decision": [3.038, 7.707, 10.619, 18.241, 31.574, 45.949, 64.224, 76.276, 90.089, 132.201],
+        "ack": [2.463, 11.373, 18.531, 31.078, 47.145, 68.861, 95.89, 131.048, 169.784, 185.924],
+    },
+    "counts": {"all": 1369, "prepare": 361, "vote": 361, "decision": 322, "ack": 325},
+})
+
+@dataclass(frozen=True)
+class SizedHops:
+    """Field models measured at several swarm sizes, (n_agents, model) by increasing size. A
+    swarm uses the model measured at the size nearest its own on a log scale: on one machine
+    a hop's latency grows with the number of processes that share its cores (transit through
+    the router and each receiver's wait for a core), so a 14-agent swarm's hops are not a
+    5-agent swarm's. A swarm larger than the largest measured uses that one, which then
+    under-states its field's latency (this 2-core machine cannot fly more than ~14 agents,
+    docs/architecture-notes.md)."""
+
+    by_size: tuple[tuple[int, HopLatency], ...]
+
+    def __post_init__(self) -> None:
+        sizes = [n for n, _ in self.by_size]
+        if not sizes or any(n < 1 for n in sizes) or sizes != sorted(set(sizes)):
+            raise LatencyError(f"sized hop models: expected increasing sizes >= 1, found {sizes}")
+
+    def size_for(self, n_agents: int) -> int:
+        """The measured size nearest ``n_agents`` (log scale; ties go to the larger)."""
+        x = math.log(max(1, n_agents))
+        return min((n for n, _ in self.by_size), key=lambda n: (abs(math.log(n) - x), -n))
+
+    def for_size(self, n_agents: int) -> HopLatency:
+        """The model measured nearest ``n_agents``."""
+        return dict(self.by_size)[self.size_for(n_agents)]
+
+
+FIELD = SizedHops(((5, FIELD_HOPS), (14, FIELD_HOPS_14)))  # what `--latency field` means

@@ -13,7 +13,16 @@ import pytest
 from ground.cli import main as goalswap
 from ground.sim.cli import field_timers, resolve_latency, run_scenario
 from ground.sim.engine import LockstepSim, SimConfig
-from ground.sim.latency import FIELD_HOPS, LEVELS, HopLatency, LatencyError, load_latency
+from ground.sim.latency import (
+    FIELD,
+    FIELD_HOPS,
+    FIELD_HOPS_14,
+    LEVELS,
+    HopLatency,
+    LatencyError,
+    SizedHops,
+    load_latency,
+)
 from ground.sim.memlink import LinkModel, MemLink
 from ground.sim.protocol_assigner import ProtocolAssigner
 
@@ -133,10 +142,10 @@ def test_a_long_tail_delays_exchanges_and_retransmissions_do_not_hide_it(pentago
 
 
 def test_resolve_latency_follows_the_options():
-    assert resolve_latency(None, None, 0.0) == (FIELD_HOPS, 0.0)
+    assert resolve_latency(None, None, 0.0) == (FIELD, 0.0)
     assert resolve_latency(None, 5.0, 0.0) == (None, 0.005)
     assert resolve_latency("constant", None, 0.0) == (None, 0.005)
-    assert resolve_latency("field", 2.0, 0.0) == (FIELD_HOPS, 0.002)
+    assert resolve_latency("field", 2.0, 0.0) == (FIELD, 0.002)
 
 
 def test_cli_protocol_run_says_which_latency_it_modelled(tmp_path, monkeypatch, capsys):
@@ -154,6 +163,27 @@ def test_cli_protocol_run_says_which_latency_it_modelled(tmp_path, monkeypatch, 
     err = capsys.readouterr().err
     assert rc == 2 and "bad.json: expected a map with schema" in err
     assert not (tmp_path / "x").exists()  # refused before anything ran
+
+
+def test_the_field_model_is_the_one_measured_nearest_the_swarms_size():
+    assert [FIELD.size_for(n) for n in (1, 5, 8, 9, 14, 50, 1000)] == [5, 5, 5, 14, 14, 14, 14]
+    assert FIELD.for_size(5) is FIELD_HOPS and FIELD.for_size(14) is FIELD_HOPS_14
+    # on one 2-core machine the 14-agent swarm's hops are the slower ones
+    assert FIELD_HOPS_14.quantile_s("all", 0.5) > 5 * FIELD_HOPS.quantile_s("all", 0.5)
+    with pytest.raises(LatencyError, match="increasing sizes"):
+        SizedHops(((14, FIELD_HOPS_14), (5, FIELD_HOPS)))
+    with pytest.raises(LatencyError, match="increasing sizes"):
+        SizedHops(())
+
+
+def test_example_2_s_protocol_sim_models_the_hops_measured_at_its_size(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "s14"
+    rc = goalswap(["sim", "scenarios/sphere14.toml", "--duration", "0.2", "--quiet",
+                   "--no-figures", "--assignment", "protocol", "--at-rest", "--out", str(out)])
+    assert rc == 0
+    link = json.loads((out / "summary.json").read_text())["link"]
+    assert link["hops"] == FIELD_HOPS_14.to_dict()
 
 
 def test_phases_give_early_hops_their_own_distribution_and_survive_json():
