@@ -228,28 +228,28 @@ FIELD_HOPS = HopLatency.from_dict({
 })
 
 
-# Example 2's size, measured the same way (2026-12-24, main bf24efb + the router at nice -10,
-# paper policy, so that the online protocol has exchanges to time):
+# Example 2's size, measured the same way (2026-12-24, main 6b8d62c, router at nice -10, paper
+# policy, so that the online protocol has exchanges to time):
 #   .venv/bin/python bench/bench_hops.py --scenario scenarios/sphere14.toml --duration 20 \
 #       --runs 4 --phases --write F
-# 1,369 hops, p50 37 ms, p99 156 ms: a hop at N = 14 waits for a core behind 13 other
+# 948 hops, p50 24 ms, p99 69 ms: a hop at N = 14 waits for a core behind 13 other
 # followers, the plant and the router (docs/architecture-notes.md, "Swap commit latency at
-# N = 14"), and the exchanges spread over the whole run, so there is no start phase. The
-# machine also ran other work (load 15-21): a quieter machine gives shorter hops
-# (bench/bench_agent.py measured hop p50 8-13 ms on an idle one).
+# N = 14"), and the exchanges spread over the whole run, so there is no start phase. Three
+# helpers' editors and unit tests shared the machine (load 2 before, 26 at the end): an
+# idle machine gives shorter hops (bench/bench_agent.py: hop p50 8-13 ms on an idle one).
 FIELD_HOPS_14 = HopLatency.from_dict({
     "schema": "goalswap.hops/1",
     "source": "bench/bench_hops.py --scenario scenarios/sphere14.toml --duration 20 --runs 4 "
-              "(paper policy), 2026-12-24, load 15-21",
+              "(paper policy), 2026-12-24, main 6b8d62c",
     "levels": list(LEVELS),
     "quantiles_ms": {
-        "all": [2.067, 9.088, 12.916, 22.191, 37.356, 55.385, 79.512, 94.227, 155.93, 185.924],
-        "prepare": [2.067, 8.097, 9.963, 18.164, 29.16, 43.737, 59.855, 78.135, 102.592, 119.309],
-        "vote": [4.329, 12.506, 16.52, 27.748, 43.087, 67.381, 84.764, 95.416, 120.763, 163.831],
-        "decision": [3.038, 7.707, 10.619, 18.241, 31.574, 45.949, 64.224, 76.276, 90.089, 132.201],
-        "ack": [2.463, 11.373, 18.531, 31.078, 47.145, 68.861, 95.89, 131.048, 169.784, 185.924],
+        "all": [1.089, 6.547, 9.533, 14.99, 24.174, 34.922, 47.634, 53.157, 69.172, 96.111],
+        "prepare": [1.089, 5.043, 7.707, 11.554, 17.518, 26.884, 33.934, 41.794, 49.011, 51.541],
+        "vote": [2.183, 9.659, 12.93, 20.479, 30.722, 42.466, 52.079, 57.535, 74.162, 96.111],
+        "decision": [2.79, 6.253, 7.264, 13.843, 20.907, 29.173, 42.136, 48.913, 61.846, 70.912],
+        "ack": [4.336, 8.931, 12.014, 18.293, 28.735, 42.781, 52.874, 58.914, 70.89, 87.312],
     },
-    "counts": {"all": 1369, "prepare": 361, "vote": 361, "decision": 322, "ack": 325},
+    "counts": {"all": 948, "prepare": 275, "vote": 275, "decision": 197, "ack": 201},
 })
 
 @dataclass(frozen=True)
