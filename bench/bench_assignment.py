@@ -327,16 +327,17 @@ def auction_scaling(kinds: list[str], sizes: list[int], global_max_n: int,
                       f"{res.bids / n:>8.1f}{wall:>8.2f}{gap:>9.1e}"
                       f"{str(res.certified)[0]:>5}", flush=True)
                 fits.setdefault(label, []).append((n, res.rounds, res.broadcasts / n,
-                                                   res.entries_sent / n))
+                                                   res.entries_sent / n, res.bids / n))
         for label, pts in fits.items():
             if len(pts) < 2:
                 continue
             ln = np.log([q[0] for q in pts])
             slopes = [float(np.polyfit(ln, np.log([q[i] for q in pts]), 1)[0])
-                      for i in (1, 2, 3)]
+                      for i in (1, 2, 3, 4)]
             print(f"  {kind} {label}: fit ~ N^a over N = {pts[0][0]}..{pts[-1][0]}: "
                   f"rounds a = {slopes[0]:.2f}, broadcasts/agent a = {slopes[1]:.2f}, "
-                  f"entries/agent a = {slopes[2]:.2f}", flush=True)
+                  f"entries/agent a = {slopes[2]:.2f}, bids/agent a = {slopes[3]:.2f}",
+                  flush=True)
 
 
 def beyond(seeds: int, dt: float) -> None:

@@ -118,12 +118,21 @@ class _Auction:
     entry a neighbour did not change since it last sent it is already no larger than ours.
     A round costs O(sum over changed entries of the sender's degree) instead of
     O(n^2 degree); tests/core/test_auction.py checks it round for round against the dense
-    form."""
+    form.
+
+    Relays. A pending entry's value (price, bidder b) is b's own bid of the current phase
+    (a phase starts with every claim cleared, and merges only copy values), and b sent it
+    to all its neighbours the round after it bid. So an agent that merged it relays it only
+    to those of its neighbours that are not b's (``suppress_relays``); everyone else holds
+    it already, so every copy is the same, round for round, as with every change relayed
+    to every neighbour -- only the messages differ. On a complete graph nothing is
+    relayed: an agent broadcasts only in the rounds after it bid."""
 
     def __init__(self, benefit: np.ndarray, comm: np.ndarray,
-                 interest: np.ndarray | None = None) -> None:
+                 interest: np.ndarray | None = None, suppress_relays: bool = True) -> None:
         n = benefit.shape[0]
         self.benefit, self.n, self.comm = benefit, n, comm
+        self.suppress_relays = suppress_relays
         self.interest = interest  # (n, n) bool: goals agent i bids over and relays; None: all
         if interest is None:
             # a changed entry goes to every neighbour of its sender
@@ -154,8 +163,9 @@ class _Auction:
         if flat.size == 0:
             return
         src, goal = np.divmod(flat, n)
-        self.broadcasts += int(np.unique(src).size)
-        self.entries += int(flat.size)
+        if not self.suppress_relays:
+            self.broadcasts += int(np.unique(src).size)
+            self.entries += int(flat.size)
         pr, bd = self.price.ravel()[flat], self.bidder.ravel()[flat]
         # every (sender entry, receiver) pair: the receivers of entry m are
         # indices[indptr[r] : indptr[r + 1]], r = src[m] (its neighbours) or, in the local
@@ -169,9 +179,22 @@ class _Auction:
         dst = self.indices[first + np.arange(total)]
         pr, bd = np.repeat(pr, deg), np.repeat(bd, deg)
         goal_r = np.repeat(goal, deg)
+        src_r = np.repeat(src, deg)
         if self.interest is not None:
-            heard = self.comm[np.repeat(src, deg), dst]
-            dst, goal_r, pr, bd = dst[heard], goal_r[heard], pr[heard], bd[heard]
+            heard = self.comm[src_r, dst]
+            dst, goal_r, pr, bd, src_r = (dst[heard], goal_r[heard], pr[heard], bd[heard],
+                                          src_r[heard])
+        if self.suppress_relays:
+            # an entry's value (p, b) is b's own bid of this phase, which b sent to all its
+            # neighbours the round after it bid: a relay is needed only by receivers that
+            # are not b's neighbours (class doc, "relays")
+            keep = (src_r == bd) | ((dst != bd) & ~self.comm[bd, dst])
+            dst, goal_r, pr, bd, src_r = (dst[keep], goal_r[keep], pr[keep], bd[keep],
+                                          src_r[keep])
+            self.broadcasts += int(np.unique(src_r).size)
+            self.entries += int(np.unique(src_r * n + goal_r).size)
+            if dst.size == 0:
+                return
         key = dst * n + goal_r
         order = np.lexsort((bd, pr, key))  # per receiver entry, the largest heard last
         key, pr, bd = key[order], pr[order], bd[order]
@@ -265,7 +288,8 @@ def _certificate(cost: np.ndarray, interest: np.ndarray, auc: _Auction, eps: flo
 
 def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-4,
                         scale_factor: float = 5.0, max_rounds: int = 200_000, *,
-                        candidates: int | None = None) -> AuctionResult:
+                        candidates: int | None = None,
+                        suppress_relays: bool = True) -> AuctionResult:
     """Minimise sum_i cost[i, slot_of[i]] over permutations by the distributed auction of
     the module doc, messages only between ``comm`` neighbours ((n, n) bool, symmetric).
 
@@ -284,7 +308,11 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
     p_lo the lowest price of any goal (a min-consensus of one number; every goal is held,
     so its price is its holder's): no goal's price is below p_lo, so this is
     eps-complementary slackness for every goal outside K_i too, and when all pass
-    (``certified``) the result is within n eps of the global optimum."""
+    (``certified``) the result is within n eps of the global optimum.
+
+    ``suppress_relays`` (the default): an agent relays a changed entry only to neighbours
+    that did not hear its bidder (``_Auction``, "relays"); the copies, rounds, bids and the
+    result are the same as without, only ``broadcasts`` and ``entries_sent`` are fewer."""
     from scipy.sparse.csgraph import connected_components
 
     n = cost.shape[0]
@@ -312,7 +340,7 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
         # bids could not reach everyone who wants it / no permutation of candidate pairs
         return AuctionResult(np.full(n, -1, dtype=np.intp), False, 0, 0, 0, 0, eps_final, 0,
                              m, False)
-    auc = _Auction(-cost, comm, interest)
+    auc = _Auction(-cost, comm, interest, suppress_relays)
     eps = max(spread / 4.0, eps_final)
     phases = 0
     while True:

@@ -208,11 +208,38 @@ def test_sparse_propagation_is_the_dense_max_consensus_round_for_round(n, seed, 
     rng = np.random.default_rng(seed)
     cost = rng.integers(0, 6, (n, n)).astype(float) if integer else rng.exponential(3, (n, n))
     comm = _connected_graph(rng, n, extra)
-    res = distributed_auction(cost, comm)
+    res = distributed_auction(cost, comm, suppress_relays=False)
     slot_of, rounds, broadcasts, bids, phases = _dense_auction(cost, comm)
     assert res.slot_of.tolist() == slot_of.tolist()
     assert (res.rounds, res.broadcasts, res.bids, res.phases) == (rounds, broadcasts, bids,
                                                                   phases)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 30), seed=st.integers(0, 2**32 - 1), extra=st.floats(0.0, 1.0),
+       local=st.booleans())
+def test_relaying_only_to_who_did_not_hear_the_bidder_changes_only_the_messages(
+        n, seed, extra, local):
+    """suppress_relays: the same assignment, bids and phases as relaying every
+    change to every neighbour, with no more broadcasts or entries; on a complete graph an
+    agent broadcasts only after its own bids (at most one broadcast per bid)."""
+    rng = np.random.default_rng(seed)
+    cost = rng.exponential(3, (n, n))
+    comm = _connected_graph(rng, n, extra)
+    m = 4 if local else None
+    full = distributed_auction(cost, comm, candidates=m, suppress_relays=False)
+    sup = distributed_auction(cost, comm, candidates=m)
+    assert sup.slot_of.tolist() == full.slot_of.tolist()
+    assert (sup.bids, sup.phases, sup.converged) == (full.bids, full.phases, full.converged)
+    # the global auction ends when the copies agree (the same round); the local one on a
+    # round in which nobody sent anything, which comes a round sooner once relays are quiet
+    assert sup.rounds == full.rounds if m is None else sup.rounds <= full.rounds
+    assert sup.broadcasts <= full.broadcasts and sup.entries_sent <= full.entries_sent
+    complete = ~np.eye(n, dtype=bool)
+    one = distributed_auction(cost, complete, candidates=m)
+    assert one.slot_of.tolist() == distributed_auction(
+        cost, complete, candidates=m, suppress_relays=False).slot_of.tolist()
+    assert one.broadcasts <= one.bids and one.entries_sent <= one.bids
 
 
 @settings(max_examples=40, deadline=None)
