@@ -34,15 +34,41 @@ So every done agent holds the same H and the same n records, and computes the sa
 targets at epoch max(their epochs) + 1, as a committed exchange's epochs (agent/core/slots.py).
 The digest of those claims is what the leader's mission clock waits for (agent/mission_clock.py).
 
+**Deltas.** A message carries only what changed since this agent's last send, not its
+whole copy: its own bids, and the entries it merged that some neighbour may not have heard.
+Every entry's value (price, bidder b) is b's own bid, which b sent to everyone within R of
+it, so a merged entry is relayed only when a neighbour this agent knows of is farther than
+R from b (or b's position is unknown); on a complete communication graph nothing is
+relayed and an agent sends once per bid (agent/core/auction.py ``_Auction`` does the same
+in the simulator). A sender that shows less than this agent holds for a goal it names is
+told (that entry is sent) unless the value's origin is within R of the sender; a new
+neighbour is sent what it may not have heard from the origins themselves. An
+earlier phase's entries still raise prices (as a floor, claim void): every agent's prices
+only ever rise, so nothing the earlier phases learnt is lost when a message of theirs
+arrives late. Records go the same way (relayed only towards agents their owner does not
+reach), and records for a digest this agent has not reached yet are kept for it (the
+newest ``RECORD_COPIES``). None of this changes the termination argument below: any part
+of a copy is <= that copy. :meth:`AuctionAgent.message` is the whole copy with every
+record (the runtime sends it as slow loss repair and to a sender seen behind once done);
+max-merge makes it idempotent.
+
+**Catching up.** An agent that is not done and receives a done agent's whole message (its
+H, all n records, its digest) computes the result from it; when that gives the sender's
+digest it is done with the same claims. That is how a follower restarted while the
+auction runs, or one that lost messages, rejoins a finished auction (the digest binds the
+claims; the state digest h binds the copy the records belong to).
+
 Indices are 0-based (agent id = index + 1). The wire form (:func:`encode_auction`,
-:func:`decode_auction`) is a msgpack array with float64 prices (digests compare exact bits);
-anything malformed raises one :class:`gscommon.wire.WireError`.
+:func:`decode_auction`) is a msgpack array with float64 prices (digests compare exact bits)
+and the goals a delta names (nil: the whole copy); anything malformed raises one
+:class:`gscommon.wire.WireError`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,10 +83,12 @@ from gscommon.wire import WireError
 __all__ = ["AUCTION_VERSION", "AuctionAgent", "AuctionMsg", "AuctionOutcome", "Record",
            "claims_digest", "decode_auction", "encode_auction", "phase_count"]
 
-AUCTION_VERSION = 1
+AUCTION_VERSION = 2  # 2: deltas (the goals a message names)
 REL_TOL = 1e-4  # as distributed_auction's default
 SCALE_FACTOR = 5.0
 MAX_AGENTS = 1024  # what the decoder accepts (a message is O(n) entries)
+PENDING_MAX = 4096  # messages kept from before the freeze (the oldest dropped)
+RECORD_COPIES = 4  # digests whose records are kept (module doc, "Deltas")
 
 
 def phase_count(n: int, rel_tol: float = REL_TOL, scale_factor: float = SCALE_FACTOR) -> int:
@@ -84,9 +112,10 @@ class Record:
 
 @dataclass(frozen=True)
 class AuctionMsg:
-    """One agent's broadcast: its copy (phase, price, bidder), its frozen position, the
-    digest ``h`` of its copy when that is a complete last-phase assignment ("" otherwise),
-    the records it knows for ``h``, and ``digest``: its final claims' digest once done."""
+    """One agent's broadcast: entries of its copy (phase, price, bidder) for ``goals``
+    (None: every goal, the whole copy), its frozen position, the digest ``h`` of its copy
+    when that is a complete last-phase assignment ("" otherwise), records for ``h`` (all it
+    knows in a whole message), and ``digest``: its final claims' digest once done."""
 
     src: int
     phase: int
@@ -96,6 +125,11 @@ class AuctionMsg:
     h: str = ""
     records: tuple[Record, ...] = ()
     digest: str = ""
+    goals: tuple[int, ...] | None = None
+
+    @property
+    def full(self) -> bool:
+        return self.goals is None
 
 
 @dataclass(frozen=True)
@@ -136,7 +170,8 @@ class AuctionAgent:
     messages from senders farther than ``comm_range_m`` from this agent's frozen position
     are not used (Assumption 6's communication edges). Call :meth:`start` once with this
     agent's own cost row, then :meth:`on_message` per message received and send
-    :meth:`outgoing` whenever it is not None."""
+    :meth:`outgoing` whenever it is not None (what changed), :meth:`message` (the whole
+    copy) now and then as loss repair, and whenever :attr:`behind` is not empty."""
 
     me: int
     graph: SlotGraph
@@ -149,7 +184,8 @@ class AuctionAgent:
     bids: int = 0
     merges: int = 0  # received messages that changed this agent's copy
     received: int = 0
-    ignored: int = 0  # out of range, an earlier phase, or after done
+    ignored: int = 0  # out of range, a phase beyond the last, or after done
+    caught_up: bool = False  # done by adopting a done neighbour's result (module doc)
     outcome: AuctionOutcome | None = None
 
     def __post_init__(self) -> None:
@@ -160,16 +196,26 @@ class AuctionAgent:
         self.phases = phase_count(n, self.rel_tol, self.scale_factor)
         self.price = np.zeros(n)
         self.bidder = np.full(n, -1, dtype=np.intp)
+        # the agent whose bid set each goal's price (kept when a phase clears the claims):
+        # whom a relay of the entry is for (module doc, "Deltas")
+        self._origin = np.full(n, -1, dtype=np.intp)
         self.mine = -1
         self._cost = np.zeros(n)
         self._p: tuple[float, ...] = ()
         self._slot = self._epoch = 0
         self._eps0 = self._eps_final = 0.0
-        self._pending: dict[int, AuctionMsg] = {}  # before start: newest per sender
+        self._pending: deque[AuctionMsg] = deque(maxlen=PENDING_MAX)  # before start
         self._h = ""
-        self._records: dict[int, Record] = {}
+        self._recs_by_h: dict[str, dict[int, Record]] = {}  # the newest RECORD_COPIES
+        self._records: dict[int, Record] = {}  # those for _h
+        self._pos: dict[int, tuple[float, ...]] = {}  # frozen positions heard
+        self._nbrs: set[int] = set()  # senders within range heard
+        self._covers: dict[int, bool] = {}  # origin -> every known neighbour hears it
+        self._dirty: set[int] = set()  # goals to send
+        self._rec_dirty: set[int] = set()  # records (agents) to send
+        self._sent_digest = ""
+        self.behind: set[int] = set()  # senders seen behind once done (module doc)
         self.version = 0  # incremented by every change of the copy or the records
-        self._sent_version = -1
 
     # ------------------------------------------------------------------ inputs
     def start(self, cost_row: Sequence[float] | np.ndarray, p: Sequence[float], slot: int,
@@ -186,18 +232,22 @@ class AuctionAgent:
                              f"epoch {epoch}: expected finite, a slot in 1..{self.n}, >= 0")
         self._cost = row
         self._p = tuple(float(x) for x in p)
+        self._pos[self.me] = self._p
         self._slot, self._epoch = int(slot), int(epoch)
         spread = float(row.max() - row.min())
         self._eps_final = max(self.rel_tol * spread / self.n, 1e-12)
         self._eps0 = max(spread / 4.0, self._eps_final)
         self.started = True
         self.version += 1
-        for msg in self._pending.values():
+        pending = list(self._pending)
+        self._pending.clear()
+        for msg in pending:  # every message heard before the freeze, in arrival order
+            if self.outcome is not None:
+                break
             if self._in_range(msg.p):
-                self._merge(msg)
+                self._use(msg)
             else:
                 self.ignored += 1
-        self._pending.clear()
         self._settle()
 
     def on_message(self, msg: AuctionMsg) -> bool:
@@ -206,30 +256,51 @@ class AuctionAgent:
             return False
         self.received += 1
         if not self.started:
-            self._pending[msg.src] = msg
+            self._pending.append(msg)
             return False
-        if self.outcome is not None or not self._in_range(msg.p):
+        if not self._in_range(msg.p):
             self.ignored += 1
             return False
         before = self.version
-        self._merge(msg)
-        self._settle()
+        if self.outcome is not None:
+            self.ignored += 1
+            self._heard(msg.src, msg.p)
+            if msg.h != self.outcome.h:
+                self.behind.add(msg.src)  # a restart, a loss: it needs the whole copy
+            return False
+        self._use(msg)
+        if self.outcome is None:
+            self._settle()
         return self.version != before
 
     def outgoing(self) -> AuctionMsg | None:
-        """The broadcast to send when something changed since the last one (else None)."""
-        if not self.started or self.version == self._sent_version:
+        """What changed since the last send (module doc, "Deltas"), or None."""
+        if not self.started:
             return None
-        return self.message()
+        digest = "" if self.outcome is None else self.outcome.digest
+        if not self._dirty and not self._rec_dirty and digest == self._sent_digest:
+            return None
+        goals = tuple(sorted(self._dirty))
+        recs = tuple(self._records[a] for a in sorted(self._rec_dirty) if a in self._records)
+        self._dirty.clear()
+        self._rec_dirty.clear()
+        self._sent_digest = digest
+        return AuctionMsg(self.me, self.phase, tuple(float(self.price[j]) for j in goals),
+                          tuple(int(self.bidder[j]) for j in goals), self._p, self._h, recs,
+                          digest, goals)
 
     def message(self) -> AuctionMsg:
-        """This agent's current broadcast (for a periodic repeat)."""
+        """This agent's whole copy and every record it holds for its H (a full message:
+        loss repair, or for a neighbour that is behind); what was due to go goes with it."""
         out = self.outcome
-        self._sent_version = self.version
+        self._dirty.clear()
+        self._rec_dirty.clear()
+        self.behind.clear()
+        self._sent_digest = "" if out is None else out.digest
         return AuctionMsg(self.me, self.phase, tuple(float(x) for x in self.price),
                           tuple(int(b) for b in self.bidder), self._p, self._h,
                           tuple(self._records[a] for a in sorted(self._records)),
-                          "" if out is None else out.digest)
+                          self._sent_digest)
 
     @property
     def done(self) -> bool:
@@ -248,38 +319,168 @@ class AuctionAgent:
 
     # ------------------------------------------------------------------ machinery
     def _in_range(self, p: tuple[float, ...]) -> bool:
-        if len(p) != len(self._p):
+        return self._near(p, self._p)
+
+    def _near(self, a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+        if len(a) != len(b):
             return False
-        r2 = sum((a - b) ** 2 for a, b in zip(p, self._p, strict=True))
+        r2 = sum((x - y) ** 2 for x, y in zip(a, b, strict=True))
         return r2 <= self.comm_range_m * self.comm_range_m
 
+    def _heard(self, src: int, p: tuple[float, ...]) -> None:
+        """A sender within range: a new neighbour gets what it may not have heard."""
+        if src in self._nbrs:
+            return
+        self._nbrs.add(src)
+        self._pos[src] = p
+        self._covers.clear()
+        if self.outcome is not None:
+            return
+        for j in range(self.n):
+            o = int(self._origin[j])
+            if o != src and (o < 0 or o not in self._pos or not self._near(self._pos[o], p)):
+                if self.price[j] > 0.0 or self.bidder[j] >= 0:
+                    self._dirty.add(j)
+        for a, r in self._records.items():
+            if a != src and not self._near(r.p, p):
+                self._rec_dirty.add(a)
+
+    def _relay(self, origin: int) -> bool:
+        """Whether a value set by ``origin``'s bid (or record) needs relaying: some known
+        neighbour may not hear ``origin`` (unknown position, or farther than R from it)."""
+        if origin == self.me:
+            return True
+        if origin < 0 or origin not in self._pos:
+            return True
+        got = self._covers.get(origin)
+        if got is None:
+            po = self._pos[origin]
+            got = all(k == origin or self._near(self._pos[k], po) for k in self._nbrs)
+            self._covers[origin] = got
+        return not got
+
+    def _use(self, msg: AuctionMsg) -> None:
+        self._heard(msg.src, msg.p)
+        if msg.goals is None and self._catch_up(msg):
+            return
+        self._merge(msg)
+
+    def _catch_up(self, msg: AuctionMsg) -> bool:
+        """A done neighbour's whole message (its H, all n records, its digest): computing
+        the same result from it makes this agent done with the same claims (module doc,
+        "Catching up")."""
+        if not msg.digest or not msg.h or len(msg.records) != self.n \
+                or msg.phase != self.phases - 1:
+            return False
+        bidder = np.asarray(msg.bidder, dtype=np.intp)
+        price = np.asarray(msg.price, dtype=float)
+        if not (np.all(bidder >= 0) and np.unique(bidder).size == self.n):
+            return False
+        if _state_digest(msg.phase, price, bidder) != msg.h:
+            return False
+        records = {r.agent: r for r in msg.records}
+        out = _outcome(self.graph, bidder, records, self.comm_range_m, msg.h)
+        if out.digest != msg.digest:
+            return False
+        self.phase = msg.phase
+        self.price[:] = price
+        self.bidder[:] = bidder
+        self._origin[:] = bidder
+        self.mine = int(np.flatnonzero(bidder == self.me)[0])
+        self._h = msg.h
+        self._records = records
+        self._recs_by_h = {msg.h: records}
+        self.outcome = out
+        self.caught_up = True
+        self._dirty.clear()
+        self._rec_dirty.clear()
+        self.version += 1
+        return True
+
     def _merge(self, msg: AuctionMsg) -> None:
-        if msg.phase < self.phase or msg.phase >= self.phases:
+        if msg.phase >= self.phases:
             self.ignored += 1
+            return
+        goals = range(self.n) if msg.goals is None else msg.goals
+        if msg.phase < self.phase:
+            self._merge_floor(msg, goals)
             return
         if msg.phase > self.phase:
             self._enter_phase(msg.phase)
-        mp = np.asarray(msg.price, dtype=float)
-        mb = np.asarray(msg.bidder, dtype=np.intp)
-        win = (mp > self.price) | ((mp == self.price) & (mb > self.bidder))
-        if win.any():
-            self.price[win] = mp[win]
-            self.bidder[win] = mb[win]
+        changed = False
+        for j, pr, b in zip(goals, msg.price, msg.bidder, strict=True):
+            cur_p, cur_b = self.price[j], self.bidder[j]
+            if pr > cur_p or (pr == cur_p and b > cur_b):
+                # who sent this value to all its neighbours: its bidder, or for a price
+                # with no claim (a floor) the sender
+                o = b if b >= 0 else msg.src
+                self.price[j] = pr
+                self.bidder[j] = b
+                self._origin[j] = o
+                changed = True
+                if self._relay(o):
+                    self._dirty.add(j)
+            elif pr < cur_p or b < cur_b:
+                # the sender holds less than this agent for j: tell it, unless the value's
+                # origin reaches the sender itself
+                o = int(self._origin[j])
+                if o < 0 or o not in self._pos or not self._near(self._pos[o], msg.p):
+                    self._dirty.add(j)
+        if changed:
             self.merges += 1
             self.version += 1
+        self._lost()
+        if msg.h:
+            self._take_records(msg)
+
+    def _merge_floor(self, msg: AuctionMsg, goals: Sequence[int]) -> None:
+        """An earlier phase's bids: their prices still bound the prices from below (module
+        doc, "Deltas"); their claims are void now."""
+        changed = False
+        for j, pr, b in zip(goals, msg.price, msg.bidder, strict=True):
+            if pr > self.price[j]:
+                o = b if b >= 0 else msg.src
+                self.price[j] = pr
+                self.bidder[j] = -1
+                self._origin[j] = o
+                changed = True
+                if self._relay(o):
+                    self._dirty.add(j)
+        if changed:
+            self.merges += 1
+            self.version += 1
+        self._lost()
+
+    def _lost(self) -> None:
         if self.mine >= 0 and self.bidder[self.mine] != self.me:
             self.mine = -1
-        if msg.h and msg.h == self._sync_h():
-            for r in msg.records:
-                if r.agent not in self._records:
-                    self._records[r.agent] = r
+
+    def _take_records(self, msg: AuctionMsg) -> None:
+        """Records for ``msg.h``, kept for the newest RECORD_COPIES digests (this agent
+        may reach that H later)."""
+        store = self._recs_by_h.get(msg.h)
+        if store is None:
+            if len(self._recs_by_h) >= RECORD_COPIES:
+                oldest = next(k for k in self._recs_by_h if k != self._h)
+                del self._recs_by_h[oldest]
+            store = self._recs_by_h[msg.h] = {}
+        current = msg.h == self._sync_h()
+        for r in msg.records:
+            self._pos.setdefault(r.agent, r.p)
+            if r.agent not in store:
+                store[r.agent] = r
+                if current:
                     self.version += 1
+                    if self._relay(r.agent):
+                        self._rec_dirty.add(r.agent)
 
     def _enter_phase(self, phase: int) -> None:
         """Eps-scaling: prices kept, every claim cleared."""
         self.phase = phase
         self.bidder[:] = -1
         self.mine = -1
+        # what is still to send keeps going: its prices are news to the others (a bid
+        # that completed this agent's copy has not been sent yet)
         self.version += 1
 
     def _complete(self) -> bool:
@@ -299,6 +500,8 @@ class AuctionAgent:
         second = float(val.max()) if self.n > 1 else best
         self.price[j] += best - second + self.eps
         self.bidder[j] = self.me
+        self._origin[j] = self.me
+        self._dirty.add(j)
         self.mine = j
         self.bids += 1
         self.version += 1
@@ -321,6 +524,7 @@ class AuctionAgent:
             self._records[self.me] = Record(self.me, self._slot, self._epoch, self._p,
                                             float(self._cost[self._slot]),
                                             float(self._cost[target]))
+            self._rec_dirty.add(self.me)
             self.version += 1
         if len(self._records) == self.n:
             self.outcome = _outcome(self.graph, self.bidder, self._records, self.comm_range_m,
@@ -329,11 +533,18 @@ class AuctionAgent:
 
     def _sync_h(self) -> str:
         """The digest of the copy (module doc: "" unless a complete last-phase copy); a new
-        one drops the records kept for the old."""
+        one takes the records already heard for it (the old ones are kept apart)."""
         h = self._state_h()
         if h != self._h:
             self._h = h
-            self._records = {}
+            self._rec_dirty.clear()
+            if h:
+                if h not in self._recs_by_h and len(self._recs_by_h) >= RECORD_COPIES:
+                    del self._recs_by_h[next(iter(self._recs_by_h))]
+                self._records = self._recs_by_h.setdefault(h, {})
+                self._rec_dirty.update(a for a in self._records if self._relay(a))
+            else:
+                self._records = {}
             self.version += 1
         return h
 
@@ -368,8 +579,9 @@ def _outcome(graph: SlotGraph, bidder: np.ndarray, records: dict[int, Record],
 def encode_auction(msg: AuctionMsg) -> bytes:
     """The msgpack form (ids 0-based inside; the key carries the 1-based sender)."""
     recs = [[r.agent, r.slot, r.epoch, list(r.p), r.c_cur, r.c_target] for r in msg.records]
+    goals = None if msg.goals is None else list(msg.goals)
     body = [AUCTION_VERSION, "auction", msg.src, msg.phase, list(msg.price), list(msg.bidder),
-            list(msg.p), msg.h, recs, msg.digest]
+            list(msg.p), msg.h, recs, msg.digest, goals]
     out: bytes = msgpack.packb(body, use_single_float=False)
     return out
 
@@ -402,6 +614,17 @@ def _digest(x: Any, what: str) -> str:
     return x
 
 
+def _goals(x: Any, n: int) -> tuple[int, ...] | None:
+    if x is None:
+        return None
+    if not isinstance(x, list) or len(x) > n:
+        raise _fail(f"goals: expected nil or at most {n} goal indices")
+    goals = tuple(_int(g, 0, n - 1, "goal") for g in x)
+    if any(a >= b for a, b in zip(goals, goals[1:], strict=False)):
+        raise _fail("goals: expected strictly increasing goal indices")
+    return goals
+
+
 def decode_auction(buf: bytes, n: int, dim: int) -> AuctionMsg:
     """The message of :func:`encode_auction` for a swarm of ``n`` agents in ``dim``
     dimensions; WireError (naming what is wrong) for anything else."""
@@ -414,16 +637,18 @@ def decode_auction(buf: bytes, n: int, dim: int) -> AuctionMsg:
                                max_ext_len=0, max_map_len=0)
     except Exception as exc:  # msgpack raises several kinds
         raise _fail(f"not msgpack ({type(exc).__name__})") from None
-    if not isinstance(body, list) or len(body) != 10:
-        raise _fail("expected an array of 10 fields")
+    if not isinstance(body, list) or len(body) != 11:
+        raise _fail("expected an array of 11 fields")
     if body[0] != AUCTION_VERSION or body[1] != "auction":
         raise _fail(f"version/kind {body[0]!r}/{str(body[1])[:20]!r}: expected "
                     f"{AUCTION_VERSION}/'auction'")
     src = _int(body[2], 0, n - 1, "sender")
     phase = _int(body[3], 0, 64, "phase")
-    price = _floats(body[4], n, "prices")
-    if not isinstance(body[5], list) or len(body[5]) != n:
-        raise _fail(f"bidders: expected {n} integers")
+    goals = _goals(body[10], n)
+    size = n if goals is None else len(goals)
+    price = _floats(body[4], size, "prices")
+    if not isinstance(body[5], list) or len(body[5]) != size:
+        raise _fail(f"bidders: expected {size} integers")
     bidder = tuple(_int(b, -1, n - 1, "bidder") for b in body[5])
     p = _floats(body[6], dim, "position")
     h = _digest(body[7], "state digest")
@@ -444,4 +669,5 @@ def decode_auction(buf: bytes, n: int, dim: int) -> AuctionMsg:
                            _floats(r[3], dim, "record position"), c[0], c[1]))
     if recs and not h:
         raise _fail("records without a state digest")
-    return AuctionMsg(src, phase, price, bidder, p, h, tuple(recs), _digest(body[9], "digest"))
+    return AuctionMsg(src, phase, price, bidder, p, h, tuple(recs), _digest(body[9], "digest"),
+                      goals)

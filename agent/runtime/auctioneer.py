@@ -9,9 +9,13 @@ the caller's ``vehicle_ready``), the leader's state has been heard and its missi
 not run yet:
 the agent's cost row C[i, :] (agent/core/auction.py ``assignment_costs``) is filled in from
 its own position and velocity and the estimate it will start the mission from
-(``estimator_init``). ``running``: every change of its copy is published at once, and the
-whole message again every ``resend_s`` (a neighbour that started late, a lost sample, the
-leader reading the digest). ``done``: the result's claims are applied to the slot view (my
+(``estimator_init``). ``running``: what changed is published at once (a delta: its bids,
+the entries and records a neighbour may not have heard, agent/core/auction_agent.py
+"Deltas"); the whole copy goes out again only every ``resend_s`` (``RESEND_S``, loss
+repair: the receivers' max-merge makes it idempotent) and, at most every ``HELP_GAP_S``,
+when a sender was seen behind this agent's finished result (a restarted follower, one that
+lost messages: it catches up from that whole message). ``done``: the result's claims are
+applied to the slot view (my
 claim moved, the others' learnt: every done agent applies the same claims, with the epochs a
 commit would give them) and ``auction_done`` is raised; the message keeps going out until the
 mission clock runs, so that laggards finish and the leader sees the digest. If the clock runs
@@ -42,9 +46,15 @@ from gscommon.keys import agent_of_key
 from gscommon.kinds import EventKind
 from gscommon.wire import WireError
 
-__all__ = ["RESEND_S", "Auctioneer", "auction_wanted"]
+__all__ = ["HELP_GAP_S", "RESEND_S", "Auctioneer", "auction_wanted"]
 
-RESEND_S = 0.25  # the whole message again this often while the mission clock waits
+# the whole copy again this often while the mission clock waits: loss repair only (deltas
+# carry every change; the publisher drops under congestion rather than block the loop).
+# Measured (docs/swap-protocol.md, "The mission-start auction in the field"): without loss
+# the field auction of sphere14 needs none; 1 s keeps a lost delta's repair inside the
+# leader's 3 s gate bound while the resends stay a small share of the messages
+RESEND_S = 1.0
+HELP_GAP_S = 0.1  # at most this often a whole copy for a sender seen behind once done
 
 
 def auction_wanted(core: FollowerCore, no_ga: bool) -> bool:
@@ -60,7 +70,8 @@ class Auctioneer:
 
     def __init__(self, core: FollowerCore, publish: Callable[[bytes], None],
                  emit: Callable[..., None], resend_s: float = RESEND_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 help_gap_s: float = HELP_GAP_S) -> None:
         sc = core.scenario
         self.core, self.publish, self.emit, self.resend_s, self.clock = (
             core, publish, emit, resend_s, clock)
@@ -71,7 +82,9 @@ class Auctioneer:
         self._x0 = np.asarray(x0, dtype=float)
         self.state = "waiting"
         self.sent = self.bad = self.forged = 0
-        self._t_start = self._t_last = 0.0
+        self.full_sent = self.help_sent = self.bytes_sent = self.entries_sent = 0
+        self.help_gap_s = help_gap_s
+        self._t_start = self._t_last = self._t_help = 0.0
         self._gate = FaultGate(1.0)
 
     @property
@@ -137,6 +150,7 @@ class Auctioneer:
         t = self.clock()
         if t - self._t_last >= self.resend_s:
             self._send(self.agent.message(), t)
+            self.full_sent += 1
         self._after()
 
     # ------------------------------------------------------------------ machinery
@@ -149,7 +163,7 @@ class Auctioneer:
         est = np.repeat(self._x0[None], n, axis=0)
         row = assignment_costs(pa, va, est, np.asarray(sc.goals, dtype=float),
                                sc.control.k1, sc.control.k2, sc.assignment.criterion)[0]
-        self._t_start = self.clock()
+        self._t_start = self._t_last = self.clock()
         self.agent.start(row, pa[0], core.slot, core.epoch)
         self.state = "running"
         self._after()
@@ -157,22 +171,34 @@ class Auctioneer:
     def _after(self) -> None:
         if self.state not in ("running", "applied"):
             return
-        msg = self.agent.outgoing()
+        a = self.agent
+        t = self.clock()
+        if a.behind and t - self._t_help >= self.help_gap_s:
+            self._send(a.message(), t)  # the whole copy: the laggard catches up from it
+            self._t_help = t
+            self.help_sent += 1
+        msg = a.outgoing()
         if msg is not None:
-            self._send(msg, self.clock())
-        if self.state == "running" and self.agent.done:
+            self._send(msg, t)
+        if self.state == "running" and a.done:
             self._apply()
 
     def _send(self, msg: Any, t: float) -> None:
-        self.publish(encode_auction(msg))
+        payload = encode_auction(msg)
+        self.publish(payload)
         self.sent += 1
-        self._t_last = t
+        self.bytes_sent += len(payload)
+        self.entries_sent += len(msg.price)
+        if msg.full:
+            self._t_last = t  # a whole copy restarts the resend period
 
     def _stats(self) -> dict[str, Any]:
         a = self.agent
         return {"phases": a.phases, "bids": a.bids, "merges": a.merges, "sent": self.sent,
+                "full_sent": self.full_sent, "help_sent": self.help_sent,
+                "bytes_sent": self.bytes_sent, "entries_sent": self.entries_sent,
                 "received": a.received, "ignored": a.ignored, "bad": self.bad,
-                "forged": self.forged}
+                "forged": self.forged, "caught_up": a.caught_up}
 
     def _apply(self) -> None:
         """The result's claims into the slot view (once: from ``running``)."""

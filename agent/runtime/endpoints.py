@@ -176,9 +176,13 @@ class AgentEndpoints:
         if self._auction:
             self.auction_sub = Arrivals(AUCTION_INBOX_DEPTH)
             self._add(s.declare_subscriber(auction_key(k, "*"), self.auction_sub.on_sample))
+            # below the estimates (DATA) and the swap protocol (INTERACTIVE_HIGH), and DROP:
+            # a BLOCK put on a low priority could stall this loop behind their traffic; a
+            # dropped delta is repaired by the whole copy every RESEND_S
+            # (agent/runtime/auctioneer.py)
             self.auction_pub = self._add(s.declare_publisher(
-                auction_key(k, self.id), congestion_control=block,
-                priority=zenoh.Priority.INTERACTIVE_HIGH))
+                auction_key(k, self.id), congestion_control=drop,
+                priority=zenoh.Priority.DATA_LOW))
 
     def _close_dynamic(self) -> None:
         for ent in (self.leader_sub, self.ready_token, self.tel_sub, *self.swap_pubs.values(),

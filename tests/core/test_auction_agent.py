@@ -4,6 +4,7 @@ the same assignment, within the eps bound of the optimum; malformed messages are
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -180,7 +181,11 @@ def _good(n: int = 3, d: int = 2) -> list:
     (lambda b: b.__setitem__(8, [[1, 1, -1, [1.0, 1.0], 0.1, 0.2]]), "epoch"),
     (lambda b: b.__setitem__(0, 99), "version"),
     (lambda b: b.__setitem__(3, "x"), "phase"),
-    (lambda b: b.pop(), "10 fields"),
+    (lambda b: b.pop(), "11 fields"),
+    (lambda b: b.__setitem__(10, [0, 2]), "prices"),  # a delta of 2 goals, 3 prices
+    (lambda b: b.__setitem__(10, [2, 1, 0]), "increasing"),
+    (lambda b: b.__setitem__(10, [0, 1, 3]), "goal"),
+    (lambda b: b.__setitem__(10, "all"), "goals"),
 ])
 def test_malformed_messages_raise_one_wire_error_naming_the_field(mutate, what):
     body = _good()
@@ -202,3 +207,91 @@ def test_random_bytes_never_raise_anything_but_wire_error(buf):
 def test_round_trip_keeps_exact_prices():
     m = AuctionMsg(0, 2, (0.1 + 0.2, 1e-300, -3.5), (2, -1, 0), (0.0, 1.0, 2.0))
     assert decode_auction(encode_auction(m), 3, 3) == m
+    delta = AuctionMsg(0, 2, (0.1 + 0.2,), (2,), (0.0, 1.0, 2.0), goals=(1,))
+    assert decode_auction(encode_auction(delta), 3, 3) == delta and not delta.full
+
+
+def _complete_run(n: int, seed: int) -> tuple[list[AuctionAgent], int]:
+    """n agents all within range, every change broadcast to all (no loss): the messages
+    each sent."""
+    rs = np.random.default_rng(seed)
+    cost = rs.uniform(0, 10, (n, n))
+    p = rs.uniform(-1, 1, (n, 2))
+    agents, _, _ = _run(cost, p, random.Random(seed), dup=0.0)
+    return agents, max(a.bids for a in agents)
+
+
+def test_on_a_complete_graph_an_agent_sends_its_bids_and_records_not_every_change():
+    """Deltas without relays (module doc): everyone hears every bidder, so a change merged
+    from a neighbour is never sent on; messages carry few entries, not the whole copy."""
+    n = 12
+    rs = np.random.default_rng(4)
+    cost = rs.uniform(0, 10, (n, n))
+    p = rs.uniform(-1, 1, (n, 2))
+    graph = _ring(n)
+    agents = [AuctionAgent(i, graph, 100.0) for i in range(n)]
+    pool: list[tuple[int, AuctionMsg]] = []
+    sent = [0] * n
+    entries = [0] * n
+    rng = random.Random(4)
+
+    def emit(a: AuctionAgent) -> None:
+        m = a.outgoing()
+        if m is not None:
+            sent[a.me] += 1
+            entries[a.me] += len(m.price)
+            pool.extend((j, m) for j in range(n) if j != a.me)
+
+    for a in agents:
+        a.start(cost[a.me], p[a.me], a.me, 0)
+        emit(a)
+    while pool:
+        j, m = pool.pop(rng.randrange(len(pool)))
+        agents[j].on_message(m)
+        emit(agents[j])
+    assert all(a.done for a in agents)
+    assert len({a.outcome.digest for a in agents if a.outcome}) == 1
+    for a in agents:
+        # each send carries a bid (one entry) or a record / the digest (no entry)
+        assert entries[a.me] <= a.bids < n * n
+        assert sent[a.me] <= a.bids + 3, (sent[a.me], a.bids)
+
+
+def test_a_restarted_agent_catches_up_from_a_done_neighbours_whole_message():
+    """Agent 3 restarts after the others are done: what the others send it now is their
+    whole copy (it is behind), from which it computes the same result."""
+    n = 5
+    rs = np.random.default_rng(2)
+    cost = rs.uniform(0, 10, (n, n))
+    p = rs.uniform(-1, 1, (n, 2))
+    agents, _, _ = _run(cost, p, random.Random(2), dup=0.0)
+    assert all(a.done for a in agents)
+    fresh = AuctionAgent(2, agents[0].graph, agents[0].comm_range_m)
+    fresh.start(cost[2], p[2], 2, 0)
+    m = fresh.outgoing()
+    assert m is not None and not fresh.done
+    helper = next(a for a in agents if a.me != 2 and a._in_range(tuple(p[2])))
+    helper.on_message(m)
+    assert helper.behind == {2}
+    whole = helper.message()
+    assert whole.full and helper.behind == set()
+    assert fresh.on_message(decode_auction(encode_auction(whole), n, 2))
+    assert fresh.done and fresh.caught_up
+    assert fresh.outcome is not None and helper.outcome is not None
+    assert fresh.outcome.claims == helper.outcome.claims
+
+
+def test_a_whole_message_that_does_not_bind_its_claims_is_not_adopted():
+    n = 4
+    rs = np.random.default_rng(5)
+    cost = rs.uniform(0, 10, (n, n))
+    p = rs.uniform(-1, 1, (n, 2))
+    agents, _, _ = _run(cost, p, random.Random(5), dup=0.0)
+    fresh = AuctionAgent(1, agents[0].graph, agents[0].comm_range_m)
+    fresh.start(cost[1], p[1], 1, 0)
+    whole = next(a for a in agents if a.me != 1 and fresh._in_range(a._p)).message()
+    for bad in (dataclasses.replace(whole, digest="0" * 16),
+                dataclasses.replace(whole, h="0" * 16),
+                dataclasses.replace(whole, records=whole.records[:-1])):
+        fresh.on_message(bad)
+        assert not fresh.caught_up

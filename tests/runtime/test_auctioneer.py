@@ -4,6 +4,7 @@ in-memory bus, applied to their slot views; what a bad or forged sample does."""
 from __future__ import annotations
 
 import dataclasses
+import random
 from collections import deque
 from typing import Any
 
@@ -38,7 +39,8 @@ class _Swarm:
     """n followers of pentagon.toml with policy auction; every put goes to every other
     follower's inbox (receivers apply the range rule)."""
 
-    def __init__(self) -> None:
+    def __init__(self, loss: float = 0.0, seed: int = 0) -> None:
+        self.loss, self.rng = loss, random.Random(seed)
         sc = load_scenario(SCENARIOS / "pentagon.toml")
         a = dataclasses.replace(sc.assignment, policy="auction", criterion="cost_to_go")
         self.sc = dataclasses.replace(sc, assignment=a)
@@ -50,18 +52,33 @@ class _Swarm:
         self.auc = [Auctioneer(c, self._put(i), self._emit(i), clock=lambda: self.t)
                     for i, c in enumerate(self.cores)]
         self.p, _ = self.sc.initial_state(self.sc.seed)
-        traj = LeaderTrajectory.from_config(self.sc.leader)
-        p0 = traj.state(0.0)[0]
+        for i in range(n):
+            self._hear_leader(i)
+
+    def _hear_leader(self, i: int) -> None:
+        p0 = LeaderTrajectory.from_config(self.sc.leader).state(0.0)[0]
         z = (0.0,) * self.sc.dim
-        for c in self.cores:
-            c.on_leader(LeaderState(0, 0, False, tuple(p0), z, z), 0)
+        self.cores[i].on_leader(LeaderState(0, 0, False, tuple(p0), z, z), 0)
+
+    def restart(self, i: int) -> None:
+        """Follower i + 1's process starts again: a new core and auctioneer, an empty
+        inbox (what was queued for the old process is gone)."""
+        self.cores[i] = FollowerCore(self.sc, i + 1, 0.01)
+        self.auc[i] = Auctioneer(self.cores[i], self._put(i), self._emit(i),
+                                 clock=lambda: self.t)
+        self.inbox[i].clear()
+        self._hear_leader(i)
 
     def _put(self, i: int) -> Any:
         def put(payload: bytes) -> None:
+            self.puts += 1
+            self.put_bytes += len(payload)
             for j, box in enumerate(self.inbox):
-                if j != i:
+                if j != i and self.rng.random() >= self.loss:
                     box.append(_Sample(KEY.format(i + 1), payload))
         return put
+
+    puts = put_bytes = 0
 
     def _emit(self, i: int) -> Any:
         def emit(kind: str, **data: Any) -> None:
@@ -145,3 +162,52 @@ def test_bad_and_forged_samples_are_counted_and_dropped():
     a.on_sample(KEY.format(2), good)
     assert a.agent.received == before + 1
     assert decode_auction(good, sw.sc.n_agents, sw.sc.dim).src == 1
+
+
+def test_deltas_are_small_and_few_when_nothing_is_lost():
+    """Without loss no whole copy is needed before the result: what goes out are the
+    bids and records, each message a few entries (agent/core/auction_agent.py "Deltas")."""
+    sw = _Swarm()
+    steps = 0
+    while not all(a.state == "applied" for a in sw.auc):
+        sw.step()
+        steps += 1
+        assert steps < 100, [a.state for a in sw.auc]
+    n = sw.sc.n_agents
+    assert sw.t < 1.0  # no resend was needed (RESEND_S = 1 s)
+    for a in sw.auc:
+        assert a.full_sent == 0 and a.help_sent == 0
+        assert a.entries_sent <= a.agent.bids + n  # bids, the odd floor or answer
+        assert a.sent <= a.agent.bids + 3
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_lost_deltas_are_repaired_by_the_slow_whole_copies(seed):
+    """30 % of deliveries lost: the whole copy every RESEND_S repairs what the deltas
+    missed, and every follower applies one result."""
+    sw = _Swarm(loss=0.3, seed=seed)
+    while not all(a.state == "applied" for a in sw.auc):
+        sw.step()
+        assert sw.t < 30.0, [a.state for a in sw.auc]
+    done = [d for _, k, d in sw.events if k == EventKind.AUCTION_DONE]
+    assert len({d["digest"] for d in done}) == 1
+    claims = [c.slots.claims() for c in sw.cores]
+    assert all(cl == claims[0] for cl in claims)
+
+
+def test_a_follower_restarted_after_the_others_finished_catches_up():
+    """Follower 3 restarts once the others applied the result: its first message shows it
+    behind, a done neighbour answers with its whole copy, and it applies the same claims
+    (no slot claimed twice)."""
+    sw = _Swarm()
+    while not all(a.state == "applied" for a in sw.auc):
+        sw.step()
+    sw.restart(2)
+    for _ in range(30):
+        sw.step()
+    assert all(a.state == "applied" for a in sw.auc)
+    assert sw.auc[2].agent.caught_up
+    claims = [c.slots.claims() for c in sw.cores]
+    assert all(cl == claims[0] for cl in claims)
+    assert sorted(s for s, _ in claims[0].values()) == list(range(sw.sc.n_agents))
+    assert sum(a.help_sent for a in sw.auc) >= 1
