@@ -116,3 +116,52 @@ def test_a_follower_run_without_assignment_keeps_the_leader_from_waiting(tmp_pat
     rec = load_recording(tmp_path / "run" / "recording.mcap")
     assert field_auction(rec) is None
     assert not [ev for _, ev in rec.events if ev.kind == EventKind.AUCTION_DONE]
+
+
+def test_a_follower_killed_and_restarted_while_the_auction_runs(tmp_path):
+    """Follower 3 is killed (SIGKILL) the moment it holds its slot, just before its freeze,
+    while the others' auctions run, and started again at once with the same command line.
+    What a user expects: no process dies of it, the leader's gate agrees (the restarted
+    follower rejoined the auction) or times out at its bound, and the mission starts on
+    consistent claims: one vehicle per goal."""
+    from ground.faults.harness import UpRun
+    from ground.recording.field_run import field_data as fdata
+
+    scenario = _auction_copy(tmp_path)
+    sc = load_scenario(scenario)
+    n = sc.n_agents
+    with UpRun(scenario, tmp_path / "run", 3.0) as run:
+        run.connect()
+        run.wait_children(n + 4)
+        killed = run.kill_on_event(lambda e: e.kind == EventKind.SLOT_STATE and e.agent == 3
+                                   and e.data.get("state") == "held")
+        assert killed.wait(40.0), "follower 3 never held its slot"
+        run.restart("agent3")
+        rc = run.finish(60.0)
+    log = run.up_log.read_text(errors="replace")
+    assert "Traceback" not in log, log[-3000:]
+    rec = load_recording(tmp_path / "run" / "recording.mcap")
+    starts = [ev for _, ev in rec.events if ev.kind == EventKind.AGENT_START and ev.agent == 3]
+    assert len(starts) == 2, "follower 3 did not start again"
+    gate = field_auction(rec)
+    assert gate is not None and gate["auction"] in ("agreed", "timeout"), gate
+    wait = gate["wait_s"]
+    assert wait is not None and wait <= 3.0 + 0.5, gate  # the gate's bound (3 s)
+    done = [ev.data for _, ev in rec.events if ev.kind == EventKind.AUCTION_DONE
+            and ev.data.get("outcome") == "applied"]
+    assert len({d["digest"] for d in done}) <= 1, done  # one result, wherever applied
+    if gate["auction"] == "agreed":
+        assert gate["done"] == n
+    # the mission flies on one vehicle per goal: claims a permutation from just after t = 0
+    fd = fdata(rec, sc)
+    t = np.linspace(0.1, 2.5, 25)
+    slots = fd.slots(t)
+    for k in range(t.size):
+        assert sorted(slots[:, k].tolist()) == list(range(n)), (t[k], slots[:, k])
+    # up counts the SIGKILL as a death (its verdict "failed"); nothing else died, and the
+    # restarted process ended cleanly when the run stopped it
+    up = json.loads((tmp_path / "run" / "up.json").read_text())
+    assert up["mission_started"] and up["died"] == {"agent3": -9}, (rc, up["result"])
+    assert all(c == 0 for k, c in up["exit_codes"].items() if k != "agent3"), up
+    again = run.mine.procs["agent3"]
+    assert again.returncode == 0, log[-3000:]
