@@ -295,3 +295,42 @@ def test_a_whole_message_that_does_not_bind_its_claims_is_not_adopted():
                 dataclasses.replace(whole, records=whole.records[:-1])):
         fresh.on_message(bad)
         assert not fresh.caught_up
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 9), seed=st.integers(0, 2**31 - 1),
+       loss=st.sampled_from([0.1, 0.4]))
+def test_lost_deltas_and_a_slow_whole_copy_still_end_on_one_result(n, seed, loss):
+    """Deliveries lost at random; every agent sends its whole copy (message()) whenever
+    nothing is in flight (the runtime's slow RESEND_S timer) and answers senders seen
+    behind once done: every agent ends done, on one digest."""
+    rs = np.random.default_rng(seed)
+    cost = rs.uniform(0, 10, (n, n))
+    p = rs.uniform(-10, 10, (n, 2))
+    graph = _ring(n)
+    rng_m = _connected_range(p)
+    agents = [AuctionAgent(i, graph, rng_m) for i in range(n)]
+    rng = random.Random(seed)
+    pool: list[tuple[int, AuctionMsg]] = []
+
+    def send(a: AuctionAgent, m: AuctionMsg | None) -> None:
+        if m is not None:
+            pool.extend((j, m) for j in range(n) if j != a.me and rng.random() >= loss)
+
+    for a in agents:
+        a.start(cost[a.me], p[a.me], a.me, 0)
+        send(a, a.outgoing())
+    steps = 0
+    while not all(a.done for a in agents):
+        steps += 1
+        assert steps < 50_000, "the auction did not settle"
+        if not pool:  # the slow timer: nothing left in flight
+            for a in agents:
+                send(a, a.message())
+        if pool:
+            j, m = pool.pop(rng.randrange(len(pool)))
+            agents[j].on_message(m)
+            if agents[j].behind:
+                send(agents[j], agents[j].message())
+            send(agents[j], agents[j].outgoing())
+    assert len({a.outcome.digest for a in agents if a.outcome}) == 1
