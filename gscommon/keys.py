@@ -6,6 +6,8 @@
 | ``est/<cell>/<agent>``       | agent     | Estimate at the beacon rate (20 Hz)|
 | ``ctl/<agent>``              | agent     | Estimate at the control rate       |
 | ``swap/<dest>/<src>``        | agent src | Swap (two-phase protocol) to dest  |
+| ``auction/<agent>``          | agent     | mission-start auction message      |
+|                              |           | (agent/core/auction_agent.py)      |
 | ``telemetry/<agent>``        | agent     | Telemetry ~10 Hz                   |
 | ``events/<agent>``           | any       | Event on change (``events/leader``:|
 |                              |           | mission_start, mission_end;        |
@@ -95,6 +97,10 @@ class Keys:
     def swap_inbox(self, me: int) -> str:
         """Every swap-protocol message addressed to ``me`` (any sender)."""
         return f"{self.root}/swap/{me}/*"
+
+    def auction(self, agent: int | str) -> str:
+        """Agent ``agent``'s mission-start auction messages (``auction/*``: everyone's)."""
+        return f"{self.root}/auction/{agent}"
 
     def telemetry(self, agent: int | str) -> str:
         return f"{self.root}/telemetry/{agent}"

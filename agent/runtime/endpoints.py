@@ -38,7 +38,7 @@ AUCTION_INBOX_DEPTH = 256  # the mission-start auction's messages (agent/runtime
 def auction_key(keys: Keys, agent: int | str) -> str:
     """``auction/<id>``: agent ``id``'s mission-start auction broadcasts (its own key only;
     every follower and the leader read ``auction/*``, ground/secure/acl.py)."""
-    return f"{keys.root}/auction/{agent}"
+    return keys.auction(agent)
 
 
 def _undeclare(entity: Any) -> None:
