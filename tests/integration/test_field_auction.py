@@ -1,6 +1,7 @@
 """The ``auction`` policy's mission-start auction in the field: ``goalswap up`` (secure
 profile, real follower processes over zenoh) on Example 1 with policy auction, where the
-identity assignment is not optimal (a 4-cycle pays at t = 0)."""
+identity assignment is not optimal (a 4-cycle pays at t = 0); and a follower killed and
+restarted while the auction runs (ground/faults/harness.py ``UpRun``)."""
 
 from __future__ import annotations
 
