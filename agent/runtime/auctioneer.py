@@ -50,9 +50,10 @@ __all__ = ["HELP_GAP_S", "RESEND_S", "Auctioneer", "auction_wanted"]
 
 # the whole copy again this often while the mission clock waits: loss repair only (deltas
 # carry every change; the publisher drops under congestion rather than block the loop).
-# Measured (docs/swap-protocol.md, "The mission-start auction in the field"): without loss
-# the field auction of sphere14 needs none; 1 s keeps a lost delta's repair inside the
-# leader's 3 s gate bound while the resends stay a small share of the messages
+# Measured (docs/swap-protocol.md, "Measured with deltas"): without loss none is needed (in
+# memory, and tests/runtime/test_auctioneer.py); in the field 2-4 per follower go out on
+# this timer in a sphere14 run while the last vehicles get ready, ~10-20 % of its messages;
+# 1 s keeps a lost delta's repair well inside the leader's 3 s gate bound
 RESEND_S = 1.0
 HELP_GAP_S = 0.1  # at most this often a whole copy for a sender seen behind once done
 
