@@ -21,8 +21,9 @@ taken in random order (seeded). Prints per scenario the medians over seeds of me
 per agent (the median agent and the busiest), the message size, the mean degree of the
 communication graph, and the rounds agent/core/auction.py's synchronous
 ``distributed_auction`` needs on the same instance; checks every agent ends done with one
-digest. An upper bound of the field's count: the field agent coalesces a burst of arrivals
-into one send (agent/runtime/endpoints.py ``Arrivals``) and adds a resend every 0.25 s.
+digest. Without loss the agents need no whole copy, so none is sent here; the field agent
+coalesces a burst of arrivals into one send (agent/runtime/endpoints.py ``Arrivals``) and
+adds the whole copy every RESEND_S (1 s) as loss repair.
 """
 
 from __future__ import annotations
