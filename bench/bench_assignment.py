@@ -180,6 +180,9 @@ def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
     crit, max_swaps = policy_settings(sc.assignment, sc.n_agents, policy)
     inner: Assigner
     if mode == "protocol":
+        # the N = 5 hop model at every size, so figures stay comparable across sizes and
+        # with earlier runs (ground/sim/latency.py FIELD picks by size for `goalswap sim`;
+        # this machine's N = 14 hops measure its 2 cores, not the protocol)
         inner = ProtocolAssigner(sc, crit, dt, 0.0, 0.0, seed=seed, hops=FIELD_HOPS,
                                  timers=field_timers(sc), max_swaps=max_swaps,
                                  max_cycle_len=_cycle_len(sc, policy))
