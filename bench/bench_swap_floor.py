@@ -29,15 +29,16 @@ router at nice -10 for its autogroup as ``goalswap up`` runs it):
 
 Every ``--gap`` seconds one transaction starts (a seeded random pair a, b; all processes
 derive the same schedule). ``--voters all``: the partner and the members, the holders of
-the slots adjacent to either (``N_bar_a u N_bar_b - {a, b}``, as the real PREPARE's); at
-N = 14 on the generated grid that is 4-8 voters. ``--voters partner``: the partner only
-(what a protocol without members would cost). Reported per N and variant, pooled over the
-repeats: commit latency (initiation -> the partner applied the COMMIT, as
-bench/bench_agent.py measures it) p50 / p90 / p99, initiation -> the initiator's commit
-point, hop latency p50 per message kind (send stamp -> handled) with the zenoh thread ->
-handled part, CPU per floor agent (its process_time over the window, medians), the bare
-100 Hz loop (bench/baseline_loop.py) beside it in the same window, and the run-queue wait
-(/proc schedstat: runnable, not running) of the agents and the router.
+the slots adjacent to either (``N_bar_a u N_bar_b - {a, b}``, as the real PREPARE's); at N
+= 14 on the generated grid that is 4-8 voters. ``--voters partner``: the partner only
+(what a protocol without members would cost); ``--voters all-sorted``: every voter, sent
+to in agent order (the partner's COMMIT among the members' instead of first). Reported per
+N and variant, pooled over the repeats: commit latency (initiation -> the partner applied
+the COMMIT, as bench/bench_agent.py measures it) p50 / p90 / p99, initiation -> the
+initiator's commit point, hop latency p50 per message kind (send stamp -> handled) with
+the zenoh thread -> handled part, CPU per floor agent (its process_time over the window,
+medians), the bare 100 Hz loop (bench/baseline_loop.py) beside it in the same window, and
+the run-queue wait (/proc schedstat: runnable, not running) of the agents and the router.
 """
 
 from __future__ import annotations
@@ -128,11 +129,16 @@ def schedule(n: int, seed: int, t_first_s: float, gap_s: float,
 
 
 def voters_of(a: int, b: int, nbrs: dict[int, set[int]], mode: str) -> list[int]:
-    """Who votes on a PREPARE of a <-> b: the partner, and with ``all`` the members (the
-    holders of the slots adjacent to either)."""
+    """Who votes on a PREPARE of a <-> b, in the order they are sent to: the partner, and
+    with ``all`` then the members (the holders of the slots adjacent to either), as
+    agent/runtime/swapper.py sends them; ``all-sorted``: the same voters in agent order (the
+    state machine's own order, what the adapter sent before it put movers first)."""
+    members = sorted((nbrs[a] | nbrs[b]) - {a, b})
     if mode == "partner":
         return [b]
-    return sorted({b} | ((nbrs[a] | nbrs[b]) - {a, b}))
+    if mode == "all-sorted":
+        return sorted([b, *members])
+    return [b, *members]
 
 
 # --------------------------------------------------------------------- the floor agent
@@ -461,7 +467,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--window", type=float, default=10.0, help="seconds measured per run")
     ap.add_argument("--repeat", type=int, default=2, help="runs per N and variant "
                     "(variants interleaved)")
-    ap.add_argument("--voters", nargs="+", choices=("all", "partner"),
+    ap.add_argument("--voters", nargs="+", choices=("all", "all-sorted", "partner"),
                     default=["all", "partner"])
     ap.add_argument("--gap", type=float, default=0.2,
                     help="seconds between transaction starts (one at a time)")

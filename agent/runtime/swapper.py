@@ -40,6 +40,7 @@ import numpy as np
 
 from agent.core.swap_messages import (
     Broadcast,
+    Decision,
     Prepare,
     ProtocolError,
     TxnId,
@@ -108,6 +109,18 @@ class Backoff:
     def _prune(self, t: float) -> None:
         for k in [k for k, (sent, _) in self._last.items() if t - sent > _PRUNE_AFTER_S]:
             del self._last[k]
+
+
+def _movers_last(send: Send) -> bool:
+    """Sort key of a step's sends: the movers' copies of a PREPARE or decision first (the
+    partner's COMMIT is what commit latency waits for; its re-evaluation is the slowest
+    vote), the members' after; otherwise the machine's order (the sort is stable)."""
+    msg = send.msg
+    if isinstance(msg, Prepare):
+        return send.dest not in msg.partners()
+    if isinstance(msg, Decision):
+        return send.dest != msg.partner and all(send.dest != m.agent for m in msg.cycle)
+    return False
 
 
 def broadcast_of(msg: Estimate, dim: int) -> Broadcast:
@@ -255,14 +268,15 @@ class SwapAdapter:
         for a in actions:
             if isinstance(a, Event) and a.kind == "initiate":
                 self._report(a)
-        for a in actions:
-            if isinstance(a, Send):
-                if self.backoff is not None and not self.backoff.allow(t_s, a.dest, a.msg,
-                                                                       timer):
-                    continue
-                body: dict[str, Any] = a.msg.to_dict()
-                dest = AgentId(a.dest + 1)
-                self.send(dest, Swap(AgentId(self.core.agent_id), dest, body), a.reliable)
+        bodies: dict[int, dict[str, Any]] = {}  # one PREPARE / decision goes to every voter
+        for a in sorted((a for a in actions if isinstance(a, Send)), key=_movers_last):
+            if self.backoff is not None and not self.backoff.allow(t_s, a.dest, a.msg, timer):
+                continue
+            body = bodies.get(id(a.msg))
+            if body is None:
+                body = bodies[id(a.msg)] = a.msg.to_dict()
+            dest = AgentId(a.dest + 1)
+            self.send(dest, Swap(AgentId(self.core.agent_id), dest, body), a.reliable)
         for a in actions:
             if not isinstance(a, Send) and not (isinstance(a, Event) and a.kind == "initiate"):
                 self._report(a)

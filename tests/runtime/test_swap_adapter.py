@@ -212,3 +212,24 @@ def test_sends_go_out_before_the_events_that_report_them_but_after_the_initiatio
                Send(1, Query(txn, 0)), Event(1.0, "abort", txn, "x"),
                Send(2, Query(txn, 0))], 1.0)
     assert order == ["swap_initiate", "send", "send", "slot_change", "swap_abort"]
+
+
+def test_the_partner_gets_its_prepare_and_commit_before_the_members(pentagon):
+    """The machine orders a step's sends by agent index; the partner's copy (the one commit
+    latency waits for) goes first, the members' after in the machine's order, and every
+    copy carries the same body."""
+    from agent.core.swap_messages import Decision, Member, Prepare, TxnId
+    sent: list[tuple[int, dict]] = []
+    core = FollowerCore(pentagon, 2, 0.01)
+    ad = SwapAdapter(core, lambda d, m, r: sent.append((d, m.body)), lambda *a, **k: None,
+                     SwapTimers())
+    txn = TxnId(1, 1)
+    members = (Member(0, 0, 0), Member(2, 2, 0), Member(3, 3, 0))
+    prep = Prepare(txn, 1.0, 4, 1, 0, 4, 0, members, (0.0, 0.0), (0.0, 0.0), (0.0,) * 6,
+                   (0, 2, 3, 4), 1.0, 0.5)
+    ad._apply([Send(d, prep) for d in (0, 2, 3, 4)], 1.0)
+    dec = Decision(txn, True, 4, 1, 4, 1)
+    ad._apply([Send(d, dec) for d in (0, 2, 3, 4)], 1.1)
+    assert [d for d, _ in sent] == [5, 1, 3, 4, 5, 1, 3, 4]
+    assert all(b == prep.to_dict() for _, b in sent[:4])
+    assert all(b == dec.to_dict() for _, b in sent[4:])
