@@ -102,6 +102,42 @@ def _now_us() -> int:
     return time.time_ns() // 1000
 
 
+# --lowlatency: zenoh's low-latency unicast transport (no TX queue or batching; it needs QoS
+# off, so priorities go, and every session of the swarm, the router's too, must agree)
+LOWLATENCY = os.environ.get("GOALSWAP_FLOOR_LOWLATENCY") == "1"
+
+
+def _open(mode: str, endpoint: str) -> zenoh.Session:
+    """A session as agent/runtime/zsession.py opens it (client of ``endpoint``, or a router
+    listening there), with the low-latency transport when ``LOWLATENCY``."""
+    if not LOWLATENCY:
+        if mode == "router":
+            return open_session("router", (), [endpoint], lease_ms=2000)
+        return open_session("client", [endpoint], lease_ms=2000)
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps([] if mode == "router" else [endpoint]))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint] if mode == "router" else []))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", "2000")
+    conf.insert_json5("transport/unicast/lowlatency", "true")
+    conf.insert_json5("transport/unicast/qos/enabled", "false")
+    return zenoh.open(conf)
+
+
+def run_router(endpoint: str) -> None:
+    """``--_router`` (with --lowlatency): a router session until SIGTERM."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    session = _open("router", endpoint)
+    while not stop.wait(0.2):
+        pass
+    session.close()
+
+
 def _slot_graph(scenario: str) -> tuple[int, dict[int, set[int]], set[int], float, Any]:
     """(n, neighbours per agent id, leader-linked ids, R [m], goals (n, d)) of a scenario,
     agent i holding slot i (ids 1-based)."""
@@ -152,7 +188,7 @@ class FloorAgent:
         dim = goals.shape[1]
         keys = Keys(swarm)
         drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
-        s = self.session = open_session("client", [endpoint], lease_ms=2000)
+        s = self.session = _open("client", endpoint)
         self.ctl_pub = s.declare_publisher(keys.ctl(me), congestion_control=drop, express=True)
         self.polled = [s.declare_subscriber(keys.ctl(j), zenoh.handlers.RingChannel(8))
                        for j in sorted(self.nbrs[me])]
@@ -309,7 +345,7 @@ def run_agent(*args: Any) -> None:
 
 def run_leader(endpoint: str, swarm: str, seconds: float) -> None:
     """``--_leader``: a LeaderState-sized sample on ``leader/state`` at 100 Hz."""
-    session = open_session("client", [endpoint], lease_ms=2000)
+    session = _open("client", endpoint)
     pub = session.declare_publisher(Keys(swarm).leader(),
                                     congestion_control=zenoh.CongestionControl.DROP,
                                     express=True)
@@ -369,7 +405,9 @@ def one_run(n: int, scenario: str, window_s: float, voters: str, gap_s: float, s
                                 stdout=subprocess.PIPE if out else subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL if not out else None)
 
-    router = spawn([sys.executable, "-m", "ground.cli", "router", "--listen", endpoint], False)
+    lowlat = os.environ.get("GOALSWAP_FLOOR_LOWLATENCY") == "1"
+    router = spawn([*me, "--_router", endpoint] if lowlat else
+                   [sys.executable, "-m", "ground.cli", "router", "--listen", endpoint], False)
     if boost and not raise_priority(router.pid):
         print("  (the router's priority could not be raised: not root / CAP_SYS_NICE)")
     procs: dict[str, subprocess.Popen[str]] = {"router": router}
@@ -384,8 +422,10 @@ def one_run(n: int, scenario: str, window_s: float, voters: str, gap_s: float, s
                                         str(seed)], True)
         time.sleep(max(0.0, t0 + WARMUP_S + 0.05 - time.time()))
         s0 = _sched(procs)
-        base = spawn([sys.executable, str(ROOT / "bench/baseline_loop.py"), "--zenoh",
-                      endpoint, "--seconds", f"{window_s:.1f}"], True)
+        # (with --lowlatency the bare loop has no session: a default one cannot join)
+        base = spawn([sys.executable, str(ROOT / "bench/baseline_loop.py"),
+                      *(() if lowlat else ("--zenoh", endpoint)),
+                      "--seconds", f"{window_s:.1f}"], True)
         out_base, _ = base.communicate(timeout=window_s + 30)
         s1 = _sched(procs)
         m = re.search(r"([\d.]+) % of one core", out_base)
@@ -459,6 +499,9 @@ def main(argv: list[str] | None = None) -> None:
         e, sw, sc, i, t0, w, v, g, s = argv[1:10]
         run_agent(e, sw, sc, int(i), float(t0), float(w), v, float(g), int(s))
         return
+    if argv[:1] == ["--_router"]:
+        run_router(argv[1])
+        return
     if argv[:1] == ["--_leader"]:
         run_leader(argv[1], argv[2], float(argv[3]))
         return
@@ -472,9 +515,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--gap", type=float, default=0.2,
                     help="seconds between transaction starts (one at a time)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--lowlatency", action="store_true",
+                    help="every session (router, agents, leader; not the bare loop) on zenoh's "
+                         "low-latency transport with QoS off (an experiment: the swarm's "
+                         "sessions do not use it)")
     ap.add_argument("--no-router-boost", action="store_true",
                     help="the router at nice 0 (goalswap up runs it at -10)")
     a = ap.parse_args(argv)
+    if a.lowlatency:  # the children read it
+        os.environ["GOALSWAP_FLOOR_LOWLATENCY"] = "1"
     if a.gap <= 0 or a.window < a.gap:
         ap.error(f"--gap {a.gap} / --window {a.window}: need 0 < gap <= window")
     sys.path.insert(0, str(ROOT))
