@@ -31,7 +31,7 @@ from typing import Any
 from agent.core.assignment import InstantSchedule
 from agent.core.control import lyapunov_v
 from agent.core.safety import InterventionTracker
-from agent.core.swap_types import Phase
+from agent.core.swap_types import LocalView, Phase
 from agent.follower import FollowerCore, TickResult
 from agent.hold import HoldControl
 from agent.leader_watch import LeaderWatch
@@ -263,11 +263,15 @@ class Agent:
         """Drain the swap inbox and the ground commands (``path``: who drains, counted)."""
         t = now_us * 1e-6
         n = 0
-        view = None  # one view per drain: its inputs (t, the polled estimates) do not change
+        views: list[LocalView] = []
+
+        def view() -> LocalView:  # built once per drain (its inputs do not change), and only
+            if not views:         # if a PREPARE needs it (SwapAdapter.on_swap)
+                views.append(self.swapper.view(t, self._p, self._v))
+            return views[0]
+
         for sw in self.inbox.swaps():
             n += 1
-            if view is None:
-                view = self.swapper.view(t, self._p, self._v)
             self.swapper.on_swap(t, sw, view)
         for cmd in self.inbox.commands(now_us):
             self._on_command(cmd)

@@ -232,7 +232,14 @@ class SwapAdapter:
             d.pop(agent_id - 1, None)
         self.sm.forget(agent_id - 1)
 
-    def on_swap(self, t_s: float, msg: Swap, view: LocalView) -> None:
+    def on_swap(self, t_s: float, msg: Swap,
+                view: LocalView | Callable[[], LocalView]) -> None:
+        """A swap message addressed to this agent. ``view``: the local view, or a callable
+        that builds it, called only for a PREPARE: the vote is the only handler that reads a
+        view (``evaluate_prepare``; the machine keeps the last one given, and its other
+        message handlers and timers never read it), and building one converts every fresh
+        neighbour's estimate — at the initiator once per vote, at the partner before it
+        applies the COMMIT, both on the commit's critical path."""
         try:
             pm = message_from_dict(msg.body)
         except ProtocolError as exc:
@@ -251,7 +258,11 @@ class SwapAdapter:
         if isinstance(pm, Prepare) and pm.t_s - t_s > self._ahead_s:
             faults["future"] += 1
             return
-        self._apply(self.sm.on_message(t_s, pm, view), t_s)
+        if isinstance(pm, Prepare):
+            self._apply(self.sm.on_message(t_s, pm, view if isinstance(view, LocalView)
+                                           else view()), t_s)
+        else:
+            self._apply(self.sm.on_message(t_s, pm), t_s)
 
     def on_tick(self, t_s: float, view: LocalView | None, instant: bool) -> None:
         """Timers every tick; Algorithm 1 at an instant (``view`` required then)."""

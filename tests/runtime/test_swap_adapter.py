@@ -233,3 +233,31 @@ def test_the_partner_gets_its_prepare_and_commit_before_the_members(pentagon):
     assert [d for d, _ in sent] == [5, 1, 3, 4, 5, 1, 3, 4]
     assert all(b == prep.to_dict() for _, b in sent[:4])
     assert all(b == dec.to_dict() for _, b in sent[4:])
+
+
+def test_only_a_prepare_builds_the_view_and_the_vote_is_the_same(pentagon):
+    """A view converts every fresh neighbour's estimate: on_swap builds it (through the
+    callable it is given) for a PREPARE only, and the vote is the one a ready-built view
+    gives; a decision for a transaction this agent never saw builds none."""
+    from agent.core.swap_messages import Decision, TxnId
+    from gscommon.wire import Swap
+
+    def run(lazy: bool) -> tuple[list, int]:
+        sent: list = []
+        built = [0]
+        core = FollowerCore(pentagon, 2, 0.01)
+        core.est = np.zeros((3, pentagon.dim))
+        ad = SwapAdapter(core, lambda d, m, r: sent.append((d, m.body)), lambda *a, **k: None,
+                         SwapTimers())
+
+        def view():
+            built[0] += 1
+            return ad.view(100.0, (0.0, 0.0), (0.0, 0.0))
+        dec = Decision(TxnId(3, 1), False, 1, 3, 1, 0)
+        ad.on_swap(100.0, Swap(4, 2, dec.to_dict()), view if lazy else view())
+        ad.on_swap(100.0, Swap(1, 2, _prepare_from_1(100.0).to_dict()),
+                   view if lazy else view())
+        return sent, built[0]
+    lazy_sent, lazy_built = run(True)
+    assert lazy_built == 1 and [b["kind"] for _, b in lazy_sent] == ["ack", "vote"]
+    assert lazy_sent == run(False)[0]
