@@ -173,7 +173,12 @@ class Vote(_WireForm):
     """Phase 1 answer, participant -> initiator. The partner's ``e_cur``/``e_new`` are its
     re-evaluation with its fresh state (0.0 from members and refusals before evaluation).
     ``claim``: the voter's own (slot, epoch) when it voted (None: not given), which the
-    initiator learns -- a ``stale`` refusal then corrects its picture even out of range."""
+    initiator learns -- a ``stale`` refusal then corrects its picture even out of range.
+    ``holder``: with an ``occupied`` refusal of a MOVE, the claim (agent, slot, epoch) that
+    holds the slot in the voter's view; with a ``stale`` one, a claim that beats a member's
+    the PREPARE names. The initiator learns it too: a holder it cannot hear (it moved there
+    across a partition) would otherwise send it back to the same slot for ever while
+    another lies vacant, or make it a control neighbour it cannot hear (Assumption 6)."""
 
     txn: TxnId
     src: int
@@ -182,6 +187,7 @@ class Vote(_WireForm):
     e_cur: float = 0.0
     e_new: float = 0.0
     claim: tuple[int, int] | None = None
+    holder: tuple[int, int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -306,7 +312,9 @@ def message_to_dict(msg: Message) -> dict[str, Any]:
     if isinstance(msg, Vote):
         return {"kind": "vote", "txn": msg.txn.to_list(), "src": msg.src + 1, "yes": msg.yes,
                 "reason": msg.reason, "e_cur": float(msg.e_cur), "e_new": float(msg.e_new),
-                "claim": None if msg.claim is None else [msg.claim[0] + 1, msg.claim[1]]}
+                "claim": None if msg.claim is None else [msg.claim[0] + 1, msg.claim[1]]} | (
+                    {} if msg.holder is None else {"holder": [msg.holder[0] + 1,
+                                                              msg.holder[1] + 1, msg.holder[2]]})
     if isinstance(msg, Decision):
         return {"kind": "decision", "txn": msg.txn.to_list(), "commit": msg.commit,
                 "partner": _opt_id(msg.partner), "slot_a": msg.slot_a + 1,
@@ -326,7 +334,8 @@ _KEYS: dict[str, set[str]] = {
     "ack": {"kind", "txn", "src"},
     "query": {"kind", "txn", "src"},
 }
-_OPTIONAL: dict[str, set[str]] = {"prepare": {"cycle"}, "decision": {"cycle"}}
+_OPTIONAL: dict[str, set[str]] = {"prepare": {"cycle"}, "vote": {"holder"},
+                                  "decision": {"cycle"}}
 
 
 def _read_cycle(r: _Dict, partner: int | None, slots: tuple[int, int]) -> tuple[Member, ...]:
@@ -367,7 +376,7 @@ def message_from_dict(d: object) -> Message:
             raise ProtocolError(f"expected one of {', '.join(VOTE_REASONS)}, found {reason!r}",
                                 "reason")
         return Vote(txn, r.ident("src"), r.flag("yes"), reason, r.num("e_cur"), r.num("e_new"),
-                    r.claim("claim"))
+                    r.claim("claim"), r.holder("holder") if "holder" in d else None)
     if kind == "decision":
         dec = Decision(txn, r.flag("commit"), r.opt_ident("partner"), r.ident("slot_a"),
                        r.ident("slot_b"), r.count("epoch"))
@@ -471,6 +480,14 @@ class _Dict:
                 or x[0] < 1 or x[1] < 0):
             raise ProtocolError(f"expected [slot id, epoch] or nil, found {x!r}", key)
         return int(x[0]) - 1, int(x[1])
+
+    def holder(self, key: str) -> tuple[int, int, int]:
+        """[agent id >= 1, slot id >= 1, epoch >= 0]."""
+        x = self.d[key]
+        if (not isinstance(x, list | tuple) or len(x) != 3 or not all(_is_int(e) for e in x)
+                or x[0] < 1 or x[1] < 1 or x[2] < 0):
+            raise ProtocolError(f"expected [agent id, slot id, epoch], found {x!r}", key)
+        return int(x[0]) - 1, int(x[1]) - 1, int(x[2])
 
     def flag(self, key: str) -> bool:
         x = self.d[key]

@@ -431,6 +431,8 @@ class SwapAgent:
         c.votes[msg.src] = msg
         if msg.claim is not None and 0 <= msg.claim[0] < self.cfg.n:
             self._merge(msg.src, *msg.claim)  # the voter's own claim: newer than my picture?
+        if msg.holder is not None and msg.reason in ("occupied", "stale"):
+            self._merge(*msg.holder)  # who holds a slot I named: perhaps one I cannot hear
         if not msg.yes and c.prep.partner is None and msg.reason in ("occupied", "assumption6"):
             # held after all, or a new neighbour that does not hear me: try the other
             # vacant slots first

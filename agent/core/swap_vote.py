@@ -26,7 +26,7 @@ from agent.core.swap_messages import Broadcast, Prepare, Vote
 from agent.core.swap_types import LocalView, SwapConfig
 
 __all__ = ["evaluate_prepare", "fresh_broadcasts", "local_picture", "member_check",
-           "move_member_check", "partner_check"]
+           "move_member_check", "partner_check", "superseded_member"]
 
 
 def fresh_broadcasts(t: float, view: LocalView, me: int, cfg: SwapConfig) -> list[Broadcast]:
@@ -67,8 +67,14 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
         return Vote(pr.txn, me, *cycle_vote(t, pr, slots, view, heard,
                                             local_picture(t, view, slots, cfg), cfg))
     fresh = {b.agent for b in fresh_broadcasts(t, view, me, cfg)}
+    newer = superseded_member(pr, slots)
+    if newer is not None:
+        return Vote(pr.txn, me, False, "stale", holder=newer)
     if pr.partner is None:
-        return Vote(pr.txn, me, *move_member_check(pr, slots, fresh, cfg))
+        yes, why = move_member_check(pr, slots, fresh, cfg)
+        h = slots.holder(pr.slot_b) if why == "occupied" else None
+        held = None if h is None else (h, pr.slot_b, slots.epoch_of(h))
+        return Vote(pr.txn, me, yes, why, holder=held)
     if me != pr.partner:
         return Vote(pr.txn, me, *member_check(pr, slots, fresh, cfg))
     reason = partner_check(t, pr, slots, view, fresh, cfg)
@@ -86,6 +92,18 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
     if not improves(e_cur, e_new, cfg.min_gain):
         return Vote(pr.txn, me, False, "criterion", e_cur, e_new)
     return Vote(pr.txn, me, True, "ok", e_cur, e_new)
+
+
+def superseded_member(pr: Prepare, slots: SlotView) -> tuple[int, int, int] | None:
+    """A claim (agent, slot, epoch) in my view that beats one ``pr`` names for a member: the
+    initiator would make the member's slot a control neighbour's while another agent holds
+    it at a higher epoch -- after a partition, one the initiator may not hear (Assumption
+    6 is then not its to check). None when every member named still holds its slot here."""
+    for m in pr.members:
+        h = slots.holder(m.slot)
+        if h is not None and h != m.agent and slots.epoch_of(h) > m.epoch:
+            return h, m.slot, slots.epoch_of(h)
+    return None
 
 
 def member_check(pr: Prepare, slots: SlotView, fresh: set[int],

@@ -157,6 +157,17 @@ def test_a_vote_carries_the_voters_claim():
     assert Vote(TxnId(1, 2), 4, True, "ok").to_dict()["claim"] is None
 
 
+def test_a_refusal_names_the_holder_it_saw_and_a_bad_one_is_refused_by_name():
+    v = Vote(TxnId(1, 2), 4, False, "occupied", claim=(2, 7), holder=(5, 3, 9))
+    d = v.to_dict()
+    assert d["holder"] == [6, 4, 9] and message_from_dict(d) == v
+    assert "holder" not in Vote(TxnId(1, 2), 4, False, "occupied").to_dict()  # optional
+    for bad in ([6, 4], [0, 4, 9], [6, 4, -1], "x", [6, 4, 1.5]):
+        with pytest.raises(ProtocolError) as exc:
+            message_from_dict(d | {"holder": bad})
+        assert exc.value.key == "holder"
+
+
 _leaf = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**12), st.floats(),
                   st.text(max_size=5), st.binary(max_size=3))
 _json = st.recursive(_leaf, lambda c: st.lists(c, max_size=4)

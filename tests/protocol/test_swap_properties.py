@@ -21,7 +21,7 @@ agent's occupancy picture right):
 
 from __future__ import annotations
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 from protocol_harness import FAST_TIMERS, Params, Swarm
@@ -79,6 +79,12 @@ def fault_params(draw: st.DrawFn) -> Params:
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(fault_params())
+# partitions the search found (docs/swap-protocol.md, the `holder` of a refusal): a loser that
+# tried the slot an agent it cannot hear had taken, for ever, while another stayed vacant;
+# and a swap that made a member's slot, taken across the partition, a control neighbour's
+@example(Params(n=6, seed=286068, delay_s=0.0, partitions=((0.0, 0.5, (0,)),), active_s=0.8))
+@example(Params(n=6, seed=6, delay_s=0.0, bcast_loss=0.2, active_s=0.8,
+                partitions=((0.5, 1.0, (0, 1, 2, 3, 5)),)))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
