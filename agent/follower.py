@@ -49,7 +49,7 @@ import numpy as np
 from agent.core import scalar
 from agent.core.estimator import propagation_horizon_s
 from agent.core.leader import LeaderTrajectory
-from agent.core.safety import SafetyParams, filter_accel
+from agent.core.safety import LostVehicle, Obstacle, SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
 from agent.estimate_watch import EstimateWatch
 from gscommon.binding import max_ahead_us
@@ -161,9 +161,9 @@ class FollowerCore:
         self.watch = EstimateWatch(0.5 * sc.assignment.comm_range_m)
         self._fed = False  # the last estimator step used a fresh sample
         self._disagree_m = 0.0  # and the disagreement of its samples with our estimate
-        # agent -> last position of a follower whose process went (park()): its vehicle
-        # loiters there (PX4's offboard-loss failsafe holds position), an obstacle at rest
-        self.parked: dict[int, tuple[float, ...]] = {}
+        # agent -> the predicted motion of the vehicle of a follower whose process went
+        # (park()): it flies on, then PX4's offboard-loss failsafe brakes it into a hold
+        self.parked: dict[int, LostVehicle] = {}
         # agent -> receive time [us] of the first of its own broadcasts that contradicts the
         # claim our view holds for it (see _learn_claim)
         self._contra_us: dict[int, int] = {}
@@ -310,35 +310,42 @@ class FollowerCore:
             return False
         return True
 
-    def park(self, agent: int) -> bool:
-        """``agent``'s process went (its liveliness token): drop its samples, but keep its
-        last position as an obstacle at rest for the collision filter, for as long as
-        nothing newer is heard of it — its vehicle is still there (PX4 holds position on
-        offboard loss), typically on the goal a vacancy repair sends someone else to
-        (measured: without this a refill flew into the dead agent's hovering vehicle,
-        0.012 m). True if it had a sample."""
+    def park(self, agent: int, now_us: int | None = None) -> bool:
+        """``agent``'s process went (its liveliness token, seen at ``now_us``; None: at its
+        last sample's arrival): drop its samples, but keep its vehicle as an obstacle for the
+        collision filter, for as long as nothing newer is heard of it (a restart's samples
+        say where it is; docs/safety.md "Dead vehicles"): it flies on, then its flight
+        controller's offboard-loss failsafe brakes it into a hold (:meth:`_drift`), typically
+        on the goal a vacancy repair sends someone else to (measured: without this a refill
+        flew into the dead agent's hovering vehicle, 0.012 m). True if it had a sample."""
         smp = self.latest.pop(agent, None)
         if smp is None:
             return False
         if self._beyond.get(agent, -1) <= smp.msg.t_us:  # not known to have left our range
-            self.parked[agent] = self._drift(smp.msg)
+            self.parked[agent] = self._drift(smp.msg, smp.rx_us if now_us is None
+                                             else max(now_us, smp.rx_us))
         return True
 
-    def _drift(self, m: Estimate) -> tuple[float, ...]:
-        """Where a vehicle whose agent died stops: it flies on its last (acceleration)
-        setpoint until it detects the offboard loss (COM_OF_LOSS_T, 1 s), then loiters at
-        that position. The acceleration is the one its last broadcast says it commanded
-        (``Estimate.u``; none known: 0), capped at the lateral limit of a quadrotor tilted
-        30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m short at mission start (a
-        vehicle accelerating at ~2 m/s^2), and the velocity difference of the last two
-        samples missed a command that changed in the last tick (a commit); a refill touched
-        the vehicle in both cases."""
-        d = self.PARK_DRIFT_S
+    def _drift(self, m: Estimate, lost_us: int) -> LostVehicle:
+        """The dead vehicle's predicted motion: it flies its last (acceleration) setpoint
+        until it detects the offboard loss (COM_OF_LOSS_T, 1 s after the last setpoint,
+        which came between the sample's measurement and ``lost_us``), then brakes into a
+        loiter at the position of the detection, overshooting it along its velocity
+        (:class:`agent.core.safety.LostVehicle`). The acceleration is the one its last
+        broadcast says it commanded (``Estimate.u``; none known: 0), capped at the lateral
+        limit of a quadrotor tilted 30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m
+        short at mission start (a vehicle accelerating at ~2 m/s^2), and the velocity
+        difference of the last two samples missed a command that changed in the last tick
+        (a commit); a refill touched the vehicle in both cases; and a point at the detection
+        position missed the braking overshoot (0.23 s x the speed: 0.35 m at 1.5 m/s, a
+        refill touched it returning from there, 0.02 m)."""
         acc = list(m.u) if len(m.u) == len(m.p) else [0.0] * len(m.p)
         norm = math.sqrt(sum(a * a for a in acc))
         if norm > self.PARK_MAX_ACCEL:
             acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
-        return tuple(q + w * d + 0.5 * a * d * d for q, w, a in zip(m.p, m.v, acc, strict=True))
+        t0_s = (m.t_us - self._h_us) * 1e-6  # p, v were measured one period before the stamp
+        return LostVehicle(tuple(m.p), tuple(m.v), tuple(acc), t0_s,
+                           max(lost_us * 1e-6, t0_s), loss_timeout_s=self.PARK_DRIFT_S)
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
         if len(msg.p) != self._dim:
@@ -525,6 +532,7 @@ class FollowerCore:
         ps: list[tuple[float, ...]] = []
         vs: list[tuple[float, ...]] = []
         ids: list[int] = []
+        ob_ids: list[int] = []
         # an estimate is stamped one period after its p, v were measured
         h_us = self._h_us
         max_age_us = self.SAFETY_MAX_AGE_S * 1e6
@@ -546,13 +554,17 @@ class FollowerCore:
                       else (q[0] + w[0] * a, q[1] + w[1] * a))
             vs.append(self._zero_v if held else w)
             ids.append(agent)
-        for agent, q in self.parked.items():
-            ps.append(q)
-            vs.append(self._zero_v)
-            ids.append(agent)
-        if not ps:
+        obs: list[Obstacle] = []
+        if self.parked:
+            t_s = now_us * 1e-6
+            for agent, lost in self.parked.items():
+                for ob in lost.obstacles(t_s):
+                    obs.append(ob)
+                    ob_ids.append(agent)
+        if not ps and not obs:
             return u, False, 0.0, math.inf, 0
-        res = filter_accel(u, p, v, ps, vs, prm)
+        res = filter_accel(u, p, v, ps, vs, prm, obs)
+        ids += ob_ids
         closest = ids[res.closest] if res.closest >= 0 else 0
         return res.u, res.active, res.correction_m_s2, res.closest_m, closest
 

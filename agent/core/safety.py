@@ -33,6 +33,16 @@ command to the right of the most constraining neighbour (x, y, z-up frame), in p
 to the correction, so that pairs pass each other on consistent sides (a right-hand rule;
 zero when the filter is inactive).
 
+Obstacles (:class:`Obstacle`) are vehicles that take no part in this: a dead follower's
+vehicle flying its last setpoint and then braking into its failsafe hold
+(:class:`LostVehicle` predicts where, docs/safety.md "Dead vehicles"). Agent i then takes
+the whole pair condition, with only its own braking alpha to count on, against the
+obstacle's predicted motion (velocity, acceleration), an uncertainty radius that may grow,
+and a centre on a segment (the braking path): the distance is to the segment's nearest point.
+An obstacle dead ahead is passed on the side the nominal command's tangential part points
+to (the goal's side; the right-hand rule only on an exact tie), so a survivor whose goal
+lies beyond it goes round instead of stalling behind it.
+
 Everything here is pure and in plain floats (one agent has a few neighbours; numpy's call
 overhead would dominate, as in agent/core/scalar.py). :func:`pair_constraints` is the same
 arithmetic vectorised over all pairs, for the lockstep simulator's check of which agents
@@ -44,15 +54,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from agent.core.qp import max_violation, solve_halfspaces, solve_relaxed, solve_small
 from gscommon.kinds import EventKind
 
-__all__ = ["InterventionTracker", "SafetyParams", "SafetyResult", "binding_reach_m",
-           "closest_pairs", "constraint", "constraints_of", "filter_accel", "max_violation",
-           "pair_constraints", "solve_halfspaces", "solve_relaxed"]
+__all__ = ["InterventionTracker", "LostVehicle", "Obstacle", "SafetyParams", "SafetyResult",
+           "binding_reach_m", "closest_pairs", "constraint", "constraints_of", "filter_accel",
+           "hold_reach_s", "max_violation", "obstacle_constraint", "pair_constraints",
+           "solve_halfspaces", "solve_relaxed"]
 
 Vec = Sequence[float]
 _EPS = 1e-9
@@ -149,6 +161,167 @@ def constraints_of(dp: np.ndarray, dv: np.ndarray, prm: SafetyParams
     return n, c, r
 
 
+@dataclass(frozen=True)
+class Obstacle:
+    """A vehicle that takes no part in the avoidance (it does not do its half): at
+    ``p`` (d,) moving at ``v`` with acceleration ``a``, or, when ``end`` is given, anywhere on
+    the segment from ``p`` to ``end`` (at rest: its braking path). ``radius_m`` widens the
+    separation by what its position is not known to (growing at ``radius_rate_m_s`` and
+    ``radius_acc_m_s2``: time since its last sample)."""
+
+    p: tuple[float, ...]
+    v: tuple[float, ...] | None = None  # None: at rest
+    a: tuple[float, ...] | None = None
+    radius_m: float = 0.0
+    radius_rate_m_s: float = 0.0
+    radius_acc_m_s2: float = 0.0
+    end: tuple[float, ...] | None = None
+
+
+def _nearest_on(ob: Obstacle, p: Vec) -> tuple[list[float], tuple[float, ...] | None]:
+    """The obstacle's point nearest to ``p``, and the segment's unit direction when that
+    point lies inside the segment (None: a point, or one of its ends)."""
+    d = len(p)
+    if ob.end is None:
+        return list(ob.p), None
+    seg = [ob.end[k] - ob.p[k] for k in range(d)]
+    s2 = sum(x * x for x in seg)
+    if s2 < _EPS * _EPS:
+        return list(ob.p), None
+    t = sum((p[k] - ob.p[k]) * seg[k] for k in range(d)) / s2
+    if t <= 0.0:
+        return list(ob.p), None
+    if t >= 1.0:
+        return list(ob.end), None
+    s = math.sqrt(s2)
+    return [ob.p[k] + t * seg[k] for k in range(d)], tuple(x / s for x in seg)
+
+
+def obstacle_constraint(p: Vec, v: Vec, ob: Obstacle, prm: SafetyParams
+                        ) -> tuple[tuple[float, ...], float, float]:
+    """(n, c, r) of an obstacle: ``-n.u_i <= c`` keeps agent i (at p, v) outside the
+    obstacle's radius + the separation by its own braking alone. With r the distance to
+    the obstacle's nearest point q, r_e = r - radius, w = n.(v - v_q) - radius_rate:
+
+        h = sqrt(2 alpha (r_e - D)) + w                 (mirrored inside D, as for a pair)
+        dh/dt >= -gain h  <=>  -n.u_i <= gain h + alpha w / sqrt(2 alpha |r_e - D|)
+                                        + (|dv_c|^2 - (n.dv_c)^2) / r - n.a_q - radius_acc
+
+    the pair barrier with A = alpha (only i brakes), the obstacle's own acceleration a_q and
+    the radius' growth as an approach; dv_c drops the part of dv along the segment when q is
+    inside it (a flat side does not curve). Capped at the lateral limit like a pair's."""
+    d = len(p)
+    q, along = _nearest_on(ob, p)
+    dp = [p[k] - q[k] for k in range(d)]
+    r = math.sqrt(sum(x * x for x in dp))
+    if r < _EPS:  # on it: any direction, as hard as allowed
+        return (1.0,) + (0.0,) * (d - 1), -prm.cap_m_s2, 0.0
+    n = tuple(x / r for x in dp)
+    vq = ob.v if ob.v is not None else (0.0,) * d
+    dv = [v[k] - vq[k] for k in range(d)]
+    if along is not None:
+        t = sum(dv[k] * along[k] for k in range(d))
+        dvc = [dv[k] - t * along[k] for k in range(d)]
+    else:
+        dvc = dv
+    nv = sum(n[k] * dv[k] for k in range(d))
+    nvc = sum(n[k] * dvc[k] for k in range(d))
+    w = nv - ob.radius_rate_m_s
+    gap = r - ob.radius_m - prm.separation_m
+    alpha = prm.brake_m_s2
+    s = math.sqrt(2.0 * alpha * max(abs(gap), _EPS))
+    h = (s if gap > 0.0 else -s) + w
+    na = sum(n[k] * ob.a[k] for k in range(d)) if ob.a is not None else 0.0
+    c = (prm.gain_per_s * h + alpha * w / s + (sum(x * x for x in dvc) - nvc * nvc) / r
+         - na - ob.radius_acc_m_s2)
+    return n, max(c, -prm.cap_m_s2), r
+
+
+def hold_reach_s(kp_1_s: float, kv_1_s: float) -> float:
+    """How far past its hold point a vehicle entering a position hold at speed w travels,
+    per unit of w [s]: the peak of x'' + kv x' + kv kp x = 0 from x = 0, x' = 1 (a cascaded
+    P-P position loop, v_cmd = kp (p_sp - p), u = kv (v_cmd - v), below saturation; the
+    plant's hold, docs/plant.md: kp 1, kv 3 -> 0.233 s)."""
+    wn2 = kv_1_s * kp_1_s
+    sig = 0.5 * kv_1_s
+    disc = sig * sig - wn2
+    if disc < -1e-12:  # underdamped
+        wd = math.sqrt(-disc)
+        t = math.atan2(wd, sig) / wd
+        return math.exp(-sig * t) * math.sin(wd * t) / wd
+    if disc <= 1e-12:  # critically damped
+        return 1.0 / (sig * math.e)
+    r1, r2 = -sig + math.sqrt(disc), -sig - math.sqrt(disc)
+    t = math.log(r2 / r1) / (r1 - r2)
+    return (math.exp(r1 * t) - math.exp(r2 * t)) / (r1 - r2)
+
+
+@dataclass(frozen=True)
+class LostVehicle:
+    """Where the vehicle of a follower that died is, predicted from its last broadcast (p,
+    v measured at ``t0_s``; ``u`` the acceleration it commanded) and what its flight
+    controller does on offboard loss (PX4, and the plant standing in for it): it flies the
+    last setpoint until no setpoint has come for COM_OF_LOSS_T (``loss_timeout_s``), then
+    holds the position where it detected that (AUTO.LOITER), braking into it with its
+    position loop, which overshoots by ``reach_s`` x its speed and comes back. The setpoints
+    stopped between ``t0_s`` and ``lost_s`` (when its death was seen here); the loss is
+    detected up to ``detect_jitter_s`` later (the commander's 50 Hz check). Times [s] on our
+    wall clock. docs/safety.md, "Dead vehicles"."""
+
+    p: tuple[float, ...]
+    v: tuple[float, ...]
+    u: tuple[float, ...]
+    t0_s: float
+    lost_s: float
+    loss_timeout_s: float = 1.0  # PX4's COM_OF_LOSS_T default
+    detect_jitter_s: float = 0.03
+    reach_s: float = field(default_factory=lambda: hold_reach_s(1.0, 3.0))
+    # what the constant-u prediction misses, as an acceleration: the vehicle's tracking of
+    # its setpoint (the quadrotor's attitude lag) and a command that changed after t0
+    accel_err_frac: float = 0.1
+    accel_err_m_s2: float = 0.2
+
+    def _state(self, tau: float) -> tuple[list[float], list[float]]:
+        p, v, u = self.p, self.v, self.u
+        return ([p[k] + v[k] * tau + 0.5 * u[k] * tau * tau for k in range(len(p))],
+                [v[k] + u[k] * tau for k in range(len(p))])
+
+    @property
+    def _err(self) -> float:
+        return self.accel_err_frac * math.sqrt(sum(a * a for a in self.u)) + self.accel_err_m_s2
+
+    @cached_property
+    def stop(self) -> Obstacle:
+        """Where it ends up, for good: the segment from where it can have detected the loss
+        first to where its hold's overshoot takes it from the latest detection, widened by
+        the prediction's error then (the chord of the curved path in between included)."""
+        t_min = max(0.0, self.loss_timeout_s - self.detect_jitter_s)
+        t_max = max(self.lost_s - self.t0_s, 0.0) + self.loss_timeout_s + self.detect_jitter_s
+        a, _ = self._state(t_min)
+        b, vb = self._state(t_max)
+        end = tuple(b[k] + self.reach_s * vb[k] for k in range(len(b)))
+        span = t_max - t_min
+        u_norm = math.sqrt(sum(x * x for x in self.u))
+        radius = 0.5 * self._err * t_max * t_max + u_norm * span * span / 8.0
+        return Obstacle(tuple(a), radius_m=radius, end=end)
+
+    def flying(self, t_s: float) -> Obstacle | None:
+        """The vehicle while it still flies its last setpoint (None after the earliest
+        detection): a moving point, its uncertainty growing with the time since t0."""
+        tau = max(0.0, t_s - self.t0_s)
+        if tau >= self.loss_timeout_s - self.detect_jitter_s:
+            return None
+        p, v = self._state(tau)
+        e = self._err
+        return Obstacle(tuple(p), tuple(v), tuple(self.u), 0.5 * e * tau * tau, e * tau, e)
+
+    def obstacles(self, t_s: float) -> list[Obstacle]:
+        """What the collision filter keeps out of at ``t_s``: the flying vehicle (until the
+        loss is detected) and, from the start, its stop segment."""
+        fly = self.flying(t_s)
+        return [self.stop] if fly is None else [fly, self.stop]
+
+
 def binding_reach_m(max_speed_m_s: float, max_command_m_s2: float, prm: SafetyParams
                     ) -> float:
     """A distance beyond which no pair's constraint can bind while every agent is slower
@@ -240,6 +413,30 @@ class _HalfSpaces:
     closest: int = -1
     closest_m: float = math.inf
     violated: bool = False  # whether u_nom breaks one of them
+    n_agents: int = 0  # the first n_agents constraints are neighbours', the rest obstacles'
+
+
+def _add_obstacles(out: _HalfSpaces, u_nom: Vec, p: Vec, v: Vec, n_others: int,
+                   obstacles: Sequence[Obstacle], prm: SafetyParams) -> None:
+    """Append the obstacles' half-spaces (:func:`obstacle_constraint`) to ``out``; an
+    obstacle's index is ``n_others`` + its position in ``obstacles``."""
+    out.n_agents = len(out.normals)
+    d = len(p)
+    prune = math.sqrt(sum(float(a) * float(a) for a in u_nom)) + 2.0 * prm.cap_m_s2
+    sep = prm.separation_m
+    for k, ob in enumerate(obstacles):
+        n, c, r = obstacle_constraint(p, v, ob, prm)
+        if not r <= prm.range_m + ob.radius_m:  # beyond R (or NaN)
+            continue
+        if r < out.closest_m:
+            out.closest, out.closest_m = n_others + k, r
+        if not c <= prune:
+            continue
+        out.normals.append(n)
+        out.bounds.append(c)
+        out.shares.append(min(1.0, max(0.05, (r - ob.radius_m - sep) / sep)))
+        if -sum(n[q] * float(u_nom[q]) for q in range(d)) > c:
+            out.violated = True
 
 
 def _half_spaces(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec], others_v: Sequence[Vec],
@@ -298,17 +495,39 @@ def _distance(a: Sequence[float], b: Sequence[float]) -> float:
     return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b, strict=True)))
 
 
+def _goal_side(start: Vec, n: Vec) -> tuple[float, ...] | None:
+    """The unit tangential part of ``start`` relative to the normal ``n`` (the side of an
+    obstacle the nominal command, hence the goal, lies on); None on a tie (dead ahead)."""
+    d = len(n)
+    sn = sum(start[k] * n[k] for k in range(d))
+    t = [start[k] - sn * n[k] for k in range(d)]
+    tn = math.sqrt(sum(x * x for x in t))
+    scale = math.sqrt(sum(float(x) * float(x) for x in start))
+    if tn <= _TIE * scale or tn < _EPS:
+        return None
+    return tuple(x / tn for x in t)
+
+
+_TIE = 1e-3  # a tangential part below this share of the command is "dead ahead"
+
+
 def _deflected(start: Vec, hs: _HalfSpaces, u: list[float], lam: list[float], kept: bool,
                corr: float, deflect: float) -> tuple[list[float], list[float], float]:
     """The QP solved again from ``start`` nudged to the right of the most constraining
     neighbour (the nearest of those whose constraint binds) by ``deflect`` x the barrier's
     correction ``corr``: consistent right-hand passing unblocks symmetric crossings (also
     where the crowd's constraints conflict: the 12-crossing deadlocks in the centre without
-    it). Keeps the first solution where the nudged one drops a constraint it kept."""
+    it). When that is an obstacle (which does not keep right itself) the nudge goes to the
+    side the command's tangential part points to, where the goal lies, and to the right only
+    when the obstacle is dead ahead: against a right-hand nudge the goal's pull holds an
+    agent whose goal lies left of the obstacle at the point where the two balance. Keeps the
+    first solution where the nudged one drops a constraint it kept."""
     # in a conflict every multiplier is a flag; the order must not depend on the input's
     k = min((j for j in range(len(lam)) if lam[j] > 0.0),
             key=lambda j: (hs.shares[j], -lam[j]), default=0)
-    right = _right_of([-a for a in hs.normals[k]])  # toward the constraining neighbour
+    side = _goal_side(start, hs.normals[k]) if k >= hs.n_agents else None
+    # right: toward the constraining neighbour
+    right = side if side is not None else _right_of([-a for a in hs.normals[k]])
     nudged = [start[i] + deflect * corr * right[i] for i in range(len(start))]
     u2, lam2, kept2 = _solve(nudged, hs.normals, hs.bounds, hs.shares)
     if kept2 or not kept:
@@ -317,11 +536,18 @@ def _deflected(start: Vec, hs: _HalfSpaces, u: list[float], lam: list[float], ke
 
 
 def filter_accel(u_nom: Vec, p: Vec, v: Vec, others_p: Sequence[Vec],
-                 others_v: Sequence[Vec], prm: SafetyParams) -> SafetyResult:
+                 others_v: Sequence[Vec], prm: SafetyParams,
+                 obstacles: Sequence[Obstacle] = ()) -> SafetyResult:
     """The filtered command of one agent at (p, v) (d,) given its neighbours' positions and
-    velocities (lists of (d,)); neighbours beyond ``range_m`` are ignored. Returns ``u_nom``
-    itself (``active`` False) when no constraint binds."""
+    velocities (lists of (d,)) and the obstacles (vehicles that do not avoid, whose whole
+    barrier is this agent's); neighbours beyond ``range_m`` are ignored. Returns ``u_nom``
+    itself (``active`` False) when no constraint binds. ``SafetyResult.closest`` indexes
+    ``others_p`` and then ``obstacles``."""
     hs = _half_spaces(u_nom, p, v, others_p, others_v, prm)
+    if obstacles:
+        _add_obstacles(hs, u_nom, p, v, len(others_p), obstacles, prm)
+    else:
+        hs.n_agents = len(hs.normals)
     u0 = tuple(float(a) for a in u_nom)
     if not hs.violated:
         return SafetyResult(u0, False, 0.0, hs.closest_m, hs.closest)

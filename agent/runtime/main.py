@@ -244,7 +244,7 @@ class Agent:
         for kind, agent, up in inbox.tokens():
             if kind == "alive" and not up:
                 self.swapper.forget(agent)
-                if core.park(agent):  # its vehicle stays an obstacle where it was
+                if core.park(agent, now_us):  # its vehicle stays an obstacle
                     self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
             if (change := self.presence.token(kind, agent, up)) is not None:
                 core.slots.set_present(agent - 1, change[1])

@@ -72,7 +72,9 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
     me = tuple(float(x) for x in core.scenario.goals[0])
     ahead = (me[0] + 0.3, me[1])
     assert core.on_estimate(dataclasses.replace(_est(2, now), p=ahead), now)
-    assert core.park(2) and 2 not in core.latest and core.parked == {2: ahead}  # at rest
+    assert core.park(2, now) and 2 not in core.latest
+    stop = core.parked[2].stop  # at rest: it stays where it hovers
+    assert stop.p == ahead and stop.end == ahead
     res = core.tick(now + 10_000_000, me, (2.0, 0.0))  # flying at it at 2 m/s, 10 s later
     assert res.safety_active and res.closest_agent == 2 and res.u[0] < 0.0
     assert not core.park(2)
@@ -81,23 +83,35 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
     assert core.parked == {}
 
 
-def test_a_dead_vehicle_without_a_known_command_is_parked_where_its_velocity_takes_it():
-    """A sender that broadcasts no ``u`` (another client): p + v T, T = COM_OF_LOSS_T."""
+def _stop_of(core: FollowerCore, agent: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    stop = core.parked[agent].stop
+    assert stop.end is not None
+    return stop.p, stop.end
+
+
+def test_a_dead_vehicle_without_a_known_command_brakes_along_its_velocity():
+    """A sender that broadcasts no ``u`` (another client), seen dead 10 ms after its last
+    sample: it flies on at v until COM_OF_LOSS_T after its last setpoint (1 s, the
+    commander's 50 Hz check and that 10 ms uncertain), then its hold's position loop
+    (k_p 1, k_v 3) overshoots by 0.233 s x v: the stop segment covers all of it."""
     import dataclasses
     core = _core()
     now = 1_000_000_000
     me = tuple(float(x) for x in core.scenario.goals[0])
-    assert core.on_estimate(dataclasses.replace(_est(2, now), p=(me[0] + 0.51, me[1]),
+    x0 = me[0] + 0.51
+    assert core.on_estimate(dataclasses.replace(_est(2, now), p=(x0, me[1]),
                                                 v=(1.0, 0.0)), now)
-    core.park(2)
-    (x, y), = core.parked.values()
-    assert abs(x - (me[0] + 0.51 + 1.0)) < 1e-6 and abs(y - me[1]) < 1e-9
+    core.park(2, now + 10_000)
+    (ax, ay), (bx, by) = _stop_of(core, 2)
+    # p, v measured one period (10 ms) before the stamp
+    assert abs(ax - (x0 + 0.97)) < 1e-6 and abs(ay - me[1]) < 1e-9  # the earliest detection
+    assert abs(bx - (x0 + 1.0 + 0.01 + 0.03 + 0.01 + 0.2331)) < 1e-3 and abs(by - me[1]) < 1e-9
 
 
 def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_its_velocity():
     """Its last broadcast says it commands (0, -3) m/s^2 (a commit just turned it), while its
     velocities still show (+2, 0) m/s^2: the commanded one is what its vehicle flies for
-    COM_OF_LOSS_T, so it is parked at p + v + u / 2; a command above the tilt limit is
+    COM_OF_LOSS_T, so it stops beyond p + v + u / 2; a command above the tilt limit is
     capped."""
     import dataclasses
     core = _core()
@@ -107,14 +121,18 @@ def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_it
     second = dataclasses.replace(_est(2, now + 10_000), p=(me[0] + 0.51, me[1]), v=(1.0, 0.0),
                                  u=(0.0, -3.0))
     assert core.on_estimate(first, now) and core.on_estimate(second, now + 10_000)
-    core.park(2)
-    (x, y), = core.parked.values()
-    assert abs(x - (me[0] + 0.51 + 1.0)) < 1e-6 and abs(y - (me[1] - 1.5)) < 1e-6
+    core.park(2, now + 10_000)
+    lost = core.parked[2]
+    (ax, ay), (bx, by) = _stop_of(core, 2)
+    t_max = 0.01 + 1.0 + 0.03  # measured 10 ms before the stamp, the latest detection
+    assert abs(bx - (me[0] + 0.51 + t_max + lost.reach_s)) < 1e-6
+    assert abs(by - (me[1] - 1.5 * t_max * t_max - 3.0 * t_max * lost.reach_s)) < 1e-6
+    assert ay < me[1] - 1.3  # the turn it commanded, not the straight line of its velocities
     third = dataclasses.replace(_est(3, now + 10_000), p=(me[0], me[1] + 0.5), v=(0.0, 0.0),
                                 u=(0.0, 50.0))
     assert core.on_estimate(third, now + 10_000)
-    core.park(3)
-    assert abs(core.parked[3][1] - (me[1] + 0.5 + 0.5 * core.PARK_MAX_ACCEL)) < 1e-6
+    core.park(3, now + 10_000)
+    assert abs(core.parked[3].u[1] - core.PARK_MAX_ACCEL) < 1e-9
 
 
 def _claiming(agent: int, slot: int, epoch: int, t_us: int) -> Estimate:
