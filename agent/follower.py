@@ -345,7 +345,8 @@ class FollowerCore:
             acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
         t0_s = (m.t_us - self._h_us) * 1e-6  # p, v were measured one period before the stamp
         return LostVehicle(tuple(m.p), tuple(m.v), tuple(acc), t0_s,
-                           max(lost_us * 1e-6, t0_s), loss_timeout_s=self.PARK_DRIFT_S)
+                           max(lost_us * 1e-6, t0_s), loss_timeout_s=self.PARK_DRIFT_S,
+                           lag_s=self.scenario.safety.response_lag_s)
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
         if len(msg.p) != self._dim:
