@@ -22,6 +22,7 @@ namespaces (deleting a namespace deletes its veth ends) — even when the case f
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import selectors
 import signal
@@ -41,8 +42,9 @@ from gscommon.errors import GoalswapError
 
 if TYPE_CHECKING:
     from ground.faults.harness import CaseResult
+    from ground.faults.invariants import Fault, Timeline
 
-__all__ = ["Partition", "UdpRelay", "netns_unavailable", "run_partition_case"]
+__all__ = ["Partition", "UdpRelay", "netns_unavailable", "rejoined", "run_partition_case"]
 
 
 class UdpRelay:
@@ -259,6 +261,22 @@ PARTITION_AFTER_S = 10.0  # flown after healing: settle time + reconvergence (bo
 # while split: side A has no leader-linked slot after the first exchanges, side B no leader)
 
 
+def rejoined(tl: Timeline, fault: Fault, far_side: Sequence[int]) -> Fault:
+    """``fault`` ending when the two sides hear each other again rather than at link-up:
+    the first telemetry sample of a ``far_side`` agent the recorder (a client of router A)
+    receives after the link came up. The routers reconnect only after their own retry
+    (measured: 1.6 s after link-up), and the protocol's settle time (ack timeout + lock
+    TTL) counts from when its messages can cross again: a claim made on each side while
+    split cannot be resolved before. Without such a sample (the sides never reconnected)
+    the fault ends at link-up, and the checks say what that left."""
+    firsts = [c.t_s for a in far_side for c in tl.claims.get(a, ()) if c.t_s > fault.t1_s]
+    if not firsts:
+        return fault
+    back = min(firsts)
+    return dataclasses.replace(fault, t1_s=back, name=f"{fault.name}, sides rejoined "
+                                                     f"{back - fault.t1_s:.2f} s after link-up")
+
+
 def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1, 2),
                        side_b: Sequence[int] = (3, 4, 5), at_s: float = PARTITION_AT_S,
                        down_s: float = PARTITION_DOWN_S,
@@ -315,8 +333,9 @@ def run_partition_case(work_dir: Path, scenario: str, side_a: Sequence[int] = (1
     if fault is not None:
         try:
             rec = load_recording(rec_path)
-            verdict = check(timeline_from_recording(rec, sc),
-                            on_recording_clock(fault, tap.seen.offset_s, rec),
+            tl = timeline_from_recording(rec, sc)
+            verdict = check(tl, rejoined(tl, on_recording_clock(fault, tap.seen.offset_s, rec),
+                                         side_b),
                             params_for(sc, {}))
             problems += verdict.problems
         except (OSError, ValueError, GoalswapError) as exc:

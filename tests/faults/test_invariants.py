@@ -333,3 +333,32 @@ def test_a_committed_exchange_seen_one_telemetry_period_late_is_no_double_hold()
     tl.claims[3] = [c if c.t_s < 5.5 else _tel(3, c.t_s, 1, 1) for c in clean().claims[3]]
     assert any(x.startswith("(a) slot 3 held by agents [2, 3] at t = 5.0")
                for x in check(tl, FAULT, P).problems)
+
+
+def test_a_partitions_settle_time_counts_from_when_the_sides_hear_each_other_again():
+    """Link up at t = 5, but the routers reconnect 1.6 s later: agent 3's (the far side's)
+    telemetry reaches the recorder again only then. A double hold of slot 2 from 6.9 to
+    7.4 s (resolved within the protocol's settle time of the reconnection, as in the
+    campaign) is not counted; the same double hold 2.5 s after the reconnection is."""
+    from ground.faults.netns import rejoined
+
+    def split(conflict_from: float) -> Timeline:
+        tl = clean()
+        tl.claims[3] = [c for c in tl.claims[3] if not 3.0 < c.t_s < 6.6]
+        tl.claims[3] = [_tel(3, c.t_s, 1) if conflict_from <= c.t_s < conflict_from + 0.5
+                        else c for c in tl.claims[3]]
+        return tl
+
+    link = Fault("partition [1, 2] | [3] for 2 s", 3.0, 5.0)
+    tl = split(6.9)
+    f = rejoined(tl, link, (3,))
+    assert f.t1_s == pytest.approx(6.6) and "rejoined 1.60 s after link-up" in f.name
+    assert check(tl, f, P).ok
+    assert not check(tl, link, P).ok  # counted from link-up the double hold would fail (a)
+    late = split(6.6 + P.settle_s + 0.4)
+    assert any(p.startswith("(a) slot 2 held by agents [2, 3]")
+               for p in check(late, rejoined(late, link, (3,)), P).problems)
+    # the sides never reconnected: the fault ends at link-up
+    cut = clean()
+    cut.claims[3] = [c for c in cut.claims[3] if c.t_s <= 3.0]
+    assert rejoined(cut, link, (3,)) == link
