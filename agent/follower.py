@@ -163,7 +163,7 @@ class FollowerCore:
         self._disagree_m = 0.0  # and the disagreement of its samples with our estimate
         # agent -> the predicted motion of the vehicle of a follower whose process went
         # (park()): it flies on, then PX4's offboard-loss failsafe brakes it into a hold
-        self.parked: dict[int, LostVehicle] = {}
+        self.parked: dict[int, tuple[LostVehicle, ...]] = {}
         # agent -> receive time [us] of the first of its own broadcasts that contradicts the
         # claim our view holds for it (see _learn_claim)
         self._contra_us: dict[int, int] = {}
@@ -321,25 +321,38 @@ class FollowerCore:
         smp = self.latest.pop(agent, None)
         if smp is None:
             return False
-        if self._beyond.get(agent, -1) <= smp.msg.t_us:  # not known to have left our range
-            self.parked[agent] = self._drift(smp.msg, smp.rx_us if now_us is None
-                                             else max(now_us, smp.rx_us))
+        if self._beyond.get(agent, -1) > smp.msg.t_us:  # known to have left our range
+            return True
+        m = smp.msg
+        lost_us = smp.rx_us if now_us is None else max(now_us, smp.rx_us)
+        paths = [self._drift(m, lost_us, m.u)]
+        # a decision taught our view a slot it had not broadcast yet (a COMMIT in its last
+        # tick; measured: killed on its commit, its vehicle flew eq. (7) to the new goal past
+        # a neighbour at 0.11 m while the broadcast command pointed elsewhere): its eq. (7)
+        # command for that slot, from its last p, v and leader estimate, is a second path
+        claim = self.slots.claim(agent - 1)
+        if claim is not None and claim[0] != m.slot and len(m.est) == 3 * self._dim:
+            u_new, _, _ = scalar.backstepping(m.p, m.v, m.est, self._goals[claim[0]],
+                                              self._k1, self._k2, self._dim)
+            paths.append(self._drift(m, lost_us, tuple(u_new)))
+        self.parked[agent] = tuple(paths)
         return True
 
-    def _drift(self, m: Estimate, lost_us: int) -> LostVehicle:
+    def _drift(self, m: Estimate, lost_us: int, u: Sequence[float]) -> LostVehicle:
         """The dead vehicle's predicted motion: it flies its last (acceleration) setpoint
         until it detects the offboard loss (COM_OF_LOSS_T, 1 s after the last setpoint,
         which came between the sample's measurement and ``lost_us``), then brakes into a
         loiter at the position of the detection, overshooting it along its velocity
-        (:class:`agent.core.safety.LostVehicle`). The acceleration is the one its last
-        broadcast says it commanded (``Estimate.u``; none known: 0), capped at the lateral
+        (:class:`agent.core.safety.LostVehicle`). The acceleration ``u`` is the one its last
+        broadcast says it commanded (``Estimate.u``; none known: 0) or the one eq. (7) gives
+        it for a slot our view learnt from a decision (park), capped at the lateral
         limit of a quadrotor tilted 30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m
         short at mission start (a vehicle accelerating at ~2 m/s^2), and the velocity
         difference of the last two samples missed a command that changed in the last tick
         (a commit); a refill touched the vehicle in both cases; and a point at the detection
         position missed the braking overshoot (0.23 s x the speed: 0.35 m at 1.5 m/s, a
         refill touched it returning from there, 0.02 m)."""
-        acc = list(m.u) if len(m.u) == len(m.p) else [0.0] * len(m.p)
+        acc = list(u) if len(u) == len(m.p) else [0.0] * len(m.p)
         norm = math.sqrt(sum(a * a for a in acc))
         if norm > self.PARK_MAX_ACCEL:
             acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
@@ -558,10 +571,11 @@ class FollowerCore:
         obs: list[Obstacle] = []
         if self.parked:
             t_s = now_us * 1e-6
-            for agent, lost in self.parked.items():
-                for ob in lost.obstacles(t_s):
-                    obs.append(ob)
-                    ob_ids.append(agent)
+            for agent, paths in self.parked.items():
+                for lost in paths:
+                    for ob in lost.obstacles(t_s):
+                        obs.append(ob)
+                        ob_ids.append(agent)
         if not ps and not obs:
             return u, False, 0.0, math.inf, 0
         res = filter_accel(u, p, v, ps, vs, prm, obs)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from agent.follower import FollowerCore
 from gscommon.scenario import load_scenario
 from gscommon.wire import Estimate, LeaderState
@@ -73,7 +75,7 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
     ahead = (me[0] + 0.3, me[1])
     assert core.on_estimate(dataclasses.replace(_est(2, now), p=ahead), now)
     assert core.park(2, now) and 2 not in core.latest
-    stop = core.parked[2].stop  # at rest: it stays where it hovers
+    stop = core.parked[2][0].stop  # at rest: it stays where it hovers
     assert stop.p == ahead and stop.end == ahead
     res = core.tick(now + 10_000_000, me, (2.0, 0.0))  # flying at it at 2 m/s, 10 s later
     assert res.safety_active and res.closest_agent == 2 and res.u[0] < 0.0
@@ -84,7 +86,7 @@ def test_a_dead_neighbours_vehicle_stays_an_obstacle_where_it_hovers():
 
 
 def _stop_of(core: FollowerCore, agent: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    stop = core.parked[agent].stop
+    stop = core.parked[agent][0].stop
     assert stop.end is not None
     return stop.p, stop.end
 
@@ -122,7 +124,7 @@ def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_it
                                  u=(0.0, -3.0))
     assert core.on_estimate(first, now) and core.on_estimate(second, now + 10_000)
     core.park(2, now + 10_000)
-    lost = core.parked[2]
+    lost = core.parked[2][0]
     (ax, ay), (bx, by) = _stop_of(core, 2)
     t_max = 0.01 + 1.0 + 0.03  # measured 10 ms before the stamp, the latest detection
     assert abs(bx - (me[0] + 0.51 + t_max + lost.reach_s)) < 1e-6
@@ -132,7 +134,7 @@ def test_the_commanded_acceleration_predicts_a_dead_vehicles_stop_better_than_it
                                 u=(0.0, 50.0))
     assert core.on_estimate(third, now + 10_000)
     core.park(3, now + 10_000)
-    assert abs(core.parked[3].u[1] - core.PARK_MAX_ACCEL) < 1e-9
+    assert abs(core.parked[3][0].u[1] - core.PARK_MAX_ACCEL) < 1e-9
 
 
 def _claiming(agent: int, slot: int, epoch: int, t_us: int) -> Estimate:
@@ -178,3 +180,30 @@ def test_a_decision_the_agent_adopts_is_kept():
         t += 10_000
         core.on_estimate(_claiming(2, 2 if k < 5 else 4, 3 if k < 5 else 4, t), t)
     assert core.slots.claim(1) == (4, 4) and core.faults["claim_restored"] == 0
+
+
+def test_a_commit_the_dead_agent_did_not_broadcast_gives_its_vehicle_a_second_path():
+    """Our view learnt from the COMMIT that agent 2 moved to slot 5 (epoch 1), but its last
+    broadcast still names slot 2 and the command for it: it may have flown eq. (7) to slot
+    5's goal in its last tick. Both paths are kept: the broadcast command's and the one eq.
+    (7) gives from its last p, v and leader estimate for slot 5 (here toward -y)."""
+    import dataclasses
+    core = _core()
+    now = 1_000_000_000
+    goals = core.scenario.goals
+    p = tuple(float(x) for x in goals[1])  # on slot 2's goal, at rest, leader at 0
+    last = dataclasses.replace(_est(2, now), p=p, u=(0.0, 0.0))
+    assert core.on_estimate(last, now)
+    core.slots.learn(1, 4, 1)  # the decision: agent 2 -> slot 5
+    core.park(2, now + 10_000)
+    same, moved = core.parked[2]
+    assert same.u == (0.0, 0.0)
+    # at rest with a zero estimate eq. (7) is u = -(1 + k1 k2) e1, e1 = p - goal (k1 0.5, k2 1)
+    want = [-(p[k] - goals[4][k]) * (1.0 + 0.5) for k in range(2)]
+    np.testing.assert_allclose(moved.u, want, atol=1e-9)
+    assert moved.u[1] < -2.0
+    # without a decision only the broadcast one
+    core2 = _core()
+    assert core2.on_estimate(last, now)
+    core2.park(2, now + 10_000)
+    assert len(core2.parked[2]) == 1
