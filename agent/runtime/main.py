@@ -243,9 +243,11 @@ class Agent:
         inbox, core = self.inbox, self.core
         for kind, agent, up in inbox.tokens():
             if kind == "alive" and not up:
-                self.swapper.forget(agent)
+                # park first: it reads the claim our view holds (a commit the agent had not
+                # broadcast yet, FollowerCore.park) before forget drops it
                 if core.park(agent, now_us):  # its vehicle stays an obstacle
                     self._event(EventKind.NEIGHBOUR_LEFT, agent=agent)
+                self.swapper.forget(agent)
             if (change := self.presence.token(kind, agent, up)) is not None:
                 core.slots.set_present(agent - 1, change[1])
                 self._event(EventKind.NEIGHBOUR_PRESENT if change[1]
