@@ -191,10 +191,14 @@ def cases() -> list[CaseSpec]:
     imp = "--impair=seed=7,"
     return [
         CaseSpec("kill_idle", kill_idle),
+        # 14 s: the dead vehicle 1 stops near slot 1's goal at t ~ 0.2 s, and slot 3's goal
+        # passes within min_separation_m of it at t ~ 7.5 s (the leader flies +x at 0.2
+        # m/s): its survivor must go round and is back within 0.1 m ~2 s after the goal
+        # clears it, at the edge of a 10 s mission's last second (docs/faults.md)
         CaseSpec("kill_mid_prepare", kill_mid_prepare, describe=txn_outcome,
-                 before_mission=_arm("swap_initiate"), retries=2),
+                 before_mission=_arm("swap_initiate"), retries=2, duration_s=14.0),
         CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome,
-                 before_mission=_arm("swap"), retries=2),
+                 before_mission=_arm("swap"), retries=2, duration_s=14.0),
         CaseSpec("kill_restart", kill_and_restart, duration_s=14.0),
         CaseSpec("kill_leader_linked", kill_leader_linked, extra=killed_in_slot_1,
                  before_mission=arm_leader_linked_kill),
