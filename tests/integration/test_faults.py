@@ -25,20 +25,11 @@ pytestmark = pytest.mark.faults
 
 
 # Open problems the campaign shows (docs/faults.md, "Open"): reported, not hidden — a case
-# listed here still runs, prints its figures and counts as XPASS when it passes.
-_DEAD_VEHICLE = ("a vehicle whose follower dies flies on its last acceleration setpoint for "
-                 "COM_OF_LOSS_T (1 s), then brakes into a loiter; its neighbours park it "
-                 "where that setpoint (Estimate.u) takes it, but not along the braking "
-                 "overshoot, so a neighbour flying there in the next second can come closer "
-                 "than min_separation_m to it (docs/faults.md, Open)")
-_PINNED = ("the formation flies on over the dead vehicle's loiter point; a survivor whose "
-           "goal passes over it is held behind it by the collision filter, which does not "
-           "steer around a static obstacle dead ahead, and ends up to 0.6 m off its goal "
-           "(docs/faults.md, Open)")
-KNOWN_OPEN = {
-    "kill_mid_prepare": _DEAD_VEHICLE,
-    "kill_after_commit": _DEAD_VEHICLE + "; or " + _PINNED,
-}
+# listed here still runs, prints its figures and counts as XPASS when it passes. The two
+# kills in an exchange left it on the faults branch (dead vehicles predicted along their
+# braking path, 2026-12-24: 8/8 runs at 14 s passed, none closer than 0.229 m to the dead
+# vehicle; docs/faults.md, "Dead vehicles").
+KNOWN_OPEN: dict[str, str] = {}
 
 
 def _param(name: str) -> object:
@@ -59,7 +50,9 @@ def test_fault_case(name: str, tmp_path: Path) -> None:
 
 @pytest.mark.xfail(reason="after healing, a follower may be left without a leader path that "
                           "no move restores (a beaten claim it cannot hear the winner of, or "
-                          "turn-taking that outlasts the 10 s flown after healing)",
+                          "turn-taking that outlasts the 10 s flown after healing); settle now "
+                          "counts from the sides' reconnection, which passed the one run since "
+                          "(docs/faults.md): too few runs to call it fixed",
                    strict=False)
 def test_partition_that_heals(tmp_path: Path) -> None:
     why = netns_unavailable()
