@@ -335,8 +335,52 @@ class FollowerCore:
             u_new, _, _ = scalar.backstepping(m.p, m.v, m.est, self._goals[claim[0]],
                                               self._k1, self._k2, self._dim)
             paths.append(self._drift(m, lost_us, tuple(u_new)))
+        if lost_us - m.t_us > 2 * self._h_us:  # it flew on after this sample (a beacon)
+            for slot in {m.slot, claim[0] if claim is not None else m.slot}:
+                paths.append(self._closed_loop(m, lost_us, slot))
         self.parked[agent] = tuple(paths)
         return True
+
+    def _closed_loop(self, m: Estimate, lost_us: int, slot: int) -> LostVehicle:
+        """The dead agent flown from its sample to ``lost_us`` as it would have flown itself:
+        eq. (7) toward ``slot``'s goal every period from its p, v and leader estimate (the
+        estimate propagated at its own v_hat, u_hat; zero command before the mission clock
+        ran), its last command then held for COM_OF_LOSS_T. Measured: a neighbour that hears
+        it only through its 20 Hz beacon held a sample from before the mission started, and
+        the vehicle, accelerating meanwhile, stopped 0.18 m from where that sample puts it
+        (a survivor came 0.173 m from it)."""
+        d, h_us = self._dim, self._h_us
+        h = h_us * 1e-6
+        p, v = list(m.p), list(m.v)
+        x = list(m.est) if len(m.est) == 3 * d else [0.0] * (3 * d)
+        goal = self._goals[slot]
+        ld = self.leader
+        t_us = m.t_us - h_us
+        u = [0.0] * d
+        while t_us < lost_us:
+            tm_us = ld.t_us + (t_us - ld.stamp_us) if ld is not None else -1
+            if tm_us >= 0:
+                if tm_us < self.JOIN_LATE_S * 1e6:
+                    # the first second: its estimate (eq. 2, gains ~100 /s) converges to the
+                    # leader's from the initial one; the plan is that leader
+                    x = self._plan(tm_us * 1e-6)
+                u = list(scalar.backstepping(p, v, x, goal, self._k1, self._k2, d)[0])
+                norm = math.sqrt(sum(a * a for a in u))
+                if norm > self.PARK_MAX_ACCEL:
+                    u = [a * self.PARK_MAX_ACCEL / norm for a in u]
+                for k in range(d):
+                    x[k] += x[d + k] * h + 0.5 * x[2 * d + k] * h * h
+                    x[d + k] += x[2 * d + k] * h
+            else:
+                u = [0.0] * d
+            for k in range(d):
+                p[k] += v[k] * h + 0.5 * u[k] * h * h
+                v[k] += u[k] * h
+            t_us += h_us
+        t_s = t_us * 1e-6
+        return LostVehicle(tuple(p), tuple(v), tuple(u), t_s, t_s,
+                           loss_timeout_s=self.PARK_DRIFT_S,
+                           lag_s=self.scenario.safety.response_lag_s)
 
     def _drift(self, m: Estimate, lost_us: int, u: Sequence[float]) -> LostVehicle:
         """The dead vehicle's predicted motion: it flies its last (acceleration) setpoint
