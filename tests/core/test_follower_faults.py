@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -207,3 +208,41 @@ def test_a_commit_the_dead_agent_did_not_broadcast_gives_its_vehicle_a_second_pa
     assert core2.on_estimate(last, now)
     core2.park(2, now + 10_000)
     assert len(core2.parked[2]) == 1
+
+
+def test_a_dead_agent_heard_only_before_the_mission_start_is_flown_to_its_death():
+    """We hold only its beacon from 15 ms before the mission clock started (u = 0, at rest);
+    it died 120 ms into the mission, having flown eq. (7) from the start. Its vehicle, flown
+    the same way (the leader's plan as its estimate, 100 Hz) until the death, then on its
+    last command for COM_OF_LOSS_T (+10 ms), rests inside one of the obstacles kept for it;
+    the beacon alone puts it 0.1 m+ away (at its start)."""
+    from agent.core import scalar
+    from agent.core.leader import LeaderTrajectory
+    from agent.core.safety import _nearest_on
+    core = _core()
+    sc = core.scenario
+    start_us = 1_000_000_000  # wall time of mission t = 0
+    core.leader = LeaderState(0, start_us, True, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    p0 = (0.0, 0.63)
+    beacon = Estimate(2, 0, 0, start_us - 15_000, p0, (0.0, 0.0), (0.0,) * 6, (), None,
+                      (0.0, 0.0))
+    assert core.on_estimate(beacon, start_us - 15_000)
+    death_us = start_us + 120_000
+    core.park(2, death_us)
+    # the truth: eq. (7) to slot 1 at 100 Hz from t = 0 to the death, then held 1.01 s
+    plan = LeaderTrajectory.from_config(sc.leader)
+    p, v, u = np.array(p0), np.zeros(2), np.zeros(2)
+    for k in range(12):
+        x = np.asarray(plan.stacked(k * 0.01), dtype=float).ravel().tolist()
+        u = np.array(scalar.backstepping(p.tolist(), v.tolist(), x, sc.goals[0].tolist(),
+                                         0.5, 1.0, 2)[0])
+        p, v = p + v * 0.01 + 0.5 * u * 1e-4, v + u * 0.01
+    rest = p + v * 1.01 + 0.5 * u * 1.01 ** 2  # where the hold begins (the plant holds it)
+
+    def excess(lost) -> float:
+        q, _ = _nearest_on(lost.rest, tuple(rest))
+        return math.dist(q, rest) - lost.rest.radius_m
+
+    paths = core.parked[2]
+    assert min(excess(lv) for lv in paths) <= 0.0
+    assert excess(paths[0]) > 0.1  # the beacon's own prediction: at rest where it started
