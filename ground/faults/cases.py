@@ -200,8 +200,11 @@ def cases() -> list[CaseSpec]:
         CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome,
                  before_mission=_arm("swap"), retries=2, duration_s=14.0),
         CaseSpec("kill_restart", kill_and_restart, duration_s=14.0),
+        # 14 s too: killed at the mission start, vehicle 1 may have flown one eq. (7) command
+        # (then held for COM_OF_LOSS_T) or none; both hold points stay obstacles, and slot
+        # 3's goal passes the first at t ~ 7.5 s (docs/faults.md)
         CaseSpec("kill_leader_linked", kill_leader_linked, extra=killed_in_slot_1,
-                 before_mission=arm_leader_linked_kill),
+                 before_mission=arm_leader_linked_kill, duration_s=14.0),
         CaseSpec("sigstop_follower", stop_follower),
         CaseSpec("sigstop_router", stop_router),
         CaseSpec("restart_router", restart_router, duration_s=20.0),
