@@ -148,13 +148,18 @@ def test_resolve_latency_follows_the_options():
     assert resolve_latency("field", 2.0, 0.0) == (FIELD, 0.002)
 
 
+def _protocol_link(tmp_path, scenario: str, duration_s: float) -> dict:
+    """summary.json's ``link`` of a short ``goalswap sim --assignment protocol`` run."""
+    out = tmp_path / Path(scenario).stem
+    rc = goalswap(["sim", scenario, "--duration", str(duration_s), "--quiet", "--no-figures",
+                   "--assignment", "protocol", "--at-rest", "--out", str(out)])
+    assert rc == 0
+    return json.loads((out / "summary.json").read_text())["link"]
+
+
 def test_cli_protocol_run_says_which_latency_it_modelled(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
-    out = tmp_path / "lat"
-    rc = goalswap(["sim", "scenarios/pentagon.toml", "--duration", "0.5", "--quiet",
-                   "--no-figures", "--assignment", "protocol", "--at-rest", "--out", str(out)])
-    assert rc == 0
-    link = json.loads((out / "summary.json").read_text())["link"]
+    link = _protocol_link(tmp_path, "scenarios/pentagon.toml", 0.5)
     assert link["delay_ms"] == 0.0 and link["hops"] == FIELD_HOPS.to_dict()
     bad = tmp_path / "bad.json"
     bad.write_text("[]")
@@ -178,11 +183,7 @@ def test_the_field_model_is_the_one_measured_nearest_the_swarms_size():
 
 def test_example_2_s_protocol_sim_models_the_hops_measured_at_its_size(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
-    out = tmp_path / "s14"
-    rc = goalswap(["sim", "scenarios/sphere14.toml", "--duration", "0.2", "--quiet",
-                   "--no-figures", "--assignment", "protocol", "--at-rest", "--out", str(out)])
-    assert rc == 0
-    link = json.loads((out / "summary.json").read_text())["link"]
+    link = _protocol_link(tmp_path, "scenarios/sphere14.toml", 0.2)
     assert link["hops"] == FIELD_HOPS_14.to_dict()
 
 
