@@ -178,9 +178,11 @@ def arrow_quaternion(d: Sequence[float]) -> tuple[float, float, float, float]:
     w = 1.0 + u[0] if u[0] >= 0 else (u[1] * u[1] + u[2] * u[2]) / (1.0 - u[0])
     if w == 0.0:
         return (0.0, 0.0, 1.0, 0.0)
-    q = np.array([0.0, -u[2], u[1], w])  # (x̂ × u, 1 + x̂·u), normalised
-    q /= np.linalg.norm(q)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    q = (0.0, float(-u[2]), float(u[1]), float(w))  # (x̂ × u, 1 + x̂·u), normalised
+    # math.hypot scales before squaring: near -x every part can be subnormal (d = (-1, 0,
+    # 4e-161)), where squaring underflows and numpy's norm came out 0.07 % short
+    nq = math.hypot(*q)
+    return (q[0] / nq, q[1] / nq, q[2] / nq, q[3] / nq)
 
 
 def _finite(x: float | None) -> float | None:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
@@ -238,6 +238,7 @@ def test_the_channels_carry_the_sdks_schemas():
 
 @given(st.tuples(*[st.floats(-10, 10, allow_nan=False)] * 3).filter(
     lambda d: math.dist(d, (0, 0, 0)) > 1e-3))
+@example((-1.0, 0.0, 4.1016920203473655e-161))  # near -x, every part subnormal (found)
 def test_arrow_quaternion_turns_x_onto_the_direction(d):
     x, y, z, w = arrow_quaternion(d)
     assert math.isclose(x * x + y * y + z * z + w * w, 1.0, rel_tol=1e-9)
