@@ -12,8 +12,9 @@ Step order at t = s * dt (s = 0, 1, ...):
    ``InstantSchedule``, the field agent's schedule too) the assigner sees the states at
    t_k^- and may exchange slots (the idealised assigner swaps atomically);
 2. each agent computes u from its own p, v, estimate and goal (eq. 7), then runs it
-   through the collision-avoidance filter (agent/core/safety.py) against the true states
-   of the agents within R, when the scenario's ``[safety]`` is enabled;
+   through the collision-avoidance filter (agent/core/safety.py, ground/sim/collision.py)
+   against the true states of the agents within R, when the scenario's ``[safety]`` is
+   enabled;
 3. the plant advances by dt with u held (double integrator exactly, quadrotor in physics
    sub-steps);
 4. each estimator advances by dt (exact ZOH, see agent/core/estimator.py) with its drive
@@ -51,17 +52,11 @@ from agent.core.auction import (
 from agent.core.control import backstepping, lyapunov_v
 from agent.core.estimator import LeaderEstimator, propagate
 from agent.core.leader import LeaderTrajectory
-from agent.core.safety import (
-    InterventionTracker,
-    SafetyParams,
-    binding_reach_m,
-    constraints_of,
-    filter_accel,
-    pair_constraints,
-)
+from agent.core.safety import SafetyParams
 from agent.core.slots import SlotGraph, SlotView
 from agent.core.swap_cycles import ideal_cycles
 from agent.core.swap_types import SwapConfig
+from ground.sim.collision import PairFilter
 from ground.sim.est_link import EstLink, EstLinkSpec
 from gscommon.errors import GoalswapError
 from gscommon.scenario import POLICIES, Scenario, cycle_len_of, policy_settings
@@ -282,105 +277,12 @@ class LockstepSim:
             self.criterion, max_swaps, a.min_gain, cycle_len_of(a, self.policy))
         on = scenario.safety.enabled if config.safety is None else config.safety
         self.safety = SafetyParams.from_scenario(scenario) if on else None
-        self._trackers: list[InterventionTracker] = []
+        self._pairs = PairFilter(self.safety, scenario.safety.min_separation_m,
+                                 self.DENSE_PAIRS_MAX_N)
 
     # above this many agents the simulator looks only at pairs within the binding reach
-    # (a k-d tree) instead of all N^2 pairs
+    # (a k-d tree) instead of all N^2 pairs (ground/sim/collision.py)
     DENSE_PAIRS_MAX_N = 150
-
-    def _filter(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray,
-                res: RunResult) -> tuple[np.ndarray, float]:
-        """(u filtered (n, d), closest pairwise distance); records the run's closest pair.
-        A vectorised pair check finds the agents whose command violates a barrier; only
-        those run the (scalar) QP, with every agent within R as a neighbour."""
-        prm = self.safety
-        n = p.shape[0]
-        if n < 2:
-            return u, math.inf
-        if n > self.DENSE_PAIRS_MAX_N:
-            return self._filter_sparse(t, p, v, u, res)
-        if prm is None:
-            diff = p[:, None, :] - p[None, :, :]
-            r = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-            np.fill_diagonal(r, np.inf)
-        else:
-            with np.errstate(invalid="ignore", divide="ignore"):
-                nrm, c, r = pair_constraints(p, v, prm)
-        k = int(np.argmin(r))
-        i, j = divmod(k, n)
-        closest = self._closest(float(r[i, j]), i, j, t, res)
-        if prm is None:
-            return u, closest
-        in_range = r <= prm.range_m
-        viol = in_range & (-np.einsum("ijk,ik->ij", nrm, u) > c)
-        need = np.flatnonzero(viol.any(axis=1)).tolist()
-        return self._solve(t, p, v, u, need, lambda a: np.flatnonzero(in_range[a])), closest
-
-    def _closest(self, d: float, i: int, j: int, t: float, res: RunResult) -> float:
-        if d < res.min_separation_m:
-            res.min_separation_m, res.min_separation_t_s = d, t
-            res.min_separation_pair = (min(i, j) + 1, max(i, j) + 1)
-        return d
-
-    def _filter_sparse(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray,
-                       res: RunResult) -> tuple[np.ndarray, float]:
-        """:meth:`_filter` for large swarms: pairs within the binding reach only."""
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(p)
-        dist, idx = tree.query(p, k=2)
-        a = int(np.argmin(dist[:, 1]))
-        other = int(idx[a, 1]) if int(idx[a, 1]) != a else int(idx[a, 0])  # coincident points
-        closest = self._closest(float(dist[a, 1]), a, other, t, res)
-        prm = self.safety
-        if prm is None:
-            return u, closest
-        reach = binding_reach_m(float(np.max(np.linalg.norm(v, axis=1))),
-                                float(np.max(np.linalg.norm(u, axis=1))), prm)
-        pairs = tree.query_pairs(min(reach, prm.range_m), output_type="ndarray")
-        if pairs.size == 0:
-            return self._solve(t, p, v, u, [], lambda a: np.empty(0, dtype=int)), closest
-        ii = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        jj = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            nrm, c, _ = constraints_of(p[ii] - p[jj], v[ii] - v[jj], prm)
-        viol = -np.einsum("mk,mk->m", nrm, u[ii]) > c
-        need = np.unique(ii[viol]).tolist()
-        return self._solve(t, p, v, u, need,
-                           lambda a: np.asarray(tree.query_ball_point(p[a], prm.range_m))
-                           ), closest
-
-    def _solve(self, t: float, p: np.ndarray, v: np.ndarray, u: np.ndarray, need: list[int],
-               neighbours: Callable[[int], np.ndarray]) -> np.ndarray:
-        """The QP for the agents in ``need``; the intervention trackers for all."""
-        prm = self.safety
-        assert prm is not None
-        n = p.shape[0]
-        if not self._trackers:
-            self._trackers = [InterventionTracker() for _ in range(n)]
-        out = u
-        if need:
-            out = u.copy()
-            for a in need:
-                nb = [int(k) for k in neighbours(a) if k != a]
-                fr = filter_accel(u[a].tolist(), p[a].tolist(), v[a].tolist(),
-                                  p[nb].tolist(), v[nb].tolist(), prm)
-                out[a] = fr.u
-                self._trackers[a].update(t, fr.active, fr.closest_m, fr.correction_m_s2)
-        done = set(need)
-        for a, tr in enumerate(self._trackers):
-            if a not in done:
-                tr.update(t, False)
-        return out
-
-    def _safety_stats(self) -> dict[str, Any]:
-        if self.safety is None:
-            return {"enabled": False}
-        return {"enabled": True, "separation_m": self.sc.safety.min_separation_m,
-                "barrier_separation_m": self.safety.separation_m,
-                "interventions": sum(tr.count for tr in self._trackers),
-                "active_agent_s": sum(tr.active_time_s for tr in self._trackers),
-                "agents_intervening": sum(1 for tr in self._trackers if tr.count)}
 
     def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
         """Simulate the scenario; ``progress`` gets the fraction done at every percent."""
@@ -434,7 +336,8 @@ class LockstepSim:
             qstate = QuadrotorState.at_rest(p, v)
 
         a_cfg = sc.assignment
-        self._trackers = []
+        self._pairs = PairFilter(self.safety, sc.safety.min_separation_m,
+                                 self.DENSE_PAIRS_MAX_N)
         use_ga = cfg.assignment and a_cfg.enabled
         res = RunResult(name=self.name, seed=seed, policy=self.policy if use_ga else "none")
         if (use_ga and self.policy == "auction" and cfg.initial_slots is None
@@ -497,7 +400,7 @@ class LockstepSim:
         sc = self.sc
         out = backstepping(st.p, st.v, st.est, self.goals[st.view.slot_of], sc.control.k1,
                            sc.control.k2)
-        u, st.closest = self._filter(t, st.p, st.v, out.u, st.res)
+        u, st.closest = self._pairs.filter(t, st.p, st.v, out.u)
         if s in st.snap_steps:
             self._snapshot(st, st.snap_steps[s], "snapshot", x0, st.view)
         return u, lyapunov_v(out.e1, out.e2)
@@ -520,7 +423,7 @@ class LockstepSim:
         if s % st.sample_every == 0 or s == st.n_steps:
             res.t.append(round(t, 9))
             res.min_distance.append(st.closest if math.isfinite(st.closest) else -1.0)
-            res.filter_active.append(sum(1 for tr in self._trackers if tr.active))
+            res.filter_active.append(self._pairs.active())
             res.v.append(vv)
             res.sum_delta_sq.append(dsq)
             res.est_err.append(float(np.max(np.linalg.norm(st.est[:, 0] - x0[0], axis=1))))
@@ -570,7 +473,10 @@ class LockstepSim:
         res.final_slot_of = st.view.slot_of.tolist()
         res.integral_sum_delta_sq = st.int_delta
         res.integral_v = st.int_v
-        res.safety = self._safety_stats()
+        res.safety = self._pairs.stats()
+        pf = self._pairs
+        res.min_separation_m, res.min_separation_t_s = pf.closest_m, pf.closest_t_s
+        res.min_separation_pair = pf.closest_pair
         if st.link is not None:
             spec = st.link.spec
             res.est_link = {"delay_ms": spec.delay_s * 1e3, "jitter_ms": spec.jitter_s * 1e3,
