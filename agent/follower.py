@@ -49,7 +49,8 @@ import numpy as np
 from agent.core import scalar
 from agent.core.estimator import propagation_horizon_s
 from agent.core.leader import LeaderTrajectory
-from agent.core.safety import LostVehicle, Obstacle, SafetyParams, filter_accel
+from agent.core.lost_vehicle import LostVehicle
+from agent.core.safety import Obstacle, SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
 from agent.estimate_watch import EstimateWatch
 from gscommon.binding import max_ahead_us
@@ -387,7 +388,7 @@ class FollowerCore:
         until it detects the offboard loss (COM_OF_LOSS_T, 1 s after the last setpoint,
         which came between the sample's measurement and ``lost_us``), then brakes into a
         loiter at the position of the detection, overshooting it along its velocity
-        (:class:`agent.core.safety.LostVehicle`). The acceleration ``u`` is the one its last
+        (:class:`agent.core.lost_vehicle.LostVehicle`). The acceleration ``u`` is the one its last
         broadcast says it commanded (``Estimate.u``; none known: 0) or the one eq. (7) gives
         it for a slot our view learnt from a decision (park), capped at the lateral
         limit of a quadrotor tilted 30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m

@@ -9,15 +9,8 @@ import numpy as np
 import pytest
 
 from agent.core import scalar
-from agent.core.safety import (
-    LostVehicle,
-    Obstacle,
-    SafetyParams,
-    filter_accel,
-    hold_reach_s,
-    hold_settle_s,
-    obstacle_constraint,
-)
+from agent.core.lost_vehicle import LostVehicle, hold_reach_s, hold_settle_s
+from agent.core.safety import Obstacle, SafetyParams, filter_accel, obstacle_constraint
 from sim_plant.control import PositionGains, position_control
 
 # Example 1's filter: separation 0.2 + margin 0.031, alpha 12.5, the plant's 50 m/s^2
