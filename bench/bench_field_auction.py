@@ -43,7 +43,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.core.auction import assignment_costs, distributed_auction  # noqa: E402
-from agent.core.auction_agent import AuctionAgent, AuctionMsg, encode_auction  # noqa: E402
+from agent.core.auction_agent import AuctionAgent  # noqa: E402
+from agent.core.auction_wire import AuctionMsg, encode_auction  # noqa: E402
 from agent.core.leader import LeaderTrajectory  # noqa: E402
 from agent.core.slots import SlotGraph  # noqa: E402
 from gscommon.scenario import load_scenario  # noqa: E402

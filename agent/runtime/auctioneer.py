@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 
 from agent.core.auction import assignment_costs
-from agent.core.auction_agent import AuctionAgent, decode_auction, encode_auction
+from agent.core.auction_agent import AuctionAgent
+from agent.core.auction_wire import decode_auction, encode_auction
 from agent.core.leader import LeaderTrajectory
 from agent.core.slots import SlotGraph
 from agent.follower import FollowerCore

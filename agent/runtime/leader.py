@@ -32,7 +32,7 @@ from typing import Any
 
 import zenoh
 
-from agent.core.auction_agent import decode_auction
+from agent.core.auction_wire import decode_auction
 from agent.core.leader import LeaderTrajectory
 from agent.mission_clock import AUCTION_TIMEOUT_S, MissionClock, leader_sample
 from agent.runtime.endpoints import auction_key

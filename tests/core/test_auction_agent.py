@@ -17,14 +17,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import minimum_spanning_tree
 
 from agent.core.auction import apply_cycles
-from agent.core.auction_agent import (
-    AuctionAgent,
-    AuctionMsg,
-    Record,
-    claims_digest,
-    decode_auction,
-    encode_auction,
-)
+from agent.core.auction_agent import AuctionAgent, claims_digest
+from agent.core.auction_wire import AuctionMsg, Record, decode_auction, encode_auction
 from agent.core.slots import SlotGraph, SlotView
 from gscommon.wire import WireError
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from agent.core.auction_agent import decode_auction, encode_auction
+from agent.core.auction_wire import decode_auction, encode_auction
 from agent.core.leader import LeaderTrajectory
 from agent.follower import FollowerCore
 from agent.runtime.auctioneer import Auctioneer

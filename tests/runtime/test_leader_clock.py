@@ -107,7 +107,7 @@ def test_the_auction_gate_times_out_and_says_so():
 
 
 def test_the_leader_reads_each_followers_digest_from_its_own_key_only():
-    from agent.core.auction_agent import AuctionMsg, encode_auction
+    from agent.core.auction_wire import AuctionMsg, encode_auction
 
     with _LeaderIO(_Session(), Keys("t"), "ready", auction=(3, 2)) as io:
         c = MissionClock("ready", 3, auction_gate=True)
