@@ -65,6 +65,11 @@ __all__ = ["CLAIM_RESTORE_S", "FollowerCore", "NeighbourSample", "TickResult"]
 # missed its COMMIT learns it (late commit), so no transaction that can still resolve is undone
 CLAIM_RESTORE_S = 3.0
 CLAIM_RESTORE_US = int(CLAIM_RESTORE_S * 1e6)
+# leader_hops: the leader's samples count as heard for this long after the newest arrived,
+# a neighbour's hop count for this long after its sample arrived (ctl at the control rate,
+# beacons at 20 Hz: several periods of either)
+LEADER_HEARD_US = 500_000
+HOPS_FRESH_US = 250_000
 
 
 @dataclass
@@ -168,6 +173,7 @@ class FollowerCore:
         # agent -> receive time [us] of the first of its own broadcasts that contradicts the
         # claim our view holds for it (see _learn_claim)
         self._contra_us: dict[int, int] = {}
+        self._leader_rx_us: int | None = None  # arrival of the newest leader sample
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -417,7 +423,30 @@ class FollowerCore:
             self.faults["reordered"] += 1
             return False
         self.leader = msg
+        self._leader_rx_us = rx_us
         return True
+
+    def leader_hops(self, now_us: int) -> int:
+        """Hops from this agent to the leader through the control graph's estimates: 0 when
+        it holds a leader-linked slot and hears the leader; else one more than the smallest
+        count broadcast (``Estimate.hops``) by a control neighbour of its view whose fresh
+        sample it holds (those are the estimates eq. (2) runs on); -1 when there is none
+        or the count reaches n (a count that climbs with nothing under it: the anchor went,
+        as distance-vector routing's count to infinity). This is what a leader path means
+        for eq. (2), measured where the slot view can only guess: a view that missed a far
+        claim (a healed partition's refill of the leader-linked slot, which no agent in
+        range of this one made) sees a vacant slot where a holder flies; the neighbours'
+        counts show the path (docs/swap-protocol.md, "Partitions and the leader path")."""
+        rx = self._leader_rx_us
+        if self.leader_linked and rx is not None and now_us - rx <= LEADER_HEARD_US:
+            return 0
+        best = self._n
+        lim = now_us - HOPS_FRESH_US
+        for j in self.neighbours():
+            smp = self.latest.get(j)
+            if smp is not None and smp.rx_us >= lim and 0 <= smp.msg.hops < best - 1:
+                best = smp.msg.hops + 1
+        return best if best < self._n else -1
 
     # ------------------------------------------------------------------ tick
     def tick(self, now_us: int, p: np.ndarray | tuple[float, ...],
@@ -633,14 +662,16 @@ class FollowerCore:
                         lock: tuple[int, int] | None = None,
                         u: tuple[float, ...] = ()) -> tuple[Any, ...]:
         """The fields of :meth:`estimate_message`, in ``Estimate``'s order (for
-        ``gscommon.wire.encode_estimate``, which skips building the message)."""
+        ``gscommon.wire.encode_estimate``, which skips building the message); ``hops`` is
+        :meth:`leader_hops` now."""
         x = self._x
         # x refers to _x_us (about now + h after a tick); before the first tick, to now
         stamp = (self._x_us if self._x_us is not None else now_us) if x is not None else now_us
         pt = tuple(p.tolist()) if isinstance(p, np.ndarray) else tuple(map(float, p))
         vt = tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(map(float, v))
         return (self.agent_id, self.slot, self.epoch, stamp, pt, vt,
-                tuple(x) if x is not None else self._x0, hears, lock, u)
+                tuple(x) if x is not None else self._x0, hears, lock, u,
+                self.leader_hops(now_us))
 
     def estimate_message(self, now_us: int, p: np.ndarray | tuple[float, ...],
                          v: np.ndarray | tuple[float, ...], hears: tuple[int, ...] = (),

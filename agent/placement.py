@@ -20,8 +20,11 @@ States (:class:`gscommon.kinds.SlotState`):
 * ``out`` — no slot was vacant when it joined: it holds, reports ``no_vacant_slot`` once, and
   tries again every ``retry_s``.
 
-A follower flies the formation only while ``held`` *and* it has a leader path
-(:meth:`SlotView.leader_path`): without one eq. (2) has no reference and the formation would
+A follower flies the formation only while ``held`` *and* it has a leader path: its view
+connects its slot through held slots to a leader-linked one (:meth:`SlotView.leader_path`),
+or a control neighbour whose estimates it uses broadcasts a hop count to the leader
+(``hop_path``: agent/follower.py ``leader_hops``; a view that missed a far claim sees a vacant
+slot where a holder flies). Without either eq. (2) has no reference and the formation would
 drift, so it holds until a vacancy repair restores it. The ``ready/<id>`` token (what makes
 the other agents count this one as present) is held only while ``held`` or ``beaten``.
 """
@@ -81,11 +84,13 @@ class Placement:
         return out
 
     def update(self, t: float, slots: SlotView, *, vehicle_ready: bool, running: bool,
-               in_transaction: bool, cost: Callable[[int], float] | None = None) -> None:
+               in_transaction: bool, cost: Callable[[int], float] | None = None,
+               hop_path: bool = False) -> None:
         """Advance at time ``t`` [s]: ``vehicle_ready`` (the vehicle is in OFFBOARD),
         ``running`` (the mission clock runs), ``in_transaction`` (the swap protocol is
         inside a transaction: a partner's slot is briefly claimed by its initiator then),
-        ``cost(slot)`` (what taking a slot costs, for the join)."""
+        ``cost(slot)`` (what taking a slot costs, for the join), ``hop_path`` (the
+        neighbours' hop counts give a leader path, module doc)."""
         st = self.state
         if st is SlotState.JOINING:
             self._join(t, slots, vehicle_ready, running, cost)
@@ -101,15 +106,15 @@ class Placement:
             self._set(SlotState.HELD, slots,
                       how="moved" if slots.slot != self._beaten_on else "winner gone")
         if self.state is not SlotState.JOINING and running:
-            self._track_path(t, slots)
+            self._track_path(t, slots, hop_path)
         elif not running:  # before the mission the others' ready tokens come one by one
             self.leader_path, self._no_path_since = True, None
 
-    def _track_path(self, t: float, slots: SlotView) -> None:
+    def _track_path(self, t: float, slots: SlotView, hop_path: bool) -> None:
         key = (id(slots), slots.version)
         if key != self._path_key:  # every tick: search again only after a change
             self._path_key, self._path = key, slots.leader_path()
-        path = self._path
+        path = self._path or hop_path
         since = self._no_path_since
         if path:
             since = None

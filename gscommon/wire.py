@@ -19,7 +19,10 @@ row of the scenario's goals): this codec converts a slot, and nothing else does
 ``slot_state`` and ``leader_path`` (issue 10: whether the agent holds its slot and has a
 path to the leader); Estimate is at version 3 since it carries ``u``, the acceleration the
 agent commands (a vehicle whose agent dies flies on it until the offboard loss is detected:
-its neighbours predict where it stops from it).
+its neighbours predict where it stops from it). An Estimate may carry a 13th field,
+``hops`` (the agent's hop count to the leader, agent/follower.py ``leader_hops``), appended
+the way MAVLink 2 appends extension fields: a 12-field version-3 Estimate is still valid and
+decodes with ``hops`` -1 (unknown), so the version stays 3.
 
 Kinds:
   ``E`` Estimate  — agent's broadcast (``est/<cell>/<agent>``): what its neighbours need for
@@ -83,6 +86,9 @@ class Estimate:
     hears: tuple[AgentId, ...] = ()  # agent ids this agent hears (its comm neighbours)
     lock: tuple[AgentId, int] | None = None  # swap txn it is engaged in: (initiator id, seq)
     u: Vec = ()  # (d,) [m/s^2] the acceleration it commands its vehicle; () unknown
+    # control-graph hops to a leader-linked holder that hears the leader, through agents
+    # whose estimates it uses (0: it is that holder); -1 none known (agent/follower.py)
+    hops: int = -1
 
 
 @dataclass(frozen=True)
@@ -167,14 +173,15 @@ _INT = frozenset({int})
 
 def encode_estimate(agent: AgentId, slot: SlotIndex, epoch: int, t_us: int, p: Vec, v: Vec,
                     est: Vec, hears: tuple[AgentId, ...] = (),
-                    lock: tuple[AgentId, int] | None = None, u: Vec = ()) -> bytes:
+                    lock: tuple[AgentId, int] | None = None, u: Vec = (),
+                    hops: int = -1) -> bytes:
     """``encode(Estimate(agent, ...))`` without building the message: the same bytes (the
     agent's per-tick broadcast; tests/runtime/test_wire.py checks the equality)."""
     vals = (*p, *v, *est, *u)
     if frozenset(map(type, vals)) != _FLOAT or not math.isfinite(sum(vals)):
-        return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock, u))
+        return encode(Estimate(agent, slot, epoch, t_us, p, v, est, hears, lock, u, hops))
     body = [_E, "E", agent, slot_id(slot), epoch, t_us, list(p), list(v), list(est),
-            list(hears), list(lock) if lock is not None else None, list(u)]
+            list(hears), list(lock) if lock is not None else None, list(u), hops]
     try:
         out = _PACK32.pack(body)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -190,7 +197,8 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Estimate):
         body: list[Any] = [_E, "E", msg.agent, slot_id(msg.slot), msg.epoch, msg.t_us,
                            _vec(msg.p), _vec(msg.v), _vec(msg.est), list(msg.hears),
-                           list(msg.lock) if msg.lock is not None else None, _vec(msg.u)]
+                           list(msg.lock) if msg.lock is not None else None, _vec(msg.u),
+                           msg.hops]
         _check_finite(msg.p + msg.v + msg.est + tuple(msg.u), "Estimate")
     elif isinstance(msg, LeaderState):
         _check_finite(msg.p + msg.v + msg.u, "LeaderState")
@@ -303,7 +311,7 @@ def _arity(body: list[Any], n: int, kind: str) -> None:
         raise WireError(f"{kind}: expected {n} fields, found {len(body)}")
 
 
-_ESTIMATE_HEAD = bytes((0x9c, _E)) + b"\xa1E"  # fixarray(12), version, "E"
+_ESTIMATE_HEAD = bytes((0x9d, _E)) + b"\xa1E"  # fixarray(13), version, "E"
 _LEADER_HEAD = bytes((0x98, _L)) + b"\xa1L"  # fixarray(8), version, "L"
 _new = object.__new__
 
@@ -315,9 +323,11 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
         body = msgpack.unpackb(buf, use_list=False)
     except Exception:  # noqa: BLE001 - the general path reports it
         return None
-    if type(body) is not tuple or len(body) != 12:
+    if type(body) is not tuple or len(body) != 13:
         return None
-    _, _, agent, slot, epoch, t_us, p, v, est, hears, lock, u = body
+    _, _, agent, slot, epoch, t_us, p, v, est, hears, lock, u, hops = body
+    if type(hops) is not int or not -1 <= hops <= _MAX_ID:
+        return None
     if (frozenset(map(type, (agent, slot, epoch, t_us))) != _INT
             or not (1 <= agent <= _MAX_ID and 1 <= slot <= _MAX_ID and 0 <= epoch <= 2**63
                     and 0 <= t_us <= 2**63)):
@@ -345,7 +355,7 @@ def _fast_estimate(buf: bytes) -> Estimate | None:
     # of the whole validation above); filling __dict__ gives the identical object
     msg: Estimate = _new(Estimate)
     msg.__dict__.update(agent=agent, slot=slot_index(slot), epoch=epoch, t_us=t_us, p=p, v=v,
-                        est=est, hears=hears, lock=lock, u=u)
+                        est=est, hears=hears, lock=lock, u=u, hops=hops)
     return msg
 
 
@@ -421,7 +431,8 @@ def _decode_general(buf: bytes | bytearray | memoryview) -> Message:
 
 
 def _estimate(body: list[Any]) -> Estimate:
-    _arity(body, 12, "Estimate")
+    if len(body) not in (12, 13):  # 12: without hops (module doc)
+        raise WireError(f"Estimate: expected 12 or 13 fields, found {len(body)}")
     p = _fvec(body[6], "Estimate.p", (2, 3))
     v = _fvec(body[7], "Estimate.v", (len(p),))
     est = _fvec(body[8], "Estimate.est", (3 * len(p),))
@@ -435,7 +446,8 @@ def _estimate(body: list[Any]) -> Estimate:
     return Estimate(_agent(body[2], "Estimate.agent"),
                     slot_index(_int(body[3], "Estimate.slot", 1, _MAX_ID)),
                     _int(body[4], "Estimate.epoch", 0), _int(body[5], "Estimate.t_us", 0),
-                    p, v, est, _ids(body[9], "Estimate.hears"), lock, u)
+                    p, v, est, _ids(body[9], "Estimate.hears"), lock, u,
+                    _int(body[12], "Estimate.hops", -1, _MAX_ID) if len(body) == 13 else -1)
 
 
 def _leader_state(body: list[Any]) -> LeaderState:

@@ -336,7 +336,8 @@ class Agent:
         pl.update(t, core.slots, vehicle_ready=self.sup.state is OffboardState.OFFBOARD,
                   running=ld is not None and ld.running,
                   in_transaction=self.swapper.sm.phase is not Phase.IDLE,
-                  cost=self._slot_cost if ld is not None else None)
+                  cost=self._slot_cost if ld is not None else None,
+                  hop_path=core.leader_hops(_now_us()) >= 0)
         if pl.has_events:
             for kind, data in pl.take_events():
                 self._event(kind, **data)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import random
 
@@ -48,21 +49,21 @@ def test_round_trip(msg):
 
 def test_literal_bytes_of_a_2d_estimate():
     """Version 3, agent id 1, slot id 1 (the message's 0-based slot index 0), epoch 0, no
-    commanded acceleration known (empty u)."""
+    commanded acceleration known (empty u), no hop count to the leader (-1)."""
     msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6)
     buf = encode(msg)
-    assert buf == (b"\x9c\x03\xa1E\x01\x01\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
+    assert buf == (b"\x9d\x03\xa1E\x01\x01\x00\x01\x92\xca?\x80\x00\x00\xca@\x00\x00\x00"
                    b"\x92\xca\x00\x00\x00\x00\xca?\x00\x00\x00\x96" + b"\xca\x00\x00\x00\x00" * 6
-                   + b"\x90\xc0\x90")
-    assert len(buf) <= 64
+                   + b"\x90\xc0\x90\xff")
+    assert len(buf) <= 65
     assert decode(buf) == msg
 
 
 def test_estimate_v3_carries_the_commanded_acceleration():
     msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6, u=(-1.5, 2.0))
     buf = encode(msg)
-    assert buf.endswith(b"\x92\xca\xbf\xc0\x00\x00\xca@\x00\x00\x00")
-    assert decode(buf) == msg and len(buf) <= 74
+    assert buf.endswith(b"\x92\xca\xbf\xc0\x00\x00\xca@\x00\x00\x00\xff")
+    assert decode(buf) == msg and len(buf) <= 75
     body = [1, 1, 0, 1, [1.0, 2.0], [0.0, 0.5], [0.0] * 6, [], None]
     with pytest.raises(WireError, match="Estimate.u"):
         decode(msgpack.packb([3, "E", *body, [1.0]]))  # neither empty nor d numbers
@@ -70,6 +71,22 @@ def test_estimate_v3_carries_the_commanded_acceleration():
         decode(msgpack.packb([3, "E", *body, [1.0, float("nan")]]))
     with pytest.raises(WireError, match="Estimate: schema version 2, expected 3"):
         decode(msgpack.packb([2, "E", *body]))
+
+
+def test_an_estimate_appends_its_hop_count_and_one_without_it_still_decodes():
+    """hops is a trailing field, as MAVLink 2 appends extensions (gscommon/wire.py): the
+    12-field form of before decodes with hops -1 on the fast and the general path; a hop
+    count that is not an integer >= -1 is refused, naming the field."""
+    msg = Estimate(1, 0, 0, 1, (1.0, 2.0), (0.0, 0.5), (0.0,) * 6, u=(0.5, 0.0), hops=2)
+    assert msgpack.unpackb(encode(msg))[12] == 2 and decode(encode(msg)) == msg
+    body = [3, "E", 1, 1, 0, 1, [1.0, 2.0], [0.0, 0.5], [0.0] * 6, [], None, [0.5, 0.0]]
+    assert decode(msgpack.packb(body)) == dataclasses.replace(msg, hops=-1)
+    assert decode(msgpack.packb(body, use_single_float=True)).hops == -1
+    for bad in (-2, 1.5, "1", None):
+        with pytest.raises(WireError, match="Estimate.hops"):
+            decode(msgpack.packb([*body, bad]))
+    with pytest.raises(WireError, match="expected 12 or 13 fields"):
+        decode(msgpack.packb([*body, 1, 2]))
 
 
 def test_every_id_on_the_wire_is_1_based():
