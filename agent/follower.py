@@ -174,6 +174,7 @@ class FollowerCore:
         # claim our view holds for it (see _learn_claim)
         self._contra_us: dict[int, int] = {}
         self._leader_rx_us: int | None = None  # arrival of the newest leader sample
+        self._hops = (-1, -1)  # (now_us, leader_hops) of the last call: the tick's two
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
@@ -437,16 +438,21 @@ class FollowerCore:
         claim (a healed partition's refill of the leader-linked slot, which no agent in
         range of this one made) sees a vacant slot where a holder flies; the neighbours'
         counts show the path (docs/swap-protocol.md, "Partitions and the leader path")."""
+        if self._hops[0] == now_us:  # the placement's and the broadcast's, one tick
+            return self._hops[1]
         rx = self._leader_rx_us
         if self.leader_linked and rx is not None and now_us - rx <= LEADER_HEARD_US:
-            return 0
-        best = self._n
-        lim = now_us - HOPS_FRESH_US
-        for j in self.neighbours():
-            smp = self.latest.get(j)
-            if smp is not None and smp.rx_us >= lim and 0 <= smp.msg.hops < best - 1:
-                best = smp.msg.hops + 1
-        return best if best < self._n else -1
+            best = 0
+        else:
+            best = self._n
+            lim = now_us - HOPS_FRESH_US
+            for j in self.neighbours():
+                smp = self.latest.get(j)
+                if smp is not None and smp.rx_us >= lim and 0 <= smp.msg.hops < best - 1:
+                    best = smp.msg.hops + 1
+        out = best if best < self._n else -1
+        self._hops = (now_us, out)
+        return out
 
     # ------------------------------------------------------------------ tick
     def tick(self, now_us: int, p: np.ndarray | tuple[float, ...],

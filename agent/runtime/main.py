@@ -326,9 +326,9 @@ class Agent:
         if now is OffboardState.STREAMING:  # the vehicle is there: ask for what we need
             self.link.request_position_rate(position_rate_hz(self.rate_hz))
         self._vehicle_ready = ready_token_wanted(now, self._vehicle_ready)
-        self._place(time.monotonic())
+        self._place(time.monotonic(), _now_us())
 
-    def _place(self, t: float) -> None:
+    def _place(self, t: float, now_us: int) -> None:
         """The slot state (agent/placement.py) and what follows from it: the ready/<id>
         token, the telemetry subscription of the join phase, its events."""
         core, pl = self.core, self.placement
@@ -337,7 +337,7 @@ class Agent:
                   running=ld is not None and ld.running,
                   in_transaction=self.swapper.sm.phase is not Phase.IDLE,
                   cost=self._slot_cost if ld is not None else None,
-                  hop_path=core.leader_hops(_now_us()) >= 0)
+                  hop_path=core.leader_hops(now_us) >= 0)
         if pl.has_events:
             for kind, data in pl.take_events():
                 self._event(kind, **data)
@@ -377,7 +377,7 @@ class Agent:
             prof.mark("poll")
         self._vehicle(t)
         self._auction_tick()  # before the slot state: a result applied shows this tick
-        self._place(t)
+        self._place(t, now_us)
         if prof:
             prof.mark("vehicle_rx")
         accel = self._step(now_us) if self._have_state else self._zero3
