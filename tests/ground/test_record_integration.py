@@ -1,89 +1,31 @@
 """goalswap record as a child process beside a real 5-agent swarm (loopback): SIGTERM it,
-read the file with the mcap reader, turn it into summary.json + figures with goalswap plot."""
+read the file with the mcap reader, turn it into summary.json + figures with goalswap plot.
+
+The swarm is tests/integration/test_field_swarm.py's (one swarm start for both: the recorder
+runs beside Example 1 for its first 8 s, garbage on ctl/4 among the other hostile input);
+the checks of the file and of the plot are here, and a recorder without a router."""
 
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-import zenoh
 from mcap.reader import make_reader
 
-from agent.runtime.zsession import open_session
-from ground.launch.processes import (
-    Procs,
-    SwarmPorts,
-    free_tcp_port,
-    free_udp_offset,
-    start_swarm,
-    wait_for,
-)
-from ground.monitor.watch import SwarmWatch
+from ground.launch.processes import Procs, free_tcp_port
 from ground.recording.plot import main as plot_main
 from ground.recording.schemas import KINDS
-from gscommon.keys import Keys
-from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
 pytestmark = pytest.mark.integration
 
-FLIGHT_S = 6.0  # mission seconds recorded
+FLIGHT_S = 6.0  # mission seconds the recording must at least hold
 
 
-def test_record_a_flying_swarm_then_plot_it(tmp_path):
-    sc_path = str(SCENARIOS / "pentagon.toml")
-    sc = load_scenario(sc_path)
-    run_dir = tmp_path / "run"
-    out = run_dir / "recording.mcap"
-    procs, swarm = _fly_and_record(tmp_path, sc_path, sc.n_agents, out)
-    line = procs.log("recorder").strip().splitlines()[-1]
-    assert "messages (" in line and "Estimate" in line and "raw" in line, line
-    _check_file(out, Keys(swarm).root, swarm, sc.control.rate_hz)
-    _check_plot(run_dir, out, procs)
-
-
-def _fly_and_record(tmp_path, sc_path, n, out):
-    """A swarm of n agents and a recorder child; garbage on ctl/4; the recorder SIGTERMed
-    after FLIGHT_S of mission, then everything stopped. Returns (procs, swarm name)."""
-    port = free_tcp_port()
-    ports = SwarmPorts(port, free_udp_offset(n), f"rec{port}")
-    procs = Procs(tmp_path / "logs")
-    session = watch = None
-    try:
-        start_swarm(procs, sc_path, n, ports, plant_args=["--hover-altitude-m", "10"])
-        wait_for(lambda: "listening" in procs.log("router"), 10, "the router")
-        rec = procs.start("recorder", "record", "--out", str(out), "--swarm", ports.swarm,
-                          "--zenoh", ports.endpoint, "--scenario", sc_path)
-        wait_for(lambda: "goalswap record:" in procs.log("recorder"), 10, "the recorder")
-        session = open_session("client", [ports.endpoint])
-        watch = SwarmWatch(session, Keys(ports.swarm))
-        wait_for(lambda: watch.mission_time_s() > 0, 40, "the mission clock")
-        # kept on a raw channel. BLOCK (session.put defaults to DROP, which may lose it in
-        # the mission-start burst) and 3 puts
-        for k in range(3):
-            session.put(Keys(ports.swarm).ctl(4), b"\xc1 not msgpack",
-                        congestion_control=zenoh.CongestionControl.BLOCK)
-            wait_for(lambda k=k: watch.mission_time_s() > k + 1.0, 10, f"mission {k + 1} s")
-        wait_for(lambda: watch.mission_time_s() > FLIGHT_S, 30, f"{FLIGHT_S} s of mission")
-        assert not procs.dead(), procs.dead()
-        rec.send_signal(signal.SIGTERM)
-        assert rec.wait(10) == 0, procs.log("recorder")
-    finally:
-        if watch is not None:
-            watch.close()
-        if session is not None:
-            session.close()
-        codes = procs.stop(order=[f"agent{i}" for i in range(1, n + 1)])
-    bad = {name: c for name, c in codes.items() if c != 0}
-    assert not bad, (bad, {name: procs.log(name)[-600:] for name in bad})
-    return procs, ports.swarm
-
-
-def _check_file(out, root, swarm, rate_hz):
+def check_recording_file(out, root, swarm, rate_hz):
     """A complete MCAP file: summary, statistics, indexes, every kind and key, metadata."""
     with open(out, "rb") as f:
         reader = make_reader(f)
@@ -110,7 +52,7 @@ def _check_file(out, root, swarm, rate_hz):
         assert [a.name for a in reader.iter_attachments()] == ["scenario.toml"]
 
 
-def _check_plot(run_dir, out, procs):
+def check_plot(run_dir, out, procs):
     """goalswap plot turns the recording into summary.json and figures a user can trust."""
     assert plot_main([str(run_dir), "--quiet"]) == 0
     s = json.loads((run_dir / "summary.json").read_text())

@@ -1,4 +1,7 @@
-"""Example 1 as real processes on loopback: zenoh router, plant, leader, five agents."""
+"""Example 1 as real processes on loopback: zenoh router, plant, leader, five agents, and
+``goalswap record`` beside them (its file read back and turned into figures by ``goalswap
+plot``: the checks of tests/ground/test_record_integration.py, on this swarm's first 8 s
+so that one swarm start serves both)."""
 
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
+from tests.ground.test_record_integration import check_plot, check_recording_file
 
 pytestmark = pytest.mark.integration
 
@@ -32,10 +36,15 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm,
     port = free_tcp_port()
     ports = SwarmPorts(port, free_udp_offset(sc.n_agents), f"it{port}")
     procs = Procs(tmp_path)
+    recording = tmp_path / "run" / "recording.mcap"
+    recording.parent.mkdir()
     session = watch = None
     try:
         start_swarm(procs, sc_path, sc.n_agents, ports, plant_args=["--hover-altitude-m", "10"])
         wait_for(lambda: "listening" in procs.log("router"), 10, "the router")
+        rec = procs.start("recorder", "record", "--out", str(recording), "--swarm",
+                          ports.swarm, "--zenoh", ports.endpoint, "--scenario", sc_path)
+        wait_for(lambda: "goalswap record:" in procs.log("recorder"), 10, "the recorder")
         session = open_session("client", [ports.endpoint])
         watch = SwarmWatch(session, Keys(ports.swarm))
         wait_for(lambda: watch.mission_time_s() > 0, 40,
@@ -53,6 +62,8 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm,
             session.put(targets[k % len(targets)], junk.tobytes(), congestion_control=block)
         session.put(keys.leader(), b"\x98\x01\xa1L" + b"\x00" * 7,  # valid-looking, wrong
                     congestion_control=block)
+        for _ in range(3):  # for the recorder: what does not decode is kept raw (_raw/...)
+            session.put(keys.ctl(4), b"\xc1 not msgpack", congestion_control=block)
         wait_for(lambda: watch.mission_time_s() > 8.0, 30, "8 s of mission time")
         assert not procs.dead(), procs.dead()
         ld = watch.leader
@@ -75,6 +86,9 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm,
         assert swaps, "no goal exchange happened"
         for e in swaps:
             assert e.data["e_cur"] > e.data["e_new"] and 0 < e.data["t"] < 8.5
+        # the recording ends here, before the faults below: SIGTERM, a clean exit
+        rec.send_signal(signal.SIGTERM)
+        assert rec.wait(10) == 0, procs.log("recorder")
         # a follower dies: its control neighbours (slots adjacent to its slot) drop it promptly
         procs.procs["agent5"].kill()
         procs.procs["agent5"].wait(5)
@@ -131,3 +145,7 @@ def test_example1_flies_to_the_pentagon(tmp_path):  # noqa: PLR0915 - one swarm,
     codes.pop("agent5", None)  # killed on purpose
     codes.pop("leader", None)
     assert all(c == 0 for c in codes.values()), (codes, {n: procs.log(n)[-800:] for n in codes})
+    line = procs.log("recorder").strip().splitlines()[-1]
+    assert "messages (" in line and "Estimate" in line and "raw" in line, line
+    check_recording_file(recording, Keys(ports.swarm).root, ports.swarm, sc.control.rate_hz)
+    check_plot(recording.parent, recording, procs)
