@@ -20,7 +20,7 @@ from ground.recording.reader import load_recording
 from gscommon.kinds import EventKind
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
-from tests.integration.test_up import _up_cmd
+from tests.integration.example1_up import up_cmd as _up_cmd
 
 pytestmark = pytest.mark.integration
 

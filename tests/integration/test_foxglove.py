@@ -2,132 +2,35 @@
 by a WebSocket client speaking the SDK server's subprotocol ``foxglove.sdk.v1``: the
 channels are advertised, the scene's vehicles are where the plant's ground truth put them,
 the swaps arrive as log lines; and the run's recording carries the same Foxglove channels,
-decoded with the schemas it embeds (the SDK's)."""
+decoded with the schemas it embeds (the SDK's). The run is the session's one ``goalswap up``
+of Example 1 that test_up's main-job checks read too (tests/integration/example1_up.py)."""
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import json
-import struct
-import subprocess
-import sys
-import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-import websockets
 from mcap.reader import make_reader
 
-from ground.launch.processes import free_tcp_port, free_udp_offset
 from ground.recording.reader import load_recording
-from tests.conftest import SCENARIOS
 from tests.ground.test_foxglove_scene import proto_class
+from tests.integration.example1_up import SUBPROTOCOL, Example1Up
 
 pytestmark = pytest.mark.integration
 
-SUBPROTOCOL = "foxglove.sdk.v1"
-WANTED = ("/scene", "/metrics", "/log", "/tf", "/agent/1/telemetry")
 
-
-class _Lines:
-    """A child's combined output, read on a thread (the test polls it)."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.lines: list[str] = []
-        assert proc.stdout is not None
-        self._t = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
-        self._t.start()
-
-    def _read(self, f: Any) -> None:
-        for line in f:
-            self.lines.append(line)
-
-    def find(self, needle: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if needle in line:
-                    return line
-            time.sleep(0.05)
-        raise AssertionError(f"no {needle!r} in {''.join(self.lines)[-2000:]}")
-
-
-async def _connect(url: str, until: float) -> Any:
-    """A client of the server at ``url``, retried until it is up (or ``until``)."""
-    while True:
-        try:
-            return await websockets.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=2)
-        except (OSError, websockets.InvalidHandshake, TimeoutError):
-            if time.monotonic() > until:
-                raise
-            await asyncio.sleep(0.1)
-
-
-def _subscriptions(d: dict[str, Any], channels: dict[str, dict[str, Any]],
-                   by_sub: dict[int, str]) -> list[dict[str, int]]:
-    """Note an advertisement's channels; the subscriptions to ask for (WANTED ones)."""
-    subs = []
-    for c in d["channels"]:
-        channels[c["topic"]] = c
-        if c["topic"] in WANTED:
-            sid = len(by_sub) + 1
-            by_sub[sid] = c["topic"]
-            subs.append({"id": sid, "channelId": c["id"]})
-    return subs
-
-
-async def _watch(url: str, until: float) -> tuple[dict[str, dict[str, Any]],
-                                                  dict[str, list[tuple[int, bytes]]]]:
-    """Connect, subscribe to WANTED and collect message data until the server goes away
-    or ``until`` (monotonic)."""
-    ws = await _connect(url, until)
-    assert ws.subprotocol == SUBPROTOCOL
-    channels: dict[str, dict[str, Any]] = {}
-    by_sub: dict[int, str] = {}
-    got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in WANTED}
-    try:
-        while time.monotonic() < until:
-            try:
-                m = await asyncio.wait_for(ws.recv(), 1.0)
-            except TimeoutError:
-                continue
-            if isinstance(m, str):
-                d = json.loads(m)
-                if d["op"] == "advertise" and (subs := _subscriptions(d, channels, by_sub)):
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            elif m[0] == 1:  # message data: opcode, subscription id u32, log time u64, data
-                sid, log_time = struct.unpack_from("<IQ", m, 1)
-                got[by_sub[sid]].append((log_time, m[13:]))
-    except websockets.ConnectionClosed:
-        pass
-    finally:
-        await ws.close()
-    return channels, got
-
-
-def test_a_client_sees_the_swarm_live_and_the_recording_replays_it(tmp_path):
-    port = free_tcp_port()
-    cmd = [sys.executable, "-m", "ground.cli", "up", str(SCENARIOS / "pentagon.toml"),
-           "--headless", "--duration", "6", "--no-figures", "--out", str(tmp_path / "run"),
-           "--router-port", str(free_tcp_port()), "--port-offset",
-           str(free_udp_offset(5, gcs=True)), "--swarm", f"fx{port}",
-           "--foxglove-port", str(port)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    out = _Lines(proc)
-    try:
-        line = out.find("Foxglove: ws://127.0.0.1:", 30)
-        url = line.split("Foxglove: ", 1)[1].split()[0]
-        channels, got = asyncio.run(_watch(url, time.monotonic() + 90))
-        assert proc.wait(60) == 0, "".join(out.lines)[-3000:]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
-    run = tmp_path / "run"
+def test_a_client_sees_the_swarm_live_and_the_recording_replays_it(example1_up: Example1Up):
+    # the session's one `goalswap up` of Example 1 (8 s, --compare-sim), watched from start
+    # to end by a client on its Foxglove port: tests/integration/example1_up.py
+    proc = example1_up.proc
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    assert example1_up.subprotocol == SUBPROTOCOL
+    channels, got = example1_up.channels, example1_up.got
+    run = example1_up.run_dir
     # every channel advertised (the scenario's agents' from the start, whether or not they
     # have sent anything), with the SDK's schemas for the scene, transforms and log
     assert {"/scene", "/tf", "/log", "/metrics", *(f"/agent/{i}/{what}" for i in range(1, 6)

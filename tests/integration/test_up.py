@@ -16,23 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ground.launch.processes import free_tcp_port, free_udp_offset, port_bound
-from tests.conftest import SCENARIOS
+from ground.launch.processes import port_bound
+from tests.integration.example1_up import FLIGHT_S, PENTAGON, Example1Up
+from tests.integration.example1_up import up_cmd as _up_cmd
 
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
-PENTAGON = str(SCENARIOS / "pentagon.toml")
-FLIGHT_S = 8.0
-
-
-def _up_cmd(out: Path | str, *extra: str, n: int = 5, scenario: str = PENTAGON
-            ) -> tuple[list[str], str]:
-    port = free_tcp_port()
-    swarm = f"up{port}"
-    return [sys.executable, "-m", "ground.cli", "up", scenario, "--headless", "--out", str(out),
-            "--router-port", str(port), "--port-offset", str(free_udp_offset(n, gcs=True)),
-            "--swarm", swarm, *extra], swarm
 
 
 def _alive(pid: int) -> bool:
@@ -49,15 +39,11 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.fixture(scope="module")
-def field_run(tmp_path_factory: pytest.TempPathFactory,
-              ) -> tuple[Path, subprocess.CompletedProcess[str]]:
-    # run from a directory that is not the repository's, with relative paths, as a user in a
-    # terminal would: every process of the swarm must read them from the user's directory
-    here = tmp_path_factory.mktemp("up")
-    cmd = _up_cmd("run", "--duration", str(FLIGHT_S), "--compare-sim",
-                  scenario=os.path.relpath(PENTAGON, here))[0]
-    proc = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=150)
-    return here / "run", proc
+def field_run(example1_up: Example1Up) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    # the README's main job as a user in a terminal runs it, from a directory that is not
+    # the repository's, with relative paths (the session's one run of Example 1, which
+    # test_foxglove watches live too: tests/integration/example1_up.py)
+    return example1_up.run_dir, example1_up.proc
 
 
 def test_main_job_flies_records_and_leaves_nothing_behind(field_run):
