@@ -2,12 +2,22 @@
 access control is not in play: what the receivers check is) forges each payload of the
 issue's table that binding, the epoch bound and the future rule answer, against Example 1
 flying as real processes. The receivers' fault counters show every drop and the formation's
-slots stay what they were."""
+slots stay what they were.
+
+The same swarm serves the ground station (one swarm start for both; these were
+tests/ground/test_monitor_field.py): before the forgeries, ``goalswap monitor --once --json``
+as a child process sees every agent alive, flying and converged; after them, ``goalswap
+command pause|resume|hold`` is acked by every agent, with the effect in telemetry and in the
+monitor's event log."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -22,7 +32,7 @@ from ground.launch.processes import (
     start_swarm,
     wait_for,
 )
-from ground.monitor.state import MonitorState
+from ground.monitor.state import SCHEMA, MonitorState
 from ground.monitor.watch import SwarmWatch
 from gscommon.ids import slot_index
 from gscommon.keys import Keys
@@ -31,6 +41,7 @@ from gscommon.wire import Estimate, Swap, Telemetry, decode, encode
 from tests.conftest import SCENARIOS
 
 pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parents[2]
 
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -59,7 +70,64 @@ def _real(session: zenoh.Session, keys: Keys, agent: int) -> tuple[str, Estimate
         sub.undeclare()
 
 
-def test_forged_payloads_are_dropped_and_counted_and_the_slots_hold(tmp_path):  # noqa: PLR0915
+def goalswap(*args: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "ground.cli", *args], capture_output=True,
+                          text=True, timeout=timeout_s, cwd=ROOT)
+
+
+def check_monitor_once(sc_path: str, net: list[str]) -> None:
+    """``goalswap monitor --once --json`` 4 s into Example 1: every agent alive, ok, flying
+    a permutation of the slots, close to its goal."""
+    r = goalswap("monitor", "--once", "--json", "--scenario", sc_path, *net)
+    assert r.returncode == 0, r.stderr
+    snap = json.loads(r.stdout)
+    assert snap["schema"] == SCHEMA and snap["scenario"] == "pentagon"
+    assert snap["alive"] == 5 and snap["expected"] == 5
+    assert snap["mission"]["leader"] == "running" and snap["mission"]["t_s"] > 4.0
+    agents = snap["agents"]
+    assert [a["id"] for a in agents] == [1, 2, 3, 4, 5]
+    assert all(a["alive"] and a["status"] == "ok" for a in agents), agents
+    assert sorted(a["slot"] for a in agents) == [1, 2, 3, 4, 5]  # a permutation
+    # flying: |delta| is known for everyone. 4 s in, the lockstep sim has max |delta|
+    # 0.057 m (`goalswap sim --duration 4`); 0.15 m allows for the field's start at rest,
+    # a loaded machine and up to 50 ms of leader motion between truth and leader sample
+    deltas = [a["delta_m"] for a in agents]
+    assert all(isinstance(d, float) and d < 0.15 for d in deltas), deltas
+    assert isinstance(snap["sum_delta_sq"], float) and isinstance(snap["V"], float)
+    assert all(a["assignment"] is True for a in agents)
+
+
+def check_commands(watch: SwarmWatch, state: MonitorState, net: list[str]) -> None:
+    """``goalswap command pause``, ``resume``, ``hold``: 5/5 accepted each, assignment off
+    and on again in telemetry, every command and every agent's ack in the monitor's log."""
+
+    def assignment(on: bool) -> bool:
+        watch.drain()
+        tels = watch.telemetry
+        return len(tels) == 5 and all(t.assignment is on for t in tels.values())
+
+    r = goalswap("command", "pause", *net)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "pause" in r.stdout and "5/5 accepted" in r.stdout
+    wait_for(lambda: assignment(False), 3, "telemetry with assignment off")
+    r = goalswap("command", "resume", *net)
+    assert r.returncode == 0 and "5/5 accepted" in r.stdout, r.stdout + r.stderr
+    wait_for(lambda: assignment(True), 3, "telemetry with assignment on")
+    r = goalswap("command", "hold", *net)
+    assert r.returncode == 0 and "5/5 accepted" in r.stdout, r.stdout + r.stderr
+    # the monitor's event log shows each command and every agent's ack
+    watch.drain()
+    log = state.snapshot(events=200)["events"]
+    for cmd in ("pause", "resume", "hold"):
+        sent = [e for e in log if e["kind"] == "cmd" and e["data"]["cmd"] == cmd]
+        assert sent, (cmd, log)
+        seq = sent[0]["data"]["seq"]
+        acked = {e["agent"] for e in log
+                 if e["kind"] == "ack" and e["data"]["seq"] == seq}
+        assert acked == {1, 2, 3, 4, 5}, (cmd, log)
+
+
+def test_monitor_forgeries_and_commands_on_a_real_swarm(tmp_path):  # noqa: PLR0915
     sc_path = str(SCENARIOS / "pentagon.toml")
     sc = load_scenario(sc_path)
     port = free_tcp_port()
@@ -72,9 +140,12 @@ def test_forged_payloads_are_dropped_and_counted_and_the_slots_hold(tmp_path):  
         wait_for(lambda: "listening" in procs.log("router"), 10, "the router")
         session = open_session("client", [ports.endpoint])
         keys = Keys(ports.swarm)
-        watch = SwarmWatch(session, keys, state=MonitorState(ports.swarm, sc))
+        state = MonitorState(ports.swarm, sc)
+        watch = SwarmWatch(session, keys, state=state)
         # Example 1's exchanges are over within 3 s of mission time
-        wait_for(lambda: watch.mission_time_s() > 3.0, 45, "3 s of mission time")
+        wait_for(lambda: watch.mission_time_s() > 4.0, 45,
+                 "4 s of mission time (all vehicles OFFBOARD)")
+        check_monitor_once(sc_path, ["--swarm", ports.swarm, "--zenoh", ports.endpoint])
         watch.drain()
         slots0 = {a: t.slot for a, t in watch.telemetry.items()}
         assert sorted(slots0.values()) == [0, 1, 2, 3, 4], slots0
@@ -133,6 +204,9 @@ def test_forged_payloads_are_dropped_and_counted_and_the_slots_hold(tmp_path):  
         per = {(e.agent, e.data.get("key"), e.data.get("detail")) for e in forged}
         assert len(forged) <= 2 * len(per), forged
         assert watch.forged >= 10 and watch.future >= 10, (watch.forged, watch.future)
+        # the ground station commands the swarm the forgeries left as it was
+        check_commands(watch, state, ["--swarm", ports.swarm, "--zenoh", ports.endpoint])
+        assert not procs.dead(), procs.dead()
         # every follower stops in order and reports what it dropped
         codes = procs.stop(only=[f"agent{i}" for i in range(1, 6)])
         wait_for(lambda: (watch.drain() or True)
