@@ -330,7 +330,8 @@ def test_a_swarm_wide_failsafe_is_not_ok(tmp_path):
     holds on the leader-loss failsafe, then the leader goes on. No child died, yet the run
     must not say ok: degraded: swarm-wide failsafe, exit 4 (was ok, exit 0)."""
     out = tmp_path / "run"
-    cmd, swarm = _up_cmd(out, "--duration", "10", "--no-record")
+    # 7 s: the leader goes on at about 4.5-5.5 s of mission time, with 1.5 s or more to fly
+    cmd, swarm = _up_cmd(out, "--duration", "7", "--no-record")
     proc = subprocess.Popen(cmd, cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
