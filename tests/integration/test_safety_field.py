@@ -21,6 +21,10 @@ pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = SCENARIOS / "antipodal6.toml"
+# mission seconds flown: the crossing is over early (one field run, 2026-12-24: closest
+# approach at 1.68 s, sum |delta|^2 3.4e-4 m^2 at 5 s, 2e-8 at 8 s; the simulator 6e-4 at
+# 5 s), so 8 s leaves 3 s beyond arrival for a loaded machine (was 12 s)
+FLIGHT_S = 8.0
 
 
 def test_the_antipodal_crossing_flies_apart_and_arrives(tmp_path):
@@ -30,7 +34,7 @@ def test_the_antipodal_crossing_flies_apart_and_arrives(tmp_path):
     cmd = [sys.executable, "-m", "ground.cli", "up", str(SCENARIO), "--headless", "--out",
            str(out), "--router-port", str(port), "--port-offset",
            str(free_udp_offset(sc.n_agents, gcs=True)), "--swarm", f"safe{port}",
-           "--duration", "12", "--no-figures"]
+           "--duration", str(FLIGHT_S), "--no-figures"]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=170)
     tail = (proc.stdout + proc.stderr)[-3000:]
     up = json.loads((out / "up.json").read_text())
