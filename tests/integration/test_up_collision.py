@@ -17,9 +17,9 @@ from ground.launch.processes import free_tcp_port, free_udp_offset
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
-FLIGHT_S = 4.0
-
-# the lockstep sim of this scenario (at rest, 100 Hz) has the pair 1.1 cm apart at 0.89 s
+# the lockstep sim of this scenario (at rest, 100 Hz) has the pair 1.1 cm apart at 0.89 s:
+# 2.5 s of mission leave 1.6 s for the field's contact to come later (was 4 s)
+FLIGHT_S = 2.5
 HEAD_ON = """
 name = "headon"
 description = "two followers swap sides head-on with the collision filter off"
@@ -58,7 +58,7 @@ def test_a_contact_makes_the_run_a_collision(tmp_path: Path) -> None:
     port = free_tcp_port()
     cmd = [sys.executable, "-m", "ground.cli", "up", str(scen), "--headless", "--out", str(out),
            "--router-port", str(port), "--port-offset", str(free_udp_offset(2, gcs=True)),
-           "--swarm", f"hc{port}", "--duration", str(FLIGHT_S)]
+           "--swarm", f"hc{port}", "--duration", str(FLIGHT_S), "--no-figures"]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=150)
     meta = json.loads((out / "up.json").read_text())
     assert meta["mission_started"], proc.stderr[-3000:]
