@@ -8,11 +8,11 @@ import pytest
 from ground.sim.engine import LockstepSim, SimConfig
 
 
-def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon):
+def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon_run):
     v1_with, v1_without, int_with, int_without, swaps = [], [], [], [], 0
     for seed in range(10):
-        w = LockstepSim(pentagon, SimConfig(seed=seed, duration_s=3.0)).run()
-        wo = LockstepSim(pentagon, SimConfig(assignment=False, seed=seed, duration_s=3.0)).run()
+        w = pentagon_run(SimConfig(seed=seed, duration_s=3.0))
+        wo = pentagon_run(SimConfig(assignment=False, seed=seed, duration_s=3.0))
         v1_with.append(w.value_at(w.v, 1.0))
         v1_without.append(wo.value_at(wo.v, 1.0))
         int_with.append(w.integral_sum_delta_sq)

@@ -101,7 +101,7 @@ def _checked_run(sc, seed, policy, duration_s=2.0):
     return LockstepSim(sc, cfg, policy, chk).run(), chk
 
 
-def test_auction_reaches_the_hungarian_optimum_on_example_1(pentagon):
+def test_auction_reaches_the_hungarian_optimum_on_example_1(pentagon, pentagon_run):
     """Example 1, 5 seeds: the auction policy's ∫Σ|δ|² within 5 % of the Hungarian
     baseline's (median) and below no assignment on every seed; the invariants hold at the
     mission start (checked by Checked.start) and at every online exchange."""
@@ -110,7 +110,7 @@ def test_auction_reaches_the_hungarian_optimum_on_example_1(pentagon):
         res, _ = _checked_run(pentagon, seed, "auction", 3.0)
         assert res.mission_start is not None and res.mission_start["converged"]
         assert res.mission_start["cost_after"] <= res.mission_start["cost_before"]
-        none = LockstepSim(pentagon, SimConfig(assignment=False, seed=seed, duration_s=3.0)).run()
+        none = pentagon_run(SimConfig(assignment=False, seed=seed, duration_s=3.0))
         hung = LockstepSim(pentagon, SimConfig(assignment=False, seed=seed, duration_s=3.0,
                                                initial_slots=hungarian_slots(pentagon, seed))
                            ).run()

@@ -37,12 +37,12 @@ def test_antipodal_crossing_keeps_the_separation_and_arrives(name):
                                                                        abs=0.05)
 
 
-def test_example1_is_unchanged_by_the_filter(pentagon):
+def test_example1_is_unchanged_by_the_filter(pentagon_run):
     """Example 1's followers never come near each other: the same exchanges and the same
     figures of merit with the filter on and off (three seeds)."""
     for seed in (1, 2, 3):
-        on = LockstepSim(pentagon, SimConfig(seed=seed, duration_s=3.0)).run()
-        off = LockstepSim(pentagon, SimConfig(seed=seed, duration_s=3.0, safety=False)).run()
+        on = pentagon_run(SimConfig(seed=seed, duration_s=3.0))
+        off = pentagon_run(SimConfig(seed=seed, duration_s=3.0, safety=False))
         assert [s["agents"] for s in on.swaps] == [s["agents"] for s in off.swaps]
         assert on.integral_sum_delta_sq == pytest.approx(off.integral_sum_delta_sq, rel=0.05)
 
