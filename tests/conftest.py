@@ -13,8 +13,16 @@ from gscommon.scenario import Scenario, load_scenario
 # draws new ones (what found the partition cases in docs/swap-protocol.md; some are open).
 settings.register_profile("fixed", derandomize=True)
 settings.register_profile("explore", derandomize=False)
-settings.load_profile("explore" if os.environ.get("GOALSWAP_HYPOTHESIS") == "explore"
-                      else "fixed")
+EXPLORE = os.environ.get("GOALSWAP_HYPOTHESIS") == "explore"
+settings.load_profile("explore" if EXPLORE else "fixed")
+
+
+def examples(n: int) -> int:
+    """``max_examples`` for a property test whose examples are costly: all ``n`` when
+    exploring (GOALSWAP_HYPOTHESIS=explore, new draws), a third of them (at least 30) in the
+    fixed profile of ``dev.py test``, whose draws are the same every run and so find nothing
+    new from a second run on; keeps that command near its time budget (README, Tests)."""
+    return n if EXPLORE else max(30, n // 3)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

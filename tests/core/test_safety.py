@@ -20,6 +20,7 @@ from agent.core.safety import (
     solve_halfspaces,
     solve_relaxed,
 )
+from tests.conftest import examples
 
 PRM = SafetyParams(separation_m=0.5, brake_m_s2=2.0, gain_per_s=3.0, max_accel_m_s2=8.0,
                    range_m=10.0)
@@ -32,7 +33,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-3 else np.array([1.0] + [0.0] * (len(v) - 1))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(dim=st.sampled_from([2, 3]), data=st.data())
 def test_the_qp_satisfies_every_constraint_and_is_the_closest_such_command(dim, data):
     """Half-spaces with a known feasible point u*: the answer satisfies each to 1e-6 and is
@@ -56,7 +57,7 @@ def test_the_qp_satisfies_every_constraint_and_is_the_closest_such_command(dim, 
     assert all(x >= 0.0 for x in lam)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(dim=st.sampled_from([2, 3]), data=st.data())
 def test_a_command_that_keeps_every_barrier_is_returned_unchanged(dim, data):
     """Neighbours whose constraints the nominal command already keeps: u is u_nom, bit for
@@ -79,7 +80,7 @@ def test_a_command_that_keeps_every_barrier_is_returned_unchanged(dim, data):
     assert not res.active and res.correction_m_s2 == 0.0
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(dim=st.sampled_from([2, 3]), data=st.data())
 def test_one_neighbour_the_filtered_command_keeps_its_barrier(dim, data):
     """A single neighbour (the QP is exact in one step): the answer keeps the constraint
@@ -235,7 +236,7 @@ def test_the_vehicle_limit_does_not_undo_the_braking():
         assert -np.dot(n, res.u) <= c + 1e-6, u_nom
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(dim=st.sampled_from([2, 3]), data=st.data())
 def test_when_a_command_can_keep_every_barrier_the_filter_finds_one(dim, data):
     """Random neighbours around the agent: whenever the constraints they give admit a

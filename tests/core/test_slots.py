@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.core.slots import SlotGraph, SlotView, join_claim
+from tests.conftest import examples
 
 RING5 = np.array([[0, 1, 0, 0, 1], [1, 0, 1, 0, 0], [0, 1, 0, 1, 0], [0, 0, 1, 0, 1],
                   [1, 0, 0, 1, 0]])
@@ -90,7 +91,7 @@ def _eq12(old: SlotView, a: int, b: int, x: int) -> frozenset[int]:
     return old.neighbours(x)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(_graphs(), st.data())
 def test_any_exchanges_keep_a_permutation_and_follow_eq12(graph, data):
     n = graph.n
@@ -260,7 +261,7 @@ def test_the_idealised_truth_and_an_explicit_none_are_unbounded():
 
 @given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=1, max_size=60),
        st.integers(0, 2))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 def test_every_protocol_step_is_admitted(pairs, extra):
     """Every epoch the protocol makes — a swap's max(e_a, e_b) + 1, plus up to 2 more (fence,
     late commit) — learnt by a view that heard every step, is admitted."""

@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from agent.runtime.cells import CellSubscriptions
 from gscommon.keys import CellGrid, Keys
 from gscommon.scenario import Scenario
+from tests.conftest import examples
 from tests.runtime.fake_zenoh import FakeSession
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(dim=st.sampled_from([2, 3]), eta=st.floats(0.05, 1.0),
        r=st.floats(0.5, 50.0), seed=st.integers(0, 2**32 - 1))
 def test_every_agent_within_range_publishes_inside_the_block(dim, eta, r, seed):

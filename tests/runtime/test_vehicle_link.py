@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from agent.runtime.vehicle import RELOCK_AFTER_S, VehicleLink  # noqa: E402
 from gscommon.frames import ned_to_world, world_to_ned  # noqa: E402
 from gscommon.mavsign import signing_timestamp  # noqa: E402
+from tests.conftest import examples
 
 
 def _f32(xs):
@@ -338,7 +339,7 @@ def test_a_vehicle_restarted_on_the_same_address_keeps_the_link():
         veh.sock.close()
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.data())
 def test_no_datagram_raises_and_only_intact_signed_frames_count(data):
     """Random bytes and mutations of valid signed datagrams: never an exception; a position

@@ -25,6 +25,7 @@ from gscommon.wire import (
     decode,
     encode,
 )
+from tests.conftest import examples
 
 SAMPLES = [
     Estimate(3, 2, 7, 1_700_000_000_000_000, (1.5, -2.0), (0.25, 0.0),
@@ -186,7 +187,7 @@ def test_fuzz_mutations_only_decode_or_raise_wire_error():
     assert outcomes["ok"] > 100 and outcomes["err"] > 1000
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.sampled_from("ELSTVCAZ"), st.recursive(
     st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats() | st.text(max_size=5)
                     | st.binary(max_size=5),
