@@ -24,7 +24,7 @@ from tests.integration.example1_up import up_cmd as _up_cmd
 
 pytestmark = pytest.mark.integration
 
-FLIGHT_S = 4.0
+FLIGHT_S = 2.0  # mission seconds: the checks are of the t = 0 auction and its compare-sim (was 4)
 
 
 def _auction_copy(dest: Path) -> Path:
