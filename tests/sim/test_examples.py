@@ -28,7 +28,8 @@ def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon_run):
 @pytest.fixture(scope="module")
 def example2_runs(sphere14):
     with_ga = LockstepSim(sphere14, SimConfig(duration_s=20.0, snapshot_times_s=(5.0,))).run()
-    without = LockstepSim(sphere14, SimConfig(assignment=False, duration_s=20.0,
+    # only its value at 5 s is read: 5 s of it (the same figure as from a 20 s run)
+    without = LockstepSim(sphere14, SimConfig(assignment=False, duration_s=5.0,
                                               snapshot_times_s=(5.0,))).run()
     return with_ga, without
 
