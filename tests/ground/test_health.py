@@ -20,6 +20,26 @@ def health(*args: str, timeout_s: float = 15.0) -> subprocess.CompletedProcess[s
                           capture_output=True, text=True, cwd=ROOT, timeout=timeout_s)
 
 
+def health_many(*probes: list[str], timeout_s: float = 15.0
+                ) -> list[subprocess.CompletedProcess[str]]:
+    """Several independent probes at once (each a fresh process, as docker runs it): the
+    ones that must time out wait their ``--timeout`` side by side, not one after another."""
+    cmds = [[sys.executable, "-m", "ground.cli", "health", *args] for args in probes]
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT) for c in cmds]
+    out = []
+    try:
+        for cmd, p in zip(cmds, procs, strict=True):
+            so, se = p.communicate(timeout=timeout_s)
+            out.append(subprocess.CompletedProcess(cmd, p.returncode, so, se))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return out
+
+
 @pytest.mark.parametrize("role", ["router", "leader", "plant"])
 def test_nothing_running_is_unhealthy_at_once(capsys, role):
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -69,17 +89,16 @@ def test_router_and_leader_healthy_followers_and_plant_not(tmp_path):
         r = health("leader", "--swarm", "hc", "--zenoh", ep, "--timeout", "8")
         assert r.returncode == 0, r.stderr + procs.log("leader")
         assert r.stdout.startswith("ok: leader:") and r.stderr == ""
-        # the leader of another swarm is not this one's
-        r = health("leader", "--swarm", "other", "--zenoh", ep, "--timeout", "1")
-        assert r.returncode == 1
-        # no follower and no plant runs
-        r = health("follower", "--id", "1", "--swarm", "hc", "--zenoh", ep, "--timeout", "1")
-        assert r.returncode == 1 and "gs/hc/alive/1" in r.stderr
-        r = health("agent", "--id", "2", "--ready", "--swarm", "hc", "--zenoh", ep,
-                   "--timeout", "1")
-        assert r.returncode == 1 and "gs/hc/ready/2" in r.stderr
-        r = health("plant", "--swarm", "hc", "--zenoh", ep, "--timeout", "1")
-        assert r.returncode == 1 and "gs/hc/truth/*" in r.stderr
+        # the leader of another swarm is not this one's; no follower and no plant runs
+        other, follower, ready, plant = health_many(
+            ["leader", "--swarm", "other", "--zenoh", ep, "--timeout", "1"],
+            ["follower", "--id", "1", "--swarm", "hc", "--zenoh", ep, "--timeout", "1"],
+            ["agent", "--id", "2", "--ready", "--swarm", "hc", "--zenoh", ep, "--timeout", "1"],
+            ["plant", "--swarm", "hc", "--zenoh", ep, "--timeout", "1"])
+        assert other.returncode == 1
+        assert follower.returncode == 1 and "gs/hc/alive/1" in follower.stderr
+        assert ready.returncode == 1 and "gs/hc/ready/2" in ready.stderr
+        assert plant.returncode == 1 and "gs/hc/truth/*" in plant.stderr
         assert procs.dead() == {}
     finally:
         codes = procs.stop(order=["leader", "router"])
