@@ -20,11 +20,11 @@ from ground.recording.reader import load_recording
 from gscommon.kinds import EventKind
 from gscommon.scenario import load_scenario
 from tests.conftest import SCENARIOS
-from tests.integration.test_up import _up_cmd
+from tests.integration.example1_up import up_cmd as _up_cmd
 
 pytestmark = pytest.mark.integration
 
-FLIGHT_S = 4.0
+FLIGHT_S = 2.0  # mission seconds: the checks are of the t = 0 auction and its compare-sim (was 4)
 
 
 def _auction_copy(dest: Path) -> Path:

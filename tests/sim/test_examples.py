@@ -8,11 +8,11 @@ import pytest
 from ground.sim.engine import LockstepSim, SimConfig
 
 
-def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon):
+def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon_run):
     v1_with, v1_without, int_with, int_without, swaps = [], [], [], [], 0
     for seed in range(10):
-        w = LockstepSim(pentagon, SimConfig(seed=seed, duration_s=3.0)).run()
-        wo = LockstepSim(pentagon, SimConfig(assignment=False, seed=seed, duration_s=3.0)).run()
+        w = pentagon_run(SimConfig(seed=seed, duration_s=3.0))
+        wo = pentagon_run(SimConfig(assignment=False, seed=seed, duration_s=3.0))
         v1_with.append(w.value_at(w.v, 1.0))
         v1_without.append(wo.value_at(wo.v, 1.0))
         int_with.append(w.integral_sum_delta_sq)
@@ -28,7 +28,8 @@ def test_example1_assignment_helps_on_the_median_of_ten_seeds(pentagon):
 @pytest.fixture(scope="module")
 def example2_runs(sphere14):
     with_ga = LockstepSim(sphere14, SimConfig(duration_s=20.0, snapshot_times_s=(5.0,))).run()
-    without = LockstepSim(sphere14, SimConfig(assignment=False, duration_s=20.0,
+    # only its value at 5 s is read: 5 s of it (the same figure as from a 20 s run)
+    without = LockstepSim(sphere14, SimConfig(assignment=False, duration_s=5.0,
                                               snapshot_times_s=(5.0,))).run()
     return with_ga, without
 
