@@ -259,16 +259,22 @@ class Scenario:
         """Initial (positions (n, d) [m], velocities (n, d) [m/s]) for ``seed``.
 
         Explicit arrays win; otherwise a uniform draw in the configured box from
-        ``numpy.random.default_rng(seed)`` (the scenario's seed when ``seed`` is None).
+        ``numpy.random.default_rng(seed)`` (the scenario's seed when ``seed`` is None), in
+        which no two vehicles start in contact (closer than 2 x ``vehicle_radius_m``): a
+        position that would is drawn again, from a second stream, so a draw without contact
+        is the plain uniform one and the velocities are the same either way. A box that
+        cannot hold them raises :class:`ScenarioError`.
         """
         ini = self.initial
-        rng = np.random.default_rng(self.seed if seed is None else seed)
+        s = self.seed if seed is None else seed
+        rng = np.random.default_rng(s)
         n, d = self.n_agents, self.dim
         if ini.positions is not None:
             p = ini.positions.copy()
         else:
             assert ini.position_low is not None and ini.position_high is not None
             p = rng.uniform(ini.position_low, ini.position_high, size=(n, d))
+            self._apart(p, np.random.default_rng([s, 1]))
         if ini.velocities is not None:
             v = ini.velocities.copy()
         elif ini.velocity_low is not None and ini.velocity_high is not None:
@@ -276,6 +282,29 @@ class Scenario:
         else:
             v = np.zeros((n, d))
         return p, v
+
+    # draws per vehicle before the box is called too small for the vehicles
+    APART_TRIES = 2000
+
+    def _apart(self, p: np.ndarray, rng: np.random.Generator) -> None:
+        """Redraw, in place, each position closer than 2 x vehicle_radius_m to an earlier
+        one (initial_state)."""
+        ini = self.initial
+        lo, hi = ini.position_low, ini.position_high
+        assert lo is not None and hi is not None
+        dmin2 = (2.0 * self.safety.vehicle_radius_m) ** 2
+        for i in range(1, p.shape[0]):
+            tries = 0
+            while np.min(np.sum((p[:i] - p[i]) ** 2, axis=1)) < dmin2:
+                tries += 1
+                if tries > self.APART_TRIES:
+                    raise ScenarioError(
+                        self.source, "initial.position_low",
+                        f"the box {lo.tolist()} .. {hi.tolist()} cannot hold {p.shape[0]} "
+                        f"vehicles {2.0 * self.safety.vehicle_radius_m:g} m apart "
+                        "(2 x safety.vehicle_radius_m, so they do not start in contact): "
+                        "widen it or give [initial] positions")
+                p[i] = rng.uniform(lo, hi)
 
 
 # --------------------------------------------------------------------------- validation
@@ -641,15 +670,26 @@ def _parse_safety(st: _Reader, plant: PlantConfig, goals: np.ndarray) -> SafetyC
     enabled = st.boolean("enabled", True)
     # double integrators are points in the paper; the default is a Crazyflie-class
     # vehicle (~0.1 m across), which Example 1's 1.4 m start box suits
+    sized = st.has("vehicle_radius_m")
     radius = st.number("vehicle_radius_m", arm if quad else 0.05, positive=True, maximum=100.0)
     n = goals.shape[0]
+    pair = (0, 0)
     if n > 1:
         gd = np.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
         gd[np.diag_indices(n)] = np.inf
-        spacing = float(gd.min())
+        k = int(np.argmin(gd))
+        pair = divmod(k, n)
+        spacing = float(gd.flat[k])
     else:
         spacing = math.inf
     given = st.has("min_separation_m")
+    if not given and not sized and spacing < 4.0 * radius:
+        # nothing about the vehicles was written: what is wrong is the goals
+        raise ScenarioError(st.source, "slots.goals",
+                            f"goals {pair[0] + 1} and {pair[1] + 1} are {spacing:.4g} m apart: "
+                            f"expected at least 4 x vehicle_radius_m = {4 * radius:.4g} m "
+                            f"(the {plant.model} default radius {radius:g} m; two vehicles "
+                            "on goals closer than that cannot keep a separation)")
     min_sep = st.number("min_separation_m", min(4.0 * radius, 0.5 * spacing), positive=True)
     if min_sep < 2.0 * radius:
         raise (st.err("min_separation_m", f"expected at least 2 x vehicle_radius_m = "
