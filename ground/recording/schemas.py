@@ -72,10 +72,11 @@ def _ids(desc: str) -> dict[str, Any]:
     return {"type": "array", "items": _INT, "description": desc}
 
 
-def _obj(title: str, desc: str, props: dict[str, Any], version: int = 1) -> dict[str, Any]:
+def _obj(title: str, desc: str, props: dict[str, Any], version: int = 1,
+         optional: tuple[str, ...] = ()) -> dict[str, Any]:
     return {"$schema": "http://json-schema.org/draft-07/schema#", "title": f"goalswap.{title}",
             "version": version, "description": desc, "type": "object", "properties": props,
-            "required": list(props)}
+            "required": [k for k in props if k not in optional]}
 
 
 # what changed at each version of a kind (for the reader's refusal of an older recording)
@@ -102,7 +103,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "lock": {"type": ["array", "null"], "items": _INT,
                  "description": "swap transaction it is locked in: [initiator id, seq]"},
         "u": _vec("the acceleration it commands its vehicle (d,) [m/s^2]; [] unknown"),
-    }, VERSIONS["E"]),
+        "hops": {"type": "integer", "minimum": -1,
+                 "description": "its hop count to the leader through the estimates it uses "
+                                "(0: leader-linked and hearing the leader; -1 none known; "
+                                "absent in recordings from before it existed)"},
+    }, VERSIONS["E"], optional=("hops",)),
     "LeaderState": _obj("LeaderState", "The virtual leader (node 0), leader/state.", {
         "t_us": {**_UINT, "description": "mission clock [us]"},
         "stamp_us": {**_UINT, "description": "wall clock when sampled [us since epoch]"},

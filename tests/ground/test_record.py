@@ -130,8 +130,11 @@ def test_literal_estimate_json_and_publish_time():
     assert isinstance(out, Converted)
     assert out.data == (b'{"agent":3,"slot":3,"epoch":1,"t_us":1700000000000000,'
                         b'"p":[0.5,-0.25],"v":[0.125,0.0],"est":[0.0,0.0,0.0,0.0,0.0,0.0],'
-                        b'"hears":[1,2],"lock":[1,7],"u":[]}')
+                        b'"hears":[1,2],"lock":[1,7],"u":[],"hops":-1}')
     assert out.publish_time_ns == T_US * 1000
+    # a recording from before hops existed reads back with hops -1 (unknown)
+    old = out.data.replace(b',"hops":-1', b"")
+    assert message_from_json("Estimate", old) == message_from_json("Estimate", out.data)
     leader = convert(f"{ROOT}/leader/state", encode(SAMPLES[f"{ROOT}/leader/state"]), ROOT)
     assert isinstance(leader, Converted) and leader.publish_time_ns == (T_US + 5) * 1000
     cmd = convert(f"{ROOT}/cmd", encode(Command("land", 1)), ROOT)
