@@ -16,6 +16,13 @@ views do not believe one whose claimed sender is not the one its topic names
 (gscommon/binding.py): it is skipped and counted (``counts["sender_mismatch"]``), so plots
 and the field-run figures never draw a forged agent's data as another's.
 
+Plausibility: what the agents would not have used does not enter the series either. A sample
+naming an agent or vehicle outside the scenario's 1..N, stamped more than
+``STAMP_SLACK_S`` away from its series' usual stamp-to-receive offset (a forged t of 2^63,
+or -9e18 s), or more than ``POSITION_SLACK_M`` from its series' median position (a forged
+1e15 m) is skipped and counted (``counts["implausible"]``); found by a new user's fuzzing
+of a live swarm, whose summary showed an int V dt of 1.8e49 the agents never saw.
+
 Times: ``rx_ns`` is the recorder's receive wall clock (MCAP log_time, ns since the epoch);
 the payloads keep their own clocks (see docs/recording.md). What turns these into the
 simulator's ``RunResult`` is ground/recording/field_run.py.
@@ -26,8 +33,10 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
@@ -182,6 +191,7 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
                 rec.scenario_toml = r.data.decode(errors="replace")
         elif isinstance(r, Message):
             _take(rec, got, channels.get(r.channel_id, ""), r, topic_of.get(r.channel_id, ""))
+    _plausible(rec, got)
     rec.leader = _leader_series(got.leader)
     rec.estimates = {a: s for a, lst in sorted(got.ests.items())
                      if (s := _estimate_series(a, lst)) is not None}
@@ -190,6 +200,58 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     rec.events.sort(key=lambda x: x[0])
     rec.liveliness.sort(key=lambda x: x[0])
     return rec
+
+
+# how far a series' stamp-to-receive offset may stray: generous, since the plant's clock runs
+# at its real-time factor (0.99 on a loaded machine: 36 s an hour); a forgery's is absurd
+STAMP_SLACK_S = 3600.0
+POSITION_SLACK_M = 10_000.0  # from the series' median position
+
+
+def _scenario_n(rec: Recording) -> int | None:
+    """The number of slots of the recorded scenario (None: not recorded or unreadable)."""
+    import tomllib
+
+    if rec.scenario_toml is None:
+        return None
+    try:
+        goals = tomllib.loads(rec.scenario_toml)["slots"]["goals"]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError):
+        return None
+    return len(goals) if isinstance(goals, list) else None
+
+
+def _keep_plausible(rec: Recording, items: list[tuple[int, Any]],
+                    stamp_s: Callable[[Any], float], pos: Callable[[Any], Any]) -> list[Any]:
+    """``items`` (rx_ns, msg) without the samples whose stamp or position is far from the
+    series' median (module doc, "Plausibility"); the dropped ones counted."""
+    if not items:
+        return items
+    off = np.array([rx * 1e-9 - stamp_s(m) for rx, m in items])
+    p = np.array([pos(m) for _, m in items], dtype=float)
+    if p.ndim != 2:  # mixed dimensions: the series builders keep the common one
+        p = np.zeros((len(items), 1))
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = ((np.abs(off - np.median(off)) <= STAMP_SLACK_S)
+              & (np.linalg.norm(p - np.median(p, axis=0), axis=1) <= POSITION_SLACK_M))
+    rec.counts["implausible"] += int(np.count_nonzero(~ok))
+    return [x for x, k in zip(items, ok.tolist(), strict=True) if k]
+
+
+def _plausible(rec: Recording, got: _Grouped) -> None:
+    """Filter the grouped samples in place (module doc, "Plausibility")."""
+    n = _scenario_n(rec)
+    if n is not None:
+        for a in [a for a in got.ests if not 1 <= a <= n]:
+            rec.counts["implausible"] += len(got.ests.pop(a))
+        for v in [v for v in got.truth if not 1 <= v <= n]:
+            rec.counts["implausible"] += len(got.truth.pop(v))
+    got.leader = _keep_plausible(rec, got.leader, lambda m: m.stamp_us * 1e-6,
+                                 lambda m: m.p)
+    for a, ests in got.ests.items():
+        got.ests[a] = _keep_plausible(rec, ests, lambda m: m.t_us * 1e-6, lambda m: m.p)
+    for v, truth in got.truth.items():
+        got.truth[v] = _keep_plausible(rec, truth, lambda m: m.t_s, lambda m: m.pos_m)
 
 
 def _schema_kind(path: Path, r: Schema) -> str:

@@ -377,3 +377,38 @@ def test_a_json_slot_id_that_is_not_an_id_is_refused():
     for slot in ("3", None, 1.0):
         with pytest.raises(TypeError, match="slot id"):
             message_from_json("Estimate", json.dumps({**d, "slot": slot}))
+
+
+def test_the_reader_skips_samples_the_agents_would_not_have_used(tmp_path):
+    """A new user's fuzzer on a live swarm put vehicles 99 and 2^63, a truth time of -9.2e18 s
+    and a leader 2.25e15 m out into the recording; the field summary's int V dt came out
+    1.8e49. Ten real samples of each series stay; every forged one is skipped and counted."""
+    scen = 'name = "x"\n[slots]\ngoals = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]\n'
+    items = []
+    for i in range(10):
+        t = T_US + i * 10_000
+        items.append((f"{ROOT}/ctl/3", encode(Estimate(3, 2, 1, t, (0.5, -0.25), (0.125, 0.0),
+                                                        (0.0,) * 6))))
+        items.append((f"{ROOT}/leader/state", encode(LeaderState(1_500_000 + i, t, True,
+                                                                 (0.25, 0.5), (0.2, 0.0),
+                                                                 (0.0, -0.05)))))
+        items.append((f"{ROOT}/truth/2", encode_truth(TruthSample(
+            2, 12.5 + i * 0.01, (1.0, 2.0, 10.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.1), True,
+            "OFFBOARD"))))
+    forged = [
+        (f"{ROOT}/truth/99", encode_truth(TruthSample(99, 12.6, (1.0, 2.0, 10.0), (0.0,) * 3,
+                                                      (0.0,) * 3, True, "OFFBOARD"))),
+        (f"{ROOT}/truth/2", encode_truth(TruthSample(2, -9.2e18, (1.0, 2.0, 10.0), (0.0,) * 3,
+                                                     (0.0,) * 3, True, "OFFBOARD"))),
+        (f"{ROOT}/leader/state", encode(LeaderState(1_600_000, T_US + 50_000, True,
+                                                    (2.25e15, 0.5), (0.0, 0.0), (0.0, 0.0)))),
+        (f"{ROOT}/ctl/3", encode(Estimate(3, 2, 1, 2**62, (0.5, -0.25), (0.0, 0.0),
+                                          (0.0,) * 6))),
+    ]
+    path, _ = _write(tmp_path, items[:15] + forged + items[15:], scenario_toml=scen)
+    rec = load_recording(path)
+    assert rec.counts["implausible"] == len(forged)
+    assert list(rec.truth) == [2] and len(rec.truth[2].t_plant_s) == 10
+    assert rec.leader is not None and len(rec.leader.p) == 10
+    assert np.all(np.abs(rec.leader.p) < 1.0)
+    assert len(rec.estimates[3].stamp_s) == 10
