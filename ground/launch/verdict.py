@@ -194,7 +194,9 @@ class FlightLog:
             self.holds.setdefault(i, (str(state), t))
         if tel.slot_state in ("beaten", "out"):
             self.formation.setdefault(i, (tel.slot_state, t))
-        elif not tel.leader_path and tel.slot_state == "held":
+        elif not tel.leader_path and tel.slot_state == "held" and not self.holds:
+            # once the ground holds a follower, a leader path lost is what the hold did (a
+            # held agent leaves the others' views), not a second finding
             self.formation.setdefault(i, ("no_leader_path", t))
 
     def _check_lost(self, i: int, now_s: float, t: float | None, dead: bool) -> None:

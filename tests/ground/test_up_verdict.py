@@ -241,3 +241,19 @@ def test_a_follower_out_of_the_formation_degrades_the_run():
     assert v.result == ("degraded: out of formation: agent 1 no_leader_path at t = 1.50 s; "
                         "agent 2 out at t = 1.50 s")
     assert v.exit_code == EXIT_DEGRADED
+
+
+def test_a_leader_path_lost_to_a_ground_hold_is_the_hold_not_out_of_formation():
+    """`goalswap command hold` at t = 8 s (a new user's run): agent 1 reported
+    hold_commanded, then agent 3 lost its leader path because agent 1 left the views. The
+    run was called "out of formation: agent 3 no_leader_path"; the finding is the hold."""
+    from dataclasses import replace
+
+    held = "hold_commanded armed=True mode=4.3"
+    log = FlightLog(3)
+    log.observe(0.0, 8.0, {1: _tel(1, OFF), 2: _tel(2, OFF), 3: _tel(3, OFF)})
+    log.observe(0.1, 8.8, {1: _tel(1, held, 2), 2: _tel(2, OFF, 2), 3: _tel(3, OFF, 2)})
+    log.observe(0.2, 9.3, {1: _tel(1, held, 3), 2: _tel(2, OFF, 3),
+                           3: replace(_tel(3, OFF, 3), leader_path=False)})
+    v = judge("ok", True, log)
+    assert v.result == "degraded: held by the ground: agent 1 hold_commanded at t = 8.80 s"
