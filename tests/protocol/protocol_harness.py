@@ -493,12 +493,16 @@ class Swarm:
         true claims: the movers at their new slots, everyone else where it is; two agents
         on one slot after a partition: the claim that wins, the highest epoch, then the
         lower index, as SlotView.holders -- the beaten one is nobody's control neighbour
-        and moves away)."""
+        and moves away). While a partition lasts, the agents cut off from the initiator
+        are left out: they are absent in every view of its side (nobody's control
+        neighbour there), and what they claim meanwhile reaches nobody on it, so no
+        participant could take it into account (docs/swap-protocol.md, "Faults",
+        "Partitions and Assumption 6"). Once the partition has healed they count again."""
         target = {a: to for a, _, to in pr.moves()}
         before = {a: fr for a, fr, _ in pr.moves()}
         best: dict[int, tuple[int, int]] = {}
         for j in self.live():
-            if j in target or j in self.absent_truth:
+            if j in target or j in self.absent_truth or not self.reachable(pr.src, j):
                 continue
             ag = self.agents[j]
             if ag.slot not in best or (ag.epoch, -j) > (best[ag.slot][0], -best[ag.slot][1]):

@@ -12,7 +12,7 @@ import itertools
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from protocol_harness import FAST_TIMERS, Params, Swarm
 from scipy.optimize import linear_sum_assignment
@@ -252,6 +252,12 @@ def test_arbitrary_cycle_messages_never_break_an_agent(kind, partner, slots, epo
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(prm=fault_params(), k=st.integers(3, 5), walk=st.sampled_from([0.05, 0.2]))
+# agent 5, cut off alone, moves into slot 1 (held on the other side) while the other side
+# makes slot 1's neighbour slot 7 agent 7's, out of agent 5's range: neither side can see
+# the other's claim, so the harness leaves a cut-off agent out of the Assumption 6 check
+# until the partition heals (docs/swap-protocol.md, "Partitions and Assumption 6")
+@example(prm=Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
+                    partitions=((0.5, 1.0, (0, 1, 2, 3, 5, 6)),)), k=3, walk=0.05)
 def test_cycles_under_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm, k, walk):
     """The slot safety invariant after settling (docs/swap-protocol.md, "Faults") with
     cycles on: a partition may leave a cycle partner in doubt; the fence and the conflict

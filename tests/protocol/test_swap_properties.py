@@ -85,6 +85,10 @@ def fault_params(draw: st.DrawFn) -> Params:
 @example(Params(n=6, seed=286068, delay_s=0.0, partitions=((0.0, 0.5, (0,)),), active_s=0.8))
 @example(Params(n=6, seed=6, delay_s=0.0, bcast_loss=0.2, active_s=0.8,
                 partitions=((0.5, 1.0, (0, 1, 2, 3, 5)),)))
+# and a swap on one side next to a slot an agent cut off alone had moved into (the claims of
+# a side cut off are not the other side's to check: "Partitions and Assumption 6")
+@example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
+                partitions=((0.5, 1.0, (0, 1, 2, 3, 5, 6)),)))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
