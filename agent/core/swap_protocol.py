@@ -143,6 +143,8 @@ class SwapAgent:
         self._vacant_since: dict[int, float] = {}  # slot -> first instant seen vacant
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
         self._last_absent: frozenset[int] = frozenset()
+        self._heard_at: dict[int, float] = {}  # agent -> its last broadcast's arrival
+        self._returning: dict[int, float] = {}  # marked absent, heard again: agent -> until
         self._offered = OfferedClaims()  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
@@ -218,6 +220,7 @@ class SwapAgent:
             self._count("ignored_broadcast")
             return []
         self._merge(b.agent, b.slot, b.epoch)
+        self._heard(t, b.agent)
         if self._move_doubt:  # the mover's claim after its PREPARE tells how its move ended
             for k, d in list(self._move_doubt.items()):
                 if d.prep.src == b.agent and b.t_s > d.prep.t_s:
@@ -318,6 +321,27 @@ class SwapAgent:
 
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
         self.slots.learn(agent, slot, epoch)
+
+    def _heard(self, t: float, agent: int) -> None:
+        """A broadcast of ``agent`` arrived. One that the view marks absent and that was
+        silent for longer than ``stale_after_s`` is *returning* (a healed partition: its
+        broadcasts come back before its liveliness marks do) for ``in_doubt_timeout_s``, or
+        until it is marked present; one that never went silent (a vehicle that cannot fly
+        keeps broadcasting) is not. Its claim then counts in the votes
+        (``swap_vote.superseded_member``; docs/swap-protocol.md "Partitions and
+        Assumption 6")."""
+        prev = self._heard_at.get(agent)
+        self._heard_at[agent] = t
+        if not self.slots.present(agent) and (prev is None
+                                              or t - prev > self.tm.stale_after_s):
+            self._returning[agent] = t + self.tm.in_doubt_timeout_s
+
+    def _returning_now(self, t: float) -> frozenset[int]:
+        """The returning agents at ``t`` (``_heard``); the others are dropped."""
+        for a, until in list(self._returning.items()):
+            if t >= until or self.slots.present(a):
+                del self._returning[a]
+        return frozenset(self._returning)
 
     def _nothing(self, t: float, arg: object) -> list[Action]:
         return []
@@ -616,7 +640,8 @@ class SwapAgent:
         if self.me in pr.partners() and self._reserved(
                 next(to for a, _, to in pr.moves() if a == self.me), pr.new_epoch):
             return self._refuse(pr, "stale")  # my new claim would read as an aborted commit
-        vote = replace(evaluate_prepare(t, pr, self.slots, self._view, self.cfg),
+        back = self._returning_now(t) if self._returning else frozenset()
+        vote = replace(evaluate_prepare(t, pr, self.slots, self._view, self.cfg, back),
                        claim=self._claim())
         self._seen[pr.txn.initiator] = (pr.txn.seq, "prepared" if vote.yes else "refused")
         if vote.yes:

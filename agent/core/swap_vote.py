@@ -53,23 +53,25 @@ def local_picture(t: float, view: LocalView, slots: SlotView, cfg: SwapConfig) -
 
 
 def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | None,
-                     cfg: SwapConfig) -> Vote:
+                     cfg: SwapConfig, returning: frozenset[int] = frozenset()) -> Vote:
     """The vote of the participant ``slots.me`` on ``pr``: the partner re-evaluates
     e_cur - e_new > min_gain e_cur with its own state and alpha's state in the PREPARE, after
-    :func:`partner_check`; a member votes :func:`member_check`."""
+    :func:`partner_check`; a member votes :func:`member_check`; before any of it, every
+    participant refuses a PREPARE naming a beaten member (:func:`superseded_member`, with
+    the claims of the ``returning`` agents: heard again while still marked absent)."""
     me = _voter(slots)
     if view is None:
         return Vote(pr.txn, me, False, "no_view")
     if t - pr.t_s > cfg.timers.vote_timeout_s:
         return Vote(pr.txn, me, False, "late")
+    newer = superseded_member(pr, slots, returning)
+    if newer is not None:
+        return Vote(pr.txn, me, False, "stale", holder=newer)
     if pr.cycle:  # a k-party cycle (swap_cycles.py)
         heard = fresh_broadcasts(t, view, me, cfg)
         return Vote(pr.txn, me, *cycle_vote(t, pr, slots, view, heard,
                                             local_picture(t, view, slots, cfg), cfg))
     fresh = {b.agent for b in fresh_broadcasts(t, view, me, cfg)}
-    newer = superseded_member(pr, slots)
-    if newer is not None:
-        return Vote(pr.txn, me, False, "stale", holder=newer)
     if pr.partner is None:
         yes, why = move_member_check(pr, slots, fresh, cfg)
         h = slots.holder(pr.slot_b) if why == "occupied" else None
@@ -94,15 +96,24 @@ def evaluate_prepare(t: float, pr: Prepare, slots: SlotView, view: LocalView | N
     return Vote(pr.txn, me, True, "ok", e_cur, e_new)
 
 
-def superseded_member(pr: Prepare, slots: SlotView) -> tuple[int, int, int] | None:
+def superseded_member(pr: Prepare, slots: SlotView,
+                      returning: frozenset[int] = frozenset()) -> tuple[int, int, int] | None:
     """A claim (agent, slot, epoch) in my view that beats one ``pr`` names for a member: the
     initiator would make the member's slot a control neighbour's while another agent holds
     it at a higher epoch -- after a partition, one the initiator may not hear (Assumption
-    6 is then not its to check). None when every member named still holds its slot here."""
+    6 is then not its to check). Besides the present holders, the claims of the
+    ``returning`` agents count: marked absent, but heard again after a silence (a healed
+    partition: the broadcasts are back before the liveliness marks, and once those follow,
+    the returning claim wins the slot). None when every member named still holds its slot
+    here."""
     for m in pr.members:
         h = slots.holder(m.slot)
         if h is not None and h != m.agent and slots.epoch_of(h) > m.epoch:
             return h, m.slot, slots.epoch_of(h)
+        for a in sorted(returning):
+            c = slots.claim(a)
+            if c is not None and a != m.agent and c[0] == m.slot and c[1] > m.epoch:
+                return a, m.slot, c[1]
     return None
 
 

@@ -228,6 +228,43 @@ def test_a_beaten_partner_refuses_a_swap():
     assert (v.yes, v.reason) == (False, "stale") and w.ag[2].phase is Phase.IDLE
 
 
+def _named_slot_3(seq: int, t: float) -> Prepare:
+    """Agent 1 asks agent 2 to swap; the members are agent 3 in slot 3 and agent 5."""
+    return Prepare(TxnId(0, seq), t, 1, 0, 0, 1, 0, (Member(2, 2, 0), Member(4, 4, 0)),
+                   tuple(GOALS[0]), (0.0, 0.0), (0.0,) * 6, (1, 2, 4), 2.0, 0.0)
+
+
+def test_a_participant_refuses_while_an_agent_back_from_a_partition_claims_a_named_slot():
+    """A partition heals: agent 4, cut off, had moved into slot 3 (epoch 5); its broadcasts
+    are back before its liveliness mark. Agent 5 hears it and refuses a PREPARE that names
+    agent 3 in slot 3 (the claim that wins there once agent 4 is marked present), naming
+    the claim; the fence lasts the in-doubt timeout."""
+    w = World()
+    w.ag[4].slots.set_present(3, False)  # cut off: its liveliness went
+    w.ag[3].slots.move(2, 5)
+    w.ag[4].on_broadcast(T - 0.001, w.bcast(3, T - 0.001))  # heard again, still absent
+    assert w.ag[4].slots.holder(2) == 2  # an absent agent holds nothing in the view
+    v = sends(w.ag[4].on_message(T, _named_slot_3(1, T), w.view(4)))[0].msg
+    assert (v.yes, v.reason, v.holder) == (False, "stale", (3, 2, 5))
+    assert w.ag[4].phase is Phase.IDLE
+    t2 = T + TM.in_doubt_timeout_s  # not marked present by then: no longer held back
+    v2 = sends(w.ag[4].on_message(t2, _named_slot_3(2, t2), w.view(4, t2)))[0].msg
+    assert (v2.yes, v2.reason) == (True, "ok")
+
+
+def test_a_vehicle_that_cannot_fly_and_keeps_broadcasting_holds_nothing_back():
+    """Agent 4 is marked absent while still heard (its vehicle cannot fly: it broadcasts
+    on), with a claim on slot 3 above agent 3's: it never went silent, so it is not back
+    from anywhere, and agent 5 votes YES."""
+    w = World()
+    w.ag[3].slots.move(2, 5)
+    w.ag[4].on_broadcast(T - 0.02, w.bcast(3, T - 0.02))
+    w.ag[4].slots.set_present(3, False)
+    w.ag[4].on_broadcast(T - 0.01, w.bcast(3, T - 0.01))
+    v = sends(w.ag[4].on_message(T, _named_slot_3(1, T), w.view(4)))[0].msg
+    assert (v.yes, v.reason) == (True, "ok")
+
+
 def test_a_loser_that_knows_no_vacant_slot_stays_out_and_says_so_once():
     cfg = World().cfg
     ag = SwapAgent(2, 2, cfg)  # knows only its own claim

@@ -89,6 +89,11 @@ def fault_params(draw: st.DrawFn) -> Params:
 # a side cut off are not the other side's to check: "Partitions and Assumption 6")
 @example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
                 partitions=((0.5, 1.0, (0, 1, 2, 3, 5, 6)),)))
+# the same healed at 0.58 s, just before that swap: agent 4 (index 3) hears agent 5 again
+# before its liveliness mark is back and refuses the swap that names it in slot 1, which
+# agent 5 took while cut off (the returning agents' claims in the votes)
+@example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
+                partitions=((0.5, 0.58, (0, 1, 2, 3, 5, 6)),)))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
