@@ -220,7 +220,7 @@ class SwapAgent:
             self._count("ignored_broadcast")
             return []
         self._merge(b.agent, b.slot, b.epoch)
-        self._heard(t, b.agent)
+        self.heard(t, b.agent)
         if self._move_doubt:  # the mover's claim after its PREPARE tells how its move ended
             for k, d in list(self._move_doubt.items()):
                 if d.prep.src == b.agent and b.t_s > d.prep.t_s:
@@ -322,14 +322,17 @@ class SwapAgent:
     def _merge(self, agent: int, slot: int, epoch: int) -> None:
         self.slots.learn(agent, slot, epoch)
 
-    def _heard(self, t: float, agent: int) -> None:
-        """A broadcast of ``agent`` arrived. One that the view marks absent and that was
-        silent for longer than ``stale_after_s`` is *returning* (a healed partition: its
-        broadcasts come back before its liveliness marks do) for ``in_doubt_timeout_s``, or
-        until it is marked present; one that never went silent (a vehicle that cannot fly
-        keeps broadcasting) is not. Its claim then counts in the votes
-        (``swap_vote.superseded_member``; docs/swap-protocol.md "Partitions and
-        Assumption 6")."""
+    def heard(self, t: float, agent: int) -> None:
+        """A broadcast of ``agent`` arrived (``on_broadcast`` calls it; a runtime that feeds
+        only some broadcasts to the machine calls it for the others). One that the view
+        marks absent and that was silent for longer than ``stale_after_s`` (or never heard
+        before) is *returning* (a healed partition: its broadcasts come back before its
+        liveliness marks do) for ``in_doubt_timeout_s``, or until it is marked present;
+        one that never went silent (a vehicle that cannot fly keeps broadcasting) is not.
+        Its claim then counts in the votes (``swap_vote.superseded_member``;
+        docs/swap-protocol.md "Partitions and Assumption 6")."""
+        if not 0 <= agent < self.cfg.n or agent == self.me:
+            return
         prev = self._heard_at.get(agent)
         self._heard_at[agent] = t
         if not self.slots.present(agent) and (prev is None
@@ -337,7 +340,7 @@ class SwapAgent:
             self._returning[agent] = t + self.tm.in_doubt_timeout_s
 
     def _returning_now(self, t: float) -> frozenset[int]:
-        """The returning agents at ``t`` (``_heard``); the others are dropped."""
+        """The returning agents at ``t`` (``heard``); the others are dropped."""
         for a, until in list(self._returning.items()):
             if t >= until or self.slots.present(a):
                 del self._returning[a]

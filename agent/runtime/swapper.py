@@ -214,9 +214,10 @@ class SwapAdapter:
         holds no slot, so a claim on the slot it started with is no conflict)."""
         i = msg.agent - 1
         self._latest[i] = msg
+        sm = self.sm
+        sm.heard(t_s, i)  # every estimate: a silence tells a partition from a grounded vehicle
         if not feed:
             return
-        sm = self.sm
         key = (msg.slot, msg.epoch, msg.lock, sm.slot, sm.epoch)
         if (self.feed_period_s > 0 and sm.phase is Phase.IDLE and not sm.has_timed_out
                 and self._fed.get(i) == key and t_s - self._fed_t[i] < self.feed_period_s):

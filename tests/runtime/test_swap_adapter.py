@@ -261,3 +261,32 @@ def test_only_a_prepare_builds_the_view_and_the_vote_is_the_same(pentagon):
     lazy_sent, lazy_built = run(True)
     assert lazy_built == 1 and [b["kind"] for _, b in lazy_sent] == ["ack", "vote"]
     assert lazy_sent == run(False)[0]
+
+
+def test_every_estimate_tells_the_machine_who_is_heard_fed_or_not(pentagon):
+    """Agent 2's vehicle cannot fly (marked absent) but it keeps broadcasting, claiming slot
+    3 above agent 3: the feed passes one copy a second, yet the machine hears every copy, so
+    agent 2 never looks silent and holds nothing back; after a real silence (a partition)
+    its next estimate makes it *returning*, and a PREPARE naming agent 3 in slot 3 is
+    refused (docs/swap-protocol.md, "Partitions and Assumption 6")."""
+    from agent.core.swap_messages import Member, Prepare, TxnId, Vote
+    ad = _adapter(pentagon, 1, feed_period_s=1.0)
+
+    def est(t_s: float) -> None:
+        ad.on_estimate(t_s, Estimate(2, 2, 3, int(t_s * US), (0.1, 0.0), (0.0, 0.0),
+                                     (0.0,) * 6, (1,)))
+
+    est(9.995)
+    ad.core.slots.set_present(1, False)  # its ready token went
+
+    def holder(t_s: float, seq: int):
+        pr = Prepare(TxnId(4, seq), t_s, 0, 4, 0, 0, 0, (Member(2, 2, 0),), (0.0, 0.0),
+                     (0.0, 0.0), (0.0,) * 6, (0, 2), 1.0, 0.5)
+        out = ad.sm.on_message(t_s, pr, ad.view(t_s, (0.0, 0.0), (0.0, 0.0)))
+        return next(a.msg for a in out if isinstance(a, Send) and isinstance(a.msg, Vote)).holder
+
+    for k in range(200):  # 2 s of 100 Hz copies of one claim, absent all along
+        est(10.0 + k * 0.01)
+    assert holder(11.995, 1) is None
+    est(14.0)  # after 2 s of silence
+    assert holder(14.005, 2) == (1, 2, 3)
