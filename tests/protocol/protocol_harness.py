@@ -87,6 +87,11 @@ FAST_TIMERS = SwapTimers(retransmit_s=0.01, vote_timeout_s=0.06, lock_ttl_s=0.15
                          stale_after_s=0.03)
 
 
+# The repair's instants go on at most this long after the last fault's repair_s, while
+# slots keep changing.
+REPAIR_MAX_S = 2.0
+
+
 class InvariantError(AssertionError):
     pass
 
@@ -147,6 +152,7 @@ class Swarm:
         self.comm_lists = [[int(j) for j in np.flatnonzero(self.comm[i])] for i in range(n)]
         self.n_steps = 0
         self.cycles = 0  # committed k-party cycles (k >= 3)
+        self.last_change_t = 0.0  # the last slot change (a commit applied, a move)
         self.bcast_every = max(1, round(prm.bcast_period_s / prm.dt_s))
         self._init_faults(prm)
 
@@ -397,14 +403,19 @@ class Swarm:
 
     def repair(self) -> None:
         """Instants with frozen estimates, until every scheduled fault has played out and
-        ``repair_s`` more has passed (vacancy repair and conflict resolution need instants)."""
+        ``repair_s`` more has passed, also since the last slot change (vacancy repair and
+        conflict resolution need instants, and a move made late -- an agent no longer held
+        back by a stale beaten claim, docs/swap-protocol.md "Faults" -- may free the slot
+        a loser can take), at most ``REPAIR_MAX_S`` after the last fault."""
         if not (self.faulty or self.prm.restarts):
             return
         every = max(1, round(self.prm.period_s / self.prm.dt_s))
         end = max([self.t, *(t for t, *_ in self.sched), *(t for t, *_ in self.later),
                    *self.joining.values()]) + self.prm.repair_s
+        cap = end + REPAIR_MAX_S
         s = 0
-        while self.t < end or self.sched or self.later or self.joining:
+        while (self.t < min(cap, max(end, self.last_change_t + self.prm.repair_s))
+               or self.sched or self.later or self.joining):
             s += 1
             self.step(instant=s % every == 0, walk=False)
 
@@ -467,6 +478,7 @@ class Swarm:
         log.applied[i] = "commit"
 
     def _history(self, i: int, act: SlotChange) -> None:
+        self.last_change_t = self.t
         last = self.history[i][-1]
         if last[0] != act.old_slot or act.epoch <= last[1]:
             raise InvariantError(f"agent {i}: slot history {last} then {act}")
@@ -593,9 +605,11 @@ class Swarm:
         for i in present:
             by_slot[self.agents[i].slot].append(i)
         vacant = [k for k in range(self.n) if k not in by_slot]
+        # who holds each slot: the winning claim (a loser is nobody's control neighbour)
+        won = {k: max(c, key=lambda a: (self.agents[a].epoch, -a)) for k, c in by_slot.items()}
         out = []
         for slot, claimants in by_slot.items():
-            winner = max(claimants, key=lambda a: (self.agents[a].epoch, -a))
+            winner = won[slot]
             if self.agents[winner].slots.beaten_by() is not None:
                 raise InvariantError(f"agent {winner} holds slot {slot} but believes it lost it")
             for loser in claimants:
@@ -606,7 +620,7 @@ class Swarm:
                     raise InvariantError(f"slot {slot} held by live {winner} and {loser} after "
                                          f"settling, and {loser} does not know it lost it")
                 for v in vacant:  # it stays out only when it cannot reach a vacant slot
-                    nbrs = [by_slot[k][0] for k in self.cfg.graph.neighbours(v) if k in by_slot]
+                    nbrs = [won[k] for k in self.cfg.graph.neighbours(v) if k in by_slot]
                     if all(self.comm[loser, j] or j == loser for j in nbrs):
                         raise InvariantError(f"agent {loser} lost slot {slot} and stays out "
                                              f"while slot {v} is vacant")

@@ -94,6 +94,12 @@ def fault_params(draw: st.DrawFn) -> Params:
 # agent 5 took while cut off (the returning agents' claims in the votes)
 @example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
                 partitions=((0.5, 0.58, (0, 1, 2, 3, 5, 6)),)))
+# two losers after a heal that can reach no vacant slot (the harness took a slot's first
+# claimant, not its winner, for the neighbour a loser would need to hear), and a loser whose
+# way into a vacant slot opened only when a held-back agent moved late (the repair went on
+# too briefly after that move)
+@example(Params(n=6, seed=6, delay_s=0.002, partitions=((0.12, 0.18, (0, 3)),), active_s=0.8))
+@example(Params(n=6, seed=6, delay_s=0.0, partitions=((0.12, 0.37, (0, 3)),), active_s=0.8))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
