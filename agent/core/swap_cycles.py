@@ -44,7 +44,7 @@ from agent.core.assignment import SwapRecord, comm_adjacency, improves
 from agent.core.auction import assignment_costs
 from agent.core.slots import SlotView
 from agent.core.swap_messages import Broadcast, Member, Prepare, TxnId
-from agent.core.swap_types import LocalView, SwapConfig
+from agent.core.swap_types import LocalView, SwapConfig, beats
 
 __all__ = ["CyclePick", "cycle_vote", "ideal_cycles", "select_cycle"]
 
@@ -285,7 +285,8 @@ def cycle_vote(t: float, pr: Prepare, slots: SlotView, view: LocalView,
             if k in moved or k not in occ or occ[k] in target:
                 continue
             m = listed.get(k)
-            if m is None or (m.agent != occ[k] and pic.epoch_of(occ[k]) > m.epoch):
+            if m is None or (m.agent != occ[k]
+                             and beats(occ[k], pic.epoch_of(occ[k]), m.agent, m.epoch)):
                 return False, "stale", 0.0, 0.0
     return _regain(pr, me, view, fresh, moves, cfg)
 

@@ -30,7 +30,14 @@ from gscommon.scenario import Scenario
 __all__ = ["DEFAULT_MOVE_MARGIN", "TRANSITIONS", "Action", "Committed", "Event",
            "IllegalTransition", "InitiatorTxn", "LocalView", "MoveDoubt", "Moved",
            "OfferedClaims", "Outbox", "ParticipantTxn", "Phase", "Send", "SlotChange",
-           "SwapConfig", "SwapTimers"]
+           "SwapConfig", "SwapTimers", "beats"]
+
+
+def beats(agent: int, epoch: int, other: int, other_epoch: int) -> bool:
+    """Whether ``agent``'s claim at ``epoch`` wins a slot over ``other``'s at
+    ``other_epoch``: the total order of claims, the higher epoch, then the lower index
+    (``SlotView.holders``; docs/swap-protocol.md "Faults")."""
+    return (epoch, -agent) > (other_epoch, -other)
 
 # A move for cost alone must lower the mover's own cost (Algorithm 1's criterion for one
 # agent at a goal) by more than this: with the "paper" criterion, |e1|^2 + |e2|^2 of an agent

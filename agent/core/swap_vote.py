@@ -23,7 +23,7 @@ from agent.core.assignment import evaluate_pair, improves
 from agent.core.slots import SlotView
 from agent.core.swap_cycles import cycle_vote
 from agent.core.swap_messages import Broadcast, Prepare, Vote
-from agent.core.swap_types import LocalView, SwapConfig
+from agent.core.swap_types import LocalView, SwapConfig, beats
 
 __all__ = ["evaluate_prepare", "fresh_broadcasts", "local_picture", "member_check",
            "move_member_check", "partner_check", "superseded_member"]
@@ -100,19 +100,20 @@ def superseded_member(pr: Prepare, slots: SlotView,
                       returning: frozenset[int] = frozenset()) -> tuple[int, int, int] | None:
     """A claim (agent, slot, epoch) in my view that beats one ``pr`` names for a member: the
     initiator would make the member's slot a control neighbour's while another agent holds
-    it at a higher epoch -- after a partition, one the initiator may not hear (Assumption
-    6 is then not its to check). Besides the present holders, the claims of the
-    ``returning`` agents count: marked absent, but heard again after a silence (a healed
-    partition: the broadcasts are back before the liveliness marks, and once those follow,
-    the returning claim wins the slot). None when every member named still holds its slot
-    here."""
+    it (a higher epoch, or the same and a lower index: ``beats``) -- after a partition or a
+    restart, one the initiator may not hear (Assumption 6 is then not its to check).
+    Besides the present holders, the claims of the ``returning`` agents count: marked
+    absent, but heard again after a silence (a healed partition: the broadcasts are back
+    before the liveliness marks, and once those follow, the returning claim wins the
+    slot). None when every member named still holds its slot here."""
     for m in pr.members:
         h = slots.holder(m.slot)
-        if h is not None and h != m.agent and slots.epoch_of(h) > m.epoch:
+        if h is not None and h != m.agent and beats(h, slots.epoch_of(h), m.agent, m.epoch):
             return h, m.slot, slots.epoch_of(h)
         for a in sorted(returning):
             c = slots.claim(a)
-            if c is not None and a != m.agent and c[0] == m.slot and c[1] > m.epoch:
+            if c is not None and a != m.agent and c[0] == m.slot \
+                    and beats(a, c[1], m.agent, m.epoch):
                 return a, m.slot, c[1]
     return None
 
@@ -179,7 +180,8 @@ def partner_check(t: float, pr: Prepare, slots: SlotView, view: LocalView, fresh
             continue
         m = named.get(k)
         holder = occ[k]
-        if m is None or (m.agent != holder and pic.epoch_of(holder) > m.epoch):
+        if m is None or (m.agent != holder
+                         and beats(holder, pic.epoch_of(holder), m.agent, m.epoch)):
             return "stale"  # the initiator's view misses a participant
     return None
 

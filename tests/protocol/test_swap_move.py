@@ -252,6 +252,20 @@ def test_a_participant_refuses_while_an_agent_back_from_a_partition_claims_a_nam
     assert (v2.yes, v2.reason) == (True, "ok")
 
 
+def test_a_claim_at_the_same_epoch_and_a_lower_index_also_supersedes_a_member():
+    """A restarted agent 2 that could not hear agent 3 joined into slot 3 at agent 3's
+    epoch: by the total order of claims (the lower index wins a tie) agent 2 holds slot 3,
+    so agent 1, which knows both claims, refuses a PREPARE that names agent 3 there."""
+    w = World()
+    w.ag[0].slots.learn(2, 2, 1)
+    w.ag[0].slots.learn(1, 2, 1)
+    assert w.ag[0].slots.holder(2) == 1
+    pr = Prepare(TxnId(3, 1), T, 4, 3, 0, 4, 0, (Member(0, 0, 0), Member(2, 2, 1)),
+                 tuple(GOALS[3]), (0.0, 0.0), (0.0,) * 6, (0, 2, 4), 2.0, 0.0)
+    v = sends(w.ag[0].on_message(T, pr, w.view(0)))[0].msg
+    assert (v.yes, v.reason, v.holder) == (False, "stale", (1, 2, 1))
+
+
 def test_a_vehicle_that_cannot_fly_and_keeps_broadcasting_holds_nothing_back():
     """Agent 4 is marked absent while still heard (its vehicle cannot fly: it broadcasts
     on), with a claim on slot 3 above agent 3's: it never went silent, so it is not back

@@ -100,6 +100,10 @@ def fault_params(draw: st.DrawFn) -> Params:
 # too briefly after that move)
 @example(Params(n=6, seed=6, delay_s=0.002, partitions=((0.12, 0.18, (0, 3)),), active_s=0.8))
 @example(Params(n=6, seed=6, delay_s=0.0, partitions=((0.12, 0.37, (0, 3)),), active_s=0.8))
+# a restarted agent that could not hear the agent that had taken its slot joined into it at
+# that agent's epoch and won it by its lower index; the swap next to it named the other
+@example(Params(n=5, seed=15082, delay_s=0.0, crash_at=((0.125, 1), (0.5, 0)),
+                restarts=((0.375, 1),), active_s=0.8, walk=0.2))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
