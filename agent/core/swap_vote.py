@@ -22,7 +22,7 @@ import numpy as np
 from agent.core.assignment import evaluate_pair, improves
 from agent.core.slots import SlotView
 from agent.core.swap_cycles import cycle_vote
-from agent.core.swap_messages import Broadcast, Prepare, Vote
+from agent.core.swap_messages import Broadcast, Member, Prepare, Vote
 from agent.core.swap_types import LocalView, SwapConfig, beats
 
 __all__ = ["evaluate_prepare", "fresh_broadcasts", "local_picture", "member_check",
@@ -101,12 +101,18 @@ def superseded_member(pr: Prepare, slots: SlotView,
     """A claim (agent, slot, epoch) in my view that beats one ``pr`` names for a member: the
     initiator would make the member's slot a control neighbour's while another agent holds
     it (a higher epoch, or the same and a lower index: ``beats``) -- after a partition or a
-    restart, one the initiator may not hear (Assumption 6 is then not its to check).
+    restart, one the initiator may not hear (Assumption 6 is then not its to check). The
+    movers of a swap or a cycle are checked alike: a beaten initiator that does not know it
+    (it cannot hear the winner) would hand its partner a slot another agent holds.
     Besides the present holders, the claims of the ``returning`` agents count: marked
     absent, but heard again after a silence (a healed partition: the broadcasts are back
     before the liveliness marks, and once those follow, the returning claim wins the
     slot). None when every member named still holds its slot here."""
-    for m in pr.members:
+    named = list(pr.members)
+    if pr.partner is not None:  # a swap or a cycle: its movers' slots change hands too
+        named += [Member(pr.src, pr.slot_a, pr.epoch_a), Member(pr.partner, pr.slot_b,
+                                                                  pr.epoch_b), *pr.cycle]
+    for m in named:
         h = slots.holder(m.slot)
         if h is not None and h != m.agent and beats(h, slots.epoch_of(h), m.agent, m.epoch):
             return h, m.slot, slots.epoch_of(h)

@@ -266,6 +266,16 @@ def test_a_claim_at_the_same_epoch_and_a_lower_index_also_supersedes_a_member():
     assert (v.yes, v.reason, v.holder) == (False, "stale", (1, 2, 1))
 
 
+def test_a_swap_whose_initiator_lost_its_slot_unaware_is_refused():
+    """Agent 1 cannot hear agent 4, which took slot 1 at epoch 2 across a partition: agent 1
+    still believes it holds slot 1 and offers it to agent 2. Agent 5, which knows agent 4's
+    claim, refuses: agent 2 would take a slot that agent 4 holds."""
+    w = World()
+    w.ag[4].slots.learn(3, 0, 2)
+    v = sends(w.ag[4].on_message(T, _named_slot_3(1, T), w.view(4)))[0].msg
+    assert (v.yes, v.reason, v.holder) == (False, "stale", (3, 0, 2))
+
+
 def test_a_vehicle_that_cannot_fly_and_keeps_broadcasting_holds_nothing_back():
     """Agent 4 is marked absent while still heard (its vehicle cannot fly: it broadcasts
     on), with a claim on slot 3 above agent 3's: it never went silent, so it is not back

@@ -104,6 +104,10 @@ def fault_params(draw: st.DrawFn) -> Params:
 # that agent's epoch and won it by its lower index; the swap next to it named the other
 @example(Params(n=5, seed=15082, delay_s=0.0, crash_at=((0.125, 1), (0.5, 0)),
                 restarts=((0.375, 1),), active_s=0.8, walk=0.2))
+# an initiator beaten across a partition by an agent it cannot hear swapped the slot it no
+# longer held to a partner, which then lost it (a tie, the lower index) and stayed out
+@example(Params(n=7, seed=5, loss=0.3, delay_s=0.01, bcast_loss=0.2, active_s=0.8,
+                partitions=((0.4140625, 0.8203125, (0, 1, 6)),)))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
