@@ -85,6 +85,29 @@ def fault_params(draw: st.DrawFn) -> Params:
 @example(Params(n=6, seed=286068, delay_s=0.0, partitions=((0.0, 0.5, (0,)),), active_s=0.8))
 @example(Params(n=6, seed=6, delay_s=0.0, bcast_loss=0.2, active_s=0.8,
                 partitions=((0.5, 1.0, (0, 1, 2, 3, 5)),)))
+# and a swap on one side next to a slot an agent cut off alone had moved into (the claims of
+# a side cut off are not the other side's to check: "Partitions and Assumption 6")
+@example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
+                partitions=((0.5, 1.0, (0, 1, 2, 3, 5, 6)),)))
+# the same healed at 0.58 s, just before that swap: agent 4 (index 3) hears agent 5 again
+# before its liveliness mark is back and refuses the swap that names it in slot 1, which
+# agent 5 took while cut off (the returning agents' claims in the votes)
+@example(Params(n=7, seed=48778, delay_s=0.0, active_s=0.8,
+                partitions=((0.5, 0.58, (0, 1, 2, 3, 5, 6)),)))
+# two losers after a heal that can reach no vacant slot (the harness took a slot's first
+# claimant, not its winner, for the neighbour a loser would need to hear), and a loser whose
+# way into a vacant slot opened only when a held-back agent moved late (the repair went on
+# too briefly after that move)
+@example(Params(n=6, seed=6, delay_s=0.002, partitions=((0.12, 0.18, (0, 3)),), active_s=0.8))
+@example(Params(n=6, seed=6, delay_s=0.0, partitions=((0.12, 0.37, (0, 3)),), active_s=0.8))
+# a restarted agent that could not hear the agent that had taken its slot joined into it at
+# that agent's epoch and won it by its lower index; the swap next to it named the other
+@example(Params(n=5, seed=15082, delay_s=0.0, crash_at=((0.125, 1), (0.5, 0)),
+                restarts=((0.375, 1),), active_s=0.8, walk=0.2))
+# an initiator beaten across a partition by an agent it cannot hear swapped the slot it no
+# longer held to a partner, which then lost it (a tie, the lower index) and stayed out
+@example(Params(n=7, seed=5, loss=0.3, delay_s=0.01, bcast_loss=0.2, active_s=0.8,
+                partitions=((0.4140625, 0.8203125, (0, 1, 6)),)))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
