@@ -36,11 +36,17 @@ def ensure_venv(extras: str) -> None:
     if not PY.exists():
         print(f"[dev] creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True, clear=True).create(VENV)
-    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + extras.encode()).hexdigest()
+    # one stamp "<pyproject hash>:<extras>" per install; an install with more extras of the
+    # same pyproject.toml serves one with fewer (demo after test installs nothing)
+    base = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    want = f"{base}:{extras}"
     stamp = VENV / ".goalswap-installed"
     have = stamp.read_text().split() if stamp.exists() else []
-    if want in have:
-        return
+    need = set(filter(None, extras.split(",")))
+    for h in have:
+        b, _, ex = h.partition(":")
+        if b == base and need <= set(filter(None, ex.split(","))):
+            return
     print(f"[dev] installing goalswap[{extras}] into {VENV}", flush=True)
     pip = [str(PY), "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run(pip + ["install", "-U", "pip"], check=True)
