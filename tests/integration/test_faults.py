@@ -48,12 +48,6 @@ def test_fault_case(name: str, tmp_path: Path) -> None:
     assert r.ok, r.line() + f"\n(run directory {r.run_dir})"
 
 
-@pytest.mark.xfail(reason="after healing, a follower may be left without a leader path that "
-                          "no move restores (a beaten claim it cannot hear the winner of, or "
-                          "turn-taking that outlasts the 10 s flown after healing); settle now "
-                          "counts from the sides' reconnection, which passed the one run since "
-                          "(docs/faults.md): too few runs to call it fixed",
-                   strict=False)
 def test_partition_that_heals(tmp_path: Path) -> None:
     why = netns_unavailable()
     if why:
