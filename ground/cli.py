@@ -88,5 +88,22 @@ def main(argv: list[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, what a shell reports for a killed writer
 
 
+# commands whose process ends with os._exit once its answer is out: a zenoh session's
+# runtime threads can abort the interpreter's finalization ("FATAL: exception not rethrown",
+# exit -6, seen once in a full test run under load), and a healthcheck's exit status is its
+# whole answer (docker reads 0 / 1)
+_HARD_EXIT = frozenset({"health"})
+
+
+def run() -> None:
+    """The ``goalswap`` process: :func:`main`, then the exit (hard for ``_HARD_EXIT``)."""
+    code = main()
+    if sys.argv[1:2] and sys.argv[1] in _HARD_EXIT:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
