@@ -40,7 +40,8 @@ parameter reference):
   ``offboard_loss_latch`` keeps the vehicle in the failsafe mode until a mode request
   instead (not PX4; the plant's behaviour before it followed the code).
 * Auto-disarm while landed: ``disarm_preflight_s`` (COM_DISARM_PRFLT, 10 s) after arming
-  without taking off, ``disarm_land_s`` (COM_DISARM_LAND, 2 s) after a landing.
+  without taking off, ``disarm_land_s`` (COM_DISARM_LAND, 2 s) after a landing; a negative
+  delay disables it (PX4's parameter reference).
 * ARM_DISARM: param1 1/0 (anything else DENIED), param2 21196 forces (arm without checks,
   disarm in the air = kill). Disarming in the air is TEMPORARILY_REJECTED. Arming in
   AUTO.LAND / AUTO.RTL is TEMPORARILY_REJECTED.
@@ -378,7 +379,7 @@ class Commander:
         if self._landed_since_s is None:
             self._landed_since_s = t_s
         delay = cfg.disarm_land_s if self._took_off else cfg.disarm_preflight_s
-        if t_s - self._landed_since_s >= delay:
+        if delay >= 0 and t_s - self._landed_since_s >= delay:  # < 0: disabled, as in PX4
             why = "landed" if self._took_off else "no take-off after arming"
             self._fire_arm(ArmTrigger.AUTO_DISARM, t_s, f"auto-disarm: {why}")
             if self.mode is Mode.AUTO_LAND:

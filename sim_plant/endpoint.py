@@ -8,6 +8,14 @@ decisions (accept, reject, which mode) are the commander's.
 Target ids: a message addressed to another system (target_system not 0 and not our system
 id) or another component (not 0 and not 1) is dropped and counted, never ACKed - as PX4
 does. Sources are *not* filtered by system id: a companion often uses the vehicle's own.
+
+Parameters (:mod:`sim_plant.params`, PX4's ``mavlink_parameters.cpp`` behaviour):
+PARAM_REQUEST_LIST answers every parameter as PARAM_VALUE (param_count, param_index) on the
+asking link; PARAM_REQUEST_READ by index when param_index >= 0, else by id; PARAM_SET
+applies the value to this vehicle's commander config and answers PARAM_VALUE on every link
+of the vehicle (the protocol's broadcast, so a GCS sees a companion's change), with the
+current value when the set is refused. An unknown name gets PX4's STATUSTEXT
+``[pm] unknown param: NAME`` and no PARAM_VALUE.
 """
 
 from __future__ import annotations
@@ -21,8 +29,9 @@ import numpy as np
 
 from gscommon.frames import attitude_world_to_frd, world_to_ned
 from sim_plant.commander import COMMANDER_COMMANDS, Command, Commander, Observation
-from sim_plant.errors import SetpointRejected
+from sim_plant.errors import ParamRejected, SetpointRejected
 from sim_plant.link import Link, mavlink
+from sim_plant.params import PARAMS, ParamSpec, encode_value, find, get_value, set_value
 from sim_plant.px4 import (
     BASE_MODE_ARMED,
     BASE_MODE_AUTO,
@@ -131,6 +140,8 @@ class VehicleEndpoint:
             if not self._for_us(msg.target_system, msg.target_component):
                 return
             self._setpoint(msg)
+        elif typ in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._param(typ, msg, link)
         elif typ == "TIMESYNC":
             if msg.tc1 == 0:
                 # pymavlink's TIMESYNC has (tc1, ts1) only: no target fields to fill
@@ -159,6 +170,53 @@ class VehicleEndpoint:
         if clamped:
             c["setpoint_clamped"] += 1
         self.commander.setpoint(sp, self.now_s)
+
+    def _param(self, typ: str, msg: Any, link: Link) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        c = self.counters
+        c[f"rx_{typ.lower()}"] += 1
+        if typ == "PARAM_REQUEST_LIST":
+            for spec in PARAMS:
+                self._param_value(link, spec)
+            return
+        if typ == "PARAM_REQUEST_READ" and msg.param_index >= 0:
+            if msg.param_index < len(PARAMS):
+                self._param_value(link, PARAMS[msg.param_index])
+            else:
+                self._statustext(link, f"[pm] unknown param index: {msg.param_index}")
+            return
+        name = str(msg.param_id)
+        found = find(name)
+        if found is None:
+            c["param_unknown"] += 1
+            self._statustext(link, f"[pm] unknown param: {name}"[:50])
+            return
+        spec = found[1]
+        if typ == "PARAM_SET":
+            try:
+                self.commander.config = set_value(self.commander.config, spec,
+                                                  float(msg.param_value), int(msg.param_type))
+                c["param_set"] += 1
+                log.info("vehicle %d: parameter %s = %s", self.sysid, spec.name,
+                         get_value(self.commander.config, spec))
+            except ParamRejected as exc:
+                c["param_rejected"] += 1
+                log.warning("vehicle %d: PARAM_SET refused: %s", self.sysid, exc)
+                self._statustext(link, f"[pm] {exc}"[:50])
+            for other in self.links.values():
+                self._param_value(other, spec)
+            return
+        self._param_value(link, spec)
+
+    def _param_value(self, link: Link, spec: ParamSpec) -> None:
+        value = get_value(self.commander.config, spec)
+        link.mav.param_value_send(spec.name.encode(), encode_value(spec, value),
+                                  spec.param_type, len(PARAMS), PARAMS.index(spec))
+
+    def _statustext(self, link: Link, text: str) -> None:
+        link.mav.statustext_send(mavlink.MAV_SEVERITY_INFO,
+                                 text.encode("ascii", errors="replace"))
 
     def _command(self, cmd: Command, link: Link) -> Result:
         self.counters["commands"] += 1

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from gscommon.errors import GoalswapError
 
-__all__ = ["IllegalTransition", "PlantConfigError", "PlantError", "PortInUseError",
-           "SetpointRejected"]
+__all__ = ["IllegalTransition", "ParamRejected", "PlantConfigError", "PlantError",
+           "PortInUseError", "SetpointRejected"]
 
 
 class PlantError(GoalswapError):
@@ -47,3 +47,13 @@ class SetpointRejected(PlantError):
     def __init__(self, reason: str) -> None:
         self.reason = reason
         super().__init__(reason)
+
+
+class ParamRejected(PlantError):
+    """A PARAM_SET the vehicle refuses (wrong type, not finite, out of range, a failsafe
+    action the plant cannot fly): the value stays as it was."""
+
+    def __init__(self, name: str, reason: str) -> None:
+        self.name = name
+        self.reason = reason
+        super().__init__(f"{name}: {reason}")
