@@ -236,3 +236,14 @@ def test_any_param_message_is_answered_or_refused_never_raises(
     for spec in PARAMS:  # whatever was set is in range
         v = getattr(cfg, spec.field)
         assert math.isfinite(v) and spec.min_value <= v <= spec.max_value
+
+
+def test_command_line_values_are_what_the_parameters_read(make_plant: PlantFactory,
+                                                          make_client: ClientFactory) -> None:
+    """--com-obl-rc-act / --nav-rcl-act (CommanderConfig) are the parameters' values."""
+    make_plant(quad_scenario(1), commander=CommanderConfig(com_obl_rc_act=0, nav_rcl_act=3))
+    c = make_client()
+    assert value_of(read(c, "COM_OBL_RC_ACT")) == 0
+    assert value_of(read(c, "NAV_RCL_ACT")) == 3
+    # 0 (Position) without RC takes NAV_RCL_ACT's action, so NAV_RCL_ACT 0 is refused now
+    assert value_of(set_param(c, "NAV_RCL_ACT", int_bits(0), TYPE_INT32)) == 3
