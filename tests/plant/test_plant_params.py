@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from test_plant_protocol import enter_offboard
 from test_plant_robustness import KEY, _offline_endpoint
 
-from sim_plant.commander import CommanderConfig
+from sim_plant.commander import Command, Commander, CommanderConfig, Observation
 from sim_plant.errors import ParamRejected
 from sim_plant.params import PARAMS, TYPE_INT32, TYPE_REAL32, decode_value, find, set_value
 from sim_plant.px4 import Mode
@@ -95,6 +95,40 @@ def test_set_value_checks_type_range_and_what_the_plant_can_fly() -> None:
     pos = set_value(cfg, spec[1], int_bits(0), TYPE_INT32)
     with pytest.raises(ParamRejected, match="without RC PX4 would carry out NAV_RCL_ACT"):
         set_value(pos, rcl[1], int_bits(0), TYPE_INT32)
+
+
+def _set(c: Commander, name: str, value: float) -> None:
+    found = find(name)
+    assert found is not None
+    c.config = set_value(c.config, found[1], value, TYPE_REAL32)
+
+
+GROUND = Observation((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True)
+AIR = Observation((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), False)
+ARM_CMD = Command(400, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def test_disarm_delays_set_change_when_the_commander_disarms() -> None:
+    c = Commander.create(CommanderConfig(), (0.0, 0.0, 0.0))
+    _set(c, "COM_DISARM_PRFLT", 1.0)
+    c.command(ARM_CMD, 0.0, GROUND)
+    c.tick(0.9, GROUND)
+    assert c.armed
+    c.tick(1.0, GROUND)
+    assert not c.armed  # 1 s, not the default 10 s
+    _set(c, "COM_DISARM_PRFLT", -1.0)  # PX4: negative disables
+    c.command(ARM_CMD, 2.0, GROUND)
+    c.tick(60.0, GROUND)
+    assert c.armed
+
+
+def test_land_speed_set_is_the_descent_speed() -> None:
+    c = Commander.create(CommanderConfig(), (0.0, 0.0, 0.0))
+    _set(c, "MPC_LAND_SPEED", 1.2)
+    c.command(ARM_CMD, 0.0, GROUND)
+    c.tick(1.0, AIR)
+    c.command(Command(21, (0.0,) * 7), 2.0, AIR)  # type: ignore[arg-type]
+    assert c.mode is Mode.AUTO_LAND and c.target.vel[2] == pytest.approx(-1.2)
 
 
 # ---------------------------------------------------------------------- over UDP
