@@ -145,7 +145,7 @@ class SwapAgent:
         self._last_absent: frozenset[int] = frozenset()
         self._heard_at: dict[int, float] = {}  # agent -> its last broadcast's arrival
         self._returning: dict[int, float] = {}  # marked absent, heard again: agent -> until
-        self._offered = OfferedClaims()  # of my aborted swaps: claims I must not reach
+        self._offered = OfferedClaims(self.tm)  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
         self.available = True
         self._view: LocalView | None = None
@@ -223,7 +223,7 @@ class SwapAgent:
         self.heard(t, b.agent)
         if self._move_doubt:  # the mover's claim after its PREPARE tells how its move ended
             for k, d in list(self._move_doubt.items()):
-                if d.prep.src == b.agent and b.t_s > d.prep.t_s:
+                if d.prep.src == b.agent and self.tm.sent_after(b.t_s, d.prep.t_s):
                     del self._move_doubt[k]
         self._offered.heard(b)
         out = self._dispatch("broadcast", t, b)
@@ -779,7 +779,8 @@ class SwapAgent:
             return []
         if (b.slot, b.epoch) == (pr.slot_b, pr.new_epoch):
             return self._finish(t, True, "broadcast")  # alpha holds b at E_T: committed
-        if b.lock != pr.txn and (b.slot, b.epoch) == (pr.slot_a, pr.epoch_a) and b.t_s > pr.t_s:
+        if (b.lock != pr.txn and (b.slot, b.epoch) == (pr.slot_a, pr.epoch_a)
+                and self.tm.sent_after(b.t_s, pr.t_s)):
             return self._finish(t, False, "broadcast")  # alpha left T unchanged: aborted
         return []
 

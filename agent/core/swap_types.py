@@ -60,6 +60,16 @@ class SwapTimers:
     in_doubt_timeout_s: float = 1.0  # partner presumes the initiator crashed after this silence
     ack_timeout_s: float = 1.5  # initiator's AWAIT_ACK (must exceed in_doubt_timeout_s)
     stale_after_s: float = 0.05  # broadcasts older than this are not used
+    # how far a broadcast's stamp may lead its publication: the field's estimates carry the
+    # validity time of their estimate, up to 1.5 control periods ahead of the tick that sent
+    # them (agent/follower.py). "Sent after t" is a stamp above t + this: measured, the
+    # previous tick's estimate of an initiator, stamped 10 ms ahead and overtaken by its
+    # PREPARE, read as "it aborted" while it committed (docs/swap-protocol.md, "Faults")
+    stamp_lead_s: float = 0.02
+
+    def sent_after(self, stamp_s: float, t_s: float) -> bool:
+        """Whether a broadcast stamped ``stamp_s`` was surely published after ``t_s``."""
+        return stamp_s > t_s + self.stamp_lead_s
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -295,7 +305,8 @@ class OfferedClaims:
     aborted cycle's is released once every participant has broadcast after the abort without
     its lock (nobody can be in doubt on it then: docs/swap-protocol.md "k-party cycles")."""
 
-    def __init__(self) -> None:
+    def __init__(self, timers: SwapTimers) -> None:
+        self.timers = timers
         self.claims: set[tuple[int, int]] = set()
         self._wait: dict[tuple[int, int], tuple[TxnId, float, set[int]]] = {}
 
@@ -316,7 +327,7 @@ class OfferedClaims:
     def heard(self, b: Broadcast) -> None:
         """A broadcast: the participants of an aborted cycle seen unlocked from it since."""
         for key, (txn, t_abort, left) in list(self._wait.items()):
-            if b.agent in left and b.t_s > t_abort and b.lock != txn:
+            if b.agent in left and self.timers.sent_after(b.t_s, t_abort) and b.lock != txn:
                 left.discard(b.agent)
                 if not left:
                     del self._wait[key]

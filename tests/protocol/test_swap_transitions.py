@@ -6,6 +6,8 @@ other's goals, so Algorithm 1 wants to swap them; 2 and 3 are members (neighbour
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -251,8 +253,14 @@ def test_in_doubt_partner_resolves_abort_from_broadcast_and_query():
     pr, votes = _prepared_partner(w)
     old = w.bcast(0, 0.99)  # sent before the PREPARE: no evidence
     assert w.ag[1].on_broadcast(1.01, old) == [] and w.ag[1].phase is Phase.PREPARED
+    # nor is one stamped within stamp_lead_s after it: a field estimate carries its
+    # validity time, up to 1.5 periods ahead, so this can be alpha's tick before the PREPARE
+    # (seen in a field run: the partner aborted on it while alpha committed)
+    lead = dataclasses.replace(w.bcast(0, 1.0 + 0.9 * TM.stamp_lead_s), lock=None)
+    assert w.ag[1].on_broadcast(1.01, lead) == [] and w.ag[1].phase is Phase.PREPARED
     w.ag[0].on_message(1.0, Vote(pr.txn, 2, False, "busy"))  # alpha aborts; ABORT lost
-    w.ag[1].on_broadcast(1.02, w.bcast(0, 1.02))
+    t = 1.0 + 1.5 * TM.stamp_lead_s
+    w.ag[1].on_broadcast(t, w.bcast(0, t))
     assert w.ag[1].phase is Phase.IDLE and w.ag[1].slot == 1
     # query path: presumed abort for anything not in the commit log
     ans = w.ag[0].on_message(1.03, Query(pr.txn, 1))
