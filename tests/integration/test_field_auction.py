@@ -143,7 +143,11 @@ def test_a_follower_killed_and_restarted_while_the_auction_runs(tmp_path):
     assert "Traceback" not in log, log[-3000:]
     rec = load_recording(tmp_path / "run" / "recording.mcap")
     starts = [ev for _, ev in rec.events if ev.kind == EventKind.AGENT_START and ev.agent == 3]
-    assert len(starts) == 2, "follower 3 did not start again"
+    again_log = (tmp_path / "run" / "restarted" / "agent3.log").read_text(errors="replace")
+    assert "event agent_start" in again_log, "follower 3 did not start again"
+    # the recording has the restarted process's start; the first one's may come before the
+    # recorder subscribed (seen in a fresh-clone CI run: 1 start recorded, both logged)
+    assert 1 <= len(starts) <= 2, starts
     gate = field_auction(rec)
     assert gate is not None and gate["auction"] in ("agreed", "timeout"), gate
     wait = gate["wait_s"]
