@@ -199,7 +199,10 @@ def cases() -> list[CaseSpec]:
                  before_mission=_arm("swap_initiate"), retries=2, duration_s=14.0),
         CaseSpec("kill_after_commit", kill_after_commit, describe=txn_outcome,
                  before_mission=_arm("swap"), retries=2, duration_s=14.0),
-        CaseSpec("kill_restart", kill_and_restart, duration_s=14.0),
+        # 16 s: under load the restarted process needs ~4 s to start (imports, session) and
+        # ~3.4 s more to fly (heartbeat, arm, OFFBOARD, join): a fresh-clone CI run at load
+        # 6.6 joined at t = 10 s and ended 0.122 m from its goal at 14 s (tolerance 0.1 m)
+        CaseSpec("kill_restart", kill_and_restart, duration_s=16.0),
         # 14 s too: killed at the mission start, vehicle 1 may have flown one eq. (7) command
         # (then held for COM_OF_LOSS_T) or none; both hold points stay obstacles, and slot
         # 3's goal passes the first at t ~ 7.5 s (docs/faults.md)
