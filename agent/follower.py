@@ -13,7 +13,9 @@ Each tick (eqs. (2), (5)-(7)):
    enabled: the command changes as little as possible so that no agent heard within R comes
    closer than the separation. Neighbours' positions and velocities are those of their
    newest broadcast (control-rate ``ctl`` or 20 Hz beacon), propagated by the sample's age
-   at constant velocity (the margin covers the rest, docs/safety.md).
+   at constant velocity (the margin covers the rest, docs/safety.md), and the vehicles of
+   followers whose process went are obstacles on their predicted paths (:meth:`park`);
+   agent/collision_picture.py gathers both.
 
 Before the mission clock runs (leader ``running`` false) the follower commands zero
 acceleration (hover / hold velocity) and does not estimate; at the first running leader
@@ -46,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from agent import collision_picture as cp
 from agent.core import scalar
 from agent.core.estimator import propagation_horizon_s
 from agent.core.leader import LeaderTrajectory
@@ -53,11 +56,14 @@ from agent.core.lost_vehicle import LostVehicle
 from agent.core.safety import Obstacle, SafetyParams, filter_accel
 from agent.core.slots import SlotGraph, SlotView
 from agent.estimate_watch import EstimateWatch
+from agent.leader_path import HOPS_FRESH_US, LEADER_HEARD_US, leader_hops
 from gscommon.binding import max_ahead_us
 from gscommon.scenario import Scenario
 from gscommon.wire import Estimate, LeaderState
 
-__all__ = ["CLAIM_RESTORE_S", "FollowerCore", "NeighbourSample", "TickResult"]
+# the leader path's constants are re-exported (agent/leader_path.py)
+__all__ = ["CLAIM_RESTORE_S", "HOPS_FRESH_US", "LEADER_HEARD_US", "FollowerCore",
+           "NeighbourSample", "TickResult"]
 
 # how long an agent's own broadcasts may contradict the claim a view holds for it before the
 # view takes the broadcast one back (FollowerCore._learn_claim): above the field protocol's
@@ -65,11 +71,6 @@ __all__ = ["CLAIM_RESTORE_S", "FollowerCore", "NeighbourSample", "TickResult"]
 # missed its COMMIT learns it (late commit), so no transaction that can still resolve is undone
 CLAIM_RESTORE_S = 3.0
 CLAIM_RESTORE_US = int(CLAIM_RESTORE_S * 1e6)
-# leader_hops: the leader's samples count as heard for this long after the newest arrived,
-# a neighbour's hop count for this long after its sample arrived (ctl at the control rate,
-# beacons at 20 Hz: several periods of either)
-LEADER_HEARD_US = 500_000
-HOPS_FRESH_US = 250_000
 
 
 @dataclass
@@ -159,7 +160,6 @@ class FollowerCore:
         self._ahead_us = max_ahead_us(self.control_dt_s)  # gscommon/binding.py
         self._zero = np.zeros(sc.dim)
         self._zero.setflags(write=False)
-        self._zero_v = (0.0,) * sc.dim
         self._beyond: dict[int, int] = {}  # agent -> stamp of its newest sample beyond R
         # control neighbour -> its newest sample from beyond R: eq. (2) uses it only while
         # the estimate failsafe holds (the re-join path, see tick); nothing else sees it
@@ -178,6 +178,9 @@ class FollowerCore:
         on = sc.safety.enabled if self.safety is None else self.safety
         self.safety = on
         self._safety = SafetyParams.from_scenario(sc) if on else None
+        self._park = cp.ParkModel(self._goals, self._k1, self._k2, sc.dim, self._h_us,
+                                  self._plan, sc.safety.response_lag_s, self.JOIN_LATE_S,
+                                  self.PARK_DRIFT_S, self.PARK_MAX_ACCEL)
 
     # ------------------------------------------------------------------ state
     @property
@@ -323,95 +326,19 @@ class FollowerCore:
         last sample's arrival): drop its samples, but keep its vehicle as an obstacle for the
         collision filter, for as long as nothing newer is heard of it (a restart's samples
         say where it is; docs/safety.md "Dead vehicles"): it flies on, then its flight
-        controller's offboard-loss failsafe brakes it into a hold (:meth:`_drift`), typically
-        on the goal a vacancy repair sends someone else to (measured: without this a refill
-        flew into the dead agent's hovering vehicle, 0.012 m). True if it had a sample."""
+        controller's offboard-loss failsafe brakes it into a hold (the paths of
+        ``collision_picture.ParkModel``), typically on the goal a vacancy repair sends
+        someone else to (measured: without this a refill flew into the dead agent's hovering
+        vehicle, 0.012 m). True if it had a sample."""
         smp = self.latest.pop(agent, None)
         if smp is None:
             return False
         if self._beyond.get(agent, -1) > smp.msg.t_us:  # known to have left our range
             return True
-        m = smp.msg
         lost_us = smp.rx_us if now_us is None else max(now_us, smp.rx_us)
-        paths = [self._drift(m, lost_us, m.u)]
-        # a decision taught our view a slot it had not broadcast yet (a COMMIT in its last
-        # tick; measured: killed on its commit, its vehicle flew eq. (7) to the new goal past
-        # a neighbour at 0.11 m while the broadcast command pointed elsewhere): its eq. (7)
-        # command for that slot, from its last p, v and leader estimate, is a second path
-        claim = self.slots.claim(agent - 1)
-        if claim is not None and claim[0] != m.slot and len(m.est) == 3 * self._dim:
-            u_new, _, _ = scalar.backstepping(m.p, m.v, m.est, self._goals[claim[0]],
-                                              self._k1, self._k2, self._dim)
-            paths.append(self._drift(m, lost_us, tuple(u_new)))
-        if lost_us - m.t_us > 2 * self._h_us:  # it flew on after this sample (a beacon)
-            for slot in {m.slot, claim[0] if claim is not None else m.slot}:
-                paths.append(self._closed_loop(m, lost_us, slot))
-        self.parked[agent] = tuple(paths)
+        self.parked[agent] = self._park.paths(smp.msg, lost_us, self.slots.claim(agent - 1),
+                                              self.leader)
         return True
-
-    def _closed_loop(self, m: Estimate, lost_us: int, slot: int) -> LostVehicle:
-        """The dead agent flown from its sample to ``lost_us`` as it would have flown itself:
-        eq. (7) toward ``slot``'s goal every period from its p, v and leader estimate (the
-        estimate propagated at its own v_hat, u_hat; zero command before the mission clock
-        ran), its last command then held for COM_OF_LOSS_T. Measured: a neighbour that hears
-        it only through its 20 Hz beacon held a sample from before the mission started, and
-        the vehicle, accelerating meanwhile, stopped 0.18 m from where that sample puts it
-        (a survivor came 0.173 m from it)."""
-        d, h_us = self._dim, self._h_us
-        h = h_us * 1e-6
-        p, v = list(m.p), list(m.v)
-        x = list(m.est) if len(m.est) == 3 * d else [0.0] * (3 * d)
-        goal = self._goals[slot]
-        ld = self.leader
-        t_us = m.t_us - h_us
-        u = [0.0] * d
-        while t_us < lost_us:
-            tm_us = ld.t_us + (t_us - ld.stamp_us) if ld is not None else -1
-            if tm_us >= 0:
-                if tm_us < self.JOIN_LATE_S * 1e6:
-                    # the first second: its estimate (eq. 2, gains ~100 /s) converges to the
-                    # leader's from the initial one; the plan is that leader
-                    x = self._plan(tm_us * 1e-6)
-                u = list(scalar.backstepping(p, v, x, goal, self._k1, self._k2, d)[0])
-                norm = math.sqrt(sum(a * a for a in u))
-                if norm > self.PARK_MAX_ACCEL:
-                    u = [a * self.PARK_MAX_ACCEL / norm for a in u]
-                for k in range(d):
-                    x[k] += x[d + k] * h + 0.5 * x[2 * d + k] * h * h
-                    x[d + k] += x[2 * d + k] * h
-            else:
-                u = [0.0] * d
-            for k in range(d):
-                p[k] += v[k] * h + 0.5 * u[k] * h * h
-                v[k] += u[k] * h
-            t_us += h_us
-        t_s = t_us * 1e-6
-        return LostVehicle(tuple(p), tuple(v), tuple(u), t_s, t_s,
-                           loss_timeout_s=self.PARK_DRIFT_S,
-                           lag_s=self.scenario.safety.response_lag_s)
-
-    def _drift(self, m: Estimate, lost_us: int, u: Sequence[float]) -> LostVehicle:
-        """The dead vehicle's predicted motion: it flies its last (acceleration) setpoint
-        until it detects the offboard loss (COM_OF_LOSS_T, 1 s after the last setpoint,
-        which came between the sample's measurement and ``lost_us``), then brakes into a
-        loiter at the position of the detection, overshooting it along its velocity
-        (:class:`agent.core.lost_vehicle.LostVehicle`). The acceleration ``u`` is the one its last
-        broadcast says it commanded (``Estimate.u``; none known: 0) or the one eq. (7) gives
-        it for a slot our view learnt from a decision (park), capped at the lateral
-        limit of a quadrotor tilted 30 deg (5.7 m/s^2). Measured: p + v T alone was ~1 m
-        short at mission start (a vehicle accelerating at ~2 m/s^2), and the velocity
-        difference of the last two samples missed a command that changed in the last tick
-        (a commit); a refill touched the vehicle in both cases; and a point at the detection
-        position missed the braking overshoot (0.23 s x the speed: 0.35 m at 1.5 m/s, a
-        refill touched it returning from there, 0.02 m)."""
-        acc = list(u) if len(u) == len(m.p) else [0.0] * len(m.p)
-        norm = math.sqrt(sum(a * a for a in acc))
-        if norm > self.PARK_MAX_ACCEL:
-            acc = [a * self.PARK_MAX_ACCEL / norm for a in acc]
-        t0_s = (m.t_us - self._h_us) * 1e-6  # p, v were measured one period before the stamp
-        return LostVehicle(tuple(m.p), tuple(m.v), tuple(acc), t0_s,
-                           max(lost_us * 1e-6, t0_s), loss_timeout_s=self.PARK_DRIFT_S,
-                           lag_s=self.scenario.safety.response_lag_s)
 
     def on_leader(self, msg: LeaderState, rx_us: int) -> bool:
         if len(msg.p) != self._dim:
@@ -428,29 +355,13 @@ class FollowerCore:
         return True
 
     def leader_hops(self, now_us: int) -> int:
-        """Hops from this agent to the leader through the control graph's estimates: 0 when
-        it holds a leader-linked slot and hears the leader; else one more than the smallest
-        count broadcast (``Estimate.hops``) by a control neighbour of its view whose fresh
-        sample it holds (those are the estimates eq. (2) runs on); -1 when there is none
-        or the count reaches n (a count that climbs with nothing under it: the anchor went,
-        as distance-vector routing's count to infinity). This is what a leader path means
-        for eq. (2), measured where the slot view can only guess: a view that missed a far
-        claim (a healed partition's refill of the leader-linked slot, which no agent in
-        range of this one made) sees a vacant slot where a holder flies; the neighbours'
-        counts show the path (docs/swap-protocol.md, "Partitions and the leader path")."""
-        if self._hops[0] == now_us:  # the placement's and the broadcast's, one tick
+        """Hops from this agent to the leader through the control graph's estimates, -1 for
+        no path (agent/leader_path.py; docs/swap-protocol.md, "Partitions and the leader
+        path"). Counted once per ``now_us``: the placement and the broadcast of one tick."""
+        if self._hops[0] == now_us:
             return self._hops[1]
-        rx = self._leader_rx_us
-        if self.leader_linked and rx is not None and now_us - rx <= LEADER_HEARD_US:
-            best = 0
-        else:
-            best = self._n
-            lim = now_us - HOPS_FRESH_US
-            for j in self.neighbours():
-                smp = self.latest.get(j)
-                if smp is not None and smp.rx_us >= lim and 0 <= smp.msg.hops < best - 1:
-                    best = smp.msg.hops + 1
-        out = best if best < self._n else -1
+        out = leader_hops(now_us, self.leader_linked, self._leader_rx_us, self.neighbours(),
+                          self.latest, self._n)
         self._hops = (now_us, out)
         return out
 
@@ -594,9 +505,9 @@ class FollowerCore:
         self._disagree_m = math.sqrt(dis2)
         return x
 
-
-    PARK_DRIFT_S = 1.0  # PX4's COM_OF_LOSS_T default: offboard loss detected after 1 s
-    PARK_MAX_ACCEL = 9.81 * math.tan(math.radians(30.0))
+    # the dead-vehicle model's (agent/collision_picture.py), read when the core is made
+    PARK_DRIFT_S = cp.PARK_DRIFT_S  # PX4's COM_OF_LOSS_T default
+    PARK_MAX_ACCEL = cp.PARK_MAX_ACCEL
     JOIN_LATE_S = 1.0  # a follower whose first running tick comes later joined mid-mission
 
     def _first_estimate(self, ld: LeaderState, now_us: int) -> list[float]:
@@ -612,54 +523,24 @@ class FollowerCore:
         scalar.propagate_add(out, ld.p + ld.v + ld.u, age, self._dim)
         return out
 
-    # a neighbour's sample is propagated at its velocity for up to SAFETY_PROPAGATE_S; an
-    # older one is held there at rest (a vehicle whose agent stopped sending, died or was
-    # cut off, is most likely holding: PX4 holds on offboard loss), and dropped after
-    # SAFETY_MAX_AGE_S (by then a vehicle that kept flying is anywhere)
-    SAFETY_MAX_AGE_S = 5.0
-    SAFETY_PROPAGATE_S = 0.25
+    # what the collision filter sees of the heard vehicles (agent/collision_picture.py)
+    SAFETY_MAX_AGE_S = cp.SAFETY_MAX_AGE_S
+    SAFETY_PROPAGATE_S = cp.SAFETY_PROPAGATE_S
 
     def _filter(self, now_us: int, p: tuple[float, ...], v: tuple[float, ...],
                 u: list[float]) -> tuple[Sequence[float], bool, float, float, int]:
         prm = self._safety
         assert prm is not None
-        ps: list[tuple[float, ...]] = []
-        vs: list[tuple[float, ...]] = []
-        ids: list[int] = []
-        ob_ids: list[int] = []
-        # an estimate is stamped one period after its p, v were measured
-        h_us = self._h_us
-        max_age_us = self.SAFETY_MAX_AGE_S * 1e6
-        cap_s = self.SAFETY_PROPAGATE_S
-        three = self._dim == 3
-        beyond = self._beyond
-        for agent, smp in self.latest.items():
-            msg = smp.msg
-            if beyond and beyond.get(agent, -1) > msg.t_us:  # it has left our range
-                continue
-            age_us = now_us - msg.t_us + h_us
-            if age_us > max_age_us or age_us < -1e6:
-                continue
-            a = age_us * 1e-6
-            q, w = msg.p, msg.v
-            held = a > cap_s
-            a = 0.0 if a < 0.0 else (cap_s if held else a)
-            ps.append((q[0] + w[0] * a, q[1] + w[1] * a, q[2] + w[2] * a) if three
-                      else (q[0] + w[0] * a, q[1] + w[1] * a))
-            vs.append(self._zero_v if held else w)
-            ids.append(agent)
+        ps, vs, ids = cp.heard_vehicles(self.latest, self._beyond, now_us, self._h_us,
+                                        self._dim, self.SAFETY_MAX_AGE_S,
+                                        self.SAFETY_PROPAGATE_S)
         obs: list[Obstacle] = []
         if self.parked:
-            t_s = now_us * 1e-6
-            for agent, paths in self.parked.items():
-                for lost in paths:
-                    for ob in lost.obstacles(t_s):
-                        obs.append(ob)
-                        ob_ids.append(agent)
+            obs, ob_ids = cp.parked_obstacles(self.parked, now_us * 1e-6)
+            ids += ob_ids
         if not ps and not obs:
             return u, False, 0.0, math.inf, 0
         res = filter_accel(u, p, v, ps, vs, prm, obs)
-        ids += ob_ids
         closest = ids[res.closest] if res.closest >= 0 else 0
         return res.u, res.active, res.correction_m_s2, res.closest_m, closest
 
