@@ -13,6 +13,13 @@ how often the loop fell more than its catch-up limit behind and skipped physics 
 ``skipped`` [s] the physics time skipped in total, ``contacts`` the vehicle contacts seen —
 the figures the plant's log lines carry. :func:`decode_plant_stats` raises
 :class:`PlantStatsDecodeError` for anything that does not validate.
+
+:func:`implausible` says why a decoded report cannot have come from the plant's loop
+(sim_plant/server.py): it runs the steps due on its clock, ``steps x dt <= t - skipped``,
+and each overrun skips at least one step, so ``overruns <= steps`` and ``overruns > 0``
+exactly when ``skipped > 0``. The key carries no sender id (only the plant may put there in
+a secured swarm: ground/secure/acl.py); a reader drops what fails these checks, as the
+agents drop a forged or implausible estimate.
 """
 
 from __future__ import annotations
@@ -26,10 +33,11 @@ import msgpack
 from gscommon.wire import WireError, decode_versioned_map
 
 __all__ = ["SCHEMA_VERSION", "PlantStats", "PlantStatsDecodeError", "decode_plant_stats",
-           "encode_plant_stats"]
+           "encode_plant_stats", "implausible"]
 
 SCHEMA_VERSION = 1
 _MAX_COUNT = 2**63
+_TIME_SLACK = 1e-6  # relative: float rounding of steps x dt and of the plant's clock
 
 
 class PlantStatsDecodeError(WireError):
@@ -75,3 +83,18 @@ def decode_plant_stats(buf: bytes) -> PlantStats:
     d = decode_versioned_map(buf, SCHEMA_VERSION, PlantStatsDecodeError)
     return PlantStats(_num(d, "t"), _count(d, "steps"), _num(d, "rtf"), _count(d, "overruns"),
                       _num(d, "skipped"), _count(d, "contacts"))
+
+
+def implausible(s: PlantStats) -> str | None:
+    """Why ``s`` cannot be a report of the plant's loop (the module docstring), or None.
+    Simulated time is ``real_time_factor x wall_s`` (= steps x dt)."""
+    if s.overruns > s.steps:
+        return f"{s.overruns} overruns in {s.steps} steps (each overrun runs at least one)"
+    if (s.overruns > 0) != (s.skipped_s > 0):
+        return (f"{s.overruns} overruns with {s.skipped_s:g} s of physics skipped (every "
+                f"overrun skips time, and only an overrun does)")
+    simulated_s = s.real_time_factor * s.wall_s
+    if simulated_s + s.skipped_s > s.wall_s * (1 + _TIME_SLACK) + _TIME_SLACK:
+        return (f"{simulated_s:g} s simulated + {s.skipped_s:g} s skipped exceed the "
+                f"plant's {s.wall_s:g} s of wall time")
+    return None

@@ -41,6 +41,7 @@ from agent.placement import Placement, brake_accel
 from agent.presence import Presence
 from agent.runtime.agent_args import parse_agent_args
 from agent.runtime.auctioneer import Auctioneer, auction_wanted
+from agent.runtime.duplicate import alive_holders, refuse_duplicate, wait_s_for
 from agent.runtime.endpoints import AgentEndpoints
 from agent.runtime.event_outbox import EventOutbox, has_router
 from agent.runtime.hops import send_stamp
@@ -50,7 +51,7 @@ from agent.runtime.swapper import SwapAdapter
 from agent.runtime.ticker import run_ticks
 from agent.runtime.tickprof import TickProfile
 from agent.runtime.vehicle import VehicleLink
-from agent.runtime.zsession import open_session
+from agent.runtime.zsession import close_or_exit, open_session
 from agent.streams import beacon_every, position_rate_hz, ready_token_wanted, wants_leader_stream
 from agent.timing import FIELD_RETRANSMIT_MAX_S, field_swap_timers
 from gscommon.binding import COMMAND_AHEAD_US
@@ -490,10 +491,16 @@ class Agent:
     async def run(self) -> int:
         args = self.args
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, self.stop.set)
         session = open_session(args.mode, connect=args.zenoh, listen=args.listen,
                                lease_ms=LEASE_MS, creds=args.creds)
+        try:  # before anything is declared or published (agent/runtime/duplicate.py)
+            refuse_duplicate(lambda: alive_holders(session, self.keys.alive(self.id)),
+                             self.id, wait_s_for(LEASE_MS))
+        except BaseException:  # a duplicate, or Ctrl-C while waiting for a dead one's token
+            close_or_exit(session, "goalswap agent", code=2)
+            raise
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self.stop.set)
         with AgentEndpoints(session, self.keys, self.id, self.grid, self.counters,
                             auction=self.auction is not None) as io:
             self.attach(io)

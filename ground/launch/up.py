@@ -215,6 +215,10 @@ class Supervisor:
     def plant_warnings(self) -> int:
         return self.plant.warnings
 
+    @property
+    def plant_behind(self) -> bool:
+        return self.plant.behind
+
     def start_all(self, stop: _Stop) -> None:
         for name, argv in self.plan.commands().items():
             if stop.requested:
@@ -261,7 +265,8 @@ class Supervisor:
     def check_plant(self, stats: PlantStats | None) -> None:
         """Relay the plant's warnings (physics behind the wall clock) as its statistics
         (``plant/stats``) report them."""
-        warning = self.plant.update(stats)
+        t0 = self.started_s.get("plant")
+        warning = self.plant.update(stats, None if t0 is None else time.monotonic() - t0)
         if warning is not None:
             _say("WARNING " + warning)
 
@@ -417,7 +422,7 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
     rate = f"{min(hz):.0f}-{max(hz):.0f} Hz" if hz else "-"
     clock = f"t={t:6.2f} s" if t >= 0 else "waiting for OFFBOARD"
     dead = f", dead: {','.join(sorted(sup.deaths))}" if sup.deaths else ""
-    behind = "  PLANT BEHIND" if sup.plant_warnings else ""
+    behind = "  PLANT BEHIND" if sup.plant_behind else ""  # what its newest report says
     return (f"{clock}  agents {len(tels)}/{sc.n_agents}  loop {rate}  V={v:.4g}  "
             f"swaps {swaps}{dead}{behind}")
 
@@ -426,8 +431,10 @@ def _procs_line(sup: Supervisor, duration: float) -> str:
     total = len(sup.procs.procs)
     dead = sorted(sup.deaths)
     end = f"stops at t = {duration:g} s" if math.isfinite(duration) else "Ctrl-C stops"
-    behind = (f"; PLANT BEHIND THE WALL CLOCK ({sup.plant_warnings} warnings)"
-              if sup.plant_warnings else "")
+    latest = sup.plant.latest
+    behind = (f"; PLANT BEHIND THE WALL CLOCK ({latest.overruns} overruns, "
+              f"{latest.skipped_s:.3f} s skipped)" if latest is not None and sup.plant_behind
+              else "")
     return (f"processes {total - len(dead)}/{total} running"
             + (f" (dead: {', '.join(dead)})" if dead else "") + f"; {end}{behind}; logs in "
             f"{sup.procs.log_dir}")
@@ -597,7 +604,8 @@ def _stop_swarm(plan: Plan, sup: Supervisor, watch: SwarmWatch | None,
     watch.drain()  # the plant's last events and statistics
     out.contacts = contacts_from_events(watch.events,
                                         flight.offset_s if flight is not None else None)
-    out.plant = watch.plant_stats
+    sup.check_plant(watch.plant_stats)
+    out.plant = sup.plant.latest  # the newest report up believed (PlantHealth)
     watch.close()
 
 

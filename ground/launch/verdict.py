@@ -40,7 +40,8 @@ from gscommon.truth import TruthSample
 from gscommon.wire import Event, Telemetry
 
 __all__ = ["DEGRADED_SKIP_SHARE", "EXIT_DEGRADED", "EXIT_FAILED", "EXIT_OK",
-           "EXIT_SWARM_FAILSAFE", "HELD_SPEED_M_S", "FlightLog", "HoldCheck", "PlantHealth",
+           "EXIT_SWARM_FAILSAFE", "HELD_SPEED_M_S", "PLANT_CLOCK_SLACK_S", "FlightLog",
+           "HoldCheck", "PlantHealth",
            "Verdict", "exit_status", "hold_check", "judge", "plant_timing", "print_summary",
            "run_result"]
 
@@ -58,16 +59,37 @@ def _warn_at(old: int, new: int) -> bool:
     return any(old < t <= new for t in (1, 10, 100)) or new // 1000 > old // 1000
 
 
+PLANT_CLOCK_SLACK_S = 2.0  # the plant's clock may start before up notes its start time
+
+
 class PlantHealth:
-    """The plant's newest statistics and the warnings ``up`` relays live from them."""
+    """The plant's newest statistics and the warnings ``up`` relays live from them.
+
+    What ``up`` shows is what the newest believable report says (:attr:`behind`): a forged
+    report (decoded and checked by the SwarmWatch, gscommon/plant_stats.py ``implausible``)
+    is overwritten by the plant's next one a second later instead of latching a warning for
+    the rest of the run. A report whose plant clock is ahead of the plant process' age as
+    ``up`` knows it (``plant_age_s``) cannot be the plant's and is dropped (:attr:`dropped`)."""
 
     def __init__(self) -> None:
         self.latest: PlantStats | None = None
         self.warnings = 0
+        self.dropped = 0
+        self._last_seen: PlantStats | None = None
 
-    def update(self, stats: PlantStats | None) -> str | None:
+    @property
+    def behind(self) -> bool:
+        """The newest report says the physics fell behind the wall clock."""
+        return self.latest is not None and self.latest.overruns > 0
+
+    def update(self, stats: PlantStats | None,
+               plant_age_s: float | None = None) -> str | None:
         """Take the newest sample (None: none yet); the warning to relay, if any."""
-        if stats is None or stats is self.latest:
+        if stats is None or stats is self._last_seen:
+            return None
+        self._last_seen = stats
+        if plant_age_s is not None and stats.wall_s > plant_age_s + PLANT_CLOCK_SLACK_S:
+            self.dropped += 1
             return None
         old = self.latest.overruns if self.latest is not None else 0
         self.latest = stats

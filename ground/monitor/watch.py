@@ -30,7 +30,7 @@ import zenoh
 from ground.monitor.state import MonitorState
 from gscommon.binding import COMMAND_AHEAD_US, is_future, max_ahead_us, sender_mismatch
 from gscommon.keys import Keys, agent_of_key
-from gscommon.plant_stats import PlantStats, decode_plant_stats
+from gscommon.plant_stats import PlantStats, decode_plant_stats, implausible
 from gscommon.truth import TruthDecodeError, TruthSample, decode_truth
 from gscommon.wire import (
     Command,
@@ -141,7 +141,7 @@ class SwarmWatch:
                     st.on_truth(tr)
                 return
             if kind == "plant":
-                self.plant_stats = decode_plant_stats(buf)
+                self._take_plant(decode_plant_stats(buf))
                 return
             msg = decode(buf)
         except (WireError, TruthDecodeError) as exc:
@@ -160,6 +160,13 @@ class SwarmWatch:
             self.acks.append(msg)
         if st is not None:
             st.ingest(msg)
+
+    def _take_plant(self, stats: PlantStats) -> None:
+        """Keep a plant report unless it cannot be the plant's (then counted as bad)."""
+        if (why := implausible(stats)) is not None:
+            self._bad("plant", f"implausible statistics: {why}")
+        else:
+            self.plant_stats = stats
 
     def _believed(self, kind: str, key: str, msg: object) -> bool:
         """False (counted, and reported to the state) for a message of another type than

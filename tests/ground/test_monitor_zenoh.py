@@ -16,6 +16,7 @@ from ground.monitor.cli import main, run_monitor
 from ground.monitor.state import MonitorState
 from ground.monitor.watch import SwarmWatch
 from gscommon.keys import Keys
+from gscommon.plant_stats import PlantStats, encode_plant_stats
 from gscommon.truth import TruthSample, encode_truth
 from gscommon.wire import Event, LeaderState, Telemetry, encode
 
@@ -178,3 +179,26 @@ def test_once_json_has_the_closest_pair_safety_and_the_plants_contact(net, capsy
     assert s["contacts"]["seen"] >= 1 and s["contacts"]["active"] == [[1, 2]]
     assert any(e["kind"] == "contact" and e["agent"] is None and e["level"] == "warn"
                for e in s["events"])
+
+
+def test_an_implausible_plant_report_is_counted_and_the_next_real_one_is_shown(net, pentagon):
+    """A forged ``plant/stats`` (a real report with its overruns changed) is dropped and
+    counted as malformed; the plant's next report is what the watch holds."""
+    ep, keys, pub, mon = net
+    state = MonitorState("x", pentagon)
+    watch = SwarmWatch(mon, keys, state=state, history=False)
+    try:
+        real = PlantStats(5.0, 5000, 1.0, 0, 0.0, 0)
+        pub.put(keys.plant_stats(), encode_plant_stats(real))
+        wait_for(lambda: (watch.drain() or True) and watch.plant_stats == real, 5,
+                 "the real report")
+        pub.put(keys.plant_stats(), encode_plant_stats(PlantStats(5.5, 5500, 1.0, 73, 0.0, 0)))
+        wait_for(lambda: (watch.drain() or True) and watch.bad == 1, 5, "the forgery")
+        assert watch.plant_stats == real
+        assert state.snapshot()["malformed"]["by_source"] == {"plant": 1}
+        nxt = PlantStats(6.0, 6000, 1.0, 0, 0.0, 0)
+        pub.put(keys.plant_stats(), encode_plant_stats(nxt))
+        wait_for(lambda: (watch.drain() or True) and watch.plant_stats == nxt, 5,
+                 "the next real report")
+    finally:
+        watch.close()

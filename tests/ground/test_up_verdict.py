@@ -53,6 +53,29 @@ def test_a_plant_that_skipped_many_steps_at_once_warns_once():
     assert h.warnings == 1
 
 
+def test_plant_behind_shows_what_the_newest_report_says_and_a_forgery_does_not_latch():
+    # a forged report (73 overruns, plausible figures) between two genuine ones with none:
+    # 'PLANT BEHIND' for one report period, then the real plant's 0 again
+    h = PlantHealth()
+    h.update(_stats(5.0))
+    assert not h.behind
+    assert h.update(_stats(5.5, 73, 0.8, 1.0)) is not None and h.behind
+    h.update(_stats(6.0))
+    assert not h.behind and h.latest is not None and h.latest.overruns == 0
+    # a real plant that fell behind stays behind: its counters are over its life
+    h.update(_stats(7.0, 2, 0.9, 0.4))
+    h.update(_stats(8.0, 2, 0.9, 0.4))
+    assert h.behind
+
+
+def test_a_report_stamped_after_the_plant_process_started_is_dropped():
+    h = PlantHealth()
+    h.update(_stats(3.0), plant_age_s=4.0)
+    assert h.update(_stats(3600.0, 500, 0.5, 100.0), plant_age_s=4.5) is None
+    assert h.dropped == 1 and not h.behind and h.warnings == 0
+    assert h.latest is not None and h.latest.wall_s == 3.0
+
+
 def test_plant_timing_is_up_json_plant():
     assert plant_timing(None) is None
     assert plant_timing(_stats(10.0, 3, 0.95, 0.5)) == {"real_time_factor": 0.95,

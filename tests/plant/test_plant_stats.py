@@ -16,6 +16,7 @@ from gscommon.plant_stats import (
     PlantStatsDecodeError,
     decode_plant_stats,
     encode_plant_stats,
+    implausible,
 )
 from gscommon.wire import WireError
 
@@ -63,6 +64,25 @@ def test_server_statistics_are_the_loop_counters(make_plant: PlantFactory) -> No
     assert st == PlantStats(1.0, 900, pytest.approx(900 * srv.dt_s), 2,
                             pytest.approx(50 * srv.dt_s), 1)
     assert srv.statistics(0.0).real_time_factor > 0  # no division by zero at start-up
+    assert implausible(st) is None
+
+
+@pytest.mark.parametrize(("stats", "words"), [
+    # a fuzzed copy of a real report: overruns changed, nothing skipped (the new user's
+    # "PLANT BEHIND (73 overruns)" for the rest of the run)
+    (PlantStats(12.0, 12_000, 1.0, 73, 0.0, 0), "73 overruns with 0 s of physics skipped"),
+    (PlantStats(12.0, 11_000, 0.9, 0, 0.5, 0), "0 overruns with 0.5 s"),
+    (PlantStats(12.0, 5, 0.0004, 6, 1.0, 0), "6 overruns in 5 steps"),
+    (PlantStats(12.0, 12_000, 1.0, 1, 0.2, 0), "exceed the plant's 12 s of wall time"),
+    (PlantStats(1.0, 1000, 5.0, 0, 0.0, 0), "5 s simulated"),
+])
+def test_implausible_reports_say_why(stats: PlantStats, words: str) -> None:
+    assert words in (implausible(stats) or "")
+
+
+def test_a_behind_plants_report_is_plausible() -> None:
+    assert implausible(SAMPLE) is None
+    assert implausible(PlantStats(0.0, 0, 0.0, 0, 0.0, 0)) is None
 
 
 @pytest.mark.integration
@@ -93,6 +113,7 @@ def test_stats_published_on_zenoh_about_once_a_second_and_at_the_end(
         assert len(seen) == 2, seen
         assert 0.5 < seen[1].wall_s - seen[0].wall_s < 1.5
         assert seen[1].steps > seen[0].steps > 0 and seen[1].real_time_factor > 0.5
+        assert [implausible(x) for x in seen] == [None, None]  # the reader keeps real ones
         srv.stop()  # the last sample, on the way out
         deadline = time.monotonic() + 3.0
         last = None
@@ -103,4 +124,5 @@ def test_stats_published_on_zenoh_about_once_a_second_and_at_the_end(
                 continue
             last = decode_plant_stats(s.payload.to_bytes())
         assert last is not None and last.steps >= seen[1].steps
+        assert implausible(last) is None
         sub.undeclare()
