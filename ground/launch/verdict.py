@@ -147,7 +147,8 @@ def print_summary(summary: dict[str, Any]) -> None:
 def _closest_text(run: dict[str, Any]) -> str:
     sep, pair = run.get("min_separation_m"), run.get("min_separation_pair") or []
     if not isinstance(sep, int | float):
-        return ""
+        note = run.get("min_separation_note")
+        return f", closest pair - ({note})" if isinstance(note, str) else ""
     return f", closest pair {'-'.join(map(str, pair))} {sep:.3g} m"
 
 

@@ -53,7 +53,7 @@ from agent.core.estimator import propagate
 from agent.core.leader import LeaderTrajectory
 from agent.core.safety import closest_pairs
 from ground.recording.reader import EstimateSeries, Recording, RecordingError
-from ground.sim.engine import RunResult, Snapshot
+from ground.sim.engine import RunResult, Snapshot, one_follower_note
 from gscommon.kinds import EventKind
 from gscommon.scenario import Scenario
 from gscommon.truth import CONTACT_EVENT  # the plant's, on events/plant
@@ -416,6 +416,10 @@ def _closest_over_run(res: RunResult, pos: np.ndarray, n: int) -> None:
     positions ``pos`` (n, m, d) [m]."""
     dmin, ii, jj = closest_pairs(pos)
     res.min_distance = dmin.tolist() if n > 1 else [-1.0] * len(res.t)
+    if n < 2:
+        res.min_separation_note = one_follower_note(n)
+    elif not len(res.t):
+        res.min_separation_note = "no pair: no positions in the recording"
     if n > 1 and len(res.t):
         k = int(np.argmin(dmin))
         res.min_separation_m, res.min_separation_t_s = float(dmin[k]), res.t[k]

@@ -191,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"closest pair {pair}: {f['min_separation_m']:.3g} m at "
                   f"t = {f['min_separation_t_s']:.2f} s; {f['n_contacts']} contacts; "
                   f"{f['safety']['interventions']} safety interventions")
+        else:
+            print(f"closest pair -: {f.get('min_separation_note', 'no pair of followers')}; "
+                  f"{f['n_contacts']} contacts")
         if args.compare_sim:
             sim = s[SIM_RUN]
             print(f"sim (protocol): {sim['n_swaps']} swaps, int V {sim['integral_V']:.4g}, "

@@ -306,18 +306,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'run':<18}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
               f"{'int sum|d|^2':>14}{'max|d| end':>12}{'closest m':>11}{'filter':>8}"
               f"{'wall s':>8}")
+        notes = []
         for name, run in runs.items():
             d = summary[name]
             closest = d["min_separation_m"]
             flag = "" if closest is None or closest >= sc.safety.min_separation_m else " !"
+            if closest is None and d["min_separation_note"] not in notes:
+                notes.append(d["min_separation_note"])
             filt = (f"{run.safety.get('interventions', 0)}x" if run.safety.get("enabled")
                     else "off")
+            cell = f"{closest:>9.3g}" if closest is not None else f"{'-':>9}"
             print(f"{name:<18}{d['n_swaps']:>6}{d['V_at_snapshot']:>12.4g}"
                   f"{d['integral_sum_delta_sq']:>14.4g}{d['final']['max_delta_norm']:>12.3g}"
-                  f"{(closest if closest is not None else float('nan')):>9.3g}{flag:<2}"
-                  f"{filt:>8}{run.wall_s:>8.1f}")
+                  f"{cell}{flag:<2}{filt:>8}{run.wall_s:>8.1f}")
         print(f"closest: the smallest distance between two followers (min_separation_m "
-              f"{sc.safety.min_separation_m:g}; ! = below); filter: interventions")
+              f"{sc.safety.min_separation_m:g}; ! = below"
+              + "".join(f"; - = {n}" for n in notes) + "); filter: interventions")
         if link is not None:
             for name, run in runs.items():
                 el = run.est_link or {}

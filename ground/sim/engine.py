@@ -62,8 +62,8 @@ from gscommon.errors import GoalswapError
 from gscommon.scenario import POLICIES, Scenario, cycle_len_of, policy_settings
 from sim_plant.dynamics import Quadrotor, QuadrotorParams, QuadrotorState, double_integrator_step
 
-__all__ = ["Assigner", "AssignmentView", "IdealAssigner", "LockstepSim", "RunResult", "SimConfig",
-           "SimError", "Snapshot", "hungarian_slots"]
+__all__ = ["NO_PAIR", "Assigner", "AssignmentView", "IdealAssigner", "LockstepSim", "RunResult",
+           "SimConfig", "SimError", "Snapshot", "hungarian_slots", "one_follower_note"]
 
 
 class SimError(GoalswapError):
@@ -103,6 +103,14 @@ class Snapshot:
     highlight: tuple[int, ...] = ()
 
 
+NO_PAIR = "no pair of followers"
+
+
+def one_follower_note(n: int) -> str:
+    """Why a run of ``n`` < 2 followers has no closest pair (summary.json, the tables)."""
+    return f"no pair: the scenario has {n} follower{'s' if n != 1 else ''}"
+
+
 @dataclass
 class RunResult:
     name: str
@@ -124,6 +132,8 @@ class RunResult:
     min_separation_m: float = math.inf  # the smallest pairwise distance of the run
     min_separation_t_s: float = 0.0
     min_separation_pair: tuple[int, int] = (0, 0)  # agent ids (1-based)
+    # why there is no closest pair (min_separation_m stays inf), for whoever prints it
+    min_separation_note: str = NO_PAIR
     safety: dict[str, Any] = field(default_factory=dict)  # the filter's statistics
     policy: str = "paper"
     mission_start: dict[str, Any] | None = None  # the auction policy's t = 0 step
@@ -146,6 +156,7 @@ class RunResult:
         return out
 
     def _summary(self) -> dict[str, Any]:
+        paired = math.isfinite(self.min_separation_m)
         return {
             "seed": self.seed,
             "swaps": self.swaps,
@@ -154,10 +165,11 @@ class RunResult:
                        "max_estimation_error": self.est_err,
                        "min_distance": self.min_distance,
                        "filter_active": self.filter_active},
-            "min_separation_m": (self.min_separation_m
-                                 if math.isfinite(self.min_separation_m) else None),
-            "min_separation_t_s": self.min_separation_t_s,
-            "min_separation_pair": list(self.min_separation_pair),
+            # no pair (one follower, no positions): null, and the note says why
+            "min_separation_m": self.min_separation_m if paired else None,
+            "min_separation_t_s": self.min_separation_t_s if paired else None,
+            "min_separation_pair": list(self.min_separation_pair) if paired else None,
+            **({} if paired else {"min_separation_note": self.min_separation_note}),
             "safety": self.safety,
             "integral_sum_delta_sq": self.integral_sum_delta_sq,
             "integral_V": self.integral_v,
@@ -477,6 +489,8 @@ class LockstepSim:
         pf = self._pairs
         res.min_separation_m, res.min_separation_t_s = pf.closest_m, pf.closest_t_s
         res.min_separation_pair = pf.closest_pair
+        if self.sc.n_agents < 2:
+            res.min_separation_note = one_follower_note(self.sc.n_agents)
         if st.link is not None:
             spec = st.link.spec
             res.est_link = {"delay_ms": spec.delay_s * 1e3, "jitter_ms": spec.jitter_s * 1e3,

@@ -232,7 +232,9 @@ def write_figures(runs: dict[str, RunResult], goals: np.ndarray, dim: int, snaps
     p = out / "formation_error.png"
     _series_figure(runs, "sum_delta_sq", "sum |delta_i|^2 [m^2]", "Global formation error", p)
     written.append(p)
-    if any(len(r.min_distance) and len(r.min_distance) == len(r.t) for r in runs.values()):
+    # only a run with a pair of followers has a separation to draw (one follower: -1 s)
+    if any(len(r.min_distance) and len(r.min_distance) == len(r.t)
+           and max(r.min_distance) >= 0 for r in runs.values()):
         p = out / "separation.png"
         sep = min_separation_m if min_separation_m is not None else _separation_of(runs)
         fig = separation_figure(runs, sep, contact_m)

@@ -241,6 +241,13 @@ def test_print_summary(capsys):
     assert capsys.readouterr().out == ("field run: 3 swaps, int V dt = 0.6123, int sum|d|^2 dt "
                                        "= 2.5, max|d| at t = 8.00 s: 0.0123 m, closest pair "
                                        "2-4 0.432 m\n")
+    # one follower: no pair, and the line says why instead of nothing (or nan)
+    print_summary({"field": {"n_swaps": 0, "integral_V": 0.5, "integral_sum_delta_sq": 1.0,
+                             "final": {"t": 8.0, "max_delta_norm": 0.01},
+                             "min_separation_m": None, "min_separation_pair": None,
+                             "min_separation_note": "no pair: the scenario has 1 follower"}})
+    assert capsys.readouterr().out.endswith(
+        "closest pair - (no pair: the scenario has 1 follower)\n")
     # with goalswap up --compare-sim: a second line, the field/sim ratios
     cmp = {"integral_sum_delta_sq_ratio_field_over_sim": 1.2, "integral_V_ratio_field_over_sim":
            1.05, "field_exchanges": [[1, 2]], "sim_exchanges": [[1, 2]], "same_exchanges": True,

@@ -73,3 +73,27 @@ def test_an_output_path_that_is_a_file_is_refused_before_simulating(tmp_path, ca
         err = capsys.readouterr().err
         assert f"--out {taken}: exists and is not a directory" in err, (argv, err)
     assert taken.read_text() == "someone's notes\n"  # nothing lost or overwritten
+
+
+def test_one_follower_has_no_closest_pair_and_says_so(tmp_path, capsys):
+    """``scenario grid --n 1``: no pair to measure. The table shows ``-`` with the reason
+    (not ``nan``), summary.json is strict JSON with nulls and a note, and no separation
+    figure of a pair that does not exist is drawn."""
+    sc = tmp_path / "g1.toml"
+    assert goalswap(["scenario", "grid", "--n", "1"]) == 0
+    sc.write_text(capsys.readouterr().out)
+    out = tmp_path / "out"
+    assert goalswap(["sim", str(sc), "--duration", "1.0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "nan" not in text
+    row = next(ln for ln in text.splitlines() if ln.startswith("with_ga"))
+    assert row.split()[5] == "-"
+    assert "- = no pair: the scenario has 1 follower" in text
+
+    def no_nan(c: str) -> float:
+        raise AssertionError(f"summary.json holds {c}")
+    run = json.loads((out / "summary.json").read_text(), parse_constant=no_nan)["with_ga"]
+    assert (run["min_separation_m"], run["min_separation_t_s"],
+            run["min_separation_pair"]) == (None, None, None)
+    assert run["min_separation_note"] == "no pair: the scenario has 1 follower"
+    assert not (out / "separation.png").exists() and (out / "lyapunov.png").exists()
