@@ -33,7 +33,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-from gscommon.scenario import Scenario, smallest_graph_eigenvalue
+from gscommon.scenario import smallest_graph_eigenvalue
+from gscommon.scenario_checks import out_of_range_edges, range_warning
 from gscommon.validate import MAX_AGENTS, MAX_SEED, OneLineParser, count, duration_s, number
 
 __all__ = ["antipodal", "generate", "main", "out_of_range_edges"]
@@ -207,19 +208,6 @@ def antipodal(n: int, dim: int = 2, spacing: float = 2.0, model: str = "double_i
     return "\n".join(lines)
 
 
-def out_of_range_edges(sc: Scenario, seed: int | None = None) -> list[tuple[int, int, float]]:
-    """The control edges (1-based slot pairs, length [m]) longer than R at t = 0 for the
-    draw of ``seed`` (default: the scenario's): edges the paper's Assumption 6 presumes are
-    communication edges, which the followers cannot use until they close in."""
-    p, _ = sc.initial_state(sc.seed if seed is None else seed)
-    out = []
-    for a, b in sc.edges:
-        dist = float(np.linalg.norm(p[a - 1] - p[b - 1]))
-        if dist > sc.assignment.comm_range_m:
-            out.append((a, b, dist))
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = OneLineParser(prog="goalswap scenario", description=__doc__.split("\n")[0])
     ap.add_argument("kind", choices=("grid", "sphere", "antipodal"))
@@ -261,13 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     sc = parse_scenario(text, source="<generated>")  # never emit a file we would reject
-    if args.kind != "antipodal":
-        far = out_of_range_edges(sc)
-        if far:
-            shown = ", ".join(f"{a}-{b} ({d:.2f} m)" for a, b, d in far[:20])
-            more = f" and {len(far) - 20} more" if len(far) > 20 else ""
-            print(f"goalswap scenario: {len(far)} of {len(sc.edges)} control edges start "
-                  f"longer than comm_range_m = {sc.assignment.comm_range_m:g} (seed "
-                  f"{sc.seed}): {shown}{more}", file=sys.stderr)
+    if args.kind != "antipodal" and (warning := range_warning(sc)) is not None:
+        print(f"goalswap scenario: {warning}", file=sys.stderr)
     sys.stdout.write(text)
     return 0

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from gscommon.errors import GoalswapError
+from gscommon.scenario_checks import leader_problem
 from gscommon.validate import (
     CONTROL_RATE_HZ,
     MAX_AGENTS,
@@ -473,6 +474,10 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     initial = _parse_initial(r.table_reader("initial", required=True), n, dim)
     plant = _parse_plant(r.table_reader("plant"), dim)
     safety = _parse_safety(r.table_reader("safety"), plant, goals)
+    limit = (safety.lateral_limit_m_s2 if math.isfinite(safety.lateral_limit_m_s2)
+             else plant.max_accel_m_s2)
+    if (problem := leader_problem(leader, plant, limit, initial, duration_s)) is not None:
+        raise ScenarioError(source, *problem)  # a leader no vehicle can follow
     ft = r.table_reader("figures")
     snapshot_t_s = ft.number("snapshot_t_s", min(1.0, duration_s), nonneg=True,
                              maximum=MAX_DURATION_S)

@@ -81,6 +81,7 @@ from gscommon.keys import Keys
 from gscommon.kinds import EventKind, parse_vehicle
 from gscommon.plant_stats import PlantStats
 from gscommon.scenario import Scenario
+from gscommon.scenario_checks import range_warning
 from gscommon.validate import (
     HOVER_ALTITUDE_M,
     OneLineParser,
@@ -513,6 +514,8 @@ def _announce(plan: Plan, args: argparse.Namespace) -> None:
     note = plan.policy_note()
     if note:
         _say(note)
+    if (far := range_warning(sc)) is not None:  # the plant starts the vehicles on this draw
+        _say("WARNING " + far)
     if not plan.gcs and not args.no_gcs:
         _say(f"PX4 SITL's ports are in use (a SITL or another swarm?): vehicles on port offset "
              f"{plan.udp_offset}, without GCS links")

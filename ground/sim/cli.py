@@ -21,6 +21,7 @@ from ground.sim.latency import FIELD, HopLatency, SizedHops, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import POLICIES, Scenario, cycle_len_of, load_scenario, policy_settings
+from gscommon.scenario_checks import range_warning
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
     MAX_SEED,
@@ -264,6 +265,8 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     sc = load_scenario(args.scenario)
+    if (far := range_warning(sc, args.seed)) is not None:  # the draw this run starts from
+        print(f"goalswap sim: WARNING {far}", file=sys.stderr, flush=True)
     policy = args.policy or sc.assignment.policy
     criterion = args.criterion or policy_settings(sc.assignment, sc.n_agents, policy)[0]
     # the options' ranges are checked by the parser (gscommon/validate.py)

@@ -104,3 +104,19 @@ def test_up_says_how_the_field_runs_the_auction_policys_mission_start_auction(ca
     plan.no_ga = True
     assert plan.policy_note() is None
     assert "--no-auction" in plan.commands()["leader"]  # its followers run no auction
+
+
+def test_up_warns_of_control_edges_that_start_beyond_comm_range(capsys):
+    """A hand-written comm_range_m = 0.01: up names the key and the edges before it starts
+    (the generator's warning), and says nothing of the kind for the shipped pentagon."""
+    text = Path("scenarios/pentagon.toml").read_text().replace("comm_range_m = 2.0",
+                                                                "comm_range_m = 0.01")
+    sc = parse_scenario(text, "short.toml")
+    plan = Plan("short.toml", sc, Path("runs/x"), "default", 7447, 0, True, False, True,
+                "hold", 10.0)
+    up._announce(plan, up._parser().parse_args(["short.toml"]))
+    err = capsys.readouterr().err
+    assert ("goalswap up: WARNING 5 of 5 control edges start longer than comm_range_m = 0.01 "
+            "([assignment], seed 1): 1-2 (") in err
+    up._announce(_plan(0, gcs=True), up._parser().parse_args(["scenarios/pentagon.toml"]))
+    assert "comm_range_m" not in capsys.readouterr().err

@@ -97,3 +97,24 @@ def test_one_follower_has_no_closest_pair_and_says_so(tmp_path, capsys):
             run["min_separation_pair"]) == (None, None, None)
     assert run["min_separation_note"] == "no pair: the scenario has 1 follower"
     assert not (out / "separation.png").exists() and (out / "lyapunov.png").exists()
+
+
+def test_control_edges_beyond_comm_range_are_named_before_simulating(tmp_path, capsys):
+    text = PENTAGON.read_text().replace("comm_range_m = 2.0", "comm_range_m = 0.01")
+    sc = tmp_path / "short.toml"
+    sc.write_text(text)
+    assert goalswap(["sim", str(sc), "--duration", "0.2", "--quiet", "--no-figures",
+                     "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("goalswap sim: WARNING 5 of 5 control edges start longer than "
+                          "comm_range_m = 0.01 ([assignment], seed 1): 1-2 (")
+
+
+def test_a_leader_no_vehicle_can_follow_is_refused_naming_the_key(tmp_path, capsys):
+    sc = tmp_path / "fast.toml"
+    sc.write_text(PENTAGON.read_text().replace("rate = [0.2, 0.0]", "rate = [1e6, 0.0]"))
+    assert goalswap(["sim", str(sc), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"goalswap sim: error: {sc}: [leader.rate] the leader flies at up "
+                          "to 1e+06 m/s") and "[plant] max_accel_m_s2" in err
+    assert not (tmp_path / "o").exists()
