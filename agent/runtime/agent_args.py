@@ -6,6 +6,7 @@ import argparse
 import logging
 
 from agent.runtime.impair import ImpairError, ImpairSpec, parse_impair
+from agent.runtime.vehicle import VehicleLinkError, parse_url
 from agent.runtime.zsession import DEFAULT_ROUTER
 from gscommon.errors import GoalswapError
 from gscommon.keys import MAX_AGENT_ID
@@ -142,4 +143,8 @@ def parse_agent_args(argv: list[str] | None = None) -> tuple[Scenario, argparse.
             ap.error(str(exc))
     args.zenoh = args.zenoh or [DEFAULT_ROUTER]
     args.mavlink = args.mavlink or f"udpin:127.0.0.1:{14540 + args.id - 1}"
+    try:  # before any session or socket is opened
+        parse_url(args.mavlink)
+    except VehicleLinkError as exc:
+        ap.error(f"--mavlink: {exc}")
     return sc, args

@@ -101,21 +101,33 @@ class MavlinkUrl:
     port: int
 
 
+_URL_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT or udp://HOST:PORT"
+_SERIAL = ("serial:", "serial://", "/dev/", "com", "tty")
+
+
 def parse_url(url: str) -> MavlinkUrl:
-    for prefix, mode in (("udpin:", "in"), ("udpout:", "out"), ("udp://", "in"),
-                         ("udpout://", "out"), ("udpin://", "in")):
+    """``--mavlink``'s URL; a :class:`VehicleLinkError` says what is wrong with it (a port
+    outside 1-65535, a serial device: bridge it to UDP with mavlink-router)."""
+    for prefix, mode in (("udpin://", "in"), ("udpout://", "out"), ("udp://", "in"),
+                         ("udpin:", "in"), ("udpout:", "out")):
         if url.startswith(prefix):
             rest = url[len(prefix):]
-            host, _, port = rest.rpartition(":")
-            try:
-                port_i = int(port)
-            except ValueError:
-                break
+            host, sep, port = rest.rpartition(":")
+            if not sep or not port.isdigit():
+                raise VehicleLinkError(f"MAVLink URL {url!r}: expected a port number after "
+                                       f"the host ({_URL_FORMS})")
+            port_i = int(port)
             if not 0 < port_i < 65536:
-                break
+                raise VehicleLinkError(f"MAVLink URL {url!r}: port {port_i} out of range "
+                                       "(1-65535)")
             return MavlinkUrl(mode, host or "0.0.0.0", port_i)
-    raise VehicleLinkError(f"MAVLink URL {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT "
-                           "or udp://HOST:PORT")
+    if url.lower().startswith(_SERIAL):
+        raise VehicleLinkError(
+            f"MAVLink URL {url!r}: serial links are not supported; bridge the flight "
+            "controller's serial port to UDP with mavlink-router on the companion computer "
+            "and point --mavlink at its UDP endpoint (e.g. udpin:127.0.0.1:14540; "
+            "docs/deployment.md, \"Real PX4 instead of the plant\")")
+    raise VehicleLinkError(f"MAVLink URL {url!r}: expected {_URL_FORMS}")
 
 
 def _axis_signs(convert: Callable[[np.ndarray], np.ndarray]) -> tuple[float, float, float]:

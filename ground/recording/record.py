@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.metadata
+import os
 import signal
 import socket
 import sys
@@ -236,14 +237,38 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _open_out(path: Path) -> IO[bytes]:
+def _check_out(path: Path) -> None:
+    """Refuse an ``--out`` that cannot be written before anything is created or connected:
+    a directory, or a path under a file or an unwritable directory (the nearest existing
+    ancestor is checked; the missing ones are made only once the session is up)."""
     if path.is_dir():
         raise RecordError(f"--out {path}: is a directory, expected a file name like "
                           f"{path / 'recording.mcap'}")
+    anc = path.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise RecordError(f"--out {path}: {anc} is not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise RecordError(f"--out {path}: cannot write: {anc} is not writable")
+
+
+def _open_out(path: Path) -> IO[bytes]:
+    """The output file, with the missing directories above it; whatever it made is removed
+    again if the file cannot be opened."""
+    made: list[Path] = []
+    d = path.parent
+    while not d.exists() and d != d.parent:
+        made.append(d)
+        d = d.parent
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        for m in reversed(made):
+            m.mkdir()
         return open(path, "wb")  # noqa: SIM115 - closed by record()
     except OSError as exc:
+        for m in made:  # deepest first; a directory someone else filled meanwhile stays
+            with contextlib.suppress(OSError):
+                m.rmdir()
         raise RecordError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
 
 
@@ -255,8 +280,9 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
            creds: RoleCreds | None = None) -> McapSink:
     """Record until ``should_stop()`` or ``duration_s``; returns the (closed) sink.
 
-    Options and the scenario are checked before the output file is created, and the file
-    is removed again if no zenoh session can be opened."""
+    Options, the output path and the scenario are checked first; the output file (and any
+    missing directory above it) is created only once the zenoh session is open, so a run
+    that cannot reach zenoh leaves nothing behind."""
     from agent.runtime.zsession import DEFAULT_ROUTER
 
     if duration_s is not None and not duration_s > 0:
@@ -268,8 +294,13 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     sc_name, toml_text, sc = _read_scenario(scenario_path)
     endpoints = tuple(connect) if connect else (DEFAULT_ROUTER,)
     path = Path(out)
-    stream = _open_out(path)
-    session = _open_session(mode, endpoints, stream, path, creds)
+    _check_out(path)
+    session = _open_session(mode, endpoints, creds)
+    try:
+        stream = _open_out(path)
+    except BaseException:
+        session.close()
+        raise
     start_ns = time.time_ns()
     meta = run_metadata(swarm, start_ns, mode, endpoints, sc_name, scenario_path,
                         socket.gethostname())
@@ -297,18 +328,11 @@ def record(out: str | Path, swarm: str = "default", connect: tuple[str, ...] | N
     return sink
 
 
-def _open_session(mode: str, endpoints: tuple[str, ...], stream: IO[bytes], path: Path,
-                  creds: RoleCreds | None) -> Any:
-    """The zenoh session; if it cannot be opened the new output file is closed and removed
-    (no empty recording is left behind)."""
+def _open_session(mode: str, endpoints: tuple[str, ...], creds: RoleCreds | None) -> Any:
+    """The zenoh session (before the output file exists: nothing to clean up on failure)."""
     from agent.runtime.zsession import open_session
 
-    try:
-        return open_session(mode, connect=endpoints, creds=creds)
-    except BaseException:
-        stream.close()
-        path.unlink(missing_ok=True)
-        raise
+    return open_session(mode, connect=endpoints, creds=creds)
 
 
 def _read_scenario(scenario_path: str | None) -> tuple[str, str | None, Scenario | None]:

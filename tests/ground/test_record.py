@@ -280,6 +280,13 @@ def test_record_cli_rejects_bad_options_before_touching_the_network(tmp_path):
     assert not (tmp_path / "a.mcap").exists()
 
 
+def test_an_out_path_under_a_file_is_refused_before_touching_the_network(tmp_path):
+    (tmp_path / "f").write_text("")
+    with pytest.raises(RecordError, match=r"--out .*f/x/r.mcap: .*f is not a directory"):
+        record_main(["--out", str(tmp_path / "f" / "x" / "r.mcap"), "--zenoh",
+                     "tcp/127.0.0.1:1"])
+
+
 def test_run_metadata_names_the_run():
     meta = run_metadata("t1", 1_700_000_000_500_000_000, "client",
                         ("tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447"), "pentagon",

@@ -90,12 +90,28 @@ def _swap_lines(procs: Procs) -> list[str]:
 
 
 def test_record_exits_with_a_one_line_error_without_a_router(tmp_path):
+    """... and creates nothing: not the file, nor the missing directories of --out."""
     port = free_tcp_port()
-    out = tmp_path / "r.mcap"
+    out = tmp_path / "new" / "dir" / "r.mcap"
     p = subprocess.run([sys.executable, "-m", "ground.cli", "record", "--out", str(out),
                         "--zenoh", f"tcp/127.0.0.1:{port}", "--duration", "1"],
                        capture_output=True, text=True, timeout=30,
                        cwd=SCENARIOS.parent)
     assert p.returncode == 2, p.stderr
     assert p.stderr.count("\n") == 1 and "cannot open a zenoh client session" in p.stderr
-    assert not out.exists()
+    assert not out.exists() and not (tmp_path / "new").exists()
+
+
+def test_record_makes_the_missing_directories_of_out_once_the_session_is_up(tmp_path):
+    from agent.runtime.zsession import open_session
+    from ground.recording.record import record
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = open_session("router", connect=[], listen=[ep])
+    try:
+        out = tmp_path / "new" / "dir" / "r.mcap"
+        record(out, swarm="mk", connect=(ep,), duration_s=0.3)
+        with open(out, "rb") as f:
+            assert make_reader(f).get_summary() is not None  # a complete, empty recording
+    finally:
+        router.close()

@@ -36,6 +36,16 @@ def test_slow_control_rates_get_a_beacon_and_staleness_that_fit():
     (["--id", "9"], "--id 9: expected 1..5 for scenario pentagon"),
     (["--rate-hz", "2000"], "argument --rate-hz: expected a control rate in [1, 1000] Hz"),
     (["--log-level", "chatty"], "argument --log-level: invalid choice: 'CHATTY'"),
+    # the MAVLink URL, before any socket or session is opened
+    (["--mavlink", "udpin:127.0.0.1:99999"],
+     "--mavlink: MAVLink URL 'udpin:127.0.0.1:99999': port 99999 out of range (1-65535)"),
+    (["--mavlink", "udpout:10.0.0.2:0"], "port 0 out of range (1-65535)"),
+    (["--mavlink", "serial:/dev/ttyACM0:57600"],
+     "serial links are not supported; bridge the flight controller's serial port to UDP "
+     "with mavlink-router"),
+    (["--mavlink", "/dev/ttyUSB0"], "serial links are not supported"),
+    (["--mavlink", "udpin:127.0.0.1:x"], "expected a port number after the host"),
+    (["--mavlink", "tcp:127.0.0.1:5760"], "expected udpin:HOST:PORT, udpout:HOST:PORT"),
 ])
 def test_impossible_combinations_are_one_line_exit_2(capsys, argv, line):
     full = [S, *argv] if "--id" in argv else [S, "--id", "1", *argv]
