@@ -195,3 +195,24 @@ def test_no_credentials_other_ca_or_wrong_password_cannot_connect(
 def test_plain_tcp_with_a_profile_is_refused_before_connecting(profile: Profile) -> None:
     with pytest.raises(ZenohError, match="tcp/127.0.0.1:7447 with --secure"):
         open_session("client", ["tcp/127.0.0.1:7447"], creds=profile.role("monitor"))
+
+
+def test_a_second_follower_with_the_same_role_finds_the_first_ones_token(sessions: Any) -> None:
+    """The duplicate-id check at an agent's start (agent/runtime/duplicate.py) is a
+    liveliness query on its own alive/<id>: the ACL lets a follower make it and see the
+    answer, so a second ``goalswap agent --id 3 --secure`` is refused in a secured swarm
+    too; with the first gone, the query finds nothing (a restart starts)."""
+    from agent.runtime.duplicate import alive_holders
+
+    open_as, stack = sessions
+    first, second = open_as("follower-3"), open_as("follower-3")
+    token = first.liveliness().declare_token(f"{K}/alive/3")
+    deadline = time.monotonic() + WAIT_S
+    while not (held := alive_holders(second, f"{K}/alive/3")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert held == [f"{K}/alive/3"]
+    token.undeclare()
+    deadline = time.monotonic() + WAIT_S
+    while (held := alive_holders(second, f"{K}/alive/3")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert held == []
