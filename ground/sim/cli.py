@@ -21,6 +21,7 @@ from ground.sim.latency import FIELD, HopLatency, SizedHops, load_latency
 from ground.sim.protocol_assigner import ProtocolAssigner
 from gscommon.errors import make_output_dir
 from gscommon.scenario import POLICIES, Scenario, cycle_len_of, load_scenario, policy_settings
+from gscommon.scenario_checks import range_warning
 from gscommon.validate import (
     BEACON_DEFAULT_HZ,
     MAX_SEED,
@@ -264,6 +265,8 @@ def summary_dict(sc: Scenario, runs: dict[str, RunResult], criterion: str,
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     sc = load_scenario(args.scenario)
+    if (far := range_warning(sc, args.seed)) is not None:  # the draw this run starts from
+        print(f"goalswap sim: WARNING {far}", file=sys.stderr, flush=True)
     policy = args.policy or sc.assignment.policy
     criterion = args.criterion or policy_settings(sc.assignment, sc.n_agents, policy)[0]
     # the options' ranges are checked by the parser (gscommon/validate.py)
@@ -306,18 +309,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'run':<18}{'swaps':>6}{'V(' + format(sc.snapshot_t_s, 'g') + ' s)':>12}"
               f"{'int sum|d|^2':>14}{'max|d| end':>12}{'closest m':>11}{'filter':>8}"
               f"{'wall s':>8}")
+        notes = []
         for name, run in runs.items():
             d = summary[name]
             closest = d["min_separation_m"]
             flag = "" if closest is None or closest >= sc.safety.min_separation_m else " !"
+            if closest is None and d["min_separation_note"] not in notes:
+                notes.append(d["min_separation_note"])
             filt = (f"{run.safety.get('interventions', 0)}x" if run.safety.get("enabled")
                     else "off")
+            cell = f"{closest:>9.3g}" if closest is not None else f"{'-':>9}"
             print(f"{name:<18}{d['n_swaps']:>6}{d['V_at_snapshot']:>12.4g}"
                   f"{d['integral_sum_delta_sq']:>14.4g}{d['final']['max_delta_norm']:>12.3g}"
-                  f"{(closest if closest is not None else float('nan')):>9.3g}{flag:<2}"
-                  f"{filt:>8}{run.wall_s:>8.1f}")
+                  f"{cell}{flag:<2}{filt:>8}{run.wall_s:>8.1f}")
         print(f"closest: the smallest distance between two followers (min_separation_m "
-              f"{sc.safety.min_separation_m:g}; ! = below); filter: interventions")
+              f"{sc.safety.min_separation_m:g}; ! = below"
+              + "".join(f"; - = {n}" for n in notes) + "); filter: interventions")
         if link is not None:
             for name, run in runs.items():
                 el = run.est_link or {}
