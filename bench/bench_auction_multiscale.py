@@ -150,7 +150,8 @@ class Counters:
 
 def jacobi(cost: np.ndarray, price: np.ndarray, mine: np.ndarray, eps: float | np.ndarray,
            group: np.ndarray, rep: np.ndarray, track: np.ndarray, ctr: Counters,
-           max_rounds: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+           max_rounds: int = 100_000, budget: np.ndarray | None = None,
+           ) -> tuple[np.ndarray, np.ndarray]:
     """Synchronous auction rounds until every unit holds a goal (Bertsekas' bid: the best
     goal's price rises by best - second best + eps).
 
@@ -158,7 +159,9 @@ def jacobi(cost: np.ndarray, price: np.ndarray, mine: np.ndarray, eps: float | n
     group: (n,) the unit's cell; its representative rep[group] bids for all its free units
     in one broadcast, units in index order, each on the prices its earlier units raised
     (similar objects). track: (n, n) bool, the goals a unit's representative processes bids
-    on (received counts). Returns (mine, price); counts into ctr."""
+    on (received counts). budget: (n,) bids a unit has left (None: no limit), decremented
+    here; a free unit without budget no longer bids (the rounds end when every unit holds a
+    goal or has none left). Returns (mine, price); counts into ctr."""
     n = cost.shape[0]
     price, mine = price.copy(), mine.copy()
     owner = np.full(n, -1, dtype=np.intp)
@@ -167,9 +170,11 @@ def jacobi(cost: np.ndarray, price: np.ndarray, mine: np.ndarray, eps: float | n
     trk_rep = np.zeros((n, n), dtype=bool)  # the goals each representative tracks
     np.logical_or.at(trk_rep, rep[group], track)
     while True:
-        free = np.flatnonzero(mine < 0)
+        free = np.flatnonzero((mine < 0) if budget is None else (mine < 0) & (budget > 0))
         if free.size == 0:
             return mine, price
+        if budget is not None:
+            budget[free] -= 1
         if ctr.rounds >= max_rounds:
             raise RuntimeError("jacobi: no convergence")
         ctr.rounds += 1
@@ -422,6 +427,148 @@ def _split_claims(ck: np.ndarray, mine: np.ndarray, parent: Level, child: Level,
     return out
 
 
+def budgeted(inst: Instance, bids: int, repair_rounds: int, track_m: int,
+             final_tol: float) -> tuple[np.ndarray, Counters, list[str]]:
+    """The second candidate: every agent bids at most ``bids`` times, then the assignment is
+    completed and repaired by bounded local exchanges, every message counted.
+
+    * Auction: per-agent eps from s_i / 4 down to ``final_tol`` x s_i (/5 per phase, a fixed
+      phase count whatever N; bench_auction_variants.py's ``local``), claims that stay
+      eps-complementary slack kept across phases; an agent out of budget keeps what it
+      holds and stops bidding (stranded if it is outbid).
+    * Completion: every stranded agent claims the cheapest goal nobody holds (one
+      broadcast; the holders are known from the bids it heard); a goal claimed by several
+      goes to the one it costs least, the others try again next round.
+    * Repair: up to ``repair_rounds`` rounds; in each, an agent sends one proposal to the
+      holder of the goal among its tracked ones whose exchange gains most (gain > 1e-12
+      of the cost), each receiver replies to every proposer (accept the best, refuse the
+      others), and the accepted pairs that are disjoint commit, best gain first (the
+      protocol's locks: an agent in one transaction refuses the others)."""
+    cost, n = inst.cost, inst.cost.shape[0]
+    ctr = Counters(n)
+    track = cheapest(cost, track_m)
+    idx = np.arange(n)
+    srt = np.sort(cost, axis=1)[:, :track_m]
+    s_i = srt[:, -1] - srt[:, 0]
+    eps, eps_f = s_i / 4.0, final_tol * s_i
+    price, mine = np.zeros(n), np.full(n, -1, dtype=np.intp)
+    left = np.full(n, bids, dtype=np.int64)
+    while True:
+        mine = _keep_slack(cost, price, mine, eps)
+        mine[(mine < 0) & (left == 0)] = -1
+        mine, price = jacobi(cost, price, mine, eps, idx, idx, track, ctr, budget=left)
+        if np.all(eps <= eps_f):
+            break
+        eps = np.maximum(eps / SCALE, eps_f)
+        # an agent out of budget keeps its claim whatever the next eps
+        keep = mine.copy()
+        mine = _keep_slack(cost, price, mine, eps)
+        mine[left == 0] = keep[left == 0]
+    stranded0 = int(np.count_nonzero(mine < 0))
+    mine = _complete(cost, mine, track, ctr)
+    gain0 = float(cost[idx, mine].sum())
+    mine, swaps = _repair(cost, mine, track, repair_rounds, ctr)
+    return mine, ctr, [f"budget {bids}: stranded after the auction {stranded0}, "
+                       f"repair swaps {swaps}, gap before repair "
+                       f"{gain0 / float(cost[idx, mine].sum()) - 1.0:.1e} of the repaired"]
+
+
+def sensitivity(inst: Instance, track_m: int, sigmas: list[float], final_tol: float,
+                seed: int = 0) -> list[tuple[str, float, float, float, float]]:
+    """What one auction phase (eps_i = final_tol x s_i, every agent free) costs when it
+    starts from the optimal prices with an error of sigma x median(s_i): i.i.d. per goal
+    ("iid") or a linear tilt across the formation ("tilt", 0 at its centre, +-sigma at its
+    ends). The optimal prices: the project's eps-scaling run to its final eps (eps-CS with
+    eps = 1e-4 spread / n). Returns (kind, sigma, bids per agent mean, max, gap)."""
+    cost, n = inst.cost, inst.cost.shape[0]
+    idx = np.arange(n)
+    track = cheapest(cost, track_m)
+    spread = float(cost.max() - cost.min())
+    eps, eps_f = spread / 4.0, max(REL_TOL * spread / n, 1e-300)
+    price, mine = np.zeros(n), np.full(n, -1, dtype=np.intp)
+    while True:
+        mine, price = jacobi(cost, price, mine, eps, idx, idx, track, Counters(n))
+        if eps <= eps_f:
+            break
+        eps = max(eps / SCALE, eps_f)
+        mine = np.full(n, -1, dtype=np.intp)
+    opt = float(cost[idx, mine].sum())
+    srt = np.sort(cost, axis=1)[:, :track_m]
+    s_i = srt[:, -1] - srt[:, 0]
+    s_med = float(np.median(s_i))
+    rng = np.random.default_rng(seed)
+    g = inst.goals - inst.goals.mean(axis=0)
+    u = np.ones(g.shape[1]) / np.sqrt(g.shape[1])
+    tilt = g @ u / np.max(np.abs(g @ u))
+    out = []
+    for kind in ("iid", "tilt"):
+        for sg in sigmas:
+            err = sg * s_med * (rng.standard_normal(n) if kind == "iid" else tilt)
+            ctr = Counters(n)
+            m2, _ = jacobi(cost, price + err, np.full(n, -1, dtype=np.intp), final_tol * s_i,
+                           idx, idx, track, ctr)
+            out.append((kind, sg, float(ctr.sent.mean()), float(ctr.sent.max()),
+                        float(cost[idx, m2].sum()) / opt - 1.0))
+    return out
+
+
+def _complete(cost: np.ndarray, mine: np.ndarray, track: np.ndarray,
+              ctr: Counters) -> np.ndarray:
+    """budgeted()'s completion: stranded agents claim the cheapest goal nobody holds."""
+    n = cost.shape[0]
+    mine = mine.copy()
+    while np.any(mine < 0):
+        ctr.rounds += 1
+        held = np.zeros(n, dtype=bool)
+        held[mine[mine >= 0]] = True
+        free = np.flatnonzero(mine < 0)
+        want = np.argmin(np.where(held[None, :], np.inf, cost[free]), axis=1)
+        ctr.sent[free] += 1
+        ctr.entries[free] += 1
+        ctr.recv += track[:, want].sum(axis=1)
+        o = np.lexsort((cost[free, want], want))
+        first = np.append(True, want[o][1:] != want[o][:-1])
+        mine[free[o][first]] = want[o][first]
+    return mine
+
+
+def _repair(cost: np.ndarray, mine: np.ndarray, track: np.ndarray, rounds: int,
+            ctr: Counters) -> tuple[np.ndarray, int]:
+    """budgeted()'s bounded pairwise exchanges; returns the assignment and the swaps."""
+    n = cost.shape[0]
+    idx = np.arange(n)
+    mine = mine.copy()
+    total = float(cost[idx, mine].sum())
+    swaps = 0
+    for _ in range(rounds):
+        ctr.rounds += 1
+        owner = np.empty(n, dtype=np.intp)
+        owner[mine] = idx
+        cur = cost[idx, mine]
+        # gain of i exchanging with the holder j of goal g: cur_i + cur_j - c[i,g] - c[j,a_i]
+        j = owner[None, :].repeat(n, axis=0)
+        gain = np.where(track, cur[:, None] + cur[j] - cost - cost[j, mine[:, None]], -np.inf)
+        best_g = np.argmax(gain, axis=1)
+        best = gain[idx, best_g]
+        prop = np.flatnonzero(best > 1e-12 * max(total, 1e-300))
+        if prop.size == 0:
+            break
+        to = owner[best_g[prop]]
+        ctr.sent[prop] += 1  # the proposals
+        np.add.at(ctr.recv, to, 1)
+        np.add.at(ctr.sent, to, 1)  # a reply to every proposal
+        np.add.at(ctr.recv, prop, 1)
+        busy = np.zeros(n, dtype=bool)
+        for q in np.argsort(-best[prop], kind="stable"):
+            a, b = int(prop[q]), int(to[q])
+            if busy[a] or busy[b]:  # a receiver accepts one; a locked agent refuses
+                continue
+            busy[a] = busy[b] = True
+            mine[a], mine[b] = mine[b], mine[a]
+            swaps += 1
+    return mine, swaps
+
+
 def fit(pts: list[tuple[int, float]]) -> float:
     return float(np.polyfit(np.log([q[0] for q in pts]), np.log([q[1] for q in pts]), 1)[0])
 
@@ -449,14 +596,28 @@ def main(argv: list[str] | None = None) -> int:
                          "project's 1e-4 x spread / n")
     ap.add_argument("--no-extrapolate", action="store_true",
                     help="seed a finer level with the coarse prices as they are")
+    ap.add_argument("--budget", type=int, nargs="*", default=[],
+                    help="also the bid-budget variant with these budgets per agent")
+    ap.add_argument("--repair-rounds", type=int, default=5,
+                    help="the budget variant's exchange rounds (default 5)")
+    ap.add_argument("--sensitivity", type=float, nargs="*", default=None,
+                    help="instead: one phase from the optimal prices with these errors "
+                         "(x median s_i), bids per agent (sensitivity())")
     ap.add_argument("--verbose", action="store_true", help="a line per level")
     args = ap.parse_args(argv)
+    if args.sensitivity:
+        return _sensitivity_main(args)
     for kind in args.kinds:
         fits: dict[str, list[tuple[int, float, float]]] = {}
         for n in args.sizes:
             inst = load(kind, n)
             rows, cols = linear_sum_assignment(inst.cost)
             opt = float(inst.cost[rows, cols].sum())
+            d = np.linalg.norm(inst.goals[:, None] - inst.goals[None], axis=-1)
+            np.fill_diagonal(d, np.inf)
+            disp = np.linalg.norm(inst.p[rows] - inst.goals[cols], axis=1)
+            print(f"{kind}{n:<5} optimum's displacement / goal spacing: median "
+                  f"{float(np.median(disp)) / float(np.median(d.min(axis=1))):.2f}", flush=True)
             t0 = time.perf_counter()
             pm, pc, tot = project(inst, args.track)
             t1 = time.perf_counter()
@@ -464,8 +625,14 @@ def main(argv: list[str] | None = None) -> int:
                                        args.track, args.l0_start, args.final_tol,
                                        not args.no_extrapolate)
             t2 = time.perf_counter()
-            for label, mine, ctr, wall in (("project", pm, pc, t1 - t0),
-                                          ("multiscale", mm, mc, t2 - t1)):
+            runs = [("project", pm, pc, t1 - t0), ("multiscale", mm, mc, t2 - t1)]
+            for b in args.budget:
+                t3 = time.perf_counter()
+                bm, bc, bn = budgeted(inst, b, args.repair_rounds, args.track,
+                                      args.final_tol if args.final_tol else 1e-3)
+                runs.append((f"budget{b}", bm, bc, time.perf_counter() - t3))
+                notes += bn
+            for label, mine, ctr, wall in runs:
                 if np.unique(mine).size != n or np.any(mine < 0):
                     raise RuntimeError(f"{label}: not a permutation")
                 gap = float(inst.cost[np.arange(n), mine].sum()) / opt - 1.0
@@ -487,6 +654,24 @@ def main(argv: list[str] | None = None) -> int:
                       + f" (N^{fit([(q[0], q[1]) for q in pts]):.2f}), max "
                       + " -> ".join(f"{q[2]:.0f}" for q in pts)
                       + f" (N^{fit([(q[0], q[2]) for q in pts]):.2f})", flush=True)
+    return 0
+
+
+def _sensitivity_main(args: argparse.Namespace) -> int:
+    for kind in args.kinds:
+        rows: dict[tuple[str, float], list[tuple[int, float, float]]] = {}
+        for n in args.sizes:
+            inst = load(kind, n)
+            for ek, sg, mean, mx, gap in sensitivity(inst, args.track, args.sensitivity,
+                                                     args.final_tol or 1e-3):
+                print(f"{kind}{n:<5} error {ek:<4} {sg:5.2f} x s_i: bids/agent mean "
+                      f"{mean:6.2f} max {mx:4.0f}  gap {gap:8.1e}", flush=True)
+                rows.setdefault((ek, sg), []).append((n, mean, mx))
+        for (ek, sg), pts in rows.items():
+            if len(pts) > 1:
+                print(f"  {kind} {ek} {sg:.2f}: mean " + " -> ".join(f"{q[1]:.2f}" for q in pts)
+                      + f" (N^{fit([(q[0], q[1]) for q in pts]):.2f}), max "
+                      + " -> ".join(f"{q[2]:.0f}" for q in pts), flush=True)
     return 0
 
 
