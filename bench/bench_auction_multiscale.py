@@ -114,9 +114,20 @@ def _cell_means(x: np.ndarray, cell: np.ndarray) -> np.ndarray:
     return out / np.maximum(cnt, 1)[:, None]
 
 
-def load(kind: str, n: int) -> Instance:
+def load(kind: str, n: int, near: float | None = None) -> Instance:
+    """The t = 0 problem of ``goalswap scenario KIND --n N`` (seed 0); with ``near``, the
+    agents start instead at rest within +-near goal spacings (per axis, uniform) of a
+    random permutation of the goals, so the optimum's displacement does not grow with N."""
     sc = parse_scenario(generate(kind, n), source=f"<{kind}{n}>")
     p, v = sc.initial_state(0)
+    if near is not None:
+        g = np.asarray(sc.goals, dtype=float)
+        d = np.linalg.norm(g[:, None] - g[None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        sp = float(np.median(d.min(axis=1)))
+        rng = np.random.default_rng(0)
+        p = g[rng.permutation(n)] + rng.uniform(-near * sp, near * sp, g.shape)
+        v = np.zeros_like(p)
     lead = LockstepSim(sc, SimConfig(seed=0), "t0").leader.stacked(0.0)
     est = np.broadcast_to(lead[None], (n, 3, sc.dim)).copy()
     goals = np.asarray(sc.goals, dtype=float)
@@ -242,7 +253,7 @@ def cheapest(cost: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def project(inst: Instance, track_m: int) -> tuple[np.ndarray, Counters, dict[str, int]]:
+def project(inst: Instance, track_m: int) -> tuple[np.ndarray, Counters, dict[str, object]]:
     """The project's mission-start auction as the engine runs it (``distributed_auction``
     with ``mission_candidates(n)``: global below 200 agents, local with 16 candidates from
     200), its bids recorded per agent. With relays suppressed on a complete graph an agent
@@ -268,9 +279,17 @@ def project(inst: Instance, track_m: int) -> tuple[np.ndarray, Counters, dict[st
         return out
 
     A._Auction.bid = bid  # type: ignore[method-assign]
+    note = ""
     try:
         res = A.distributed_auction(cost, inst.comm, rel_tol=REL_TOL,
                                     candidates=mission_candidates(n))
+        if not res.converged and res.candidates:
+            # the local auction cannot end here (no permutation of candidate pairs):
+            # counted as the global auction instead, and said so
+            note = f"local ({res.candidates}) infeasible, global counted"
+            ctr.__post_init__()
+            ctr.outside = 0
+            res = A.distributed_auction(cost, inst.comm, rel_tol=REL_TOL)
     finally:
         A._Auction.bid = orig  # type: ignore[method-assign]
     if int(ctr.sent.sum()) != res.bids or res.broadcasts != res.bids or not res.converged:
@@ -278,7 +297,8 @@ def project(inst: Instance, track_m: int) -> tuple[np.ndarray, Counters, dict[st
                            f"recorded {int(ctr.sent.sum())}, converged {res.converged}")
     ctr.rounds = res.rounds
     return res.slot_of, ctr, {"rounds": res.rounds, "bids": res.bids,
-                              "broadcasts": res.broadcasts, "candidates": res.candidates}
+                              "broadcasts": res.broadcasts, "candidates": res.candidates,
+                              "note": note}
 
 
 @dataclass
@@ -501,6 +521,21 @@ def sensitivity(inst: Instance, track_m: int, sigmas: list[float], final_tol: fl
     u = np.ones(g.shape[1]) / np.sqrt(g.shape[1])
     tilt = g @ u / np.max(np.abs(g @ u))
     out = []
+    # the best seed a coarse level could hand down: the optimal prices themselves, averaged
+    # over each level-1 / level-2 goal cell (piecewise constant)
+    levels = hierarchy(inst, 2.0, 8)
+    for lvl in (1, 2):
+        if lvl >= len(levels):
+            continue
+        gc = levels[lvl].gcell
+        avg = (np.bincount(gc, price) / np.bincount(gc))[gc]
+        err = avg - price
+        ctr = Counters(n)
+        m2, _ = jacobi(cost, avg, np.full(n, -1, dtype=np.intp), final_tol * s_i, idx, idx,
+                       track, ctr)
+        out.append((f"cellavg L{lvl} (rms {float(np.std(err)) / s_med:.2f})", 0.0,
+                    float(ctr.sent.mean()), float(ctr.sent.max()),
+                    float(cost[idx, m2].sum()) / opt - 1.0))
     for kind in ("iid", "tilt"):
         for sg in sigmas:
             err = sg * s_med * (rng.standard_normal(n) if kind == "iid" else tilt)
@@ -603,6 +638,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensitivity", type=float, nargs="*", default=None,
                     help="instead: one phase from the optimal prices with these errors "
                          "(x median s_i), bids per agent (sensitivity())")
+    ap.add_argument("--near", type=float, default=None,
+                    help="agents start within +-NEAR goal spacings of a goal instead "
+                         "(load()): the optimum's displacement bounded whatever N")
     ap.add_argument("--verbose", action="store_true", help="a line per level")
     args = ap.parse_args(argv)
     if args.sensitivity:
@@ -610,7 +648,7 @@ def main(argv: list[str] | None = None) -> int:
     for kind in args.kinds:
         fits: dict[str, list[tuple[int, float, float]]] = {}
         for n in args.sizes:
-            inst = load(kind, n)
+            inst = load(kind, n, args.near)
             rows, cols = linear_sum_assignment(inst.cost)
             opt = float(inst.cost[rows, cols].sum())
             d = np.linalg.norm(inst.goals[:, None] - inst.goals[None], axis=-1)
@@ -661,7 +699,7 @@ def _sensitivity_main(args: argparse.Namespace) -> int:
     for kind in args.kinds:
         rows: dict[tuple[str, float], list[tuple[int, float, float]]] = {}
         for n in args.sizes:
-            inst = load(kind, n)
+            inst = load(kind, n, args.near)
             for ek, sg, mean, mx, gap in sensitivity(inst, args.track, args.sensitivity,
                                                      args.final_tol or 1e-3):
                 print(f"{kind}{n:<5} error {ek:<4} {sg:5.2f} x s_i: bids/agent mean "
