@@ -117,7 +117,8 @@ def _cell_means(x: np.ndarray, cell: np.ndarray) -> np.ndarray:
 def load(kind: str, n: int, near: float | None = None) -> Instance:
     """The t = 0 problem of ``goalswap scenario KIND --n N`` (seed 0); with ``near``, the
     agents start instead at rest within +-near goal spacings (per axis, uniform) of a
-    random permutation of the goals, so the optimum's displacement does not grow with N."""
+    random permutation of the goals, so the optimum's displacement does not grow with N,
+    and the communication graph is taken complete as on the generated formations."""
     sc = parse_scenario(generate(kind, n), source=f"<{kind}{n}>")
     p, v = sc.initial_state(0)
     if near is not None:
@@ -133,7 +134,9 @@ def load(kind: str, n: int, near: float | None = None) -> Instance:
     goals = np.asarray(sc.goals, dtype=float)
     cost = assignment_costs(p, v, est, goals, sc.control.k1, sc.control.k2, "cost_to_go")
     return Instance(np.asarray(p, float), np.asarray(v, float), est, goals, sc.control.k1,
-                    sc.control.k2, cost, comm_adjacency(p, sc.assignment.comm_range_m))
+                    sc.control.k2, cost,
+                    comm_adjacency(p, sc.assignment.comm_range_m) if near is None
+                    else np.ones((n, n), dtype=bool))
 
 
 @dataclass
