@@ -50,7 +50,17 @@ received is what an agent must process: a bid on a goal among those it tracks (i
 level), and every tree message addressed to it. ``outside`` counts bids on a goal outside
 the bidder's own tracked set (0 means the tracked sets were enough).
 
-    flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_auction_multiscale.py
+``budget B`` (``--budget``): the second candidate, a bid budget per agent, then completion
+and bounded pairwise exchanges (``budgeted``). ``--sensitivity``: what one fine phase costs
+from the optimal prices with a given error (``sensitivity``): why no coarse-to-fine seed is
+enough on these formations. ``--near A``: agents that start within A spacings of a goal
+instead (the optimum's displacement bounded whatever N). docs/paper-notes.md ("A
+multiscale auction and a bid budget") has the measured tables.
+
+    flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_auction_multiscale.py \
+        --budget 10 15 --repair-rounds 30 --verbose
+    flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_auction_multiscale.py \
+        --sensitivity 0 0.1 0.3 1
     .venv/bin/python bench/bench_auction_multiscale.py --sizes 25 100 --kinds grid
 """
 
