@@ -248,6 +248,26 @@ def jacobi(cost: np.ndarray, price: np.ndarray, mine: np.ndarray, eps: float | n
         mine[np.setdiff1d(free, un[last])] = -1
 
 
+def replay_agrees(inst: Instance) -> bool:
+    """``jacobi`` with groups of one, the project's eps-scaling, against
+    ``distributed_auction`` (global) on the same costs: the same bids and assignment (on a
+    complete graph the two are the same synchronous auction)."""
+    cost, n = inst.cost, inst.cost.shape[0]
+    idx = np.arange(n)
+    ctr = Counters(n)
+    spread = float(cost.max() - cost.min())
+    eps, eps_f = spread / 4.0, max(REL_TOL * spread / n, 1e-300)
+    price, mine = np.zeros(n), np.full(n, -1, dtype=np.intp)
+    while True:
+        mine, price = jacobi(cost, price, mine, eps, idx, idx, cheapest(cost, 2), ctr)
+        if eps <= eps_f:
+            break
+        eps = max(eps / SCALE, eps_f)
+        mine = np.full(n, -1, dtype=np.intp)
+    res = A.distributed_auction(cost, inst.comm, rel_tol=REL_TOL)
+    return int(ctr.entries.sum()) == res.bids and bool(np.array_equal(mine, res.slot_of))
+
+
 def _count_received(trk_rep: np.ndarray, sender: np.ndarray, goal: np.ndarray,
                     ctr: Counters) -> None:
     """Agent a receives sender s's broadcast when a tracks a goal bid on in it."""
@@ -621,9 +641,7 @@ def fit(pts: list[tuple[int, float]]) -> float:
     return float(np.polyfit(np.log([q[0] for q in pts]), np.log([q[1] for q in pts]), 1)[0])
 
 
-def main(argv: list[str] | None = None) -> int:
-    from scipy.optimize import linear_sum_assignment
-
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[25, 100, 250, 1000])
     ap.add_argument("--kinds", nargs="*", default=["grid", "sphere"])
@@ -655,49 +673,66 @@ def main(argv: list[str] | None = None) -> int:
                     help="agents start within +-NEAR goal spacings of a goal instead "
                          "(load()): the optimum's displacement bounded whatever N")
     ap.add_argument("--verbose", action="store_true", help="a line per level")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _one(kind: str, n: int, args: argparse.Namespace,
+         fits: dict[str, list[tuple[int, float, float]]]) -> None:
+    """One formation: every variant's line, the fits' points into ``fits``."""
+    from scipy.optimize import linear_sum_assignment
+
+    inst = load(kind, n, args.near)
+    rows, cols = linear_sum_assignment(inst.cost)
+    opt = float(inst.cost[rows, cols].sum())
+    d = np.linalg.norm(inst.goals[:, None] - inst.goals[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    disp = np.linalg.norm(inst.p[rows] - inst.goals[cols], axis=1)
+    print(f"{kind}{n:<5} optimum's displacement / goal spacing: median "
+          f"{float(np.median(disp)) / float(np.median(d.min(axis=1))):.2f}", flush=True)
+    t0 = time.perf_counter()
+    pm, pc, tot = project(inst, args.track)
+    t1 = time.perf_counter()
+    mm, mc, notes = multiscale(inst, args.cell, args.top_cells, args.level_factor,
+                               args.track, args.l0_start, args.final_tol,
+                               not args.no_extrapolate)
+    t2 = time.perf_counter()
+    runs = [("project", pm, pc, t1 - t0), ("multiscale", mm, mc, t2 - t1)]
+    for b in args.budget:
+        t3 = time.perf_counter()
+        bm, bc, bn = budgeted(inst, b, args.repair_rounds, args.track,
+                              args.final_tol if args.final_tol else 1e-3)
+        runs.append((f"budget{b}", bm, bc, time.perf_counter() - t3))
+        notes += bn
+    for label, mine, ctr, wall in runs:
+        if np.unique(mine).size != n or np.any(mine < 0):
+            raise RuntimeError(f"{label}: not a permutation")
+        gap = float(inst.cost[np.arange(n), mine].sum()) / opt - 1.0
+        print(f"{kind}{n:<5} {label:<11} sent/agent mean {ctr.sent.mean():6.2f} max "
+              f"{ctr.sent.max():4d}  recv mean {ctr.recv.mean():7.2f} max "
+              f"{ctr.recv.max():5d}  entries/agent {ctr.entries.mean():6.2f}  "
+              f"rounds {ctr.rounds:5d}  gap {gap:8.1e}  outside {ctr.outside:4d}  "
+              f"wall {wall:5.2f} s", flush=True)
+        fits.setdefault(label, []).append((n, float(ctr.sent.mean()),
+                                           float(ctr.sent.max())))
+    print(f"  project's own totals: {tot}", flush=True)
+    if n < A.LOCAL_AUCTION_MIN_N and args.near is None:
+        if not replay_agrees(inst):
+            raise RuntimeError("jacobi's replay disagrees with distributed_auction")
+        print("  jacobi's replay of the global auction: same bids and assignment",
+              flush=True)
+    if args.verbose:
+        for line in notes:
+            print("   ", line, flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if args.sensitivity:
         return _sensitivity_main(args)
     for kind in args.kinds:
         fits: dict[str, list[tuple[int, float, float]]] = {}
         for n in args.sizes:
-            inst = load(kind, n, args.near)
-            rows, cols = linear_sum_assignment(inst.cost)
-            opt = float(inst.cost[rows, cols].sum())
-            d = np.linalg.norm(inst.goals[:, None] - inst.goals[None], axis=-1)
-            np.fill_diagonal(d, np.inf)
-            disp = np.linalg.norm(inst.p[rows] - inst.goals[cols], axis=1)
-            print(f"{kind}{n:<5} optimum's displacement / goal spacing: median "
-                  f"{float(np.median(disp)) / float(np.median(d.min(axis=1))):.2f}", flush=True)
-            t0 = time.perf_counter()
-            pm, pc, tot = project(inst, args.track)
-            t1 = time.perf_counter()
-            mm, mc, notes = multiscale(inst, args.cell, args.top_cells, args.level_factor,
-                                       args.track, args.l0_start, args.final_tol,
-                                       not args.no_extrapolate)
-            t2 = time.perf_counter()
-            runs = [("project", pm, pc, t1 - t0), ("multiscale", mm, mc, t2 - t1)]
-            for b in args.budget:
-                t3 = time.perf_counter()
-                bm, bc, bn = budgeted(inst, b, args.repair_rounds, args.track,
-                                      args.final_tol if args.final_tol else 1e-3)
-                runs.append((f"budget{b}", bm, bc, time.perf_counter() - t3))
-                notes += bn
-            for label, mine, ctr, wall in runs:
-                if np.unique(mine).size != n or np.any(mine < 0):
-                    raise RuntimeError(f"{label}: not a permutation")
-                gap = float(inst.cost[np.arange(n), mine].sum()) / opt - 1.0
-                print(f"{kind}{n:<5} {label:<11} sent/agent mean {ctr.sent.mean():6.2f} max "
-                      f"{ctr.sent.max():4d}  recv mean {ctr.recv.mean():7.2f} max "
-                      f"{ctr.recv.max():5d}  entries/agent {ctr.entries.mean():6.2f}  "
-                      f"rounds {ctr.rounds:5d}  gap {gap:8.1e}  outside {ctr.outside:4d}  "
-                      f"wall {wall:5.2f} s", flush=True)
-                fits.setdefault(label, []).append((n, float(ctr.sent.mean()),
-                                                   float(ctr.sent.max())))
-            print(f"  project's own totals: {tot}", flush=True)
-            if args.verbose:
-                for line in notes:
-                    print("   ", line, flush=True)
+            _one(kind, n, args, fits)
         for label, pts in fits.items():
             if len(pts) > 1:
                 print(f"  {kind} {label}: sent/agent mean "
