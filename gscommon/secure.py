@@ -44,6 +44,8 @@ __all__ = [
     "follower_role",
     "load_profile",
     "resolve_secure",
+    "router_link_key",
+    "router_link_refusal",
     "secure_endpoints",
 ]
 
@@ -61,6 +63,40 @@ class SecureError(GoalswapError):
 def follower_role(agent_id: int) -> str:
     """The role name (certificate CN and zenoh user) of follower ``agent_id``."""
     return f"follower-{int(agent_id)}"
+
+
+def router_link_key(swarm: str, zid: str) -> str:
+    """The liveliness token a router of ``swarm`` holds so that the routers it links with
+    can tell that the link passes data (agent/runtime/router_links.py); outside
+    ``gs/<swarm>/`` so that no client (monitor, recorder) sees it."""
+    return f"gs-link/{swarm}/{zid}"
+
+
+def router_link_refusal(acl: dict[str, Any], where: Path | str) -> str | None:
+    """Why a router running access rules ``acl`` would refuse everything on a link it
+    dialled itself (``--connect``), or None. On that link zenoh knows the other router's
+    certificate CN but no zenoh user (only the accepting side learns one), so a policy
+    must apply to a subject that names CN ``router`` and no user name. Profiles made
+    before the fix asked for the user too: the link came up and passed nothing."""
+    if not acl.get("enabled", False):
+        return None
+    subjects = acl.get("subjects", [])
+    ok = set()
+    for sub in subjects if isinstance(subjects, list) else []:
+        if not isinstance(sub, dict):
+            continue
+        cns = sub.get("cert_common_names")
+        if (cns is None or ROUTER in cns) and not sub.get("usernames"):
+            ok.add(sub.get("id"))
+    policies = acl.get("policies", [])
+    for pol in policies if isinstance(policies, list) else []:
+        if isinstance(pol, dict) and ok.intersection(pol.get("subjects", [])):
+            return None
+    return (f"{where}: no access rule applies to another router on a link this router "
+            "dials (--connect): zenoh knows that router's certificate name but no user "
+            "name there, so a subject must name cert_common_names ['router'] without "
+            "'usernames'; the link would come up and pass nothing. Make the profile again "
+            "(goalswap secure init --force, then re-bundle) or fix that subject")
 
 
 def check_secret_mode(path: Path) -> None:

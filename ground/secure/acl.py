@@ -1,6 +1,7 @@
 """The router's access-control section (zenoh 1.x ``access_control``), generated from the
 swarm name and the follower ids: deny by default, one subject per role matched on the
-certificate common name *and* the zenoh user (both must match), and only the keys each role
+certificate common name *and* the zenoh user (both must match; another router:
+the common name alone, see :func:`build_acl`), and only the keys each role
 publishes or reads (docs/deployment.md, "Security"; the key table is gscommon/keys.py).
 
 Zenoh checks every message kind separately and on both directions: *ingress* is what a
@@ -26,6 +27,7 @@ from gscommon.secure import (
     RECORDER,
     ROUTER,
     follower_role,
+    router_link_key,
 )
 
 __all__ = ["acl_json5", "build_acl"]
@@ -44,9 +46,12 @@ class _Acl:
                            "messages": list(messages), "key_exprs": list(keys)})
         return rid
 
-    def role(self, role: str, rules: list[str]) -> None:
+    def role(self, role: str, rules: list[str], by_user: bool = True) -> None:
         sid = f"s-{role}"
-        self.subjects.append({"id": sid, "cert_common_names": [role], "usernames": [role]})
+        subject: dict[str, Any] = {"id": sid, "cert_common_names": [role]}
+        if by_user:
+            subject["usernames"] = [role]
+        self.subjects.append(subject)
         self.policies.append({"id": f"p-{role}", "rules": rules, "subjects": [sid]})
 
     def reads(self, rid: str, keys: Sequence[str]) -> list[str]:
@@ -104,10 +109,19 @@ def build_acl(swarm: str, followers: Sequence[int]) -> dict[str, Any]:
                [f"{k}/truth/*", f"{k}/plant/stats", f"{k}/events/plant"]),
     ])
     # another router of the same swarm (multi-host: routers connect to each other): the
-    # link carries everyone's traffic, so it may carry anything of this swarm
+    # link carries everyone's traffic, so it may carry anything of this swarm, and the
+    # routers' link check tokens (gscommon/secure.router_link_key: what lets a router say
+    # that a link is up but refused). Matched on the certificate CN alone: zenoh's
+    # user/password authenticates the dialling side only, so the router that `--connect`ed
+    # has no user name for the router it dialled (zenoh-transport: the user is recorded by
+    # the accepting side's usrpwd exchange only), and a subject that also asked for the
+    # user `router` denied everything on that link, both ways, silently. The CN is enough:
+    # mutual TLS proved it with the profile's CA (a public CA issues no certificate for the
+    # one-label name `router`), and the accepting router still checks the password.
     every = ["put", "delete", "declare_subscriber", "liveliness_token", *_LIVE_READ, "reply"]
-    a.role(ROUTER, [a.rule("router-in", "ingress", every, [f"{k}/**"]),
-                    a.rule("router-out", "egress", every, [f"{k}/**"])])
+    link = [f"{k}/**", router_link_key(swarm, "*")]
+    a.role(ROUTER, [a.rule("router-in", "ingress", every, link),
+                    a.rule("router-out", "egress", every, link)], by_user=False)
     return {"enabled": True, "default_permission": "deny", "rules": a.rules,
             "subjects": a.subjects, "policies": a.policies}
 
