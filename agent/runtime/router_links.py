@@ -23,8 +23,9 @@ from typing import Literal
 
 __all__ = ["GRACE_S", "LinkReport", "LinkWatch", "PeerLink"]
 
-# a link's token arrives within ~0.1 s on loopback (measured in the integration test); a
-# TLS connect to a router that starts later is retried by zenoh within ~1-4 s
+# how long a link may be up without the other router's token, or a --connect endpoint
+# without a link, before it is reported: the token came within the first 1 s check in the
+# tests (tests/secure/test_router_link.py), and zenoh retries a failed connect by itself
 GRACE_S = 5.0
 
 ReportKind = Literal["unreached", "refused", "passes"]
