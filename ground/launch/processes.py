@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["Procs", "SwarmPorts", "free_tcp_port", "free_udp_offset", "port_bound",
-           "start_swarm", "udp_range_free", "wait_for"]
+           "port_owners", "start_swarm", "udp_range_free", "wait_for"]
 
 
 try:  # resolved in the parent: between fork and exec the child only makes the call
@@ -50,6 +50,64 @@ def port_bound(port: int, udp: bool = False) -> bool:
         except OSError:
             return True
     return False
+
+
+def _socket_inodes(ports: set[int], udp: bool, proc: Path) -> dict[str, int]:
+    """socket inode -> local port, for the sockets on ``ports`` in /proc/net/{tcp,udp}[6]
+    (TCP: listening or connected, not TIME_WAIT, whose inode is 0)."""
+    out: dict[str, int] = {}
+    for table in (("udp", "udp6") if udp else ("tcp", "tcp6")):
+        try:
+            lines = (proc / "net" / table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            cols = line.split()
+            if len(cols) < 10:
+                continue
+            try:
+                port = int(cols[1].rsplit(":", 1)[1], 16)
+            except (IndexError, ValueError):
+                continue
+            if port in ports and cols[9] != "0":
+                out[cols[9]] = port
+    return out
+
+
+def port_owners(ports: Sequence[tuple[int, bool]], proc: Path = Path("/proc"),
+                ) -> dict[int, tuple[int, str]]:
+    """Which processes hold these ports (``(port, udp)`` pairs): port -> (pid, command
+    line), from /proc (Linux; the processes this user may look into). A port whose holder
+    cannot be seen is left out."""
+    inodes: dict[str, int] = {}
+    for udp in (False, True):
+        want = {p for p, u in ports if u == udp}
+        if want:
+            inodes.update(_socket_inodes(want, udp, proc))
+    found: dict[int, tuple[int, str]] = {}
+    if not inodes:
+        return found
+    for entry in proc.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fds = list((entry / "fd").iterdir())
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                link = os.readlink(fd)
+            except OSError:
+                continue
+            if link.startswith("socket:[") and (port := inodes.get(link[8:-1])) is not None:
+                if port not in found:
+                    try:
+                        raw = (entry / "cmdline").read_bytes()
+                    except OSError:
+                        raw = b""
+                    cmd = raw.replace(b"\0", b" ").decode(errors="replace").strip()
+                    found[port] = (int(entry.name), cmd or "?")
+    return found
 
 
 def free_tcp_port() -> int:

@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Any
 from ground.foxglove import DEFAULT_PORT as FOXGLOVE_PORT
 from ground.foxglove import PORT_TRIES as FOXGLOVE_TRIES
 from ground.launch.plan import DEFAULT_ROUTER_PORT, Plan, UpError, make_plan
-from ground.launch.processes import Procs, port_bound, raise_priority
+from ground.launch.processes import Procs, port_bound, port_owners, raise_priority
 from ground.launch.secure_up import (
     another_terminal,
     make_run_profile,
@@ -211,6 +211,16 @@ class Supervisor:
         self.deaths: dict[str, int] = {}
         self.started_s: dict[str, float] = {}
         self.plant = PlantHealth()
+        self.plant_restarts_at_death: int | None = None  # PlantHealth.restarts then
+        self.log: FlightLog | None = None  # the flight's (children seen alive again)
+
+    def dead_now(self) -> list[str]:
+        """The children that died and were not seen alive again (restarted by hand)."""
+        revived = self.log.revived if self.log is not None else {}
+        return sorted(n for n in self.deaths if n not in revived)
+
+    def revived(self) -> list[str]:
+        return sorted(self.log.revived) if self.log is not None else []
 
     @property
     def plant_warnings(self) -> int:
@@ -278,6 +288,8 @@ class Supervisor:
             if name not in self.deaths:
                 self.deaths[name] = rc
                 new.append(name)
+                if name == "plant":
+                    self.plant_restarts_at_death = self.plant.restarts
                 tail = "\n    ".join(self.procs.tail(name))
                 _say(f"{name} exited with code {rc}; its last log lines "
                      f"({self.procs.log_dir / (name + '.log')}):\n    {tail}")
@@ -311,7 +323,9 @@ class _Flight:
         self.failure = ""
         self._leader_dead_at: float | None = None
         self._events_seen = 0
-        self.log = FlightLog(sc.n_agents)  # what went wrong in flight, for the verdict
+        # what went wrong in flight, for the verdict
+        self.log = FlightLog(sc.n_agents, rate_hz=sc.control.rate_hz)
+        sup.log = self.log
         self._log_events_seen = 0
         self.leader_death_check = ""  # what hold_check saw after the leader died
         self.offset_s: float | None = None  # wall - mission clock, once the leader runs
@@ -351,6 +365,9 @@ class _Flight:
         mt = t if t >= 0 else None
         for name in died:
             self.log.on_death(name, self.sup.deaths[name], mt)
+        was = self.sup.plant_restarts_at_death
+        if was is not None and self.sup.plant.restarts > was:  # a new plant reports
+            self.log.on_revived("plant", mt)
         if not self.mission_started and t < 0:
             return
         new = self.watch.events[self._log_events_seen:]
@@ -422,7 +439,9 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
     hz = [x.loop_hz for x in tels.values()]
     rate = f"{min(hz):.0f}-{max(hz):.0f} Hz" if hz else "-"
     clock = f"t={t:6.2f} s" if t >= 0 else "waiting for OFFBOARD"
-    dead = f", dead: {','.join(sorted(sup.deaths))}" if sup.deaths else ""
+    dead = f", dead: {','.join(sup.dead_now())}" if sup.dead_now() else ""
+    if sup.revived():
+        dead += f", restarted outside up: {','.join(sup.revived())}"
     behind = "  PLANT BEHIND" if sup.plant_behind else ""  # what its newest report says
     return (f"{clock}  agents {len(tels)}/{sc.n_agents}  loop {rate}  V={v:.4g}  "
             f"swaps {swaps}{dead}{behind}")
@@ -430,14 +449,16 @@ def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:
 
 def _procs_line(sup: Supervisor, duration: float) -> str:
     total = len(sup.procs.procs)
-    dead = sorted(sup.deaths)
+    dead = sup.dead_now()
     end = f"stops at t = {duration:g} s" if math.isfinite(duration) else "Ctrl-C stops"
     latest = sup.plant.latest
     behind = (f"; PLANT BEHIND THE WALL CLOCK ({latest.overruns} overruns, "
               f"{latest.skipped_s:.3f} s skipped)" if latest is not None and sup.plant_behind
               else "")
     return (f"processes {total - len(dead)}/{total} running"
-            + (f" (dead: {', '.join(dead)})" if dead else "") + f"; {end}{behind}; logs in "
+            + (f" (dead: {', '.join(dead)})" if dead else "")
+            + (f" (restarted outside up: {', '.join(sup.revived())})" if sup.revived() else "")
+            + f"; {end}{behind}; logs in "
             f"{sup.procs.log_dir}")
 
 
@@ -618,16 +639,26 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
     summary.json and figures, judge the run (ground/launch/verdict.py), write up.json; the
     exit status."""
     time.sleep(0.2)
-    still_bound = [p for p, udp in plan.ports() if port_bound(p, udp)]
+    bound = [(p, udp) for p, udp in plan.ports() if port_bound(p, udp)]
+    # every child of up's is reaped by now: a port still bound by a live process up did
+    # not start (a child restarted by hand, another program) is that process', named
+    # and left running; one whose holder cannot be seen is counted as up's own leak
+    ours = {p.pid for p in sup.procs.procs.values()}
+    others = {port: o for port, o in port_owners(bound).items() if o[0] not in ours}
+    foreign = {port: f"pid {pid}: {cmd[:120]}" for port, (pid, cmd) in others.items()}
+    still_bound = [p for p, _ in bound if p not in foreign]
     unclean = {n: c for n, c in flown.codes.items() if c not in (0, -signal.SIGTERM)
                and n not in sup.deaths}
     _say("every child reaped; " + ("ports released" if not still_bound else
                                    f"ports still bound: {still_bound}"))
+    for pid, ports in _by_pid(others).items():
+        _say(f"WARNING ports {ports} are held by a process up did not start, left running "
+             f"({foreign[ports[0]]}); stop it with: kill {pid}")
     if unclean:
         _say(f"children that did not exit cleanly (None = killed): {unclean}")
     summary = (_post_process(plan, args.no_figures, args.compare_sim)
                if flown.mission_started else None)
-    plant = plant_timing(flown.plant)
+    plant = plant_timing(flown.plant, sup.plant.restarts)
     # the recording's mission times are the better ones (median clock offset); the live
     # events cover a run without a recording
     contacts = contacts_from_summary(summary) or flown.contacts
@@ -635,7 +666,7 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
     for name, rc in sup.deaths.items():
         log.on_death(name, rc, None)  # seen only at the start (no flight log then)
     verdict = judge(flown.result, flown.mission_started, log, unclean, still_bound, plant,
-                    collision_result(contacts))
+                    collision_result(contacts), foreign)
     result = verdict.result
     meta = {
         "schema": "goalswap.up/1", "scenario": plan.scenario_path, "swarm": plan.swarm,
@@ -644,10 +675,13 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
         "duration_s": duration if math.isfinite(duration) else None,
         "exit_code": verdict.exit_code,
         "mission_started": flown.mission_started, "exit_codes": flown.codes,
-        "died": sup.deaths, "ports_still_bound": still_bound, "swap_events": flown.swaps,
+        "died": sup.deaths, "restarted_outside_up": log.revived,
+        "ports_still_bound": still_bound, "ports_held_by_others": foreign,
+        "swap_events": flown.swaps, "notes": list(verdict.notes),
         "processes": {n: argv for n, argv in plan.commands().items()},
         "pids": {n: p.pid for n, p in sup.procs.procs.items()},
         "plant": plant, "plant_warnings": sup.plant_warnings,
+        "loop_hz": _loop_rates(log),
         "contacts": [dataclasses.asdict(c) for c in contacts],
         "leader_death_check": flown.leader_death_check or None,
         "last_snapshot": flown.last_snapshot,
@@ -655,5 +689,24 @@ def _conclude(plan: Plan, args: argparse.Namespace, sup: Supervisor, duration: f
     (plan.run_dir / "up.json").write_text(json.dumps(meta, indent=1, default=str))
     if summary is not None:
         print_summary(summary)
+    for note in verdict.notes:
+        _say(f"note: {note}")
     _say(f"run directory: {plan.run_dir} ({result})")
     return verdict.exit_code
+
+
+def _by_pid(owners: dict[int, tuple[int, str]]) -> dict[int, list[int]]:
+    """pid -> the ports it holds."""
+    out: dict[int, list[int]] = {}
+    for port, (pid, _) in sorted(owners.items()):
+        out.setdefault(pid, []).append(port)
+    return out
+
+
+def _loop_rates(log: FlightLog) -> dict[str, Any] | None:
+    """``up.json``'s ``loop_hz``: the followers' control loop rates over the mission."""
+    rates = log.loop_rates()
+    if rates is None:
+        return None
+    return {"rate_hz": log.rate_hz, "median_hz": rates[0], "slowest_agent": rates[1],
+            "slowest_median_hz": rates[2]}

@@ -79,7 +79,8 @@ def test_a_report_stamped_after_the_plant_process_started_is_dropped():
 def test_plant_timing_is_up_json_plant():
     assert plant_timing(None) is None
     assert plant_timing(_stats(10.0, 3, 0.95, 0.5)) == {"real_time_factor": 0.95,
-                                                        "skipped_s": 0.5, "overruns": 3}
+                                                        "skipped_s": 0.5, "overruns": 3,
+                                                        "restarts": 0}
 
 
 @pytest.mark.parametrize(("result", "rtf", "collision", "want"), [
@@ -195,21 +196,121 @@ def test_every_follower_failing_safe_is_a_swarm_wide_failsafe():
 
 
 def test_a_ground_hold_and_a_silent_agent_degrade_the_run():
+    held = "hold_commanded armed=True mode=4.3"
     log = FlightLog(2, stale_s=2.0)
     log.observe(0.0, 1.0, {1: _tel(1, OFF), 2: _tel(2, OFF)})
-    log.observe(1.0, 2.0, {1: _tel(1, "hold_commanded armed=True mode=4.3", 2),
-                           2: _tel(2, OFF, 2)})
+    log.observe(1.0, 2.0, {1: _tel(1, held, 2), 2: _tel(2, OFF, 2)})
     # agent 2's telemetry stops (SIGSTOP, a partition); it comes back 5 s later
     for k in range(2, 6):
-        log.observe(float(k), 1.0 + k, {1: _tel(1, OFF, k + 2), 2: _tel(2, OFF, 2)})
-    log.observe(6.0, 7.0, {1: _tel(1, OFF, 9), 2: _tel(2, OFF, 9)})
+        log.observe(float(k), 1.0 + k, {1: _tel(1, held, k + 2), 2: _tel(2, OFF, 2)})
+    assert log.flags() == "  HELD 1  LOST 2"  # up's status line: both now
+    log.observe(6.0, 7.0, {1: _tel(1, held, 9), 2: _tel(2, OFF, 9)})
     assert log.lost == {2: (5.0, 2.0)}
-    assert log.flags() == "  HELD 1  LOST 2"  # up's status line
+    assert log.flags() == "  HELD 1  (ended: lost 2)"  # agent 2 is back
     assert FlightLog(2).flags() == ""
     v = judge("ok", True, log)
     assert v.result == ("degraded: held by the ground: agent 1 hold_commanded at t = 2.00 s "
                         "(degraded: lost agent: agent 2 silent for 5.0 s from t = 2.00 s)")
     assert v.exit_code == EXIT_DEGRADED
+
+
+def test_hold_then_resume_clears_held_and_a_quick_beaten_moved_is_a_transient():
+    """A new user's run (hold, hold, resume, ...): at the resume agent 1 went `beaten` and
+    held a new slot 0.33 s later; the status line showed `OUT 1,2,4  HELD 1,2,3,4,5` to the
+    end with all five in OFFBOARD at their goals, and the verdict said `degraded: out of
+    formation: agent 1 beaten at t = 9.41 s`."""
+    from dataclasses import replace
+
+    held = "hold_commanded armed=True mode=4.3"
+    log = FlightLog(5)
+    log.observe(0.0, 5.0, {i: _tel(i, OFF, 1) for i in range(1, 6)})
+    log.observe(0.1, 6.0, {i: _tel(i, held, 2) for i in range(1, 6)})
+    assert log.flags() == "  HELD 1,2,3,4,5"
+    tels = {i: _tel(i, OFF, 3) for i in range(1, 6)}
+    tels[1] = replace(tels[1], slot_state="beaten")
+    log.observe(0.2, 9.41, tels)
+    assert log.flags() == "  OUT 1  (ended: held 1,2,3,4,5)"
+    tels = {i: _tel(i, OFF, 4) for i in range(1, 6)}
+    log.observe(0.5, 9.74, tels)  # agent 1 holds a new slot (how: moved)
+    log.observe(5.0, 30.0, {i: _tel(i, OFF, 5) for i in range(1, 6)})
+    assert log.flags() == "  (ended: out 1; held 1,2,3,4,5)"
+    v = judge("ok", True, log)
+    assert v.result == "ok" and v.exit_code == EXIT_OK
+    assert v.notes == (
+        "transient: agent 1 beaten at t = 9.41 s, back in formation 0.33 s later",
+        "held by the ground, resumed: " + "; ".join(
+            f"agent {i} hold_commanded t = 6.00-9.41 s" for i in range(1, 6)))
+    # out for longer than a transient, then back: still a finding, with its span
+    log.observe(5.1, 31.0, {**tels, 2: replace(_tel(2, OFF, 6), slot_state="out")})
+    log.observe(5.2, 33.5, {**tels, 2: _tel(2, OFF, 7)})
+    assert judge("ok", True, log).result == (
+        "degraded: out of formation: agent 2 out t = 31.00-33.50 s (2.50 s, then back in "
+        "formation)")
+
+
+def test_control_loops_below_their_rate_degrade_the_run():
+    """12 quadrotors on a loaded machine: loops at 20-64 Hz, and the verdict said ok."""
+    from dataclasses import replace
+
+    log = FlightLog(3, rate_hz=100.0)
+    for k in range(10):
+        log.observe(0.1 * k, 1.0 + k, {1: replace(_tel(1, OFF, k + 1), loop_hz=99.0),
+                                       2: replace(_tel(2, OFF, k + 1), loop_hz=98.0),
+                                       3: replace(_tel(3, OFF, k + 1), loop_hz=97.0)})
+    assert judge("ok", True, log).result == "ok"  # at rate: nothing said
+    slow = FlightLog(3, rate_hz=100.0)
+    for k in range(10):
+        slow.observe(0.1 * k, 1.0 + k, {1: replace(_tel(1, OFF, k + 1), loop_hz=64.0),
+                                        2: replace(_tel(2, OFF, k + 1), loop_hz=20.0 + k),
+                                        3: replace(_tel(3, OFF, k + 1), loop_hz=41.0)})
+    v = judge("ok", True, slow)
+    assert v.exit_code == EXIT_DEGRADED
+    assert v.result.startswith("degraded: the followers' control loops ran below their "
+                               "100 Hz rate (median 41 Hz, slowest agent 2 at a median 24 Hz)")
+
+
+def test_a_follower_restarted_by_hand_is_alive_again_and_noted():
+    log = FlightLog(2)
+    log.observe(0.0, 1.0, {1: _tel(1, OFF, 1), 2: _tel(2, OFF, 1)})
+    log.on_death("agent2", -9, 4.0)
+    log.observe(5.0, 6.0, {1: _tel(1, OFF, 2), 2: _tel(2, OFF, 1)}, dead={2})
+    assert not log.revived and log.lost == {}
+    log.observe(6.0, 7.0, {1: _tel(1, OFF, 3), 2: _tel(2, OFF, 50)}, dead={2})
+    assert log.revived == {"agent2": 7.0}
+    v = judge("ok", True, log)
+    assert v.result == "failed: agent2 died (exit -9) at t = 4.00 s, restarted outside up"
+    assert v.notes == ("restarted outside up: agent2 (alive again at t = 7.00 s)",)
+
+
+def test_a_restarted_plant_is_judged_from_its_own_start():
+    """kill -9 of the plant at t = 27 s and a restart by hand: the new plant jumps its
+    physics to the mission clock (27.2 s skipped at once); `PLANT BEHIND` showed to the end
+    and the verdict blamed an overloaded machine (0.46x real time)."""
+    h = PlantHealth()
+    for t in range(1, 28):
+        h.update(_stats(float(t)))
+    assert not h.behind
+    h.update(PlantStats(1.0, 500, 0.5, 1, 27.2, 0))  # the new plant's first report
+    assert h.restarts == 1 and not h.behind
+    h.update(PlantStats(31.0, 30_500, 30.5 / 31.0, 1, 27.2, 0))  # 30 s later, at rate
+    assert not h.behind
+    timing = plant_timing(h.latest, h.restarts)
+    assert timing is not None and timing["skipped_s"] == 0.0 and timing["restarts"] == 1
+    assert timing["real_time_factor"] == pytest.approx(1.0)
+    assert judge("ok", True, plant=timing).result == "ok"
+    # a restarted plant that then falls behind is said to, as the restarted one
+    h.update(PlantStats(41.0, 36_000, 36.0 / 41.0, 3, 32.2, 0))
+    timing = plant_timing(h.latest, h.restarts)
+    assert h.behind and timing is not None
+    assert judge("ok", True, plant=timing).result.startswith(
+        "degraded: the restarted plant's physics ran at 0.89x real time (5.0 s skipped)")
+
+
+def test_ports_held_by_processes_up_did_not_start_are_a_note_not_a_failure():
+    v = judge("ok", True, still_bound=[], foreign={14542: "pid 4242: goalswap agent s.toml"})
+    assert v.result == "ok" and v.exit_code == EXIT_OK
+    assert v.notes == ("ports held by processes up did not start, left running (stop them "
+                       "yourself): 14542 (pid 4242: goalswap agent s.toml)",)
 
 
 def test_a_dead_follower_is_a_death_not_a_lost_agent():
