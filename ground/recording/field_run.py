@@ -93,6 +93,14 @@ class FieldData:
     leader_p: np.ndarray  # (L, d)
     tracks: tuple[AgentTrack, ...]  # agent index order (agent i at index i - 1)
     truth: tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, ...]  # (tau, pos, vel)
+    # mission time from which every agent is in the recording: 0 unless the recorder
+    # started after the mission did (more than LATE_START_S into it)
+    t_start_s: float = 0.0
+
+    @property
+    def late(self) -> bool:
+        """The recording starts after the mission did (:data:`LATE_START_S`)."""
+        return self.t_start_s > 0.0
 
     @property
     def control_dt_s(self) -> float:
@@ -161,6 +169,9 @@ def _mission_offset(rec: Recording) -> tuple[float, np.ndarray, np.ndarray]:
     return offset, t, ld.p[run][idx]
 
 
+LATE_START_S = 0.5  # a recording whose agents start later than this joined mid-mission
+
+
 def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | None:
     d = sc.dim
     if es.p.shape[1] != d:
@@ -185,6 +196,13 @@ def _track(es: EstimateSeries, sc: Scenario, offset_s: float) -> AgentTrack | No
         init = np.zeros((3, d))
     prev = keep - 1
     prev_ok = (prev >= 0) & (tau[np.maximum(prev, 0)] > 0.0)
+    # a tick without its previous broadcast in the recording controlled with an estimate
+    # the recording does not hold: the scenario's initial one at the mission start, else
+    # unknown (a recorder that joined mid-mission) -- such ticks are left out
+    known = prev_ok | (tau[keep] <= LATE_START_S)
+    keep, prev, prev_ok = keep[known], prev[known], prev_ok[known]
+    if len(keep) < 2:
+        return None
     prev_c = np.maximum(prev, 0)
     gap = tau[keep] - est_tau[prev_c]
     used = np.where(prev_ok[:, None, None],
@@ -240,9 +258,14 @@ def field_data(rec: Recording, sc: Scenario) -> FieldData:
         tau_u, idx = np.unique(tau, return_index=True)
         truth.append((tau_u, ts.pos_m[idx, : sc.dim], ts.vel_m_s[idx, : sc.dim]))
     t_end = min(float(lt[-1]), _end_of_flight([float(tr.tau_s[-1]) for tr in tracks]))
-    if t_end <= 0:
-        raise RecordingError(f"{rec.path}: no mission time covered")
-    return FieldData(sc, offset, t_end, lt, lp, tuple(tracks), tuple(truth))
+    # every agent and the leader from here on (a recorder started mid-mission)
+    t_start = max(float(lt[0]), *(float(tr.tau_s[0]) for tr in tracks))
+    t_start = t_start if t_start > LATE_START_S else 0.0
+    if t_end <= t_start:
+        raise RecordingError(f"{rec.path}: no mission time covered"
+                             + (f" (every agent recorded from t = {t_start:.2f} s only)"
+                                if t_start else ""))
+    return FieldData(sc, offset, t_end, lt, lp, tuple(tracks), tuple(truth), t_start)
 
 
 def _edges(slot_adj: np.ndarray, slot_of: np.ndarray) -> tuple[tuple[int, int], ...]:
@@ -341,12 +364,15 @@ def field_auction(rec: Recording) -> dict[str, Any] | None:
 
 def field_run(rec: Recording, sc: Scenario, dt_s: float = 0.01, name: str = "field",
               fd: FieldData | None = None) -> RunResult:
-    """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc)."""
+    """The recording as a RunResult on a uniform grid t = 0, dt_s, ... (see module doc);
+    a recording that starts mid-mission (:attr:`FieldData.late`) from the first grid time
+    at which every agent is in it, its integrals over that recorded span only."""
     if not dt_s > 0:
         raise ValueError(f"dt_s must be positive, found {dt_s}")
     fd = fd or field_data(rec, sc)
     n = sc.n_agents
-    grid = np.arange(0.0, fd.t_end_s + 1e-9, dt_s)
+    t0 = math.ceil(fd.t_start_s / dt_s - 1e-9) * dt_s
+    grid = np.arange(t0, fd.t_end_s + 1e-9, dt_s)
     v_tot = np.zeros(len(grid))
     for tr in fd.tracks:
         v_tot += np.interp(grid, tr.tau_s, tr.v_i)
@@ -406,7 +432,7 @@ def _snapshots(swaps: list[dict[str, Any]], fd: FieldData, sc: Scenario) -> list
         hl = tuple(sorted(ags))
         snap(t, "before", before, hl)
         snap(t, "after", after, hl)
-    if sc.snapshot_t_s <= fd.t_end_s:
+    if fd.t_start_s <= sc.snapshot_t_s <= fd.t_end_s:
         snap(sc.snapshot_t_s, "snapshot", fd.slots(np.array([sc.snapshot_t_s]))[:, 0])
     return out
 

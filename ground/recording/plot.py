@@ -114,6 +114,10 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
     rec = load_recording(mcap_path)
     sc = recording_scenario(rec, scenario_path)
     fd = field_data(rec, sc)
+    if compare_sim and fd.late:
+        raise RecordingError(f"{mcap_path}: --compare-sim needs the field's state at t = 0, "
+                             f"and this recording starts at t = {fd.t_start_s:.2f} s of the "
+                             "mission (the recorder joined late)")
     field = field_run(rec, sc, dt_s, "field", fd)
     runs: dict[str, RunResult] = {"field": field}
     on = assignment_on(rec, sc)
@@ -138,11 +142,24 @@ def plot_recording(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]
         summary["field"]["mission_start_auction"] = auction
     summary["field"]["n_contacts"] = len(contacts_from_summary(summary))
     summary["field"]["wall_s"] = time.perf_counter() - t_start
+    t0 = field.t[0] if field.t else 0.0
+    summary["field"]["integral_span_s"] = [t0, fd.t_end_s]
     summary["recording"] = {
         "path": str(mcap_path), "swarm": rec.swarm, "truncated": rec.truncated,
         "metadata": rec.metadata, "counts": dict(sorted(rec.counts.items())),
-        "mission_s": fd.t_end_s, "grid_dt_s": dt_s, "delta_from": fd.delta_source,
+        "mission_s": fd.t_end_s, "starts_at_mission_s": fd.t_start_s, "grid_dt_s": dt_s,
+        "delta_from": fd.delta_source,
     }
+    if fd.late:
+        note = (f"recording starts at t = {fd.t_start_s:.2f} s of the mission (the recorder "
+                f"joined late): the series, swaps and integrals cover t = {t0:.2f}-"
+                f"{fd.t_end_s:.2f} s only; exchanges before it are not in it")
+        summary["recording"]["note"] = note
+        if sc.snapshot_t_s < fd.t_start_s:  # not recorded: no value, and why
+            summary["field"]["V_at_snapshot"] = None
+            summary["field"]["V_at_snapshot_note"] = (
+                f"t = {sc.snapshot_t_s:g} s is before the recording starts "
+                f"(t = {fd.t_start_s:.2f} s)")
     out = make_output_dir(out_dir if out_dir is not None else mcap_path.parent, "--out")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if figures:
@@ -181,11 +198,18 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quiet:
         f = s["field"]
         rec = s["recording"]
+        t0 = rec["starts_at_mission_s"]
+        v0 = f"V(0) {f['series']['V'][0]:.4g}" if not t0 else (
+            f"V(t = {f['series']['t'][0]:.2f} s) {f['series']['V'][0]:.4g}")
+        span = (f"int V over t = {f['integral_span_s'][0]:.2f}-{f['integral_span_s'][1]:.2f} s"
+                if t0 else "int V")
         print(f"{s['scenario']['name']}: field run {rec['mission_s']:.1f} s, "
               f"{s['scenario']['n_agents']} agents, {f['n_swaps']} swaps, "
-              f"V(0) {f['series']['V'][0]:.4g} -> V(end) {f['final']['V']:.4g}, "
-              f"int V {f['integral_V']:.4g}, max|d| end {f['final']['max_delta_norm']:.3g} m"
+              f"{v0} -> V(end) {f['final']['V']:.4g}, "
+              f"{span} {f['integral_V']:.4g}, max|d| end {f['final']['max_delta_norm']:.3g} m"
               + (" (truncated recording)" if rec["truncated"] else ""))
+        if "note" in rec:
+            print(f"note: {rec['note']}")
         if f.get("min_separation_m") is not None:
             pair = "-".join(str(x) for x in f["min_separation_pair"])
             print(f"closest pair {pair}: {f['min_separation_m']:.3g} m at "

@@ -32,7 +32,7 @@ def _us(t_s: float) -> int:
 
 
 def synthetic(tmp_path, sc, duration_s=2.0, truth=True, scenario=True, swap_at=None,
-              drop_every=0, name="recording.mcap", events=()):
+              drop_every=0, name="recording.mcap", events=(), start_s=None):
     """A recording of a swarm whose agent i sits at p0 + G_i + A_i exp(-t) with perfect
     leader estimates: e1 = A_i e^-t, e2 = (k1 - 1) A_i e^-t, so
     V = 1/2 sum |A_i|^2 e^-2t (1 + (k1 - 1)^2) and sum |delta|^2 = sum |A_i|^2 e^-2t."""
@@ -90,6 +90,8 @@ def synthetic(tmp_path, sc, duration_s=2.0, truth=True, scenario=True, swap_at=N
     for t, key, ev in events:  # (mission time of receipt, key, Event)
         items.append((OFFSET_S + t, f"{ROOT}/{key}", encode(ev)))
     items.append((OFFSET_S + 0.5, f"{ROOT}/ctl/3", b"\xc1junk"))
+    if start_s is not None:  # the recorder joined at mission time start_s
+        items = [x for x in items if x[0] >= OFFSET_S + start_s]
     items.sort(key=lambda x: x[0])
     with open(path, "wb") as f:
         sink = McapSink(f, SWARM, {"swarm": SWARM},
@@ -334,3 +336,37 @@ def test_plot_summary_has_the_sims_separation_keys_contacts_and_safety(tmp_path,
     assert sf["active_agent_s"] == pytest.approx(0.3)
     assert sf["by_agent"] == {"3": 2, "5": 1}
     assert sf["enabled"] is True and sf["separation_m"] == pent.safety.min_separation_m
+
+
+def test_a_recording_that_starts_mid_mission_starts_where_its_data_does(tmp_path, pent,
+                                                                        capsys):
+    """`goalswap record` started 4.8 s into a mission: `goalswap plot` printed V(0) 3.061
+    and int V 13.66, summary.json held V at 3.06 from t = 0 to 4.8 s (no data there) and
+    V_at_snapshot (t = 1 s) 3.06, while the live V was 0.0007."""
+    synthetic(tmp_path, pent, duration_s=6.0, start_s=4.8)
+    assert plot_main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    f, rec = s["field"], s["recording"]
+    t = np.asarray(f["series"]["t"])
+    assert rec["starts_at_mission_s"] == pytest.approx(4.8, abs=0.02)
+    assert t[0] >= rec["starts_at_mission_s"] and t[0] < 4.85
+    v_exact, _ = closed_form(pent, t)
+    np.testing.assert_allclose(f["series"]["V"], v_exact, rtol=2e-3, atol=1e-7)
+    # the integral covers the recorded span only, and says so
+    assert f["integral_span_s"][0] == pytest.approx(t[0])
+    assert f["integral_V"] == pytest.approx(float(np.sum(v_exact[1:]) * 0.01), rel=5e-3)
+    assert pent.snapshot_t_s < 4.8
+    assert f["V_at_snapshot"] is None and "before the recording starts" in \
+        f["V_at_snapshot_note"]
+    assert rec["note"].startswith("recording starts at t = 4.8")
+    assert "V(t = 4.8" in out and "int V over t = 4.8" in out and "V(0)" not in out
+    assert "note: recording starts at t = 4.8" in out
+    with pytest.raises(RecordingError, match="starts at t = 4.8"):
+        plot_recording(tmp_path, compare_sim=True, figures=False)
+    # a recording from the start is unchanged: t = 0, no note
+    synthetic(tmp_path, pent, duration_s=1.0, name="full.mcap")
+    s = plot_recording(tmp_path / "full.mcap", tmp_path / "full", figures=False)
+    assert s["field"]["series"]["t"][0] == 0.0 and "note" not in s["recording"]
+    assert s["recording"]["starts_at_mission_s"] == 0.0
+    assert s["field"]["V_at_snapshot"] is not None
