@@ -12,12 +12,15 @@ parentheses), with the exit status of each:
 * ``degraded: swarm-wide failsafe: ...`` -- exit 4: every follower's vehicle failed safe
   (left OFFBOARD by itself, lost its link, or held on the leader-loss failsafe): the
   formation did not fly to the end;
-* ``degraded: ...`` -- exit 3: the mission ran, but a vehicle failed safe, a follower left
-  the formation (its telemetry's ``slot_state`` ``beaten`` or ``out``, or no leader path),
-  was held (a ground ``hold``/``land``), a follower's telemetry stopped for longer than
-  ``FlightLog.stale_s`` while its process lived (a lost agent: SIGSTOP, a partition), or the
-  plant's physics ran slower than ``1 - DEGRADED_SKIP_SHARE`` x real time over its life
-  (start-up included: a plant behind at the start lags the whole mission);
+* ``degraded: ...`` -- exit 3: the mission ran, but a vehicle failed safe, a follower was
+  out of the formation (its telemetry's ``slot_state`` ``beaten`` or ``out``, or no leader
+  path) at the end or for longer than ``TRANSIENT_S``, was held (a ground ``hold``/``land``)
+  at the end, a follower's telemetry stopped for longer than ``FlightLog.stale_s`` while its
+  process lived (a lost agent: SIGSTOP, a partition), the followers' control loops ran below
+  ``LOOP_RATE_SHARE`` x their rate (the slowest agent's median), or the plant's physics ran
+  slower than ``1 - DEGRADED_SKIP_SHARE`` x real time over its life (start-up included: a
+  plant behind at the start lags the whole mission; a plant restarted by hand: since its
+  first report, :class:`PlantHealth`);
 * ``stopped: <reason>`` (Ctrl-C, SIGTERM) or ``ok`` -- exit 0.
 
 (Exit 2 stays the bad scenario or option, before anything starts.) The plant's figures
