@@ -15,10 +15,11 @@ last monitor snapshot). ``--compare-sim`` also runs the protocol simulation from
 initial state (``goalswap plot --compare-sim``) and prints the field/sim ratios.
 
 A child that dies while flying is reported at once with its last log lines; the swarm flies
-on without it (``--stop-on-death`` ends the run instead). A child restarted by hand (its telemetry or
-the plant's statistics come back) is shown alive again and noted; ``up`` stops only its own
-children, and names (pid, command line) a process it did not start that holds one of the
-swarm's ports at the end instead of calling the port leaked (README, "The verdict").
+on without it (``--stop-on-death`` ends the run instead). A child restarted by hand (its
+telemetry or the plant's statistics come back) is shown alive again and noted; ``up`` stops
+only its own children, and names (pid, command line) a process it did not start that holds
+one of the swarm's ports at the end instead of calling the port leaked (README, "The
+verdict").
 
 Exit status (the same verdict as ``up.json``'s ``result``, :mod:`ground.launch.verdict`):
 0 when the mission ran and stopped cleanly (end of ``--duration`` or Ctrl-C) with nothing
