@@ -211,6 +211,7 @@ def _at(t: float | None) -> str:
 
 
 TRANSIENT_S = 1.0  # out of the formation and back within this: a transient, not a finding
+MAX_LISTED = 5  # more transients than this are counted, not listed
 LOOP_RATE_SHARE = 0.9  # a control loop below this share of its rate is starved (bench_secure)
 
 
@@ -452,7 +453,12 @@ class FlightLog:
         formation, ground holds resumed before the end, children restarted outside up."""
         out: list[str] = []
         tr = [e for e in self._ended("out") if self._transient(e)]
-        if tr:
+        if len(tr) > MAX_LISTED:  # a resume re-claims every slot: count, name the longest
+            e = max(tr, key=lambda e: e.length_s or 0.0)
+            out.append(f"transient: {len(tr)} times out of the formation and back within "
+                       f"{TRANSIENT_S:g} s (agents {_ids(sorted({x.agent for x in tr}))}; "
+                       f"longest: agent {e.agent} {e.what}{_at(e.t0)}, {e.length_s:.2f} s)")
+        elif tr:
             out.append("transient: " + "; ".join(
                 f"agent {e.agent} {e.what}{_at(e.t0)}, back in formation "
                 f"{e.length_s:.2f} s later" for e in tr))
@@ -575,8 +581,11 @@ def judge(flown: str, mission_started: bool, log: FlightLog | None = None,
 
 
 def _plant_text(plant: dict[str, float]) -> str:
-    who = "the restarted plant's" if plant.get("restarts") else "the plant's"
+    restarted = bool(plant.get("restarts"))
+    who = "the restarted plant's" if restarted else "the plant's"
+    why = (" (a plant started outside up runs without the priority up gives its own)"
+           if restarted else "")
     return (f"degraded: {who} physics ran at {plant['real_time_factor']:.2f}x "
             f"real time ({plant['skipped_s']:.1f} s skipped): the machine was "
-            f"overloaded, vehicles lagged the mission clock and the figures do not show "
+            f"overloaded{why}, vehicles lagged the mission clock and the figures do not show "
             f"the controller's performance")

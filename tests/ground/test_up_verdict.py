@@ -240,6 +240,14 @@ def test_hold_then_resume_clears_held_and_a_quick_beaten_moved_is_a_transient():
         "transient: agent 1 beaten at t = 9.41 s, back in formation 0.33 s later",
         "held by the ground, resumed: " + "; ".join(
             f"agent {i} hold_commanded t = 6.00-9.41 s" for i in range(1, 6)))
+    # many re-claims (every slot at a resume): counted, the longest named
+    many = FlightLog(6)
+    for i in range(1, 7):
+        many.observe(0.0, 1.0, {i: replace(_tel(i, OFF, 1), slot_state="beaten")})
+        many.observe(0.1, 1.0 + 0.1 * i, {i: _tel(i, OFF, 2)})
+    assert judge("ok", True, many).notes == (
+        "transient: 6 times out of the formation and back within 1 s (agents 1,2,3,4,5,6; "
+        "longest: agent 6 beaten at t = 1.00 s, 0.60 s)",)
     # out for longer than a transient, then back: still a finding, with its span
     log.observe(5.1, 31.0, {**tels, 2: replace(_tel(2, OFF, 6), slot_state="out")})
     log.observe(5.2, 33.5, {**tels, 2: _tel(2, OFF, 7)})
