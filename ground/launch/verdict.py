@@ -276,8 +276,9 @@ class FlightLog:
     _dead_tus: dict[int, int | None] = field(default_factory=dict)
 
     def on_death(self, name: str, rc: int, t: float | None) -> None:
+        """A child died (the first death counts; said again at the end, it changes nothing:
+        a child restarted by hand stays :attr:`revived`)."""
         self.deaths.setdefault(name, (rc, t))
-        self.revived.pop(name, None)
 
     def on_revived(self, name: str, t: float | None) -> None:
         """A dead child seen alive again (restarted outside ``up``)."""

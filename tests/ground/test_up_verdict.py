@@ -285,6 +285,7 @@ def test_a_follower_restarted_by_hand_is_alive_again_and_noted():
     assert not log.revived and log.lost == {}
     log.observe(6.0, 7.0, {1: _tel(1, OFF, 3), 2: _tel(2, OFF, 50)}, dead={2})
     assert log.revived == {"agent2": 7.0}
+    log.on_death("agent2", -9, None)  # up says every death again at the end (live: lost it)
     v = judge("ok", True, log)
     assert v.result == "failed: agent2 died (exit -9) at t = 4.00 s, restarted outside up"
     assert v.notes == ("restarted outside up: agent2 (alive again at t = 7.00 s)",)
