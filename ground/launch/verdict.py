@@ -213,6 +213,10 @@ def _at(t: float | None) -> str:
 TRANSIENT_S = 1.0  # out of the formation and back within this: a transient, not a finding
 MAX_LISTED = 5  # more transients than this are counted, not listed
 LOOP_RATE_SHARE = 0.9  # a control loop below this share of its rate is starved (bench_secure)
+# below this share the run is degraded; between it and LOOP_RATE_SHARE it is a note: a
+# shared 2-core machine running a swarm's processes dips under 90 Hz often (CI at load 6),
+# and the flight still tells the controller's performance; at half the rate it does not
+LOOP_RATE_DEGRADED = 0.5
 
 
 @dataclass(frozen=True)
@@ -251,7 +255,8 @@ class FlightLog:
     as ended), and the verdict judges the end state -- a follower out of the formation and
     back within :data:`TRANSIENT_S` is a transient, a ground hold resumed before the end a
     note (:meth:`notes`). The followers' control loop rates (``Telemetry.loop_hz``) are
-    kept per agent: a median below :data:`LOOP_RATE_SHARE` x ``rate_hz`` is a finding. A
+    kept per agent: the slowest agent's median below :data:`LOOP_RATE_DEGRADED` x ``rate_hz``
+    is a finding, below :data:`LOOP_RATE_SHARE` x ``rate_hz`` a note. A
     dead follower whose telemetry comes back (restarted by hand) is noted in ``revived``.
     Only call :meth:`observe` while the mission runs (the stop holds every vehicle on
     purpose)."""
@@ -440,14 +445,22 @@ class FlightLog:
             out.append("degraded: lost agent: " + "; ".join(
                 f"agent {i} silent for {s:.1f} s{_at(t).replace(' at', ' from')}"
                 for i, (s, t) in sorted(self.lost.items())))
-        rates = self.loop_rates()
-        if rates is not None and rates[2] < LOOP_RATE_SHARE * self.rate_hz:
-            med, worst, worst_hz = rates
-            out.append(f"degraded: the followers' control loops ran below their "
-                       f"{self.rate_hz:g} Hz rate (median {med:.0f} Hz, slowest agent "
-                       f"{worst} at a median {worst_hz:.0f} Hz): the machine was overloaded "
-                       f"and the figures do not show the controller's performance")
+        slow = self._slow_loops(LOOP_RATE_DEGRADED)
+        if slow:
+            out.append(f"degraded: {slow} and the figures do not show the controller's "
+                       f"performance")
         return out
+
+    def _slow_loops(self, share: float) -> str | None:
+        """What the followers' loop rates say when the slowest agent's median is below
+        ``share`` of the control rate, else None."""
+        rates = self.loop_rates()
+        if rates is None or rates[2] >= share * self.rate_hz:
+            return None
+        med, worst, worst_hz = rates
+        return (f"the followers' control loops ran below their {self.rate_hz:g} Hz rate "
+                f"(median {med:.0f} Hz, slowest agent {worst} at a median {worst_hz:.0f} "
+                f"Hz): the machine was overloaded")
 
     def notes(self) -> list[str]:
         """What happened and ended without degrading the run: transients out of the
@@ -467,6 +480,11 @@ class FlightLog:
         if res:
             out.append("held by the ground, resumed: " + "; ".join(
                 f"agent {e.agent} {e.what}{e.span()}" for e in res))
+        if self._slow_loops(LOOP_RATE_DEGRADED) is None:
+            slow = self._slow_loops(LOOP_RATE_SHARE)
+            if slow:
+                out.append(f"slow: {slow}, less than {LOOP_RATE_DEGRADED:g} of it would "
+                           f"degrade the run")
         if self.revived:
             out.append("restarted outside up: " + "; ".join(
                 f"{n} (alive again{_at(t)})" for n, t in sorted(self.revived.items())))

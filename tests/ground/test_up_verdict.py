@@ -277,6 +277,22 @@ def test_control_loops_below_their_rate_degrade_the_run():
                                "100 Hz rate (median 41 Hz, slowest agent 2 at a median 24 Hz)")
 
 
+def test_control_loops_somewhat_below_their_rate_are_a_note_not_a_degraded_run():
+    """A shared machine dips under 90 Hz often: between half the rate and 90 % of it the
+    run stays ok and the verdict notes the rates."""
+    from dataclasses import replace
+
+    log = FlightLog(2, rate_hz=100.0)
+    for k in range(10):
+        log.observe(0.1 * k, 1.0 + k, {1: replace(_tel(1, OFF, k + 1), loop_hz=80.0),
+                                       2: replace(_tel(2, OFF, k + 1), loop_hz=70.0)})
+    v = judge("ok", True, log)
+    assert v.result == "ok" and v.exit_code == 0
+    assert any(n.startswith("slow: the followers' control loops ran below their 100 Hz rate "
+                            "(median 75 Hz, slowest agent 2 at a median 70 Hz)")
+               for n in v.notes), v.notes
+
+
 def test_a_follower_restarted_by_hand_is_alive_again_and_noted():
     log = FlightLog(2)
     log.observe(0.0, 1.0, {1: _tel(1, OFF, 1), 2: _tel(2, OFF, 1)})
