@@ -1,5 +1,6 @@
 """What holds the follower's vehicle and why, as a pure decision: the ground's commands
-(``pause``, ``resume``, ``hold``, ``land``, ``start``) and the leader watch's failsafe holds.
+(``pause``, ``resume``, ``hold``, ``land``, ``rtl``, ``start``) and the leader watch's
+failsafe holds.
 
 Events in, with the time passed in: :meth:`HoldControl.on_command` (a ground command, with
 the offboard supervisor's state and the vehicle's last heartbeat),
@@ -9,10 +10,18 @@ Actions out: the acknowledgement (now, or from ``settle`` once the vehicle did i
 MAVLink command (``hold``/``land``) to send the vehicle, whether to re-engage OFFBOARD (and
 re-arm first), and :meth:`HoldControl.vehicle_state`, the state telemetry reports.
 
-Rules. The ack of ``resume``, ``hold`` and ``land`` says what the *vehicle* did, from its
-heartbeat, not that the agent accepted: ``resume`` is answered ``ok`` (detail ``offboard``)
-once the vehicle is armed in OFFBOARD, ``hold``/``land`` once it is in AUTO.LOITER/AUTO.LAND;
-``failed: ...`` (not ok) when it is not within ``settle_s``. A ``resume`` on a disarmed
+Rules. The ack of ``resume``, ``hold``, ``land`` and ``rtl`` says what the *vehicle* did,
+from its heartbeat, not that the agent accepted: ``resume`` is answered ``ok`` (detail
+``offboard``) once the vehicle is armed in OFFBOARD, ``hold``/``land``/``rtl`` once a
+heartbeat shows the mode asked for (AUTO.LOITER / AUTO.LAND / AUTO.RTL; a land or return
+that ended disarmed on the ground counts); a heartbeat in another mode (the one from before
+the command) answers nothing; ``failed: ...`` (not ok) when it is not there within
+``settle_s``. Before take-off (the vehicle never was in OFFBOARD) ``hold``, ``land`` and
+``rtl`` keep it on the ground: the start-up stops (agent/offboard.py ``hold_on_ground``: no
+arming, an armed vehicle is disarmed), the answer says so at once and telemetry reports
+``ground_hold``; ``resume`` lets the start-up go on. After take-off, a vehicle that is
+disarmed (landed) is sent nothing: ``hold``/``land`` answer that it is on the ground,
+``rtl`` is denied (nothing to return; ``resume --arm`` flies it again). A ``resume`` on a disarmed
 vehicle answers ``failed: disarmed`` at once and changes nothing, unless the command carries
 ``arm`` (``goalswap command resume --arm``): then the agent arms it and re-enters OFFBOARD
 and the answer follows what happened. That is PX4/MAVSDK practice: a vehicle that came back
@@ -34,13 +43,23 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from agent.offboard import PX4_SUB_LAND, OffboardState, VehicleStatus
+from agent.offboard import (
+    PX4_MAIN_AUTO,
+    PX4_SUB_LAND,
+    PX4_SUB_LOITER,
+    PX4_SUB_RTL,
+    OffboardState,
+    VehicleStatus,
+)
 from gscommon.kinds import HoldCommand, HoldReason, VehicleState
 
 __all__ = ["Answer", "CommandOutcome", "Hold", "HoldControl"]
 
 _NO_LINK = frozenset({OffboardState.WAIT_HEARTBEAT, OffboardState.LINK_LOST,
                       OffboardState.STOPPING, OffboardState.STOPPED})
+_HOLDS = ("hold", "land", "rtl")
+_WANTED_SUB = {"hold": PX4_SUB_LOITER, "land": PX4_SUB_LAND, "rtl": PX4_SUB_RTL}
+_VERB = {"hold": "holding", "land": "landing", "rtl": "returning"}
 
 
 @dataclass(frozen=True)
@@ -53,8 +72,9 @@ class Hold:
 class CommandOutcome:
     """What to do about one ground command: ack it with (``ok``, ``detail``) now, unless
     ``wait`` (:meth:`HoldControl.settle` answers once the vehicle did it); unless it is a
-    ``repeat`` log it, ``send`` the vehicle a hold/land, ``resume`` OFFBOARD (``arm``: arm
-    the vehicle first)."""
+    ``repeat`` log it, ``send`` the vehicle a hold/land/rtl, ``resume`` OFFBOARD (``arm``:
+    arm the vehicle first), ``ground``: stop the start-up before take-off
+    (OffboardSupervisor.hold_on_ground)."""
 
     ok: bool = True
     detail: str = ""
@@ -63,6 +83,7 @@ class CommandOutcome:
     resume: bool = False
     arm: bool = False
     wait: bool = False
+    ground: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,6 +118,7 @@ class HoldControl:
     _last_cmd: tuple[int, str] = (-1, "")
     _last_answer: Answer | None = None
     _pending: _Pending | None = None
+    on_ground: bool = False  # a ground hold before take-off is in place
 
     def __post_init__(self) -> None:
         self.assignment_on = self.assignment_enabled
@@ -117,11 +139,12 @@ class HoldControl:
 
     def on_command(self, cmd: str, seq: int, t: float, refuse_resume: Callable[[], str],
                    state: OffboardState, status: VehicleStatus | None,
-                   arm: bool = False) -> CommandOutcome:
+                   arm: bool = False, flew: bool = True) -> CommandOutcome:
         """A ground command, with the supervisor's ``state`` and the vehicle's last
         heartbeat (``status``, None before the first); ``refuse_resume``
         (LeaderWatch.refuse_resume) is asked only for a new ``resume``: why it must not
-        re-engage now, "" if it may. ``arm``: the command's re-arm flag (``resume``)."""
+        re-engage now, "" if it may. ``arm``: the command's re-arm flag (``resume``);
+        ``flew``: the vehicle has been in OFFBOARD (OffboardSupervisor.flew)."""
         if (seq, cmd) == self._last_cmd:
             pend = self._pending
             if pend is not None and (pend.seq, pend.cmd) == (seq, cmd):
@@ -131,7 +154,7 @@ class HoldControl:
                 return CommandOutcome(last.ok, last.detail, repeat=True)
             return CommandOutcome(repeat=True, detail="repeat")
         self._last_cmd = (seq, cmd)
-        out = self._decide(cmd, seq, t, refuse_resume, state, status, arm)
+        out = self._decide(cmd, seq, t, refuse_resume, state, status, arm, flew)
         if out.wait:
             self._pending = _Pending(cmd, seq, t + self.settle_s, out.arm)
         else:
@@ -144,30 +167,65 @@ class HoldControl:
 
     def _decide(self, cmd: str, seq: int, t: float, refuse_resume: Callable[[], str],
                 state: OffboardState, status: VehicleStatus | None,
-                arm: bool) -> CommandOutcome:
+                arm: bool, flew: bool) -> CommandOutcome:
+        before_takeoff = not flew and state not in (OffboardState.STOPPING,
+                                                    OffboardState.STOPPED)
         if cmd == "pause":
             self.assignment_on = False
         elif cmd == "resume":
-            if why := refuse_resume():
-                return CommandOutcome(ok=False, detail=why)
-            if state in _NO_LINK or status is None:
-                return CommandOutcome(ok=False, detail=f"failed: no vehicle link ({state.value})")
-            if not status.armed and not arm:
-                return CommandOutcome(ok=False, detail="failed: disarmed (resume --arm arms "
-                                                       "it and re-enters offboard)")
-            self.assignment_on = self.assignment_enabled
-            self.hold = None
-            if state is OffboardState.OFFBOARD and status.armed:
-                return CommandOutcome(detail="offboard", resume=True)
-            return CommandOutcome(resume=True, arm=not status.armed, wait=True)
-        elif cmd in ("hold", "land"):
-            send = self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
-            if status is not None and status.holding and state is not OffboardState.OFFBOARD:
-                return CommandOutcome(send=send, detail=_holding_text(status))
-            return CommandOutcome(send=send, wait=True)
+            return self._resume(refuse_resume, state, status, arm, before_takeoff)
+        elif cmd in _HOLDS:
+            return self._hold(cmd, t, state, status, before_takeoff)
         elif cmd == "start":
             return CommandOutcome(detail="start is the leader's")
         return CommandOutcome()
+
+    def _resume(self, refuse_resume: Callable[[], str], state: OffboardState,
+                status: VehicleStatus | None, arm: bool,
+                before_takeoff: bool) -> CommandOutcome:
+        """``resume``: re-engage OFFBOARD, or (before take-off) let the start-up go on."""
+        if why := refuse_resume():
+            return CommandOutcome(ok=False, detail=why)
+        if before_takeoff:
+            held, self.on_ground, self.hold = self.on_ground, False, None
+            self.assignment_on = self.assignment_enabled
+            return CommandOutcome(resume=held, detail=(
+                ("ground hold released: " if held else "nothing held: ")
+                + f"start-up under way ({state.value}, not taken off yet)"))
+        if state in _NO_LINK or status is None:
+            return CommandOutcome(ok=False, detail=f"failed: no vehicle link ({state.value})")
+        if not status.armed and not arm:
+            return CommandOutcome(ok=False, detail="failed: disarmed (resume --arm arms "
+                                                   "it and re-enters offboard)")
+        self.assignment_on = self.assignment_enabled
+        self.hold = None
+        if state is OffboardState.OFFBOARD and status.armed:
+            return CommandOutcome(detail="offboard", resume=True)
+        return CommandOutcome(resume=True, arm=not status.armed, wait=True)
+
+    def _hold(self, cmd: str, t: float, state: OffboardState, status: VehicleStatus | None,
+              before_takeoff: bool) -> CommandOutcome:
+        """``hold``/``land``/``rtl``: keep a vehicle that has not taken off on the ground;
+        nothing to a landed, disarmed one; else send it and wait for the mode."""
+        if before_takeoff:
+            self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
+            self.on_ground = True
+            where = ("disarmed" if status is not None and not status.armed else
+                     "armed: disarming" if status is not None else "no heartbeat yet")
+            return CommandOutcome(ground=True, detail=(
+                f"held on the ground: not taken off ({state.value}, {where}); start-up "
+                "stopped, `resume` continues it"))
+        if status is not None and not status.armed:
+            self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
+            if cmd == "rtl":
+                return CommandOutcome(ok=False, detail=(
+                    "denied: disarmed on the ground (resume --arm flies it again)"))
+            return CommandOutcome(detail=f"on the ground, disarmed ({_mode_name(status)})")
+        send = self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
+        if (status is not None and _reached(cmd, status)
+                and state is not OffboardState.OFFBOARD):
+            return CommandOutcome(send=send, detail=_mode_text(status))
+        return CommandOutcome(send=send, wait=True)
 
     def settle(self, t: float, state: OffboardState,
                status: VehicleStatus | None) -> Answer | None:
@@ -188,12 +246,12 @@ class HoldControl:
                 return self._answered(Answer(p.cmd, p.seq, False, "failed: the vehicle did "
                                              "not " + ("arm or " if p.arm else "")
                                              + "enter offboard"))
-        elif status is not None and status.holding and state is not OffboardState.OFFBOARD:
-            return self._answered(Answer(p.cmd, p.seq, True, _holding_text(status)))
+        elif (status is not None and _reached(p.cmd, status)
+              and state is not OffboardState.OFFBOARD):
+            return self._answered(Answer(p.cmd, p.seq, True, _mode_text(status)))
         if t < p.until_s:
             return None
-        want = "in offboard" if p.cmd == "resume" else ("landing" if p.cmd == "land"
-                                                        else "holding")
+        want = "in offboard" if p.cmd == "resume" else _VERB[p.cmd]
         mode = (f", mode {status.main_mode}.{status.sub_mode}, armed={status.armed}"
                 if status is not None else ", no heartbeat")
         return self._answered(Answer(p.cmd, p.seq, False, f"failed: not {want} after "
@@ -226,7 +284,10 @@ class HoldControl:
     def vehicle_state(self, state: OffboardState) -> VehicleState:
         """What telemetry reports: a vehicle out of OFFBOARD because we asked
         (``<cmd>_<reason>``, not the failsafe ``lost_offboard``), one we asked that has not
-        switched yet (``offboard_<cmd>_pending``), else the supervisor's state."""
+        switched yet (``offboard_<cmd>_pending``), one held on the ground before take-off
+        (``ground_hold``), else the supervisor's state."""
+        if self.on_ground:
+            return VehicleState.GROUND_HOLD
         h = self.hold
         if h is not None and state is OffboardState.LOST_OFFBOARD:
             return VehicleState.held(h.cmd, h.reason)
@@ -235,5 +296,28 @@ class HoldControl:
         return VehicleState(state.value)
 
 
-def _holding_text(status: VehicleStatus) -> str:
-    return "landing (AUTO.LAND)" if status.sub_mode == PX4_SUB_LAND else "holding (AUTO.LOITER)"
+def _reached(cmd: str, status: VehicleStatus) -> bool:
+    """The heartbeat shows what ``cmd`` (hold/land/rtl) asked for: its AUTO mode, or, for a
+    land or a return, the vehicle landed and disarmed (the plant and PX4 then show
+    AUTO.LOITER)."""
+    if cmd in ("land", "rtl") and not status.armed:
+        return True
+    ok = {_WANTED_SUB[cmd]} | ({PX4_SUB_LAND} if cmd == "rtl" else set())  # RTL ends in LAND
+    return status.main_mode == PX4_MAIN_AUTO and status.sub_mode in ok
+
+
+_MODE_NAMES = {PX4_SUB_LOITER: "AUTO.LOITER", PX4_SUB_LAND: "AUTO.LAND", PX4_SUB_RTL: "AUTO.RTL"}
+
+
+def _mode_name(status: VehicleStatus) -> str:
+    if status.main_mode == PX4_MAIN_AUTO and status.sub_mode in _MODE_NAMES:
+        return _MODE_NAMES[status.sub_mode]
+    return f"mode {status.main_mode}.{status.sub_mode}"
+
+
+def _mode_text(status: VehicleStatus) -> str:
+    """What the vehicle does, from a heartbeat that shows it reached the wanted mode."""
+    if not status.armed:
+        return f"landed, disarmed ({_mode_name(status)})"
+    verb = {PX4_SUB_LOITER: "holding", PX4_SUB_LAND: "landing", PX4_SUB_RTL: "returning"}
+    return f"{verb.get(status.sub_mode, 'in')} ({_mode_name(status)})"

@@ -22,8 +22,16 @@ A vehicle whose heartbeat comes back *disarmed* after it flew (a restarted autop
 plant) is ``LOST_OFFBOARD``, not armed again: PX4 practice is that only a ground station
 arms, explicitly (``resume`` with ``arm``); start-up re-arms only a vehicle that never flew.
 
-Events in: :meth:`heartbeat`, :meth:`tick` (time), :meth:`request_stop`, :meth:`resume`.
-Actions out: the commands to send now (``"arm"``, ``"offboard"``, ``"hold"``, ``"land"``).
+A ground hold before take-off (:meth:`hold_on_ground`: the vehicle never was in OFFBOARD)
+stops the start-up: back to ``STREAMING``, no arming, and a vehicle armed on the ground is
+disarmed (PX4 would disarm it itself after COM_DISARM_PRFLT); :meth:`resume` lets the
+start-up go on. Without this a ``hold`` before the mission was followed by arming and
+OFFBOARD anyway (docs/deployment.md, "Ground commands before the mission").
+
+Events in: :meth:`heartbeat`, :meth:`tick` (time), :meth:`request_stop`, :meth:`resume`,
+:meth:`hold_on_ground`.
+Actions out: the commands to send now (``"arm"``, ``"disarm"``, ``"offboard"``, ``"hold"``,
+``"land"``).
 All transitions are in ``_TRANSITIONS``; anything else raises :class:`IllegalTransition`.
 """
 
@@ -44,6 +52,7 @@ __all__ = ["IllegalTransition", "OffboardState", "OffboardSupervisor", "VehicleS
 PX4_MAIN_OFFBOARD = 6
 PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
+PX4_SUB_RTL = 5
 PX4_SUB_LAND = 6
 
 
@@ -74,14 +83,15 @@ S = OffboardState
 _TRANSITIONS: dict[OffboardState, frozenset[OffboardState]] = {
     S.WAIT_HEARTBEAT: frozenset({S.STREAMING, S.STOPPED}),
     S.STREAMING: frozenset({S.ARMING, S.REQUEST_OFFBOARD, S.LINK_LOST, S.STOPPING}),
-    S.ARMING: frozenset({S.REQUEST_OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING}),
-    S.REQUEST_OFFBOARD: frozenset({S.OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING, S.ARMING}),
+    S.ARMING: frozenset({S.REQUEST_OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING, S.STREAMING}),
+    S.REQUEST_OFFBOARD: frozenset({S.OFFBOARD, S.FAILED, S.LINK_LOST, S.STOPPING, S.ARMING,
+                                   S.STREAMING}),
     S.OFFBOARD: frozenset({S.LOST_OFFBOARD, S.LINK_LOST, S.STOPPING}),
     S.LOST_OFFBOARD: frozenset({S.REQUEST_OFFBOARD, S.LINK_LOST, S.STOPPING, S.OFFBOARD}),
     S.LINK_LOST: frozenset({S.STREAMING, S.OFFBOARD, S.LOST_OFFBOARD, S.STOPPING}),
     S.STOPPING: frozenset({S.STOPPED}),
     S.STOPPED: frozenset(),
-    S.FAILED: frozenset({S.STOPPING, S.REQUEST_OFFBOARD}),
+    S.FAILED: frozenset({S.STOPPING, S.REQUEST_OFFBOARD, S.STREAMING}),
 }
 
 
@@ -99,8 +109,9 @@ class VehicleStatus:
 
     @property
     def holding(self) -> bool:
+        """Out of OFFBOARD in a mode that flies itself: AUTO.LOITER, AUTO.LAND, AUTO.RTL."""
         return self.main_mode == PX4_MAIN_AUTO and self.sub_mode in (PX4_SUB_LOITER,
-                                                                     PX4_SUB_LAND)
+                                                                     PX4_SUB_LAND, PX4_SUB_RTL)
 
     @classmethod
     def from_custom_mode(cls, base_mode: int, custom_mode: int) -> VehicleStatus:
@@ -123,6 +134,7 @@ class OffboardSupervisor:
     _last_cmd_s: float = -1e9
     _tries: int = 0
     _flew: bool = False  # it was in OFFBOARD once: never re-armed without an operator
+    grounded: bool = False  # a ground hold before take-off: the start-up waits (module doc)
 
     def _go(self, new: OffboardState, t_s: float, why: str = "") -> None:
         if new not in _TRANSITIONS[self.state]:
@@ -139,6 +151,20 @@ class OffboardSupervisor:
         return self.state is OffboardState.OFFBOARD
 
     @property
+    def flew(self) -> bool:
+        """The vehicle was in OFFBOARD (armed) at least once: it has taken off."""
+        return self._flew
+
+    def hold_on_ground(self, t_s: float) -> None:
+        """A ground hold before take-off: stop the start-up (no arming, no OFFBOARD request)
+        until :meth:`resume`; a vehicle armed meanwhile is disarmed."""
+        if self._flew or self.state in (S.STOPPING, S.STOPPED):
+            return
+        self.grounded = True
+        if self.state in (S.ARMING, S.REQUEST_OFFBOARD, S.FAILED):
+            self._go(S.STREAMING, t_s, "held on the ground by a ground command")
+
+    @property
     def streams_setpoints(self) -> bool:
         """Setpoints go to the vehicle from its first heartbeat until it is stopped (also
         while LINK_LOST: harmless if nobody listens, ready if the link comes back)."""
@@ -152,7 +178,8 @@ class OffboardSupervisor:
             self._go(S.STREAMING, t_s, "heartbeat")
         elif st is S.LINK_LOST:
             self._go(S.OFFBOARD if status.offboard and status.armed else
-                     S.LOST_OFFBOARD if status.armed or self._flew else S.STREAMING, t_s,
+                     S.LOST_OFFBOARD if (status.armed or self._flew) and not self.grounded
+                     else S.STREAMING, t_s,
                      "heartbeat back")
         elif st is S.REQUEST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s)
@@ -164,7 +191,13 @@ class OffboardSupervisor:
 
     def resume(self, t_s: float, arm: bool = False) -> None:
         """Operator asks to re-engage OFFBOARD after a failsafe; ``arm``: the operator also
-        asked to arm a vehicle that is disarmed (never done without that: PX4 practice)."""
+        asked to arm a vehicle that is disarmed (never done without that: PX4 practice).
+        After a ground hold before take-off it lets the start-up go on (arming included:
+        start-up arms a vehicle that never flew)."""
+        if self.grounded:
+            self.grounded = False
+            self._since_s, self._tries, self._last_cmd_s = t_s, 0, -1e9
+            return
         if self.state in (S.LOST_OFFBOARD, S.FAILED):
             self._go(S.REQUEST_OFFBOARD, t_s, "resume")
             if arm and self.status is not None and not self.status.armed:
@@ -188,6 +221,8 @@ class OffboardSupervisor:
             self._go(S.LINK_LOST, t_s, "no heartbeat")
             return []
         stat = self.status
+        if st is S.STREAMING and self.grounded:
+            return self._disarm_on_ground(t_s)
         if st is S.STREAMING and t_s - self._since_s >= self.stream_before_s:
             if stat is not None and stat.armed:
                 self._go(S.REQUEST_OFFBOARD, t_s)
@@ -215,3 +250,14 @@ class OffboardSupervisor:
         self._tries += 1
         self._last_cmd_s = t_s
         return [want]
+
+    def _disarm_on_ground(self, t_s: float) -> list[str]:
+        """Held on the ground: disarm an armed vehicle (every ``retry_s``, ``max_tries``
+        times; the heartbeat shows whether it did)."""
+        stat = self.status
+        if (stat is None or not stat.armed or t_s - self._last_cmd_s < self.retry_s
+                or self._tries >= self.max_tries):
+            return []
+        self._tries += 1
+        self._last_cmd_s = t_s
+        return ["disarm"]

@@ -1,4 +1,5 @@
-"""``goalswap command start|pause|resume|hold|land``: a ground command over zenoh, and its acks.
+"""``goalswap command start|pause|resume|hold|land|rtl``: a ground command over zenoh, and its
+acks.
 
 Publishes a :class:`gscommon.wire.Command` on ``gs/<swarm>/cmd`` (BLOCK congestion control)
 with a fresh sequence number and waits for a :class:`CommandAck` on ``ack/<id>`` from every
@@ -14,9 +15,18 @@ What acts on what (agent/runtime/main.py, agent/runtime/leader.py):
           back disarmed; ``--arm`` asks the agent to arm it and re-enter OFFBOARD, the
           answer then follows what happened), "failed: no vehicle link", "failed: not in
           offboard after 3 s (...)"
-  hold    agents stop commanding and ask their vehicle to hold position; answered once
-          the vehicle is in AUTO.LOITER ("holding (AUTO.LOITER)") or "failed: not holding ..."
-  land    agents ask their vehicle to land; answered likewise (AUTO.LAND)
+  hold    agents stop commanding and ask their vehicle to hold position; answered once a
+          heartbeat shows AUTO.LOITER ("holding (AUTO.LOITER)"; a heartbeat from before the
+          switch answers nothing) or "failed: not holding ..."
+  land    agents ask their vehicle to land; answered likewise (AUTO.LAND, or "landed,
+          disarmed" when it touched down first)
+  rtl     agents ask their vehicle to return to launch (PX4 Return, AUTO.RTL; it lands at
+          home); answered likewise ("returning (AUTO.RTL)")
+          hold/land/rtl before take-off (the vehicle never was in OFFBOARD, e.g. before the
+          mission): the vehicle stays on the ground, its agent's start-up stops ("held on
+          the ground: not taken off (...)"; ``up`` then names it) until ``resume``. After
+          take-off, to a landed, disarmed vehicle: nothing is sent ("on the ground,
+          disarmed"; rtl "denied: disarmed on the ground").
   start   agents only ack it ("start is the leader's"); the **leader** starts the mission
           clock if it was waiting. The leader sends no CommandAck: its acknowledgement is
           its ``mission_start`` event on ``events/leader`` or a ``running`` leader state

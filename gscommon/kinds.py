@@ -99,6 +99,7 @@ class HoldCommand(StrEnum):
 
     HOLD = "hold"
     LAND = "land"
+    RTL = "rtl"  # AUTO.RTL (PX4's Return mode): only on a ground command
 
 
 class HoldReason(StrEnum):
@@ -133,9 +134,16 @@ class VehicleState(StrEnum):
     LAND_LEADER_RESTARTED = "land_leader_restarted"
     HOLD_MISSION_END = "hold_mission_end"
     LAND_MISSION_END = "land_mission_end"
+    RTL_COMMANDED = "rtl_commanded"
+    RTL_LEADER_LOST = "rtl_leader_lost"
+    RTL_LEADER_RESTARTED = "rtl_leader_restarted"
+    RTL_MISSION_END = "rtl_mission_end"
     # asked to leave OFFBOARD, the vehicle has not switched yet: offboard_<HoldCommand>_pending
     OFFBOARD_HOLD_PENDING = "offboard_hold_pending"
     OFFBOARD_LAND_PENDING = "offboard_land_pending"
+    OFFBOARD_RTL_PENDING = "offboard_rtl_pending"
+    # a ground hold/land/rtl before take-off: start-up stopped, on the ground (agent/hold.py)
+    GROUND_HOLD = "ground_hold"
 
     @classmethod
     def held(cls, cmd: HoldCommand, reason: HoldReason) -> VehicleState:
@@ -157,7 +165,8 @@ class VehicleState(StrEnum):
 
 
 _IN_OFFBOARD = frozenset({VehicleState.OFFBOARD, VehicleState.OFFBOARD_HOLD_PENDING,
-                          VehicleState.OFFBOARD_LAND_PENDING})
+                          VehicleState.OFFBOARD_LAND_PENDING,
+                          VehicleState.OFFBOARD_RTL_PENDING})
 _HELD = {VehicleState.held(c, r): r for c in HoldCommand for r in HoldReason}
 _STATES = {s.value: s for s in VehicleState}
 

@@ -61,7 +61,7 @@ VERSIONS = {"E": 3, "L": 1, "S": 1, "T": 3, "V": 1, "C": 2, "A": 1}
 _NAMES = {"E": "Estimate", "L": "LeaderState", "S": "Swap", "T": "Telemetry", "V": "Event",
           "C": "Command", "A": "CommandAck"}
 _E, _L, _S, _T, _V, _C, _A = (VERSIONS[k] for k in "ELSTVCA")
-COMMANDS = ("start", "pause", "resume", "hold", "land")
+COMMANDS = ("start", "pause", "resume", "hold", "land", "rtl")
 _MAX_ID = 1_000_000
 _MAX_PAYLOAD = 64 * 1024
 _SLOT_STATES = frozenset(s.value for s in SlotState)

@@ -16,6 +16,13 @@ applies the value to this vehicle's commander config and answers PARAM_VALUE on 
 of the vehicle (the protocol's broadcast, so a GCS sees a companion's change), with the
 current value when the set is refused. An unknown name gets PX4's STATUSTEXT
 ``[pm] unknown param: NAME`` and no PARAM_VALUE.
+
+Missions (the plant stores none; what PX4's ``mavlink_mission.cpp`` answers for an empty
+mission, so a ground station's connect-time download ends at once instead of timing out):
+MISSION_REQUEST_LIST gets MISSION_COUNT 0 of the asked mission type; MISSION_REQUEST_INT /
+MISSION_REQUEST (there is no item) MISSION_ACK MAV_MISSION_ERROR; MISSION_CLEAR_ALL
+MISSION_ACK ACCEPTED; an upload (MISSION_COUNT) of 0 items ACCEPTED, of more
+MAV_MISSION_NO_SPACE (the plant flies no missions).
 """
 
 from __future__ import annotations
@@ -58,6 +65,9 @@ MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 MAV_CMD_GET_MESSAGE_INTERVAL = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL
 INT32_MAX = 2**31 - 1
 MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+_PARAM_TYPES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+_MISSION_TYPES = frozenset({"MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
+                            "MISSION_CLEAR_ALL", "MISSION_COUNT"})
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # ours (sim_plant/link.py sends as it)
 
@@ -140,8 +150,8 @@ class VehicleEndpoint:
             if not self._for_us(msg.target_system, msg.target_component):
                 return
             self._setpoint(msg)
-        elif typ in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            self._param(typ, msg, link)
+        elif typ in _PARAM_TYPES or typ in _MISSION_TYPES:
+            (self._param if typ in _PARAM_TYPES else self._mission)(typ, msg, link)
         elif typ == "TIMESYNC":
             if msg.tc1 == 0:
                 # pymavlink's TIMESYNC has (tc1, ts1) only: no target fields to fill
@@ -208,6 +218,24 @@ class VehicleEndpoint:
                 self._param_value(other, spec)
             return
         self._param_value(link, spec)
+
+    def _mission(self, typ: str, msg: Any, link: Link) -> None:
+        """The mission protocol's answers for an empty mission (module doc)."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        self.counters[f"rx_{typ.lower()}"] += 1
+        kind = int(getattr(msg, "mission_type", 0) or 0)
+        to = (msg.get_srcSystem(), msg.get_srcComponent())
+        if typ == "MISSION_REQUEST_LIST":
+            link.mav.mission_count_send(*to, 0, kind)
+            return
+        if typ == "MISSION_CLEAR_ALL" or (typ == "MISSION_COUNT" and int(msg.count) == 0):
+            result = mavlink.MAV_MISSION_ACCEPTED
+        elif typ == "MISSION_COUNT":
+            result = mavlink.MAV_MISSION_NO_SPACE
+        else:  # MISSION_REQUEST_INT / MISSION_REQUEST: the mission has no item
+            result = mavlink.MAV_MISSION_ERROR
+        link.mav.mission_ack_send(*to, result, kind)
 
     def _param_value(self, link: Link, spec: ParamSpec) -> None:
         value = get_value(self.commander.config, spec)

@@ -180,8 +180,10 @@ class Agent:
         heartbeat shows what it did (:meth:`_settle_command`, agent/hold.py)."""
         t = time.monotonic()
         out = self.hold.on_command(cmd.cmd, cmd.seq, t, self.leader_watch.refuse_resume,
-                                   self.sup.state, self.sup.status, cmd.arm)
+                                   self.sup.state, self.sup.status, cmd.arm, self.sup.flew)
         if not out.repeat:
+            if out.ground:
+                self.sup.hold_on_ground(t)
             if out.send is not None:
                 self.link.send_command(out.send)
             if out.resume:

@@ -55,6 +55,7 @@ from agent.offboard import (  # noqa: E402
     PX4_MAIN_OFFBOARD,
     PX4_SUB_LAND,
     PX4_SUB_LOITER,
+    PX4_SUB_RTL,
     VehicleStatus,
 )
 from agent.runtime import mavcodec  # noqa: E402
@@ -478,7 +479,7 @@ class VehicleLink:
                                                  command, 0, *p))
 
     def send_command(self, name: str) -> None:
-        """``arm``, ``offboard``, ``hold``, ``land``, ``disarm``."""
+        """``arm``, ``offboard``, ``hold``, ``land``, ``rtl``, ``disarm``."""
         custom = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         if name == "arm":
             self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
@@ -490,6 +491,8 @@ class VehicleLink:
             self._command(mavlink.MAV_CMD_DO_SET_MODE, custom, PX4_MAIN_AUTO, PX4_SUB_LOITER)
         elif name == "land":
             self._command(mavlink.MAV_CMD_DO_SET_MODE, custom, PX4_MAIN_AUTO, PX4_SUB_LAND)
+        elif name == "rtl":
+            self._command(mavlink.MAV_CMD_DO_SET_MODE, custom, PX4_MAIN_AUTO, PX4_SUB_RTL)
         else:
             raise ValueError(f"unknown vehicle command {name!r}")
 

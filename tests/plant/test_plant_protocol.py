@@ -100,6 +100,31 @@ def test_request_message_home_and_autopilot_version(make_plant: PlantFactory,
     assert c.command(512, NAN) == 2
 
 
+def test_an_empty_mission_is_answered_as_px4_does(make_plant: PlantFactory,
+                                                  make_client: ClientFactory) -> None:
+    """newuser pass 2, section 9: QGroundControl asks for the mission on connect and got no
+    answer (it retries, then reports a timeout). PX4 answers MISSION_COUNT 0."""
+    srv = make_plant(quad_scenario(1))
+    c = make_client()
+    c.wait("HEARTBEAT", timeout_s=2.5)
+    c.mav.mission_request_list_send(1, 1, 0)
+    cnt = c.wait("MISSION_COUNT")
+    assert (cnt.count, cnt.mission_type, cnt.get_srcComponent()) == (0, 0, 1)
+    assert cnt.target_system == 255  # to the asker (the client's system id)
+    c.mav.mission_request_list_send(1, 1, 1)  # the geofence
+    assert c.wait("MISSION_COUNT").mission_type == 1
+    c.mav.mission_request_int_send(1, 1, 0, 0)
+    assert c.wait("MISSION_ACK").type == 1  # MAV_MISSION_ERROR: there is no item 0
+    c.mav.mission_clear_all_send(1, 1, 0)
+    assert c.wait("MISSION_ACK").type == 0
+    c.mav.mission_count_send(1, 1, 3, 0)
+    assert c.wait("MISSION_ACK").type == 4  # MAV_MISSION_NO_SPACE: the plant flies none
+    c.mav.mission_request_list_send(7, 1, 0)  # another system's: dropped, as PX4 does
+    with pytest.raises(AssertionError):
+        c.wait("MISSION_COUNT", timeout_s=0.3)
+    assert srv.endpoint(1).counters["rx_mission_request_list"] == 2
+
+
 def test_command_acks_and_mode_changes(make_plant: PlantFactory,
                                        make_client: ClientFactory) -> None:
     srv = make_plant(quad_scenario(1))

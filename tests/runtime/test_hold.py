@@ -17,8 +17,8 @@ def _never() -> str:
 
 
 def _on(h: HoldControl, cmd: str, seq: int, t: float, refuse=_never, state=S.OFFBOARD,
-        status=FLYING, arm: bool = False) -> CommandOutcome:
-    return h.on_command(cmd, seq, t, refuse, state, status, arm)
+        status=FLYING, arm: bool = False, flew: bool = True) -> CommandOutcome:
+    return h.on_command(cmd, seq, t, refuse, state, status, arm, flew)
 
 
 def test_a_repeated_command_is_acked_again_but_not_acted_on_twice():
@@ -146,3 +146,69 @@ def test_hold_and_land_answer_once_the_vehicle_holds():
     # a vehicle already in AUTO.LOITER (out of OFFBOARD) holds at once
     out = _on(h, "hold", 3, 5.0, state=S.LOST_OFFBOARD, status=LOITER)
     assert out.ok and not out.wait and out.detail == "holding (AUTO.LOITER)"
+
+
+LANDING = VehicleStatus(True, 4, 6)  # armed, AUTO.LAND
+RETURNING = VehicleStatus(True, 4, 5)  # armed, AUTO.RTL
+ON_GROUND = VehicleStatus(False, 4, 3)  # landed and auto-disarmed (AUTO.LOITER)
+
+
+def test_the_ack_waits_for_the_mode_asked_for_not_the_mode_before():
+    """newuser pass 2, section 4: a hold to a landing vehicle was answered 'landing' from the
+    heartbeat that predated the switch; a land to a holding one 'holding'."""
+    h = HoldControl(True)
+    out = _on(h, "hold", 1, 0.0, state=S.LOST_OFFBOARD, status=LANDING)
+    assert out.send is HoldCommand.HOLD and out.wait  # not "landing (AUTO.LAND)"
+    assert h.settle(0.1, S.LOST_OFFBOARD, LANDING) is None  # the old heartbeat answers nothing
+    assert h.settle(0.3, S.LOST_OFFBOARD, LOITER) == Answer("hold", 1, True,
+                                                            "holding (AUTO.LOITER)")
+    out = _on(h, "land", 2, 1.0, state=S.LOST_OFFBOARD, status=LOITER)
+    assert out.send is HoldCommand.LAND and out.wait  # not "holding (AUTO.LOITER)"
+    assert h.settle(1.1, S.LOST_OFFBOARD, LOITER) is None
+    assert h.settle(1.3, S.LOST_OFFBOARD, LANDING) == Answer("land", 2, True,
+                                                             "landing (AUTO.LAND)")
+    # it touched down and auto-disarmed before we saw AUTO.LAND: landed is what land asked
+    _on(h, "land", 3, 2.0, state=S.LOST_OFFBOARD, status=LOITER)
+    assert h.settle(2.2, S.LOST_OFFBOARD, ON_GROUND) == Answer(
+        "land", 3, True, "landed, disarmed (AUTO.LOITER)")
+
+
+def test_hold_or_land_to_a_landed_disarmed_vehicle_sends_nothing_and_says_so():
+    h = HoldControl(True)
+    out = _on(h, "land", 1, 0.0, state=S.LOST_OFFBOARD, status=ON_GROUND)
+    assert out == CommandOutcome(detail="on the ground, disarmed (AUTO.LOITER)")
+    out = _on(h, "rtl", 2, 0.0, state=S.LOST_OFFBOARD, status=ON_GROUND)
+    assert not out.ok and out.send is None and out.detail.startswith("denied: disarmed")
+
+
+def test_rtl_is_answered_when_the_vehicle_returns():
+    h = HoldControl(True)
+    out = _on(h, "rtl", 1, 0.0)
+    assert out.send is HoldCommand.RTL and out.wait
+    assert h.vehicle_state(S.OFFBOARD) is VehicleState.OFFBOARD_RTL_PENDING
+    assert h.settle(0.2, S.LOST_OFFBOARD, LOITER) is None
+    assert h.settle(0.4, S.LOST_OFFBOARD, RETURNING) == Answer("rtl", 1, True,
+                                                               "returning (AUTO.RTL)")
+    assert h.vehicle_state(S.LOST_OFFBOARD) is VehicleState.RTL_COMMANDED
+
+
+def test_before_take_off_hold_and_land_keep_the_vehicle_on_the_ground():
+    """newuser pass 2, section 3: a land 3 s after up (vehicles disarmed, streaming) was
+    answered 'holding', and the agent then armed and entered OFFBOARD anyway."""
+    h = HoldControl(True)
+    disarmed = VehicleStatus(False, 4, 3)
+    out = _on(h, "land", 1, 0.0, state=S.STREAMING, status=disarmed, flew=False)
+    assert out.ok and out.ground and out.send is None and not out.wait
+    assert out.detail == ("held on the ground: not taken off (streaming, disarmed); start-up "
+                          "stopped, `resume` continues it")
+    assert h.vehicle_state(S.STREAMING) is VehicleState.GROUND_HOLD
+    assert _on(h, "hold", 2, 1.0, state=S.ARMING, status=LOITER, flew=False).detail == (
+        "held on the ground: not taken off (arming, armed: disarming); start-up stopped, "
+        "`resume` continues it")
+    out = _on(h, "resume", 3, 2.0, state=S.STREAMING, status=disarmed, flew=False)
+    assert out == CommandOutcome(resume=True, detail="ground hold released: start-up under way "
+                                                     "(streaming, not taken off yet)")
+    assert h.vehicle_state(S.STREAMING) is VehicleState.STREAMING and not h.holding
+    # nothing held: a resume before take-off says the start-up is under way, asks no --arm
+    out = _on(h, "resume", 4, 3.0, state=S.ARMING, status=disarmed, flew=False)
+    assert out.ok and not out.resume and out.detail.startswith("nothing held")

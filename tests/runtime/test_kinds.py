@@ -74,7 +74,7 @@ def test_held_and_pending_states():
     p = VehicleState.pending(HoldCommand.HOLD)
     assert p is VehicleState.OFFBOARD_HOLD_PENDING and p.in_offboard and p.hold_reason is None
     assert VehicleState.OFFBOARD.in_offboard and not VehicleState.LOST_OFFBOARD.in_offboard
-    assert sum(s.hold_reason is not None for s in VehicleState) == 8
+    assert sum(s.hold_reason is not None for s in VehicleState) == 12  # 3 commands x 4
 
 
 @pytest.mark.parametrize("state", list(VehicleState))

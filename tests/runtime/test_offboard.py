@@ -20,13 +20,15 @@ def test_px4_modes_agree_with_pymavlink():
     assert offboard.PX4_MAIN_AUTO == mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
     assert offboard.PX4_SUB_LOITER == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER
     assert offboard.PX4_SUB_LAND == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+    assert offboard.PX4_SUB_RTL == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL
     armed = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1
-    # HEARTBEAT.custom_mode words as PX4 sends them: OFFBOARD, AUTO.LOITER, AUTO.LAND, POSCTL
-    for word in (393216, 50593792, 100925440, 196608):
+    # HEARTBEAT.custom_mode words as PX4 sends them: OFFBOARD, AUTO.LOITER, AUTO.LAND, POSCTL,
+    # AUTO.RTL
+    for word in (393216, 50593792, 100925440, 196608, 84148224):
         st = VehicleStatus.from_custom_mode(armed, word)
         name = mavutil.interpret_px4_mode(armed, word)
         assert st.armed and st.offboard == (name == "OFFBOARD")
-        assert st.holding == (name in ("LOITER", "LAND"))
+        assert st.holding == (name in ("LOITER", "LAND", "RTL"))
     assert not VehicleStatus.from_custom_mode(1, 393216).armed
 
 
@@ -43,6 +45,34 @@ def test_startup_sequence_streams_arms_then_requests_offboard():
     assert s.tick(2.0) == ["offboard"]
     s.heartbeat(2.3, ARMED_OFFBOARD)
     assert s.flying
+
+
+def test_a_ground_hold_before_take_off_stops_the_start_up_until_resume():
+    """newuser pass 2, section 3: after a hold before the mission the agent armed and
+    entered OFFBOARD anyway. Held, it neither arms nor requests OFFBOARD, and disarms a
+    vehicle armed meanwhile; resume lets the start-up go on."""
+    s = OffboardSupervisor()
+    s.heartbeat(0.1, DISARMED_HOLD)
+    assert s.tick(1.4) == ["arm"]
+    s.hold_on_ground(1.5)
+    assert s.state is OffboardState.STREAMING and s.grounded
+    for k in range(20):  # disarmed: nothing to send, whatever the time
+        s.heartbeat(1.5 + 0.5 * k, DISARMED_HOLD)
+        assert s.tick(1.5 + 0.5 * k) == []
+    s.heartbeat(12.0, ARMED_HOLD)  # the arm sent before the hold was carried out
+    assert s.tick(12.0) == ["disarm"]
+    s.heartbeat(12.3, DISARMED_HOLD)
+    assert s.tick(13.0) == [] and s.state is OffboardState.STREAMING
+    s.heartbeat(20.0, DISARMED_HOLD)
+    s.resume(20.0)
+    assert not s.grounded and s.tick(20.5) == []  # streams stream_before_s again
+    assert s.tick(21.3) == ["arm"]
+    s.heartbeat(21.4, ARMED_HOLD)
+    assert s.tick(21.4) == ["offboard"]
+    s.heartbeat(21.5, ARMED_OFFBOARD)
+    assert s.flying and s.flew
+    s.hold_on_ground(22.0)  # it has taken off: an ordinary hold's business, not this
+    assert not s.grounded and s.flying
 
 
 def test_a_failsafe_is_reported_and_not_overridden():
