@@ -10,6 +10,7 @@ from ground.launch.plan import Plan, UpError
 from ground.secure.init import init_profile
 from gscommon.errors import GoalswapError
 from gscommon.secure import MONITOR, RoleCreds, follower_role, load_profile
+from sim_plant.ports import PortConfig
 
 __all__ = ["another_terminal", "make_run_profile", "prepare_security", "watch_creds"]
 
@@ -62,7 +63,13 @@ def another_terminal(plan: Plan) -> list[str]:
     sec = f" --secure {plan.secure_dir}" if plan.secure_dir is not None else ""
     common = f"--zenoh {plan.endpoint} --swarm {plan.swarm}{sec}"
     lines = [f"from another terminal: goalswap monitor {common} --scenario "
-             f"{plan.scenario_path}; goalswap command hold|resume|land {common}"]
+             f"{plan.scenario_path}; goalswap command hold|resume|land|rtl {common}"]
+    if plan.secure_dir is not None and plan.gcs:
+        gcs = PortConfig().gcs_remote + plan.udp_offset
+        lines.append(f"GCS links (udp 127.0.0.1:{gcs}) are MAVLink-signed: a ground station "
+                     f"needs vehicle i's key {plan.secure_dir}/mavlink/vehicle-<i>.key "
+                     "(MAVProxy `signing key`, QGroundControl's MAVLink signing), else it "
+                     "sees the vehicles but none of their state; or run up --insecure")
     if plan.secure_dir is None:
         lines.append(f"INSECURE (--insecure): anyone who reaches {plan.listen_endpoint} can "
                      "command this swarm")

@@ -78,7 +78,7 @@ from ground.recording.contacts import (
 )
 from gscommon.errors import GoalswapError, make_output_dir
 from gscommon.keys import Keys
-from gscommon.kinds import EventKind, parse_vehicle
+from gscommon.kinds import EventKind, VehicleState, parse_vehicle
 from gscommon.plant_stats import PlantStats
 from gscommon.scenario import Scenario
 from gscommon.validate import (
@@ -403,8 +403,12 @@ class _Flight:
                    if i not in tels or not parse_vehicle(tels[i].vehicle).in_offboard]
         tails = "\n".join(f"  agent{i}: " + " | ".join(self.sup.procs.tail(f"agent{i}", 2))
                           for i in missing[:5])
+        grounded = [i for i in missing
+                    if parse_vehicle(tels[i].vehicle).state is VehicleState.GROUND_HOLD]
+        held = (f" ({grounded} held on the ground by a ground command before take-off: "
+                "`goalswap command resume` lets them start)" if grounded else "")
         return (f"the mission did not start within {self.start_timeout:.0f} s: followers "
-                f"{missing} not ready\n{tails}")
+                f"{missing} not ready{held}\n{tails}")
 
 
 def _status_line(watch: Any, sc: Scenario, sup: Supervisor) -> str:

@@ -16,6 +16,7 @@ from ground.launch.plan import (
     check_vehicle_limit,
     make_plan,
 )
+from ground.launch.secure_up import another_terminal
 from ground.scenario_gen import generate
 from gscommon.errors import GoalswapError
 from gscommon.scenario import load_scenario, parse_scenario
@@ -104,3 +105,19 @@ def test_up_says_how_the_field_runs_the_auction_policys_mission_start_auction(ca
     plan.no_ga = True
     assert plan.policy_note() is None
     assert "--no-auction" in plan.commands()["leader"]  # its followers run no auction
+
+
+def test_up_says_the_gcs_link_is_signed_and_how_to_connect():
+    """newuser pass 2, section 8: a GCS on 14550 under the default secure up saw disarmed
+    vehicles with NaN positions, and nothing said the link was signed."""
+    plan = _plan(3, gcs=True)
+    plan.secure_dir = Path("runs/x/secure")
+    lines = another_terminal(plan)
+    gcs = [ln for ln in lines if ln.startswith("GCS links")]
+    assert len(gcs) == 1 and "udp 127.0.0.1:14553" in gcs[0]
+    assert "runs/x/secure/mavlink/vehicle-<i>.key" in gcs[0] and "--insecure" in gcs[0]
+    assert "hold|resume|land|rtl" in lines[0]
+    plan.gcs = False  # --no-gcs: no GCS link, nothing to say
+    assert not any(ln.startswith("GCS links") for ln in another_terminal(plan))
+    plan.gcs, plan.secure_dir = True, None  # --insecure: unsigned, the INSECURE line says so
+    assert not any(ln.startswith("GCS links") for ln in another_terminal(plan))
