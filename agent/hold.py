@@ -57,6 +57,11 @@ __all__ = ["Answer", "CommandOutcome", "Hold", "HoldControl"]
 
 _NO_LINK = frozenset({OffboardState.WAIT_HEARTBEAT, OffboardState.LINK_LOST,
                       OffboardState.STOPPING, OffboardState.STOPPED})
+# the start-up's own states (it goes on by itself), and where a vehicle that never was in
+# OFFBOARD can be (a failed arming, a link lost before take-off)
+_STARTUP = frozenset({OffboardState.WAIT_HEARTBEAT, OffboardState.STREAMING,
+                      OffboardState.ARMING, OffboardState.REQUEST_OFFBOARD})
+_BEFORE_TAKEOFF = _STARTUP | {OffboardState.FAILED, OffboardState.LINK_LOST}
 _HOLDS = ("hold", "land", "rtl")
 _WANTED_SUB = {"hold": PX4_SUB_LOITER, "land": PX4_SUB_LAND, "rtl": PX4_SUB_RTL}
 _VERB = {"hold": "holding", "land": "landing", "rtl": "returning"}
@@ -168,8 +173,7 @@ class HoldControl:
     def _decide(self, cmd: str, seq: int, t: float, refuse_resume: Callable[[], str],
                 state: OffboardState, status: VehicleStatus | None,
                 arm: bool, flew: bool) -> CommandOutcome:
-        before_takeoff = not flew and state not in (OffboardState.STOPPING,
-                                                    OffboardState.STOPPED)
+        before_takeoff = not flew and state in _BEFORE_TAKEOFF
         if cmd == "pause":
             self.assignment_on = False
         elif cmd == "resume":
@@ -186,7 +190,7 @@ class HoldControl:
         """``resume``: re-engage OFFBOARD, or (before take-off) let the start-up go on."""
         if why := refuse_resume():
             return CommandOutcome(ok=False, detail=why)
-        if before_takeoff:
+        if self.on_ground or (before_takeoff and state in _STARTUP):
             held, self.on_ground, self.hold = self.on_ground, False, None
             self.assignment_on = self.assignment_enabled
             return CommandOutcome(resume=held, detail=(
@@ -281,11 +285,13 @@ class HoldControl:
         self._sent_s = t
         return h.cmd
 
-    def vehicle_state(self, state: OffboardState) -> VehicleState:
+    def vehicle_state(self, state: OffboardState, taken_over: bool = False) -> VehicleState:
         """What telemetry reports: a vehicle out of OFFBOARD because we asked
         (``<cmd>_<reason>``, not the failsafe ``lost_offboard``), one we asked that has not
         switched yet (``offboard_<cmd>_pending``), one held on the ground before take-off
-        (``ground_hold``), else the supervisor's state."""
+        (``ground_hold``), one a ground station or RC took out of OFFBOARD while our
+        setpoints flowed (``taken_over``: OffboardSupervisor.taken_over), else the
+        supervisor's state."""
         if self.on_ground:
             return VehicleState.GROUND_HOLD
         h = self.hold
@@ -293,6 +299,8 @@ class HoldControl:
             return VehicleState.held(h.cmd, h.reason)
         if h is not None and state is OffboardState.OFFBOARD:
             return VehicleState.pending(h.cmd)
+        if h is None and taken_over and state is OffboardState.LOST_OFFBOARD:
+            return VehicleState.TAKEN_OVER
         return VehicleState(state.value)
 
 

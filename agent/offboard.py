@@ -11,7 +11,12 @@ trusted: an ACK can be lost, a heartbeat repeats every second), at most ``max_tr
 
 If the vehicle leaves OFFBOARD while flying (a failsafe or an operator), the companion does
 *not* take it back — as MAVSDK's offboard plugin, it reports it (state ``LOST_OFFBOARD``)
-and keeps streaming so an operator can re-engage with a ``resume`` command. After PX4's
+and keeps streaming so an operator can re-engage with a ``resume`` command. When it left
+while our setpoints had been flowing without a gap of 0.5 s for ``takeover_stream_s``
+(1.5 s: PX4's COM_OF_LOSS_T, 1 s, plus that gap), it was no offboard-loss failsafe: a
+ground station or an RC took the vehicle (``taken_over``, with the mode it is in), which
+the tools report as such. (A link that drops our datagrams while we send would read as a
+takeover too; the heartbeat's own link would then usually be lost as well.) After PX4's
 offboard-loss failsafe (the companion itself stalled) the stream alone takes the vehicle back
 to OFFBOARD, as PX4's code clears that failsafe when setpoints resume (docs/plant.md); the
 heartbeat then moves ``LOST_OFFBOARD`` to ``OFFBOARD`` ("re-engaged"). A vehicle whose
@@ -135,12 +140,15 @@ class OffboardSupervisor:
     _tries: int = 0
     _flew: bool = False  # it was in OFFBOARD once: never re-armed without an operator
     grounded: bool = False  # a ground hold before take-off: the start-up waits (module doc)
+    takeover_stream_s: float = 1.5  # PX4's COM_OF_LOSS_T (1 s) + the 0.5 s gap (module doc)
+    taken_over: bool = False  # out of OFFBOARD while our setpoints flowed (module doc)
 
     def _go(self, new: OffboardState, t_s: float, why: str = "") -> None:
         if new not in _TRANSITIONS[self.state]:
             raise IllegalTransition(f"offboard: {self.state.value} -> {new.value}")
         self.events.append(f"{self.state.value} -> {new.value}" + (f" ({why})" if why else ""))
         self.state = new
+        self.taken_over = self.taken_over and new is S.LOST_OFFBOARD
         self._flew = self._flew or new is S.OFFBOARD
         self._since_s = t_s
         self._tries = 0
@@ -170,7 +178,9 @@ class OffboardSupervisor:
         while LINK_LOST: harmless if nobody listens, ready if the link comes back)."""
         return self.state not in (S.WAIT_HEARTBEAT, S.STOPPED)
 
-    def heartbeat(self, t_s: float, status: VehicleStatus) -> None:
+    def heartbeat(self, t_s: float, status: VehicleStatus, streamed_s: float = 0.0) -> None:
+        """A HEARTBEAT at ``t_s``; ``streamed_s``: how long our setpoints have gone out
+        without a gap, up to now (VehicleLink.setpoint_stream_s)."""
         self._last_hb_s = t_s
         self.status = status
         st = self.state
@@ -184,8 +194,11 @@ class OffboardSupervisor:
         elif st is S.REQUEST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s)
         elif st is S.OFFBOARD and not (status.offboard and status.armed):
+            fresh = streamed_s >= self.takeover_stream_s
             self._go(S.LOST_OFFBOARD, t_s, f"vehicle mode {status.main_mode}.{status.sub_mode}, "
-                                           f"armed={status.armed}")
+                                           f"armed={status.armed}"
+                                           + (", setpoints flowing: taken over" if fresh else ""))
+            self.taken_over = fresh
         elif st is S.LOST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s, "re-engaged")
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 __all__ = ["EventKind", "HoldCommand", "HoldReason", "SlotState", "VehicleReport", "VehicleState",
-           "format_vehicle", "parse_vehicle", "swap_event_kind"]
+           "format_vehicle", "parse_vehicle", "px4_mode_name", "swap_event_kind"]
 
 
 class EventKind(StrEnum):
@@ -144,6 +144,8 @@ class VehicleState(StrEnum):
     OFFBOARD_RTL_PENDING = "offboard_rtl_pending"
     # a ground hold/land/rtl before take-off: start-up stopped, on the ground (agent/hold.py)
     GROUND_HOLD = "ground_hold"
+    # out of OFFBOARD while the agent's setpoints flowed: a ground station or RC took it
+    TAKEN_OVER = "taken_over"
 
     @classmethod
     def held(cls, cmd: HoldCommand, reason: HoldReason) -> VehicleState:
@@ -202,6 +204,17 @@ def format_vehicle(state: VehicleState, armed: bool | None = None, main_mode: in
     if armed is None:
         return str(state)
     return f"{state} armed={armed} mode={main_mode}.{sub_mode}"
+
+
+_PX4_MODES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "AUTO.READY",
+              (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER", (4, 4): "AUTO.MISSION",
+              (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND", (5, 0): "ACRO", (6, 0): "OFFBOARD",
+              (7, 0): "STABILIZED"}
+
+
+def px4_mode_name(main_mode: int | None, sub_mode: int | None) -> str:
+    """PX4's name of a main.sub custom mode (px4_custom_mode.h), else ``main.sub``."""
+    return _PX4_MODES.get((main_mode or 0, sub_mode or 0), f"{main_mode}.{sub_mode}")
 
 
 def _int(s: str) -> int | None:

@@ -477,7 +477,7 @@ class Agent:
     def _telemetry(self, rep: LoopReport) -> Telemetry:
         e1, e2 = self._last_e
         status = self.link.state.status
-        state = self.hold.vehicle_state(self.sup.state)
+        state = self.hold.vehicle_state(self.sup.state, self.sup.taken_over)
         vehicle = (format_vehicle(state, status.armed, status.main_mode, status.sub_mode)
                    if status else format_vehicle(state))
         slot, nbrs = SlotIndex(self.core.slot), tuple(map(AgentId, self.core.neighbours()))

@@ -50,7 +50,7 @@ class SupervisedVehicle:
         if st.new_heartbeat and st.status is not None:
             st.new_heartbeat = False
             before = self.sup.state
-            self.sup.heartbeat(t, st.status)
+            self.sup.heartbeat(t, st.status, self.link.setpoint_stream_s(t))
             self._changed(before)
         before = self.sup.state
         for cmd in self.sup.tick(t):

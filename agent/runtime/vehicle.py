@@ -157,6 +157,9 @@ _REJECTED = {Verdict.UNSIGNED: "mav_unsigned", Verdict.BAD_SIGNATURE: "mav_bad_s
              Verdict.REPLAY: "mav_replay"}
 
 
+SETPOINT_GAP_S = 0.5  # a setpoint stream with a gap this long restarts (half COM_OF_LOSS_T)
+
+
 class VehicleLink:
     """``async with VehicleLink(url, target_system) as link:``; call :meth:`poll` each tick,
     then read :attr:`state`. ``key``: the 32-byte MAVLink 2 signing key (None: unsigned, as
@@ -177,6 +180,8 @@ class VehicleLink:
         self._parser.robust_parsing = True
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
+        self.last_setpoint_s: float | None = None  # time.monotonic() of the newest setpoint
+        self._stream_since_s = 0.0  # when the current gap-free setpoint stream began
         self._locked: tuple[str, int] | None = None  # the vehicle's address, once linked
         self._locked_rx_s = 0.0
         self._clock = clock
@@ -472,6 +477,19 @@ class VehicleLink:
             buf = signer.sign(buf, signing_timestamp(self._wall_ns()))
         self._count_sent(len(buf))
         self._sendto(buf)
+        now = time.monotonic()
+        if self.last_setpoint_s is None or now - self.last_setpoint_s > SETPOINT_GAP_S:
+            self._stream_since_s = now
+        self.last_setpoint_s = now
+
+    def setpoint_stream_s(self, t: float) -> float:
+        """How long (up to ``t``, time.monotonic()) our setpoints have gone out without a gap
+        of ``SETPOINT_GAP_S``; 0 when the newest is older than that. The supervisor tells a
+        ground station's takeover from an offboard-loss failsafe by it."""
+        last = self.last_setpoint_s
+        if last is None or t - last > SETPOINT_GAP_S:
+            return 0.0
+        return t - self._stream_since_s
 
     def _command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))

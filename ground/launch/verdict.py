@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ground.recording.fidelity import compare_text
-from gscommon.kinds import EventKind, VehicleState, parse_vehicle
+from gscommon.kinds import EventKind, VehicleState, parse_vehicle, px4_mode_name
 from gscommon.plant_stats import PlantStats
 from gscommon.truth import TruthSample
 from gscommon.wire import Event, Telemetry
@@ -192,6 +192,10 @@ class FlightLog:
             self.failsafes.setdefault(i, (str(state), t))
         elif state in HELD_STATES:
             self.holds.setdefault(i, (str(state), t))
+        elif state is _V.TAKEN_OVER:  # not a failsafe: a ground station or RC took it
+            rep = parse_vehicle(tel.vehicle)
+            self.holds.setdefault(i, (f"taken over by a ground station: mode "
+                                      f"{px4_mode_name(rep.main_mode, rep.sub_mode)}", t))
         if tel.slot_state in ("beaten", "out"):
             self.formation.setdefault(i, (tel.slot_state, t))
         elif not tel.leader_path and tel.slot_state == "held" and not self.holds:

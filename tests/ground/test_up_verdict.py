@@ -151,6 +151,18 @@ def test_a_vehicle_failsafe_degrades_the_run_and_names_the_vehicle():
     assert v.exit_code == EXIT_DEGRADED
 
 
+def test_a_ground_station_takeover_is_not_called_a_vehicle_failsafe():
+    """newuser pass 2, section 9: a MAVSDK RTL of vehicle 2 mid-mission was reported
+    "vehicle failsafe: agent 2 lost_offboard"."""
+    log = FlightLog(2)
+    log.observe(0.0, 1.0, {1: _tel(1, OFF), 2: _tel(2, OFF)})
+    log.observe(0.1, 3.5, {1: _tel(1, OFF, 2), 2: _tel(2, "taken_over armed=True mode=4.5", 2)})
+    assert not log.failsafes
+    v = judge("ok", True, log)
+    assert v.result == ("degraded: held by the ground: agent 2 taken over by a ground "
+                        "station: mode AUTO.RTL at t = 3.50 s")
+
+
 def test_every_follower_failing_safe_is_a_swarm_wide_failsafe():
     log = FlightLog(3)
     tels = {i: _tel(i, OFF) for i in (1, 2, 3)}

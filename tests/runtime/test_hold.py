@@ -212,3 +212,11 @@ def test_before_take_off_hold_and_land_keep_the_vehicle_on_the_ground():
     # nothing held: a resume before take-off says the start-up is under way, asks no --arm
     out = _on(h, "resume", 4, 3.0, state=S.ARMING, status=disarmed, flew=False)
     assert out.ok and not out.resume and out.detail.startswith("nothing held")
+
+
+def test_a_takeover_is_reported_unless_we_asked_for_the_mode_change():
+    h = HoldControl(True)
+    assert h.vehicle_state(S.LOST_OFFBOARD, taken_over=True) is VehicleState.TAKEN_OVER
+    assert h.vehicle_state(S.LOST_OFFBOARD) is VehicleState.LOST_OFFBOARD
+    _on(h, "hold", 1, 0.0)  # our own hold leaves OFFBOARD while the setpoints flow too
+    assert h.vehicle_state(S.LOST_OFFBOARD, taken_over=True) is VehicleState.HOLD_COMMANDED

@@ -75,6 +75,32 @@ def test_a_ground_hold_before_take_off_stops_the_start_up_until_resume():
     assert not s.grounded and s.flying
 
 
+def test_a_mode_change_while_setpoints_flow_is_a_takeover_not_an_offboard_loss():
+    """A ground station's RTL mid-mission (newuser pass 2, section 9): the vehicle left
+    OFFBOARD while our setpoints had flowed without a gap for 3.5 s; PX4's offboard-loss
+    failsafe needs them to stop for COM_OF_LOSS_T (1 s)."""
+    s = OffboardSupervisor()
+    s.heartbeat(0.0, DISARMED_HOLD)
+    s.tick(1.3)
+    s.heartbeat(1.4, ARMED_HOLD)
+    s.tick(1.4)
+    s.heartbeat(1.5, ARMED_OFFBOARD)
+    s.heartbeat(5.0, VehicleStatus(True, 4, 5), streamed_s=3.5)
+    assert s.state is OffboardState.LOST_OFFBOARD and s.taken_over
+    assert s.events[-1].endswith("(vehicle mode 4.5, armed=True, setpoints flowing: taken over)")
+    s.resume(6.0)
+    assert not s.taken_over  # back to REQUEST_OFFBOARD
+    s.heartbeat(6.1, ARMED_OFFBOARD)
+    s.heartbeat(9.0, ARMED_HOLD, streamed_s=0.0)  # our stream had stopped: a failsafe
+    assert s.state is OffboardState.LOST_OFFBOARD and not s.taken_over
+    s.resume(10.0)
+    s.heartbeat(10.1, ARMED_OFFBOARD)
+    # the stream came back 0.3 s ago (a stalled agent resuming) and the heartbeat from
+    # before it arrives now: still the failsafe, not a takeover
+    s.heartbeat(12.0, ARMED_HOLD, streamed_s=0.3)
+    assert s.state is OffboardState.LOST_OFFBOARD and not s.taken_over
+
+
 def test_a_failsafe_is_reported_and_not_overridden():
     s = OffboardSupervisor()
     s.heartbeat(0.0, DISARMED_HOLD)
