@@ -135,7 +135,7 @@ FAILSAFE_STATES = frozenset({_V.LOST_OFFBOARD, _V.LINK_LOST, _V.FAILED, _V.HOLD_
                              _V.LAND_LEADER_LOST, _V.HOLD_LEADER_RESTARTED,
                              _V.LAND_LEADER_RESTARTED})
 # held by a ground command (offboard_*_pending says a hold is asked, not whose: not here)
-HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED})
+HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED, _V.RTL_COMMANDED})
 
 
 def _at(t: float | None) -> str:
