@@ -14,8 +14,9 @@ If the vehicle leaves OFFBOARD while flying (a failsafe or an operator), the com
 and keeps streaming so an operator can re-engage with a ``resume`` command. When it left
 while our setpoints had been flowing without a gap of 0.5 s for ``takeover_stream_s``
 (1.5 s: PX4's COM_OF_LOSS_T, 1 s, plus that gap), it was no offboard-loss failsafe: a
-ground station or an RC took the vehicle (``taken_over``, with the mode it is in), which
-the tools report as such. (A link that drops our datagrams while we send would read as a
+ground station or an RC took the vehicle (``taken_over``, with the mode it is in; only an
+armed one: a vehicle whose heartbeat comes back disarmed was restarted), which the tools
+report as such. (A link that drops our datagrams while we send would read as a
 takeover too; the heartbeat's own link would then usually be lost as well.) After PX4's
 offboard-loss failsafe (the companion itself stalled) the stream alone takes the vehicle back
 to OFFBOARD, as PX4's code clears that failsafe when setpoints resume (docs/plant.md); the
@@ -194,7 +195,8 @@ class OffboardSupervisor:
         elif st is S.REQUEST_OFFBOARD and status.offboard and status.armed:
             self._go(S.OFFBOARD, t_s)
         elif st is S.OFFBOARD and not (status.offboard and status.armed):
-            fresh = streamed_s >= self.takeover_stream_s
+            # armed: a vehicle back disarmed was restarted (or killed), not taken
+            fresh = status.armed and streamed_s >= self.takeover_stream_s
             self._go(S.LOST_OFFBOARD, t_s, f"vehicle mode {status.main_mode}.{status.sub_mode}, "
                                            f"armed={status.armed}"
                                            + (", setpoints flowing: taken over" if fresh else ""))

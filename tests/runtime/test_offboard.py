@@ -99,6 +99,12 @@ def test_a_mode_change_while_setpoints_flow_is_a_takeover_not_an_offboard_loss()
     # before it arrives now: still the failsafe, not a takeover
     s.heartbeat(12.0, ARMED_HOLD, streamed_s=0.3)
     assert s.state is OffboardState.LOST_OFFBOARD and not s.taken_over
+    s.resume(13.0)
+    s.heartbeat(13.1, ARMED_OFFBOARD)
+    # a plant restarted within the link timeout: its vehicle is back disarmed while we
+    # streamed; a restart, not a takeover
+    s.heartbeat(15.0, DISARMED_HOLD, streamed_s=5.0)
+    assert s.state is OffboardState.LOST_OFFBOARD and not s.taken_over
 
 
 def test_a_failsafe_is_reported_and_not_overridden():
