@@ -228,7 +228,7 @@ class HoldControl:
         send = self._start(HoldCommand(cmd), HoldReason.COMMANDED, t)
         if (status is not None and _reached(cmd, status)
                 and state is not OffboardState.OFFBOARD):
-            return CommandOutcome(send=send, detail=_mode_text(status))
+            return CommandOutcome(send=send, detail=_mode_text(status, cmd))
         return CommandOutcome(send=send, wait=True)
 
     def settle(self, t: float, state: OffboardState,
@@ -252,7 +252,7 @@ class HoldControl:
                                              + "enter offboard"))
         elif (status is not None and _reached(p.cmd, status)
               and state is not OffboardState.OFFBOARD):
-            return self._answered(Answer(p.cmd, p.seq, True, _mode_text(status)))
+            return self._answered(Answer(p.cmd, p.seq, True, _mode_text(status, p.cmd)))
         if t < p.until_s:
             return None
         want = "in offboard" if p.cmd == "resume" else _VERB[p.cmd]
@@ -323,9 +323,11 @@ def _mode_name(status: VehicleStatus) -> str:
     return f"mode {status.main_mode}.{status.sub_mode}"
 
 
-def _mode_text(status: VehicleStatus) -> str:
-    """What the vehicle does, from a heartbeat that shows it reached the wanted mode."""
+def _mode_text(status: VehicleStatus, cmd: str) -> str:
+    """What the vehicle does, from a heartbeat that shows it reached what ``cmd`` asked."""
     if not status.armed:
         return f"landed, disarmed ({_mode_name(status)})"
+    if cmd == "rtl" and status.sub_mode == PX4_SUB_LAND:  # RTL lands once above home
+        return "back above home, landing (AUTO.LAND)"
     verb = {PX4_SUB_LOITER: "holding", PX4_SUB_LAND: "landing", PX4_SUB_RTL: "returning"}
     return f"{verb.get(status.sub_mode, 'in')} ({_mode_name(status)})"

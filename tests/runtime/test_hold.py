@@ -190,6 +190,9 @@ def test_rtl_is_answered_when_the_vehicle_returns():
     assert h.settle(0.4, S.LOST_OFFBOARD, RETURNING) == Answer("rtl", 1, True,
                                                                "returning (AUTO.RTL)")
     assert h.vehicle_state(S.LOST_OFFBOARD) is VehicleState.RTL_COMMANDED
+    _on(h, "rtl", 2, 1.0)  # near home: RTL is over at once and lands
+    assert h.settle(1.2, S.LOST_OFFBOARD, LANDING) == Answer(
+        "rtl", 2, True, "back above home, landing (AUTO.LAND)")
 
 
 def test_before_take_off_hold_and_land_keep_the_vehicle_on_the_ground():
