@@ -181,8 +181,10 @@ class Agent:
         heartbeat shows what it did (:meth:`_settle_command`, agent/hold.py)."""
         t = time.monotonic()
         out = self.hold.on_command(cmd.cmd, cmd.seq, t, self.leader_watch.refuse_resume,
-                                   self.sup.state, self.sup.status, cmd.arm)
+                                   self.sup.state, self.sup.status, cmd.arm, self.sup.flew)
         if not out.repeat:
+            if out.ground:
+                self.sup.hold_on_ground(t)
             if out.send is not None:
                 self.link.send_command(out.send)
             if out.resume:
@@ -476,7 +478,7 @@ class Agent:
     def _telemetry(self, rep: LoopReport) -> Telemetry:
         e1, e2 = self._last_e
         status = self.link.state.status
-        state = self.hold.vehicle_state(self.sup.state)
+        state = self.hold.vehicle_state(self.sup.state, self.sup.taken_over)
         vehicle = (format_vehicle(state, status.armed, status.main_mode, status.sub_mode)
                    if status else format_vehicle(state))
         slot, nbrs = SlotIndex(self.core.slot), tuple(map(AgentId, self.core.neighbours()))

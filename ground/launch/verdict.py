@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ground.recording.fidelity import compare_text
-from gscommon.kinds import EventKind, VehicleState, parse_vehicle
+from gscommon.kinds import EventKind, VehicleState, parse_vehicle, px4_mode_name
 from gscommon.plant_stats import PlantStats
 from gscommon.truth import TruthSample
 from gscommon.wire import Event, Telemetry
@@ -203,7 +203,7 @@ FAILSAFE_STATES = frozenset({_V.LOST_OFFBOARD, _V.LINK_LOST, _V.FAILED, _V.HOLD_
                              _V.LAND_LEADER_LOST, _V.HOLD_LEADER_RESTARTED,
                              _V.LAND_LEADER_RESTARTED})
 # held by a ground command (offboard_*_pending says a hold is asked, not whose: not here)
-HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED})
+HELD_STATES = frozenset({_V.HOLD_COMMANDED, _V.LAND_COMMANDED, _V.RTL_COMMANDED})
 
 
 def _at(t: float | None) -> str:
@@ -325,6 +325,11 @@ class FlightLog:
             self.failsafes.setdefault(i, (failsafe, t))
         elif state in HELD_STATES:
             held = str(state)
+            self.holds.setdefault(i, (held, t))
+        elif state is _V.TAKEN_OVER:  # not a failsafe: a ground station or RC took it
+            rep = parse_vehicle(tel.vehicle)
+            held = (f"taken over by a ground station: mode "
+                    f"{px4_mode_name(rep.main_mode, rep.sub_mode)}")
             self.holds.setdefault(i, (held, t))
         if tel.slot_state in ("beaten", "out"):
             out = tel.slot_state
