@@ -29,6 +29,15 @@ Further tables, each instead of the default run (docs/paper-notes.md):
   auction at t = 0 only, auction + online exchanges;
 * ``--schedules``: the auction policy through the protocol with even and geometric
   instants ([assignment] schedule): integral ratios, instants, messages per agent per s.
+* ``--budget B ...``: the auction policy through the protocol with its mission-start
+  auction unbounded and with at most B bids per agent (leftovers take the cheapest free
+  goal; the online k-party exchanges repair the rest), on the default run's scenarios:
+  ∫Σ|δ|² ÷ Hungarian (median, worst seed), worst ÷ none, swap-backs, and every assignment
+  message per agent (mission start mean / max, online per second and per run, total) with
+  the fit exponent of the total over N (``budget_table``):
+
+    flock /tmp/goalswap-heavy.lock .venv/bin/python bench/bench_assignment.py \
+        --budget 6 10 15 --sizes 25 50 --seeds 3
 
 Generated formations are ``goalswap scenario grid|sphere --n N`` (3-D, seed 0 file, the run
 seeds 0..S-1); Example 1 is scenarios/pentagon.toml with its 'paper' policy and with
@@ -194,14 +203,21 @@ def run_one(sc: Scenario, seed: int, policy: str | None, mode: str, dt: float,
     cfg = SimConfig(seed=seed, control_dt_s=dt, policy=policy, criterion=crit, safety=safety,
                     **RUN_OPTS)
     t0 = time.perf_counter()
-    res = LockstepSim(sc, cfg, policy, timed).run()
+    sim = LockstepSim(sc, cfg, policy, timed)
+    res = sim.run()
     steps = max(1, round(sc.duration_s / dt))
     extra = {"assigner_ms_per_instant": 1e3 * timed.wall_s / max(1, timed.instants),
              "ms_per_step": 1e3 * (time.perf_counter() - t0) / steps,
              "instants": float(timed.instants)}
+    auc = sim.mission_auction
+    if auc is not None and auc.sent_per_agent is not None:
+        extra["start_sent_mean"] = float(auc.sent_per_agent.mean())
+        extra["start_sent_max"] = float(auc.sent_per_agent.max())
+        extra["stranded"] = float(auc.stranded)
     duration = sc.duration_s
     if isinstance(inner, ProtocolAssigner):
         extra["msgs_per_agent_s"] = inner.link.stats["sent"] / sc.n_agents / duration
+        extra["online_msgs_per_agent"] = inner.link.stats["sent"] / sc.n_agents
         extra |= _protocol_counts(inner)
     return res, extra
 
@@ -372,6 +388,59 @@ def beyond(seeds: int, dt: float) -> None:
           + f"; online better than t=0 only on {better} of {seeds} seeds, worse on {worse}")
 
 
+def budget_table(todo: list[tuple[Scenario, int, float]], budgets: list[int]) -> None:
+    """``--budget B ...``: the auction policy through the protocol with the mission-start
+    auction unbounded (today's) and with at most B bids per agent (distributed_auction
+    ``budget``: leftovers take the cheapest free goal), the online k-party exchanges
+    repairing the rest; per scenario the median and worst seed of ∫Σ|δ|² ÷ Hungarian, the
+    worst seed ÷ none, swap-backs, and every assignment message per agent: mission-start
+    broadcasts (bids, keeps, completion; mean and the busiest agent's, medians over seeds),
+    the online protocol's (per second and per run), their total; then per formation kind
+    the exponent a of a fit total ~ N^a."""
+    print(f"{'scenario':<10}{'N':>5} {'budget':<7}{'seeds':>5}{'d/hung':>8}{'worst':>7}"
+          f"{'wst/none':>9}{'back':>5}{'strand':>7}{'t0 mean':>8}{'t0 max':>7}{'on/ag/s':>8}"
+          f"{'on/ag':>7}{'total':>7}{'swaps':>6}{'kcyc':>5}", flush=True)
+    fits: dict[tuple[str, str], list[tuple[int, float]]] = {}
+    for sc, seeds, dt in todo:
+        per: dict[str, list[dict[str, float]]] = {}
+        for seed in range(seeds):
+            none, _ = run_one(sc, seed, None, "ideal", dt)
+            hung, _ = run_one(sc, seed, "hungarian", "ideal", dt)
+            for b in [None, *budgets]:
+                RUN_OPTS["auction_budget"] = b
+                try:
+                    res, ex = run_one(sc, seed, "auction", "protocol", dt)
+                finally:
+                    RUN_OPTS.pop("auction_budget", None)
+                per.setdefault("none" if b is None else str(b), []).append({
+                    "d_hung": res.integral_sum_delta_sq / hung.integral_sum_delta_sq,
+                    "d_none": res.integral_sum_delta_sq / none.integral_sum_delta_sq,
+                    "back": swap_backs(res.swaps), "swaps": len(res.swaps),
+                    "strand": ex.get("stranded", 0.0), "t0_mean": ex.get("start_sent_mean", 0.0),
+                    "t0_max": ex.get("start_sent_max", 0.0),
+                    "on_s": ex.get("msgs_per_agent_s", 0.0),
+                    "on": ex.get("online_msgs_per_agent", 0.0), "kcyc": ex.get("cycles", 0.0)})
+            print(f"  {sc.name} seed {seed} done", file=sys.stderr, flush=True)
+        for label, rs in per.items():
+            def med(k: str, rs: list[dict[str, float]] = rs) -> float:
+                return float(statistics.median(r[k] for r in rs))
+            total = med("t0_mean") + med("on")
+            kind = sc.name.rstrip("0123456789") if sc.n_agents >= 25 else sc.name
+            fits.setdefault((kind, label), []).append((sc.n_agents, total))
+            print(f"{sc.name:<10}{sc.n_agents:>5} {label:<7}{len(rs):>5}{med('d_hung'):>8.3f}"
+                  f"{max(r['d_hung'] for r in rs):>7.3f}{max(r['d_none'] for r in rs):>9.3f}"
+                  f"{sum(int(r['back']) for r in rs):>5}{med('strand'):>7.0f}"
+                  f"{med('t0_mean'):>8.1f}{med('t0_max'):>7.0f}{med('on_s'):>8.2f}"
+                  f"{med('on'):>7.1f}{total:>7.1f}{sum(int(r['swaps']) for r in rs):>6}"
+                  f"{sum(int(r['kcyc']) for r in rs):>5}", flush=True)
+    for (kind, label), pts in fits.items():
+        if len(pts) >= 2:
+            a = float(np.polyfit(np.log([q[0] for q in pts]), np.log([q[1] for q in pts]),
+                                 1)[0])
+            print(f"  {kind} budget {label}: total messages per agent ~ N^{a:.2f} over N = "
+                  f"{pts[0][0]}..{pts[-1][0]}", flush=True)
+
+
 SCHEDULE_VARIANTS: tuple[tuple[str, str], ...] = (
     ("even 0.05", ""),
     ("even 0.2", "period_s = 0.2\n"),
@@ -408,6 +477,19 @@ def schedules(names: list[str], seeds: list[int], dt: float) -> None:
                       flush=True)
 
 
+def _todo(args: argparse.Namespace) -> list[tuple[Scenario, int, float]]:
+    """The default run's (scenario, seeds, control dt): Example 1, then the generated."""
+    todo: list[tuple[Scenario, int, float]] = []
+    if args.example1_seeds > 0:
+        todo.append((load_scenario(ROOT / "scenarios" / "pentagon.toml"), args.example1_seeds,
+                     1.0 / args.control_rate))
+    for kind in args.kinds:
+        for n in args.sizes:
+            todo.append((parse_scenario(generate(kind, n), source=f"<{kind}{n}>"),
+                         args.big_seeds if n >= 100 else args.seeds, 1.0 / args.generated_rate))
+    return todo
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--example1-seeds", type=int, default=20)
@@ -438,6 +520,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--schedules", action="store_true",
                     help="instead: the auction policy under each instant schedule")
     ap.add_argument("--schedule-seeds", type=int, nargs="*", default=[0, 5, 7])
+    ap.add_argument("--budget", type=int, nargs="*", default=None,
+                    help="instead: the auction policy (protocol) unbounded and with these "
+                         "bid budgets per agent (budget_table)")
     _cycle_options(ap)
     args = ap.parse_args(argv)
     _apply_cycle_options(args)
@@ -457,14 +542,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
-    todo: list[tuple[Scenario, int, float]] = []
-    if args.example1_seeds > 0:
-        todo.append((load_scenario(ROOT / "scenarios" / "pentagon.toml"), args.example1_seeds,
-                     1.0 / args.control_rate))
-    for kind in args.kinds:
-        for n in args.sizes:
-            todo.append((parse_scenario(generate(kind, n), source=f"<{kind}{n}>"),
-                         args.big_seeds if n >= 100 else args.seeds, 1.0 / args.generated_rate))
+    if args.budget is not None and any(b < 1 for b in args.budget):
+        ap.error(f"--budget: every budget must be >= 1 bid per agent, found {args.budget}")
+    todo = _todo(args)
+    if args.budget is not None:
+        budget_table(todo, args.budget)
+        print(f"wall {time.perf_counter() - t0:.0f} s")
+        return 0
     for sc, seeds, dt in todo:  # each group printed (and saved) when done
         new = group(sc, list(range(seeds)), args.modes, dt)
         rows += new

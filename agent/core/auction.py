@@ -98,12 +98,25 @@ class AuctionResult:
     # the local auction's optimality certificate (distributed_auction): True when every
     # agent's check passed, so the result is within n eps of the global optimum too
     certified: bool = True
+    # the bid budget (distributed_auction ``budget``; None: no limit): the agents the
+    # auction left without a goal, which the completion placed, and each agent's
+    # broadcasts (auction + completion), so a bench can report the busiest agent's
+    budget: int | None = None
+    stranded: int = 0
+    sent_per_agent: np.ndarray | None = None
 
     def as_dict(self) -> dict[str, object]:
-        return {"converged": self.converged, "rounds": self.rounds,
-                "broadcasts": self.broadcasts, "entries_sent": self.entries_sent,
-                "bids": self.bids, "eps": self.eps, "phases": self.phases,
-                "candidates": self.candidates, "certified": self.certified}
+        out: dict[str, object] = {
+            "converged": self.converged, "rounds": self.rounds,
+            "broadcasts": self.broadcasts, "entries_sent": self.entries_sent,
+            "bids": self.bids, "eps": self.eps, "phases": self.phases,
+            "candidates": self.candidates, "certified": self.certified}
+        if self.budget is not None:  # summary.json keeps today's keys without a budget
+            sent = self.sent_per_agent
+            out |= {"budget": self.budget, "stranded": self.stranded,
+                    "max_broadcasts_per_agent": int(sent.max()) if sent is not None
+                    and sent.size else 0}
+        return out
 
 
 class _Auction:
@@ -129,7 +142,8 @@ class _Auction:
     relayed: an agent broadcasts only in the rounds after it bid."""
 
     def __init__(self, benefit: np.ndarray, comm: np.ndarray,
-                 interest: np.ndarray | None = None, suppress_relays: bool = True) -> None:
+                 interest: np.ndarray | None = None, suppress_relays: bool = True,
+                 budget: int | None = None) -> None:
         n = benefit.shape[0]
         self.benefit, self.n, self.comm = benefit, n, comm
         self.suppress_relays = suppress_relays
@@ -151,6 +165,9 @@ class _Auction:
         # flat indices i * n + k of the entries changed since their agent's last broadcast
         self.pending: list[np.ndarray] = []
         self.rounds = self.broadcasts = self.entries = self.bids = 0
+        self.sent = np.zeros(n, dtype=np.int64)  # broadcasts per agent
+        # bids each agent has left (distributed_auction ``budget``); None: no limit
+        self.left: np.ndarray | None = None if budget is None else np.full(n, budget, np.int64)
 
     def communicate(self) -> None:
         """One round: each agent broadcasts the entries that changed since its last
@@ -164,7 +181,9 @@ class _Auction:
             return
         src, goal = np.divmod(flat, n)
         if not self.suppress_relays:
-            self.broadcasts += int(np.unique(src).size)
+            who = np.unique(src)
+            self.broadcasts += int(who.size)
+            self.sent[who] += 1
             self.entries += int(flat.size)
         pr, bd = self.price.ravel()[flat], self.bidder.ravel()[flat]
         # every (sender entry, receiver) pair: the receivers of entry m are
@@ -191,7 +210,9 @@ class _Auction:
             keep = (src_r == bd) | ((dst != bd) & ~self.comm[bd, dst])
             dst, goal_r, pr, bd, src_r = (dst[keep], goal_r[keep], pr[keep], bd[keep],
                                           src_r[keep])
-            self.broadcasts += int(np.unique(src_r).size)
+            who = np.unique(src_r)
+            self.broadcasts += int(who.size)
+            self.sent[who] += 1
             self.entries += int(np.unique(src_r * n + goal_r).size)
             if dst.size == 0:
                 return
@@ -213,10 +234,14 @@ class _Auction:
     def bid(self, eps: float) -> int:
         """Every agent without a goal bids with its own prices (Bertsekas' bid: the best
         goal's price rises by best - second best + eps); returns how many bid. An agent's
-        bid touches only its own row, so the bids of one round are computed together."""
-        free = np.flatnonzero(self.mine < 0)
+        bid touches only its own row, so the bids of one round are computed together. With
+        a budget, an agent that has spent it no longer bids."""
+        free = np.flatnonzero(self.mine < 0 if self.left is None
+                              else (self.mine < 0) & (self.left > 0))
         if free.size == 0:
             return 0
+        if self.left is not None:
+            self.left[free] -= 1
         val = self.benefit[free] - self.price[free]
         rows = np.arange(free.size)
         j = np.argmax(val, axis=1)
@@ -232,9 +257,13 @@ class _Auction:
 
     def agreed(self) -> bool:
         """Every agent holds a goal and every copy is the same (then a permutation); in
-        the local auction, every copy of the agents interested in the goal."""
+        the local auction, every copy of the agents interested in the goal. With a budget,
+        also: every agent without a goal has no bid left and nothing is left to send (a
+        round in which nobody had anything new: every agent sees the phase end)."""
         if not np.all(self.mine >= 0):
-            return False
+            if self.left is None or np.any((self.mine < 0) & (self.left > 0)):
+                return False
+            return not self.pending
         if self.interest is None:
             return bool(np.all(self.price == self.price[0])
                         and np.all(self.bidder == self.bidder[0]))
@@ -245,10 +274,44 @@ class _Auction:
 
     def new_phase(self) -> None:
         """Eps-scaling: prices kept, every claim cleared. Every agent clears its own copy
-        when the phase ends (the copies agree then), so nothing needs to be sent for it."""
+        when the phase ends (the copies agree then), so nothing needs to be sent for it.
+
+        With a budget, an agent that has spent it keeps its claim into the next phase (it
+        could not win a goal back): its (price, bidder) entry stays in every copy -- every
+        copy held it at the phase end -- and it announces the keep with one broadcast,
+        counted. It can still be outbid, and then it is stranded."""
+        keep = (np.zeros(self.n, dtype=bool) if self.left is None
+                else (self.left == 0) & (self.mine >= 0))
+        kept_goal = self.mine[keep]
+        kept_bidder = self.bidder[:, kept_goal].copy()
         self.bidder[:] = -1
-        self.mine[:] = -1
+        self.bidder[:, kept_goal] = kept_bidder
+        self.mine[~keep] = -1
         self.pending = []
+        nk = int(np.count_nonzero(keep))
+        self.broadcasts += nk
+        self.entries += nk
+        self.sent[keep] += 1
+
+    def complete(self, cost: np.ndarray) -> int:
+        """The budget's completion: the agents the auction left without a goal, in index
+        order, each take the goal no claim holds that costs it least. Every agent can
+        compute who they are from the common final copy (a goal without a bidder means an
+        agent without a goal; the agents are the indices missing from the bidders), and
+        each announces its pick with one broadcast after the lower-indexed ones (which it
+        needs to know which goals are left). Returns how many there were."""
+        left = np.flatnonzero(self.mine < 0)
+        held = np.zeros(self.n, dtype=bool)
+        held[self.mine[self.mine >= 0]] = True
+        for i in left:
+            k = int(np.argmin(np.where(held, np.inf, cost[i])))
+            self.mine[i] = k
+            held[k] = True
+        self.broadcasts += int(left.size)
+        self.entries += int(left.size)
+        self.sent[left] += 1
+        self.rounds += int(left.size)
+        return int(left.size)
 
 
 def _cheapest(cost: np.ndarray, m: int) -> np.ndarray:
@@ -289,7 +352,8 @@ def _certificate(cost: np.ndarray, interest: np.ndarray, auc: _Auction, eps: flo
 def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-4,
                         scale_factor: float = 5.0, max_rounds: int = 200_000, *,
                         candidates: int | None = None,
-                        suppress_relays: bool = True) -> AuctionResult:
+                        suppress_relays: bool = True,
+                        budget: int | None = None) -> AuctionResult:
     """Minimise sum_i cost[i, slot_of[i]] over permutations by the distributed auction of
     the module doc, messages only between ``comm`` neighbours ((n, n) bool, symmetric).
 
@@ -312,7 +376,16 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
 
     ``suppress_relays`` (the default): an agent relays a changed entry only to neighbours
     that did not hear its bidder (``_Auction``, "relays"); the copies, rounds, bids and the
-    result are the same as without, only ``broadcasts`` and ``entries_sent`` are fewer."""
+    result are the same as without, only ``broadcasts`` and ``entries_sent`` are fewer.
+
+    ``budget`` = B bounds the bids of each agent over the whole auction (None, the default:
+    no limit, today's auction). An agent that has spent it stops bidding and keeps what it
+    holds into the next phase (``_Auction.new_phase``); a phase ends when nobody who could
+    bid is free and nothing is left to send. A phase that ends with a goal unclaimed ends
+    the auction (every agent sees it in the common copy): the agents without a goal take,
+    in index order, the cheapest goal no claim holds (``_Auction.complete``). The result
+    is a permutation with no optimality bound; ``stranded`` says how many were placed so,
+    and the online exchanges are left to repair it."""
     from scipy.sparse.csgraph import connected_components
 
     n = cost.shape[0]
@@ -321,6 +394,9 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
                          f"{cost.shape} and {comm.shape}")
     if not np.all(np.isfinite(cost)):
         raise ValueError("distributed_auction: cost has non-finite entries")
+    if budget is not None and budget < 1:
+        raise ValueError(f"distributed_auction: budget must be >= 1 bid per agent, "
+                         f"found {budget}")
     if candidates is not None and candidates < 2:
         raise ValueError(f"distributed_auction: candidates must be >= 2 (a bid needs a "
                          f"second-best goal), found {candidates}")
@@ -340,7 +416,7 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
         # bids could not reach everyone who wants it / no permutation of candidate pairs
         return AuctionResult(np.full(n, -1, dtype=np.intp), False, 0, 0, 0, 0, eps_final, 0,
                              m, False)
-    auc = _Auction(-cost, comm, interest, suppress_relays)
+    auc = _Auction(-cost, comm, interest, suppress_relays, budget)
     eps = max(spread / 4.0, eps_final)
     phases = 0
     while True:
@@ -349,16 +425,26 @@ def distributed_auction(cost: np.ndarray, comm: np.ndarray, rel_tol: float = 1e-
         while not auc.agreed():
             if auc.rounds >= max_rounds:
                 return AuctionResult(auc.mine.copy(), False, auc.rounds, auc.broadcasts,
-                                     auc.entries, auc.bids, eps, phases, m, False)
+                                     auc.entries, auc.bids, eps, phases, m, False, budget,
+                                     0, auc.sent.copy())
             auc.communicate()
             auc.bid(eps)
-        if eps <= eps_final:
+        if eps <= eps_final or np.any(auc.mine < 0):
             break
         eps = max(eps / scale_factor, eps_final)
         auc.new_phase()
+    if budget is not None:
+        # within n eps only when the budget never bound: a claim kept across a phase is
+        # eps-complementary slack for the earlier phase's eps only, a completion for none
+        exact = interest is None and bool(np.all(auc.left > 0)) if auc.left is not None \
+            else False
+        stranded = auc.complete(cost)
+        return AuctionResult(auc.mine.copy(), True, auc.rounds, auc.broadcasts, auc.entries,
+                             auc.bids, eps, phases, m, exact and stranded == 0,
+                             budget, stranded, auc.sent.copy())
     certified = True if interest is None else _certificate(cost, interest, auc, eps)
     return AuctionResult(auc.mine.copy(), True, auc.rounds, auc.broadcasts, auc.entries,
-                         auc.bids, eps, phases, m, certified)
+                         auc.bids, eps, phases, m, certified, sent_per_agent=auc.sent.copy())
 
 
 def permutation_cycles(slot_from: np.ndarray, slot_to: np.ndarray) -> list[list[int]]:

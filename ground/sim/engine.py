@@ -44,6 +44,7 @@ from agent.core.assignment import (
     select_swaps,
 )
 from agent.core.auction import (
+    AuctionResult,
     apply_cycles,
     assignment_costs,
     distributed_auction,
@@ -85,6 +86,9 @@ class SimConfig:
     # the auction policy's t = 0 auction (False: its online part only, as a field run whose
     # auction gate timed out or ran with --no-auction)
     mission_start: bool = True
+    # the mission-start auction's bid budget per agent (distributed_auction ``budget``;
+    # None: no limit, today's auction), a bench knob (bench_assignment.py --budget)
+    auction_budget: int | None = None
     safety: bool | None = None  # the collision-avoidance filter; None: the scenario's
     # the estimates' delay / jitter / loss (ground/sim/est_link.py); None: same-step samples
     est_link: EstLinkSpec | None = None
@@ -264,6 +268,7 @@ class LockstepSim:
         self.sc = scenario
         self.cfg = config
         self.name = name
+        self.mission_auction: AuctionResult | None = None  # the t = 0 auction, once run
         dt = config.control_dt_s
         phys = scenario.plant.physics_dt_s
         self.substeps = max(1, int(round(dt / phys)))
@@ -379,7 +384,9 @@ class LockstepSim:
         cost = assignment_costs(p, v, est, self.goals, sc.control.k1, sc.control.k2,
                                 self.criterion)
         comm = comm_adjacency(p, sc.assignment.comm_range_m)
-        auction = distributed_auction(cost, comm, candidates=mission_candidates(cost.shape[0]))
+        auction = distributed_auction(cost, comm, candidates=mission_candidates(cost.shape[0]),
+                                      budget=self.cfg.auction_budget)
+        self.mission_auction = auction
         out: dict[str, Any] = {"criterion": self.criterion, **auction.as_dict()}
         if auction.converged:
             cyc = apply_cycles(table, auction.slot_of, cost, p, sc.assignment.comm_range_m)

@@ -283,3 +283,54 @@ def test_local_auction_refuses_too_few_candidates_and_certifies_a_clear_case():
     assert res.converged and res.certified and res.slot_of.tolist() == list(range(n))
     glob = distributed_auction(cost, comm)
     assert res.entries_sent < glob.entries_sent / 5  # what travels is the 3 goals' entries
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), extra=st.floats(0.0, 1.0))
+def test_an_unbounded_budget_is_todays_auction_bit_for_bit(n, seed, extra):
+    """``budget`` None (the default) and a budget that never binds give today's auction:
+    the same assignment, rounds, bids and messages; only a binding budget changes it."""
+    rng = np.random.default_rng(seed)
+    cost = rng.exponential(3, (n, n))
+    comm = _connected_graph(rng, n, extra)
+    base = distributed_auction(cost, comm)
+    for b in (None, 10**9):
+        res = distributed_auction(cost, comm, budget=b)
+        assert np.array_equal(res.slot_of, base.slot_of)
+        assert (res.rounds, res.bids, res.broadcasts, res.entries_sent, res.eps) == (
+            base.rounds, base.bids, base.broadcasts, base.entries_sent, base.eps)
+        assert res.certified and res.stranded == 0
+    assert set(base.as_dict()) == {"converged", "rounds", "broadcasts", "entries_sent",
+                                   "bids", "eps", "phases", "candidates", "certified"}
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 12), seed=st.integers(0, 2**32 - 1), budget=st.integers(1, 4))
+def test_a_binding_budget_still_ends_in_a_permutation_within_its_bids(n, seed, budget):
+    rng = np.random.default_rng(seed)
+    cost = rng.exponential(3, (n, n))
+    comm = _connected_graph(rng, n, 0.3)
+    res = distributed_auction(cost, comm, budget=budget)
+    assert res.converged and sorted(res.slot_of.tolist()) == list(range(n))
+    assert res.bids <= budget * n
+    assert res.as_dict()["budget"] == budget
+    if res.stranded:
+        assert not res.certified
+
+
+def test_agents_a_budget_strands_take_the_cheapest_free_goal_in_index_order():
+    """Everyone wants goal 0 most, goal 1 next, ...; with one bid each, the highest index
+    wins goal 0 (ties to the higher bidder) and the rest, in index order, take what is left
+    cheapest: agent 0 goal 1, agent 1 goal 2, ..."""
+    n = 5
+    cost = np.tile(np.arange(n, dtype=float), (n, 1))
+    comm = ~np.eye(n, dtype=bool)
+    res = distributed_auction(cost, comm, budget=1)
+    assert res.slot_of.tolist() == [1, 2, 3, 4, 0]
+    assert res.stranded == n - 1 and res.bids == n
+    assert res.sent_per_agent is not None and res.sent_per_agent.tolist() == [2] * (n - 1) + [1]
+
+
+def test_a_budget_below_one_bid_is_refused():
+    with pytest.raises(ValueError, match="budget"):
+        distributed_auction(np.eye(3), np.ones((3, 3), dtype=bool), budget=0)
