@@ -248,3 +248,18 @@ def test_paper_policy_reproduces_the_results_from_before_policies(name):
     res = LockstepSim(sc, SimConfig(seed=2, duration_s=dur), name).run()
     assert res.integral_sum_delta_sq == integral
     assert [(s["t"], s["agents"]) for s in res.swaps[:3]] == first
+
+
+def test_a_mission_start_bid_budget_is_reported_and_off_by_default():
+    """SimConfig.auction_budget (a bench knob): a budget of one bid strands agents at t = 0,
+    which summary.json's mission_start says; without it the run and its keys are today's."""
+    sc = parse_scenario(generate("grid", 9, 2), source="<grid9>")
+    base = LockstepSim(sc, SimConfig(seed=1, duration_s=0.5)).run()
+    same = LockstepSim(sc, SimConfig(seed=1, duration_s=0.5, auction_budget=None)).run()
+    tight = LockstepSim(sc, SimConfig(seed=1, duration_s=0.5, auction_budget=1)).run()
+    assert base.mission_start is not None and "budget" not in base.mission_start
+    assert same.integral_sum_delta_sq == base.integral_sum_delta_sq
+    assert tight.mission_start is not None and tight.mission_start["budget"] == 1
+    assert tight.mission_start["stranded"] > 0
+    assert tight.mission_start["bids"] <= sc.n_agents
+    assert sorted(tight.final_slot_of) == list(range(sc.n_agents))
