@@ -191,6 +191,9 @@ class SwapAgent(InitiatorSide, ParticipantSide):
         if agent == self.me:
             return
         self._seen.pop(agent, None)
+        c = self.slots.claim(agent)
+        if c is not None:  # what a beaten agent names it by until it learns its claim again
+            self._forgotten[agent] = c
         self.slots.forget(agent)
 
     def heard(self, t: float, agent: int) -> None:
@@ -279,8 +282,8 @@ DISPATCH: dict[tuple[Phase, str], Handler] = {
     (_P.AWAIT_ACK, "broadcast"): _A._bcast_await, (_P.PREPARED, "broadcast"): _A._bcast_prepared,
     (_P.IDLE, "prepare"): _A._prepare_idle, (_P.INITIATING, "prepare"): _A._prepare_busy,
     (_P.AWAIT_ACK, "prepare"): _A._prepare_busy, (_P.PREPARED, "prepare"): _A._prepare_busy,
-    (_P.IDLE, "vote"): _A._nothing, (_P.INITIATING, "vote"): _A._vote,
-    (_P.AWAIT_ACK, "vote"): _A._nothing, (_P.PREPARED, "vote"): _A._nothing,
+    (_P.IDLE, "vote"): _A._late_vote, (_P.INITIATING, "vote"): _A._vote,
+    (_P.AWAIT_ACK, "vote"): _A._late_vote, (_P.PREPARED, "vote"): _A._late_vote,
     (_P.IDLE, "decision"): _A._decision_other, (_P.INITIATING, "decision"): _A._decision_other,
     (_P.AWAIT_ACK, "decision"): _A._decision_other,
     (_P.PREPARED, "decision"): _A._decision_prepared,

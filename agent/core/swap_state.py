@@ -63,6 +63,7 @@ class SwapState:
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
         self._last_absent: frozenset[int] = frozenset()
         self._heard_at: dict[int, float] = {}  # agent -> its last broadcast's arrival
+        self._forgotten: dict[int, tuple[int, int]] = {}  # agent -> its claim when forgotten
         self._returning: dict[int, float] = {}  # marked absent, heard again: agent -> until
         self._offered = OfferedClaims(self.tm)  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot
