@@ -144,7 +144,7 @@ class MovePick:
     slot: int
     epoch_v: int
     members: tuple[Member, ...]
-    reason: str  # conflict | leader | cost
+    reason: str  # conflict | leader | cost | room
     cost_old: float
     cost_new: float
 
