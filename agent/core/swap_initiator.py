@@ -228,6 +228,11 @@ class InitiatorSide(SwapState):
             out_of_range = msg.reason == "assumption6" and self.slots.beaten_by() is not None
             self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s * (
                 3 if out_of_range else 1)
+        if not msg.yes and c.reason == "room" and msg.reason == "busy":
+            # a room move racing the loser's own MOVE or another relay's: it steps back, for
+            # a time that differs by index (two relays that do not hear each other both
+            # rank first, and would otherwise retry at the same instants for good)
+            self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s * (2 + self.me % 3)
         if not msg.yes:
             return self._abort(t, f"agent {msg.src + 1} refused: {msg.reason}")
         if len(c.votes) == len(c.prep.participants()):

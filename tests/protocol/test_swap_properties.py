@@ -108,6 +108,11 @@ def fault_params(draw: st.DrawFn) -> Params:
 # longer held to a partner, which then lost it (a tie, the lower index) and stayed out
 @example(Params(n=7, seed=5, loss=0.3, delay_s=0.01, bcast_loss=0.2, active_s=0.8,
                 partitions=((0.4140625, 0.8203125, (0, 1, 6)),)))
+# two relays that did not hear each other made room for one loser, racing its own MOVE:
+# all three refused busy at every instant (a room move refused busy now steps back)
+@example(Params(n=7, seed=6, delay_s=0.01, bcast_loss=0.2, crash_at=((0.390625, 1),),
+                restarts=((0.5625, 1),), partitions=((0.4765625, 0.578125, (0,)),),
+                active_s=0.8))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
