@@ -257,10 +257,8 @@ PARTITION_AT_S = 3.0
 # drops the other's liveliness tokens (and side B the leader's), a real partition, not a few
 # late samples
 PARTITION_DOWN_S = 5.0
-PARTITION_AFTER_S = 14.0  # flown after healing: settle time + reconvergence (both sides drift apart
-# while split: side A has no leader-linked slot after the first exchanges, side B no leader);
-# a loser that gets back in through a room move (docs/swap-protocol.md) took it 6-7 s after
-# the heal in 2 of 5 runs, and 10 s left it 0.10-0.17 m from its goal at the end
+PARTITION_AFTER_S = 10.0  # flown after healing: settle time + reconvergence (both sides drift apart
+# while split: side A has no leader-linked slot after the first exchanges, side B no leader)
 
 
 def rejoined(tl: Timeline, fault: Fault, far_side: Sequence[int]) -> Fault:
