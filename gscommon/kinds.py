@@ -61,8 +61,6 @@ class EventKind(StrEnum):
     SWAP_LATE_COMMIT = "swap_late_commit"
     SWAP_LOCK_EXPIRED = "swap_lock_expired"
     SWAP_IN_DOUBT_TIMEOUT = "swap_in_doubt_timeout"
-    # a control neighbour unheard for a patience on an edge a change made (data: detail)
-    SWAP_EDGE_UNHEARD = "swap_edge_unheard"
     SLOT_MOVE = "slot_move"  # a MOVE into a vacant slot committed (data: old/new slot, reason)
     # the follower's mission-start auction (agent/runtime/auctioneer.py; data: outcome
     # applied / abandoned, digest, cycles, messages)

@@ -18,30 +18,12 @@ entries of swap_protocol.DISPATCH.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from agent.core.assignment import SwapRecord
-from agent.core.slots import SlotView
 from agent.core.swap_cycles import select_cycle
-from agent.core.swap_messages import (
-    Ack,
-    Broadcast,
-    Decision,
-    Member,
-    Prepare,
-    Query,
-    TxnId,
-    Vote,
-)
-from agent.core.swap_select import (
-    MovePick,
-    overdue,
-    select_move,
-    select_partner,
-    select_room_move,
-)
+from agent.core.swap_messages import Ack, Broadcast, Decision, Prepare, Query, TxnId, Vote
+from agent.core.swap_select import overdue, select_move, select_partner
 from agent.core.swap_state import SwapState
 from agent.core.swap_types import (
     Action,
@@ -130,9 +112,20 @@ class InitiatorSide(SwapState):
         # the losers of conflicts go first; a loser that cannot hear anyone's claims (stale
         # for longer) stops blocking the others
         long_beaten = overdue(self._beaten_since, beaten, t, 3 * patience)
-        pic, pick = self._pick_move(t, view, fresh, winner, waited, long_beaten)
+        pick = select_move(self.me, view, fresh, slots, self.cfg,
+                           self._move_doubt.keys() | self._avoid.keys(), waited, patience,
+                           long_beaten)
         if pick is None:
-            return None if winner is None else self._stay_out(t, winner, pic)
+            if winner is None:
+                return None
+            known = slots.knows_present_claims()  # else an unknown claim may hold any slot
+            if not (known and slots.vacant()) and not self._out_reported:
+                self._out_reported = True
+                return [Event(t, "no_vacant_slot", None,
+                              f"slot {self.slot + 1} is held by agent {winner + 1} (epoch "
+                              f"{slots.epoch_of(winner)}, mine {self.epoch}); no slot is "
+                              "vacant")]
+            return []
         epoch_v = max(self.epoch, pick.epoch_v)
         while self._reserved(pick.slot, epoch_v + 1):
             epoch_v += 1
@@ -152,68 +145,11 @@ class InitiatorSide(SwapState):
             return out + self._commit(t)
         return out + [Send(d, prep) for d in sorted(prep.participants())]
 
-    def _pick_move(self, t: float, view: LocalView, fresh: list[Broadcast],
-                   winner: int | None, waited: dict[int, float], long_beaten: list[int],
-                   ) -> tuple[SlotView, MovePick | None]:
-        """The MOVE to initiate (select_move; for an agent that holds its slot, else one
-        that makes room for a stuck loser, select_room_move), and the picture it used."""
-        patience = self.tm.in_doubt_timeout_s
-        blocked = self._move_doubt.keys() | self._avoid.keys()
-        pic, unknown = self._move_picture(winner)
-        pick = select_move(self.me, view, fresh, pic, self.cfg, blocked, waited, patience,
-                           long_beaten)
-        if pick is not None and unknown:  # ask them: each vote carries the voter's claim
-            named = {m.agent for m in pick.members}
-            extra = tuple(Member(a, pic.slot_of(a), pic.epoch_of(a)) for a in unknown
-                          if a not in named)
-            pick = replace(pick, members=tuple(sorted(pick.members + extra,
-                                                      key=lambda m: m.agent)))
-        if pick is None and winner is None:  # a loser stuck after a heal: make room for it
-            stuck = {a: t - t0 for a, t0 in self._beaten_since.items()}
-            pick = select_room_move(self.me, view, fresh, self.slots, self.cfg, stuck,
-                                    patience, blocked)
-        return pic, pick
-
-    def _stay_out(self, t: float, winner: int, pic: SlotView) -> list[Action]:
-        """A beaten agent with no MOVE to make: ``no_vacant_slot``, once per loss."""
-        if (pic.knows_present_claims() and pic.vacant()) or self._out_reported:
-            return []  # a vacant slot it is not (yet) the candidate for
-        self._out_reported = True
-        lost = [a + 1 for a in range(self.cfg.n) if a != self.me and pic.present(a)
-                and pic.claim(a) is None]
-        why = f"the claims of agents {lost} are unknown" if lost else "no slot is vacant"
-        return [Event(t, "no_vacant_slot", None,
-                      f"slot {self.slot + 1} is held by agent {winner + 1} (epoch "
-                      f"{self.slots.epoch_of(winner)}, mine {self.epoch}); {why}")]
-
-    def _move_picture(self, winner: int | None) -> tuple[SlotView, list[int]]:
-        """The slot view a MOVE is chosen on, and the present agents whose claims it
-        guesses. A beaten agent's view may lack a present agent's claim for good: the view
-        forgot it when its liveliness token went (``forget``: a partition, not only a
-        restart), and after the heal the agent may be out of range, so no broadcast of its
-        own brings the claim back; with a claim unknown no vacant slot is safe to pick.
-        Then it is named by the claim it had when forgotten, in a copy of the view, and
-        asked as a member of the MOVE whatever its slot: a member whose claim differs, or
-        that is not a neighbour of either slot, refuses (``stale``) and its vote teaches its
-        claim; one whose claim was guessed right votes as any member (docs/swap-protocol.md,
-        "A loser stuck after a heal")."""
-        slots = self.slots
-        if winner is None or slots.knows_present_claims():
-            return slots, []
-        unknown = [a for a in range(self.cfg.n) if a != self.me and slots.present(a)
-                   and slots.claim(a) is None and a in self._forgotten]
-        if not unknown:
-            return slots, []
-        pic = slots.copy()
-        for a in unknown:
-            pic.learn(a, *self._forgotten[a])
-        return pic, [a for a in unknown if pic.claim(a) is not None]
-
     def _vote(self, t: float, msg: Vote) -> list[Action]:
         c = self._coord
         assert c is not None
         if msg.txn != c.prep.txn or msg.src not in c.prep.participants() or msg.src in c.votes:
-            return self._late_vote(t, msg)
+            return []
         c.votes[msg.src] = msg
         if msg.claim is not None and 0 <= msg.claim[0] < self.cfg.n:
             self._merge(msg.src, *msg.claim)  # the voter's own claim: newer than my picture?
@@ -221,32 +157,12 @@ class InitiatorSide(SwapState):
             self._merge(*msg.holder)  # who holds a slot I named: perhaps one I cannot hear
         if not msg.yes and c.prep.partner is None and msg.reason in ("occupied", "assumption6"):
             # held after all, or a new neighbour that does not hear me: try the other
-            # vacant slots first. A loser out of a vacant slot's range leaves it alone for
-            # longer: a holder that makes room for it (select_room_move, at the loser's
-            # patience turns) would otherwise race its retries for the same members and
-            # both be refused busy, instant after instant
-            out_of_range = msg.reason == "assumption6" and self.slots.beaten_by() is not None
-            self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s * (
-                3 if out_of_range else 1)
-        if not msg.yes and c.reason == "room" and msg.reason == "busy":
-            # a room move racing the loser's own MOVE or another relay's: it steps back, for
-            # a time that differs by index (two relays that do not hear each other both
-            # rank first, and would otherwise retry at the same instants for good)
-            self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s * (2 + self.me % 3)
+            # vacant slots first
+            self._avoid[c.prep.slot_b] = t + self.tm.in_doubt_timeout_s
         if not msg.yes:
             return self._abort(t, f"agent {msg.src + 1} refused: {msg.reason}")
         if len(c.votes) == len(c.prep.participants()):
             return self._commit(t)
-        return []
-
-    def _late_vote(self, t: float, msg: Vote) -> list[Action]:
-        """A vote on a transaction of mine that has ended (the first NO aborts it): its
-        claim is still learnt. A MOVE that asks agents whose claims it guessed
-        (``_move_picture``) is often refused by another member first, and the guessed
-        agents' votes, arriving after the abort, are what teaches their claims."""
-        if msg.txn.initiator == self.me and msg.claim is not None \
-                and 0 <= msg.claim[0] < self.cfg.n and msg.src != self.me:
-            self._merge(msg.src, *msg.claim)
         return []
 
     def _commit(self, t: float) -> list[Action]:

@@ -129,56 +129,7 @@ class SwapAgent(InitiatorSide, ParticipantSide):
     def on_instant(self, t: float, view: LocalView) -> list[Action]:
         """An assignment instant t_k: maybe initiate a swap (Algorithm 1 Step 1)."""
         self._set_view(view)
-        return self._unheard_edges(t) + self._dispatch("instant", t, None)
-
-    def _unheard_edges(self, t: float) -> list[Action]:
-        """``edge_unheard``, once per edge: a control neighbour (the holder of a slot
-        adjacent to mine, in my view) whose broadcasts I have not heard for
-        ``in_doubt_timeout_s``, on an edge a change made (an edge of the initial assignment,
-        both claims at epoch 0, may be out of range by design). Eq. (2) then weights it
-        a_ij = 0. Every transaction checks the edges it makes (Assumption 6), so such an
-        edge is one a healed partition left unchecked, or vehicles that drifted apart; the
-        protocol does not repair it (docs/swap-protocol.md, "Partitions and Assumption 6")
-        but says so, for the run's verdict and the operator."""
-        s = self.slots
-        if s.beaten_by() is not None:
-            return []
-        patience = self.tm.in_doubt_timeout_s
-        h, mine = s.holders(), (self.slot, self.epoch)
-        since, out = self._unheard_since, list[Action]()
-        now: set[tuple[int, tuple[int, ...], tuple[int, int]]] = set()
-        for k in sorted(s.graph.neighbours(self.slot)):
-            j = h.get(k)
-            if j is None or j == self.me:
-                continue
-            cj = s.claim(j)
-            assert cj is not None  # (a holder's claim is known)
-            heard = self._heard_at.get(j)
-            if (cj[1] == 0 and mine[1] == 0) or (heard is not None and t - heard < patience):
-                continue
-            key: tuple[int, tuple[int, ...], tuple[int, int]] = (j, cj, mine)
-            now.add(key)
-            t0 = since.setdefault(key, t if heard is None else heard)
-            if t - t0 >= patience and key not in self._unheard_reported:
-                self._unheard_reported.add(key)
-                out.append(Event(t, "edge_unheard", None,
-                                 f"control neighbour agent {j + 1} (slot {k + 1}, epoch "
-                                 f"{cj[1]}) unheard for {t - t0:.2f} s: eq. (2) weights it 0"))
-        # present agents whose claims my view lacks (forgotten at a split, out of range
-        # since) while a slot next to mine looks vacant: one of them may hold it, unheard
-        lost = tuple(a for a in range(self.cfg.n) if s.present(a) and s.claim(a) is None)
-        if lost and any(k not in h for k in s.graph.neighbours(self.slot)):
-            key = (-1, lost, mine)
-            now.add(key)
-            t0 = since.setdefault(key, t)
-            if t - t0 >= patience and key not in self._unheard_reported:
-                self._unheard_reported.add(key)
-                out.append(Event(t, "edge_unheard", None,
-                                 f"the claims of agents {[a + 1 for a in lost]} are unknown "
-                                 f"for {t - t0:.2f} s: a control neighbour may be among them"))
-        for key in [key for key in since if key not in now]:
-            del since[key]
-        return out
+        return self._dispatch("instant", t, None)
 
     def on_tick(self, t: float, view: LocalView | None = None) -> list[Action]:
         """Timers: retransmission, vote timeout, lock expiry, in-doubt resolution."""
@@ -240,9 +191,6 @@ class SwapAgent(InitiatorSide, ParticipantSide):
         if agent == self.me:
             return
         self._seen.pop(agent, None)
-        c = self.slots.claim(agent)
-        if c is not None:  # what a beaten agent names it by until it learns its claim again
-            self._forgotten[agent] = c
         self.slots.forget(agent)
 
     def heard(self, t: float, agent: int) -> None:
@@ -331,8 +279,8 @@ DISPATCH: dict[tuple[Phase, str], Handler] = {
     (_P.AWAIT_ACK, "broadcast"): _A._bcast_await, (_P.PREPARED, "broadcast"): _A._bcast_prepared,
     (_P.IDLE, "prepare"): _A._prepare_idle, (_P.INITIATING, "prepare"): _A._prepare_busy,
     (_P.AWAIT_ACK, "prepare"): _A._prepare_busy, (_P.PREPARED, "prepare"): _A._prepare_busy,
-    (_P.IDLE, "vote"): _A._late_vote, (_P.INITIATING, "vote"): _A._vote,
-    (_P.AWAIT_ACK, "vote"): _A._late_vote, (_P.PREPARED, "vote"): _A._late_vote,
+    (_P.IDLE, "vote"): _A._nothing, (_P.INITIATING, "vote"): _A._vote,
+    (_P.AWAIT_ACK, "vote"): _A._nothing, (_P.PREPARED, "vote"): _A._nothing,
     (_P.IDLE, "decision"): _A._decision_other, (_P.INITIATING, "decision"): _A._decision_other,
     (_P.AWAIT_ACK, "decision"): _A._decision_other,
     (_P.PREPARED, "decision"): _A._decision_prepared,

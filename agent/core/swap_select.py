@@ -22,13 +22,6 @@ at that slot, then the lower index): agents that hear the same agents agree on w
 Agents whose pictures differ may not (a stale claim can keep the best one from initiating),
 so while a slot stays vacant the next candidates take their turns, one patience apart; the
 members' locks keep racing moves safe.
-
-A loser can be stuck after a partition heals: every vacant slot has a present neighbour it
-does not hear (Assumption 6 forbids the MOVE), and a beaten vehicle holds where it is, so it
-never comes into range. :func:`select_room_move` makes room for it: a holder that hears the
-loser and every neighbour of a vacant slot moves there (reason ``room``) when the loser
-hears every neighbour of the slot it leaves; the loser's own MOVE into that slot follows
-(docs/swap-protocol.md, "Faults", "A loser stuck after a heal").
 """
 
 from __future__ import annotations
@@ -48,7 +41,7 @@ from agent.core.swap_messages import Broadcast, Member
 from agent.core.swap_types import LocalView, SwapConfig
 
 __all__ = ["Candidate", "MovePick", "Pick", "agent_costs", "leader_reach", "may_initiate",
-           "overdue", "select_move", "select_partner", "select_room_move"]
+           "overdue", "select_move", "select_partner"]
 
 
 @dataclass(frozen=True)
@@ -144,7 +137,7 @@ class MovePick:
     slot: int
     epoch_v: int
     members: tuple[Member, ...]
-    reason: str  # conflict | leader | cost | room
+    reason: str  # conflict | leader | cost
     cost_old: float
     cost_new: float
 
@@ -221,69 +214,6 @@ def select_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotVie
         members = _move_members(me, slot, slots, mine_beaten)
         reason, c_old, c_new = mine[slot]
         return MovePick(slot, slots.max_epoch(slot), members, reason, c_old, c_new)
-    return None
-
-
-def _admits(slot: int, holders: Mapping[int, int], slots: SlotView, mover: int,
-            heard: Collection[int]) -> bool:
-    """Whether ``mover`` hears every holder (of ``holders``, slot -> agent) of a slot
-    adjacent to ``slot``: Assumption 6 for the control edges a MOVE into ``slot`` makes."""
-    return all(holders[k] == mover or holders[k] in heard
-               for k in slots.graph.neighbours(slot) if k in holders)
-
-
-def select_room_move(me: int, view: LocalView, fresh: list[Broadcast], slots: SlotView,
-                     cfg: SwapConfig, stuck: Mapping[int, float], patience: float,
-                     blocked: Collection[int] = ()) -> MovePick | None:
-    """A MOVE that makes room for a stuck loser (module doc), or None.
-
-    ``stuck``: per present agent whose slot is beaten, for how long [s] it has been (the
-    loser's own MOVE goes first: nothing happens before one ``patience``). For a loser L
-    this agent hears, that hears it, that is idle and can take no vacant slot itself (by the
-    heard set its broadcast carries), and a vacant slot v (not ``blocked``): the relays are
-    the idle present holders H that L hears and that hear L, such that H hears every holder
-    of v's neighbours and L hears every holder of the neighbours of H's slot once H is on v,
-    and the leader paths do not shrink when H leaves its slot (leader_reach: counted with H
-    on v and H's slot vacant, L's arrival only adds). The r-th relay by index tries once L
-    has been stuck (r + 1) ``patience`` (turns, as for vacant slots), the lowest index
-    first. The members are those of any non-beaten MOVE; they vote on Assumption 6 as
-    always, so a picture that was wrong costs a refusal, not an edge out of range."""
-    if slots.beaten_by() is not None or not slots.knows_present_claims():
-        return None
-    vacant = sorted(k for k in slots.vacant() if k not in blocked)
-    h = slots.holders()
-    if not vacant or not stuck or h.get(slots.slot) != me:
-        return None
-    held = set(h)
-    reach0 = leader_reach(cfg.graph, held)
-    bc = {b.agent: b for b in fresh if b.agent != me}
-    mine = frozenset(bc)
-    # the possible relays: me and the idle present holders I hear, with their heard sets
-    relays = {me: mine} | {a: b.heard for a, b in bc.items() if b.lock is None
-                           and slots.present(a) and h.get(b.slot) == a
-                           and slots.claim(a) == (b.slot, b.epoch)}
-    for loser in sorted(stuck, key=lambda a: (-stuck[a], a)):
-        lb = bc.get(loser)
-        if lb is None or lb.lock is not None or slots.claim(loser) != (lb.slot, lb.epoch) \
-                or slots.beaten_by(loser) is None or me not in lb.heard:
-            continue
-        if any(_admits(v, h, slots, loser, lb.heard) for v in vacant):
-            continue  # it can move itself (its turn, select_move)
-        for v in vacant:
-            ok = []
-            for r, hr in sorted(relays.items()):
-                s = slots.slot_of(r)
-                after = {k: a for k, a in h.items() if k != s} | {v: r}
-                if r in lb.heard and loser in hr and _admits(v, h, slots, r, hr) \
-                        and _admits(s, after, slots, loser, lb.heard) \
-                        and leader_reach(cfg.graph, set(after)) >= reach0:
-                    ok.append(r)
-            if me not in ok or stuck[loser] < (ok.index(me) + 1) * patience:
-                continue
-            costs = agent_costs(np.asarray(view.p), np.asarray(view.v), np.asarray(view.est),
-                                cfg.goals[[slots.slot, v]], cfg.k1, cfg.k2, cfg.criterion)
-            return MovePick(v, slots.max_epoch(v), _move_members(me, v, slots, False), "room",
-                            float(costs[0]), float(costs[1]))
     return None
 
 

@@ -63,11 +63,6 @@ class SwapState:
         self._beaten_since: dict[int, float] = {}  # agent -> first instant seen beaten
         self._last_absent: frozenset[int] = frozenset()
         self._heard_at: dict[int, float] = {}  # agent -> its last broadcast's arrival
-        self._forgotten: dict[int, tuple[int, int]] = {}  # agent -> its claim when forgotten
-        # (neighbour, its claim, my claim) -> since when that control edge is unheard;
-        # (-1, agents, my claim): since when those present agents' claims are unknown
-        self._unheard_since: dict[tuple[int, tuple[int, ...], tuple[int, int]], float] = {}
-        self._unheard_reported: set[tuple[int, tuple[int, ...], tuple[int, int]]] = set()
         self._returning: dict[int, float] = {}  # marked absent, heard again: agent -> until
         self._offered = OfferedClaims(self.tm)  # of my aborted swaps: claims I must not reach
         self._out_reported = False  # no_vacant_slot reported for the current loss of my slot

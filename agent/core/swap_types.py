@@ -197,10 +197,8 @@ class Committed:
 class Moved:
     """The commit point of the MOVE ``txn`` passed at its initiator, this agent: it left
     ``old_slot`` (now vacant) for the vacant ``new_slot`` at ``epoch``. ``reason``:
-    ``conflict`` (its slot was beaten), ``leader`` (more agents get a leader path),
-    ``cost``, or ``room`` (it makes room for a loser out of every vacant slot's range,
-    swap_select.select_room_move: its cost may rise); ``cost_old``/``cost_new`` its own
-    cost at the two goals (its criterion)."""
+    ``conflict`` (its slot was beaten), ``leader`` (more agents get a leader path) or
+    ``cost``; ``cost_old``/``cost_new`` its own cost at the two goals (its criterion)."""
 
     t_s: float
     txn: TxnId
@@ -221,7 +219,7 @@ class Moved:
 @dataclass(frozen=True)
 class Event:
     """Something worth logging: initiate, abort, applied, lock_expired, in_doubt_timeout,
-    ack_timeout, late_commit, conflict, no_vacant_slot, edge_unheard."""
+    ack_timeout, late_commit, conflict, no_vacant_slot."""
 
     t_s: float
     kind: str
@@ -266,7 +264,7 @@ class InitiatorTxn:
     deadline: float
     next_retx: float
     votes: dict[int, Vote] = field(default_factory=dict)
-    reason: str = ""  # a move's: conflict, leader, cost or room
+    reason: str = ""  # a move's: conflict, leader or cost
 
 
 @dataclass

@@ -51,7 +51,6 @@ from agent.core.swap_protocol import (
     SwapConfig,
     SwapTimers,
 )
-from agent.core.swap_select import leader_reach
 from ground.sim.memlink import LinkModel, MemLink
 
 
@@ -81,7 +80,6 @@ class Params:
     second_leader_slot: bool = True  # a random slot leader-linked besides slot 0
     crash_holder_at: tuple[tuple[float, int], ...] = ()  # (t, slot): crash its holder then
     max_cycle_len: int = 2  # SwapConfig.max_cycle_len: k-party cycles where no pair improves
-    forget_absent: bool = True  # an agent marked absent is forgotten (the field's alive token)
 
 
 FAST_TIMERS = SwapTimers(retransmit_s=0.01, vote_timeout_s=0.06, lock_ttl_s=0.15,
@@ -208,17 +206,10 @@ class Swarm:
         self.later.sort()
 
     def _set_present(self, j: int, present: bool, among: list[int] | None = None) -> None:
-        """Every live agent (of ``among``) marks j present/absent in its view (liveliness);
-        absent, it also forgets j's claim, as the field follower does when j's ``alive``
-        token goes (agent/runtime/main.py: a restart's first claim must be learnt)."""
+        """Every live agent (of ``among``) marks j present/absent in its view (liveliness)."""
         for i in self.live() if among is None else among:
             if i != j:
-                self._mark(i, j, present)
-
-    def _mark(self, i: int, j: int, present: bool) -> None:
-        self.agents[i].slots.set_present(j, present)
-        if not present and self.prm.forget_absent:
-            self.agents[i].forget(j)
+                self.agents[i].slots.set_present(j, present)
 
     def _restart(self, i: int) -> None:
         """A new process for agent i: it listens (absent, unavailable), then claims."""
@@ -318,7 +309,7 @@ class Swarm:
                     if j != i and (i in side) != (j in side) and j not in self.dead \
                             and j not in self.absent_truth and (what == "split") != \
                             self.reachable(i, j):
-                        self._mark(i, j, what == "merge")
+                        self.agents[i].slots.set_present(j, what == "merge")
 
     def handle(self, i: int, actions: list[Action]) -> None:
         for act in actions:
@@ -607,26 +598,6 @@ class Swarm:
                 if self.agents[a].slot != slot:
                     raise InvariantError(f"agent {i} believes {a} holds {slot}")
 
-    def _relay(self, loser: int, v: int, won: dict[int, int]) -> int | None:
-        """A holder that could make room for ``loser`` (swap_select.select_room_move, on the
-        true claims): it and the loser hear each other, it hears every holder of the vacant
-        ``v``'s neighbours, the loser every holder of its slot's neighbours once it is on
-        ``v``, and the leader paths do not shrink meanwhile; and its own view shows ``v``
-        vacant and the loser beaten (a view keeps the stale claim of an agent out of its
-        range that moved unseen across a partition: a picture nothing in range corrects)."""
-        g, comm = self.cfg.graph, self.comm
-        reach0 = leader_reach(g, set(won))
-        for s, h in sorted(won.items(), key=lambda kv: kv[1]):
-            after = {k: a for k, a in won.items() if k != s} | {v: h}
-            sv = self.agents[h].slots
-            if sv.holder(v) is None and sv.claim(loser) is not None \
-                    and sv.beaten_by(loser) is not None and comm[loser, h] \
-                    and all(comm[h, won[k]] or won[k] == h for k in g.neighbours(v) if k in won) \
-                    and all(comm[loser, after[k]] for k in g.neighbours(s) if k in after) \
-                    and leader_reach(g, set(after)) >= reach0:
-                return h
-        return None
-
     def _check_slot_safety(self, present: list[int]) -> bool:
         """The slot safety invariant after settling (docs/swap-protocol.md, "Faults"); False
         when a loser that cannot hear its winner remains (no further check applies)."""
@@ -653,11 +624,6 @@ class Swarm:
                     if all(self.comm[loser, j] or j == loser for j in nbrs):
                         raise InvariantError(f"agent {loser} lost slot {slot} and stays out "
                                              f"while slot {v} is vacant")
-                    relay = self._relay(loser, v, won)
-                    if relay is not None:
-                        raise InvariantError(f"agent {loser} lost slot {slot} and stays out "
-                                             f"while agent {relay} could make room for it "
-                                             f"(move into the vacant slot {v})")
         if out or any(len(c) > 1 for c in by_slot.values()):
             return False
         if len(vacant) != self.n - len(present):

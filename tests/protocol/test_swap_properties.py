@@ -108,11 +108,6 @@ def fault_params(draw: st.DrawFn) -> Params:
 # longer held to a partner, which then lost it (a tie, the lower index) and stayed out
 @example(Params(n=7, seed=5, loss=0.3, delay_s=0.01, bcast_loss=0.2, active_s=0.8,
                 partitions=((0.4140625, 0.8203125, (0, 1, 6)),)))
-# two relays that did not hear each other made room for one loser, racing its own MOVE:
-# all three refused busy at every instant (a room move refused busy now steps back)
-@example(Params(n=7, seed=6, delay_s=0.01, bcast_loss=0.2, crash_at=((0.390625, 1),),
-                restarts=((0.5625, 1),), partitions=((0.4765625, 0.578125, (0,)),),
-                active_s=0.8))
 def test_restarts_partitions_and_grounded_vehicles_keep_slot_safety(prm: Params) -> None:
     sw = Swarm(prm, FAST_TIMERS)
     sw.run()  # check_settled: no slot held twice, vacant slots = agents gone
@@ -147,69 +142,6 @@ def test_a_partition_heals_without_a_slot_held_twice() -> None:
         # claimants lost it and moved (a conflict move)
         assert any(m.reason == "conflict" for m in sw.moves)
     assert moves_on_both_sides >= 1
-
-
-def _flies_its_slot(sw: Swarm, loser: int) -> None:
-    """``loser`` holds a slot no other live agent claims, and knows it holds it."""
-    assert sw.agents[loser].slots.beaten_by() is None
-    mine = _slot_of(sw, loser)
-    assert [i for i in sw.live() if _slot_of(sw, i) == mine] == [loser]
-
-
-def test_a_loser_whose_view_forgot_a_claim_moves_in_after_a_heal() -> None:
-    # Each side forgets the other's claims when their liveliness goes (as the field follower
-    # does); after the heal the loser of a slot does not hear some of them, so its view
-    # never knew every present claim again and it stayed out for good, a vacant slot in
-    # range (before: "agent 3 lost slot 3 and stays out while slot 0 is vacant"). Now it
-    # names them by their forgotten claims in its MOVE and their votes teach it the claims.
-    for prm, loser in ((Params(n=7, seed=159, delay_s=0.002, active_s=0.8,
-                               partitions=((0.29, 0.53, (1, 2, 3, 4, 5)),)), 3),
-                       (Params(n=6, seed=193, delay_s=0.002, active_s=0.8,
-                               partitions=((0.125, 0.5, (0, 1, 2)),)), 2)):
-        sw = Swarm(prm, FAST_TIMERS)
-        sw.run()
-        _flies_its_slot(sw, loser)
-        assert any(m.reason == "conflict" and m.txn.initiator == loser for m in sw.moves)
-        assert sw.agents[loser].slots.knows_present_claims()
-
-
-def test_a_holder_makes_room_for_a_loser_out_of_every_vacant_slots_range() -> None:
-    # After the heal the loser hears no holder of the vacant slot's neighbours (Assumption 6
-    # forbids its MOVE) and stayed out (before: "agent 2 lost slot 0 and stays out while
-    # agent 1 could make room for it"); a holder that hears both moves into the vacant slot
-    # ("room"), and the loser takes the slot it left, or wins its own back when the room
-    # was made by its winner.
-    for prm, loser in ((Params(n=5, seed=337, delay_s=0.002, active_s=0.8,
-                               partitions=((0.15, 0.55, (2,)),)), 2),
-                       (Params(n=6, seed=354, delay_s=0.002, active_s=0.8,
-                               partitions=((0.085, 0.26, (2, 3, 4, 5)),)), 0)):
-        sw = Swarm(prm, FAST_TIMERS)
-        sw.run()  # check_settled: no loser stays out while a holder could make room
-        _flies_its_slot(sw, loser)
-        assert any(m.reason == "room" for m in sw.moves)
-
-
-def test_a_control_edge_a_heal_leaves_out_of_range_is_reported() -> None:
-    # Agent 1 (index) is cut off alone and moves into slot 0 while the others forget its
-    # claim; after the heal it holds slot 0 next to agent 4 (slot 4), out of range, and
-    # neither knows the other's claim: an edge no transaction checked, which nothing in the
-    # protocol can repair without a claim to go on. The agents that lack its claim, with a
-    # slot next to theirs looking vacant, say so (edge_unheard, 1-based ids).
-    sw = Swarm(Params(n=5, seed=111, delay_s=0.002, active_s=0.8,
-                      partitions=((0.085, 0.387, (1,)),)), FAST_TIMERS)
-    sw.run()
-    assert (_slot_of(sw, 1), _slot_of(sw, 4)) == (0, 4) and not sw.comm[1, 4]
-    assert sw.cfg.adjacent[0, 4]
-    said = [e for e in sw.events if e.kind == "edge_unheard"]
-    assert any("the claims of agents [2] are unknown" in e.detail for e in said)
-
-
-def test_no_edge_is_reported_unheard_without_a_fault() -> None:
-    for seed in range(4):
-        sw = Swarm(Params(n=6, seed=seed, loss=0.2, bcast_loss=0.2), FAST_TIMERS)
-        sw.run()
-        assert sw.records  # swaps made new control edges
-        assert [e for e in sw.events if e.kind == "edge_unheard"] == []
 
 
 def test_a_restarted_agent_rejoins_in_its_previous_slot_when_vacant() -> None:
