@@ -189,9 +189,13 @@ def test_an_implausible_plant_report_is_counted_and_the_next_real_one_is_shown(n
     watch = SwarmWatch(mon, keys, state=state, history=False)
     try:
         real = PlantStats(5.0, 5000, 1.0, 0, 0.0, 0)
-        pub.put(keys.plant_stats(), encode_plant_stats(real))
-        wait_for(lambda: (watch.drain() or True) and watch.plant_stats == real, 5,
-                 "the real report")
+
+        def seen_real() -> bool:  # the watch's subscriber may not reach the router yet: repeat
+            pub.put(keys.plant_stats(), encode_plant_stats(real))
+            watch.drain()
+            return watch.plant_stats == real
+
+        wait_for(seen_real, 5, "the real report")
         pub.put(keys.plant_stats(), encode_plant_stats(PlantStats(5.5, 5500, 1.0, 73, 0.0, 0)))
         wait_for(lambda: (watch.drain() or True) and watch.bad == 1, 5, "the forgery")
         assert watch.plant_stats == real
